@@ -1,0 +1,82 @@
+//! The `Controller` interface (observation in, action out) and the rule-based benchmark.
+
+use crate::action::Action;
+use crate::observation::Observation;
+
+/// A controller failed to choose an action (an inference error, for example).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("controller `{controller}`: {reason}")]
+pub struct ControllerError {
+    pub controller: String,
+    pub reason: String,
+}
+
+/// Chooses the two actions every control step from the observation.
+pub trait Controller: Send {
+    /// Name of the controller as the CLI and API show it.
+    fn name(&self) -> &str;
+    /// The action for the coming control step.
+    fn act(&mut self, observation: &Observation) -> Result<Action, ControllerError>;
+}
+
+/// The study's rule-based benchmark (SPEC §3): hysteresis on the circulation pump, on (full
+/// modulation) when the indoor temperature is at or below 20 °C and off at or above 22 °C, with a
+/// fixed heating-curve offset of −1 step. It starts with the pump off.
+#[derive(Debug, Clone)]
+pub struct Rbc {
+    pump_on: bool,
+    pub on_at_or_below_c: f64,
+    pub off_at_or_above_c: f64,
+    pub offset_steps: i32,
+}
+
+impl Default for Rbc {
+    fn default() -> Self {
+        Self {
+            pump_on: false,
+            on_at_or_below_c: 20.0,
+            off_at_or_above_c: 22.0,
+            offset_steps: -1,
+        }
+    }
+}
+
+impl Controller for Rbc {
+    fn name(&self) -> &str {
+        "rbc"
+    }
+
+    fn act(&mut self, obs: &Observation) -> Result<Action, ControllerError> {
+        if obs.temp_indoor <= self.on_at_or_below_c {
+            self.pump_on = true;
+        } else if obs.temp_indoor >= self.off_at_or_above_c {
+            self.pump_on = false;
+        }
+        let tenths = if self.pump_on { 10 } else { 0 };
+        Action::from_offset_and_tenths(self.offset_steps, tenths).map_err(|e| ControllerError {
+            controller: "rbc".into(),
+            reason: e.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hysteresis_on_the_pump() {
+        let mut rbc = Rbc::default();
+        let mut obs = Observation::default();
+        let mut act = |t: f64| {
+            obs.temp_indoor = t;
+            rbc.act(&obs).unwrap()
+        };
+        assert_eq!(act(21.0).pump_modulation(), 0.0);
+        assert_eq!(act(20.0).pump_modulation(), 1.0);
+        assert_eq!(act(21.5).pump_modulation(), 1.0, "stays on inside the band");
+        assert_eq!(act(22.0).pump_modulation(), 0.0);
+        assert_eq!(act(20.5).pump_modulation(), 0.0, "stays off inside the band");
+        assert_eq!(act(19.0).offset_steps(), -1);
+    }
+}

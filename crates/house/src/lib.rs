@@ -1,0 +1,16 @@
+//! The heatflex reference house: a lumped thermal model of a Swedish single-family house with a
+//! 12 kW water-to-water heat pump, a 0.75 m³ buffer tank and a 7 kW radiator, and the real weather,
+//! price and CO₂ series it runs against. No I/O happens inside a plant step.
+
+pub mod calendar;
+pub mod data;
+pub mod params;
+pub mod plant;
+pub mod solar;
+pub mod weather;
+
+pub use params::{HouseParams, ParamError};
+pub use plant::{
+    EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput, heating_curve_c,
+};
+pub use weather::{Dataset, Signals, WeatherSeries};

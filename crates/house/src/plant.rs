@@ -1,0 +1,421 @@
+//! The plant: the `Plant` interface that controllers and environments drive, and the native Rust
+//! model of the reference house behind it.
+//!
+//! Heat flows (all W):
+//! ```text
+//!  heat pump ──q_hp──▶ tank ──q_load──▶ radiator ──▶ indoor node ──q_env──▶ outdoors
+//!                        └──q_tank_loss────────────▶ indoor node ◀── q_solar + q_internal
+//! ```
+//! Two thermal states: the indoor node (air and the effective building mass, one capacity) and the
+//! fully mixed buffer tank. Explicit Euler on fixed sub-steps of the communication step; every
+//! flow leaves one ledger entry and enters another, so the energy balance closes exactly.
+
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use crate::params::{HouseParams, ParamError};
+use crate::weather::WeatherSeries;
+
+/// The two control inputs of the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlantInput {
+    /// `hpSet`: supply-temperature setpoint of the heat pump (°C).
+    pub hp_set_c: f64,
+    /// `loaCirPumMod`: load-side circulation pump modulation (0..1).
+    pub pump_modulation: f64,
+}
+
+/// What the plant reports after a communication step. Temperatures are at the end of the step;
+/// powers are averages over the step; energies are cumulative since the plant was created.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Measurements {
+    pub time_s: f64,
+    pub indoor_c: f64,
+    pub tank_c: f64,
+    /// Radiator supply temperature (= tank temperature, the tank is fully mixed).
+    pub supply_c: f64,
+    /// Radiator return temperature (= supply when the pump stands still).
+    pub return_c: f64,
+    pub outdoor_c: f64,
+    pub ghi_w_m2: f64,
+    pub hp_electric_w: f64,
+    pub pump_electric_w: f64,
+    pub hp_heat_w: f64,
+    /// Heat delivered to the load (the radiator).
+    pub load_heat_w: f64,
+    /// Share of the step during which the compressor ran (0..1).
+    pub hp_on_fraction: f64,
+    /// Coefficient of performance over the step (heat / electricity; 0 when the compressor was off).
+    pub cop: f64,
+    /// Carnot COP between the condenser's leaving water and the source's leaving water, the
+    /// physical upper limit for the same streams (harmonic mean over the running sub-steps).
+    pub carnot_cop: f64,
+    pub hp_electric_energy_j: f64,
+    pub load_heat_energy_j: f64,
+}
+
+/// A plant failed to step (an FMU error, invalid inputs).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    #[error("invalid plant input `{field}` = {value}: {reason}")]
+    InvalidInput {
+        field: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+    #[error("{0}")]
+    Failed(String),
+}
+
+/// Anything that can be stepped as the house: the native model or an FMU.
+pub trait Plant {
+    /// Simulation time (s on the simulation calendar) at the end of the last step.
+    fn time_s(&self) -> f64;
+    /// The measurements of the last step (or the initial state).
+    fn measurements(&self) -> Measurements;
+    /// Advances the plant by one communication step of `dt_s` seconds with inputs held constant.
+    fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError>;
+}
+
+/// Cumulative energy flows of the native model (J), for balances and diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct EnergyLedger {
+    pub hp_heat_j: f64,
+    pub hp_electric_j: f64,
+    pub pump_electric_j: f64,
+    pub load_heat_j: f64,
+    pub tank_loss_j: f64,
+    pub envelope_loss_j: f64,
+    pub solar_gain_j: f64,
+    pub internal_gain_j: f64,
+}
+
+/// Quantities derived once from the parameters.
+#[derive(Debug, Clone, Copy)]
+struct Derived {
+    envelope_w_per_k: f64,
+    tank_capacity_j_per_k: f64,
+    radiator_k: f64,
+    solar_aperture_m2: [f64; 4],
+    internal_gains_w: f64,
+    evaporating_k: f64,
+    source_outlet_k: f64,
+}
+
+const KELVIN: f64 = 273.15;
+
+impl Derived {
+    fn new(p: &HouseParams) -> Self {
+        let dt_in = p.radiator_nominal_supply_c - p.radiator_nominal_room_c;
+        let dt_out = p.radiator_nominal_return_c - p.radiator_nominal_room_c;
+        let reduction = p.window_g_value
+            * (1.0 - p.window_frame_fraction)
+            * p.window_shading_factor
+            * p.window_non_perpendicular_factor;
+        Self {
+            envelope_w_per_k: p.transmission_w_per_k
+                + p.air_change_rate_per_h * p.air_volume_m3 * p.air_heat_capacity_j_per_m3_k
+                    / 3600.0,
+            tank_capacity_j_per_k: p.tank_volume_m3
+                * p.water_density_kg_per_m3
+                * p.water_specific_heat_j_per_kg_k,
+            radiator_k: p.radiator_nominal_w / log_mean(dt_in, dt_out).powf(p.radiator_exponent),
+            solar_aperture_m2: [
+                p.window_area_south_m2 * reduction,
+                p.window_area_east_m2 * reduction,
+                p.window_area_west_m2 * reduction,
+                p.window_area_north_m2 * reduction,
+            ],
+            internal_gains_w: p.internal_gains_w_per_m2 * p.floor_area_m2,
+            evaporating_k: p.source_outlet_c - p.hp_evaporator_approach_k + KELVIN,
+            source_outlet_k: p.source_outlet_c + KELVIN,
+        }
+    }
+}
+
+/// Logarithmic mean of two positive temperature differences.
+fn log_mean(a: f64, b: f64) -> f64 {
+    if (a - b).abs() <= 1e-9 * a.abs().max(b.abs()) {
+        a
+    } else {
+        (a - b) / (a / b).ln()
+    }
+}
+
+/// The house's envelope loss coefficient (transmission + ventilation, W/K).
+pub fn envelope_loss_coefficient(p: &HouseParams) -> f64 {
+    Derived::new(p).envelope_w_per_k
+}
+
+/// Radiator output (W) and return temperature (°C) for a supply temperature, room temperature
+/// and mass flow. EN 442 characteristic Q = K·ΔT_lm^n with the water-side balance
+/// Q = ṁ·c·(T_s − T_r); solved as a heat exchanger whose conductance K·ΔT_lm^(n−1) is found by
+/// a fixed number of fixed-point iterations (deterministic, no allocation).
+fn radiator(p: &HouseParams, k: f64, supply_c: f64, room_c: f64, flow: f64) -> (f64, f64) {
+    let dt_in = supply_c - room_c;
+    if flow <= 0.0 || dt_in <= 0.0 {
+        return (0.0, supply_c);
+    }
+    let mcp = flow * p.water_specific_heat_j_per_kg_k;
+    let mut dt_lm = dt_in * 0.8;
+    let mut q = 0.0;
+    for _ in 0..8 {
+        let conductance = k * dt_lm.powf(p.radiator_exponent - 1.0);
+        let effectiveness = 1.0 - (-conductance / mcp).exp();
+        q = mcp * dt_in * effectiveness;
+        let dt_out = dt_in - q / mcp;
+        dt_lm = log_mean(dt_in, dt_out.max(1e-9));
+    }
+    (q, supply_c - q / mcp)
+}
+
+/// Supply-temperature setpoint `hpSet` (°C) from the heating curve at an outdoor temperature and
+/// an offset in steps: linear through `curve_supply_at_0c_c` at 0 °C with slope
+/// `curve_slope_k_per_k`, shifted by `offset_steps × curve_offset_step_k`, and clamped to
+/// [`curve_min_supply_c`, `hp_max_setpoint_c`].
+pub fn heating_curve_c(p: &HouseParams, outdoor_c: f64, offset_steps: i32) -> f64 {
+    let base = p.curve_supply_at_0c_c - p.curve_slope_k_per_k * outdoor_c;
+    (base + offset_steps as f64 * p.curve_offset_step_k)
+        .clamp(p.curve_min_supply_c, p.hp_max_setpoint_c)
+}
+
+/// The native Rust model of the reference house.
+#[derive(Debug, Clone)]
+pub struct NativePlant {
+    params: HouseParams,
+    derived: Derived,
+    weather: Arc<WeatherSeries>,
+    time_s: f64,
+    indoor_c: f64,
+    tank_c: f64,
+    hp_on: bool,
+    ledger: EnergyLedger,
+    last: Measurements,
+}
+
+impl NativePlant {
+    /// A house at its initial state at simulation time `start_s`.
+    pub fn new(
+        params: HouseParams,
+        weather: Arc<WeatherSeries>,
+        start_s: f64,
+    ) -> Result<Self, ParamError> {
+        params.validate()?;
+        let derived = Derived::new(&params);
+        let mut plant = Self {
+            params,
+            derived,
+            weather,
+            time_s: start_s,
+            indoor_c: params.initial_indoor_c,
+            tank_c: params.initial_tank_c,
+            hp_on: false,
+            ledger: EnergyLedger::default(),
+            last: Measurements::default(),
+        };
+        plant.last = Measurements {
+            time_s: start_s,
+            indoor_c: plant.indoor_c,
+            tank_c: plant.tank_c,
+            supply_c: plant.tank_c,
+            return_c: plant.tank_c,
+            outdoor_c: plant.weather.temperature_c(start_s),
+            ghi_w_m2: plant.weather.ghi_w_m2(start_s),
+            ..Measurements::default()
+        };
+        Ok(plant)
+    }
+
+    pub fn params(&self) -> &HouseParams {
+        &self.params
+    }
+
+    /// Cumulative energy flows since creation.
+    pub fn ledger(&self) -> EnergyLedger {
+        self.ledger
+    }
+
+    /// Heat stored in the indoor node and the tank relative to 0 °C (J).
+    pub fn stored_heat_j(&self) -> (f64, f64) {
+        (
+            self.params.heat_capacity_j_per_k * self.indoor_c,
+            self.derived.tank_capacity_j_per_k * self.tank_c,
+        )
+    }
+
+    /// Overrides the thermal state (used to start from a warmed-up state).
+    pub fn set_state(&mut self, indoor_c: f64, tank_c: f64, hp_on: bool) {
+        self.indoor_c = indoor_c;
+        self.tank_c = tank_c;
+        self.hp_on = hp_on;
+        self.last.indoor_c = indoor_c;
+        self.last.tank_c = tank_c;
+        self.last.supply_c = tank_c;
+        self.last.return_c = tank_c;
+    }
+
+    fn check(input: PlantInput, dt_s: f64) -> Result<(), PlantError> {
+        if !input.hp_set_c.is_finite() || !(0.0..=100.0).contains(&input.hp_set_c) {
+            return Err(PlantError::InvalidInput {
+                field: "hpSet",
+                value: input.hp_set_c,
+                reason: "must be a temperature in 0..100 degC",
+            });
+        }
+        if !input.pump_modulation.is_finite() || !(0.0..=1.0).contains(&input.pump_modulation) {
+            return Err(PlantError::InvalidInput {
+                field: "loaCirPumMod",
+                value: input.pump_modulation,
+                reason: "must be in 0..1",
+            });
+        }
+        if !dt_s.is_finite() || dt_s <= 0.0 {
+            return Err(PlantError::InvalidInput {
+                field: "communication step",
+                value: dt_s,
+                reason: "must be positive",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Plant for NativePlant {
+    fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    fn measurements(&self) -> Measurements {
+        self.last
+    }
+
+    fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError> {
+        Self::check(input, dt_s)?;
+        let p = &self.params;
+        let d = &self.derived;
+        let cp = p.water_specific_heat_j_per_kg_k;
+        let hp_set = input.hp_set_c.min(p.hp_max_setpoint_c);
+        let flow = input.pump_modulation * p.pump_nominal_flow_kg_per_s;
+        let pump_w = p.pump_full_power_w * input.pump_modulation.powi(3);
+
+        let n = p.substeps_per_step;
+        let h = dt_s / n as f64;
+        let start = self.ledger;
+        let (mut on_substeps, mut inverse_carnot_sum) = (0u32, 0.0);
+        let mut return_c = self.tank_c;
+        for i in 0..n {
+            let t = self.time_s + i as f64 * h;
+            let outdoor = self.weather.temperature_c(t);
+            let facade = self.weather.facade_w_m2(t);
+            let solar: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
+
+            // On/off compressor with a dead band of ± half-width around hpSet on the tank sensor.
+            if self.hp_on && self.tank_c >= hp_set + p.hp_hysteresis_half_width_k {
+                self.hp_on = false;
+            } else if !self.hp_on && self.tank_c <= hp_set - p.hp_hysteresis_half_width_k {
+                self.hp_on = true;
+            }
+            let (q_hp, p_hp) = if self.hp_on {
+                let q = p.hp_heating_capacity_w;
+                let leaving_c = self.tank_c + q / (p.hp_condenser_flow_kg_per_s * cp);
+                let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
+                let cop = p.hp_carnot_efficiency * condensing_k / (condensing_k - d.evaporating_k);
+                let leaving_k = leaving_c + KELVIN;
+                on_substeps += 1;
+                inverse_carnot_sum += (leaving_k - d.source_outlet_k) / leaving_k;
+                (q, q / cop)
+            } else {
+                (0.0, 0.0)
+            };
+
+            let (q_load, t_return) = radiator(p, d.radiator_k, self.tank_c, self.indoor_c, flow);
+            return_c = t_return;
+            let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
+            let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
+
+            self.tank_c += h * (q_hp - q_load - q_tank_loss) / d.tank_capacity_j_per_k;
+            self.indoor_c += h * (q_load + q_tank_loss + solar + d.internal_gains_w - q_env)
+                / p.heat_capacity_j_per_k;
+
+            let l = &mut self.ledger;
+            l.hp_heat_j += h * q_hp;
+            l.hp_electric_j += h * p_hp;
+            l.pump_electric_j += h * pump_w;
+            l.load_heat_j += h * q_load;
+            l.tank_loss_j += h * q_tank_loss;
+            l.envelope_loss_j += h * q_env;
+            l.solar_gain_j += h * solar;
+            l.internal_gain_j += h * d.internal_gains_w;
+        }
+        self.time_s += dt_s;
+
+        let l = self.ledger;
+        let hp_heat = l.hp_heat_j - start.hp_heat_j;
+        let hp_el = l.hp_electric_j - start.hp_electric_j;
+        self.last = Measurements {
+            time_s: self.time_s,
+            indoor_c: self.indoor_c,
+            tank_c: self.tank_c,
+            supply_c: self.tank_c,
+            return_c,
+            outdoor_c: self.weather.temperature_c(self.time_s),
+            ghi_w_m2: self.weather.ghi_w_m2(self.time_s - 0.5 * dt_s),
+            hp_electric_w: hp_el / dt_s,
+            pump_electric_w: pump_w,
+            hp_heat_w: hp_heat / dt_s,
+            load_heat_w: (l.load_heat_j - start.load_heat_j) / dt_s,
+            hp_on_fraction: on_substeps as f64 / n as f64,
+            cop: if hp_el > 0.0 { hp_heat / hp_el } else { 0.0 },
+            carnot_cop: if on_substeps > 0 {
+                on_substeps as f64 / inverse_carnot_sum
+            } else {
+                0.0
+            },
+            hp_electric_energy_j: l.hp_electric_j,
+            load_heat_energy_j: l.load_heat_j,
+        };
+        Ok(self.last)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn radiator_gives_nominal_output_at_nominal_conditions() {
+        let p = HouseParams::default();
+        let d = Derived::new(&p);
+        let (q, t_ret) = radiator(&p, d.radiator_k, 55.0, 20.0, p.pump_nominal_flow_kg_per_s);
+        assert!((q - 7000.0).abs() < 7.0, "{q}");
+        assert!((t_ret - 45.0).abs() < 0.02, "{t_ret}");
+        // No flow, no heat; half the excess temperature gives (1/2)^1.3 of the output roughly.
+        assert_eq!(radiator(&p, d.radiator_k, 55.0, 20.0, 0.0).0, 0.0);
+        let (q_low, _) = radiator(&p, d.radiator_k, 37.5, 20.0, p.pump_nominal_flow_kg_per_s);
+        assert!(q_low < 0.5 * q && q_low > 0.3 * q, "{q_low}");
+    }
+
+    #[test]
+    fn heating_curve_is_centred_at_40c() {
+        let p = HouseParams::default();
+        assert_eq!(heating_curve_c(&p, 0.0, 0), 40.0);
+        assert_eq!(heating_curve_c(&p, 0.0, -1), 37.0);
+        assert_eq!(heating_curve_c(&p, 0.0, 3), 49.0);
+        assert!((heating_curve_c(&p, -10.0, 0) - 46.0).abs() < 1e-12);
+        assert_eq!(heating_curve_c(&p, -40.0, 3), p.hp_max_setpoint_c);
+    }
+
+    #[test]
+    fn invalid_inputs_are_refused() {
+        let w = Arc::new(WeatherSeries::constant(0.0, 0.0, [0.0; 4]));
+        let mut plant = NativePlant::new(HouseParams::default(), w, 0.0).unwrap();
+        let bad = PlantInput {
+            hp_set_c: 40.0,
+            pump_modulation: 1.5,
+        };
+        let err = plant.step(bad, 60.0).unwrap_err();
+        assert!(err.to_string().contains("loaCirPumMod"), "{err}");
+        assert_eq!(plant.time_s(), 0.0, "a refused step must not advance time");
+    }
+}

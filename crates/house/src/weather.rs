@@ -1,0 +1,200 @@
+//! Boundary conditions on the simulation calendar: weather for the plant, prices and CO₂
+//! intensity for the controllers and KPIs.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use crate::calendar::{self, HOURS};
+use crate::data::{self, DataError, EpwYear, Location, PriceHour};
+use crate::solar::{self, Facade};
+
+/// Albedo of the ground in front of the windows (–). 0.2 is the customary value for grass and
+/// bare ground (Duffie & Beckman, Table 2.15.1); snow (0.7) is not modelled.
+pub const GROUND_ALBEDO: f64 = 0.2;
+
+/// Weather on the simulation calendar, prepared once so that a plant step only indexes arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeatherSeries {
+    location: Location,
+    /// Outdoor dry-bulb temperature at instants `j * 3600 s`, `j = 0..=hours`.
+    temperature_samples_c: Vec<f64>,
+    /// Hourly mean global horizontal irradiance of each simulation hour (W/m²).
+    ghi_w_m2: Vec<f64>,
+    /// Hourly mean irradiance on the four vertical facades, in `Facade` order (W/m²).
+    facade_w_m2: Vec<[f64; 4]>,
+}
+
+impl WeatherSeries {
+    /// Maps a typical year onto the simulation calendar (see `calendar::weather_row`). The
+    /// temperature of an EPW row is its value at the end of the hour; the sample at the calendar's
+    /// start is the typical year's last row (the year is taken as cyclic there). Irradiance on the
+    /// facades uses the sun position at the middle of the hour.
+    pub fn from_epw(epw: &EpwYear, ground_albedo: f64) -> Self {
+        let loc = epw.location;
+        let mut temperature_samples_c = Vec::with_capacity(HOURS + 1);
+        temperature_samples_c.push(epw.hours[epw.hours.len() - 1].dry_bulb_c);
+        let mut ghi_w_m2 = Vec::with_capacity(HOURS);
+        let mut facade_w_m2 = Vec::with_capacity(HOURS);
+        for hour in 0..HOURS {
+            let row = calendar::weather_row(hour);
+            let h = epw.hours[row];
+            temperature_samples_c.push(h.dry_bulb_c);
+            ghi_w_m2.push(h.ghi_w_m2);
+            let day_of_year = (row / 24) as u32 + 1;
+            let mid_hour = (row % 24) as f64 + 0.5;
+            let sun = solar::sun_position(
+                day_of_year,
+                mid_hour,
+                loc.latitude_deg,
+                loc.longitude_deg,
+                loc.utc_offset_h,
+            );
+            facade_w_m2.push(Facade::ALL.map(|f| {
+                solar::vertical_irradiance(
+                    f,
+                    sun,
+                    h.ghi_w_m2,
+                    h.dni_w_m2,
+                    h.dhi_w_m2,
+                    ground_albedo,
+                )
+            }));
+        }
+        Self {
+            location: loc,
+            temperature_samples_c,
+            ghi_w_m2,
+            facade_w_m2,
+        }
+    }
+
+    /// Constant weather over the whole calendar (for tests and steady-state checks).
+    pub fn constant(temperature_c: f64, ghi_w_m2: f64, facade_w_m2: [f64; 4]) -> Self {
+        Self {
+            location: Location {
+                latitude_deg: 59.65,
+                longitude_deg: 17.95,
+                utc_offset_h: 1.0,
+            },
+            temperature_samples_c: vec![temperature_c; HOURS + 1],
+            ghi_w_m2: vec![ghi_w_m2; HOURS],
+            facade_w_m2: vec![facade_w_m2; HOURS],
+        }
+    }
+
+    pub fn location(&self) -> Location {
+        self.location
+    }
+
+    fn hour_of(&self, t_s: f64) -> usize {
+        ((t_s / 3600.0).floor().max(0.0) as usize).min(self.ghi_w_m2.len() - 1)
+    }
+
+    /// Outdoor temperature at simulation time `t_s`, linear between the hourly samples.
+    pub fn temperature_c(&self, t_s: f64) -> f64 {
+        let j = self.hour_of(t_s);
+        let frac = (t_s / 3600.0 - j as f64).clamp(0.0, 1.0);
+        let a = self.temperature_samples_c[j];
+        let b = self.temperature_samples_c[j + 1];
+        a + (b - a) * frac
+    }
+
+    /// Global horizontal irradiance during the hour that contains `t_s` (W/m²).
+    pub fn ghi_w_m2(&self, t_s: f64) -> f64 {
+        self.ghi_w_m2[self.hour_of(t_s)]
+    }
+
+    /// Irradiance on the four facades during the hour that contains `t_s` (W/m², `Facade` order).
+    pub fn facade_w_m2(&self, t_s: f64) -> [f64; 4] {
+        self.facade_w_m2[self.hour_of(t_s)]
+    }
+}
+
+/// Hourly price and grid-intensity series on the simulation calendar.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signals {
+    price: Vec<PriceHour>,
+    co2_g_per_kwh: Vec<f64>,
+}
+
+impl Signals {
+    /// Aligns the 2024 price series (already on the calendar) and the 2023 CO₂ series (same UTC
+    /// month, day and hour; see `calendar::co2_row`).
+    pub fn new(price: Vec<PriceHour>, co2_2023: &[f64]) -> Self {
+        assert_eq!(price.len(), HOURS, "price series must cover the calendar");
+        let co2_g_per_kwh = (0..HOURS).map(|h| co2_2023[calendar::co2_row(h)]).collect();
+        Self {
+            price,
+            co2_g_per_kwh,
+        }
+    }
+
+    /// Index of the calendar hour that contains `t_s` (clamped to the calendar).
+    pub fn hour_of(t_s: f64) -> usize {
+        ((t_s / 3600.0).floor().max(0.0) as usize).min(HOURS - 1)
+    }
+
+    /// Day-ahead price (SEK/kWh) of the hour containing `t_s`.
+    pub fn price_sek_per_kwh(&self, t_s: f64) -> f64 {
+        self.price[Self::hour_of(t_s)].sek_per_kwh
+    }
+
+    /// Day-ahead price (EUR/MWh) of the hour containing `t_s`.
+    pub fn price_eur_per_mwh(&self, t_s: f64) -> f64 {
+        self.price[Self::hour_of(t_s)].eur_per_mwh
+    }
+
+    /// Life-cycle grid carbon intensity (gCO₂eq/kWh) of the hour containing `t_s`.
+    pub fn co2_g_per_kwh(&self, t_s: f64) -> f64 {
+        self.co2_g_per_kwh[Self::hour_of(t_s)]
+    }
+}
+
+/// Paths of the data files inside a data folder.
+pub const WEATHER_FILE: &str = "weather/SWE_Stockholm.Arlanda.024600_IWEC.epw";
+pub const PRICE_FILE: &str = "prices/se3_2024_hourly.csv";
+pub const CO2_FILE: &str = "co2/se3_2023_hourly.csv";
+
+/// Everything from outside the house that a simulation needs.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub weather: Arc<WeatherSeries>,
+    pub signals: Arc<Signals>,
+}
+
+impl Dataset {
+    /// Loads the three files from a data folder laid out as the project's `data/`.
+    pub fn from_dir(dir: &Path) -> Result<Self, DataError> {
+        let epw = data::load_epw(&dir.join(WEATHER_FILE))?;
+        let price = data::load_prices(&dir.join(PRICE_FILE))?;
+        let co2 = data::load_co2(&dir.join(CO2_FILE))?;
+        Ok(Self::from_parts(&epw, price, &co2))
+    }
+
+    fn from_parts(epw: &EpwYear, price: Vec<PriceHour>, co2: &[f64]) -> Self {
+        Self {
+            weather: Arc::new(WeatherSeries::from_epw(epw, GROUND_ALBEDO)),
+            signals: Arc::new(Signals::new(price, co2)),
+        }
+    }
+
+    /// The data files shipped with heatflex, compiled into the binary.
+    #[cfg(feature = "embedded-data")]
+    pub fn embedded() -> Result<Self, DataError> {
+        macro_rules! shipped {
+            ($path:literal) => {
+                (
+                    include_str!(concat!("../../../data/", $path)),
+                    concat!("data/", $path),
+                )
+            };
+        }
+        let (w, wn) = shipped!("weather/SWE_Stockholm.Arlanda.024600_IWEC.epw");
+        let (p, pn) = shipped!("prices/se3_2024_hourly.csv");
+        let (c, cn) = shipped!("co2/se3_2023_hourly.csv");
+        let epw = data::parse_epw(w, wn)?;
+        let price = data::parse_prices(p, pn)?;
+        let co2 = data::parse_co2(c, cn)?;
+        Ok(Self::from_parts(&epw, price, &co2))
+    }
+}

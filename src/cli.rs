@@ -1,0 +1,152 @@
+//! The command line: `heatflex simulate …`.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use chrono::NaiveDate;
+use clap::{Parser, Subcommand};
+use heatflex_env::write_trace_csv;
+use heatflex_house::{Dataset, HouseParams};
+
+use crate::simulate::{SimulationReport, SimulationRequest, simulate};
+
+#[derive(Debug, Parser)]
+#[command(name = "heatflex", version, about = "Heat-pump flexibility for aggregators, computed by simulation")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Simulate one controller over a period and print its KPIs.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct SimulateArgs {
+    /// Controller to run (`rbc`).
+    #[arg(long, default_value = "rbc")]
+    controller: String,
+    /// First day (YYYY-MM-DD, simulation calendar UTC+01:00).
+    #[arg(long, default_value = "2024-01-01")]
+    start: NaiveDate,
+    /// Day after the last one (exclusive).
+    #[arg(long, default_value = "2024-04-01")]
+    end: NaiveDate,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Write one CSV row per control step to this file.
+    #[arg(long, value_name = "FILE.csv")]
+    trace: Option<PathBuf>,
+    /// Read the data files from this folder (laid out as the project's `data/`) instead of the
+    /// copies built into the binary.
+    #[arg(long, env = "HEATFLEX_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+}
+
+/// Entry point: parses the arguments, runs, and turns every failure into a one-line reason.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            // --help and --version
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let text = e.to_string();
+            let line = text.lines().next().unwrap_or("invalid arguments");
+            eprintln!("{line}");
+            return ExitCode::from(2);
+        }
+    };
+    match execute(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn one_line(e: &anyhow::Error) -> String {
+    e.chain()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(": ")
+        .replace('\n', " ")
+}
+
+fn load_data(dir: Option<&PathBuf>) -> anyhow::Result<Dataset> {
+    Ok(match dir {
+        Some(dir) => Dataset::from_dir(dir)?,
+        None => Dataset::embedded()?,
+    })
+}
+
+fn execute(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Simulate(args) => {
+            let data = load_data(args.data_dir.as_ref())?;
+            let req = SimulationRequest {
+                controller: args.controller,
+                start: args.start,
+                end: args.end,
+                params: HouseParams::default(),
+                keep_trace: args.trace.is_some(),
+            };
+            let report = simulate(&data, &req)?;
+            if let Some(path) = &args.trace {
+                let file = std::fs::File::create(path)
+                    .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
+                let mut out = std::io::BufWriter::new(file);
+                write_trace_csv(&report.outcome.trace, &mut out)
+                    .and_then(|_| out.flush())
+                    .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
+            }
+            let stdout = std::io::stdout();
+            let mut out = stdout.lock();
+            if args.json {
+                serde_json::to_writer_pretty(&mut out, &report)?;
+                writeln!(out)?;
+            } else {
+                write_table(&report, &mut out)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn write_table(r: &SimulationReport, out: &mut dyn Write) -> std::io::Result<()> {
+    let k = &r.outcome.kpis;
+    writeln!(
+        out,
+        "controller {} on the {} plant, {} .. {} ({} control steps)",
+        r.controller, r.plant, r.start, r.end, r.outcome.control_steps
+    )?;
+    let rows: [(&str, f64, &str); 16] = [
+        ("average setpoint deviation", k.avg_setpoint_deviation_k, "K"),
+        ("90 % central range", k.central_range_90_k, "K"),
+        ("indoor mean", k.indoor_mean_c, "degC"),
+        ("indoor min", k.indoor_min_c, "degC"),
+        ("time in 20-22 degC", k.time_in_band_share * 100.0, "%"),
+        ("total cost", k.total_cost_sek, "SEK"),
+        ("effective rate", k.effective_rate_sek_per_kwh, "SEK/kWh"),
+        ("total electricity", k.total_electricity_kwh, "kWh"),
+        ("CO2", k.co2_kg, "kg"),
+        ("effective CO2", k.effective_co2_g_per_kwh, "g/kWh"),
+        ("tdis_tot", k.tdis_tot_kh, "K h"),
+        ("ener_tot", k.ener_tot_kwh_per_m2, "kWh/m2"),
+        ("pele_tot", k.pele_tot_kw, "kW"),
+        ("heat delivered", k.heat_delivered_kwh, "kWh"),
+        ("seasonal COP", k.seasonal_cop, "-"),
+        ("pump electricity", k.pump_electricity_kwh, "kWh"),
+    ];
+    for (name, value, unit) in rows {
+        writeln!(out, "  {name:<28} {value:>12.3} {unit}")?;
+    }
+    Ok(())
+}

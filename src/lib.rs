@@ -1,0 +1,9 @@
+//! heatflex: a service that lets an electricity aggregator sell the flexibility of
+//! heat-pump-heated homes, with the trade-offs computed by simulation.
+//!
+//! Layers (dependencies point down only): `cli` → `simulate` → `heatflex_env` (controllers,
+//! observations, KPIs) → `heatflex_house` (physics and data).
+
+pub mod cli;
+pub mod controllers;
+pub mod simulate;
