@@ -12,7 +12,11 @@ use heatflex_house::{Dataset, HouseParams};
 use crate::simulate::{SimulationReport, SimulationRequest, simulate};
 
 #[derive(Debug, Parser)]
-#[command(name = "heatflex", version, about = "Heat-pump flexibility for aggregators, computed by simulation")]
+#[command(
+    name = "heatflex",
+    version,
+    about = "Heat-pump flexibility for aggregators, computed by simulation"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -128,7 +132,11 @@ fn write_table(r: &SimulationReport, out: &mut dyn Write) -> std::io::Result<()>
         r.controller, r.plant, r.start, r.end, r.outcome.control_steps
     )?;
     let rows: [(&str, f64, &str); 16] = [
-        ("average setpoint deviation", k.avg_setpoint_deviation_k, "K"),
+        (
+            "average setpoint deviation",
+            k.avg_setpoint_deviation_k,
+            "K",
+        ),
         ("90 % central range", k.central_range_90_k, "K"),
         ("indoor mean", k.indoor_mean_c, "degC"),
         ("indoor min", k.indoor_min_c, "degC"),

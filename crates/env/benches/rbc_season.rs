@@ -10,8 +10,8 @@ use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, PlantInput};
 fn season(c: &mut Criterion) {
     let data = Dataset::embedded().unwrap();
     let params = HouseParams::default();
-    let period = Period::from_dates("2024-01-01".parse().unwrap(), "2024-04-01".parse().unwrap())
-        .unwrap();
+    let period =
+        Period::from_dates("2024-01-01".parse().unwrap(), "2024-04-01".parse().unwrap()).unwrap();
     let mut group = c.benchmark_group("rbc_season");
     group.sample_size(20);
     group.bench_function("jan_mar_native", |b| {

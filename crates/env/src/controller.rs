@@ -76,7 +76,11 @@ mod tests {
         assert_eq!(act(20.0).pump_modulation(), 1.0);
         assert_eq!(act(21.5).pump_modulation(), 1.0, "stays on inside the band");
         assert_eq!(act(22.0).pump_modulation(), 0.0);
-        assert_eq!(act(20.5).pump_modulation(), 0.0, "stays off inside the band");
+        assert_eq!(
+            act(20.5).pump_modulation(),
+            0.0,
+            "stays off inside the band"
+        );
         assert_eq!(act(19.0).offset_steps(), -1);
     }
 }

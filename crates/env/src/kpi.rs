@@ -120,8 +120,7 @@ impl KpiAccumulator {
         if (s.band_low_c..=s.band_high_c).contains(&t) {
             self.in_band_s += dt_s;
         }
-        self.discomfort_ks +=
-            ((s.band_low_c - t).max(0.0) + (t - s.band_high_c).max(0.0)) * dt_s;
+        self.discomfort_ks += ((s.band_low_c - t).max(0.0) + (t - s.band_high_c).max(0.0)) * dt_s;
         let e_j = m.hp_electric_w * dt_s;
         let e_kwh = e_j / 3.6e6;
         self.electricity_j += e_j;

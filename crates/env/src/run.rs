@@ -42,7 +42,10 @@ impl Period {
         if end <= start {
             return Err(PeriodError::EndNotAfterStart { start, end });
         }
-        let (start_s, end_s) = (calendar::seconds_of_date(start), calendar::seconds_of_date(end));
+        let (start_s, end_s) = (
+            calendar::seconds_of_date(start),
+            calendar::seconds_of_date(end),
+        );
         if start_s < 0 || end_s > calendar::SECONDS {
             return Err(PeriodError::OutsideData { start, end });
         }

@@ -59,7 +59,8 @@ fn energy_balance_over_a_month() {
     let data = Dataset::embedded().unwrap();
     let params = HouseParams::default();
     let period = Period::from_dates(date("2024-01-01"), date("2024-02-01")).unwrap();
-    let mut plant = NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64).unwrap();
+    let mut plant =
+        NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64).unwrap();
     let (house0, tank0) = plant.stored_heat_j();
     run(
         &mut plant,
@@ -75,12 +76,20 @@ fn energy_balance_over_a_month() {
     // Tank side: heat pump → stored in the tank + standing loss + delivered to the radiator.
     let tank_side = (tank1 - tank0) + l.tank_loss_j + l.load_heat_j;
     let rel_tank = (l.hp_heat_j - tank_side).abs() / l.hp_heat_j;
-    assert!(rel_tank < 0.005, "tank balance off by {:.4} %", rel_tank * 100.0);
+    assert!(
+        rel_tank < 0.005,
+        "tank balance off by {:.4} %",
+        rel_tank * 100.0
+    );
     // House side: what the house absorbed = stored + lost through the envelope − free gains.
     let absorbed = l.load_heat_j + l.tank_loss_j;
     let house_side = (house1 - house0) + l.envelope_loss_j - l.solar_gain_j - l.internal_gain_j;
     let rel_house = (absorbed - house_side).abs() / absorbed;
-    assert!(rel_house < 0.005, "house balance off by {:.4} %", rel_house * 100.0);
+    assert!(
+        rel_house < 0.005,
+        "house balance off by {:.4} %",
+        rel_house * 100.0
+    );
     // The whole system: heat pump heat = Δ stored (both) + envelope loss − free gains.
     let total = (tank1 - tank0) + (house1 - house0) + l.envelope_loss_j
         - l.solar_gain_j
@@ -97,9 +106,16 @@ fn energy_balance_over_a_month() {
 fn cop_within_physical_bounds_over_the_seasons() {
     for (start, end) in [("2024-01-01", "2024-04-01"), ("2024-09-01", "2024-12-31")] {
         let (plant, _) = rbc_run(start, end);
-        let running: Vec<&Measurements> =
-            plant.steps.iter().filter(|m| m.hp_electric_w > 0.0).collect();
-        assert!(running.len() > 1000, "the compressor ran in {} steps", running.len());
+        let running: Vec<&Measurements> = plant
+            .steps
+            .iter()
+            .filter(|m| m.hp_electric_w > 0.0)
+            .collect();
+        assert!(
+            running.len() > 1000,
+            "the compressor ran in {} steps",
+            running.len()
+        );
         for m in running {
             assert!(m.cop > 1.0, "COP {} at {} s", m.cop, m.time_s);
             assert!(
@@ -132,7 +148,15 @@ fn rbc_keeps_indoor_temperature_near_its_band() {
         near * 100.0,
         outcome.kpis.indoor_min_c
     );
-    assert!(near >= 0.95, "only {:.1} % within 19.5–22.5 °C", near * 100.0);
-    assert!(outcome.kpis.indoor_min_c > 19.0, "{}", outcome.kpis.indoor_min_c);
+    assert!(
+        near >= 0.95,
+        "only {:.1} % within 19.5–22.5 °C",
+        near * 100.0
+    );
+    assert!(
+        outcome.kpis.indoor_min_c > 19.0,
+        "{}",
+        outcome.kpis.indoor_min_c
+    );
     assert_eq!(outcome.communication_steps, 91 * 1440);
 }

@@ -85,7 +85,11 @@ pub fn parse_epw(text: &str, file: &str) -> Result<EpwYear, DataError> {
     }
     let num = |i: usize, what: &str| -> Result<f64, DataError> {
         loc[i].trim().parse::<f64>().map_err(|_| {
-            DataError::new(file, 1, format!("LOCATION {what} `{}` is not a number", loc[i]))
+            DataError::new(
+                file,
+                1,
+                format!("LOCATION {what} `{}` is not a number", loc[i]),
+            )
         })
     };
     let location = Location {
@@ -104,9 +108,9 @@ pub fn parse_epw(text: &str, file: &str) -> Result<EpwYear, DataError> {
         ));
     }
     for n in 2..=EPW_HEADER_LINES {
-        let line = lines.next().ok_or_else(|| {
-            DataError::new(file, n, "truncated file: header ends before 8 lines")
-        })?;
+        let line = lines
+            .next()
+            .ok_or_else(|| DataError::new(file, n, "truncated file: header ends before 8 lines"))?;
         if n == EPW_HEADER_LINES && !line.starts_with("DATA PERIODS") {
             return Err(DataError::new(
                 file,
@@ -140,7 +144,11 @@ pub fn parse_epw(text: &str, file: &str) -> Result<EpwYear, DataError> {
         }
         let int = |i: usize, what: &str| -> Result<u32, DataError> {
             f[i].trim().parse::<u32>().map_err(|_| {
-                DataError::new(file, line_no, format!("{what} `{}` is not an integer", f[i]))
+                DataError::new(
+                    file,
+                    line_no,
+                    format!("{what} `{}` is not an integer", f[i]),
+                )
             })
         };
         let (m, d, h) = (int(1, "month")?, int(2, "day")?, int(3, "hour")?);
@@ -175,9 +183,21 @@ pub fn parse_epw(text: &str, file: &str) -> Result<EpwYear, DataError> {
         };
         hours.push(EpwHour {
             dry_bulb_c: val(6, "dry-bulb temperature (degC)", 99.9, -70.0, 70.0)?,
-            ghi_w_m2: val(13, "global horizontal irradiance (Wh/m2)", 9999.0, 0.0, 1500.0)?,
+            ghi_w_m2: val(
+                13,
+                "global horizontal irradiance (Wh/m2)",
+                9999.0,
+                0.0,
+                1500.0,
+            )?,
             dni_w_m2: val(14, "direct normal irradiance (Wh/m2)", 9999.0, 0.0, 1500.0)?,
-            dhi_w_m2: val(15, "diffuse horizontal irradiance (Wh/m2)", 9999.0, 0.0, 1000.0)?,
+            dhi_w_m2: val(
+                15,
+                "diffuse horizontal irradiance (Wh/m2)",
+                9999.0,
+                0.0,
+                1000.0,
+            )?,
         });
         hour += 1;
         if hour > 24 {
@@ -265,7 +285,11 @@ pub fn parse_prices(text: &str, file: &str) -> Result<Vec<PriceHour>, DataError>
             return Err(DataError::new(
                 file,
                 line_no,
-                format!("gap: expected hour {}, found {}", expected.format("%Y-%m-%dT%H:%M:%SZ"), f[0]),
+                format!(
+                    "gap: expected hour {}, found {}",
+                    expected.format("%Y-%m-%dT%H:%M:%SZ"),
+                    f[0]
+                ),
             ));
         }
         let local = DateTime::<FixedOffset>::parse_from_rfc3339(f[1])
@@ -287,7 +311,11 @@ pub fn parse_prices(text: &str, file: &str) -> Result<Vec<PriceHour>, DataError>
                 DataError::new(file, line_no, format!("{what} `{}` is not a number", f[j]))
             })?;
             if !v.is_finite() {
-                return Err(DataError::new(file, line_no, format!("{what} is not finite")));
+                return Err(DataError::new(
+                    file,
+                    line_no,
+                    format!("{what} is not finite"),
+                ));
             }
             Ok(v)
         };
@@ -362,7 +390,11 @@ pub fn parse_co2(text: &str, file: &str) -> Result<Vec<f64>, DataError> {
             return Err(DataError::new(
                 file,
                 line_no,
-                format!("gap: expected hour {}, found {}", expected.format("%Y-%m-%dT%H:%M:%SZ"), f[0]),
+                format!(
+                    "gap: expected hour {}, found {}",
+                    expected.format("%Y-%m-%dT%H:%M:%SZ"),
+                    f[0]
+                ),
             ));
         }
         let v = f[2].parse::<f64>().map_err(|_| {

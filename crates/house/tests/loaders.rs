@@ -49,20 +49,35 @@ fn shipped_files_load_and_cover_the_calendar() {
 
 fn assert_error(err: DataError, line: usize, words: &str) {
     assert_eq!(err.line, line, "{err}");
-    assert!(err.problem.contains(words), "`{err}` should mention `{words}`");
+    assert!(
+        err.problem.contains(words),
+        "`{err}` should mention `{words}`"
+    );
     assert!(err.to_string().contains(&format!(":{line}: ")), "{err}");
 }
 
 #[test]
 fn truncated_files_are_rejected() {
     let (_d, p) = damaged(WEATHER_FILE, |l| keep(l[..8 + 100].to_vec()));
-    assert_error(data::load_epw(&p).unwrap_err(), 109, "truncated file: 100 hourly rows");
+    assert_error(
+        data::load_epw(&p).unwrap_err(),
+        109,
+        "truncated file: 100 hourly rows",
+    );
     let (_d, p) = damaged(PRICE_FILE, |l| keep(l[..1 + 5000].to_vec()));
-    assert_error(data::load_prices(&p).unwrap_err(), 5002, "truncated file: 5000");
+    assert_error(
+        data::load_prices(&p).unwrap_err(),
+        5002,
+        "truncated file: 5000",
+    );
     let (_d, p) = damaged(CO2_FILE, |l| keep(l[..1 + 10].to_vec()));
     assert_error(data::load_co2(&p).unwrap_err(), 12, "truncated file: 10");
     let (_d, p) = damaged(WEATHER_FILE, |l| keep(l[..3].to_vec()));
-    assert_error(data::load_epw(&p).unwrap_err(), 4, "header ends before 8 lines");
+    assert_error(
+        data::load_epw(&p).unwrap_err(),
+        4,
+        "header ends before 8 lines",
+    );
 }
 
 #[test]
@@ -97,7 +112,11 @@ fn gaps_are_rejected() {
         l.remove(2000);
         keep(l)
     });
-    assert_error(data::load_prices(&p).unwrap_err(), 2001, "gap: expected hour");
+    assert_error(
+        data::load_prices(&p).unwrap_err(),
+        2001,
+        "gap: expected hour",
+    );
     let (_d, p) = damaged(CO2_FILE, |mut l| {
         l.remove(3000);
         keep(l)

@@ -25,7 +25,8 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn plant_step_does_not_allocate() {
     let data = Dataset::embedded().unwrap();
-    let mut plant = NativePlant::new(HouseParams::default(), Arc::clone(&data.weather), 0.0).unwrap();
+    let mut plant =
+        NativePlant::new(HouseParams::default(), Arc::clone(&data.weather), 0.0).unwrap();
     let input = PlantInput {
         hp_set_c: 45.0,
         pump_modulation: 0.7,

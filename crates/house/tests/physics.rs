@@ -54,7 +54,10 @@ fn steady_state_heat_matches_loss_coefficients() {
         let (house_after, _) = plant.stored_heat_j();
         let seconds = steps as f64 * 60.0;
         let mean_indoor = indoor_sum / steps as f64;
-        assert!((mean_indoor - 21.0).abs() < 0.02, "indoor {mean_indoor} at {outdoor} degC");
+        assert!(
+            (mean_indoor - 21.0).abs() < 0.02,
+            "indoor {mean_indoor} at {outdoor} degC"
+        );
         let heat_into_house = ((after.load_heat_j - before.load_heat_j)
             + (after.tank_loss_j - before.tank_loss_j)
             - (house_after - house_before))
@@ -62,7 +65,9 @@ fn steady_state_heat_matches_loss_coefficients() {
         let analytic = envelope_loss_coefficient(&params) * (mean_indoor - outdoor)
             - params.internal_gains_w_per_m2 * params.floor_area_m2;
         let h = params.transmission_w_per_k
-            + params.air_change_rate_per_h * params.air_volume_m3 * params.air_heat_capacity_j_per_m3_k
+            + params.air_change_rate_per_h
+                * params.air_volume_m3
+                * params.air_heat_capacity_j_per_m3_k
                 / 3600.0;
         assert!((envelope_loss_coefficient(&params) - h).abs() < 1e-9);
         let rel = (heat_into_house - analytic).abs() / analytic;
@@ -101,11 +106,17 @@ fn tank_standing_loss_follows_its_time_constant() {
         indoor_sum += m.indoor_c;
     }
     let indoor_mean = indoor_sum / (hours * 60) as f64;
-    let c_tank = params.tank_volume_m3 * params.water_density_kg_per_m3 * params.water_specific_heat_j_per_kg_k;
+    let c_tank = params.tank_volume_m3
+        * params.water_density_kg_per_m3
+        * params.water_specific_heat_j_per_kg_k;
     let tau = c_tank / params.tank_loss_w_per_k;
     // The indoor node barely moves (its capacity is 5x larger and the outdoors holds it).
     assert!((indoor_mean - 21.0).abs() < 0.3, "{indoor_mean}");
     let expected = indoor_mean + (50.0 - indoor_mean) * (-(hours as f64 * 3600.0) / tau).exp();
-    assert!((m.tank_c - expected).abs() < 0.05, "{} vs {expected}", m.tank_c);
+    assert!(
+        (m.tank_c - expected).abs() < 0.05,
+        "{} vs {expected}",
+        m.tank_c
+    );
     assert_eq!(m.hp_electric_w, 0.0);
 }
