@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use heatflex_env::write_trace_csv;
 use heatflex_house::{Dataset, HouseParams};
 
-use crate::simulate::{SimulationReport, SimulationRequest, simulate};
+use crate::simulate::{PlantSpec, SimulationReport, SimulationRequest, simulate};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -45,6 +45,14 @@ struct SimulateArgs {
     /// Write one CSV row per control step to this file.
     #[arg(long, value_name = "FILE.csv")]
     trace: Option<PathBuf>,
+    /// Plant to simulate: `native` (the Rust model) or `fmu:PATH` (an FMI 2.0 co-simulation
+    /// FMU stepped through FMPy).
+    #[arg(long, default_value = "native")]
+    plant: String,
+    /// Variable map (TOML) naming the FMU's variables for the plant's inputs and measurements;
+    /// without it the heatflex FMU's own names are used.
+    #[arg(long, value_name = "MAP.toml")]
+    fmu_map: Option<PathBuf>,
     /// Read the data files from this folder (laid out as the project's `data/`) instead of the
     /// copies built into the binary.
     #[arg(long, env = "HEATFLEX_DATA_DIR")]
@@ -94,9 +102,11 @@ fn load_data(dir: Option<&PathBuf>) -> anyhow::Result<Dataset> {
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(args) => {
+            let plant = PlantSpec::parse(&args.plant, args.fmu_map)?;
             let data = load_data(args.data_dir.as_ref())?;
             let req = SimulationRequest {
                 controller: args.controller,
+                plant,
                 start: args.start,
                 end: args.end,
                 params: HouseParams::default(),

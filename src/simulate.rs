@@ -1,18 +1,82 @@
 //! The `simulate` use case: one controller on one plant over a period, with KPIs and a trace.
 
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use chrono::NaiveDate;
 use heatflex_env::{Period, RunOptions, RunOutcome, run};
-use heatflex_house::{Dataset, HouseParams, NativePlant};
+use heatflex_fmpy_plant::{FmuOptions, FmuPlant, VariableMap};
+use heatflex_house::{Dataset, HouseParams, NativePlant, Plant};
 use serde::Serialize;
 
 use crate::controllers;
+
+/// Which plant to simulate.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantSpec {
+    /// The native Rust model.
+    Native,
+    /// An FMI 2.0 co-simulation FMU stepped through FMPy, with an optional variable map (the
+    /// heatflex FMU's own names when absent).
+    Fmu { path: PathBuf, map: Option<PathBuf> },
+}
+
+impl PlantSpec {
+    /// Parses `native` or `fmu:PATH`.
+    pub fn parse(text: &str, map: Option<PathBuf>) -> anyhow::Result<Self> {
+        match text {
+            "native" if map.is_none() => Ok(PlantSpec::Native),
+            "native" => anyhow::bail!("--fmu-map needs --plant fmu:PATH"),
+            t => match t.strip_prefix("fmu:") {
+                Some(path) if !path.is_empty() => Ok(PlantSpec::Fmu {
+                    path: path.into(),
+                    map,
+                }),
+                _ => anyhow::bail!("--plant must be `native` or `fmu:PATH`, not `{t}`"),
+            },
+        }
+    }
+
+    fn label(&self) -> String {
+        match self {
+            PlantSpec::Native => "native".into(),
+            PlantSpec::Fmu { path, .. } => format!("fmu:{}", path.display()),
+        }
+    }
+
+    /// Opens the plant at simulation time `start_s`.
+    pub fn open(
+        &self,
+        params: HouseParams,
+        data: &Dataset,
+        start_s: f64,
+    ) -> anyhow::Result<Box<dyn Plant>> {
+        Ok(match self {
+            PlantSpec::Native => Box::new(NativePlant::new(
+                params,
+                Arc::clone(&data.weather),
+                start_s,
+            )?),
+            PlantSpec::Fmu { path, map } => {
+                let options = match map {
+                    None => FmuOptions::heatflex(params),
+                    Some(map_path) => FmuOptions {
+                        map: VariableMap::load(map_path)?,
+                        map_source: map_path.display().to_string(),
+                        house_params: Some(params),
+                    },
+                };
+                Box::new(FmuPlant::open(path, &options, start_s)?)
+            }
+        })
+    }
+}
 
 /// What to simulate.
 #[derive(Debug, Clone)]
 pub struct SimulationRequest {
     pub controller: String,
+    pub plant: PlantSpec,
     pub start: NaiveDate,
     pub end: NaiveDate,
     pub params: HouseParams,
@@ -30,17 +94,17 @@ pub struct SimulationReport {
     pub outcome: RunOutcome,
 }
 
-/// Runs a simulation on the native plant.
+/// Runs a simulation.
 pub fn simulate(data: &Dataset, req: &SimulationRequest) -> anyhow::Result<SimulationReport> {
     let period = Period::from_dates(req.start, req.end)?;
     let mut controller = controllers::build(&req.controller)?;
-    let mut plant = NativePlant::new(req.params, Arc::clone(&data.weather), period.start_s as f64)?;
+    let mut plant = req.plant.open(req.params, data, period.start_s as f64)?;
     let options = RunOptions {
         keep_trace: req.keep_trace,
         ..RunOptions::for_house(&req.params)
     };
     let outcome = run(
-        &mut plant,
+        plant.as_mut(),
         controller.as_mut(),
         &data.signals,
         &req.params,
@@ -49,7 +113,7 @@ pub fn simulate(data: &Dataset, req: &SimulationRequest) -> anyhow::Result<Simul
     )?;
     Ok(SimulationReport {
         controller: req.controller.clone(),
-        plant: "native".into(),
+        plant: req.plant.label(),
         start: req.start,
         end: req.end,
         outcome,

@@ -4,6 +4,7 @@
 
 pub mod calendar;
 pub mod data;
+pub mod interface;
 pub mod params;
 pub mod plant;
 pub mod solar;

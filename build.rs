@@ -1,0 +1,5 @@
+fn main() {
+    // The binary embeds CPython (for FMU plants through FMPy): run against the interpreter the
+    // build linked, not another libpython on the library path.
+    pyo3_build_config::add_libpython_rpath_link_args();
+}
