@@ -180,7 +180,12 @@ impl FmuPlant {
         }
 
         let map = &options.map;
-        let lookup = |role: &str, var: &MappedVariable, causalities: &[&str], unit_to: &str| {
+        // Outputs convert from the FMU's unit to heatflex's; inputs from heatflex's to the FMU's.
+        let lookup = |role: &str,
+                      var: &MappedVariable,
+                      causalities: &[&str],
+                      ours: &str,
+                      is_input: bool| {
             let (vr, ty, causality, declared) =
                 variables
                     .get(&var.name)
@@ -212,20 +217,21 @@ impl FmuPlant {
                     var.unit
                 )));
             }
-            let conversion = map::conversion(&var.unit, unit_to).ok_or_else(|| {
-                bad(format!(
-                    "unit `{}` cannot be converted to `{unit_to}`",
-                    var.unit
-                ))
-            })?;
+            let conversion = if is_input {
+                map::conversion(ours, &var.unit)
+            } else {
+                map::conversion(&var.unit, ours)
+            }
+            .ok_or_else(|| bad(format!("unit `{}` is not compatible with `{ours}`", var.unit)))?;
             Ok((*vr, conversion))
         };
-        let (hp_vr, hp_conv) = lookup("hp_set", &map.inputs.hp_set, &["input"], "degC")?;
+        let (hp_vr, hp_conv) = lookup("hp_set", &map.inputs.hp_set, &["input"], "degC", true)?;
         let (pump_vr, pump_conv) = lookup(
             "pump_modulation",
             &map.inputs.pump_modulation,
             &["input"],
             "1",
+            true,
         )?;
         let mut output_vrs = Vec::new();
         let mut outputs = Vec::new();
@@ -234,7 +240,7 @@ impl FmuPlant {
                 map: options.map_source.clone(),
                 problem: format!("unknown output role `{role}`"),
             })?;
-            let (vr, conversion) = lookup(role, var, &["output", "local"], output.unit())?;
+            let (vr, conversion) = lookup(role, var, &["output", "local"], output.unit(), false)?;
             output_vrs.push(vr);
             outputs.push(ReadOutput { output, conversion });
         }

@@ -72,6 +72,7 @@ pub fn conversion(from: &str, to: &str) -> Option<Conversion> {
         ("kJ", "J") => c(1000.0, 0.0),
         ("MJ", "J") => c(1e6, 0.0),
         ("%", "1") => c(0.01, 0.0),
+        ("1", "%") => c(100.0, 0.0),
         ("", "1") | ("1", "") => c(1.0, 0.0),
         _ => None,
     }
@@ -177,6 +178,18 @@ impl VariableMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn conversions_go_both_ways() {
+        let k = conversion("degC", "K").unwrap();
+        assert_eq!(21.0 * k.scale + k.offset, 294.15);
+        let back = conversion("K", "degC").unwrap();
+        assert!((294.15 * back.scale + back.offset - 21.0).abs() < 1e-12);
+        let pct = conversion("1", "%").unwrap();
+        assert_eq!(0.3 * pct.scale, 30.0);
+        assert_eq!(conversion("kWh", "J").unwrap().scale, 3.6e6);
+        assert!(conversion("W", "degC").is_none());
+    }
 
     #[test]
     fn default_map_is_valid_and_complete() {

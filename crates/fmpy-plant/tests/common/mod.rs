@@ -16,7 +16,8 @@ fn workspace() -> PathBuf {
     dir
 }
 
-/// Path of heatflex's FMU, built for this test run (in `target/fmu-tests/`).
+/// Path of heatflex's FMU, built for this test run (in `target/fmu-tests/`); optimised when the
+/// caller is (benchmarks), a debug build otherwise.
 pub fn heatflex_fmu() -> PathBuf {
     static FMU: OnceLock<PathBuf> = OnceLock::new();
     FMU.get_or_init(|| {
@@ -25,23 +26,16 @@ pub fn heatflex_fmu() -> PathBuf {
             .join("target")
             .join("fmu-tests")
             .join(format!("heatflex_house-{}.fmu", std::process::id()));
-        let status = Command::new(env!("CARGO"))
-            .current_dir(&root)
-            // A target folder of its own, so the build never waits on the test run's lock.
+        let mut cmd = Command::new(env!("CARGO"));
+        // A target folder of its own, so the build never waits on the test run's lock.
+        cmd.current_dir(&root)
             .env("CARGO_TARGET_DIR", root.join("target").join("fmu-build"))
-            .args([
-                "run",
-                "--quiet",
-                "--package",
-                "xtask",
-                "--",
-                "fmu",
-                "--debug",
-                "--out",
-            ])
-            .arg(&out)
-            .status()
-            .expect("cargo runs");
+            .args(["run", "--quiet", "--package", "xtask", "--", "fmu", "--out"])
+            .arg(&out);
+        if cfg!(debug_assertions) {
+            cmd.arg("--debug");
+        }
+        let status = cmd.status().expect("cargo runs");
         assert!(status.success(), "cargo xtask fmu failed");
         out
     })

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Prepares what heatflex needs besides the Rust toolchain: a Python virtual environment in .venv
+# with the packages of requirements.txt. Idempotent; quick when everything is in place.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python="${PYTHON:-python3}"
+if [ ! -x .venv/bin/python ]; then
+  "$python" -m venv .venv
+fi
+stamp=.venv/.heatflex-requirements
+if [ ! -f "$stamp" ] || ! cmp -s requirements.txt "$stamp"; then
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+  cp requirements.txt "$stamp"
+fi
