@@ -16,7 +16,11 @@ fn heatflex(args: &[&str], envs: &[(&str, &str)]) -> Output {
 }
 
 fn kpis(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     report["kpis"].clone()
 }
@@ -34,7 +38,16 @@ fn sig4(v: f64) -> f64 {
 fn jan_mar_on_the_fmu_prints_the_native_kpis() {
     let fmu = common::heatflex_fmu();
     let plant = format!("fmu:{}", fmu.display());
-    let season = ["simulate", "--controller", "rbc", "--start", "2024-01-01", "--end", "2024-04-01", "--json"];
+    let season = [
+        "simulate",
+        "--controller",
+        "rbc",
+        "--start",
+        "2024-01-01",
+        "--end",
+        "2024-04-01",
+        "--json",
+    ];
     let native = kpis(&heatflex(&season, &[]));
     let mut args = season.to_vec();
     args.extend(["--plant", &plant]);
@@ -71,7 +84,10 @@ fn fmu_plant_errors_are_one_line() {
 
     let missing = dir.path().join("missing.fmu");
     let plant = format!("fmu:{}", missing.display());
-    assert_one_line_failure(&run(&["--plant", &plant], &[]), &["missing.fmu", "no such file"]);
+    assert_one_line_failure(
+        &run(&["--plant", &plant], &[]),
+        &["missing.fmu", "no such file"],
+    );
 
     let map = dir.path().join("map.toml");
     std::fs::write(
@@ -94,8 +110,14 @@ hp_electric_w = { name = "heatPumpElectricPower", unit = "W" }
         &run(&["--plant", &plant, "--fmu-map", &map_arg], &[]),
         &["map.toml", "`TRoom`", "indoor_c"],
     );
-    assert_one_line_failure(&run(&["--fmu-map", &map_arg], &[]), &["--fmu-map needs --plant fmu:PATH"]);
-    assert_one_line_failure(&run(&["--plant", "modelica"], &[]), &["`native` or `fmu:PATH`"]);
+    assert_one_line_failure(
+        &run(&["--fmu-map", &map_arg], &[]),
+        &["--fmu-map needs --plant fmu:PATH"],
+    );
+    assert_one_line_failure(
+        &run(&["--plant", "modelica"], &[]),
+        &["`native` or `fmu:PATH`"],
+    );
 
     // A virtual environment without FMPy.
     let venv = dir.path().join("empty-venv");

@@ -49,8 +49,12 @@ fn bench(c: &mut Criterion) {
 }
 
 fn median_ns(criterion_dir: &Path, name: &str) -> Option<f64> {
-    let path = criterion_dir.join("plant_step_60s").join(name).join("new/estimates.json");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    let path = criterion_dir
+        .join("plant_step_60s")
+        .join(name)
+        .join("new/estimates.json");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
     json["median"]["point_estimate"].as_f64()
 }
 
@@ -62,7 +66,8 @@ fn main() {
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target"))
         .join("criterion");
-    if let (Some(native), Some(fmu)) = (median_ns(&dir, "native"), median_ns(&dir, "fmu_fmpy_pyo3")) {
+    if let (Some(native), Some(fmu)) = (median_ns(&dir, "native"), median_ns(&dir, "fmu_fmpy_pyo3"))
+    {
         println!(
             "median per 60 s step: native {:.2} µs, FMU via FMPy {:.2} µs, ratio {:.1}x (overhead {:.2} µs)",
             native / 1000.0,

@@ -181,50 +181,52 @@ impl FmuPlant {
 
         let map = &options.map;
         // Outputs convert from the FMU's unit to heatflex's; inputs from heatflex's to the FMU's.
-        let lookup = |role: &str,
-                      var: &MappedVariable,
-                      causalities: &[&str],
-                      ours: &str,
-                      is_input: bool| {
-            let (vr, ty, causality, declared) =
-                variables
-                    .get(&var.name)
-                    .ok_or_else(|| FmuError::UnknownVariable {
-                        map: options.map_source.clone(),
-                        path: shown.into(),
-                        role: role.into(),
-                        variable: var.name.clone(),
-                    })?;
-            let bad = |problem: String| FmuError::BadVariable {
-                map: options.map_source.clone(),
-                path: shown.into(),
-                role: role.into(),
-                variable: var.name.clone(),
-                problem,
+        let lookup =
+            |role: &str, var: &MappedVariable, causalities: &[&str], ours: &str, is_input: bool| {
+                let (vr, ty, causality, declared) =
+                    variables
+                        .get(&var.name)
+                        .ok_or_else(|| FmuError::UnknownVariable {
+                            map: options.map_source.clone(),
+                            path: shown.into(),
+                            role: role.into(),
+                            variable: var.name.clone(),
+                        })?;
+                let bad = |problem: String| FmuError::BadVariable {
+                    map: options.map_source.clone(),
+                    path: shown.into(),
+                    role: role.into(),
+                    variable: var.name.clone(),
+                    problem,
+                };
+                if ty != "Real" {
+                    return Err(bad(format!("which is {ty}, not Real")));
+                }
+                if !causalities.contains(&causality.as_str()) {
+                    return Err(bad(format!(
+                        "whose causality is {causality}, expected {}",
+                        causalities.join(" or ")
+                    )));
+                }
+                if !declared.is_empty() && declared != &var.unit {
+                    return Err(bad(format!(
+                        "whose declared unit is `{declared}`, the map says `{}`",
+                        var.unit
+                    )));
+                }
+                let conversion = if is_input {
+                    map::conversion(ours, &var.unit)
+                } else {
+                    map::conversion(&var.unit, ours)
+                }
+                .ok_or_else(|| {
+                    bad(format!(
+                        "unit `{}` is not compatible with `{ours}`",
+                        var.unit
+                    ))
+                })?;
+                Ok((*vr, conversion))
             };
-            if ty != "Real" {
-                return Err(bad(format!("which is {ty}, not Real")));
-            }
-            if !causalities.contains(&causality.as_str()) {
-                return Err(bad(format!(
-                    "whose causality is {causality}, expected {}",
-                    causalities.join(" or ")
-                )));
-            }
-            if !declared.is_empty() && declared != &var.unit {
-                return Err(bad(format!(
-                    "whose declared unit is `{declared}`, the map says `{}`",
-                    var.unit
-                )));
-            }
-            let conversion = if is_input {
-                map::conversion(ours, &var.unit)
-            } else {
-                map::conversion(&var.unit, ours)
-            }
-            .ok_or_else(|| bad(format!("unit `{}` is not compatible with `{ours}`", var.unit)))?;
-            Ok((*vr, conversion))
-        };
         let (hp_vr, hp_conv) = lookup("hp_set", &map.inputs.hp_set, &["input"], "degC", true)?;
         let (pump_vr, pump_conv) = lookup(
             "pump_modulation",
