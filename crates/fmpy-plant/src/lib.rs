@@ -1,6 +1,7 @@
 //! A `Plant` that steps any FMI 2.0 co-simulation FMU through FMPy (`FMU2Slave`), with CPython
 //! embedded by pyo3. A variable map says which FMU variables play the plant's inputs and
-//! measurements.
+//! measurements. The host decides how Python starts: a binary enables pyo3's `auto-initialize`
+//! (or calls `Python::initialize`); inside a Python extension module the interpreter is running.
 //!
 //! The embedded interpreter does not see a virtual environment by itself (its `sys.executable`
 //! is not the venv's). `python_env` finds the project's venv and adds its `site-packages`
