@@ -101,7 +101,7 @@ pub fn simulate(data: &Dataset, req: &SimulationRequest) -> anyhow::Result<Simul
     let mut plant = req.plant.open(req.params, data, period.start_s as f64)?;
     let options = RunOptions {
         keep_trace: req.keep_trace,
-        ..RunOptions::for_house(&req.params)
+        ..RunOptions::default()
     };
     let outcome = run(
         plant.as_mut(),

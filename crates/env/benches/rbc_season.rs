@@ -24,7 +24,7 @@ fn season(c: &mut Criterion) {
                 &data.signals,
                 &params,
                 period,
-                RunOptions::for_house(&params),
+                RunOptions::default(),
             )
             .unwrap();
             std::hint::black_box(out.kpis)

@@ -31,7 +31,7 @@ impl Default for KpiSettings {
 }
 
 /// The KPIs of one run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct Kpis {
     pub hours: f64,
     pub avg_setpoint_deviation_k: f64,
@@ -57,6 +57,11 @@ pub struct Kpis {
     pub heat_pump_heat_kwh: f64,
     pub seasonal_cop: f64,
     pub pump_electricity_kwh: f64,
+    /// Flexibility KPIs, present when the run had requests (`flex::FlexKpis`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flex_response_rate: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flex_activated_kwh: Option<f64>,
 }
 
 /// Accumulates the KPIs step by step. Memory for the indoor samples is reserved up front.
@@ -185,6 +190,8 @@ impl KpiAccumulator {
             heat_pump_heat_kwh: self.hp_heat_j / 3.6e6,
             seasonal_cop: ratio(self.hp_heat_j, self.electricity_j),
             pump_electricity_kwh: self.pump_j / 3.6e6,
+            flex_response_rate: None,
+            flex_activated_kwh: None,
         }
     }
 }

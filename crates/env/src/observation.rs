@@ -160,6 +160,9 @@ pub struct FlexInputs {
     pub limit_min_kwh: f64,
     pub limit_max_kwh: f64,
     pub forecast_diff_kwh: f64,
+    /// Share of the current PTU elapsed (not observed; the flexibility reward scales its bounds
+    /// with it).
+    pub ptu_fraction: f64,
 }
 
 /// Computes observations step by step; keeps what the augmented states need.

@@ -1,15 +1,17 @@
 //! The season runner: drives a `Plant` with a `Controller` at the study's time steps, records the
 //! KPIs and (optionally) a trace of every control step.
 
+use std::sync::Arc;
+
 use chrono::NaiveDate;
-use heatflex_house::{
-    HouseParams, Measurements, Plant, PlantError, PlantInput, Signals, calendar, heating_curve_c,
-};
+use heatflex_house::{HouseParams, Plant, Signals, calendar};
 use serde::Serialize;
 
 use crate::controller::{Controller, ControllerError};
-use crate::kpi::{KpiAccumulator, KpiSettings, Kpis};
-use crate::observation::{FlexInputs, ObservationBuilder, ObservationSettings};
+use crate::env::{BuildingEnv, EnvConfig, EnvError, ScheduleSpec};
+use crate::flex::{FlexKpis, Forecast, PtuOutcome};
+use crate::kpi::Kpis;
+use crate::reward::Mode;
 
 /// The plant's communication step (s), as in the study.
 pub const COMMUNICATION_STEP_S: f64 = 60.0;
@@ -61,15 +63,13 @@ impl Period {
 /// A run failed part-way.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RunError {
-    #[error("plant failed at simulation time {time_s} s: {source}")]
-    Plant { time_s: f64, source: PlantError },
+    #[error(transparent)]
+    Env(#[from] EnvError),
     #[error("at simulation time {time_s} s: {source}")]
     Controller {
         time_s: f64,
         source: ControllerError,
     },
-    #[error("the plant starts at {plant_s} s, the period at {period_s} s")]
-    Misaligned { plant_s: f64, period_s: i64 },
 }
 
 /// One row of the trace: the state at the end of a control step and what happened during it.
@@ -98,122 +98,82 @@ pub struct RunOutcome {
     pub kpis: Kpis,
     pub control_steps: usize,
     pub communication_steps: usize,
+    /// Flexibility outcomes when the run had requests.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flex: Option<FlexKpis>,
+    /// Hourly electric energy of the run (the D-prognosis it makes).
+    #[serde(skip)]
+    pub realised: Forecast,
+    #[serde(skip)]
+    pub ptu_outcomes: Vec<PtuOutcome>,
     #[serde(skip)]
     pub trace: Vec<TraceRow>,
 }
 
 /// Options of a run.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RunOptions {
-    pub observation: ObservationSettings,
-    pub kpi: KpiSettings,
+    pub mode: Mode,
+    pub schedule: ScheduleSpec,
+    pub forecast: Option<Forecast>,
     pub keep_trace: bool,
 }
 
-impl RunOptions {
-    /// Study settings for a house with these parameters.
-    pub fn for_house(params: &HouseParams) -> Self {
+impl Default for RunOptions {
+    fn default() -> Self {
         Self {
-            observation: ObservationSettings {
-                temp_set_c: params.indoor_setpoint_c,
-                ..ObservationSettings::default()
-            },
-            kpi: KpiSettings {
-                setpoint_c: params.indoor_setpoint_c,
-                floor_area_m2: params.floor_area_m2,
-                ..KpiSettings::default()
-            },
+            mode: Mode::Comfort,
+            schedule: ScheduleSpec::None,
+            forecast: None,
             keep_trace: false,
         }
     }
 }
 
-/// Runs `controller` on `plant` over `period`. The plant must stand at the period's start; the
-/// heating curve uses `params` and the plant's measured outdoor temperature.
+/// Runs `controller` on `plant` over `period` through `BuildingEnv` (the same observations and
+/// action mapping as in training). The plant must stand at the period's start.
 pub fn run(
     plant: &mut dyn Plant,
     controller: &mut dyn Controller,
-    signals: &Signals,
+    signals: &Arc<Signals>,
     params: &HouseParams,
     period: Period,
     options: RunOptions,
 ) -> Result<RunOutcome, RunError> {
-    if (plant.time_s() - period.start_s as f64).abs() > 1e-6 {
-        return Err(RunError::Misaligned {
-            plant_s: plant.time_s(),
-            period_s: period.start_s,
-        });
-    }
-    let steps = period.control_steps();
-    let mut kpis = KpiAccumulator::new(options.kpi, steps * STEPS_PER_CONTROL);
-    let mut builder = ObservationBuilder::new(options.observation);
-    let mut trace = Vec::with_capacity(if options.keep_trace { steps } else { 0 });
-    let mut last: Measurements = plant.measurements();
-    let mut applied = PlantInput {
-        hp_set_c: heating_curve_c(params, last.outdoor_c, 0),
-        pump_modulation: 0.0,
+    let config = EnvConfig {
+        params: *params,
+        schedule: options.schedule,
+        forecast: options.forecast,
+        keep_trace: options.keep_trace,
+        ..EnvConfig::new(options.mode, period)
     };
-    let mut observation = builder.observe(
-        &last,
-        applied.hp_set_c,
-        applied.pump_modulation,
-        signals,
-        FlexInputs::default(),
-    );
-    for _ in 0..steps {
-        let t0 = plant.time_s();
-        let action = controller
-            .act(&observation)
-            .map_err(|source| RunError::Controller { time_s: t0, source })?;
-        applied = PlantInput {
-            hp_set_c: heating_curve_c(params, last.outdoor_c, action.offset_steps()),
-            pump_modulation: action.pump_modulation(),
-        };
-        let start = last;
-        for _ in 0..STEPS_PER_CONTROL {
-            let t = plant.time_s();
-            last = plant
-                .step(applied, COMMUNICATION_STEP_S)
-                .map_err(|source| RunError::Plant { time_s: t, source })?;
-            kpis.record(
-                &last,
-                COMMUNICATION_STEP_S,
-                signals.price_sek_per_kwh(t),
-                signals.co2_g_per_kwh(t),
-            );
-        }
-        if options.keep_trace {
-            trace.push(TraceRow {
-                time_s: t0,
-                indoor_c: last.indoor_c,
-                tank_c: last.tank_c,
-                supply_c: last.supply_c,
-                hp_set_c: applied.hp_set_c,
-                pump_modulation: applied.pump_modulation,
-                hp_electric_w: (last.hp_electric_energy_j - start.hp_electric_energy_j)
-                    / CONTROL_STEP_S,
-                heat_delivered_w: (last.load_heat_energy_j - start.load_heat_energy_j)
-                    / CONTROL_STEP_S,
-                outdoor_c: last.outdoor_c,
-                ghi_w_m2: last.ghi_w_m2,
-                price_sek_per_kwh: signals.price_sek_per_kwh(t0),
-                co2_g_per_kwh: signals.co2_g_per_kwh(t0),
-            });
-        }
-        observation = builder.observe(
-            &last,
-            applied.hp_set_c,
-            applied.pump_modulation,
-            signals,
-            FlexInputs::default(),
-        );
+    let mut env = BuildingEnv::on_plant(config, Arc::clone(signals), plant)?;
+    let mut observation = env.reset(None)?;
+    let mut done = env.episode_steps() == 0;
+    while !done {
+        let action = controller.act(&observation).map_err(|source| RunError::Controller {
+            time_s: observation_time(&env),
+            source,
+        })?;
+        let step = env.step(action)?;
+        observation = step.observation;
+        done = step.done;
     }
+    let summary = env.summary();
+    let had_requests = summary.flex.flex_requested_ptus > 0;
     Ok(RunOutcome {
-        kpis: kpis.finish(),
-        control_steps: steps,
-        communication_steps: steps * STEPS_PER_CONTROL,
-        trace,
+        kpis: summary.kpis,
+        control_steps: summary.control_steps,
+        communication_steps: summary.control_steps * STEPS_PER_CONTROL,
+        flex: had_requests.then_some(summary.flex),
+        realised: summary.realised,
+        ptu_outcomes: summary.ptu_outcomes,
+        trace: summary.trace,
     })
+}
+
+fn observation_time<P: Plant>(env: &BuildingEnv<P>) -> f64 {
+    env.config().period.start_s as f64 + env.steps_done() as f64 * CONTROL_STEP_S
 }
 
 /// Writes the trace as CSV (one row per control step, times in the calendar's UTC+01:00).

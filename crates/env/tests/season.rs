@@ -46,7 +46,7 @@ fn rbc_run(start: &str, end: &str) -> (Recording, heatflex_env::RunOutcome) {
         &data.signals,
         &params,
         period,
-        RunOptions::for_house(&params),
+        RunOptions::default(),
     )
     .unwrap();
     (plant, outcome)
@@ -68,7 +68,7 @@ fn energy_balance_over_a_month() {
         &data.signals,
         &params,
         period,
-        RunOptions::for_house(&params),
+        RunOptions::default(),
     )
     .unwrap();
     let (house1, tank1) = plant.stored_heat_j();

@@ -24,7 +24,7 @@ fn rbc_week(plant: &mut dyn Plant, data: &Dataset) -> RunOutcome {
         week(),
         RunOptions {
             keep_trace: true,
-            ..RunOptions::for_house(&params)
+            ..RunOptions::default()
         },
     )
     .unwrap()

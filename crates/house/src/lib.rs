@@ -13,5 +13,6 @@ pub mod weather;
 pub use params::{HouseParams, ParamError};
 pub use plant::{
     EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput, heating_curve_c,
+    nominal_electric_power_w,
 };
 pub use weather::{Dataset, Signals, WeatherSeries};

@@ -78,6 +78,30 @@ pub trait Plant {
     fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError>;
 }
 
+impl<P: Plant + ?Sized> Plant for &mut P {
+    fn time_s(&self) -> f64 {
+        (**self).time_s()
+    }
+    fn measurements(&self) -> Measurements {
+        (**self).measurements()
+    }
+    fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError> {
+        (**self).step(input, dt_s)
+    }
+}
+
+impl<P: Plant + ?Sized> Plant for Box<P> {
+    fn time_s(&self) -> f64 {
+        (**self).time_s()
+    }
+    fn measurements(&self) -> Measurements {
+        (**self).measurements()
+    }
+    fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError> {
+        (**self).step(input, dt_s)
+    }
+}
+
 /// Cumulative energy flows of the native model (J), for balances and diagnostics.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct EnergyLedger {
@@ -168,6 +192,16 @@ fn radiator(p: &HouseParams, k: f64, supply_c: f64, room_c: f64, flow: f64) -> (
         dt_lm = log_mean(dt_in, dt_out.max(1e-9));
     }
     (q, supply_c - q / mcp)
+}
+
+/// Nominal electric power of the heat pump (W): its capacity over its COP with the tank at 35 °C
+/// (the usual W35 rating point of water-to-water heat pumps, EN 14511).
+pub fn nominal_electric_power_w(p: &HouseParams) -> f64 {
+    let d = Derived::new(p);
+    let leaving_c = 35.0 + p.hp_heating_capacity_w / (p.hp_condenser_flow_kg_per_s * p.water_specific_heat_j_per_kg_k);
+    let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
+    let cop = p.hp_carnot_efficiency * condensing_k / (condensing_k - d.evaporating_k);
+    p.hp_heating_capacity_w / cop
 }
 
 /// Supply-temperature setpoint `hpSet` (°C) from the heating curve at an outdoor temperature and
