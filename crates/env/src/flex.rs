@@ -259,7 +259,11 @@ impl FlexTracker {
 
     fn inputs_for(&self, index: usize, fraction: f64, energy_j: f64) -> FlexInputs {
         let actual = (energy_j - self.ptu_start_energy_j) / 3.6e6;
-        let forecast_diff = self.forecast_kwh(index) * fraction - actual;
+        // Without a D-prognosis there is nothing to deviate from.
+        let forecast_diff = match self.forecast {
+            Some(_) => self.forecast_kwh(index) * fraction - actual,
+            None => 0.0,
+        };
         match self.schedule.congested_ptu(index).copied() {
             Some(p) => {
                 let (lo, hi) = self.limits(&p);
