@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Prepares what heatflex needs besides the Rust toolchain: a Python virtual environment in .venv
-# with the packages of requirements.txt. Idempotent; quick when everything is in place.
+# with the packages of requirements.txt (FMPy, the ONNX Runtime library, the training stack) and
+# the Python bindings of BuildingEnv built into it. Idempotent; quick when everything is in place.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python="${PYTHON:-python3}"
@@ -12,3 +13,6 @@ if [ ! -f "$stamp" ] || ! cmp -s requirements.txt "$stamp"; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
   cp requirements.txt "$stamp"
 fi
+# The bindings are rebuilt when their sources changed (maturin's build is incremental).
+VIRTUAL_ENV="$PWD/.venv" .venv/bin/maturin develop --quiet --release --locked \
+  -m crates/env-py/Cargo.toml >/dev/null

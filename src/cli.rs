@@ -9,7 +9,8 @@ use clap::{Parser, Subcommand};
 use heatflex_env::write_trace_csv;
 use heatflex_house::{Dataset, HouseParams};
 
-use crate::simulate::{PlantSpec, SimulationReport, SimulationRequest, simulate};
+use crate::controllers::Controllers;
+use crate::simulate::{FlexSchedule, PlantSpec, SimulationReport, SimulationRequest, simulate};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -28,11 +29,26 @@ enum Command {
     Simulate(SimulateArgs),
 }
 
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum FlexScheduleArg {
+    None,
+    Study,
+}
+
 #[derive(Debug, clap::Args)]
 struct SimulateArgs {
-    /// Controller to run (`rbc`).
+    /// Controller to run: `rbc` or a shipped policy (`comfort`, `economy`, `environment`,
+    /// `comfort-flex`, `economy-flex`, `environment-flex`).
     #[arg(long, default_value = "rbc")]
     controller: String,
+    /// Flexibility requests to answer: `study` = every day 15:00–22:00 at most 500 Wh per hour,
+    /// against the D-prognosis of the same controller's run without requests.
+    #[arg(long, value_enum, default_value = "none")]
+    flex_schedule: FlexScheduleArg,
+    /// Folder of the shipped policies (with manifest.json); by default `policies/` is searched
+    /// in the working directory and above the executable.
+    #[arg(long, env = "HEATFLEX_POLICIES")]
+    policies: Option<PathBuf>,
     /// First day (YYYY-MM-DD, simulation calendar UTC+01:00).
     #[arg(long, default_value = "2024-01-01")]
     start: NaiveDate,
@@ -103,16 +119,21 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(args) => {
             let plant = PlantSpec::parse(&args.plant, args.fmu_map)?;
+            let controllers = Controllers::discover(args.policies.as_deref())?;
             let data = load_data(args.data_dir.as_ref())?;
             let req = SimulationRequest {
                 controller: args.controller,
                 plant,
+                flex_schedule: match args.flex_schedule {
+                    FlexScheduleArg::None => FlexSchedule::None,
+                    FlexScheduleArg::Study => FlexSchedule::Study,
+                },
                 start: args.start,
                 end: args.end,
                 params: HouseParams::default(),
                 keep_trace: args.trace.is_some(),
             };
-            let report = simulate(&data, &req)?;
+            let report = simulate(&data, &controllers, &req)?;
             if let Some(path) = &args.trace {
                 let file = std::fs::File::create(path)
                     .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
@@ -165,6 +186,15 @@ fn write_table(r: &SimulationReport, out: &mut dyn Write) -> std::io::Result<()>
     ];
     for (name, value, unit) in rows {
         writeln!(out, "  {name:<28} {value:>12.3} {unit}")?;
+    }
+    if let (Some(rate), Some(kwh)) = (k.flex_response_rate, k.flex_activated_kwh) {
+        writeln!(
+            out,
+            "  {:<28} {:>12.3} %",
+            "flex response rate",
+            rate * 100.0
+        )?;
+        writeln!(out, "  {:<28} {:>12.3} kWh", "flex activated", kwh)?;
     }
     Ok(())
 }

@@ -4,12 +4,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use chrono::NaiveDate;
-use heatflex_env::{Period, RunOptions, RunOutcome, run};
+use heatflex_env::{Kpis, Period, RunOptions, RunOutcome, ScheduleSpec, run};
 use heatflex_fmpy_plant::{FmuOptions, FmuPlant, VariableMap};
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant};
 use serde::Serialize;
 
-use crate::controllers;
+use crate::controllers::Controllers;
 
 /// Which plant to simulate.
 #[derive(Debug, Clone, PartialEq)]
@@ -72,11 +72,21 @@ impl PlantSpec {
     }
 }
 
+/// Which requests a simulation answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlexSchedule {
+    None,
+    /// The study's daily 15:00–22:00, 0–500 Wh/h window, against the D-prognosis the same
+    /// controller makes without requests.
+    Study,
+}
+
 /// What to simulate.
 #[derive(Debug, Clone)]
 pub struct SimulationRequest {
     pub controller: String,
     pub plant: PlantSpec,
+    pub flex_schedule: FlexSchedule,
     pub start: NaiveDate,
     pub end: NaiveDate,
     pub params: HouseParams,
@@ -92,30 +102,57 @@ pub struct SimulationReport {
     pub end: NaiveDate,
     #[serde(flatten)]
     pub outcome: RunOutcome,
+    /// With a flexibility schedule: the KPIs of the run without requests (the D-prognosis run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baseline_kpis: Option<Kpis>,
 }
 
 /// Runs a simulation.
-pub fn simulate(data: &Dataset, req: &SimulationRequest) -> anyhow::Result<SimulationReport> {
+pub fn simulate(
+    data: &Dataset,
+    controllers: &Controllers,
+    req: &SimulationRequest,
+) -> anyhow::Result<SimulationReport> {
     let period = Period::from_dates(req.start, req.end)?;
-    let mut controller = controllers::build(&req.controller)?;
-    let mut plant = req.plant.open(req.params, data, period.start_s as f64)?;
-    let options = RunOptions {
-        keep_trace: req.keep_trace,
-        ..RunOptions::default()
+    let mode = controllers.mode_of(&req.controller);
+    let once = |schedule: ScheduleSpec, forecast, keep_trace| -> anyhow::Result<RunOutcome> {
+        let mut controller = controllers.build(&req.controller)?;
+        let mut plant = req.plant.open(req.params, data, period.start_s as f64)?;
+        let options = RunOptions {
+            mode,
+            schedule,
+            forecast,
+            keep_trace,
+        };
+        Ok(run(
+            plant.as_mut(),
+            controller.as_mut(),
+            &data.signals,
+            &req.params,
+            period,
+            options,
+        )?)
     };
-    let outcome = run(
-        plant.as_mut(),
-        controller.as_mut(),
-        &data.signals,
-        &req.params,
-        period,
-        options,
-    )?;
+    let (outcome, baseline_kpis) = match req.flex_schedule {
+        FlexSchedule::None => (once(ScheduleSpec::None, None, req.keep_trace)?, None),
+        FlexSchedule::Study => {
+            // As in the study: the controller's own run without requests is the D-prognosis; the
+            // second run answers the requests and has no prior knowledge of them.
+            let baseline = once(ScheduleSpec::None, None, false)?;
+            let answered = once(
+                ScheduleSpec::Study,
+                Some(baseline.realised.clone()),
+                req.keep_trace,
+            )?;
+            (answered, Some(baseline.kpis))
+        }
+    };
     Ok(SimulationReport {
         controller: req.controller.clone(),
         plant: req.plant.label(),
         start: req.start,
         end: req.end,
         outcome,
+        baseline_kpis,
     })
 }

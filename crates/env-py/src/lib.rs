@@ -9,8 +9,7 @@ use heatflex_env::action::Action;
 use heatflex_env::observation::OBSERVATION_NAMES;
 use heatflex_env::spec::{PolicySpec, normalise};
 use heatflex_env::{
-    BuildingEnv, CongestionSchedule, EnvConfig, Forecast, Mode, Period, RewardWeights,
-    ScheduleSpec,
+    BuildingEnv, CongestionSchedule, EnvConfig, Forecast, Mode, Period, RewardWeights, ScheduleSpec,
 };
 use heatflex_fmpy_plant::{FmuOptions, FmuPlant};
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, PlantError};
@@ -67,8 +66,8 @@ impl PyBuildingEnv {
                 "mode: `{mode}` is not comfort, economy or environment"
             ))
         })?;
-        let period = Period::from_dates(date("start", start)?, date("end", end)?)
-            .map_err(value_error)?;
+        let period =
+            Period::from_dates(date("start", start)?, date("end", end)?).map_err(value_error)?;
         let schedule = match schedule {
             "none" => ScheduleSpec::None,
             "study" => ScheduleSpec::Study,
@@ -127,8 +126,8 @@ impl PyBuildingEnv {
                 })
             }
         };
-        let env = BuildingEnv::new(config, Arc::clone(&data.signals), factory)
-            .map_err(value_error)?;
+        let env =
+            BuildingEnv::new(config, Arc::clone(&data.signals), factory).map_err(value_error)?;
         Ok(Self { env, normalised })
     }
 

@@ -285,7 +285,11 @@ impl<P: Plant> BuildingEnv<P> {
         let plant = self.plant.as_mut().ok_or(EnvError::NoPlantFactory)?;
         let t0 = plant.time_s();
         self.applied = PlantInput {
-            hp_set_c: heating_curve_c(&self.config.params, self.last.outdoor_c, action.offset_steps()),
+            hp_set_c: heating_curve_c(
+                &self.config.params,
+                self.last.outdoor_c,
+                action.offset_steps(),
+            ),
             pump_modulation: action.pump_modulation(),
         };
         let start = self.last;

@@ -330,8 +330,15 @@ mod tests {
         let s = CongestionSchedule::study(0, 2 * 86_400);
         assert_eq!(s.ptus, 48);
         let hours: Vec<usize> = s.congested.iter().map(|p| p.index).collect();
-        assert_eq!(hours, vec![15, 16, 17, 18, 19, 20, 21, 39, 40, 41, 42, 43, 44, 45]);
-        assert!(s.congested.iter().all(|p| p.max_energy_kwh == 0.5 && p.min_energy_kwh == 0.0));
+        assert_eq!(
+            hours,
+            vec![15, 16, 17, 18, 19, 20, 21, 39, 40, 41, 42, 43, 44, 45]
+        );
+        assert!(
+            s.congested
+                .iter()
+                .all(|p| p.max_energy_kwh == 0.5 && p.min_energy_kwh == 0.0)
+        );
     }
 
     #[test]
@@ -343,7 +350,10 @@ mod tests {
         assert_ne!(a, c);
         assert!(a.congested.len() > 100, "{}", a.congested.len());
         assert!(a.congested.windows(2).all(|w| w[0].index < w[1].index));
-        assert!(a.congested.iter().any(|p| p.min_energy_kwh > 0.0), "some up-requests");
+        assert!(
+            a.congested.iter().any(|p| p.min_energy_kwh > 0.0),
+            "some up-requests"
+        );
     }
 
     #[test]

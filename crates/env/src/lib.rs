@@ -14,9 +14,9 @@ pub mod spec;
 
 pub use action::Action;
 pub use controller::{Controller, ControllerError, Rbc};
-pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
-pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
 pub use env::{BuildingEnv, EnvConfig, EnvError, EpisodeSummary, ScheduleSpec, Step};
 pub use flex::{CongestionSchedule, FlexKpis, Forecast};
+pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
+pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
 pub use reward::{Mode, RewardBreakdown, RewardWeights};
 pub use run::{Period, RunError, RunOptions, RunOutcome, TraceRow, run, write_trace_csv};

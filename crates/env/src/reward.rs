@@ -228,7 +228,10 @@ mod tests {
         let w = RewardWeights::default();
         let none = FlexInputs::default();
         let r = reward(Mode::Comfort, false, &w, &obs(), &none);
-        assert!((r.total - 1.0).abs() < 1e-12, "at the setpoint, pump neutral: {r:?}");
+        assert!(
+            (r.total - 1.0).abs() < 1e-12,
+            "at the setpoint, pump neutral: {r:?}"
+        );
         let cold = Observation {
             temp_indoor: 19.5,
             load_circ: 1.0,

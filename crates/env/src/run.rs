@@ -151,10 +151,12 @@ pub fn run(
     let mut observation = env.reset(None)?;
     let mut done = env.episode_steps() == 0;
     while !done {
-        let action = controller.act(&observation).map_err(|source| RunError::Controller {
-            time_s: observation_time(&env),
-            source,
-        })?;
+        let action = controller
+            .act(&observation)
+            .map_err(|source| RunError::Controller {
+                time_s: observation_time(&env),
+                source,
+            })?;
         let step = env.step(action)?;
         observation = step.observation;
         done = step.done;

@@ -14,34 +14,34 @@ pub const SPEC_VERSION: u32 = 1;
 /// Per observation: unit, and the fixed affine normalisation `(x − offset) / scale` the policy
 /// network's input sees (applied inside the exported ONNX graph).
 pub const OBSERVATION_UNITS: [(&str, f64, f64); 28] = [
-    ("1", 0.0, 1.0),       // day_sin
-    ("1", 0.0, 1.0),       // day_cos
-    ("1", 0.0, 1.0),       // year_sin
-    ("1", 0.0, 1.0),       // year_cos
-    ("degC", 40.0, 10.0),  // temp_tank
-    ("degC", 21.0, 2.0),   // temp_indoor
-    ("K", 0.0, 0.1),       // temp_indoor_dt
-    ("kWh", 0.25, 0.25),   // load_sup_ener_dt
-    ("kW", 1.5, 1.5),      // elec_demand
-    ("kWh", 1.0, 1.0),     // elec_demand_h
-    ("kW", 0.0, 1.5),      // elcons_change
-    ("SEK/kWh", 0.6, 0.6), // elec_price
-    ("SEK/kWh", 0.0, 0.2), // price_change
-    ("g/kWh", 25.0, 10.0), // co2_val
-    ("g/kWh", 0.0, 3.0),   // co2_change
-    ("degC", 0.0, 10.0),   // temp_outdoor
+    ("1", 0.0, 1.0),        // day_sin
+    ("1", 0.0, 1.0),        // day_cos
+    ("1", 0.0, 1.0),        // year_sin
+    ("1", 0.0, 1.0),        // year_cos
+    ("degC", 40.0, 10.0),   // temp_tank
+    ("degC", 21.0, 2.0),    // temp_indoor
+    ("K", 0.0, 0.1),        // temp_indoor_dt
+    ("kWh", 0.25, 0.25),    // load_sup_ener_dt
+    ("kW", 1.5, 1.5),       // elec_demand
+    ("kWh", 1.0, 1.0),      // elec_demand_h
+    ("kW", 0.0, 1.5),       // elcons_change
+    ("SEK/kWh", 0.6, 0.6),  // elec_price
+    ("SEK/kWh", 0.0, 0.2),  // price_change
+    ("g/kWh", 25.0, 10.0),  // co2_val
+    ("g/kWh", 0.0, 3.0),    // co2_change
+    ("degC", 0.0, 10.0),    // temp_outdoor
     ("W/m2", 100.0, 200.0), // irradiance_ghi
-    ("1", 0.0, 1.0),       // flex_req_signal
-    ("kWh", 0.0, 1.0),     // flex_limit_min
-    ("kWh", 0.0, 1.0),     // flex_limit_max
-    ("kWh", 0.0, 0.5),     // forecast_diff
-    ("1", 0.5, 0.5),       // load_circ
-    ("degC", 40.0, 10.0),  // temp_set_tank
-    ("1", 2.0, 1.0),       // mode
-    ("degC", 21.0, 1.0),   // temp_set
-    ("kW", 3.0, 1.0),      // elec_demand_nom
-    ("SEK/kWh", 0.4, 0.4), // base_price
-    ("g/kWh", 25.0, 25.0), // base_co2
+    ("1", 0.0, 1.0),        // flex_req_signal
+    ("kWh", 0.0, 1.0),      // flex_limit_min
+    ("kWh", 0.0, 1.0),      // flex_limit_max
+    ("kWh", 0.0, 0.5),      // forecast_diff
+    ("1", 0.5, 0.5),        // load_circ
+    ("degC", 40.0, 10.0),   // temp_set_tank
+    ("1", 2.0, 1.0),        // mode
+    ("degC", 21.0, 1.0),    // temp_set
+    ("kW", 3.0, 1.0),       // elec_demand_nom
+    ("SEK/kWh", 0.4, 0.4),  // base_price
+    ("g/kWh", 25.0, 25.0),  // base_co2
 ];
 
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -1,45 +1,15 @@
-//! Finding the project's Python virtual environment for the embedded interpreter.
-//!
-//! Order: `HEATFLEX_VENV` (an explicit override), `VIRTUAL_ENV` (an activated venv), then a
-//! `.venv` folder in the working directory or one of its parents, then a `.venv` beside or above
-//! the running executable (so `target/release/heatflex` finds the checkout's `.venv`).
+//! The embedded interpreter and the project's virtual environment (found by `heatflex_venv`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use pyo3::prelude::*;
 
 use crate::FmuError;
 
-fn is_venv(dir: &Path) -> bool {
-    dir.join("pyvenv.cfg").is_file()
-}
-
-fn search_upwards(start: &Path) -> Option<PathBuf> {
-    start
-        .ancestors()
-        .map(|d| d.join(".venv"))
-        .find(|candidate| is_venv(candidate))
-}
-
-/// The virtual environment the embedded interpreter should use, if one can be found.
+/// The virtual environment the embedded interpreter should use (see `heatflex_venv`).
 pub fn find_venv() -> Option<PathBuf> {
-    for var in ["HEATFLEX_VENV", "VIRTUAL_ENV"] {
-        if let Some(dir) = std::env::var_os(var).map(PathBuf::from)
-            && is_venv(&dir)
-        {
-            return Some(dir);
-        }
-    }
-    if let Some(found) = std::env::current_dir()
-        .ok()
-        .and_then(|d| search_upwards(&d))
-    {
-        return Some(found);
-    }
-    std::env::current_exe()
-        .ok()
-        .and_then(|exe| exe.parent().and_then(search_upwards))
+    heatflex_venv::find_venv()
 }
 
 static PREPARED: OnceLock<Result<Option<PathBuf>, String>> = OnceLock::new();

@@ -198,7 +198,9 @@ fn radiator(p: &HouseParams, k: f64, supply_c: f64, room_c: f64, flow: f64) -> (
 /// (the usual W35 rating point of water-to-water heat pumps, EN 14511).
 pub fn nominal_electric_power_w(p: &HouseParams) -> f64 {
     let d = Derived::new(p);
-    let leaving_c = 35.0 + p.hp_heating_capacity_w / (p.hp_condenser_flow_kg_per_s * p.water_specific_heat_j_per_kg_k);
+    let leaving_c = 35.0
+        + p.hp_heating_capacity_w
+            / (p.hp_condenser_flow_kg_per_s * p.water_specific_heat_j_per_kg_k);
     let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
     let cop = p.hp_carnot_efficiency * condensing_k / (condensing_k - d.evaporating_k);
     p.hp_heating_capacity_w / cop

@@ -1,0 +1,190 @@
+//! An exported PPO policy run by ONNX Runtime. The graph takes the 28 raw observations
+//! (`observation`, float32 [batch, 28]), normalises them inside, and returns the logits
+//! (`logits`, [batch, 18]) and the deterministic action (`action`, int64 [batch, 2]: the argmax of
+//! each sub-action).
+
+use std::path::Path;
+
+use heatflex_env::action::Action;
+use heatflex_env::observation::Observation;
+use heatflex_env::spec::PolicySpec;
+use heatflex_env::{Controller, ControllerError};
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+
+use crate::PolicyError;
+use crate::runtime;
+
+/// Metadata key under which the exporter stores the spec hash in the ONNX model.
+pub const SPEC_HASH_KEY: &str = "heatflex_spec_hash";
+const INPUT: &str = "observation";
+const ACTION: &str = "action";
+const LOGITS: &str = "logits";
+const OBSERVATIONS: i64 = 28;
+
+/// A loaded policy.
+pub struct OnnxPolicy {
+    name: String,
+    session: Session,
+}
+
+impl std::fmt::Debug for OnnxPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxPolicy")
+            .field("name", &self.name)
+            .finish()
+    }
+}
+
+fn graph(policy: &str, problem: impl Into<String>) -> PolicyError {
+    PolicyError::Graph {
+        policy: policy.into(),
+        problem: problem.into(),
+    }
+}
+
+impl OnnxPolicy {
+    /// Loads a policy file and checks it: the spec hash in its metadata must be this
+    /// environment's, the input float32 [batch, 28], the outputs `action` (int64) and `logits`.
+    pub fn load(name: &str, path: &Path) -> Result<Self, PolicyError> {
+        let env = runtime::environment()?;
+        let ort_err = |e: ort::Error| graph(name, format!("{}: {e}", path.display()));
+        let session = Session::builder(env)
+            .map_err(ort_err)?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| graph(name, e.to_string()))?
+            .with_intra_threads(1)
+            .map_err(|e| graph(name, e.to_string()))?
+            .commit_from_file(path)
+            .map_err(ort_err)?;
+        let expected = PolicySpec::current().hash();
+        let found = session
+            .metadata()
+            .ok()
+            .and_then(|m| m.custom(SPEC_HASH_KEY))
+            .unwrap_or_else(|| "(none)".into());
+        if found != expected {
+            return Err(PolicyError::SpecMismatch {
+                policy: name.into(),
+                expected,
+                found,
+            });
+        }
+        let inputs = session.inputs();
+        if inputs.len() != 1 || inputs[0].name() != INPUT {
+            return Err(graph(
+                name,
+                format!(
+                    "expected one input `{INPUT}`, found {:?}",
+                    inputs.iter().map(|i| i.name()).collect::<Vec<_>>()
+                ),
+            ));
+        }
+        match inputs[0].dtype() {
+            ValueType::Tensor { ty, shape, .. }
+                if *ty == TensorElementType::Float32
+                    && shape.len() == 2
+                    && shape[1] == OBSERVATIONS => {}
+            other => {
+                return Err(graph(
+                    name,
+                    format!(
+                        "input `{INPUT}` must be float32 [batch, {OBSERVATIONS}], is {other:?}"
+                    ),
+                ));
+            }
+        }
+        for (output, ty) in [
+            (ACTION, TensorElementType::Int64),
+            (LOGITS, TensorElementType::Float32),
+        ] {
+            let found = session.outputs().iter().find(|o| o.name() == output);
+            match found.map(|o| o.dtype()) {
+                Some(ValueType::Tensor { ty: t, .. }) if *t == ty => {}
+                _ => return Err(graph(name, format!("no {ty:?} output `{output}`"))),
+            }
+        }
+        Ok(Self {
+            name: name.into(),
+            session,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn inference_error(&self, e: impl std::fmt::Display) -> PolicyError {
+        PolicyError::Inference {
+            policy: self.name.clone(),
+            reason: e.to_string(),
+        }
+    }
+
+    /// Deterministic actions (offset index, pump index) for a batch of raw observations.
+    pub fn actions(&mut self, rows: &[[f32; 28]]) -> Result<Vec<(i64, i64)>, PolicyError> {
+        let flat: &[f32] = rows.as_flattened();
+        let tensor = TensorRef::from_array_view(([rows.len(), 28], flat))
+            .map_err(|e| self.inference_error(e))?;
+        let name = self.name.clone();
+        let outputs = self
+            .session
+            .run(ort::inputs![INPUT => tensor])
+            .map_err(|e| PolicyError::Inference {
+                policy: name.clone(),
+                reason: e.to_string(),
+            })?;
+        let (_, data) =
+            outputs[ACTION]
+                .try_extract_tensor::<i64>()
+                .map_err(|e| PolicyError::Inference {
+                    policy: name,
+                    reason: e.to_string(),
+                })?;
+        Ok(data.chunks_exact(2).map(|c| (c[0], c[1])).collect())
+    }
+
+    /// Logits for a batch of raw observations ([batch × 18], offset then pump).
+    pub fn logits(&mut self, rows: &[[f32; 28]]) -> Result<Vec<f32>, PolicyError> {
+        let flat: &[f32] = rows.as_flattened();
+        let tensor = TensorRef::from_array_view(([rows.len(), 28], flat))
+            .map_err(|e| self.inference_error(e))?;
+        let name = self.name.clone();
+        let outputs = self
+            .session
+            .run(ort::inputs![INPUT => tensor])
+            .map_err(|e| PolicyError::Inference {
+                policy: name.clone(),
+                reason: e.to_string(),
+            })?;
+        let (_, data) =
+            outputs[LOGITS]
+                .try_extract_tensor::<f32>()
+                .map_err(|e| PolicyError::Inference {
+                    policy: name,
+                    reason: e.to_string(),
+                })?;
+        Ok(data.to_vec())
+    }
+}
+
+impl Controller for OnnxPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&mut self, observation: &Observation) -> Result<Action, ControllerError> {
+        let fail = |reason: String, name: &str| ControllerError {
+            controller: name.to_owned(),
+            reason,
+        };
+        let (offset, pump) = self
+            .actions(&[observation.to_array()])
+            .map_err(|e| fail(e.to_string(), &self.name))?
+            .into_iter()
+            .next()
+            .ok_or_else(|| fail("the policy returned no action".into(), &self.name))?;
+        Action::new(offset, pump).map_err(|e| fail(e.to_string(), &self.name))
+    }
+}
