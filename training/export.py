@@ -14,6 +14,7 @@ import argparse
 import hashlib
 import json
 import platform
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -24,12 +25,11 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
+import heatflex_gym  # noqa: E402
 import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
-
-import heatflex_gym  # noqa: E402
 
 DATA_FILES = [
     "data/weather/SWE_Stockholm.Arlanda.024600_IWEC.epw",
@@ -116,7 +116,9 @@ def versions() -> dict:
 
 def git_commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -126,7 +128,9 @@ def main() -> int:
     ap.add_argument("--run", type=Path, default=HERE / "runs" / "full")
     ap.add_argument("--config", type=Path, default=HERE / "curriculum.toml")
     ap.add_argument("--out", type=Path, default=ROOT / "policies")
-    ap.add_argument("--command", default="python training/train.py --jobs 2", help="the training command to record")
+    ap.add_argument(
+        "--command", default="python training/train.py --jobs 2", help="the training command to record"
+    )
     ap.add_argument("--stages", help="comma-separated stage names (default: the six final policies)")
     args = ap.parse_args()
     cfg = tomllib.loads(args.config.read_text())
@@ -143,41 +147,68 @@ def main() -> int:
         state = json.loads((run_dir / "state.json").read_text())
         source = run_dir / "best.zip" if (run_dir / "best.zip").exists() else run_dir / "latest.zip"
         model = PPO.load(source, device="cpu")
+        # Ship the exact SB3 model beside its ONNX graph (the parity test compares the two).
+        (args.out / "checkpoints").mkdir(exist_ok=True)
+        shipped = args.out / "checkpoints" / f"{name}.zip"
+        shutil.copyfile(source, shipped)
         onnx_path = args.out / f"{name}.onnx"
         onnx.save(to_onnx(model, name, spec, spec_hash), onnx_path)
         lineage, parent = [], name
         while parent:
             s = json.loads((args.run / parent / "state.json").read_text())
-            lineage.append({"stage": parent, "simulations": s["sims_done"], "planned": stages[parent]["simulations"], "wall_s": round(s.get("wall_s", 0.0), 1), "git_commit": s.get("git_commit"), "selected_simulation": (s.get("best") or {}).get("simulation")})
+            lineage.append(
+                {
+                    "stage": parent,
+                    "simulations": s["sims_done"],
+                    "planned": stages[parent]["simulations"],
+                    "wall_s": round(s.get("wall_s", 0.0), 1),
+                    "git_commit": s.get("git_commit"),
+                    "selected_simulation": (s.get("best") or {}).get("simulation"),
+                }
+            )
             parent = stages[parent].get("parent")
-        shortened = [f"{l['stage']}: {l['simulations']} of {l['planned']} simulations" for l in lineage if l["simulations"] < l["planned"]]
-        entries.append({
-            "name": name,
-            "mode": stage["mode"],
-            "stage": stage["stage"],
-            "flexibility": stage["stage"] == 3,
-            "file": onnx_path.name,
-            "sha256": sha256(onnx_path),
-            "spec_hash": spec_hash,
-            "observations": [o["name"] for o in spec["observations"]],
-            "action_nvec": spec["action_nvec"],
-            "source_checkpoint": str(source.relative_to(ROOT)) if source.is_relative_to(ROOT) else str(source),
-            "training": {
-                "command": args.command,
-                "config": str(args.config.relative_to(ROOT)) if args.config.is_relative_to(ROOT) else str(args.config),
-                "seed": cfg["ppo"]["seed"] + [s["name"] for s in cfg["stage"]].index(name),
-                "ppo": cfg["ppo"],
-                "period": cfg["period"],
-                "curriculum": list(reversed(lineage)),
-                "training_time_s": round(sum(l["wall_s"] for l in lineage), 1),
-                "shortened": shortened or None,
-                "selection": state.get("selection_note") or "best model by the selection rule of training/curriculum.toml",
-                "data_files": {f: sha256(ROOT / f) for f in DATA_FILES},
-                "library_versions": versions(),
-                "export_git_commit": git_commit(),
-            },
-            "selection_kpis": (state.get("best") or {}).get("kpis"),
-        })
+        shortened = [
+            f"{step['stage']}: {step['simulations']} of {step['planned']} simulations"
+            for step in lineage
+            if step["simulations"] < step["planned"]
+        ]
+        entries.append(
+            {
+                "name": name,
+                "mode": stage["mode"],
+                "stage": stage["stage"],
+                "flexibility": stage["stage"] == 3,
+                "file": onnx_path.name,
+                "sha256": sha256(onnx_path),
+                "spec_hash": spec_hash,
+                "observations": [o["name"] for o in spec["observations"]],
+                "action_nvec": spec["action_nvec"],
+                "source_checkpoint": str(shipped.relative_to(ROOT))
+                if shipped.is_relative_to(ROOT)
+                else str(shipped),
+                "trained_checkpoint": str(source.relative_to(ROOT))
+                if source.is_relative_to(ROOT)
+                else str(source),
+                "training": {
+                    "command": args.command,
+                    "config": str(args.config.relative_to(ROOT))
+                    if args.config.is_relative_to(ROOT)
+                    else str(args.config),
+                    "seed": cfg["ppo"]["seed"] + [s["name"] for s in cfg["stage"]].index(name),
+                    "ppo": cfg["ppo"],
+                    "period": cfg["period"],
+                    "curriculum": list(reversed(lineage)),
+                    "training_time_s": round(sum(step["wall_s"] for step in lineage), 1),
+                    "shortened": shortened or None,
+                    "selection": state.get("selection_note")
+                    or "best model by the selection rule of training/curriculum.toml",
+                    "data_files": {f: sha256(ROOT / f) for f in DATA_FILES},
+                    "library_versions": versions(),
+                    "export_git_commit": git_commit(),
+                },
+                "selection_kpis": (state.get("best") or {}).get("kpis"),
+            }
+        )
         print(f"exported {name} from {source.name} -> {onnx_path}")
     manifest = {"spec_hash": spec_hash, "spec": spec, "policies": entries}
     (args.out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")

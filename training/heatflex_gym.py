@@ -10,10 +10,9 @@ from __future__ import annotations
 import json
 
 import gymnasium as gym
+import heatflex_env_core as core
 import numpy as np
 from gymnasium import spaces
-
-import heatflex_env_core as core
 
 
 class HeatflexEnv(gym.Env):

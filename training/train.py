@@ -28,10 +28,9 @@ sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from heatflex_gym import HeatflexEnv  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
-
-from heatflex_gym import HeatflexEnv  # noqa: E402
 
 EPOCH = dt.datetime(2024, 1, 1, tzinfo=dt.timezone(dt.timedelta(hours=1)))
 PRIMARY = {
@@ -127,9 +126,8 @@ class Curriculum(BaseCallback):
         months = [m for m in range(12) if self.month_n[m] > 0]
         means = {m + 1: self.month_sum[m] / self.month_n[m] for m in months}
         good_months = sum(v > sel["reward_threshold_per_step"] for v in means.values())
-        eligible = (
-            st["sims_done"] > sel["warmup_simulations"]
-            and good_months >= min(sel["months_required"], len(means))
+        eligible = st["sims_done"] > sel["warmup_simulations"] and good_months >= min(
+            sel["months_required"], len(means)
         )
         row = {
             "simulation": st["sims_done"],
@@ -144,9 +142,7 @@ class Curriculum(BaseCallback):
         self.model.save(self.out / "latest.tmp.zip")
         os.replace(self.out / "latest.tmp.zip", self.out / "latest.zip")
         if eligible:
-            schedule = (
-                f"fixed:{sel['evaluation_schedule_seed']}" if self.stage["stage"] == 3 else "none"
-            )
+            schedule = f"fixed:{sel['evaluation_schedule_seed']}" if self.stage["stage"] == 3 else "none"
             summary = evaluate(self.model, self.stage, self.cfg, schedule, self.forecast)
             kpis = summary["kpis"]
             row.update({k: kpis.get(k) for k in KPI_COLUMNS})
@@ -240,7 +236,7 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
             "kept": [],
             "best": None,
             "git_commit": git_commit(),
-            "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+            "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         }
     )
     state.setdefault("resumed_at_commits", [])
@@ -353,7 +349,16 @@ def main() -> int:
             return 0
         ready = [n for n in pending if not stages[n].get("parent") or complete(stages[n]["parent"])]
         for name in ready[: max(0, args.jobs - len(running))]:
-            cmd = [sys.executable, __file__, "--config", str(args.config), "--out", str(args.out), "--only", name]
+            cmd = [
+                sys.executable,
+                __file__,
+                "--config",
+                str(args.config),
+                "--out",
+                str(args.out),
+                "--only",
+                name,
+            ]
             if args.smoke:
                 cmd.append("--smoke")
             running[name] = subprocess.Popen(cmd)

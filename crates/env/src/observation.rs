@@ -257,3 +257,139 @@ impl ObservationBuilder {
         obs
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use heatflex_house::Dataset;
+
+    fn m(time_s: f64, indoor: f64, el_j: f64, heat_j: f64) -> Measurements {
+        Measurements {
+            time_s,
+            indoor_c: indoor,
+            tank_c: 41.0,
+            outdoor_c: -2.0,
+            ghi_w_m2: 80.0,
+            hp_electric_energy_j: el_j,
+            load_heat_energy_j: heat_j,
+            ..Measurements::default()
+        }
+    }
+
+    /// Each augmented state against a hand computation, over three control steps that cross an
+    /// hour boundary (10:50 → 10:55 → 11:00 → 11:05 on 8 January).
+    #[test]
+    fn augmented_states_by_hand() {
+        let data = Dataset::embedded().unwrap();
+        let s = &data.signals;
+        let t0 = 7.0 * 86_400.0 + 10.0 * 3600.0 + 50.0 * 60.0;
+        let mut b = ObservationBuilder::new(ObservationSettings::default());
+        let o0 = b.observe(&m(t0, 21.00, 0.0, 0.0), 40.0, 0.0, s, FlexInputs::default());
+        assert_eq!(o0.temp_indoor_dt, 0.0);
+        assert_eq!(o0.elec_demand_h, 0.0);
+
+        // 10:50–10:55: 0.25 kWh electric (3 kW), 0.9 kWh heat, indoor +0.05 K.
+        let e1 = 0.25 * 3.6e6;
+        let o1 = b.observe(
+            &m(t0 + 300.0, 21.05, e1, 0.9 * 3.6e6),
+            43.0,
+            0.7,
+            s,
+            FlexInputs::default(),
+        );
+        assert!((o1.temp_indoor_dt - 0.05).abs() < 1e-12);
+        assert!((o1.load_sup_ener_dt - 0.9).abs() < 1e-12);
+        assert!((o1.elec_demand - 3.0).abs() < 1e-12);
+        assert!((o1.elcons_change - 3.0).abs() < 1e-12);
+        // Energy since 10:00 as the builder saw it: it started at 10:50 with zero.
+        assert!((o1.elec_demand_h - 0.25).abs() < 1e-12);
+        assert_eq!((o1.load_circ, o1.temp_set_tank), (0.7, 43.0));
+
+        // 10:55–11:00: 0.1 kWh (1.2 kW). The step ends exactly on the hour: the new hour starts
+        // with nothing used yet.
+        let e2 = e1 + 0.1 * 3.6e6;
+        let o2 = b.observe(
+            &m(t0 + 600.0, 21.02, e2, 0.9 * 3.6e6),
+            43.0,
+            0.7,
+            s,
+            FlexInputs::default(),
+        );
+        assert!((o2.elec_demand - 1.2).abs() < 1e-12);
+        assert!((o2.elcons_change - (1.2 - 3.0)).abs() < 1e-12);
+        assert!(o2.elec_demand_h.abs() < 1e-12, "{}", o2.elec_demand_h);
+        assert!((o2.temp_indoor_dt + 0.03).abs() < 1e-12);
+
+        // 11:00–11:05: 0.2 kWh → elec_demand_h = 0.2.
+        let o3 = b.observe(
+            &m(t0 + 900.0, 21.0, e2 + 0.2 * 3.6e6, 0.9 * 3.6e6),
+            43.0,
+            0.7,
+            s,
+            FlexInputs::default(),
+        );
+        assert!((o3.elec_demand_h - 0.2).abs() < 1e-12);
+
+        // Price and CO₂ changes: current hour (11:00) minus the previous hour (10:00).
+        let t = t0 + 900.0;
+        assert_eq!(o3.elec_price, s.price_sek_per_kwh(t));
+        assert!(
+            (o3.price_change - (s.price_sek_per_kwh(t) - s.price_sek_per_kwh(t - 3600.0))).abs()
+                < 1e-12
+        );
+        assert!((o3.co2_change - (s.co2_g_per_kwh(t) - s.co2_g_per_kwh(t - 3600.0))).abs() < 1e-12);
+        assert!(
+            o3.price_change != 0.0,
+            "the hour's price differs from the previous one here"
+        );
+
+        // Time of day: 11:05 → angle 2π·(11 + 5/60)/24.
+        let angle = 2.0 * std::f64::consts::PI * (11.0 + 5.0 / 60.0) / 24.0;
+        assert!((o3.day_sin - angle.sin()).abs() < 1e-12);
+        assert!((o3.day_cos - angle.cos()).abs() < 1e-12);
+        let year = 2.0 * std::f64::consts::PI * t / (365.25 * 86_400.0);
+        assert!((o3.year_sin - year.sin()).abs() < 1e-12);
+        assert_eq!((o3.temp_outdoor, o3.irradiance_ghi), (-2.0, 80.0));
+    }
+
+    /// A control step that straddles an hour boundary splits its energy pro rata.
+    #[test]
+    fn energy_since_the_hour_splits_a_straddling_step() {
+        let data = Dataset::embedded().unwrap();
+        let mut b = ObservationBuilder::new(ObservationSettings::default());
+        let t0 = 3600.0 - 120.0; // 00:58
+        b.observe(
+            &m(t0, 21.0, 0.0, 0.0),
+            40.0,
+            0.0,
+            &data.signals,
+            FlexInputs::default(),
+        );
+        // 00:58–01:03 with 0.5 kWh: 3 of the 5 minutes lie in the new hour.
+        let o = b.observe(
+            &m(t0 + 300.0, 21.0, 0.5 * 3.6e6, 0.0),
+            40.0,
+            0.0,
+            &data.signals,
+            FlexInputs::default(),
+        );
+        assert!((o.elec_demand_h - 0.3).abs() < 1e-12, "{}", o.elec_demand_h);
+    }
+
+    #[test]
+    fn array_follows_the_names() {
+        let o = Observation {
+            temp_tank: 1.0,
+            forecast_diff: 2.0,
+            base_co2: 3.0,
+            ..Observation::default()
+        };
+        let a = o.to_array();
+        let at = |name: &str| a[OBSERVATION_NAMES.iter().position(|n| *n == name).unwrap()];
+        assert_eq!(
+            (at("temp_tank"), at("forecast_diff"), at("base_co2")),
+            (1.0, 2.0, 3.0)
+        );
+        assert_eq!(OBSERVATION_NAMES.len(), 28);
+    }
+}

@@ -1,9 +1,12 @@
 """Glue between heatflex's FMU plant and FMPy: open an FMI 2.0 co-simulation FMU, step it,
 and keep the FMU's log messages so that errors can quote them."""
 
+import itertools
 import shutil
 import tempfile
+
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -11,9 +14,6 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-from fmpy.fmi1 import calloc, free
-
-import itertools
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
