@@ -10,6 +10,7 @@ use heatflex_env::write_trace_csv;
 use heatflex_house::{Dataset, HouseParams};
 
 use crate::controllers::Controllers;
+use crate::report;
 use crate::simulate::{FlexSchedule, PlantSpec, SimulationReport, SimulationRequest, simulate};
 
 #[derive(Debug, Parser)]
@@ -27,6 +28,28 @@ struct Cli {
 enum Command {
     /// Simulate one controller over a period and print its KPIs.
     Simulate(SimulateArgs),
+    /// Generated reports.
+    #[command(subcommand)]
+    Report(ReportCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum ReportCommand {
+    /// Every shipped policy against the RBC over a season (the markdown of docs/policies.md).
+    Policies(PoliciesReportArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct PoliciesReportArgs {
+    #[arg(long, default_value = "2024-01-01")]
+    start: NaiveDate,
+    #[arg(long, default_value = "2024-04-01")]
+    end: NaiveDate,
+    /// Write the markdown here instead of standard output.
+    #[arg(long, value_name = "FILE.md")]
+    out: Option<PathBuf>,
+    #[arg(long, env = "HEATFLEX_POLICIES")]
+    policies: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -117,6 +140,28 @@ fn load_data(dir: Option<&PathBuf>) -> anyhow::Result<Dataset> {
 
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Report(ReportCommand::Policies(args)) => {
+            let controllers = Controllers::discover(args.policies.as_deref())?;
+            let data = Dataset::embedded()?;
+            let cols = report::columns(&data, &controllers, args.start, args.end)?;
+            let command = format!(
+                "heatflex report policies --start {} --end {}{}",
+                args.start,
+                args.end,
+                if args.out.is_some() {
+                    " --out docs/policies.md"
+                } else {
+                    ""
+                }
+            );
+            let text = report::markdown(&cols, args.start, args.end, &command);
+            match &args.out {
+                Some(path) => std::fs::write(path, text)
+                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,
+                None => print!("{text}"),
+            }
+            Ok(())
+        }
         Command::Simulate(args) => {
             let plant = PlantSpec::parse(&args.plant, args.fmu_map)?;
             let controllers = Controllers::discover(args.policies.as_deref())?;

@@ -6,4 +6,5 @@
 
 pub mod cli;
 pub mod controllers;
+pub mod report;
 pub mod simulate;

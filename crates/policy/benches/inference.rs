@@ -1,0 +1,73 @@
+//! Policy inference through ONNX Runtime: one row (one control step), a batch of 1,024 rows, and
+//! a Jan–Mar season of the native plant driven by the policy end to end (26,208 control steps).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use heatflex_env::{Period, RunOptions, run};
+use heatflex_house::{Dataset, HouseParams, NativePlant};
+use heatflex_policy::Manifest;
+
+fn bench(c: &mut Criterion) {
+    let manifest =
+        Manifest::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies")).unwrap();
+    let name = manifest.policies[0].name.clone();
+    let mut policy = manifest.open(&name).unwrap();
+    let data = Dataset::embedded().unwrap();
+    // Real observations: those of an RBC week.
+    let rows: Vec<[f32; 28]> = (0..1024)
+        .map(|i| {
+            let mut o = heatflex_env::Observation {
+                temp_indoor: 20.0 + (i % 20) as f64 * 0.1,
+                temp_tank: 35.0 + (i % 10) as f64,
+                temp_outdoor: -5.0 + (i % 15) as f64,
+                ..heatflex_env::Observation::default()
+            };
+            o.mode = 1.0;
+            o.to_array()
+        })
+        .collect();
+    let mut group = c.benchmark_group("policy_inference");
+    group.bench_function("one_row", |b| {
+        b.iter(|| std::hint::black_box(policy.actions(&rows[..1]).unwrap()))
+    });
+    group.bench_function("batch_1024", |b| {
+        b.iter(|| std::hint::black_box(policy.actions(&rows).unwrap()))
+    });
+    group.finish();
+
+    let params = HouseParams::default();
+    let period =
+        Period::from_dates("2024-01-01".parse().unwrap(), "2024-04-01".parse().unwrap()).unwrap();
+    let mut season = c.benchmark_group("policy_season");
+    season.sample_size(10);
+    season.bench_function("jan_mar_onnx_native_plant", |b| {
+        b.iter_batched(
+            || {
+                (
+                    NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64)
+                        .unwrap(),
+                    manifest.open(&name).unwrap(),
+                )
+            },
+            |(mut plant, mut controller)| {
+                run(
+                    &mut plant,
+                    &mut controller,
+                    &data.signals,
+                    &params,
+                    period,
+                    RunOptions::default(),
+                )
+                .unwrap()
+                .kpis
+            },
+            BatchSize::PerIteration,
+        )
+    });
+    season.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

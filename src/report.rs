@@ -1,0 +1,241 @@
+//! `heatflex report policies`: every shipped policy against the RBC over a season, as the
+//! markdown of `docs/policies.md` (generated, never typed), with the study's expectations checked.
+
+use std::fmt::Write as _;
+
+use chrono::NaiveDate;
+use heatflex_env::Kpis;
+use heatflex_house::{Dataset, HouseParams};
+
+use crate::controllers::Controllers;
+use crate::simulate::{FlexSchedule, PlantSpec, SimulationRequest, simulate};
+
+/// One column of the report.
+#[derive(Debug, Clone)]
+pub struct Column {
+    pub name: String,
+    pub stage: u8,
+    pub mode: String,
+    /// KPIs without requests.
+    pub kpis: Kpis,
+    /// Stage 3: KPIs of the run answering the study's requests.
+    pub with_requests: Option<Kpis>,
+}
+
+/// Simulates the RBC and every shipped policy over `start..end`.
+pub fn columns(
+    data: &Dataset,
+    controllers: &Controllers,
+    start: NaiveDate,
+    end: NaiveDate,
+) -> anyhow::Result<Vec<Column>> {
+    let mut out = Vec::new();
+    let entries: Vec<(String, u8, String, bool)> =
+        std::iter::once(("rbc".into(), 0, "rbc".into(), false))
+            .chain(controllers.manifest().into_iter().flat_map(|m| {
+                m.policies
+                    .iter()
+                    .map(|p| (p.name.clone(), p.stage, p.mode.clone(), p.flexibility))
+            }))
+            .collect();
+    for (name, stage, mode, flexibility) in entries {
+        let request = |flex_schedule| SimulationRequest {
+            controller: name.clone(),
+            plant: PlantSpec::Native,
+            flex_schedule,
+            start,
+            end,
+            params: HouseParams::default(),
+            keep_trace: false,
+        };
+        let (kpis, with_requests) = if flexibility {
+            let r = simulate(data, controllers, &request(FlexSchedule::Study))?;
+            (
+                r.baseline_kpis.unwrap_or(r.outcome.kpis),
+                Some(r.outcome.kpis),
+            )
+        } else {
+            (
+                simulate(data, controllers, &request(FlexSchedule::None))?
+                    .outcome
+                    .kpis,
+                None,
+            )
+        };
+        out.push(Column {
+            name,
+            stage,
+            mode,
+            kpis,
+            with_requests,
+        });
+    }
+    Ok(out)
+}
+
+const ROWS: [(&str, &str, fn(&Kpis) -> f64); 11] = [
+    ("Average setpoint deviation", "K", |k| {
+        k.avg_setpoint_deviation_k
+    }),
+    ("90 % central range of indoor temperature", "K", |k| {
+        k.central_range_90_k
+    }),
+    ("Mean indoor temperature", "°C", |k| k.indoor_mean_c),
+    ("Total electricity cost", "SEK", |k| k.total_cost_sek),
+    ("Effective electricity rate", "SEK/kWh", |k| {
+        k.effective_rate_sek_per_kwh
+    }),
+    ("Total electricity use", "kWh", |k| k.total_electricity_kwh),
+    ("CO₂-equivalent emissions", "kg", |k| k.co2_kg),
+    ("Effective emissions", "g/kWh", |k| {
+        k.effective_co2_g_per_kwh
+    }),
+    ("Thermal discomfort tdis_tot", "K·h", |k| k.tdis_tot_kh),
+    ("Peak 15-min power pele_tot", "kW", |k| k.pele_tot_kw),
+    ("Seasonal COP", "–", |k| k.seasonal_cop),
+];
+
+fn check(line: &mut String, ok: bool, text: String) {
+    let _ = writeln!(line, "- {} {text}", if ok { "✅" } else { "❌ (not met)" });
+}
+
+/// The study's expectations (issue text, SPEC §3), each with its numbers.
+fn expectations(cols: &[Column]) -> String {
+    let mut s = String::new();
+    let find = |n: &str| cols.iter().find(|c| c.name == n);
+    let Some(rbc) = find("rbc") else {
+        return s;
+    };
+    for c in cols.iter().filter(|c| c.stage == 2) {
+        check(
+            &mut s,
+            c.kpis.total_electricity_kwh < rbc.kpis.total_electricity_kwh
+                && c.kpis.total_cost_sek < rbc.kpis.total_cost_sek,
+            format!(
+                "`{}` uses less electricity ({:.1} vs {:.1} kWh) and costs less ({:.1} vs {:.1} SEK) than the RBC",
+                c.name,
+                c.kpis.total_electricity_kwh,
+                rbc.kpis.total_electricity_kwh,
+                c.kpis.total_cost_sek,
+                rbc.kpis.total_cost_sek
+            ),
+        );
+    }
+    if let Some(c) = find("comfort") {
+        check(
+            &mut s,
+            c.kpis.central_range_90_k < rbc.kpis.central_range_90_k,
+            format!(
+                "`comfort` keeps a tighter indoor distribution than the RBC (90 % range {:.2} vs {:.2} K)",
+                c.kpis.central_range_90_k, rbc.kpis.central_range_90_k
+            ),
+        );
+    }
+    if let Some(e) = find("economy") {
+        let others: Vec<&Column> = cols
+            .iter()
+            .filter(|c| c.stage == 2 && c.name != "economy")
+            .collect();
+        let cheapest = others
+            .iter()
+            .all(|o| e.kpis.total_cost_sek <= o.kpis.total_cost_sek)
+            && e.kpis.total_cost_sek <= rbc.kpis.total_cost_sek;
+        check(
+            &mut s,
+            cheapest,
+            format!(
+                "`economy` is the cheapest ({:.1} SEK)",
+                e.kpis.total_cost_sek
+            ),
+        );
+    }
+    if let (Some(env), Some(eco)) = (find("environment"), find("economy")) {
+        let lowest = cols
+            .iter()
+            .filter(|c| c.stage == 2 || c.name == "rbc")
+            .all(|o| env.kpis.effective_co2_g_per_kwh <= o.kpis.effective_co2_g_per_kwh + 1e-9);
+        check(
+            &mut s,
+            lowest && env.kpis.avg_setpoint_deviation_k < eco.kpis.avg_setpoint_deviation_k,
+            format!(
+                "`environment` has the lowest effective CO₂ ({:.2} g/kWh) with better comfort than `economy` ({:.3} vs {:.3} K deviation)",
+                env.kpis.effective_co2_g_per_kwh,
+                env.kpis.avg_setpoint_deviation_k,
+                eco.kpis.avg_setpoint_deviation_k
+            ),
+        );
+    }
+    for c in cols.iter().filter(|c| c.stage == 3) {
+        let twin_name = c.name.trim_end_matches("-flex");
+        let (Some(twin), Some(req)) = (find(twin_name), c.with_requests) else {
+            continue;
+        };
+        let (key, get): (&str, fn(&Kpis) -> f64) = match c.mode.as_str() {
+            "economy" => ("total cost", |k| k.total_cost_sek),
+            "environment" => ("effective CO₂", |k| k.effective_co2_g_per_kwh),
+            _ => ("setpoint deviation", |k| k.avg_setpoint_deviation_k),
+        };
+        let (mine, theirs) = (get(&c.kpis), get(&twin.kpis));
+        let near = (mine - theirs).abs() <= 0.1 * theirs.abs();
+        let rate = req.flex_response_rate.unwrap_or(0.0);
+        check(
+            &mut s,
+            near && rate > 0.2,
+            format!(
+                "`{}` keeps its {key} near `{twin_name}` ({mine:.3} vs {theirs:.3}, within 10 %: {near}) and answers requests (response rate {:.1} %, {:.1} kWh activated)",
+                c.name,
+                rate * 100.0,
+                req.flex_activated_kwh.unwrap_or(0.0)
+            ),
+        );
+    }
+    s
+}
+
+/// The markdown report.
+pub fn markdown(cols: &[Column], start: NaiveDate, end: NaiveDate, command: &str) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Shipped policies against the rule-based benchmark\n");
+    let _ = writeln!(
+        s,
+        "Generated by `{command}`: do not edit by hand. Native plant, {start} .. {end} (end exclusive), \
+         policies run by the Rust ONNX runtime as deterministic policies. Stage-3 policies are shown \
+         without requests (their D-prognosis run) and, below, answering the study's daily \
+         15:00–22:00, 0–500 Wh/h requests. Provenance of each policy: `policies/manifest.json`.\n"
+    );
+    let header: Vec<String> = cols.iter().map(|c| format!("`{}`", c.name)).collect();
+    let _ = writeln!(s, "| KPI | unit | {} |", header.join(" | "));
+    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(cols.len()));
+    for (label, unit, get) in ROWS {
+        let values: Vec<String> = cols
+            .iter()
+            .map(|c| format!("{:.3}", get(&c.kpis)))
+            .collect();
+        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
+    }
+    let flex: Vec<&Column> = cols.iter().filter(|c| c.with_requests.is_some()).collect();
+    if !flex.is_empty() {
+        let _ = writeln!(s, "\n## Answering the study's requests\n");
+        let header: Vec<String> = flex.iter().map(|c| format!("`{}`", c.name)).collect();
+        let _ = writeln!(s, "| KPI | unit | {} |", header.join(" | "));
+        let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(flex.len()));
+        let rows: [(&str, &str, fn(&Kpis) -> f64); 2] = [
+            ("Response rate", "%", |k| {
+                k.flex_response_rate.unwrap_or(0.0) * 100.0
+            }),
+            ("Flexibility activated", "kWh", |k| {
+                k.flex_activated_kwh.unwrap_or(0.0)
+            }),
+        ];
+        for (label, unit, get) in rows.into_iter().chain(ROWS) {
+            let values: Vec<String> = flex
+                .iter()
+                .map(|c| format!("{:.3}", get(c.with_requests.as_ref().unwrap_or(&c.kpis))))
+                .collect();
+            let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
+        }
+    }
+    let _ = writeln!(s, "\n## The study's expectations\n");
+    s.push_str(&expectations(cols));
+    s
+}
