@@ -73,7 +73,10 @@ pub fn columns(
     Ok(out)
 }
 
-const ROWS: [(&str, &str, fn(&Kpis) -> f64); 11] = [
+/// A table row: label, unit and how to read the value.
+type KpiRow = (&'static str, &'static str, fn(&Kpis) -> f64);
+
+const ROWS: [KpiRow; 11] = [
     ("Average setpoint deviation", "K", |k| {
         k.avg_setpoint_deviation_k
     }),
@@ -219,7 +222,7 @@ pub fn markdown(cols: &[Column], start: NaiveDate, end: NaiveDate, command: &str
         let header: Vec<String> = flex.iter().map(|c| format!("`{}`", c.name)).collect();
         let _ = writeln!(s, "| KPI | unit | {} |", header.join(" | "));
         let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(flex.len()));
-        let rows: [(&str, &str, fn(&Kpis) -> f64); 2] = [
+        let rows: [KpiRow; 2] = [
             ("Response rate", "%", |k| {
                 k.flex_response_rate.unwrap_or(0.0) * 100.0
             }),
