@@ -29,6 +29,7 @@ sys.path.insert(0, str(HERE))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from heatflex_gym import HeatflexEnv  # noqa: E402
+from provenance import git_commit  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
@@ -210,15 +211,6 @@ LOG_COLUMNS = [
     "kept",
     *KPI_COLUMNS,
 ]
-
-
-def git_commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=HERE, capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:

@@ -122,50 +122,37 @@ impl OnnxPolicy {
         }
     }
 
-    /// Deterministic actions (offset index, pump index) for a batch of raw observations.
-    pub fn actions(&mut self, rows: &[[f32; 28]]) -> Result<Vec<(i64, i64)>, PolicyError> {
+    /// Runs the graph on a batch of raw observations and copies out one output.
+    fn run_batch<T: ort::value::PrimitiveTensorElementType + Copy + std::fmt::Debug>(
+        &mut self,
+        rows: &[[f32; 28]],
+        output: &str,
+    ) -> Result<Vec<T>, PolicyError> {
         let flat: &[f32] = rows.as_flattened();
         let tensor = TensorRef::from_array_view(([rows.len(), 28], flat))
             .map_err(|e| self.inference_error(e))?;
         let name = self.name.clone();
+        let fail = |e: ort::Error| PolicyError::Inference {
+            policy: name.clone(),
+            reason: e.to_string(),
+        };
         let outputs = self
             .session
             .run(ort::inputs![INPUT => tensor])
-            .map_err(|e| PolicyError::Inference {
-                policy: name.clone(),
-                reason: e.to_string(),
-            })?;
-        let (_, data) =
-            outputs[ACTION]
-                .try_extract_tensor::<i64>()
-                .map_err(|e| PolicyError::Inference {
-                    policy: name,
-                    reason: e.to_string(),
-                })?;
+            .map_err(fail)?;
+        let (_, data) = outputs[output].try_extract_tensor::<T>().map_err(fail)?;
+        Ok(data.to_vec())
+    }
+
+    /// Deterministic actions (offset index, pump index) for a batch of raw observations.
+    pub fn actions(&mut self, rows: &[[f32; 28]]) -> Result<Vec<(i64, i64)>, PolicyError> {
+        let data = self.run_batch::<i64>(rows, ACTION)?;
         Ok(data.chunks_exact(2).map(|c| (c[0], c[1])).collect())
     }
 
     /// Logits for a batch of raw observations ([batch × 18], offset then pump).
     pub fn logits(&mut self, rows: &[[f32; 28]]) -> Result<Vec<f32>, PolicyError> {
-        let flat: &[f32] = rows.as_flattened();
-        let tensor = TensorRef::from_array_view(([rows.len(), 28], flat))
-            .map_err(|e| self.inference_error(e))?;
-        let name = self.name.clone();
-        let outputs = self
-            .session
-            .run(ort::inputs![INPUT => tensor])
-            .map_err(|e| PolicyError::Inference {
-                policy: name.clone(),
-                reason: e.to_string(),
-            })?;
-        let (_, data) =
-            outputs[LOGITS]
-                .try_extract_tensor::<f32>()
-                .map_err(|e| PolicyError::Inference {
-                    policy: name,
-                    reason: e.to_string(),
-                })?;
-        Ok(data.to_vec())
+        self.run_batch::<f32>(rows, LOGITS)
     }
 }
 
