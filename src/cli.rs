@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 use heatflex_env::write_trace_csv;
 use heatflex_house::{Dataset, HouseParams};
 
+use crate::api;
 use crate::controllers::Controllers;
 use crate::report;
 use crate::simulate::{FlexSchedule, PlantSpec, SimulationReport, SimulationRequest, simulate};
@@ -28,9 +29,28 @@ struct Cli {
 enum Command {
     /// Simulate one controller over a period and print its KPIs.
     Simulate(SimulateArgs),
+    /// Serve the HTTP API (embedded SQLite file, shipped policies and data).
+    Serve(ServeArgs),
+    /// Print the OpenAPI document the service serves (openapi/openapi.json).
+    Openapi,
     /// Generated reports.
     #[command(subcommand)]
     Report(ReportCommand),
+}
+
+#[derive(Debug, clap::Args)]
+struct ServeArgs {
+    /// Address to listen on (loopback by default).
+    #[arg(long, env = "HEATFLEX_BIND", default_value = "127.0.0.1:8080")]
+    bind: std::net::SocketAddr,
+    /// SQLite database file (created and migrated on start).
+    #[arg(long, env = "HEATFLEX_DB", default_value = "heatflex.db")]
+    db: PathBuf,
+    #[arg(long, env = "HEATFLEX_POLICIES")]
+    policies: Option<PathBuf>,
+    /// Largest accepted request body (bytes).
+    #[arg(long, env = "HEATFLEX_BODY_LIMIT", default_value_t = api::DEFAULT_BODY_LIMIT_BYTES)]
+    body_limit: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -140,6 +160,39 @@ fn load_data(dir: Option<&PathBuf>) -> anyhow::Result<Dataset> {
 
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Serve(args) => {
+            tracing_subscriber::fmt()
+                .with_env_filter(
+                    tracing_subscriber::EnvFilter::try_from_default_env()
+                        .unwrap_or_else(|_| "info,tower_http=info".into()),
+                )
+                .with_writer(std::io::stderr)
+                .init();
+            let options = api::ServeOptions {
+                bind: args.bind,
+                db: args.db,
+                policies: args.policies,
+                config: api::ServiceConfig {
+                    body_limit_bytes: args.body_limit,
+                    ..api::ServiceConfig::default()
+                },
+            };
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()?;
+            runtime.block_on(async move {
+                let state = api::state(&options).await?;
+                let listener = tokio::net::TcpListener::bind(options.bind)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", options.bind))?;
+                tracing::info!(address = %listener.local_addr()?, db = %options.db.display(), "heatflex listening");
+                api::serve_on(listener, state, api::shutdown_signal()).await
+            })
+        }
+        Command::Openapi => {
+            println!("{}", api::openapi_json());
+            Ok(())
+        }
         Command::Report(ReportCommand::Policies(args)) => {
             let controllers = Controllers::discover(args.policies.as_deref())?;
             let data = Dataset::embedded()?;

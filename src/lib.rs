@@ -4,7 +4,10 @@
 //! Layers (dependencies point down only): `cli` → `simulate` → `heatflex_env` (controllers,
 //! observations, KPIs) → `heatflex_house` (physics and data).
 
+pub mod api;
 pub mod cli;
 pub mod controllers;
+pub mod flex;
 pub mod report;
 pub mod simulate;
+pub mod store;

@@ -188,12 +188,16 @@ impl<P: Plant> BuildingEnv<P> {
             .params
             .validate()
             .map_err(|e| EnvError::Config(e.to_string()))?;
+        let ptu_s = match &config.schedule {
+            ScheduleSpec::Fixed(s) => s.ptu_s,
+            _ => 3600,
+        };
         if let Some(f) = &config.forecast
-            && (f.start_s != config.period.start_s || f.ptu_s != 3600)
+            && (f.start_s != config.period.start_s || f.ptu_s != ptu_s)
         {
-            return Err(EnvError::Config(
-                "the forecast must be hourly from the period's start".into(),
-            ));
+            return Err(EnvError::Config(format!(
+                "the forecast must have the schedule's {ptu_s} s PTUs from the period's start"
+            )));
         }
         let total_steps = config.period.control_steps();
         let flex = FlexTracker::new(config.congestion(0), config.forecast.clone());

@@ -54,6 +54,28 @@ impl Period {
         Ok(Self { start_s, end_s })
     }
 
+    /// A period of whole control steps between two simulation times, inside the data.
+    pub fn new(start_s: i64, end_s: i64) -> Result<Self, String> {
+        let step = CONTROL_STEP_S as i64;
+        if start_s % step != 0 || end_s % step != 0 {
+            return Err(format!(
+                "period {start_s}..{end_s} s is not aligned to {step} s control steps"
+            ));
+        }
+        if end_s <= start_s {
+            return Err(format!(
+                "period end {end_s} s is not after its start {start_s} s"
+            ));
+        }
+        if start_s < 0 || end_s > calendar::SECONDS {
+            return Err(format!(
+                "period {start_s}..{end_s} s lies outside the data (0..{} s)",
+                calendar::SECONDS
+            ));
+        }
+        Ok(Self { start_s, end_s })
+    }
+
     /// Number of control steps in the period.
     pub fn control_steps(&self) -> usize {
         ((self.end_s - self.start_s) as f64 / CONTROL_STEP_S) as usize

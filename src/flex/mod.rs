@@ -1,0 +1,6 @@
+//! Flexibility logic: the twin of a building on a day, D-prognoses, and offers with their
+//! trade-offs and prices. No HTTP and no storage here.
+
+pub mod offers;
+pub mod time;
+pub mod twin;
