@@ -1,12 +1,12 @@
 //! Policies through the command line: every shipped policy runs; a smoke run of the real
 //! training pipeline (train → export) produces policies the Rust runtime loads and serves.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use common::root;
 
 fn heatflex(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_heatflex"))
@@ -68,34 +68,16 @@ fn every_shipped_policy_simulates() {
 
 #[test]
 fn smoke_training_exports_policies_that_serve() {
-    let python = heatflex_venv_python();
     let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    let out_dir = dir.path().join("policies");
-    let status = Command::new(&python)
-        .arg(root().join("training/train.py"))
-        .args(["--smoke", "--jobs", "2", "--out"])
-        .arg(&run)
-        .status()
-        .unwrap();
-    assert!(status.success(), "smoke training");
+    let out_dir = common::smoke_train_and_export(dir.path());
     for stage in ["comfort-s1", "economy", "environment-flex"] {
-        let log = std::fs::read_to_string(run.join(stage).join("log.csv")).unwrap();
+        let log =
+            std::fs::read_to_string(dir.path().join("run").join(stage).join("log.csv")).unwrap();
         assert!(
             log.lines().count() >= 2,
             "{stage}: a CSV row per simulation"
         );
     }
-    let status = Command::new(&python)
-        .arg(root().join("training/export.py"))
-        .arg("--run")
-        .arg(&run)
-        .arg("--out")
-        .arg(&out_dir)
-        .args(["--command", "python training/train.py --smoke"])
-        .status()
-        .unwrap();
-    assert!(status.success(), "export");
     let names = shipped_names(&out_dir);
     assert_eq!(
         names,
@@ -135,15 +117,4 @@ fn smoke_training_exports_policies_that_serve() {
             .as_f64()
             .is_some()
     );
-}
-
-fn heatflex_venv_python() -> PathBuf {
-    let mut dir = root();
-    loop {
-        let candidate = dir.join(".venv/bin/python");
-        if candidate.is_file() {
-            return candidate;
-        }
-        assert!(dir.pop(), "no .venv: run ./scripts/setup.sh");
-    }
 }

@@ -36,7 +36,17 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ValidJson<T> {
                         detail: inner.to_string(),
                     })
                 } else {
-                    let field = if path == "." { "body".to_owned() } else { path };
+                    // A missing field is reported at its parent: name the field itself.
+                    let message = inner.to_string();
+                    let missing = message
+                        .strip_prefix("missing field `")
+                        .and_then(|rest| rest.split('`').next());
+                    let field = match (path.as_str(), missing) {
+                        (".", Some(name)) => name.to_owned(),
+                        (parent, Some(name)) => format!("{parent}.{name}"),
+                        (".", None) => "body".to_owned(),
+                        (p, None) => p.to_owned(),
+                    };
                     Err(AppError::invalid(
                         field.clone(),
                         format!("`{field}`: {inner}"),

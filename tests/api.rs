@@ -1,0 +1,628 @@
+//! The HTTP API black-box: a real server on 127.0.0.1 port 0 with a fresh SQLite file, driven
+//! over HTTP: the whole flow, every bad input, idempotent replay, concurrency and restarts.
+
+mod common;
+
+use common::{TestApp, smoke_policies, spawn_app};
+use heatflex::api::ServiceConfig;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+fn uuid() -> String {
+    uuid::Uuid::new_v4().to_string()
+}
+
+async fn app(dir: &tempfile::TempDir) -> TestApp {
+    spawn_app(
+        &dir.path().join("heatflex.db"),
+        Some(smoke_policies()),
+        ServiceConfig::default(),
+    )
+    .await
+}
+
+async fn building(app: &TestApp) -> Value {
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa Ek", "congestion_point": "ean.871685900012636543"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    assert!(
+        r.headers()["location"]
+            .to_str()
+            .unwrap()
+            .starts_with("/v1/buildings/")
+    );
+    r.json().await.unwrap()
+}
+
+/// A request for 17:00–21:00 of 15 January with 15-minute ISPs, asking for less consumption.
+fn flex_request(building_id: &str) -> Value {
+    json!({
+        "message_id": uuid(),
+        "conversation_id": uuid(),
+        "period": "2024-01-15",
+        "isp_duration": "PT15M",
+        "time_zone": "Europe/Stockholm",
+        "congestion_point": "ean.871685900012636543",
+        "revision": 1,
+        "expiration_date_time": (chrono::Utc::now() + chrono::Duration::hours(2)).to_rfc3339(),
+        "building_id": building_id,
+        "isps": [
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+            {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}
+        ]
+    })
+}
+
+async fn count(app: &TestApp, table: &str) -> i64 {
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", app.db.display()))
+        .await
+        .unwrap();
+    let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM {table}"))
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    n
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn building_prognosis_request_offer_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap();
+    assert_eq!(b["time_zone"], "Europe/Stockholm");
+    assert_eq!(b["parameters"]["tank_volume_m3"], 0.75);
+    let got: Value = app
+        .get(&format!("/v1/buildings/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(got, b);
+    let page: Value = app
+        .get("/v1/buildings?limit=1&offset=0")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        (
+            page["total"].as_i64(),
+            page["items"].as_array().unwrap().len()
+        ),
+        (Some(1), 1)
+    );
+
+    let policies: Value = app.get("/v1/policies").await.json().await.unwrap();
+    let names: Vec<&str> = policies
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names[0], "rbc");
+    let flex: Vec<&Value> = policies
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["flexibility"] == true)
+        .collect();
+    assert_eq!(flex.len(), 3, "{policies}");
+
+    // A generated D-prognosis: one ISP per quarter-hour of the day.
+    let r = app
+        .post(
+            &format!("/v1/buildings/{id}/d-prognoses"),
+            &json!({"period": "2024-01-15", "isp_duration": "PT15M", "policy": "rbc"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let prognosis: Value = r.json().await.unwrap();
+    let isps = prognosis["isps"].as_array().unwrap();
+    assert_eq!(isps.len(), 96);
+    assert!(
+        isps.iter().any(|i| i["power"].as_i64().unwrap() > 0),
+        "the heat pump runs in January"
+    );
+    let pid = prognosis["id"].as_str().unwrap();
+    let again: Value = app
+        .get(&format!("/v1/d-prognoses/{pid}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(again, prognosis);
+
+    // The FlexRequest against it.
+    let mut request = flex_request(id);
+    request["d_prognosis_id"] = json!(pid);
+    let r = app.post("/v1/flex-requests", &request).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let answer: Value = r.json().await.unwrap();
+    assert_eq!(answer["response"]["result"], "Accepted");
+    assert_eq!(
+        answer["response"]["flex_request_message_id"],
+        request["message_id"]
+    );
+    let offer = &answer["offer"];
+    assert_eq!(offer["d_prognosis_id"], pid);
+    assert_eq!(offer["currency"], "SEK");
+    let options = offer["options"].as_array().unwrap();
+    assert_eq!(options.len(), 3);
+    for o in options {
+        assert_eq!(
+            o["isps"].as_array().unwrap().len(),
+            16,
+            "one ISP per requested ISP"
+        );
+        assert!(o["price"].as_f64().unwrap() >= 0.0);
+        let t = &o["tradeoffs"];
+        for key in [
+            "delta_mean_indoor_k",
+            "delta_avg_setpoint_deviation_k",
+            "min_indoor_c",
+            "delta_discomfort_kh",
+            "delta_energy_window_kwh",
+            "delta_energy_horizon_kwh",
+            "delta_cost_sek",
+            "delta_co2_kg",
+            "delivered_share",
+        ] {
+            assert!(
+                t[key].as_f64().is_some_and(f64::is_finite),
+                "tradeoffs.{key} in {t}"
+            );
+        }
+        assert_eq!(t["requested_isps"], 16);
+        assert!(t["horizon_hours"].as_f64().unwrap() >= 24.0);
+    }
+    let rid = answer["id"].as_str().unwrap();
+    let stored: Value = app
+        .get(&format!("/v1/flex-requests/{rid}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(stored["answer"], answer);
+    assert_eq!(stored["request"]["message_id"], request["message_id"]);
+    let oid = offer["id"].as_str().unwrap();
+    let got_offer: Value = app
+        .get(&format!("/v1/flex-offers/{oid}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(&got_offer, offer);
+
+    // Order, then order again.
+    let order =
+        json!({"flex_offer_id": oid, "option_reference": "option-2", "order_reference": "order-1"});
+    let r = app.post("/v1/flex-orders", &order).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let placed: Value = r.json().await.unwrap();
+    assert_eq!(placed["policy"], options[1]["policy"]);
+    assert_eq!(placed["isps"], options[1]["isps"]);
+    assert_eq!(placed["price"], options[1]["price"]);
+    let got: Value = app
+        .get(&format!(
+            "/v1/flex-orders/{}",
+            placed["id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(got, placed);
+    let r = app.post("/v1/flex-orders", &order).await;
+    assert_eq!(r.status(), StatusCode::CONFLICT);
+    let p: Value = r.json().await.unwrap();
+    assert!(
+        p["detail"].as_str().unwrap().contains("already ordered"),
+        "{p}"
+    );
+    let r = app
+        .post(
+            "/v1/flex-orders",
+            &json!({"flex_offer_id": oid, "option_reference": "option-9", "order_reference": "x"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(
+        r.json::<Value>().await.unwrap()["field"],
+        "option_reference"
+    );
+    app.stop().await;
+}
+
+async fn assert_problem(r: reqwest::Response, status: StatusCode, field: Option<&str>) -> Value {
+    assert_eq!(r.status(), status);
+    assert_eq!(r.headers()["content-type"], "application/problem+json");
+    let p: Value = r.json().await.unwrap();
+    assert_eq!(p["status"], status.as_u16());
+    if let Some(f) = field {
+        assert_eq!(p["field"], f, "{p}");
+    }
+    assert!(!p["detail"].as_str().unwrap().is_empty());
+    p
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_problem_json_and_stores_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap().to_owned();
+    let post_raw = |body: &'static str, ct: &'static str| {
+        app.client
+            .post(app.url("/v1/flex-requests"))
+            .header("content-type", ct)
+            .body(body)
+            .send()
+    };
+    assert_problem(
+        post_raw("{\"message_id\": ", "application/json")
+            .await
+            .unwrap(),
+        StatusCode::BAD_REQUEST,
+        None,
+    )
+    .await;
+    assert_problem(
+        post_raw("{}", "text/plain").await.unwrap(),
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        None,
+    )
+    .await;
+    let big = app
+        .client
+        .post(app.url("/v1/flex-requests"))
+        .header("content-type", "application/json")
+        .body(vec![b' '; 300 * 1024])
+        .send()
+        .await
+        .unwrap();
+    assert_problem(big, StatusCode::PAYLOAD_TOO_LARGE, None).await;
+
+    let cases: Vec<(Box<dyn Fn(&mut Value)>, &str)> = vec![
+        (
+            Box::new(|r| r["building_id"] = json!("nope")),
+            "building_id",
+        ),
+        (Box::new(|r| r["isps"][1]["start"] = json!(60)), "isps[1]"),
+        (
+            Box::new(|r| r["isps"][0]["start"] = json!(0)),
+            "isps[0].start",
+        ),
+        (
+            Box::new(|r| r["isps"][2]["duration"] = json!(13)),
+            "isps[2].duration",
+        ),
+        (
+            Box::new(|r| {
+                r["isps"][1]["min_power"] = json!(-100);
+                r["isps"][1]["max_power"] = json!(-200);
+            }),
+            "isps[1].min_power",
+        ),
+        (
+            Box::new(|r| {
+                r["isps"][1]["min_power"] = json!(-100);
+                r["isps"][1]["max_power"] = json!(200);
+            }),
+            "isps[1]",
+        ),
+        (
+            Box::new(|r| r["isps"][1]["disposition"] = json!("Available")),
+            "isps",
+        ),
+        (
+            Box::new(|r| r["isps"][1]["disposition"] = json!("Maybe")),
+            "isps[1].disposition",
+        ),
+        (
+            Box::new(|r| r["expiration_date_time"] = json!("2020-01-01T00:00:00Z")),
+            "expiration_date_time",
+        ),
+        (
+            Box::new(|r| r["isp_duration"] = json!("PT5M")),
+            "isp_duration",
+        ),
+        (Box::new(|r| r["time_zone"] = json!("UTC")), "time_zone"),
+        (Box::new(|r| r["period"] = json!("2025-02-01")), "period"),
+        (Box::new(|r| r["period"] = json!("15 Jan")), "period"),
+        (
+            Box::new(|r| r["message_id"] = json!("not-a-uuid")),
+            "message_id",
+        ),
+        (
+            Box::new(|r| r["congestion_point"] = json!("cp-1")),
+            "congestion_point",
+        ),
+        (Box::new(|r| r["policies"] = json!(["rbc"])), "policies[0]"),
+        (
+            Box::new(|r| r["d_prognosis_id"] = json!("missing")),
+            "d_prognosis_id",
+        ),
+        (
+            Box::new(|r| {
+                r.as_object_mut().unwrap().remove("revision");
+            }),
+            "revision",
+        ),
+        (
+            Box::new(|r| {
+                r["isps"][0].as_object_mut().unwrap().remove("max_power");
+            }),
+            "isps[0].max_power",
+        ),
+        (Box::new(|r| r["colour"] = json!("red")), "colour"),
+    ];
+    for (edit, field) in cases {
+        let mut request = flex_request(&id);
+        edit(&mut request);
+        let r = app.post("/v1/flex-requests", &request).await;
+        let status = r.status();
+        assert!(status.is_client_error(), "{field}: {status}");
+        assert_problem(r, status, Some(field)).await;
+    }
+    // A DST day has 92 quarter-hours: ISP 93 does not exist on 31 March.
+    let mut dst = flex_request(&id);
+    dst["period"] = json!("2024-03-31");
+    dst["isps"] = json!([{"disposition": "Requested", "min_power": -500, "max_power": 0, "start": 93, "duration": 1}]);
+    let p = assert_problem(
+        app.post("/v1/flex-requests", &dst).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("isps[0].start"),
+    )
+    .await;
+    assert!(p["detail"].as_str().unwrap().contains("1..92"), "{p}");
+
+    // Buildings and prognoses.
+    let r = app.post("/v1/buildings", &json!({"name": "x", "congestion_point": "ean.871685900012636543", "parameters": {"tank_volume_m3": 50.0}})).await;
+    assert_problem(
+        r,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("parameters.tank_volume_m3"),
+    )
+    .await;
+    let r = app.post("/v1/buildings", &json!({"name": "x", "congestion_point": "ean.871685900012636543", "parameters": {"colour": 1.0}})).await;
+    assert_problem(
+        r,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("parameters.colour"),
+    )
+    .await;
+    assert_problem(
+        app.get("/v1/buildings/nope").await,
+        StatusCode::NOT_FOUND,
+        None,
+    )
+    .await;
+    assert_problem(
+        app.get("/v1/buildings?limit=0").await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("limit"),
+    )
+    .await;
+    let r = app
+        .post(
+            &format!("/v1/buildings/{id}/d-prognoses"),
+            &json!({"period": "2024-01-15", "isp_duration": "PT15M", "policy": "turbo"}),
+        )
+        .await;
+    assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some("policy")).await;
+    let r = app.post(&format!("/v1/buildings/{id}/d-prognoses"), &json!({"period": "2024-01-15", "isp_duration": "PT60M", "isps": [{"start": 1, "duration": 23, "power": 1000}]})).await;
+    assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some("isps")).await;
+    let r = app.post("/v1/flex-orders", &json!({"flex_offer_id": "nope", "option_reference": "option-1", "order_reference": "o"})).await;
+    assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some("flex_offer_id")).await;
+
+    for table in ["flex_requests", "flex_offers", "d_prognoses", "flex_orders"] {
+        assert_eq!(count(&app, table).await, 0, "nothing stored in {table}");
+    }
+    assert_eq!(count(&app, "buildings").await, 1);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replays_are_idempotent_and_changed_duplicates_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let request = flex_request(b["id"].as_str().unwrap());
+    let first = app.post("/v1/flex-requests", &request).await;
+    assert_eq!(first.status(), StatusCode::CREATED);
+    let first: Value = first.json().await.unwrap();
+    assert!(
+        first["d_prognosis_id"].is_string(),
+        "a prognosis was generated"
+    );
+    let replay = app.post("/v1/flex-requests", &request).await;
+    assert_eq!(replay.status(), StatusCode::OK);
+    assert_eq!(replay.json::<Value>().await.unwrap(), first);
+    let mut changed = request.clone();
+    changed["revision"] = json!(2);
+    let r: Value = app
+        .post("/v1/flex-requests", &changed)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(r["response"]["result"], "Rejected");
+    assert_eq!(r["response"]["rejection_reason"], "Duplicate Identifier");
+    assert!(r["offer"].is_null());
+    // Another congestion point than the building's: a UFTP rejection, stored.
+    let mut other = flex_request(b["id"].as_str().unwrap());
+    other["congestion_point"] = json!("ean.000000000000000001");
+    let r: Value = app
+        .post("/v1/flex-requests", &other)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        r["response"]["rejection_reason"],
+        "Invalid Congestion Point"
+    );
+    assert_eq!(count(&app, "flex_requests").await, 2);
+    assert_eq!(count(&app, "flex_offers").await, 1);
+    assert_eq!(count(&app, "d_prognoses").await, 1);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn concurrent_requests_keep_their_records_apart() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = std::sync::Arc::new(app(&dir).await);
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap().to_owned();
+    let mut tasks = Vec::new();
+    for i in 0..6 {
+        let (app, id) = (app.clone(), id.clone());
+        tasks.push(tokio::spawn(async move {
+            let mut request = flex_request(&id);
+            // Different requested windows, so that answers differ.
+            request["isps"] = json!([{"disposition": "Requested", "min_power": -3000, "max_power": -200, "start": 60 + i * 4, "duration": 4}]);
+            let r = app.post("/v1/flex-requests", &request).await;
+            assert_eq!(r.status(), StatusCode::CREATED);
+            (request, r.json::<Value>().await.unwrap())
+        }));
+    }
+    // The same message four times at once: one record, one answer.
+    let same = flex_request(&id);
+    let mut copies = Vec::new();
+    for _ in 0..4 {
+        let (app, same) = (app.clone(), same.clone());
+        copies.push(tokio::spawn(async move {
+            app.post("/v1/flex-requests", &same)
+                .await
+                .json::<Value>()
+                .await
+                .unwrap()
+        }));
+    }
+    for t in tasks {
+        let (request, answer) = t.await.unwrap();
+        let stored: Value = app
+            .get(&format!(
+                "/v1/flex-requests/{}",
+                answer["id"].as_str().unwrap()
+            ))
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(stored["request"]["message_id"], request["message_id"]);
+        assert_eq!(stored["answer"], answer);
+        let first_isp = request["isps"][0]["start"].as_i64().unwrap();
+        for o in answer["offer"]["options"].as_array().unwrap() {
+            assert_eq!(
+                o["isps"][0]["start"].as_i64(),
+                Some(first_isp),
+                "options belong to their request"
+            );
+        }
+    }
+    let answers: Vec<Value> = futures_join(copies).await;
+    assert!(
+        answers.windows(2).all(|w| w[0]["id"] == w[1]["id"]),
+        "{answers:?}"
+    );
+    assert_eq!(count(&app, "flex_requests").await, 7);
+    assert_eq!(count(&app, "flex_offers").await, 7);
+    match std::sync::Arc::try_unwrap(app) {
+        Ok(app) => app.stop().await,
+        Err(_) => panic!("app still shared"),
+    }
+}
+
+async fn futures_join(handles: Vec<tokio::task::JoinHandle<Value>>) -> Vec<Value> {
+    let mut out = Vec::new();
+    for h in handles {
+        out.push(h.await.unwrap());
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restart_on_the_same_file_keeps_everything() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("heatflex.db");
+    let first = spawn_app(&db, Some(smoke_policies()), ServiceConfig::default()).await;
+    let b = building(&first).await;
+    let id = b["id"].as_str().unwrap();
+    let answer: Value = first
+        .post("/v1/flex-requests", &flex_request(id))
+        .await
+        .json()
+        .await
+        .unwrap();
+    first.stop().await;
+    let second = spawn_app(&db, Some(smoke_policies()), ServiceConfig::default()).await;
+    let got: Value = second
+        .get(&format!("/v1/buildings/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(got, b);
+    let stored: Value = second
+        .get(&format!(
+            "/v1/flex-requests/{}",
+            answer["id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(stored["answer"], answer);
+    let offer: Value = second
+        .get(&format!(
+            "/v1/flex-offers/{}",
+            answer["offer"]["id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(offer, answer["offer"]);
+    second.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn served_openapi_is_the_committed_document() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let served: Value = app
+        .get("/api-docs/openapi.json")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let committed: Value = serde_json::from_str(
+        &std::fs::read_to_string(common::root().join("openapi/openapi.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        served, committed,
+        "openapi/openapi.json is stale: run `heatflex openapi > openapi/openapi.json`"
+    );
+    assert_eq!(served["info"]["title"], "heatflex API");
+    for path in [
+        "/v1/buildings",
+        "/v1/flex-requests",
+        "/v1/flex-orders",
+        "/v1/buildings/{id}/d-prognoses",
+        "/health",
+    ] {
+        assert!(served["paths"].get(path).is_some(), "{path}");
+    }
+    let health: Value = app.get("/health").await.json().await.unwrap();
+    assert_eq!(health["status"], "ok");
+    app.stop().await;
+}

@@ -1,0 +1,138 @@
+//! Shared by the black-box tests: flexibility policies made by the real training pipeline (a
+//! smoke run of train.py + export.py, built once and reused while the spec is unchanged), and a
+//! server started in-process on 127.0.0.1 port 0 with a fresh SQLite file.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Mutex, OnceLock};
+
+use heatflex::api::{self, ServeOptions, ServiceConfig};
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+pub fn venv_python() -> PathBuf {
+    let mut dir = root();
+    loop {
+        let candidate = dir.join(".venv/bin/python");
+        if candidate.is_file() {
+            return candidate;
+        }
+        assert!(dir.pop(), "no .venv: run ./scripts/setup.sh");
+    }
+}
+
+/// Runs the smoke training and export into `out` (policies in `out/policies`).
+pub fn smoke_train_and_export(out: &Path) -> PathBuf {
+    let python = venv_python();
+    let run = out.join("run");
+    let policies = out.join("policies");
+    let status = Command::new(&python)
+        .arg(root().join("training/train.py"))
+        .args(["--smoke", "--jobs", "2", "--out"])
+        .arg(&run)
+        .status()
+        .unwrap();
+    assert!(status.success(), "smoke training");
+    let status = Command::new(&python)
+        .arg(root().join("training/export.py"))
+        .arg("--run")
+        .arg(&run)
+        .arg("--out")
+        .arg(&policies)
+        .args(["--command", "python training/train.py --smoke"])
+        .status()
+        .unwrap();
+    assert!(status.success(), "export");
+    policies
+}
+
+/// Flexibility-capable policies for API tests, from the smoke pipeline (cached per spec hash).
+pub fn smoke_policies() -> PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    static LOCK: Mutex<()> = Mutex::new(());
+    DIR.get_or_init(|| {
+        let _guard = LOCK.lock().unwrap();
+        let hash = heatflex_env::spec::PolicySpec::current().hash();
+        let dir = root()
+            .join("target")
+            .join("test-policies")
+            .join(&hash[..16]);
+        let policies = dir.join("policies");
+        if !policies.join("manifest.json").is_file() {
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            smoke_train_and_export(&dir);
+        }
+        policies
+    })
+    .clone()
+}
+
+/// A server on 127.0.0.1:0.
+pub struct TestApp {
+    pub base: String,
+    pub db: PathBuf,
+    pub client: reqwest::Client,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    handle: Option<tokio::task::JoinHandle<()>>,
+}
+
+pub async fn spawn_app(db: &Path, policies: Option<PathBuf>, config: ServiceConfig) -> TestApp {
+    let options = ServeOptions {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        db: db.to_path_buf(),
+        policies,
+        config,
+    };
+    let state = api::state(&options).await.expect("state");
+    let listener = tokio::net::TcpListener::bind(options.bind).await.unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let handle = tokio::spawn(async move {
+        api::serve_on(listener, state, async {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap();
+    });
+    TestApp {
+        base,
+        db: db.to_path_buf(),
+        client: reqwest::Client::new(),
+        shutdown: Some(tx),
+        handle: Some(handle),
+    }
+}
+
+impl TestApp {
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    pub async fn post(&self, path: &str, body: &serde_json::Value) -> reqwest::Response {
+        self.client
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.client.get(self.url(path)).send().await.unwrap()
+    }
+
+    /// Stops the server gracefully and waits for it.
+    pub async fn stop(mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(h) = self.handle.take() {
+            h.await.unwrap();
+        }
+    }
+}
