@@ -1,18 +1,26 @@
-# Multi-stage build of the heatflex binary. The runtime image carries the binary, the data files
-# and a Python environment for the components that need one (FMPy for FMU plants, the ONNX
-# Runtime library for the policies), as they are added.
+# Multi-stage build of heatflex: the binary, the data, the shipped policies, and a Python
+# environment with FMPy and the onnxruntime wheel (whose libonnxruntime the service loads).
 FROM rust:1.95-bookworm AS build
+RUN apt-get update && apt-get install -y --no-install-recommends python3-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked --bin heatflex
 
 FROM debian:bookworm-slim
 RUN apt-get update \
- && apt-get install -y --no-install-recommends ca-certificates \
+ && apt-get install -y --no-install-recommends ca-certificates python3 python3-venv libpython3.11 \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
+RUN python3 -m venv /app/.venv \
+ && /app/.venv/bin/pip install --no-cache-dir fmpy==0.3.32 onnxruntime==1.31.1
 COPY --from=build /src/target/release/heatflex /usr/local/bin/heatflex
 COPY data/ /app/data/
-ENV HEATFLEX_DATA_DIR=/app/data
+COPY policies/ /app/policies/
+ENV HEATFLEX_VENV=/app/.venv \
+    HEATFLEX_POLICIES=/app/policies \
+    HEATFLEX_BIND=0.0.0.0:8080 \
+    HEATFLEX_DB=/var/lib/heatflex/heatflex.db
+RUN mkdir -p /var/lib/heatflex
+EXPOSE 8080
 ENTRYPOINT ["heatflex"]
-CMD ["simulate", "--controller", "rbc", "--start", "2024-01-01", "--end", "2024-04-01"]
+CMD ["serve"]

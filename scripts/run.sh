@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Sets up and runs the main job: builds heatflex and simulates the study's Jan–Mar season of the
-# reference house under the rule-based benchmark, printing its KPIs.
+# Sets up and runs the main job: the heatflex service on 127.0.0.1:8080 with an embedded SQLite
+# file (heatflex.db, created and migrated on start), the shipped policies and data. Stop it with
+# Ctrl-C or SIGTERM (graceful shutdown). HEATFLEX_BIND and HEATFLEX_DB override the defaults.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-cargo run --release --locked -- simulate --controller rbc --start 2024-01-01 --end 2024-04-01 "$@"
+cargo build --release --locked --bin heatflex
+exec ./target/release/heatflex serve "$@"

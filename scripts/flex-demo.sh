@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# The aggregator's walk-through with curl against a running heatflex (default
+# http://127.0.0.1:8080): register a house, get its D-prognosis, answer a DSO FlexRequest, print
+# the offer's options with their trade-offs, and order the cheapest one.
+#   BASE_URL=http://127.0.0.1:8080 scripts/flex-demo.sh
+set -euo pipefail
+BASE_URL="${1:-${BASE_URL:-http://127.0.0.1:8080}}"
+PERIOD="${PERIOD:-2024-01-15}"
+json() { python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1], {'d': d}))" "$1"; }
+call() { # method path [body]: prints the body, fails on a non-2xx answer
+  local out status
+  out=$(mktemp)
+  status=$(curl -sS -o "$out" -w '%{http_code}' -X "$1" "$BASE_URL$2" -H 'content-type: application/json' ${3:+--data "$3"})
+  if [ "${status:0:1}" != 2 ]; then
+    echo "$1 $2 -> HTTP $status: $(cat "$out")" >&2
+    rm -f "$out"
+    exit 1
+  fi
+  cat "$out"
+  rm -f "$out"
+}
+uuid() { python3 -c 'import uuid; print(uuid.uuid4())'; }
+
+echo "== heatflex at $BASE_URL: $(call GET /health)"
+building=$(call POST /v1/buildings '{"name": "Demo house", "congestion_point": "ean.871685900012636543"}')
+bid=$(echo "$building" | json 'd["id"]')
+echo "== building $bid"
+prognosis=$(call POST "/v1/buildings/$bid/d-prognoses" "{\"period\": \"$PERIOD\", \"isp_duration\": \"PT15M\", \"policy\": \"rbc\"}")
+pid=$(echo "$prognosis" | json 'd["id"]')
+echo "== D-prognosis $pid: $(echo "$prognosis" | json 'round(sum(i["power"] for i in d["isps"]) / 4000, 1)') kWh over $PERIOD"
+expires=$(python3 -c 'import datetime as t; print((t.datetime.now(t.timezone.utc) + t.timedelta(hours=2)).isoformat())')
+request=$(cat <<JSON
+{"message_id": "$(uuid)", "conversation_id": "$(uuid)", "period": "$PERIOD", "isp_duration": "PT15M",
+ "time_zone": "Europe/Stockholm", "congestion_point": "ean.871685900012636543", "revision": 1,
+ "expiration_date_time": "$expires", "building_id": "$bid", "d_prognosis_id": "$pid",
+ "isps": [{"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+          {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
+          {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}]}
+JSON
+)
+answer=$(call POST /v1/flex-requests "$request")
+echo "== FlexRequest for 17:00-21:00, 0.5-3 kW less: $(echo "$answer" | json 'd["response"]["result"]')"
+echo "$answer" | python3 <(cat <<'PY'
+import json, sys
+o = json.load(sys.stdin)["offer"]
+print(f"offer {o['id']} valid until {o['expiration_date_time']}")
+cols = ["option", "policy", "price SEK", "delivered", "mean W", "dT indoor K", "discomfort K.h",
+        "dE window kWh", "dE horizon kWh", "dCost SEK", "dCO2 kg"]
+print(" | ".join(f"{c:>14}" for c in cols))
+for opt in o["options"]:
+    t = opt["tradeoffs"]
+    mean = sum(i["power"] for i in opt["isps"]) / len(opt["isps"])
+    row = [opt["option_reference"], opt["policy"], f"{opt['price']:.4f}",
+           f"{t['delivered_isps']}/{t['requested_isps']}", f"{mean:.0f}",
+           f"{t['delta_mean_indoor_k']:+.3f}", f"{t['delta_discomfort_kh']:+.2f}",
+           f"{t['delta_energy_window_kwh']:+.2f}", f"{t['delta_energy_horizon_kwh']:+.2f}",
+           f"{t['delta_cost_sek']:+.2f}", f"{t['delta_co2_kg']:+.3f}"]
+    print(" | ".join(f"{c:>14}" for c in row))
+PY
+)
+oid=$(echo "$answer" | json 'd["offer"]["id"]')
+cheapest=$(echo "$answer" | json 'min(d["offer"]["options"], key=lambda o: o["price"])["option_reference"]')
+order=$(call POST /v1/flex-orders "{\"flex_offer_id\": \"$oid\", \"option_reference\": \"$cheapest\", \"order_reference\": \"demo-$(uuid)\"}")
+echo "== ordered $cheapest: order $(echo "$order" | json 'd["id"]') at $(echo "$order" | json 'd["price"]') SEK"
