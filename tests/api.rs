@@ -289,7 +289,8 @@ async fn bad_input_is_problem_json_and_stores_nothing() {
         .unwrap();
     assert_problem(big, StatusCode::PAYLOAD_TOO_LARGE, None).await;
 
-    let cases: Vec<(Box<dyn Fn(&mut Value)>, &str)> = vec![
+    type Edit = Box<dyn Fn(&mut Value)>;
+    let cases: Vec<(Edit, &str)> = vec![
         (
             Box::new(|r| r["building_id"] = json!("nope")),
             "building_id",
