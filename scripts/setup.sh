@@ -13,6 +13,7 @@ if [ ! -f "$stamp" ] || ! cmp -s requirements.txt "$stamp"; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
   cp requirements.txt "$stamp"
 fi
-# The bindings are rebuilt when their sources changed (maturin's build is incremental).
-VIRTUAL_ENV="$PWD/.venv" .venv/bin/maturin develop --quiet --release --locked \
+# The bindings are rebuilt when their sources changed (maturin's build is incremental). The
+# dev profile (optimised dependencies, see Cargo.toml) shares its build with the tests.
+VIRTUAL_ENV="$PWD/.venv" .venv/bin/maturin develop --quiet --locked \
   -m crates/env-py/Cargo.toml >/dev/null
