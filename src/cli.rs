@@ -207,7 +207,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                     ""
                 }
             );
-            let text = report::markdown(&cols, args.start, args.end, &command);
+            let text = report::markdown(&cols, &controllers, args.start, args.end, &command);
             match &args.out {
                 Some(path) => std::fs::write(path, text)
                     .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,

@@ -195,8 +195,74 @@ fn expectations(cols: &[Column]) -> String {
     s
 }
 
+/// The six policies of the curriculum.
+pub const EXPECTED: [&str; 6] = [
+    "comfort",
+    "economy",
+    "environment",
+    "comfort-flex",
+    "economy-flex",
+    "environment-flex",
+];
+
+/// Which of the six are shipped, and how each shipped one was trained (from the manifest).
+fn status(controllers: &Controllers) -> String {
+    let mut s = String::from("\n## Status of the shipped policies\n\n");
+    let shipped: Vec<String> = controllers
+        .manifest()
+        .map(|m| m.names().iter().map(|n| n.to_string()).collect())
+        .unwrap_or_default();
+    let missing: Vec<&str> = EXPECTED
+        .iter()
+        .copied()
+        .filter(|n| !shipped.iter().any(|s| s == n))
+        .collect();
+    if missing.is_empty() {
+        s.push_str("All six policies of the curriculum are shipped.\n");
+    } else {
+        let _ = writeln!(
+            s,
+            "Not shipped yet (training in progress): {}.",
+            missing
+                .iter()
+                .map(|n| format!("`{n}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if let Some(m) = controllers.manifest() {
+        for p in &m.policies {
+            let t = &p.provenance["training"];
+            let shortened = match t["shortened"].as_array() {
+                Some(list) if !list.is_empty() => list
+                    .iter()
+                    .filter_map(|v| v.as_str())
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                _ => "full curriculum".into(),
+            };
+            let _ = writeln!(
+                s,
+                "- `{}` (stage {}, {}): {shortened}; training time {:.0} s; command `{}`",
+                p.name,
+                p.stage,
+                p.mode,
+                t["training_time_s"].as_f64().unwrap_or(0.0),
+                t["command"].as_str().unwrap_or("?")
+            );
+        }
+    }
+    s
+}
+
 /// The markdown report.
-pub fn markdown(cols: &[Column], start: NaiveDate, end: NaiveDate, command: &str) -> String {
+pub fn markdown(
+    cols: &[Column],
+    controllers: &Controllers,
+    start: NaiveDate,
+    end: NaiveDate,
+    command: &str,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Shipped policies against the rule-based benchmark\n");
     let _ = writeln!(
@@ -240,5 +306,6 @@ pub fn markdown(cols: &[Column], start: NaiveDate, end: NaiveDate, command: &str
     }
     let _ = writeln!(s, "\n## The study's expectations\n");
     s.push_str(&expectations(cols));
+    s.push_str(&status(controllers));
     s
 }
