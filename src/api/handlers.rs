@@ -319,27 +319,37 @@ fn prognosis_isps(powers: &[i64]) -> Vec<Isp> {
         .collect()
 }
 
+/// Checks that `duration` ISPs from number `start` lie inside a day of `count` ISPs.
+fn isp_numbers(
+    field: &str,
+    start: i64,
+    duration: i64,
+    count: usize,
+) -> Result<std::ops::Range<i64>> {
+    if start < 1 || start as usize > count {
+        return Err(AppError::invalid(
+            format!("{field}.start"),
+            format!("ISP {start} is outside 1..{count} of this day"),
+        ));
+    }
+    if duration < 1 || (start + duration - 1) as usize > count {
+        return Err(AppError::invalid(
+            format!("{field}.duration"),
+            format!(
+                "ISPs {start}..{} run past the day's {count} ISPs",
+                start + duration - 1
+            ),
+        ));
+    }
+    Ok(start..start + duration)
+}
+
 /// Checks an aggregator's prognosis: every ISP of the day exactly once; returns power per ISP.
 fn expand_prognosis(isps: &[Isp], count: usize) -> Result<Vec<i64>> {
     let mut powers: Vec<Option<i64>> = vec![None; count];
     for (i, isp) in isps.iter().enumerate() {
         let field = format!("isps[{i}]");
-        if isp.start < 1 || isp.start as usize > count {
-            return Err(AppError::invalid(
-                format!("{field}.start"),
-                format!("ISP {} is outside 1..{count} of this day", isp.start),
-            ));
-        }
-        if isp.duration < 1 || (isp.start + isp.duration - 1) as usize > count {
-            return Err(AppError::invalid(
-                format!("{field}.duration"),
-                format!(
-                    "ISPs {}..{} run past the day's {count} ISPs",
-                    isp.start,
-                    isp.start + isp.duration - 1
-                ),
-            ));
-        }
+        isp_numbers(&field, isp.start, isp.duration, count)?;
         for n in isp.start..isp.start + isp.duration {
             let slot = &mut powers[n as usize - 1];
             if slot.is_some() {
@@ -460,22 +470,7 @@ fn requested_isps(isps: &[FlexRequestIsp], count: usize) -> Result<Vec<Requested
     let mut requested = Vec::new();
     for (i, isp) in isps.iter().enumerate() {
         let field = format!("isps[{i}]");
-        if isp.start < 1 || isp.start as usize > count {
-            return Err(AppError::invalid(
-                format!("{field}.start"),
-                format!("ISP {} is outside 1..{count} of this day", isp.start),
-            ));
-        }
-        if isp.duration < 1 || (isp.start + isp.duration - 1) as usize > count {
-            return Err(AppError::invalid(
-                format!("{field}.duration"),
-                format!(
-                    "ISPs {}..{} run past the day's {count} ISPs",
-                    isp.start,
-                    isp.start + isp.duration - 1
-                ),
-            ));
-        }
+        isp_numbers(&field, isp.start, isp.duration, count)?;
         if isp.min_power > isp.max_power {
             return Err(AppError::invalid(
                 format!("{field}.min_power"),
