@@ -11,6 +11,7 @@ use heatflex_house::{Dataset, HouseParams};
 
 use crate::api;
 use crate::controllers::Controllers;
+use crate::evaluation;
 use crate::report;
 use crate::simulate::{FlexSchedule, PlantSpec, SimulationReport, SimulationRequest, simulate};
 
@@ -33,6 +34,8 @@ enum Command {
     Serve(ServeArgs),
     /// Print the OpenAPI document the service serves (openapi/openapi.json).
     Openapi,
+    /// Run a season evaluation locally and write its report, tables and results to a folder.
+    Evaluate(EvaluateArgs),
     /// Generated reports.
     #[command(subcommand)]
     Report(ReportCommand),
@@ -51,6 +54,22 @@ struct ServeArgs {
     /// Largest accepted request body (bytes).
     #[arg(long, env = "HEATFLEX_BODY_LIMIT", default_value_t = api::DEFAULT_BODY_LIMIT_BYTES)]
     body_limit: usize,
+}
+
+#[derive(Debug, clap::Args)]
+struct EvaluateArgs {
+    /// Controllers to evaluate, comma-separated (default: rbc and every shipped policy).
+    #[arg(long, value_delimiter = ',')]
+    controllers: Vec<String>,
+    #[arg(long, default_value = "2024-01-01")]
+    start: NaiveDate,
+    #[arg(long, default_value = "2024-04-01")]
+    end: NaiveDate,
+    /// Output folder (created).
+    #[arg(long, default_value = "evaluation-out")]
+    out: PathBuf,
+    #[arg(long, env = "HEATFLEX_POLICIES")]
+    policies: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -188,6 +207,55 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 tracing::info!(address = %listener.local_addr()?, db = %options.db.display(), "heatflex listening");
                 api::serve_on(listener, state, api::shutdown_signal()).await
             })
+        }
+        Command::Evaluate(args) => {
+            let controllers = Controllers::discover(args.policies.as_deref())?;
+            let names = if args.controllers.is_empty() {
+                controllers.available()
+            } else {
+                args.controllers.clone()
+            };
+            for n in &names {
+                controllers.build(n)?;
+            }
+            let data = Dataset::embedded()?;
+            let spec = evaluation::EvaluationSpec {
+                policies: names,
+                start: args.start,
+                end: args.end,
+                window: evaluation::DailyWindow::STUDY,
+                params: HouseParams::default(),
+            };
+            let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
+                let filled = (f * 30.0).round() as usize;
+                eprint!(
+                    "\r[{}{}] {:>3.0} %",
+                    "#".repeat(filled),
+                    " ".repeat(30 - filled),
+                    f * 100.0
+                );
+                true
+            })?;
+            eprintln!();
+            std::fs::create_dir_all(&args.out)
+                .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+            let command = format!(
+                "heatflex evaluate --start {} --end {}",
+                args.start, args.end
+            );
+            let files = [
+                ("report.md", results.markdown(&command)),
+                ("kpis.csv", results.kpi_csv()),
+                ("days.csv", results.days_csv()),
+                ("results.json", serde_json::to_string_pretty(&results)?),
+            ];
+            for (name, text) in files {
+                let path = args.out.join(name);
+                std::fs::write(&path, text)
+                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+            }
+            println!("{}", args.out.join("report.md").display());
+            Ok(())
         }
         Command::Openapi => {
             println!("{}", api::openapi_json());

@@ -7,6 +7,7 @@
 pub mod api;
 pub mod cli;
 pub mod controllers;
+pub mod evaluation;
 pub mod flex;
 pub mod report;
 pub mod simulate;

@@ -73,8 +73,7 @@ pub fn columns(
     Ok(out)
 }
 
-/// A table row: label, unit and how to read the value.
-type KpiRow = (&'static str, &'static str, fn(&Kpis) -> f64);
+use crate::evaluation::KpiRow;
 
 const ROWS: [KpiRow; 11] = [
     ("Average setpoint deviation", "K", |k| {

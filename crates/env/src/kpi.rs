@@ -2,7 +2,7 @@
 //! `docs/kpis.md`; samples are the plant's 60 s communication steps.
 
 use heatflex_house::Measurements;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Constants that define the KPIs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -31,7 +31,7 @@ impl Default for KpiSettings {
 }
 
 /// The KPIs of one run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Kpis {
     pub hours: f64,
     pub avg_setpoint_deviation_k: f64,
