@@ -12,6 +12,7 @@ use heatflex_house::{Dataset, HouseParams};
 use crate::api;
 use crate::controllers::Controllers;
 use crate::evaluation;
+use crate::plots;
 use crate::report;
 use crate::simulate::{FlexSchedule, PlantSpec, SimulationReport, SimulationRequest, simulate};
 
@@ -253,6 +254,15 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 let path = args.out.join(name);
                 std::fs::write(&path, text)
                     .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+            }
+            for plot in plots::PLOTS {
+                for (ext, format) in [("svg", plots::Format::Svg), ("png", plots::Format::Png)] {
+                    let bytes =
+                        plots::render(&results, plot, format).map_err(anyhow::Error::msg)?;
+                    let path = args.out.join(format!("{plot}.{ext}"));
+                    std::fs::write(&path, bytes)
+                        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+                }
             }
             println!("{}", args.out.join("report.md").display());
             Ok(())

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod controllers;
 pub mod evaluation;
 pub mod flex;
+pub mod plots;
 pub mod report;
 pub mod simulate;
 pub mod store;

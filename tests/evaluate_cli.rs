@@ -76,4 +76,41 @@ fn a_week_evaluation_matches_simulate() {
     );
     let days = std::fs::read_to_string(out.join("days.csv")).unwrap();
     assert_eq!(days.lines().count(), 8);
+
+    // The pictures decode, and show the series they should.
+    for plot in ["regression", "day", "indoor-distribution"] {
+        let svg = std::fs::read_to_string(out.join(format!("{plot}.svg"))).unwrap();
+        assert!(
+            svg.contains("<svg") && svg.trim_end().ends_with("</svg>"),
+            "{plot}.svg"
+        );
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(out.join(format!("{plot}.png"))).unwrap(),
+        ));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (1200, 800), "{plot}.png");
+        assert!(buf.iter().any(|b| *b < 100), "{plot}.png is not blank");
+    }
+    // A text element's content stands on its own line in plotters' SVG.
+    let labels = |file: &str| -> Vec<String> {
+        let svg = std::fs::read_to_string(out.join(file)).unwrap();
+        svg.lines().map(|l| l.trim().to_owned()).collect()
+    };
+    let has = |lines: &[String], label: &str| lines.iter().any(|l| l == label);
+    let regression = labels("regression.svg");
+    assert!(has(&regression, "economy-flex") && has(&regression, "Δ cost (SEK)"));
+    assert!(!has(&regression, "rbc"), "the RBC provides no flexibility");
+    let distribution = labels("indoor-distribution.svg");
+    assert!(has(&distribution, "rbc") && has(&distribution, "economy-flex"));
+    let day = std::fs::read_to_string(out.join("day.svg")).unwrap();
+    for series in [
+        "D-prognosis",
+        "demand with requests",
+        "allowed band",
+        "indoor temperature",
+    ] {
+        assert!(day.contains(series), "day.svg shows {series}");
+    }
 }

@@ -1,0 +1,396 @@
+//! Pictures of an evaluation, rendered in Rust with plotters: SVG, and PNG (text drawn with the
+//! DejaVu Sans font shipped in `assets/fonts/`).
+//!
+//! - `regression`: one panel per KPI change (indoor K, cost SEK, CO₂ kg, energy kWh) against the
+//!   flexibility provided per day, one colour per policy, with its least-squares line;
+//! - `day`: a day's flex response of a policy: demand with requests, the D-prognosis, the allowed
+//!   band in requested hours, and the indoor temperature;
+//! - `indoor-distribution`: the share of time per 0.1 K of indoor temperature, per policy.
+
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::evaluation::{EvaluationResults, FlexDay, PolicyResult};
+
+/// The plots an evaluation offers.
+pub const PLOTS: [&str; 3] = ["regression", "day", "indoor-distribution"];
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Svg,
+    Png,
+}
+
+impl Format {
+    pub fn parse(ext: &str) -> Option<Format> {
+        match ext {
+            "svg" => Some(Format::Svg),
+            "png" => Some(Format::Png),
+            _ => None,
+        }
+    }
+
+    pub fn content_type(self) -> &'static str {
+        match self {
+            Format::Svg => "image/svg+xml",
+            Format::Png => "image/png",
+        }
+    }
+}
+
+const SIZE: (u32, u32) = (1200, 800);
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+fn font() {
+    static FONT: Once = Once::new();
+    FONT.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+        for style in [FontStyle::Normal, FontStyle::Bold] {
+            let _ = plotters::style::register_font("sans-serif", style, bytes);
+        }
+    });
+}
+
+type Area<'a, DB> = DrawingArea<DB, Shift>;
+/// A regression panel: regression key, title, and the daily KPI change it plots.
+type Panel = (&'static str, &'static str, fn(&FlexDay) -> f64);
+type DrawResult = Result<(), String>;
+
+fn err<E: std::fmt::Debug>(e: E) -> String {
+    format!("{e:?}")
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+fn regression<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
+    let panels: [Panel; 4] = [
+        ("indoor_k", "Δ mean indoor temperature (K)", |d| {
+            d.delta_indoor_k
+        }),
+        ("cost_sek", "Δ cost (SEK)", |d| d.delta_cost_sek),
+        ("co2_kg", "Δ CO₂ (kg)", |d| d.delta_co2_kg),
+        ("energy_kwh", "Δ electricity (kWh)", |d| d.delta_energy_kwh),
+    ];
+    let flex: Vec<&PolicyResult> = r.policies.iter().filter(|p| p.flexibility).collect();
+    let areas = root.split_evenly((2, 2));
+    for (area, (key, label, get)) in areas.iter().zip(panels) {
+        let xs = range(
+            flex.iter()
+                .flat_map(|p| p.days.iter().map(|d| d.flexibility_kwh)),
+        );
+        let ys = range(flex.iter().flat_map(|p| p.days.iter().map(get)));
+        let mut chart = ChartBuilder::on(area)
+            .caption(label, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xs.0..xs.1, ys.0..ys.1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("flexibility provided (kWh/day)")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err)?;
+        for (i, p) in flex.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(
+                    p.days
+                        .iter()
+                        .map(|d| Circle::new((d.flexibility_kwh, get(d)), 4, colour.filled())),
+                )
+                .map_err(err)?
+                .label(p.policy.clone())
+                .legend(move |(x, y)| Circle::new((x, y), 4, colour.filled()));
+            if let Some(line) = p.regressions.get(key) {
+                chart
+                    .draw_series(LineSeries::new(
+                        [xs.0, xs.1].map(|x| (x, line.intercept + line.slope * x)),
+                        colour.stroke_width(2),
+                    ))
+                    .map_err(err)?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
+    let Some(p) = r.policies.iter().find(|p| p.flexibility) else {
+        return root
+            .draw(&Text::new(
+                "no flexibility policy in this evaluation",
+                (40, 40),
+                ("sans-serif", 24),
+            ))
+            .map_err(err);
+    };
+    // The day with the most flexibility provided.
+    let d = p
+        .days
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.flexibility_kwh.total_cmp(&b.1.flexibility_kwh))
+        .map(|(i, _)| i)
+        .unwrap_or(0);
+    let hours: Vec<usize> = (d * 24..(d + 1) * 24).collect();
+    let hourly = |trace: &[heatflex_env::TraceRow]| -> Vec<f64> {
+        hours
+            .iter()
+            .map(|h| {
+                trace
+                    .iter()
+                    .skip(h * 12)
+                    .take(12)
+                    .map(|t| t.hp_electric_w * 300.0 / 3.6e6)
+                    .sum()
+            })
+            .collect()
+    };
+    let demand = hourly(&p.request_trace);
+    let prognosis: Vec<f64> = hours
+        .iter()
+        .map(|h| p.forecast_kwh.get(*h).copied().unwrap_or(0.0))
+        .collect();
+    let (upper, lower) = root.split_vertically(SIZE.1 * 3 / 5);
+    let date = p
+        .days
+        .get(d)
+        .map(|x| x.date.to_string())
+        .unwrap_or_default();
+    let top = range(
+        demand
+            .iter()
+            .chain(&prognosis)
+            .copied()
+            .chain([0.0, r.spec.window.max_kwh_per_h]),
+    );
+    let mut chart = ChartBuilder::on(&upper)
+        .caption(
+            format!("`{}` on {date}: demand and D-prognosis", p.policy),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..24f64, top.0..top.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .y_desc("kWh per hour")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    let w = r.spec.window;
+    chart
+        .draw_series([Rectangle::new(
+            [
+                (w.start_hour as f64, w.min_kwh_per_h),
+                (w.end_hour as f64, w.max_kwh_per_h),
+            ],
+            GREEN.mix(0.2).filled(),
+        )])
+        .map_err(err)?
+        .label("allowed band (requested hours)")
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], GREEN.mix(0.4).filled()));
+    let steps = |v: &[f64]| -> Vec<(f64, f64)> {
+        v.iter()
+            .enumerate()
+            .flat_map(|(h, e)| [(h as f64, *e), (h as f64 + 1.0, *e)])
+            .collect()
+    };
+    chart
+        .draw_series(LineSeries::new(steps(&prognosis), BLACK.stroke_width(2)))
+        .map_err(err)?
+        .label("D-prognosis")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], BLACK.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(steps(&demand), COLOURS[3].stroke_width(2)))
+        .map_err(err)?
+        .label("demand with requests")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], COLOURS[3].stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+
+    let indoor = |trace: &[heatflex_env::TraceRow]| -> Vec<(f64, f64)> {
+        trace
+            .iter()
+            .skip(d * 288)
+            .take(288)
+            .enumerate()
+            .map(|(i, t)| (i as f64 / 12.0, t.indoor_c))
+            .collect()
+    };
+    let (a, b) = (indoor(&p.request_trace), indoor(&p.baseline_trace));
+    let ys = range(a.iter().chain(&b).map(|p| p.1));
+    let mut chart = ChartBuilder::on(&lower)
+        .caption("indoor temperature", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..24f64, ys.0..ys.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("hour of the day")
+        .y_desc("°C")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(b, BLACK.stroke_width(1)))
+        .map_err(err)?
+        .label("without requests")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], BLACK));
+    chart
+        .draw_series(LineSeries::new(a, COLOURS[3].stroke_width(2)))
+        .map_err(err)?
+        .label("with requests")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], COLOURS[3].stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+fn distribution<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
+    let bin = 0.1;
+    let xs = range(r.policies.iter().flat_map(|p| p.indoor_c.iter().copied()));
+    let bins = ((xs.1 - xs.0) / bin).ceil() as usize + 1;
+    let shares: Vec<Vec<f64>> = r
+        .policies
+        .iter()
+        .map(|p| {
+            let mut h = vec![0.0; bins];
+            for t in &p.indoor_c {
+                h[(((t - xs.0) / bin).floor() as usize).min(bins - 1)] += 1.0;
+            }
+            let n = p.indoor_c.len().max(1) as f64;
+            h.iter().map(|c| c / n * 100.0).collect()
+        })
+        .collect();
+    let top = shares.iter().flatten().copied().fold(1.0, f64::max) * 1.1;
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "indoor temperature distribution (share of time per 0.1 K)",
+            ("sans-serif", 22),
+        )
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(xs.0..xs.1, 0f64..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("indoor temperature (°C)")
+        .y_desc("% of time")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    for (i, (p, h)) in r.policies.iter().zip(&shares).enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        let points: Vec<(f64, f64)> = h
+            .iter()
+            .enumerate()
+            .map(|(k, v)| (xs.0 + (k as f64 + 0.5) * bin, *v))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))
+            .map_err(err)?
+            .label(p.policy.clone())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 14, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(root: Area<'_, DB>, name: &str, r: &EvaluationResults) -> DrawResult {
+    root.fill(&WHITE).map_err(err)?;
+    match name {
+        "regression" => regression(&root, r)?,
+        "day" => day(&root, r)?,
+        "indoor-distribution" => distribution(&root, r)?,
+        other => {
+            return Err(format!(
+                "unknown plot `{other}` (available: {})",
+                PLOTS.join(", ")
+            ));
+        }
+    }
+    root.present().map_err(err)
+}
+
+/// Renders plot `name` of an evaluation.
+pub fn render(r: &EvaluationResults, name: &str, format: Format) -> Result<Vec<u8>, String> {
+    font();
+    match format {
+        Format::Svg => {
+            let mut svg = String::new();
+            draw(
+                SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(),
+                name,
+                r,
+            )?;
+            Ok(svg.into_bytes())
+        }
+        Format::Png => {
+            let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
+            draw(
+                BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(),
+                name,
+                r,
+            )?;
+            let mut out = Vec::new();
+            let mut encoder = png::Encoder::new(&mut out, SIZE.0, SIZE.1);
+            encoder.set_color(png::ColorType::Rgb);
+            encoder.set_depth(png::BitDepth::Eight);
+            let mut writer = encoder.write_header().map_err(err)?;
+            writer.write_image_data(&rgb).map_err(err)?;
+            writer.finish().map_err(err)?;
+            Ok(out)
+        }
+    }
+}
