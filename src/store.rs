@@ -317,3 +317,173 @@ impl Store {
             .await
     }
 }
+
+/// A stored evaluation (without its pictures).
+#[derive(Debug, Clone)]
+pub struct EvaluationRow {
+    pub id: String,
+    pub building_id: String,
+    pub spec: Body,
+    pub status: String,
+    pub progress: f64,
+    pub error: Option<String>,
+    pub results: Option<Body>,
+}
+
+/// What a finished evaluation stores.
+pub struct EvaluationOutput {
+    pub results: Body,
+    pub report: String,
+    pub kpis_csv: String,
+    pub days_csv: String,
+    pub plots: Vec<(String, String, Vec<u8>)>,
+}
+
+impl Store {
+    pub async fn insert_evaluation(
+        &self,
+        id: &str,
+        building_id: &str,
+        spec: &Body,
+    ) -> Result<(), sqlx::Error> {
+        let t = now();
+        sqlx::query(
+            "INSERT INTO evaluations (id, building_id, spec, status, progress, created_at, updated_at)
+             VALUES (?, ?, ?, 'queued', 0, ?, ?)",
+        )
+        .bind(id)
+        .bind(building_id)
+        .bind(spec.to_string())
+        .bind(&t)
+        .bind(&t)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Sets the status (and progress and error) of an evaluation that is not finished yet.
+    pub async fn set_evaluation_status(
+        &self,
+        id: &str,
+        status: &str,
+        progress: f64,
+        error: Option<&str>,
+    ) -> Result<bool, sqlx::Error> {
+        let rows = sqlx::query(
+            "UPDATE evaluations SET status = ?, progress = ?, error = ?, updated_at = ?
+             WHERE id = ? AND status IN ('queued', 'running')",
+        )
+        .bind(status)
+        .bind(progress)
+        .bind(error)
+        .bind(now())
+        .bind(id)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    /// Stores a finished evaluation's results and pictures in one transaction.
+    pub async fn finish_evaluation(
+        &self,
+        id: &str,
+        out: &EvaluationOutput,
+    ) -> Result<bool, sqlx::Error> {
+        let mut tx = self.pool.begin().await?;
+        let rows = sqlx::query(
+            "UPDATE evaluations SET status = 'done', progress = 1, results = ?, report = ?, kpis_csv = ?, days_csv = ?, updated_at = ?
+             WHERE id = ? AND status = 'running'",
+        )
+        .bind(out.results.to_string())
+        .bind(&out.report)
+        .bind(&out.kpis_csv)
+        .bind(&out.days_csv)
+        .bind(now())
+        .bind(id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if rows != 1 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        for (name, format, bytes) in &out.plots {
+            sqlx::query("INSERT INTO evaluation_plots (evaluation_id, name, format, bytes) VALUES (?, ?, ?, ?)")
+                .bind(id)
+                .bind(name)
+                .bind(format)
+                .bind(bytes)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    pub async fn evaluation(&self, id: &str) -> Result<Option<EvaluationRow>, sqlx::Error> {
+        let row = sqlx::query("SELECT id, building_id, spec, status, progress, error, results FROM evaluations WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.map(|r| {
+            Ok(EvaluationRow {
+                id: r.try_get("id")?,
+                building_id: r.try_get("building_id")?,
+                spec: json(r.try_get("spec")?)?,
+                status: r.try_get("status")?,
+                progress: r.try_get("progress")?,
+                error: r.try_get("error")?,
+                results: r
+                    .try_get::<Option<String>, _>("results")?
+                    .map(json)
+                    .transpose()?,
+            })
+        })
+        .transpose()
+    }
+
+    /// A finished evaluation's text artefact: `report`, `kpis_csv` or `days_csv`.
+    pub async fn evaluation_text(
+        &self,
+        id: &str,
+        column: &str,
+    ) -> Result<Option<String>, sqlx::Error> {
+        let sql = match column {
+            "report" => "SELECT report FROM evaluations WHERE id = ?",
+            "kpis_csv" => "SELECT kpis_csv FROM evaluations WHERE id = ?",
+            _ => "SELECT days_csv FROM evaluations WHERE id = ?",
+        };
+        let v: Option<Option<String>> = sqlx::query_scalar(sql)
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(v.flatten())
+    }
+
+    pub async fn evaluation_plot(
+        &self,
+        id: &str,
+        name: &str,
+        format: &str,
+    ) -> Result<Option<Vec<u8>>, sqlx::Error> {
+        sqlx::query_scalar("SELECT bytes FROM evaluation_plots WHERE evaluation_id = ? AND name = ? AND format = ?")
+            .bind(id)
+            .bind(name)
+            .bind(format)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// Jobs never survive a restart: those left queued or running are marked failed.
+    pub async fn fail_unfinished_evaluations(&self) -> Result<u64, sqlx::Error> {
+        Ok(sqlx::query(
+            "UPDATE evaluations SET status = 'failed', error = 'interrupted: the server restarted', updated_at = ?
+             WHERE status IN ('queued', 'running')",
+        )
+        .bind(now())
+        .execute(&self.pool)
+        .await?
+        .rows_affected())
+    }
+}

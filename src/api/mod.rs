@@ -1,6 +1,7 @@
 //! The HTTP API: axum router, OpenAPI document (utoipa, generated from the wire types and
 //! handlers), the Swagger UI at `/docs/`, and the server with graceful shutdown.
 
+pub mod evaluations;
 pub mod extract;
 pub mod handlers;
 pub mod problem;
@@ -60,6 +61,7 @@ pub struct AppState {
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,
     pub config: ServiceConfig,
+    pub jobs: Arc<evaluations::Jobs>,
 }
 
 #[derive(OpenApi)]
@@ -74,6 +76,7 @@ pub struct AppState {
         (name = "policies", description = "Controllers: the rule-based benchmark and the trained PPO policies"),
         (name = "d-prognoses", description = "Baseline demand per ISP"),
         (name = "flexibility", description = "FlexRequest → FlexOffer → FlexOrder"),
+        (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
         (name = "ops", description = "Health")
     )
 )]
@@ -92,6 +95,13 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(handlers::get_offer))
         .routes(routes!(handlers::create_order))
         .routes(routes!(handlers::get_order))
+        .routes(routes!(evaluations::create_evaluation))
+        .routes(routes!(
+            evaluations::get_evaluation,
+            evaluations::cancel_evaluation
+        ))
+        .routes(routes!(evaluations::evaluation_file))
+        .routes(routes!(evaluations::evaluation_plot))
 }
 
 /// The OpenAPI document the service serves (also committed as `openapi/openapi.json`).
@@ -127,11 +137,19 @@ pub async fn state(options: &ServeOptions) -> anyhow::Result<AppState> {
         .map_err(|e| anyhow::anyhow!("database {}: {e}", options.db.display()))?;
     let data = Arc::new(Dataset::embedded()?);
     let controllers = Arc::new(Controllers::discover(options.policies.as_deref())?);
+    let interrupted = store.fail_unfinished_evaluations().await?;
+    if interrupted > 0 {
+        tracing::warn!(
+            interrupted,
+            "evaluations left unfinished by the last run are marked failed"
+        );
+    }
     Ok(AppState {
         store,
         data,
         controllers,
         config: options.config,
+        jobs: Arc::new(evaluations::Jobs::new()),
     })
 }
 
