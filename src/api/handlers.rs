@@ -40,6 +40,22 @@ fn decode<T: serde::de::DeserializeOwned>(body: serde_json::Value) -> Result<T> 
     serde_json::from_value(body).map_err(AppError::internal)
 }
 
+/// A stored record as the response, or 404 naming what was looked for.
+fn found<T: serde::de::DeserializeOwned>(
+    body: Option<serde_json::Value>,
+    what: &'static str,
+    id: String,
+) -> Result<Json<T>> {
+    match body {
+        Some(b) => Ok(Json(decode(b)?)),
+        None => Err(AppError::NotFound {
+            what,
+            id,
+            field: None,
+        }),
+    }
+}
+
 /// Runs CPU work (simulation, inference) off the async runtime.
 async fn blocking<T: Send + 'static>(
     f: impl FnOnce() -> anyhow::Result<T> + Send + 'static,
@@ -448,14 +464,7 @@ pub async fn get_prognosis(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<DPrognosis>> {
-    match state.store.prognosis(&id).await? {
-        Some(b) => Ok(Json(decode(b)?)),
-        None => Err(AppError::NotFound {
-            what: "D-prognosis",
-            id,
-            field: None,
-        }),
-    }
+    found(state.store.prognosis(&id).await?, "D-prognosis", id)
 }
 
 /// Structural checks of a FlexRequest's ISPs; returns the requested ISPs one by one.
@@ -798,14 +807,7 @@ pub async fn get_flex_request(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<StoredFlexRequest>> {
-    match state.store.flex_request(&id).await? {
-        Some(b) => Ok(Json(decode(b)?)),
-        None => Err(AppError::NotFound {
-            what: "FlexRequest",
-            id,
-            field: None,
-        }),
-    }
+    found(state.store.flex_request(&id).await?, "FlexRequest", id)
 }
 
 #[utoipa::path(get, path = "/v1/flex-offers/{id}", tag = "flexibility", params(("id" = String, Path)),
@@ -814,14 +816,7 @@ pub async fn get_offer(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<FlexOffer>> {
-    match state.store.offer(&id).await? {
-        Some(b) => Ok(Json(decode(b)?)),
-        None => Err(AppError::NotFound {
-            what: "FlexOffer",
-            id,
-            field: None,
-        }),
-    }
+    found(state.store.offer(&id).await?, "FlexOffer", id)
 }
 
 /// Order one option of an offer.
@@ -927,12 +922,5 @@ pub async fn get_order(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<FlexOrder>> {
-    match state.store.order(&id).await? {
-        Some(b) => Ok(Json(decode(b)?)),
-        None => Err(AppError::NotFound {
-            what: "FlexOrder",
-            id,
-            field: None,
-        }),
-    }
+    found(state.store.order(&id).await?, "FlexOrder", id)
 }
