@@ -82,6 +82,19 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The legend box every chart uses.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)
+}
+
 fn regression<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
     let panels: [Panel; 4] = [
         ("indoor_k", "Δ mean indoor temperature (K)", |d| {
@@ -132,13 +145,7 @@ fn regression<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) ->
                     .map_err(err)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart)?;
     }
     Ok(())
 }
@@ -237,13 +244,7 @@ fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawRe
         .map_err(err)?
         .label("demand with requests")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], COLOURS[3].stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)?;
+    legend(&mut chart)?;
 
     let indoor = |trace: &[heatflex_env::TraceRow]| -> Vec<(f64, f64)> {
         trace
@@ -280,13 +281,7 @@ fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawRe
         .map_err(err)?
         .label("with requests")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], COLOURS[3].stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)?;
+    legend(&mut chart)?;
     Ok(())
 }
 
@@ -337,13 +332,7 @@ fn distribution<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) 
             .label(p.policy.clone())
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 14, y)], colour.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)?;
+    legend(&mut chart)?;
     Ok(())
 }
 
