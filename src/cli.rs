@@ -40,6 +40,16 @@ enum Command {
     /// Generated reports.
     #[command(subcommand)]
     Report(ReportCommand),
+    /// UFTP signing keys.
+    #[command(subcommand)]
+    Keys(KeysCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum KeysCommand {
+    /// Print a new Ed25519 key pair in libsodium format (base64): the public key for the
+    /// peers' registries, the private key for HEATFLEX_UFTP_SIGNING_KEY.
+    Generate,
 }
 
 #[derive(Debug, clap::Args)]
@@ -55,6 +65,56 @@ struct ServeArgs {
     /// Largest accepted request body (bytes).
     #[arg(long, env = "HEATFLEX_BODY_LIMIT", default_value_t = api::DEFAULT_BODY_LIMIT_BYTES)]
     body_limit: usize,
+    /// heatflex's Internet domain as a UFTP aggregator (enables the UFTP endpoint).
+    #[arg(long, env = "HEATFLEX_UFTP_DOMAIN", requires = "uftp_key")]
+    uftp_domain: Option<String>,
+    /// Its signing key: base64 libsodium private key (see `heatflex keys generate`).
+    #[arg(
+        long,
+        env = "HEATFLEX_UFTP_SIGNING_KEY",
+        hide_env_values = true,
+        group = "uftp_key"
+    )]
+    uftp_signing_key: Option<String>,
+    /// ... or a file holding it.
+    #[arg(long, env = "HEATFLEX_UFTP_SIGNING_KEY_FILE", group = "uftp_key")]
+    uftp_signing_key_file: Option<PathBuf>,
+    /// TOML file of `[[participant]]` tables (domain, role, public_key, endpoint) registered at start.
+    #[arg(long, env = "HEATFLEX_PARTICIPANTS")]
+    participants: Option<PathBuf>,
+}
+
+impl ServeArgs {
+    fn uftp(&self) -> anyhow::Result<Option<crate::uftp::agent::UftpSettings>> {
+        let key_text =
+            match (&self.uftp_signing_key, &self.uftp_signing_key_file) {
+                (Some(k), _) => Some(k.clone()),
+                (None, Some(path)) => Some(std::fs::read_to_string(path).map_err(|e| {
+                    anyhow::anyhow!("--uftp-signing-key-file {}: {e}", path.display())
+                })?),
+                (None, None) => None,
+            };
+        match (&self.uftp_domain, key_text) {
+            (None, None) => Ok(None),
+            (None, Some(_)) => anyhow::bail!("a UFTP signing key needs --uftp-domain"),
+            (Some(_), None) => anyhow::bail!("--uftp-domain needs a signing key"),
+            (Some(domain), Some(key)) => {
+                if !crate::uftp::xml::is_domain(domain) {
+                    anyhow::bail!(
+                        "--uftp-domain `{domain}` is not an Internet domain (lower case, dotted)"
+                    );
+                }
+                let signing_key = crate::uftp::keys::PrivateKey::from_base64(&key)
+                    .map_err(|e| anyhow::anyhow!("UFTP signing key: {e}"))?;
+                Ok(Some(crate::uftp::agent::UftpSettings {
+                    domain: domain.clone(),
+                    signing_key,
+                    retry: Default::default(),
+                    rate_limit: Default::default(),
+                }))
+            }
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -188,6 +248,11 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 )
                 .with_writer(std::io::stderr)
                 .init();
+            let uftp = args.uftp()?;
+            let participants = match &args.participants {
+                Some(path) => crate::uftp::agent::read_participants(path)?,
+                None => Vec::new(),
+            };
             let options = api::ServeOptions {
                 bind: args.bind,
                 db: args.db,
@@ -196,6 +261,8 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                     body_limit_bytes: args.body_limit,
                     ..api::ServiceConfig::default()
                 },
+                uftp,
+                participants,
             };
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
@@ -208,6 +275,12 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 tracing::info!(address = %listener.local_addr()?, db = %options.db.display(), "heatflex listening");
                 api::serve_on(listener, state, api::shutdown_signal()).await
             })
+        }
+        Command::Keys(KeysCommand::Generate) => {
+            let key = crate::uftp::keys::PrivateKey::generate();
+            println!("public_key = \"{}\"", key.public().to_base64());
+            println!("private_key = \"{}\"", key.to_base64());
+            Ok(())
         }
         Command::Evaluate(args) => {
             let controllers = Controllers::discover(args.policies.as_deref())?;

@@ -13,3 +13,4 @@ pub mod plots;
 pub mod report;
 pub mod simulate;
 pub mod store;
+pub mod uftp;

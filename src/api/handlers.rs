@@ -67,7 +67,7 @@ async fn blocking<T: Send + 'static>(
 }
 
 /// UFTP EntityAddress of a congestion point.
-fn valid_congestion_point(s: &str) -> bool {
+pub fn valid_congestion_point(s: &str) -> bool {
     if let Some(digits) = s.strip_prefix("ean.") {
         return (12..=34).contains(&digits.len()) && digits.bytes().all(|b| b.is_ascii_digit());
     }
@@ -101,6 +101,7 @@ fn day_of(
                 SUPPORTED_DURATIONS.join(", ")
             ),
         )
+        .reason("ISP Duration Rejected")
     })?;
     let tz = time::parse_time_zone(time_zone).ok_or_else(|| {
         AppError::invalid(
@@ -109,12 +110,14 @@ fn day_of(
                 "time zone `{time_zone}` is not supported (an IANA zone such as Europe/Stockholm)"
             ),
         )
+        .reason("TimeZone Rejected")
     })?;
     let day = IspDay::new(period, tz, isp_s).ok_or_else(|| {
         AppError::invalid(
             "period",
             format!("{period} has no single local midnight in {time_zone}"),
         )
+        .reason("Period Out Of Bounds")
     })?;
     if !day.inside_data() {
         return Err(AppError::invalid(
@@ -122,7 +125,8 @@ fn day_of(
             format!(
                 "period {period} lies outside the data (local days of 2024 in the simulation calendar)"
             ),
-        ));
+        )
+        .reason("Period Out Of Bounds"));
     }
     Ok(day)
 }
@@ -346,7 +350,8 @@ fn isp_numbers(
         return Err(AppError::invalid(
             format!("{field}.start"),
             format!("ISP {start} is outside 1..{count} of this day"),
-        ));
+        )
+        .reason("ISPs Out Of Bounds"));
     }
     if duration < 1 || (start + duration - 1) as usize > count {
         return Err(AppError::invalid(
@@ -355,7 +360,8 @@ fn isp_numbers(
                 "ISPs {start}..{} run past the day's {count} ISPs",
                 start + duration - 1
             ),
-        ));
+        )
+        .reason("ISPs Out Of Bounds"));
     }
     Ok(start..start + duration)
 }
@@ -372,7 +378,8 @@ fn expand_prognosis(isps: &[Isp], count: usize) -> Result<Vec<i64>> {
                 return Err(AppError::invalid(
                     field,
                     format!("ISP {n} is given twice (ISP conflict)"),
-                ));
+                )
+                .reason("ISP Conflict"));
             }
             *slot = Some(isp.power);
         }
@@ -496,14 +503,16 @@ fn requested_isps(isps: &[FlexRequestIsp], count: usize) -> Result<Vec<Requested
                     "a Requested ISP needs a direction: min_power {} < 0 < max_power {} (Requested Power discrepancy)",
                     isp.min_power, isp.max_power
                 ),
-            ));
+            )
+            .reason("Requested Power Discrepancy"));
         }
         for n in isp.start..isp.start + isp.duration {
             if std::mem::replace(&mut seen[n as usize - 1], true) {
                 return Err(AppError::invalid(
                     field,
                     format!("ISP {n} is addressed twice (ISP conflict)"),
-                ));
+                )
+                .reason("ISP Conflict"));
             }
             if isp.disposition == Disposition::Requested {
                 requested.push(RequestedIsp {
@@ -543,6 +552,27 @@ pub async fn create_flex_request(
     State(state): State<AppState>,
     ValidJson(body): ValidJson<NewFlexRequest>,
 ) -> Result<axum::response::Response> {
+    Ok(match answer_flex_request(&state, body).await? {
+        Answered::New(answer) => {
+            created(format!("/v1/flex-requests/{}", answer.id), answer).into_response()
+        }
+        Answered::Replay(answer) => (StatusCode::OK, Json(answer)).into_response(),
+    })
+}
+
+/// How a FlexRequest was answered.
+pub enum Answered {
+    /// Computed and stored now.
+    New(FlexRequestAnswer),
+    /// The stored answer of a message already received (or its Duplicate Identifier rejection).
+    Replay(FlexRequestAnswer),
+}
+
+/// Answers a FlexRequest: validation, the D-prognosis, one option per flexibility policy
+/// simulated on the twin, and every record stored in one transaction. The JSON API and the
+/// native UFTP endpoint both answer through this function.
+pub async fn answer_flex_request(state: &AppState, body: NewFlexRequest) -> Result<Answered> {
+    let state = state.clone();
     let sender = body.sender_domain.clone().unwrap_or_else(|| "dso".into());
     let canonical = serde_json::to_value(&body).map_err(AppError::internal)?;
     // Idempotency first: the same message again gets the same answer.
@@ -552,7 +582,7 @@ pub async fn create_flex_request(
         .await?
     {
         if existing.request == canonical {
-            return Ok((StatusCode::OK, Json(existing.answer)).into_response());
+            return Ok(Answered::Replay(decode(existing.answer)?));
         }
         let answer = FlexRequestAnswer {
             id: existing.id,
@@ -560,7 +590,7 @@ pub async fn create_flex_request(
             d_prognosis_id: None,
             offer: None,
         };
-        return Ok((StatusCode::OK, Json(answer)).into_response());
+        return Ok(Answered::Replay(answer));
     }
     if !valid_uuid(&body.message_id) {
         return Err(AppError::invalid(
@@ -594,7 +624,8 @@ pub async fn create_flex_request(
                 "the request expired at {}",
                 body.expiration_date_time.to_rfc3339()
             ),
-        ));
+        )
+        .reason("Reference Message Expired"));
     }
     let requested = requested_isps(&body.isps, day.count())?;
     let building = building_of(&state, &body.building_id, Some("building_id")).await?;
@@ -781,23 +812,17 @@ pub async fn create_flex_request(
     };
     records.answer = serde_json::to_value(&answer).map_err(AppError::internal)?;
     match state.store.insert_flex_request(&records).await? {
-        Inserted::New => {
-            Ok(created(format!("/v1/flex-requests/{request_id}"), answer).into_response())
-        }
+        Inserted::New => Ok(Answered::New(answer)),
         // A concurrent copy of the same message won the race: answer as a replay would.
         Inserted::Duplicate(existing) if existing.request == records.request => {
-            Ok((StatusCode::OK, Json(existing.answer)).into_response())
+            Ok(Answered::Replay(decode(existing.answer)?))
         }
-        Inserted::Duplicate(existing) => Ok((
-            StatusCode::OK,
-            Json(FlexRequestAnswer {
-                id: existing.id,
-                response: rejected(&body.message_id, "Duplicate Identifier"),
-                d_prognosis_id: None,
-                offer: None,
-            }),
-        )
-            .into_response()),
+        Inserted::Duplicate(existing) => Ok(Answered::Replay(FlexRequestAnswer {
+            id: existing.id,
+            response: rejected(&body.message_id, "Duplicate Identifier"),
+            d_prognosis_id: None,
+            offer: None,
+        })),
     }
 }
 
@@ -827,6 +852,12 @@ pub async fn create_order(
     State(state): State<AppState>,
     ValidJson(body): ValidJson<NewFlexOrder>,
 ) -> Result<impl IntoResponse> {
+    let order = place_order(&state, body).await?;
+    Ok(created(format!("/v1/flex-orders/{}", order.id), order))
+}
+
+/// Orders one option of an offer and stores the order (JSON API and UFTP FlexOrder alike).
+pub async fn place_order(state: &AppState, body: NewFlexOrder) -> Result<FlexOrder> {
     let offer: FlexOffer = match state.store.offer(&body.flex_offer_id).await? {
         Some(b) => decode(b)?,
         None => {
@@ -834,7 +865,8 @@ pub async fn create_order(
                 what: "FlexOffer",
                 id: body.flex_offer_id.clone(),
                 field: Some("flex_offer_id".into()),
-            });
+            }
+            .reason("Unknown Reference"));
         }
     };
     if body.order_reference.trim().is_empty() {
@@ -855,6 +887,7 @@ pub async fn create_order(
                     offer.id, body.option_reference
                 ),
             )
+            .reason("Unknown Reference")
         })?;
     let factor = body.activation_factor.unwrap_or(1.0);
     if !(option.min_activation_factor..=1.0).contains(&factor) {
@@ -874,7 +907,8 @@ pub async fn create_order(
                 offer.id,
                 offer.expiration_date_time.to_rfc3339()
             ),
-        });
+        }
+        .reason("Reference Message Expired"));
     }
     let order = FlexOrder {
         id: new_id(),
@@ -911,9 +945,10 @@ pub async fn create_order(
         return Err(AppError::Conflict {
             field: Some("flex_offer_id".into()),
             detail: format!("offer {} was already ordered (Already Submitted)", offer.id),
-        });
+        }
+        .reason("Already Submitted"));
     }
-    Ok(created(format!("/v1/flex-orders/{}", order.id), order))
+    Ok(order)
 }
 
 #[utoipa::path(get, path = "/v1/flex-orders/{id}", tag = "flexibility", params(("id" = String, Path)),

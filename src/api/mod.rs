@@ -4,6 +4,7 @@
 pub mod evaluations;
 pub mod extract;
 pub mod handlers;
+pub mod participants;
 pub mod problem;
 pub mod wire;
 
@@ -23,6 +24,8 @@ use crate::controllers::Controllers;
 use crate::flex::offers::Pricing;
 use crate::flex::twin::TwinSettings;
 use crate::store::Store;
+use crate::uftp;
+use crate::uftp::agent::{Agent, ParticipantSeed, UftpSettings};
 
 /// Default limit of a request body (bytes).
 pub const DEFAULT_BODY_LIMIT_BYTES: usize = 256 * 1024;
@@ -62,6 +65,8 @@ pub struct AppState {
     pub controllers: Arc<Controllers>,
     pub config: ServiceConfig,
     pub jobs: Arc<evaluations::Jobs>,
+    /// The UFTP participant, when configured.
+    pub uftp: Option<Arc<Agent>>,
 }
 
 #[derive(OpenApi)]
@@ -77,6 +82,7 @@ pub struct AppState {
         (name = "d-prognoses", description = "Baseline demand per ISP"),
         (name = "flexibility", description = "FlexRequest → FlexOffer → FlexOrder"),
         (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
+        (name = "uftp", description = "Native UFTP 3.1.0 as an aggregator: the signed-message endpoint, the participant registry, the message log"),
         (name = "ops", description = "Health")
     )
 )]
@@ -102,6 +108,14 @@ fn api_router() -> OpenApiRouter<AppState> {
         ))
         .routes(routes!(evaluations::evaluation_file))
         .routes(routes!(evaluations::evaluation_plot))
+        .routes(routes!(uftp::endpoint::receive))
+        .routes(routes!(participants::list_participants))
+        .routes(routes!(
+            participants::put_participant,
+            participants::get_participant,
+            participants::delete_participant
+        ))
+        .routes(routes!(participants::list_messages))
 }
 
 /// The OpenAPI document the service serves (also committed as `openapi/openapi.json`).
@@ -128,6 +142,10 @@ pub struct ServeOptions {
     pub db: PathBuf,
     pub policies: Option<PathBuf>,
     pub config: ServiceConfig,
+    /// heatflex as a UFTP participant (the endpoint answers 503 without it).
+    pub uftp: Option<UftpSettings>,
+    /// Participants registered (or updated) at start.
+    pub participants: Vec<ParticipantSeed>,
 }
 
 /// Builds the state: opens and migrates the database, loads data and policies.
@@ -144,12 +162,23 @@ pub async fn state(options: &ServeOptions) -> anyhow::Result<AppState> {
             "evaluations left unfinished by the last run are marked failed"
         );
     }
+    for p in &options.participants {
+        store
+            .upsert_participant(&p.domain, &p.role, p.public_key.trim(), &p.endpoint)
+            .await?;
+    }
+    let uftp = options
+        .uftp
+        .clone()
+        .map(|settings| Agent::new(settings).map(Arc::new))
+        .transpose()?;
     Ok(AppState {
         store,
         data,
         controllers,
         config: options.config,
         jobs: Arc::new(evaluations::Jobs::new()),
+        uftp,
     })
 }
 
@@ -160,9 +189,25 @@ pub async fn serve_on(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let store = state.store.clone();
+    let outbox = match &state.uftp {
+        Some(_) => {
+            let resumed = uftp::agent::resume(&state).await?;
+            if resumed > 0 {
+                tracing::info!(
+                    resumed,
+                    "UFTP messages received before the restart are processed again"
+                );
+            }
+            Some(tokio::spawn(uftp::agent::run_outbox(state.clone())))
+        }
+        None => None,
+    };
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await?;
+    if let Some(outbox) = outbox {
+        outbox.abort();
+    }
     store.close().await;
     Ok(())
 }

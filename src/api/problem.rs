@@ -48,6 +48,12 @@ pub enum AppError {
     Malformed { detail: String },
     #[error("{0}")]
     Internal(String),
+    /// An error that UFTP reports with a specific `RejectionReason`; JSON clients see `source`.
+    #[error("{source}")]
+    Tagged {
+        reason: &'static str,
+        source: Box<AppError>,
+    },
 }
 
 impl AppError {
@@ -62,8 +68,35 @@ impl AppError {
         AppError::Internal(e.to_string())
     }
 
+    /// Tags the error with the UFTP rejection reason it stands for.
+    pub fn reason(self, reason: &'static str) -> Self {
+        AppError::Tagged {
+            reason,
+            source: Box::new(self),
+        }
+    }
+
+    /// The UFTP `RejectionReason` of a semantic error ("Invalid Message" unless tagged).
+    pub fn rejection_reason(&self) -> &'static str {
+        match self {
+            AppError::Tagged { reason, .. } => reason,
+            _ => "Invalid Message",
+        }
+    }
+
+    /// The request field at fault, if any.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            AppError::Invalid { field, .. } => Some(field),
+            AppError::NotFound { field, .. } | AppError::Conflict { field, .. } => field.as_deref(),
+            AppError::Tagged { source, .. } => source.field(),
+            _ => None,
+        }
+    }
+
     fn status(&self) -> StatusCode {
         match self {
+            AppError::Tagged { source, .. } => source.status(),
             AppError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::NotFound { field: Some(_), .. } => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::NotFound { .. } => StatusCode::NOT_FOUND,
@@ -77,6 +110,7 @@ impl AppError {
 
     fn kind(&self) -> &'static str {
         match self {
+            AppError::Tagged { source, .. } => source.kind(),
             AppError::Invalid { .. } => "invalid-field",
             AppError::NotFound { .. } => "not-found",
             AppError::Conflict { .. } => "conflict",
@@ -89,6 +123,9 @@ impl AppError {
 
     /// The problem document for this error.
     pub fn problem(&self) -> Problem {
+        if let AppError::Tagged { source, .. } = self {
+            return source.problem();
+        }
         let status = self.status();
         let (field, reference) = match self {
             AppError::Invalid { field, .. } => (Some(field.clone()), None),

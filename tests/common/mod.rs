@@ -82,12 +82,22 @@ pub struct TestApp {
 }
 
 pub async fn spawn_app(db: &Path, policies: Option<PathBuf>, config: ServiceConfig) -> TestApp {
-    let options = ServeOptions {
+    spawn_app_with(ServeOptions {
         bind: "127.0.0.1:0".parse().unwrap(),
         db: db.to_path_buf(),
         policies,
         config,
-    };
+        uftp: None,
+        participants: Vec::new(),
+    })
+    .await
+}
+
+/// A server with the given options (bound to 127.0.0.1:0 whatever `options.bind` says).
+pub async fn spawn_app_with(mut options: ServeOptions) -> TestApp {
+    options.bind = "127.0.0.1:0".parse().unwrap();
+    let db = options.db.clone();
+    let db = db.as_path();
     let state = api::state(&options).await.expect("state");
     let listener = tokio::net::TcpListener::bind(options.bind).await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());

@@ -8,6 +8,9 @@ use std::str::FromStr;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
 
+mod uftp;
+pub use uftp::{NewUftpMessage, Participant, UftpMessage};
+
 /// A stored record: id and JSON body.
 pub type Body = serde_json::Value;
 

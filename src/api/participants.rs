@@ -1,0 +1,131 @@
+//! The UFTP participant registry (`/v1/participants`) and the UFTP message log
+//! (`/v1/uftp/messages`).
+
+use axum::Json;
+use axum::extract::{Path, Query, State};
+use axum::http::StatusCode;
+use axum::response::IntoResponse;
+use serde::Deserialize;
+use utoipa::{IntoParams, ToSchema};
+
+use super::AppState;
+use super::extract::ValidJson;
+use super::problem::{AppError, Problem};
+use crate::store::{Participant, UftpMessage};
+use crate::uftp::agent::check_participant;
+
+type Result<T> = std::result::Result<T, AppError>;
+
+/// A participant's key and endpoint.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewParticipant {
+    /// Base64 Ed25519 public key (32 bytes, libsodium format).
+    pub public_key: String,
+    /// URL their UFTP messages are POSTed to, e.g. `https://dso.example/shapeshifter/api/v3/message`.
+    pub endpoint: String,
+}
+
+#[derive(Debug, Clone, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct MessageQuery {
+    /// Only this conversation.
+    pub conversation_id: Option<String>,
+    /// Page size, 1..500 (default 100).
+    pub limit: Option<i64>,
+    pub offset: Option<i64>,
+}
+
+fn not_found(domain: String, role: &str) -> AppError {
+    AppError::NotFound {
+        what: "participant",
+        id: format!("{role}/{domain}"),
+        field: None,
+    }
+}
+
+/// Register or replace a participant (its public key and endpoint).
+#[utoipa::path(put, path = "/v1/participants/{role}/{domain}", tag = "uftp",
+    params(("role" = String, Path, description = "AGR, CRO or DSO"), ("domain" = String, Path)),
+    request_body = NewParticipant,
+    responses((status = 201, body = Participant), (status = 200, body = Participant),
+              (status = 422, body = Problem, content_type = "application/problem+json")))]
+#[tracing::instrument(skip_all, fields(%role, %domain))]
+pub async fn put_participant(
+    State(state): State<AppState>,
+    Path((role, domain)): Path<(String, String)>,
+    ValidJson(body): ValidJson<NewParticipant>,
+) -> Result<impl IntoResponse> {
+    check_participant(&domain, &role, &body.public_key, &body.endpoint)?;
+    let created = state
+        .store
+        .upsert_participant(&domain, &role, body.public_key.trim(), &body.endpoint)
+        .await?;
+    let participant = state
+        .store
+        .participant(&domain, &role)
+        .await?
+        .ok_or_else(|| AppError::internal("participant vanished"))?;
+    let status = if created {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    Ok((status, Json(participant)))
+}
+
+#[utoipa::path(get, path = "/v1/participants", tag = "uftp",
+    responses((status = 200, body = [Participant])))]
+pub async fn list_participants(State(state): State<AppState>) -> Result<Json<Vec<Participant>>> {
+    Ok(Json(state.store.participants().await?))
+}
+
+#[utoipa::path(get, path = "/v1/participants/{role}/{domain}", tag = "uftp",
+    params(("role" = String, Path), ("domain" = String, Path)),
+    responses((status = 200, body = Participant), (status = 404, body = Problem, content_type = "application/problem+json")))]
+pub async fn get_participant(
+    State(state): State<AppState>,
+    Path((role, domain)): Path<(String, String)>,
+) -> Result<Json<Participant>> {
+    match state.store.participant(&domain, &role).await? {
+        Some(p) => Ok(Json(p)),
+        None => Err(not_found(domain, &role)),
+    }
+}
+
+#[utoipa::path(delete, path = "/v1/participants/{role}/{domain}", tag = "uftp",
+    params(("role" = String, Path), ("domain" = String, Path)),
+    responses((status = 204), (status = 404, body = Problem, content_type = "application/problem+json")))]
+pub async fn delete_participant(
+    State(state): State<AppState>,
+    Path((role, domain)): Path<(String, String)>,
+) -> Result<StatusCode> {
+    if state.store.delete_participant(&domain, &role).await? {
+        Ok(StatusCode::NO_CONTENT)
+    } else {
+        Err(not_found(domain, &role))
+    }
+}
+
+/// UFTP messages received and sent, in order, with delivery state and the peer's answers.
+#[utoipa::path(get, path = "/v1/uftp/messages", tag = "uftp", params(MessageQuery),
+    responses((status = 200, body = [UftpMessage]), (status = 422, body = Problem, content_type = "application/problem+json")))]
+pub async fn list_messages(
+    State(state): State<AppState>,
+    Query(q): Query<MessageQuery>,
+) -> Result<Json<Vec<UftpMessage>>> {
+    let limit = q.limit.unwrap_or(100);
+    let offset = q.offset.unwrap_or(0);
+    if !(1..=500).contains(&limit) {
+        return Err(AppError::invalid("limit", "`limit` must be 1..500"));
+    }
+    if offset < 0 {
+        return Err(AppError::invalid("offset", "`offset` must not be negative"));
+    }
+    Ok(Json(
+        state
+            .store
+            .uftp_messages(q.conversation_id.as_deref(), limit, offset)
+            .await?,
+    ))
+}

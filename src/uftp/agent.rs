@@ -1,0 +1,857 @@
+//! The AGR participant: its settings, the processing of received messages (after the endpoint
+//! has answered HTTP 200) and the outbox that delivers heatflex's signed replies, in order per
+//! peer, retrying with exponential back-off on 5xx, 404, 429, timeouts and refused connections.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use chrono::{DateTime, SecondsFormat, Utc};
+
+use super::keys::{PrivateKey, PublicKey};
+use super::messages::{self as m, Body, Message, Meta, Role};
+use super::xml::Element;
+use crate::api::AppState;
+use crate::api::handlers::{self, Answered};
+use crate::api::problem::AppError;
+use crate::api::wire;
+use crate::store::{NewUftpMessage, UftpMessage};
+
+/// Delivery retries (the spec: temporary failures are retried with back-off for at least 1 h).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RetryPolicy {
+    /// Delay before the first retry; doubles after each failure.
+    pub first_delay: Duration,
+    pub max_delay: Duration,
+    /// A message not delivered this long after it was queued is given up.
+    pub give_up_after: Duration,
+    /// Timeout of one POST.
+    pub request_timeout: Duration,
+}
+
+impl Default for RetryPolicy {
+    fn default() -> Self {
+        Self {
+            first_delay: Duration::from_secs(1),
+            max_delay: Duration::from_secs(300),
+            give_up_after: Duration::from_secs(3600),
+            request_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// Incoming messages per sender domain: a token bucket.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RateLimit {
+    pub per_second: f64,
+    pub burst: f64,
+}
+
+impl Default for RateLimit {
+    fn default() -> Self {
+        Self {
+            per_second: 20.0,
+            burst: 100.0,
+        }
+    }
+}
+
+/// heatflex's identity as a UFTP participant.
+#[derive(Debug, Clone)]
+pub struct UftpSettings {
+    /// Our Internet domain (SenderDomain of everything we send).
+    pub domain: String,
+    pub signing_key: PrivateKey,
+    pub retry: RetryPolicy,
+    pub rate_limit: RateLimit,
+}
+
+/// A participant from the configuration file.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticipantSeed {
+    pub domain: String,
+    pub role: String,
+    pub public_key: String,
+    pub endpoint: String,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ParticipantsFile {
+    #[serde(default)]
+    participant: Vec<ParticipantSeed>,
+}
+
+/// Reads `[[participant]]` tables from a TOML file, each checked as the API checks it.
+pub fn read_participants(path: &std::path::Path) -> anyhow::Result<Vec<ParticipantSeed>> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let file: ParticipantsFile =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    for (i, p) in file.participant.iter().enumerate() {
+        check_participant(&p.domain, &p.role, &p.public_key, &p.endpoint).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: participant {} ({}): {e}",
+                path.display(),
+                i + 1,
+                e.field().unwrap_or("participant")
+            )
+        })?;
+    }
+    Ok(file.participant)
+}
+
+/// The checks of a participant registration.
+pub fn check_participant(
+    domain: &str,
+    role: &str,
+    public_key: &str,
+    endpoint: &str,
+) -> Result<(), AppError> {
+    if !super::xml::is_domain(domain) {
+        return Err(AppError::invalid(
+            "domain",
+            format!("`{domain}` is not an Internet domain (lower case, dotted)"),
+        ));
+    }
+    if Role::parse(role).is_none() {
+        return Err(AppError::invalid(
+            "role",
+            format!("`{role}` is not AGR, CRO or DSO"),
+        ));
+    }
+    PublicKey::from_base64(public_key)
+        .map_err(|e| AppError::invalid("public_key", e.to_string()))?;
+    let url = reqwest::Url::parse(endpoint)
+        .map_err(|e| AppError::invalid("endpoint", format!("`{endpoint}`: {e}")))?;
+    if !matches!(url.scheme(), "http" | "https") || url.host_str().is_none() {
+        return Err(AppError::invalid(
+            "endpoint",
+            format!("`{endpoint}` is not an http(s) URL"),
+        ));
+    }
+    Ok(())
+}
+
+struct Bucket {
+    tokens: f64,
+    at: Instant,
+}
+
+/// The running participant: settings, the HTTP client of the outbox, rate limits.
+pub struct Agent {
+    pub settings: UftpSettings,
+    http: reqwest::Client,
+    wake: tokio::sync::Notify,
+    buckets: Mutex<HashMap<String, Bucket>>,
+}
+
+impl Agent {
+    pub fn new(settings: UftpSettings) -> anyhow::Result<Self> {
+        let http = reqwest::Client::builder()
+            .timeout(settings.retry.request_timeout)
+            .build()?;
+        Ok(Self {
+            settings,
+            http,
+            wake: tokio::sync::Notify::new(),
+            buckets: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// Takes one token of `sender`'s bucket; `false` when it is empty.
+    pub fn admit(&self, sender: &str) -> bool {
+        let limit = self.settings.rate_limit;
+        let mut buckets = self.buckets.lock().unwrap_or_else(|p| p.into_inner());
+        let now = Instant::now();
+        let b = buckets.entry(sender.to_owned()).or_insert(Bucket {
+            tokens: limit.burst,
+            at: now,
+        });
+        b.tokens =
+            (b.tokens + now.duration_since(b.at).as_secs_f64() * limit.per_second).min(limit.burst);
+        b.at = now;
+        if b.tokens >= 1.0 {
+            b.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+fn agent(state: &AppState) -> &Agent {
+    state
+        .uftp
+        .as_deref()
+        .expect("UFTP processing runs only when UFTP is configured")
+}
+
+fn timestamp(t: DateTime<Utc>) -> String {
+    t.to_rfc3339_opts(SecondsFormat::Millis, true)
+}
+
+/// What a message refers to, for the log.
+#[derive(Default)]
+struct Links {
+    reference: Option<String>,
+    record: Option<String>,
+    header: Option<m::FlexHeader>,
+}
+
+/// Queues a message to a peer and wakes the outbox; returns its MessageID.
+async fn send(
+    state: &AppState,
+    peer_domain: &str,
+    peer_role: Role,
+    meta: &Meta,
+    element: Element,
+    links: Links,
+) -> Result<String, sqlx::Error> {
+    let record = NewUftpMessage {
+        peer_domain: peer_domain.to_owned(),
+        peer_role: peer_role.as_str().to_owned(),
+        message_type: element.name.to_owned(),
+        message_id: meta.message_id.clone(),
+        conversation_id: meta.conversation_id.clone(),
+        reference_message_id: links.reference,
+        record_id: links.record,
+        congestion_point: links.header.as_ref().map(|h| h.congestion_point.clone()),
+        period: links.header.as_ref().map(|h| h.period.to_string()),
+        isp_duration: links.header.as_ref().map(|h| h.isp_duration.clone()),
+        xml: element.to_document(),
+    };
+    state.store.enqueue_outbound(&record).await?;
+    agent(state).wake.notify_one();
+    Ok(meta.message_id.clone())
+}
+
+/// A reply's metadata: from us to the sender, in the sender's conversation.
+fn reply_meta(state: &AppState, msg: &Message) -> Meta {
+    m::new_meta(
+        &agent(state).settings.domain,
+        &msg.meta.sender_domain,
+        Some(&msg.meta.conversation_id),
+    )
+}
+
+/// Sends the response type of `msg` (if it has one), rejected with `reason` or accepted.
+async fn respond(
+    state: &AppState,
+    peer: (&str, Role),
+    msg: &Message,
+    rejection: Option<&str>,
+    record: Option<String>,
+) -> Result<(), sqlx::Error> {
+    let Some((name, reference_attr)) = msg.kind.response else {
+        return Ok(());
+    };
+    let meta = m::new_meta(
+        &agent(state).settings.domain,
+        peer.0,
+        Some(&msg.meta.conversation_id),
+    );
+    let element = if name == "TestMessageResponse" {
+        // 3.1.0 has no Result on a TestMessageResponse: a rejection cannot be expressed.
+        if rejection.is_some() {
+            return Ok(());
+        }
+        m::test_message_response(&meta)
+    } else {
+        m::response(name, reference_attr, &meta, &msg.meta.message_id, rejection)
+    };
+    let links = Links {
+        reference: Some(msg.meta.message_id.clone()),
+        record,
+        header: None,
+    };
+    send(state, peer.0, peer.1, &meta, element, links).await?;
+    Ok(())
+}
+
+/// A rejection: the standard reason, then what exactly was wrong.
+struct Rejection {
+    reason: String,
+}
+
+impl Rejection {
+    fn new(reason: &str, detail: impl std::fmt::Display) -> Self {
+        Self {
+            reason: format!("{reason}: {detail}"),
+        }
+    }
+
+    fn of(e: &AppError) -> Self {
+        let detail = match e.field() {
+            Some(field) => format!("{e} (field `{field}`)"),
+            None => e.to_string(),
+        };
+        Self::new(e.rejection_reason(), detail)
+    }
+}
+
+/// What processing a message gave: accepted (with the record made) or rejected.
+type Processed = Result<Option<String>, Rejection>;
+
+/// Replies to a duplicate MessageID without processing it again.
+pub async fn reject_duplicate(state: &AppState, peer: (&str, Role), msg: &Message) {
+    let rejection = Rejection::new(
+        "Duplicate Identifier",
+        format!(
+            "MessageID {} was already received from {}",
+            msg.meta.message_id, peer.0
+        ),
+    );
+    if let Err(e) = respond(state, peer, msg, Some(&rejection.reason), None).await {
+        tracing::error!(error = %e, "cannot queue the duplicate rejection");
+    }
+}
+
+/// Processes a logged message (after HTTP 200 was answered) and records the outcome.
+#[tracing::instrument(skip_all, fields(seq, kind = msg.kind.name, message_id = %msg.meta.message_id))]
+pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Message) {
+    let peer_ref = (peer.0.as_str(), peer.1);
+    let outcome = match check_routing(&state, peer_ref, &msg) {
+        Err(r) => Err(r),
+        Ok(()) => dispatch(&state, peer_ref, &msg).await,
+    };
+    let stored = match &outcome {
+        Ok(record) => {
+            let result = msg.kind.response.map(|_| "Accepted");
+            state
+                .store
+                .finish_inbound(seq, result, None, record.as_deref())
+                .await
+        }
+        Err(rejection) => {
+            tracing::info!(reason = %rejection.reason, "rejected");
+            match respond(&state, peer_ref, &msg, Some(&rejection.reason), None).await {
+                Ok(()) => {
+                    state
+                        .store
+                        .finish_inbound(seq, Some("Rejected"), Some(&rejection.reason), None)
+                        .await
+                }
+                Err(e) => Err(e),
+            }
+        }
+    };
+    if let Err(e) = stored {
+        tracing::error!(error = %e, "cannot record the outcome of a UFTP message");
+    }
+}
+
+/// Re-processes messages received before a restart whose processing had not finished.
+pub async fn resume(state: &AppState) -> Result<usize, sqlx::Error> {
+    let pending = state.store.unprocessed_inbound().await?;
+    let n = pending.len();
+    for row in pending {
+        let Some(role) = Role::parse(&row.peer_role) else {
+            continue;
+        };
+        match m::parse_message(&row.xml) {
+            Ok(msg) => {
+                tokio::spawn(process(
+                    state.clone(),
+                    row.seq,
+                    (row.peer_domain, role),
+                    msg,
+                ));
+            }
+            Err(e) => tracing::error!(seq = row.seq, error = %e, "stored message no longer parses"),
+        }
+    }
+    Ok(n)
+}
+
+/// The envelope and addressing checks the spec asks for after the signature.
+fn check_routing(state: &AppState, peer: (&str, Role), msg: &Message) -> Result<(), Rejection> {
+    if msg.meta.sender_domain != peer.0 {
+        return Err(Rejection::new(
+            "Invalid Sender",
+            format!(
+                "SenderDomain {} differs from the SignedMessage's {}",
+                msg.meta.sender_domain, peer.0
+            ),
+        ));
+    }
+    if !msg.kind.agr_accepts {
+        return Err(Rejection::new(
+            "Invalid Message",
+            format!("'{}' is not a message an AGR accepts", msg.kind.name),
+        ));
+    }
+    if msg.meta.recipient_domain != agent(state).settings.domain {
+        return Err(Rejection::new(
+            "Unknown Recipient",
+            format!(
+                "RecipientDomain {} is not this participant ({})",
+                msg.meta.recipient_domain,
+                agent(state).settings.domain
+            ),
+        ));
+    }
+    let from_dso_only = !matches!(msg.kind.name, "TestMessage" | "TestMessageResponse")
+        && !msg.kind.name.starts_with("AGRPortfolio");
+    if from_dso_only && peer.1 != Role::Dso {
+        return Err(Rejection::new(
+            "Invalid Sender",
+            format!(
+                "{} comes from a DSO, not a {}",
+                msg.kind.name,
+                peer.1.as_str()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Processed {
+    let internal = |e: sqlx::Error| {
+        tracing::error!(error = %e, "store");
+        Rejection::new("Invalid Message", "heatflex could not store the message")
+    };
+    match (&msg.body, msg.kind.name) {
+        (Body::FlexRequest(request), _) => on_flex_request(state, peer, msg, request).await,
+        (Body::FlexOrder(order), _) => on_flex_order(state, peer, msg, order).await,
+        (Body::Answer(answer), _) => {
+            let reference = answer.reference.as_deref().unwrap_or_default();
+            let known = state
+                .store
+                .record_peer_answer(
+                    peer.0,
+                    reference,
+                    answer.result.as_deref().unwrap_or_default(),
+                    answer.rejection_reason.as_deref(),
+                )
+                .await
+                .map_err(internal)?;
+            if !known {
+                tracing::warn!(reference, "an answer to a message heatflex did not send");
+            }
+            Ok(None)
+        }
+        (_, "TestMessage") => {
+            respond(state, peer, msg, None, None)
+                .await
+                .map_err(internal)?;
+            Ok(None)
+        }
+        (_, "FlexReservationUpdate") => Err(Rejection::new(
+            "Invalid Message",
+            "heatflex holds no reservation contracts",
+        )),
+        // FlexSettlement, TestMessageResponse: logged, nothing to answer.
+        _ => Ok(None),
+    }
+}
+
+async fn on_flex_request(
+    state: &AppState,
+    peer: (&str, Role),
+    msg: &Message,
+    request: &m::FlexRequest,
+) -> Processed {
+    let header = &request.header;
+    let internal = |e: sqlx::Error| Rejection::of(&AppError::from(e));
+    let Some(building_id) = state
+        .store
+        .building_of_congestion_point(&header.congestion_point)
+        .await
+        .map_err(internal)?
+    else {
+        return Err(Rejection::new(
+            "Invalid Congestion Point",
+            format!(
+                "no building is registered on {} (FlexRequest@CongestionPoint)",
+                header.congestion_point
+            ),
+        ));
+    };
+    let period = header.period.to_string();
+    let sent = state
+        .store
+        .prognosis_sent(
+            peer.0,
+            &header.congestion_point,
+            &period,
+            &header.isp_duration,
+        )
+        .await
+        .map_err(internal)?;
+    let body = wire::NewFlexRequest {
+        message_id: msg.meta.message_id.clone(),
+        conversation_id: msg.meta.conversation_id.clone(),
+        sender_domain: Some(peer.0.to_owned()),
+        period: header.period,
+        isp_duration: header.isp_duration.clone(),
+        time_zone: header.time_zone.clone(),
+        congestion_point: header.congestion_point.clone(),
+        revision: request.revision,
+        expiration_date_time: request.expiration,
+        isps: request
+            .isps
+            .iter()
+            .map(|i| wire::FlexRequestIsp {
+                disposition: match i.disposition {
+                    m::Disposition::Requested => wire::Disposition::Requested,
+                    m::Disposition::Available => wire::Disposition::Available,
+                },
+                min_power: i.min_power,
+                max_power: i.max_power,
+                start: i.start,
+                duration: i.duration,
+            })
+            .collect(),
+        building_id,
+        d_prognosis_id: sent.as_ref().and_then(|s| s.record_id.clone()),
+        policies: None,
+    };
+    let answer = match handlers::answer_flex_request(state, body).await {
+        Ok(Answered::New(a) | Answered::Replay(a)) => a,
+        Err(e) => return Err(Rejection::of(&e)),
+    };
+    if answer.response.result != "Accepted" {
+        let reason = answer
+            .response
+            .rejection_reason
+            .clone()
+            .unwrap_or_else(|| "Invalid Message".into());
+        return Err(Rejection::new(&reason, "see the stored request"));
+    }
+    let Some(offer) = answer.offer else {
+        return Err(Rejection::new("Invalid Message", "no offer was made"));
+    };
+    respond(state, peer, msg, None, Some(answer.id.clone()))
+        .await
+        .map_err(internal)?;
+    let prognosis_message_id = match sent {
+        Some(s) => s.message_id,
+        None => send_prognosis(state, peer, &offer.d_prognosis_id, header)
+            .await
+            .map_err(|e| Rejection::of(&e))?,
+    };
+    let options: Vec<m::OfferOption> = offer
+        .options
+        .iter()
+        .map(|o| m::OfferOption {
+            option_reference: o.option_reference.clone(),
+            price: o.price,
+            min_activation_factor: o.min_activation_factor,
+            isps: m::runs(
+                &o.isps
+                    .iter()
+                    .map(|i| (i.start, i.power))
+                    .collect::<Vec<_>>(),
+            ),
+        })
+        .collect();
+    let meta = reply_meta(state, msg);
+    let element = m::flex_offer(
+        &meta,
+        header,
+        offer.expiration_date_time,
+        &msg.meta.message_id,
+        Some(&prognosis_message_id),
+        &offer.currency,
+        &options,
+    );
+    let links = Links {
+        reference: Some(msg.meta.message_id.clone()),
+        record: Some(offer.id.clone()),
+        header: Some(header.clone()),
+    };
+    send(state, peer.0, peer.1, &meta, element, links)
+        .await
+        .map_err(internal)?;
+    Ok(Some(offer.id))
+}
+
+/// Sends the D-prognosis an offer refers to (revision 1, a new conversation).
+async fn send_prognosis(
+    state: &AppState,
+    peer: (&str, Role),
+    prognosis_id: &str,
+    header: &m::FlexHeader,
+) -> Result<String, AppError> {
+    let body = state
+        .store
+        .prognosis(prognosis_id)
+        .await?
+        .ok_or_else(|| AppError::internal("the offer's D-prognosis is not stored"))?;
+    let prognosis: wire::DPrognosis = serde_json::from_value(body).map_err(AppError::internal)?;
+    let isps = m::runs(
+        &prognosis
+            .isps
+            .iter()
+            .map(|i| (i.start, i.power))
+            .collect::<Vec<_>>(),
+    );
+    let meta = m::new_meta(&agent(state).settings.domain, peer.0, None);
+    let element = m::d_prognosis(&meta, header, 1, &isps);
+    let links = Links {
+        reference: None,
+        record: Some(prognosis.id.clone()),
+        header: Some(header.clone()),
+    };
+    Ok(send(state, peer.0, peer.1, &meta, element, links).await?)
+}
+
+/// Power per ISP number of a list of ISP elements.
+fn per_isp(isps: &[m::PowerIsp]) -> Vec<(i64, i64)> {
+    let mut out: Vec<(i64, i64)> = isps
+        .iter()
+        .flat_map(|i| (i.start..i.start + i.duration).map(move |n| (n, i.power)))
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+async fn on_flex_order(
+    state: &AppState,
+    peer: (&str, Role),
+    msg: &Message,
+    order: &m::FlexOrder,
+) -> Processed {
+    let internal = |e: sqlx::Error| Rejection::of(&AppError::from(e));
+    let Some(offer_message_id) = &order.flex_offer_message_id else {
+        return Err(Rejection::new(
+            "Unknown Reference",
+            "FlexOrder@FlexOfferMessageID is required: heatflex takes no unsolicited orders",
+        ));
+    };
+    let sent = state
+        .store
+        .sent_message(peer.0, offer_message_id)
+        .await
+        .map_err(internal)?
+        .filter(|s: &UftpMessage| s.message_type == "FlexOffer");
+    let Some(offer_id) = sent.and_then(|s| s.record_id) else {
+        return Err(Rejection::new(
+            "Unknown Reference",
+            format!("no FlexOffer {offer_message_id} was sent to {}", peer.0),
+        ));
+    };
+    let offer: wire::FlexOffer = match state.store.offer(&offer_id).await.map_err(internal)? {
+        Some(b) => serde_json::from_value(b).map_err(|e| Rejection::of(&AppError::internal(e)))?,
+        None => {
+            return Err(Rejection::new(
+                "Unknown Reference",
+                "the offer is not stored",
+            ));
+        }
+    };
+    let h = &order.header;
+    if h.congestion_point != offer.congestion_point {
+        return Err(Rejection::new(
+            "Invalid Congestion Point",
+            format!(
+                "FlexOrder@CongestionPoint {} differs from the offer's {}",
+                h.congestion_point, offer.congestion_point
+            ),
+        ));
+    }
+    if h.period != offer.period
+        || h.isp_duration != offer.isp_duration
+        || h.time_zone != offer.time_zone
+    {
+        return Err(Rejection::new(
+            "Reference Period Mismatch",
+            format!(
+                "FlexOrder Period/ISP-Duration/TimeZone {} {} {} differ from the offer's {} {} {}",
+                h.period,
+                h.isp_duration,
+                h.time_zone,
+                offer.period,
+                offer.isp_duration,
+                offer.time_zone
+            ),
+        ));
+    }
+    if order.currency != offer.currency {
+        return Err(Rejection::new(
+            "Invalid Message",
+            format!(
+                "FlexOrder@Currency {} differs from the offer's {}",
+                order.currency, offer.currency
+            ),
+        ));
+    }
+    let option = match &order.option_reference {
+        Some(r) => offer.options.iter().find(|o| &o.option_reference == r),
+        None if offer.options.len() == 1 => offer.options.first(),
+        None => None,
+    };
+    let Some(option) = option else {
+        return Err(Rejection::new(
+            "Unknown Reference",
+            format!(
+                "FlexOrder@OptionReference {:?} names no option of offer {offer_message_id}",
+                order.option_reference
+            ),
+        ));
+    };
+    let factor = order.activation_factor;
+    let expected: Vec<(i64, i64)> = option
+        .isps
+        .iter()
+        .map(|i| (i.start, (i.power as f64 * factor).round() as i64))
+        .collect();
+    if per_isp(&order.isps) != expected {
+        return Err(Rejection::new(
+            "Invalid Message",
+            format!(
+                "FlexOrder ISPs differ from option {} scaled by ActivationFactor {factor}",
+                option.option_reference
+            ),
+        ));
+    }
+    let price = (option.price * factor * 10_000.0).round() / 10_000.0;
+    if (order.price - price).abs() > 0.000_05 {
+        return Err(Rejection::new(
+            "Invalid Message",
+            format!(
+                "FlexOrder@Price {} differs from the option's {} for ActivationFactor {factor}",
+                m::price_text(order.price),
+                m::price_text(price)
+            ),
+        ));
+    }
+    let placed = handlers::place_order(
+        state,
+        wire::NewFlexOrder {
+            flex_offer_id: offer.id.clone(),
+            option_reference: option.option_reference.clone(),
+            order_reference: order.order_reference.clone(),
+            activation_factor: Some(factor),
+        },
+    )
+    .await
+    .map_err(|e| Rejection::of(&e))?;
+    respond(state, peer, msg, None, Some(placed.id.clone()))
+        .await
+        .map_err(internal)?;
+    Ok(Some(placed.id))
+}
+
+/// Delivers queued messages until the store closes: the oldest pending message of each peer,
+/// peers in parallel.
+pub async fn run_outbox(state: AppState) {
+    let agent_ref = agent(&state);
+    loop {
+        let heads = match state.store.outbox_heads().await {
+            Ok(h) => h,
+            Err(sqlx::Error::PoolClosed) => return,
+            Err(e) => {
+                tracing::error!(error = %e, "outbox");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                continue;
+            }
+        };
+        let now = Utc::now();
+        let mut next_due: Option<DateTime<Utc>> = None;
+        let mut deliveries = tokio::task::JoinSet::new();
+        for head in heads {
+            let due = head
+                .next_attempt_at
+                .as_deref()
+                .and_then(|t| DateTime::parse_from_rfc3339(t).ok())
+                .map(|t| t.with_timezone(&Utc))
+                .unwrap_or(now);
+            if due <= now {
+                deliveries.spawn(deliver(state.clone(), head));
+            } else {
+                next_due = Some(next_due.map_or(due, |d| d.min(due)));
+            }
+        }
+        if !deliveries.is_empty() {
+            while deliveries.join_next().await.is_some() {}
+            continue;
+        }
+        let wait = next_due
+            .and_then(|d| (d - now).to_std().ok())
+            .unwrap_or(Duration::from_secs(30))
+            .min(Duration::from_secs(30));
+        tokio::select! {
+            _ = agent_ref.wake.notified() => {}
+            _ = tokio::time::sleep(wait) => {}
+        }
+    }
+}
+
+/// Whether a failed POST is worth retrying (the spec: 5xx, timeouts and 404 are temporary).
+fn temporary(status: reqwest::StatusCode) -> bool {
+    status.is_server_error()
+        || status == reqwest::StatusCode::NOT_FOUND
+        || status == reqwest::StatusCode::TOO_MANY_REQUESTS
+}
+
+async fn deliver(state: AppState, message: UftpMessage) {
+    let agent = agent(&state);
+    let settings = &agent.settings;
+    let outcome: Result<(), (String, bool)> = async {
+        let participant = state
+            .store
+            .participant(&message.peer_domain, &message.peer_role)
+            .await
+            .map_err(|e| (format!("store: {e}"), true))?
+            .ok_or_else(|| {
+                (
+                    format!(
+                        "{} ({}) is not a registered participant",
+                        message.peer_domain, message.peer_role
+                    ),
+                    true,
+                )
+            })?;
+        let body = settings.signing_key.seal(message.xml.as_bytes());
+        let envelope = m::envelope_xml(&settings.domain, Role::Agr, &body);
+        let response = agent
+            .http
+            .post(&participant.endpoint)
+            .header(reqwest::header::CONTENT_TYPE, "text/xml; charset=utf-8")
+            .body(envelope)
+            .send()
+            .await
+            .map_err(|e| (format!("POST {}: {e}", participant.endpoint), true))?;
+        let status = response.status();
+        if status == reqwest::StatusCode::OK {
+            return Ok(());
+        }
+        let text: String = response
+            .text()
+            .await
+            .unwrap_or_default()
+            .chars()
+            .take(300)
+            .collect();
+        Err((format!("HTTP {status}: {text}"), temporary(status)))
+    }
+    .await;
+    let stored = match outcome {
+        Ok(()) => state.store.delivered(message.seq).await,
+        Err((error, retry)) => {
+            let created = DateTime::parse_from_rfc3339(&message.created_at)
+                .map(|t| t.with_timezone(&Utc))
+                .unwrap_or_else(|_| Utc::now());
+            let delay = settings
+                .retry
+                .first_delay
+                .saturating_mul(2u32.saturating_pow(message.attempts.clamp(0, 30) as u32))
+                .min(settings.retry.max_delay);
+            let next = Utc::now() + chrono::Duration::from_std(delay).unwrap_or_default();
+            let give_up = created
+                + chrono::Duration::from_std(settings.retry.give_up_after).unwrap_or_default();
+            let next = (retry && next <= give_up).then(|| timestamp(next));
+            tracing::warn!(seq = message.seq, %error, retry = next.is_some(), "UFTP delivery failed");
+            state
+                .store
+                .delivery_failed(message.seq, &error, next.as_deref())
+                .await
+        }
+    };
+    if let Err(e) = stored {
+        tracing::error!(error = %e, "cannot record a delivery");
+    }
+}

@@ -1,0 +1,797 @@
+//! Native UFTP against the real `shapeshifter-uftp` 2.4.0 package acting as the DSO, all on
+//! 127.0.0.1: the FlexRequest → FlexRequestResponse, D-Prognosis, FlexOffer → FlexOrder →
+//! FlexOrderResponse flow, delivery retries, the transport refusals and the asynchronous
+//! rejections, and XSD validation (3.1.0) of every message heatflex sent.
+
+mod common;
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::Duration;
+
+use chrono::Utc;
+use heatflex::api::{ServeOptions, ServiceConfig};
+use heatflex::uftp::agent::{RateLimit, RetryPolicy, UftpSettings};
+use heatflex::uftp::keys::PrivateKey;
+use heatflex::uftp::messages::{Role, envelope_xml};
+use serde_json::{Value, json};
+
+use common::{TestApp, root, smoke_policies, spawn_app_with, venv_python};
+
+const AGR: &str = "agr.heatflex.test";
+const DSO: &str = "dso.heatflex.test";
+const CONGESTION_POINT: &str = "ean.871685900012636543";
+const TZ: &str = "Europe/Stockholm";
+
+/// The package's DSO in a child process, one JSON command per line.
+struct Peer {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+    endpoint: String,
+}
+
+impl Peer {
+    fn start(app: &TestApp, agr_key: &PrivateKey, dso_key: &PrivateKey) -> Self {
+        let mut child = Command::new(venv_python())
+            .arg(root().join("tests/uftp/dso_peer.py"))
+            .args(["--dso-domain", DSO, "--agr-domain", AGR])
+            .args(["--dso-private-key", &dso_key.to_base64()])
+            .args(["--agr-public-key", &agr_key.public().to_base64()])
+            .args(["--agr-url", &app.url("/shapeshifter/api/v3/message")])
+            .arg("--xsd-dir")
+            .arg(root().join("uftp/xsd"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start the DSO peer");
+        let stdin = child.stdin.take().unwrap();
+        let mut stdout = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        let ready: Value = serde_json::from_str(&line).unwrap_or_else(|_| panic!("peer: {line}"));
+        assert_eq!(ready["ready"], true, "{ready}");
+        Peer {
+            child,
+            stdin,
+            stdout,
+            endpoint: ready["endpoint"].as_str().unwrap().to_owned(),
+        }
+    }
+
+    /// Sends a command and waits for its answer (off the async workers: the server runs there).
+    fn cmd(&mut self, command: Value) -> Value {
+        tokio::task::block_in_place(|| {
+            writeln!(self.stdin, "{command}").unwrap();
+            self.stdin.flush().unwrap();
+            let mut line = String::new();
+            self.stdout.read_line(&mut line).unwrap();
+            let reply: Value =
+                serde_json::from_str(&line).unwrap_or_else(|_| panic!("peer said: {line}"));
+            assert!(reply.get("error").is_none(), "{command} → {reply}");
+            reply
+        })
+    }
+
+    /// The first message heatflex sent the peer with this type and these attributes.
+    fn wait(&mut self, kind: &str, attrs: Value) -> Value {
+        let reply = self
+            .cmd(json!({"cmd": "wait", "match": {"type": kind, "attrs": attrs}, "timeout": 60}));
+        assert!(
+            !reply["message"].is_null(),
+            "no {kind} with {attrs} reached the DSO"
+        );
+        reply["message"].clone()
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "{}", json!({"cmd": "stop"}));
+        let _ = self.stdin.flush();
+        for _ in 0..50 {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn settings(key: &PrivateKey, rate_limit: RateLimit) -> UftpSettings {
+    UftpSettings {
+        domain: AGR.into(),
+        signing_key: key.clone(),
+        retry: RetryPolicy {
+            first_delay: Duration::from_millis(200),
+            max_delay: Duration::from_secs(2),
+            give_up_after: Duration::from_secs(600),
+            request_timeout: Duration::from_secs(10),
+        },
+        rate_limit,
+    }
+}
+
+async fn uftp_app(
+    db: &std::path::Path,
+    policies: Option<std::path::PathBuf>,
+    key: &PrivateKey,
+    rate_limit: RateLimit,
+) -> TestApp {
+    spawn_app_with(ServeOptions {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        db: db.to_path_buf(),
+        policies,
+        config: ServiceConfig::default(),
+        uftp: Some(settings(key, rate_limit)),
+        participants: Vec::new(),
+    })
+    .await
+}
+
+fn uuid() -> String {
+    uuid::Uuid::new_v4().to_string()
+}
+
+/// An inner FlexRequest as a DSO would sign it.
+fn flex_request_xml(
+    sender: &str,
+    message_id: &str,
+    congestion_point: &str,
+    expires_in: chrono::Duration,
+) -> String {
+    format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<FlexRequest Version="3.1.0" SenderDomain="{sender}" RecipientDomain="{AGR}" TimeStamp="{now}" MessageID="{message_id}" ConversationID="{conversation}" ISP-Duration="PT15M" TimeZone="{TZ}" Period="2024-12-13" CongestionPoint="{congestion_point}" Revision="1" ExpirationDateTime="{expiration}">
+  <ISP Disposition="Available" MinPower="-10000" MaxPower="10000" Start="1" Duration="68"/>
+  <ISP Disposition="Requested" MinPower="-3000" MaxPower="-500" Start="69" Duration="16"/>
+  <ISP Disposition="Available" MinPower="-10000" MaxPower="10000" Start="85" Duration="12"/>
+</FlexRequest>
+"#,
+        now = Utc::now().to_rfc3339(),
+        conversation = uuid(),
+        expiration = (Utc::now() + expires_in).to_rfc3339(),
+    )
+}
+
+fn signed(key: &PrivateKey, domain: &str, role: Role, inner: &str) -> String {
+    envelope_xml(domain, role, &key.seal(inner.as_bytes()))
+}
+
+async fn post_xml(app: &TestApp, body: String) -> reqwest::Response {
+    app.client
+        .post(app.url("/shapeshifter/api/v3/message"))
+        .header("content-type", "text/xml; charset=utf-8")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+}
+
+async fn messages(app: &TestApp, conversation: &str) -> Vec<Value> {
+    app.get(&format!("/v1/uftp/messages?conversation_id={conversation}"))
+        .await
+        .json::<Vec<Value>>()
+        .await
+        .unwrap()
+}
+
+/// Polls the message log until `pred` holds for one of the conversation's messages.
+async fn logged(app: &TestApp, conversation: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    for _ in 0..300 {
+        if let Some(m) = messages(app, conversation).await.into_iter().find(&pred) {
+            return m;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!(
+        "the log of {conversation} never showed the expected message: {:#?}",
+        messages(app, conversation).await
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let agr_key = PrivateKey::generate();
+    let dso_key = PrivateKey::generate();
+    let app = uftp_app(
+        &dir.path().join("h.db"),
+        Some(smoke_policies()),
+        &agr_key,
+        RateLimit::default(),
+    )
+    .await;
+    let building = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa UFTP", "congestion_point": CONGESTION_POINT}),
+        )
+        .await;
+    assert_eq!(building.status(), 201);
+    let building: Value = building.json().await.unwrap();
+    let mut peer = Peer::start(&app, &agr_key, &dso_key);
+
+    // The DSO is first registered at a dead endpoint: replies are retried, not lost.
+    let dead = "http://127.0.0.1:9/shapeshifter/api/v3/message";
+    let put =
+        |endpoint: &str| json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint});
+    let r = app
+        .client
+        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
+        .json(&put(dead))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+
+    let sent = peer.cmd(json!({
+        "cmd": "flex_request", "period": "2024-12-13", "time_zone": TZ, "congestion_point": CONGESTION_POINT,
+        "isps": [
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+            {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}
+        ]
+    }));
+    let request_id = sent["message_id"].as_str().unwrap().to_owned();
+    let conversation = sent["conversation_id"].as_str().unwrap().to_owned();
+    let retried = logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexRequestResponse" && m["attempts"].as_i64().unwrap_or(0) >= 2
+    })
+    .await;
+    assert_eq!(retried["status"], "pending", "{retried}");
+    assert!(
+        retried["last_error"]
+            .as_str()
+            .unwrap()
+            .contains("127.0.0.1:9"),
+        "{retried}"
+    );
+    let r = app
+        .client
+        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
+        .json(&put(&peer.endpoint))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+
+    // FlexRequestResponse, then the D-Prognosis, then the FlexOffer.
+    let response = peer.wait(
+        "FlexRequestResponse",
+        json!({"FlexRequestMessageID": request_id}),
+    );
+    assert_eq!(response["attrs"]["Result"], "Accepted", "{response}");
+    assert_eq!(response["attrs"]["ConversationID"], conversation);
+    assert_eq!(response["attrs"]["SenderDomain"], AGR);
+    let offer = peer.wait("FlexOffer", json!({"FlexRequestMessageID": request_id}));
+    let prognosis_id = offer["attrs"]["D-PrognosisMessageID"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let prognosis = peer.wait("D-Prognosis", json!({"MessageID": prognosis_id}));
+    let covered: i64 = prognosis["isps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["Duration"].as_str().unwrap().parse::<i64>().unwrap())
+        .sum();
+    assert_eq!(covered, 96, "a D-prognosis covers every ISP of the day");
+    assert_eq!(offer["attrs"]["ConversationID"], conversation);
+    assert_eq!(offer["attrs"]["Currency"], "SEK");
+    assert_eq!(offer["attrs"]["CongestionPoint"], CONGESTION_POINT);
+    let options = offer["options"].as_array().unwrap();
+    assert!(!options.is_empty());
+    for o in options {
+        let price = o["attrs"]["Price"].as_str().unwrap();
+        assert_eq!(
+            price.split('.').nth(1).map(str::len),
+            Some(4),
+            "4-decimal price {price}"
+        );
+        for i in o["isps"].as_array().unwrap() {
+            let start: i64 = i["Start"].as_str().unwrap().parse().unwrap();
+            assert!(
+                (69..85).contains(&start),
+                "offered only in the requested ISPs: {i}"
+            );
+        }
+    }
+
+    // The same offer, with its trade-offs, through the JSON API.
+    let logged_offer = logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexOffer" && m["direction"] == "out"
+    })
+    .await;
+    let offer_id = logged_offer["record_id"].as_str().unwrap();
+    let json_offer: Value = app
+        .get(&format!("/v1/flex-offers/{offer_id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(json_offer["flex_request_message_id"], request_id);
+    assert_eq!(json_offer["building_id"], building["id"]);
+    let json_options = json_offer["options"].as_array().unwrap();
+    assert_eq!(json_options.len(), options.len());
+    for (j, x) in json_options.iter().zip(options) {
+        assert_eq!(j["option_reference"], x["attrs"]["OptionReference"]);
+        assert_eq!(
+            format!("{:.4}", j["price"].as_f64().unwrap()),
+            x["attrs"]["Price"].as_str().unwrap()
+        );
+        assert!(j["tradeoffs"].is_object(), "{j}");
+    }
+    // The DSO's package accepted both (its responses are recorded against what heatflex sent).
+    let answered = logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexOffer" && m["result"] == "Accepted"
+    })
+    .await;
+    assert_eq!(answered["status"], "delivered");
+
+    // The DSO orders the first option.
+    let ordered = peer.cmd(json!({"cmd": "flex_order", "offer": offer, "option": 0}));
+    let order_message = ordered["message_id"].as_str().unwrap();
+    let order_response = peer.wait(
+        "FlexOrderResponse",
+        json!({"FlexOrderMessageID": order_message}),
+    );
+    assert_eq!(
+        order_response["attrs"]["Result"], "Accepted",
+        "{order_response}"
+    );
+    let logged_order = logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexOrder" && m["status"] == "processed"
+    })
+    .await;
+    let order: Value = app
+        .get(&format!(
+            "/v1/flex-orders/{}",
+            logged_order["record_id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(order["flex_offer_id"], offer_id);
+    assert_eq!(
+        order["option_reference"],
+        options[0]["attrs"]["OptionReference"]
+    );
+    assert_eq!(order["order_reference"], "order-0001");
+
+    // The same order again: a new MessageID, but the offer is taken.
+    let again = peer.cmd(
+        json!({"cmd": "flex_order", "offer": offer, "option": 0, "order_reference": "order-0002"}),
+    );
+    let rejected = peer.wait(
+        "FlexOrderResponse",
+        json!({"FlexOrderMessageID": again["message_id"]}),
+    );
+    assert_eq!(rejected["attrs"]["Result"], "Rejected");
+    assert!(
+        rejected["attrs"]["RejectionReason"]
+            .as_str()
+            .unwrap()
+            .starts_with("Already Submitted"),
+        "{rejected}"
+    );
+
+    // A TestMessage is answered with a TestMessageResponse.
+    let test = peer.cmd(json!({"cmd": "test_message"}));
+    peer.wait(
+        "TestMessageResponse",
+        json!({"ConversationID": test["conversation_id"]}),
+    );
+    let test_conversation = test["conversation_id"].as_str().unwrap();
+    let answered = logged(&app, test_conversation, |m| {
+        m["message_type"] == "TestMessageResponse" && m["status"] != "pending"
+    })
+    .await;
+    assert_eq!(answered["status"], "delivered", "{answered}");
+
+    // Asynchronous rejections, each with the spec's RejectionReason.
+    let cases: Vec<(&str, String, &str, &str, &str)> = {
+        let duplicate_id = request_id.clone();
+        let mismatched = uuid();
+        let expired = uuid();
+        let unknown_cp = uuid();
+        let prognosis_in = uuid();
+        vec![
+            (
+                "duplicate MessageID",
+                flex_request_xml(
+                    DSO,
+                    &duplicate_id,
+                    CONGESTION_POINT,
+                    chrono::Duration::hours(2),
+                ),
+                "FlexRequestResponse",
+                "FlexRequestMessageID",
+                "Duplicate Identifier",
+            ),
+            (
+                "mismatched sender domain",
+                flex_request_xml(
+                    "other.heatflex.test",
+                    &mismatched,
+                    CONGESTION_POINT,
+                    chrono::Duration::hours(2),
+                ),
+                "FlexRequestResponse",
+                "FlexRequestMessageID",
+                "Invalid Sender",
+            ),
+            (
+                "expired request",
+                flex_request_xml(
+                    DSO,
+                    &expired,
+                    CONGESTION_POINT,
+                    chrono::Duration::minutes(-5),
+                ),
+                "FlexRequestResponse",
+                "FlexRequestMessageID",
+                "Reference Message Expired",
+            ),
+            (
+                "unknown congestion point",
+                flex_request_xml(
+                    DSO,
+                    &unknown_cp,
+                    "ean.000000000000000001",
+                    chrono::Duration::hours(2),
+                ),
+                "FlexRequestResponse",
+                "FlexRequestMessageID",
+                "Invalid Congestion Point",
+            ),
+            (
+                "a type an AGR does not accept",
+                format!(
+                    r#"<?xml version="1.0" encoding="UTF-8"?>
+<D-Prognosis Version="3.1.0" SenderDomain="{DSO}" RecipientDomain="{AGR}" TimeStamp="{}" MessageID="{prognosis_in}" ConversationID="{}" ISP-Duration="PT15M" TimeZone="{TZ}" Period="2024-12-13" CongestionPoint="{CONGESTION_POINT}" Revision="1">
+  <ISP Power="1000" Start="1" Duration="96"/>
+</D-Prognosis>
+"#,
+                    Utc::now().to_rfc3339(),
+                    uuid()
+                ),
+                "D-PrognosisResponse",
+                "D-PrognosisMessageID",
+                "Invalid Message",
+            ),
+        ]
+    };
+    for (case, inner, response_type, reference_attr, reason) in &cases {
+        let message_id = inner
+            .split("MessageID=\"")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap();
+        let r = post_xml(&app, signed(&dso_key, DSO, Role::Dso, inner)).await;
+        assert_eq!(r.status(), 200, "{case}: {}", r.text().await.unwrap());
+        let answer = peer.wait(
+            response_type,
+            json!({*reference_attr: message_id, "Result": "Rejected"}),
+        );
+        let got = answer["attrs"]["RejectionReason"].as_str().unwrap();
+        assert!(got.starts_with(reason), "{case}: {got}");
+    }
+
+    // DST days: 92 and 100 ISPs in the D-prognosis, still schema-valid.
+    for (period, count) in [("2024-03-31", 92), ("2024-10-27", 100)] {
+        let sent = peer.cmd(json!({
+            "cmd": "flex_request", "period": period, "time_zone": TZ, "congestion_point": CONGESTION_POINT,
+            "isps": [
+                {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 60},
+                {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 61, "duration": 8}
+            ]
+        }));
+        let offer = peer.wait(
+            "FlexOffer",
+            json!({"FlexRequestMessageID": sent["message_id"]}),
+        );
+        let prognosis = peer.wait(
+            "D-Prognosis",
+            json!({"MessageID": offer["attrs"]["D-PrognosisMessageID"]}),
+        );
+        let covered: i64 = prognosis["isps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| i["Duration"].as_str().unwrap().parse::<i64>().unwrap())
+            .sum();
+        assert_eq!(covered, count, "{period}");
+    }
+
+    // Every message heatflex sent validates against the UFTP 3.1.0 XSDs.
+    let results = peer.cmd(json!({"cmd": "validate"}))["results"]
+        .as_array()
+        .unwrap()
+        .clone();
+    let kinds: std::collections::BTreeSet<&str> = results
+        .iter()
+        .map(|r| r["type"].as_str().unwrap())
+        .collect();
+    for k in [
+        "FlexRequestResponse",
+        "D-Prognosis",
+        "FlexOffer",
+        "FlexOrderResponse",
+        "D-PrognosisResponse",
+        "TestMessageResponse",
+    ] {
+        assert!(kinds.contains(k), "no {k} captured: {kinds:?}");
+    }
+    for r in &results {
+        assert_eq!(r["valid"], true, "{r}");
+    }
+    assert!(results.len() >= 15, "{} messages", results.len());
+    drop(peer);
+    app.stop().await;
+}
+
+fn flip_signature_byte(envelope: &str) -> String {
+    use base64::Engine;
+    let engine = base64::engine::general_purpose::STANDARD;
+    let body = envelope
+        .split("Body=\"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap();
+    let mut bytes = engine.decode(body).unwrap();
+    bytes[10] ^= 0x01;
+    envelope.replace(body, &engine.encode(bytes))
+}
+
+async fn problem(r: reqwest::Response) -> (u16, Value) {
+    let status = r.status().as_u16();
+    let ct = r
+        .headers()
+        .get("content-type")
+        .map(|v| v.to_str().unwrap().to_owned());
+    let body: Value = r.json().await.unwrap_or(Value::Null);
+    if status != 200 {
+        assert_eq!(ct.as_deref(), Some("application/problem+json"), "{body}");
+    }
+    (status, body)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn transport_refusals_carry_the_spec_http_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    let agr_key = PrivateKey::generate();
+    let dso_key = PrivateKey::generate();
+    let app = uftp_app(
+        &dir.path().join("h.db"),
+        None,
+        &agr_key,
+        RateLimit {
+            per_second: 0.001,
+            burst: 12.0,
+        },
+    )
+    .await;
+    let r = app
+        .client
+        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
+        .json(&json!({"public_key": dso_key.public().to_base64(), "endpoint": "http://127.0.0.1:9/x"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let inner = flex_request_xml(DSO, &uuid(), CONGESTION_POINT, chrono::Duration::hours(1));
+    let good = signed(&dso_key, DSO, Role::Dso, &inner);
+
+    let (status, body) = problem(post_xml(&app, flip_signature_byte(&good)).await).await;
+    assert_eq!(status, 401, "tampered signature: {body}");
+    let stranger = PrivateKey::generate();
+    let (status, body) = problem(
+        post_xml(
+            &app,
+            signed(&stranger, "unknown.heatflex.test", Role::Dso, &inner),
+        )
+        .await,
+    )
+    .await;
+    assert_eq!(status, 419, "unknown sender: {body}");
+    assert!(
+        body["detail"]
+            .as_str()
+            .unwrap()
+            .contains("unknown.heatflex.test")
+    );
+    let (status, body) =
+        problem(post_xml(&app, signed(&stranger, DSO, Role::Dso, &inner)).await).await;
+    assert_eq!(status, 401, "signed with another key: {body}");
+    let (status, body) = problem(post_xml(&app, "<SignedMessage SenderDomain=".into()).await).await;
+    assert_eq!(status, 400, "malformed envelope: {body}");
+    let (status, body) = problem(
+        post_xml(
+            &app,
+            signed(&dso_key, DSO, Role::Dso, "<FlexRequest Version="),
+        )
+        .await,
+    )
+    .await;
+    assert_eq!(status, 400, "malformed payload: {body}");
+    let no_period = inner.replace(" Period=\"2024-12-13\"", "");
+    let (status, body) =
+        problem(post_xml(&app, signed(&dso_key, DSO, Role::Dso, &no_period)).await).await;
+    assert_eq!(status, 400, "{body}");
+    assert!(
+        body["detail"]
+            .as_str()
+            .unwrap()
+            .contains("FlexRequest@Period"),
+        "{body}"
+    );
+    let bomb = format!(
+        "<?xml version=\"1.0\"?><!DOCTYPE x [<!ENTITY a \"aaaa\">]>{}",
+        inner.trim_start_matches("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n")
+    );
+    let (status, body) =
+        problem(post_xml(&app, signed(&dso_key, DSO, Role::Dso, &bomb)).await).await;
+    assert_eq!(status, 400, "entity declarations: {body}");
+    let r = app
+        .client
+        .post(app.url("/shapeshifter/api/v3/message"))
+        .header("content-type", "application/json")
+        .body(good.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(problem(r).await.0, 400, "wrong content type");
+    let huge = format!(
+        "{}<!-- {} -->",
+        good,
+        "x".repeat(heatflex::api::DEFAULT_BODY_LIMIT_BYTES)
+    );
+    assert_eq!(problem(post_xml(&app, huge).await).await.0, 413);
+
+    // No Content-Length (a chunked body): 411.
+    let addr = app.base.trim_start_matches("http://").to_owned();
+    let status_line = tokio::task::spawn_blocking(move || {
+        use std::io::Read;
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        write!(s, "POST /shapeshifter/api/v3/message HTTP/1.1\r\nHost: x\r\nContent-Type: text/xml\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n5\r\n<a/>\n\r\n0\r\n\r\n").unwrap();
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        out.lines().next().unwrap_or_default().to_owned()
+    })
+    .await
+    .unwrap();
+    assert!(status_line.contains(" 411 "), "{status_line}");
+
+    // Nothing refused was logged; the one good message is.
+    assert_eq!(post_xml(&app, good.clone()).await.status(), 200);
+    let log: Vec<Value> = app.get("/v1/uftp/messages").await.json().await.unwrap();
+    assert_eq!(
+        log.iter().filter(|m| m["direction"] == "in").count(),
+        1,
+        "{log:#?}"
+    );
+
+    // The burst of 12 runs out (refills at 0.001/s): the sender is rate-limited.
+    let mut statuses = Vec::new();
+    for _ in 0..12 {
+        let (status, _) = problem(post_xml(&app, good.clone()).await).await;
+        statuses.push(status);
+        if status == 429 {
+            break;
+        }
+    }
+    assert_eq!(statuses.last(), Some(&429), "{statuses:?}");
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn participants_are_checked_and_the_endpoint_needs_configuration() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = common::spawn_app(&dir.path().join("h.db"), None, ServiceConfig::default()).await;
+    let key = PrivateKey::generate().public().to_base64();
+    let bad = [
+        (
+            "DSO",
+            "Not_A_Domain",
+            json!({"public_key": key, "endpoint": "http://127.0.0.1/x"}),
+            "domain",
+        ),
+        (
+            "XYZ",
+            "dso.heatflex.test",
+            json!({"public_key": key, "endpoint": "http://127.0.0.1/x"}),
+            "role",
+        ),
+        (
+            "DSO",
+            "dso.heatflex.test",
+            json!({"public_key": "AAAA", "endpoint": "http://127.0.0.1/x"}),
+            "public_key",
+        ),
+        (
+            "DSO",
+            "dso.heatflex.test",
+            json!({"public_key": key, "endpoint": "ftp://127.0.0.1/x"}),
+            "endpoint",
+        ),
+        (
+            "DSO",
+            "dso.heatflex.test",
+            json!({"public_key": key}),
+            "endpoint",
+        ),
+    ];
+    for (role, domain, body, field) in bad {
+        let r = app
+            .client
+            .put(app.url(&format!("/v1/participants/{role}/{domain}")))
+            .json(&body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 422);
+        let p: Value = r.json().await.unwrap();
+        assert_eq!(p["field"], field, "{p}");
+    }
+    let path = format!("/v1/participants/DSO/{DSO}");
+    let body =
+        json!({"public_key": key, "endpoint": "http://127.0.0.1:1/shapeshifter/api/v3/message"});
+    assert_eq!(
+        app.client
+            .put(app.url(&path))
+            .json(&body)
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        201
+    );
+    let listed: Vec<Value> = app.get("/v1/participants").await.json().await.unwrap();
+    assert_eq!(listed.len(), 1);
+    assert_eq!(listed[0]["public_key"], key);
+    assert_eq!(
+        app.client
+            .delete(app.url(&path))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        204
+    );
+    assert_eq!(app.get(&path).await.status(), 404);
+    // Without a domain and key heatflex is no UFTP participant.
+    let r = post_xml(&app, "<SignedMessage/>".into()).await;
+    assert_eq!(r.status(), 503);
+    app.stop().await;
+}
+
+#[test]
+fn keys_generate_prints_a_pair_that_signs_and_verifies() {
+    let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
+        .args(["keys", "generate"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let value = |name: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(&format!("{name} = \"")))
+            .and_then(|v| v.strip_suffix('"'))
+            .unwrap_or_else(|| panic!("{name} in {text}"))
+            .to_owned()
+    };
+    let private = PrivateKey::from_base64(&value("private_key")).unwrap();
+    assert_eq!(private.public().to_base64(), value("public_key"));
+    let body = private.seal(b"<TestMessage/>");
+    let public = heatflex::uftp::keys::PublicKey::from_base64(&value("public_key")).unwrap();
+    assert_eq!(public.open(&body).unwrap(), b"<TestMessage/>");
+}
