@@ -17,12 +17,12 @@ import socket
 import sys
 import threading
 import time
-from datetime import datetime, timedelta, timezone
+from base64 import b64decode
+from datetime import UTC, datetime, timedelta
 
 import shapeshifter_uftp.transport as transport
 from lxml import etree
 from nacl.bindings import crypto_sign_open
-from base64 import b64decode
 from shapeshifter_uftp import ShapeshifterDsoService
 from shapeshifter_uftp.uftp import (
     AcceptedRejected,
@@ -170,14 +170,16 @@ def main() -> int:
         name = cmd["cmd"]
         try:
             if name == "flex_request":
-                now = datetime.now(timezone.utc)
+                now = datetime.now(UTC)
                 fr = FlexRequest(
                     isp_duration=cmd.get("isp_duration", "PT15M"),
                     time_zone=cmd["time_zone"],
                     period=XmlDate.from_string(cmd["period"]),
                     congestion_point=cmd["congestion_point"],
                     revision=1,
-                    expiration_date_time=(now + timedelta(minutes=cmd.get("expires_in_minutes", 120))).isoformat(),
+                    expiration_date_time=(
+                        now + timedelta(minutes=cmd.get("expires_in_minutes", 120))
+                    ).isoformat(),
                     isps=[
                         FlexRequestISP(
                             disposition=AvailableRequested(i["disposition"]),
@@ -209,7 +211,9 @@ def main() -> int:
                     option_reference=option["attrs"]["OptionReference"],
                     activation_factor="1.00",
                     isps=[
-                        FlexOrderISP(power=int(i["Power"]), start=int(i["Start"]), duration=int(i["Duration"]))
+                        FlexOrderISP(
+                            power=int(i["Power"]), start=int(i["Start"]), duration=int(i["Duration"])
+                        )
                         for i in option["isps"]
                     ],
                 )
