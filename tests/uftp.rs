@@ -795,3 +795,55 @@ fn keys_generate_prints_a_pair_that_signs_and_verifies() {
     let public = heatflex::uftp::keys::PublicKey::from_base64(&value("public_key")).unwrap();
     assert_eq!(public.open(&body).unwrap(), b"<TestMessage/>");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn messages_received_before_a_restart_are_processed_after_it() {
+    use heatflex::store::{NewUftpMessage, Store};
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("h.db");
+    let agr_key = PrivateKey::generate();
+    let (message_id, conversation) = (uuid(), uuid());
+    // A TestMessage logged by the endpoint (HTTP 200 sent) when the service stopped.
+    let xml = format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<TestMessage Version="3.1.0" SenderDomain="{DSO}" RecipientDomain="{AGR}" TimeStamp="{}" MessageID="{message_id}" ConversationID="{conversation}"/>
+"#,
+        Utc::now().to_rfc3339()
+    );
+    let store = Store::open(&db).await.unwrap();
+    let dso = PrivateKey::generate().public().to_base64();
+    store
+        .upsert_participant(
+            DSO,
+            "DSO",
+            &dso,
+            "http://127.0.0.1:9/shapeshifter/api/v3/message",
+        )
+        .await
+        .unwrap();
+    let logged_in = NewUftpMessage {
+        peer_domain: DSO.into(),
+        peer_role: "DSO".into(),
+        message_type: "TestMessage".into(),
+        message_id: message_id.clone(),
+        conversation_id: conversation.clone(),
+        xml,
+        ..Default::default()
+    };
+    assert!(store.insert_inbound(&logged_in).await.unwrap().is_some());
+    store.close().await;
+
+    let app = uftp_app(&db, None, &agr_key, RateLimit::default()).await;
+    let reply = logged(&app, &conversation, |m| {
+        m["message_type"] == "TestMessageResponse"
+    })
+    .await;
+    assert_eq!(reply["direction"], "out");
+    assert_eq!(reply["reference_message_id"], message_id);
+    let received = logged(&app, &conversation, |m| {
+        m["message_type"] == "TestMessage" && m["status"] == "processed"
+    })
+    .await;
+    assert_eq!(received["result"], "Accepted", "{received}");
+    app.stop().await;
+}

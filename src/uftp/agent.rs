@@ -40,6 +40,25 @@ impl Default for RetryPolicy {
     }
 }
 
+impl RetryPolicy {
+    /// When to try again after the `attempts`-th failure (counting from 0), or `None` once the
+    /// message has waited `give_up_after` since it was queued.
+    pub fn next_attempt(
+        &self,
+        attempts: i64,
+        queued: DateTime<Utc>,
+        now: DateTime<Utc>,
+    ) -> Option<DateTime<Utc>> {
+        let delay = self
+            .first_delay
+            .saturating_mul(2u32.saturating_pow(attempts.clamp(0, 30) as u32))
+            .min(self.max_delay);
+        let next = now + chrono::Duration::from_std(delay).ok()?;
+        let give_up = queued + chrono::Duration::from_std(self.give_up_after).ok()?;
+        (next <= give_up).then_some(next)
+    }
+}
+
 /// Incoming messages per sender domain: a token bucket.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RateLimit {
@@ -165,6 +184,12 @@ impl Agent {
         let limit = self.settings.rate_limit;
         let mut buckets = self.buckets.lock().unwrap_or_else(|p| p.into_inner());
         let now = Instant::now();
+        // Sender domains are not yet authenticated here: keep the table small.
+        if buckets.len() >= 4096 {
+            buckets.retain(|_, b| {
+                b.tokens + now.duration_since(b.at).as_secs_f64() * limit.per_second < limit.burst
+            });
+        }
         let b = buckets.entry(sender.to_owned()).or_insert(Bucket {
             tokens: limit.burst,
             at: now,
@@ -518,7 +543,10 @@ async fn on_flex_request(
             .rejection_reason
             .clone()
             .unwrap_or_else(|| "Invalid Message".into());
-        return Err(Rejection::new(&reason, "see the stored request"));
+        return Err(Rejection::new(
+            &reason,
+            format!("the answer is stored as /v1/flex-requests/{}", answer.id),
+        ));
     }
     let Some(offer) = answer.offer else {
         return Err(Rejection::new("Invalid Message", "no offer was made"));
@@ -835,15 +863,14 @@ async fn deliver(state: AppState, message: UftpMessage) {
             let created = DateTime::parse_from_rfc3339(&message.created_at)
                 .map(|t| t.with_timezone(&Utc))
                 .unwrap_or_else(|_| Utc::now());
-            let delay = settings
-                .retry
-                .first_delay
-                .saturating_mul(2u32.saturating_pow(message.attempts.clamp(0, 30) as u32))
-                .min(settings.retry.max_delay);
-            let next = Utc::now() + chrono::Duration::from_std(delay).unwrap_or_default();
-            let give_up = created
-                + chrono::Duration::from_std(settings.retry.give_up_after).unwrap_or_default();
-            let next = (retry && next <= give_up).then(|| timestamp(next));
+            let next = retry
+                .then(|| {
+                    settings
+                        .retry
+                        .next_attempt(message.attempts, created, Utc::now())
+                })
+                .flatten()
+                .map(timestamp);
             tracing::warn!(seq = message.seq, %error, retry = next.is_some(), "UFTP delivery failed");
             state
                 .store
@@ -853,5 +880,41 @@ async fn deliver(state: AppState, message: UftpMessage) {
     };
     if let Err(e) = stored {
         tracing::error!(error = %e, "cannot record a delivery");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn retries_back_off_exponentially_up_to_the_cap_then_give_up() {
+        let policy = RetryPolicy::default();
+        let queued = Utc::now();
+        let delays: Vec<i64> = (0..11)
+            .map(|n| (policy.next_attempt(n, queued, queued).unwrap() - queued).num_seconds())
+            .collect();
+        assert_eq!(delays, [1, 2, 4, 8, 16, 32, 64, 128, 256, 300, 300]);
+        let late = queued + chrono::Duration::seconds(3500);
+        assert_eq!(policy.next_attempt(20, queued, late), None, "past one hour");
+        assert!(policy.next_attempt(0, queued, late).is_some());
+    }
+
+    #[test]
+    fn the_rate_limit_admits_a_burst_then_refuses() {
+        let key = PrivateKey::generate();
+        let agent = Agent::new(UftpSettings {
+            domain: "agr.heatflex.test".into(),
+            signing_key: key,
+            retry: RetryPolicy::default(),
+            rate_limit: RateLimit {
+                per_second: 0.001,
+                burst: 3.0,
+            },
+        })
+        .unwrap();
+        let admitted: Vec<bool> = (0..4).map(|_| agent.admit("dso.heatflex.test")).collect();
+        assert_eq!(admitted, [true, true, true, false]);
+        assert!(agent.admit("other.heatflex.test"), "buckets are per sender");
     }
 }
