@@ -308,6 +308,15 @@ impl Rejection {
     }
 
     fn of(e: &AppError) -> Self {
+        if let AppError::Internal(message) = e {
+            // Internals stay in the log; the peer gets the reference.
+            let reference = uuid::Uuid::new_v4().to_string();
+            tracing::error!(%reference, %message, "internal error answering a UFTP message");
+            return Self::new(
+                "Invalid Message",
+                format!("heatflex could not answer (internal error, reference {reference})"),
+            );
+        }
         let detail = match e.field() {
             Some(field) => format!("{e} (field `{field}`)"),
             None => e.to_string(),
