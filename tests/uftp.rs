@@ -325,11 +325,11 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         assert!(j["tradeoffs"].is_object(), "{j}");
     }
     // The DSO's package accepted both (its responses are recorded against what heatflex sent).
-    let answered = logged(&app, &conversation, |m| {
-        m["message_type"] == "FlexOffer" && m["result"] == "Accepted"
+    // (The answer may be recorded before the delivery is: the peer answers asynchronously.)
+    logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexOffer" && m["result"] == "Accepted" && m["status"] == "delivered"
     })
     .await;
-    assert_eq!(answered["status"], "delivered");
 
     // The DSO orders the first option.
     let ordered = peer.cmd(json!({"cmd": "flex_order", "offer": offer, "option": 0}));
