@@ -4,5 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-cargo test --workspace --locked "$@"
+# Library, binary and integration tests. The workspace has no doc examples, and rustdoc was seen
+# reading a stale .rmeta of pyo3 after clippy's and maturin's builds in the same target folder.
+cargo test --workspace --locked --lib --bins --tests "$@"
 .venv/bin/python -m pytest training/tests -q
