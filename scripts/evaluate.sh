@@ -9,6 +9,7 @@
 # controllers (default: all). Exits non-zero on any failed call.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/lib/server.sh
 BASE_URL="${1:-${BASE_URL:-}}"
 OUT="${OUT:-./evaluation-out}"
 PERIOD_START="${PERIOD_START:-2024-01-01}"
@@ -24,27 +25,9 @@ trap cleanup EXIT
 if [ -z "$BASE_URL" ]; then
   bin="${HEATFLEX_BIN:-target/release/heatflex}"
   if [ ! -x "$bin" ]; then cargo build --release --locked --bin heatflex >&2; fi
-  port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1]); s.close()')
-  BASE_URL="http://127.0.0.1:$port"
-  "$bin" serve --bind "127.0.0.1:$port" --db "$workdir/heatflex.db" >"$workdir/server.log" 2>&1 &
-  server_pid=$!
-  for _ in $(seq 1 100); do
-    curl -fsS "$BASE_URL/health" >/dev/null 2>&1 && break
-    if ! kill -0 "$server_pid" 2>/dev/null; then cat "$workdir/server.log" >&2; exit 1; fi
-    sleep 0.1
-  done
+  start_server
 fi
 
-call() { # method path [body] -> body on stdout; fails on a non-2xx answer
-  local status
-  status=$(curl -sS -o "$workdir/body" -w '%{http_code}' -X "$1" "$BASE_URL$2" \
-    -H 'content-type: application/json' ${3:+--data "$3"})
-  if [ "${status:0:1}" != 2 ]; then
-    echo "$1 $2 -> HTTP $status: $(cat "$workdir/body")" >&2
-    exit 1
-  fi
-  cat "$workdir/body"
-}
 field() { python3 -c "import json, sys; print(json.load(sys.stdin)$1)"; }
 
 building=$(call POST /v1/buildings '{"name": "Reference house", "congestion_point": "ean.871685900012636543"}' | field '["id"]')

@@ -9,6 +9,7 @@
 #   scripts/uftp-demo.sh            # PERIOD (default 2024-01-15), HEATFLEX_POLICIES as for serve
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/lib/server.sh
 ./scripts/setup.sh >/dev/null 2>&1
 PERIOD="${PERIOD:-2024-01-15}"
 AGR=agr.heatflex.test
@@ -33,27 +34,8 @@ keypair() { "$bin" keys generate; }
 value() { sed -n "s/^$1 = \"\\(.*\\)\"$/\\1/p"; }
 agr_keys=$(keypair)
 dso_keys=$(keypair)
-port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1]); s.close()')
-BASE_URL="http://127.0.0.1:$port"
-HEATFLEX_UFTP_DOMAIN=$AGR HEATFLEX_UFTP_SIGNING_KEY=$(echo "$agr_keys" | value private_key) \
-  "$bin" serve --bind "127.0.0.1:$port" --db "$workdir/heatflex.db" >"$workdir/server.log" 2>&1 &
-server_pid=$!
-for _ in $(seq 1 100); do
-  curl -fsS "$BASE_URL/health" >/dev/null 2>&1 && break
-  if ! kill -0 "$server_pid" 2>/dev/null; then cat "$workdir/server.log" >&2; exit 1; fi
-  sleep 0.1
-done
+HEATFLEX_UFTP_DOMAIN=$AGR HEATFLEX_UFTP_SIGNING_KEY=$(echo "$agr_keys" | value private_key) start_server
 
-call() { # method path [body] -> body on stdout; fails on a non-2xx answer
-  local status
-  status=$(curl -sS -o "$workdir/body" -w '%{http_code}' -X "$1" "$BASE_URL$2" \
-    -H 'content-type: application/json' ${3:+--data "$3"})
-  if [ "${status:0:1}" != 2 ]; then
-    echo "$1 $2 -> HTTP $status: $(cat "$workdir/body")" >&2
-    exit 1
-  fi
-  cat "$workdir/body"
-}
 field() { python3 -c "import json, sys; d = json.load(sys.stdin); print(eval(sys.argv[1], {'d': d, 'json': json}))" "$1"; }
 
 SHOW=$(cat <<'PY'
