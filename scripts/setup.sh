@@ -10,7 +10,8 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.heatflex-requirements
 if [ ! -f "$stamp" ] || ! cmp -s requirements.txt "$stamp"; then
-  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+  # No wheel cache: torch's CUDA wheels (about 3 GB) would otherwise sit on disk twice.
+  .venv/bin/python -m pip install --quiet --no-cache-dir --disable-pip-version-check -r requirements.txt
   cp requirements.txt "$stamp"
 fi
 # The bindings are rebuilt when their sources changed (maturin's build is incremental). The
