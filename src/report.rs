@@ -242,12 +242,13 @@ fn status(controllers: &Controllers) -> String {
             };
             let _ = writeln!(
                 s,
-                "- `{}` (stage {}, {}): {shortened}; training time {:.0} s; command `{}`",
+                "- `{}` (stage {}, {}): {shortened}; training time {:.0} s; command `{}`; selection: {}",
                 p.name,
                 p.stage,
                 p.mode,
                 t["training_time_s"].as_f64().unwrap_or(0.0),
-                t["command"].as_str().unwrap_or("?")
+                t["command"].as_str().unwrap_or("?"),
+                t["selection"].as_str().unwrap_or("?")
             );
         }
     }

@@ -11,6 +11,7 @@ with the spec's offsets and scales, runs the policy network of the SB3 PPO model
 from __future__ import annotations
 
 import argparse
+import csv
 import hashlib
 import json
 import platform
@@ -29,6 +30,7 @@ import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 from provenance import git_commit  # noqa: E402
+from train import KPI_COLUMNS  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 
 DATA_FILES = [
@@ -114,6 +116,18 @@ def versions() -> dict:
     return out
 
 
+def selection_kpis(state: dict, run_dir: Path) -> dict | None:
+    """The in-training KPIs of the shipped model: the kept one's, else (latest.zip is shipped)
+    the last simulation's evaluation in the stage's log."""
+    if state.get("best"):
+        return state["best"]["kpis"]
+    with (run_dir / "log.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    last = rows[-1] if rows else {}
+    values = {k: float(v) for k, v in last.items() if k in KPI_COLUMNS and v not in ("", None)}
+    return values or None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", type=Path, default=HERE / "runs" / "full")
@@ -197,7 +211,7 @@ def main() -> int:
                     "library_versions": versions(),
                     "export_git_commit": git_commit(),
                 },
-                "selection_kpis": (state.get("best") or {}).get("kpis"),
+                "selection_kpis": selection_kpis(state, run_dir),
             }
         )
         print(f"exported {name} from {source.name} -> {onnx_path}")
