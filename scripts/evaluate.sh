@@ -60,7 +60,8 @@ for plot in regression day indoor-distribution; do
   done
 done
 # RESULTS_MD: also write a results page (the report, then the pictures) that links the files
-# in OUT by their path relative to the page.
+# in OUT by their path relative to the page; RESULTS_READING names a hand-written reading of the
+# numbers, appended under "What they say".
 if [ -n "${RESULTS_MD:-}" ]; then
   rel=$(python3 -c 'import os, sys; print(os.path.relpath(sys.argv[1], os.path.dirname(os.path.abspath(sys.argv[2]))))' "$OUT" "$RESULTS_MD")
   {
@@ -77,6 +78,14 @@ if [ -n "${RESULTS_MD:-}" ]; then
     echo "![Indoor temperature distribution]($rel/indoor-distribution.png)"
     echo
     echo "SVG versions: [regression]($rel/regression.svg), [day]($rel/day.svg), [distribution]($rel/indoor-distribution.svg); tables: [kpis.csv]($rel/kpis.csv), [days.csv]($rel/days.csv)."
+    if [ -n "${RESULTS_READING:-}" ]; then
+      echo
+      echo "## What they say"
+      echo
+      echo "<!-- From $RESULTS_READING (hand-written; it quotes the numbers above). -->"
+      echo
+      cat "$RESULTS_READING"
+    fi
   } > "$RESULTS_MD"
 fi
 # The KPI table (rows = KPIs, columns = controllers).

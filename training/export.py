@@ -30,8 +30,8 @@ import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 from provenance import git_commit  # noqa: E402
-from train import KPI_COLUMNS  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
+from train import KPI_COLUMNS  # noqa: E402
 
 DATA_FILES = [
     "data/weather/SWE_Stockholm.Arlanda.024600_IWEC.epw",
