@@ -306,6 +306,10 @@ pub fn markdown(
     }
     let _ = writeln!(s, "\n## The study's expectations\n");
     s.push_str(&expectations(cols));
+    s.push_str(
+        "\nWhy the unmet ones fall short, with the numbers, and what was and was not tried: \
+         [results.md, *What they say*](results.md#what-they-say).\n",
+    );
     s.push_str(&status(controllers));
     s
 }
