@@ -32,11 +32,19 @@ pub struct Rbc {
 
 impl Default for Rbc {
     fn default() -> Self {
+        Self::with_band(20.0, 22.0, -1)
+    }
+}
+
+impl Rbc {
+    /// The same rule with other thresholds (°C) and heating-curve offset (steps, −3..=3): for
+    /// sensitivity checks against the study's benchmark.
+    pub fn with_band(on_at_or_below_c: f64, off_at_or_above_c: f64, offset_steps: i32) -> Self {
         Self {
             pump_on: false,
-            on_at_or_below_c: 20.0,
-            off_at_or_above_c: 22.0,
-            offset_steps: -1,
+            on_at_or_below_c,
+            off_at_or_above_c,
+            offset_steps,
         }
     }
 }
