@@ -97,20 +97,33 @@ const ROWS: [KpiRow; 11] = [
     ("Seasonal COP", "–", |k| k.seasonal_cop),
 ];
 
-fn check(line: &mut String, ok: bool, text: String) {
-    let _ = writeln!(line, "- {} {text}", if ok { "✅" } else { "❌ (not met)" });
+/// The checked expectations as markdown bullets, and how many were not met.
+#[derive(Default)]
+struct Checks {
+    text: String,
+    unmet: usize,
+}
+
+impl Checks {
+    fn check(&mut self, ok: bool, text: String) {
+        self.unmet += usize::from(!ok);
+        let _ = writeln!(
+            self.text,
+            "- {} {text}",
+            if ok { "✅" } else { "❌ (not met)" }
+        );
+    }
 }
 
 /// The study's expectations (issue text, SPEC §3), each with its numbers.
-fn expectations(cols: &[Column]) -> String {
-    let mut s = String::new();
+fn expectations(cols: &[Column]) -> Checks {
+    let mut s = Checks::default();
     let find = |n: &str| cols.iter().find(|c| c.name == n);
     let Some(rbc) = find("rbc") else {
         return s;
     };
     for c in cols.iter().filter(|c| c.stage == 2) {
-        check(
-            &mut s,
+        s.check(
             c.kpis.total_electricity_kwh < rbc.kpis.total_electricity_kwh
                 && c.kpis.total_cost_sek < rbc.kpis.total_cost_sek,
             format!(
@@ -124,8 +137,7 @@ fn expectations(cols: &[Column]) -> String {
         );
     }
     if let Some(c) = find("comfort") {
-        check(
-            &mut s,
+        s.check(
             c.kpis.central_range_90_k < rbc.kpis.central_range_90_k,
             format!(
                 "`comfort` keeps a tighter indoor distribution than the RBC (90 % range {:.2} vs {:.2} K)",
@@ -142,8 +154,7 @@ fn expectations(cols: &[Column]) -> String {
             .iter()
             .all(|o| e.kpis.total_cost_sek <= o.kpis.total_cost_sek)
             && e.kpis.total_cost_sek <= rbc.kpis.total_cost_sek;
-        check(
-            &mut s,
+        s.check(
             cheapest,
             format!(
                 "`economy` is the cheapest ({:.1} SEK)",
@@ -156,8 +167,7 @@ fn expectations(cols: &[Column]) -> String {
             .iter()
             .filter(|c| c.stage == 2 || c.name == "rbc")
             .all(|o| env.kpis.effective_co2_g_per_kwh <= o.kpis.effective_co2_g_per_kwh + 1e-9);
-        check(
-            &mut s,
+        s.check(
             lowest && env.kpis.avg_setpoint_deviation_k < eco.kpis.avg_setpoint_deviation_k,
             format!(
                 "`environment` has the lowest effective CO₂ ({:.2} g/kWh) with better comfort than `economy` ({:.3} vs {:.3} K deviation)",
@@ -180,8 +190,7 @@ fn expectations(cols: &[Column]) -> String {
         let (mine, theirs) = (get(&c.kpis), get(&twin.kpis));
         let near = (mine - theirs).abs() <= 0.1 * theirs.abs();
         let rate = req.flex_response_rate.unwrap_or(0.0);
-        check(
-            &mut s,
+        s.check(
             near && rate > 0.2,
             format!(
                 "`{}` keeps its {key} near `{twin_name}` ({mine:.3} vs {theirs:.3}, within 10 %: {near}) and answers requests (response rate {:.1} %, {:.1} kWh activated)",
@@ -305,11 +314,14 @@ pub fn markdown(
         }
     }
     let _ = writeln!(s, "\n## The study's expectations\n");
-    s.push_str(&expectations(cols));
-    s.push_str(
-        "\nWhy the unmet ones fall short, with the numbers, and what was and was not tried: \
-         [results.md, *What they say*](results.md#what-they-say).\n",
-    );
+    let checks = expectations(cols);
+    s.push_str(&checks.text);
+    if checks.unmet > 0 {
+        s.push_str(
+            "\nWhy the unmet ones fall short, with the numbers, and what was and was not tried: \
+             [results.md, *What they say*](results.md#what-they-say).\n",
+        );
+    }
     s.push_str(&status(controllers));
     s
 }
