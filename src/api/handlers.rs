@@ -83,10 +83,6 @@ pub fn valid_congestion_point(s: &str) -> bool {
     false
 }
 
-fn valid_uuid(s: &str) -> bool {
-    uuid::Uuid::parse_str(s).is_ok() && s.len() == 36
-}
-
 fn day_of(
     period: chrono::NaiveDate,
     isp_duration: &str,
@@ -592,13 +588,13 @@ pub async fn answer_flex_request(state: &AppState, body: NewFlexRequest) -> Resu
         };
         return Ok(Answered::Replay(answer));
     }
-    if !valid_uuid(&body.message_id) {
+    if !crate::uftp::xml::is_uuid(&body.message_id) {
         return Err(AppError::invalid(
             "message_id",
             "`message_id` must be a UUID",
         ));
     }
-    if !valid_uuid(&body.conversation_id) {
+    if !crate::uftp::xml::is_uuid(&body.conversation_id) {
         return Err(AppError::invalid(
             "conversation_id",
             "`conversation_id` must be a UUID",
