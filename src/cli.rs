@@ -348,6 +348,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             let controllers = Controllers::discover(args.policies.as_deref())?;
             let data = Dataset::embedded()?;
             let cols = report::columns(&data, &controllers, args.start, args.end)?;
+            let sweep = report::offset_sweep(&data, args.start, args.end)?;
             let command = format!(
                 "heatflex report policies --start {} --end {}{}",
                 args.start,
@@ -358,7 +359,8 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                     ""
                 }
             );
-            let text = report::markdown(&cols, &controllers, args.start, args.end, &command);
+            let text =
+                report::markdown(&cols, &sweep, &controllers, args.start, args.end, &command);
             match &args.out {
                 Some(path) => std::fs::write(path, text)
                     .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,
@@ -411,10 +413,15 @@ fn write_table(r: &SimulationReport, out: &mut dyn Write) -> std::io::Result<()>
         "controller {} on the {} plant, {} .. {} ({} control steps)",
         r.controller, r.plant, r.start, r.end, r.outcome.control_steps
     )?;
-    let rows: [(&str, f64, &str); 16] = [
+    let rows: [(&str, f64, &str); 17] = [
         (
-            "average setpoint deviation",
+            "average setpoint deviation (signed)",
             k.avg_setpoint_deviation_k,
+            "K",
+        ),
+        (
+            "mean absolute setpoint deviation",
+            k.avg_abs_setpoint_deviation_k,
             "K",
         ),
         ("90 % central range", k.central_range_90_k, "K"),
@@ -434,16 +441,16 @@ fn write_table(r: &SimulationReport, out: &mut dyn Write) -> std::io::Result<()>
         ("pump electricity", k.pump_electricity_kwh, "kWh"),
     ];
     for (name, value, unit) in rows {
-        writeln!(out, "  {name:<28} {value:>12.3} {unit}")?;
+        writeln!(out, "  {name:<36} {value:>12.3} {unit}")?;
     }
     if let (Some(rate), Some(kwh)) = (k.flex_response_rate, k.flex_activated_kwh) {
         writeln!(
             out,
-            "  {:<28} {:>12.3} %",
+            "  {:<36} {:>12.3} %",
             "flex response rate",
             rate * 100.0
         )?;
-        writeln!(out, "  {:<28} {:>12.3} kWh", "flex activated", kwh)?;
+        writeln!(out, "  {:<36} {:>12.3} kWh", "flex activated", kwh)?;
     }
     Ok(())
 }

@@ -332,9 +332,12 @@ pub type KpiRow = (&'static str, &'static str, fn(&Kpis) -> f64);
 type DaySeries = (&'static str, fn(&FlexDay) -> f64);
 
 /// The KPI rows of the study's table.
-pub const KPI_ROWS: [KpiRow; 12] = [
+pub const KPI_ROWS: [KpiRow; 13] = [
     ("avg_setpoint_deviation_k", "K", |k| {
         k.avg_setpoint_deviation_k
+    }),
+    ("avg_abs_setpoint_deviation_k", "K", |k| {
+        k.avg_abs_setpoint_deviation_k
     }),
     ("central_range_90_k", "K", |k| k.central_range_90_k),
     ("total_cost_sek", "SEK", |k| k.total_cost_sek),

@@ -22,6 +22,110 @@ pub struct Column {
     pub with_requests: Option<Kpis>,
 }
 
+/// The study's RBC at one heating-curve offset.
+#[derive(Debug, Clone)]
+pub struct SweepRow {
+    pub offset_steps: i32,
+    pub kpis: Kpis,
+}
+
+/// The study's RBC (20/22 °C pump hysteresis) at every heating-curve offset −3..=+3 over
+/// `start..end` on the default house: the study chose −1 as the offset with the smallest average
+/// setpoint deviation that keeps energy use below that of higher offsets.
+pub fn offset_sweep(
+    data: &Dataset,
+    start: NaiveDate,
+    end: NaiveDate,
+) -> anyhow::Result<Vec<SweepRow>> {
+    let params = HouseParams::default();
+    let period = heatflex_env::Period::from_dates(start, end)?;
+    let study = heatflex_env::Rbc::default();
+    (-3..=3)
+        .map(|offset_steps| {
+            let mut rbc = heatflex_env::Rbc::with_band(
+                study.on_at_or_below_c,
+                study.off_at_or_above_c,
+                offset_steps,
+            );
+            let mut plant = heatflex_house::NativePlant::new(
+                params,
+                std::sync::Arc::clone(&data.weather),
+                period.start_s as f64,
+            )?;
+            let out = heatflex_env::run(
+                &mut plant,
+                &mut rbc,
+                &data.signals,
+                &params,
+                period,
+                heatflex_env::RunOptions::default(),
+            )?;
+            Ok(SweepRow {
+                offset_steps,
+                kpis: out.kpis,
+            })
+        })
+        .collect()
+}
+
+/// The sweep as a markdown table, with the study's reason for −1 checked.
+fn sweep_section(sweep: &[SweepRow], checks: &mut Checks) -> String {
+    let mut s = String::from(
+        "\n## The RBC's heating-curve offset\n\n\
+         The study's RBC (pump on at or below 20 °C, off at or above 22 °C) at every offset; one \
+         step = 3 K of supply temperature. The study keeps −1.\n\n\
+         | offset (steps) | average setpoint deviation (K) | mean absolute deviation (K) | 90 % range (K) \
+         | mean indoor (°C) | discomfort (K·h) | electricity (kWh) | cost (SEK) | seasonal COP |\n\
+         | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+    );
+    for r in sweep {
+        let k = &r.kpis;
+        let _ = writeln!(
+            s,
+            "| {:+} | {:+.3} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            r.offset_steps,
+            k.avg_setpoint_deviation_k,
+            k.avg_abs_setpoint_deviation_k,
+            k.central_range_90_k,
+            k.indoor_mean_c,
+            k.tdis_tot_kh,
+            k.total_electricity_kwh,
+            k.total_cost_sek,
+            k.seasonal_cop
+        );
+    }
+    let best_by = |get: fn(&Kpis) -> f64| {
+        sweep
+            .iter()
+            .min_by(|a, b| get(&a.kpis).total_cmp(&get(&b.kpis)))
+            .map(|r| r.offset_steps)
+    };
+    let signed = best_by(|k| k.avg_setpoint_deviation_k.abs());
+    let absolute = best_by(|k| k.avg_abs_setpoint_deviation_k);
+    let _ = writeln!(
+        s,
+        "
+Smallest magnitude of the average (signed) setpoint deviation: offset {}; smallest mean absolute deviation: offset {}.",
+        signed.map_or("–".into(), |o| format!("{o:+}")),
+        absolute.map_or("–".into(), |o| format!("{o:+}")),
+    );
+    if let Some(minus_one) = sweep.iter().find(|r| r.offset_steps == -1) {
+        let higher_use_more = sweep
+            .iter()
+            .filter(|r| r.offset_steps > -1)
+            .all(|r| r.kpis.total_electricity_kwh > minus_one.kpis.total_electricity_kwh);
+        checks.check(
+            signed == Some(-1) && higher_use_more,
+            format!(
+                "Offset −1 has the smallest average setpoint deviation among −3..+3 (here: offset {}) and uses less electricity than every higher offset ({:.1} kWh at −1; higher offsets use more: {higher_use_more})",
+                signed.map_or("–".into(), |o| format!("{o:+}")),
+                minus_one.kpis.total_electricity_kwh
+            ),
+        );
+    }
+    s
+}
+
 /// Simulates the RBC and every shipped policy over `start..end`.
 pub fn columns(
     data: &Dataset,
@@ -75,9 +179,12 @@ pub fn columns(
 
 use crate::evaluation::KpiRow;
 
-const ROWS: [KpiRow; 11] = [
-    ("Average setpoint deviation", "K", |k| {
+const ROWS: [KpiRow; 12] = [
+    ("Average setpoint deviation (signed)", "K", |k| {
         k.avg_setpoint_deviation_k
+    }),
+    ("Mean absolute setpoint deviation", "K", |k| {
+        k.avg_abs_setpoint_deviation_k
     }),
     ("90 % central range of indoor temperature", "K", |k| {
         k.central_range_90_k
@@ -122,17 +229,41 @@ fn expectations(cols: &[Column]) -> Checks {
     let Some(rbc) = find("rbc") else {
         return s;
     };
+    let magnitude = |c: &Column| c.kpis.avg_setpoint_deviation_k.abs();
+    let smallest = cols
+        .iter()
+        .filter(|c| c.name != "rbc")
+        .all(|c| magnitude(rbc) <= magnitude(c));
+    s.check(
+        smallest,
+        format!(
+            "The RBC has the smallest average setpoint deviation of all controllers ({:+.3} K; the policies: {})",
+            rbc.kpis.avg_setpoint_deviation_k,
+            cols.iter()
+                .filter(|c| c.name != "rbc")
+                .map(|c| format!("`{}` {:+.3}", c.name, c.kpis.avg_setpoint_deviation_k))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    );
     for c in cols.iter().filter(|c| c.stage == 2) {
+        let (k, r) = (&c.kpis, &rbc.kpis);
         s.check(
-            c.kpis.total_electricity_kwh < rbc.kpis.total_electricity_kwh
-                && c.kpis.total_cost_sek < rbc.kpis.total_cost_sek,
+            k.total_electricity_kwh < r.total_electricity_kwh
+                && k.total_cost_sek < r.total_cost_sek
+                && k.effective_rate_sek_per_kwh < r.effective_rate_sek_per_kwh
+                && k.co2_kg < r.co2_kg,
             format!(
-                "`{}` uses less electricity ({:.1} vs {:.1} kWh) and costs less ({:.1} vs {:.1} SEK) than the RBC",
+                "`{}` uses less electricity ({:.1} vs {:.1} kWh) with a lower cost ({:.1} vs {:.1} SEK), effective rate ({:.3} vs {:.3} SEK/kWh) and CO₂ ({:.1} vs {:.1} kg) than the RBC",
                 c.name,
-                c.kpis.total_electricity_kwh,
-                rbc.kpis.total_electricity_kwh,
-                c.kpis.total_cost_sek,
-                rbc.kpis.total_cost_sek
+                k.total_electricity_kwh,
+                r.total_electricity_kwh,
+                k.total_cost_sek,
+                r.total_cost_sek,
+                k.effective_rate_sek_per_kwh,
+                r.effective_rate_sek_per_kwh,
+                k.co2_kg,
+                r.co2_kg
             ),
         );
     }
@@ -168,12 +299,13 @@ fn expectations(cols: &[Column]) -> Checks {
             .filter(|c| c.stage == 2 || c.name == "rbc")
             .all(|o| env.kpis.effective_co2_g_per_kwh <= o.kpis.effective_co2_g_per_kwh + 1e-9);
         s.check(
-            lowest && env.kpis.avg_setpoint_deviation_k < eco.kpis.avg_setpoint_deviation_k,
+            lowest
+                && env.kpis.avg_abs_setpoint_deviation_k < eco.kpis.avg_abs_setpoint_deviation_k,
             format!(
-                "`environment` has the lowest effective CO₂ ({:.2} g/kWh) with better comfort than `economy` ({:.3} vs {:.3} K deviation)",
+                "`environment` has the lowest effective CO₂ ({:.2} g/kWh) with better comfort than `economy` ({:.3} vs {:.3} K mean absolute deviation)",
                 env.kpis.effective_co2_g_per_kwh,
-                env.kpis.avg_setpoint_deviation_k,
-                eco.kpis.avg_setpoint_deviation_k
+                env.kpis.avg_abs_setpoint_deviation_k,
+                eco.kpis.avg_abs_setpoint_deviation_k
             ),
         );
     }
@@ -185,7 +317,9 @@ fn expectations(cols: &[Column]) -> Checks {
         let (key, get): (&str, fn(&Kpis) -> f64) = match c.mode.as_str() {
             "economy" => ("total cost", |k| k.total_cost_sek),
             "environment" => ("effective CO₂", |k| k.effective_co2_g_per_kwh),
-            _ => ("setpoint deviation", |k| k.avg_setpoint_deviation_k),
+            _ => ("mean absolute setpoint deviation", |k| {
+                k.avg_abs_setpoint_deviation_k
+            }),
         };
         let (mine, theirs) = (get(&c.kpis), get(&twin.kpis));
         let near = (mine - theirs).abs() <= 0.1 * theirs.abs();
@@ -267,6 +401,7 @@ fn status(controllers: &Controllers) -> String {
 /// The markdown report.
 pub fn markdown(
     cols: &[Column],
+    sweep: &[SweepRow],
     controllers: &Controllers,
     start: NaiveDate,
     end: NaiveDate,
@@ -313,8 +448,11 @@ pub fn markdown(
             let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
         }
     }
+    let mut checks = expectations(cols);
+    if !sweep.is_empty() {
+        s.push_str(&sweep_section(sweep, &mut checks));
+    }
     let _ = writeln!(s, "\n## The study's expectations\n");
-    let checks = expectations(cols);
     s.push_str(&checks.text);
     if checks.unmet > 0 {
         s.push_str(

@@ -202,6 +202,8 @@ def main() -> int:
                     "seed": cfg["ppo"]["seed"] + [s["name"] for s in cfg["stage"]].index(name),
                     "ppo": cfg["ppo"],
                     "period": cfg["period"],
+                    "evaluation_period": cfg.get("evaluation"),
+                    "training_hash": state.get("training_hash"),
                     "curriculum": list(reversed(lineage)),
                     "training_time_s": round(sum(step["wall_s"] for step in lineage), 1),
                     "shortened": shortened or None,

@@ -26,6 +26,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import heatflex_env_core  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from heatflex_gym import HeatflexEnv  # noqa: E402
@@ -34,16 +35,27 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 EPOCH = dt.datetime(2024, 1, 1, tzinfo=dt.timezone(dt.timedelta(hours=1)))
+# The study's primary and secondary KPIs per mode (SPEC §3). Smaller is better for all of them;
+# the comfort KPI is the signed average setpoint deviation, judged by its magnitude (a house
+# colder than the setpoint must not win).
 PRIMARY = {
     "comfort": ("avg_setpoint_deviation_k", False),
     "economy": ("total_cost_sek", False),
     "environment": ("effective_co2_g_per_kwh", False),
 }
 SECONDARY = {
-    "comfort": ["total_electricity_kwh"],
-    "economy": ["avg_setpoint_deviation_k"],
-    "environment": ["avg_setpoint_deviation_k", "co2_kg"],
+    "comfort": ["central_range_90_k"],
+    "economy": ["effective_rate_sek_per_kwh"],
+    "environment": ["total_electricity_kwh", "co2_kg"],
 }
+SIGNED = {"avg_setpoint_deviation_k"}
+TEMPERATURE_KPIS = {"avg_setpoint_deviation_k", "avg_abs_setpoint_deviation_k", "central_range_90_k"}
+
+
+def measure(kpis: dict, key: str) -> float:
+    """A KPI as selection compares it: signed KPIs by their magnitude."""
+    value = kpis.get(key) or 0.0
+    return abs(value) if key in SIGNED else value
 
 
 def load_config(path: Path, smoke: bool) -> dict:
@@ -56,7 +68,8 @@ def load_config(path: Path, smoke: bool) -> dict:
         cfg["selection"]["warmup_simulations"] = 0
         cfg["selection"]["reward_threshold_per_step"] = -1e9
         cfg["selection"]["months_required"] = 1
-        cfg["selection"]["max_avg_setpoint_deviation_k"] = 1e9
+        cfg["selection"]["max_avg_abs_setpoint_deviation_k"] = 1e9
+        cfg["evaluation"] = {"start": "2024-01-01", "end": "2024-01-04"}
     return cfg
 
 
@@ -66,7 +79,7 @@ def primary_of(stage: dict) -> tuple[str, bool]:
 
 def secondaries_of(stage: dict) -> list[str]:
     if stage["stage"] == 3:
-        return [PRIMARY[stage["mode"]][0], "avg_setpoint_deviation_k"]
+        return [PRIMARY[stage["mode"]][0], "avg_abs_setpoint_deviation_k"]
     return SECONDARY[stage["mode"]]
 
 
@@ -76,13 +89,14 @@ def write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-def evaluate(model, stage: dict, cfg: dict, schedule: str, forecast) -> dict:
-    """A deterministic run of the model over the training period; its summary."""
+def evaluate(model, stage: dict, cfg: dict, schedule: str, forecast, period: str = "evaluation") -> dict:
+    """A deterministic run of the model over a period of the config (the in-training evaluation's
+    Jan-Mar by default, or the training period); its summary."""
     env = HeatflexEnv(
         mode=stage["mode"],
         flex_rewards=stage["stage"] == 3,
-        start=cfg["period"]["start"],
-        end=cfg["period"]["end"],
+        start=cfg[period]["start"],
+        end=cfg[period]["end"],
         schedule=schedule,
         forecast=forecast,
     )
@@ -97,10 +111,10 @@ def evaluate(model, stage: dict, cfg: dict, schedule: str, forecast) -> dict:
 class Curriculum(BaseCallback):
     """At the end of every simulation: log, checkpoint, evaluate and select."""
 
-    def __init__(self, stage: dict, cfg: dict, out: Path, state: dict, forecast, reference):
+    def __init__(self, stage: dict, cfg: dict, out: Path, state: dict, eval_forecast, reference):
         super().__init__()
         self.stage, self.cfg, self.out, self.state = stage, cfg, out, state
-        self.forecast, self.reference = forecast, reference
+        self.eval_forecast, self.reference = eval_forecast, reference
         self.month_sum = np.zeros(12)
         self.month_n = np.zeros(12)
         self.started = time.time() - state.get("wall_s", 0.0)
@@ -144,7 +158,7 @@ class Curriculum(BaseCallback):
         os.replace(self.out / "latest.tmp.zip", self.out / "latest.zip")
         if eligible:
             schedule = f"fixed:{sel['evaluation_schedule_seed']}" if self.stage["stage"] == 3 else "none"
-            summary = evaluate(self.model, self.stage, self.cfg, schedule, self.forecast)
+            summary = evaluate(self.model, self.stage, self.cfg, schedule, self.eval_forecast)
             kpis = summary["kpis"]
             row.update({k: kpis.get(k) for k in KPI_COLUMNS})
             if self.keep(kpis):
@@ -171,29 +185,36 @@ class Curriculum(BaseCallback):
 
     def keep(self, kpis: dict) -> bool:
         sel = self.cfg["selection"]
-        if kpis["avg_setpoint_deviation_k"] > sel["max_avg_setpoint_deviation_k"]:
+        if kpis["avg_abs_setpoint_deviation_k"] > sel["max_avg_abs_setpoint_deviation_k"]:
             return False
         key, maximise = primary_of(self.stage)
-        value = kpis.get(key) or 0.0
+        value = measure(kpis, key)
         best = self.state.get("best")
         # Secondary KPIs near the best so far; in stage 3, near the stage-2 twin's values.
         references = dict(self.reference or {})
         if best:
             for k in secondaries_of(self.stage):
-                references.setdefault(k, best["kpis"][k])
+                references.setdefault(k, measure(best["kpis"], k))
         for k, ref in references.items():
-            if ref is not None and kpis[k] > sel["secondary_tolerance"] * ref + 1e-9:
+            if ref is None:
+                continue
+            allowed = sel["secondary_tolerance"] * ref
+            if k in TEMPERATURE_KPIS:
+                allowed = max(allowed, ref + sel["secondary_tolerance_k"])
+            if measure(kpis, k) > allowed + 1e-9:
                 return False
         if not best:
             return True
-        previous = best["kpis"].get(key) or 0.0
+        previous = measure(best["kpis"], key)
         return value > previous if maximise else value < previous
 
 
 KPI_COLUMNS = [
     "avg_setpoint_deviation_k",
+    "avg_abs_setpoint_deviation_k",
     "central_range_90_k",
     "total_cost_sek",
+    "effective_rate_sek_per_kwh",
     "total_electricity_kwh",
     "co2_kg",
     "effective_co2_g_per_kwh",
@@ -229,8 +250,18 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
             "best": None,
             "git_commit": git_commit(),
             "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            "training_hash": heatflex_env_core.training_hash(),
         }
     )
+    # A curriculum is frozen on its spec, house and rewards: resuming under other ones would mix
+    # two trainings in one model.
+    if state.get("training_hash") != heatflex_env_core.training_hash():
+        print(
+            f"[{stage['name']}] was started under training hash {state.get('training_hash')}, "
+            f"the code now has {heatflex_env_core.training_hash()}: start a new --out folder",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
     state.setdefault("resumed_at_commits", [])
     if state["sims_done"] > 0:
         state["resumed_at_commits"].append(git_commit())
@@ -239,7 +270,7 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
         return
     index = [s["name"] for s in cfg["stage"]].index(stage["name"])
     seed = cfg["ppo"]["seed"] + index
-    forecast, reference = None, None
+    forecast, eval_forecast, reference = None, None, None
     parent_model = None
     if stage.get("parent"):
         parent_dir = out_root / stage["parent"]
@@ -247,16 +278,26 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
         if not parent_model.exists():
             parent_model = parent_dir / "latest.zip"
     if stage["stage"] == 3:
+        # The D-prognoses the requests refer to: the parent policy's runs without requests over
+        # the training period (for the rewards) and the evaluation period (for selection).
         forecast_path = out / "forecast.json"
         if not forecast_path.exists():
             parent = PPO.load(parent_model, device="cpu")
             parent_stage = next(s for s in cfg["stage"] if s["name"] == stage["parent"])
-            summary = evaluate(parent, parent_stage, cfg, "none", None)
-            write_json(forecast_path, {"energy_kwh": summary["realised_kwh"], "kpis": summary["kpis"]})
+            train = evaluate(parent, parent_stage, cfg, "none", None, period="period")
+            held = evaluate(parent, parent_stage, cfg, "none", None)
+            write_json(
+                forecast_path,
+                {
+                    "energy_kwh": train["realised_kwh"],
+                    "evaluation_energy_kwh": held["realised_kwh"],
+                    "kpis": held["kpis"],
+                },
+            )
         saved = json.loads(forecast_path.read_text())
-        forecast = saved["energy_kwh"]
+        forecast, eval_forecast = saved["energy_kwh"], saved["evaluation_energy_kwh"]
         key = PRIMARY[stage["mode"]][0]
-        reference = {key: saved["kpis"][key]}
+        reference = {key: measure(saved["kpis"], key)}
 
     env = HeatflexEnv(
         mode=stage["mode"],
@@ -294,7 +335,7 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
     env.reset(seed=seed + state["sims_done"])
     steps_per_sim = env.core.episode_steps
     remaining = (stage["simulations"] - state["sims_done"]) * steps_per_sim
-    callback = Curriculum(stage, cfg, out, state, forecast, reference)
+    callback = Curriculum(stage, cfg, out, state, eval_forecast, reference)
     # A little more than needed: the callback stops at the last simulation's end.
     model.learn(
         total_timesteps=remaining + ppo["n_steps"] * 2,

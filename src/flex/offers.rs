@@ -42,8 +42,10 @@ pub struct RequestedIsp {
 pub struct Tradeoffs {
     /// Change of the mean indoor temperature over the horizon (K).
     pub delta_mean_indoor_k: f64,
-    /// Change of the average deviation from the 21 °C setpoint (K).
+    /// Change of the average (signed) deviation from the 21 °C setpoint (K).
     pub delta_avg_setpoint_deviation_k: f64,
+    /// Change of the mean absolute deviation from the 21 °C setpoint (K).
+    pub delta_avg_abs_setpoint_deviation_k: f64,
     /// Lowest indoor temperature with the option, and without (°C).
     pub min_indoor_c: f64,
     pub baseline_min_indoor_c: f64,
@@ -139,6 +141,8 @@ pub fn compute_option(
     let tradeoffs = Tradeoffs {
         delta_mean_indoor_k: a.indoor_mean_c - b.indoor_mean_c,
         delta_avg_setpoint_deviation_k: a.avg_setpoint_deviation_k - b.avg_setpoint_deviation_k,
+        delta_avg_abs_setpoint_deviation_k: a.avg_abs_setpoint_deviation_k
+            - b.avg_abs_setpoint_deviation_k,
         min_indoor_c: a.indoor_min_c,
         baseline_min_indoor_c: b.indoor_min_c,
         delta_discomfort_kh: a.tdis_tot_kh - b.tdis_tot_kh,

@@ -209,6 +209,12 @@ fn spec_hash() -> String {
     PolicySpec::current().hash()
 }
 
+/// SHA-256 of the policy spec, the default house and the reward weights (what training freezes).
+#[pyfunction]
+fn training_hash() -> String {
+    heatflex_env::spec::training_hash()
+}
+
 /// Normalises a raw 28-value observation as the policy network sees it.
 #[pyfunction(name = "normalise")]
 fn py_normalise(raw: Vec<f32>) -> PyResult<Vec<f32>> {
@@ -224,6 +230,7 @@ fn heatflex_env_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(observation_names, m)?)?;
     m.add_function(wrap_pyfunction!(spec_json, m)?)?;
     m.add_function(wrap_pyfunction!(spec_hash, m)?)?;
+    m.add_function(wrap_pyfunction!(training_hash, m)?)?;
     m.add_function(wrap_pyfunction!(py_normalise, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

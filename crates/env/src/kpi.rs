@@ -34,7 +34,10 @@ impl Default for KpiSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Kpis {
     pub hours: f64,
+    /// The study's average setpoint deviation: the signed time mean of (T_in − setpoint).
     pub avg_setpoint_deviation_k: f64,
+    /// The time mean of |T_in − setpoint|.
+    pub avg_abs_setpoint_deviation_k: f64,
     pub central_range_90_k: f64,
     pub indoor_p5_c: f64,
     pub indoor_p95_c: f64,
@@ -70,6 +73,7 @@ pub struct KpiAccumulator {
     settings: KpiSettings,
     indoor_samples: Vec<f64>,
     duration_s: f64,
+    deviation_ks: f64,
     abs_deviation_ks: f64,
     in_band_s: f64,
     discomfort_ks: f64,
@@ -91,6 +95,7 @@ impl KpiAccumulator {
             settings,
             indoor_samples: Vec::with_capacity(expected_steps),
             duration_s: 0.0,
+            deviation_ks: 0.0,
             abs_deviation_ks: 0.0,
             in_band_s: 0.0,
             discomfort_ks: 0.0,
@@ -121,6 +126,7 @@ impl KpiAccumulator {
         self.indoor_samples.push(t);
         self.duration_s += dt_s;
         self.indoor_integral += t * dt_s;
+        self.deviation_ks += (t - s.setpoint_c) * dt_s;
         self.abs_deviation_ks += (t - s.setpoint_c).abs() * dt_s;
         if (s.band_low_c..=s.band_high_c).contains(&t) {
             self.in_band_s += dt_s;
@@ -167,7 +173,8 @@ impl KpiAccumulator {
         let ratio = |num: f64, den: f64| if den > 0.0 { num / den } else { 0.0 };
         Kpis {
             hours: self.duration_s / 3600.0,
-            avg_setpoint_deviation_k: self.abs_deviation_ks / d,
+            avg_setpoint_deviation_k: self.deviation_ks / d,
+            avg_abs_setpoint_deviation_k: self.abs_deviation_ks / d,
             central_range_90_k: p95 - p5,
             indoor_p5_c: p5,
             indoor_p95_c: p95,
@@ -235,7 +242,9 @@ mod tests {
             acc.record(&step((i + 1) as f64 * 900.0, t, p), 900.0, 0.5, 20.0);
         }
         let k = acc.finish();
-        assert!((k.avg_setpoint_deviation_k - 1.0).abs() < 1e-12);
+        // Deviations −2, 0, +2, 0 K: signed mean 0, absolute mean 1.
+        assert!(k.avg_setpoint_deviation_k.abs() < 1e-12);
+        assert!((k.avg_abs_setpoint_deviation_k - 1.0).abs() < 1e-12);
         assert!((k.tdis_tot_kh - 0.5).abs() < 1e-12, "1 K for 15 min twice");
         assert!((k.total_electricity_kwh - 2.0).abs() < 1e-12);
         assert!((k.total_cost_sek - 1.0).abs() < 1e-12);

@@ -84,11 +84,27 @@ impl PolicySpec {
     /// SHA-256 of the spec's canonical JSON, hex.
     pub fn hash(&self) -> String {
         let json = serde_json::to_string(self).expect("the spec serialises");
-        Sha256::digest(json.as_bytes())
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect()
+        sha256_hex(json.as_bytes())
     }
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// SHA-256 of everything a training run is frozen on: the policy spec, the default house and the
+/// reward weights. Training records it when a curriculum starts and refuses to resume under a
+/// different one; export writes it into the manifest.
+pub fn training_hash() -> String {
+    let frozen = serde_json::json!({
+        "spec": PolicySpec::current(),
+        "house": heatflex_house::HouseParams::default(),
+        "rewards": crate::reward::RewardWeights::default(),
+    });
+    sha256_hex(frozen.to_string().as_bytes())
 }
 
 /// The observation as the policy network sees it: `(x − offset) / scale`.

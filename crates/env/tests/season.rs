@@ -12,10 +12,11 @@ fn date(s: &str) -> NaiveDate {
     s.parse().unwrap()
 }
 
-/// Passes the steps through to the real plant and keeps every measurement.
+/// Passes the steps through to the real plant and keeps every measurement and input.
 struct Recording {
     inner: NativePlant,
     steps: Vec<Measurements>,
+    inputs: Vec<PlantInput>,
 }
 
 impl Plant for Recording {
@@ -28,6 +29,7 @@ impl Plant for Recording {
     fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError> {
         let m = self.inner.step(input, dt_s)?;
         self.steps.push(m);
+        self.inputs.push(input);
         Ok(m)
     }
 }
@@ -39,6 +41,7 @@ fn rbc_run(start: &str, end: &str) -> (Recording, heatflex_env::RunOutcome) {
     let mut plant = Recording {
         inner: NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64).unwrap(),
         steps: Vec::new(),
+        inputs: Vec::new(),
     };
     let outcome = run(
         &mut plant,
@@ -159,4 +162,19 @@ fn rbc_keeps_indoor_temperature_near_its_band() {
         outcome.kpis.indoor_min_c
     );
     assert_eq!(outcome.communication_steps, 91 * 1440);
+}
+
+/// The compressor tracks the supply setpoint it is given: over Jan–Mar under the RBC the mean
+/// tank temperature is within 0.5 K of the mean `hpSet`.
+#[test]
+fn tank_follows_the_setpoint_over_a_season() {
+    let (plant, _) = rbc_run("2024-01-01", "2024-04-01");
+    let n = plant.steps.len() as f64;
+    let mean_tank = plant.steps.iter().map(|m| m.tank_c).sum::<f64>() / n;
+    let mean_set = plant.inputs.iter().map(|i| i.hp_set_c).sum::<f64>() / n;
+    println!("RBC Jan–Mar: mean tank {mean_tank:.2} °C, mean hpSet {mean_set:.2} °C");
+    assert!(
+        (mean_tank - mean_set).abs() <= 0.5,
+        "mean tank {mean_tank:.2} °C vs mean hpSet {mean_set:.2} °C"
+    );
 }

@@ -143,9 +143,9 @@ house_params! {
     air_volume_m3: f64 = 265.5, 40.0, 3000.0;
     heat_capacity_j_per_k: f64 = 17_204_400.0, 1e6, 1e9;
     transmission_w_per_k: f64 = 113.0, 10.0, 2000.0;
-    air_change_rate_per_h: f64 = 0.5, 0.0, 5.0;
+    air_change_rate_per_h: f64 = 0.0, 0.0, 5.0;
     air_heat_capacity_j_per_m3_k: f64 = 1224.0, 1000.0, 1400.0;
-    internal_gains_w_per_m2: f64 = 3.0, 0.0, 20.0;
+    internal_gains_w_per_m2: f64 = 0.0, 0.0, 20.0;
     indoor_setpoint_c: f64 = 21.0, 15.0, 26.0;
     // --- windows (solar apertures) ---
     window_area_south_m2: f64 = 6.4, 0.0, 200.0;
@@ -167,8 +167,8 @@ house_params! {
     pump_full_power_w: f64 = 45.0, 0.0, 500.0;
     // --- buffer tank ---
     tank_volume_m3: f64 = 0.75, 0.05, 5.0;
-    tank_loss_w_per_k: f64 = 2.0, 0.0, 20.0;
-    // --- heat pump (water-to-water, scroll, on/off) ---
+    tank_loss_w_per_k: f64 = 1.92, 0.0, 20.0;
+    // --- heat pump (water-to-water, scroll, variable speed) ---
     hp_heating_capacity_w: f64 = 12_000.0, 1000.0, 50_000.0;
     hp_condenser_flow_kg_per_s: f64 = 12_000.0 / (4186.0 * 5.0), 0.05, 5.0;
     hp_carnot_efficiency: f64 = 0.5, 0.2, 0.7;
@@ -176,7 +176,10 @@ house_params! {
     hp_evaporator_approach_k: f64 = 3.0, 0.5, 10.0;
     source_inlet_c: f64 = 10.0, -10.0, 30.0;
     source_outlet_c: f64 = 8.0, -15.0, 29.0;
-    hp_hysteresis_half_width_k: f64 = 1.5, 0.1, 10.0;
+    hp_min_speed: f64 = 0.2, 0.0, 1.0;
+    hp_pi_gain_per_k: f64 = 0.5, 0.01, 10.0;
+    hp_pi_integral_time_s: f64 = 1200.0, 10.0, 36_000.0;
+    hp_hysteresis_half_width_k: f64 = 0.5, 0.05, 10.0;
     hp_max_setpoint_c: f64 = 60.0, 30.0, 75.0;
     // --- heating curve ---
     curve_supply_at_0c_c: f64 = 40.0, 20.0, 70.0;
@@ -231,7 +234,7 @@ mod tests {
     fn get_set_and_validate_by_name() {
         let mut p = HouseParams::default();
         assert!(p.validate().is_ok());
-        assert_eq!(HouseParams::NAMES.len(), 43);
+        assert_eq!(HouseParams::NAMES.len(), 46);
         assert_eq!(p.get("tank_volume_m3"), Some(0.75));
         p.set("tank_volume_m3", 1.0).unwrap();
         assert_eq!(p.tank_volume_m3, 1.0);

@@ -216,6 +216,48 @@ pub fn heating_curve_c(p: &HouseParams, outdoor_c: f64, offset_steps: i32) -> f6
         .clamp(p.curve_min_supply_c, p.hp_max_setpoint_c)
 }
 
+/// The compressor's controller: the supply-temperature setpoint `hpSet` is tracked on the tank
+/// sensor by a variable-speed compressor under a PI loop (the Modelica Buildings scroll
+/// water-to-water heat pump takes a speed signal `y`, 1 at full load, when
+/// `enable_variable_speed`, its default). Below the minimum speed the heat still exceeds the
+/// load, so the compressor cycles on a dead band of ± `hp_hysteresis_half_width_k` around
+/// `hpSet`. Parameters and rationale: `docs/model.md`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Compressor {
+    running: bool,
+    /// The PI loop's integral part (speed, 0..1).
+    integral: f64,
+}
+
+impl Compressor {
+    /// A compressor that is (or is not) running, at its minimum speed.
+    fn started(running: bool, p: &HouseParams) -> Self {
+        Self {
+            running,
+            integral: p.hp_min_speed,
+        }
+    }
+
+    /// The speed (0 = off, else `hp_min_speed..=1`) for the next `h` seconds with the tank at
+    /// `tank_c` and the setpoint `hp_set_c`.
+    fn speed(&mut self, p: &HouseParams, hp_set_c: f64, tank_c: f64, h: f64) -> f64 {
+        let error = hp_set_c - tank_c;
+        if self.running && error <= -p.hp_hysteresis_half_width_k {
+            self.running = false;
+        } else if !self.running && error >= p.hp_hysteresis_half_width_k {
+            *self = Self::started(true, p);
+        }
+        if !self.running {
+            return 0.0;
+        }
+        // Integral clamped to the speed range: no wind-up while saturated or cycling.
+        let gain = p.hp_pi_gain_per_k;
+        self.integral =
+            (self.integral + gain * error * h / p.hp_pi_integral_time_s).clamp(p.hp_min_speed, 1.0);
+        (gain * error + self.integral).clamp(p.hp_min_speed, 1.0)
+    }
+}
+
 /// The native Rust model of the reference house.
 #[derive(Debug, Clone)]
 pub struct NativePlant {
@@ -225,7 +267,7 @@ pub struct NativePlant {
     time_s: f64,
     indoor_c: f64,
     tank_c: f64,
-    hp_on: bool,
+    compressor: Compressor,
     ledger: EnergyLedger,
     last: Measurements,
 }
@@ -246,7 +288,7 @@ impl NativePlant {
             time_s: start_s,
             indoor_c: params.initial_indoor_c,
             tank_c: params.initial_tank_c,
-            hp_on: false,
+            compressor: Compressor::default(),
             ledger: EnergyLedger::default(),
             last: Measurements::default(),
         };
@@ -280,11 +322,12 @@ impl NativePlant {
         )
     }
 
-    /// Overrides the thermal state (used to start from a warmed-up state).
+    /// Overrides the thermal state (used to start from a warmed-up state); a running compressor
+    /// restarts at its minimum speed.
     pub fn set_state(&mut self, indoor_c: f64, tank_c: f64, hp_on: bool) {
         self.indoor_c = indoor_c;
         self.tank_c = tank_c;
-        self.hp_on = hp_on;
+        self.compressor = Compressor::started(hp_on, &self.params);
         self.last.indoor_c = indoor_c;
         self.last.tank_c = tank_c;
         self.last.supply_c = tank_c;
@@ -346,14 +389,9 @@ impl Plant for NativePlant {
             let facade = self.weather.facade_w_m2(t);
             let solar: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
 
-            // On/off compressor with a dead band of ± half-width around hpSet on the tank sensor.
-            if self.hp_on && self.tank_c >= hp_set + p.hp_hysteresis_half_width_k {
-                self.hp_on = false;
-            } else if !self.hp_on && self.tank_c <= hp_set - p.hp_hysteresis_half_width_k {
-                self.hp_on = true;
-            }
-            let (q_hp, p_hp) = if self.hp_on {
-                let q = p.hp_heating_capacity_w;
+            let speed = self.compressor.speed(p, hp_set, self.tank_c, h);
+            let (q_hp, p_hp) = if speed > 0.0 {
+                let q = speed * p.hp_heating_capacity_w;
                 let leaving_c = self.tank_c + q / (p.hp_condenser_flow_kg_per_s * cp);
                 let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
                 let cop = p.hp_carnot_efficiency * condensing_k / (condensing_k - d.evaporating_k);
