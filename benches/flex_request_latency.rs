@@ -9,7 +9,7 @@ mod common;
 
 use std::time::Instant;
 
-use heatflex::api::ServiceConfig;
+use heatflex::service::ServiceSettings as ServiceConfig;
 use serde_json::json;
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {

@@ -9,7 +9,6 @@ use clap::{Parser, Subcommand};
 use heatflex_env::write_trace_csv;
 use heatflex_house::{Dataset, HouseParams};
 
-use crate::api;
 use crate::controllers::Controllers;
 use crate::evaluation;
 use crate::plots;
@@ -63,7 +62,7 @@ struct ServeArgs {
     #[arg(long, env = "HEATFLEX_POLICIES")]
     policies: Option<PathBuf>,
     /// Largest accepted request body (bytes).
-    #[arg(long, env = "HEATFLEX_BODY_LIMIT", default_value_t = api::DEFAULT_BODY_LIMIT_BYTES)]
+    #[arg(long, env = "HEATFLEX_BODY_LIMIT", default_value_t = crate::http::DEFAULT_BODY_LIMIT_BYTES)]
     body_limit: usize,
     /// heatflex's Internet domain as a UFTP aggregator (enables the UFTP endpoint).
     #[arg(long, env = "HEATFLEX_UFTP_DOMAIN", requires = "uftp_key")]
@@ -99,12 +98,12 @@ impl ServeArgs {
             (None, Some(_)) => anyhow::bail!("a UFTP signing key needs --uftp-domain"),
             (Some(_), None) => anyhow::bail!("--uftp-domain needs a signing key"),
             (Some(domain), Some(key)) => {
-                if !crate::uftp::xml::is_domain(domain) {
+                if !crate::domain::is_domain(domain) {
                     anyhow::bail!(
                         "--uftp-domain `{domain}` is not an Internet domain (lower case, dotted)"
                     );
                 }
-                let signing_key = crate::uftp::keys::PrivateKey::from_base64(&key)
+                let signing_key = crate::domain::keys::PrivateKey::from_base64(&key)
                     .map_err(|e| anyhow::anyhow!("UFTP signing key: {e}"))?;
                 Ok(Some(crate::uftp::agent::UftpSettings {
                     domain: domain.clone(),
@@ -253,31 +252,32 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 Some(path) => crate::uftp::agent::read_participants(path)?,
                 None => Vec::new(),
             };
-            let options = api::ServeOptions {
+            let settings = crate::config::Settings {
                 bind: args.bind,
-                db: args.db,
                 policies: args.policies,
-                config: api::ServiceConfig {
+                limits: crate::config::Limits {
                     body_limit_bytes: args.body_limit,
-                    ..api::ServiceConfig::default()
                 },
                 uftp,
                 participants,
+                ..crate::config::Settings::new(args.db)
             };
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()?;
             runtime.block_on(async move {
-                let state = api::state(&options).await?;
-                let listener = tokio::net::TcpListener::bind(options.bind)
+                let app = crate::startup::Application::build(settings).await?;
+                let bind = app.settings.bind;
+                let listener = tokio::net::TcpListener::bind(bind)
                     .await
-                    .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", options.bind))?;
-                tracing::info!(address = %listener.local_addr()?, db = %options.db.display(), "heatflex listening");
-                api::serve_on(listener, state, api::shutdown_signal()).await
+                    .map_err(|e| anyhow::anyhow!("cannot listen on {bind}: {e}"))?;
+                tracing::info!(address = %listener.local_addr()?, db = %app.settings.database.display(), "heatflex listening");
+                app.run_until_stopped(listener, crate::startup::shutdown_signal())
+                    .await
             })
         }
         Command::Keys(KeysCommand::Generate) => {
-            let key = crate::uftp::keys::PrivateKey::generate();
+            let key = crate::domain::keys::PrivateKey::generate();
             println!("public_key = \"{}\"", key.public().to_base64());
             println!("private_key = \"{}\"", key.to_base64());
             Ok(())
@@ -341,7 +341,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Openapi => {
-            println!("{}", api::openapi_json());
+            println!("{}", crate::startup::openapi_json());
             Ok(())
         }
         Command::Report(ReportCommand::Policies(args)) => {

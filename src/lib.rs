@@ -1,16 +1,37 @@
 //! heatflex: a service that lets an electricity aggregator sell the flexibility of
 //! heat-pump-heated homes, with the trade-offs computed by simulation.
 //!
-//! Layers (dependencies point down only): `cli` → `simulate` → `heatflex_env` (controllers,
-//! observations, KPIs) → `heatflex_house` (physics and data).
+//! Layers, dependencies pointing down only:
+//!
+//! ```text
+//! faces      api (JSON, OpenAPI)   uftp (signed XML)   cli      <- startup, workers, config
+//!                  \                   /                 |
+//!            http (problem documents, extractors, limits) |
+//!                          \       /                      |
+//! service    service: the use cases (Services), ServiceError
+//!                  |              |              |
+//! below      domain (types,   flex (twin,    store (SQLite)     simulate, evaluation,
+//!            records)         offers)                           report, plots, controllers
+//!                                  \                                 /
+//! crates                 heatflex_env (controllers, observations, KPIs) -> heatflex_house
+//! ```
+//!
+//! `api` and `uftp` never import each other: `startup` merges their routers and gives each its
+//! part of the application state.
 
 pub mod api;
 pub mod cli;
+pub mod config;
 pub mod controllers;
+pub mod domain;
 pub mod evaluation;
 pub mod flex;
+pub mod http;
 pub mod plots;
 pub mod report;
+pub mod service;
 pub mod simulate;
+pub mod startup;
 pub mod store;
 pub mod uftp;
+pub mod workers;

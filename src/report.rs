@@ -373,6 +373,25 @@ fn status(controllers: &Controllers) -> String {
         );
     }
     if let Some(m) = controllers.manifest() {
+        let current = heatflex_env::spec::training_hash();
+        let stale: Vec<&str> = m
+            .policies
+            .iter()
+            .filter(|p| p.provenance["training"]["training_hash"].as_str() != Some(&current))
+            .map(|p| p.name.as_str())
+            .collect();
+        if !stale.is_empty() {
+            let _ = writeln!(
+                s,
+                "\n**Trained on another house or reward set** than the code's (training hash `{}`, docs/training.md): {}. Their figures above are those policies on today's house.\n",
+                &current[..12],
+                stale
+                    .iter()
+                    .map(|n| format!("`{n}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
         for p in &m.policies {
             let t = &p.provenance["training"];
             let shortened = match t["shortened"].as_array() {

@@ -100,6 +100,8 @@ pub struct SimulationReport {
     pub plant: String,
     pub start: NaiveDate,
     pub end: NaiveDate,
+    /// The house simulated (every parameter, docs/model.md).
+    pub house: HouseParams,
     #[serde(flatten)]
     pub outcome: RunOutcome,
     /// With a flexibility schedule: the KPIs of the run without requests (the D-prognosis run).
@@ -152,6 +154,7 @@ pub fn simulate(
         plant: req.plant.label(),
         start: req.start,
         end: req.end,
+        house: req.params,
         outcome,
         baseline_kpis,
     })

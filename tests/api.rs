@@ -4,7 +4,7 @@
 mod common;
 
 use common::{TestApp, smoke_policies, spawn_app};
-use heatflex::api::ServiceConfig;
+use heatflex::service::ServiceSettings as ServiceConfig;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -166,6 +166,7 @@ async fn building_prognosis_request_offer_order() {
         for key in [
             "delta_mean_indoor_k",
             "delta_avg_setpoint_deviation_k",
+            "delta_avg_abs_setpoint_deviation_k",
             "min_indoor_c",
             "delta_discomfort_kh",
             "delta_energy_window_kwh",

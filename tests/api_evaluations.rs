@@ -6,7 +6,7 @@ mod common;
 use std::time::Duration;
 
 use common::{TestApp, smoke_policies, spawn_app};
-use heatflex::api::ServiceConfig;
+use heatflex::service::ServiceSettings as ServiceConfig;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 

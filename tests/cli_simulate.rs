@@ -32,8 +32,12 @@ fn json_report_has_the_kpis() {
     );
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let kpis = report["kpis"].as_object().expect("a kpis object");
+    // The house is reported with the run: the study's transmission-only envelope by default.
+    assert_eq!(report["house"]["transmission_w_per_k"], 113.0);
+    assert_eq!(report["house"]["air_change_rate_per_h"], 0.0);
     for key in [
         "avg_setpoint_deviation_k",
+        "avg_abs_setpoint_deviation_k",
         "central_range_90_k",
         "total_cost_sek",
         "effective_rate_sek_per_kwh",

@@ -4,7 +4,7 @@ mod common;
 
 use std::process::Command;
 
-use heatflex::api::ServiceConfig;
+use heatflex::service::ServiceSettings as ServiceConfig;
 
 fn chromium() -> std::path::PathBuf {
     for candidate in ["/usr/bin/chromium", "/usr/bin/chromium-browser"] {

@@ -10,7 +10,8 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Duration;
 
 use chrono::Utc;
-use heatflex::api::{ServeOptions, ServiceConfig};
+use heatflex::config::Settings;
+use heatflex::service::ServiceSettings as ServiceConfig;
 use heatflex::uftp::agent::{RateLimit, RetryPolicy, UftpSettings};
 use heatflex::uftp::keys::PrivateKey;
 use heatflex::uftp::messages::{Role, envelope_xml};
@@ -120,13 +121,10 @@ async fn uftp_app(
     key: &PrivateKey,
     rate_limit: RateLimit,
 ) -> TestApp {
-    spawn_app_with(ServeOptions {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        db: db.to_path_buf(),
+    spawn_app_with(Settings {
         policies,
-        config: ServiceConfig::default(),
         uftp: Some(settings(key, rate_limit)),
-        participants: Vec::new(),
+        ..Settings::new(db.to_path_buf())
     })
     .await
 }
@@ -652,7 +650,7 @@ async fn transport_refusals_carry_the_spec_http_codes() {
     let huge = format!(
         "{}<!-- {} -->",
         good,
-        "x".repeat(heatflex::api::DEFAULT_BODY_LIMIT_BYTES)
+        "x".repeat(heatflex::http::DEFAULT_BODY_LIMIT_BYTES)
     );
     assert_eq!(problem(post_xml(&app, huge).await).await.0, 413);
 

@@ -12,15 +12,15 @@ use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use chrono::NaiveDate;
-use heatflex_house::HouseParams;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::AppState;
-use super::extract::ValidJson;
-use super::problem::{AppError, Problem};
 use crate::evaluation::{self, DailyWindow, EvaluationSpec};
+use crate::http::extract::ValidJson;
+use crate::http::problem::{AppError, Problem};
 use crate::plots::{self, Format, PLOTS};
+use crate::service::ServiceError;
 use crate::store::EvaluationOutput;
 
 /// Running jobs: progress and a cancel flag each, and the queue.
@@ -133,15 +133,13 @@ fn links(id: &str) -> Links {
 }
 
 async fn status_of(state: &AppState, id: &str) -> Result<EvaluationStatus, AppError> {
-    let row = state
-        .store
-        .evaluation(id)
-        .await?
-        .ok_or_else(|| AppError::NotFound {
+    let row = state.services.store.evaluation(id).await?.ok_or_else(|| {
+        AppError::from(ServiceError::NotFound {
             what: "evaluation",
             id: id.to_owned(),
             field: None,
-        })?;
+        })
+    })?;
     let progress = match (&row.status[..], state.jobs.get(id)) {
         ("running", Some(c)) => c.progress(),
         _ => row.progress,
@@ -166,25 +164,13 @@ pub async fn create_evaluation(
     State(state): State<AppState>,
     ValidJson(body): ValidJson<NewEvaluation>,
 ) -> Result<Response, AppError> {
-    let building = match state.store.building(&body.building_id).await? {
-        Some(b) => b,
-        None => {
-            return Err(AppError::NotFound {
-                what: "building",
-                id: body.building_id.clone(),
-                field: Some("building_id".into()),
-            });
-        }
-    };
-    let mut params = HouseParams::default();
-    if let Some(map) = building["parameters"].as_object() {
-        for (k, v) in map {
-            params
-                .set(k, v.as_f64().unwrap_or_default())
-                .map_err(AppError::internal)?;
-        }
-    }
-    let available = state.controllers.available();
+    let params = state
+        .services
+        .building(&body.building_id, Some("building_id"))
+        .await?
+        .house()
+        .map_err(AppError::internal)?;
+    let available = state.services.controllers.available();
     let policies = body.policies.clone().unwrap_or_else(|| available.clone());
     if policies.is_empty() {
         return Err(AppError::invalid(
@@ -261,6 +247,7 @@ pub async fn create_evaluation(
     };
     let id = uuid::Uuid::new_v4().to_string();
     state
+        .services
         .store
         .insert_evaluation(
             &id,
@@ -290,6 +277,7 @@ fn spawn_job(state: AppState, id: String, spec: EvaluationSpec) {
             } else {
                 tracing::error!(evaluation = %id, error = %e, "evaluation failed");
                 let _ = state
+                    .services
                     .store
                     .set_evaluation_status(&id, "failed", control.progress(), Some(&e))
                     .await;
@@ -317,6 +305,7 @@ async fn run_job(
         return Err("cancelled".into());
     }
     if !state
+        .services
         .store
         .set_evaluation_status(id, "running", 0.0, None)
         .await
@@ -325,8 +314,8 @@ async fn run_job(
         return Err("cancelled".into());
     }
     let (data, controllers, ctl) = (
-        Arc::clone(&state.data),
-        Arc::clone(&state.controllers),
+        Arc::clone(&state.services.data),
+        Arc::clone(&state.services.controllers),
         Arc::clone(control),
     );
     let out = tokio::task::spawn_blocking(move || -> Result<EvaluationOutput, String> {
@@ -357,6 +346,7 @@ async fn run_job(
     .await
     .map_err(|e| e.to_string())??;
     state
+        .services
         .store
         .finish_evaluation(id, &out)
         .await
@@ -385,6 +375,7 @@ pub async fn cancel_evaluation(
         c.cancelled.store(true, Ordering::Relaxed);
     }
     if !state
+        .services
         .store
         .set_evaluation_status(
             &id,
@@ -394,13 +385,13 @@ pub async fn cancel_evaluation(
         )
         .await?
     {
-        return Err(AppError::Conflict {
+        return Err(AppError::from(ServiceError::Conflict {
             field: None,
             detail: format!(
                 "evaluation {id} is {} and cannot be cancelled",
                 current.status
             ),
-        });
+        }));
     }
     Ok(Json(status_of(&state, &id).await?))
 }
@@ -408,10 +399,10 @@ pub async fn cancel_evaluation(
 async fn finished(state: &AppState, id: &str) -> Result<(), AppError> {
     let s = status_of(state, id).await?;
     if s.status != "done" {
-        return Err(AppError::Conflict {
+        return Err(AppError::from(ServiceError::Conflict {
             field: None,
             detail: format!("evaluation {id} is {}, not done", s.status),
-        });
+        }));
     }
     Ok(())
 }
@@ -439,15 +430,16 @@ pub async fn evaluation_file(
             return Ok(Json(status_of(&state, &id).await?.results).into_response());
         }
         other => {
-            return Err(AppError::NotFound {
+            return Err(AppError::from(ServiceError::NotFound {
                 what: "evaluation file",
                 id: other.to_owned(),
                 field: None,
-            });
+            }));
         }
     };
     finished(&state, &id).await?;
     let text = state
+        .services
         .store
         .evaluation_text(&id, column)
         .await?
@@ -465,20 +457,25 @@ pub async fn evaluation_plot(
     let (name, ext) = file.rsplit_once('.').unwrap_or((file.as_str(), ""));
     let format = Format::parse(ext)
         .filter(|_| PLOTS.contains(&name))
-        .ok_or_else(|| AppError::NotFound {
-            what: "plot",
-            id: file.clone(),
-            field: None,
+        .ok_or_else(|| {
+            AppError::from(ServiceError::NotFound {
+                what: "plot",
+                id: file.clone(),
+                field: None,
+            })
         })?;
     finished(&state, &id).await?;
     let bytes = state
+        .services
         .store
         .evaluation_plot(&id, name, ext)
         .await?
-        .ok_or_else(|| AppError::NotFound {
-            what: "plot",
-            id: file.clone(),
-            field: None,
+        .ok_or_else(|| {
+            AppError::from(ServiceError::NotFound {
+                what: "plot",
+                id: file.clone(),
+                field: None,
+            })
         })?;
     Ok(typed(format.content_type(), bytes))
 }

@@ -9,10 +9,9 @@ use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
-use super::extract::ValidJson;
-use super::problem::{AppError, Problem};
+use crate::http::extract::ValidJson;
+use crate::http::problem::{AppError, Problem};
 use crate::store::{Participant, UftpMessage};
-use crate::uftp::agent::check_participant;
 
 type Result<T> = std::result::Result<T, AppError>;
 
@@ -36,14 +35,6 @@ pub struct MessageQuery {
     pub offset: Option<i64>,
 }
 
-fn not_found(domain: String, role: &str) -> AppError {
-    AppError::NotFound {
-        what: "participant",
-        id: format!("{role}/{domain}"),
-        field: None,
-    }
-}
-
 /// Register or replace a participant (its public key and endpoint).
 #[utoipa::path(put, path = "/v1/participants/{role}/{domain}", tag = "uftp",
     params(("role" = String, Path, description = "AGR, CRO or DSO"), ("domain" = String, Path)),
@@ -56,16 +47,10 @@ pub async fn put_participant(
     Path((role, domain)): Path<(String, String)>,
     ValidJson(body): ValidJson<NewParticipant>,
 ) -> Result<impl IntoResponse> {
-    check_participant(&domain, &role, &body.public_key, &body.endpoint)?;
-    let created = state
-        .store
-        .upsert_participant(&domain, &role, body.public_key.trim(), &body.endpoint)
+    let (participant, created) = state
+        .services
+        .put_participant(&domain, &role, &body.public_key, &body.endpoint)
         .await?;
-    let participant = state
-        .store
-        .participant(&domain, &role)
-        .await?
-        .ok_or_else(|| AppError::internal("participant vanished"))?;
     let status = if created {
         StatusCode::CREATED
     } else {
@@ -77,7 +62,7 @@ pub async fn put_participant(
 #[utoipa::path(get, path = "/v1/participants", tag = "uftp",
     responses((status = 200, body = [Participant])))]
 pub async fn list_participants(State(state): State<AppState>) -> Result<Json<Vec<Participant>>> {
-    Ok(Json(state.store.participants().await?))
+    Ok(Json(state.services.participants().await?))
 }
 
 #[utoipa::path(get, path = "/v1/participants/{role}/{domain}", tag = "uftp",
@@ -87,10 +72,7 @@ pub async fn get_participant(
     State(state): State<AppState>,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<Json<Participant>> {
-    match state.store.participant(&domain, &role).await? {
-        Some(p) => Ok(Json(p)),
-        None => Err(not_found(domain, &role)),
-    }
+    Ok(Json(state.services.participant(&domain, &role).await?))
 }
 
 #[utoipa::path(delete, path = "/v1/participants/{role}/{domain}", tag = "uftp",
@@ -100,11 +82,8 @@ pub async fn delete_participant(
     State(state): State<AppState>,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<StatusCode> {
-    if state.store.delete_participant(&domain, &role).await? {
-        Ok(StatusCode::NO_CONTENT)
-    } else {
-        Err(not_found(domain, &role))
-    }
+    state.services.delete_participant(&domain, &role).await?;
+    Ok(StatusCode::NO_CONTENT)
 }
 
 /// UFTP messages received and sent, in order, with delivery state and the peer's answers.
@@ -114,18 +93,10 @@ pub async fn list_messages(
     State(state): State<AppState>,
     Query(q): Query<MessageQuery>,
 ) -> Result<Json<Vec<UftpMessage>>> {
-    let limit = q.limit.unwrap_or(100);
-    let offset = q.offset.unwrap_or(0);
-    if !(1..=500).contains(&limit) {
-        return Err(AppError::invalid("limit", "`limit` must be 1..500"));
-    }
-    if offset < 0 {
-        return Err(AppError::invalid("offset", "`offset` must not be negative"));
-    }
     Ok(Json(
         state
-            .store
-            .uftp_messages(q.conversation_id.as_deref(), limit, offset)
+            .services
+            .uftp_messages(q.conversation_id.as_deref(), q.limit, q.offset)
             .await?,
     ))
 }

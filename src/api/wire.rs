@@ -1,6 +1,7 @@
-//! Wire types of the JSON API (`/v1`), kept apart from the handlers. They generate the OpenAPI
-//! document. Powers are W; in flexibility messages they are deviations from the baseline
-//! (positive = more consumption), as in UFTP.
+//! Wire types of the JSON API (`/v1`), kept apart from the handlers and from the domain's
+//! records: this is the JSON API's format, and they generate its OpenAPI document. Conversions to
+//! and from the domain are at the end. Powers are W; in flexibility messages they are deviations
+//! from the baseline (positive = more consumption), as in UFTP.
 
 use std::collections::BTreeMap;
 
@@ -8,10 +9,39 @@ use chrono::{DateTime, FixedOffset, NaiveDate};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
-use crate::flex::offers::Tradeoffs;
+use crate::domain::records as domain;
 
 fn one() -> i64 {
     1
+}
+
+/// What providing an option costs the household, against the same policy's run without requests.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Tradeoffs {
+    /// Change of the mean indoor temperature over the horizon (K).
+    pub delta_mean_indoor_k: f64,
+    /// Change of the average (signed) deviation from the 21 °C setpoint (K).
+    pub delta_avg_setpoint_deviation_k: f64,
+    /// Change of the mean absolute deviation from the 21 °C setpoint (K).
+    pub delta_avg_abs_setpoint_deviation_k: f64,
+    /// Lowest indoor temperature with the option, and without (°C).
+    pub min_indoor_c: f64,
+    pub baseline_min_indoor_c: f64,
+    /// Change of the discomfort outside 20–22 °C (K·h).
+    pub delta_discomfort_kh: f64,
+    /// Change of the electric energy in the requested window (first to last requested ISP) (kWh).
+    pub delta_energy_window_kwh: f64,
+    /// Change of the electric energy over the whole horizon (day and rebound window) (kWh).
+    pub delta_energy_horizon_kwh: f64,
+    /// Change of the electricity cost (SEK) and of the CO₂ emissions (kg) over the horizon.
+    pub delta_cost_sek: f64,
+    pub delta_co2_kg: f64,
+    /// Requested ISPs, and those delivered inside the requested bounds.
+    pub requested_isps: usize,
+    pub delivered_isps: usize,
+    pub delivered_share: f64,
+    /// End of the simulated horizon (hours after the day's start).
+    pub horizon_hours: f64,
 }
 
 /// A building to register.
@@ -252,4 +282,189 @@ pub struct Health {
     pub status: String,
     pub version: String,
     pub policies: usize,
+}
+
+// --- conversions between this face's wire format and the domain -----------------------------
+
+/// Same fields, same names: the JSON API shows the domain's records as they are. Fields listed
+/// after `;` are converted themselves.
+macro_rules! same_fields {
+    ($from:ty => $to:ty { $($field:ident),* $(,)? $(; $($conv:ident),*)? }) => {
+        impl From<$from> for $to {
+            fn from(v: $from) -> Self {
+                Self { $($field: v.$field,)* $($($conv: v.$conv.into(),)*)? }
+            }
+        }
+    };
+}
+
+same_fields!(domain::Building => Building {
+    id, name, congestion_point, time_zone, parameters, overrides, created_at
+});
+same_fields!(domain::Isp => Isp { start, duration, power });
+same_fields!(Isp => domain::Isp { start, duration, power });
+same_fields!(domain::Tradeoffs => Tradeoffs {
+    delta_mean_indoor_k, delta_avg_setpoint_deviation_k, delta_avg_abs_setpoint_deviation_k,
+    min_indoor_c, baseline_min_indoor_c, delta_discomfort_kh, delta_energy_window_kwh,
+    delta_energy_horizon_kwh, delta_cost_sek, delta_co2_kg, requested_isps, delivered_isps,
+    delivered_share, horizon_hours
+});
+same_fields!(domain::FlexRequestResponse => FlexRequestResponse {
+    result, rejection_reason, flex_request_message_id
+});
+same_fields!(FlexRequestIsp => domain::FlexRequestIsp {
+    min_power, max_power, start, duration; disposition
+});
+same_fields!(domain::FlexRequestIsp => FlexRequestIsp {
+    min_power, max_power, start, duration; disposition
+});
+
+impl From<Disposition> for domain::Disposition {
+    fn from(d: Disposition) -> Self {
+        match d {
+            Disposition::Requested => Self::Requested,
+            Disposition::Available => Self::Available,
+        }
+    }
+}
+
+impl From<domain::Disposition> for Disposition {
+    fn from(d: domain::Disposition) -> Self {
+        match d {
+            domain::Disposition::Requested => Self::Requested,
+            domain::Disposition::Available => Self::Available,
+        }
+    }
+}
+
+/// A list converted element by element.
+fn all<A, B: From<A>>(items: Vec<A>) -> Vec<B> {
+    items.into_iter().map(B::from).collect()
+}
+
+impl From<domain::FlexOrder> for FlexOrder {
+    fn from(o: domain::FlexOrder) -> Self {
+        Self {
+            id: o.id,
+            flex_offer_id: o.flex_offer_id,
+            option_reference: o.option_reference,
+            order_reference: o.order_reference,
+            policy: o.policy,
+            activation_factor: o.activation_factor,
+            price: o.price,
+            currency: o.currency,
+            isps: all(o.isps),
+            created_at: o.created_at,
+        }
+    }
+}
+
+impl From<domain::DPrognosis> for DPrognosis {
+    fn from(p: domain::DPrognosis) -> Self {
+        Self {
+            id: p.id,
+            building_id: p.building_id,
+            congestion_point: p.congestion_point,
+            period: p.period,
+            isp_duration: p.isp_duration,
+            time_zone: p.time_zone,
+            source: p.source.as_str().into(),
+            policy: p.policy,
+            isps: all(p.isps),
+            created_at: p.created_at,
+        }
+    }
+}
+
+impl From<domain::OfferOption> for OfferOption {
+    fn from(o: domain::OfferOption) -> Self {
+        Self {
+            option_reference: o.option_reference,
+            policy: o.policy,
+            price: o.price,
+            min_activation_factor: o.min_activation_factor,
+            isps: all(o.isps),
+            tradeoffs: o.tradeoffs.into(),
+        }
+    }
+}
+
+impl From<domain::FlexOffer> for FlexOffer {
+    fn from(o: domain::FlexOffer) -> Self {
+        Self {
+            id: o.id,
+            flex_request_id: o.flex_request_id,
+            flex_request_message_id: o.flex_request_message_id,
+            d_prognosis_id: o.d_prognosis_id,
+            building_id: o.building_id,
+            congestion_point: o.congestion_point,
+            period: o.period,
+            isp_duration: o.isp_duration,
+            time_zone: o.time_zone,
+            expiration_date_time: o.expiration_date_time,
+            currency: o.currency,
+            options: all(o.options),
+        }
+    }
+}
+
+impl From<domain::FlexRequestAnswer> for FlexRequestAnswer {
+    fn from(a: domain::FlexRequestAnswer) -> Self {
+        Self {
+            id: a.id,
+            response: a.response.into(),
+            d_prognosis_id: a.d_prognosis_id,
+            offer: a.offer.map(Into::into),
+        }
+    }
+}
+
+impl From<NewFlexRequest> for domain::FlexRequest {
+    fn from(r: NewFlexRequest) -> Self {
+        Self {
+            message_id: r.message_id,
+            conversation_id: r.conversation_id,
+            sender_domain: r.sender_domain,
+            period: r.period,
+            isp_duration: r.isp_duration,
+            time_zone: r.time_zone,
+            congestion_point: r.congestion_point,
+            revision: r.revision,
+            expiration_date_time: r.expiration_date_time,
+            isps: all(r.isps),
+            building_id: r.building_id,
+            d_prognosis_id: r.d_prognosis_id,
+            policies: r.policies,
+        }
+    }
+}
+
+impl From<domain::FlexRequest> for NewFlexRequest {
+    fn from(r: domain::FlexRequest) -> Self {
+        Self {
+            message_id: r.message_id,
+            conversation_id: r.conversation_id,
+            sender_domain: r.sender_domain,
+            period: r.period,
+            isp_duration: r.isp_duration,
+            time_zone: r.time_zone,
+            congestion_point: r.congestion_point,
+            revision: r.revision,
+            expiration_date_time: r.expiration_date_time,
+            isps: all(r.isps),
+            building_id: r.building_id,
+            d_prognosis_id: r.d_prognosis_id,
+            policies: r.policies,
+        }
+    }
+}
+
+impl From<domain::StoredFlexRequest> for StoredFlexRequest {
+    fn from(s: domain::StoredFlexRequest) -> Self {
+        Self {
+            id: s.id,
+            request: s.request.into(),
+            answer: s.answer.into(),
+        }
+    }
 }

@@ -2,5 +2,4 @@
 //! trade-offs and prices. No HTTP and no storage here.
 
 pub mod offers;
-pub mod time;
 pub mod twin;

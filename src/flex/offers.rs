@@ -5,9 +5,9 @@
 use heatflex_env::Kpis;
 use heatflex_env::flex::CongestedPtu;
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
-use crate::flex::time::IspDay;
+use crate::domain::IspDay;
+use crate::domain::records::Tradeoffs;
 use crate::flex::twin::{Twin, TwinRun, TwinSettings};
 
 /// How an option is priced (documented in `docs/api.md`).
@@ -35,35 +35,6 @@ pub struct RequestedIsp {
     pub number: usize,
     pub min_power_w: f64,
     pub max_power_w: f64,
-}
-
-/// What providing an option costs the household, against the same policy's run without requests.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Tradeoffs {
-    /// Change of the mean indoor temperature over the horizon (K).
-    pub delta_mean_indoor_k: f64,
-    /// Change of the average (signed) deviation from the 21 °C setpoint (K).
-    pub delta_avg_setpoint_deviation_k: f64,
-    /// Change of the mean absolute deviation from the 21 °C setpoint (K).
-    pub delta_avg_abs_setpoint_deviation_k: f64,
-    /// Lowest indoor temperature with the option, and without (°C).
-    pub min_indoor_c: f64,
-    pub baseline_min_indoor_c: f64,
-    /// Change of the discomfort outside 20–22 °C (K·h).
-    pub delta_discomfort_kh: f64,
-    /// Change of the electric energy in the requested window (first to last requested ISP) (kWh).
-    pub delta_energy_window_kwh: f64,
-    /// Change of the electric energy over the whole horizon (day and rebound window) (kWh).
-    pub delta_energy_horizon_kwh: f64,
-    /// Change of the electricity cost (SEK) and of the CO₂ emissions (kg) over the horizon.
-    pub delta_cost_sek: f64,
-    pub delta_co2_kg: f64,
-    /// Requested ISPs, and those delivered inside the requested bounds.
-    pub requested_isps: usize,
-    pub delivered_isps: usize,
-    pub delivered_share: f64,
-    /// End of the simulated horizon (hours after the day's start).
-    pub horizon_hours: f64,
 }
 
 /// One computed option.

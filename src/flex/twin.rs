@@ -10,7 +10,7 @@ use heatflex_house::{Dataset, HouseParams, NativePlant};
 use serde::Serialize;
 
 use crate::controllers::Controllers;
-use crate::flex::time::IspDay;
+use crate::domain::IspDay;
 
 /// How the twin is set up (documented in `docs/api.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

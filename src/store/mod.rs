@@ -1,78 +1,65 @@
 //! The SQLite store (sqlx): one file, migrated on open; every request's records written in one
-//! transaction. Bodies are stored as the JSON the API returns, so a read gives back exactly what
-//! was answered.
+//! transaction. Callers hand in and get back the domain's records; rows and JSON columns stay in
+//! here.
 
 use std::path::Path;
 use std::str::FromStr;
 
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
+
+use crate::domain::records::{
+    Building, DPrognosis, FlexOffer, FlexOrder, FlexRequest, FlexRequestAnswer, StoredFlexRequest,
+};
 
 mod uftp;
 pub use uftp::{NewUftpMessage, Participant, UftpMessage};
 
-/// A stored record: id and JSON body.
+/// A JSON column of the store.
 pub type Body = serde_json::Value;
+
+/// What the store can fail with.
+pub type StoreError = sqlx::Error;
 
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: SqlitePool,
 }
 
-/// A flex-request row looked up by its message id.
-#[derive(Debug, Clone)]
-pub struct StoredRequest {
-    pub id: String,
-    pub request: Body,
-    pub answer: Body,
-}
-
-/// Everything one FlexRequest produces, written together.
+/// Everything one FlexRequest produces, written together: the request, its answer (with the
+/// offer, if one was made) and a D-prognosis generated for it.
 #[derive(Debug, Clone)]
 pub struct FlexRequestRecords {
-    pub request_id: String,
     pub sender: String,
-    pub message_id: String,
-    pub building_id: String,
-    pub request: Body,
-    pub answer: Body,
-    pub result: String,
-    /// A D-prognosis generated for it, if any: (id, building, period, isp_duration, tz, policy, body).
-    pub generated_prognosis: Option<PrognosisRecord>,
-    /// The offer: (id, d_prognosis_id, expiration, body).
-    pub offer: Option<(String, String, String, Body)>,
-}
-
-#[derive(Debug, Clone)]
-pub struct PrognosisRecord {
-    pub id: String,
-    pub building_id: String,
-    pub period: String,
-    pub isp_duration: String,
-    pub time_zone: String,
-    pub source: &'static str,
-    pub policy: Option<String>,
-    pub body: Body,
+    pub request: FlexRequest,
+    pub answer: FlexRequestAnswer,
+    pub generated_prognosis: Option<DPrognosis>,
 }
 
 /// Outcome of inserting a flex request.
 pub enum Inserted {
     New,
     /// Another request with the same sender and message id got there first.
-    Duplicate(StoredRequest),
+    Duplicate(Box<StoredFlexRequest>),
 }
 
 fn now() -> String {
     chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
 }
 
-fn json(text: String) -> Result<Body, sqlx::Error> {
-    serde_json::from_str(&text).map_err(|e| sqlx::Error::Decode(Box::new(e)))
+fn decode<T: DeserializeOwned>(text: &str) -> Result<T, StoreError> {
+    serde_json::from_str(text).map_err(|e| sqlx::Error::Decode(Box::new(e)))
+}
+
+fn encode<T: Serialize>(value: &T) -> Result<String, StoreError> {
+    serde_json::to_string(value).map_err(|e| sqlx::Error::Encode(Box::new(e)))
 }
 
 impl Store {
     /// Opens (creating if missing) and migrates the database file.
-    pub async fn open(path: &Path) -> Result<Self, sqlx::Error> {
+    pub async fn open(path: &Path) -> Result<Self, StoreError> {
         let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
@@ -91,46 +78,41 @@ impl Store {
         self.pool.close().await;
     }
 
-    pub async fn insert_building(
-        &self,
-        id: &str,
-        body: &Body,
-        overrides: &Body,
-    ) -> Result<(), sqlx::Error> {
+    pub async fn insert_building(&self, b: &Building) -> Result<(), StoreError> {
         sqlx::query(
             "INSERT INTO buildings (id, name, congestion_point, time_zone, parameters, overrides, created_at, seq)
              VALUES (?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
         )
-        .bind(id)
-        .bind(body["name"].as_str())
-        .bind(body["congestion_point"].as_str())
-        .bind(body["time_zone"].as_str())
-        .bind(body["parameters"].to_string())
-        .bind(overrides.to_string())
-        .bind(body["created_at"].as_str())
+        .bind(&b.id)
+        .bind(&b.name)
+        .bind(&b.congestion_point)
+        .bind(&b.time_zone)
+        .bind(encode(&b.parameters)?)
+        .bind(encode(&b.overrides)?)
+        .bind(&b.created_at)
         .execute(&self.pool)
         .await?;
         Ok(())
     }
 
-    fn building_body(row: &sqlx::sqlite::SqliteRow) -> Result<Body, sqlx::Error> {
-        Ok(serde_json::json!({
-            "id": row.try_get::<String, _>("id")?,
-            "name": row.try_get::<String, _>("name")?,
-            "congestion_point": row.try_get::<String, _>("congestion_point")?,
-            "time_zone": row.try_get::<String, _>("time_zone")?,
-            "parameters": json(row.try_get("parameters")?)?,
-            "overrides": json(row.try_get("overrides")?)?,
-            "created_at": row.try_get::<String, _>("created_at")?,
-        }))
+    fn building_of_row(row: &sqlx::sqlite::SqliteRow) -> Result<Building, StoreError> {
+        Ok(Building {
+            id: row.try_get("id")?,
+            name: row.try_get("name")?,
+            congestion_point: row.try_get("congestion_point")?,
+            time_zone: row.try_get("time_zone")?,
+            parameters: decode(row.try_get("parameters")?)?,
+            overrides: decode(row.try_get("overrides")?)?,
+            created_at: row.try_get("created_at")?,
+        })
     }
 
-    pub async fn building(&self, id: &str) -> Result<Option<Body>, sqlx::Error> {
+    pub async fn building(&self, id: &str) -> Result<Option<Building>, StoreError> {
         let row = sqlx::query("SELECT * FROM buildings WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
-        row.as_ref().map(Self::building_body).transpose()
+        row.as_ref().map(Self::building_of_row).transpose()
     }
 
     /// A page of buildings in creation order, and the total count.
@@ -138,7 +120,7 @@ impl Store {
         &self,
         limit: i64,
         offset: i64,
-    ) -> Result<(Vec<Body>, i64), sqlx::Error> {
+    ) -> Result<(Vec<Building>, i64), StoreError> {
         let rows = sqlx::query("SELECT * FROM buildings ORDER BY seq LIMIT ? OFFSET ?")
             .bind(limit)
             .bind(offset)
@@ -149,7 +131,7 @@ impl Store {
             .await?;
         Ok((
             rows.iter()
-                .map(Self::building_body)
+                .map(Self::building_of_row)
                 .collect::<Result<_, _>>()?,
             total,
         ))
@@ -157,65 +139,70 @@ impl Store {
 
     async fn insert_prognosis_in(
         tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-        p: &PrognosisRecord,
-    ) -> Result<(), sqlx::Error> {
+        p: &DPrognosis,
+    ) -> Result<(), StoreError> {
         sqlx::query(
             "INSERT INTO d_prognoses (id, building_id, period, isp_duration, time_zone, source, policy, body, created_at)
              VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&p.id)
         .bind(&p.building_id)
-        .bind(&p.period)
+        .bind(p.period.to_string())
         .bind(&p.isp_duration)
         .bind(&p.time_zone)
-        .bind(p.source)
+        .bind(p.source.as_str())
         .bind(&p.policy)
-        .bind(p.body.to_string())
+        .bind(encode(p)?)
         .bind(now())
         .execute(&mut **tx)
         .await?;
         Ok(())
     }
 
-    pub async fn insert_prognosis(&self, p: &PrognosisRecord) -> Result<(), sqlx::Error> {
+    pub async fn insert_prognosis(&self, p: &DPrognosis) -> Result<(), StoreError> {
         let mut tx = self.pool.begin().await?;
         Self::insert_prognosis_in(&mut tx, p).await?;
         tx.commit().await
     }
 
-    async fn body_of(&self, sql: &str, id: &str) -> Result<Option<Body>, sqlx::Error> {
+    async fn body_of<T: DeserializeOwned>(
+        &self,
+        sql: &str,
+        id: &str,
+    ) -> Result<Option<T>, StoreError> {
         let text: Option<String> = sqlx::query_scalar(sql)
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
-        text.map(json).transpose()
+        text.as_deref().map(decode).transpose()
     }
 
-    pub async fn prognosis(&self, id: &str) -> Result<Option<Body>, sqlx::Error> {
+    pub async fn prognosis(&self, id: &str) -> Result<Option<DPrognosis>, StoreError> {
         self.body_of("SELECT body FROM d_prognoses WHERE id = ?", id)
             .await
     }
 
-    pub async fn flex_request(&self, id: &str) -> Result<Option<Body>, sqlx::Error> {
-        let row = sqlx::query("SELECT request, answer FROM flex_requests WHERE id = ?")
+    fn stored_request(row: &sqlx::sqlite::SqliteRow) -> Result<StoredFlexRequest, StoreError> {
+        Ok(StoredFlexRequest {
+            id: row.try_get("id")?,
+            request: decode(row.try_get("request")?)?,
+            answer: decode(row.try_get("answer")?)?,
+        })
+    }
+
+    pub async fn flex_request(&self, id: &str) -> Result<Option<StoredFlexRequest>, StoreError> {
+        let row = sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
-        row.map(|r| {
-            Ok(serde_json::json!({
-                "id": id,
-                "request": json(r.try_get("request")?)?,
-                "answer": json(r.try_get("answer")?)?,
-            }))
-        })
-        .transpose()
+        row.as_ref().map(Self::stored_request).transpose()
     }
 
     pub async fn request_by_message(
         &self,
         sender: &str,
         message_id: &str,
-    ) -> Result<Option<StoredRequest>, sqlx::Error> {
+    ) -> Result<Option<StoredFlexRequest>, StoreError> {
         let row = sqlx::query(
             "SELECT id, request, answer FROM flex_requests WHERE sender = ? AND message_id = ?",
         )
@@ -223,36 +210,34 @@ impl Store {
         .bind(message_id)
         .fetch_optional(&self.pool)
         .await?;
-        row.map(|r| {
-            Ok(StoredRequest {
-                id: r.try_get("id")?,
-                request: json(r.try_get("request")?)?,
-                answer: json(r.try_get("answer")?)?,
-            })
-        })
-        .transpose()
+        row.as_ref().map(Self::stored_request).transpose()
     }
 
     /// Writes a request, its answer, a generated prognosis and the offer in one transaction.
     pub async fn insert_flex_request(
         &self,
         r: &FlexRequestRecords,
-    ) -> Result<Inserted, sqlx::Error> {
+    ) -> Result<Inserted, StoreError> {
         let mut tx = self.pool.begin().await?;
         if let Some(p) = &r.generated_prognosis {
             Self::insert_prognosis_in(&mut tx, p).await?;
         }
+        let result = if r.answer.accepted() {
+            "Accepted"
+        } else {
+            "Rejected"
+        };
         let inserted = sqlx::query(
             "INSERT INTO flex_requests (id, sender, message_id, building_id, request, answer, result, created_at)
              VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (sender, message_id) DO NOTHING",
         )
-        .bind(&r.request_id)
+        .bind(&r.answer.id)
         .bind(&r.sender)
-        .bind(&r.message_id)
-        .bind(&r.building_id)
-        .bind(r.request.to_string())
-        .bind(r.answer.to_string())
-        .bind(&r.result)
+        .bind(&r.request.message_id)
+        .bind(&r.request.building_id)
+        .bind(encode(&r.request)?)
+        .bind(encode(&r.answer)?)
+        .bind(result)
         .bind(now())
         .execute(&mut *tx)
         .await?
@@ -260,21 +245,21 @@ impl Store {
         if inserted == 0 {
             tx.rollback().await?;
             let existing = self
-                .request_by_message(&r.sender, &r.message_id)
+                .request_by_message(&r.sender, &r.request.message_id)
                 .await?
                 .ok_or(sqlx::Error::RowNotFound)?;
-            return Ok(Inserted::Duplicate(existing));
+            return Ok(Inserted::Duplicate(Box::new(existing)));
         }
-        if let Some((id, prognosis_id, expiration, body)) = &r.offer {
+        if let Some(offer) = &r.answer.offer {
             sqlx::query(
                 "INSERT INTO flex_offers (id, flex_request_id, d_prognosis_id, expiration_date_time, body, created_at)
                  VALUES (?, ?, ?, ?, ?, ?)",
             )
-            .bind(id)
-            .bind(&r.request_id)
-            .bind(prognosis_id)
-            .bind(expiration)
-            .bind(body.to_string())
+            .bind(&offer.id)
+            .bind(&r.answer.id)
+            .bind(&offer.d_prognosis_id)
+            .bind(offer.expiration_date_time.to_rfc3339())
+            .bind(encode(offer)?)
             .bind(now())
             .execute(&mut *tx)
             .await?;
@@ -283,31 +268,23 @@ impl Store {
         Ok(Inserted::New)
     }
 
-    pub async fn offer(&self, id: &str) -> Result<Option<Body>, sqlx::Error> {
+    pub async fn offer(&self, id: &str) -> Result<Option<FlexOffer>, StoreError> {
         self.body_of("SELECT body FROM flex_offers WHERE id = ?", id)
             .await
     }
 
     /// Inserts an order; `Ok(false)` when the offer was already ordered.
-    pub async fn insert_order(
-        &self,
-        id: &str,
-        offer_id: &str,
-        option_reference: &str,
-        order_reference: &str,
-        activation_factor: f64,
-        body: &Body,
-    ) -> Result<bool, sqlx::Error> {
+    pub async fn insert_order(&self, order: &FlexOrder) -> Result<bool, StoreError> {
         let rows = sqlx::query(
             "INSERT INTO flex_orders (id, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
              VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (flex_offer_id) DO NOTHING",
         )
-        .bind(id)
-        .bind(offer_id)
-        .bind(option_reference)
-        .bind(order_reference)
-        .bind(activation_factor)
-        .bind(body.to_string())
+        .bind(&order.id)
+        .bind(&order.flex_offer_id)
+        .bind(&order.option_reference)
+        .bind(&order.order_reference)
+        .bind(order.activation_factor)
+        .bind(encode(order)?)
         .bind(now())
         .execute(&self.pool)
         .await?
@@ -315,7 +292,7 @@ impl Store {
         Ok(rows == 1)
     }
 
-    pub async fn order(&self, id: &str) -> Result<Option<Body>, sqlx::Error> {
+    pub async fn order(&self, id: &str) -> Result<Option<FlexOrder>, StoreError> {
         self.body_of("SELECT body FROM flex_orders WHERE id = ?", id)
             .await
     }
@@ -433,13 +410,14 @@ impl Store {
             Ok(EvaluationRow {
                 id: r.try_get("id")?,
                 building_id: r.try_get("building_id")?,
-                spec: json(r.try_get("spec")?)?,
+                spec: decode(r.try_get("spec")?)?,
                 status: r.try_get("status")?,
                 progress: r.try_get("progress")?,
                 error: r.try_get("error")?,
                 results: r
                     .try_get::<Option<String>, _>("results")?
-                    .map(json)
+                    .as_deref()
+                    .map(decode)
                     .transpose()?,
             })
         })

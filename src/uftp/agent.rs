@@ -8,13 +8,13 @@ use std::time::{Duration, Instant};
 
 use chrono::{DateTime, SecondsFormat, Utc};
 
-use super::keys::{PrivateKey, PublicKey};
+use super::UftpState as AppState;
 use super::messages::{self as m, Body, Message, Meta, Role};
 use super::xml::Element;
-use crate::api::AppState;
-use crate::api::handlers::{self, Answered};
-use crate::api::problem::AppError;
-use crate::api::wire;
+use crate::domain::keys::PrivateKey;
+use crate::domain::records::{Disposition, FlexOffer, FlexRequest, FlexRequestIsp, OfferOption};
+use crate::domain::{RejectionReason, check_participant};
+use crate::service::{NewOrder, ServiceError};
 use crate::store::{NewUftpMessage, UftpMessage};
 
 /// Delivery retries (the spec: temporary failures are retried with back-off for at least 1 h).
@@ -121,38 +121,6 @@ pub fn read_participants(path: &std::path::Path) -> anyhow::Result<Vec<Participa
     Ok(file.participant)
 }
 
-/// The checks of a participant registration.
-pub fn check_participant(
-    domain: &str,
-    role: &str,
-    public_key: &str,
-    endpoint: &str,
-) -> Result<(), AppError> {
-    if !super::xml::is_domain(domain) {
-        return Err(AppError::invalid(
-            "domain",
-            format!("`{domain}` is not an Internet domain (lower case, dotted)"),
-        ));
-    }
-    if Role::parse(role).is_none() {
-        return Err(AppError::invalid(
-            "role",
-            format!("`{role}` is not AGR, CRO or DSO"),
-        ));
-    }
-    PublicKey::from_base64(public_key)
-        .map_err(|e| AppError::invalid("public_key", e.to_string()))?;
-    let url = reqwest::Url::parse(endpoint)
-        .map_err(|e| AppError::invalid("endpoint", format!("`{endpoint}`: {e}")))?;
-    if !matches!(url.scheme(), "http" | "https") || url.host_str().is_none() {
-        return Err(AppError::invalid(
-            "endpoint",
-            format!("`{endpoint}` is not an http(s) URL"),
-        ));
-    }
-    Ok(())
-}
-
 struct Bucket {
     tokens: f64,
     at: Instant,
@@ -208,7 +176,7 @@ impl Agent {
 
 fn agent(state: &AppState) -> &Agent {
     state
-        .uftp
+        .agent
         .as_deref()
         .expect("UFTP processing runs only when UFTP is configured")
 }
@@ -247,7 +215,7 @@ async fn send(
         isp_duration: links.header.as_ref().map(|h| h.isp_duration.clone()),
         xml: element.to_document(),
     };
-    state.store.enqueue_outbound(&record).await?;
+    state.services.store.enqueue_outbound(&record).await?;
     agent(state).wake.notify_one();
     Ok(meta.message_id.clone())
 }
@@ -301,19 +269,19 @@ struct Rejection {
 }
 
 impl Rejection {
-    fn new(reason: &str, detail: impl std::fmt::Display) -> Self {
+    fn new(reason: RejectionReason, detail: impl std::fmt::Display) -> Self {
         Self {
             reason: format!("{reason}: {detail}"),
         }
     }
 
-    fn of(e: &AppError) -> Self {
-        if let AppError::Internal(message) = e {
+    fn of(e: &ServiceError) -> Self {
+        if let ServiceError::Internal(message) = e.untagged() {
             // Internals stay in the log; the peer gets the reference.
             let reference = uuid::Uuid::new_v4().to_string();
             tracing::error!(%reference, %message, "internal error answering a UFTP message");
             return Self::new(
-                "Invalid Message",
+                RejectionReason::InvalidMessage,
                 format!("heatflex could not answer (internal error, reference {reference})"),
             );
         }
@@ -331,7 +299,7 @@ type Processed = Result<Option<String>, Rejection>;
 /// Replies to a duplicate MessageID without processing it again.
 pub async fn reject_duplicate(state: &AppState, peer: (&str, Role), msg: &Message) {
     let rejection = Rejection::new(
-        "Duplicate Identifier",
+        RejectionReason::DuplicateIdentifier,
         format!(
             "MessageID {} was already received from {}",
             msg.meta.message_id, peer.0
@@ -354,6 +322,7 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
         Ok(record) => {
             let result = msg.kind.response.map(|_| "Accepted");
             state
+                .services
                 .store
                 .finish_inbound(seq, result, None, record.as_deref())
                 .await
@@ -363,6 +332,7 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
             match respond(&state, peer_ref, &msg, Some(&rejection.reason), None).await {
                 Ok(()) => {
                     state
+                        .services
                         .store
                         .finish_inbound(seq, Some("Rejected"), Some(&rejection.reason), None)
                         .await
@@ -378,7 +348,7 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
 
 /// Re-processes messages received before a restart whose processing had not finished.
 pub async fn resume(state: &AppState) -> Result<usize, sqlx::Error> {
-    let pending = state.store.unprocessed_inbound().await?;
+    let pending = state.services.store.unprocessed_inbound().await?;
     let n = pending.len();
     for row in pending {
         let Some(role) = Role::parse(&row.peer_role) else {
@@ -403,7 +373,7 @@ pub async fn resume(state: &AppState) -> Result<usize, sqlx::Error> {
 fn check_routing(state: &AppState, peer: (&str, Role), msg: &Message) -> Result<(), Rejection> {
     if msg.meta.sender_domain != peer.0 {
         return Err(Rejection::new(
-            "Invalid Sender",
+            RejectionReason::InvalidSender,
             format!(
                 "SenderDomain {} differs from the SignedMessage's {}",
                 msg.meta.sender_domain, peer.0
@@ -412,13 +382,13 @@ fn check_routing(state: &AppState, peer: (&str, Role), msg: &Message) -> Result<
     }
     if !msg.kind.agr_accepts {
         return Err(Rejection::new(
-            "Invalid Message",
+            RejectionReason::InvalidMessage,
             format!("'{}' is not a message an AGR accepts", msg.kind.name),
         ));
     }
     if msg.meta.recipient_domain != agent(state).settings.domain {
         return Err(Rejection::new(
-            "Unknown Recipient",
+            RejectionReason::UnknownRecipient,
             format!(
                 "RecipientDomain {} is not this participant ({})",
                 msg.meta.recipient_domain,
@@ -430,7 +400,7 @@ fn check_routing(state: &AppState, peer: (&str, Role), msg: &Message) -> Result<
         && !msg.kind.name.starts_with("AGRPortfolio");
     if from_dso_only && peer.1 != Role::Dso {
         return Err(Rejection::new(
-            "Invalid Sender",
+            RejectionReason::InvalidSender,
             format!(
                 "{} comes from a DSO, not a {}",
                 msg.kind.name,
@@ -444,7 +414,10 @@ fn check_routing(state: &AppState, peer: (&str, Role), msg: &Message) -> Result<
 async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Processed {
     let internal = |e: sqlx::Error| {
         tracing::error!(error = %e, "store");
-        Rejection::new("Invalid Message", "heatflex could not store the message")
+        Rejection::new(
+            RejectionReason::InvalidMessage,
+            "heatflex could not store the message",
+        )
     };
     match (&msg.body, msg.kind.name) {
         (Body::FlexRequest(request), _) => on_flex_request(state, peer, msg, request).await,
@@ -452,6 +425,7 @@ async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Proces
         (Body::Answer(answer), _) => {
             let reference = answer.reference.as_deref().unwrap_or_default();
             let known = state
+                .services
                 .store
                 .record_peer_answer(
                     peer.0,
@@ -473,7 +447,7 @@ async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Proces
             Ok(None)
         }
         (_, "FlexReservationUpdate") => Err(Rejection::new(
-            "Invalid Message",
+            RejectionReason::InvalidMessage,
             "heatflex holds no reservation contracts",
         )),
         // FlexSettlement, TestMessageResponse: logged, nothing to answer.
@@ -488,15 +462,16 @@ async fn on_flex_request(
     request: &m::FlexRequest,
 ) -> Processed {
     let header = &request.header;
-    let internal = |e: sqlx::Error| Rejection::of(&AppError::from(e));
+    let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
     let Some(building_id) = state
+        .services
         .store
         .building_of_congestion_point(&header.congestion_point)
         .await
         .map_err(internal)?
     else {
         return Err(Rejection::new(
-            "Invalid Congestion Point",
+            RejectionReason::InvalidCongestionPoint,
             format!(
                 "no building is registered on {} (FlexRequest@CongestionPoint)",
                 header.congestion_point
@@ -505,6 +480,7 @@ async fn on_flex_request(
     };
     let period = header.period.to_string();
     let sent = state
+        .services
         .store
         .prognosis_sent(
             peer.0,
@@ -514,51 +490,35 @@ async fn on_flex_request(
         )
         .await
         .map_err(internal)?;
-    let body = wire::NewFlexRequest {
-        message_id: msg.meta.message_id.clone(),
-        conversation_id: msg.meta.conversation_id.clone(),
-        sender_domain: Some(peer.0.to_owned()),
-        period: header.period,
-        isp_duration: header.isp_duration.clone(),
-        time_zone: header.time_zone.clone(),
-        congestion_point: header.congestion_point.clone(),
-        revision: request.revision,
-        expiration_date_time: request.expiration,
-        isps: request
-            .isps
-            .iter()
-            .map(|i| wire::FlexRequestIsp {
-                disposition: match i.disposition {
-                    m::Disposition::Requested => wire::Disposition::Requested,
-                    m::Disposition::Available => wire::Disposition::Available,
-                },
-                min_power: i.min_power,
-                max_power: i.max_power,
-                start: i.start,
-                duration: i.duration,
-            })
-            .collect(),
+    let body = flex_request_of(
+        peer.0,
+        msg,
+        request,
         building_id,
-        d_prognosis_id: sent.as_ref().and_then(|s| s.record_id.clone()),
-        policies: None,
-    };
-    let answer = match handlers::answer_flex_request(state, body).await {
-        Ok(Answered::New(a) | Answered::Replay(a)) => a,
+        sent.as_ref().and_then(|s| s.record_id.clone()),
+    );
+    let answer = match state.services.answer_flex_request(body).await {
+        Ok(answered) => answered.answer(),
         Err(e) => return Err(Rejection::of(&e)),
     };
-    if answer.response.result != "Accepted" {
+    if !answer.accepted() {
         let reason = answer
             .response
             .rejection_reason
             .clone()
-            .unwrap_or_else(|| "Invalid Message".into());
-        return Err(Rejection::new(
-            &reason,
-            format!("the answer is stored as /v1/flex-requests/{}", answer.id),
-        ));
+            .unwrap_or_else(|| RejectionReason::InvalidMessage.as_str().into());
+        return Err(Rejection {
+            reason: format!(
+                "{reason}: the answer is stored as /v1/flex-requests/{}",
+                answer.id
+            ),
+        });
     }
     let Some(offer) = answer.offer else {
-        return Err(Rejection::new("Invalid Message", "no offer was made"));
+        return Err(Rejection::new(
+            RejectionReason::InvalidMessage,
+            "no offer was made",
+        ));
     };
     respond(state, peer, msg, None, Some(answer.id.clone()))
         .await
@@ -569,7 +529,69 @@ async fn on_flex_request(
             .await
             .map_err(|e| Rejection::of(&e))?,
     };
-    let options: Vec<m::OfferOption> = offer
+    let meta = reply_meta(state, msg);
+    let element = m::flex_offer(
+        &meta,
+        header,
+        offer.expiration_date_time,
+        &msg.meta.message_id,
+        Some(&prognosis_message_id),
+        &offer.currency,
+        &offer_options(&offer),
+    );
+    let links = Links {
+        reference: Some(msg.meta.message_id.clone()),
+        record: Some(offer.id.clone()),
+        header: Some(header.clone()),
+    };
+    send(state, peer.0, peer.1, &meta, element, links)
+        .await
+        .map_err(internal)?;
+    Ok(Some(offer.id))
+}
+
+/// The service's FlexRequest of a DSO's message, routed to `building_id`.
+fn flex_request_of(
+    sender: &str,
+    msg: &Message,
+    request: &m::FlexRequest,
+    building_id: String,
+    d_prognosis_id: Option<String>,
+) -> FlexRequest {
+    let header = &request.header;
+    FlexRequest {
+        message_id: msg.meta.message_id.clone(),
+        conversation_id: msg.meta.conversation_id.clone(),
+        sender_domain: Some(sender.to_owned()),
+        period: header.period,
+        isp_duration: header.isp_duration.clone(),
+        time_zone: header.time_zone.clone(),
+        congestion_point: header.congestion_point.clone(),
+        revision: request.revision,
+        expiration_date_time: request.expiration,
+        isps: request
+            .isps
+            .iter()
+            .map(|i| FlexRequestIsp {
+                disposition: match i.disposition {
+                    m::Disposition::Requested => Disposition::Requested,
+                    m::Disposition::Available => Disposition::Available,
+                },
+                min_power: i.min_power,
+                max_power: i.max_power,
+                start: i.start,
+                duration: i.duration,
+            })
+            .collect(),
+        building_id,
+        d_prognosis_id,
+        policies: None,
+    }
+}
+
+/// An offer's options as FlexOffer elements (ISPs of equal power merged into runs).
+fn offer_options(offer: &FlexOffer) -> Vec<m::OfferOption> {
+    offer
         .options
         .iter()
         .map(|o| m::OfferOption {
@@ -583,26 +605,7 @@ async fn on_flex_request(
                     .collect::<Vec<_>>(),
             ),
         })
-        .collect();
-    let meta = reply_meta(state, msg);
-    let element = m::flex_offer(
-        &meta,
-        header,
-        offer.expiration_date_time,
-        &msg.meta.message_id,
-        Some(&prognosis_message_id),
-        &offer.currency,
-        &options,
-    );
-    let links = Links {
-        reference: Some(msg.meta.message_id.clone()),
-        record: Some(offer.id.clone()),
-        header: Some(header.clone()),
-    };
-    send(state, peer.0, peer.1, &meta, element, links)
-        .await
-        .map_err(internal)?;
-    Ok(Some(offer.id))
+        .collect()
 }
 
 /// Sends the D-prognosis an offer refers to (revision 1, a new conversation).
@@ -611,13 +614,8 @@ async fn send_prognosis(
     peer: (&str, Role),
     prognosis_id: &str,
     header: &m::FlexHeader,
-) -> Result<String, AppError> {
-    let body = state
-        .store
-        .prognosis(prognosis_id)
-        .await?
-        .ok_or_else(|| AppError::internal("the offer's D-prognosis is not stored"))?;
-    let prognosis: wire::DPrognosis = serde_json::from_value(body).map_err(AppError::internal)?;
+) -> Result<String, ServiceError> {
+    let prognosis = state.services.prognosis(prognosis_id, None).await?;
     let isps = m::runs(
         &prognosis
             .isps
@@ -651,14 +649,15 @@ async fn on_flex_order(
     msg: &Message,
     order: &m::FlexOrder,
 ) -> Processed {
-    let internal = |e: sqlx::Error| Rejection::of(&AppError::from(e));
+    let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
     let Some(offer_message_id) = &order.flex_offer_message_id else {
         return Err(Rejection::new(
-            "Unknown Reference",
+            RejectionReason::UnknownReference,
             "FlexOrder@FlexOfferMessageID is required: heatflex takes no unsolicited orders",
         ));
     };
     let sent = state
+        .services
         .store
         .sent_message(peer.0, offer_message_id)
         .await
@@ -666,23 +665,54 @@ async fn on_flex_order(
         .filter(|s: &UftpMessage| s.message_type == "FlexOffer");
     let Some(offer_id) = sent.and_then(|s| s.record_id) else {
         return Err(Rejection::new(
-            "Unknown Reference",
+            RejectionReason::UnknownReference,
             format!("no FlexOffer {offer_message_id} was sent to {}", peer.0),
         ));
     };
-    let offer: wire::FlexOffer = match state.store.offer(&offer_id).await.map_err(internal)? {
-        Some(b) => serde_json::from_value(b).map_err(|e| Rejection::of(&AppError::internal(e)))?,
+    let offer = match state
+        .services
+        .store
+        .offer(&offer_id)
+        .await
+        .map_err(internal)?
+    {
+        Some(offer) => offer,
         None => {
             return Err(Rejection::new(
-                "Unknown Reference",
+                RejectionReason::UnknownReference,
                 "the offer is not stored",
             ));
         }
     };
+    let option = ordered_option(&offer, order, offer_message_id)?;
+    let factor = order.activation_factor;
+    let placed = state
+        .services
+        .place_order(NewOrder {
+            flex_offer_id: offer.id.clone(),
+            option_reference: option.option_reference.clone(),
+            order_reference: order.order_reference.clone(),
+            activation_factor: Some(factor),
+        })
+        .await
+        .map_err(|e| Rejection::of(&e))?;
+    respond(state, peer, msg, None, Some(placed.id.clone()))
+        .await
+        .map_err(internal)?;
+    Ok(Some(placed.id))
+}
+
+/// The option of `offer` a DSO's FlexOrder orders, after checking that the order matches the
+/// offer (congestion point, period, currency, ISPs and price of the option at its factor).
+fn ordered_option<'a>(
+    offer: &'a FlexOffer,
+    order: &m::FlexOrder,
+    offer_message_id: &str,
+) -> Result<&'a OfferOption, Rejection> {
     let h = &order.header;
     if h.congestion_point != offer.congestion_point {
         return Err(Rejection::new(
-            "Invalid Congestion Point",
+            RejectionReason::InvalidCongestionPoint,
             format!(
                 "FlexOrder@CongestionPoint {} differs from the offer's {}",
                 h.congestion_point, offer.congestion_point
@@ -694,7 +724,7 @@ async fn on_flex_order(
         || h.time_zone != offer.time_zone
     {
         return Err(Rejection::new(
-            "Reference Period Mismatch",
+            RejectionReason::ReferencePeriodMismatch,
             format!(
                 "FlexOrder Period/ISP-Duration/TimeZone {} {} {} differ from the offer's {} {} {}",
                 h.period,
@@ -708,7 +738,7 @@ async fn on_flex_order(
     }
     if order.currency != offer.currency {
         return Err(Rejection::new(
-            "Invalid Message",
+            RejectionReason::InvalidMessage,
             format!(
                 "FlexOrder@Currency {} differs from the offer's {}",
                 order.currency, offer.currency
@@ -722,7 +752,7 @@ async fn on_flex_order(
     };
     let Some(option) = option else {
         return Err(Rejection::new(
-            "Unknown Reference",
+            RejectionReason::UnknownReference,
             format!(
                 "FlexOrder@OptionReference {:?} names no option of offer {offer_message_id}",
                 order.option_reference
@@ -730,24 +760,25 @@ async fn on_flex_order(
         ));
     };
     let factor = order.activation_factor;
+    // The same rule as the order the service will store: the option scaled by the factor.
     let expected: Vec<(i64, i64)> = option
-        .isps
+        .isps_for(factor)
         .iter()
-        .map(|i| (i.start, (i.power as f64 * factor).round() as i64))
+        .map(|i| (i.start, i.power))
         .collect();
     if per_isp(&order.isps) != expected {
         return Err(Rejection::new(
-            "Invalid Message",
+            RejectionReason::InvalidMessage,
             format!(
                 "FlexOrder ISPs differ from option {} scaled by ActivationFactor {factor}",
                 option.option_reference
             ),
         ));
     }
-    let price = (option.price * factor * 10_000.0).round() / 10_000.0;
+    let price = option.price_for(factor);
     if (order.price - price).abs() > 0.000_05 {
         return Err(Rejection::new(
-            "Invalid Message",
+            RejectionReason::InvalidMessage,
             format!(
                 "FlexOrder@Price {} differs from the option's {} for ActivationFactor {factor}",
                 m::price_text(order.price),
@@ -755,21 +786,7 @@ async fn on_flex_order(
             ),
         ));
     }
-    let placed = handlers::place_order(
-        state,
-        wire::NewFlexOrder {
-            flex_offer_id: offer.id.clone(),
-            option_reference: option.option_reference.clone(),
-            order_reference: order.order_reference.clone(),
-            activation_factor: Some(factor),
-        },
-    )
-    .await
-    .map_err(|e| Rejection::of(&e))?;
-    respond(state, peer, msg, None, Some(placed.id.clone()))
-        .await
-        .map_err(internal)?;
-    Ok(Some(placed.id))
+    Ok(option)
 }
 
 /// Delivers queued messages until the store closes: the oldest pending message of each peer,
@@ -777,7 +794,7 @@ async fn on_flex_order(
 pub async fn run_outbox(state: AppState) {
     let agent_ref = agent(&state);
     loop {
-        let heads = match state.store.outbox_heads().await {
+        let heads = match state.services.store.outbox_heads().await {
             Ok(h) => h,
             Err(sqlx::Error::PoolClosed) => return,
             Err(e) => {
@@ -829,6 +846,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
     let settings = &agent.settings;
     let outcome: Result<(), (String, bool)> = async {
         let participant = state
+            .services
             .store
             .participant(&message.peer_domain, &message.peer_role)
             .await
@@ -867,7 +885,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
     }
     .await;
     let stored = match outcome {
-        Ok(()) => state.store.delivered(message.seq).await,
+        Ok(()) => state.services.store.delivered(message.seq).await,
         Err((error, retry)) => {
             let created = DateTime::parse_from_rfc3339(&message.created_at)
                 .map(|t| t.with_timezone(&Utc))
@@ -882,6 +900,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
                 .map(timestamp);
             tracing::warn!(seq = message.seq, %error, retry = next.is_some(), "UFTP delivery failed");
             state
+                .services
                 .store
                 .delivery_failed(message.seq, &error, next.as_deref())
                 .await

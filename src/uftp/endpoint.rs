@@ -8,11 +8,11 @@ use axum::extract::rejection::BytesRejection;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
+use super::UftpState as AppState;
 use super::agent;
-use super::keys::PublicKey;
 use super::messages::{self, Body};
-use crate::api::AppState;
-use crate::api::problem::Problem;
+use crate::domain::keys::PublicKey;
+use crate::http::problem::Problem;
 use crate::store::NewUftpMessage;
 
 /// The path of the endpoint (UFTP convention `/shapeshifter/api/v<MAJOR>/message`).
@@ -131,7 +131,7 @@ async fn accept(
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(), Refusal> {
-    let Some(agent_ref) = state.uftp.as_deref() else {
+    let Some(agent_ref) = state.agent.as_deref() else {
         return Err(Refusal::new(
             503,
             "not-configured",
@@ -153,7 +153,7 @@ async fn accept(
                 "too-large",
                 format!(
                     "the message is larger than {} bytes",
-                    crate::api::body_limit()
+                    crate::http::body_limit()
                 ),
             )
         } else {
@@ -175,6 +175,7 @@ async fn accept(
         ));
     }
     let participant = state
+        .services
         .store
         .participant(&envelope.sender_domain, envelope.sender_role.as_str())
         .await
@@ -229,6 +230,7 @@ async fn accept(
         xml: inner.clone(),
     };
     let seq = state
+        .services
         .store
         .insert_inbound(&record)
         .await

@@ -8,35 +8,7 @@ use super::xml::{self, Element, Node, XmlError};
 
 pub const VERSION: &str = "3.1.0";
 
-/// A participant role.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-pub enum Role {
-    #[serde(rename = "AGR")]
-    Agr,
-    #[serde(rename = "CRO")]
-    Cro,
-    #[serde(rename = "DSO")]
-    Dso,
-}
-
-impl Role {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "AGR" => Some(Role::Agr),
-            "CRO" => Some(Role::Cro),
-            "DSO" => Some(Role::Dso),
-            _ => None,
-        }
-    }
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Role::Agr => "AGR",
-            Role::Cro => "CRO",
-            Role::Dso => "DSO",
-        }
-    }
-}
+pub use crate::domain::Role;
 
 /// `<SignedMessage SenderDomain SenderRole Body/>`.
 #[derive(Debug, Clone, PartialEq)]
@@ -301,7 +273,10 @@ fn header(root: &Node) -> Result<FlexHeader, XmlError> {
         ));
     }
     let congestion_point = root.req("CongestionPoint")?;
-    if !crate::api::handlers::valid_congestion_point(congestion_point) {
+    if congestion_point
+        .parse::<crate::domain::EntityAddress>()
+        .is_err()
+    {
         return Err(XmlError::new(
             format!("{}@CongestionPoint", root.path()),
             format!("`{congestion_point}` is not an EntityAddress"),

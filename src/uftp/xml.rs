@@ -169,34 +169,7 @@ impl<'a, 'input> Node<'a, 'input> {
     }
 }
 
-/// `([a-z0-9]+(-[a-z0-9]+)*\.)+[a-z]{2,}` of the XSD's InternetDomainType.
-pub fn is_domain(s: &str) -> bool {
-    let labels: Vec<&str> = s.split('.').collect();
-    let Some((tld, rest)) = labels.split_last() else {
-        return false;
-    };
-    !rest.is_empty()
-        && tld.len() >= 2
-        && tld.bytes().all(|b| b.is_ascii_lowercase())
-        && rest.iter().all(|l| {
-            !l.is_empty()
-                && !l.starts_with('-')
-                && !l.ends_with('-')
-                && !l.contains("--")
-                && l.bytes()
-                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
-        })
-}
-
-/// The XSD's UUIDType: 8-4-4-4-12 hexadecimal digits.
-pub fn is_uuid(s: &str) -> bool {
-    let groups: Vec<&str> = s.split('-').collect();
-    groups.len() == 5
-        && groups
-            .iter()
-            .zip([8, 4, 4, 4, 12])
-            .all(|(g, n)| g.len() == n && g.bytes().all(|b| b.is_ascii_hexdigit()))
-}
+pub use crate::domain::{is_domain, is_uuid};
 
 /// The XSD's TimeZoneType.
 pub fn is_time_zone(s: &str) -> bool {

@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Mutex, OnceLock};
 
-use heatflex::api::{self, ServeOptions, ServiceConfig};
+use heatflex::config::Settings;
+use heatflex::service::ServiceSettings;
+use heatflex::startup::Application;
 
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -81,29 +83,28 @@ pub struct TestApp {
     handle: Option<tokio::task::JoinHandle<()>>,
 }
 
-pub async fn spawn_app(db: &Path, policies: Option<PathBuf>, config: ServiceConfig) -> TestApp {
-    spawn_app_with(ServeOptions {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        db: db.to_path_buf(),
+pub async fn spawn_app(db: &Path, policies: Option<PathBuf>, service: ServiceSettings) -> TestApp {
+    spawn_app_with(Settings {
         policies,
-        config,
-        uftp: None,
-        participants: Vec::new(),
+        service,
+        ..Settings::new(db.to_path_buf())
     })
     .await
 }
 
-/// A server with the given options (bound to 127.0.0.1:0 whatever `options.bind` says).
-pub async fn spawn_app_with(mut options: ServeOptions) -> TestApp {
-    options.bind = "127.0.0.1:0".parse().unwrap();
-    let db = options.db.clone();
+/// A server with the given settings (bound to 127.0.0.1:0 whatever `settings.bind` says).
+pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
+    settings.bind = "127.0.0.1:0".parse().unwrap();
+    let db = settings.database.clone();
     let db = db.as_path();
-    let state = api::state(&options).await.expect("state");
-    let listener = tokio::net::TcpListener::bind(options.bind).await.unwrap();
+    let app = Application::build(settings).await.expect("application");
+    let listener = tokio::net::TcpListener::bind(app.settings.bind)
+        .await
+        .unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let handle = tokio::spawn(async move {
-        api::serve_on(listener, state, async {
+        app.run_until_stopped(listener, async {
             let _ = rx.await;
         })
         .await

@@ -15,8 +15,9 @@ use crate::action::Action;
 use crate::flex::{CongestionSchedule, FlexKpis, FlexTracker, Forecast, PtuOutcome};
 use crate::kpi::{KpiAccumulator, KpiSettings, Kpis};
 use crate::observation::{Observation, ObservationBuilder, ObservationSettings};
+use crate::period::{COMMUNICATION_STEP_S, CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
 use crate::reward::{Mode, RewardBreakdown, RewardWeights, reward};
-use crate::run::{COMMUNICATION_STEP_S, CONTROL_STEP_S, Period, STEPS_PER_CONTROL, TraceRow};
+use crate::trace::TraceRow;
 
 /// Which congestion schedule an episode runs with.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -8,9 +8,11 @@ pub mod env;
 pub mod flex;
 pub mod kpi;
 pub mod observation;
+pub mod period;
 pub mod reward;
 pub mod run;
 pub mod spec;
+pub mod trace;
 
 pub use action::Action;
 pub use controller::{Controller, ControllerError, Rbc};
@@ -18,5 +20,7 @@ pub use env::{BuildingEnv, EnvConfig, EnvError, EpisodeSummary, ScheduleSpec, St
 pub use flex::{CongestionSchedule, FlexKpis, Forecast};
 pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
 pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
+pub use period::{Period, PeriodError};
 pub use reward::{Mode, RewardBreakdown, RewardWeights};
-pub use run::{Period, RunError, RunOptions, RunOutcome, TraceRow, run, write_trace_csv};
+pub use run::{RunError, RunOptions, RunOutcome, run};
+pub use trace::{TraceRow, write_trace_csv};

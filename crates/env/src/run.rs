@@ -3,84 +3,16 @@
 
 use std::sync::Arc;
 
-use chrono::NaiveDate;
-use heatflex_house::{HouseParams, Plant, Signals, calendar};
+use heatflex_house::{HouseParams, Plant, Signals};
 use serde::Serialize;
 
 use crate::controller::{Controller, ControllerError};
 use crate::env::{BuildingEnv, EnvConfig, EnvError, ScheduleSpec};
 use crate::flex::{FlexKpis, Forecast, PtuOutcome};
 use crate::kpi::Kpis;
+use crate::period::{CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
 use crate::reward::Mode;
-
-/// The plant's communication step (s), as in the study.
-pub const COMMUNICATION_STEP_S: f64 = 60.0;
-/// The controller's step (s), as in the study.
-pub const CONTROL_STEP_S: f64 = 300.0;
-/// Communication steps per control step.
-pub const STEPS_PER_CONTROL: usize = 5;
-
-/// A simulation period on the calendar: whole days, end exclusive.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub struct Period {
-    pub start_s: i64,
-    pub end_s: i64,
-}
-
-/// A period that cannot be simulated.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum PeriodError {
-    #[error("end {end} is not after start {start}")]
-    EndNotAfterStart { start: NaiveDate, end: NaiveDate },
-    #[error(
-        "period {start} .. {end} lies outside the data, which cover 2024-01-01 .. 2025-01-01 (end exclusive)"
-    )]
-    OutsideData { start: NaiveDate, end: NaiveDate },
-}
-
-impl Period {
-    /// The days `start` up to (not including) `end`, in the simulation calendar (UTC+01:00).
-    pub fn from_dates(start: NaiveDate, end: NaiveDate) -> Result<Self, PeriodError> {
-        if end <= start {
-            return Err(PeriodError::EndNotAfterStart { start, end });
-        }
-        let (start_s, end_s) = (
-            calendar::seconds_of_date(start),
-            calendar::seconds_of_date(end),
-        );
-        if start_s < 0 || end_s > calendar::SECONDS {
-            return Err(PeriodError::OutsideData { start, end });
-        }
-        Ok(Self { start_s, end_s })
-    }
-
-    /// A period of whole control steps between two simulation times, inside the data.
-    pub fn new(start_s: i64, end_s: i64) -> Result<Self, String> {
-        let step = CONTROL_STEP_S as i64;
-        if start_s % step != 0 || end_s % step != 0 {
-            return Err(format!(
-                "period {start_s}..{end_s} s is not aligned to {step} s control steps"
-            ));
-        }
-        if end_s <= start_s {
-            return Err(format!(
-                "period end {end_s} s is not after its start {start_s} s"
-            ));
-        }
-        if start_s < 0 || end_s > calendar::SECONDS {
-            return Err(format!(
-                "period {start_s}..{end_s} s lies outside the data (0..{} s)",
-                calendar::SECONDS
-            ));
-        }
-        Ok(Self { start_s, end_s })
-    }
-
-    /// Number of control steps in the period.
-    pub fn control_steps(&self) -> usize {
-        ((self.end_s - self.start_s) as f64 / CONTROL_STEP_S) as usize
-    }
-}
+use crate::trace::TraceRow;
 
 /// A run failed part-way.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -92,26 +24,6 @@ pub enum RunError {
         time_s: f64,
         source: ControllerError,
     },
-}
-
-/// One row of the trace: the state at the end of a control step and what happened during it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TraceRow {
-    /// Start of the control step (simulation seconds).
-    pub time_s: f64,
-    pub indoor_c: f64,
-    pub tank_c: f64,
-    pub supply_c: f64,
-    pub hp_set_c: f64,
-    pub pump_modulation: f64,
-    /// Mean over the control step.
-    pub hp_electric_w: f64,
-    /// Mean heat delivered to the load over the control step.
-    pub heat_delivered_w: f64,
-    pub outdoor_c: f64,
-    pub ghi_w_m2: f64,
-    pub price_sek_per_kwh: f64,
-    pub co2_g_per_kwh: f64,
 }
 
 /// The outcome of a run.
@@ -198,31 +110,4 @@ pub fn run(
 
 fn observation_time<P: Plant>(env: &BuildingEnv<P>) -> f64 {
     env.config().period.start_s as f64 + env.steps_done() as f64 * CONTROL_STEP_S
-}
-
-/// Writes the trace as CSV (one row per control step, times in the calendar's UTC+01:00).
-pub fn write_trace_csv(rows: &[TraceRow], out: &mut dyn std::io::Write) -> std::io::Result<()> {
-    writeln!(
-        out,
-        "time,indoor_c,tank_c,supply_c,hp_set_c,pump_modulation,hp_electric_w,heat_delivered_w,outdoor_c,ghi_w_m2,price_sek_per_kwh,co2_g_per_kwh"
-    )?;
-    for r in rows {
-        writeln!(
-            out,
-            "{},{:.4},{:.4},{:.4},{:.2},{:.1},{:.2},{:.2},{:.3},{:.1},{:.5},{:.2}",
-            calendar::display_time(r.time_s.round() as i64).to_rfc3339(),
-            r.indoor_c,
-            r.tank_c,
-            r.supply_c,
-            r.hp_set_c,
-            r.pump_modulation,
-            r.hp_electric_w,
-            r.heat_delivered_w,
-            r.outdoor_c,
-            r.ghi_w_m2,
-            r.price_sek_per_kwh,
-            r.co2_g_per_kwh,
-        )?;
-    }
-    Ok(())
 }

@@ -77,7 +77,7 @@ impl PolicySpec {
                 })
                 .collect(),
             action_nvec: [OFFSET_CHOICES, PUMP_CHOICES],
-            control_step_s: crate::run::CONTROL_STEP_S,
+            control_step_s: crate::period::CONTROL_STEP_S,
         }
     }
 

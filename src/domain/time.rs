@@ -11,11 +11,30 @@ pub const SUPPORTED_DURATIONS: [&str; 4] = ["PT15M", "PT30M", "PT60M", "PT1H"];
 
 /// Parses an ISO-8601 ISP duration (`PT15M`, `PT30M`, `PT60M`/`PT1H`) to seconds.
 pub fn parse_isp_duration(text: &str) -> Option<i64> {
-    match text {
-        "PT15M" => Some(900),
-        "PT30M" => Some(1800),
-        "PT60M" | "PT1H" => Some(3600),
-        _ => None,
+    IspDuration::parse(text).map(IspDuration::seconds)
+}
+
+/// The length of an ISP, one of those heatflex accepts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct IspDuration(i64);
+
+impl IspDuration {
+    pub fn parse(text: &str) -> Option<Self> {
+        match text {
+            "PT15M" => Some(Self(900)),
+            "PT30M" => Some(Self(1800)),
+            "PT60M" | "PT1H" => Some(Self(3600)),
+            _ => None,
+        }
+    }
+
+    pub fn seconds(self) -> i64 {
+        self.0
+    }
+
+    /// The length in hours (to turn power over an ISP into energy).
+    pub fn hours(self) -> f64 {
+        self.0 as f64 / 3600.0
     }
 }
 
@@ -99,5 +118,9 @@ mod tests {
         assert!(parse_time_zone("Europe/Amsterdam").is_some());
         assert_eq!(parse_isp_duration("PT15M"), Some(900));
         assert_eq!(parse_isp_duration("PT5M"), None);
+        assert_eq!(
+            IspDuration::parse("PT1H").map(IspDuration::hours),
+            Some(1.0)
+        );
     }
 }

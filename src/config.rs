@@ -1,0 +1,56 @@
+//! The settings of a running service, one tree read once at start (CLI flags and environment,
+//! `cli.rs`) and passed down: where to listen, the database, the policies, how the twin and the
+//! offers behave, request limits, and heatflex's UFTP identity with the participants it knows.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use crate::http::DEFAULT_BODY_LIMIT_BYTES;
+use crate::service::ServiceSettings;
+use crate::uftp::agent::{ParticipantSeed, UftpSettings};
+
+/// Limits of the HTTP faces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Largest accepted request body (bytes), JSON and UFTP alike.
+    pub body_limit_bytes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
+        }
+    }
+}
+
+/// Everything a server is started with.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    pub bind: SocketAddr,
+    /// The SQLite database file (created and migrated on start).
+    pub database: PathBuf,
+    /// The policy folder (`None`: the shipped `policies/`).
+    pub policies: Option<PathBuf>,
+    pub service: ServiceSettings,
+    pub limits: Limits,
+    /// heatflex as a UFTP participant (the endpoint answers 503 without it).
+    pub uftp: Option<UftpSettings>,
+    /// Participants registered (or updated) at start.
+    pub participants: Vec<ParticipantSeed>,
+}
+
+impl Settings {
+    /// Loopback on port 8080 with `database`, the shipped policies and the default behaviour.
+    pub fn new(database: PathBuf) -> Self {
+        Self {
+            bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            database,
+            policies: None,
+            service: ServiceSettings::default(),
+            limits: Limits::default(),
+            uftp: None,
+            participants: Vec::new(),
+        }
+    }
+}

@@ -1,0 +1,17 @@
+//! The domain: identifiers, quantities and ISP days that check themselves when they are made, the
+//! UFTP rejection reasons, participants and their keys, and the records heatflex keeps. Nothing
+//! here knows HTTP, OpenAPI, SQL or XML.
+
+pub mod address;
+pub mod keys;
+pub mod participant;
+pub mod records;
+pub mod rejection;
+pub mod time;
+pub mod units;
+
+pub use address::{EntityAddress, ParseError, UftpId, is_uuid};
+pub use participant::{Role, check_participant, is_domain};
+pub use rejection::RejectionReason;
+pub use time::{IspDay, IspDuration};
+pub use units::{Celsius, KilowattHours, Watts};

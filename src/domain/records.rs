@@ -1,0 +1,310 @@
+//! The records heatflex keeps: buildings, D-prognoses, FlexRequests with their answers, offers and
+//! orders. The service makes them, the store keeps them, each face renders them in its own wire
+//! format. Powers are W; in flexibility records they are deviations from the baseline (positive =
+//! more consumption), as in UFTP.
+
+use std::collections::BTreeMap;
+
+use chrono::{DateTime, FixedOffset, NaiveDate};
+use serde::{Deserialize, Serialize};
+
+fn one() -> i64 {
+    1
+}
+
+/// A house heatflex keeps a twin of.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Building {
+    pub id: String,
+    pub name: String,
+    pub congestion_point: String,
+    pub time_zone: String,
+    /// Every house parameter the twin uses.
+    pub parameters: BTreeMap<String, f64>,
+    /// The parameters set at registration.
+    pub overrides: BTreeMap<String, f64>,
+    pub created_at: String,
+}
+
+impl Building {
+    /// The house parameters of the twin.
+    pub fn house(&self) -> Result<heatflex_house::HouseParams, heatflex_house::ParamError> {
+        let mut p = heatflex_house::HouseParams::default();
+        for (k, v) in &self.parameters {
+            p.set(k, *v)?;
+        }
+        Ok(p)
+    }
+}
+
+/// `duration` ISPs from number `start` (1-based) at one power.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Isp {
+    pub start: i64,
+    #[serde(default = "one")]
+    pub duration: i64,
+    /// W.
+    pub power: i64,
+}
+
+/// Where a D-prognosis came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PrognosisSource {
+    /// A controller's run without requests on the twin.
+    Generated,
+    /// The aggregator's own.
+    Aggregator,
+}
+
+impl PrognosisSource {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Generated => "generated",
+            Self::Aggregator => "aggregator",
+        }
+    }
+}
+
+/// The baseline demand of a building per ISP of a day.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DPrognosis {
+    pub id: String,
+    pub building_id: String,
+    pub congestion_point: String,
+    pub period: NaiveDate,
+    pub isp_duration: String,
+    pub time_zone: String,
+    pub source: PrognosisSource,
+    pub policy: Option<String>,
+    /// One entry per ISP (duration 1).
+    pub isps: Vec<Isp>,
+    pub created_at: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Disposition {
+    Requested,
+    Available,
+}
+
+/// One ISP range of a FlexRequest with its bounds (W, deviation from the baseline).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlexRequestIsp {
+    pub disposition: Disposition,
+    pub min_power: i64,
+    pub max_power: i64,
+    pub start: i64,
+    #[serde(default = "one")]
+    pub duration: i64,
+}
+
+/// A FlexRequest as received (from the JSON API or a UFTP DSO), with heatflex's routing fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlexRequest {
+    pub message_id: String,
+    pub conversation_id: String,
+    #[serde(default)]
+    pub sender_domain: Option<String>,
+    pub period: NaiveDate,
+    pub isp_duration: String,
+    pub time_zone: String,
+    pub congestion_point: String,
+    pub revision: i64,
+    pub expiration_date_time: DateTime<FixedOffset>,
+    pub isps: Vec<FlexRequestIsp>,
+    pub building_id: String,
+    #[serde(default)]
+    pub d_prognosis_id: Option<String>,
+    #[serde(default)]
+    pub policies: Option<Vec<String>>,
+}
+
+/// What providing an option costs the household, against the same policy's run without requests.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Tradeoffs {
+    pub delta_mean_indoor_k: f64,
+    pub delta_avg_setpoint_deviation_k: f64,
+    pub delta_avg_abs_setpoint_deviation_k: f64,
+    pub min_indoor_c: f64,
+    pub baseline_min_indoor_c: f64,
+    pub delta_discomfort_kh: f64,
+    pub delta_energy_window_kwh: f64,
+    pub delta_energy_horizon_kwh: f64,
+    pub delta_cost_sek: f64,
+    pub delta_co2_kg: f64,
+    pub requested_isps: usize,
+    pub delivered_isps: usize,
+    pub delivered_share: f64,
+    pub horizon_hours: f64,
+}
+
+/// One option of an offer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OfferOption {
+    pub option_reference: String,
+    pub policy: String,
+    /// SEK, 4 decimals.
+    pub price: f64,
+    pub min_activation_factor: f64,
+    pub isps: Vec<Isp>,
+    pub tradeoffs: Tradeoffs,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlexOffer {
+    pub id: String,
+    pub flex_request_id: String,
+    pub flex_request_message_id: String,
+    pub d_prognosis_id: String,
+    pub building_id: String,
+    pub congestion_point: String,
+    pub period: NaiveDate,
+    pub isp_duration: String,
+    pub time_zone: String,
+    pub expiration_date_time: DateTime<FixedOffset>,
+    pub currency: String,
+    pub options: Vec<OfferOption>,
+}
+
+/// The UFTP FlexRequestResponse.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlexRequestResponse {
+    /// `Accepted` or `Rejected`.
+    pub result: String,
+    pub rejection_reason: Option<String>,
+    pub flex_request_message_id: String,
+}
+
+/// The answer to a FlexRequest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlexRequestAnswer {
+    pub id: String,
+    pub response: FlexRequestResponse,
+    pub d_prognosis_id: Option<String>,
+    pub offer: Option<FlexOffer>,
+}
+
+impl FlexRequestAnswer {
+    /// A rejection of message `message_id` stored (or to be stored) as request `id`.
+    pub fn rejected(id: String, message_id: &str, reason: super::RejectionReason) -> Self {
+        Self {
+            id,
+            response: FlexRequestResponse {
+                result: "Rejected".into(),
+                rejection_reason: Some(reason.as_str().into()),
+                flex_request_message_id: message_id.into(),
+            },
+            d_prognosis_id: None,
+            offer: None,
+        }
+    }
+
+    pub fn accepted(&self) -> bool {
+        self.response.result == "Accepted"
+    }
+}
+
+/// A stored FlexRequest and what was answered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoredFlexRequest {
+    pub id: String,
+    pub request: FlexRequest,
+    pub answer: FlexRequestAnswer,
+}
+
+/// An ordered option.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlexOrder {
+    pub id: String,
+    pub flex_offer_id: String,
+    pub option_reference: String,
+    pub order_reference: String,
+    pub policy: String,
+    pub activation_factor: f64,
+    /// SEK: the option's price times the activation factor.
+    pub price: f64,
+    pub currency: String,
+    /// The option's ISPs scaled by the activation factor (W).
+    pub isps: Vec<Isp>,
+    pub created_at: String,
+}
+
+impl OfferOption {
+    /// The price of ordering `factor` of this option (SEK, 4 decimals): the one rule both faces
+    /// use.
+    pub fn price_for(&self, factor: f64) -> f64 {
+        (self.price * factor * 10_000.0).round() / 10_000.0
+    }
+
+    /// The ISPs of ordering `factor` of this option (W, rounded).
+    pub fn isps_for(&self, factor: f64) -> Vec<Isp> {
+        self.isps
+            .iter()
+            .map(|i| Isp {
+                power: (i.power as f64 * factor).round() as i64,
+                ..*i
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn option() -> OfferOption {
+        OfferOption {
+            option_reference: "option-1".into(),
+            policy: "economy-flex".into(),
+            price: 1.23456,
+            min_activation_factor: 0.5,
+            isps: vec![Isp {
+                start: 69,
+                duration: 1,
+                power: -1001,
+            }],
+            tradeoffs: Tradeoffs {
+                delta_mean_indoor_k: 0.0,
+                delta_avg_setpoint_deviation_k: 0.0,
+                delta_avg_abs_setpoint_deviation_k: 0.0,
+                min_indoor_c: 20.0,
+                baseline_min_indoor_c: 20.0,
+                delta_discomfort_kh: 0.0,
+                delta_energy_window_kwh: 0.0,
+                delta_energy_horizon_kwh: 0.0,
+                delta_cost_sek: 0.0,
+                delta_co2_kg: 0.0,
+                requested_isps: 1,
+                delivered_isps: 1,
+                delivered_share: 1.0,
+                horizon_hours: 24.0,
+            },
+        }
+    }
+
+    #[test]
+    fn an_order_scales_price_and_power_by_its_factor() {
+        let o = option();
+        assert_eq!(o.price_for(1.0), 1.2346);
+        assert_eq!(o.price_for(0.5), 0.6173);
+        assert_eq!(
+            o.isps_for(0.5)[0].power,
+            -501,
+            "rounded half away from zero"
+        );
+        assert_eq!(o.isps_for(1.0)[0], o.isps[0]);
+    }
+
+    #[test]
+    fn records_serialise_as_the_store_keeps_them() {
+        let p = PrognosisSource::Aggregator;
+        assert_eq!(serde_json::to_value(p).unwrap(), "aggregator");
+        assert_eq!(p.as_str(), "aggregator");
+        let isp: Isp = serde_json::from_str(r#"{"start": 3, "power": 10}"#).unwrap();
+        assert_eq!(isp.duration, 1, "duration defaults to one ISP");
+    }
+}

@@ -1,0 +1,102 @@
+//! Registering and reading buildings.
+
+use std::collections::BTreeMap;
+
+use heatflex_house::HouseParams;
+
+use super::{ServiceError, ServiceResult, Services, new_id, now_text};
+use crate::domain::records::Building;
+use crate::domain::{EntityAddress, time};
+
+/// The time zone of a building registered without one.
+pub const DEFAULT_TIME_ZONE: &str = "Europe/Stockholm";
+
+/// A building to register.
+#[derive(Debug, Clone)]
+pub struct NewBuilding {
+    pub name: String,
+    pub congestion_point: String,
+    pub time_zone: Option<String>,
+    /// Overrides of house parameters by name, checked against their physical ranges.
+    pub parameters: BTreeMap<String, f64>,
+}
+
+impl Services {
+    /// Registers a building: its name, congestion point, time zone and house parameters.
+    pub async fn register_building(&self, body: NewBuilding) -> ServiceResult<Building> {
+        if body.name.trim().is_empty() || body.name.len() > 200 {
+            return Err(ServiceError::invalid(
+                "name",
+                "`name` must be 1..200 characters",
+            ));
+        }
+        let congestion_point: EntityAddress =
+            body.congestion_point
+                .parse()
+                .map_err(|e: crate::domain::ParseError| {
+                    ServiceError::invalid("congestion_point", e.to_string())
+                })?;
+        let time_zone = body
+            .time_zone
+            .clone()
+            .unwrap_or_else(|| DEFAULT_TIME_ZONE.into());
+        if time::parse_time_zone(&time_zone).is_none() {
+            return Err(ServiceError::invalid(
+                "time_zone",
+                format!("time zone `{time_zone}` is not supported"),
+            ));
+        }
+        let mut params = HouseParams::default();
+        for (name, value) in &body.parameters {
+            params
+                .set(name, *value)
+                .map_err(|e| ServiceError::invalid(format!("parameters.{name}"), e.to_string()))?;
+        }
+        params.validate().map_err(|e| {
+            ServiceError::invalid(format!("parameters.{}", e.field()), e.to_string())
+        })?;
+        let building = Building {
+            id: new_id(),
+            name: body.name.trim().to_owned(),
+            congestion_point: congestion_point.to_string(),
+            time_zone,
+            parameters: HouseParams::NAMES
+                .iter()
+                .map(|n| (n.to_string(), params.get(n).unwrap_or_default()))
+                .collect(),
+            overrides: body.parameters,
+            created_at: now_text(),
+        };
+        self.store.insert_building(&building).await?;
+        Ok(building)
+    }
+
+    /// A building by id; `field` names the request field that referred to it, if any.
+    pub async fn building(&self, id: &str, field: Option<&str>) -> ServiceResult<Building> {
+        self.store
+            .building(id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("building", id, field))
+    }
+
+    /// A page of buildings in registration order, and how many there are.
+    pub async fn buildings(
+        &self,
+        limit: Option<i64>,
+        offset: Option<i64>,
+    ) -> ServiceResult<(Vec<Building>, i64, i64, i64)> {
+        let limit = limit.unwrap_or(20);
+        let offset = offset.unwrap_or(0);
+        if !(1..=100).contains(&limit) {
+            return Err(ServiceError::invalid("limit", "`limit` must be 1..100"));
+        }
+        if offset < 0 {
+            return Err(ServiceError::invalid(
+                "offset",
+                "`offset` must not be negative",
+            ));
+        }
+        let (items, total) = self.store.buildings(limit, offset).await?;
+        Ok((items, total, limit, offset))
+    }
+}

@@ -1,0 +1,103 @@
+//! The use cases of heatflex, as functions on one [`Services`] value: register a building, make or
+//! accept a D-prognosis, answer a FlexRequest, place an order, keep the participant registry.
+//! Both faces (the JSON API and the UFTP agent) call these and translate the typed results and
+//! [`ServiceError`]s into their own wire formats. Simulation runs on blocking threads here.
+
+mod buildings;
+mod error;
+mod flex;
+mod orders;
+mod participants;
+mod prognoses;
+
+use std::sync::Arc;
+
+use heatflex_house::Dataset;
+
+pub use buildings::NewBuilding;
+pub use error::{ServiceError, ServiceResult};
+pub use flex::Answered;
+pub use orders::NewOrder;
+pub use prognoses::NewPrognosis;
+
+use crate::controllers::Controllers;
+use crate::flex::offers::Pricing;
+use crate::flex::twin::TwinSettings;
+use crate::store::Store;
+
+/// How the use cases behave (part of the settings tree, `crate::config`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServiceSettings {
+    pub twin: TwinSettings,
+    pub pricing: Pricing,
+    /// An offer is valid this long (and never past the request's expiration).
+    pub offer_validity_minutes: i64,
+}
+
+impl Default for ServiceSettings {
+    fn default() -> Self {
+        Self {
+            twin: TwinSettings::default(),
+            pricing: Pricing::default(),
+            offer_validity_minutes: 60,
+        }
+    }
+}
+
+/// Everything the use cases need, cheap to clone.
+#[derive(Clone)]
+pub struct Services {
+    pub store: Store,
+    pub data: Arc<Dataset>,
+    pub controllers: Arc<Controllers>,
+    pub settings: ServiceSettings,
+}
+
+fn new_id() -> String {
+    uuid::Uuid::new_v4().to_string()
+}
+
+fn now_text() -> String {
+    chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
+}
+
+/// Runs CPU work (simulation, inference) off the async runtime.
+async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> anyhow::Result<T> + Send + 'static,
+) -> ServiceResult<T> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(ServiceError::internal)?
+        .map_err(|e| ServiceError::internal(format!("{e:#}")))
+}
+
+impl Services {
+    /// The names of the installed flexibility (stage-3) policies.
+    pub fn flex_policies(&self) -> Vec<String> {
+        self.controllers
+            .manifest()
+            .map(|m| {
+                m.policies
+                    .iter()
+                    .filter(|p| p.flexibility)
+                    .map(|p| p.name.clone())
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Refuses a controller that is not installed, naming `field`.
+    fn check_controller(&self, name: &str, field: &str) -> ServiceResult<()> {
+        if self.controllers.available().iter().any(|n| n == name) {
+            Ok(())
+        } else {
+            Err(ServiceError::invalid(
+                field,
+                format!(
+                    "unknown policy `{name}` (available: {})",
+                    self.controllers.available().join(", ")
+                ),
+            ))
+        }
+    }
+}

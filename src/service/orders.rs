@@ -1,0 +1,100 @@
+//! Ordering one option of an offer (JSON API and UFTP FlexOrder alike).
+
+use chrono::Utc;
+
+use super::{ServiceError, ServiceResult, Services, new_id, now_text};
+use crate::domain::RejectionReason;
+use crate::domain::records::FlexOrder;
+
+/// An order for one option of an offer.
+#[derive(Debug, Clone)]
+pub struct NewOrder {
+    pub flex_offer_id: String,
+    pub option_reference: String,
+    pub order_reference: String,
+    /// Share of the option ordered, at least its `min_activation_factor` (default 1).
+    pub activation_factor: Option<f64>,
+}
+
+impl Services {
+    /// Orders one option of an offer and stores the order; an offer is ordered at most once.
+    pub async fn place_order(&self, body: NewOrder) -> ServiceResult<FlexOrder> {
+        let offer = self
+            .store
+            .offer(&body.flex_offer_id)
+            .await?
+            .ok_or_else(|| {
+                ServiceError::not_found("FlexOffer", &body.flex_offer_id, Some("flex_offer_id"))
+                    .reason(RejectionReason::UnknownReference)
+            })?;
+        if body.order_reference.trim().is_empty() {
+            return Err(ServiceError::invalid(
+                "order_reference",
+                "`order_reference` must not be empty",
+            ));
+        }
+        let option = offer
+            .options
+            .iter()
+            .find(|o| o.option_reference == body.option_reference)
+            .ok_or_else(|| {
+                ServiceError::invalid(
+                    "option_reference",
+                    format!(
+                        "offer {} has no option `{}`",
+                        offer.id, body.option_reference
+                    ),
+                )
+                .reason(RejectionReason::UnknownReference)
+            })?;
+        let factor = body.activation_factor.unwrap_or(1.0);
+        if !(option.min_activation_factor..=1.0).contains(&factor) {
+            return Err(ServiceError::invalid(
+                "activation_factor",
+                format!(
+                    "activation_factor {factor} must be in {}..1",
+                    option.min_activation_factor
+                ),
+            ));
+        }
+        if Utc::now().fixed_offset() > offer.expiration_date_time {
+            return Err(ServiceError::conflict(
+                Some("flex_offer_id"),
+                format!(
+                    "offer {} expired at {} (Reference Message Expired)",
+                    offer.id,
+                    offer.expiration_date_time.to_rfc3339()
+                ),
+            )
+            .reason(RejectionReason::ReferenceMessageExpired));
+        }
+        let order = FlexOrder {
+            id: new_id(),
+            flex_offer_id: offer.id.clone(),
+            option_reference: option.option_reference.clone(),
+            order_reference: body.order_reference.clone(),
+            policy: option.policy.clone(),
+            activation_factor: factor,
+            price: option.price_for(factor),
+            currency: offer.currency.clone(),
+            isps: option.isps_for(factor),
+            created_at: now_text(),
+        };
+        if !self.store.insert_order(&order).await? {
+            return Err(ServiceError::conflict(
+                Some("flex_offer_id"),
+                format!("offer {} was already ordered (Already Submitted)", offer.id),
+            )
+            .reason(RejectionReason::AlreadySubmitted));
+        }
+        Ok(order)
+    }
+
+    /// A stored order.
+    pub async fn order(&self, id: &str) -> ServiceResult<FlexOrder> {
+        self.store
+            .order(id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("FlexOrder", id, None))
+    }
+}

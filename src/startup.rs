@@ -1,0 +1,152 @@
+//! Builds the application from its settings (store, data, policies, the routers of both faces,
+//! the background workers) and runs it until it is told to stop.
+
+use std::sync::Arc;
+
+use axum::extract::{DefaultBodyLimit, FromRef};
+use heatflex_house::Dataset;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_swagger_ui::SwaggerUi;
+
+use crate::config::Settings;
+use crate::controllers::Controllers;
+use crate::service::Services;
+use crate::store::Store;
+use crate::uftp::UftpState;
+use crate::uftp::agent::Agent;
+use crate::{api, http, uftp, workers};
+
+/// The state of the whole application; each face takes its own part of it.
+#[derive(Clone)]
+pub struct AppState {
+    pub services: Services,
+    pub jobs: Arc<api::evaluations::Jobs>,
+    /// The UFTP participant, when configured.
+    pub uftp: Option<Arc<Agent>>,
+}
+
+impl FromRef<AppState> for api::AppState {
+    fn from_ref(s: &AppState) -> Self {
+        Self {
+            services: s.services.clone(),
+            jobs: Arc::clone(&s.jobs),
+        }
+    }
+}
+
+impl FromRef<AppState> for UftpState {
+    fn from_ref(s: &AppState) -> Self {
+        Self {
+            services: s.services.clone(),
+            agent: s.uftp.clone(),
+        }
+    }
+}
+
+/// The routes of both faces, with their OpenAPI document.
+fn routes() -> OpenApiRouter<AppState> {
+    api::router().merge(uftp::router())
+}
+
+/// The OpenAPI document the service serves (also committed as `openapi/openapi.json`).
+pub fn openapi_json() -> String {
+    let (_, api) = routes().split_for_parts();
+    api.to_pretty_json().expect("the document serialises")
+}
+
+/// The complete HTTP application for a state.
+pub fn router(state: AppState, settings: &Settings) -> axum::Router {
+    http::set_body_limit(settings.limits.body_limit_bytes);
+    let (router, api) = routes().split_for_parts();
+    router
+        .merge(SwaggerUi::new("/docs").url("/api-docs/openapi.json", api))
+        .layer(DefaultBodyLimit::max(settings.limits.body_limit_bytes))
+        .layer(tower_http::trace::TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+/// A built application: its state and settings, ready to serve.
+pub struct Application {
+    pub state: AppState,
+    pub settings: Settings,
+}
+
+impl Application {
+    /// Opens and migrates the database, loads data and policies, registers the configured
+    /// participants.
+    pub async fn build(settings: Settings) -> anyhow::Result<Self> {
+        let store = Store::open(&settings.database)
+            .await
+            .map_err(|e| anyhow::anyhow!("database {}: {e}", settings.database.display()))?;
+        let data = Arc::new(Dataset::embedded()?);
+        let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
+        let interrupted = store.fail_unfinished_evaluations().await?;
+        if interrupted > 0 {
+            tracing::warn!(
+                interrupted,
+                "evaluations left unfinished by the last run are marked failed"
+            );
+        }
+        for p in &settings.participants {
+            store
+                .upsert_participant(&p.domain, &p.role, p.public_key.trim(), &p.endpoint)
+                .await?;
+        }
+        let agent = settings
+            .uftp
+            .clone()
+            .map(|s| Agent::new(s).map(Arc::new))
+            .transpose()?;
+        let services = Services {
+            store,
+            data,
+            controllers,
+            settings: settings.service,
+        };
+        Ok(Self {
+            state: AppState {
+                services,
+                jobs: Arc::new(api::evaluations::Jobs::new()),
+                uftp: agent,
+            },
+            settings,
+        })
+    }
+
+    /// Serves on an already bound listener until `shutdown` completes; the background workers
+    /// (the UFTP outbox) run alongside and stop with it.
+    pub async fn run_until_stopped(
+        self,
+        listener: tokio::net::TcpListener,
+        shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+    ) -> anyhow::Result<()> {
+        let store = self.state.services.store.clone();
+        let workers = workers::start(UftpState::from_ref(&self.state)).await?;
+        axum::serve(listener, router(self.state, &self.settings))
+            .with_graceful_shutdown(shutdown)
+            .await?;
+        workers.stop();
+        store.close().await;
+        Ok(())
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+    tracing::info!("shutting down");
+}
