@@ -239,171 +239,181 @@ fn load_data(dir: Option<&PathBuf>) -> anyhow::Result<Dataset> {
 
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Serve(args) => {
-            tracing_subscriber::fmt()
-                .with_env_filter(
-                    tracing_subscriber::EnvFilter::try_from_default_env()
-                        .unwrap_or_else(|_| "info,tower_http=info".into()),
-                )
-                .with_writer(std::io::stderr)
-                .init();
-            let uftp = args.uftp()?;
-            let participants = match &args.participants {
-                Some(path) => crate::uftp::agent::read_participants(path)?,
-                None => Vec::new(),
-            };
-            let settings = crate::config::Settings {
-                bind: args.bind,
-                policies: args.policies,
-                limits: crate::config::Limits {
-                    body_limit_bytes: args.body_limit,
-                },
-                uftp,
-                participants,
-                ..crate::config::Settings::new(args.db)
-            };
-            let runtime = tokio::runtime::Builder::new_multi_thread()
-                .enable_all()
-                .build()?;
-            runtime.block_on(async move {
-                let app = crate::startup::Application::build(settings).await?;
-                let bind = app.settings.bind;
-                let listener = tokio::net::TcpListener::bind(bind)
-                    .await
-                    .map_err(|e| anyhow::anyhow!("cannot listen on {bind}: {e}"))?;
-                tracing::info!(address = %listener.local_addr()?, db = %app.settings.database.display(), "heatflex listening");
-                app.run_until_stopped(listener, crate::startup::shutdown_signal())
-                    .await
-            })
-        }
+        Command::Serve(args) => serve(args),
         Command::Keys(KeysCommand::Generate) => {
             let key = crate::domain::keys::PrivateKey::generate();
             println!("public_key = \"{}\"", key.public().to_base64());
             println!("private_key = \"{}\"", key.to_base64());
             Ok(())
         }
-        Command::Evaluate(args) => {
-            let controllers = Controllers::discover(args.policies.as_deref())?;
-            let names = if args.controllers.is_empty() {
-                controllers.available()
-            } else {
-                args.controllers.clone()
-            };
-            for n in &names {
-                controllers.build(n)?;
-            }
-            let data = Dataset::embedded()?;
-            let spec = evaluation::EvaluationSpec {
-                policies: names,
-                start: args.start,
-                end: args.end,
-                window: evaluation::DailyWindow::STUDY,
-                params: HouseParams::default(),
-            };
-            let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
-                let filled = (f * 30.0).round() as usize;
-                eprint!(
-                    "\r[{}{}] {:>3.0} %",
-                    "#".repeat(filled),
-                    " ".repeat(30 - filled),
-                    f * 100.0
-                );
-                true
-            })?;
-            eprintln!();
-            std::fs::create_dir_all(&args.out)
-                .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
-            let command = format!(
-                "heatflex evaluate --start {} --end {}",
-                args.start, args.end
-            );
-            let files = [
-                ("report.md", results.markdown(&command)),
-                ("kpis.csv", results.kpi_csv()),
-                ("days.csv", results.days_csv()),
-                ("results.json", serde_json::to_string_pretty(&results)?),
-            ];
-            for (name, text) in files {
-                let path = args.out.join(name);
-                std::fs::write(&path, text)
-                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
-            }
-            for plot in plots::PLOTS {
-                for (ext, format) in [("svg", plots::Format::Svg), ("png", plots::Format::Png)] {
-                    let bytes =
-                        plots::render(&results, plot, format).map_err(anyhow::Error::msg)?;
-                    let path = args.out.join(format!("{plot}.{ext}"));
-                    std::fs::write(&path, bytes)
-                        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
-                }
-            }
-            println!("{}", args.out.join("report.md").display());
-            Ok(())
-        }
+        Command::Evaluate(args) => evaluate_season(args),
         Command::Openapi => {
             println!("{}", crate::startup::openapi_json());
             Ok(())
         }
-        Command::Report(ReportCommand::Policies(args)) => {
-            let controllers = Controllers::discover(args.policies.as_deref())?;
-            let data = Dataset::embedded()?;
-            let cols = report::columns(&data, &controllers, args.start, args.end)?;
-            let sweep = report::offset_sweep(&data, args.start, args.end)?;
-            let command = format!(
-                "heatflex report policies --start {} --end {}{}",
-                args.start,
-                args.end,
-                if args.out.is_some() {
-                    " --out docs/policies.md"
-                } else {
-                    ""
-                }
-            );
-            let text =
-                report::markdown(&cols, &sweep, &controllers, args.start, args.end, &command);
-            match &args.out {
-                Some(path) => std::fs::write(path, text)
-                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,
-                None => print!("{text}"),
-            }
-            Ok(())
-        }
-        Command::Simulate(args) => {
-            let plant = PlantSpec::parse(&args.plant, args.fmu_map)?;
-            let controllers = Controllers::discover(args.policies.as_deref())?;
-            let data = load_data(args.data_dir.as_ref())?;
-            let req = SimulationRequest {
-                controller: args.controller,
-                plant,
-                flex_schedule: match args.flex_schedule {
-                    FlexScheduleArg::None => FlexSchedule::None,
-                    FlexScheduleArg::Study => FlexSchedule::Study,
-                },
-                start: args.start,
-                end: args.end,
-                params: HouseParams::default(),
-                keep_trace: args.trace.is_some(),
-            };
-            let report = simulate(&data, &controllers, &req)?;
-            if let Some(path) = &args.trace {
-                let file = std::fs::File::create(path)
-                    .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
-                let mut out = std::io::BufWriter::new(file);
-                write_trace_csv(&report.outcome.trace, &mut out)
-                    .and_then(|_| out.flush())
-                    .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
-            }
-            let stdout = std::io::stdout();
-            let mut out = stdout.lock();
-            if args.json {
-                serde_json::to_writer_pretty(&mut out, &report)?;
-                writeln!(out)?;
-            } else {
-                write_table(&report, &mut out)?;
-            }
-            Ok(())
+        Command::Report(ReportCommand::Policies(args)) => report_policies(args),
+        Command::Simulate(args) => simulate_period(args),
+    }
+}
+
+/// `heatflex serve`: the settings tree from the flags, then the application until stopped.
+fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,tower_http=info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let uftp = args.uftp()?;
+    let participants = match &args.participants {
+        Some(path) => crate::uftp::agent::read_participants(path)?,
+        None => Vec::new(),
+    };
+    let settings = crate::config::Settings {
+        bind: args.bind,
+        policies: args.policies,
+        limits: crate::config::Limits {
+            body_limit_bytes: args.body_limit,
+        },
+        uftp,
+        participants,
+        ..crate::config::Settings::new(args.db)
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    runtime.block_on(async move {
+        let app = crate::startup::Application::build(settings).await?;
+        let bind = app.settings.bind;
+        let listener = tokio::net::TcpListener::bind(bind)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot listen on {bind}: {e}"))?;
+        tracing::info!(address = %listener.local_addr()?, db = %app.settings.database.display(), "heatflex listening");
+        app.run_until_stopped(listener, crate::startup::shutdown_signal())
+            .await
+    })
+}
+
+/// `heatflex evaluate`: a season evaluation written to a folder.
+fn evaluate_season(args: EvaluateArgs) -> anyhow::Result<()> {
+    let controllers = Controllers::discover(args.policies.as_deref())?;
+    let names = if args.controllers.is_empty() {
+        controllers.available()
+    } else {
+        args.controllers.clone()
+    };
+    for n in &names {
+        controllers.build(n)?;
+    }
+    let data = Dataset::embedded()?;
+    let spec = evaluation::EvaluationSpec {
+        policies: names,
+        start: args.start,
+        end: args.end,
+        window: evaluation::DailyWindow::STUDY,
+        params: HouseParams::default(),
+    };
+    let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
+        let filled = (f * 30.0).round() as usize;
+        eprint!(
+            "\r[{}{}] {:>3.0} %",
+            "#".repeat(filled),
+            " ".repeat(30 - filled),
+            f * 100.0
+        );
+        true
+    })?;
+    eprintln!();
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    let command = format!(
+        "heatflex evaluate --start {} --end {}",
+        args.start, args.end
+    );
+    let files = [
+        ("report.md", results.markdown(&command)),
+        ("kpis.csv", results.kpi_csv()),
+        ("days.csv", results.days_csv()),
+        ("results.json", serde_json::to_string_pretty(&results)?),
+    ];
+    for (name, text) in files {
+        let path = args.out.join(name);
+        std::fs::write(&path, text)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    }
+    for plot in plots::PLOTS {
+        for (ext, format) in [("svg", plots::Format::Svg), ("png", plots::Format::Png)] {
+            let bytes = plots::render(&results, plot, format).map_err(anyhow::Error::msg)?;
+            let path = args.out.join(format!("{plot}.{ext}"));
+            std::fs::write(&path, bytes)
+                .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
         }
     }
+    println!("{}", args.out.join("report.md").display());
+    Ok(())
+}
+
+/// `heatflex report policies`: docs/policies.md.
+fn report_policies(args: PoliciesReportArgs) -> anyhow::Result<()> {
+    let controllers = Controllers::discover(args.policies.as_deref())?;
+    let data = Dataset::embedded()?;
+    let cols = report::columns(&data, &controllers, args.start, args.end)?;
+    let sweep = report::offset_sweep(&data, args.start, args.end)?;
+    let command = format!(
+        "heatflex report policies --start {} --end {}{}",
+        args.start,
+        args.end,
+        if args.out.is_some() {
+            " --out docs/policies.md"
+        } else {
+            ""
+        }
+    );
+    let text = report::markdown(&cols, &sweep, &controllers, args.start, args.end, &command);
+    match &args.out {
+        Some(path) => std::fs::write(path, text)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
+/// `heatflex simulate`: one controller over a period, as a table or JSON, with a trace.
+fn simulate_period(args: SimulateArgs) -> anyhow::Result<()> {
+    let plant = PlantSpec::parse(&args.plant, args.fmu_map)?;
+    let controllers = Controllers::discover(args.policies.as_deref())?;
+    let data = load_data(args.data_dir.as_ref())?;
+    let req = SimulationRequest {
+        controller: args.controller,
+        plant,
+        flex_schedule: match args.flex_schedule {
+            FlexScheduleArg::None => FlexSchedule::None,
+            FlexScheduleArg::Study => FlexSchedule::Study,
+        },
+        start: args.start,
+        end: args.end,
+        params: HouseParams::default(),
+        keep_trace: args.trace.is_some(),
+    };
+    let report = simulate(&data, &controllers, &req)?;
+    if let Some(path) = &args.trace {
+        let file = std::fs::File::create(path)
+            .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
+        let mut out = std::io::BufWriter::new(file);
+        write_trace_csv(&report.outcome.trace, &mut out)
+            .and_then(|_| out.flush())
+            .map_err(|e| anyhow::anyhow!("cannot write trace {}: {e}", path.display()))?;
+    }
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    if args.json {
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
+    } else {
+        write_table(&report, &mut out)?;
+    }
+    Ok(())
 }
 
 fn write_table(r: &SimulationReport, out: &mut dyn Write) -> std::io::Result<()> {

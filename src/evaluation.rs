@@ -206,6 +206,8 @@ fn daily(trace: &[TraceRow], period: Period) -> Vec<(f64, f64, f64, f64)> {
     out
 }
 
+// The season loop (each controller without, then with requests) and the assembly of its results;
+// the closures share the progress and cancel state, so it stays one function.
 /// Runs an evaluation; `progress` gets the fraction done after each run (and may stop it by
 /// returning false).
 pub fn evaluate(

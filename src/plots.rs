@@ -150,6 +150,8 @@ fn regression<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) ->
     Ok(())
 }
 
+// One picture drawn in order (axes, bounds, series, legend, labels); the steps share the chart's
+// coordinate state, so it stays one function.
 fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
     let Some(p) = r.policies.iter().find(|p| p.flexibility) else {
         return root

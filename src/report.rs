@@ -222,6 +222,7 @@ impl Checks {
     }
 }
 
+// A list of the study's statements, each an independent check with its numbers.
 /// The study's expectations (issue text, SPEC §3), each with its numbers.
 fn expectations(cols: &[Column]) -> Checks {
     let mut s = Checks::default();

@@ -98,6 +98,7 @@ impl Application {
             .map(|s| Agent::new(s).map(Arc::new))
             .transpose()?;
         let services = Services {
+            records: Arc::new(store.clone()),
             store,
             data,
             controllers,

@@ -20,7 +20,7 @@ use crate::evaluation::{self, DailyWindow, EvaluationSpec};
 use crate::http::extract::ValidJson;
 use crate::http::problem::{AppError, Problem};
 use crate::plots::{self, Format, PLOTS};
-use crate::service::ServiceError;
+use crate::service::{self, ServiceError};
 use crate::store::EvaluationOutput;
 
 /// Running jobs: progress and a cancel flag each, and the queue.
@@ -164,87 +164,22 @@ pub async fn create_evaluation(
     State(state): State<AppState>,
     ValidJson(body): ValidJson<NewEvaluation>,
 ) -> Result<Response, AppError> {
-    let params = state
+    let spec = state
         .services
-        .building(&body.building_id, Some("building_id"))
-        .await?
-        .house()
-        .map_err(AppError::internal)?;
-    let available = state.services.controllers.available();
-    let policies = body.policies.clone().unwrap_or_else(|| available.clone());
-    if policies.is_empty() {
-        return Err(AppError::invalid(
-            "policies",
-            "give at least one controller",
-        ));
-    }
-    for (i, p) in policies.iter().enumerate() {
-        if !available.contains(p) {
-            return Err(AppError::invalid(
-                format!("policies[{i}]"),
-                format!("unknown policy `{p}` (available: {})", available.join(", ")),
-            ));
-        }
-    }
-    let start = body
-        .start
-        .unwrap_or(NaiveDate::from_ymd_opt(2024, 1, 1).expect("date"));
-    let end = body
-        .end
-        .unwrap_or(NaiveDate::from_ymd_opt(2024, 4, 1).expect("date"));
-    if end <= start {
-        return Err(AppError::invalid(
-            "end",
-            format!("the period {start} .. {end} is empty (end exclusive)"),
-        ));
-    }
-    heatflex_env::Period::from_dates(start, end)
-        .map_err(|e| AppError::invalid("start", e.to_string()))?;
-    match body.isp_duration.as_deref() {
-        None | Some("PT60M") | Some("PT1H") => {}
-        Some(other) => {
-            return Err(AppError::invalid(
-                "isp_duration",
-                format!("`{other}` is not supported for evaluations (PT60M, the study's PTU)"),
-            ));
-        }
-    }
-    let window = match body.schedule {
-        None => DailyWindow::STUDY,
-        Some(w) => {
-            if w.start_hour >= 24 || w.end_hour > 24 || w.start_hour >= w.end_hour {
-                return Err(AppError::invalid(
-                    "schedule.start_hour",
-                    format!(
-                        "the window {}:00–{}:00 does not lie inside a day",
-                        w.start_hour, w.end_hour
-                    ),
-                ));
-            }
-            if !(w.min_kwh_per_h.is_finite() && w.max_kwh_per_h.is_finite())
-                || w.min_kwh_per_h < 0.0
-                || w.min_kwh_per_h > w.max_kwh_per_h
-            {
-                return Err(AppError::invalid(
-                    "schedule.min_kwh_per_h",
-                    "the allowed demand needs 0 ≤ min_kwh_per_h ≤ max_kwh_per_h",
-                ));
-            }
-            DailyWindow {
+        .evaluation_spec(service::NewEvaluation {
+            building_id: body.building_id.clone(),
+            policies: body.policies.clone(),
+            start: body.start,
+            end: body.end,
+            isp_duration: body.isp_duration.clone(),
+            window: body.schedule.map(|w| DailyWindow {
                 start_hour: w.start_hour,
                 end_hour: w.end_hour,
                 min_kwh_per_h: w.min_kwh_per_h,
                 max_kwh_per_h: w.max_kwh_per_h,
-            }
-        }
-    };
-    let spec = EvaluationSpec {
-        policies,
-        start,
-        end,
-        window,
-        params,
-    };
+            }),
+        })
+        .await?;
     let id = uuid::Uuid::new_v4().to_string();
     state
         .services

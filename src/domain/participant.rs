@@ -2,7 +2,21 @@
 //! an endpoint, each checked when a participant is registered.
 
 use super::keys::PublicKey;
-use crate::service::ServiceError;
+
+/// A registration field that is not acceptable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{detail}")]
+pub struct ParticipantError {
+    pub field: &'static str,
+    pub detail: String,
+}
+
+fn refused(field: &'static str, detail: impl Into<String>) -> ParticipantError {
+    ParticipantError {
+        field,
+        detail: detail.into(),
+    }
+}
 
 /// A participant role.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -69,25 +83,21 @@ pub fn check_participant(
     role: &str,
     public_key: &str,
     endpoint: &str,
-) -> Result<(), ServiceError> {
+) -> Result<(), ParticipantError> {
     if !is_domain(domain) {
-        return Err(ServiceError::invalid(
+        return Err(refused(
             "domain",
             format!("`{domain}` is not an Internet domain (lower case, dotted)"),
         ));
     }
     if Role::parse(role).is_none() {
-        return Err(ServiceError::invalid(
-            "role",
-            format!("`{role}` is not AGR, CRO or DSO"),
-        ));
+        return Err(refused("role", format!("`{role}` is not AGR, CRO or DSO")));
     }
-    PublicKey::from_base64(public_key)
-        .map_err(|e| ServiceError::invalid("public_key", e.to_string()))?;
+    PublicKey::from_base64(public_key).map_err(|e| refused("public_key", e.to_string()))?;
     let url = reqwest::Url::parse(endpoint)
-        .map_err(|e| ServiceError::invalid("endpoint", format!("`{endpoint}`: {e}")))?;
+        .map_err(|e| refused("endpoint", format!("`{endpoint}`: {e}")))?;
     if !matches!(url.scheme(), "http" | "https") || url.host_str().is_none() {
-        return Err(ServiceError::invalid(
+        return Err(refused(
             "endpoint",
             format!("`{endpoint}` is not an http(s) URL"),
         ));
@@ -106,7 +116,7 @@ mod tests {
             .to_base64();
         let ok = check_participant("dso.example.org", "DSO", &key, "http://127.0.0.1:9/m");
         assert!(ok.is_ok(), "{ok:?}");
-        let field = |r: Result<(), ServiceError>| r.unwrap_err().field().map(str::to_owned);
+        let field = |r: Result<(), ParticipantError>| Some(r.unwrap_err().field.to_owned());
         assert_eq!(
             field(check_participant("DSO.example", "DSO", &key, "http://a.b/")).as_deref(),
             Some("domain")

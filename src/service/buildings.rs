@@ -67,13 +67,13 @@ impl Services {
             overrides: body.parameters,
             created_at: now_text(),
         };
-        self.store.insert_building(&building).await?;
+        self.records.insert_building(&building).await?;
         Ok(building)
     }
 
     /// A building by id; `field` names the request field that referred to it, if any.
     pub async fn building(&self, id: &str, field: Option<&str>) -> ServiceResult<Building> {
-        self.store
+        self.records
             .building(id)
             .await?
             .ok_or_else(|| ServiceError::not_found("building", id, field))
@@ -96,7 +96,7 @@ impl Services {
                 "`offset` must not be negative",
             ));
         }
-        let (items, total) = self.store.buildings(limit, offset).await?;
+        let (items, total) = self.records.buildings(limit, offset).await?;
         Ok((items, total, limit, offset))
     }
 }

@@ -94,6 +94,12 @@ impl ServiceError {
     }
 }
 
+impl From<crate::domain::participant::ParticipantError> for ServiceError {
+    fn from(e: crate::domain::participant::ParticipantError) -> Self {
+        ServiceError::invalid(e.field, e.detail)
+    }
+}
+
 impl From<crate::store::StoreError> for ServiceError {
     fn from(e: crate::store::StoreError) -> Self {
         ServiceError::internal(format!("database: {e}"))

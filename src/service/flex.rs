@@ -142,7 +142,7 @@ impl Services {
         let sender = body.sender_domain.clone().unwrap_or_else(|| "dso".into());
         // Idempotency first: the same message again gets the same answer.
         if let Some(existing) = self
-            .store
+            .records
             .request_by_message(&sender, &body.message_id)
             .await?
         {
@@ -177,7 +177,7 @@ impl Services {
             answer,
             generated_prognosis,
         };
-        match self.store.insert_flex_request(&records).await? {
+        match self.records.insert_flex_request(&records).await? {
             Inserted::New => Ok(Answered::New(records.answer)),
             // A concurrent copy of the same message won the race: answer as a replay would.
             Inserted::Duplicate(existing) => {
@@ -343,7 +343,7 @@ impl Services {
 
     /// A stored FlexRequest with its answer.
     pub async fn flex_request(&self, id: &str) -> ServiceResult<StoredFlexRequest> {
-        self.store
+        self.records
             .flex_request(id)
             .await?
             .ok_or_else(|| ServiceError::not_found("FlexRequest", id, None))
@@ -351,7 +351,7 @@ impl Services {
 
     /// A stored offer; `field` names the request field that referred to it, if any.
     pub async fn offer(&self, id: &str, field: Option<&str>) -> ServiceResult<FlexOffer> {
-        self.store
+        self.records
             .offer(id)
             .await?
             .ok_or_else(|| ServiceError::not_found("FlexOffer", id, field))

@@ -1,10 +1,12 @@
 //! The use cases of heatflex, as functions on one [`Services`] value: register a building, make or
-//! accept a D-prognosis, answer a FlexRequest, place an order, keep the participant registry.
+//! accept a D-prognosis, answer a FlexRequest, place an order, keep the participant registry,
+//! describe a season evaluation.
 //! Both faces (the JSON API and the UFTP agent) call these and translate the typed results and
 //! [`ServiceError`]s into their own wire formats. Simulation runs on blocking threads here.
 
 mod buildings;
 mod error;
+mod evaluations;
 mod flex;
 mod orders;
 mod participants;
@@ -16,6 +18,7 @@ use heatflex_house::Dataset;
 
 pub use buildings::NewBuilding;
 pub use error::{ServiceError, ServiceResult};
+pub use evaluations::NewEvaluation;
 pub use flex::Answered;
 pub use orders::NewOrder;
 pub use prognoses::NewPrognosis;
@@ -23,7 +26,7 @@ pub use prognoses::NewPrognosis;
 use crate::controllers::Controllers;
 use crate::flex::offers::Pricing;
 use crate::flex::twin::TwinSettings;
-use crate::store::Store;
+use crate::store::{Records, Store};
 
 /// How the use cases behave (part of the settings tree, `crate::config`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +50,10 @@ impl Default for ServiceSettings {
 /// Everything the use cases need, cheap to clone.
 #[derive(Clone)]
 pub struct Services {
+    /// The records (buildings, prognoses, requests, offers, orders), behind their trait.
+    pub records: Arc<dyn Records>,
+    /// The SQLite store itself, for what has no trait of its own yet: the UFTP participant
+    /// registry and message log, and the evaluation jobs.
     pub store: Store,
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,

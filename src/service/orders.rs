@@ -20,7 +20,7 @@ impl Services {
     /// Orders one option of an offer and stores the order; an offer is ordered at most once.
     pub async fn place_order(&self, body: NewOrder) -> ServiceResult<FlexOrder> {
         let offer = self
-            .store
+            .records
             .offer(&body.flex_offer_id)
             .await?
             .ok_or_else(|| {
@@ -80,7 +80,7 @@ impl Services {
             isps: option.isps_for(factor),
             created_at: now_text(),
         };
-        if !self.store.insert_order(&order).await? {
+        if !self.records.insert_order(&order).await? {
             return Err(ServiceError::conflict(
                 Some("flex_offer_id"),
                 format!("offer {} was already ordered (Already Submitted)", offer.id),
@@ -92,7 +92,7 @@ impl Services {
 
     /// A stored order.
     pub async fn order(&self, id: &str) -> ServiceResult<FlexOrder> {
-        self.store
+        self.records
             .order(id)
             .await?
             .ok_or_else(|| ServiceError::not_found("FlexOrder", id, None))

@@ -173,7 +173,7 @@ impl Services {
                 )
             }
         };
-        self.store.insert_prognosis(&prognosis).await?;
+        self.records.insert_prognosis(&prognosis).await?;
         Ok(prognosis)
     }
 
@@ -222,7 +222,7 @@ impl Services {
 
     /// A stored D-prognosis; `field` names the request field that referred to it, if any.
     pub async fn prognosis(&self, id: &str, field: Option<&str>) -> ServiceResult<DPrognosis> {
-        self.store
+        self.records
             .prognosis(id)
             .await?
             .ok_or_else(|| ServiceError::not_found("D-prognosis", id, field))

@@ -45,6 +45,31 @@ pub enum Inserted {
     Duplicate(Box<StoredFlexRequest>),
 }
 
+/// The records the use cases keep, whatever database holds them: the SQLite [`Store`] implements
+/// it. Callers hand in and get back the domain's records; a duplicate FlexRequest message comes
+/// back as [`Inserted::Duplicate`].
+#[async_trait::async_trait]
+pub trait Records: Send + Sync {
+    async fn insert_building(&self, b: &Building) -> Result<(), StoreError>;
+    async fn building(&self, id: &str) -> Result<Option<Building>, StoreError>;
+    /// A page of buildings in registration order, and how many there are.
+    async fn buildings(&self, limit: i64, offset: i64) -> Result<(Vec<Building>, i64), StoreError>;
+    async fn insert_prognosis(&self, p: &DPrognosis) -> Result<(), StoreError>;
+    async fn prognosis(&self, id: &str) -> Result<Option<DPrognosis>, StoreError>;
+    async fn flex_request(&self, id: &str) -> Result<Option<StoredFlexRequest>, StoreError>;
+    async fn request_by_message(
+        &self,
+        sender: &str,
+        message_id: &str,
+    ) -> Result<Option<StoredFlexRequest>, StoreError>;
+    /// The request, its answer, its offer and a generated prognosis, in one transaction.
+    async fn insert_flex_request(&self, r: &FlexRequestRecords) -> Result<Inserted, StoreError>;
+    async fn offer(&self, id: &str) -> Result<Option<FlexOffer>, StoreError>;
+    /// `Ok(false)` when the offer was already ordered.
+    async fn insert_order(&self, order: &FlexOrder) -> Result<bool, StoreError>;
+    async fn order(&self, id: &str) -> Result<Option<FlexOrder>, StoreError>;
+}
+
 fn now() -> String {
     chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
 }
@@ -78,23 +103,6 @@ impl Store {
         self.pool.close().await;
     }
 
-    pub async fn insert_building(&self, b: &Building) -> Result<(), StoreError> {
-        sqlx::query(
-            "INSERT INTO buildings (id, name, congestion_point, time_zone, parameters, overrides, created_at, seq)
-             VALUES (?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
-        )
-        .bind(&b.id)
-        .bind(&b.name)
-        .bind(&b.congestion_point)
-        .bind(&b.time_zone)
-        .bind(encode(&b.parameters)?)
-        .bind(encode(&b.overrides)?)
-        .bind(&b.created_at)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
     fn building_of_row(row: &sqlx::sqlite::SqliteRow) -> Result<Building, StoreError> {
         Ok(Building {
             id: row.try_get("id")?,
@@ -105,36 +113,6 @@ impl Store {
             overrides: decode(row.try_get("overrides")?)?,
             created_at: row.try_get("created_at")?,
         })
-    }
-
-    pub async fn building(&self, id: &str) -> Result<Option<Building>, StoreError> {
-        let row = sqlx::query("SELECT * FROM buildings WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.as_ref().map(Self::building_of_row).transpose()
-    }
-
-    /// A page of buildings in creation order, and the total count.
-    pub async fn buildings(
-        &self,
-        limit: i64,
-        offset: i64,
-    ) -> Result<(Vec<Building>, i64), StoreError> {
-        let rows = sqlx::query("SELECT * FROM buildings ORDER BY seq LIMIT ? OFFSET ?")
-            .bind(limit)
-            .bind(offset)
-            .fetch_all(&self.pool)
-            .await?;
-        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM buildings")
-            .fetch_one(&self.pool)
-            .await?;
-        Ok((
-            rows.iter()
-                .map(Self::building_of_row)
-                .collect::<Result<_, _>>()?,
-            total,
-        ))
     }
 
     async fn insert_prognosis_in(
@@ -159,12 +137,6 @@ impl Store {
         Ok(())
     }
 
-    pub async fn insert_prognosis(&self, p: &DPrognosis) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
-        Self::insert_prognosis_in(&mut tx, p).await?;
-        tx.commit().await
-    }
-
     async fn body_of<T: DeserializeOwned>(
         &self,
         sql: &str,
@@ -177,11 +149,6 @@ impl Store {
         text.as_deref().map(decode).transpose()
     }
 
-    pub async fn prognosis(&self, id: &str) -> Result<Option<DPrognosis>, StoreError> {
-        self.body_of("SELECT body FROM d_prognoses WHERE id = ?", id)
-            .await
-    }
-
     fn stored_request(row: &sqlx::sqlite::SqliteRow) -> Result<StoredFlexRequest, StoreError> {
         Ok(StoredFlexRequest {
             id: row.try_get("id")?,
@@ -189,8 +156,65 @@ impl Store {
             answer: decode(row.try_get("answer")?)?,
         })
     }
+}
 
-    pub async fn flex_request(&self, id: &str) -> Result<Option<StoredFlexRequest>, StoreError> {
+#[async_trait::async_trait]
+impl Records for Store {
+    async fn insert_building(&self, b: &Building) -> Result<(), StoreError> {
+        sqlx::query(
+            "INSERT INTO buildings (id, name, congestion_point, time_zone, parameters, overrides, created_at, seq)
+             VALUES (?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
+        )
+        .bind(&b.id)
+        .bind(&b.name)
+        .bind(&b.congestion_point)
+        .bind(&b.time_zone)
+        .bind(encode(&b.parameters)?)
+        .bind(encode(&b.overrides)?)
+        .bind(&b.created_at)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    async fn building(&self, id: &str) -> Result<Option<Building>, StoreError> {
+        let row = sqlx::query("SELECT * FROM buildings WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(Self::building_of_row).transpose()
+    }
+
+    /// A page of buildings in creation order, and the total count.
+    async fn buildings(&self, limit: i64, offset: i64) -> Result<(Vec<Building>, i64), StoreError> {
+        let rows = sqlx::query("SELECT * FROM buildings ORDER BY seq LIMIT ? OFFSET ?")
+            .bind(limit)
+            .bind(offset)
+            .fetch_all(&self.pool)
+            .await?;
+        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM buildings")
+            .fetch_one(&self.pool)
+            .await?;
+        Ok((
+            rows.iter()
+                .map(Self::building_of_row)
+                .collect::<Result<_, _>>()?,
+            total,
+        ))
+    }
+
+    async fn insert_prognosis(&self, p: &DPrognosis) -> Result<(), StoreError> {
+        let mut tx = self.pool.begin().await?;
+        Self::insert_prognosis_in(&mut tx, p).await?;
+        tx.commit().await
+    }
+
+    async fn prognosis(&self, id: &str) -> Result<Option<DPrognosis>, StoreError> {
+        self.body_of("SELECT body FROM d_prognoses WHERE id = ?", id)
+            .await
+    }
+
+    async fn flex_request(&self, id: &str) -> Result<Option<StoredFlexRequest>, StoreError> {
         let row = sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
@@ -198,7 +222,7 @@ impl Store {
         row.as_ref().map(Self::stored_request).transpose()
     }
 
-    pub async fn request_by_message(
+    async fn request_by_message(
         &self,
         sender: &str,
         message_id: &str,
@@ -214,10 +238,7 @@ impl Store {
     }
 
     /// Writes a request, its answer, a generated prognosis and the offer in one transaction.
-    pub async fn insert_flex_request(
-        &self,
-        r: &FlexRequestRecords,
-    ) -> Result<Inserted, StoreError> {
+    async fn insert_flex_request(&self, r: &FlexRequestRecords) -> Result<Inserted, StoreError> {
         let mut tx = self.pool.begin().await?;
         if let Some(p) = &r.generated_prognosis {
             Self::insert_prognosis_in(&mut tx, p).await?;
@@ -268,13 +289,13 @@ impl Store {
         Ok(Inserted::New)
     }
 
-    pub async fn offer(&self, id: &str) -> Result<Option<FlexOffer>, StoreError> {
+    async fn offer(&self, id: &str) -> Result<Option<FlexOffer>, StoreError> {
         self.body_of("SELECT body FROM flex_offers WHERE id = ?", id)
             .await
     }
 
     /// Inserts an order; `Ok(false)` when the offer was already ordered.
-    pub async fn insert_order(&self, order: &FlexOrder) -> Result<bool, StoreError> {
+    async fn insert_order(&self, order: &FlexOrder) -> Result<bool, StoreError> {
         let rows = sqlx::query(
             "INSERT INTO flex_orders (id, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
              VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (flex_offer_id) DO NOTHING",
@@ -292,7 +313,7 @@ impl Store {
         Ok(rows == 1)
     }
 
-    pub async fn order(&self, id: &str) -> Result<Option<FlexOrder>, StoreError> {
+    async fn order(&self, id: &str) -> Result<Option<FlexOrder>, StoreError> {
         self.body_of("SELECT body FROM flex_orders WHERE id = ?", id)
             .await
     }

@@ -114,7 +114,7 @@ pub fn read_participants(path: &std::path::Path) -> anyhow::Result<Vec<Participa
                 "{}: participant {} ({}): {e}",
                 path.display(),
                 i + 1,
-                e.field().unwrap_or("participant")
+                e.field
             )
         })?;
     }
@@ -463,33 +463,7 @@ async fn on_flex_request(
 ) -> Processed {
     let header = &request.header;
     let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
-    let Some(building_id) = state
-        .services
-        .store
-        .building_of_congestion_point(&header.congestion_point)
-        .await
-        .map_err(internal)?
-    else {
-        return Err(Rejection::new(
-            RejectionReason::InvalidCongestionPoint,
-            format!(
-                "no building is registered on {} (FlexRequest@CongestionPoint)",
-                header.congestion_point
-            ),
-        ));
-    };
-    let period = header.period.to_string();
-    let sent = state
-        .services
-        .store
-        .prognosis_sent(
-            peer.0,
-            &header.congestion_point,
-            &period,
-            &header.isp_duration,
-        )
-        .await
-        .map_err(internal)?;
+    let (building_id, sent) = route(state, peer.0, header).await?;
     let body = flex_request_of(
         peer.0,
         msg,
@@ -548,6 +522,39 @@ async fn on_flex_request(
         .await
         .map_err(internal)?;
     Ok(Some(offer.id))
+}
+
+/// The building on the request's congestion point, and the D-prognosis already sent to this DSO
+/// for the same congestion point and day (the offer then refers to it).
+async fn route(
+    state: &AppState,
+    dso: &str,
+    header: &m::FlexHeader,
+) -> Result<(String, Option<UftpMessage>), Rejection> {
+    let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
+    let Some(building_id) = state
+        .services
+        .store
+        .building_of_congestion_point(&header.congestion_point)
+        .await
+        .map_err(internal)?
+    else {
+        return Err(Rejection::new(
+            RejectionReason::InvalidCongestionPoint,
+            format!(
+                "no building is registered on {} (FlexRequest@CongestionPoint)",
+                header.congestion_point
+            ),
+        ));
+    };
+    let period = header.period.to_string();
+    let sent = state
+        .services
+        .store
+        .prognosis_sent(dso, &header.congestion_point, &period, &header.isp_duration)
+        .await
+        .map_err(internal)?;
+    Ok((building_id, sent))
 }
 
 /// The service's FlexRequest of a DSO's message, routed to `building_id`.
@@ -671,7 +678,7 @@ async fn on_flex_order(
     };
     let offer = match state
         .services
-        .store
+        .records
         .offer(&offer_id)
         .await
         .map_err(internal)?

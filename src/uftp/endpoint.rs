@@ -138,6 +138,45 @@ async fn accept(
             "UFTP is not configured: start heatflex with --uftp-domain and a signing key",
         ));
     };
+    let text = read_body(headers, body)?;
+    let envelope = messages::parse_envelope(&text)
+        .map_err(|e| Refusal::new(400, "envelope", format!("SignedMessage: {e}")))?;
+    if !agent_ref.admit(&envelope.sender_domain) {
+        return Err(Refusal::new(
+            429,
+            "rate-limited",
+            format!(
+                "too many messages from {}; retry later",
+                envelope.sender_domain
+            ),
+        ));
+    }
+    let inner = open_signed(state, &envelope).await?;
+    let message = messages::parse_message(&inner)
+        .map_err(|e| Refusal::new(400, "payload", format!("payload: {e}")))?;
+    let seq = state
+        .services
+        .store
+        .insert_inbound(&inbound_record(&envelope, &message, inner))
+        .await
+        .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?;
+    let peer = (envelope.sender_domain, envelope.sender_role);
+    let state = state.clone();
+    match seq {
+        Some(seq) => {
+            tokio::spawn(agent::process(state, seq, peer, message));
+        }
+        None => {
+            tokio::spawn(async move {
+                agent::reject_duplicate(&state, (&peer.0, peer.1), &message).await;
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The transport checks of the body: length given, `text/xml` in UTF-8, within the limit.
+fn read_body(headers: &HeaderMap, body: Result<Bytes, BytesRejection>) -> Result<String, Refusal> {
     if !headers.contains_key(header::CONTENT_LENGTH) {
         return Err(Refusal::new(
             411,
@@ -160,20 +199,12 @@ async fn accept(
             Refusal::new(400, "body", e.body_text())
         }
     })?;
-    let text = std::str::from_utf8(&bytes)
-        .map_err(|_| Refusal::new(400, "encoding", "the body is not UTF-8"))?;
-    let envelope = messages::parse_envelope(text)
-        .map_err(|e| Refusal::new(400, "envelope", format!("SignedMessage: {e}")))?;
-    if !agent_ref.admit(&envelope.sender_domain) {
-        return Err(Refusal::new(
-            429,
-            "rate-limited",
-            format!(
-                "too many messages from {}; retry later",
-                envelope.sender_domain
-            ),
-        ));
-    }
+    String::from_utf8(bytes.to_vec())
+        .map_err(|_| Refusal::new(400, "encoding", "the body is not UTF-8"))
+}
+
+/// The signed payload, verified with the key registered for the sender's domain and role.
+async fn open_signed(state: &AppState, envelope: &messages::Envelope) -> Result<String, Refusal> {
     let participant = state
         .services
         .store
@@ -203,16 +234,22 @@ async fn accept(
             ),
         )
     })?;
-    let inner = String::from_utf8(inner)
-        .map_err(|_| Refusal::new(400, "encoding", "the signed payload is not UTF-8"))?;
-    let message = messages::parse_message(&inner)
-        .map_err(|e| Refusal::new(400, "payload", format!("payload: {e}")))?;
+    String::from_utf8(inner)
+        .map_err(|_| Refusal::new(400, "encoding", "the signed payload is not UTF-8"))
+}
+
+/// The log row of a received message.
+fn inbound_record(
+    envelope: &messages::Envelope,
+    message: &messages::Message,
+    inner: String,
+) -> NewUftpMessage {
     let header = match &message.body {
         Body::FlexRequest(r) => Some(&r.header),
         Body::FlexOrder(o) => Some(&o.header),
         _ => None,
     };
-    let record = NewUftpMessage {
+    NewUftpMessage {
         peer_domain: envelope.sender_domain.clone(),
         peer_role: envelope.sender_role.as_str().to_owned(),
         message_type: message.kind.name.to_owned(),
@@ -227,25 +264,6 @@ async fn accept(
         congestion_point: header.map(|h| h.congestion_point.clone()),
         period: header.map(|h| h.period.to_string()),
         isp_duration: header.map(|h| h.isp_duration.clone()),
-        xml: inner.clone(),
-    };
-    let seq = state
-        .services
-        .store
-        .insert_inbound(&record)
-        .await
-        .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?;
-    let peer = (envelope.sender_domain, envelope.sender_role);
-    let state = state.clone();
-    match seq {
-        Some(seq) => {
-            tokio::spawn(agent::process(state, seq, peer, message));
-        }
-        None => {
-            tokio::spawn(async move {
-                agent::reject_duplicate(&state, (&peer.0, peer.1), &message).await;
-            });
-        }
+        xml: inner,
     }
-    Ok(())
 }

@@ -322,6 +322,8 @@ fn power_isps(root: &Node) -> Result<Vec<PowerIsp>, XmlError> {
         .collect()
 }
 
+// Long because UFTP has many message types, each a few lines of this one pass over the schema's
+// structure.
 /// Parses and checks an inner payload against the schema's structure (required attributes and
 /// their types). It does not judge the content: that is the processing's job.
 pub fn parse_message(text: &str) -> Result<Message, XmlError> {
