@@ -286,13 +286,21 @@ pub struct Health {
 
 // --- conversions between this face's wire format and the domain -----------------------------
 
-/// Same fields, same names: the JSON API shows the domain's records as they are. Fields listed
-/// after `;` are converted themselves.
+/// Same fields, same names: the JSON API shows the domain's records as they are. Fields after
+/// `into:` are converted themselves, lists after `lists:` element by element.
 macro_rules! same_fields {
-    ($from:ty => $to:ty { $($field:ident),* $(,)? $(; $($conv:ident),*)? }) => {
+    ($from:ty => $to:ty {
+        $($field:ident),* $(,)?
+        $(; into: $($conv:ident),* $(,)?)?
+        $(; lists: $($list:ident),* $(,)?)?
+    }) => {
         impl From<$from> for $to {
             fn from(v: $from) -> Self {
-                Self { $($field: v.$field,)* $($($conv: v.$conv.into(),)*)? }
+                Self {
+                    $($field: v.$field,)*
+                    $($($conv: v.$conv.into(),)*)?
+                    $($($list: all(v.$list),)*)?
+                }
             }
         }
     };
@@ -313,10 +321,10 @@ same_fields!(domain::FlexRequestResponse => FlexRequestResponse {
     result, rejection_reason, flex_request_message_id
 });
 same_fields!(FlexRequestIsp => domain::FlexRequestIsp {
-    min_power, max_power, start, duration; disposition
+    min_power, max_power, start, duration; into: disposition
 });
 same_fields!(domain::FlexRequestIsp => FlexRequestIsp {
-    min_power, max_power, start, duration; disposition
+    min_power, max_power, start, duration; into: disposition
 });
 
 impl From<Disposition> for domain::Disposition {
@@ -342,22 +350,32 @@ fn all<A, B: From<A>>(items: Vec<A>) -> Vec<B> {
     items.into_iter().map(B::from).collect()
 }
 
-impl From<domain::FlexOrder> for FlexOrder {
-    fn from(o: domain::FlexOrder) -> Self {
-        Self {
-            id: o.id,
-            flex_offer_id: o.flex_offer_id,
-            option_reference: o.option_reference,
-            order_reference: o.order_reference,
-            policy: o.policy,
-            activation_factor: o.activation_factor,
-            price: o.price,
-            currency: o.currency,
-            isps: all(o.isps),
-            created_at: o.created_at,
-        }
-    }
-}
+same_fields!(domain::FlexOrder => FlexOrder {
+    id, flex_offer_id, option_reference, order_reference, policy, activation_factor, price,
+    currency, created_at;
+    lists: isps
+});
+same_fields!(domain::OfferOption => OfferOption {
+    option_reference, policy, price, min_activation_factor;
+    into: tradeoffs;
+    lists: isps
+});
+same_fields!(domain::FlexOffer => FlexOffer {
+    id, flex_request_id, flex_request_message_id, d_prognosis_id, building_id,
+    congestion_point, period, isp_duration, time_zone, expiration_date_time, currency;
+    lists: options
+});
+same_fields!(domain::StoredFlexRequest => StoredFlexRequest { id; into: request, answer });
+same_fields!(NewFlexRequest => domain::FlexRequest {
+    message_id, conversation_id, sender_domain, period, isp_duration, time_zone,
+    congestion_point, revision, expiration_date_time, building_id, d_prognosis_id, policies;
+    lists: isps
+});
+same_fields!(domain::FlexRequest => NewFlexRequest {
+    message_id, conversation_id, sender_domain, period, isp_duration, time_zone,
+    congestion_point, revision, expiration_date_time, building_id, d_prognosis_id, policies;
+    lists: isps
+});
 
 impl From<domain::DPrognosis> for DPrognosis {
     fn from(p: domain::DPrognosis) -> Self {
@@ -376,38 +394,6 @@ impl From<domain::DPrognosis> for DPrognosis {
     }
 }
 
-impl From<domain::OfferOption> for OfferOption {
-    fn from(o: domain::OfferOption) -> Self {
-        Self {
-            option_reference: o.option_reference,
-            policy: o.policy,
-            price: o.price,
-            min_activation_factor: o.min_activation_factor,
-            isps: all(o.isps),
-            tradeoffs: o.tradeoffs.into(),
-        }
-    }
-}
-
-impl From<domain::FlexOffer> for FlexOffer {
-    fn from(o: domain::FlexOffer) -> Self {
-        Self {
-            id: o.id,
-            flex_request_id: o.flex_request_id,
-            flex_request_message_id: o.flex_request_message_id,
-            d_prognosis_id: o.d_prognosis_id,
-            building_id: o.building_id,
-            congestion_point: o.congestion_point,
-            period: o.period,
-            isp_duration: o.isp_duration,
-            time_zone: o.time_zone,
-            expiration_date_time: o.expiration_date_time,
-            currency: o.currency,
-            options: all(o.options),
-        }
-    }
-}
-
 impl From<domain::FlexRequestAnswer> for FlexRequestAnswer {
     fn from(a: domain::FlexRequestAnswer) -> Self {
         Self {
@@ -415,56 +401,6 @@ impl From<domain::FlexRequestAnswer> for FlexRequestAnswer {
             response: a.response.into(),
             d_prognosis_id: a.d_prognosis_id,
             offer: a.offer.map(Into::into),
-        }
-    }
-}
-
-impl From<NewFlexRequest> for domain::FlexRequest {
-    fn from(r: NewFlexRequest) -> Self {
-        Self {
-            message_id: r.message_id,
-            conversation_id: r.conversation_id,
-            sender_domain: r.sender_domain,
-            period: r.period,
-            isp_duration: r.isp_duration,
-            time_zone: r.time_zone,
-            congestion_point: r.congestion_point,
-            revision: r.revision,
-            expiration_date_time: r.expiration_date_time,
-            isps: all(r.isps),
-            building_id: r.building_id,
-            d_prognosis_id: r.d_prognosis_id,
-            policies: r.policies,
-        }
-    }
-}
-
-impl From<domain::FlexRequest> for NewFlexRequest {
-    fn from(r: domain::FlexRequest) -> Self {
-        Self {
-            message_id: r.message_id,
-            conversation_id: r.conversation_id,
-            sender_domain: r.sender_domain,
-            period: r.period,
-            isp_duration: r.isp_duration,
-            time_zone: r.time_zone,
-            congestion_point: r.congestion_point,
-            revision: r.revision,
-            expiration_date_time: r.expiration_date_time,
-            isps: all(r.isps),
-            building_id: r.building_id,
-            d_prognosis_id: r.d_prognosis_id,
-            policies: r.policies,
-        }
-    }
-}
-
-impl From<domain::StoredFlexRequest> for StoredFlexRequest {
-    fn from(s: domain::StoredFlexRequest) -> Self {
-        Self {
-            id: s.id,
-            request: s.request.into(),
-            answer: s.answer.into(),
         }
     }
 }

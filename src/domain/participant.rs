@@ -67,16 +67,6 @@ pub fn is_domain(s: &str) -> bool {
         })
 }
 
-/// The XSD's UUIDType: 8-4-4-4-12 hexadecimal digits.
-pub fn is_uuid(s: &str) -> bool {
-    let groups: Vec<&str> = s.split('-').collect();
-    groups.len() == 5
-        && groups
-            .iter()
-            .zip([8, 4, 4, 4, 12])
-            .all(|(g, n)| g.len() == n && g.bytes().all(|b| b.is_ascii_hexdigit()))
-}
-
 /// The checks of a participant registration; the error names the field at fault.
 pub fn check_participant(
     domain: &str,
