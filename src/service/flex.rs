@@ -12,7 +12,7 @@ use crate::domain::records::{
     Building, DPrognosis, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
     FlexRequestResponse, Isp, OfferOption, PrognosisSource, StoredFlexRequest,
 };
-use crate::domain::{EntityAddress, IspDay, RejectionReason, UftpId, Watts};
+use crate::domain::{EntityAddress, IspDay, IspDuration, RejectionReason, UftpId, Watts};
 use crate::flex::offers::{self, ComputedOption, RequestedIsp};
 use crate::flex::twin::Twin;
 use crate::store::{FlexRequestRecords, Inserted};
@@ -96,6 +96,7 @@ fn requested_isps(isps: &[FlexRequestIsp], count: usize) -> ServiceResult<Vec<Re
 /// What a FlexRequest asks, once its fields have been checked.
 struct Checked {
     day: IspDay,
+    isp: IspDuration,
     requested: Vec<RequestedIsp>,
     now: DateTime<FixedOffset>,
 }
@@ -129,8 +130,11 @@ fn check_request(body: &FlexRequest) -> ServiceResult<Checked> {
         .reason(RejectionReason::ReferenceMessageExpired));
     }
     let requested = requested_isps(&body.isps, day.count())?;
+    let isp = IspDuration::parse(&body.isp_duration)
+        .ok_or_else(|| ServiceError::internal("the ISP duration was checked with the day"))?;
     Ok(Checked {
         day,
+        isp,
         requested,
         now,
     })
@@ -270,11 +274,9 @@ impl Services {
         let (prognosis, generated) = self
             .reference_prognosis(body, building, checked.day, &policies[0])
             .await?;
-        let isp = crate::domain::IspDuration::parse(&body.isp_duration)
-            .ok_or_else(|| ServiceError::internal("ISP duration checked above"))?;
         let prognosis_kwh: Vec<f64> = expand_prognosis(&prognosis.isps, checked.day.count())?
             .iter()
-            .map(|w| Watts(*w).over(isp).0)
+            .map(|w| Watts(*w).over(checked.isp).0)
             .collect();
         let computed = self
             .simulate_options(building, checked, policies, prognosis_kwh)
