@@ -85,17 +85,7 @@ impl Services {
         limit: Option<i64>,
         offset: Option<i64>,
     ) -> ServiceResult<(Vec<Building>, i64, i64, i64)> {
-        let limit = limit.unwrap_or(20);
-        let offset = offset.unwrap_or(0);
-        if !(1..=100).contains(&limit) {
-            return Err(ServiceError::invalid("limit", "`limit` must be 1..100"));
-        }
-        if offset < 0 {
-            return Err(ServiceError::invalid(
-                "offset",
-                "`offset` must not be negative",
-            ));
-        }
+        let (limit, offset) = super::page(limit, offset, 20, 100)?;
         let (items, total) = self.records.buildings(limit, offset).await?;
         Ok((items, total, limit, offset))
     }

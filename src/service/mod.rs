@@ -68,6 +68,29 @@ fn now_text() -> String {
     chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
 }
 
+/// A page of a listing: `limit` (default `default`, at most `max`) and `offset` (default 0).
+fn page(
+    limit: Option<i64>,
+    offset: Option<i64>,
+    default: i64,
+    max: i64,
+) -> ServiceResult<(i64, i64)> {
+    let (limit, offset) = (limit.unwrap_or(default), offset.unwrap_or(0));
+    if !(1..=max).contains(&limit) {
+        return Err(ServiceError::invalid(
+            "limit",
+            format!("`limit` must be 1..{max}"),
+        ));
+    }
+    if offset < 0 {
+        return Err(ServiceError::invalid(
+            "offset",
+            "`offset` must not be negative",
+        ));
+    }
+    Ok((limit, offset))
+}
+
 /// Runs CPU work (simulation, inference) off the async runtime.
 async fn blocking<T: Send + 'static>(
     f: impl FnOnce() -> anyhow::Result<T> + Send + 'static,

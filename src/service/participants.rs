@@ -52,17 +52,7 @@ impl Services {
         limit: Option<i64>,
         offset: Option<i64>,
     ) -> ServiceResult<Vec<UftpMessage>> {
-        let limit = limit.unwrap_or(100);
-        let offset = offset.unwrap_or(0);
-        if !(1..=500).contains(&limit) {
-            return Err(ServiceError::invalid("limit", "`limit` must be 1..500"));
-        }
-        if offset < 0 {
-            return Err(ServiceError::invalid(
-                "offset",
-                "`offset` must not be negative",
-            ));
-        }
+        let (limit, offset) = super::page(limit, offset, 100, 500)?;
         Ok(self
             .store
             .uftp_messages(conversation_id, limit, offset)
