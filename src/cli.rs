@@ -81,6 +81,10 @@ struct ServeArgs {
     /// TOML file of `[[participant]]` tables (domain, role, public_key, endpoint) registered at start.
     #[arg(long, env = "HEATFLEX_PARTICIPANTS")]
     participants: Option<PathBuf>,
+    /// Seconds an evaluation worker holds its job without renewing: how long a job of a stopped
+    /// server waits before another takes it over.
+    #[arg(long, env = "HEATFLEX_JOB_LEASE_SECONDS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(3..=3600))]
+    job_lease_seconds: u64,
 }
 
 impl ServeArgs {
@@ -279,6 +283,16 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         uftp,
         participants,
         ..crate::config::Settings::new(args.db)
+    };
+    let settings = crate::config::Settings {
+        service: crate::service::ServiceSettings {
+            jobs: crate::service::JobSettings {
+                lease: std::time::Duration::from_secs(args.job_lease_seconds),
+                ..settings.service.jobs
+            },
+            ..settings.service
+        },
+        ..settings
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

@@ -10,14 +10,15 @@
 //!                          \       /                      |
 //! service    service: the use cases (Services), ServiceError
 //!                  |              |              |
-//! below      domain (types,   flex (twin,    store (SQLite)     simulate, evaluation,
-//!            records)         offers)                           report, plots, controllers
+//! below      domain (types,   flex (twin,    store (traits,     simulate, evaluation,
+//!            records, jobs)   offers)        SQLite)            report, plots, controllers
 //!                                  \                                 /
 //! crates                 heatflex_env (controllers, observations, KPIs) -> heatflex_house
 //! ```
 //!
 //! `api` and `uftp` never import each other: `startup` merges their routers and gives each its
-//! part of the application state.
+//! part of the application state. Records are read and written under their owner; evaluation
+//! jobs and the UFTP outbox are claimed from the store under leases (`workers`).
 
 pub mod api;
 pub mod cli;

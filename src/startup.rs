@@ -11,7 +11,7 @@ use utoipa_swagger_ui::SwaggerUi;
 use crate::config::Settings;
 use crate::controllers::Controllers;
 use crate::service::Services;
-use crate::store::Store;
+use crate::store::{Store, UftpLog};
 use crate::uftp::UftpState;
 use crate::uftp::agent::Agent;
 use crate::{api, http, uftp, workers};
@@ -20,7 +20,6 @@ use crate::{api, http, uftp, workers};
 #[derive(Clone)]
 pub struct AppState {
     pub services: Services,
-    pub jobs: Arc<api::evaluations::Jobs>,
     /// The UFTP participant, when configured.
     pub uftp: Option<Arc<Agent>>,
 }
@@ -29,7 +28,6 @@ impl FromRef<AppState> for api::AppState {
     fn from_ref(s: &AppState) -> Self {
         Self {
             services: s.services.clone(),
-            jobs: Arc::clone(&s.jobs),
         }
     }
 }
@@ -69,6 +67,8 @@ pub fn router(state: AppState, settings: &Settings) -> axum::Router {
 pub struct Application {
     pub state: AppState,
     pub settings: Settings,
+    /// The store itself, closed when the application stops.
+    store: Store,
 }
 
 impl Application {
@@ -80,13 +80,6 @@ impl Application {
             .map_err(|e| anyhow::anyhow!("database {}: {e}", settings.database.display()))?;
         let data = Arc::new(Dataset::embedded()?);
         let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
-        let interrupted = store.fail_unfinished_evaluations().await?;
-        if interrupted > 0 {
-            tracing::warn!(
-                interrupted,
-                "evaluations left unfinished by the last run are marked failed"
-            );
-        }
         for p in &settings.participants {
             store
                 .upsert_participant(&p.domain, &p.role, p.public_key.trim(), &p.endpoint)
@@ -98,8 +91,8 @@ impl Application {
             .map(|s| Agent::new(s).map(Arc::new))
             .transpose()?;
         let services = Services {
-            records: Arc::new(store.clone()),
-            store,
+            db: Arc::new(store.clone()),
+            evaluation_wake: Arc::new(tokio::sync::Notify::new()),
             data,
             controllers,
             settings: settings.service,
@@ -107,27 +100,30 @@ impl Application {
         Ok(Self {
             state: AppState {
                 services,
-                jobs: Arc::new(api::evaluations::Jobs::new()),
                 uftp: agent,
             },
             settings,
+            store,
         })
     }
 
     /// Serves on an already bound listener until `shutdown` completes; the background workers
-    /// (the UFTP outbox) run alongside and stop with it.
+    /// (evaluations, the UFTP outbox) run alongside and stop with it.
     pub async fn run_until_stopped(
         self,
         listener: tokio::net::TcpListener,
         shutdown: impl std::future::Future<Output = ()> + Send + 'static,
     ) -> anyhow::Result<()> {
-        let store = self.state.services.store.clone();
-        let workers = workers::start(UftpState::from_ref(&self.state)).await?;
+        let workers = workers::start(
+            self.state.services.clone(),
+            UftpState::from_ref(&self.state),
+        )
+        .await?;
         axum::serve(listener, router(self.state, &self.settings))
             .with_graceful_shutdown(shutdown)
             .await?;
         workers.stop();
-        store.close().await;
+        self.store.close().await;
         Ok(())
     }
 }

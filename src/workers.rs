@@ -1,34 +1,56 @@
-//! Background workers of a running server: the UFTP outbox (and, on start, the processing of
-//! UFTP messages received before a restart).
+//! Background workers of a running server: the season-evaluation worker and the UFTP outbox (and,
+//! on start, the processing of UFTP messages received before a restart). Both take their work from
+//! the store under a lease, so several processes on one database share it and a dead one's work is
+//! taken over.
 
+use std::time::Duration;
+
+use crate::domain::jobs::Lease;
+use crate::service::Services;
 use crate::uftp::{UftpState, agent};
 
 /// Running workers; stopped when the server stops.
 pub struct Workers {
-    outbox: Option<tokio::task::JoinHandle<()>>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
 }
 
-/// Starts the workers the configuration asks for.
-pub async fn start(uftp: UftpState) -> anyhow::Result<Workers> {
-    if uftp.agent.is_none() {
-        return Ok(Workers { outbox: None });
+/// Starts the evaluation worker, and the UFTP workers when heatflex speaks UFTP.
+pub async fn start(services: Services, uftp: UftpState) -> anyhow::Result<Workers> {
+    let mut tasks = vec![tokio::spawn(run_evaluations(services))];
+    if uftp.agent.is_some() {
+        let resumed = agent::resume(&uftp).await?;
+        if resumed > 0 {
+            tracing::info!(
+                resumed,
+                "UFTP messages received before the restart are processed again"
+            );
+        }
+        tasks.push(tokio::spawn(agent::run_outbox(uftp)));
     }
-    let resumed = agent::resume(&uftp).await?;
-    if resumed > 0 {
-        tracing::info!(
-            resumed,
-            "UFTP messages received before the restart are processed again"
-        );
-    }
-    Ok(Workers {
-        outbox: Some(tokio::spawn(agent::run_outbox(uftp))),
-    })
+    Ok(Workers { tasks })
 }
 
 impl Workers {
     pub fn stop(self) {
-        if let Some(outbox) = self.outbox {
-            outbox.abort();
+        for task in self.tasks {
+            task.abort();
+        }
+    }
+}
+
+/// Runs evaluation jobs one at a time, as they are queued or their leases expire.
+async fn run_evaluations(services: Services) {
+    let settings = services.settings.jobs;
+    let lease = Lease::for_this_process("evaluations", settings.lease);
+    loop {
+        match services.run_next_evaluation(&lease).await {
+            Ok(true) => continue,
+            Ok(false) => {}
+            Err(e) => tracing::error!(error = %e, "evaluation worker"),
+        }
+        tokio::select! {
+            _ = services.evaluation_wake.notified() => {}
+            _ = tokio::time::sleep(settings.poll.max(Duration::from_millis(10))) => {}
         }
     }
 }

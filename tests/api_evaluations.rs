@@ -1,12 +1,12 @@
 //! Evaluation jobs over HTTP: 202 → progress → done with results and downloads; cancel; a
-//! restart while running; two at once; bad input.
+//! restart while running (the job is taken over once its lease expires); two at once; bad input.
 
 mod common;
 
 use std::time::Duration;
 
 use common::{TestApp, smoke_policies, spawn_app};
-use heatflex::service::ServiceSettings as ServiceConfig;
+use heatflex::service::{JobSettings, ServiceSettings as ServiceConfig};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -124,7 +124,15 @@ async fn lifecycle_results_and_downloads() {
 async fn cancel_queue_and_restart() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("h.db");
-    let app = spawn_app(&db, Some(smoke_policies()), ServiceConfig::default()).await;
+    // A short lease, so that the restarted server takes the interrupted job over quickly.
+    let settings = ServiceConfig {
+        jobs: JobSettings {
+            lease: Duration::from_secs(2),
+            ..JobSettings::default()
+        },
+        ..ServiceConfig::default()
+    };
+    let app = spawn_app(&db, Some(smoke_policies()), settings).await;
     let b = building(&app).await;
     // A full default season (all controllers, Jan–Mar) takes a while; a second one queues.
     let long: Value = app
@@ -162,17 +170,34 @@ async fn cancel_queue_and_restart() {
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
     assert_eq!(r.json::<Value>().await.unwrap()["status"], "cancelled");
-    // Restart while the first is running: it is never left "running".
+    assert_eq!(running["attempts"], 1);
+    // Restart while the first is running: the new server takes it over once the stopped one's
+    // lease has expired, and it runs again (a second attempt) rather than staying "running".
     app.stop().await;
-    let again = spawn_app(&db, Some(smoke_policies()), ServiceConfig::default()).await;
-    let s: Value = again
-        .get(&format!("/v1/evaluations/{}", long["id"].as_str().unwrap()))
-        .await
-        .json()
+    let again = spawn_app(&db, Some(smoke_policies()), settings).await;
+    let long_id = long["id"].as_str().unwrap();
+    let mut taken = Value::Null;
+    for _ in 0..100 {
+        taken = again
+            .get(&format!("/v1/evaluations/{long_id}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        if taken["attempts"] == 2 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(taken["attempts"], 2, "taken over: {taken}");
+    assert_eq!(taken["status"], "running", "{taken}");
+    let r = again
+        .client
+        .delete(again.url(&format!("/v1/evaluations/{long_id}")))
+        .send()
         .await
         .unwrap();
-    assert_eq!(s["status"], "failed", "{s}");
-    assert!(s["error"].as_str().unwrap().contains("restarted"));
+    assert_eq!(r.status(), StatusCode::OK);
     let c: Value = again
         .get(&format!(
             "/v1/evaluations/{}",

@@ -6,11 +6,11 @@ use std::sync::Arc;
 
 use chrono::{Duration, Utc};
 use heatflex::controllers::Controllers;
-use heatflex::domain::RejectionReason;
 use heatflex::domain::records::{
     Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp, FlexRequestResponse,
     Isp, OfferOption, PrognosisSource, Tradeoffs,
 };
+use heatflex::domain::{Owner, RejectionReason};
 use heatflex::service::{
     NewBuilding, NewOrder, NewPrognosis, ServiceError, ServiceSettings, Services,
 };
@@ -20,12 +20,17 @@ use heatflex_house::Dataset;
 async fn services(dir: &tempfile::TempDir) -> Services {
     let store = Store::open(&dir.path().join("h.db")).await.unwrap();
     Services {
-        records: Arc::new(store.clone()),
-        store,
+        db: Arc::new(store),
+        evaluation_wake: Arc::new(tokio::sync::Notify::new()),
         data: Arc::new(Dataset::embedded().unwrap()),
         controllers: Arc::new(Controllers::discover(None).unwrap()),
         settings: ServiceSettings::default(),
     }
+}
+
+/// The account of a single-tenant installation.
+fn me() -> Owner {
+    Owner::local()
 }
 
 fn new_building() -> NewBuilding {
@@ -41,31 +46,37 @@ fn new_building() -> NewBuilding {
 async fn a_building_is_registered_with_every_parameter_and_read_back() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(new_building()).await.unwrap();
+    let b = s.register_building(&me(), new_building()).await.unwrap();
     assert_eq!(b.time_zone, "Europe/Stockholm");
     assert_eq!(b.parameters["tank_volume_m3"], 1.0);
     assert_eq!(b.parameters["transmission_w_per_k"], 113.0);
     assert_eq!(b.overrides.len(), 1);
-    assert_eq!(s.building(&b.id, None).await.unwrap(), b);
+    assert_eq!(s.building(&me(), &b.id, None).await.unwrap(), b);
     assert_eq!(b.house().unwrap().tank_volume_m3, 1.0);
 
     let bad = s
-        .register_building(NewBuilding {
-            parameters: [("tank_volume_m3".to_string(), 99.0)].into(),
-            ..new_building()
-        })
+        .register_building(
+            &me(),
+            NewBuilding {
+                parameters: [("tank_volume_m3".to_string(), 99.0)].into(),
+                ..new_building()
+            },
+        )
         .await
         .unwrap_err();
     assert_eq!(bad.field(), Some("parameters.tank_volume_m3"));
     let bad = s
-        .register_building(NewBuilding {
-            congestion_point: "cp-1".into(),
-            ..new_building()
-        })
+        .register_building(
+            &me(),
+            NewBuilding {
+                congestion_point: "cp-1".into(),
+                ..new_building()
+            },
+        )
         .await
         .unwrap_err();
     assert_eq!(bad.field(), Some("congestion_point"));
-    let (items, total, _, _) = s.buildings(None, None).await.unwrap();
+    let (items, total, _, _) = s.buildings(&me(), None, None).await.unwrap();
     assert_eq!(
         (items.len(), total),
         (1, 1),
@@ -77,7 +88,7 @@ async fn a_building_is_registered_with_every_parameter_and_read_back() {
 async fn an_aggregator_prognosis_must_cover_the_day() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(new_building()).await.unwrap();
+    let b = s.register_building(&me(), new_building()).await.unwrap();
     let day = |isps: Vec<Isp>| NewPrognosis {
         period: "2024-01-15".parse().unwrap(),
         isp_duration: "PT60M".into(),
@@ -89,19 +100,22 @@ async fn an_aggregator_prognosis_must_cover_the_day() {
         duration: 24,
         power: 1500,
     }];
-    let p = s.make_prognosis(&b.id, day(whole)).await.unwrap();
+    let p = s.make_prognosis(&me(), &b.id, day(whole)).await.unwrap();
     assert_eq!(p.source, PrognosisSource::Aggregator);
     assert_eq!(p.isps.len(), 24);
-    assert_eq!(s.prognosis(&p.id, None).await.unwrap(), p);
+    assert_eq!(s.prognosis(&me(), &p.id, None).await.unwrap(), p);
     let short = vec![Isp {
         start: 1,
         duration: 23,
         power: 1500,
     }];
-    let e = s.make_prognosis(&b.id, day(short)).await.unwrap_err();
+    let e = s
+        .make_prognosis(&me(), &b.id, day(short))
+        .await
+        .unwrap_err();
     assert_eq!(e.field(), Some("isps"));
     let e = s
-        .make_prognosis("no-such-building", day(vec![]))
+        .make_prognosis(&me(), "no-such-building", day(vec![]))
         .await
         .unwrap_err();
     assert!(matches!(e, ServiceError::NotFound { .. }), "{e}");
@@ -135,12 +149,12 @@ fn request(building_id: &str) -> FlexRequest {
 async fn flex_request_checks_name_the_field_and_the_uftp_reason() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(new_building()).await.unwrap();
+    let b = s.register_building(&me(), new_building()).await.unwrap();
     let expired = FlexRequest {
         expiration_date_time: (Utc::now() - Duration::minutes(1)).fixed_offset(),
         ..request(&b.id)
     };
-    let e = s.answer_flex_request(expired).await.err().unwrap();
+    let e = s.answer_flex_request(&me(), expired).await.err().unwrap();
     assert_eq!(e.field(), Some("expiration_date_time"));
     assert_eq!(
         e.rejection_reason(),
@@ -148,14 +162,17 @@ async fn flex_request_checks_name_the_field_and_the_uftp_reason() {
     );
     let mut outside = request(&b.id);
     outside.isps[0].start = 97;
-    let e = s.answer_flex_request(outside).await.err().unwrap();
+    let e = s.answer_flex_request(&me(), outside).await.err().unwrap();
     assert_eq!(e.field(), Some("isps[0].start"));
     assert_eq!(e.rejection_reason(), RejectionReason::IspsOutOfBounds);
     let e = s
-        .answer_flex_request(FlexRequest {
-            message_id: "not-a-uuid".into(),
-            ..request(&b.id)
-        })
+        .answer_flex_request(
+            &me(),
+            FlexRequest {
+                message_id: "not-a-uuid".into(),
+                ..request(&b.id)
+            },
+        )
         .await
         .err()
         .unwrap();
@@ -208,6 +225,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
     // The prognosis the offer refers to must exist (foreign key): an aggregator's own.
     let p = s
         .make_prognosis(
+            &me(),
             building_id,
             NewPrognosis {
                 period: r.period,
@@ -236,15 +254,17 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
         d_prognosis_id: Some(offer.d_prognosis_id.clone()),
         offer: Some(offer.clone()),
     };
-    s.records
-        .insert_flex_request(&FlexRequestRecords {
+    s.db.insert_flex_request(
+        &me(),
+        &FlexRequestRecords {
             sender: "dso.example".into(),
             request: r,
             answer,
             generated_prognosis: None,
-        })
-        .await
-        .unwrap();
+        },
+    )
+    .await
+    .unwrap();
     offer
 }
 
@@ -252,7 +272,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
 async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(new_building()).await.unwrap();
+    let b = s.register_building(&me(), new_building()).await.unwrap();
     let offer = stored_offer(&s, &b.id).await;
     let order = |factor: f64| NewOrder {
         flex_offer_id: offer.id.clone(),
@@ -260,19 +280,22 @@ async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
         order_reference: "order-1".into(),
         activation_factor: Some(factor),
     };
-    let e = s.place_order(order(0.25)).await.unwrap_err();
+    let e = s.place_order(&me(), order(0.25)).await.unwrap_err();
     assert_eq!(e.field(), Some("activation_factor"));
-    let placed = s.place_order(order(0.5)).await.unwrap();
+    let placed = s.place_order(&me(), order(0.5)).await.unwrap();
     assert_eq!(placed.price, 0.25);
     assert_eq!(placed.isps[0].power, -501);
-    assert_eq!(s.order(&placed.id).await.unwrap(), placed);
-    let again = s.place_order(order(1.0)).await.unwrap_err();
+    assert_eq!(s.order(&me(), &placed.id).await.unwrap(), placed);
+    let again = s.place_order(&me(), order(1.0)).await.unwrap_err();
     assert_eq!(again.rejection_reason(), RejectionReason::AlreadySubmitted);
     let unknown = s
-        .place_order(NewOrder {
-            flex_offer_id: "nothing".into(),
-            ..order(1.0)
-        })
+        .place_order(
+            &me(),
+            NewOrder {
+                flex_offer_id: "nothing".into(),
+                ..order(1.0)
+            },
+        )
         .await
         .unwrap_err();
     assert_eq!(unknown.field(), Some("flex_offer_id"));
@@ -280,4 +303,55 @@ async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
         unknown.rejection_reason(),
         RejectionReason::UnknownReference
     );
+}
+
+#[tokio::test]
+async fn another_owner_sees_none_of_the_records() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = services(&dir).await;
+    let other = Owner::parse("another-aggregator").unwrap();
+    let b = s.register_building(&me(), new_building()).await.unwrap();
+    let offer = stored_offer(&s, &b.id).await;
+    let placed = s
+        .place_order(
+            &me(),
+            NewOrder {
+                flex_offer_id: offer.id.clone(),
+                option_reference: "option-1".into(),
+                order_reference: "order-1".into(),
+                activation_factor: None,
+            },
+        )
+        .await
+        .unwrap();
+    let not_found = |e: ServiceError| matches!(e, ServiceError::NotFound { .. });
+    assert!(not_found(
+        s.building(&other, &b.id, None).await.unwrap_err()
+    ));
+    assert!(not_found(
+        s.prognosis(&other, &offer.d_prognosis_id, None)
+            .await
+            .unwrap_err()
+    ));
+    assert!(not_found(
+        s.offer(&other, &offer.id, None).await.unwrap_err()
+    ));
+    assert!(not_found(s.order(&other, &placed.id).await.unwrap_err()));
+    assert!(not_found(
+        s.flex_request(&other, &offer.flex_request_id)
+            .await
+            .unwrap_err()
+    ));
+    let (items, total, _, _) = s.buildings(&other, None, None).await.unwrap();
+    assert_eq!((items.len(), total), (0, 0));
+    let mut for_other = request(&b.id);
+    for_other.message_id = uuid::Uuid::new_v4().to_string();
+    let e = s
+        .answer_flex_request(&other, for_other)
+        .await
+        .err()
+        .unwrap();
+    assert!(not_found(e), "a request for another owner's building");
+    // The owner's own view is unchanged.
+    assert_eq!(s.buildings(&me(), None, None).await.unwrap().1, 1);
 }

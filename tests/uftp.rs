@@ -796,7 +796,8 @@ fn keys_generate_prints_a_pair_that_signs_and_verifies() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn messages_received_before_a_restart_are_processed_after_it() {
-    use heatflex::store::{NewUftpMessage, Store};
+    use heatflex::domain::uftp_log::NewUftpMessage;
+    use heatflex::store::{Store, UftpLog};
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("h.db");
     let agr_key = PrivateKey::generate();

@@ -7,6 +7,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
 
 use super::AppState;
+use super::caller::Caller;
 use super::wire::*;
 use crate::http::extract::ValidJson;
 use crate::http::problem::{AppError, Problem};
@@ -38,16 +39,20 @@ pub async fn health(State(state): State<AppState>) -> Json<Health> {
 #[tracing::instrument(skip_all, fields(name = %body.name))]
 pub async fn create_building(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     ValidJson(body): ValidJson<NewBuilding>,
 ) -> Result<impl IntoResponse> {
     let building = state
         .services
-        .register_building(service::NewBuilding {
-            name: body.name,
-            congestion_point: body.congestion_point,
-            time_zone: body.time_zone,
-            parameters: body.parameters,
-        })
+        .register_building(
+            &owner,
+            service::NewBuilding {
+                name: body.name,
+                congestion_point: body.congestion_point,
+                time_zone: body.time_zone,
+                parameters: body.parameters,
+            },
+        )
         .await?;
     Ok(created(
         format!("/v1/buildings/{}", building.id),
@@ -59,18 +64,25 @@ pub async fn create_building(
     responses((status = 200, body = Building), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_building(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Path(id): Path<String>,
 ) -> Result<Json<Building>> {
-    Ok(Json(state.services.building(&id, None).await?.into()))
+    Ok(Json(
+        state.services.building(&owner, &id, None).await?.into(),
+    ))
 }
 
 #[utoipa::path(get, path = "/v1/buildings", tag = "buildings", params(Pagination),
     responses((status = 200, body = BuildingPage), (status = 422, body = Problem, content_type = "application/problem+json")))]
 pub async fn list_buildings(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Query(page): Query<Pagination>,
 ) -> Result<Json<BuildingPage>> {
-    let (items, total, limit, offset) = state.services.buildings(page.limit, page.offset).await?;
+    let (items, total, limit, offset) = state
+        .services
+        .buildings(&owner, page.limit, page.offset)
+        .await?;
     Ok(Json(BuildingPage {
         items: items.into_iter().map(Building::from).collect(),
         total,
@@ -107,12 +119,14 @@ pub async fn list_policies(State(state): State<AppState>) -> Json<Vec<PolicyInfo
 #[tracing::instrument(skip_all, fields(building = %id))]
 pub async fn create_prognosis(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Path(id): Path<String>,
     ValidJson(body): ValidJson<NewDPrognosis>,
 ) -> Result<impl IntoResponse> {
     let prognosis = state
         .services
         .make_prognosis(
+            &owner,
             &id,
             service::NewPrognosis {
                 period: body.period,
@@ -134,9 +148,12 @@ pub async fn create_prognosis(
     responses((status = 200, body = DPrognosis), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_prognosis(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Path(id): Path<String>,
 ) -> Result<Json<DPrognosis>> {
-    Ok(Json(state.services.prognosis(&id, None).await?.into()))
+    Ok(Json(
+        state.services.prognosis(&owner, &id, None).await?.into(),
+    ))
 }
 
 /// Answer a UFTP FlexRequest with a FlexOffer: one option per flexibility policy, each with its
@@ -148,10 +165,15 @@ pub async fn get_prognosis(
 #[tracing::instrument(skip_all, fields(message_id = %body.message_id))]
 pub async fn create_flex_request(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     ValidJson(body): ValidJson<NewFlexRequest>,
 ) -> Result<axum::response::Response> {
     Ok(
-        match state.services.answer_flex_request(body.into()).await? {
+        match state
+            .services
+            .answer_flex_request(&owner, body.into())
+            .await?
+        {
             Answered::New(answer) => created(
                 format!("/v1/flex-requests/{}", answer.id),
                 FlexRequestAnswer::from(answer),
@@ -168,18 +190,20 @@ pub async fn create_flex_request(
     responses((status = 200, body = StoredFlexRequest), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_flex_request(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Path(id): Path<String>,
 ) -> Result<Json<StoredFlexRequest>> {
-    Ok(Json(state.services.flex_request(&id).await?.into()))
+    Ok(Json(state.services.flex_request(&owner, &id).await?.into()))
 }
 
 #[utoipa::path(get, path = "/v1/flex-offers/{id}", tag = "flexibility", params(("id" = String, Path)),
     responses((status = 200, body = FlexOffer), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_offer(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Path(id): Path<String>,
 ) -> Result<Json<FlexOffer>> {
-    Ok(Json(state.services.offer(&id, None).await?.into()))
+    Ok(Json(state.services.offer(&owner, &id, None).await?.into()))
 }
 
 /// Order one option of an offer.
@@ -188,16 +212,20 @@ pub async fn get_offer(
 #[tracing::instrument(skip_all, fields(offer = %body.flex_offer_id))]
 pub async fn create_order(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     ValidJson(body): ValidJson<NewFlexOrder>,
 ) -> Result<impl IntoResponse> {
     let order = state
         .services
-        .place_order(service::NewOrder {
-            flex_offer_id: body.flex_offer_id,
-            option_reference: body.option_reference,
-            order_reference: body.order_reference,
-            activation_factor: body.activation_factor,
-        })
+        .place_order(
+            &owner,
+            service::NewOrder {
+                flex_offer_id: body.flex_offer_id,
+                option_reference: body.option_reference,
+                order_reference: body.order_reference,
+                activation_factor: body.activation_factor,
+            },
+        )
         .await?;
     Ok(created(
         format!("/v1/flex-orders/{}", order.id),
@@ -209,7 +237,8 @@ pub async fn create_order(
     responses((status = 200, body = FlexOrder), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_order(
     State(state): State<AppState>,
+    Caller(owner): Caller,
     Path(id): Path<String>,
 ) -> Result<Json<FlexOrder>> {
-    Ok(Json(state.services.order(&id).await?.into()))
+    Ok(Json(state.services.order(&owner, &id).await?.into()))
 }

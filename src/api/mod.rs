@@ -1,12 +1,11 @@
 //! The HTTP API: axum router, OpenAPI document (utoipa, generated from the wire types and
 //! handlers), the Swagger UI at `/docs/`, and the server with graceful shutdown.
 
+pub mod caller;
 pub mod evaluations;
 pub mod handlers;
 pub mod participants;
 pub mod wire;
-
-use std::sync::Arc;
 
 use axum::extract::FromRef;
 use utoipa::OpenApi;
@@ -15,11 +14,10 @@ use utoipa_axum::routes;
 
 use crate::service::Services;
 
-/// What the JSON API's handlers share: the use cases and the evaluation jobs.
+/// What the JSON API's handlers share: the use cases.
 #[derive(Clone)]
 pub struct AppState {
     pub services: Services,
-    pub jobs: Arc<evaluations::Jobs>,
 }
 
 #[derive(OpenApi)]

@@ -9,9 +9,9 @@ use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
+use super::wire::{Participant, UftpMessage};
 use crate::http::extract::ValidJson;
 use crate::http::problem::{AppError, Problem};
-use crate::store::{Participant, UftpMessage};
 
 type Result<T> = std::result::Result<T, AppError>;
 
@@ -56,13 +56,21 @@ pub async fn put_participant(
     } else {
         StatusCode::OK
     };
-    Ok((status, Json(participant)))
+    Ok((status, Json(Participant::from(participant))))
 }
 
 #[utoipa::path(get, path = "/v1/participants", tag = "uftp",
     responses((status = 200, body = [Participant])))]
 pub async fn list_participants(State(state): State<AppState>) -> Result<Json<Vec<Participant>>> {
-    Ok(Json(state.services.participants().await?))
+    Ok(Json(
+        state
+            .services
+            .participants()
+            .await?
+            .into_iter()
+            .map(Participant::from)
+            .collect(),
+    ))
 }
 
 #[utoipa::path(get, path = "/v1/participants/{role}/{domain}", tag = "uftp",
@@ -72,7 +80,9 @@ pub async fn get_participant(
     State(state): State<AppState>,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<Json<Participant>> {
-    Ok(Json(state.services.participant(&domain, &role).await?))
+    Ok(Json(
+        state.services.participant(&domain, &role).await?.into(),
+    ))
 }
 
 #[utoipa::path(delete, path = "/v1/participants/{role}/{domain}", tag = "uftp",
@@ -97,6 +107,9 @@ pub async fn list_messages(
         state
             .services
             .uftp_messages(q.conversation_id.as_deref(), q.limit, q.offset)
-            .await?,
+            .await?
+            .into_iter()
+            .map(UftpMessage::from)
+            .collect(),
     ))
 }

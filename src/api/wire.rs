@@ -404,3 +404,58 @@ impl From<domain::FlexRequestAnswer> for FlexRequestAnswer {
         }
     }
 }
+
+/// A participant heatflex trades with.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct Participant {
+    pub domain: String,
+    /// `AGR`, `CRO` or `DSO`.
+    pub role: String,
+    /// Base64 Ed25519 public key (32 bytes).
+    pub public_key: String,
+    /// URL their messages are POSTed to.
+    pub endpoint: String,
+    pub created_at: String,
+    pub updated_at: String,
+}
+
+/// A UFTP message received or sent, with its delivery and answer.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct UftpMessage {
+    pub seq: i64,
+    /// `in` or `out`.
+    pub direction: String,
+    pub peer_domain: String,
+    pub peer_role: String,
+    pub message_type: String,
+    pub message_id: String,
+    pub conversation_id: String,
+    /// The message this one answers or refers to.
+    pub reference_message_id: Option<String>,
+    /// heatflex's record: the D-prognosis, offer or order id.
+    pub record_id: Option<String>,
+    pub congestion_point: Option<String>,
+    pub period: Option<String>,
+    pub isp_duration: Option<String>,
+    /// The inner payload exactly as signed.
+    pub xml: String,
+    /// in: `received`, `processed`; out: `pending`, `delivered`, `failed`.
+    pub status: String,
+    /// in: heatflex's answer; out: the peer's answer.
+    pub result: Option<String>,
+    pub rejection_reason: Option<String>,
+    pub attempts: i64,
+    pub next_attempt_at: Option<String>,
+    pub last_error: Option<String>,
+    pub created_at: String,
+    pub delivered_at: Option<String>,
+}
+
+same_fields!(crate::domain::uftp_log::Participant => Participant {
+    domain, role, public_key, endpoint, created_at, updated_at
+});
+same_fields!(crate::domain::uftp_log::UftpMessage => UftpMessage {
+    seq, direction, peer_domain, peer_role, message_type, message_id, conversation_id,
+    reference_message_id, record_id, congestion_point, period, isp_duration, xml, status, result,
+    rejection_reason, attempts, next_attempt_at, last_error, created_at, delivered_at
+});

@@ -1,16 +1,21 @@
 //! The domain: identifiers, quantities and ISP days that check themselves when they are made, the
-//! UFTP rejection reasons, participants and their keys, and the records heatflex keeps. Nothing
+//! UFTP rejection reasons, participants and their keys, owners, and the records and work items
+//! heatflex keeps. Nothing
 //! here knows HTTP, OpenAPI, SQL or XML.
 
 pub mod address;
+pub mod jobs;
 pub mod keys;
+pub mod owner;
 pub mod participant;
 pub mod records;
 pub mod rejection;
 pub mod time;
+pub mod uftp_log;
 pub mod units;
 
 pub use address::{EntityAddress, ParseError, UftpId, is_uuid};
+pub use owner::Owner;
 pub use participant::{Role, check_participant, is_domain};
 pub use rejection::RejectionReason;
 pub use time::{IspDay, IspDuration};

@@ -6,7 +6,7 @@ use heatflex_house::HouseParams;
 
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::Building;
-use crate::domain::{EntityAddress, time};
+use crate::domain::{EntityAddress, Owner, time};
 
 /// The time zone of a building registered without one.
 pub const DEFAULT_TIME_ZONE: &str = "Europe/Stockholm";
@@ -23,7 +23,11 @@ pub struct NewBuilding {
 
 impl Services {
     /// Registers a building: its name, congestion point, time zone and house parameters.
-    pub async fn register_building(&self, body: NewBuilding) -> ServiceResult<Building> {
+    pub async fn register_building(
+        &self,
+        owner: &Owner,
+        body: NewBuilding,
+    ) -> ServiceResult<Building> {
         if body.name.trim().is_empty() || body.name.len() > 200 {
             return Err(ServiceError::invalid(
                 "name",
@@ -67,14 +71,19 @@ impl Services {
             overrides: body.parameters,
             created_at: now_text(),
         };
-        self.records.insert_building(&building).await?;
+        self.db.insert_building(owner, &building).await?;
         Ok(building)
     }
 
     /// A building by id; `field` names the request field that referred to it, if any.
-    pub async fn building(&self, id: &str, field: Option<&str>) -> ServiceResult<Building> {
-        self.records
-            .building(id)
+    pub async fn building(
+        &self,
+        owner: &Owner,
+        id: &str,
+        field: Option<&str>,
+    ) -> ServiceResult<Building> {
+        self.db
+            .building(owner, id)
             .await?
             .ok_or_else(|| ServiceError::not_found("building", id, field))
     }
@@ -82,11 +91,12 @@ impl Services {
     /// A page of buildings in registration order, and how many there are.
     pub async fn buildings(
         &self,
+        owner: &Owner,
         limit: Option<i64>,
         offset: Option<i64>,
     ) -> ServiceResult<(Vec<Building>, i64, i64, i64)> {
         let (limit, offset) = super::page(limit, offset, 20, 100)?;
-        let (items, total) = self.records.buildings(limit, offset).await?;
+        let (items, total) = self.db.buildings(owner, limit, offset).await?;
         Ok((items, total, limit, offset))
     }
 }

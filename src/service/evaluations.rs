@@ -1,9 +1,48 @@
-//! Season evaluations: what to evaluate, checked (the jobs that run them are the JSON API's).
+//! Season evaluations as jobs: what to evaluate (checked), the job's life (queued, running, done,
+//! failed or cancelled), its downloads, and the worker's step that claims one job under a lease and
+//! runs it. Jobs live in the store, not in memory: a job whose worker dies is taken over by the next
+//! worker once its lease has expired.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
 
 use chrono::NaiveDate;
 
-use super::{ServiceError, ServiceResult, Services};
-use crate::evaluation::{DailyWindow, EvaluationSpec};
+use super::{ServiceError, ServiceResult, Services, new_id};
+use crate::domain::Owner;
+use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
+use crate::evaluation::{self, DailyWindow, EvaluationSpec};
+use crate::plots::{self, Format, PLOTS};
+
+/// How evaluation jobs are run (part of the settings tree).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JobSettings {
+    /// A worker holds a job this long without renewing; a dead worker's job waits this long
+    /// before another takes it over.
+    pub lease: Duration,
+    /// An idle worker looks for work (queued jobs, expired leases) this often.
+    pub poll: Duration,
+    /// A job whose workers died this many times is failed rather than taken again.
+    pub max_attempts: i64,
+}
+
+impl Default for JobSettings {
+    fn default() -> Self {
+        Self {
+            lease: Duration::from_secs(30),
+            poll: Duration::from_secs(1),
+            max_attempts: 3,
+        }
+    }
+}
+
+impl JobSettings {
+    /// Progress is written, and the lease renewed, this often while a job runs.
+    fn heartbeat(&self) -> Duration {
+        (self.lease / 3).min(Duration::from_secs(1))
+    }
+}
 
 /// An evaluation to run.
 #[derive(Debug, Clone)]
@@ -21,9 +60,13 @@ pub struct NewEvaluation {
 
 impl Services {
     /// The evaluation a request describes, with the building's house, or the field at fault.
-    pub async fn evaluation_spec(&self, body: NewEvaluation) -> ServiceResult<EvaluationSpec> {
+    pub async fn evaluation_spec(
+        &self,
+        owner: &Owner,
+        body: NewEvaluation,
+    ) -> ServiceResult<EvaluationSpec> {
         let params = self
-            .building(&body.building_id, Some("building_id"))
+            .building(owner, &body.building_id, Some("building_id"))
             .await?
             .house()
             .map_err(ServiceError::internal)?;
@@ -68,27 +111,7 @@ impl Services {
         }
         let window = match body.window {
             None => DailyWindow::STUDY,
-            Some(w) => {
-                if w.start_hour >= 24 || w.end_hour > 24 || w.start_hour >= w.end_hour {
-                    return Err(ServiceError::invalid(
-                        "schedule.start_hour",
-                        format!(
-                            "the window {}:00–{}:00 does not lie inside a day",
-                            w.start_hour, w.end_hour
-                        ),
-                    ));
-                }
-                if !(w.min_kwh_per_h.is_finite() && w.max_kwh_per_h.is_finite())
-                    || w.min_kwh_per_h < 0.0
-                    || w.min_kwh_per_h > w.max_kwh_per_h
-                {
-                    return Err(ServiceError::invalid(
-                        "schedule.min_kwh_per_h",
-                        "the allowed demand needs 0 ≤ min_kwh_per_h ≤ max_kwh_per_h",
-                    ));
-                }
-                w
-            }
+            Some(w) => checked_window(w)?,
         };
         Ok(EvaluationSpec {
             policies,
@@ -97,5 +120,246 @@ impl Services {
             window,
             params,
         })
+    }
+}
+
+/// A congestion window that lies inside a day with an allowed demand 0 ≤ min ≤ max.
+fn checked_window(w: DailyWindow) -> ServiceResult<DailyWindow> {
+    if w.start_hour >= 24 || w.end_hour > 24 || w.start_hour >= w.end_hour {
+        return Err(ServiceError::invalid(
+            "schedule.start_hour",
+            format!(
+                "the window {}:00–{}:00 does not lie inside a day",
+                w.start_hour, w.end_hour
+            ),
+        ));
+    }
+    if !(w.min_kwh_per_h.is_finite() && w.max_kwh_per_h.is_finite())
+        || w.min_kwh_per_h < 0.0
+        || w.min_kwh_per_h > w.max_kwh_per_h
+    {
+        return Err(ServiceError::invalid(
+            "schedule.min_kwh_per_h",
+            "the allowed demand needs 0 ≤ min_kwh_per_h ≤ max_kwh_per_h",
+        ));
+    }
+    Ok(w)
+}
+
+/// Stops a job's heartbeat and tells its simulation to stop when the worker's step ends early
+/// (the server stops, the task is aborted).
+struct RunningJob {
+    cancelled: Arc<AtomicBool>,
+    heartbeat: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for RunningJob {
+    fn drop(&mut self) {
+        self.cancelled.store(true, Ordering::Relaxed);
+        self.heartbeat.abort();
+    }
+}
+
+impl Services {
+    /// Queues an evaluation for the building; a worker picks it up.
+    pub async fn create_evaluation(
+        &self,
+        owner: &Owner,
+        body: NewEvaluation,
+    ) -> ServiceResult<EvaluationJob> {
+        let building_id = body.building_id.clone();
+        let spec = self.evaluation_spec(owner, body).await?;
+        let job = EvaluationJob {
+            id: new_id(),
+            building_id,
+            spec: serde_json::to_value(&spec).map_err(ServiceError::internal)?,
+            state: JobState::Queued,
+            progress: 0.0,
+            error: None,
+            results: None,
+            attempts: 0,
+        };
+        self.db.insert_evaluation(owner, &job).await?;
+        self.evaluation_wake.notify_one();
+        Ok(job)
+    }
+
+    pub async fn evaluation(&self, owner: &Owner, id: &str) -> ServiceResult<EvaluationJob> {
+        self.db
+            .evaluation(owner, id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("evaluation", id, None))
+    }
+
+    /// Cancels a queued or running evaluation (its worker stops at its next heartbeat).
+    pub async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> ServiceResult<EvaluationJob> {
+        match self.db.cancel_evaluation(owner, id).await? {
+            None => Err(ServiceError::not_found("evaluation", id, None)),
+            Some(true) => self.evaluation(owner, id).await,
+            Some(false) => {
+                let job = self.evaluation(owner, id).await?;
+                Err(ServiceError::Conflict {
+                    field: None,
+                    detail: format!(
+                        "evaluation {id} is {} and cannot be cancelled",
+                        job.state.as_str()
+                    ),
+                })
+            }
+        }
+    }
+
+    /// A finished evaluation (a conflict while it is not done).
+    pub async fn finished_evaluation(
+        &self,
+        owner: &Owner,
+        id: &str,
+    ) -> ServiceResult<EvaluationJob> {
+        let job = self.evaluation(owner, id).await?;
+        if job.state != JobState::Done {
+            return Err(ServiceError::Conflict {
+                field: None,
+                detail: format!("evaluation {id} is {}, not done", job.state.as_str()),
+            });
+        }
+        Ok(job)
+    }
+
+    /// A finished evaluation's report or table.
+    pub async fn evaluation_text(
+        &self,
+        owner: &Owner,
+        id: &str,
+        which: EvaluationText,
+    ) -> ServiceResult<String> {
+        self.finished_evaluation(owner, id).await?;
+        Ok(self
+            .db
+            .evaluation_text(owner, id, which)
+            .await?
+            .unwrap_or_default())
+    }
+
+    /// A finished evaluation's picture (`name` one of [`PLOTS`], `format` `svg` or `png`).
+    pub async fn evaluation_plot(
+        &self,
+        owner: &Owner,
+        id: &str,
+        name: &str,
+        format: &str,
+    ) -> ServiceResult<Vec<u8>> {
+        let file = format!("{name}.{format}");
+        if !PLOTS.contains(&name) || Format::parse(format).is_none() {
+            return Err(ServiceError::not_found("plot", file, None));
+        }
+        self.finished_evaluation(owner, id).await?;
+        self.db
+            .evaluation_plot(owner, id, name, format)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("plot", file, None))
+    }
+
+    /// The worker's step: claims one job under `lease` and runs it to its end (done, failed, or
+    /// stopped because it was cancelled or taken over). `Ok(false)` when there was nothing to do.
+    pub async fn run_next_evaluation(&self, lease: &Lease) -> ServiceResult<bool> {
+        let jobs = self.settings.jobs;
+        let Some(job) = self.db.claim_evaluation(lease, jobs.max_attempts).await? else {
+            return Ok(false);
+        };
+        tracing::info!(evaluation = %job.id, attempt = job.attempts, "evaluation started");
+        let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+        let cancelled = Arc::new(AtomicBool::new(false));
+        let running = RunningJob {
+            cancelled: Arc::clone(&cancelled),
+            heartbeat: tokio::spawn(heartbeat(
+                self.clone(),
+                job.id.clone(),
+                lease.clone(),
+                Arc::clone(&progress),
+                Arc::clone(&cancelled),
+            )),
+        };
+        let outcome = self
+            .evaluate_job(&job, progress, Arc::clone(&cancelled))
+            .await;
+        drop(running);
+        match outcome {
+            Ok(out) => {
+                if !self.db.finish_evaluation(&job.id, lease, &out).await? {
+                    tracing::warn!(evaluation = %job.id, "finished, but no longer this worker's");
+                }
+            }
+            Err(_) if cancelled.load(Ordering::Relaxed) => {
+                tracing::info!(evaluation = %job.id, "stopped: cancelled or taken over");
+            }
+            Err(error) => {
+                tracing::error!(evaluation = %job.id, %error, "evaluation failed");
+                self.db.fail_evaluation(&job.id, lease, &error).await?;
+            }
+        }
+        Ok(true)
+    }
+
+    /// Runs a job's evaluation and draws its pictures on a blocking thread.
+    async fn evaluate_job(
+        &self,
+        job: &EvaluationJob,
+        progress: Arc<AtomicU64>,
+        cancelled: Arc<AtomicBool>,
+    ) -> Result<EvaluationOutput, String> {
+        let spec: EvaluationSpec =
+            serde_json::from_value(job.spec.clone()).map_err(|e| format!("stored spec: {e}"))?;
+        let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
+        tokio::task::spawn_blocking(move || {
+            let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
+                progress.store((f * 0.95).to_bits(), Ordering::Relaxed);
+                !cancelled.load(Ordering::Relaxed)
+            })
+            .map_err(|e| format!("{e:#}"))?;
+            let mut pictures = Vec::new();
+            for plot in PLOTS {
+                for (ext, format) in [("svg", Format::Svg), ("png", Format::Png)] {
+                    pictures.push((
+                        plot.to_owned(),
+                        ext.to_owned(),
+                        plots::render(&results, plot, format)?,
+                    ));
+                }
+            }
+            Ok(EvaluationOutput {
+                results: serde_json::to_value(&results).map_err(|e| e.to_string())?,
+                report: results.markdown("POST /v1/evaluations"),
+                kpis_csv: results.kpi_csv(),
+                days_csv: results.days_csv(),
+                plots: pictures,
+            })
+        })
+        .await
+        .map_err(|e| e.to_string())?
+    }
+}
+
+/// Renews a running job's lease and records its progress until the job ends; flags the job to
+/// stop when it is no longer this worker's (cancelled, or taken over).
+async fn heartbeat(
+    services: Services,
+    id: String,
+    lease: Lease,
+    progress: Arc<AtomicU64>,
+    cancelled: Arc<AtomicBool>,
+) {
+    let every = services.settings.jobs.heartbeat();
+    loop {
+        tokio::time::sleep(every).await;
+        let fraction = f64::from_bits(progress.load(Ordering::Relaxed));
+        match services.db.renew_evaluation(&id, &lease, fraction).await {
+            Ok(true) => {}
+            Ok(false) => {
+                cancelled.store(true, Ordering::Relaxed);
+                return;
+            }
+            // A transient store error: the next beat tries again (the lease outlives a few).
+            Err(e) => tracing::warn!(evaluation = %id, error = %e, "cannot renew the lease"),
+        }
     }
 }

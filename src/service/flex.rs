@@ -12,7 +12,7 @@ use crate::domain::records::{
     Building, DPrognosis, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
     FlexRequestResponse, Isp, OfferOption, PrognosisSource, StoredFlexRequest,
 };
-use crate::domain::{EntityAddress, IspDay, IspDuration, RejectionReason, UftpId, Watts};
+use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
 use crate::flex::offers::{self, ComputedOption, RequestedIsp};
 use crate::flex::twin::Twin;
 use crate::store::{FlexRequestRecords, Inserted};
@@ -142,19 +142,23 @@ fn check_request(body: &FlexRequest) -> ServiceResult<Checked> {
 
 impl Services {
     /// Answers a FlexRequest and stores the request with its answer (see the module doc).
-    pub async fn answer_flex_request(&self, body: FlexRequest) -> ServiceResult<Answered> {
+    pub async fn answer_flex_request(
+        &self,
+        owner: &Owner,
+        body: FlexRequest,
+    ) -> ServiceResult<Answered> {
         let sender = body.sender_domain.clone().unwrap_or_else(|| "dso".into());
         // Idempotency first: the same message again gets the same answer.
         if let Some(existing) = self
-            .records
-            .request_by_message(&sender, &body.message_id)
+            .db
+            .request_by_message(owner, &sender, &body.message_id)
             .await?
         {
             return Ok(Answered::Replay(replay(existing, &body)));
         }
         let checked = check_request(&body)?;
         let building = self
-            .building(&body.building_id, Some("building_id"))
+            .building(owner, &body.building_id, Some("building_id"))
             .await?;
         let policies = self.offering_policies(&body)?;
         let request_id = new_id();
@@ -171,7 +175,7 @@ impl Services {
                 None,
             ),
             None => {
-                self.offer_for(&body, &building, &checked, &policies, request_id)
+                self.offer_for(owner, &body, &building, &checked, &policies, request_id)
                     .await?
             }
         };
@@ -181,7 +185,7 @@ impl Services {
             answer,
             generated_prognosis,
         };
-        match self.records.insert_flex_request(&records).await? {
+        match self.db.insert_flex_request(owner, &records).await? {
             Inserted::New => Ok(Answered::New(records.answer)),
             // A concurrent copy of the same message won the race: answer as a replay would.
             Inserted::Duplicate(existing) => {
@@ -227,13 +231,14 @@ impl Services {
     /// the first offering policy (returned as well, to be stored with the request).
     async fn reference_prognosis(
         &self,
+        owner: &Owner,
         body: &FlexRequest,
         building: &Building,
         day: IspDay,
         policy: &str,
     ) -> ServiceResult<(DPrognosis, Option<DPrognosis>)> {
         if let Some(id) = &body.d_prognosis_id {
-            let p = self.prognosis(id, Some("d_prognosis_id")).await?;
+            let p = self.prognosis(owner, id, Some("d_prognosis_id")).await?;
             if p.building_id != building.id
                 || p.period != body.period
                 || p.isp_duration != body.isp_duration
@@ -265,6 +270,7 @@ impl Services {
     /// Simulates one option per policy and assembles the accepted answer with its offer.
     async fn offer_for(
         &self,
+        owner: &Owner,
         body: &FlexRequest,
         building: &Building,
         checked: &Checked,
@@ -272,7 +278,7 @@ impl Services {
         request_id: String,
     ) -> ServiceResult<(FlexRequestAnswer, Option<DPrognosis>)> {
         let (prognosis, generated) = self
-            .reference_prognosis(body, building, checked.day, &policies[0])
+            .reference_prognosis(owner, body, building, checked.day, &policies[0])
             .await?;
         let prognosis_kwh: Vec<f64> = expand_prognosis(&prognosis.isps, checked.day.count())?
             .iter()
@@ -344,17 +350,22 @@ impl Services {
     }
 
     /// A stored FlexRequest with its answer.
-    pub async fn flex_request(&self, id: &str) -> ServiceResult<StoredFlexRequest> {
-        self.records
-            .flex_request(id)
+    pub async fn flex_request(&self, owner: &Owner, id: &str) -> ServiceResult<StoredFlexRequest> {
+        self.db
+            .flex_request(owner, id)
             .await?
             .ok_or_else(|| ServiceError::not_found("FlexRequest", id, None))
     }
 
     /// A stored offer; `field` names the request field that referred to it, if any.
-    pub async fn offer(&self, id: &str, field: Option<&str>) -> ServiceResult<FlexOffer> {
-        self.records
-            .offer(id)
+    pub async fn offer(
+        &self,
+        owner: &Owner,
+        id: &str,
+        field: Option<&str>,
+    ) -> ServiceResult<FlexOffer> {
+        self.db
+            .offer(owner, id)
             .await?
             .ok_or_else(|| ServiceError::not_found("FlexOffer", id, field))
     }

@@ -1,6 +1,7 @@
 //! The use cases of heatflex, as functions on one [`Services`] value: register a building, make or
 //! accept a D-prognosis, answer a FlexRequest, place an order, keep the participant registry,
-//! describe a season evaluation.
+//! run season evaluations as jobs. Every use case on a household's records names its
+//! [`Owner`](crate::domain::Owner).
 //! Both faces (the JSON API and the UFTP agent) call these and translate the typed results and
 //! [`ServiceError`]s into their own wire formats. Simulation runs on blocking threads here.
 
@@ -18,7 +19,7 @@ use heatflex_house::Dataset;
 
 pub use buildings::NewBuilding;
 pub use error::{ServiceError, ServiceResult};
-pub use evaluations::NewEvaluation;
+pub use evaluations::{JobSettings, NewEvaluation};
 pub use flex::Answered;
 pub use orders::NewOrder;
 pub use prognoses::NewPrognosis;
@@ -26,7 +27,7 @@ pub use prognoses::NewPrognosis;
 use crate::controllers::Controllers;
 use crate::flex::offers::Pricing;
 use crate::flex::twin::TwinSettings;
-use crate::store::{Records, Store};
+use crate::store::Database;
 
 /// How the use cases behave (part of the settings tree, `crate::config`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +36,7 @@ pub struct ServiceSettings {
     pub pricing: Pricing,
     /// An offer is valid this long (and never past the request's expiration).
     pub offer_validity_minutes: i64,
+    pub jobs: JobSettings,
 }
 
 impl Default for ServiceSettings {
@@ -43,6 +45,7 @@ impl Default for ServiceSettings {
             twin: TwinSettings::default(),
             pricing: Pricing::default(),
             offer_validity_minutes: 60,
+            jobs: JobSettings::default(),
         }
     }
 }
@@ -50,11 +53,10 @@ impl Default for ServiceSettings {
 /// Everything the use cases need, cheap to clone.
 #[derive(Clone)]
 pub struct Services {
-    /// The records (buildings, prognoses, requests, offers, orders), behind their trait.
-    pub records: Arc<dyn Records>,
-    /// The SQLite store itself, for what has no trait of its own yet: the UFTP participant
-    /// registry and message log, and the evaluation jobs.
-    pub store: Store,
+    /// The records, work items and UFTP log, behind the store's traits.
+    pub db: Arc<dyn Database>,
+    /// Wakes an idle evaluation worker of this process when a job is queued.
+    pub evaluation_wake: Arc<tokio::sync::Notify>,
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,
     pub settings: ServiceSettings,

@@ -3,8 +3,8 @@
 use chrono::Utc;
 
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
-use crate::domain::RejectionReason;
 use crate::domain::records::FlexOrder;
+use crate::domain::{Owner, RejectionReason};
 
 /// An order for one option of an offer.
 #[derive(Debug, Clone)]
@@ -18,10 +18,10 @@ pub struct NewOrder {
 
 impl Services {
     /// Orders one option of an offer and stores the order; an offer is ordered at most once.
-    pub async fn place_order(&self, body: NewOrder) -> ServiceResult<FlexOrder> {
+    pub async fn place_order(&self, owner: &Owner, body: NewOrder) -> ServiceResult<FlexOrder> {
         let offer = self
-            .records
-            .offer(&body.flex_offer_id)
+            .db
+            .offer(owner, &body.flex_offer_id)
             .await?
             .ok_or_else(|| {
                 ServiceError::not_found("FlexOffer", &body.flex_offer_id, Some("flex_offer_id"))
@@ -80,7 +80,7 @@ impl Services {
             isps: option.isps_for(factor),
             created_at: now_text(),
         };
-        if !self.records.insert_order(&order).await? {
+        if !self.db.insert_order(owner, &order).await? {
             return Err(ServiceError::conflict(
                 Some("flex_offer_id"),
                 format!("offer {} was already ordered (Already Submitted)", offer.id),
@@ -91,9 +91,9 @@ impl Services {
     }
 
     /// A stored order.
-    pub async fn order(&self, id: &str) -> ServiceResult<FlexOrder> {
-        self.records
-            .order(id)
+    pub async fn order(&self, owner: &Owner, id: &str) -> ServiceResult<FlexOrder> {
+        self.db
+            .order(owner, id)
             .await?
             .ok_or_else(|| ServiceError::not_found("FlexOrder", id, None))
     }

@@ -2,7 +2,7 @@
 
 use super::{ServiceError, ServiceResult, Services};
 use crate::domain::check_participant;
-use crate::store::{Participant, UftpMessage};
+use crate::domain::uftp_log::{Participant, UftpMessage};
 
 impl Services {
     /// Registers or replaces a participant; `true` when it is new.
@@ -15,11 +15,11 @@ impl Services {
     ) -> ServiceResult<(Participant, bool)> {
         check_participant(domain, role, public_key, endpoint)?;
         let created = self
-            .store
+            .db
             .upsert_participant(domain, role, public_key.trim(), endpoint)
             .await?;
         let participant = self
-            .store
+            .db
             .participant(domain, role)
             .await?
             .ok_or_else(|| ServiceError::internal("participant vanished"))?;
@@ -27,18 +27,18 @@ impl Services {
     }
 
     pub async fn participants(&self) -> ServiceResult<Vec<Participant>> {
-        Ok(self.store.participants().await?)
+        Ok(self.db.participants().await?)
     }
 
     pub async fn participant(&self, domain: &str, role: &str) -> ServiceResult<Participant> {
-        self.store
+        self.db
             .participant(domain, role)
             .await?
             .ok_or_else(|| not_found(domain, role))
     }
 
     pub async fn delete_participant(&self, domain: &str, role: &str) -> ServiceResult<()> {
-        if self.store.delete_participant(domain, role).await? {
+        if self.db.delete_participant(domain, role).await? {
             Ok(())
         } else {
             Err(not_found(domain, role))
@@ -54,7 +54,7 @@ impl Services {
     ) -> ServiceResult<Vec<UftpMessage>> {
         let (limit, offset) = super::page(limit, offset, 100, 500)?;
         Ok(self
-            .store
+            .db
             .uftp_messages(conversation_id, limit, offset)
             .await?)
     }

@@ -6,9 +6,9 @@ use std::sync::Arc;
 use chrono::NaiveDate;
 
 use super::{ServiceError, ServiceResult, Services, blocking, new_id, now_text};
-use crate::domain::RejectionReason;
 use crate::domain::records::{Building, DPrognosis, Isp, PrognosisSource};
 use crate::domain::time::{self, IspDay, SUPPORTED_DURATIONS};
+use crate::domain::{Owner, RejectionReason};
 use crate::flex::offers;
 use crate::flex::twin::Twin;
 
@@ -139,10 +139,11 @@ impl Services {
     /// Makes (with `policy`, default `rbc`) or accepts (`isps`) a D-prognosis and stores it.
     pub async fn make_prognosis(
         &self,
+        owner: &Owner,
         building_id: &str,
         body: NewPrognosis,
     ) -> ServiceResult<DPrognosis> {
-        let building = self.building(building_id, None).await?;
+        let building = self.building(owner, building_id, None).await?;
         let day = day_of(
             body.period,
             &body.isp_duration,
@@ -173,7 +174,7 @@ impl Services {
                 )
             }
         };
-        self.records.insert_prognosis(&prognosis).await?;
+        self.db.insert_prognosis(owner, &prognosis).await?;
         Ok(prognosis)
     }
 
@@ -221,9 +222,14 @@ impl Services {
     }
 
     /// A stored D-prognosis; `field` names the request field that referred to it, if any.
-    pub async fn prognosis(&self, id: &str, field: Option<&str>) -> ServiceResult<DPrognosis> {
-        self.records
-            .prognosis(id)
+    pub async fn prognosis(
+        &self,
+        owner: &Owner,
+        id: &str,
+        field: Option<&str>,
+    ) -> ServiceResult<DPrognosis> {
+        self.db
+            .prognosis(owner, id)
             .await?
             .ok_or_else(|| ServiceError::not_found("D-prognosis", id, field))
     }

@@ -1,27 +1,33 @@
-//! The SQLite store (sqlx): one file, migrated on open; every request's records written in one
-//! transaction. Callers hand in and get back the domain's records; rows and JSON columns stay in
-//! here.
+//! The store: the records heatflex keeps and its work items, behind three small traits
+//! ([`Records`], [`EvaluationJobs`], [`UftpLog`]; [`Database`] is all three) that the SQLite
+//! [`Store`] implements and a PostgreSQL store will. Callers hand in and get back domain types;
+//! rows and JSON columns stay in here. Every business record is read and written under its
+//! [`Owner`]: another owner's record is simply not found. Work items are claimed with a
+//! [`Lease`]. Each request's records are written in one transaction.
 
 use std::path::Path;
 use std::str::FromStr;
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
+use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
 
+use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, Lease};
+use crate::domain::owner::Owner;
 use crate::domain::records::{
     Building, DPrognosis, FlexOffer, FlexOrder, FlexRequest, FlexRequestAnswer, StoredFlexRequest,
 };
+use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
+mod jobs;
+mod records;
 mod uftp;
-pub use uftp::{NewUftpMessage, Participant, UftpMessage};
-
-/// A JSON column of the store.
-pub type Body = serde_json::Value;
 
 /// What the store can fail with.
 pub type StoreError = sqlx::Error;
+
+type StoreResult<T> = Result<T, StoreError>;
 
 #[derive(Debug, Clone)]
 pub struct Store {
@@ -45,46 +51,190 @@ pub enum Inserted {
     Duplicate(Box<StoredFlexRequest>),
 }
 
-/// The records the use cases keep, whatever database holds them: the SQLite [`Store`] implements
-/// it. Callers hand in and get back the domain's records; a duplicate FlexRequest message comes
-/// back as [`Inserted::Duplicate`].
+/// The business records: buildings and what is made from them, each under its owner.
 #[async_trait::async_trait]
 pub trait Records: Send + Sync {
-    async fn insert_building(&self, b: &Building) -> Result<(), StoreError>;
-    async fn building(&self, id: &str) -> Result<Option<Building>, StoreError>;
-    /// A page of buildings in registration order, and how many there are.
-    async fn buildings(&self, limit: i64, offset: i64) -> Result<(Vec<Building>, i64), StoreError>;
-    async fn insert_prognosis(&self, p: &DPrognosis) -> Result<(), StoreError>;
-    async fn prognosis(&self, id: &str) -> Result<Option<DPrognosis>, StoreError>;
-    async fn flex_request(&self, id: &str) -> Result<Option<StoredFlexRequest>, StoreError>;
+    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<()>;
+    async fn building(&self, owner: &Owner, id: &str) -> StoreResult<Option<Building>>;
+    /// A page of the owner's buildings in registration order, and how many there are.
+    async fn buildings(
+        &self,
+        owner: &Owner,
+        limit: i64,
+        offset: i64,
+    ) -> StoreResult<(Vec<Building>, i64)>;
+    /// The oldest building on a congestion point and its owner: where a DSO's message goes.
+    async fn building_on_congestion_point(
+        &self,
+        congestion_point: &str,
+    ) -> StoreResult<Option<(Owner, String)>>;
+    async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()>;
+    async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>>;
+    async fn flex_request(&self, owner: &Owner, id: &str)
+    -> StoreResult<Option<StoredFlexRequest>>;
+    /// The owner's request a sender sent under a message id.
     async fn request_by_message(
         &self,
+        owner: &Owner,
         sender: &str,
         message_id: &str,
-    ) -> Result<Option<StoredFlexRequest>, StoreError>;
-    /// The request, its answer, its offer and a generated prognosis, in one transaction.
-    async fn insert_flex_request(&self, r: &FlexRequestRecords) -> Result<Inserted, StoreError>;
-    async fn offer(&self, id: &str) -> Result<Option<FlexOffer>, StoreError>;
+    ) -> StoreResult<Option<StoredFlexRequest>>;
+    /// The request, its answer, its offer and a generated prognosis, in one transaction; a
+    /// duplicate message (same sender and message id) comes back as [`Inserted::Duplicate`].
+    async fn insert_flex_request(
+        &self,
+        owner: &Owner,
+        r: &FlexRequestRecords,
+    ) -> StoreResult<Inserted>;
+    async fn offer(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOffer>>;
     /// `Ok(false)` when the offer was already ordered.
-    async fn insert_order(&self, order: &FlexOrder) -> Result<bool, StoreError>;
-    async fn order(&self, id: &str) -> Result<Option<FlexOrder>, StoreError>;
+    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<bool>;
+    async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
 }
+
+/// Season evaluations as jobs, claimed with a lease.
+#[async_trait::async_trait]
+pub trait EvaluationJobs: Send + Sync {
+    async fn insert_evaluation(&self, owner: &Owner, job: &EvaluationJob) -> StoreResult<()>;
+    async fn evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<EvaluationJob>>;
+    /// Takes the oldest queued job, or a running one whose lease has expired (its worker died),
+    /// and marks it running under `lease`. Jobs taken `max_attempts` times already are failed
+    /// instead of taken again.
+    async fn claim_evaluation(
+        &self,
+        lease: &Lease,
+        max_attempts: i64,
+    ) -> StoreResult<Option<EvaluationJob>>;
+    /// Extends the lease and records progress; `false` when the job is no longer this worker's
+    /// (cancelled, or taken over after the lease expired).
+    async fn renew_evaluation(&self, id: &str, lease: &Lease, progress: f64) -> StoreResult<bool>;
+    /// Stores the results and pictures of a job this worker holds, in one transaction.
+    async fn finish_evaluation(
+        &self,
+        id: &str,
+        lease: &Lease,
+        out: &EvaluationOutput,
+    ) -> StoreResult<bool>;
+    async fn fail_evaluation(&self, id: &str, lease: &Lease, error: &str) -> StoreResult<bool>;
+    /// Cancels a queued or running job; `None` when the owner has no such job, `Some(false)`
+    /// when it has already ended.
+    async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<bool>>;
+    async fn evaluation_text(
+        &self,
+        owner: &Owner,
+        id: &str,
+        which: EvaluationText,
+    ) -> StoreResult<Option<String>>;
+    async fn evaluation_plot(
+        &self,
+        owner: &Owner,
+        id: &str,
+        name: &str,
+        format: &str,
+    ) -> StoreResult<Option<Vec<u8>>>;
+}
+
+/// The UFTP participant registry and the message log, which is also the outbox (claimed per
+/// peer, so each peer's messages leave in order).
+#[async_trait::async_trait]
+pub trait UftpLog: Send + Sync {
+    /// Creates or replaces a participant; `true` when it is new.
+    async fn upsert_participant(
+        &self,
+        domain: &str,
+        role: &str,
+        public_key: &str,
+        endpoint: &str,
+    ) -> StoreResult<bool>;
+    async fn participant(&self, domain: &str, role: &str) -> StoreResult<Option<Participant>>;
+    async fn participants(&self) -> StoreResult<Vec<Participant>>;
+    async fn delete_participant(&self, domain: &str, role: &str) -> StoreResult<bool>;
+    /// Logs a received message; `None` when the sender already sent this MessageID.
+    async fn insert_inbound(&self, m: &NewUftpMessage) -> StoreResult<Option<i64>>;
+    /// Queues a message for delivery.
+    async fn enqueue_outbound(&self, m: &NewUftpMessage) -> StoreResult<i64>;
+    /// Records heatflex's answer to a received message.
+    async fn finish_inbound(
+        &self,
+        seq: i64,
+        result: Option<&str>,
+        reason: Option<&str>,
+        record_id: Option<&str>,
+    ) -> StoreResult<()>;
+    /// Received messages whose processing did not finish (the service stopped first).
+    async fn unprocessed_inbound(&self) -> StoreResult<Vec<UftpMessage>>;
+    /// Claims every peer with pending messages that no other worker holds (or whose holder's
+    /// lease expired), releases this worker's peers with nothing pending, and returns the oldest
+    /// pending message of each peer this worker now holds.
+    async fn claim_outbox(&self, lease: &Lease) -> StoreResult<Vec<UftpMessage>>;
+    async fn delivered(&self, seq: i64) -> StoreResult<()>;
+    /// A failed attempt: retried at `next_attempt_at`, or given up when that is `None`.
+    async fn delivery_failed(
+        &self,
+        seq: i64,
+        error: &str,
+        next_attempt_at: Option<&str>,
+    ) -> StoreResult<()>;
+    /// A message heatflex sent to a peer, by its MessageID.
+    async fn sent_message(
+        &self,
+        peer_domain: &str,
+        message_id: &str,
+    ) -> StoreResult<Option<UftpMessage>>;
+    /// Stores a peer's answer to a message heatflex sent; `false` if no such message.
+    async fn record_peer_answer(
+        &self,
+        peer_domain: &str,
+        message_id: &str,
+        result: &str,
+        reason: Option<&str>,
+    ) -> StoreResult<bool>;
+    /// The latest D-Prognosis sent to a peer for a congestion point, day and ISP duration.
+    async fn prognosis_sent(
+        &self,
+        peer_domain: &str,
+        congestion_point: &str,
+        period: &str,
+        isp_duration: &str,
+    ) -> StoreResult<Option<UftpMessage>>;
+    /// Messages in order, optionally of one conversation.
+    async fn uftp_messages(
+        &self,
+        conversation_id: Option<&str>,
+        limit: i64,
+        offset: i64,
+    ) -> StoreResult<Vec<UftpMessage>>;
+}
+
+/// Everything a running service keeps.
+pub trait Database: Records + EvaluationJobs + UftpLog {}
+
+impl<T: Records + EvaluationJobs + UftpLog> Database for T {}
 
 fn now() -> String {
-    chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
+    timestamp(chrono::Utc::now())
 }
 
-fn decode<T: DeserializeOwned>(text: &str) -> Result<T, StoreError> {
+fn timestamp(t: chrono::DateTime<chrono::Utc>) -> String {
+    t.to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
+}
+
+/// The end of a lease taken now.
+fn lease_end(lease: &Lease) -> String {
+    timestamp(chrono::Utc::now() + lease.duration)
+}
+
+fn decode<T: DeserializeOwned>(text: &str) -> StoreResult<T> {
     serde_json::from_str(text).map_err(|e| sqlx::Error::Decode(Box::new(e)))
 }
 
-fn encode<T: Serialize>(value: &T) -> Result<String, StoreError> {
+fn encode<T: Serialize>(value: &T) -> StoreResult<String> {
     serde_json::to_string(value).map_err(|e| sqlx::Error::Encode(Box::new(e)))
 }
 
 impl Store {
     /// Opens (creating if missing) and migrates the database file.
-    pub async fn open(path: &Path) -> Result<Self, StoreError> {
+    pub async fn open(path: &Path) -> StoreResult<Self> {
         let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
@@ -101,391 +251,5 @@ impl Store {
 
     pub async fn close(&self) {
         self.pool.close().await;
-    }
-
-    fn building_of_row(row: &sqlx::sqlite::SqliteRow) -> Result<Building, StoreError> {
-        Ok(Building {
-            id: row.try_get("id")?,
-            name: row.try_get("name")?,
-            congestion_point: row.try_get("congestion_point")?,
-            time_zone: row.try_get("time_zone")?,
-            parameters: decode(row.try_get("parameters")?)?,
-            overrides: decode(row.try_get("overrides")?)?,
-            created_at: row.try_get("created_at")?,
-        })
-    }
-
-    async fn insert_prognosis_in(
-        tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-        p: &DPrognosis,
-    ) -> Result<(), StoreError> {
-        sqlx::query(
-            "INSERT INTO d_prognoses (id, building_id, period, isp_duration, time_zone, source, policy, body, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(&p.id)
-        .bind(&p.building_id)
-        .bind(p.period.to_string())
-        .bind(&p.isp_duration)
-        .bind(&p.time_zone)
-        .bind(p.source.as_str())
-        .bind(&p.policy)
-        .bind(encode(p)?)
-        .bind(now())
-        .execute(&mut **tx)
-        .await?;
-        Ok(())
-    }
-
-    async fn body_of<T: DeserializeOwned>(
-        &self,
-        sql: &str,
-        id: &str,
-    ) -> Result<Option<T>, StoreError> {
-        let text: Option<String> = sqlx::query_scalar(sql)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        text.as_deref().map(decode).transpose()
-    }
-
-    fn stored_request(row: &sqlx::sqlite::SqliteRow) -> Result<StoredFlexRequest, StoreError> {
-        Ok(StoredFlexRequest {
-            id: row.try_get("id")?,
-            request: decode(row.try_get("request")?)?,
-            answer: decode(row.try_get("answer")?)?,
-        })
-    }
-}
-
-#[async_trait::async_trait]
-impl Records for Store {
-    async fn insert_building(&self, b: &Building) -> Result<(), StoreError> {
-        sqlx::query(
-            "INSERT INTO buildings (id, name, congestion_point, time_zone, parameters, overrides, created_at, seq)
-             VALUES (?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
-        )
-        .bind(&b.id)
-        .bind(&b.name)
-        .bind(&b.congestion_point)
-        .bind(&b.time_zone)
-        .bind(encode(&b.parameters)?)
-        .bind(encode(&b.overrides)?)
-        .bind(&b.created_at)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
-    async fn building(&self, id: &str) -> Result<Option<Building>, StoreError> {
-        let row = sqlx::query("SELECT * FROM buildings WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.as_ref().map(Self::building_of_row).transpose()
-    }
-
-    /// A page of buildings in creation order, and the total count.
-    async fn buildings(&self, limit: i64, offset: i64) -> Result<(Vec<Building>, i64), StoreError> {
-        let rows = sqlx::query("SELECT * FROM buildings ORDER BY seq LIMIT ? OFFSET ?")
-            .bind(limit)
-            .bind(offset)
-            .fetch_all(&self.pool)
-            .await?;
-        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM buildings")
-            .fetch_one(&self.pool)
-            .await?;
-        Ok((
-            rows.iter()
-                .map(Self::building_of_row)
-                .collect::<Result<_, _>>()?,
-            total,
-        ))
-    }
-
-    async fn insert_prognosis(&self, p: &DPrognosis) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
-        Self::insert_prognosis_in(&mut tx, p).await?;
-        tx.commit().await
-    }
-
-    async fn prognosis(&self, id: &str) -> Result<Option<DPrognosis>, StoreError> {
-        self.body_of("SELECT body FROM d_prognoses WHERE id = ?", id)
-            .await
-    }
-
-    async fn flex_request(&self, id: &str) -> Result<Option<StoredFlexRequest>, StoreError> {
-        let row = sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.as_ref().map(Self::stored_request).transpose()
-    }
-
-    async fn request_by_message(
-        &self,
-        sender: &str,
-        message_id: &str,
-    ) -> Result<Option<StoredFlexRequest>, StoreError> {
-        let row = sqlx::query(
-            "SELECT id, request, answer FROM flex_requests WHERE sender = ? AND message_id = ?",
-        )
-        .bind(sender)
-        .bind(message_id)
-        .fetch_optional(&self.pool)
-        .await?;
-        row.as_ref().map(Self::stored_request).transpose()
-    }
-
-    /// Writes a request, its answer, a generated prognosis and the offer in one transaction.
-    async fn insert_flex_request(&self, r: &FlexRequestRecords) -> Result<Inserted, StoreError> {
-        let mut tx = self.pool.begin().await?;
-        if let Some(p) = &r.generated_prognosis {
-            Self::insert_prognosis_in(&mut tx, p).await?;
-        }
-        let result = if r.answer.accepted() {
-            "Accepted"
-        } else {
-            "Rejected"
-        };
-        let inserted = sqlx::query(
-            "INSERT INTO flex_requests (id, sender, message_id, building_id, request, answer, result, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (sender, message_id) DO NOTHING",
-        )
-        .bind(&r.answer.id)
-        .bind(&r.sender)
-        .bind(&r.request.message_id)
-        .bind(&r.request.building_id)
-        .bind(encode(&r.request)?)
-        .bind(encode(&r.answer)?)
-        .bind(result)
-        .bind(now())
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        if inserted == 0 {
-            tx.rollback().await?;
-            let existing = self
-                .request_by_message(&r.sender, &r.request.message_id)
-                .await?
-                .ok_or(sqlx::Error::RowNotFound)?;
-            return Ok(Inserted::Duplicate(Box::new(existing)));
-        }
-        if let Some(offer) = &r.answer.offer {
-            sqlx::query(
-                "INSERT INTO flex_offers (id, flex_request_id, d_prognosis_id, expiration_date_time, body, created_at)
-                 VALUES (?, ?, ?, ?, ?, ?)",
-            )
-            .bind(&offer.id)
-            .bind(&r.answer.id)
-            .bind(&offer.d_prognosis_id)
-            .bind(offer.expiration_date_time.to_rfc3339())
-            .bind(encode(offer)?)
-            .bind(now())
-            .execute(&mut *tx)
-            .await?;
-        }
-        tx.commit().await?;
-        Ok(Inserted::New)
-    }
-
-    async fn offer(&self, id: &str) -> Result<Option<FlexOffer>, StoreError> {
-        self.body_of("SELECT body FROM flex_offers WHERE id = ?", id)
-            .await
-    }
-
-    /// Inserts an order; `Ok(false)` when the offer was already ordered.
-    async fn insert_order(&self, order: &FlexOrder) -> Result<bool, StoreError> {
-        let rows = sqlx::query(
-            "INSERT INTO flex_orders (id, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (flex_offer_id) DO NOTHING",
-        )
-        .bind(&order.id)
-        .bind(&order.flex_offer_id)
-        .bind(&order.option_reference)
-        .bind(&order.order_reference)
-        .bind(order.activation_factor)
-        .bind(encode(order)?)
-        .bind(now())
-        .execute(&self.pool)
-        .await?
-        .rows_affected();
-        Ok(rows == 1)
-    }
-
-    async fn order(&self, id: &str) -> Result<Option<FlexOrder>, StoreError> {
-        self.body_of("SELECT body FROM flex_orders WHERE id = ?", id)
-            .await
-    }
-}
-
-/// A stored evaluation (without its pictures).
-#[derive(Debug, Clone)]
-pub struct EvaluationRow {
-    pub id: String,
-    pub building_id: String,
-    pub spec: Body,
-    pub status: String,
-    pub progress: f64,
-    pub error: Option<String>,
-    pub results: Option<Body>,
-}
-
-/// What a finished evaluation stores.
-pub struct EvaluationOutput {
-    pub results: Body,
-    pub report: String,
-    pub kpis_csv: String,
-    pub days_csv: String,
-    pub plots: Vec<(String, String, Vec<u8>)>,
-}
-
-impl Store {
-    pub async fn insert_evaluation(
-        &self,
-        id: &str,
-        building_id: &str,
-        spec: &Body,
-    ) -> Result<(), sqlx::Error> {
-        let t = now();
-        sqlx::query(
-            "INSERT INTO evaluations (id, building_id, spec, status, progress, created_at, updated_at)
-             VALUES (?, ?, ?, 'queued', 0, ?, ?)",
-        )
-        .bind(id)
-        .bind(building_id)
-        .bind(spec.to_string())
-        .bind(&t)
-        .bind(&t)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
-    /// Sets the status (and progress and error) of an evaluation that is not finished yet.
-    pub async fn set_evaluation_status(
-        &self,
-        id: &str,
-        status: &str,
-        progress: f64,
-        error: Option<&str>,
-    ) -> Result<bool, sqlx::Error> {
-        let rows = sqlx::query(
-            "UPDATE evaluations SET status = ?, progress = ?, error = ?, updated_at = ?
-             WHERE id = ? AND status IN ('queued', 'running')",
-        )
-        .bind(status)
-        .bind(progress)
-        .bind(error)
-        .bind(now())
-        .bind(id)
-        .execute(&self.pool)
-        .await?
-        .rows_affected();
-        Ok(rows == 1)
-    }
-
-    /// Stores a finished evaluation's results and pictures in one transaction.
-    pub async fn finish_evaluation(
-        &self,
-        id: &str,
-        out: &EvaluationOutput,
-    ) -> Result<bool, sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
-        let rows = sqlx::query(
-            "UPDATE evaluations SET status = 'done', progress = 1, results = ?, report = ?, kpis_csv = ?, days_csv = ?, updated_at = ?
-             WHERE id = ? AND status = 'running'",
-        )
-        .bind(out.results.to_string())
-        .bind(&out.report)
-        .bind(&out.kpis_csv)
-        .bind(&out.days_csv)
-        .bind(now())
-        .bind(id)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        if rows != 1 {
-            tx.rollback().await?;
-            return Ok(false);
-        }
-        for (name, format, bytes) in &out.plots {
-            sqlx::query("INSERT INTO evaluation_plots (evaluation_id, name, format, bytes) VALUES (?, ?, ?, ?)")
-                .bind(id)
-                .bind(name)
-                .bind(format)
-                .bind(bytes)
-                .execute(&mut *tx)
-                .await?;
-        }
-        tx.commit().await?;
-        Ok(true)
-    }
-
-    pub async fn evaluation(&self, id: &str) -> Result<Option<EvaluationRow>, sqlx::Error> {
-        let row = sqlx::query("SELECT id, building_id, spec, status, progress, error, results FROM evaluations WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.map(|r| {
-            Ok(EvaluationRow {
-                id: r.try_get("id")?,
-                building_id: r.try_get("building_id")?,
-                spec: decode(r.try_get("spec")?)?,
-                status: r.try_get("status")?,
-                progress: r.try_get("progress")?,
-                error: r.try_get("error")?,
-                results: r
-                    .try_get::<Option<String>, _>("results")?
-                    .as_deref()
-                    .map(decode)
-                    .transpose()?,
-            })
-        })
-        .transpose()
-    }
-
-    /// A finished evaluation's text artefact: `report`, `kpis_csv` or `days_csv`.
-    pub async fn evaluation_text(
-        &self,
-        id: &str,
-        column: &str,
-    ) -> Result<Option<String>, sqlx::Error> {
-        let sql = match column {
-            "report" => "SELECT report FROM evaluations WHERE id = ?",
-            "kpis_csv" => "SELECT kpis_csv FROM evaluations WHERE id = ?",
-            _ => "SELECT days_csv FROM evaluations WHERE id = ?",
-        };
-        let v: Option<Option<String>> = sqlx::query_scalar(sql)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        Ok(v.flatten())
-    }
-
-    pub async fn evaluation_plot(
-        &self,
-        id: &str,
-        name: &str,
-        format: &str,
-    ) -> Result<Option<Vec<u8>>, sqlx::Error> {
-        sqlx::query_scalar("SELECT bytes FROM evaluation_plots WHERE evaluation_id = ? AND name = ? AND format = ?")
-            .bind(id)
-            .bind(name)
-            .bind(format)
-            .fetch_optional(&self.pool)
-            .await
-    }
-
-    /// Jobs never survive a restart: those left queued or running are marked failed.
-    pub async fn fail_unfinished_evaluations(&self) -> Result<u64, sqlx::Error> {
-        Ok(sqlx::query(
-            "UPDATE evaluations SET status = 'failed', error = 'interrupted: the server restarted', updated_at = ?
-             WHERE status IN ('queued', 'running')",
-        )
-        .bind(now())
-        .execute(&self.pool)
-        .await?
-        .rows_affected())
     }
 }

@@ -1,141 +1,61 @@
-//! The UFTP tables: the participant registry and the message log, which is also the outbox.
+//! The UFTP tables in SQLite: the participant registry and the message log, which is also the
+//! outbox, claimed per peer.
 
-use serde::Serialize;
-use utoipa::ToSchema;
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
 
-use super::{Store, now};
+use super::{Store, StoreError, UftpLog, lease_end, now};
+use crate::domain::jobs::Lease;
+use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
-/// A participant heatflex trades with.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, sqlx::FromRow, ToSchema)]
-pub struct Participant {
-    pub domain: String,
-    /// `AGR`, `CRO` or `DSO`.
-    pub role: String,
-    /// Base64 Ed25519 public key (32 bytes).
-    pub public_key: String,
-    /// URL their messages are POSTed to.
-    pub endpoint: String,
-    pub created_at: String,
-    pub updated_at: String,
+impl<'r> sqlx::FromRow<'r, SqliteRow> for Participant {
+    fn from_row(r: &'r SqliteRow) -> Result<Self, StoreError> {
+        Ok(Self {
+            domain: r.try_get("domain")?,
+            role: r.try_get("role")?,
+            public_key: r.try_get("public_key")?,
+            endpoint: r.try_get("endpoint")?,
+            created_at: r.try_get("created_at")?,
+            updated_at: r.try_get("updated_at")?,
+        })
+    }
 }
 
-/// A UFTP message received or sent, with its delivery and answer.
-#[derive(Debug, Clone, Serialize, sqlx::FromRow, ToSchema)]
-pub struct UftpMessage {
-    pub seq: i64,
-    /// `in` or `out`.
-    pub direction: String,
-    pub peer_domain: String,
-    pub peer_role: String,
-    pub message_type: String,
-    pub message_id: String,
-    pub conversation_id: String,
-    /// The message this one answers or refers to.
-    pub reference_message_id: Option<String>,
-    /// heatflex's record: the D-prognosis, offer or order id.
-    pub record_id: Option<String>,
-    pub congestion_point: Option<String>,
-    pub period: Option<String>,
-    pub isp_duration: Option<String>,
-    /// The inner payload exactly as signed.
-    pub xml: String,
-    /// in: `received`, `processed`; out: `pending`, `delivered`, `failed`.
-    pub status: String,
-    /// in: heatflex's answer; out: the peer's answer.
-    pub result: Option<String>,
-    pub rejection_reason: Option<String>,
-    pub attempts: i64,
-    pub next_attempt_at: Option<String>,
-    pub last_error: Option<String>,
-    pub created_at: String,
-    pub delivered_at: Option<String>,
-}
-
-/// A message to log.
-#[derive(Debug, Clone, Default)]
-pub struct NewUftpMessage {
-    pub peer_domain: String,
-    pub peer_role: String,
-    pub message_type: String,
-    pub message_id: String,
-    pub conversation_id: String,
-    pub reference_message_id: Option<String>,
-    pub record_id: Option<String>,
-    pub congestion_point: Option<String>,
-    pub period: Option<String>,
-    pub isp_duration: Option<String>,
-    pub xml: String,
+impl<'r> sqlx::FromRow<'r, SqliteRow> for UftpMessage {
+    fn from_row(r: &'r SqliteRow) -> Result<Self, StoreError> {
+        Ok(Self {
+            seq: r.try_get("seq")?,
+            direction: r.try_get("direction")?,
+            peer_domain: r.try_get("peer_domain")?,
+            peer_role: r.try_get("peer_role")?,
+            message_type: r.try_get("message_type")?,
+            message_id: r.try_get("message_id")?,
+            conversation_id: r.try_get("conversation_id")?,
+            reference_message_id: r.try_get("reference_message_id")?,
+            record_id: r.try_get("record_id")?,
+            congestion_point: r.try_get("congestion_point")?,
+            period: r.try_get("period")?,
+            isp_duration: r.try_get("isp_duration")?,
+            xml: r.try_get("xml")?,
+            status: r.try_get("status")?,
+            result: r.try_get("result")?,
+            rejection_reason: r.try_get("rejection_reason")?,
+            attempts: r.try_get("attempts")?,
+            next_attempt_at: r.try_get("next_attempt_at")?,
+            last_error: r.try_get("last_error")?,
+            created_at: r.try_get("created_at")?,
+            delivered_at: r.try_get("delivered_at")?,
+        })
+    }
 }
 
 impl Store {
-    /// Creates or replaces a participant; `true` when it is new.
-    pub async fn upsert_participant(
-        &self,
-        domain: &str,
-        role: &str,
-        public_key: &str,
-        endpoint: &str,
-    ) -> Result<bool, sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
-        let existed: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM participants WHERE domain = ? AND role = ?")
-                .bind(domain)
-                .bind(role)
-                .fetch_optional(&mut *tx)
-                .await?;
-        let at = now();
-        sqlx::query(
-            "INSERT INTO participants (domain, role, public_key, endpoint, created_at, updated_at)
-             VALUES (?, ?, ?, ?, ?, ?)
-             ON CONFLICT (domain, role) DO UPDATE SET public_key = excluded.public_key,
-                 endpoint = excluded.endpoint, updated_at = excluded.updated_at",
-        )
-        .bind(domain)
-        .bind(role)
-        .bind(public_key)
-        .bind(endpoint)
-        .bind(&at)
-        .bind(&at)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        Ok(existed.is_none())
-    }
-
-    pub async fn participant(
-        &self,
-        domain: &str,
-        role: &str,
-    ) -> Result<Option<Participant>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM participants WHERE domain = ? AND role = ?")
-            .bind(domain)
-            .bind(role)
-            .fetch_optional(&self.pool)
-            .await
-    }
-
-    pub async fn participants(&self) -> Result<Vec<Participant>, sqlx::Error> {
-        sqlx::query_as("SELECT * FROM participants ORDER BY domain, role")
-            .fetch_all(&self.pool)
-            .await
-    }
-
-    pub async fn delete_participant(&self, domain: &str, role: &str) -> Result<bool, sqlx::Error> {
-        let rows = sqlx::query("DELETE FROM participants WHERE domain = ? AND role = ?")
-            .bind(domain)
-            .bind(role)
-            .execute(&self.pool)
-            .await?
-            .rows_affected();
-        Ok(rows == 1)
-    }
-
     async fn insert_message(
         &self,
         direction: &str,
         status: &str,
         m: &NewUftpMessage,
-    ) -> Result<Option<i64>, sqlx::Error> {
+    ) -> Result<Option<i64>, StoreError> {
         let at = now();
         let seq: Option<i64> = sqlx::query_scalar(
             "INSERT INTO uftp_messages (direction, peer_domain, peer_role, message_type, message_id,
@@ -163,27 +83,92 @@ impl Store {
         .await?;
         Ok(seq)
     }
+}
+
+#[async_trait::async_trait]
+impl UftpLog for Store {
+    /// Creates or replaces a participant; `true` when it is new.
+    async fn upsert_participant(
+        &self,
+        domain: &str,
+        role: &str,
+        public_key: &str,
+        endpoint: &str,
+    ) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let existed: Option<i64> =
+            sqlx::query_scalar("SELECT 1 FROM participants WHERE domain = ? AND role = ?")
+                .bind(domain)
+                .bind(role)
+                .fetch_optional(&mut *tx)
+                .await?;
+        let at = now();
+        sqlx::query(
+            "INSERT INTO participants (domain, role, public_key, endpoint, created_at, updated_at)
+             VALUES (?, ?, ?, ?, ?, ?)
+             ON CONFLICT (domain, role) DO UPDATE SET public_key = excluded.public_key,
+                 endpoint = excluded.endpoint, updated_at = excluded.updated_at",
+        )
+        .bind(domain)
+        .bind(role)
+        .bind(public_key)
+        .bind(endpoint)
+        .bind(&at)
+        .bind(&at)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(existed.is_none())
+    }
+
+    async fn participant(
+        &self,
+        domain: &str,
+        role: &str,
+    ) -> Result<Option<Participant>, StoreError> {
+        sqlx::query_as("SELECT * FROM participants WHERE domain = ? AND role = ?")
+            .bind(domain)
+            .bind(role)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    async fn participants(&self) -> Result<Vec<Participant>, StoreError> {
+        sqlx::query_as("SELECT * FROM participants ORDER BY domain, role")
+            .fetch_all(&self.pool)
+            .await
+    }
+
+    async fn delete_participant(&self, domain: &str, role: &str) -> Result<bool, StoreError> {
+        let rows = sqlx::query("DELETE FROM participants WHERE domain = ? AND role = ?")
+            .bind(domain)
+            .bind(role)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+        Ok(rows == 1)
+    }
 
     /// Logs a received message; `None` when the sender already sent this MessageID.
-    pub async fn insert_inbound(&self, m: &NewUftpMessage) -> Result<Option<i64>, sqlx::Error> {
+    async fn insert_inbound(&self, m: &NewUftpMessage) -> Result<Option<i64>, StoreError> {
         self.insert_message("in", "received", m).await
     }
 
     /// Queues a message for delivery.
-    pub async fn enqueue_outbound(&self, m: &NewUftpMessage) -> Result<i64, sqlx::Error> {
+    async fn enqueue_outbound(&self, m: &NewUftpMessage) -> Result<i64, StoreError> {
         self.insert_message("out", "pending", m)
             .await?
             .ok_or(sqlx::Error::RowNotFound)
     }
 
     /// Records heatflex's answer to a received message.
-    pub async fn finish_inbound(
+    async fn finish_inbound(
         &self,
         seq: i64,
         result: Option<&str>,
         reason: Option<&str>,
         record_id: Option<&str>,
-    ) -> Result<(), sqlx::Error> {
+    ) -> Result<(), StoreError> {
         sqlx::query(
             "UPDATE uftp_messages SET status = 'processed', result = ?, rejection_reason = ?,
                  record_id = COALESCE(?, record_id) WHERE seq = ?",
@@ -198,7 +183,7 @@ impl Store {
     }
 
     /// Received messages whose processing did not finish (the service stopped first).
-    pub async fn unprocessed_inbound(&self) -> Result<Vec<UftpMessage>, sqlx::Error> {
+    async fn unprocessed_inbound(&self) -> Result<Vec<UftpMessage>, StoreError> {
         sqlx::query_as(
             "SELECT * FROM uftp_messages WHERE direction = 'in' AND status = 'received' ORDER BY seq",
         )
@@ -206,20 +191,43 @@ impl Store {
         .await
     }
 
-    /// The oldest pending message of each peer: delivery is in order per peer.
-    pub async fn outbox_heads(&self) -> Result<Vec<UftpMessage>, sqlx::Error> {
-        sqlx::query_as(
-            "SELECT * FROM uftp_messages m WHERE direction = 'out' AND status = 'pending'
-               AND seq = (SELECT MIN(seq) FROM uftp_messages o WHERE o.direction = 'out'
-                          AND o.status = 'pending' AND o.peer_domain = m.peer_domain
-                          AND o.peer_role = m.peer_role)
-             ORDER BY seq",
+    async fn claim_outbox(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
+        let t = now();
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "DELETE FROM outbox_leases WHERE lease_until < ?1 OR (lease_owner = ?2 AND peer_domain NOT IN
+                 (SELECT peer_domain FROM uftp_messages WHERE direction = 'out' AND status = 'pending'))",
         )
-        .fetch_all(&self.pool)
-        .await
+        .bind(&t)
+        .bind(&lease.holder)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(
+            "INSERT INTO outbox_leases (peer_domain, lease_owner, lease_until)
+             SELECT DISTINCT peer_domain, ?1, ?2 FROM uftp_messages WHERE direction = 'out' AND status = 'pending'
+             ON CONFLICT (peer_domain) DO UPDATE SET lease_until = excluded.lease_until
+                 WHERE outbox_leases.lease_owner = excluded.lease_owner",
+        )
+        .bind(&lease.holder)
+        .bind(lease_end(lease))
+        .execute(&mut *tx)
+        .await?;
+        let heads = sqlx::query_as(
+            "SELECT m.* FROM uftp_messages m JOIN outbox_leases l ON l.peer_domain = m.peer_domain
+             WHERE l.lease_owner = ? AND m.direction = 'out' AND m.status = 'pending'
+               AND m.seq = (SELECT MIN(seq) FROM uftp_messages o WHERE o.direction = 'out'
+                            AND o.status = 'pending' AND o.peer_domain = m.peer_domain
+                            AND o.peer_role = m.peer_role)
+             ORDER BY m.seq",
+        )
+        .bind(&lease.holder)
+        .fetch_all(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(heads)
     }
 
-    pub async fn delivered(&self, seq: i64) -> Result<(), sqlx::Error> {
+    async fn delivered(&self, seq: i64) -> Result<(), StoreError> {
         sqlx::query(
             "UPDATE uftp_messages SET status = 'delivered', attempts = attempts + 1,
                  delivered_at = ?, next_attempt_at = NULL, last_error = NULL WHERE seq = ?",
@@ -232,12 +240,12 @@ impl Store {
     }
 
     /// A failed attempt: retried at `next_attempt_at`, or given up when that is `None`.
-    pub async fn delivery_failed(
+    async fn delivery_failed(
         &self,
         seq: i64,
         error: &str,
         next_attempt_at: Option<&str>,
-    ) -> Result<(), sqlx::Error> {
+    ) -> Result<(), StoreError> {
         sqlx::query(
             "UPDATE uftp_messages SET attempts = attempts + 1, last_error = ?,
                  next_attempt_at = ?, status = CASE WHEN ? IS NULL THEN 'failed' ELSE status END
@@ -253,11 +261,11 @@ impl Store {
     }
 
     /// A message heatflex sent to `peer`, by its MessageID.
-    pub async fn sent_message(
+    async fn sent_message(
         &self,
         peer_domain: &str,
         message_id: &str,
-    ) -> Result<Option<UftpMessage>, sqlx::Error> {
+    ) -> Result<Option<UftpMessage>, StoreError> {
         sqlx::query_as(
             "SELECT * FROM uftp_messages WHERE direction = 'out' AND peer_domain = ? AND message_id = ?",
         )
@@ -268,13 +276,13 @@ impl Store {
     }
 
     /// Stores a peer's answer to a message heatflex sent; `false` if no such message.
-    pub async fn record_peer_answer(
+    async fn record_peer_answer(
         &self,
         peer_domain: &str,
         message_id: &str,
         result: &str,
         reason: Option<&str>,
-    ) -> Result<bool, sqlx::Error> {
+    ) -> Result<bool, StoreError> {
         let rows = sqlx::query(
             "UPDATE uftp_messages SET result = ?, rejection_reason = ?
              WHERE direction = 'out' AND peer_domain = ? AND message_id = ?",
@@ -290,13 +298,13 @@ impl Store {
     }
 
     /// The latest D-Prognosis sent to `peer` for a congestion point, day and ISP duration.
-    pub async fn prognosis_sent(
+    async fn prognosis_sent(
         &self,
         peer_domain: &str,
         congestion_point: &str,
         period: &str,
         isp_duration: &str,
-    ) -> Result<Option<UftpMessage>, sqlx::Error> {
+    ) -> Result<Option<UftpMessage>, StoreError> {
         sqlx::query_as(
             "SELECT * FROM uftp_messages WHERE direction = 'out' AND message_type = 'D-Prognosis'
                AND peer_domain = ? AND congestion_point = ? AND period = ? AND isp_duration = ?
@@ -311,12 +319,12 @@ impl Store {
     }
 
     /// Messages in order, optionally of one conversation.
-    pub async fn uftp_messages(
+    async fn uftp_messages(
         &self,
         conversation_id: Option<&str>,
         limit: i64,
         offset: i64,
-    ) -> Result<Vec<UftpMessage>, sqlx::Error> {
+    ) -> Result<Vec<UftpMessage>, StoreError> {
         sqlx::query_as(
             "SELECT * FROM uftp_messages WHERE (?1 IS NULL OR conversation_id = ?1)
              ORDER BY seq LIMIT ?2 OFFSET ?3",
@@ -325,19 +333,6 @@ impl Store {
         .bind(limit)
         .bind(offset)
         .fetch_all(&self.pool)
-        .await
-    }
-
-    /// The oldest building of a congestion point.
-    pub async fn building_of_congestion_point(
-        &self,
-        congestion_point: &str,
-    ) -> Result<Option<String>, sqlx::Error> {
-        sqlx::query_scalar(
-            "SELECT id FROM buildings WHERE congestion_point = ? ORDER BY seq LIMIT 1",
-        )
-        .bind(congestion_point)
-        .fetch_optional(&self.pool)
         .await
     }
 }

@@ -11,11 +11,13 @@ use chrono::{DateTime, SecondsFormat, Utc};
 use super::UftpState as AppState;
 use super::messages::{self as m, Body, Message, Meta, Role};
 use super::xml::Element;
+use crate::domain::Owner;
+use crate::domain::jobs::Lease;
 use crate::domain::keys::PrivateKey;
 use crate::domain::records::{Disposition, FlexOffer, FlexRequest, FlexRequestIsp, OfferOption};
+use crate::domain::uftp_log::{NewUftpMessage, UftpMessage};
 use crate::domain::{RejectionReason, check_participant};
 use crate::service::{NewOrder, ServiceError};
-use crate::store::{NewUftpMessage, UftpMessage};
 
 /// Delivery retries (the spec: temporary failures are retried with back-off for at least 1 h).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -215,7 +217,7 @@ async fn send(
         isp_duration: links.header.as_ref().map(|h| h.isp_duration.clone()),
         xml: element.to_document(),
     };
-    state.services.store.enqueue_outbound(&record).await?;
+    state.services.db.enqueue_outbound(&record).await?;
     agent(state).wake.notify_one();
     Ok(meta.message_id.clone())
 }
@@ -323,7 +325,7 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
             let result = msg.kind.response.map(|_| "Accepted");
             state
                 .services
-                .store
+                .db
                 .finish_inbound(seq, result, None, record.as_deref())
                 .await
         }
@@ -333,7 +335,7 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
                 Ok(()) => {
                     state
                         .services
-                        .store
+                        .db
                         .finish_inbound(seq, Some("Rejected"), Some(&rejection.reason), None)
                         .await
                 }
@@ -348,7 +350,7 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
 
 /// Re-processes messages received before a restart whose processing had not finished.
 pub async fn resume(state: &AppState) -> Result<usize, sqlx::Error> {
-    let pending = state.services.store.unprocessed_inbound().await?;
+    let pending = state.services.db.unprocessed_inbound().await?;
     let n = pending.len();
     for row in pending {
         let Some(role) = Role::parse(&row.peer_role) else {
@@ -426,7 +428,7 @@ async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Proces
             let reference = answer.reference.as_deref().unwrap_or_default();
             let known = state
                 .services
-                .store
+                .db
                 .record_peer_answer(
                     peer.0,
                     reference,
@@ -463,7 +465,7 @@ async fn on_flex_request(
 ) -> Processed {
     let header = &request.header;
     let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
-    let (building_id, sent) = route(state, peer.0, header).await?;
+    let (owner, building_id, sent) = route(state, peer.0, header).await?;
     let body = flex_request_of(
         peer.0,
         msg,
@@ -471,7 +473,7 @@ async fn on_flex_request(
         building_id,
         sent.as_ref().and_then(|s| s.record_id.clone()),
     );
-    let answer = match state.services.answer_flex_request(body).await {
+    let answer = match state.services.answer_flex_request(&owner, body).await {
         Ok(answered) => answered.answer(),
         Err(e) => return Err(Rejection::of(&e)),
     };
@@ -499,7 +501,7 @@ async fn on_flex_request(
         .map_err(internal)?;
     let prognosis_message_id = match sent {
         Some(s) => s.message_id,
-        None => send_prognosis(state, peer, &offer.d_prognosis_id, header)
+        None => send_prognosis(state, peer, &owner, &offer.d_prognosis_id, header)
             .await
             .map_err(|e| Rejection::of(&e))?,
     };
@@ -524,18 +526,18 @@ async fn on_flex_request(
     Ok(Some(offer.id))
 }
 
-/// The building on the request's congestion point, and the D-prognosis already sent to this DSO
+/// The building on the request's congestion point with its owner, and the D-prognosis already sent to this DSO
 /// for the same congestion point and day (the offer then refers to it).
 async fn route(
     state: &AppState,
     dso: &str,
     header: &m::FlexHeader,
-) -> Result<(String, Option<UftpMessage>), Rejection> {
+) -> Result<(Owner, String, Option<UftpMessage>), Rejection> {
     let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
-    let Some(building_id) = state
+    let Some((owner, building_id)) = state
         .services
-        .store
-        .building_of_congestion_point(&header.congestion_point)
+        .db
+        .building_on_congestion_point(&header.congestion_point)
         .await
         .map_err(internal)?
     else {
@@ -550,11 +552,11 @@ async fn route(
     let period = header.period.to_string();
     let sent = state
         .services
-        .store
+        .db
         .prognosis_sent(dso, &header.congestion_point, &period, &header.isp_duration)
         .await
         .map_err(internal)?;
-    Ok((building_id, sent))
+    Ok((owner, building_id, sent))
 }
 
 /// The service's FlexRequest of a DSO's message, routed to `building_id`.
@@ -619,10 +621,11 @@ fn offer_options(offer: &FlexOffer) -> Vec<m::OfferOption> {
 async fn send_prognosis(
     state: &AppState,
     peer: (&str, Role),
+    owner: &Owner,
     prognosis_id: &str,
     header: &m::FlexHeader,
 ) -> Result<String, ServiceError> {
-    let prognosis = state.services.prognosis(prognosis_id, None).await?;
+    let prognosis = state.services.prognosis(owner, prognosis_id, None).await?;
     let isps = m::runs(
         &prognosis
             .isps
@@ -665,7 +668,7 @@ async fn on_flex_order(
     };
     let sent = state
         .services
-        .store
+        .db
         .sent_message(peer.0, offer_message_id)
         .await
         .map_err(internal)?
@@ -676,15 +679,26 @@ async fn on_flex_order(
             format!("no FlexOffer {offer_message_id} was sent to {}", peer.0),
         ));
     };
-    let offer = match state
+    // The offer belongs to the owner of the building on the order's congestion point.
+    let owner = state
         .services
-        .records
-        .offer(&offer_id)
+        .db
+        .building_on_congestion_point(&order.header.congestion_point)
         .await
         .map_err(internal)?
-    {
-        Some(offer) => offer,
-        None => {
+        .map(|(owner, _)| owner);
+    let offer = match owner.as_ref() {
+        Some(owner) => state
+            .services
+            .db
+            .offer(owner, &offer_id)
+            .await
+            .map_err(internal)?,
+        None => None,
+    };
+    let (offer, owner) = match (offer, owner) {
+        (Some(offer), Some(owner)) => (offer, owner),
+        _ => {
             return Err(Rejection::new(
                 RejectionReason::UnknownReference,
                 "the offer is not stored",
@@ -695,12 +709,15 @@ async fn on_flex_order(
     let factor = order.activation_factor;
     let placed = state
         .services
-        .place_order(NewOrder {
-            flex_offer_id: offer.id.clone(),
-            option_reference: option.option_reference.clone(),
-            order_reference: order.order_reference.clone(),
-            activation_factor: Some(factor),
-        })
+        .place_order(
+            &owner,
+            NewOrder {
+                flex_offer_id: offer.id.clone(),
+                option_reference: option.option_reference.clone(),
+                order_reference: order.order_reference.clone(),
+                activation_factor: Some(factor),
+            },
+        )
         .await
         .map_err(|e| Rejection::of(&e))?;
     respond(state, peer, msg, None, Some(placed.id.clone()))
@@ -711,6 +728,8 @@ async fn on_flex_order(
 
 /// The option of `offer` a DSO's FlexOrder orders, after checking that the order matches the
 /// offer (congestion point, period, currency, ISPs and price of the option at its factor).
+// One check after another, each with its own rejection text: splitting them would only scatter
+// the list the spec gives.
 fn ordered_option<'a>(
     offer: &'a FlexOffer,
     order: &m::FlexOrder,
@@ -796,12 +815,17 @@ fn ordered_option<'a>(
     Ok(option)
 }
 
-/// Delivers queued messages until the store closes: the oldest pending message of each peer,
-/// peers in parallel.
+/// How long the outbox holds a peer without renewing: longer than its longest idle wait (30 s)
+/// plus one delivery attempt, so a live worker never loses a peer to another.
+const OUTBOX_LEASE: Duration = Duration::from_secs(90);
+
+/// Delivers queued messages until the store closes: the oldest pending message of each peer
+/// this worker holds, peers in parallel.
 pub async fn run_outbox(state: AppState) {
     let agent_ref = agent(&state);
+    let lease = Lease::for_this_process("outbox", OUTBOX_LEASE);
     loop {
-        let heads = match state.services.store.outbox_heads().await {
+        let heads = match state.services.db.claim_outbox(&lease).await {
             Ok(h) => h,
             Err(sqlx::Error::PoolClosed) => return,
             Err(e) => {
@@ -854,7 +878,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
     let outcome: Result<(), (String, bool)> = async {
         let participant = state
             .services
-            .store
+            .db
             .participant(&message.peer_domain, &message.peer_role)
             .await
             .map_err(|e| (format!("store: {e}"), true))?
@@ -892,7 +916,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
     }
     .await;
     let stored = match outcome {
-        Ok(()) => state.services.store.delivered(message.seq).await,
+        Ok(()) => state.services.db.delivered(message.seq).await,
         Err((error, retry)) => {
             let created = DateTime::parse_from_rfc3339(&message.created_at)
                 .map(|t| t.with_timezone(&Utc))
@@ -908,7 +932,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
             tracing::warn!(seq = message.seq, %error, retry = next.is_some(), "UFTP delivery failed");
             state
                 .services
-                .store
+                .db
                 .delivery_failed(message.seq, &error, next.as_deref())
                 .await
         }

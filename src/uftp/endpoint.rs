@@ -12,8 +12,8 @@ use super::UftpState as AppState;
 use super::agent;
 use super::messages::{self, Body};
 use crate::domain::keys::PublicKey;
+use crate::domain::uftp_log::NewUftpMessage;
 use crate::http::problem::Problem;
-use crate::store::NewUftpMessage;
 
 /// The path of the endpoint (UFTP convention `/shapeshifter/api/v<MAJOR>/message`).
 pub const PATH: &str = "/shapeshifter/api/v3/message";
@@ -156,7 +156,7 @@ async fn accept(
         .map_err(|e| Refusal::new(400, "payload", format!("payload: {e}")))?;
     let seq = state
         .services
-        .store
+        .db
         .insert_inbound(&inbound_record(&envelope, &message, inner))
         .await
         .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?;
@@ -207,7 +207,7 @@ fn read_body(headers: &HeaderMap, body: Result<Bytes, BytesRejection>) -> Result
 async fn open_signed(state: &AppState, envelope: &messages::Envelope) -> Result<String, Refusal> {
     let participant = state
         .services
-        .store
+        .db
         .participant(&envelope.sender_domain, envelope.sender_role.as_str())
         .await
         .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?

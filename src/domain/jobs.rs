@@ -1,0 +1,128 @@
+//! Work items of the store: season evaluations run as jobs, and the UFTP outbox. Both are taken by
+//! claim-with-lease: a worker holds an item until its lease expires and renews it while working;
+//! a worker that dies (a killed replica) loses the item to the next one that asks.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+/// Where an evaluation job stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JobState {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl JobState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running => "running",
+            JobState::Done => "done",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        [
+            JobState::Queued,
+            JobState::Running,
+            JobState::Done,
+            JobState::Failed,
+            JobState::Cancelled,
+        ]
+        .into_iter()
+        .find(|state| state.as_str() == s)
+    }
+
+    /// Queued and running jobs can still be cancelled.
+    pub fn is_open(self) -> bool {
+        matches!(self, JobState::Queued | JobState::Running)
+    }
+}
+
+/// A season evaluation: what to evaluate and, once done, the results (JSON documents whose shape
+/// the evaluation module owns).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvaluationJob {
+    pub id: String,
+    pub building_id: String,
+    pub spec: serde_json::Value,
+    pub state: JobState,
+    /// Fraction done, 0..1.
+    pub progress: f64,
+    pub error: Option<String>,
+    pub results: Option<serde_json::Value>,
+    /// How many times a worker has taken it (a job taken over after a crash counts again).
+    pub attempts: i64,
+}
+
+/// What a finished evaluation stores besides its results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvaluationOutput {
+    pub results: serde_json::Value,
+    pub report: String,
+    pub kpis_csv: String,
+    pub days_csv: String,
+    /// (name, format, bytes) of each picture.
+    pub plots: Vec<(String, String, Vec<u8>)>,
+}
+
+/// A finished evaluation's text artefacts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvaluationText {
+    Report,
+    KpisCsv,
+    DaysCsv,
+}
+
+/// A worker's claim: who holds an item, and for how long without renewal.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Lease {
+    /// The worker's name, unique per process (`{host}-{pid}-{random}`).
+    pub holder: String,
+    pub duration: Duration,
+}
+
+impl Lease {
+    /// A lease for a worker of this process.
+    pub fn for_this_process(kind: &str, duration: Duration) -> Self {
+        Self {
+            holder: format!(
+                "{kind}-{}-{}",
+                std::process::id(),
+                &uuid::Uuid::new_v4().simple().to_string()[..8]
+            ),
+            duration,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn job_states_round_trip_and_only_open_ones_cancel() {
+        for s in ["queued", "running", "done", "failed", "cancelled"] {
+            assert_eq!(JobState::parse(s).unwrap().as_str(), s);
+        }
+        assert_eq!(JobState::parse("paused"), None);
+        assert!(JobState::Running.is_open() && JobState::Queued.is_open());
+        assert!(!JobState::Done.is_open() && !JobState::Cancelled.is_open());
+    }
+
+    #[test]
+    fn leases_of_two_workers_differ() {
+        let d = Duration::from_secs(30);
+        assert_ne!(
+            Lease::for_this_process("evaluations", d).holder,
+            Lease::for_this_process("evaluations", d).holder
+        );
+    }
+}

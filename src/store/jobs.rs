@@ -1,0 +1,237 @@
+//! Evaluation jobs in SQLite. A job is claimed by one worker at a time under a lease; its results
+//! and pictures are written in one transaction, and only by the worker that holds it.
+
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
+
+use super::{EvaluationJobs, Store, StoreResult, decode, lease_end, now};
+use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
+use crate::domain::owner::Owner;
+
+const JOB_COLUMNS: &str = "id, building_id, spec, status, progress, error, results, attempts";
+
+fn job_of_row(r: &SqliteRow) -> StoreResult<EvaluationJob> {
+    let status: String = r.try_get("status")?;
+    Ok(EvaluationJob {
+        id: r.try_get("id")?,
+        building_id: r.try_get("building_id")?,
+        spec: decode(r.try_get("spec")?)?,
+        state: JobState::parse(&status)
+            .ok_or_else(|| sqlx::Error::Decode(format!("job status `{status}`").into()))?,
+        progress: r.try_get("progress")?,
+        error: r.try_get("error")?,
+        results: r
+            .try_get::<Option<String>, _>("results")?
+            .as_deref()
+            .map(decode)
+            .transpose()?,
+        attempts: r.try_get("attempts")?,
+    })
+}
+
+#[async_trait::async_trait]
+impl EvaluationJobs for Store {
+    async fn insert_evaluation(&self, owner: &Owner, job: &EvaluationJob) -> StoreResult<()> {
+        let t = now();
+        sqlx::query(
+            "INSERT INTO evaluations (id, owner, building_id, spec, status, progress, created_at, updated_at)
+             VALUES (?, ?, ?, ?, ?, 0, ?, ?)",
+        )
+        .bind(&job.id)
+        .bind(owner.as_str())
+        .bind(&job.building_id)
+        .bind(job.spec.to_string())
+        .bind(job.state.as_str())
+        .bind(&t)
+        .bind(&t)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    async fn evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<EvaluationJob>> {
+        let row = sqlx::query(&format!(
+            "SELECT {JOB_COLUMNS} FROM evaluations WHERE id = ? AND owner = ?"
+        ))
+        .bind(id)
+        .bind(owner.as_str())
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(job_of_row).transpose()
+    }
+
+    async fn claim_evaluation(
+        &self,
+        lease: &Lease,
+        max_attempts: i64,
+    ) -> StoreResult<Option<EvaluationJob>> {
+        let t = now();
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "UPDATE evaluations SET status = 'failed', lease_owner = NULL, updated_at = ?1,
+                 error = 'interrupted ' || attempts || ' times (its worker stopped before it finished)'
+             WHERE status = 'running' AND lease_until < ?1 AND attempts >= ?2",
+        )
+        .bind(&t)
+        .bind(max_attempts)
+        .execute(&mut *tx)
+        .await?;
+        let row = sqlx::query(&format!(
+            "UPDATE evaluations SET status = 'running', lease_owner = ?1, lease_until = ?2,
+                 attempts = attempts + 1, updated_at = ?3
+             WHERE id = (SELECT id FROM evaluations
+                         WHERE status = 'queued' OR (status = 'running' AND lease_until < ?3)
+                         ORDER BY created_at, id LIMIT 1)
+             RETURNING {JOB_COLUMNS}"
+        ))
+        .bind(&lease.holder)
+        .bind(lease_end(lease))
+        .bind(&t)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let job = row.as_ref().map(job_of_row).transpose()?;
+        tx.commit().await?;
+        Ok(job)
+    }
+
+    async fn renew_evaluation(&self, id: &str, lease: &Lease, progress: f64) -> StoreResult<bool> {
+        let rows = sqlx::query(
+            "UPDATE evaluations SET progress = ?, lease_until = ?, updated_at = ?
+             WHERE id = ? AND status = 'running' AND lease_owner = ?",
+        )
+        .bind(progress)
+        .bind(lease_end(lease))
+        .bind(now())
+        .bind(id)
+        .bind(&lease.holder)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    async fn finish_evaluation(
+        &self,
+        id: &str,
+        lease: &Lease,
+        out: &EvaluationOutput,
+    ) -> StoreResult<bool> {
+        let mut tx = self.pool.begin().await?;
+        let rows = sqlx::query(
+            "UPDATE evaluations SET status = 'done', progress = 1, results = ?, report = ?, kpis_csv = ?,
+                 days_csv = ?, lease_owner = NULL, updated_at = ?
+             WHERE id = ? AND status = 'running' AND lease_owner = ?",
+        )
+        .bind(out.results.to_string())
+        .bind(&out.report)
+        .bind(&out.kpis_csv)
+        .bind(&out.days_csv)
+        .bind(now())
+        .bind(id)
+        .bind(&lease.holder)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if rows != 1 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        for (name, format, bytes) in &out.plots {
+            sqlx::query(
+                "INSERT INTO evaluation_plots (evaluation_id, name, format, bytes) VALUES (?, ?, ?, ?)",
+            )
+            .bind(id)
+            .bind(name)
+            .bind(format)
+            .bind(bytes)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn fail_evaluation(&self, id: &str, lease: &Lease, error: &str) -> StoreResult<bool> {
+        let rows = sqlx::query(
+            "UPDATE evaluations SET status = 'failed', error = ?, lease_owner = NULL, updated_at = ?
+             WHERE id = ? AND status = 'running' AND lease_owner = ?",
+        )
+        .bind(error)
+        .bind(now())
+        .bind(id)
+        .bind(&lease.holder)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<bool>> {
+        let mut tx = self.pool.begin().await?;
+        let exists: Option<i64> =
+            sqlx::query_scalar("SELECT 1 FROM evaluations WHERE id = ? AND owner = ?")
+                .bind(id)
+                .bind(owner.as_str())
+                .fetch_optional(&mut *tx)
+                .await?;
+        if exists.is_none() {
+            return Ok(None);
+        }
+        let rows = sqlx::query(
+            "UPDATE evaluations SET status = 'cancelled', error = 'cancelled by the client',
+                 lease_owner = NULL, updated_at = ?
+             WHERE id = ? AND owner = ? AND status IN ('queued', 'running')",
+        )
+        .bind(now())
+        .bind(id)
+        .bind(owner.as_str())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(Some(rows == 1))
+    }
+
+    async fn evaluation_text(
+        &self,
+        owner: &Owner,
+        id: &str,
+        which: EvaluationText,
+    ) -> StoreResult<Option<String>> {
+        let column = match which {
+            EvaluationText::Report => "report",
+            EvaluationText::KpisCsv => "kpis_csv",
+            EvaluationText::DaysCsv => "days_csv",
+        };
+        let row = sqlx::query(&format!(
+            "SELECT {column} AS text FROM evaluations WHERE id = ? AND owner = ?"
+        ))
+        .bind(id)
+        .bind(owner.as_str())
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row
+            .map(|r| r.try_get::<Option<String>, _>("text"))
+            .transpose()?
+            .flatten())
+    }
+
+    async fn evaluation_plot(
+        &self,
+        owner: &Owner,
+        id: &str,
+        name: &str,
+        format: &str,
+    ) -> StoreResult<Option<Vec<u8>>> {
+        sqlx::query_scalar(
+            "SELECT p.bytes FROM evaluation_plots p JOIN evaluations e ON e.id = p.evaluation_id
+             WHERE p.evaluation_id = ? AND e.owner = ? AND p.name = ? AND p.format = ?",
+        )
+        .bind(id)
+        .bind(owner.as_str())
+        .bind(name)
+        .bind(format)
+        .fetch_optional(&self.pool)
+        .await
+    }
+}

@@ -1,0 +1,284 @@
+//! The business records in SQLite: buildings, D-prognoses, FlexRequests with their answers,
+//! offers and orders, each row carrying its owner.
+
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
+
+use super::{FlexRequestRecords, Inserted, Records, Store, StoreResult, decode, encode, now};
+use crate::domain::owner::Owner;
+use crate::domain::records::{Building, DPrognosis, FlexOffer, FlexOrder, StoredFlexRequest};
+
+fn building_of_row(row: &SqliteRow) -> StoreResult<Building> {
+    Ok(Building {
+        id: row.try_get("id")?,
+        name: row.try_get("name")?,
+        congestion_point: row.try_get("congestion_point")?,
+        time_zone: row.try_get("time_zone")?,
+        parameters: decode(row.try_get("parameters")?)?,
+        overrides: decode(row.try_get("overrides")?)?,
+        created_at: row.try_get("created_at")?,
+    })
+}
+
+fn stored_request(row: &SqliteRow) -> StoreResult<StoredFlexRequest> {
+    Ok(StoredFlexRequest {
+        id: row.try_get("id")?,
+        request: decode(row.try_get("request")?)?,
+        answer: decode(row.try_get("answer")?)?,
+    })
+}
+
+impl Store {
+    async fn insert_prognosis_in(
+        tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+        owner: &Owner,
+        p: &DPrognosis,
+    ) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO d_prognoses (id, owner, building_id, period, isp_duration, time_zone, source, policy, body, created_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&p.id)
+        .bind(owner.as_str())
+        .bind(&p.building_id)
+        .bind(p.period.to_string())
+        .bind(&p.isp_duration)
+        .bind(&p.time_zone)
+        .bind(p.source.as_str())
+        .bind(&p.policy)
+        .bind(encode(p)?)
+        .bind(now())
+        .execute(&mut **tx)
+        .await?;
+        Ok(())
+    }
+
+    /// The JSON body of the owner's record `id`; `sql` selects `body` by `id` and `owner`.
+    async fn owned_body<T: serde::de::DeserializeOwned>(
+        &self,
+        sql: &str,
+        owner: &Owner,
+        id: &str,
+    ) -> StoreResult<Option<T>> {
+        let text: Option<String> = sqlx::query_scalar(sql)
+            .bind(id)
+            .bind(owner.as_str())
+            .fetch_optional(&self.pool)
+            .await?;
+        text.as_deref().map(decode).transpose()
+    }
+}
+
+#[async_trait::async_trait]
+impl Records for Store {
+    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, parameters, overrides, created_at, seq)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
+        )
+        .bind(&b.id)
+        .bind(owner.as_str())
+        .bind(&b.name)
+        .bind(&b.congestion_point)
+        .bind(&b.time_zone)
+        .bind(encode(&b.parameters)?)
+        .bind(encode(&b.overrides)?)
+        .bind(&b.created_at)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    async fn building(&self, owner: &Owner, id: &str) -> StoreResult<Option<Building>> {
+        let row = sqlx::query("SELECT * FROM buildings WHERE id = ? AND owner = ?")
+            .bind(id)
+            .bind(owner.as_str())
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(building_of_row).transpose()
+    }
+
+    async fn buildings(
+        &self,
+        owner: &Owner,
+        limit: i64,
+        offset: i64,
+    ) -> StoreResult<(Vec<Building>, i64)> {
+        let rows =
+            sqlx::query("SELECT * FROM buildings WHERE owner = ? ORDER BY seq LIMIT ? OFFSET ?")
+                .bind(owner.as_str())
+                .bind(limit)
+                .bind(offset)
+                .fetch_all(&self.pool)
+                .await?;
+        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM buildings WHERE owner = ?")
+            .bind(owner.as_str())
+            .fetch_one(&self.pool)
+            .await?;
+        Ok((
+            rows.iter().map(building_of_row).collect::<Result<_, _>>()?,
+            total,
+        ))
+    }
+
+    async fn building_on_congestion_point(
+        &self,
+        congestion_point: &str,
+    ) -> StoreResult<Option<(Owner, String)>> {
+        let row = sqlx::query(
+            "SELECT owner, id FROM buildings WHERE congestion_point = ? ORDER BY seq LIMIT 1",
+        )
+        .bind(congestion_point)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(|r| {
+            let owner =
+                Owner::parse(r.try_get("owner")?).map_err(|e| sqlx::Error::Decode(e.into()))?;
+            Ok((owner, r.try_get("id")?))
+        })
+        .transpose()
+    }
+
+    async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()> {
+        let mut tx = self.pool.begin().await?;
+        Self::insert_prognosis_in(&mut tx, owner, p).await?;
+        tx.commit().await
+    }
+
+    async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>> {
+        self.owned_body(
+            "SELECT body FROM d_prognoses WHERE id = ? AND owner = ?",
+            owner,
+            id,
+        )
+        .await
+    }
+
+    async fn flex_request(
+        &self,
+        owner: &Owner,
+        id: &str,
+    ) -> StoreResult<Option<StoredFlexRequest>> {
+        let row =
+            sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = ? AND owner = ?")
+                .bind(id)
+                .bind(owner.as_str())
+                .fetch_optional(&self.pool)
+                .await?;
+        row.as_ref().map(stored_request).transpose()
+    }
+
+    async fn request_by_message(
+        &self,
+        owner: &Owner,
+        sender: &str,
+        message_id: &str,
+    ) -> StoreResult<Option<StoredFlexRequest>> {
+        let row = sqlx::query(
+            "SELECT id, request, answer FROM flex_requests
+             WHERE sender = ? AND message_id = ? AND owner = ?",
+        )
+        .bind(sender)
+        .bind(message_id)
+        .bind(owner.as_str())
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(stored_request).transpose()
+    }
+
+    async fn insert_flex_request(
+        &self,
+        owner: &Owner,
+        r: &FlexRequestRecords,
+    ) -> StoreResult<Inserted> {
+        let mut tx = self.pool.begin().await?;
+        if let Some(p) = &r.generated_prognosis {
+            Self::insert_prognosis_in(&mut tx, owner, p).await?;
+        }
+        let result = if r.answer.accepted() {
+            "Accepted"
+        } else {
+            "Rejected"
+        };
+        let inserted = sqlx::query(
+            "INSERT INTO flex_requests (id, owner, sender, message_id, building_id, request, answer, result, created_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (sender, message_id) DO NOTHING",
+        )
+        .bind(&r.answer.id)
+        .bind(owner.as_str())
+        .bind(&r.sender)
+        .bind(&r.request.message_id)
+        .bind(&r.request.building_id)
+        .bind(encode(&r.request)?)
+        .bind(encode(&r.answer)?)
+        .bind(result)
+        .bind(now())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if inserted == 0 {
+            tx.rollback().await?;
+            // A sender's message ids are unique across owners: one another owner's request used
+            // is not revealed (the lookup under this owner finds nothing and the write fails).
+            let existing = self
+                .request_by_message(owner, &r.sender, &r.request.message_id)
+                .await?
+                .ok_or(sqlx::Error::RowNotFound)?;
+            return Ok(Inserted::Duplicate(Box::new(existing)));
+        }
+        if let Some(offer) = &r.answer.offer {
+            sqlx::query(
+                "INSERT INTO flex_offers (id, owner, flex_request_id, d_prognosis_id, expiration_date_time, body, created_at)
+                 VALUES (?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(&offer.id)
+            .bind(owner.as_str())
+            .bind(&r.answer.id)
+            .bind(&offer.d_prognosis_id)
+            .bind(offer.expiration_date_time.to_rfc3339())
+            .bind(encode(offer)?)
+            .bind(now())
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(Inserted::New)
+    }
+
+    async fn offer(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOffer>> {
+        self.owned_body(
+            "SELECT body FROM flex_offers WHERE id = ? AND owner = ?",
+            owner,
+            id,
+        )
+        .await
+    }
+
+    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<bool> {
+        let rows = sqlx::query(
+            "INSERT INTO flex_orders (id, owner, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (flex_offer_id) DO NOTHING",
+        )
+        .bind(&order.id)
+        .bind(owner.as_str())
+        .bind(&order.flex_offer_id)
+        .bind(&order.option_reference)
+        .bind(&order.order_reference)
+        .bind(order.activation_factor)
+        .bind(encode(order)?)
+        .bind(now())
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>> {
+        self.owned_body(
+            "SELECT body FROM flex_orders WHERE id = ? AND owner = ?",
+            owner,
+            id,
+        )
+        .await
+    }
+}

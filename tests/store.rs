@@ -1,0 +1,207 @@
+//! The store's work items under leases, on a real SQLite file: an evaluation job is held by one
+//! worker at a time and taken over once its worker's lease expires; the UFTP outbox is held per
+//! peer, so each peer's messages leave in order from one worker.
+
+use std::time::Duration;
+
+use heatflex::domain::Owner;
+use heatflex::domain::jobs::{EvaluationJob, EvaluationOutput, JobState, Lease};
+use heatflex::domain::records::Building;
+use heatflex::domain::uftp_log::NewUftpMessage;
+use heatflex::store::{EvaluationJobs, Records, Store, UftpLog};
+
+fn lease(ms: u64) -> Lease {
+    Lease::for_this_process("test", Duration::from_millis(ms))
+}
+
+async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
+    let store = Store::open(&dir.path().join("h.db")).await.unwrap();
+    let building = Building {
+        id: "b-1".into(),
+        name: "Villa".into(),
+        congestion_point: "ean.871685900012636543".into(),
+        time_zone: "Europe/Stockholm".into(),
+        parameters: Default::default(),
+        overrides: Default::default(),
+        created_at: "2026-12-16T00:00:00.000Z".into(),
+    };
+    store
+        .insert_building(&Owner::local(), &building)
+        .await
+        .unwrap();
+    (store, building.id)
+}
+
+fn job(id: &str, building_id: &str) -> EvaluationJob {
+    EvaluationJob {
+        id: id.into(),
+        building_id: building_id.into(),
+        spec: serde_json::json!({"policies": ["rbc"]}),
+        state: JobState::Queued,
+        progress: 0.0,
+        error: None,
+        results: None,
+        attempts: 0,
+    }
+}
+
+fn output() -> EvaluationOutput {
+    EvaluationOutput {
+        results: serde_json::json!({"ok": true}),
+        report: "# report".into(),
+        kpis_csv: "kpi".into(),
+        days_csv: "day".into(),
+        plots: vec![("day".into(), "svg".into(), b"<svg/>".to_vec())],
+    }
+}
+
+#[tokio::test]
+async fn an_evaluation_is_held_by_one_worker_and_taken_over_when_its_lease_expires() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, b) = store_with_building(&dir).await;
+    let me = Owner::local();
+    store.insert_evaluation(&me, &job("e-1", &b)).await.unwrap();
+    store.insert_evaluation(&me, &job("e-2", &b)).await.unwrap();
+    let (a, w) = (lease(400), lease(60_000));
+
+    let first = store.claim_evaluation(&a, 3).await.unwrap().unwrap();
+    assert_eq!(
+        (first.id.as_str(), first.state, first.attempts),
+        ("e-1", JobState::Running, 1)
+    );
+    let second = store.claim_evaluation(&w, 3).await.unwrap().unwrap();
+    assert_eq!(second.id, "e-2", "a held job is not taken twice");
+    assert!(store.claim_evaluation(&w, 3).await.unwrap().is_none());
+    assert!(store.renew_evaluation("e-1", &a, 0.3).await.unwrap());
+    assert!(
+        !store.renew_evaluation("e-1", &w, 0.3).await.unwrap(),
+        "not w's job"
+    );
+
+    // Worker a dies: once its lease has expired, w takes the job over.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let taken = store.claim_evaluation(&w, 3).await.unwrap().unwrap();
+    assert_eq!((taken.id.as_str(), taken.attempts), ("e-1", 2));
+    assert!((taken.progress - 0.3).abs() < 1e-9, "progress survives");
+    assert!(
+        !store.renew_evaluation("e-1", &a, 0.5).await.unwrap(),
+        "a lost it"
+    );
+    assert!(!store.finish_evaluation("e-1", &a, &output()).await.unwrap());
+    assert!(store.finish_evaluation("e-1", &w, &output()).await.unwrap());
+    let done = store.evaluation(&me, "e-1").await.unwrap().unwrap();
+    assert_eq!((done.state, done.progress), (JobState::Done, 1.0));
+    assert_eq!(
+        store
+            .evaluation_plot(&me, "e-1", "day", "svg")
+            .await
+            .unwrap(),
+        Some(b"<svg/>".to_vec())
+    );
+
+    // Cancelling: a running job is cancelled and its worker's lease is void; an ended job is not
+    // cancelled again; another owner's job does not exist for them.
+    let other = Owner::parse("someone-else").unwrap();
+    assert_eq!(store.cancel_evaluation(&other, "e-2").await.unwrap(), None);
+    assert!(store.evaluation(&other, "e-2").await.unwrap().is_none());
+    assert_eq!(
+        store.cancel_evaluation(&me, "e-2").await.unwrap(),
+        Some(true)
+    );
+    assert!(!store.renew_evaluation("e-2", &w, 0.9).await.unwrap());
+    assert_eq!(
+        store.cancel_evaluation(&me, "e-1").await.unwrap(),
+        Some(false)
+    );
+}
+
+#[tokio::test]
+async fn a_job_whose_workers_keep_dying_is_failed_after_its_attempts() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, b) = store_with_building(&dir).await;
+    let me = Owner::local();
+    store.insert_evaluation(&me, &job("e-1", &b)).await.unwrap();
+    for attempt in 1..=2 {
+        let taken = store
+            .claim_evaluation(&lease(50), 2)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(taken.attempts, attempt);
+        tokio::time::sleep(Duration::from_millis(120)).await;
+    }
+    assert!(
+        store
+            .claim_evaluation(&lease(50), 2)
+            .await
+            .unwrap()
+            .is_none()
+    );
+    let failed = store.evaluation(&me, "e-1").await.unwrap().unwrap();
+    assert_eq!(failed.state, JobState::Failed);
+    assert!(failed.error.unwrap().contains("interrupted 2 times"));
+}
+
+fn message(peer: &str, n: u32) -> NewUftpMessage {
+    NewUftpMessage {
+        peer_domain: peer.into(),
+        peer_role: "DSO".into(),
+        message_type: "FlexOffer".into(),
+        message_id: uuid::Uuid::new_v4().to_string(),
+        conversation_id: format!("c-{n}"),
+        xml: format!("<FlexOffer n=\"{n}\"/>"),
+        ..Default::default()
+    }
+}
+
+#[tokio::test]
+async fn the_outbox_is_held_per_peer_and_leaves_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, _) = store_with_building(&dir).await;
+    let x1 = store
+        .enqueue_outbound(&message("x.example", 1))
+        .await
+        .unwrap();
+    let x2 = store
+        .enqueue_outbound(&message("x.example", 2))
+        .await
+        .unwrap();
+    let y1 = store
+        .enqueue_outbound(&message("y.example", 3))
+        .await
+        .unwrap();
+    let (a, w) = (lease(400), lease(60_000));
+    let seqs = |heads: Vec<heatflex::domain::uftp_log::UftpMessage>| {
+        heads.into_iter().map(|m| m.seq).collect::<Vec<_>>()
+    };
+
+    assert_eq!(seqs(store.claim_outbox(&a).await.unwrap()), [x1, y1]);
+    assert!(
+        store.claim_outbox(&w).await.unwrap().is_empty(),
+        "a holds both peers"
+    );
+    store.delivered(x1).await.unwrap();
+    store.delivered(y1).await.unwrap();
+    assert_eq!(
+        seqs(store.claim_outbox(&a).await.unwrap()),
+        [x2],
+        "x's next, y released"
+    );
+    let z1 = store
+        .enqueue_outbound(&message("z.example", 4))
+        .await
+        .unwrap();
+    assert_eq!(
+        seqs(store.claim_outbox(&w).await.unwrap()),
+        [z1],
+        "a peer nobody holds"
+    );
+
+    // a dies holding x: after its lease w delivers x's message, once.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    assert_eq!(seqs(store.claim_outbox(&w).await.unwrap()), [x2, z1]);
+    store.delivered(x2).await.unwrap();
+    store.delivered(z1).await.unwrap();
+    assert!(store.claim_outbox(&w).await.unwrap().is_empty());
+    assert!(store.claim_outbox(&a).await.unwrap().is_empty());
+}
