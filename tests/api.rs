@@ -336,7 +336,9 @@ async fn bad_input_is_problem_json_and_stores_nothing() {
             "isp_duration",
         ),
         (Box::new(|r| r["time_zone"] = json!("UTC")), "time_zone"),
-        (Box::new(|r| r["period"] = json!("2025-02-01")), "period"),
+        // Any real date is answered (a_real_future_date_is_answered_in_any_uftp_zone); one that
+        // does not exist is not.
+        (Box::new(|r| r["period"] = json!("2025-02-30")), "period"),
         (Box::new(|r| r["period"] = json!("15 Jan")), "period"),
         (
             Box::new(|r| r["message_id"] = json!("not-a-uuid")),
@@ -626,5 +628,76 @@ async fn served_openapi_is_the_committed_document() {
     }
     let health: Value = app.get("/health").await.json().await.unwrap();
     assert_eq!(health["status"], "ok");
+    app.stop().await;
+}
+
+/// A real future date (the next 15 January, a winter day whatever the date of the run) in both
+/// zones UFTP admits for a Stockholm house: Amsterdam and Stockholm have the same offsets, so the
+/// same instants and the same options; the answer names the zone it was given and where its
+/// signals came from.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_real_future_date_is_answered_in_any_uftp_zone() {
+    use chrono::Datelike;
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap();
+    let date = format!("{}-01-15", chrono::Utc::now().year() + 1);
+    let mut options = Vec::new();
+    for zone in ["Europe/Stockholm", "Europe/Amsterdam"] {
+        let mut request = flex_request(id);
+        request["period"] = json!(date);
+        request["time_zone"] = json!(zone);
+        let r = app.post("/v1/flex-requests", &request).await;
+        assert_eq!(r.status(), StatusCode::CREATED, "{zone}");
+        let answer: Value = r.json().await.unwrap();
+        assert_eq!(answer["response"]["result"], "Accepted", "{zone}: {answer}");
+        let offer = &answer["offer"];
+        assert_eq!(
+            (&offer["period"], &offer["time_zone"]),
+            (&json!(date), &json!(zone))
+        );
+        let signals = &offer["signals"];
+        assert!(
+            signals["weather"].as_str().unwrap().contains("January 15"),
+            "{signals}"
+        );
+        let price = signals["price"].as_str().unwrap();
+        assert!(
+            price.contains("2024-01-") && price.contains("ISO weekday"),
+            "{price}"
+        );
+        let prognosis: Value = app
+            .get(&format!(
+                "/v1/d-prognoses/{}",
+                answer["d_prognosis_id"].as_str().unwrap()
+            ))
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(prognosis["time_zone"], zone);
+        assert_eq!(prognosis["isps"].as_array().unwrap().len(), 96);
+        assert_eq!(prognosis["signals"], *signals);
+        let isps: Vec<Value> = offer["options"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|o| o["isps"].clone())
+            .collect();
+        assert!(!isps.is_empty());
+        options.push(isps);
+    }
+    assert_eq!(options[0], options[1], "same instants, same options");
+    // A DST day of a year other than the reference year has its own number of ISPs.
+    let r = app
+        .post(
+            &format!("/v1/buildings/{id}/d-prognoses"),
+            &json!({"period": "2026-03-29", "isp_duration": "PT15M", "policy": "rbc"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let dst: Value = r.json().await.unwrap();
+    assert_eq!(dst["isps"].as_array().unwrap().len(), 92);
     app.stop().await;
 }

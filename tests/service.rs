@@ -194,6 +194,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
         time_zone: r.time_zone.clone(),
         expiration_date_time: r.expiration_date_time,
         currency: "SEK".into(),
+        signals: None,
         options: vec![OfferOption {
             option_reference: "option-1".into(),
             policy: "economy-flex".into(),

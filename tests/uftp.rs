@@ -9,7 +9,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Duration;
 
-use chrono::Utc;
+use chrono::{Datelike, Utc};
 use heatflex::config::Settings;
 use heatflex::service::ServiceSettings as ServiceConfig;
 use heatflex::uftp::agent::{RateLimit, RetryPolicy, UftpSettings};
@@ -481,10 +481,17 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         assert!(got.starts_with(reason), "{case}: {got}");
     }
 
-    // DST days: 92 and 100 ISPs in the D-prognosis, still schema-valid.
-    for (period, count) in [("2024-03-31", 92), ("2024-10-27", 100)] {
+    // DST days: 92 and 100 ISPs in the D-prognosis, still schema-valid; real dates of other
+    // years in another zone UFTP admits (Amsterdam), answered in that zone.
+    let next_january = format!("{}-01-15", chrono::Utc::now().year() + 1);
+    for (period, zone, count) in [
+        ("2024-03-31", TZ, 92),
+        ("2024-10-27", TZ, 100),
+        (next_january.as_str(), "Europe/Amsterdam", 96),
+        ("2027-03-28", "Europe/Amsterdam", 92),
+    ] {
         let sent = peer.cmd(json!({
-            "cmd": "flex_request", "period": period, "time_zone": TZ, "congestion_point": CONGESTION_POINT,
+            "cmd": "flex_request", "period": period, "time_zone": zone, "congestion_point": CONGESTION_POINT,
             "isps": [
                 {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 60},
                 {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 61, "duration": 8}
@@ -505,6 +512,8 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
             .map(|i| i["Duration"].as_str().unwrap().parse::<i64>().unwrap())
             .sum();
         assert_eq!(covered, count, "{period}");
+        assert_eq!(prognosis["attrs"]["TimeZone"], zone, "{period}");
+        assert_eq!(offer["attrs"]["TimeZone"], zone, "{period}");
     }
 
     // Every message heatflex sent validates against the UFTP 3.1.0 XSDs.

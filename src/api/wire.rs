@@ -143,7 +143,19 @@ pub struct DPrognosis {
     pub policy: Option<String>,
     /// One entry per ISP (duration 1).
     pub isps: Vec<Isp>,
+    /// For a generated prognosis: where its weather, prices and CO₂ came from.
+    pub signals: Option<SignalSources>,
     pub created_at: String,
+}
+
+/// Where the outside signals of a simulated day came from: the typical-year weather of the same
+/// month and day, and day-ahead prices and CO₂ intensities (submitted, or the reference year's of
+/// the same ISO weekday and week).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct SignalSources {
+    pub weather: String,
+    pub price: String,
+    pub co2: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -229,6 +241,8 @@ pub struct FlexOffer {
     pub expiration_date_time: DateTime<FixedOffset>,
     pub currency: String,
     pub options: Vec<OfferOption>,
+    /// Where the weather, prices and CO₂ of the options' runs came from.
+    pub signals: Option<SignalSources>,
 }
 
 /// The answer to a FlexRequest.
@@ -293,6 +307,7 @@ macro_rules! same_fields {
         $($field:ident),* $(,)?
         $(; into: $($conv:ident),* $(,)?)?
         $(; lists: $($list:ident),* $(,)?)?
+        $(; options: $($opt:ident),* $(,)?)?
     }) => {
         impl From<$from> for $to {
             fn from(v: $from) -> Self {
@@ -300,6 +315,7 @@ macro_rules! same_fields {
                     $($field: v.$field,)*
                     $($($conv: v.$conv.into(),)*)?
                     $($($list: all(v.$list),)*)?
+                    $($($opt: v.$opt.map(Into::into),)*)?
                 }
             }
         }
@@ -363,8 +379,10 @@ same_fields!(domain::OfferOption => OfferOption {
 same_fields!(domain::FlexOffer => FlexOffer {
     id, flex_request_id, flex_request_message_id, d_prognosis_id, building_id,
     congestion_point, period, isp_duration, time_zone, expiration_date_time, currency;
-    lists: options
+    lists: options;
+    options: signals
 });
+same_fields!(domain::SignalSources => SignalSources { weather, price, co2 });
 same_fields!(domain::StoredFlexRequest => StoredFlexRequest { id; into: request, answer });
 same_fields!(NewFlexRequest => domain::FlexRequest {
     message_id, conversation_id, sender_domain, period, isp_duration, time_zone,
@@ -389,6 +407,7 @@ impl From<domain::DPrognosis> for DPrognosis {
             source: p.source.as_str().into(),
             policy: p.policy,
             isps: all(p.isps),
+            signals: p.signals.map(Into::into),
             created_at: p.created_at,
         }
     }

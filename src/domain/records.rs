@@ -67,6 +67,14 @@ impl PrognosisSource {
     }
 }
 
+/// Where the outside signals of a simulated day came from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SignalSources {
+    pub weather: String,
+    pub price: String,
+    pub co2: String,
+}
+
 /// The baseline demand of a building per ISP of a day.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DPrognosis {
@@ -80,6 +88,9 @@ pub struct DPrognosis {
     pub policy: Option<String>,
     /// One entry per ISP (duration 1).
     pub isps: Vec<Isp>,
+    /// For a generated prognosis: where its weather, prices and CO₂ came from.
+    #[serde(default)]
+    pub signals: Option<SignalSources>,
     pub created_at: String,
 }
 
@@ -168,6 +179,9 @@ pub struct FlexOffer {
     pub expiration_date_time: DateTime<FixedOffset>,
     pub currency: String,
     pub options: Vec<OfferOption>,
+    /// Where the weather, prices and CO₂ of the options' runs came from.
+    #[serde(default)]
+    pub signals: Option<SignalSources>,
 }
 
 /// The UFTP FlexRequestResponse.

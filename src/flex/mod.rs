@@ -2,4 +2,5 @@
 //! trade-offs and prices. No HTTP and no storage here.
 
 pub mod offers;
+pub mod signals;
 pub mod twin;

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{CongestionSchedule, Forecast, Kpis, Period, RunOptions, ScheduleSpec, run};
-use heatflex_house::{Dataset, HouseParams, NativePlant};
+use heatflex_house::{Dataset, HouseParams, NativePlant, Signals};
 use serde::Serialize;
 
 use crate::controllers::Controllers;
@@ -45,6 +45,8 @@ pub struct TwinRun {
 /// A building's twin on one day, warmed up for one controller.
 pub struct Twin<'a> {
     pub data: &'a Dataset,
+    /// The day's prices and CO₂ intensities (`crate::flex::signals`).
+    pub signals: &'a Arc<Signals>,
     pub controllers: &'a Controllers,
     pub params: HouseParams,
     pub controller: String,
@@ -53,9 +55,10 @@ pub struct Twin<'a> {
 }
 
 impl<'a> Twin<'a> {
-    /// Warms the house up with `controller` to the day's start.
+    /// Warms the house up with `controller` to the day's start, under the day's `signals`.
     pub fn warm_up(
         data: &'a Dataset,
+        signals: &'a Arc<Signals>,
         controllers: &'a Controllers,
         params: HouseParams,
         controller: &str,
@@ -71,17 +74,11 @@ impl<'a> Twin<'a> {
                 ..RunOptions::default()
             };
             let period = Period::new(warm_start, day.start_s).map_err(anyhow::Error::msg)?;
-            run(
-                &mut plant,
-                c.as_mut(),
-                &data.signals,
-                &params,
-                period,
-                options,
-            )?;
+            run(&mut plant, c.as_mut(), signals, &params, period, options)?;
         }
         Ok(Self {
             data,
+            signals,
             controllers,
             params,
             controller: controller.to_owned(),
@@ -118,7 +115,7 @@ impl<'a> Twin<'a> {
         let outcome = run(
             &mut plant,
             controller.as_mut(),
-            &self.data.signals,
+            self.signals,
             &self.params,
             horizon,
             options,

@@ -6,14 +6,15 @@ use std::sync::Arc;
 
 use chrono::{DateTime, FixedOffset, Utc};
 
-use super::prognoses::{NewPrognosis, day_of, expand_prognosis, isp_numbers};
+use super::prognoses::{NewPrognosis, Origin, day_of, expand_prognosis, isp_numbers};
 use super::{ServiceError, ServiceResult, Services, blocking, new_id};
 use crate::domain::records::{
     Building, DPrognosis, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
-    FlexRequestResponse, Isp, OfferOption, PrognosisSource, StoredFlexRequest,
+    FlexRequestResponse, Isp, OfferOption, SignalSources, StoredFlexRequest,
 };
 use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
 use crate::flex::offers::{self, ComputedOption, RequestedIsp};
+use crate::flex::signals::day_signals;
 use crate::flex::twin::Twin;
 use crate::store::{FlexRequestRecords, Inserted};
 
@@ -162,13 +163,9 @@ impl Services {
             .await?;
         let policies = self.offering_policies(&body)?;
         let request_id = new_id();
-        let mismatch = if building.congestion_point != body.congestion_point {
-            Some(RejectionReason::InvalidCongestionPoint)
-        } else if building.time_zone != body.time_zone {
-            Some(RejectionReason::TimeZoneRejected)
-        } else {
-            None
-        };
+        // Any zone UFTP admits: the request's ISPs are the instants of its period in its zone.
+        let mismatch = (building.congestion_point != body.congestion_point)
+            .then_some(RejectionReason::InvalidCongestionPoint);
         let (answer, generated_prognosis) = match mismatch {
             Some(reason) => (
                 FlexRequestAnswer::rejected(request_id, &body.message_id, reason),
@@ -239,18 +236,23 @@ impl Services {
     ) -> ServiceResult<(DPrognosis, Option<DPrognosis>)> {
         if let Some(id) = &body.d_prognosis_id {
             let p = self.prognosis(owner, id, Some("d_prognosis_id")).await?;
+            let same_instants = day_of(p.period, &p.isp_duration, &p.time_zone, "d_prognosis_id")
+                .is_ok_and(|d| {
+                    (d.start_s, d.end_s, d.shift_days) == (day.start_s, day.end_s, day.shift_days)
+                });
             if p.building_id != building.id
                 || p.period != body.period
                 || p.isp_duration != body.isp_duration
+                || !same_instants
             {
                 return Err(ServiceError::invalid(
                     "d_prognosis_id",
-                    "the D-prognosis is for another building, period or ISP duration",
+                    "the D-prognosis is for another building, period, ISP duration or other instants (time zone)",
                 ));
             }
             return Ok((p, None));
         }
-        let powers = self.generate_prognosis(building, day, policy).await?;
+        let (powers, sources) = self.generate_prognosis(building, day, policy).await?;
         let day_request = NewPrognosis {
             period: body.period,
             isp_duration: body.isp_duration.clone(),
@@ -259,9 +261,12 @@ impl Services {
         };
         let p = self.prognosis_record(
             building,
+            &body.time_zone,
             &day_request,
-            PrognosisSource::Generated,
-            Some(policy.to_owned()),
+            Origin::Generated {
+                policy: policy.to_owned(),
+                signals: sources,
+            },
             &powers,
         );
         Ok((p.clone(), Some(p)))
@@ -284,7 +289,7 @@ impl Services {
             .iter()
             .map(|w| Watts(*w).over(checked.isp).0)
             .collect();
-        let computed = self
+        let (computed, sources) = self
             .simulate_options(building, checked, policies, prognosis_kwh)
             .await?;
         let validity = chrono::Duration::minutes(self.settings.offer_validity_minutes);
@@ -301,6 +306,7 @@ impl Services {
             expiration_date_time: body.expiration_date_time.min(checked.now + validity),
             currency: "SEK".into(),
             options: computed.into_iter().enumerate().map(offer_option).collect(),
+            signals: Some(sources),
         };
         let answer = FlexRequestAnswer {
             id: request_id,
@@ -322,7 +328,7 @@ impl Services {
         checked: &Checked,
         policies: &[String],
         prognosis_kwh: Vec<f64>,
-    ) -> ServiceResult<Vec<ComputedOption>> {
+    ) -> ServiceResult<(Vec<ComputedOption>, SignalSources)> {
         let params = building.house().map_err(ServiceError::internal)?;
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
@@ -332,10 +338,19 @@ impl Services {
         let (day, requested, policies) =
             (checked.day, checked.requested.clone(), policies.to_vec());
         blocking(move || {
-            policies
+            let (signals, sources) = day_signals(&data, &day, &settings.twin);
+            let options = policies
                 .iter()
                 .map(|p| {
-                    let twin = Twin::warm_up(&data, &controllers, params, p, day, &settings.twin)?;
+                    let twin = Twin::warm_up(
+                        &data,
+                        &signals,
+                        &controllers,
+                        params,
+                        p,
+                        day,
+                        &settings.twin,
+                    )?;
                     offers::compute_option(
                         &twin,
                         &requested,
@@ -344,7 +359,8 @@ impl Services {
                         &settings.pricing,
                     )
                 })
-                .collect::<anyhow::Result<Vec<_>>>()
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            Ok((options, sources))
         })
         .await
     }

@@ -483,12 +483,8 @@ async fn on_flex_request(
             .rejection_reason
             .clone()
             .unwrap_or_else(|| RejectionReason::InvalidMessage.as_str().into());
-        return Err(Rejection {
-            reason: format!(
-                "{reason}: the answer is stored as /v1/flex-requests/{}",
-                answer.id
-            ),
-        });
+        tracing::info!(flex_request = %answer.id, %reason, "FlexRequest rejected");
+        return Err(Rejection { reason });
     }
     let Some(offer) = answer.offer else {
         return Err(Rejection::new(

@@ -15,4 +15,4 @@ pub use plant::{
     EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput, heating_curve_c,
     nominal_electric_power_w,
 };
-pub use weather::{Dataset, Signals, WeatherSeries};
+pub use weather::{Dataset, HourSignal, Signals, WeatherSeries};

@@ -110,6 +110,13 @@ impl WeatherSeries {
     }
 }
 
+/// One hour's price and grid intensity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HourSignal {
+    pub price: PriceHour,
+    pub co2_g_per_kwh: f64,
+}
+
 /// Hourly price and grid-intensity series on the simulation calendar.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Signals {
@@ -126,6 +133,29 @@ impl Signals {
         Self {
             price,
             co2_g_per_kwh,
+        }
+    }
+
+    /// A copy in which each calendar hour takes the price and intensity `hour_signal` gives it
+    /// (`None`: the hour keeps its own). For a day that is not the calendar's own: reference hours
+    /// of another day, or values an aggregator submitted.
+    pub fn remapped(&self, mut hour_signal: impl FnMut(usize) -> Option<HourSignal>) -> Self {
+        let mut out = self.clone();
+        for h in 0..HOURS {
+            if let Some(s) = hour_signal(h) {
+                out.price[h] = s.price;
+                out.co2_g_per_kwh[h] = s.co2_g_per_kwh;
+            }
+        }
+        out
+    }
+
+    /// The price and intensity of calendar hour `hour` (clamped to the calendar).
+    pub fn hour(&self, hour: usize) -> HourSignal {
+        let h = hour.min(HOURS - 1);
+        HourSignal {
+            price: self.price[h],
+            co2_g_per_kwh: self.co2_g_per_kwh[h],
         }
     }
 
