@@ -701,3 +701,111 @@ async fn a_real_future_date_is_answered_in_any_uftp_zone() {
     assert_eq!(dst["isps"].as_array().unwrap().len(), 92);
     app.stop().await;
 }
+
+/// Submitted day-ahead prices replace the reference series in the twin: with one flat price over
+/// every hour an offer's runs see, each option's cost change is that price times its energy
+/// change; without a submission the reference series are used, and the offer says which.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submitted_prices_set_the_cost_of_the_options() {
+    use chrono::Datelike;
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap();
+    assert_eq!(b["bidding_zone"], "SE3");
+    let year = chrono::Utc::now().year() + 1;
+    let (date, next) = (format!("{year}-01-15"), format!("{year}-01-16"));
+    let flat = 2.0;
+    for day in [&date, &next] {
+        let r = app
+            .put(
+                &format!("/v1/signals/SE3/{day}"),
+                &json!({"price_sek_per_kwh": vec![flat; 24]}),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::CREATED);
+    }
+    let stored: Value = app
+        .get(&format!("/v1/signals/SE3/{date}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(stored["price_sek_per_kwh"].as_array().unwrap().len(), 24);
+    assert!(stored["co2_g_per_kwh"].is_null());
+    let mut request = flex_request(id);
+    request["period"] = json!(date);
+    let answer: Value = app
+        .post("/v1/flex-requests", &request)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let offer = &answer["offer"];
+    assert_eq!(
+        offer["signals"]["price"], "submitted (SE3) for every hour of the day",
+        "{offer}"
+    );
+    assert!(
+        offer["signals"]["co2"]
+            .as_str()
+            .unwrap()
+            .starts_with("reference series of 2024-"),
+        "{offer}"
+    );
+    for o in offer["options"].as_array().unwrap() {
+        let t = &o["tradeoffs"];
+        let (cost, energy) = (
+            t["delta_cost_sek"].as_f64().unwrap(),
+            t["delta_energy_horizon_kwh"].as_f64().unwrap(),
+        );
+        assert!(
+            (cost - flat * energy).abs() < 0.01,
+            "{}: cost {cost} vs {flat} × {energy}",
+            o["policy"]
+        );
+    }
+    // Bad submissions name their field and store nothing.
+    let cases = [
+        (
+            format!("/v1/signals/SE3/{date}"),
+            json!({"price_sek_per_kwh": vec![1.0; 23]}),
+            "price_sek_per_kwh",
+        ),
+        (
+            "/v1/signals/NO1/2026-12-17".into(),
+            json!({"price_sek_per_kwh": vec![1.0; 24]}),
+            "zone",
+        ),
+        (
+            "/v1/signals/SE3/2026-13-01".into(),
+            json!({"price_sek_per_kwh": vec![1.0; 24]}),
+            "date",
+        ),
+        (
+            "/v1/signals/SE3/2026-12-17".into(),
+            json!({"price_sek_per_kwh": vec![1e6; 24]}),
+            "price_sek_per_kwh[0]",
+        ),
+        (
+            "/v1/signals/SE3/2026-12-17".into(),
+            json!({"price_sek_per_kwh": vec![1.0; 24], "co2_g_per_kwh": vec![-1.0; 24]}),
+            "co2_g_per_kwh[0]",
+        ),
+        (
+            "/v1/signals/SE3/2026-12-17".into(),
+            json!({"price": vec![1.0; 24]}),
+            "price",
+        ),
+    ];
+    for (path, body, field) in cases {
+        let r = app.put(&path, &body).await;
+        assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some(field)).await;
+    }
+    assert_eq!(
+        app.get("/v1/signals/SE3/2026-12-17").await.status(),
+        StatusCode::NOT_FOUND,
+        "nothing stored"
+    );
+    app.stop().await;
+}

@@ -38,6 +38,7 @@ fn new_building() -> NewBuilding {
         name: "Villa Ek".into(),
         congestion_point: "ean.871685900012636543".into(),
         time_zone: None,
+        bidding_zone: None,
         parameters: [("tank_volume_m3".to_string(), 1.0)].into(),
     }
 }

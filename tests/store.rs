@@ -21,6 +21,7 @@ async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
         name: "Villa".into(),
         congestion_point: "ean.871685900012636543".into(),
         time_zone: "Europe/Stockholm".into(),
+        bidding_zone: "SE3".into(),
         parameters: Default::default(),
         overrides: Default::default(),
         created_at: "2026-12-16T00:00:00.000Z".into(),

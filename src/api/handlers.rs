@@ -50,6 +50,7 @@ pub async fn create_building(
                 name: body.name,
                 congestion_point: body.congestion_point,
                 time_zone: body.time_zone,
+                bidding_zone: body.bidding_zone,
                 parameters: body.parameters,
             },
         )

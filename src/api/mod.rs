@@ -5,6 +5,7 @@ pub mod caller;
 pub mod evaluations;
 pub mod handlers;
 pub mod participants;
+pub mod signals;
 pub mod wire;
 
 use axum::extract::FromRef;
@@ -20,6 +21,15 @@ pub struct AppState {
     pub services: Services,
 }
 
+/// 201 for a record a `PUT` created, 200 for one it replaced.
+fn upserted(created: bool) -> axum::http::StatusCode {
+    if created {
+        axum::http::StatusCode::CREATED
+    } else {
+        axum::http::StatusCode::OK
+    }
+}
+
 #[derive(OpenApi)]
 #[openapi(
     info(
@@ -32,6 +42,7 @@ pub struct AppState {
         (name = "policies", description = "Controllers: the rule-based benchmark and the trained PPO policies"),
         (name = "d-prognoses", description = "Baseline demand per ISP"),
         (name = "flexibility", description = "FlexRequest → FlexOffer → FlexOrder"),
+        (name = "signals", description = "Day-ahead prices and CO2 intensities the aggregator submits per day of a bidding zone"),
         (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
         (name = "uftp", description = "Native UFTP 3.1.0 as an aggregator: the signed-message endpoint, the participant registry, the message log"),
         (name = "ops", description = "Health")
@@ -57,6 +68,7 @@ where
         .routes(routes!(handlers::get_offer))
         .routes(routes!(handlers::create_order))
         .routes(routes!(handlers::get_order))
+        .routes(routes!(signals::put_signals, signals::get_signals))
         .routes(routes!(evaluations::create_evaluation))
         .routes(routes!(
             evaluations::get_evaluation,

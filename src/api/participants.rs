@@ -51,11 +51,7 @@ pub async fn put_participant(
         .services
         .put_participant(&domain, &role, &body.public_key, &body.endpoint)
         .await?;
-    let status = if created {
-        StatusCode::CREATED
-    } else {
-        StatusCode::OK
-    };
+    let status = super::upserted(created);
     Ok((status, Json(Participant::from(participant))))
 }
 

@@ -54,6 +54,10 @@ pub struct NewBuilding {
     /// IANA time zone of its ISPs (default `Europe/Stockholm`).
     #[serde(default)]
     pub time_zone: Option<String>,
+    /// Day-ahead bidding zone of its household, `SE1`..`SE4` (default `SE3`): submitted prices
+    /// and CO₂ of that zone apply to it.
+    #[serde(default)]
+    pub bidding_zone: Option<String>,
     /// Overrides of house parameters by name (see docs/model.md), checked against physical ranges.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
@@ -65,6 +69,7 @@ pub struct Building {
     pub name: String,
     pub congestion_point: String,
     pub time_zone: String,
+    pub bidding_zone: String,
     /// Every house parameter the twin uses.
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.
@@ -323,7 +328,7 @@ macro_rules! same_fields {
 }
 
 same_fields!(domain::Building => Building {
-    id, name, congestion_point, time_zone, parameters, overrides, created_at
+    id, name, congestion_point, time_zone, bidding_zone, parameters, overrides, created_at
 });
 same_fields!(domain::Isp => Isp { start, duration, power });
 same_fields!(Isp => domain::Isp { start, duration, power });

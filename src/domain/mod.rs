@@ -10,6 +10,7 @@ pub mod owner;
 pub mod participant;
 pub mod records;
 pub mod rejection;
+pub mod signals;
 pub mod time;
 pub mod uftp_log;
 pub mod units;

@@ -12,6 +12,10 @@ fn one() -> i64 {
     1
 }
 
+fn default_zone() -> String {
+    super::signals::DEFAULT_BIDDING_ZONE.to_owned()
+}
+
 /// A house heatflex keeps a twin of.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Building {
@@ -19,6 +23,9 @@ pub struct Building {
     pub name: String,
     pub congestion_point: String,
     pub time_zone: String,
+    /// The day-ahead bidding zone its household buys in (`SE1`..`SE4`).
+    #[serde(default = "default_zone")]
+    pub bidding_zone: String,
     /// Every house parameter the twin uses.
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.

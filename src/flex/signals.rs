@@ -9,10 +9,12 @@ use std::sync::Arc;
 
 use chrono::{Datelike, NaiveDate, TimeZone, Timelike};
 use chrono_tz::Tz;
+use heatflex_house::data::PriceHour;
 use heatflex_house::{Dataset, Signals, calendar};
 
 use crate::domain::IspDay;
 use crate::domain::records::SignalSources;
+use crate::domain::signals::SubmittedSignals;
 use crate::domain::time::reference_signal_date;
 
 use super::twin::TwinSettings;
@@ -21,11 +23,33 @@ use super::twin::TwinSettings;
 pub const REFERENCE_ZONE: &str = "SE3";
 pub const REFERENCE_ZONE_TIME: Tz = chrono_tz::Europe::Stockholm;
 
-/// The signals of `day`'s twin (warm-up, day and rebound), and where they came from.
+/// The local days (of the reference zone) a twin of `day` simulates: warm-up, day and rebound.
+pub fn horizon_dates(day: &IspDay, settings: &TwinSettings) -> (NaiveDate, NaiveDate) {
+    let (first_s, last_s) = horizon_seconds(day, settings);
+    let date = |s: i64| {
+        day.instant_of(s)
+            .with_timezone(&REFERENCE_ZONE_TIME)
+            .date_naive()
+    };
+    (date(first_s), date(last_s))
+}
+
+fn horizon_seconds(day: &IspDay, settings: &TwinSettings) -> (i64, i64) {
+    (
+        (day.start_s - settings.warmup_days * 86_400).max(0),
+        (day.end_s + settings.rebound_s).min(calendar::SECONDS),
+    )
+}
+
+/// The signals of `day`'s twin (warm-up, day and rebound), and where they came from: each hour
+/// takes what the aggregator submitted for that hour of its local day in `zone`, else the
+/// reference series by the rule of this module.
 pub fn day_signals(
     data: &Dataset,
     day: &IspDay,
     settings: &TwinSettings,
+    zone: &str,
+    submitted: &[SubmittedSignals],
 ) -> (Arc<Signals>, SignalSources) {
     let tz = REFERENCE_ZONE_TIME;
     let weather_date = calendar::display_time((day.start_s + day.end_s) / 2).date_naive();
@@ -35,38 +59,74 @@ pub fn day_signals(
         weather_date.day()
     );
     let reference = reference_signal_date(day.date);
-    if day.shift_days == 0 {
-        let own = format!("reference series of {reference} ({REFERENCE_ZONE})");
-        return (
-            Arc::clone(&data.signals),
-            SignalSources {
-                weather,
-                price: own.clone(),
-                co2: own,
-            },
-        );
-    }
-    let first = ((day.start_s - (settings.warmup_days + 1) * 86_400).max(0) / 3600) as usize;
-    let last = ((day.end_s + settings.rebound_s + 86_400).min(calendar::SECONDS) / 3600) as usize;
-    let signals = data.signals.remapped(|h| {
-        (first..last).contains(&h).then(|| {
-            let real = day.instant_of(h as i64 * 3600).with_timezone(&tz);
-            let reference_hour = reference_hour(tz, real.date_naive(), real.hour());
-            data.signals.hour(reference_hour)
-        })
-    });
-    let rule = format!(
-        "reference series of {reference} ({REFERENCE_ZONE}, the same ISO weekday and week of {})",
-        reference.year()
-    );
-    (
-        Arc::new(signals),
-        SignalSources {
+    let rule = if reference == day.date {
+        format!("reference series of {reference} ({REFERENCE_ZONE})")
+    } else {
+        format!(
+            "reference series of {reference} ({REFERENCE_ZONE}, the same ISO weekday and week of {})",
+            reference.year()
+        )
+    };
+    if day.shift_days == 0 && submitted.is_empty() {
+        let sources = SignalSources {
             weather,
             price: rule.clone(),
             co2: rule,
-        },
-    )
+        };
+        return (Arc::clone(&data.signals), sources);
+    }
+    let (first_s, last_s) = horizon_seconds(day, settings);
+    let hours = (first_s / 3600) as usize..(last_s as usize).div_ceil(3600);
+    let day_hours = (day.start_s / 3600) as usize..(day.end_s / 3600) as usize;
+    let (mut price_given, mut co2_given) = (0, 0);
+    let signals = data.signals.remapped(|h| {
+        if !hours.contains(&h) {
+            return None;
+        }
+        let real = day.instant_of(h as i64 * 3600).with_timezone(&tz);
+        let date = real.date_naive();
+        let mut signal = data.signals.hour(reference_hour(tz, date, real.hour()));
+        if let Some(given) = submitted.iter().find(|s| s.date == date) {
+            let index = hour_index(tz, date, real.with_timezone(&chrono::Utc));
+            if let Some(p) = given.price_sek_per_kwh.get(index) {
+                // Submitted prices are in SEK only; the EUR column is not used by the twin.
+                signal.price = PriceHour {
+                    sek_per_kwh: *p,
+                    eur_per_mwh: f64::NAN,
+                };
+                price_given += usize::from(day_hours.contains(&h));
+            }
+            if let Some(c) = given.co2_g_per_kwh.as_ref().and_then(|c| c.get(index)) {
+                signal.co2_g_per_kwh = *c;
+                co2_given += usize::from(day_hours.contains(&h));
+            }
+        }
+        Some(signal)
+    });
+    let source = |given: usize| match given {
+        0 => rule.clone(),
+        n if n == day_hours.len() => format!("submitted ({zone}) for every hour of the day"),
+        n => format!(
+            "submitted ({zone}) for {n} of the day's {} hours, the others from the {rule}",
+            day_hours.len()
+        ),
+    };
+    let sources = SignalSources {
+        weather,
+        price: source(price_given),
+        co2: source(co2_given),
+    };
+    (Arc::new(signals), sources)
+}
+
+/// Hours from local midnight of `date` in `tz` to `instant` (counting real hours across DST).
+fn hour_index(tz: Tz, date: NaiveDate, instant: chrono::DateTime<chrono::Utc>) -> usize {
+    let midnight = tz
+        .from_local_datetime(&date.and_hms_opt(0, 0, 0).expect("midnight"))
+        .earliest()
+        .map(|t| t.with_timezone(&chrono::Utc))
+        .unwrap_or(instant);
+    ((instant - midnight).num_seconds().max(0) / 3600) as usize
 }
 
 /// The calendar hour holding local hour `hour` of the reference day of `date` in `tz` (on a DST
@@ -104,7 +164,7 @@ mod tests {
     fn a_day_of_the_reference_year_keeps_its_own_signals() {
         let data = Dataset::embedded().unwrap();
         let d = day("2024-01-15");
-        let (signals, sources) = day_signals(&data, &d, &TwinSettings::default());
+        let (signals, sources) = day_signals(&data, &d, &TwinSettings::default(), "SE3", &[]);
         assert!(Arc::ptr_eq(&signals, &data.signals));
         assert!(sources.price.contains("2024-01-15"), "{sources:?}");
         assert!(sources.weather.contains("January 15"), "{sources:?}");
@@ -116,7 +176,7 @@ mod tests {
         let tz = parse_time_zone("Europe/Stockholm").unwrap();
         // Thursday 2026-12-17 → Thursday 2024-12-19; 18:00 local on both.
         let d = day("2026-12-17");
-        let (signals, sources) = day_signals(&data, &d, &TwinSettings::default());
+        let (signals, sources) = day_signals(&data, &d, &TwinSettings::default(), "SE3", &[]);
         assert!(sources.price.contains("2024-12-19"), "{sources:?}");
         let at = |date: &str, hour: u32| {
             let local = date
@@ -143,6 +203,40 @@ mod tests {
             signals.price_sek_per_kwh(twin_s as f64),
             data.signals.price_sek_per_kwh(twin_s as f64),
             "not the 2024-12-17 price"
+        );
+    }
+
+    #[test]
+    fn submitted_hours_replace_the_reference_and_the_sources_count_them() {
+        let data = Dataset::embedded().unwrap();
+        let tz = parse_time_zone("Europe/Stockholm").unwrap();
+        let date: NaiveDate = "2026-12-17".parse().unwrap();
+        let prices: Vec<f64> = (0..24).map(|h| h as f64).collect();
+        let given = SubmittedSignals::new("SE3", date, &prices, None, String::new()).unwrap();
+        let d = day("2026-12-17");
+        let settings = TwinSettings::default();
+        let (signals, sources) =
+            day_signals(&data, &d, &settings, "SE3", std::slice::from_ref(&given));
+        assert_eq!(sources.price, "submitted (SE3) for every hour of the day");
+        assert!(
+            sources.co2.starts_with("reference series of 2024-12-19"),
+            "{sources:?}"
+        );
+        let local_18 = tz
+            .from_local_datetime(&date.and_hms_opt(18, 0, 0).unwrap())
+            .single()
+            .unwrap();
+        let sim_s =
+            calendar::seconds_of(local_18.with_timezone(&chrono::Utc)) - d.shift_days * 86_400;
+        assert_eq!(signals.price_sek_per_kwh(sim_s as f64), 18.0);
+        // A New York day spans two Stockholm days: only the hours of the submitted one count.
+        let ny = IspDay::new(date, parse_time_zone("America/New_York").unwrap(), 900).unwrap();
+        let (_, sources) = day_signals(&data, &ny, &settings, "SE3", &[given]);
+        assert!(
+            sources
+                .price
+                .starts_with("submitted (SE3) for 18 of the day's 24 hours"),
+            "{sources:?}"
         );
     }
 }

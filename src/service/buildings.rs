@@ -6,7 +6,7 @@ use heatflex_house::HouseParams;
 
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::Building;
-use crate::domain::{EntityAddress, Owner, time};
+use crate::domain::{EntityAddress, Owner, signals, time};
 
 /// The time zone of a building registered without one.
 pub const DEFAULT_TIME_ZONE: &str = "Europe/Stockholm";
@@ -17,6 +17,8 @@ pub struct NewBuilding {
     pub name: String,
     pub congestion_point: String,
     pub time_zone: Option<String>,
+    /// `SE1`..`SE4` (default `SE3`).
+    pub bidding_zone: Option<String>,
     /// Overrides of house parameters by name, checked against their physical ranges.
     pub parameters: BTreeMap<String, f64>,
 }
@@ -50,6 +52,12 @@ impl Services {
                 format!("time zone `{time_zone}` is not supported"),
             ));
         }
+        let bidding_zone = body
+            .bidding_zone
+            .clone()
+            .unwrap_or_else(|| signals::DEFAULT_BIDDING_ZONE.into());
+        signals::check_zone(&bidding_zone)
+            .map_err(|e| ServiceError::invalid("bidding_zone", e.detail))?;
         let mut params = HouseParams::default();
         for (name, value) in &body.parameters {
             params
@@ -64,6 +72,7 @@ impl Services {
             name: body.name.trim().to_owned(),
             congestion_point: congestion_point.to_string(),
             time_zone,
+            bidding_zone,
             parameters: HouseParams::NAMES
                 .iter()
                 .map(|n| (n.to_string(), params.get(n).unwrap_or_default()))

@@ -252,7 +252,9 @@ impl Services {
             }
             return Ok((p, None));
         }
-        let (powers, sources) = self.generate_prognosis(building, day, policy).await?;
+        let (powers, sources) = self
+            .generate_prognosis(owner, building, day, policy)
+            .await?;
         let day_request = NewPrognosis {
             period: body.period,
             isp_duration: body.isp_duration.clone(),
@@ -290,7 +292,7 @@ impl Services {
             .map(|w| Watts(*w).over(checked.isp).0)
             .collect();
         let (computed, sources) = self
-            .simulate_options(building, checked, policies, prognosis_kwh)
+            .simulate_options(owner, building, checked, policies, prognosis_kwh)
             .await?;
         let validity = chrono::Duration::minutes(self.settings.offer_validity_minutes);
         let offer = FlexOffer {
@@ -324,12 +326,15 @@ impl Services {
     /// Each policy's option, simulated on the twin (CPU work, off the async runtime).
     async fn simulate_options(
         &self,
+        owner: &Owner,
         building: &Building,
         checked: &Checked,
         policies: &[String],
         prognosis_kwh: Vec<f64>,
     ) -> ServiceResult<(Vec<ComputedOption>, SignalSources)> {
         let params = building.house().map_err(ServiceError::internal)?;
+        let submitted = self.submitted_for(owner, building, &checked.day).await?;
+        let zone = building.bidding_zone.clone();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
             Arc::clone(&self.controllers),
@@ -338,7 +343,7 @@ impl Services {
         let (day, requested, policies) =
             (checked.day, checked.requested.clone(), policies.to_vec());
         blocking(move || {
-            let (signals, sources) = day_signals(&data, &day, &settings.twin);
+            let (signals, sources) = day_signals(&data, &day, &settings.twin, &zone, &submitted);
             let options = policies
                 .iter()
                 .map(|p| {

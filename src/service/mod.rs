@@ -12,6 +12,7 @@ mod flex;
 mod orders;
 mod participants;
 mod prognoses;
+mod signals;
 
 use std::sync::Arc;
 

@@ -180,7 +180,9 @@ impl Services {
             (None, policy) => {
                 let policy = policy.unwrap_or_else(|| "rbc".into());
                 self.check_controller(&policy, "policy")?;
-                let (powers, sources) = self.generate_prognosis(&building, day, &policy).await?;
+                let (powers, sources) = self
+                    .generate_prognosis(owner, &building, day, &policy)
+                    .await?;
                 self.prognosis_record(
                     &building,
                     &building.time_zone,
@@ -229,11 +231,14 @@ impl Services {
     /// The D-prognosis of a controller's run without requests (W per ISP; CPU work).
     pub(super) async fn generate_prognosis(
         &self,
+        owner: &Owner,
         building: &Building,
         day: IspDay,
         policy: &str,
     ) -> ServiceResult<(Vec<i64>, SignalSources)> {
         let params = building.house().map_err(ServiceError::internal)?;
+        let submitted = self.submitted_for(owner, building, &day).await?;
+        let zone = building.bidding_zone.clone();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
             Arc::clone(&self.controllers),
@@ -241,7 +246,7 @@ impl Services {
         );
         let policy = policy.to_owned();
         blocking(move || {
-            let (signals, sources) = day_signals(&data, &day, &settings);
+            let (signals, sources) = day_signals(&data, &day, &settings, &zone, &submitted);
             let twin = Twin::warm_up(
                 &data,
                 &signals,

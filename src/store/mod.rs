@@ -8,6 +8,7 @@
 use std::path::Path;
 use std::str::FromStr;
 
+use chrono::NaiveDate;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use sqlx::SqlitePool;
@@ -18,6 +19,7 @@ use crate::domain::owner::Owner;
 use crate::domain::records::{
     Building, DPrognosis, FlexOffer, FlexOrder, FlexRequest, FlexRequestAnswer, StoredFlexRequest,
 };
+use crate::domain::signals::SubmittedSignals;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
 mod jobs;
@@ -90,6 +92,16 @@ pub trait Records: Send + Sync {
     /// `Ok(false)` when the offer was already ordered.
     async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<bool>;
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
+    /// Creates or replaces the owner's signals of a zone's day; `true` when new.
+    async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool>;
+    /// The owner's submitted days of a zone from `first` to `last` (inclusive), in date order.
+    async fn submitted_signals(
+        &self,
+        owner: &Owner,
+        zone: &str,
+        first: NaiveDate,
+        last: NaiveDate,
+    ) -> StoreResult<Vec<SubmittedSignals>>;
 }
 
 /// Season evaluations as jobs, claimed with a lease.

@@ -5,8 +5,11 @@ use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
 use super::{FlexRequestRecords, Inserted, Records, Store, StoreResult, decode, encode, now};
+use chrono::NaiveDate;
+
 use crate::domain::owner::Owner;
 use crate::domain::records::{Building, DPrognosis, FlexOffer, FlexOrder, StoredFlexRequest};
+use crate::domain::signals::SubmittedSignals;
 
 fn building_of_row(row: &SqliteRow) -> StoreResult<Building> {
     Ok(Building {
@@ -14,6 +17,7 @@ fn building_of_row(row: &SqliteRow) -> StoreResult<Building> {
         name: row.try_get("name")?,
         congestion_point: row.try_get("congestion_point")?,
         time_zone: row.try_get("time_zone")?,
+        bidding_zone: row.try_get("bidding_zone")?,
         parameters: decode(row.try_get("parameters")?)?,
         overrides: decode(row.try_get("overrides")?)?,
         created_at: row.try_get("created_at")?,
@@ -73,14 +77,15 @@ impl Store {
 impl Records for Store {
     async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<()> {
         sqlx::query(
-            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, parameters, overrides, created_at, seq)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
+            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, created_at, seq)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
         )
         .bind(&b.id)
         .bind(owner.as_str())
         .bind(&b.name)
         .bind(&b.congestion_point)
         .bind(&b.time_zone)
+        .bind(&b.bidding_zone)
         .bind(encode(&b.parameters)?)
         .bind(encode(&b.overrides)?)
         .bind(&b.created_at)
@@ -271,6 +276,71 @@ impl Records for Store {
         .await?
         .rows_affected();
         Ok(rows == 1)
+    }
+
+    async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool> {
+        let mut tx = self.pool.begin().await?;
+        let existed: Option<i64> =
+            sqlx::query_scalar("SELECT 1 FROM signals WHERE owner = ? AND zone = ? AND date = ?")
+                .bind(owner.as_str())
+                .bind(&s.zone)
+                .bind(s.date.to_string())
+                .fetch_optional(&mut *tx)
+                .await?;
+        sqlx::query(
+            "INSERT INTO signals (owner, zone, date, price_sek_per_kwh, co2_g_per_kwh, created_at, updated_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?)
+             ON CONFLICT (owner, zone, date) DO UPDATE SET price_sek_per_kwh = excluded.price_sek_per_kwh,
+                 co2_g_per_kwh = excluded.co2_g_per_kwh, updated_at = excluded.updated_at",
+        )
+        .bind(owner.as_str())
+        .bind(&s.zone)
+        .bind(s.date.to_string())
+        .bind(encode(&s.price_sek_per_kwh)?)
+        .bind(s.co2_g_per_kwh.as_ref().map(encode).transpose()?)
+        .bind(&s.updated_at)
+        .bind(&s.updated_at)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(existed.is_none())
+    }
+
+    async fn submitted_signals(
+        &self,
+        owner: &Owner,
+        zone: &str,
+        first: NaiveDate,
+        last: NaiveDate,
+    ) -> StoreResult<Vec<SubmittedSignals>> {
+        let rows = sqlx::query(
+            "SELECT zone, date, price_sek_per_kwh, co2_g_per_kwh, updated_at FROM signals
+             WHERE owner = ? AND zone = ? AND date BETWEEN ? AND ? ORDER BY date",
+        )
+        .bind(owner.as_str())
+        .bind(zone)
+        .bind(first.to_string())
+        .bind(last.to_string())
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let date: String = r.try_get("date")?;
+                Ok(SubmittedSignals {
+                    zone: r.try_get("zone")?,
+                    date: date
+                        .parse()
+                        .map_err(|e: chrono::ParseError| sqlx::Error::Decode(e.into()))?,
+                    price_sek_per_kwh: decode(r.try_get("price_sek_per_kwh")?)?,
+                    co2_g_per_kwh: r
+                        .try_get::<Option<String>, _>("co2_g_per_kwh")?
+                        .as_deref()
+                        .map(decode)
+                        .transpose()?,
+                    updated_at: r.try_get("updated_at")?,
+                })
+            })
+            .collect()
     }
 
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>> {
