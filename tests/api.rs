@@ -809,3 +809,113 @@ async fn submitted_prices_set_the_cost_of_the_options() {
     );
     app.stop().await;
 }
+
+/// A measurement before the day moves the twin's start and the prognosis says so; one older than
+/// the configured age is ignored (the same prognosis as without) and the prognosis says that too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn measurements_set_the_twins_start_and_stale_ones_are_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let day = json!({"period": "2024-01-15", "isp_duration": "PT60M", "policy": "rbc"});
+    let prognosis = |building: String| {
+        let (app, day) = (&app, &day);
+        async move {
+            let r = app
+                .post(&format!("/v1/buildings/{building}/d-prognoses"), day)
+                .await;
+            assert_eq!(r.status(), StatusCode::CREATED);
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    let measure = |building: String, at: &'static str, indoor: f64| {
+        let app = &app;
+        async move {
+            app.post(
+                &format!("/v1/buildings/{building}/measurements"),
+                &json!({"measured_at": at, "indoor_c": indoor, "tank_c": 35.0, "power_w": 1200.0}),
+            )
+            .await
+        }
+    };
+    let id = |b: Value| b["id"].as_str().unwrap().to_owned();
+    let (plain, measured, stale) = (
+        id(building(&app).await),
+        id(building(&app).await),
+        id(building(&app).await),
+    );
+    let baseline = prognosis(plain).await;
+    assert!(
+        baseline["twin_start"]
+            .as_str()
+            .unwrap()
+            .contains("no measurement"),
+        "{}",
+        baseline["twin_start"]
+    );
+    // 22:00 local the evening before: a house 2 K colder than the twin keeps it (21 °C) needs
+    // more heat in the first hours of the day.
+    let r = measure(measured.clone(), "2024-01-14T21:00:00Z", 19.0).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let cold = prognosis(measured).await;
+    assert!(
+        cold["twin_start"]
+            .as_str()
+            .unwrap()
+            .starts_with("measured 2024-01-14T21:00:00"),
+        "{}",
+        cold["twin_start"]
+    );
+    let first_hours = |p: &Value| -> i64 {
+        p["isps"].as_array().unwrap()[..6]
+            .iter()
+            .map(|i| i["power"].as_i64().unwrap())
+            .sum()
+    };
+    assert!(first_hours(&cold) > first_hours(&baseline));
+    // Two days before the day: older than the 24 h allowed, ignored.
+    let r = measure(stale.clone(), "2024-01-13T12:00:00Z", 19.0).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let ignored = prognosis(stale.clone()).await;
+    assert!(
+        ignored["twin_start"]
+            .as_str()
+            .unwrap()
+            .contains("was ignored"),
+        "{}",
+        ignored["twin_start"]
+    );
+    assert_eq!(ignored["isps"], baseline["isps"]);
+    // Bad measurements name their field; an unknown building is 404.
+    for (body, field) in [
+        (
+            json!({"measured_at": "2024-01-14T21:00:00Z", "indoor_c": 80.0, "tank_c": 35.0}),
+            "indoor_c",
+        ),
+        (
+            json!({"measured_at": "2024-01-14T21:00:00Z", "indoor_c": 20.0, "tank_c": 150.0}),
+            "tank_c",
+        ),
+        (
+            json!({"measured_at": "2099-01-01T00:00:00Z", "indoor_c": 20.0, "tank_c": 35.0}),
+            "measured_at",
+        ),
+        (
+            json!({"measured_at": "yesterday", "indoor_c": 20.0, "tank_c": 35.0}),
+            "measured_at",
+        ),
+        (json!({"indoor_c": 20.0, "tank_c": 35.0}), "measured_at"),
+    ] {
+        let r = app
+            .post(&format!("/v1/buildings/{stale}/measurements"), &body)
+            .await;
+        assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some(field)).await;
+    }
+    let r = app
+        .post(
+            "/v1/buildings/nope/measurements",
+            &json!({"measured_at": "2024-01-14T21:00:00Z", "indoor_c": 20.0, "tank_c": 35.0}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    app.stop().await;
+}

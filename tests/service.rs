@@ -196,6 +196,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
         expiration_date_time: r.expiration_date_time,
         currency: "SEK".into(),
         signals: None,
+        twin_start: None,
         options: vec![OfferOption {
             option_reference: "option-1".into(),
             policy: "economy-flex".into(),

@@ -4,6 +4,7 @@
 pub mod caller;
 pub mod evaluations;
 pub mod handlers;
+pub mod measurements;
 pub mod participants;
 pub mod signals;
 pub mod wire;
@@ -60,6 +61,7 @@ where
         .routes(routes!(handlers::health))
         .routes(routes!(handlers::create_building, handlers::list_buildings))
         .routes(routes!(handlers::get_building))
+        .routes(routes!(measurements::create_measurement))
         .routes(routes!(handlers::list_policies))
         .routes(routes!(handlers::create_prognosis))
         .routes(routes!(handlers::get_prognosis))

@@ -150,6 +150,9 @@ pub struct DPrognosis {
     pub isps: Vec<Isp>,
     /// For a generated prognosis: where its weather, prices and CO₂ came from.
     pub signals: Option<SignalSources>,
+    /// For a generated prognosis: the state its twin started the day from (a measurement, or the
+    /// simulated warm-up and why).
+    pub twin_start: Option<String>,
     pub created_at: String,
 }
 
@@ -248,6 +251,9 @@ pub struct FlexOffer {
     pub options: Vec<OfferOption>,
     /// Where the weather, prices and CO₂ of the options' runs came from.
     pub signals: Option<SignalSources>,
+    /// The state the options' twins started the day from (a measurement, or the simulated
+    /// warm-up and why).
+    pub twin_start: Option<String>,
 }
 
 /// The answer to a FlexRequest.
@@ -383,7 +389,7 @@ same_fields!(domain::OfferOption => OfferOption {
 });
 same_fields!(domain::FlexOffer => FlexOffer {
     id, flex_request_id, flex_request_message_id, d_prognosis_id, building_id,
-    congestion_point, period, isp_duration, time_zone, expiration_date_time, currency;
+    congestion_point, period, isp_duration, time_zone, expiration_date_time, currency, twin_start;
     lists: options;
     options: signals
 });
@@ -413,6 +419,7 @@ impl From<domain::DPrognosis> for DPrognosis {
             policy: p.policy,
             isps: all(p.isps),
             signals: p.signals.map(Into::into),
+            twin_start: p.twin_start,
             created_at: p.created_at,
         }
     }

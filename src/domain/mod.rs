@@ -6,6 +6,7 @@
 pub mod address;
 pub mod jobs;
 pub mod keys;
+pub mod measurement;
 pub mod owner;
 pub mod participant;
 pub mod records;

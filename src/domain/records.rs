@@ -98,6 +98,9 @@ pub struct DPrognosis {
     /// For a generated prognosis: where its weather, prices and CO₂ came from.
     #[serde(default)]
     pub signals: Option<SignalSources>,
+    /// For a generated prognosis: the state its twin started the day from.
+    #[serde(default)]
+    pub twin_start: Option<String>,
     pub created_at: String,
 }
 
@@ -189,6 +192,9 @@ pub struct FlexOffer {
     /// Where the weather, prices and CO₂ of the options' runs came from.
     #[serde(default)]
     pub signals: Option<SignalSources>,
+    /// The state the options' twins started the day from.
+    #[serde(default)]
+    pub twin_start: Option<String>,
 }
 
 /// The UFTP FlexRequestResponse.

@@ -6,11 +6,12 @@ use std::sync::Arc;
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{CongestionSchedule, Forecast, Kpis, Period, RunOptions, ScheduleSpec, run};
-use heatflex_house::{Dataset, HouseParams, NativePlant, Signals};
+use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
 
 use crate::controllers::Controllers;
 use crate::domain::IspDay;
+use crate::domain::measurement::Measurement;
 
 /// How the twin is set up (documented in `docs/api.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -20,6 +21,8 @@ pub struct TwinSettings {
     pub warmup_days: i64,
     /// Simulated time after the last requested ISP, to capture the rebound (s).
     pub rebound_s: i64,
+    /// A measurement older than this at the day's start is ignored (s).
+    pub measurement_max_age_s: i64,
 }
 
 impl Default for TwinSettings {
@@ -27,6 +30,10 @@ impl Default for TwinSettings {
         Self {
             warmup_days: 3,
             rebound_s: 6 * 3600,
+            // The envelope forgets its temperature with C/H ≈ 42 h; a day-old measurement still
+            // says where the house stands, an older one mostly reflects a controller state that
+            // no longer holds.
+            measurement_max_age_s: 24 * 3600,
         }
     }
 }
@@ -42,6 +49,16 @@ pub struct TwinRun {
     pub outcomes: Vec<PtuOutcome>,
 }
 
+/// What a twin's day is simulated with besides the house: the data, the day's signals, the
+/// controllers, and the measurement it starts from (if any).
+#[derive(Clone, Copy)]
+pub struct TwinInputs<'a> {
+    pub data: &'a Dataset,
+    pub signals: &'a Arc<Signals>,
+    pub controllers: &'a Controllers,
+    pub measurement: Option<&'a Measurement>,
+}
+
 /// A building's twin on one day, warmed up for one controller.
 pub struct Twin<'a> {
     pub data: &'a Dataset,
@@ -55,26 +72,51 @@ pub struct Twin<'a> {
 }
 
 impl<'a> Twin<'a> {
-    /// Warms the house up with `controller` to the day's start, under the day's `signals`.
+    /// Warms the house up with `controller` to the day's start, under the day's `signals`. With a
+    /// measurement taken during the warm-up, the warm-up stops at its instant (rounded down to a
+    /// control step), the measured indoor and tank temperatures replace the simulated ones (the
+    /// compressor keeps its simulated on/off state), and the simulation goes on to the day's start.
     pub fn warm_up(
-        data: &'a Dataset,
-        signals: &'a Arc<Signals>,
-        controllers: &'a Controllers,
+        inputs: TwinInputs<'a>,
         params: HouseParams,
         controller: &str,
         day: IspDay,
         settings: &TwinSettings,
     ) -> anyhow::Result<Self> {
+        let TwinInputs {
+            data,
+            signals,
+            controllers,
+            measurement,
+        } = inputs;
         let warm_start = (day.start_s - settings.warmup_days * 86_400).max(0);
         let mut plant = NativePlant::new(params, Arc::clone(&data.weather), warm_start as f64)?;
-        if warm_start < day.start_s {
-            let mut c = controllers.build(controller)?;
-            let options = RunOptions {
-                mode: controllers.mode_of(controller),
-                ..RunOptions::default()
-            };
-            let period = Period::new(warm_start, day.start_s).map_err(anyhow::Error::msg)?;
-            run(&mut plant, c.as_mut(), signals, &params, period, options)?;
+        let step = heatflex_env::period::CONTROL_STEP_S as i64;
+        let measured_s = measurement.map(|m| {
+            let sim_s = calendar::seconds_of(m.measured_at) - day.shift_days * 86_400;
+            (sim_s.div_euclid(step) * step).clamp(warm_start, day.start_s)
+        });
+        let mut c = controllers.build(controller)?;
+        let options = || RunOptions {
+            mode: controllers.mode_of(controller),
+            ..RunOptions::default()
+        };
+        let mut simulate = |plant: &mut NativePlant, from: i64, to: i64| -> anyhow::Result<()> {
+            if from < to {
+                let period = Period::new(from, to).map_err(anyhow::Error::msg)?;
+                run(plant, c.as_mut(), signals, &params, period, options())?;
+            }
+            Ok(())
+        };
+        let (at, m) = match (measured_s, measurement) {
+            (Some(at), Some(m)) => (at, Some(m)),
+            _ => (day.start_s, None),
+        };
+        simulate(&mut plant, warm_start, at)?;
+        if let Some(m) = m {
+            let hp_on = plant.measurements().hp_on_fraction > 0.0;
+            plant.set_state(m.indoor_c, m.tank_c, hp_on);
+            simulate(&mut plant, at, day.start_s)?;
         }
         Ok(Self {
             data,
@@ -85,6 +127,12 @@ impl<'a> Twin<'a> {
             day,
             start_state: plant,
         })
+    }
+
+    /// Indoor and tank temperature at the day's start (°C).
+    pub fn start_temperatures(&self) -> (f64, f64) {
+        let m = self.start_state.measurements();
+        (m.indoor_c, m.tank_c)
     }
 
     /// Runs the controller from the warmed-up state over `day start .. end_s`, answering
@@ -126,5 +174,48 @@ impl<'a> Twin<'a> {
             kpis: outcome.kpis,
             outcomes: outcome.ptu_outcomes,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::time::parse_time_zone;
+
+    #[test]
+    fn a_measurement_half_a_kelvin_below_the_simulation_lowers_the_start_state() {
+        let data = Dataset::embedded().unwrap();
+        let controllers = Controllers::discover(None).unwrap();
+        let tz = parse_time_zone("Europe/Stockholm").unwrap();
+        let day = IspDay::new("2024-01-15".parse().unwrap(), tz, 900).unwrap();
+        let settings = TwinSettings::default();
+        let params = HouseParams::default();
+        let start = |measurement: Option<&Measurement>| {
+            let inputs = TwinInputs {
+                data: &data,
+                signals: &data.signals,
+                controllers: &controllers,
+                measurement,
+            };
+            Twin::warm_up(inputs, params, "rbc", day, &settings)
+                .unwrap()
+                .start_temperatures()
+        };
+        let (indoor, tank) = start(None);
+        let measured_at = day.instant_of(day.start_s) - chrono::Duration::minutes(5);
+        let m = Measurement {
+            id: "m".into(),
+            building_id: "b".into(),
+            measured_at,
+            indoor_c: indoor - 0.5,
+            tank_c: tank,
+            power_w: None,
+            created_at: String::new(),
+        };
+        let (measured_indoor, _) = start(Some(&m));
+        assert!(
+            measured_indoor < indoor - 0.4,
+            "{measured_indoor} °C against the simulated {indoor} °C"
+        );
     }
 }

@@ -15,7 +15,7 @@ use crate::domain::records::{
 use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
 use crate::flex::offers::{self, ComputedOption, RequestedIsp};
 use crate::flex::signals::day_signals;
-use crate::flex::twin::Twin;
+use crate::flex::twin::{Twin, TwinInputs};
 use crate::store::{FlexRequestRecords, Inserted};
 
 /// How a FlexRequest was answered.
@@ -252,7 +252,7 @@ impl Services {
             }
             return Ok((p, None));
         }
-        let (powers, sources) = self
+        let (powers, sources, twin_start) = self
             .generate_prognosis(owner, building, day, policy)
             .await?;
         let day_request = NewPrognosis {
@@ -268,6 +268,7 @@ impl Services {
             Origin::Generated {
                 policy: policy.to_owned(),
                 signals: sources,
+                twin_start,
             },
             &powers,
         );
@@ -291,7 +292,7 @@ impl Services {
             .iter()
             .map(|w| Watts(*w).over(checked.isp).0)
             .collect();
-        let (computed, sources) = self
+        let (computed, sources, twin_start) = self
             .simulate_options(owner, building, checked, policies, prognosis_kwh)
             .await?;
         let validity = chrono::Duration::minutes(self.settings.offer_validity_minutes);
@@ -309,6 +310,7 @@ impl Services {
             currency: "SEK".into(),
             options: computed.into_iter().enumerate().map(offer_option).collect(),
             signals: Some(sources),
+            twin_start: Some(twin_start),
         };
         let answer = FlexRequestAnswer {
             id: request_id,
@@ -331,9 +333,12 @@ impl Services {
         checked: &Checked,
         policies: &[String],
         prognosis_kwh: Vec<f64>,
-    ) -> ServiceResult<(Vec<ComputedOption>, SignalSources)> {
+    ) -> ServiceResult<(Vec<ComputedOption>, SignalSources, String)> {
         let params = building.house().map_err(ServiceError::internal)?;
         let submitted = self.submitted_for(owner, building, &checked.day).await?;
+        let (measurement, twin_start) = self
+            .start_measurement(owner, building, &checked.day)
+            .await?;
         let zone = building.bidding_zone.clone();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
@@ -347,15 +352,13 @@ impl Services {
             let options = policies
                 .iter()
                 .map(|p| {
-                    let twin = Twin::warm_up(
-                        &data,
-                        &signals,
-                        &controllers,
-                        params,
-                        p,
-                        day,
-                        &settings.twin,
-                    )?;
+                    let inputs = TwinInputs {
+                        data: &data,
+                        signals: &signals,
+                        controllers: &controllers,
+                        measurement: measurement.as_ref(),
+                    };
+                    let twin = Twin::warm_up(inputs, params, p, day, &settings.twin)?;
                     offers::compute_option(
                         &twin,
                         &requested,
@@ -365,7 +368,7 @@ impl Services {
                     )
                 })
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            Ok((options, sources))
+            Ok((options, sources, twin_start))
         })
         .await
     }

@@ -9,6 +9,7 @@ mod buildings;
 mod error;
 mod evaluations;
 mod flex;
+mod measurements;
 mod orders;
 mod participants;
 mod prognoses;
@@ -22,6 +23,7 @@ pub use buildings::NewBuilding;
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, NewEvaluation};
 pub use flex::Answered;
+pub use measurements::NewMeasurement;
 pub use orders::NewOrder;
 pub use prognoses::NewPrognosis;
 

@@ -11,7 +11,7 @@ use crate::domain::time::{self, IspDay, SUPPORTED_DURATIONS};
 use crate::domain::{Owner, RejectionReason};
 use crate::flex::offers;
 use crate::flex::signals::day_signals;
-use crate::flex::twin::Twin;
+use crate::flex::twin::{Twin, TwinInputs};
 
 /// A D-prognosis to make (`policy`) or to accept (`isps`).
 #[derive(Debug, Clone)]
@@ -142,6 +142,7 @@ pub(super) enum Origin {
     Generated {
         policy: String,
         signals: SignalSources,
+        twin_start: String,
     },
 }
 
@@ -180,7 +181,7 @@ impl Services {
             (None, policy) => {
                 let policy = policy.unwrap_or_else(|| "rbc".into());
                 self.check_controller(&policy, "policy")?;
-                let (powers, sources) = self
+                let (powers, sources, twin_start) = self
                     .generate_prognosis(owner, &building, day, &policy)
                     .await?;
                 self.prognosis_record(
@@ -190,6 +191,7 @@ impl Services {
                     Origin::Generated {
                         policy,
                         signals: sources,
+                        twin_start,
                     },
                     &powers,
                 )
@@ -207,11 +209,18 @@ impl Services {
         origin: Origin,
         powers: &[i64],
     ) -> DPrognosis {
-        let (source, policy, signals) = match origin {
-            Origin::Aggregator => (PrognosisSource::Aggregator, None, None),
-            Origin::Generated { policy, signals } => {
-                (PrognosisSource::Generated, Some(policy), Some(signals))
-            }
+        let (source, policy, signals, twin_start) = match origin {
+            Origin::Aggregator => (PrognosisSource::Aggregator, None, None, None),
+            Origin::Generated {
+                policy,
+                signals,
+                twin_start,
+            } => (
+                PrognosisSource::Generated,
+                Some(policy),
+                Some(signals),
+                Some(twin_start),
+            ),
         };
         DPrognosis {
             id: new_id(),
@@ -224,6 +233,7 @@ impl Services {
             policy,
             isps: per_isp(powers),
             signals,
+            twin_start,
             created_at: now_text(),
         }
     }
@@ -235,9 +245,10 @@ impl Services {
         building: &Building,
         day: IspDay,
         policy: &str,
-    ) -> ServiceResult<(Vec<i64>, SignalSources)> {
+    ) -> ServiceResult<(Vec<i64>, SignalSources, String)> {
         let params = building.house().map_err(ServiceError::internal)?;
         let submitted = self.submitted_for(owner, building, &day).await?;
+        let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
         let zone = building.bidding_zone.clone();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
@@ -247,16 +258,14 @@ impl Services {
         let policy = policy.to_owned();
         blocking(move || {
             let (signals, sources) = day_signals(&data, &day, &settings, &zone, &submitted);
-            let twin = Twin::warm_up(
-                &data,
-                &signals,
-                &controllers,
-                params,
-                &policy,
-                day,
-                &settings,
-            )?;
-            Ok((offers::prognosis(&twin)?, sources))
+            let inputs = TwinInputs {
+                data: &data,
+                signals: &signals,
+                controllers: &controllers,
+                measurement: measurement.as_ref(),
+            };
+            let twin = Twin::warm_up(inputs, params, &policy, day, &settings)?;
+            Ok((offers::prognosis(&twin)?, sources, twin_start))
         })
         .await
     }

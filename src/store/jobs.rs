@@ -66,7 +66,7 @@ impl EvaluationJobs for Store {
         max_attempts: i64,
     ) -> StoreResult<Option<EvaluationJob>> {
         let t = now();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         sqlx::query(
             "UPDATE evaluations SET status = 'failed', lease_owner = NULL, updated_at = ?1,
                  error = 'interrupted ' || attempts || ' times (its worker stopped before it finished)'
@@ -116,7 +116,7 @@ impl EvaluationJobs for Store {
         lease: &Lease,
         out: &EvaluationOutput,
     ) -> StoreResult<bool> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let rows = sqlx::query(
             "UPDATE evaluations SET status = 'done', progress = 1, results = ?, report = ?, kpis_csv = ?,
                  days_csv = ?, lease_owner = NULL, updated_at = ?
@@ -167,7 +167,7 @@ impl EvaluationJobs for Store {
     }
 
     async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<bool>> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let exists: Option<i64> =
             sqlx::query_scalar("SELECT 1 FROM evaluations WHERE id = ? AND owner = ?")
                 .bind(id)

@@ -15,6 +15,7 @@ use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, Lease};
+use crate::domain::measurement::Measurement;
 use crate::domain::owner::Owner;
 use crate::domain::records::{
     Building, DPrognosis, FlexOffer, FlexOrder, FlexRequest, FlexRequestAnswer, StoredFlexRequest,
@@ -92,6 +93,14 @@ pub trait Records: Send + Sync {
     /// `Ok(false)` when the offer was already ordered.
     async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<bool>;
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
+    async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()>;
+    /// The owner's latest measurement of a building taken before `before`.
+    async fn latest_measurement(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        before: chrono::DateTime<chrono::Utc>,
+    ) -> StoreResult<Option<Measurement>>;
     /// Creates or replaces the owner's signals of a zone's day; `true` when new.
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool>;
     /// The owner's submitted days of a zone from `first` to `last` (inclusive), in date order.
@@ -263,5 +272,13 @@ impl Store {
 
     pub async fn close(&self) {
         self.pool.close().await;
+    }
+
+    /// A transaction that takes the write lock when it begins (`BEGIN IMMEDIATE`). A deferred
+    /// transaction that reads first and writes later fails at once (SQLITE_BUSY, no waiting) when
+    /// another connection wrote in between, as the lease-claiming workers do all the time; an
+    /// immediate one waits its turn under the busy timeout instead.
+    async fn write_tx(&self) -> StoreResult<sqlx::Transaction<'static, sqlx::Sqlite>> {
+        self.pool.begin_with("BEGIN IMMEDIATE").await
     }
 }

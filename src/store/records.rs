@@ -7,6 +7,7 @@ use sqlx::sqlite::SqliteRow;
 use super::{FlexRequestRecords, Inserted, Records, Store, StoreResult, decode, encode, now};
 use chrono::NaiveDate;
 
+use crate::domain::measurement::Measurement;
 use crate::domain::owner::Owner;
 use crate::domain::records::{Building, DPrognosis, FlexOffer, FlexOrder, StoredFlexRequest};
 use crate::domain::signals::SubmittedSignals;
@@ -145,7 +146,7 @@ impl Records for Store {
     }
 
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         Self::insert_prognosis_in(&mut tx, owner, p).await?;
         tx.commit().await
     }
@@ -196,7 +197,7 @@ impl Records for Store {
         owner: &Owner,
         r: &FlexRequestRecords,
     ) -> StoreResult<Inserted> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         if let Some(p) = &r.generated_prognosis {
             Self::insert_prognosis_in(&mut tx, owner, p).await?;
         }
@@ -278,8 +279,58 @@ impl Records for Store {
         Ok(rows == 1)
     }
 
+    async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO measurements (id, owner, building_id, measured_at, indoor_c, tank_c, power_w, created_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&m.id)
+        .bind(owner.as_str())
+        .bind(&m.building_id)
+        .bind(super::timestamp(m.measured_at))
+        .bind(m.indoor_c)
+        .bind(m.tank_c)
+        .bind(m.power_w)
+        .bind(&m.created_at)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    async fn latest_measurement(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        before: chrono::DateTime<chrono::Utc>,
+    ) -> StoreResult<Option<Measurement>> {
+        let row = sqlx::query(
+            "SELECT * FROM measurements WHERE owner = ? AND building_id = ? AND measured_at < ?
+             ORDER BY measured_at DESC LIMIT 1",
+        )
+        .bind(owner.as_str())
+        .bind(building_id)
+        .bind(super::timestamp(before))
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(|r| {
+            let at: String = r.try_get("measured_at")?;
+            Ok(Measurement {
+                id: r.try_get("id")?,
+                building_id: r.try_get("building_id")?,
+                measured_at: chrono::DateTime::parse_from_rfc3339(&at)
+                    .map_err(|e| sqlx::Error::Decode(e.into()))?
+                    .with_timezone(&chrono::Utc),
+                indoor_c: r.try_get("indoor_c")?,
+                tank_c: r.try_get("tank_c")?,
+                power_w: r.try_get("power_w")?,
+                created_at: r.try_get("created_at")?,
+            })
+        })
+        .transpose()
+    }
+
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let existed: Option<i64> =
             sqlx::query_scalar("SELECT 1 FROM signals WHERE owner = ? AND zone = ? AND date = ?")
                 .bind(owner.as_str())

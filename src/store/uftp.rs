@@ -95,7 +95,7 @@ impl UftpLog for Store {
         public_key: &str,
         endpoint: &str,
     ) -> Result<bool, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let existed: Option<i64> =
             sqlx::query_scalar("SELECT 1 FROM participants WHERE domain = ? AND role = ?")
                 .bind(domain)
@@ -193,7 +193,7 @@ impl UftpLog for Store {
 
     async fn claim_outbox(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
         let t = now();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         sqlx::query(
             "DELETE FROM outbox_leases WHERE lease_until < ?1 OR (lease_owner = ?2 AND peer_domain NOT IN
                  (SELECT peer_domain FROM uftp_messages WHERE direction = 'out' AND status = 'pending'))",

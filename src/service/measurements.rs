@@ -1,0 +1,81 @@
+//! Measurements of the real houses, and the one a twin's day starts from.
+
+use chrono::{DateTime, Utc};
+
+use super::{ServiceError, ServiceResult, Services, new_id, now_text};
+use crate::domain::measurement::Measurement;
+use crate::domain::records::Building;
+use crate::domain::{IspDay, Owner};
+
+/// A measurement to record.
+#[derive(Debug, Clone, Copy)]
+pub struct NewMeasurement {
+    pub measured_at: DateTime<Utc>,
+    pub indoor_c: f64,
+    pub tank_c: f64,
+    pub power_w: Option<f64>,
+}
+
+impl Services {
+    /// Records a measurement of one of the owner's buildings.
+    pub async fn record_measurement(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        body: NewMeasurement,
+    ) -> ServiceResult<Measurement> {
+        let building = self.building(owner, building_id, None).await?;
+        let m = Measurement::new(
+            new_id(),
+            building.id,
+            body.measured_at,
+            body.indoor_c,
+            body.tank_c,
+            body.power_w,
+            Utc::now(),
+            now_text(),
+        )
+        .map_err(|e| ServiceError::invalid(e.field, e.detail))?;
+        self.db.insert_measurement(owner, &m).await?;
+        Ok(m)
+    }
+
+    /// The measurement the building's twin of `day` starts from (the latest before the day, if not
+    /// older than the configured age), and a sentence saying what the twin started from.
+    pub(super) async fn start_measurement(
+        &self,
+        owner: &Owner,
+        building: &Building,
+        day: &IspDay,
+    ) -> ServiceResult<(Option<Measurement>, String)> {
+        let settings = self.settings.twin;
+        let day_start = day.instant_of(day.start_s);
+        let warm_up = format!("a simulated warm-up of {} days", settings.warmup_days);
+        let latest = self
+            .db
+            .latest_measurement(owner, &building.id, day_start)
+            .await?;
+        Ok(match latest {
+            None => (None, format!("{warm_up} (no measurement before the day)")),
+            Some(m)
+                if (day_start - m.measured_at).num_seconds() > settings.measurement_max_age_s =>
+            {
+                let note = format!(
+                    "{warm_up} (the latest measurement, {}, is older than {} h and was ignored)",
+                    m.measured_at.to_rfc3339(),
+                    settings.measurement_max_age_s / 3600
+                );
+                (None, note)
+            }
+            Some(m) => {
+                let note = format!(
+                    "measured {}: indoor {:.2} °C, tank {:.2} °C, simulated on to the day's start",
+                    m.measured_at.to_rfc3339(),
+                    m.indoor_c,
+                    m.tank_c
+                );
+                (Some(m), note)
+            }
+        })
+    }
+}
