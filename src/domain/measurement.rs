@@ -19,6 +19,15 @@ pub struct MeasurementError {
     pub detail: String,
 }
 
+/// What a house reports: the temperatures (and optionally the power) at an instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    pub measured_at: DateTime<Utc>,
+    pub indoor_c: f64,
+    pub tank_c: f64,
+    pub power_w: Option<f64>,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
     pub id: String,
@@ -47,18 +56,20 @@ fn within(
 }
 
 impl Measurement {
-    /// A checked measurement taken at `measured_at`, received `now`.
-    #[allow(clippy::too_many_arguments)] // one argument per field of the record, all checked here
+    /// The checked measurement of a reading of building `building_id`, received `now`.
     pub fn new(
         id: String,
         building_id: String,
-        measured_at: DateTime<Utc>,
-        indoor_c: f64,
-        tank_c: f64,
-        power_w: Option<f64>,
+        reading: Reading,
         now: DateTime<Utc>,
         created_at: String,
     ) -> Result<Self, MeasurementError> {
+        let Reading {
+            measured_at,
+            indoor_c,
+            tank_c,
+            power_w,
+        } = reading;
         if (measured_at - now).num_seconds() > MAX_CLOCK_SKEW_S {
             return Err(MeasurementError {
                 field: "measured_at",
@@ -87,16 +98,13 @@ mod tests {
     fn values_outside_their_ranges_and_future_stamps_name_the_field() {
         let now = Utc::now();
         let make = |at: DateTime<Utc>, indoor: f64, tank: f64, power: Option<f64>| {
-            Measurement::new(
-                "m".into(),
-                "b".into(),
-                at,
-                indoor,
-                tank,
-                power,
-                now,
-                String::new(),
-            )
+            let reading = Reading {
+                measured_at: at,
+                indoor_c: indoor,
+                tank_c: tank,
+                power_w: power,
+            };
+            Measurement::new("m".into(), "b".into(), reading, now, String::new())
         };
         assert!(make(now, 20.5, 40.0, Some(1500.0)).is_ok());
         assert_eq!(

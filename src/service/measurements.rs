@@ -1,20 +1,12 @@
 //! Measurements of the real houses, and the one a twin's day starts from.
 
-use chrono::{DateTime, Utc};
+use chrono::Utc;
 
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::measurement::Measurement;
+pub use crate::domain::measurement::Reading as NewMeasurement;
 use crate::domain::records::Building;
 use crate::domain::{IspDay, Owner};
-
-/// A measurement to record.
-#[derive(Debug, Clone, Copy)]
-pub struct NewMeasurement {
-    pub measured_at: DateTime<Utc>,
-    pub indoor_c: f64,
-    pub tank_c: f64,
-    pub power_w: Option<f64>,
-}
 
 impl Services {
     /// Records a measurement of one of the owner's buildings.
@@ -25,17 +17,8 @@ impl Services {
         body: NewMeasurement,
     ) -> ServiceResult<Measurement> {
         let building = self.building(owner, building_id, None).await?;
-        let m = Measurement::new(
-            new_id(),
-            building.id,
-            body.measured_at,
-            body.indoor_c,
-            body.tank_c,
-            body.power_w,
-            Utc::now(),
-            now_text(),
-        )
-        .map_err(|e| ServiceError::invalid(e.field, e.detail))?;
+        let m = Measurement::new(new_id(), building.id, body, Utc::now(), now_text())
+            .map_err(|e| ServiceError::invalid(e.field, e.detail))?;
         self.db.insert_measurement(owner, &m).await?;
         Ok(m)
     }
