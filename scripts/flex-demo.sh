@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The aggregator's walk-through with curl against a running heatflex (default
 # http://127.0.0.1:8080): register a house, get its D-prognosis, answer a DSO FlexRequest, print
-# the offer's options with their trade-offs, and order the cheapest one.
-#   BASE_URL=http://127.0.0.1:8080 scripts/flex-demo.sh
+# the offer's options with their trade-offs, and order the cheapest one. The day is tomorrow in
+# Stockholm unless PERIOD (YYYY-MM-DD) says otherwise.
+#   BASE_URL=http://127.0.0.1:8080 [PERIOD=2027-01-15] scripts/flex-demo.sh
 set -euo pipefail
 BASE_URL="${1:-${BASE_URL:-http://127.0.0.1:8080}}"
-PERIOD="${PERIOD:-2024-01-15}"
+PERIOD="${PERIOD:-$(TZ=Europe/Stockholm date -d tomorrow +%F)}"
 json() { python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1], {'d': d}))" "$1"; }
 call() { # method path [body]: prints the body, fails on a non-2xx answer
   local out status
@@ -25,10 +26,10 @@ echo "== heatflex at $BASE_URL: $(call GET /health)"
 building=$(call POST /v1/buildings '{"name": "Demo house", "congestion_point": "ean.871685900012636543"}')
 bid=$(echo "$building" | json 'd["id"]')
 echo "== building $bid"
-prognosis=$(call POST "/v1/buildings/$bid/d-prognoses" "{\"period\": \"$PERIOD\", \"isp_duration\": \"PT15M\", \"policy\": \"rbc\"}")
+prognosis=$(call POST "/v1/buildings/$bid/d-prognoses" "{\"period\": \"$PERIOD\", \"isp_duration\": \"PT15M\"}")
 pid=$(echo "$prognosis" | json 'd["id"]')
-echo "== D-prognosis $pid: $(echo "$prognosis" | json 'round(sum(i["power"] for i in d["isps"]) / 4000, 1)') kWh over $PERIOD"
-expires=$(python3 -c 'import datetime as t; print((t.datetime.now(t.timezone.utc) + t.timedelta(hours=2)).isoformat())')
+echo "== D-prognosis $pid by $(echo "$prognosis" | json 'd["policy"]'): $(echo "$prognosis" | json 'round(sum(i["power"] for i in d["isps"]) / 4000, 1)') kWh over $PERIOD"
+expires=$(python3 -c 'import datetime as t, sys; p = t.date.fromisoformat(sys.argv[1]); print(max(t.datetime.now(t.timezone.utc) + t.timedelta(hours=2), t.datetime(p.year, p.month, p.day, tzinfo=t.timezone.utc)).isoformat())' "$PERIOD")
 request=$(cat <<JSON
 {"message_id": "$(uuid)", "conversation_id": "$(uuid)", "period": "$PERIOD", "isp_duration": "PT15M",
  "time_zone": "Europe/Stockholm", "congestion_point": "ean.871685900012636543", "revision": 1,
@@ -40,20 +41,27 @@ JSON
 )
 answer=$(call POST /v1/flex-requests "$request")
 echo "== FlexRequest for 17:00-21:00, 0.5-3 kW less: $(echo "$answer" | json 'd["response"]["result"]')"
+if [ "$(echo "$answer" | json 'd["offer"] is None')" = True ]; then
+  echo "== no offer: $(echo "$answer" | json 'd["no_offer_reason"]')"
+  exit 0
+fi
 echo "$answer" | python3 <(cat <<'PY'
 import json, sys
 o = json.load(sys.stdin)["offer"]
 print(f"offer {o['id']} valid until {o['expiration_date_time']}")
-cols = ["option", "policy", "price SEK", "delivered", "mean W", "dT indoor K", "discomfort K.h",
-        "dE window kWh", "dE horizon kWh", "dCost SEK", "dCO2 kg"]
+cols = ["option", "policy", "band share", "price SEK", "delivered", "mean W", "window kWh",
+        "D-progn. kWh", "guard acts", "dT indoor K", "discomfort K.h", "dE horizon kWh",
+        "dCost SEK", "dCO2 kg"]
 print(" | ".join(f"{c:>14}" for c in cols))
 for opt in o["options"]:
     t = opt["tradeoffs"]
     mean = sum(i["power"] for i in opt["isps"]) / len(opt["isps"])
-    row = [opt["option_reference"], opt["policy"], f"{opt['price']:.4f}",
+    level = "no guard" if opt["band_share"] is None else f"{opt['band_share']:.2f}"
+    row = [opt["option_reference"], opt["policy"], level, f"{opt['price']:.4f}",
            f"{t['delivered_isps']}/{t['requested_isps']}", f"{mean:.0f}",
-           f"{t['delta_mean_indoor_k']:+.3f}", f"{t['delta_discomfort_kh']:+.2f}",
-           f"{t['delta_energy_window_kwh']:+.2f}", f"{t['delta_energy_horizon_kwh']:+.2f}",
+           f"{t['window_energy_kwh']:.2f}", f"{t['prognosis_window_energy_kwh']:.2f}",
+           f"{t['guard_interventions']}", f"{t['delta_mean_indoor_k']:+.3f}",
+           f"{t['delta_discomfort_kh']:+.2f}", f"{t['delta_energy_horizon_kwh']:+.2f}",
            f"{t['delta_cost_sek']:+.2f}", f"{t['delta_co2_kg']:+.3f}"]
     print(" | ".join(f"{c:>14}" for c in row))
 PY

@@ -115,11 +115,51 @@ async fn building_prognosis_request_offer_order() {
         .collect();
     assert_eq!(flex.len(), 3, "{policies}");
 
-    // A generated D-prognosis: one ISP per quarter-hour of the day.
+    // The household's policy and comfort band: the first flexibility policy and 20–22 °C unless
+    // chosen; changeable, and checked.
+    assert!(b["policy"].is_null());
+    assert_eq!(
+        (b["comfort_min_c"].as_f64(), b["comfort_max_c"].as_f64()),
+        (Some(20.0), Some(22.0))
+    );
+    let chosen = flex[1]["name"].as_str().unwrap();
+    let r = app
+        .patch(
+            &format!("/v1/buildings/{id}"),
+            &json!({"policy": chosen, "comfort_min_c": 19.5}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let changed: Value = r.json().await.unwrap();
+    assert_eq!(
+        (
+            changed["policy"].as_str(),
+            changed["comfort_min_c"].as_f64()
+        ),
+        (Some(chosen), Some(19.5))
+    );
+    for (body, field) in [
+        (json!({"policy": "rbc"}), "policy"),
+        (json!({"comfort_max_c": 40.0}), "comfort_max_c"),
+        (json!({"comfort_min_c": 21.5}), "comfort_max_c"),
+        (json!({"colour": 1}), "colour"),
+    ] {
+        let r = app.patch(&format!("/v1/buildings/{id}"), &body).await;
+        assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some(field)).await;
+    }
+    let unchanged: Value = app
+        .get(&format!("/v1/buildings/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(unchanged, changed, "a refused change changes nothing");
+
+    // A generated D-prognosis, by the building's policy: one ISP per quarter-hour of the day.
     let r = app
         .post(
             &format!("/v1/buildings/{id}/d-prognoses"),
-            &json!({"period": "2024-01-15", "isp_duration": "PT15M", "policy": "rbc"}),
+            &json!({"period": "2024-01-15", "isp_duration": "PT15M"}),
         )
         .await;
     assert_eq!(r.status(), StatusCode::CREATED);
@@ -130,6 +170,7 @@ async fn building_prognosis_request_offer_order() {
         isps.iter().any(|i| i["power"].as_i64().unwrap() > 0),
         "the heat pump runs in January"
     );
+    assert_eq!(prognosis["policy"], chosen);
     let pid = prognosis["id"].as_str().unwrap();
     let again: Value = app
         .get(&format!("/v1/d-prognoses/{pid}"))
@@ -154,8 +195,16 @@ async fn building_prognosis_request_offer_order() {
     assert_eq!(offer["d_prognosis_id"], pid);
     assert_eq!(offer["currency"], "SEK");
     let options = offer["options"].as_array().unwrap();
-    assert_eq!(options.len(), 3);
+    assert!(!options.is_empty(), "{answer}");
     for o in options {
+        assert_eq!(
+            o["policy"], chosen,
+            "options are levels of the building's policy"
+        );
+        assert!(
+            o["tradeoffs"]["delivered_share"].as_f64().unwrap() >= 0.8,
+            "{o}"
+        );
         assert_eq!(
             o["isps"].as_array().unwrap().len(),
             16,
@@ -202,14 +251,15 @@ async fn building_prognosis_request_offer_order() {
     assert_eq!(&got_offer, offer);
 
     // Order, then order again.
-    let order =
-        json!({"flex_offer_id": oid, "option_reference": "option-2", "order_reference": "order-1"});
+    let last = options.last().unwrap();
+    let order = json!({"flex_offer_id": oid, "option_reference": last["option_reference"],
+                       "order_reference": "order-1"});
     let r = app.post("/v1/flex-orders", &order).await;
     assert_eq!(r.status(), StatusCode::CREATED);
     let placed: Value = r.json().await.unwrap();
-    assert_eq!(placed["policy"], options[1]["policy"]);
-    assert_eq!(placed["isps"], options[1]["isps"]);
-    assert_eq!(placed["price"], options[1]["price"]);
+    assert_eq!(placed["policy"], last["policy"]);
+    assert_eq!(placed["isps"], last["isps"]);
+    assert_eq!(placed["price"], last["price"]);
     let got: Value = app
         .get(&format!(
             "/v1/flex-orders/{}",
@@ -336,7 +386,7 @@ async fn bad_input_is_problem_json_and_stores_nothing() {
             "isp_duration",
         ),
         (Box::new(|r| r["time_zone"] = json!("UTC")), "time_zone"),
-        // Any real date is answered (a_real_future_date_is_answered_in_any_uftp_zone); one that
+        // Any real date is answered (tomorrow_is_answered_in_any_uftp_zone_with_options_that_deliver); one that
         // does not exist is not.
         (Box::new(|r| r["period"] = json!("2025-02-30")), "period"),
         (Box::new(|r| r["period"] = json!("15 Jan")), "period"),
@@ -631,31 +681,67 @@ async fn served_openapi_is_the_committed_document() {
     app.stop().await;
 }
 
-/// A real future date (the next 15 January, a winter day whatever the date of the run) in both
-/// zones UFTP admits for a Stockholm house: Amsterdam and Stockholm have the same offsets, so the
-/// same instants and the same options; the answer names the zone it was given and where its
-/// signals came from.
+/// A service whose clock says it is 14 January, with a building on the demo's congestion point.
+async fn winter_app(
+    dir: &tempfile::TempDir,
+) -> (TestApp, chrono::NaiveDate, heatflex::domain::Clock) {
+    let (clock, tomorrow) = common::winter_tomorrow();
+    let app = spawn_app(
+        &dir.path().join("heatflex.db"),
+        Some(smoke_policies()),
+        ServiceConfig {
+            clock,
+            ..ServiceConfig::default()
+        },
+    )
+    .await;
+    (app, tomorrow, clock)
+}
+
+/// The demo's request (0.5–3 kW less, 17:00–21:00) for `date` in `zone`, expiring two hours after
+/// the service's `clock`.
+fn tomorrows_request(
+    building_id: Option<&str>,
+    date: chrono::NaiveDate,
+    zone: &str,
+    clock: heatflex::domain::Clock,
+) -> Value {
+    let mut request = flex_request(building_id.unwrap_or_default());
+    request["period"] = json!(date.to_string());
+    request["time_zone"] = json!(zone);
+    request["expiration_date_time"] =
+        json!((clock.now() + chrono::Duration::hours(2)).to_rfc3339());
+    if building_id.is_none() {
+        request.as_object_mut().unwrap().remove("building_id");
+    }
+    request
+}
+
+/// Tomorrow's request, in Stockholm and in Amsterdam (the same instants): accepted, with an offer
+/// whose every option delivers at least 80 % of the requested ISPs, against the one D-prognosis of
+/// the building and day; and the demo's downward request lowers the window's energy at a price.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_real_future_date_is_answered_in_any_uftp_zone() {
-    use chrono::Datelike;
+async fn tomorrow_is_answered_in_any_uftp_zone_with_options_that_deliver() {
     let dir = tempfile::tempdir().unwrap();
-    let app = app(&dir).await;
+    let (app, tomorrow, clock) = winter_app(&dir).await;
     let b = building(&app).await;
     let id = b["id"].as_str().unwrap();
-    let date = format!("{}-01-15", chrono::Utc::now().year() + 1);
-    let mut options = Vec::new();
+    let mut answers = Vec::new();
     for zone in ["Europe/Stockholm", "Europe/Amsterdam"] {
-        let mut request = flex_request(id);
-        request["period"] = json!(date);
-        request["time_zone"] = json!(zone);
+        let request = tomorrows_request(Some(id), tomorrow, zone, clock);
         let r = app.post("/v1/flex-requests", &request).await;
         assert_eq!(r.status(), StatusCode::CREATED, "{zone}");
         let answer: Value = r.json().await.unwrap();
         assert_eq!(answer["response"]["result"], "Accepted", "{zone}: {answer}");
         let offer = &answer["offer"];
+        assert!(
+            offer.is_object(),
+            "{zone}: no offer: {}",
+            answer["no_offer_reason"]
+        );
         assert_eq!(
             (&offer["period"], &offer["time_zone"]),
-            (&json!(date), &json!(zone))
+            (&json!(tomorrow.to_string()), &json!(zone))
         );
         let signals = &offer["signals"];
         assert!(
@@ -667,28 +753,62 @@ async fn a_real_future_date_is_answered_in_any_uftp_zone() {
             price.contains("2024-01-") && price.contains("ISO weekday"),
             "{price}"
         );
-        let prognosis: Value = app
-            .get(&format!(
-                "/v1/d-prognoses/{}",
-                answer["d_prognosis_id"].as_str().unwrap()
-            ))
-            .await
-            .json()
-            .await
-            .unwrap();
-        assert_eq!(prognosis["time_zone"], zone);
-        assert_eq!(prognosis["isps"].as_array().unwrap().len(), 96);
-        assert_eq!(prognosis["signals"], *signals);
-        let isps: Vec<Value> = offer["options"]
+        let options = offer["options"].as_array().unwrap();
+        assert!(!options.is_empty());
+        for o in options {
+            let t = &o["tradeoffs"];
+            assert!(
+                t["delivered_share"].as_f64().unwrap() >= 0.8,
+                "{zone}: {} delivers {} of {}",
+                o["option_reference"],
+                t["delivered_isps"],
+                t["requested_isps"]
+            );
+            // The demo's downward request: less energy in the window than the D-prognosis, and
+            // an option that delivers is never free.
+            assert!(
+                t["window_energy_kwh"].as_f64().unwrap()
+                    < t["prognosis_window_energy_kwh"].as_f64().unwrap(),
+                "{t}"
+            );
+            assert!(o["price"].as_f64().unwrap() > 0.0, "{o}");
+            assert!(
+                o["price_components"]["margin_sek"].as_f64().unwrap() > 0.0,
+                "{o}"
+            );
+        }
+        answers.push(answer);
+    }
+    // One D-prognosis per building and day: the second request refers to the first's.
+    assert_eq!(answers[0]["d_prognosis_id"], answers[1]["d_prognosis_id"]);
+    let prognosis: Value = app
+        .get(&format!(
+            "/v1/d-prognoses/{}",
+            answers[0]["d_prognosis_id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(prognosis["isps"].as_array().unwrap().len(), 96);
+    // Made by the building's policy, the one its options run.
+    assert_eq!(
+        prognosis["policy"],
+        answers[0]["offer"]["options"][0]["policy"]
+    );
+    let isps = |a: &Value| {
+        a["offer"]["options"]
             .as_array()
             .unwrap()
             .iter()
             .map(|o| o["isps"].clone())
-            .collect();
-        assert!(!isps.is_empty());
-        options.push(isps);
-    }
-    assert_eq!(options[0], options[1], "same instants, same options");
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        isps(&answers[0]),
+        isps(&answers[1]),
+        "same instants, same options"
+    );
     // A DST day of a year other than the reference year has its own number of ISPs.
     let r = app
         .post(
@@ -699,6 +819,115 @@ async fn a_real_future_date_is_answered_in_any_uftp_zone() {
     assert_eq!(r.status(), StatusCode::CREATED);
     let dst: Value = r.json().await.unwrap();
     assert_eq!(dst["isps"].as_array().unwrap().len(), 92);
+    app.stop().await;
+}
+
+/// A request that names the congestion point and no building is answered by every building of
+/// the account on it: the offer's power and energy are the sums of the buildings' parts, and its
+/// D-prognosis is the sum of theirs. An impossible request is accepted without an offer, and says
+/// why.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_congestion_point_answers_with_the_sum_of_its_buildings() {
+    let dir = tempfile::tempdir().unwrap();
+    let (app, tomorrow, clock) = winter_app(&dir).await;
+    let mut ids = Vec::new();
+    for tank in [0.5, 0.8, 1.2] {
+        let r = app
+            .post(
+                "/v1/buildings",
+                &json!({"name": format!("tank {tank}"), "congestion_point": "ean.871685900012636543",
+                        "parameters": {"tank_volume_m3": tank}}),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::CREATED);
+        ids.push(
+            r.json::<Value>().await.unwrap()["id"]
+                .as_str()
+                .unwrap()
+                .to_owned(),
+        );
+    }
+    let request = tomorrows_request(None, tomorrow, "Europe/Stockholm", clock);
+    let answer: Value = app
+        .post("/v1/flex-requests", &request)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let offer = &answer["offer"];
+    assert!(offer.is_object(), "no offer: {answer}");
+    assert_eq!(offer["buildings"], json!(ids));
+    for o in offer["options"].as_array().unwrap() {
+        let parts = o["parts"].as_array().unwrap();
+        assert_eq!(parts.len(), 3, "{o}");
+        for (k, isp) in o["isps"].as_array().unwrap().iter().enumerate() {
+            let sum: i64 = parts
+                .iter()
+                .map(|p| p["isps"][k]["power"].as_i64().unwrap())
+                .sum();
+            assert!(
+                (isp["power"].as_i64().unwrap() - sum).abs() <= 2,
+                "ISP {k}: {isp} vs {sum}"
+            );
+        }
+        let window: f64 = parts
+            .iter()
+            .map(|p| p["tradeoffs"]["window_energy_kwh"].as_f64().unwrap())
+            .sum();
+        assert!((o["tradeoffs"]["window_energy_kwh"].as_f64().unwrap() - window).abs() < 1e-9);
+    }
+    let total: Value = app
+        .get(&format!(
+            "/v1/d-prognoses/{}",
+            answer["d_prognosis_id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let parts = total["parts"].as_array().unwrap();
+    assert_eq!(parts.len(), 3);
+    let mut sum = vec![0i64; 96];
+    for part in parts {
+        let p: Value = app
+            .get(&format!("/v1/d-prognoses/{}", part.as_str().unwrap()))
+            .await
+            .json()
+            .await
+            .unwrap();
+        for (k, isp) in p["isps"].as_array().unwrap().iter().enumerate() {
+            sum[k] += isp["power"].as_i64().unwrap();
+        }
+    }
+    let total_isps: Vec<i64> = total["isps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["power"].as_i64().unwrap())
+        .collect();
+    assert_eq!(total_isps, sum);
+
+    // 20–30 kW less from three houses: nothing delivers it, the request is still accepted.
+    let mut impossible = tomorrows_request(None, tomorrow, "Europe/Stockholm", clock);
+    impossible["isps"][1]["min_power"] = json!(-30000);
+    impossible["isps"][1]["max_power"] = json!(-20000);
+    let r = app.post("/v1/flex-requests", &impossible).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let none: Value = r.json().await.unwrap();
+    assert_eq!(none["response"]["result"], "Accepted");
+    assert!(none["offer"].is_null());
+    let reason = none["no_offer_reason"].as_str().unwrap();
+    assert!(reason.contains("80 %"), "{reason}");
+    let stored: Value = app
+        .get(&format!(
+            "/v1/flex-requests/{}",
+            none["id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(stored["answer"]["no_offer_reason"], reason);
     app.stop().await;
 }
 

@@ -40,6 +40,7 @@ fn new_building() -> NewBuilding {
         time_zone: None,
         bidding_zone: None,
         parameters: [("tank_volume_m3".to_string(), 1.0)].into(),
+        settings: Default::default(),
     }
 }
 
@@ -140,7 +141,7 @@ fn request(building_id: &str) -> FlexRequest {
             start: 69,
             duration: 4,
         }],
-        building_id: building_id.into(),
+        building_id: Some(building_id.into()),
         d_prognosis_id: None,
         policies: None,
     }
@@ -189,6 +190,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
         flex_request_message_id: r.message_id.clone(),
         d_prognosis_id: "none".into(),
         building_id: building_id.into(),
+        buildings: vec![building_id.into()],
         congestion_point: r.congestion_point.clone(),
         period: r.period,
         isp_duration: r.isp_duration.clone(),
@@ -222,7 +224,11 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
                 delivered_isps: 1,
                 delivered_share: 1.0,
                 horizon_hours: 30.0,
+                ..Tradeoffs::default()
             },
+            band_share: Some(1.0),
+            price_components: Default::default(),
+            parts: Vec::new(),
         }],
     };
     // The prognosis the offer refers to must exist (foreign key): an aggregator's own.
@@ -256,14 +262,16 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
         },
         d_prognosis_id: Some(offer.d_prognosis_id.clone()),
         offer: Some(offer.clone()),
+        no_offer_reason: None,
     };
     s.db.insert_flex_request(
         &me(),
         &FlexRequestRecords {
             sender: "dso.example".into(),
+            building_id: building_id.into(),
             request: r,
             answer,
-            generated_prognosis: None,
+            new_prognoses: Vec::new(),
         },
     )
     .await

@@ -24,6 +24,9 @@ async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
         bidding_zone: "SE3".into(),
         parameters: Default::default(),
         overrides: Default::default(),
+        policy: None,
+        comfort_min_c: 20.0,
+        comfort_max_c: 22.0,
         created_at: "2026-12-16T00:00:00.000Z".into(),
     };
     store

@@ -9,8 +9,9 @@ use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Duration;
 
-use chrono::{Datelike, Utc};
+use chrono::Utc;
 use heatflex::config::Settings;
+use heatflex::domain::Clock;
 use heatflex::service::ServiceSettings as ServiceConfig;
 use heatflex::uftp::agent::{RateLimit, RetryPolicy, UftpSettings};
 use heatflex::uftp::keys::PrivateKey;
@@ -121,9 +122,24 @@ async fn uftp_app(
     key: &PrivateKey,
     rate_limit: RateLimit,
 ) -> TestApp {
+    uftp_app_at(db, policies, key, rate_limit, Clock::system()).await
+}
+
+/// The same with the service's clock set.
+async fn uftp_app_at(
+    db: &std::path::Path,
+    policies: Option<std::path::PathBuf>,
+    key: &PrivateKey,
+    rate_limit: RateLimit,
+    clock: Clock,
+) -> TestApp {
     spawn_app_with(Settings {
         policies,
         uftp: Some(settings(key, rate_limit)),
+        service: ServiceConfig {
+            clock,
+            ..ServiceConfig::default()
+        },
         ..Settings::new(db.to_path_buf())
     })
     .await
@@ -195,21 +211,31 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let agr_key = PrivateKey::generate();
     let dso_key = PrivateKey::generate();
-    let app = uftp_app(
+    // The service's "now" is a winter noon; the DSO asks about tomorrow, in another zone UFTP
+    // admits, for a congestion point with three houses.
+    let (clock, tomorrow) = common::winter_tomorrow();
+    let app = uftp_app_at(
         &dir.path().join("h.db"),
         Some(smoke_policies()),
         &agr_key,
         RateLimit::default(),
+        clock,
     )
     .await;
-    let building = app
-        .post(
-            "/v1/buildings",
-            &json!({"name": "Villa UFTP", "congestion_point": CONGESTION_POINT}),
-        )
-        .await;
-    assert_eq!(building.status(), 201);
-    let building: Value = building.json().await.unwrap();
+    let mut buildings = Vec::new();
+    for tank in [0.5, 0.8, 1.2] {
+        let r = app
+            .post(
+                "/v1/buildings",
+                &json!({"name": format!("Villa UFTP {tank}"), "congestion_point": CONGESTION_POINT,
+                        "parameters": {"tank_volume_m3": tank}}),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+        buildings.push(r.json::<Value>().await.unwrap());
+    }
+    let building = buildings[0].clone();
+    let expires_in = (clock.now() - Utc::now()).num_minutes() + 120;
     let mut peer = Peer::start(&app, &agr_key, &dso_key);
 
     // The DSO is first registered at a dead endpoint: replies are retried, not lost.
@@ -226,7 +252,8 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     assert_eq!(r.status(), 201);
 
     let sent = peer.cmd(json!({
-        "cmd": "flex_request", "period": "2024-12-13", "time_zone": TZ, "congestion_point": CONGESTION_POINT,
+        "cmd": "flex_request", "period": tomorrow.to_string(), "time_zone": "Europe/Amsterdam",
+        "congestion_point": CONGESTION_POINT, "expires_in_minutes": expires_in,
         "isps": [
             {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
             {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
@@ -312,6 +339,8 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         .unwrap();
     assert_eq!(json_offer["flex_request_message_id"], request_id);
     assert_eq!(json_offer["building_id"], building["id"]);
+    let ids: Vec<&Value> = buildings.iter().map(|b| &b["id"]).collect();
+    assert_eq!(json_offer["buildings"], json!(ids));
     let json_options = json_offer["options"].as_array().unwrap();
     assert_eq!(json_options.len(), options.len());
     for (j, x) in json_options.iter().zip(options) {
@@ -320,7 +349,33 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
             format!("{:.4}", j["price"].as_f64().unwrap()),
             x["attrs"]["Price"].as_str().unwrap()
         );
-        assert!(j["tradeoffs"].is_object(), "{j}");
+        let t = &j["tradeoffs"];
+        assert!(t["delivered_share"].as_f64().unwrap() >= 0.8, "{t}");
+        // The UFTP option's power is the sum of the three houses' parts, ISP by ISP.
+        let parts = j["parts"].as_array().unwrap();
+        assert_eq!(parts.len(), 3);
+        let mut sent_power = std::collections::BTreeMap::new();
+        for i in x["isps"].as_array().unwrap() {
+            let start: i64 = i["Start"].as_str().unwrap().parse().unwrap();
+            let duration: i64 = i["Duration"].as_str().map_or(1, |d| d.parse().unwrap());
+            let power: i64 = i["Power"].as_str().unwrap().parse().unwrap();
+            for n in start..start + duration {
+                sent_power.insert(n, power);
+            }
+        }
+        for (k, isp) in j["isps"].as_array().unwrap().iter().enumerate() {
+            let n = isp["start"].as_i64().unwrap();
+            let sum: i64 = parts
+                .iter()
+                .map(|p| p["isps"][k]["power"].as_i64().unwrap())
+                .sum();
+            assert_eq!(sent_power[&n], isp["power"].as_i64().unwrap());
+            assert!(
+                (sent_power[&n] - sum).abs() <= 2,
+                "ISP {n}: sent {} vs parts {sum}",
+                sent_power[&n]
+            );
+        }
     }
     // The DSO's package accepted both (its responses are recorded against what heatflex sent).
     // (The answer may be recorded before the delivery is: the peer answers asynchronously.)
@@ -483,28 +538,29 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
 
     // DST days: 92 and 100 ISPs in the D-prognosis, still schema-valid; real dates of other
     // years in another zone UFTP admits (Amsterdam), answered in that zone.
-    let next_january = format!("{}-01-15", chrono::Utc::now().year() + 1);
+    // (Whether or not an offer is made, the D-prognosis is sent.)
     for (period, zone, count) in [
         ("2024-03-31", TZ, 92),
         ("2024-10-27", TZ, 100),
-        (next_january.as_str(), "Europe/Amsterdam", 96),
         ("2027-03-28", "Europe/Amsterdam", 92),
     ] {
         let sent = peer.cmd(json!({
             "cmd": "flex_request", "period": period, "time_zone": zone, "congestion_point": CONGESTION_POINT,
+            "expires_in_minutes": expires_in,
             "isps": [
                 {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 60},
                 {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 61, "duration": 8}
             ]
         }));
-        let offer = peer.wait(
-            "FlexOffer",
+        let response = peer.wait(
+            "FlexRequestResponse",
             json!({"FlexRequestMessageID": sent["message_id"]}),
         );
-        let prognosis = peer.wait(
-            "D-Prognosis",
-            json!({"MessageID": offer["attrs"]["D-PrognosisMessageID"]}),
+        assert_eq!(
+            response["attrs"]["Result"], "Accepted",
+            "{period}: {response}"
         );
+        let prognosis = peer.wait("D-Prognosis", json!({"Period": period, "TimeZone": zone}));
         let covered: i64 = prognosis["isps"]
             .as_array()
             .unwrap()
@@ -513,7 +569,6 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
             .sum();
         assert_eq!(covered, count, "{period}");
         assert_eq!(prognosis["attrs"]["TimeZone"], zone, "{period}");
-        assert_eq!(offer["attrs"]["TimeZone"], zone, "{period}");
     }
 
     // Every message heatflex sent validates against the UFTP 3.1.0 XSDs.

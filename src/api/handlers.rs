@@ -52,12 +52,44 @@ pub async fn create_building(
                 time_zone: body.time_zone,
                 bidding_zone: body.bidding_zone,
                 parameters: body.parameters,
+                settings: service::BuildingSettings {
+                    policy: body.policy,
+                    comfort_min_c: body.comfort_min_c,
+                    comfort_max_c: body.comfort_max_c,
+                },
             },
         )
         .await?;
     Ok(created(
         format!("/v1/buildings/{}", building.id),
         Building::from(building),
+    ))
+}
+
+/// Change a building's policy or comfort band. Later D-prognoses and offers use them; D-prognoses
+/// already made stay as they are.
+#[utoipa::path(patch, path = "/v1/buildings/{id}", tag = "buildings", params(("id" = String, Path)),
+    request_body = BuildingSettings,
+    responses((status = 200, body = Building), (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 422, body = Problem, content_type = "application/problem+json")))]
+#[tracing::instrument(skip_all, fields(building = %id))]
+pub async fn change_building(
+    State(state): State<AppState>,
+    Caller(owner): Caller,
+    Path(id): Path<String>,
+    ValidJson(body): ValidJson<BuildingSettings>,
+) -> Result<Json<Building>> {
+    let settings = service::BuildingSettings {
+        policy: body.policy,
+        comfort_min_c: body.comfort_min_c,
+        comfort_max_c: body.comfort_max_c,
+    };
+    Ok(Json(
+        state
+            .services
+            .change_building_settings(&owner, &id, settings)
+            .await?
+            .into(),
     ))
 }
 

@@ -60,7 +60,7 @@ where
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(handlers::health))
         .routes(routes!(handlers::create_building, handlers::list_buildings))
-        .routes(routes!(handlers::get_building))
+        .routes(routes!(handlers::get_building, handlers::change_building))
         .routes(routes!(measurements::create_measurement))
         .routes(routes!(handlers::list_policies))
         .routes(routes!(handlers::create_prognosis))

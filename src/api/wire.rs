@@ -42,6 +42,40 @@ pub struct Tradeoffs {
     pub delivered_share: f64,
     /// End of the simulated horizon (hours after the day's start).
     pub horizon_hours: f64,
+    /// Electric energy in the requested window with the option, and in the D-prognosis (kWh).
+    pub window_energy_kwh: f64,
+    pub prognosis_window_energy_kwh: f64,
+    /// Flexibility delivered: |deviation| summed over the ISPs delivered inside the bounds (kWh).
+    pub delivered_kwh: f64,
+    /// Control steps (5 min) whose heating-curve offset the delivery guard changed.
+    pub guard_interventions: usize,
+}
+
+/// How an option's price is made up (SEK): price = margin + max(0, household_cost + comfort +
+/// co2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PriceComponents {
+    /// The aggregator's margin on the delivered kWh.
+    pub margin_sek: f64,
+    /// The household's extra electricity cost over the horizon (negative: it saves).
+    pub household_cost_sek: f64,
+    /// The compensation for extra discomfort.
+    pub comfort_sek: f64,
+    /// The value of the extra CO₂.
+    pub co2_sek: f64,
+}
+
+/// One building's part of a congestion point's option.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct OptionPart {
+    pub building_id: String,
+    /// The building's D-prognosis its deviations refer to.
+    pub d_prognosis_id: String,
+    /// SEK: the building's own price of its part.
+    pub price: f64,
+    /// The building's deviation per requested ISP (W).
+    pub isps: Vec<Isp>,
+    pub tradeoffs: Tradeoffs,
 }
 
 /// A building to register.
@@ -61,6 +95,27 @@ pub struct NewBuilding {
     /// Overrides of house parameters by name (see docs/model.md), checked against physical ranges.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
+    /// The flexibility policy that runs its heat pump (default: the first installed, see
+    /// `GET /v1/policies`).
+    #[serde(default)]
+    pub policy: Option<String>,
+    /// The comfort band the household accepts while delivering flexibility (°C, default 20–22).
+    #[serde(default)]
+    pub comfort_min_c: Option<f64>,
+    #[serde(default)]
+    pub comfort_max_c: Option<f64>,
+}
+
+/// A change of a building's policy or comfort band (fields left out keep their value).
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BuildingSettings {
+    #[serde(default)]
+    pub policy: Option<String>,
+    #[serde(default)]
+    pub comfort_min_c: Option<f64>,
+    #[serde(default)]
+    pub comfort_max_c: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -74,6 +129,11 @@ pub struct Building {
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.
     pub overrides: BTreeMap<String, f64>,
+    /// The household's chosen policy (null: the first flexibility policy installed).
+    pub policy: Option<String>,
+    /// The comfort band the delivery guard keeps (°C).
+    pub comfort_min_c: f64,
+    pub comfort_max_c: f64,
     pub created_at: String,
 }
 
@@ -126,7 +186,8 @@ pub struct NewDPrognosis {
     pub period: NaiveDate,
     /// `PT15M`, `PT30M` or `PT60M`.
     pub isp_duration: String,
-    /// Controller whose run without requests makes the prognosis (default `rbc`).
+    /// Controller whose run without requests makes the prognosis (default: the building's
+    /// policy).
     #[serde(default)]
     pub policy: Option<String>,
     /// The aggregator's own prognosis, covering every ISP of the day.
@@ -153,6 +214,9 @@ pub struct DPrognosis {
     /// For a generated prognosis: the state its twin started the day from (a measurement, or the
     /// simulated warm-up and why).
     pub twin_start: Option<String>,
+    /// A congestion point's D-prognosis sums its buildings' D-prognoses: their ids (empty for a
+    /// building's own; `building_id` is then the first of those buildings).
+    pub parts: Vec<String>,
     pub created_at: String,
 }
 
@@ -203,11 +267,15 @@ pub struct NewFlexRequest {
     #[schema(value_type = String, format = DateTime)]
     pub expiration_date_time: DateTime<FixedOffset>,
     pub isps: Vec<FlexRequestIsp>,
-    pub building_id: String,
-    /// The D-prognosis the requested deviations refer to; generated when absent.
+    /// The building asked about; left out, every building of the account on `congestion_point`
+    /// answers and the offer is their sum.
+    #[serde(default)]
+    pub building_id: Option<String>,
+    /// The D-prognosis the requested deviations refer to; absent, the building's latest for the
+    /// day (generated with its policy when there is none).
     #[serde(default)]
     pub d_prognosis_id: Option<String>,
-    /// Flexibility policies to offer with (default: all of them).
+    /// Flexibility policies to offer with (default: each building's own policy).
     #[serde(default)]
     pub policies: Option<Vec<String>>,
 }
@@ -225,12 +293,20 @@ pub struct FlexRequestResponse {
 pub struct OfferOption {
     pub option_reference: String,
     pub policy: String,
-    /// SEK, 4 decimals: the household's cost of providing the option.
+    /// SEK, 4 decimals: the aggregator's margin on the delivered kWh plus the household's
+    /// compensation (see `price_components`).
     pub price: f64,
     pub min_activation_factor: f64,
     /// Offered power deviation per requested ISP (W).
     pub isps: Vec<Isp>,
     pub tradeoffs: Tradeoffs,
+    /// The share of the building's comfort band the delivery guard let this option use (1: all
+    /// of it, down to its lower edge when holding the heat pump off); null: the policy without the
+    /// guard.
+    pub band_share: Option<f64>,
+    pub price_components: PriceComponents,
+    /// On a congestion point with several buildings: each building's part (empty for one).
+    pub parts: Vec<OptionPart>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -239,7 +315,10 @@ pub struct FlexOffer {
     pub flex_request_id: String,
     pub flex_request_message_id: String,
     pub d_prognosis_id: String,
+    /// The building answering (the first of them on a congestion point).
     pub building_id: String,
+    /// Every building whose twin answered: the options are their sums.
+    pub buildings: Vec<String>,
     pub congestion_point: String,
     #[schema(value_type = String, format = Date)]
     pub period: NaiveDate,
@@ -263,8 +342,10 @@ pub struct FlexRequestAnswer {
     pub response: FlexRequestResponse,
     /// The D-prognosis used (generated or given); null when rejected.
     pub d_prognosis_id: Option<String>,
-    /// Null when rejected.
+    /// Null when rejected, or when no option delivers enough (see `no_offer_reason`).
     pub offer: Option<FlexOffer>,
+    /// Why an accepted request has no offer.
+    pub no_offer_reason: Option<String>,
 }
 
 /// A stored FlexRequest and what was answered.
@@ -334,7 +415,8 @@ macro_rules! same_fields {
 }
 
 same_fields!(domain::Building => Building {
-    id, name, congestion_point, time_zone, bidding_zone, parameters, overrides, created_at
+    id, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy,
+    comfort_min_c, comfort_max_c, created_at
 });
 same_fields!(domain::Isp => Isp { start, duration, power });
 same_fields!(Isp => domain::Isp { start, duration, power });
@@ -342,7 +424,16 @@ same_fields!(domain::Tradeoffs => Tradeoffs {
     delta_mean_indoor_k, delta_avg_setpoint_deviation_k, delta_avg_abs_setpoint_deviation_k,
     min_indoor_c, baseline_min_indoor_c, delta_discomfort_kh, delta_energy_window_kwh,
     delta_energy_horizon_kwh, delta_cost_sek, delta_co2_kg, requested_isps, delivered_isps,
-    delivered_share, horizon_hours
+    delivered_share, horizon_hours, window_energy_kwh, prognosis_window_energy_kwh, delivered_kwh,
+    guard_interventions
+});
+same_fields!(domain::PriceComponents => PriceComponents {
+    margin_sek, household_cost_sek, comfort_sek, co2_sek
+});
+same_fields!(domain::OptionPart => OptionPart {
+    building_id, d_prognosis_id, price;
+    into: tradeoffs;
+    lists: isps
 });
 same_fields!(domain::FlexRequestResponse => FlexRequestResponse {
     result, rejection_reason, flex_request_message_id
@@ -383,12 +474,12 @@ same_fields!(domain::FlexOrder => FlexOrder {
     lists: isps
 });
 same_fields!(domain::OfferOption => OfferOption {
-    option_reference, policy, price, min_activation_factor;
-    into: tradeoffs;
-    lists: isps
+    option_reference, policy, price, min_activation_factor, band_share;
+    into: tradeoffs, price_components;
+    lists: isps, parts
 });
 same_fields!(domain::FlexOffer => FlexOffer {
-    id, flex_request_id, flex_request_message_id, d_prognosis_id, building_id,
+    id, flex_request_id, flex_request_message_id, d_prognosis_id, building_id, buildings,
     congestion_point, period, isp_duration, time_zone, expiration_date_time, currency, twin_start;
     lists: options;
     options: signals
@@ -420,6 +511,7 @@ impl From<domain::DPrognosis> for DPrognosis {
             isps: all(p.isps),
             signals: p.signals.map(Into::into),
             twin_start: p.twin_start,
+            parts: p.parts,
             created_at: p.created_at,
         }
     }
@@ -432,6 +524,7 @@ impl From<domain::FlexRequestAnswer> for FlexRequestAnswer {
             response: a.response.into(),
             d_prognosis_id: a.d_prognosis_id,
             offer: a.offer.map(Into::into),
+            no_offer_reason: a.no_offer_reason,
         }
     }
 }

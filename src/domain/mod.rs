@@ -4,6 +4,7 @@
 //! here knows HTTP, OpenAPI, SQL or XML.
 
 pub mod address;
+pub mod clock;
 pub mod jobs;
 pub mod keys;
 pub mod measurement;
@@ -17,6 +18,7 @@ pub mod uftp_log;
 pub mod units;
 
 pub use address::{EntityAddress, ParseError, UftpId, is_uuid};
+pub use clock::Clock;
 pub use owner::Owner;
 pub use participant::{Role, check_participant, is_domain};
 pub use rejection::RejectionReason;

@@ -16,6 +16,18 @@ fn default_zone() -> String {
     super::signals::DEFAULT_BIDDING_ZONE.to_owned()
 }
 
+fn comfort_min() -> f64 {
+    DEFAULT_COMFORT_BAND_C.0
+}
+
+fn comfort_max() -> f64 {
+    DEFAULT_COMFORT_BAND_C.1
+}
+
+/// The comfort band of a building registered without one (°C): the study's 20–22 °C band around
+/// its 21 °C setpoint (SPEC §4).
+pub const DEFAULT_COMFORT_BAND_C: (f64, f64) = (20.0, 22.0);
+
 /// A house heatflex keeps a twin of.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Building {
@@ -30,6 +42,14 @@ pub struct Building {
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.
     pub overrides: BTreeMap<String, f64>,
+    /// The household's chosen policy (`None`: the service's default flexibility policy).
+    #[serde(default)]
+    pub policy: Option<String>,
+    /// The indoor temperatures the household accepts while delivering flexibility (°C).
+    #[serde(default = "comfort_min")]
+    pub comfort_min_c: f64,
+    #[serde(default = "comfort_max")]
+    pub comfort_max_c: f64,
     pub created_at: String,
 }
 
@@ -82,7 +102,7 @@ pub struct SignalSources {
     pub co2: String,
 }
 
-/// The baseline demand of a building per ISP of a day.
+/// The baseline demand of a building (or of a congestion point's buildings) per ISP of a day.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DPrognosis {
     pub id: String,
@@ -101,6 +121,10 @@ pub struct DPrognosis {
     /// For a generated prognosis: the state its twin started the day from.
     #[serde(default)]
     pub twin_start: Option<String>,
+    /// A congestion point's D-prognosis sums its buildings' D-prognoses: their ids (empty for a
+    /// building's own; `building_id` is then the first of those buildings).
+    #[serde(default)]
+    pub parts: Vec<String>,
     pub created_at: String,
 }
 
@@ -137,7 +161,9 @@ pub struct FlexRequest {
     pub revision: i64,
     pub expiration_date_time: DateTime<FixedOffset>,
     pub isps: Vec<FlexRequestIsp>,
-    pub building_id: String,
+    /// The building asked about; `None`: every building of the account on the congestion point.
+    #[serde(default)]
+    pub building_id: Option<String>,
     #[serde(default)]
     pub d_prognosis_id: Option<String>,
     #[serde(default)]
@@ -145,7 +171,7 @@ pub struct FlexRequest {
 }
 
 /// What providing an option costs the household, against the same policy's run without requests.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Tradeoffs {
     pub delta_mean_indoor_k: f64,
     pub delta_avg_setpoint_deviation_k: f64,
@@ -161,6 +187,28 @@ pub struct Tradeoffs {
     pub delivered_isps: usize,
     pub delivered_share: f64,
     pub horizon_hours: f64,
+    /// Electric energy in the requested window with the option, and in the D-prognosis (kWh).
+    #[serde(default)]
+    pub window_energy_kwh: f64,
+    #[serde(default)]
+    pub prognosis_window_energy_kwh: f64,
+    /// Flexibility delivered: |deviation| summed over the ISPs delivered inside the bounds (kWh).
+    #[serde(default)]
+    pub delivered_kwh: f64,
+    /// Control steps whose action the delivery guard changed.
+    #[serde(default)]
+    pub guard_interventions: usize,
+}
+
+/// How an option's price is made up (SEK): the aggregator's margin on the delivered kWh, plus the
+/// household's compensation (extra electricity cost, extra discomfort and extra CO₂) when that is
+/// positive.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PriceComponents {
+    pub margin_sek: f64,
+    pub household_cost_sek: f64,
+    pub comfort_sek: f64,
+    pub co2_sek: f64,
 }
 
 /// One option of an offer.
@@ -173,6 +221,26 @@ pub struct OfferOption {
     pub min_activation_factor: f64,
     pub isps: Vec<Isp>,
     pub tradeoffs: Tradeoffs,
+    /// The share of the household's comfort band the delivery guard let this option use (1 =
+    /// all of it); `None`: the policy without the guard.
+    #[serde(default)]
+    pub band_share: Option<f64>,
+    #[serde(default)]
+    pub price_components: PriceComponents,
+    /// On a congestion point with several buildings: each building's part of the option.
+    #[serde(default)]
+    pub parts: Vec<OptionPart>,
+}
+
+/// One building's part of a congestion point's option.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OptionPart {
+    pub building_id: String,
+    /// The building's D-prognosis its deviations refer to.
+    pub d_prognosis_id: String,
+    pub price: f64,
+    pub isps: Vec<Isp>,
+    pub tradeoffs: Tradeoffs,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -181,7 +249,11 @@ pub struct FlexOffer {
     pub flex_request_id: String,
     pub flex_request_message_id: String,
     pub d_prognosis_id: String,
+    /// The building answering (the first of them on a congestion point).
     pub building_id: String,
+    /// Every building whose twin answered (the options are their sums).
+    #[serde(default)]
+    pub buildings: Vec<String>,
     pub congestion_point: String,
     pub period: NaiveDate,
     pub isp_duration: String,
@@ -213,6 +285,9 @@ pub struct FlexRequestAnswer {
     pub response: FlexRequestResponse,
     pub d_prognosis_id: Option<String>,
     pub offer: Option<FlexOffer>,
+    /// Why an accepted request has no offer (no option delivers enough of it).
+    #[serde(default)]
+    pub no_offer_reason: Option<String>,
 }
 
 impl FlexRequestAnswer {
@@ -227,6 +302,7 @@ impl FlexRequestAnswer {
             },
             d_prognosis_id: None,
             offer: None,
+            no_offer_reason: None,
         }
     }
 
@@ -295,21 +371,17 @@ mod tests {
                 power: -1001,
             }],
             tradeoffs: Tradeoffs {
-                delta_mean_indoor_k: 0.0,
-                delta_avg_setpoint_deviation_k: 0.0,
-                delta_avg_abs_setpoint_deviation_k: 0.0,
                 min_indoor_c: 20.0,
                 baseline_min_indoor_c: 20.0,
-                delta_discomfort_kh: 0.0,
-                delta_energy_window_kwh: 0.0,
-                delta_energy_horizon_kwh: 0.0,
-                delta_cost_sek: 0.0,
-                delta_co2_kg: 0.0,
                 requested_isps: 1,
                 delivered_isps: 1,
                 delivered_share: 1.0,
                 horizon_hours: 24.0,
+                ..Tradeoffs::default()
             },
+            band_share: Some(1.0),
+            price_components: PriceComponents::default(),
+            parts: Vec::new(),
         }
     }
 

@@ -5,7 +5,10 @@
 use std::sync::Arc;
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
-use heatflex_env::{CongestionSchedule, Forecast, Kpis, Period, RunOptions, ScheduleSpec, run};
+use heatflex_env::{
+    CongestionSchedule, DeliveryGuard, Forecast, GuardSettings, Kpis, Period, RunOptions,
+    ScheduleSpec, run,
+};
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
 
@@ -23,6 +26,9 @@ pub struct TwinSettings {
     pub rebound_s: i64,
     /// A measurement older than this at the day's start is ignored (s).
     pub measurement_max_age_s: i64,
+    /// A generated D-prognosis gives each ISP the twin's mean demand over this window centred on
+    /// it (s): longer than the compressor's on/off cycle, whose phase a day ahead is unknown.
+    pub prognosis_averaging_s: i64,
 }
 
 impl Default for TwinSettings {
@@ -34,6 +40,10 @@ impl Default for TwinSettings {
             // says where the house stands, an older one mostly reflects a controller state that
             // no longer holds.
             measurement_max_age_s: 24 * 3600,
+            // The shipped policies cycle 16–20 times a winter day (72–90 min per cycle on the
+            // January–March days measured in docs/api.md): two hours spans a cycle wherever it
+            // starts.
+            prognosis_averaging_s: 2 * 3600,
         }
     }
 }
@@ -47,6 +57,16 @@ pub struct TwinRun {
     pub kpis: Kpis,
     /// Requested ISPs with their outcome (empty without requests).
     pub outcomes: Vec<PtuOutcome>,
+    /// Control steps whose action the delivery guard changed (0 without a guard).
+    pub guard_interventions: usize,
+}
+
+/// The delivery guard of a run: its settings and, per guarded ISP (numbered from the day's
+/// first ISP, as the congested ones), the range of electric energy it keeps (kWh).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GuardPlan {
+    pub settings: GuardSettings,
+    pub targets: Vec<CongestedPtu>,
 }
 
 /// What a twin's day is simulated with besides the house: the data, the day's signals, the
@@ -137,42 +157,62 @@ impl<'a> Twin<'a> {
 
     /// Runs the controller from the warmed-up state over `day start .. end_s`, answering
     /// `congested` ISPs (numbered from the day's first ISP) against `forecast_kwh` (per ISP of
-    /// the horizon) when given.
+    /// the horizon) when given, inside the delivery guard when `guard` is given.
     pub fn run(
         &self,
         end_s: i64,
         congested: &[CongestedPtu],
         forecast_kwh: Option<&[f64]>,
+        guard: Option<&GuardPlan>,
     ) -> anyhow::Result<TwinRun> {
         let horizon = Period::new(self.day.start_s, end_s).map_err(anyhow::Error::msg)?;
-        let mut schedule = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
-        schedule.congested = congested.to_vec();
+        let schedule_of = |ptus: &[CongestedPtu]| {
+            let mut s = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
+            s.congested = ptus.to_vec();
+            s
+        };
         let forecast = forecast_kwh.map(|f| Forecast {
             start_s: horizon.start_s,
             ptu_s: self.day.isp_s,
             energy_kwh: f.to_vec(),
         });
         let mut plant = self.start_state.clone();
-        let mut controller = self.controllers.build(&self.controller)?;
+        let mut policy = self.controllers.build(&self.controller)?;
         let options = RunOptions {
             mode: self.controllers.mode_of(&self.controller),
-            schedule: ScheduleSpec::Fixed(schedule),
+            schedule: ScheduleSpec::Fixed(schedule_of(congested)),
             forecast,
             keep_trace: false,
         };
-        let outcome = run(
-            &mut plant,
-            controller.as_mut(),
-            self.signals,
-            &self.params,
-            horizon,
-            options,
-        )?;
+        let simulate = |controller: &mut dyn heatflex_env::Controller| {
+            run(
+                &mut plant,
+                controller,
+                self.signals,
+                &self.params,
+                horizon,
+                options,
+            )
+        };
+        let (outcome, guard_interventions) = match guard {
+            Some(plan) => {
+                let mut guarded = DeliveryGuard::new(
+                    policy.as_mut(),
+                    self.params,
+                    plan.settings,
+                    schedule_of(&plan.targets),
+                );
+                let outcome = simulate(&mut guarded)?;
+                (outcome, guarded.interventions())
+            }
+            None => (simulate(policy.as_mut())?, 0),
+        };
         Ok(TwinRun {
             horizon,
             isp_energy_kwh: outcome.realised.energy_kwh,
             kpis: outcome.kpis,
             outcomes: outcome.ptu_outcomes,
+            guard_interventions,
         })
     }
 }

@@ -2,10 +2,11 @@
 
 use std::collections::BTreeMap;
 
+use heatflex_env::GuardSettings;
 use heatflex_house::HouseParams;
 
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
-use crate::domain::records::Building;
+use crate::domain::records::{Building, DEFAULT_COMFORT_BAND_C};
 use crate::domain::{EntityAddress, Owner, signals, time};
 
 /// The time zone of a building registered without one.
@@ -21,7 +22,30 @@ pub struct NewBuilding {
     pub bidding_zone: Option<String>,
     /// Overrides of house parameters by name, checked against their physical ranges.
     pub parameters: BTreeMap<String, f64>,
+    pub settings: BuildingSettings,
 }
+
+/// What a household chooses for its building: the policy that runs its heat pump and the comfort
+/// band it accepts while delivering flexibility. Unset fields keep their value (at registration:
+/// the defaults).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BuildingSettings {
+    pub policy: Option<String>,
+    pub comfort_min_c: Option<f64>,
+    pub comfort_max_c: Option<f64>,
+}
+
+/// The delivery guard of a building's options: its comfort band.
+pub(super) fn guard_settings(building: &Building) -> GuardSettings {
+    GuardSettings {
+        comfort_min_c: building.comfort_min_c,
+        comfort_max_c: building.comfort_max_c,
+        ..GuardSettings::default()
+    }
+}
+
+/// The lowest and highest comfort band edges accepted (°C): a heated home, not a sauna.
+const COMFORT_LIMITS_C: (f64, f64) = (15.0, 26.0);
 
 impl Services {
     /// Registers a building: its name, congestion point, time zone and house parameters.
@@ -67,7 +91,7 @@ impl Services {
         params.validate().map_err(|e| {
             ServiceError::invalid(format!("parameters.{}", e.field()), e.to_string())
         })?;
-        let building = Building {
+        let mut building = Building {
             id: new_id(),
             name: body.name.trim().to_owned(),
             congestion_point: congestion_point.to_string(),
@@ -78,10 +102,80 @@ impl Services {
                 .map(|n| (n.to_string(), params.get(n).unwrap_or_default()))
                 .collect(),
             overrides: body.parameters,
+            policy: None,
+            comfort_min_c: DEFAULT_COMFORT_BAND_C.0,
+            comfort_max_c: DEFAULT_COMFORT_BAND_C.1,
             created_at: now_text(),
         };
+        self.apply_settings(&mut building, &body.settings)?;
         self.db.insert_building(owner, &building).await?;
         Ok(building)
+    }
+
+    /// Changes a building's policy or comfort band.
+    pub async fn change_building_settings(
+        &self,
+        owner: &Owner,
+        id: &str,
+        settings: BuildingSettings,
+    ) -> ServiceResult<Building> {
+        let mut building = self.building(owner, id, None).await?;
+        self.apply_settings(&mut building, &settings)?;
+        if !self.db.update_building_settings(owner, &building).await? {
+            return Err(ServiceError::not_found("building", id, None));
+        }
+        Ok(building)
+    }
+
+    fn apply_settings(&self, b: &mut Building, s: &BuildingSettings) -> ServiceResult<()> {
+        if let Some(policy) = &s.policy {
+            if !self.flex_policies().contains(policy) {
+                return Err(ServiceError::invalid(
+                    "policy",
+                    format!(
+                        "`{policy}` is not a flexibility policy (available: {})",
+                        self.flex_policies().join(", ")
+                    ),
+                ));
+            }
+            b.policy = Some(policy.clone());
+        }
+        let (lo, hi) = COMFORT_LIMITS_C;
+        for (field, value, slot) in [
+            ("comfort_min_c", s.comfort_min_c, &mut b.comfort_min_c),
+            ("comfort_max_c", s.comfort_max_c, &mut b.comfort_max_c),
+        ] {
+            if let Some(v) = value {
+                if !v.is_finite() || !(lo..=hi).contains(&v) {
+                    return Err(ServiceError::invalid(
+                        field,
+                        format!("`{field}` must be {lo}..{hi} °C, got {v}"),
+                    ));
+                }
+                *slot = v;
+            }
+        }
+        if b.comfort_max_c - b.comfort_min_c < 1.0 {
+            return Err(ServiceError::invalid(
+                "comfort_max_c",
+                format!(
+                    "the comfort band {}–{} °C must be at least 1 K wide",
+                    b.comfort_min_c, b.comfort_max_c
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The policy that runs a building's heat pump: its own choice, else the first flexibility
+    /// policy installed.
+    pub(super) fn policy_of(&self, building: &Building) -> ServiceResult<String> {
+        match &building.policy {
+            Some(p) => Ok(p.clone()),
+            None => self.flex_policies().into_iter().next().ok_or_else(|| {
+                ServiceError::conflict(None, "no flexibility policies are installed")
+            }),
+        }
     }
 
     /// A building by id; `field` names the request field that referred to it, if any.

@@ -1,19 +1,20 @@
-//! Answering a FlexRequest: validation, the D-prognosis the deviations refer to, one option per
-//! flexibility policy simulated on the twin, and every record stored in one transaction. The JSON
-//! API and the UFTP agent both answer through [`Services::answer_flex_request`].
+//! Answering a FlexRequest: validation, the buildings that answer (the one named, or the account's
+//! buildings on the congestion point), the D-prognosis the deviations refer to, the options of each
+//! building's policy simulated on its twin inside the delivery guard (summed over the buildings),
+//! and every record stored in one transaction. The JSON API and the UFTP agent both answer through
+//! [`Services::answer_flex_request`].
 
-use std::sync::Arc;
+use chrono::{DateTime, FixedOffset};
 
-use chrono::{DateTime, FixedOffset, Utc};
-
-use super::prognoses::{NewPrognosis, Origin, day_of, expand_prognosis, isp_numbers};
+use super::prognoses::{day_of, expand_prognosis, isp_numbers};
+use super::references::References;
 use super::{ServiceError, ServiceResult, Services, blocking, new_id};
 use crate::domain::records::{
-    Building, DPrognosis, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
-    FlexRequestResponse, Isp, OfferOption, SignalSources, StoredFlexRequest,
+    Building, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
+    FlexRequestResponse, Isp, OfferOption, OptionPart, SignalSources, StoredFlexRequest,
 };
 use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
-use crate::flex::offers::{self, ComputedOption, RequestedIsp};
+use crate::flex::offers::{self, ComputedOption, OptionRules, RequestedIsp};
 use crate::flex::signals::day_signals;
 use crate::flex::twin::{Twin, TwinInputs};
 use crate::store::{FlexRequestRecords, Inserted};
@@ -102,7 +103,7 @@ struct Checked {
     now: DateTime<FixedOffset>,
 }
 
-fn check_request(body: &FlexRequest) -> ServiceResult<Checked> {
+fn check_request(body: &FlexRequest, now: DateTime<FixedOffset>) -> ServiceResult<Checked> {
     let uuid = |field: &str, value: &str| {
         value
             .parse::<UftpId>()
@@ -119,7 +120,6 @@ fn check_request(body: &FlexRequest) -> ServiceResult<Checked> {
         &body.time_zone,
         "time_zone",
     )?;
-    let now = Utc::now().fixed_offset();
     if body.expiration_date_time <= now {
         return Err(ServiceError::invalid(
             "expiration_date_time",
@@ -141,6 +141,14 @@ fn check_request(body: &FlexRequest) -> ServiceResult<Checked> {
     })
 }
 
+/// One building's answer: its candidate options (in the same order for every building) and what
+/// its twin ran on.
+struct BuildingAnswer {
+    options: Vec<ComputedOption>,
+    sources: SignalSources,
+    twin_start: String,
+}
+
 impl Services {
     /// Answers a FlexRequest and stores the request with its answer (see the module doc).
     pub async fn answer_flex_request(
@@ -157,30 +165,32 @@ impl Services {
         {
             return Ok(Answered::Replay(replay(existing, &body)));
         }
-        let checked = check_request(&body)?;
-        let building = self
-            .building(owner, &body.building_id, Some("building_id"))
-            .await?;
-        let policies = self.offering_policies(&body)?;
+        let checked = check_request(&body, self.settings.clock.now().fixed_offset())?;
+        let buildings = self.answering_buildings(owner, &body).await?;
         let request_id = new_id();
-        // Any zone UFTP admits: the request's ISPs are the instants of its period in its zone.
-        let mismatch = (building.congestion_point != body.congestion_point)
-            .then_some(RejectionReason::InvalidCongestionPoint);
-        let (answer, generated_prognosis) = match mismatch {
-            Some(reason) => (
-                FlexRequestAnswer::rejected(request_id, &body.message_id, reason),
-                None,
-            ),
-            None => {
-                self.offer_for(owner, &body, &building, &checked, &policies, request_id)
-                    .await?
-            }
+        let filed_under = buildings[0].id.clone();
+        let mismatch = buildings
+            .iter()
+            .any(|b| b.congestion_point != body.congestion_point);
+        let (answer, new_prognoses) = if mismatch {
+            let reason = RejectionReason::InvalidCongestionPoint;
+            let answer = FlexRequestAnswer::rejected(request_id, &body.message_id, reason);
+            (answer, Vec::new())
+        } else {
+            let references = self
+                .references(owner, &body, buildings, checked.day)
+                .await?;
+            let answer = self
+                .offer_for(owner, &body, &references, &checked, request_id)
+                .await?;
+            (answer, references.new)
         };
         let records = FlexRequestRecords {
             sender,
+            building_id: filed_under,
             request: body,
             answer,
-            generated_prognosis,
+            new_prognoses,
         };
         match self.db.insert_flex_request(owner, &records).await? {
             Inserted::New => Ok(Answered::New(records.answer)),
@@ -191,16 +201,46 @@ impl Services {
         }
     }
 
-    /// The policies that make options: those named in the request, or every flexibility policy.
-    fn offering_policies(&self, body: &FlexRequest) -> ServiceResult<Vec<String>> {
+    /// The buildings that answer: the one the request names, or every building of the account on
+    /// its congestion point (in registration order).
+    async fn answering_buildings(
+        &self,
+        owner: &Owner,
+        body: &FlexRequest,
+    ) -> ServiceResult<Vec<Building>> {
+        if let Some(id) = &body.building_id {
+            return Ok(vec![self.building(owner, id, Some("building_id")).await?]);
+        }
+        let on_point = self
+            .db
+            .buildings_on_congestion_point(owner, &body.congestion_point)
+            .await?;
+        if on_point.is_empty() {
+            return Err(ServiceError::invalid(
+                "congestion_point",
+                format!(
+                    "no building of this account is on {} (name one with `building_id`)",
+                    body.congestion_point
+                ),
+            )
+            .reason(RejectionReason::InvalidCongestionPoint));
+        }
+        Ok(on_point)
+    }
+
+    /// The policies a building's options are made with: those the request names (each must be a
+    /// flexibility policy), or the building's own.
+    fn offering_policies(
+        &self,
+        body: &FlexRequest,
+        building: &Building,
+    ) -> ServiceResult<Vec<String>> {
         let flex = self.flex_policies();
-        let policies = match &body.policies {
-            Some(list) if list.is_empty() => {
-                return Err(ServiceError::invalid(
-                    "policies",
-                    "give at least one policy, or leave `policies` out",
-                ));
-            }
+        match &body.policies {
+            Some(list) if list.is_empty() => Err(ServiceError::invalid(
+                "policies",
+                "give at least one policy, or leave `policies` out",
+            )),
             Some(list) => {
                 if let Some((i, p)) = list.iter().enumerate().find(|(_, p)| !flex.contains(p)) {
                     return Err(ServiceError::invalid(
@@ -211,164 +251,149 @@ impl Services {
                         ),
                     ));
                 }
-                list.clone()
+                Ok(list.clone())
             }
-            None => flex,
-        };
-        if policies.is_empty() {
-            return Err(ServiceError::conflict(
-                None,
-                "no flexibility policies are installed",
-            ));
+            None => Ok(vec![self.policy_of(building)?]),
         }
-        Ok(policies)
     }
 
-    /// The D-prognosis the request's deviations refer to: the one it names, or one generated with
-    /// the first offering policy (returned as well, to be stored with the request).
-    async fn reference_prognosis(
-        &self,
-        owner: &Owner,
-        body: &FlexRequest,
-        building: &Building,
-        day: IspDay,
-        policy: &str,
-    ) -> ServiceResult<(DPrognosis, Option<DPrognosis>)> {
-        if let Some(id) = &body.d_prognosis_id {
-            let p = self.prognosis(owner, id, Some("d_prognosis_id")).await?;
-            let same_instants = day_of(p.period, &p.isp_duration, &p.time_zone, "d_prognosis_id")
-                .is_ok_and(|d| {
-                    (d.start_s, d.end_s, d.shift_days) == (day.start_s, day.end_s, day.shift_days)
-                });
-            if p.building_id != building.id
-                || p.period != body.period
-                || p.isp_duration != body.isp_duration
-                || !same_instants
-            {
-                return Err(ServiceError::invalid(
-                    "d_prognosis_id",
-                    "the D-prognosis is for another building, period, ISP duration or other instants (time zone)",
-                ));
-            }
-            return Ok((p, None));
-        }
-        let (powers, sources, twin_start) = self
-            .generate_prognosis(owner, building, day, policy)
-            .await?;
-        let day_request = NewPrognosis {
-            period: body.period,
-            isp_duration: body.isp_duration.clone(),
-            policy: None,
-            isps: None,
-        };
-        let p = self.prognosis_record(
-            building,
-            &body.time_zone,
-            &day_request,
-            Origin::Generated {
-                policy: policy.to_owned(),
-                signals: sources,
-                twin_start,
-            },
-            &powers,
-        );
-        Ok((p.clone(), Some(p)))
-    }
-
-    /// Simulates one option per policy and assembles the accepted answer with its offer.
+    /// Simulates the options of every answering building and assembles the accepted answer: with
+    /// an offer of the options that deliver, or with the reason there is none.
     async fn offer_for(
         &self,
         owner: &Owner,
         body: &FlexRequest,
-        building: &Building,
+        references: &References,
         checked: &Checked,
-        policies: &[String],
         request_id: String,
-    ) -> ServiceResult<(FlexRequestAnswer, Option<DPrognosis>)> {
-        let (prognosis, generated) = self
-            .reference_prognosis(owner, body, building, checked.day, &policies[0])
-            .await?;
-        let prognosis_kwh: Vec<f64> = expand_prognosis(&prognosis.isps, checked.day.count())?
+    ) -> ServiceResult<FlexRequestAnswer> {
+        let hours = checked.day.isp_s as f64 / 3600.0;
+        let prognoses_kwh = references
+            .parts
             .iter()
-            .map(|w| Watts(*w).over(checked.isp).0)
-            .collect();
-        let (computed, sources, twin_start) = self
-            .simulate_options(owner, building, checked, policies, prognosis_kwh)
-            .await?;
+            .map(|(_, p)| {
+                Ok(expand_prognosis(&p.isps, checked.day.count())?
+                    .iter()
+                    .map(|w| Watts(*w).over(checked.isp).0)
+                    .collect::<Vec<f64>>())
+            })
+            .collect::<ServiceResult<Vec<_>>>()?;
+        let full_power: Vec<f64> = references
+            .parts
+            .iter()
+            .map(|(b, _)| b.house().map(|h| offers::full_power_w(&h)))
+            .collect::<Result<_, _>>()
+            .map_err(ServiceError::internal)?;
+        let shares = offers::split_bounds(&checked.requested, &prognoses_kwh, &full_power, hours);
+        let mut answers = Vec::with_capacity(references.parts.len());
+        for (((building, _), kwh), requested) in
+            references.parts.iter().zip(prognoses_kwh).zip(shares)
+        {
+            let policies = self.offering_policies(body, building)?;
+            answers.push(
+                self.simulate_options(owner, building, checked.day, requested, &policies, kwh)
+                    .await?,
+            );
+        }
+        let candidates = combine(
+            &answers,
+            references,
+            &checked.requested,
+            hours,
+            &self.settings.pricing,
+        );
+        let prognosis_id = references.reference.id.clone();
+        let response = FlexRequestResponse {
+            result: "Accepted".into(),
+            rejection_reason: None,
+            flex_request_message_id: body.message_id.clone(),
+        };
+        let options = match offers::qualifying(candidates, |(o, _)| o, &self.settings.offers) {
+            Ok(options) => options,
+            Err(reason) => {
+                return Ok(FlexRequestAnswer {
+                    id: request_id,
+                    response,
+                    d_prognosis_id: Some(prognosis_id),
+                    offer: None,
+                    no_offer_reason: Some(reason),
+                });
+            }
+        };
         let validity = chrono::Duration::minutes(self.settings.offer_validity_minutes);
+        let lead = &references.parts[0].0;
         let offer = FlexOffer {
             id: new_id(),
             flex_request_id: request_id.clone(),
             flex_request_message_id: body.message_id.clone(),
-            d_prognosis_id: prognosis.id.clone(),
-            building_id: building.id.clone(),
-            congestion_point: building.congestion_point.clone(),
+            d_prognosis_id: prognosis_id.clone(),
+            building_id: lead.id.clone(),
+            buildings: references.parts.iter().map(|(b, _)| b.id.clone()).collect(),
+            congestion_point: lead.congestion_point.clone(),
             period: body.period,
             isp_duration: body.isp_duration.clone(),
             time_zone: body.time_zone.clone(),
             expiration_date_time: body.expiration_date_time.min(checked.now + validity),
             currency: "SEK".into(),
-            options: computed.into_iter().enumerate().map(offer_option).collect(),
-            signals: Some(sources),
-            twin_start: Some(twin_start),
+            options: options.into_iter().enumerate().map(offer_option).collect(),
+            signals: Some(answers[0].sources.clone()),
+            twin_start: Some(twin_starts(&answers, references)),
         };
-        let answer = FlexRequestAnswer {
+        Ok(FlexRequestAnswer {
             id: request_id,
-            response: FlexRequestResponse {
-                result: "Accepted".into(),
-                rejection_reason: None,
-                flex_request_message_id: body.message_id.clone(),
-            },
-            d_prognosis_id: Some(prognosis.id),
+            response,
+            d_prognosis_id: Some(prognosis_id),
             offer: Some(offer),
-        };
-        Ok((answer, generated))
+            no_offer_reason: None,
+        })
     }
 
-    /// Each policy's option, simulated on the twin (CPU work, off the async runtime).
+    /// One building's candidate options for its share of the request, per policy (CPU work, off
+    /// the async runtime).
     async fn simulate_options(
         &self,
         owner: &Owner,
         building: &Building,
-        checked: &Checked,
+        day: IspDay,
+        requested: Vec<RequestedIsp>,
         policies: &[String],
         prognosis_kwh: Vec<f64>,
-    ) -> ServiceResult<(Vec<ComputedOption>, SignalSources, String)> {
+    ) -> ServiceResult<BuildingAnswer> {
         let params = building.house().map_err(ServiceError::internal)?;
-        let submitted = self.submitted_for(owner, building, &checked.day).await?;
-        let (measurement, twin_start) = self
-            .start_measurement(owner, building, &checked.day)
-            .await?;
+        let submitted = self.submitted_for(owner, building, &day).await?;
+        let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
         let zone = building.bidding_zone.clone();
-        let (data, controllers, settings) = (
-            Arc::clone(&self.data),
-            Arc::clone(&self.controllers),
-            self.settings,
-        );
-        let (day, requested, policies) =
-            (checked.day, checked.requested.clone(), policies.to_vec());
+        let rules = OptionRules {
+            twin: self.settings.twin,
+            offers: self.settings.offers,
+            pricing: self.settings.pricing,
+            guard: super::buildings::guard_settings(building),
+        };
+        let (data, controllers) = (self.data.clone(), self.controllers.clone());
+        let policies = policies.to_vec();
         blocking(move || {
-            let (signals, sources) = day_signals(&data, &day, &settings.twin, &zone, &submitted);
-            let options = policies
-                .iter()
-                .map(|p| {
-                    let inputs = TwinInputs {
-                        data: &data,
-                        signals: &signals,
-                        controllers: &controllers,
-                        measurement: measurement.as_ref(),
-                    };
-                    let twin = Twin::warm_up(inputs, params, p, day, &settings.twin)?;
-                    offers::compute_option(
-                        &twin,
-                        &requested,
-                        &prognosis_kwh,
-                        &settings.twin,
-                        &settings.pricing,
-                    )
-                })
-                .collect::<anyhow::Result<Vec<_>>>()?;
-            Ok((options, sources, twin_start))
+            let (signals, sources) = day_signals(&data, &day, &rules.twin, &zone, &submitted);
+            let mut options = Vec::new();
+            for policy in &policies {
+                let inputs = TwinInputs {
+                    data: &data,
+                    signals: &signals,
+                    controllers: &controllers,
+                    measurement: measurement.as_ref(),
+                };
+                let twin = Twin::warm_up(inputs, params, policy, day, &rules.twin)?;
+                options.extend(offers::compute_options(
+                    &twin,
+                    &requested,
+                    &prognosis_kwh,
+                    &rules,
+                )?);
+            }
+            Ok(BuildingAnswer {
+                options,
+                sources,
+                twin_start,
+            })
         })
         .await
     }
@@ -395,6 +420,55 @@ impl Services {
     }
 }
 
+/// The options of the request: one building's candidates as they are, or, on a congestion point,
+/// the sum of each building's candidate at the same place, with every building's part.
+fn combine(
+    answers: &[BuildingAnswer],
+    references: &References,
+    requested: &[RequestedIsp],
+    hours: f64,
+    pricing: &offers::Pricing,
+) -> Vec<(ComputedOption, Vec<OptionPart>)> {
+    if answers.len() == 1 {
+        return answers[0]
+            .options
+            .iter()
+            .cloned()
+            .map(|o| (o, Vec::new()))
+            .collect();
+    }
+    (0..answers[0].options.len())
+        .map(|k| {
+            let parts: Vec<&ComputedOption> = answers.iter().map(|a| &a.options[k]).collect();
+            let split = parts
+                .iter()
+                .zip(&references.parts)
+                .map(|(o, (b, p))| OptionPart {
+                    building_id: b.id.clone(),
+                    d_prognosis_id: p.id.clone(),
+                    price: o.price_sek,
+                    isps: isps_of(o),
+                    tradeoffs: o.tradeoffs,
+                })
+                .collect();
+            (offers::aggregate(&parts, requested, hours, pricing), split)
+        })
+        .collect()
+}
+
+/// What the twins started from: the one building's, or each building's in turn.
+fn twin_starts(answers: &[BuildingAnswer], references: &References) -> String {
+    if answers.len() == 1 {
+        return answers[0].twin_start.clone();
+    }
+    answers
+        .iter()
+        .zip(&references.parts)
+        .map(|(a, (b, _))| format!("{}: {}", b.id, a.twin_start))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// The answer to a message already received: the same answer for the same request, a Duplicate
 /// Identifier rejection for a different one under the same id.
 fn replay(existing: StoredFlexRequest, body: &FlexRequest) -> FlexRequestAnswer {
@@ -409,22 +483,28 @@ fn replay(existing: StoredFlexRequest, body: &FlexRequest) -> FlexRequestAnswer 
     }
 }
 
-fn offer_option((i, o): (usize, ComputedOption)) -> OfferOption {
+fn isps_of(o: &ComputedOption) -> Vec<Isp> {
+    o.isps
+        .iter()
+        .map(|(n, w)| Isp {
+            start: *n as i64,
+            duration: 1,
+            power: *w,
+        })
+        .collect()
+}
+
+fn offer_option((i, (o, parts)): (usize, (ComputedOption, Vec<OptionPart>))) -> OfferOption {
     OfferOption {
         option_reference: format!("option-{}", i + 1),
+        isps: isps_of(&o),
         policy: o.policy,
         price: o.price_sek,
         min_activation_factor: 1.0,
-        isps: o
-            .isps
-            .iter()
-            .map(|(n, w)| Isp {
-                start: *n as i64,
-                duration: 1,
-                power: *w,
-            })
-            .collect(),
         tradeoffs: o.tradeoffs,
+        band_share: o.band_share,
+        price_components: o.price_components,
+        parts,
     }
 }
 

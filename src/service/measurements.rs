@@ -1,7 +1,5 @@
 //! Measurements of the real houses, and the one a twin's day starts from.
 
-use chrono::Utc;
-
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::measurement::Measurement;
 pub use crate::domain::measurement::Reading as NewMeasurement;
@@ -17,8 +15,14 @@ impl Services {
         body: NewMeasurement,
     ) -> ServiceResult<Measurement> {
         let building = self.building(owner, building_id, None).await?;
-        let m = Measurement::new(new_id(), building.id, body, Utc::now(), now_text())
-            .map_err(|e| ServiceError::invalid(e.field, e.detail))?;
+        let m = Measurement::new(
+            new_id(),
+            building.id,
+            body,
+            self.settings.clock.now(),
+            now_text(),
+        )
+        .map_err(|e| ServiceError::invalid(e.field, e.detail))?;
         self.db.insert_measurement(owner, &m).await?;
         Ok(m)
     }

@@ -13,13 +13,14 @@ mod measurements;
 mod orders;
 mod participants;
 mod prognoses;
+mod references;
 mod signals;
 
 use std::sync::Arc;
 
 use heatflex_house::Dataset;
 
-pub use buildings::NewBuilding;
+pub use buildings::{BuildingSettings, NewBuilding};
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, NewEvaluation};
 pub use flex::Answered;
@@ -28,7 +29,8 @@ pub use orders::NewOrder;
 pub use prognoses::NewPrognosis;
 
 use crate::controllers::Controllers;
-use crate::flex::offers::Pricing;
+use crate::domain::Clock;
+use crate::flex::offers::{OfferSettings, Pricing};
 use crate::flex::twin::TwinSettings;
 use crate::store::Database;
 
@@ -37,9 +39,12 @@ use crate::store::Database;
 pub struct ServiceSettings {
     pub twin: TwinSettings,
     pub pricing: Pricing,
+    pub offers: OfferSettings,
     /// An offer is valid this long (and never past the request's expiration).
     pub offer_validity_minutes: i64,
     pub jobs: JobSettings,
+    /// What "now" is for expiry and freshness checks.
+    pub clock: Clock,
 }
 
 impl Default for ServiceSettings {
@@ -47,8 +52,10 @@ impl Default for ServiceSettings {
         Self {
             twin: TwinSettings::default(),
             pricing: Pricing::default(),
+            offers: OfferSettings::default(),
             offer_validity_minutes: 60,
             jobs: JobSettings::default(),
+            clock: Clock::system(),
         }
     }
 }

@@ -1,7 +1,5 @@
 //! Ordering one option of an offer (JSON API and UFTP FlexOrder alike).
 
-use chrono::Utc;
-
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::FlexOrder;
 use crate::domain::{Owner, RejectionReason};
@@ -57,7 +55,7 @@ impl Services {
                 ),
             ));
         }
-        if Utc::now().fixed_offset() > offer.expiration_date_time {
+        if self.settings.clock.now().fixed_offset() > offer.expiration_date_time {
             return Err(ServiceError::conflict(
                 Some("flex_offer_id"),
                 format!(

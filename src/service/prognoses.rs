@@ -147,7 +147,8 @@ pub(super) enum Origin {
 }
 
 impl Services {
-    /// Makes (with `policy`, default `rbc`) or accepts (`isps`) a D-prognosis and stores it.
+    /// Makes (with `policy`, default the building's own) or accepts (`isps`) a D-prognosis and
+    /// stores it: a new revision of the day's, which later FlexRequests refer to.
     pub async fn make_prognosis(
         &self,
         owner: &Owner,
@@ -179,7 +180,10 @@ impl Services {
                 )
             }
             (None, policy) => {
-                let policy = policy.unwrap_or_else(|| "rbc".into());
+                let policy = match policy {
+                    Some(p) => p,
+                    None => self.policy_of(&building)?,
+                };
                 self.check_controller(&policy, "policy")?;
                 let (powers, sources, twin_start) = self
                     .generate_prognosis(owner, &building, day, &policy)
@@ -234,6 +238,7 @@ impl Services {
             isps: per_isp(powers),
             signals,
             twin_start,
+            parts: Vec::new(),
             created_at: now_text(),
         }
     }
@@ -265,7 +270,11 @@ impl Services {
                 measurement: measurement.as_ref(),
             };
             let twin = Twin::warm_up(inputs, params, &policy, day, &settings)?;
-            Ok((offers::prognosis(&twin)?, sources, twin_start))
+            Ok((
+                offers::prognosis(&twin, settings.prognosis_averaging_s)?,
+                sources,
+                twin_start,
+            ))
         })
         .await
     }

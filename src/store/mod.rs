@@ -37,14 +37,16 @@ pub struct Store {
     pool: SqlitePool,
 }
 
-/// Everything one FlexRequest produces, written together: the request, its answer (with the
-/// offer, if one was made) and a D-prognosis generated for it.
+/// Everything one FlexRequest produces, written together: the request (filed under
+/// `building_id`, the building it names or the first on its congestion point), its answer (with
+/// the offer, if one was made) and the D-prognoses generated for it.
 #[derive(Debug, Clone)]
 pub struct FlexRequestRecords {
     pub sender: String,
+    pub building_id: String,
     pub request: FlexRequest,
     pub answer: FlexRequestAnswer,
-    pub generated_prognosis: Option<DPrognosis>,
+    pub new_prognoses: Vec<DPrognosis>,
 }
 
 /// Outcome of inserting a flex request.
@@ -67,12 +69,28 @@ pub trait Records: Send + Sync {
         offset: i64,
     ) -> StoreResult<(Vec<Building>, i64)>;
     /// The oldest building on a congestion point and its owner: where a DSO's message goes.
+    /// Stores a building's policy and comfort band; false when the owner has no such building.
+    async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool>;
+    /// The owner's buildings on a congestion point, in registration order.
+    async fn buildings_on_congestion_point(
+        &self,
+        owner: &Owner,
+        congestion_point: &str,
+    ) -> StoreResult<Vec<Building>>;
     async fn building_on_congestion_point(
         &self,
         congestion_point: &str,
     ) -> StoreResult<Option<(Owner, String)>>;
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()>;
     async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>>;
+    /// A building's D-prognoses of one day and ISP duration, newest first (at most 50).
+    async fn prognoses_for_day(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        period: NaiveDate,
+        isp_duration: &str,
+    ) -> StoreResult<Vec<DPrognosis>>;
     async fn flex_request(&self, owner: &Owner, id: &str)
     -> StoreResult<Option<StoredFlexRequest>>;
     /// The owner's request a sender sent under a message id.

@@ -21,6 +21,9 @@ fn building_of_row(row: &SqliteRow) -> StoreResult<Building> {
         bidding_zone: row.try_get("bidding_zone")?,
         parameters: decode(row.try_get("parameters")?)?,
         overrides: decode(row.try_get("overrides")?)?,
+        policy: row.try_get("policy")?,
+        comfort_min_c: row.try_get("comfort_min_c")?,
+        comfort_max_c: row.try_get("comfort_max_c")?,
         created_at: row.try_get("created_at")?,
     })
 }
@@ -78,8 +81,8 @@ impl Store {
 impl Records for Store {
     async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<()> {
         sqlx::query(
-            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, created_at, seq)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
+            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
         )
         .bind(&b.id)
         .bind(owner.as_str())
@@ -89,10 +92,43 @@ impl Records for Store {
         .bind(&b.bidding_zone)
         .bind(encode(&b.parameters)?)
         .bind(encode(&b.overrides)?)
+        .bind(&b.policy)
+        .bind(b.comfort_min_c)
+        .bind(b.comfort_max_c)
         .bind(&b.created_at)
         .execute(&self.pool)
         .await?;
         Ok(())
+    }
+
+    async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
+        let updated = sqlx::query(
+            "UPDATE buildings SET policy = ?, comfort_min_c = ?, comfort_max_c = ? WHERE id = ? AND owner = ?",
+        )
+        .bind(&b.policy)
+        .bind(b.comfort_min_c)
+        .bind(b.comfort_max_c)
+        .bind(&b.id)
+        .bind(owner.as_str())
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(updated == 1)
+    }
+
+    async fn buildings_on_congestion_point(
+        &self,
+        owner: &Owner,
+        congestion_point: &str,
+    ) -> StoreResult<Vec<Building>> {
+        let rows = sqlx::query(
+            "SELECT * FROM buildings WHERE owner = ? AND congestion_point = ? ORDER BY seq",
+        )
+        .bind(owner.as_str())
+        .bind(congestion_point)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(building_of_row).collect()
     }
 
     async fn building(&self, owner: &Owner, id: &str) -> StoreResult<Option<Building>> {
@@ -160,6 +196,27 @@ impl Records for Store {
         .await
     }
 
+    async fn prognoses_for_day(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        period: NaiveDate,
+        isp_duration: &str,
+    ) -> StoreResult<Vec<DPrognosis>> {
+        let bodies: Vec<String> = sqlx::query_scalar(
+            "SELECT body FROM d_prognoses
+             WHERE owner = ? AND building_id = ? AND period = ? AND isp_duration = ?
+             ORDER BY created_at DESC, rowid DESC LIMIT 50",
+        )
+        .bind(owner.as_str())
+        .bind(building_id)
+        .bind(period.to_string())
+        .bind(isp_duration)
+        .fetch_all(&self.pool)
+        .await?;
+        bodies.iter().map(|b| decode(b)).collect()
+    }
+
     async fn flex_request(
         &self,
         owner: &Owner,
@@ -198,7 +255,7 @@ impl Records for Store {
         r: &FlexRequestRecords,
     ) -> StoreResult<Inserted> {
         let mut tx = self.write_tx().await?;
-        if let Some(p) = &r.generated_prognosis {
+        for p in &r.new_prognoses {
             Self::insert_prognosis_in(&mut tx, owner, p).await?;
         }
         let result = if r.answer.accepted() {
@@ -214,7 +271,7 @@ impl Records for Store {
         .bind(owner.as_str())
         .bind(&r.sender)
         .bind(&r.request.message_id)
-        .bind(&r.request.building_id)
+        .bind(&r.building_id)
         .bind(encode(&r.request)?)
         .bind(encode(&r.answer)?)
         .bind(result)

@@ -465,12 +465,11 @@ async fn on_flex_request(
 ) -> Processed {
     let header = &request.header;
     let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
-    let (owner, building_id, sent) = route(state, peer.0, header).await?;
+    let (owner, sent) = route(state, peer.0, header).await?;
     let body = flex_request_of(
         peer.0,
         msg,
         request,
-        building_id,
         sent.as_ref().and_then(|s| s.record_id.clone()),
     );
     let answer = match state.services.answer_flex_request(&owner, body).await {
@@ -486,20 +485,30 @@ async fn on_flex_request(
         tracing::info!(flex_request = %answer.id, %reason, "FlexRequest rejected");
         return Err(Rejection { reason });
     }
-    let Some(offer) = answer.offer else {
-        return Err(Rejection::new(
-            RejectionReason::InvalidMessage,
-            "no offer was made",
-        ));
-    };
     respond(state, peer, msg, None, Some(answer.id.clone()))
         .await
         .map_err(internal)?;
-    let prognosis_message_id = match sent {
-        Some(s) => s.message_id,
-        None => send_prognosis(state, peer, &owner, &offer.d_prognosis_id, header)
+    // The D-prognosis the answer refers to, sent once per congestion point and day.
+    let prognosis_message_id = match (sent, &answer.d_prognosis_id) {
+        (Some(s), _) => s.message_id,
+        (None, Some(prognosis_id)) => send_prognosis(state, peer, &owner, prognosis_id, header)
             .await
             .map_err(|e| Rejection::of(&e))?,
+        (None, None) => {
+            return Err(Rejection::new(
+                RejectionReason::InvalidMessage,
+                "an accepted answer names no D-prognosis",
+            ));
+        }
+    };
+    let Some(offer) = answer.offer else {
+        // Accepted, and nothing to offer: no FlexOffer; the reason is stored with the request.
+        tracing::info!(
+            flex_request = %answer.id,
+            reason = answer.no_offer_reason.as_deref().unwrap_or(""),
+            "FlexRequest accepted without an offer"
+        );
+        return Ok(Some(answer.id));
     };
     let meta = reply_meta(state, msg);
     let element = m::flex_offer(
@@ -522,15 +531,16 @@ async fn on_flex_request(
     Ok(Some(offer.id))
 }
 
-/// The building on the request's congestion point with its owner, and the D-prognosis already sent to this DSO
-/// for the same congestion point and day (the offer then refers to it).
+/// The account whose buildings sit on the request's congestion point (the account of the first
+/// building registered there; its buildings on that point answer together), and the D-prognosis
+/// already sent to this DSO for the same congestion point and day (the offer then refers to it).
 async fn route(
     state: &AppState,
     dso: &str,
     header: &m::FlexHeader,
-) -> Result<(Owner, String, Option<UftpMessage>), Rejection> {
+) -> Result<(Owner, Option<UftpMessage>), Rejection> {
     let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
-    let Some((owner, building_id)) = state
+    let Some((owner, _)) = state
         .services
         .db
         .building_on_congestion_point(&header.congestion_point)
@@ -552,15 +562,14 @@ async fn route(
         .prognosis_sent(dso, &header.congestion_point, &period, &header.isp_duration)
         .await
         .map_err(internal)?;
-    Ok((owner, building_id, sent))
+    Ok((owner, sent))
 }
 
-/// The service's FlexRequest of a DSO's message, routed to `building_id`.
+/// The service's FlexRequest of a DSO's message, for the congestion point's buildings.
 fn flex_request_of(
     sender: &str,
     msg: &Message,
     request: &m::FlexRequest,
-    building_id: String,
     d_prognosis_id: Option<String>,
 ) -> FlexRequest {
     let header = &request.header;
@@ -588,7 +597,7 @@ fn flex_request_of(
                 duration: i.duration,
             })
             .collect(),
-        building_id,
+        building_id: None,
         d_prognosis_id,
         policies: None,
     }

@@ -142,6 +142,15 @@ impl TestApp {
             .unwrap()
     }
 
+    pub async fn patch(&self, path: &str, body: &serde_json::Value) -> reqwest::Response {
+        self.client
+            .patch(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
     pub async fn get(&self, path: &str) -> reqwest::Response {
         self.client.get(self.url(path)).send().await.unwrap()
     }
@@ -155,4 +164,16 @@ impl TestApp {
             h.await.unwrap();
         }
     }
+}
+
+/// A service clock that reads noon UTC of 14 January next year, and the day after it: "tomorrow"
+/// is then a winter day with heating load to shift, whenever the tests run.
+pub fn winter_tomorrow() -> (heatflex::domain::Clock, chrono::NaiveDate) {
+    use chrono::{Datelike, NaiveDate, TimeZone, Utc};
+    let year = Utc::now().year() + 1;
+    let noon = Utc.with_ymd_and_hms(year, 1, 14, 12, 0, 0).unwrap();
+    (
+        heatflex::domain::Clock::starting_at(noon),
+        NaiveDate::from_ymd_opt(year, 1, 15).unwrap(),
+    )
 }

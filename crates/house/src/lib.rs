@@ -12,7 +12,7 @@ pub mod weather;
 
 pub use params::{HouseParams, ParamError};
 pub use plant::{
-    EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput, heating_curve_c,
-    nominal_electric_power_w,
+    EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput,
+    full_speed_electric_power_w, heating_curve_c, nominal_electric_power_w,
 };
 pub use weather::{Dataset, HourSignal, Signals, WeatherSeries};

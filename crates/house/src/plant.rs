@@ -197,8 +197,14 @@ fn radiator(p: &HouseParams, k: f64, supply_c: f64, room_c: f64, flow: f64) -> (
 /// Nominal electric power of the heat pump (W): its capacity over its COP with the tank at 35 °C
 /// (the usual W35 rating point of water-to-water heat pumps, EN 14511).
 pub fn nominal_electric_power_w(p: &HouseParams) -> f64 {
+    full_speed_electric_power_w(p, 35.0)
+}
+
+/// Electric power of the compressor at full speed with the tank at `tank_c` (W): the capacity over
+/// the COP the plant's step computes for that tank temperature.
+pub fn full_speed_electric_power_w(p: &HouseParams, tank_c: f64) -> f64 {
     let d = Derived::new(p);
-    let leaving_c = 35.0
+    let leaving_c = tank_c
         + p.hp_heating_capacity_w
             / (p.hp_condenser_flow_kg_per_s * p.water_specific_heat_j_per_kg_k);
     let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;

@@ -1,0 +1,321 @@
+//! The delivery guard: a shield around a flexibility policy that, during requested PTUs, keeps the
+//! heat pump inside what keeps the PTU's electric energy within its bounds, as long as the indoor
+//! temperature stays inside the household's comfort band. Outside requested PTUs, and whenever
+//! holding the bound would leave the band, the policy acts alone.
+//!
+//! The guard only overrides the heating-curve offset, the one action that switches the compressor:
+//! the lowest offset lowers `hpSet` by three curve steps, far enough below the tank for the
+//! compressor to stop; the highest raises it as far above, so the compressor runs at full speed.
+//! The circulation pump stays the policy's choice: with the compressor held off the house goes on
+//! drawing heat from the buffer tank, which is what makes the flexibility. Rules and parameters:
+//! `docs/api.md` (delivery guard).
+
+use heatflex_house::{HouseParams, full_speed_electric_power_w};
+use serde::{Deserialize, Serialize};
+
+use crate::action::{Action, OFFSET_CHOICES};
+use crate::controller::{Controller, ControllerError};
+use crate::flex::CongestionSchedule;
+use crate::observation::Observation;
+use crate::period::CONTROL_STEP_S;
+
+/// The guard's parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GuardSettings {
+    /// Lower edge of the comfort band (°C): at or below it the guard no longer holds the compressor
+    /// off.
+    pub comfort_min_c: f64,
+    /// Upper edge of the comfort band (°C): at or above it the guard no longer forces it on.
+    pub comfort_max_c: f64,
+    /// Factor on the compressor's full-speed energy of one control step computed at the tank
+    /// temperature at the step's start: the tank warms during the step (about 1–2 K at 12 kW in
+    /// the reference tank) and the COP falls with it, so the step can draw a few per cent more.
+    /// The cap rule multiplies by it, the floor rule divides by it.
+    pub step_energy_margin: f64,
+}
+
+impl Default for GuardSettings {
+    fn default() -> Self {
+        Self {
+            comfort_min_c: 20.0,
+            comfort_max_c: 22.0,
+            step_energy_margin: 1.05,
+        }
+    }
+}
+
+/// What the guard did to one control step's action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Override {
+    None,
+    HoldOff,
+    ForceOn,
+}
+
+/// A controller wrapped in the delivery guard. `targets` gives, per guarded PTU, the range of the
+/// heat pump's electric energy to keep (kWh, absolute); the run must start at `targets.start_s`
+/// and call [`Controller::act`] once per control step, as `crate::run` does.
+pub struct DeliveryGuard<'c> {
+    inner: &'c mut dyn Controller,
+    params: HouseParams,
+    settings: GuardSettings,
+    targets: CongestionSchedule,
+    steps_done: usize,
+    ptu: usize,
+    ptu_energy_kwh: f64,
+    interventions: usize,
+}
+
+impl<'c> DeliveryGuard<'c> {
+    pub fn new(
+        inner: &'c mut dyn Controller,
+        params: HouseParams,
+        settings: GuardSettings,
+        targets: CongestionSchedule,
+    ) -> Self {
+        Self {
+            inner,
+            params,
+            settings,
+            targets,
+            steps_done: 0,
+            ptu: 0,
+            ptu_energy_kwh: 0.0,
+            interventions: 0,
+        }
+    }
+
+    /// Control steps whose action the guard changed.
+    pub fn interventions(&self) -> usize {
+        self.interventions
+    }
+
+    /// Follows the energy of the current PTU from the observation of the step that just ended.
+    fn account(&mut self, obs: &Observation) {
+        let step_h = CONTROL_STEP_S / 3600.0;
+        if self.steps_done > 0 {
+            self.ptu_energy_kwh += obs.elec_demand * step_h;
+        }
+        let elapsed_s = self.steps_done as f64 * CONTROL_STEP_S;
+        let ptu = (elapsed_s / self.targets.ptu_s as f64) as usize;
+        if ptu != self.ptu {
+            self.ptu = ptu;
+            self.ptu_energy_kwh = 0.0;
+        }
+    }
+
+    /// What the guard must do in the coming step to keep the current PTU within its target.
+    fn rule(&self, obs: &Observation) -> Override {
+        let Some(target) = self.targets.congested_ptu(self.ptu) else {
+            return Override::None;
+        };
+        let elapsed_s = self.steps_done as f64 * CONTROL_STEP_S;
+        let ptu_end_s = ((self.ptu + 1) as i64 * self.targets.ptu_s) as f64;
+        let steps_left = ((ptu_end_s - elapsed_s) / CONTROL_STEP_S).round().max(1.0);
+        let full_step_kwh = full_speed_electric_power_w(&self.params, obs.temp_tank) / 1000.0
+            * CONTROL_STEP_S
+            / 3600.0;
+        // Erring on the safe side each way: more for the cap, less for the floor.
+        let margin = self.settings.step_energy_margin;
+        let used = self.ptu_energy_kwh;
+        let tolerance = 1e-9;
+        if used + full_step_kwh * margin > target.max_energy_kwh + tolerance
+            && obs.temp_indoor > self.settings.comfort_min_c
+        {
+            // Running this step could break the cap.
+            Override::HoldOff
+        } else if used + full_step_kwh / margin * (steps_left - 1.0)
+            < target.min_energy_kwh - tolerance
+            && obs.temp_indoor < self.settings.comfort_max_c
+        {
+            // Waiting this step would leave too little time to reach the floor.
+            Override::ForceOn
+        } else {
+            Override::None
+        }
+    }
+}
+
+impl Controller for DeliveryGuard<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn act(&mut self, obs: &Observation) -> Result<Action, ControllerError> {
+        // The policy always sees every step, so its own state (if any) follows the run.
+        let proposed = self.inner.act(obs)?;
+        self.account(obs);
+        let offset_index = match self.rule(obs) {
+            Override::None => proposed.offset_index(),
+            Override::HoldOff => 0,
+            Override::ForceOn => OFFSET_CHOICES - 1,
+        };
+        self.steps_done += 1;
+        if offset_index == proposed.offset_index() {
+            return Ok(proposed);
+        }
+        self.interventions += 1;
+        Action::new(offset_index as i64, proposed.pump_index() as i64).map_err(|e| {
+            ControllerError {
+                controller: self.inner.name().to_owned(),
+                reason: e.to_string(),
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flex::CongestedPtu;
+
+    /// Always asks for the highest offset, full pump.
+    struct Greedy;
+
+    impl Controller for Greedy {
+        fn name(&self) -> &str {
+            "greedy"
+        }
+        fn act(&mut self, _: &Observation) -> Result<Action, ControllerError> {
+            Ok(Action::new(6, 10).unwrap())
+        }
+    }
+
+    fn targets(min: f64, max: f64) -> CongestionSchedule {
+        let mut s = CongestionSchedule::none(0, 7200, 3600);
+        s.congested.push(CongestedPtu {
+            index: 1,
+            min_energy_kwh: min,
+            max_energy_kwh: max,
+        });
+        s
+    }
+
+    fn observation(indoor_c: f64, elec_kw: f64) -> Observation {
+        Observation {
+            temp_indoor: indoor_c,
+            temp_tank: 40.0,
+            elec_demand: elec_kw,
+            ..Observation::default()
+        }
+    }
+
+    #[test]
+    fn holds_the_compressor_off_once_the_cap_is_near_and_not_outside_requested_ptus() {
+        let mut greedy = Greedy;
+        let params = HouseParams::default();
+        let mut guard = DeliveryGuard::new(
+            &mut greedy,
+            params,
+            GuardSettings::default(),
+            targets(0.0, 0.5),
+        );
+        // First hour: not requested, the policy acts alone.
+        for _ in 0..12 {
+            assert_eq!(
+                guard.act(&observation(21.0, 3.0)).unwrap().offset_steps(),
+                3
+            );
+        }
+        // Requested hour with a 0.5 kWh cap: the policy runs while a full step still fits.
+        let full_kw = full_speed_electric_power_w(&params, 40.0) / 1000.0;
+        let step_kwh = full_kw * CONTROL_STEP_S / 3600.0 * 1.05;
+        let allowed_steps = (0.5 / step_kwh).floor() as usize;
+        let mut offsets = Vec::new();
+        for i in 0..12 {
+            let previous_kw = if i == 0 {
+                3.0
+            } else if offsets.last() == Some(&3) {
+                full_kw
+            } else {
+                0.0
+            };
+            offsets.push(
+                guard
+                    .act(&observation(21.0, previous_kw))
+                    .unwrap()
+                    .offset_steps(),
+            );
+        }
+        let running = offsets.iter().filter(|o| **o == 3).count();
+        assert!(
+            running <= allowed_steps,
+            "{offsets:?} with {allowed_steps} allowed"
+        );
+        assert!(offsets.contains(&-3), "{offsets:?}");
+        assert_eq!(guard.interventions(), 12 - running);
+        assert_eq!(
+            guard
+                .act(&observation(21.0, 0.0))
+                .unwrap()
+                .pump_modulation(),
+            1.0
+        );
+    }
+
+    #[test]
+    fn yields_to_comfort_at_the_band_edge_and_forces_on_for_a_floor() {
+        let mut greedy = Greedy;
+        let mut guard = DeliveryGuard::new(
+            &mut greedy,
+            HouseParams::default(),
+            GuardSettings::default(),
+            targets(0.0, 0.0),
+        );
+        for _ in 0..12 {
+            guard.act(&observation(21.0, 0.0)).unwrap();
+        }
+        // Cap 0 kWh but the house is at the band's lower edge: the policy keeps its action.
+        assert_eq!(
+            guard.act(&observation(20.0, 0.0)).unwrap().offset_steps(),
+            3
+        );
+        assert_eq!(
+            guard.act(&observation(20.5, 0.0)).unwrap().offset_steps(),
+            -3
+        );
+
+        /// Always asks for the lowest offset.
+        struct Idle;
+        impl Controller for Idle {
+            fn name(&self) -> &str {
+                "idle"
+            }
+            fn act(&mut self, _: &Observation) -> Result<Action, ControllerError> {
+                Ok(Action::new(0, 5).unwrap())
+            }
+        }
+        let mut idle = Idle;
+        // A floor of 2.5 kWh in the hour: the guard starts the compressor in time.
+        let mut guard = DeliveryGuard::new(
+            &mut idle,
+            HouseParams::default(),
+            GuardSettings::default(),
+            targets(2.5, 10.0),
+        );
+        for _ in 0..12 {
+            guard.act(&observation(21.0, 0.0)).unwrap();
+        }
+        let first = guard.act(&observation(21.0, 0.0)).unwrap();
+        assert_eq!(first.offset_steps(), -3, "a full hour is left: no need yet");
+        // The compressor draws full power in the steps the guard forces on, nothing otherwise.
+        let full_kw = full_speed_electric_power_w(&HouseParams::default(), 40.0) / 1000.0;
+        let (mut forced, mut previous) = (0, first);
+        for _ in 0..11 {
+            let kw = if previous.offset_steps() == 3 {
+                full_kw
+            } else {
+                0.0
+            };
+            previous = guard.act(&observation(21.0, kw)).unwrap();
+            if previous.offset_steps() == 3 {
+                forced += 1;
+            }
+        }
+        let reached = forced as f64 * full_kw * CONTROL_STEP_S / 3600.0;
+        assert!(
+            reached >= 2.5 - 1e-9,
+            "{forced} steps forced on: {reached} kWh"
+        );
+    }
+}
