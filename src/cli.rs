@@ -140,6 +140,9 @@ struct EvaluateArgs {
 enum ReportCommand {
     /// Every shipped policy against the RBC over a season (the markdown of docs/policies.md).
     Policies(PoliciesReportArgs),
+    /// The flexibility policies answering the study's daily window over a season without and with
+    /// the delivery guard (the table of docs/results.md).
+    Guard(PoliciesReportArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -256,6 +259,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Report(ReportCommand::Policies(args)) => report_policies(args),
+        Command::Report(ReportCommand::Guard(args)) => report_guard(args),
         Command::Simulate(args) => simulate_period(args),
     }
 }
@@ -385,6 +389,36 @@ fn report_policies(args: PoliciesReportArgs) -> anyhow::Result<()> {
         }
     );
     let text = report::markdown(&cols, &sweep, &controllers, args.start, args.end, &command);
+    match &args.out {
+        Some(path) => std::fs::write(path, text)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
+/// `heatflex report guard`: the delivery guard over a season, as Markdown.
+fn report_guard(args: PoliciesReportArgs) -> anyhow::Result<()> {
+    let controllers = Controllers::discover(args.policies.as_deref())?;
+    let data = Dataset::embedded()?;
+    let spec = evaluation::EvaluationSpec {
+        policies: controllers.available(),
+        start: args.start,
+        end: args.end,
+        window: evaluation::DailyWindow::STUDY,
+        params: HouseParams::default(),
+    };
+    let rows = crate::guard_evaluation::compare(
+        &data,
+        &controllers,
+        &spec,
+        heatflex_env::GuardSettings::default(),
+    )?;
+    let command = format!(
+        "heatflex report guard --start {} --end {}",
+        args.start, args.end
+    );
+    let text = crate::guard_evaluation::markdown(&rows, &spec, &command);
     match &args.out {
         Some(path) => std::fs::write(path, text)
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,

@@ -9,7 +9,8 @@ use std::fmt::Write as _;
 use chrono::NaiveDate;
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
-    CongestionSchedule, Kpis, Period, RunOptions, RunOutcome, ScheduleSpec, TraceRow, run,
+    CongestionSchedule, DeliveryGuard, GuardSettings, Kpis, Period, RunOptions, RunOutcome,
+    ScheduleSpec, TraceRow, run,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant};
 use serde::{Deserialize, Serialize};
@@ -157,7 +158,9 @@ pub struct EvaluationResults {
     pub policies: Vec<PolicyResult>,
 }
 
-fn season(
+/// One season run of `policy` from the initial state; with `guard`, inside the delivery guard
+/// holding the schedule's congested PTUs (returns the control steps it changed).
+pub(crate) fn season(
     data: &Dataset,
     controllers: &Controllers,
     spec: &EvaluationSpec,
@@ -165,27 +168,36 @@ fn season(
     policy: &str,
     schedule: ScheduleSpec,
     forecast: Option<heatflex_env::Forecast>,
-) -> anyhow::Result<RunOutcome> {
+    guard: Option<GuardSettings>,
+) -> anyhow::Result<(RunOutcome, usize)> {
     let mut plant = NativePlant::new(
         spec.params,
         Arc::clone(&data.weather),
         period.start_s as f64,
     )?;
     let mut controller = controllers.build(policy)?;
+    let targets = match &schedule {
+        ScheduleSpec::Fixed(s) => Some(s.clone()),
+        _ => None,
+    };
     let options = RunOptions {
         mode: controllers.mode_of(policy),
         schedule,
         forecast,
         keep_trace: true,
     };
-    Ok(run(
-        &mut plant,
-        controller.as_mut(),
-        &data.signals,
-        &spec.params,
-        period,
-        options,
-    )?)
+    let simulate = |c: &mut dyn heatflex_env::Controller| {
+        run(&mut plant, c, &data.signals, &spec.params, period, options)
+    };
+    Ok(match (guard, targets) {
+        (Some(settings), Some(targets)) => {
+            let mut guarded =
+                DeliveryGuard::new(controller.as_mut(), spec.params, settings, targets);
+            let outcome = simulate(&mut guarded)?;
+            (outcome, guarded.interventions())
+        }
+        _ => (simulate(controller.as_mut())?, 0),
+    })
 }
 
 /// Per-day sums of a trace (control steps of 300 s): (mean indoor, cost, CO₂, energy).
@@ -239,13 +251,14 @@ pub fn evaluate(
     };
     let mut results = Vec::new();
     for policy in &spec.policies {
-        let baseline = season(
+        let (baseline, _) = season(
             data,
             controllers,
             spec,
             period,
             policy,
             ScheduleSpec::None,
+            None,
             None,
         )?;
         step(&mut done)?;
@@ -265,7 +278,7 @@ pub fn evaluate(
         };
         if flexibility {
             let schedule = spec.window.schedule(period);
-            let answered = season(
+            let (answered, _) = season(
                 data,
                 controllers,
                 spec,
@@ -273,6 +286,7 @@ pub fn evaluate(
                 policy,
                 ScheduleSpec::Fixed(schedule),
                 Some(baseline.realised.clone()),
+                None,
             )?;
             step(&mut done)?;
             let (with, without) = (

@@ -27,6 +27,7 @@ pub mod controllers;
 pub mod domain;
 pub mod evaluation;
 pub mod flex;
+pub mod guard_evaluation;
 pub mod http;
 pub mod plots;
 pub mod report;

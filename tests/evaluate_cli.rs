@@ -114,3 +114,42 @@ fn a_week_evaluation_matches_simulate() {
         assert!(day.contains(series), "day.svg shows {series}");
     }
 }
+
+/// `heatflex report guard` on the shipped policies over two January weeks: one row per
+/// flexibility policy, and inside the guard each answers more of the study's requested hours
+/// inside their bounds than alone.
+#[test]
+fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
+    let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
+        .args([
+            "report",
+            "guard",
+            "--start",
+            "2024-01-08",
+            "--end",
+            "2024-01-22",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .filter(|l| l.starts_with("| ") && l.contains("-flex"))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 3, "{text}");
+    let percent = |cell: &str| cell.trim_end_matches(" %").parse::<f64>().unwrap();
+    for row in rows {
+        let (alone, guarded) = (percent(row[2]), percent(row[3]));
+        assert!(
+            guarded > alone,
+            "{}: {guarded} % against {alone} % alone",
+            row[1]
+        );
+    }
+}

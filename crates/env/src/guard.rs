@@ -3,14 +3,16 @@
 //! temperature stays inside the household's comfort band. Outside requested PTUs, and whenever
 //! holding the bound would leave the band, the policy acts alone.
 //!
-//! The guard only overrides the heating-curve offset, the one action that switches the compressor:
-//! the lowest offset lowers `hpSet` by three curve steps, far enough below the tank for the
-//! compressor to stop; the highest raises it as far above, so the compressor runs at full speed.
-//! The circulation pump stays the policy's choice: with the compressor held off the house goes on
-//! drawing heat from the buffer tank, which is what makes the flexibility. Rules and parameters:
-//! `docs/api.md` (delivery guard).
+//! The guard overrides the heating-curve offset, the action that switches the compressor: the
+//! lowest offset lowers `hpSet` by three curve steps, far enough below the tank for the compressor
+//! to stop; the highest raises it as far above, so the compressor runs at full speed. The
+//! circulation pump stays the policy's choice — with the compressor held off the house goes on
+//! drawing heat from the buffer tank, which is what makes the flexibility — until the tank has
+//! cooled to within `tank_reserve_k` of the temperature at which even the lowest setpoint would
+//! restart the compressor: then the guard stops the pump, so the house coasts on its own thermal
+//! mass (and the band's lower edge ends the hold). Rules and parameters: `docs/api.md`.
 
-use heatflex_house::{HouseParams, full_speed_electric_power_w};
+use heatflex_house::{HouseParams, full_speed_electric_power_w, heating_curve_c};
 use serde::{Deserialize, Serialize};
 
 use crate::action::{Action, OFFSET_CHOICES};
@@ -32,6 +34,10 @@ pub struct GuardSettings {
     /// the reference tank) and the COP falls with it, so the step can draw a few per cent more.
     /// The cap rule multiplies by it, the floor rule divides by it.
     pub step_energy_margin: f64,
+    /// While holding the compressor off, the circulation pump is stopped once the tank is within
+    /// this of the compressor's restart temperature at the lowest setpoint (K): one control step
+    /// of the pump at full flow draws the reference tank down by about that much.
+    pub tank_reserve_k: f64,
 }
 
 impl Default for GuardSettings {
@@ -40,6 +46,7 @@ impl Default for GuardSettings {
             comfort_min_c: 20.0,
             comfort_max_c: 22.0,
             step_energy_margin: 1.05,
+            tank_reserve_k: 1.0,
         }
     }
 }
@@ -136,6 +143,20 @@ impl<'c> DeliveryGuard<'c> {
     }
 }
 
+impl DeliveryGuard<'_> {
+    /// The pump's index while the compressor is held off: the policy's, or off once the tank is
+    /// near the temperature at which the lowest setpoint would restart the compressor.
+    fn pump_while_off(&self, obs: &Observation, proposed: u8) -> u8 {
+        let lowest_set_c = heating_curve_c(&self.params, obs.temp_outdoor, -3);
+        let restart_c = lowest_set_c - self.params.hp_hysteresis_half_width_k;
+        if obs.temp_tank <= restart_c + self.settings.tank_reserve_k {
+            0
+        } else {
+            proposed
+        }
+    }
+}
+
 impl Controller for DeliveryGuard<'_> {
     fn name(&self) -> &str {
         self.inner.name()
@@ -145,21 +166,19 @@ impl Controller for DeliveryGuard<'_> {
         // The policy always sees every step, so its own state (if any) follows the run.
         let proposed = self.inner.act(obs)?;
         self.account(obs);
-        let offset_index = match self.rule(obs) {
-            Override::None => proposed.offset_index(),
-            Override::HoldOff => 0,
-            Override::ForceOn => OFFSET_CHOICES - 1,
+        let (offset_index, pump_index) = match self.rule(obs) {
+            Override::None => (proposed.offset_index(), proposed.pump_index()),
+            Override::HoldOff => (0, self.pump_while_off(obs, proposed.pump_index())),
+            Override::ForceOn => (OFFSET_CHOICES - 1, proposed.pump_index()),
         };
         self.steps_done += 1;
-        if offset_index == proposed.offset_index() {
+        if (offset_index, pump_index) == (proposed.offset_index(), proposed.pump_index()) {
             return Ok(proposed);
         }
         self.interventions += 1;
-        Action::new(offset_index as i64, proposed.pump_index() as i64).map_err(|e| {
-            ControllerError {
-                controller: self.inner.name().to_owned(),
-                reason: e.to_string(),
-            }
+        Action::new(offset_index as i64, pump_index as i64).map_err(|e| ControllerError {
+            controller: self.inner.name().to_owned(),
+            reason: e.to_string(),
         })
     }
 }
@@ -251,6 +270,31 @@ mod tests {
                 .pump_modulation(),
             1.0
         );
+    }
+
+    #[test]
+    fn stops_the_pump_before_the_cooling_tank_would_restart_the_compressor() {
+        let mut greedy = Greedy;
+        let params = HouseParams::default();
+        let mut guard = DeliveryGuard::new(
+            &mut greedy,
+            params,
+            GuardSettings::default(),
+            targets(0.0, 0.0),
+        );
+        for _ in 0..12 {
+            guard.act(&observation(21.0, 0.0)).unwrap();
+        }
+        // At 0 °C outdoors the lowest setpoint restarts the compressor below 40 − 9 − 0.5 °C.
+        let restart_c = heating_curve_c(&params, 0.0, -3) - params.hp_hysteresis_half_width_k;
+        let at = |tank_c: f64| Observation {
+            temp_tank: tank_c,
+            ..observation(21.0, 0.0)
+        };
+        let warm = guard.act(&at(restart_c + 3.0)).unwrap();
+        assert_eq!((warm.offset_steps(), warm.pump_modulation()), (-3, 1.0));
+        let cool = guard.act(&at(restart_c + 0.5)).unwrap();
+        assert_eq!((cool.offset_steps(), cool.pump_modulation()), (-3, 0.0));
     }
 
     #[test]
