@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The aggregator's walk-through with curl against a running heatflex (default
-# http://127.0.0.1:8080): register a house, get its D-prognosis, answer a DSO FlexRequest, print
-# the offer's options with their trade-offs, and order the cheapest one. The day is tomorrow in
-# Stockholm unless PERIOD (YYYY-MM-DD) says otherwise.
+# http://127.0.0.1:8080): register three houses on one congestion point, get each one's
+# D-prognosis, answer a DSO FlexRequest for the congestion point (the houses answer together),
+# print the offer's options with their trade-offs, and order the cheapest one. The day is tomorrow
+# in Stockholm unless PERIOD (YYYY-MM-DD) says otherwise.
 #   BASE_URL=http://127.0.0.1:8080 [PERIOD=2027-01-15] scripts/flex-demo.sh
 set -euo pipefail
 BASE_URL="${1:-${BASE_URL:-http://127.0.0.1:8080}}"
@@ -23,24 +24,24 @@ call() { # method path [body]: prints the body, fails on a non-2xx answer
 uuid() { python3 -c 'import uuid; print(uuid.uuid4())'; }
 
 echo "== heatflex at $BASE_URL: $(call GET /health)"
-building=$(call POST /v1/buildings '{"name": "Demo house", "congestion_point": "ean.871685900012636543"}')
-bid=$(echo "$building" | json 'd["id"]')
-echo "== building $bid"
-prognosis=$(call POST "/v1/buildings/$bid/d-prognoses" "{\"period\": \"$PERIOD\", \"isp_duration\": \"PT15M\"}")
-pid=$(echo "$prognosis" | json 'd["id"]')
-echo "== D-prognosis $pid by $(echo "$prognosis" | json 'd["policy"]'): $(echo "$prognosis" | json 'round(sum(i["power"] for i in d["isps"]) / 4000, 1)') kWh over $PERIOD"
+for tank in 0.5 0.75 1.0; do
+  building=$(call POST /v1/buildings "{\"name\": \"Demo house ($tank m3 tank)\", \"congestion_point\": \"ean.871685900012636543\", \"parameters\": {\"tank_volume_m3\": $tank}}")
+  bid=$(echo "$building" | json 'd["id"]')
+  prognosis=$(call POST "/v1/buildings/$bid/d-prognoses" "{\"period\": \"$PERIOD\", \"isp_duration\": \"PT15M\"}")
+  echo "== building $bid ($tank m3 tank): D-prognosis by $(echo "$prognosis" | json 'd["policy"]'), $(echo "$prognosis" | json 'round(sum(i["power"] for i in d["isps"]) / 4000, 1)') kWh over $PERIOD"
+done
 expires=$(python3 -c 'import datetime as t, sys; p = t.date.fromisoformat(sys.argv[1]); print(max(t.datetime.now(t.timezone.utc) + t.timedelta(hours=2), t.datetime(p.year, p.month, p.day, tzinfo=t.timezone.utc)).isoformat())' "$PERIOD")
 request=$(cat <<JSON
 {"message_id": "$(uuid)", "conversation_id": "$(uuid)", "period": "$PERIOD", "isp_duration": "PT15M",
  "time_zone": "Europe/Stockholm", "congestion_point": "ean.871685900012636543", "revision": 1,
- "expiration_date_time": "$expires", "building_id": "$bid", "d_prognosis_id": "$pid",
+ "expiration_date_time": "$expires",
  "isps": [{"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
           {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
           {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}]}
 JSON
 )
 answer=$(call POST /v1/flex-requests "$request")
-echo "== FlexRequest for 17:00-21:00, 0.5-3 kW less: $(echo "$answer" | json 'd["response"]["result"]')"
+echo "== FlexRequest for the congestion point, 17:00-21:00, 0.5-3 kW less: $(echo "$answer" | json 'd["response"]["result"]')"
 if [ "$(echo "$answer" | json 'd["offer"] is None')" = True ]; then
   echo "== no offer: $(echo "$answer" | json 'd["no_offer_reason"]')"
   exit 0
@@ -48,7 +49,7 @@ fi
 echo "$answer" | python3 <(cat <<'PY'
 import json, sys
 o = json.load(sys.stdin)["offer"]
-print(f"offer {o['id']} valid until {o['expiration_date_time']}")
+print(f"offer {o['id']} from {len(o['buildings'])} houses, valid until {o['expiration_date_time']}")
 cols = ["option", "policy", "band share", "price SEK", "delivered", "mean W", "window kWh",
         "D-progn. kWh", "guard acts", "dT indoor K", "discomfort K.h", "dE horizon kWh",
         "dCost SEK", "dCO2 kg"]

@@ -1,17 +1,19 @@
 #!/usr/bin/env bash
 # A DSO built on the shapeshifter-uftp package trades flexibility with heatflex over native UFTP,
 # all on 127.0.0.1: heatflex is started on a free port with a fresh database and a key pair made by
-# `heatflex keys generate`; the house and the DSO are registered with curl; the DSO (the package,
-# tests/uftp/dso_peer.py) sends a FlexRequest, receives FlexRequestResponse, D-Prognosis and
-# FlexOffer, orders the first option and receives the FlexOrderResponse. The offer is then read
-# back through the JSON API with its trade-offs, and the message log printed. Both processes are
-# stopped by PID at the end.
-#   scripts/uftp-demo.sh            # PERIOD (default 2024-01-15), HEATFLEX_POLICIES as for serve
+# `heatflex keys generate`; three houses on one congestion point and the DSO are registered with
+# curl; the DSO (the package, tests/uftp/dso_peer.py) sends a FlexRequest for that congestion
+# point, receives FlexRequestResponse, D-Prognosis and FlexOffer (the houses' sum), orders the
+# first option and receives the FlexOrderResponse. The offer is then read back through the JSON
+# API with its trade-offs, and the message log printed. When no option delivers enough, heatflex
+# sends no FlexOffer and the script prints the stored reason. Both processes are stopped by PID at
+# the end.
+#   scripts/uftp-demo.sh     # PERIOD (default tomorrow in Stockholm), HEATFLEX_POLICIES as for serve
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/lib/server.sh
 ./scripts/setup.sh >/dev/null 2>&1
-PERIOD="${PERIOD:-2024-01-15}"
+PERIOD="${PERIOD:-$(TZ=Europe/Stockholm date -d tomorrow +%F)}"
 AGR=agr.heatflex.test
 DSO=dso.heatflex.test
 CP=ean.871685900012636543
@@ -58,7 +60,9 @@ PY
 )
 show() { python3 -c "$SHOW" "$1"; }
 
-call POST /v1/buildings "{\"name\": \"UFTP demo house\", \"congestion_point\": \"$CP\"}" >/dev/null
+for tank in 0.5 0.75 1.0; do
+  call POST /v1/buildings "{\"name\": \"UFTP demo house ($tank m3 tank)\", \"congestion_point\": \"$CP\", \"parameters\": {\"tank_volume_m3\": $tank}}" >/dev/null
+done
 mkfifo "$workdir/to-peer" "$workdir/from-peer"
 .venv/bin/python tests/uftp/dso_peer.py --dso-domain $DSO --agr-domain $AGR \
   --dso-private-key "$(echo "$dso_keys" | value private_key)" \
@@ -93,6 +97,15 @@ if [ "$(echo "$response" | field 'd["message"]["attrs"]["Result"]')" != Accepted
   echo "(no offer: FlexRequests are answered by the stage-3 policies; see README, Policies)" >&2
   exit 1
 fi
+wait_for D-Prognosis "{\"Period\": \"$PERIOD\"}" >/dev/null
+conversation=$(echo "$sent" | field 'd["conversation_id"]')
+answered=$(call GET "/v1/uftp/messages?conversation_id=$conversation" | field '[m["record_id"] for m in d if m["message_type"] == "FlexRequest"][0]')
+no_offer=$(call GET "/v1/flex-requests/$answered" | field 'd["answer"]["no_offer_reason"] or ""')
+if [ -n "$no_offer" ]; then
+  echo "== heatflex -> D-Prognosis, and no FlexOffer: $no_offer"
+  peer '{"cmd": "stop"}' >/dev/null || true
+  exit 0
+fi
 offer=$(wait_for FlexOffer "{\"FlexRequestMessageID\": \"$request_id\"}" | field 'json.dumps(d["message"])')
 echo "== heatflex -> D-Prognosis and FlexOffer; options:"
 echo "$offer" | show offer
@@ -100,7 +113,6 @@ order=$(peer "{\"cmd\": \"flex_order\", \"offer\": $offer, \"option\": 0}")
 order_id=$(echo "$order" | field 'd["message_id"]')
 result=$(wait_for FlexOrderResponse "{\"FlexOrderMessageID\": \"$order_id\"}" | field 'd["message"]["attrs"]["Result"]')
 echo "== DSO -> FlexOrder of option 1; heatflex -> FlexOrderResponse: $result"
-conversation=$(echo "$sent" | field 'd["conversation_id"]')
 offer_id=$(call GET "/v1/uftp/messages?conversation_id=$conversation" | field '[m["record_id"] for m in d if m["message_type"] == "FlexOffer"][0]')
 echo "== the same offer through the JSON API (GET /v1/flex-offers/$offer_id):"
 call GET "/v1/flex-offers/$offer_id" | show tradeoffs

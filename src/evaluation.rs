@@ -158,7 +158,25 @@ pub struct EvaluationResults {
     pub policies: Vec<PolicyResult>,
 }
 
-/// One season run of `policy` from the initial state; with `guard`, inside the delivery guard
+/// What a season run answers: a congestion schedule against a D-prognosis, inside the delivery
+/// guard when `guard` is given.
+pub(crate) struct Requests {
+    pub schedule: ScheduleSpec,
+    pub forecast: Option<heatflex_env::Forecast>,
+    pub guard: Option<GuardSettings>,
+}
+
+impl Requests {
+    pub(crate) fn none() -> Self {
+        Self {
+            schedule: ScheduleSpec::None,
+            forecast: None,
+            guard: None,
+        }
+    }
+}
+
+/// One season run of `policy` from the initial state; with a guard, inside the delivery guard
 /// holding the schedule's congested PTUs (returns the control steps it changed).
 pub(crate) fn season(
     data: &Dataset,
@@ -166,10 +184,13 @@ pub(crate) fn season(
     spec: &EvaluationSpec,
     period: Period,
     policy: &str,
-    schedule: ScheduleSpec,
-    forecast: Option<heatflex_env::Forecast>,
-    guard: Option<GuardSettings>,
+    requests: Requests,
 ) -> anyhow::Result<(RunOutcome, usize)> {
+    let Requests {
+        schedule,
+        forecast,
+        guard,
+    } = requests;
     let mut plant = NativePlant::new(
         spec.params,
         Arc::clone(&data.weather),
@@ -251,16 +272,7 @@ pub fn evaluate(
     };
     let mut results = Vec::new();
     for policy in &spec.policies {
-        let (baseline, _) = season(
-            data,
-            controllers,
-            spec,
-            period,
-            policy,
-            ScheduleSpec::None,
-            None,
-            None,
-        )?;
+        let (baseline, _) = season(data, controllers, spec, period, policy, Requests::none())?;
         step(&mut done)?;
         let flexibility = flex_of(policy);
         let mut result = PolicyResult {
@@ -284,9 +296,11 @@ pub fn evaluate(
                 spec,
                 period,
                 policy,
-                ScheduleSpec::Fixed(schedule),
-                Some(baseline.realised.clone()),
-                None,
+                Requests {
+                    schedule: ScheduleSpec::Fixed(schedule),
+                    forecast: Some(baseline.realised.clone()),
+                    guard: None,
+                },
             )?;
             step(&mut done)?;
             let (with, without) = (

@@ -10,7 +10,7 @@ use heatflex_house::Dataset;
 use serde::Serialize;
 
 use crate::controllers::Controllers;
-use crate::evaluation::{EvaluationSpec, season};
+use crate::evaluation::{EvaluationSpec, Requests, season};
 
 /// One flexibility policy's season without and with the guard.
 #[derive(Debug, Clone, Serialize)]
@@ -41,23 +41,15 @@ pub fn compare(
     };
     let mut rows = Vec::new();
     for policy in spec.policies.iter().filter(|p| flexible(p)) {
-        let run = |schedule: ScheduleSpec, forecast, guard| {
-            season(
-                data,
-                controllers,
-                spec,
-                period,
-                policy,
-                schedule,
-                forecast,
-                guard,
-            )
+        let run = |requests| season(data, controllers, spec, period, policy, requests);
+        let (baseline, _) = run(Requests::none())?;
+        let answering = |guard| Requests {
+            schedule: ScheduleSpec::Fixed(spec.window.schedule(period)),
+            forecast: Some(baseline.realised.clone()),
+            guard,
         };
-        let (baseline, _) = run(ScheduleSpec::None, None, None)?;
-        let schedule = || ScheduleSpec::Fixed(spec.window.schedule(period));
-        let forecast = Some(baseline.realised.clone());
-        let (alone, _) = run(schedule(), forecast.clone(), None)?;
-        let (guarded, interventions) = run(schedule(), forecast, Some(guard))?;
+        let (alone, _) = run(answering(None))?;
+        let (guarded, interventions) = run(answering(Some(guard)))?;
         rows.push(GuardRow {
             policy: policy.clone(),
             without_requests: baseline.kpis,

@@ -377,6 +377,43 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
             );
         }
     }
+    // The same day asked in Europe/Stockholm (the same instants): answered against the
+    // D-Prognosis already sent, with options that deliver.
+    let stockholm = peer.cmd(json!({
+        "cmd": "flex_request", "period": tomorrow.to_string(), "time_zone": TZ,
+        "congestion_point": CONGESTION_POINT, "expires_in_minutes": expires_in,
+        "isps": [
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+            {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}
+        ]
+    }));
+    let second = peer.wait(
+        "FlexOffer",
+        json!({"FlexRequestMessageID": stockholm["message_id"]}),
+    );
+    assert_eq!(second["attrs"]["TimeZone"], TZ);
+    assert_eq!(second["attrs"]["D-PrognosisMessageID"], json!(prognosis_id));
+    let second_id = logged(&app, stockholm["conversation_id"].as_str().unwrap(), |m| {
+        m["message_type"] == "FlexOffer" && m["direction"] == "out"
+    })
+    .await["record_id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let second_offer: Value = app
+        .get(&format!("/v1/flex-offers/{second_id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    for o in second_offer["options"].as_array().unwrap() {
+        assert!(
+            o["tradeoffs"]["delivered_share"].as_f64().unwrap() >= 0.8,
+            "{o}"
+        );
+    }
+
     // The DSO's package accepted both (its responses are recorded against what heatflex sent).
     // (The answer may be recorded before the delivery is: the peer answers asynchronously.)
     logged(&app, &conversation, |m| {

@@ -528,7 +528,8 @@ async fn on_flex_request(
     send(state, peer.0, peer.1, &meta, element, links)
         .await
         .map_err(internal)?;
-    Ok(Some(offer.id))
+    // The received FlexRequest's record is the stored request (its answer names the offer).
+    Ok(Some(answer.id))
 }
 
 /// The account whose buildings sit on the request's congestion point (the account of the first
