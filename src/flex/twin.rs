@@ -40,9 +40,9 @@ impl Default for TwinSettings {
             // says where the house stands, an older one mostly reflects a controller state that
             // no longer holds.
             measurement_max_age_s: 24 * 3600,
-            // The shipped policies cycle 16–20 times a winter day (72–90 min per cycle on the
-            // January–March days measured in docs/api.md): two hours spans a cycle wherever it
-            // starts.
+            // The shipped policies start the compressor 11–20 times a winter day (cycles of
+            // 72–130 min on the January–March days measured in docs/api.md): two hours is about
+            // one cycle.
             prognosis_averaging_s: 2 * 3600,
         }
     }
