@@ -1,5 +1,6 @@
 //! Latency of `POST /v1/flex-requests` over real HTTP on loopback: one day, 15-minute ISPs,
-//! three options (the three flexibility policies), 200 requests in one run; prints p50 and p99,
+//! the building's policy at three comfort-band shares inside the delivery guard and once without
+//! it (the default options), 200 requests over 20 January days in one run; prints p50 and p99,
 //! and the same for `GET /health` in the same run as the floor of the HTTP stack.
 //! Uses the shipped policies when they include flexibility policies, else policies from a smoke
 //! run of the training pipeline.
@@ -70,7 +71,7 @@ fn main() {
         for i in 0..3 {
             assert!(app.post("/v1/flex-requests", &request(i)).await.status().is_success());
         }
-        let (mut flex, mut health) = (Vec::new(), Vec::new());
+        let (mut flex, mut health, mut offered) = (Vec::new(), Vec::new(), 0usize);
         for i in 0..200 {
             let body = request(i);
             let t = Instant::now();
@@ -78,7 +79,8 @@ fn main() {
             assert_eq!(r.status(), reqwest::StatusCode::CREATED);
             let answer: serde_json::Value = r.json().await.unwrap();
             flex.push(t.elapsed().as_secs_f64() * 1000.0);
-            assert_eq!(answer["offer"]["options"].as_array().unwrap().len(), 3);
+            assert_eq!(answer["response"]["result"], "Accepted");
+            offered += answer["offer"]["options"].as_array().map_or(0, Vec::len);
             let t = Instant::now();
             app.get("/health").await.bytes().await.unwrap();
             health.push(t.elapsed().as_secs_f64() * 1000.0);
@@ -87,7 +89,8 @@ fn main() {
         health.sort_by(f64::total_cmp);
         println!("policies: {}", policies.display());
         println!(
-            "POST /v1/flex-requests (1 day, PT15M, 3 options), 200 requests: p50 {:.1} ms, p99 {:.1} ms",
+            "POST /v1/flex-requests (1 day, PT15M, the building's policy at 3 band shares and unguarded), 200 requests ({} options offered): p50 {:.1} ms, p99 {:.1} ms",
+            offered,
             percentile(&flex, 0.5),
             percentile(&flex, 0.99)
         );

@@ -1,15 +1,78 @@
 //! The controllers the service can run, by name: the rule-based benchmark and every policy of
-//! the shipped manifest.
+//! the shipped manifest. An ONNX Runtime session is built (and its file checked) once: a run
+//! takes an idle session of its policy, or builds one when all are busy, and gives it back when
+//! it ends, so a busy server keeps about one session per policy per concurrent run.
 
+use std::collections::HashMap;
 use std::path::Path;
+use std::sync::{Arc, Mutex};
 
-use heatflex_env::{Controller, Mode, Rbc};
-use heatflex_policy::{Manifest, PolicyError, manifest};
+use heatflex_env::{Action, Controller, ControllerError, Mode, Observation, Rbc};
+use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 
 /// The controllers available to this process.
 #[derive(Debug, Clone, Default)]
 pub struct Controllers {
     manifest: Option<Manifest>,
+    sessions: Arc<SessionPool>,
+}
+
+/// Idle ONNX policies by name, ready for the next run.
+#[derive(Debug, Default)]
+struct SessionPool {
+    idle: Mutex<HashMap<String, Vec<OnnxPolicy>>>,
+}
+
+/// Idle sessions kept per policy: more concurrent runs than this build their own and drop them.
+const MAX_IDLE_PER_POLICY: usize = 16;
+
+impl SessionPool {
+    fn take(&self, name: &str) -> Option<OnnxPolicy> {
+        self.idle
+            .lock()
+            .ok()
+            .and_then(|mut idle| idle.get_mut(name).and_then(Vec::pop))
+    }
+
+    fn give_back(&self, policy: OnnxPolicy) {
+        if let Ok(mut idle) = self.idle.lock() {
+            let list = idle.entry(policy.name().to_owned()).or_default();
+            if list.len() < MAX_IDLE_PER_POLICY {
+                list.push(policy);
+            }
+        }
+    }
+}
+
+/// An ONNX policy borrowed from the pool for one run (returned when dropped). The policy has no
+/// state between steps, so the next run gets it as good as new.
+struct PooledPolicy {
+    policy: Option<OnnxPolicy>,
+    pool: Arc<SessionPool>,
+}
+
+impl Controller for PooledPolicy {
+    fn name(&self) -> &str {
+        self.policy.as_ref().map_or("", |p| p.name())
+    }
+
+    fn act(&mut self, observation: &Observation) -> Result<Action, ControllerError> {
+        match self.policy.as_mut() {
+            Some(p) => p.act(observation),
+            None => Err(ControllerError {
+                controller: String::new(),
+                reason: "the policy was returned".into(),
+            }),
+        }
+    }
+}
+
+impl Drop for PooledPolicy {
+    fn drop(&mut self) {
+        if let Some(p) = self.policy.take() {
+            self.pool.give_back(p);
+        }
+    }
 }
 
 /// A controller that cannot be had.
@@ -38,7 +101,10 @@ impl Controllers {
             }
             _ => None,
         };
-        Ok(Self { manifest })
+        Ok(Self {
+            manifest,
+            sessions: Arc::default(),
+        })
     }
 
     pub fn manifest(&self) -> Option<&Manifest> {
@@ -63,17 +129,57 @@ impl Controllers {
             .unwrap_or(Mode::Comfort)
     }
 
-    /// A fresh controller of the given name.
+    /// A controller of the given name for one run: a fresh RBC, or an ONNX policy from the pool.
     pub fn build(&self, name: &str) -> Result<Box<dyn Controller>, ControllerLookupError> {
         if name == "rbc" {
             return Ok(Box::new(Rbc::default()));
         }
         match &self.manifest {
-            Some(m) if m.entry(name).is_some() => Ok(Box::new(m.open(name)?)),
+            Some(m) if m.entry(name).is_some() => {
+                let policy = match self.sessions.take(name) {
+                    Some(p) => p,
+                    None => m.open(name)?,
+                };
+                Ok(Box::new(PooledPolicy {
+                    policy: Some(policy),
+                    pool: Arc::clone(&self.sessions),
+                }))
+            }
             _ => Err(ControllerLookupError::Unknown {
                 name: name.to_owned(),
                 available: self.available().join(", "),
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_onnx_session_is_built_once_and_reused_run_after_run() {
+        let controllers = Controllers::discover(None).unwrap();
+        let idle = || {
+            controllers
+                .sessions
+                .idle
+                .lock()
+                .unwrap()
+                .get("comfort")
+                .map_or(0, Vec::len)
+        };
+        assert_eq!(idle(), 0);
+        let first = controllers.build("comfort").unwrap();
+        let second = controllers.build("comfort").unwrap();
+        assert_eq!(idle(), 0, "both runs hold one");
+        drop(first);
+        drop(second);
+        assert_eq!(idle(), 2, "given back when the runs end");
+        let mut again = controllers.build("comfort").unwrap();
+        assert_eq!(idle(), 1, "taken from the pool, not built");
+        let action = again.act(&Observation::default()).unwrap();
+        assert!(action.offset_steps().abs() <= 3);
+        assert_eq!(again.name(), "comfort");
     }
 }

@@ -257,36 +257,49 @@ pub fn compute_options(
     let hours = day.isp_s as f64 / 3600.0;
     // The policy sees the request as it was made; the guard holds the same range.
     let congested = energy_bounds(requested, &forecast, hours);
-    let mut options = Vec::new();
-    for share in rules.offers.band_shares {
-        let plan = GuardPlan {
-            settings: guard_for_share(&rules.guard, share),
-            targets: congested.clone(),
-        };
-        let run = twin.run(end, &congested, Some(&forecast), Some(&plan))?;
-        options.push(option_of(
-            twin,
-            &run,
-            &baseline,
-            &forecast,
-            requested,
-            Some(share),
-            &rules.pricing,
-        ));
-    }
-    if rules.offers.offer_unguarded {
-        let run = twin.run(end, &congested, Some(&forecast), None)?;
-        options.push(option_of(
-            twin,
-            &run,
-            &baseline,
-            &forecast,
-            requested,
-            None,
-            &rules.pricing,
-        ));
-    }
-    Ok(options)
+    let guards: Vec<Option<f64>> = rules
+        .offers
+        .band_shares
+        .iter()
+        .map(|s| Some(*s))
+        .chain(rules.offers.offer_unguarded.then_some(None))
+        .collect();
+    // The runs are independent: each on its own thread.
+    let runs: Vec<anyhow::Result<TwinRun>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = guards
+            .iter()
+            .map(|share| {
+                let plan = share.map(|share| GuardPlan {
+                    settings: guard_for_share(&rules.guard, share),
+                    targets: congested.clone(),
+                });
+                let (congested, forecast) = (&congested, &forecast);
+                scope.spawn(move || twin.run(end, congested, Some(forecast), plan.as_ref()))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("an option's run panicked")))
+            })
+            .collect()
+    });
+    guards
+        .into_iter()
+        .zip(runs)
+        .map(|(share, run)| {
+            Ok(option_of(
+                twin,
+                &run?,
+                &baseline,
+                &forecast,
+                requested,
+                share,
+                &rules.pricing,
+            ))
+        })
+        .collect()
 }
 
 /// The options worth offering: those delivering at least the configured share of the requested
