@@ -35,8 +35,9 @@ pub struct GuardSettings {
     /// The cap rule multiplies by it, the floor rule divides by it.
     pub step_energy_margin: f64,
     /// While holding the compressor off, the circulation pump is stopped once the tank is within
-    /// this of the compressor's restart temperature at the lowest setpoint (K): one control step
-    /// of the pump at full flow draws the reference tank down by about that much.
+    /// this of the compressor's restart temperature at the lowest setpoint (K): a few control
+    /// steps of the radiators' draw (3–7 kW from the reference tank's 3.1 MJ/K, 0.3–0.7 K per
+    /// step).
     pub tank_reserve_k: f64,
 }
 
