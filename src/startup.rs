@@ -96,6 +96,7 @@ impl Application {
             data,
             controllers,
             settings: settings.service,
+            warm_starts: Arc::default(),
         };
         Ok(Self {
             state: AppState {

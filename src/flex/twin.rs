@@ -2,7 +2,8 @@
 //! a controller over the day (and a rebound window after it) with or without requests. Pure CPU
 //! work: callers run it on a blocking thread.
 
-use std::sync::Arc;
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
@@ -91,7 +92,74 @@ pub struct Twin<'a> {
     start_state: NativePlant,
 }
 
+/// Warmed-up start states of twins, by a key naming everything a warm-up depends on (the caller
+/// builds it: building and its parameters, policy, the day's instants, the measurement and the
+/// signals used). A warm-up is a deterministic function of those, so a hit is the same state the
+/// warm-up would reach; a changed input is a different key. Bounded; the oldest entry goes first.
+#[derive(Debug, Default)]
+pub struct WarmStarts {
+    states: Mutex<(HashMap<String, NativePlant>, VecDeque<String>)>,
+}
+
+impl WarmStarts {
+    /// Start states kept (a few hundred kB).
+    pub const CAPACITY: usize = 512;
+
+    fn get(&self, key: &str) -> Option<NativePlant> {
+        self.states.lock().ok()?.0.get(key).cloned()
+    }
+
+    fn put(&self, key: String, state: NativePlant) {
+        if let Ok(mut guard) = self.states.lock() {
+            let (states, order) = &mut *guard;
+            if states.insert(key.clone(), state).is_none() {
+                order.push_back(key);
+            }
+            while order.len() > Self::CAPACITY {
+                if let Some(old) = order.pop_front() {
+                    states.remove(&old);
+                }
+            }
+        }
+    }
+
+    /// Entries held.
+    pub fn len(&self) -> usize {
+        self.states.lock().map_or(0, |s| s.0.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 impl<'a> Twin<'a> {
+    /// [`Twin::warm_up`], or the start state `cache` holds under `key` (stored there after a
+    /// warm-up).
+    pub fn warm_up_cached(
+        inputs: TwinInputs<'a>,
+        params: HouseParams,
+        controller: &str,
+        day: IspDay,
+        settings: &TwinSettings,
+        (cache, key): (&WarmStarts, &str),
+    ) -> anyhow::Result<Self> {
+        if let Some(start_state) = cache.get(key) {
+            return Ok(Self {
+                data: inputs.data,
+                signals: inputs.signals,
+                controllers: inputs.controllers,
+                params,
+                controller: controller.to_owned(),
+                day,
+                start_state,
+            });
+        }
+        let twin = Self::warm_up(inputs, params, controller, day, settings)?;
+        cache.put(key.to_owned(), twin.start_state.clone());
+        Ok(twin)
+    }
+
     /// Warms the house up with `controller` to the day's start, under the day's `signals`. With a
     /// measurement taken during the warm-up, the warm-up stops at its instant (rounded down to a
     /// control step), the measured indoor and tank temperatures replace the simulated ones (the
@@ -257,5 +325,60 @@ mod tests {
             measured_indoor < indoor - 0.4,
             "{measured_indoor} °C against the simulated {indoor} °C"
         );
+    }
+
+    #[test]
+    fn a_cached_start_state_is_the_warm_ups_and_a_new_key_warms_up_again() {
+        let data = Dataset::embedded().unwrap();
+        let controllers = Controllers::discover(None).unwrap();
+        let tz = parse_time_zone("Europe/Stockholm").unwrap();
+        let day = IspDay::new("2024-01-15".parse().unwrap(), tz, 900).unwrap();
+        let settings = TwinSettings::default();
+        let inputs = TwinInputs {
+            data: &data,
+            signals: &data.signals,
+            controllers: &controllers,
+            measurement: None,
+        };
+        let cache = WarmStarts::default();
+        let run = |twin: &Twin<'_>| twin.run(day.end_s, &[], None, None).unwrap().isp_energy_kwh;
+        let first = Twin::warm_up_cached(
+            inputs,
+            HouseParams::default(),
+            "rbc",
+            day,
+            &settings,
+            (&cache, "a"),
+        )
+        .unwrap();
+        assert_eq!(cache.len(), 1);
+        let again = Twin::warm_up_cached(
+            inputs,
+            HouseParams::default(),
+            "rbc",
+            day,
+            &settings,
+            (&cache, "a"),
+        )
+        .unwrap();
+        let fresh = Twin::warm_up(inputs, HouseParams::default(), "rbc", day, &settings).unwrap();
+        assert_eq!(
+            run(&again),
+            run(&fresh),
+            "a hit is the state a warm-up reaches"
+        );
+        assert_eq!(again.start_temperatures(), first.start_temperatures());
+        let other_day = IspDay::new("2024-01-16".parse().unwrap(), tz, 900).unwrap();
+        let other = Twin::warm_up_cached(
+            inputs,
+            HouseParams::default(),
+            "rbc",
+            other_day,
+            &settings,
+            (&cache, "b"),
+        )
+        .unwrap();
+        assert_eq!(cache.len(), 2);
+        assert_ne!(other.start_temperatures(), first.start_temperatures());
     }
 }

@@ -4,6 +4,8 @@
 //! and every record stored in one transaction. The JSON API and the UFTP agent both answer through
 //! [`Services::answer_flex_request`].
 
+use std::sync::Arc;
+
 use chrono::{DateTime, FixedOffset};
 
 use super::prognoses::{day_of, expand_prognosis, isp_numbers};
@@ -370,18 +372,33 @@ impl Services {
             guard: super::buildings::guard_settings(building),
         };
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
+        let warm_starts = Arc::clone(&self.warm_starts);
+        let keys: Vec<String> = policies
+            .iter()
+            .map(|p| {
+                super::warm_key(
+                    building,
+                    p,
+                    &day,
+                    measurement.as_ref(),
+                    &submitted,
+                    &rules.twin,
+                )
+            })
+            .collect();
         let policies = policies.to_vec();
         blocking(move || {
             let (signals, sources) = day_signals(&data, &day, &rules.twin, &zone, &submitted);
             let mut options = Vec::new();
-            for policy in &policies {
+            for (policy, key) in policies.iter().zip(&keys) {
                 let inputs = TwinInputs {
                     data: &data,
                     signals: &signals,
                     controllers: &controllers,
                     measurement: measurement.as_ref(),
                 };
-                let twin = Twin::warm_up(inputs, params, policy, day, &rules.twin)?;
+                let cached = (warm_starts.as_ref(), key.as_str());
+                let twin = Twin::warm_up_cached(inputs, params, policy, day, &rules.twin, cached)?;
                 options.extend(offers::compute_options(
                     &twin,
                     &requested,

@@ -30,8 +30,12 @@ pub use prognoses::NewPrognosis;
 
 use crate::controllers::Controllers;
 use crate::domain::Clock;
+use crate::domain::IspDay;
+use crate::domain::measurement::Measurement;
+use crate::domain::records::Building;
+use crate::domain::signals::SubmittedSignals;
 use crate::flex::offers::{OfferSettings, Pricing};
-use crate::flex::twin::TwinSettings;
+use crate::flex::twin::{TwinSettings, WarmStarts};
 use crate::store::Database;
 
 /// How the use cases behave (part of the settings tree, `crate::config`).
@@ -70,6 +74,8 @@ pub struct Services {
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,
     pub settings: ServiceSettings,
+    /// Twins' warmed-up start states, per process (`crate::flex::twin::WarmStarts`).
+    pub warm_starts: Arc<WarmStarts>,
 }
 
 fn new_id() -> String {
@@ -101,6 +107,34 @@ fn page(
         ));
     }
     Ok((limit, offset))
+}
+
+/// The key of a twin's warm start: everything the warm-up reads (see `WarmStarts`).
+fn warm_key(
+    building: &Building,
+    policy: &str,
+    day: &IspDay,
+    measurement: Option<&Measurement>,
+    submitted: &[SubmittedSignals],
+    settings: &TwinSettings,
+) -> String {
+    let signals: Vec<String> = submitted
+        .iter()
+        .map(|s| format!("{}/{}/{}", s.zone, s.date, s.updated_at))
+        .collect();
+    format!(
+        "{}|{:?}|{}|{}|{}|{}|{}|{}|{}|{}",
+        building.id,
+        building.parameters,
+        building.bidding_zone,
+        policy,
+        day.start_s,
+        day.end_s,
+        day.shift_days,
+        measurement.map_or("-", |m| m.id.as_str()),
+        signals.join(","),
+        settings.warmup_days,
+    )
 }
 
 /// Runs CPU work (simulation, inference) off the async runtime.

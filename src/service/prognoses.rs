@@ -260,6 +260,15 @@ impl Services {
             Arc::clone(&self.controllers),
             self.settings.twin,
         );
+        let key = super::warm_key(
+            building,
+            policy,
+            &day,
+            measurement.as_ref(),
+            &submitted,
+            &settings,
+        );
+        let warm_starts = Arc::clone(&self.warm_starts);
         let policy = policy.to_owned();
         blocking(move || {
             let (signals, sources) = day_signals(&data, &day, &settings, &zone, &submitted);
@@ -269,7 +278,8 @@ impl Services {
                 controllers: &controllers,
                 measurement: measurement.as_ref(),
             };
-            let twin = Twin::warm_up(inputs, params, &policy, day, &settings)?;
+            let cached = (warm_starts.as_ref(), key.as_str());
+            let twin = Twin::warm_up_cached(inputs, params, &policy, day, &settings, cached)?;
             Ok((
                 offers::prognosis(&twin, settings.prognosis_averaging_s)?,
                 sources,
