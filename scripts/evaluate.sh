@@ -56,7 +56,7 @@ for file in report.md kpis.csv days.csv results.json; do
 done
 for plot in regression day indoor-distribution; do
   for ext in svg png; do
-    curl -fsS "$BASE_URL/v1/evaluations/$id/plots/$plot.$ext" -o "$OUT/$plot.$ext"
+    curl -fsS -H "authorization: Bearer $TOKEN" "$BASE_URL/v1/evaluations/$id/plots/$plot.$ext" -o "$OUT/$plot.$ext"
   done
 done
 # RESULTS_MD: also write a results page (the report, then the pictures) that links the files

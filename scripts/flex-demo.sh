@@ -4,15 +4,19 @@
 # D-prognosis, answer a DSO FlexRequest for the congestion point (the houses answer together),
 # print the offer's options with their trade-offs, and order the cheapest one. The day is tomorrow
 # in Stockholm unless PERIOD (YYYY-MM-DD) says otherwise.
+# The API token is HEATFLEX_TOKEN, else the one the server's first start wrote next to its
+# database (heatflex.admin-token in the project folder for ./scripts/run.sh; HEATFLEX_DB moves it).
 #   BASE_URL=http://127.0.0.1:8080 [PERIOD=2027-01-15] scripts/flex-demo.sh
 set -euo pipefail
 BASE_URL="${1:-${BASE_URL:-http://127.0.0.1:8080}}"
+db="${HEATFLEX_DB:-$(dirname "$0")/../heatflex.db}"
+TOKEN="${HEATFLEX_TOKEN:-$(cat "${db%.*}.admin-token")}"
 PERIOD="${PERIOD:-$(TZ=Europe/Stockholm date -d tomorrow +%F)}"
 json() { python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1], {'d': d}))" "$1"; }
 call() { # method path [body]: prints the body, fails on a non-2xx answer
   local out status
   out=$(mktemp)
-  status=$(curl -sS -o "$out" -w '%{http_code}' -X "$1" "$BASE_URL$2" -H 'content-type: application/json' ${3:+--data "$3"})
+  status=$(curl -sS -o "$out" -w '%{http_code}' -X "$1" "$BASE_URL$2" -H "authorization: Bearer $TOKEN" -H 'content-type: application/json' ${3:+--data "$3"})
   if [ "${status:0:1}" != 2 ]; then
     echo "$1 $2 -> HTTP $status: $(cat "$out")" >&2
     rm -f "$out"

@@ -42,6 +42,12 @@ enum Command {
     /// UFTP signing keys.
     #[command(subcommand)]
     Keys(KeysCommand),
+    /// Aggregator accounts (against the database).
+    #[command(subcommand)]
+    Accounts(crate::access_cli::AccountsCommand),
+    /// API tokens (against the database).
+    #[command(subcommand)]
+    Tokens(crate::access_cli::TokensCommand),
 }
 
 #[derive(Debug, Subcommand)]
@@ -261,6 +267,8 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
         Command::Report(ReportCommand::Policies(args)) => report_policies(args),
         Command::Report(ReportCommand::Guard(args)) => report_guard(args),
         Command::Simulate(args) => simulate_period(args),
+        Command::Accounts(command) => crate::access_cli::accounts(command),
+        Command::Tokens(command) => crate::access_cli::tokens_command(command),
     }
 }
 

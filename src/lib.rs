@@ -20,6 +20,7 @@
 //! part of the application state. Records are read and written under their owner; evaluation
 //! jobs and the UFTP outbox are claimed from the store under leases (`workers`).
 
+pub mod access_cli;
 pub mod api;
 pub mod cli;
 pub mod config;

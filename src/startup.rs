@@ -11,7 +11,7 @@ use utoipa_swagger_ui::SwaggerUi;
 use crate::config::Settings;
 use crate::controllers::Controllers;
 use crate::service::Services;
-use crate::store::{Store, UftpLog};
+use crate::store::{Accounts, Store, UftpLog};
 use crate::uftp::UftpState;
 use crate::uftp::agent::Agent;
 use crate::{api, http, uftp, workers};
@@ -48,16 +48,26 @@ fn routes() -> OpenApiRouter<AppState> {
 
 /// The OpenAPI document the service serves (also committed as `openapi/openapi.json`).
 pub fn openapi_json() -> String {
-    let (_, api) = routes().split_for_parts();
-    api.to_pretty_json().expect("the document serialises")
+    openapi().to_pretty_json().expect("the document serialises")
+}
+
+fn openapi() -> utoipa::openapi::OpenApi {
+    let (_, mut api) = routes().split_for_parts();
+    api::document_security(&mut api);
+    api
 }
 
 /// The complete HTTP application for a state.
 pub fn router(state: AppState, settings: &Settings) -> axum::Router {
     http::set_body_limit(settings.limits.body_limit_bytes);
-    let (router, api) = routes().split_for_parts();
+    let (router, _) = routes().split_for_parts();
+    let authenticate = axum::middleware::from_fn_with_state(
+        api::AppState::from_ref(&state),
+        api::caller::authenticate,
+    );
     router
-        .merge(SwaggerUi::new("/docs").url("/api-docs/openapi.json", api))
+        .merge(SwaggerUi::new("/docs").url("/api-docs/openapi.json", openapi()))
+        .layer(authenticate)
         .layer(DefaultBodyLimit::max(settings.limits.body_limit_bytes))
         .layer(tower_http::trace::TraceLayer::new_for_http())
         .with_state(state)
@@ -97,7 +107,17 @@ impl Application {
             controllers,
             settings: settings.service,
             warm_starts: Arc::default(),
+            link_key: Arc::new(store.link_key().await?),
         };
+        if let Some(secret) = services.first_admin_token().await? {
+            let path = admin_token_path(&settings.database);
+            write_owner_only(&path, secret.reveal())
+                .map_err(|e| anyhow::anyhow!("writing the first admin token to {}: {e}", path.display()))?;
+            tracing::warn!(
+                file = %path.display(),
+                "first start: an admin token of account `local` was made and written to this file (owner-only); send it as `Authorization: Bearer <token>`"
+            );
+        }
         Ok(Self {
             state: AppState {
                 services,
@@ -127,6 +147,26 @@ impl Application {
         self.store.close().await;
         Ok(())
     }
+}
+
+/// Where the first start of a database leaves its admin token: next to the database file
+/// (`heatflex.db` → `heatflex.admin-token`).
+pub fn admin_token_path(database: &std::path::Path) -> std::path::PathBuf {
+    database.with_extension("admin-token")
+}
+
+/// Writes a secret to a file only its owner can read (mode 0600, also when it existed).
+fn write_owner_only(path: &std::path::Path, secret: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)?;
+    file.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+    writeln!(file, "{secret}")
 }
 
 /// Resolves on SIGINT or SIGTERM.

@@ -100,6 +100,24 @@ async fn lifecycle_results_and_downloads() {
         let at = bytes.windows(magic.len()).position(|w| w == magic);
         assert!(at.is_some_and(|i| i < 200), "{file} is a {kind}");
     }
+    // A browser's way in: a short-lived signed link, no token.
+    let path = format!("/v1/evaluations/{id}/plots/day.png");
+    let link: Value = app
+        .post("/v1/links", &json!({"path": path}))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let r = app
+        .anonymous
+        .get(app.url(link["url"].as_str().unwrap()))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK, "{link}");
+    assert!(r.bytes().await.unwrap().starts_with(b"\x89PNG"));
+    let r = app.anonymous.get(app.url(&path)).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "not without the link");
     assert_eq!(
         app.get(&format!("/v1/evaluations/{id}/plots/pie.svg"))
             .await

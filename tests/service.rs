@@ -19,7 +19,9 @@ use heatflex_house::Dataset;
 
 async fn services(dir: &tempfile::TempDir) -> Services {
     let store = Store::open(&dir.path().join("h.db")).await.unwrap();
+    let link_key = Arc::new(heatflex::store::Accounts::link_key(&store).await.unwrap());
     Services {
+        link_key,
         db: Arc::new(store),
         evaluation_wake: Arc::new(tokio::sync::Notify::new()),
         data: Arc::new(Dataset::embedded().unwrap()),

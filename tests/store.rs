@@ -29,11 +29,38 @@ async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
         comfort_max_c: 22.0,
         created_at: "2026-12-16T00:00:00.000Z".into(),
     };
-    store
-        .insert_building(&Owner::local(), &building)
-        .await
-        .unwrap();
+    assert!(
+        store
+            .insert_building(&Owner::local(), &building)
+            .await
+            .unwrap()
+    );
     (store, building.id)
+}
+
+#[tokio::test]
+async fn a_congestion_point_belongs_to_the_first_account_registered_on_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, id) = store_with_building(&dir).await;
+    let local = store.building(&Owner::local(), &id).await.unwrap().unwrap();
+    let north = Owner::parse("north").unwrap();
+    let mut theirs = Building {
+        id: "b-2".into(),
+        ..local.clone()
+    };
+    assert!(!store.insert_building(&north, &theirs).await.unwrap());
+    assert!(store.building(&north, "b-2").await.unwrap().is_none(), "nothing written");
+    theirs.congestion_point = "ean.871685900012636544".into();
+    assert!(store.insert_building(&north, &theirs).await.unwrap());
+    let again = Building {
+        id: "b-3".into(),
+        ..local
+    };
+    assert!(
+        store.insert_building(&Owner::local(), &again).await.unwrap(),
+        "the owner adds more buildings on its congestion point"
+    );
+    store.close().await;
 }
 
 fn job(id: &str, building_id: &str) -> EvaluationJob {

@@ -1,22 +1,150 @@
-//! The account a JSON API call acts for, as an extractor: handlers ask for a [`Caller`] and hand
-//! its owner to the service, which scopes every read and write by it.
+//! Who a JSON API call acts for. A middleware authenticates every `/v1/*` request before any
+//! other extractor runs (a bearer token, or a signed link to a picture or file), so that an
+//! unauthenticated call gets 401 whatever else is wrong with it; the extractors then check the
+//! scope the handler needs (403) and hand the account to the service, which scopes every read and
+//! write by it.
 
-use std::convert::Infallible;
-
-use axum::extract::FromRequestParts;
+use axum::extract::{FromRequestParts, Query, Request, State};
 use axum::http::request::Parts;
+use axum::http::{HeaderValue, Method, Uri, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
 
+use super::AppState;
 use crate::domain::Owner;
+use crate::domain::access::{Principal, Scope};
+use crate::http::problem::AppError;
+use crate::service::Services;
 
-/// The calling account. A single-tenant installation has one account, `local`, and every call
-/// acts for it; API tokens will name the account instead (the extractor is where they are read).
+/// Authenticates `/v1/*` requests and leaves their [`Principal`] in the request's extensions.
+pub async fn authenticate(
+    State(state): State<AppState>,
+    mut request: Request,
+    next: Next,
+) -> Response {
+    if !request.uri().path().starts_with("/v1/") {
+        return next.run(request).await;
+    }
+    // Only what the check reads crosses the await: a request body is not `Sync`.
+    let authorization = request.headers().get(header::AUTHORIZATION).cloned();
+    let uri = request.uri().clone();
+    match principal(&state.services, authorization, &uri).await {
+        Ok(principal) => {
+            request.extensions_mut().insert(principal);
+            next.run(request).await
+        }
+        Err(e) => e.into_response(),
+    }
+}
+
+fn unauthenticated(detail: impl Into<String>) -> AppError {
+    AppError::Unauthenticated {
+        detail: detail.into(),
+    }
+}
+
+/// The query of a signed link.
+#[derive(Deserialize)]
+struct LinkQuery {
+    account: String,
+    expires: i64,
+    signature: String,
+}
+
+async fn principal(
+    services: &Services,
+    authorization: Option<HeaderValue>,
+    uri: &Uri,
+) -> Result<Principal, AppError> {
+    if let Some(value) = authorization {
+        let presented = value
+            .to_str()
+            .ok()
+            .and_then(|v| v.split_once(' '))
+            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+            .map(|(_, token)| token.trim())
+            .ok_or_else(|| unauthenticated("the Authorization header must be `Bearer <token>`"))?;
+        return services.authenticate(presented).await?.ok_or_else(|| {
+            unauthenticated("the bearer token is not valid (unknown, revoked or malformed)")
+        });
+    }
+    if uri.query().is_some_and(|q| q.contains("signature=")) {
+        let Query(link) = Query::<LinkQuery>::try_from_uri(uri).map_err(|_| {
+            unauthenticated("a signed link needs `account`, `expires` and `signature`")
+        })?;
+        return services
+            .follow_link(uri.path(), &link.account, link.expires, &link.signature)
+            .map_err(|e| unauthenticated(format!("signed link refused: {e}")));
+    }
+    Err(unauthenticated(
+        "this call needs `Authorization: Bearer <token>` (see `heatflex tokens create`)",
+    ))
+}
+
+fn principal_of(parts: &Parts) -> Result<&Principal, AppError> {
+    // Only reachable without the middleware (a router built without it): refuse, never guess.
+    parts
+        .extensions
+        .get::<Principal>()
+        .ok_or_else(|| unauthenticated("the call was not authenticated"))
+}
+
+fn require(principal: &Principal, needed: Scope) -> Result<(), AppError> {
+    if principal.scope.allows(needed) {
+        Ok(())
+    } else {
+        Err(AppError::Forbidden {
+            needed,
+            have: principal.scope,
+        })
+    }
+}
+
+/// The calling account, for a call on its own records: `read` scope for GET and HEAD, `write`
+/// for everything else.
 #[derive(Debug, Clone)]
 pub struct Caller(pub Owner);
 
 impl<S: Send + Sync> FromRequestParts<S> for Caller {
-    type Rejection = Infallible;
+    type Rejection = AppError;
 
-    async fn from_request_parts(_parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
-        Ok(Caller(Owner::local()))
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        let principal = principal_of(parts)?;
+        let needed = if parts.method == Method::GET || parts.method == Method::HEAD {
+            Scope::Read
+        } else {
+            Scope::Write
+        };
+        require(principal, needed)?;
+        Ok(Caller(principal.account.clone()))
+    }
+}
+
+/// A caller that may read (whatever the method), with its full principal.
+#[derive(Debug, Clone)]
+pub struct Reader(pub Principal);
+
+impl<S: Send + Sync> FromRequestParts<S> for Reader {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        let principal = principal_of(parts)?;
+        require(principal, Scope::Read)?;
+        Ok(Reader(principal.clone()))
+    }
+}
+
+/// A caller with the `admin` scope: the installation-wide participant registry and message log.
+#[derive(Debug, Clone)]
+pub struct Admin(pub Principal);
+
+impl<S: Send + Sync> FromRequestParts<S> for Admin {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        let principal = principal_of(parts)?;
+        require(principal, Scope::Admin)?;
+        Ok(Admin(principal.clone()))
     }
 }

@@ -182,7 +182,8 @@ fn typed(content_type: &'static str, body: impl IntoResponse) -> Response {
 }
 
 /// A finished evaluation's report (markdown) or tables (CSV): `report.md`, `kpis.csv`, `days.csv`.
-#[utoipa::path(get, path = "/v1/evaluations/{id}/{file}", tag = "evaluations", params(("id" = String, Path), ("file" = String, Path, description = "report.md, kpis.csv or days.csv")),
+/// A browser reaches it with a bearer token or a signed link from `POST /v1/links`.
+#[utoipa::path(get, path = "/v1/evaluations/{id}/{file}", tag = "evaluations", params(("id" = String, Path), ("file" = String, Path, description = "report.md, kpis.csv or days.csv"), ("account" = Option<String>, Query, description = "signed link (POST /v1/links): its account"), ("expires" = Option<i64>, Query, description = "signed link: expiry, Unix seconds"), ("signature" = Option<String>, Query, description = "signed link: HMAC-SHA256, base64url")),
     responses((status = 200, content_type = "text/csv"), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json")))]
 pub async fn evaluation_file(
     State(state): State<AppState>,
@@ -210,7 +211,8 @@ pub async fn evaluation_file(
 }
 
 /// A picture of a finished evaluation: `regression`, `day` or `indoor-distribution`, `.svg` or `.png`.
-#[utoipa::path(get, path = "/v1/evaluations/{id}/plots/{file}", tag = "evaluations", params(("id" = String, Path), ("file" = String, Path, description = "e.g. regression.svg")),
+/// A browser's `<img src>` reaches it with a signed link from `POST /v1/links`.
+#[utoipa::path(get, path = "/v1/evaluations/{id}/plots/{file}", tag = "evaluations", params(("id" = String, Path), ("file" = String, Path, description = "e.g. regression.svg"), ("account" = Option<String>, Query, description = "signed link (POST /v1/links): its account"), ("expires" = Option<i64>, Query, description = "signed link: expiry, Unix seconds"), ("signature" = Option<String>, Query, description = "signed link: HMAC-SHA256, base64url")),
     responses((status = 200, content_type = "image/svg+xml"), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn evaluation_plot(
     State(state): State<AppState>,

@@ -35,7 +35,8 @@ pub async fn health(State(state): State<AppState>) -> Json<Health> {
 
 /// Register a building (a house with its congestion point and parameter overrides).
 #[utoipa::path(post, path = "/v1/buildings", tag = "buildings", request_body = NewBuilding,
-    responses((status = 201, body = Building), (status = 422, body = Problem, content_type = "application/problem+json")))]
+    responses((status = 201, body = Building), (status = 422, body = Problem, content_type = "application/problem+json"),
+              (status = 409, description = "The congestion point is served by another account", body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(name = %body.name))]
 pub async fn create_building(
     State(state): State<AppState>,
@@ -126,7 +127,10 @@ pub async fn list_buildings(
 
 /// The controllers: the rule-based benchmark and the shipped ONNX policies.
 #[utoipa::path(get, path = "/v1/policies", tag = "policies", responses((status = 200, body = [PolicyInfo])))]
-pub async fn list_policies(State(state): State<AppState>) -> Json<Vec<PolicyInfo>> {
+pub async fn list_policies(
+    State(state): State<AppState>,
+    _caller: Caller,
+) -> Json<Vec<PolicyInfo>> {
     let mut out = vec![PolicyInfo {
         name: "rbc".into(),
         kind: "rule-based".into(),

@@ -1,5 +1,6 @@
 //! The UFTP participant registry (`/v1/participants`) and the UFTP message log
-//! (`/v1/uftp/messages`).
+//! (`/v1/uftp/messages`): installation-wide, so `admin` only (whoever registers a DSO's key can
+//! sign as that DSO).
 
 use axum::Json;
 use axum::extract::{Path, Query, State};
@@ -9,6 +10,7 @@ use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
+use super::caller::Admin;
 use super::wire::{Participant, UftpMessage};
 use crate::http::extract::ValidJson;
 use crate::http::problem::{AppError, Problem};
@@ -44,6 +46,7 @@ pub struct MessageQuery {
 #[tracing::instrument(skip_all, fields(%role, %domain))]
 pub async fn put_participant(
     State(state): State<AppState>,
+    _admin: Admin,
     Path((role, domain)): Path<(String, String)>,
     ValidJson(body): ValidJson<NewParticipant>,
 ) -> Result<impl IntoResponse> {
@@ -57,7 +60,10 @@ pub async fn put_participant(
 
 #[utoipa::path(get, path = "/v1/participants", tag = "uftp",
     responses((status = 200, body = [Participant])))]
-pub async fn list_participants(State(state): State<AppState>) -> Result<Json<Vec<Participant>>> {
+pub async fn list_participants(
+    State(state): State<AppState>,
+    _admin: Admin,
+) -> Result<Json<Vec<Participant>>> {
     Ok(Json(
         state
             .services
@@ -74,6 +80,7 @@ pub async fn list_participants(State(state): State<AppState>) -> Result<Json<Vec
     responses((status = 200, body = Participant), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_participant(
     State(state): State<AppState>,
+    _admin: Admin,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<Json<Participant>> {
     Ok(Json(
@@ -86,6 +93,7 @@ pub async fn get_participant(
     responses((status = 204), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn delete_participant(
     State(state): State<AppState>,
+    _admin: Admin,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<StatusCode> {
     state.services.delete_participant(&domain, &role).await?;
@@ -97,6 +105,7 @@ pub async fn delete_participant(
     responses((status = 200, body = [UftpMessage]), (status = 422, body = Problem, content_type = "application/problem+json")))]
 pub async fn list_messages(
     State(state): State<AppState>,
+    _admin: Admin,
     Query(q): Query<MessageQuery>,
 ) -> Result<Json<Vec<UftpMessage>>> {
     Ok(Json(

@@ -3,6 +3,7 @@
 //! heatflex keeps. Nothing
 //! here knows HTTP, OpenAPI, SQL or XML.
 
+pub mod access;
 pub mod address;
 pub mod clock;
 pub mod jobs;

@@ -8,6 +8,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use crate::domain::access::Scope;
 use crate::service::ServiceError;
 
 /// An RFC 9457 problem document.
@@ -38,6 +39,12 @@ pub enum AppError {
     TooLarge { limit: usize },
     #[error("malformed JSON: {detail}")]
     Malformed { detail: String },
+    /// No credentials, or ones that prove nothing (401).
+    #[error("{detail}")]
+    Unauthenticated { detail: String },
+    /// Valid credentials whose scope does not allow the call (403).
+    #[error("this call needs a token with scope `{needed}`; this one has `{have}`")]
+    Forbidden { needed: Scope, have: Scope },
 }
 
 impl AppError {
@@ -55,6 +62,8 @@ impl AppError {
             AppError::UnsupportedMediaType => return StatusCode::UNSUPPORTED_MEDIA_TYPE,
             AppError::TooLarge { .. } => return StatusCode::PAYLOAD_TOO_LARGE,
             AppError::Malformed { .. } => return StatusCode::BAD_REQUEST,
+            AppError::Unauthenticated { .. } => return StatusCode::UNAUTHORIZED,
+            AppError::Forbidden { .. } => return StatusCode::FORBIDDEN,
         };
         match service {
             ServiceError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
@@ -74,6 +83,8 @@ impl AppError {
             AppError::UnsupportedMediaType => return "unsupported-media-type",
             AppError::TooLarge { .. } => return "body-too-large",
             AppError::Malformed { .. } => return "malformed-json",
+            AppError::Unauthenticated { .. } => return "unauthenticated",
+            AppError::Forbidden { .. } => return "forbidden",
         };
         match service {
             ServiceError::Invalid { .. } => "invalid-field",
@@ -122,6 +133,13 @@ impl IntoResponse for AppError {
             header::CONTENT_TYPE,
             HeaderValue::from_static("application/problem+json"),
         );
+        if status == StatusCode::UNAUTHORIZED {
+            // RFC 6750 §3: the scheme the client should use.
+            response.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"heatflex\""),
+            );
+        }
         response
     }
 }

@@ -108,7 +108,15 @@ impl Services {
             created_at: now_text(),
         };
         self.apply_settings(&mut building, &body.settings)?;
-        self.db.insert_building(owner, &building).await?;
+        if !self.db.insert_building(owner, &building).await? {
+            return Err(ServiceError::conflict(
+                Some("congestion_point"),
+                format!(
+                    "congestion point {} is served by another account: a DSO's FlexRequest for a congestion point reaches one account",
+                    building.congestion_point
+                ),
+            ));
+        }
         Ok(building)
     }
 

@@ -5,6 +5,7 @@
 //! Both faces (the JSON API and the UFTP agent) call these and translate the typed results and
 //! [`ServiceError`]s into their own wire formats. Simulation runs on blocking threads here.
 
+pub mod access;
 mod buildings;
 mod error;
 mod evaluations;
@@ -20,6 +21,7 @@ use std::sync::Arc;
 
 use heatflex_house::Dataset;
 
+pub use access::SignedLink;
 pub use buildings::{BuildingSettings, NewBuilding};
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, NewEvaluation};
@@ -31,6 +33,7 @@ pub use prognoses::NewPrognosis;
 use crate::controllers::Controllers;
 use crate::domain::Clock;
 use crate::domain::IspDay;
+use crate::domain::access::LinkKey;
 use crate::domain::measurement::Measurement;
 use crate::domain::records::Building;
 use crate::domain::signals::SubmittedSignals;
@@ -76,6 +79,8 @@ pub struct Services {
     pub settings: ServiceSettings,
     /// Twins' warmed-up start states, per process (`crate::flex::twin::WarmStarts`).
     pub warm_starts: Arc<WarmStarts>,
+    /// Signs and checks short-lived links (the installation's key, from the database).
+    pub link_key: Arc<LinkKey>,
 }
 
 fn new_id() -> String {

@@ -1,5 +1,5 @@
-//! The store: the records heatflex keeps and its work items, behind three small traits
-//! ([`Records`], [`EvaluationJobs`], [`UftpLog`]; [`Database`] is all three) that the SQLite
+//! The store: the records heatflex keeps and its work items, behind four small traits
+//! ([`Records`], [`EvaluationJobs`], [`UftpLog`], [`Accounts`]; [`Database`] is all four) that the SQLite
 //! [`Store`] implements and a PostgreSQL store will. Callers hand in and get back domain types;
 //! rows and JSON columns stay in here. Every business record is read and written under its
 //! [`Owner`]: another owner's record is simply not found. Work items are claimed with a
@@ -14,6 +14,7 @@ use serde::de::DeserializeOwned;
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
+use crate::domain::access::{ApiToken, LinkKey};
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, Lease};
 use crate::domain::measurement::Measurement;
 use crate::domain::owner::Owner;
@@ -23,6 +24,7 @@ use crate::domain::records::{
 use crate::domain::signals::SubmittedSignals;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
+mod accounts;
 mod jobs;
 mod records;
 mod uftp;
@@ -59,7 +61,9 @@ pub enum Inserted {
 /// The business records: buildings and what is made from them, each under its owner.
 #[async_trait::async_trait]
 pub trait Records: Send + Sync {
-    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<()>;
+    /// Registers a building; `false` (and nothing written) when its congestion point already has
+    /// buildings of another owner.
+    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<bool>;
     async fn building(&self, owner: &Owner, id: &str) -> StoreResult<Option<Building>>;
     /// A page of the owner's buildings in registration order, and how many there are.
     async fn buildings(
@@ -245,10 +249,32 @@ pub trait UftpLog: Send + Sync {
     ) -> StoreResult<Vec<UftpMessage>>;
 }
 
-/// Everything a running service keeps.
-pub trait Database: Records + EvaluationJobs + UftpLog {}
+/// Aggregator accounts and their API tokens (stored by the SHA-256 of the secret), and the key
+/// that signs short-lived links.
+#[async_trait::async_trait]
+pub trait Accounts: Send + Sync {
+    /// `false` when the account exists already.
+    async fn create_account(&self, name: &Owner) -> StoreResult<bool>;
+    /// Every account with its creation time.
+    async fn accounts(&self) -> StoreResult<Vec<(Owner, String)>>;
+    /// Stores a token under the digest of its secret; `false` when its account does not exist.
+    async fn insert_token(&self, token: &ApiToken, digest: &str) -> StoreResult<bool>;
+    /// The unrevoked token whose secret has this digest.
+    async fn token_by_digest(&self, digest: &str) -> StoreResult<Option<ApiToken>>;
+    /// Tokens (revoked ones too), of one account or all.
+    async fn tokens(&self, account: Option<&Owner>) -> StoreResult<Vec<ApiToken>>;
+    /// `false` when there is no such unrevoked token.
+    async fn revoke_token(&self, id: &str) -> StoreResult<bool>;
+    /// Tokens ever made (revoked ones too): zero only on a fresh database.
+    async fn token_count(&self) -> StoreResult<i64>;
+    /// The link-signing key, made on first use.
+    async fn link_key(&self) -> StoreResult<LinkKey>;
+}
 
-impl<T: Records + EvaluationJobs + UftpLog> Database for T {}
+/// Everything a running service keeps.
+pub trait Database: Records + EvaluationJobs + UftpLog + Accounts {}
+
+impl<T: Records + EvaluationJobs + UftpLog + Accounts> Database for T {}
 
 fn now() -> String {
     timestamp(chrono::Utc::now())

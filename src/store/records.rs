@@ -79,10 +79,13 @@ impl Store {
 
 #[async_trait::async_trait]
 impl Records for Store {
-    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<()> {
-        sqlx::query(
+    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
+        // One statement, so that two accounts registering on one congestion point at once cannot
+        // both get it.
+        let inserted = sqlx::query(
             "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings))",
+             SELECT ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings)
+             WHERE NOT EXISTS (SELECT 1 FROM buildings WHERE congestion_point = ? AND owner <> ?)",
         )
         .bind(&b.id)
         .bind(owner.as_str())
@@ -96,9 +99,12 @@ impl Records for Store {
         .bind(b.comfort_min_c)
         .bind(b.comfort_max_c)
         .bind(&b.created_at)
+        .bind(&b.congestion_point)
+        .bind(owner.as_str())
         .execute(&self.pool)
-        .await?;
-        Ok(())
+        .await?
+        .rows_affected();
+        Ok(inserted == 1)
     }
 
     async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {

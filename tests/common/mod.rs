@@ -74,11 +74,15 @@ pub fn smoke_policies() -> PathBuf {
     .clone()
 }
 
-/// A server on 127.0.0.1:0.
+/// A server on 127.0.0.1:0. `client` sends the admin token the first start made (account
+/// `local`); `anonymous` sends no credentials.
 pub struct TestApp {
     pub base: String,
     pub db: PathBuf,
     pub client: reqwest::Client,
+    pub anonymous: reqwest::Client,
+    /// The first start's admin token of account `local`.
+    pub token: String,
     shutdown: Option<tokio::sync::oneshot::Sender<()>>,
     handle: Option<tokio::task::JoinHandle<()>>,
 }
@@ -110,13 +114,32 @@ pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
         .await
         .unwrap();
     });
+    let token = std::fs::read_to_string(heatflex::startup::admin_token_path(db))
+        .expect("the first start leaves an admin token next to the database")
+        .trim()
+        .to_owned();
     TestApp {
         base,
         db: db.to_path_buf(),
-        client: reqwest::Client::new(),
+        client: client_with_token(&token),
+        anonymous: reqwest::Client::new(),
+        token,
         shutdown: Some(tx),
         handle: Some(handle),
     }
+}
+
+/// A client that sends `Authorization: Bearer <token>` with every request.
+pub fn client_with_token(token: &str) -> reqwest::Client {
+    let mut headers = reqwest::header::HeaderMap::new();
+    headers.insert(
+        reqwest::header::AUTHORIZATION,
+        format!("Bearer {token}").parse().unwrap(),
+    );
+    reqwest::Client::builder()
+        .default_headers(headers)
+        .build()
+        .unwrap()
 }
 
 impl TestApp {

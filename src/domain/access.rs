@@ -1,0 +1,341 @@
+//! Who may call the JSON API: scopes, API tokens (a random secret shown once, stored as its
+//! SHA-256), the principal a call acts as, and short-lived signed links for pictures and files a
+//! browser fetches without an `Authorization` header.
+
+use std::fmt;
+
+use base64::Engine;
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
+use hmac::{Hmac, Mac};
+use sha2::{Digest, Sha256};
+
+use super::Owner;
+
+/// What a token allows. `read` ⊂ `write` ⊂ `admin`; `metrics` allows only the metrics endpoint
+/// (and `admin` allows it too).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scope {
+    /// Read the account's records.
+    Read,
+    /// Read, and create or change the account's records.
+    Write,
+    /// Everything `write` may, and the participant registry (installation-wide).
+    Admin,
+    /// Scrape metrics, nothing else.
+    Metrics,
+}
+
+impl Scope {
+    pub const ALL: [Scope; 4] = [Scope::Read, Scope::Write, Scope::Admin, Scope::Metrics];
+
+    pub fn parse(text: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|s| s.as_str() == text)
+            .ok_or_else(|| format!("`{text}` is not a scope (read, write, admin or metrics)"))
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Scope::Read => "read",
+            Scope::Write => "write",
+            Scope::Admin => "admin",
+            Scope::Metrics => "metrics",
+        }
+    }
+
+    /// Whether a token of this scope may make a call that needs `needed`.
+    pub fn allows(self, needed: Scope) -> bool {
+        match (self, needed) {
+            (Scope::Admin, _) => true,
+            (Scope::Write, Scope::Read | Scope::Write) => true,
+            (Scope::Read, Scope::Read) => true,
+            (Scope::Metrics, Scope::Metrics) => true,
+            _ => false,
+        }
+    }
+}
+
+impl fmt::Display for Scope {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The prefix of every token, so that a leaked one is recognisable (secret scanners, logs).
+const TOKEN_PREFIX: &str = "hf_";
+/// Random bytes in a token.
+const TOKEN_BYTES: usize = 32;
+
+/// A token's secret as the caller holds it: `hf_` and 256 random bits in unpadded base64url.
+pub struct TokenSecret(String);
+
+impl TokenSecret {
+    pub fn generate() -> Self {
+        let mut bytes = [0u8; TOKEN_BYTES];
+        getrandom::fill(&mut bytes).expect("the operating system provides randomness");
+        Self(format!("{TOKEN_PREFIX}{}", URL_SAFE_NO_PAD.encode(bytes)))
+    }
+
+    /// The secret as text, to show once.
+    pub fn reveal(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Debug for TokenSecret {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("TokenSecret(…)")
+    }
+}
+
+/// The SHA-256 (hex) under which a presented token is looked up. A fast hash suffices: the
+/// secret has 256 random bits, so there is nothing to guess that a slow hash would protect.
+pub fn token_digest(presented: &str) -> String {
+    hex(&Sha256::digest(presented.as_bytes()))
+}
+
+/// Whether text has the shape of a token (checked before any lookup).
+pub fn looks_like_token(text: &str) -> bool {
+    text.strip_prefix(TOKEN_PREFIX).is_some_and(|rest| {
+        rest.len() == 43
+            && rest
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+    })
+}
+
+/// A stored token, without its secret.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiToken {
+    pub id: String,
+    pub account: Owner,
+    pub scope: Scope,
+    pub label: String,
+    pub created_at: String,
+    pub revoked_at: Option<String>,
+}
+
+/// How a call proved who it is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Credential {
+    /// A bearer token (its id).
+    Token(String),
+    /// A signed link, valid for this one path.
+    Link { path: String },
+}
+
+/// The account and scope a call acts with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Principal {
+    pub account: Owner,
+    pub scope: Scope,
+    pub credential: Credential,
+}
+
+/// Longest a signed link may live (seconds).
+pub const MAX_LINK_SECONDS: i64 = 3600;
+
+/// Whether a path may be reached through a signed link: the pictures and files of a resource
+/// (`/v1/evaluations/{id}/…`), which a browser loads from `<img src>` or a download link.
+pub fn signable_path(path: &str) -> bool {
+    let Some(rest) = path.strip_prefix("/v1/evaluations/") else {
+        return false;
+    };
+    let parts: Vec<&str> = rest.split('/').collect();
+    let plain = |s: &&str| {
+        !s.is_empty()
+            && s.len() <= 128
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+            && *s != "."
+            && *s != ".."
+    };
+    match parts.as_slice() {
+        [_, _] | [_, "plots", _] => parts.iter().all(plain),
+        _ => false,
+    }
+}
+
+/// Why a signed link was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LinkError {
+    #[error("the link expired")]
+    Expired,
+    #[error("the link's signature does not match its path, account and expiry")]
+    BadSignature,
+    #[error("this path cannot be reached through a signed link")]
+    NotSignable,
+}
+
+/// The installation's link-signing key (HMAC-SHA256), shared by every process on the database.
+#[derive(Clone)]
+pub struct LinkKey([u8; 32]);
+
+impl fmt::Debug for LinkKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("LinkKey(…)")
+    }
+}
+
+impl LinkKey {
+    pub fn generate() -> Self {
+        let mut key = [0u8; 32];
+        getrandom::fill(&mut key).expect("the operating system provides randomness");
+        Self(key)
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        bytes.try_into().ok().map(Self)
+    }
+
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.0
+    }
+
+    fn mac(&self, account: &Owner, path: &str, expires: i64) -> Hmac<Sha256> {
+        let mut mac = Hmac::<Sha256>::new_from_slice(&self.0).expect("HMAC takes any key length");
+        mac.update(format!("GET\n{path}\n{account}\n{expires}").as_bytes());
+        mac
+    }
+
+    /// The signature of a link to `path` for `account`, valid until `expires` (Unix seconds).
+    pub fn sign(&self, account: &Owner, path: &str, expires: i64) -> String {
+        URL_SAFE_NO_PAD.encode(self.mac(account, path, expires).finalize().into_bytes())
+    }
+
+    /// Checks a link at time `now` (Unix seconds); compares in constant time.
+    pub fn verify(
+        &self,
+        account: &Owner,
+        path: &str,
+        expires: i64,
+        signature: &str,
+        now: i64,
+    ) -> Result<(), LinkError> {
+        if !signable_path(path) {
+            return Err(LinkError::NotSignable);
+        }
+        let presented = URL_SAFE_NO_PAD
+            .decode(signature)
+            .map_err(|_| LinkError::BadSignature)?;
+        self.mac(account, path, expires)
+            .verify_slice(&presented)
+            .map_err(|_| LinkError::BadSignature)?;
+        if now >= expires {
+            return Err(LinkError::Expired);
+        }
+        Ok(())
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scopes_nest_and_metrics_stands_apart() {
+        use Scope::*;
+        let allowed: Vec<(Scope, Scope)> = Scope::ALL
+            .into_iter()
+            .flat_map(|have| Scope::ALL.into_iter().map(move |need| (have, need)))
+            .filter(|(have, need)| have.allows(*need))
+            .collect();
+        assert_eq!(
+            allowed,
+            vec![
+                (Read, Read),
+                (Write, Read),
+                (Write, Write),
+                (Admin, Read),
+                (Admin, Write),
+                (Admin, Admin),
+                (Admin, Metrics),
+                (Metrics, Metrics),
+            ]
+        );
+        for s in Scope::ALL {
+            assert_eq!(Scope::parse(s.as_str()), Ok(s));
+        }
+        assert!(Scope::parse("root").is_err());
+    }
+
+    #[test]
+    fn tokens_are_random_shaped_and_hashed() {
+        let a = TokenSecret::generate();
+        let b = TokenSecret::generate();
+        assert_ne!(a.reveal(), b.reveal());
+        assert!(looks_like_token(a.reveal()), "{}", a.reveal());
+        assert!(!looks_like_token("hf_short"));
+        assert!(!looks_like_token(&a.reveal().replace("hf_", "xx_")));
+        let digest = token_digest(a.reveal());
+        assert_eq!(digest.len(), 64);
+        assert_ne!(digest, token_digest(b.reveal()));
+        assert!(!format!("{a:?}").contains(&a.reveal()[3..]));
+        // SHA-256("abc"), FIPS 180-2 appendix B.1.
+        assert_eq!(
+            token_digest("abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+    }
+
+    #[test]
+    fn a_link_is_valid_for_its_path_account_and_time_only() {
+        let key = LinkKey::generate();
+        let alice = Owner::parse("alice").unwrap();
+        let bob = Owner::parse("bob").unwrap();
+        let path = "/v1/evaluations/e1/plots/day.png";
+        let sig = key.sign(&alice, path, 1_000);
+        assert_eq!(key.verify(&alice, path, 1_000, &sig, 999), Ok(()));
+        assert_eq!(
+            key.verify(&alice, path, 1_000, &sig, 1_000),
+            Err(LinkError::Expired)
+        );
+        assert_eq!(
+            key.verify(&bob, path, 1_000, &sig, 999),
+            Err(LinkError::BadSignature)
+        );
+        assert_eq!(
+            key.verify(&alice, path, 2_000, &sig, 999),
+            Err(LinkError::BadSignature)
+        );
+        let other = "/v1/evaluations/e2/plots/day.png";
+        assert_eq!(
+            key.verify(&alice, other, 1_000, &sig, 999),
+            Err(LinkError::BadSignature)
+        );
+        assert_eq!(
+            LinkKey::generate().verify(&alice, path, 1_000, &sig, 999),
+            Err(LinkError::BadSignature)
+        );
+        assert_eq!(
+            key.verify(&alice, path, 1_000, "!!", 999),
+            Err(LinkError::BadSignature)
+        );
+    }
+
+    #[test]
+    fn only_the_files_and_pictures_of_evaluations_are_signable() {
+        for ok in [
+            "/v1/evaluations/e1/report.md",
+            "/v1/evaluations/e1/plots/day.svg",
+        ] {
+            assert!(signable_path(ok), "{ok}");
+        }
+        for bad in [
+            "/v1/evaluations/e1",
+            "/v1/evaluations",
+            "/v1/buildings/b1",
+            "/v1/evaluations/e1/plots/../x",
+            "/v1/evaluations/e1/plots/a/b",
+            "/v1/evaluations//report.md",
+            "/v1/participants/DSO/x",
+        ] {
+            assert!(!signable_path(bad), "{bad}");
+        }
+    }
+}
