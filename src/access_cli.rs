@@ -5,8 +5,10 @@ use std::path::PathBuf;
 
 use clap::Subcommand;
 
-use crate::service::access::{accounts as all_accounts, create_account, create_token, revoke_token, tokens};
 use crate::service::ServiceError;
+use crate::service::access::{
+    accounts as all_accounts, create_account, create_token, revoke_token, tokens,
+};
 use crate::store::Store;
 
 /// The database the command works on.

@@ -48,12 +48,12 @@ fn routes() -> OpenApiRouter<AppState> {
 
 /// The OpenAPI document the service serves (also committed as `openapi/openapi.json`).
 pub fn openapi_json() -> String {
-    openapi().to_pretty_json().expect("the document serialises")
+    serde_json::to_string_pretty(&api::document::to_json(&openapi())).expect("JSON")
 }
 
 fn openapi() -> utoipa::openapi::OpenApi {
     let (_, mut api) = routes().split_for_parts();
-    api::document_security(&mut api);
+    api::document::finish(&mut api);
     api
 }
 
@@ -66,7 +66,12 @@ pub fn router(state: AppState, settings: &Settings) -> axum::Router {
         api::caller::authenticate,
     );
     router
-        .merge(SwaggerUi::new("/docs").url("/api-docs/openapi.json", openapi()))
+        .merge(
+            SwaggerUi::new("/docs").external_url_unchecked(
+                "/api-docs/openapi.json",
+                api::document::to_json(&openapi()),
+            ),
+        )
         .layer(authenticate)
         .layer(DefaultBodyLimit::max(settings.limits.body_limit_bytes))
         .layer(tower_http::trace::TraceLayer::new_for_http())
@@ -111,8 +116,9 @@ impl Application {
         };
         if let Some(secret) = services.first_admin_token().await? {
             let path = admin_token_path(&settings.database);
-            write_owner_only(&path, secret.reveal())
-                .map_err(|e| anyhow::anyhow!("writing the first admin token to {}: {e}", path.display()))?;
+            write_owner_only(&path, secret.reveal()).map_err(|e| {
+                anyhow::anyhow!("writing the first admin token to {}: {e}", path.display())
+            })?;
             tracing::warn!(
                 file = %path.display(),
                 "first start: an admin token of account `local` was made and written to this file (owner-only); send it as `Authorization: Bearer <token>`"

@@ -94,9 +94,15 @@ async fn every_v1_operation_needs_a_valid_token_and_the_open_pages_stay_open() {
             .join("/");
         for (method, op) in item.as_object().unwrap() {
             let method: Method = method.to_uppercase().parse().unwrap();
-            assert!(op["security"].is_array(), "{method} {path} declares no security");
+            assert!(
+                op["security"].is_array(),
+                "{method} {path} declares no security"
+            );
             for status in ["401", "403"] {
-                assert!(op["responses"][status].is_object(), "{method} {path} {status}");
+                assert!(
+                    op["responses"][status].is_object(),
+                    "{method} {path} {status}"
+                );
             }
             operations += 1;
             for (what, header) in &attempts {
@@ -111,7 +117,10 @@ async fn every_v1_operation_needs_a_valid_token_and_the_open_pages_stay_open() {
                 let r = request.send().await.unwrap();
                 let challenge = r.headers().get("www-authenticate").cloned();
                 let p = problem(r, StatusCode::UNAUTHORIZED).await;
-                assert!(challenge.is_some(), "{method} {path} ({what}): no challenge");
+                assert!(
+                    challenge.is_some(),
+                    "{method} {path} ({what}): no challenge"
+                );
                 assert_eq!(p["status"], 401, "{method} {path} ({what})");
             }
         }
@@ -130,7 +139,10 @@ async fn scopes_are_enforced_and_accounts_see_only_their_own_records() {
     let (ok, _, stderr) = heatflex(&app, &["accounts", "create", "north"]);
     assert!(ok, "{stderr}");
     let (ok, _, stderr) = heatflex(&app, &["accounts", "create", "north"]);
-    assert!(!ok && stderr.contains("name") && stderr.contains("exists"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("name") && stderr.contains("exists"),
+        "{stderr}"
+    );
     let (ok, _, stderr) = heatflex(
         &app,
         &["tokens", "create", "--account", "nobody", "--scope", "read"],
@@ -285,7 +297,11 @@ async fn scopes_are_enforced_and_accounts_see_only_their_own_records() {
     // Revoked: 401 from the next call on.
     let read_id = listing.lines().nth(1).unwrap().split('\t').next().unwrap();
     assert!(heatflex(&app, &["tokens", "revoke", read_id]).0);
-    let r = north_read.get(app.url("/v1/buildings")).send().await.unwrap();
+    let r = north_read
+        .get(app.url("/v1/buildings"))
+        .send()
+        .await
+        .unwrap();
     problem(r, StatusCode::UNAUTHORIZED).await;
     let (ok, _, stderr) = heatflex(&app, &["tokens", "revoke", read_id]);
     assert!(!ok && stderr.contains("id"), "revoking twice: {stderr}");
@@ -313,7 +329,11 @@ async fn the_first_start_writes_one_owner_only_admin_token_and_later_starts_keep
         .send()
         .await
         .unwrap();
-    assert_eq!(r.status(), StatusCode::OK, "the first token outlives restarts");
+    assert_eq!(
+        r.status(),
+        StatusCode::OK,
+        "the first token outlives restarts"
+    );
     second.stop().await;
 }
 
@@ -323,12 +343,18 @@ async fn a_signed_link_opens_one_path_of_one_account_for_a_while() {
     let app = spawn_app(&dir.path().join("h.db"), None, ServiceSettings::default()).await;
     let path = "/v1/evaluations/e-404/plots/day.svg";
     let r = app
-        .post("/v1/links", &json!({"path": path, "expires_in_seconds": 60}))
+        .post(
+            "/v1/links",
+            &json!({"path": path, "expires_in_seconds": 60}),
+        )
         .await;
     assert_eq!(r.status(), StatusCode::CREATED);
     let link: Value = r.json().await.unwrap();
     let url = link["url"].as_str().unwrap();
-    assert!(url.starts_with(&format!("{path}?account=local&expires=")), "{url}");
+    assert!(
+        url.starts_with(&format!("{path}?account=local&expires=")),
+        "{url}"
+    );
     assert!(!url.contains(&app.token));
     // Authenticated by the link: the (missing) evaluation is looked up, not refused.
     let r = app.anonymous.get(app.url(url)).send().await.unwrap();
@@ -342,12 +368,18 @@ async fn a_signed_link_opens_one_path_of_one_account_for_a_while() {
     for bad in tampered {
         let r = app.anonymous.get(app.url(&bad)).send().await.unwrap();
         let p = problem(r, StatusCode::UNAUTHORIZED).await;
-        assert!(p["detail"].as_str().unwrap().contains("signed link"), "{bad}: {p}");
+        assert!(
+            p["detail"].as_str().unwrap().contains("signed link"),
+            "{bad}: {p}"
+        );
     }
     // Only pictures and files can be signed, for at most an hour.
     for (body, field) in [
         (json!({"path": "/v1/buildings"}), "path"),
-        (json!({"path": path, "expires_in_seconds": 3601}), "expires_in_seconds"),
+        (
+            json!({"path": path, "expires_in_seconds": 3601}),
+            "expires_in_seconds",
+        ),
     ] {
         let p = problem(
             app.post("/v1/links", &body).await,

@@ -80,6 +80,11 @@ async fn swagger_ui_renders_the_api_in_chromium() {
         html.contains("/v1/flex-requests"),
         "operations not rendered"
     );
+    // The bearer scheme of the document: Swagger UI offers to enter a token.
+    assert!(
+        html.contains("btn authorize"),
+        "no Authorize button rendered"
+    );
     assert!(
         screenshot.status.success(),
         "{}",

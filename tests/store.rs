@@ -49,7 +49,10 @@ async fn a_congestion_point_belongs_to_the_first_account_registered_on_it() {
         ..local.clone()
     };
     assert!(!store.insert_building(&north, &theirs).await.unwrap());
-    assert!(store.building(&north, "b-2").await.unwrap().is_none(), "nothing written");
+    assert!(
+        store.building(&north, "b-2").await.unwrap().is_none(),
+        "nothing written"
+    );
     theirs.congestion_point = "ean.871685900012636544".into();
     assert!(store.insert_building(&north, &theirs).await.unwrap());
     let again = Building {
@@ -57,7 +60,10 @@ async fn a_congestion_point_belongs_to_the_first_account_registered_on_it() {
         ..local
     };
     assert!(
-        store.insert_building(&Owner::local(), &again).await.unwrap(),
+        store
+            .insert_building(&Owner::local(), &again)
+            .await
+            .unwrap(),
         "the owner adds more buildings on its congestion point"
     );
     store.close().await;

@@ -213,7 +213,8 @@ pub async fn evaluation_file(
 /// A picture of a finished evaluation: `regression`, `day` or `indoor-distribution`, `.svg` or `.png`.
 /// A browser's `<img src>` reaches it with a signed link from `POST /v1/links`.
 #[utoipa::path(get, path = "/v1/evaluations/{id}/plots/{file}", tag = "evaluations", params(("id" = String, Path), ("file" = String, Path, description = "e.g. regression.svg"), ("account" = Option<String>, Query, description = "signed link (POST /v1/links): its account"), ("expires" = Option<i64>, Query, description = "signed link: expiry, Unix seconds"), ("signature" = Option<String>, Query, description = "signed link: HMAC-SHA256, base64url")),
-    responses((status = 200, content_type = "image/svg+xml"), (status = 404, body = Problem, content_type = "application/problem+json")))]
+    responses((status = 200, content_type = "image/svg+xml"), (status = 404, body = Problem, content_type = "application/problem+json"),
+              (status = 409, description = "The evaluation has not finished", body = Problem, content_type = "application/problem+json")))]
 pub async fn evaluation_plot(
     State(state): State<AppState>,
     Caller(owner): Caller,

@@ -2,14 +2,14 @@
 //! `crate::service` and the result (or the `ServiceError`) back into JSON or problem+json.
 
 use axum::Json;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
 
 use super::AppState;
 use super::caller::Caller;
 use super::wire::*;
-use crate::http::extract::ValidJson;
+use crate::http::extract::{ValidJson, ValidQuery};
 use crate::http::problem::{AppError, Problem};
 use crate::service::{self, Answered};
 
@@ -111,7 +111,7 @@ pub async fn get_building(
 pub async fn list_buildings(
     State(state): State<AppState>,
     Caller(owner): Caller,
-    Query(page): Query<Pagination>,
+    ValidQuery(page): ValidQuery<Pagination>,
 ) -> Result<Json<BuildingPage>> {
     let (items, total, limit, offset) = state
         .services

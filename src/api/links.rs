@@ -22,7 +22,10 @@ const DEFAULT_LINK_SECONDS: i64 = 300;
 pub struct NewLink {
     /// A GET path of the caller's account that a browser loads: `/v1/evaluations/{id}/{file}` or
     /// `/v1/evaluations/{id}/plots/{file}`.
-    #[schema(example = "/v1/evaluations/6f1c0a9e-0000-4000-8000-000000000000/plots/day.svg")]
+    #[schema(
+        example = "/v1/evaluations/6f1c0a9e-0000-4000-8000-000000000000/plots/day.svg",
+        pattern = r"^/v1/evaluations/[A-Za-z0-9._-]{1,128}/(plots/)?[A-Za-z0-9._-]{1,128}$"
+    )]
     pub path: String,
     /// Lifetime in seconds, 1..=3600 (default 300).
     #[serde(default)]

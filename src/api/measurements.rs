@@ -23,11 +23,14 @@ pub struct NewMeasurement {
     #[schema(value_type = String, format = DateTime)]
     pub measured_at: DateTime<Utc>,
     /// °C, 0..40.
+    #[schema(minimum = 0, maximum = 40)]
     pub indoor_c: f64,
     /// °C, 5..95.
+    #[schema(minimum = 5, maximum = 95)]
     pub tank_c: f64,
     /// W, 0..30000.
     #[serde(default)]
+    #[schema(minimum = 0, maximum = 30000)]
     pub power_w: Option<f64>,
 }
 

@@ -2,6 +2,7 @@
 //! handlers), the Swagger UI at `/docs/`, and the server with graceful shutdown.
 
 pub mod caller;
+pub mod document;
 pub mod evaluations;
 pub mod handlers;
 pub mod links;
@@ -51,66 +52,6 @@ fn upserted(created: bool) -> axum::http::StatusCode {
     )
 )]
 struct ApiDoc;
-
-/// Declares the bearer-token scheme and, on every `/v1/*` operation, that it needs a token and
-/// may answer 401 (no valid credentials) and 403 (a scope that does not allow the call). Applied
-/// to the finished document (after every route is in), so that no operation can be left out.
-pub fn document_security(openapi: &mut utoipa::openapi::OpenApi) {
-    {
-        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
-        use utoipa::openapi::{RefOr, ResponseBuilder, content::Content};
-        let components = openapi.components.get_or_insert_with(Default::default);
-        components.add_security_scheme(
-            "bearer",
-            SecurityScheme::Http(
-                HttpBuilder::new()
-                    .scheme(HttpAuthScheme::Bearer)
-                    .description(Some(
-                        "An API token (`heatflex tokens create`): scope read, write or admin.",
-                    ))
-                    .build(),
-            ),
-        );
-        let problem = |description: &str| {
-            RefOr::T(
-                ResponseBuilder::new()
-                    .description(description)
-                    .content(
-                        "application/problem+json",
-                        Content::new(Some(RefOr::Ref(utoipa::openapi::Ref::from_schema_name(
-                            "Problem",
-                        )))),
-                    )
-                    .build(),
-            )
-        };
-        for (path, item) in openapi.paths.paths.iter_mut() {
-            if !path.starts_with("/v1/") {
-                continue;
-            }
-            for op in [
-                &mut item.get,
-                &mut item.put,
-                &mut item.post,
-                &mut item.delete,
-                &mut item.patch,
-            ]
-            .into_iter()
-            .flatten()
-            {
-                op.security = Some(vec![SecurityRequirement::new("bearer", Vec::<String>::new())]);
-                op.responses.responses.insert(
-                    "401".into(),
-                    problem("No valid credentials: a missing, malformed, unknown or revoked token, or a bad or expired signed link"),
-                );
-                op.responses.responses.insert(
-                    "403".into(),
-                    problem("The token's scope does not allow this call"),
-                );
-            }
-        }
-    }
-}
 
 /// The JSON API's routes, for an application state `S` the API's state can be taken from.
 pub fn router<S>() -> OpenApiRouter<S>

@@ -3,7 +3,7 @@
 //! sign as that DSO).
 
 use axum::Json;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
 use serde::Deserialize;
@@ -12,7 +12,7 @@ use utoipa::{IntoParams, ToSchema};
 use super::AppState;
 use super::caller::Admin;
 use super::wire::{Participant, UftpMessage};
-use crate::http::extract::ValidJson;
+use crate::http::extract::{ValidJson, ValidQuery};
 use crate::http::problem::{AppError, Problem};
 
 type Result<T> = std::result::Result<T, AppError>;
@@ -22,8 +22,10 @@ type Result<T> = std::result::Result<T, AppError>;
 #[serde(deny_unknown_fields)]
 pub struct NewParticipant {
     /// Base64 Ed25519 public key (32 bytes, libsodium format).
+    #[schema(pattern = r"^[A-Za-z0-9+/]{43}=$")]
     pub public_key: String,
     /// URL their UFTP messages are POSTed to, e.g. `https://dso.example/shapeshifter/api/v3/message`.
+    #[schema(pattern = r"^[hH][tT][tT][pP][sS]?://")]
     pub endpoint: String,
 }
 
@@ -33,13 +35,16 @@ pub struct MessageQuery {
     /// Only this conversation.
     pub conversation_id: Option<String>,
     /// Page size, 1..500 (default 100).
+    #[param(minimum = 1, maximum = 500)]
     pub limit: Option<i64>,
+    /// Messages to skip (default 0).
+    #[param(minimum = 0)]
     pub offset: Option<i64>,
 }
 
 /// Register or replace a participant (its public key and endpoint).
 #[utoipa::path(put, path = "/v1/participants/{role}/{domain}", tag = "uftp",
-    params(("role" = String, Path, description = "AGR, CRO or DSO"), ("domain" = String, Path)),
+    params(("role" = String, Path, description = "AGR, CRO or DSO", pattern = "^(AGR|CRO|DSO)$"), ("domain" = String, Path, description = "lower-case Internet domain")),
     request_body = NewParticipant,
     responses((status = 201, body = Participant), (status = 200, body = Participant),
               (status = 422, body = Problem, content_type = "application/problem+json")))]
@@ -106,7 +111,7 @@ pub async fn delete_participant(
 pub async fn list_messages(
     State(state): State<AppState>,
     _admin: Admin,
-    Query(q): Query<MessageQuery>,
+    ValidQuery(q): ValidQuery<MessageQuery>,
 ) -> Result<Json<Vec<UftpMessage>>> {
     Ok(Json(
         state

@@ -82,8 +82,10 @@ pub struct OptionPart {
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewBuilding {
+    #[schema(min_length = 1, max_length = 200)]
     pub name: String,
     /// UFTP EntityAddress of its congestion point, e.g. `ean.871685900012636543`.
+    #[schema(pattern = r"^(ean\.[0-9]{12,34}|ea1\.[0-9]{4}-[0-9]{2}\..+:.*)$")]
     pub congestion_point: String,
     /// IANA time zone of its ISPs (default `Europe/Stockholm`).
     #[serde(default)]
@@ -91,6 +93,7 @@ pub struct NewBuilding {
     /// Day-ahead bidding zone of its household, `SE1`..`SE4` (default `SE3`): submitted prices
     /// and CO₂ of that zone apply to it.
     #[serde(default)]
+    #[schema(pattern = "^SE[1-4]$")]
     pub bidding_zone: Option<String>,
     /// Overrides of house parameters by name (see docs/model.md), checked against physical ranges.
     #[serde(default)]
@@ -101,8 +104,10 @@ pub struct NewBuilding {
     pub policy: Option<String>,
     /// The comfort band the household accepts while delivering flexibility (°C, default 20–22).
     #[serde(default)]
+    #[schema(minimum = 15, maximum = 26)]
     pub comfort_min_c: Option<f64>,
     #[serde(default)]
+    #[schema(minimum = 15, maximum = 26)]
     pub comfort_max_c: Option<f64>,
 }
 
@@ -113,8 +118,10 @@ pub struct BuildingSettings {
     #[serde(default)]
     pub policy: Option<String>,
     #[serde(default)]
+    #[schema(minimum = 15, maximum = 26)]
     pub comfort_min_c: Option<f64>,
     #[serde(default)]
+    #[schema(minimum = 15, maximum = 26)]
     pub comfort_max_c: Option<f64>,
 }
 
@@ -149,8 +156,10 @@ pub struct BuildingPage {
 #[into_params(parameter_in = Query)]
 pub struct Pagination {
     /// Page size, 1..100 (default 20).
+    #[param(minimum = 1, maximum = 100)]
     pub limit: Option<i64>,
     /// Items to skip (default 0).
+    #[param(minimum = 0)]
     pub offset: Option<i64>,
 }
 

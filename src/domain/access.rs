@@ -46,13 +46,13 @@ impl Scope {
 
     /// Whether a token of this scope may make a call that needs `needed`.
     pub fn allows(self, needed: Scope) -> bool {
-        match (self, needed) {
-            (Scope::Admin, _) => true,
-            (Scope::Write, Scope::Read | Scope::Write) => true,
-            (Scope::Read, Scope::Read) => true,
-            (Scope::Metrics, Scope::Metrics) => true,
-            _ => false,
-        }
+        matches!(
+            (self, needed),
+            (Scope::Admin, _)
+                | (Scope::Write, Scope::Read | Scope::Write)
+                | (Scope::Read, Scope::Read)
+                | (Scope::Metrics, Scope::Metrics)
+        )
     }
 }
 

@@ -73,7 +73,10 @@ pub async fn create_token<D: Accounts + ?Sized>(
     Ok((token, secret))
 }
 
-pub async fn tokens<D: Accounts + ?Sized>(db: &D, account: Option<&str>) -> ServiceResult<Vec<ApiToken>> {
+pub async fn tokens<D: Accounts + ?Sized>(
+    db: &D,
+    account: Option<&str>,
+) -> ServiceResult<Vec<ApiToken>> {
     let account = account
         .map(|a| Owner::parse(a).map_err(|e| ServiceError::invalid("account", e)))
         .transpose()?;
@@ -87,7 +90,6 @@ pub async fn revoke_token<D: Accounts + ?Sized>(db: &D, id: &str) -> ServiceResu
         Err(ServiceError::not_found("unrevoked token", id, Some("id")))
     }
 }
-
 
 impl Services {
     /// On a database where no token was ever made: an admin token of the `local` account.
