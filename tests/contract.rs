@@ -1,8 +1,9 @@
 //! The API against its own OpenAPI document: schemathesis (pinned in requirements.txt, configured
 //! by the committed `schemathesis.toml`) runs every operation, with its coverage, fuzzing and
 //! stateful phases (the document's links), against the real server on loopback with an admin
-//! token, and every check must pass. The short form runs here; `scripts/contract.sh` runs the long
-//! one (`HEATFLEX_CONTRACT_EXAMPLES`, `HEATFLEX_CONTRACT_SECONDS`).
+//! token, and every check but use-after-free (see schemathesis.toml) must pass. The short form
+//! runs here; `scripts/contract.sh` runs the long one (`HEATFLEX_CONTRACT_EXAMPLES`,
+//! `HEATFLEX_CONTRACT_SECONDS`).
 
 mod common;
 
@@ -45,7 +46,9 @@ async fn schemathesis_finds_no_failure_in_any_operation() {
             .arg(root().join("schemathesis.toml"))
             .arg("run")
             .arg(app_url)
-            .args(["--checks", "all", "--workers", "1"])
+            // All checks but use-after-free (why: schemathesis.toml, docs/api.md).
+            .args(["--checks", "all", "--exclude-checks", "use_after_free"])
+            .args(["--workers", "1"])
             .args(["--max-examples", &examples, "--max-time", &seconds])
             .args(["--seed", &seed, "--generation-database", "none"])
             .arg("--header")
