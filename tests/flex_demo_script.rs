@@ -1,0 +1,43 @@
+//! `scripts/flex-demo.sh` (the README's walk-through) against a running server: it finds the
+//! server's first-start admin token next to the database (as after `./scripts/run.sh`), registers
+//! three houses, answers a FlexRequest with an offer and orders its cheapest option.
+
+mod common;
+
+use std::process::Command;
+
+use heatflex::service::ServiceSettings;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_flex_demo_runs_with_the_token_the_first_start_wrote() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("heatflex.db");
+    let app = common::spawn_app(
+        &db,
+        Some(common::smoke_policies()),
+        ServiceSettings::default(),
+    )
+    .await;
+    let base = app.base.clone();
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(common::root().join("scripts/flex-demo.sh"))
+            .arg(base)
+            .env("HEATFLEX_DB", db)
+            .env_remove("HEATFLEX_TOKEN")
+            // A winter day of the reference year: "tomorrow" depends on when the tests run.
+            .env("PERIOD", "2024-01-15")
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("Accepted"), "{stdout}");
+    assert!(stdout.contains("== ordered option-"), "{stdout}");
+    app.stop().await;
+}
