@@ -5,61 +5,11 @@
 
 mod common;
 
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use common::{client_with_token, smoke_policies};
+use common::{CP, ServerProcess, flex_request_for};
 use serde_json::{Value, json};
-
-const CP: &str = "ean.871685900012636543";
-
-struct Server {
-    child: Child,
-    base: String,
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-async fn start(db: &std::path::Path) -> Server {
-    let port = free_port();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
-        .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
-        .arg(db)
-        .env("HEATFLEX_POLICIES", smoke_policies())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let base = format!("http://127.0.0.1:{port}");
-    for _ in 0..300 {
-        if reqwest::get(format!("{base}/health")).await.is_ok() {
-            return Server { child, base };
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    panic!("the server did not start");
-}
-
-fn request(building: &str) -> Value {
-    let expires = chrono::Utc::now() + chrono::Duration::hours(2);
-    json!({
-        "message_id": uuid::Uuid::new_v4().to_string(),
-        "conversation_id": uuid::Uuid::new_v4().to_string(),
-        "period": "2024-01-15", "isp_duration": "PT15M", "time_zone": "Europe/Stockholm",
-        "congestion_point": CP, "revision": 1, "expiration_date_time": expires.to_rfc3339(),
-        "building_id": building,
-        "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
-    })
-}
 
 /// What the server acknowledged (2xx) before it died.
 #[derive(Default)]
@@ -73,9 +23,8 @@ struct Acknowledged {
 async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("h.db");
-    let mut server = start(&db).await;
-    let token = std::fs::read_to_string(heatflex::startup::admin_token_path(&db)).unwrap();
-    let client = client_with_token(token.trim());
+    let mut server = ServerProcess::start(&db).await;
+    let client = server.client.clone();
     let building: Value = client
         .post(format!("{}/v1/buildings", server.base))
         .json(&json!({"name": "Villa", "congestion_point": CP}))
@@ -99,7 +48,7 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
             loop {
                 let Ok(r) = client
                     .post(format!("{base}/v1/flex-requests"))
-                    .json(&request(&building))
+                    .json(&flex_request_for(&building))
                     .send()
                     .await
                 else {
@@ -140,8 +89,7 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    server.child.kill().unwrap(); // SIGKILL
-    server.child.wait().unwrap();
+    server.kill();
     for c in clients {
         c.await.unwrap();
     }
@@ -154,7 +102,7 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
         "the burst was acknowledged before the kill"
     );
 
-    let mut again = start(&db).await;
+    let mut again = ServerProcess::start(&db).await;
     for (kind, ids) in [
         ("flex-requests", &requests),
         ("flex-offers", &offers),
@@ -200,6 +148,5 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
         offers.len(),
         orders.len()
     );
-    again.child.kill().unwrap();
-    again.child.wait().unwrap();
+    again.kill();
 }

@@ -200,3 +200,79 @@ pub fn winter_tomorrow() -> (heatflex::domain::Clock, chrono::NaiveDate) {
         NaiveDate::from_ymd_opt(year, 1, 15).unwrap(),
     )
 }
+
+/// The congestion point of the tests' houses.
+pub const CP: &str = "ean.871685900012636543";
+
+/// A server started as its own process (the binary, smoke policies, a SQLite file), so that a
+/// test can SIGKILL it or read its memory; `token` is the one its first start wrote.
+pub struct ServerProcess {
+    pub child: std::process::Child,
+    pub base: String,
+    pub client: reqwest::Client,
+}
+
+impl ServerProcess {
+    pub async fn start(db: &Path) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
+            .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
+            .arg(db)
+            .env("HEATFLEX_POLICIES", smoke_policies())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let base = format!("http://127.0.0.1:{port}");
+        for _ in 0..300 {
+            if reqwest::get(format!("{base}/health")).await.is_ok() {
+                let token = std::fs::read_to_string(heatflex::startup::admin_token_path(db))
+                    .expect("the first start's token");
+                return Self {
+                    child,
+                    base,
+                    client: client_with_token(token.trim()),
+                };
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!("the server did not start");
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// SIGKILL, and wait for it.
+    pub fn kill(&mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        // A failing test must not leave its server running.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A FlexRequest for a building's 15 January 2024 evening (unique message id, expiring in 2 h).
+pub fn flex_request_for(building: &str) -> serde_json::Value {
+    let expires = chrono::Utc::now() + chrono::Duration::hours(2);
+    serde_json::json!({
+        "message_id": uuid::Uuid::new_v4().to_string(),
+        "conversation_id": uuid::Uuid::new_v4().to_string(),
+        "period": "2024-01-15", "isp_duration": "PT15M", "time_zone": "Europe/Stockholm",
+        "congestion_point": CP, "revision": 1, "expiration_date_time": expires.to_rfc3339(),
+        "building_id": building,
+        "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
+    })
+}
