@@ -48,30 +48,27 @@ fn routes() -> OpenApiRouter<AppState> {
 
 /// The OpenAPI document the service serves (also committed as `openapi/openapi.json`).
 pub fn openapi_json() -> String {
-    serde_json::to_string_pretty(&api::document::to_json(&openapi())).expect("JSON")
+    let (_, document) = finished_routes();
+    serde_json::to_string_pretty(&document).expect("JSON")
 }
 
-fn openapi() -> utoipa::openapi::OpenApi {
-    let (_, mut api) = routes().split_for_parts();
+/// The router and its finished document (as JSON), from one build of the routes.
+fn finished_routes() -> (axum::Router<AppState>, serde_json::Value) {
+    let (router, mut api) = routes().split_for_parts();
     api::document::finish(&mut api);
-    api
+    (router, api::document::to_json(&api))
 }
 
 /// The complete HTTP application for a state.
 pub fn router(state: AppState, settings: &Settings) -> axum::Router {
     http::set_body_limit(settings.limits.body_limit_bytes);
-    let (router, _) = routes().split_for_parts();
+    let (router, document) = finished_routes();
     let authenticate = axum::middleware::from_fn_with_state(
         api::AppState::from_ref(&state),
         api::caller::authenticate,
     );
     router
-        .merge(
-            SwaggerUi::new("/docs").external_url_unchecked(
-                "/api-docs/openapi.json",
-                api::document::to_json(&openapi()),
-            ),
-        )
+        .merge(SwaggerUi::new("/docs").external_url_unchecked("/api-docs/openapi.json", document))
         .layer(authenticate)
         .layer(DefaultBodyLimit::max(settings.limits.body_limit_bytes))
         .layer(tower_http::trace::TraceLayer::new_for_http())

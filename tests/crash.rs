@@ -8,7 +8,7 @@ mod common;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use common::{CP, ServerProcess, flex_request_for};
+use common::{ServerProcess, flex_request_for};
 use serde_json::{Value, json};
 
 /// What the server acknowledged (2xx) before it died.
@@ -25,16 +25,7 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
     let db = dir.path().join("h.db");
     let mut server = ServerProcess::start(&db).await;
     let client = server.client.clone();
-    let building: Value = client
-        .post(format!("{}/v1/buildings", server.base))
-        .json(&json!({"name": "Villa", "congestion_point": CP}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let building = building["id"].as_str().unwrap().to_owned();
+    let building = server.register_building().await;
     let acknowledged = Arc::new(Mutex::new(Acknowledged::default()));
     let mut clients = Vec::new();
     for _ in 0..4 {

@@ -10,8 +10,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use common::{CP, ServerProcess, flex_request_for};
-use serde_json::{Value, json};
+use common::{ServerProcess, flex_request_for};
+use serde_json::Value;
 
 fn resident_kib(pid: u32, field: &str) -> u64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
@@ -60,16 +60,7 @@ async fn saturation_loses_nothing_and_memory_stays_flat() {
     let server = ServerProcess::start(&dir.path().join("h.db")).await;
     let pid = server.child.id();
     let client = server.client.clone();
-    let building: Value = client
-        .post(server.url("/v1/buildings"))
-        .json(&json!({"name": "Villa", "congestion_point": CP}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let building = building["id"].as_str().unwrap().to_owned();
+    let building = server.register_building().await;
     // Warm-up: the day's D-prognosis and the pooled policy sessions exist afterwards.
     for _ in 0..3 {
         let r = client

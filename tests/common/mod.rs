@@ -249,6 +249,21 @@ impl ServerProcess {
         format!("{}{path}", self.base)
     }
 
+    /// Registers a house on [`CP`] and returns its id.
+    pub async fn register_building(&self) -> String {
+        let building: serde_json::Value = self
+            .client
+            .post(self.url("/v1/buildings"))
+            .json(&serde_json::json!({"name": "Villa", "congestion_point": CP}))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        building["id"].as_str().unwrap().to_owned()
+    }
+
     /// SIGKILL, and wait for it.
     pub fn kill(&mut self) {
         self.child.kill().unwrap();
