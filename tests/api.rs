@@ -270,7 +270,14 @@ async fn building_prognosis_request_offer_order() {
         .await
         .unwrap();
     assert_eq!(got, placed);
+    // The same order again (a client's retry) is answered with the stored order.
     let r = app.post("/v1/flex-orders", &order).await;
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(r.json::<Value>().await.unwrap(), placed);
+    // A different order for a taken offer is refused.
+    let mut other = order.clone();
+    other["order_reference"] = json!("order-2");
+    let r = app.post("/v1/flex-orders", &other).await;
     assert_eq!(r.status(), StatusCode::CONFLICT);
     let p: Value = r.json().await.unwrap();
     assert!(

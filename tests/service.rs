@@ -12,7 +12,7 @@ use heatflex::domain::records::{
 };
 use heatflex::domain::{Owner, RejectionReason};
 use heatflex::service::{
-    NewBuilding, NewOrder, NewPrognosis, ServiceError, ServiceSettings, Services,
+    NewBuilding, NewOrder, NewPrognosis, Ordered, ServiceError, ServiceSettings, Services,
 };
 use heatflex::store::{FlexRequestRecords, Store};
 use heatflex_house::Dataset;
@@ -296,11 +296,24 @@ async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
     };
     let e = s.place_order(&me(), order(0.25)).await.unwrap_err();
     assert_eq!(e.field(), Some("activation_factor"));
-    let placed = s.place_order(&me(), order(0.5)).await.unwrap();
+    let Ordered::New(placed) = s.place_order(&me(), order(0.5)).await.unwrap() else {
+        panic!("a first order is new");
+    };
     assert_eq!(placed.price, 0.25);
     assert_eq!(placed.isps[0].power, -501);
     assert_eq!(s.order(&me(), &placed.id).await.unwrap(), placed);
+    // The same order again is a replay of the stored one; a different one is refused.
+    let Ordered::Replay(replayed) = s.place_order(&me(), order(0.5)).await.unwrap() else {
+        panic!("the same order again is a replay");
+    };
+    assert_eq!(replayed, placed);
     let again = s.place_order(&me(), order(1.0)).await.unwrap_err();
+    assert_eq!(again.rejection_reason(), RejectionReason::AlreadySubmitted);
+    let other_reference = NewOrder {
+        order_reference: "order-2".into(),
+        ..order(0.5)
+    };
+    let again = s.place_order(&me(), other_reference).await.unwrap_err();
     assert_eq!(again.rejection_reason(), RejectionReason::AlreadySubmitted);
     let unknown = s
         .place_order(
@@ -337,7 +350,8 @@ async fn another_owner_sees_none_of_the_records() {
             },
         )
         .await
-        .unwrap();
+        .unwrap()
+        .order();
     let not_found = |e: ServiceError| matches!(e, ServiceError::NotFound { .. });
     assert!(not_found(
         s.building(&other, &b.id, None).await.unwrap_err()

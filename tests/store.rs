@@ -184,7 +184,7 @@ fn message(peer: &str, n: u32) -> NewUftpMessage {
         peer_domain: peer.into(),
         peer_role: "DSO".into(),
         message_type: "FlexOffer".into(),
-        message_id: uuid::Uuid::new_v4().to_string(),
+        message_id: format!("00000000-0000-4000-8000-{n:012}"),
         conversation_id: format!("c-{n}"),
         xml: format!("<FlexOffer n=\"{n}\"/>"),
         ..Default::default()
@@ -198,15 +198,26 @@ async fn the_outbox_is_held_per_peer_and_leaves_in_order() {
     let x1 = store
         .enqueue_outbound(&message("x.example", 1))
         .await
-        .unwrap();
+        .unwrap()
+        .expect("queued");
     let x2 = store
         .enqueue_outbound(&message("x.example", 2))
         .await
-        .unwrap();
+        .unwrap()
+        .expect("queued");
     let y1 = store
         .enqueue_outbound(&message("y.example", 3))
         .await
-        .unwrap();
+        .unwrap()
+        .expect("queued");
+    assert_eq!(
+        store
+            .enqueue_outbound(&message("x.example", 2))
+            .await
+            .unwrap(),
+        None,
+        "a MessageID is queued once per peer"
+    );
     let (a, w) = (lease(400), lease(60_000));
     let seqs = |heads: Vec<heatflex::domain::uftp_log::UftpMessage>| {
         heads.into_iter().map(|m| m.seq).collect::<Vec<_>>()
@@ -227,7 +238,8 @@ async fn the_outbox_is_held_per_peer_and_leaves_in_order() {
     let z1 = store
         .enqueue_outbound(&message("z.example", 4))
         .await
-        .unwrap();
+        .unwrap()
+        .expect("queued");
     assert_eq!(
         seqs(store.claim_outbox(&w).await.unwrap()),
         [z1],

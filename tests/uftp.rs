@@ -5,8 +5,8 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader, Write};
-use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::io::Write;
+use std::process::Command;
 use std::time::Duration;
 
 use chrono::Utc;
@@ -18,89 +18,11 @@ use heatflex::uftp::keys::PrivateKey;
 use heatflex::uftp::messages::{Role, envelope_xml};
 use serde_json::{Value, json};
 
-use common::{TestApp, root, smoke_policies, spawn_app_with, venv_python};
+use common::peer::{AGR, DSO, Peer};
+use common::{TestApp, smoke_policies, spawn_app_with};
 
-const AGR: &str = "agr.heatflex.test";
-const DSO: &str = "dso.heatflex.test";
 const CONGESTION_POINT: &str = "ean.871685900012636543";
 const TZ: &str = "Europe/Stockholm";
-
-/// The package's DSO in a child process, one JSON command per line.
-struct Peer {
-    child: Child,
-    stdin: ChildStdin,
-    stdout: BufReader<ChildStdout>,
-    endpoint: String,
-}
-
-impl Peer {
-    fn start(app: &TestApp, agr_key: &PrivateKey, dso_key: &PrivateKey) -> Self {
-        let mut child = Command::new(venv_python())
-            .arg(root().join("tests/uftp/dso_peer.py"))
-            .args(["--dso-domain", DSO, "--agr-domain", AGR])
-            .args(["--dso-private-key", &dso_key.to_base64()])
-            .args(["--agr-public-key", &agr_key.public().to_base64()])
-            .args(["--agr-url", &app.url("/shapeshifter/api/v3/message")])
-            .arg("--xsd-dir")
-            .arg(root().join("uftp/xsd"))
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .spawn()
-            .expect("start the DSO peer");
-        let stdin = child.stdin.take().unwrap();
-        let mut stdout = BufReader::new(child.stdout.take().unwrap());
-        let mut line = String::new();
-        stdout.read_line(&mut line).unwrap();
-        let ready: Value = serde_json::from_str(&line).unwrap_or_else(|_| panic!("peer: {line}"));
-        assert_eq!(ready["ready"], true, "{ready}");
-        Peer {
-            child,
-            stdin,
-            stdout,
-            endpoint: ready["endpoint"].as_str().unwrap().to_owned(),
-        }
-    }
-
-    /// Sends a command and waits for its answer (off the async workers: the server runs there).
-    fn cmd(&mut self, command: Value) -> Value {
-        tokio::task::block_in_place(|| {
-            writeln!(self.stdin, "{command}").unwrap();
-            self.stdin.flush().unwrap();
-            let mut line = String::new();
-            self.stdout.read_line(&mut line).unwrap();
-            let reply: Value =
-                serde_json::from_str(&line).unwrap_or_else(|_| panic!("peer said: {line}"));
-            assert!(reply.get("error").is_none(), "{command} → {reply}");
-            reply
-        })
-    }
-
-    /// The first message heatflex sent the peer with this type and these attributes.
-    fn wait(&mut self, kind: &str, attrs: Value) -> Value {
-        let reply = self
-            .cmd(json!({"cmd": "wait", "match": {"type": kind, "attrs": attrs}, "timeout": 60}));
-        assert!(
-            !reply["message"].is_null(),
-            "no {kind} with {attrs} reached the DSO"
-        );
-        reply["message"].clone()
-    }
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "{}", json!({"cmd": "stop"}));
-        let _ = self.stdin.flush();
-        for _ in 0..50 {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn settings(key: &PrivateKey, rate_limit: RateLimit) -> UftpSettings {
     UftpSettings {
@@ -236,7 +158,7 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     }
     let building = buildings[0].clone();
     let expires_in = (clock.now() - Utc::now()).num_minutes() + 120;
-    let mut peer = Peer::start(&app, &agr_key, &dso_key);
+    let mut peer = Peer::start(&app.url("/shapeshifter/api/v3/message"), &agr_key, &dso_key);
 
     // The DSO is first registered at a dead endpoint: replies are retried, not lost.
     let dead = "http://127.0.0.1:9/shapeshifter/api/v3/message";

@@ -245,14 +245,17 @@ pub async fn get_offer(
 
 /// Order one option of an offer.
 #[utoipa::path(post, path = "/v1/flex-orders", tag = "flexibility", request_body = NewFlexOrder,
-    responses((status = 201, body = FlexOrder), (status = 409, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")))]
+    responses((status = 201, body = FlexOrder),
+              (status = 200, description = "The same order (offer, option, order_reference, activation_factor) sent again: the stored order", body = FlexOrder),
+              (status = 409, description = "The offer already has a different order", body = Problem, content_type = "application/problem+json"),
+              (status = 422, body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(offer = %body.flex_offer_id))]
 pub async fn create_order(
     State(state): State<AppState>,
     Caller(owner): Caller,
     ValidJson(body): ValidJson<NewFlexOrder>,
-) -> Result<impl IntoResponse> {
-    let order = state
+) -> Result<axum::response::Response> {
+    let ordered = state
         .services
         .place_order(
             &owner,
@@ -264,10 +267,16 @@ pub async fn create_order(
             },
         )
         .await?;
-    Ok(created(
-        format!("/v1/flex-orders/{}", order.id),
-        FlexOrder::from(order),
-    ))
+    Ok(match ordered {
+        service::Ordered::New(order) => created(
+            format!("/v1/flex-orders/{}", order.id),
+            FlexOrder::from(order),
+        )
+        .into_response(),
+        service::Ordered::Replay(order) => {
+            (StatusCode::OK, Json(FlexOrder::from(order))).into_response()
+        }
+    })
 }
 
 #[utoipa::path(get, path = "/v1/flex-orders/{id}", tag = "flexibility", params(("id" = String, Path)),

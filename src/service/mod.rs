@@ -27,7 +27,7 @@ pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, NewEvaluation};
 pub use flex::Answered;
 pub use measurements::NewMeasurement;
-pub use orders::NewOrder;
+pub use orders::{NewOrder, Ordered};
 pub use prognoses::NewPrognosis;
 
 use crate::controllers::Controllers;

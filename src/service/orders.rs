@@ -3,6 +3,7 @@
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::FlexOrder;
 use crate::domain::{Owner, RejectionReason};
+use crate::store::OrderInserted;
 
 /// An order for one option of an offer.
 #[derive(Debug, Clone)]
@@ -14,9 +15,28 @@ pub struct NewOrder {
     pub activation_factor: Option<f64>,
 }
 
+/// How an order was taken.
+#[derive(Debug)]
+pub enum Ordered {
+    /// Stored now.
+    New(FlexOrder),
+    /// The same order (option, reference and factor) the offer already has, sent again: a retry
+    /// over HTTP, or a UFTP FlexOrder processed again after a crash.
+    Replay(FlexOrder),
+}
+
+impl Ordered {
+    pub fn order(self) -> FlexOrder {
+        match self {
+            Ordered::New(o) | Ordered::Replay(o) => o,
+        }
+    }
+}
+
 impl Services {
-    /// Orders one option of an offer and stores the order; an offer is ordered at most once.
-    pub async fn place_order(&self, owner: &Owner, body: NewOrder) -> ServiceResult<FlexOrder> {
+    /// Orders one option of an offer and stores the order; an offer is ordered at most once, and
+    /// the same order sent again is answered with the stored one.
+    pub async fn place_order(&self, owner: &Owner, body: NewOrder) -> ServiceResult<Ordered> {
         let offer = self
             .db
             .offer(owner, &body.flex_offer_id)
@@ -78,14 +98,21 @@ impl Services {
             isps: option.isps_for(factor),
             created_at: now_text(),
         };
-        if !self.db.insert_order(owner, &order).await? {
-            return Err(ServiceError::conflict(
+        match self.db.insert_order(owner, &order).await? {
+            OrderInserted::New => Ok(Ordered::New(order)),
+            OrderInserted::Taken(taken)
+                if taken.option_reference == order.option_reference
+                    && taken.order_reference == order.order_reference
+                    && taken.activation_factor == order.activation_factor =>
+            {
+                Ok(Ordered::Replay(*taken))
+            }
+            OrderInserted::Taken(_) => Err(ServiceError::conflict(
                 Some("flex_offer_id"),
                 format!("offer {} was already ordered (Already Submitted)", offer.id),
             )
-            .reason(RejectionReason::AlreadySubmitted));
+            .reason(RejectionReason::AlreadySubmitted)),
         }
-        Ok(order)
     }
 
     /// A stored order.

@@ -58,6 +58,13 @@ pub enum Inserted {
     Duplicate(Box<StoredFlexRequest>),
 }
 
+/// Outcome of inserting an order.
+pub enum OrderInserted {
+    New,
+    /// The offer was already ordered: the order it has.
+    Taken(Box<FlexOrder>),
+}
+
 /// The business records: buildings and what is made from them, each under its owner.
 #[async_trait::async_trait]
 pub trait Records: Send + Sync {
@@ -112,8 +119,8 @@ pub trait Records: Send + Sync {
         r: &FlexRequestRecords,
     ) -> StoreResult<Inserted>;
     async fn offer(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOffer>>;
-    /// `Ok(false)` when the offer was already ordered.
-    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<bool>;
+    /// Stores an order unless its offer already has one (an offer is ordered once).
+    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<OrderInserted>;
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
     async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()>;
     /// The owner's latest measurement of a building taken before `before`.
@@ -194,8 +201,9 @@ pub trait UftpLog: Send + Sync {
     async fn delete_participant(&self, domain: &str, role: &str) -> StoreResult<bool>;
     /// Logs a received message; `None` when the sender already sent this MessageID.
     async fn insert_inbound(&self, m: &NewUftpMessage) -> StoreResult<Option<i64>>;
-    /// Queues a message for delivery.
-    async fn enqueue_outbound(&self, m: &NewUftpMessage) -> StoreResult<i64>;
+    /// Queues a message for delivery; `None` when a message with its MessageID is already queued
+    /// for that peer (the same reply made again when a message is processed again after a crash).
+    async fn enqueue_outbound(&self, m: &NewUftpMessage) -> StoreResult<Option<i64>>;
     /// Records heatflex's answer to a received message.
     async fn finish_inbound(
         &self,

@@ -4,7 +4,9 @@
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
-use super::{FlexRequestRecords, Inserted, Records, Store, StoreResult, decode, encode, now};
+use super::{
+    FlexRequestRecords, Inserted, OrderInserted, Records, Store, StoreResult, decode, encode, now,
+};
 use chrono::NaiveDate;
 
 use crate::domain::measurement::Measurement;
@@ -323,7 +325,7 @@ impl Records for Store {
         .await
     }
 
-    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<bool> {
+    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<OrderInserted> {
         let rows = sqlx::query(
             "INSERT INTO flex_orders (id, owner, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
              VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (flex_offer_id) DO NOTHING",
@@ -339,7 +341,18 @@ impl Records for Store {
         .execute(&self.pool)
         .await?
         .rows_affected();
-        Ok(rows == 1)
+        if rows == 1 {
+            return Ok(OrderInserted::New);
+        }
+        let taken = self
+            .owned_body(
+                "SELECT body FROM flex_orders WHERE flex_offer_id = ? AND owner = ?",
+                owner,
+                &order.flex_offer_id,
+            )
+            .await?
+            .ok_or(sqlx::Error::RowNotFound)?;
+        Ok(OrderInserted::Taken(Box::new(taken)))
     }
 
     async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()> {

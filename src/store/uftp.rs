@@ -154,11 +154,9 @@ impl UftpLog for Store {
         self.insert_message("in", "received", m).await
     }
 
-    /// Queues a message for delivery.
-    async fn enqueue_outbound(&self, m: &NewUftpMessage) -> Result<i64, StoreError> {
-        self.insert_message("out", "pending", m)
-            .await?
-            .ok_or(sqlx::Error::RowNotFound)
+    /// Queues a message for delivery, once per MessageID and peer.
+    async fn enqueue_outbound(&self, m: &NewUftpMessage) -> Result<Option<i64>, StoreError> {
+        self.insert_message("out", "pending", m).await
     }
 
     /// Records heatflex's answer to a received message.

@@ -217,18 +217,43 @@ async fn send(
         isp_duration: links.header.as_ref().map(|h| h.isp_duration.clone()),
         xml: element.to_document(),
     };
-    state.services.db.enqueue_outbound(&record).await?;
+    if state.services.db.enqueue_outbound(&record).await?.is_none() {
+        tracing::info!(message_id = %meta.message_id, "already queued by an earlier run");
+    }
     agent(state).wake.notify_one();
     Ok(meta.message_id.clone())
 }
 
-/// A reply's metadata: from us to the sender, in the sender's conversation.
-fn reply_meta(state: &AppState, msg: &Message) -> Meta {
-    m::new_meta(
-        &agent(state).settings.domain,
-        &msg.meta.sender_domain,
-        Some(&msg.meta.conversation_id),
-    )
+/// Which MessageID a reply gets.
+#[derive(Clone, Copy)]
+enum ReplyId {
+    /// Derived from the received message and the reply's type: processing the message again after
+    /// a crash queues the same message, once, so the peer never gets two answers to one message.
+    Derived,
+    /// A fresh one: each arrival of a duplicate MessageID gets its own rejection.
+    Fresh,
+}
+
+/// The metadata of a message sent to `peer` because of `msg` (as `kind`): from us, in the
+/// sender's conversation unless `conversation` says otherwise.
+fn reply_meta(
+    state: &AppState,
+    peer: &str,
+    msg: &Message,
+    kind: &str,
+    id: ReplyId,
+    conversation: Option<&str>,
+) -> Meta {
+    let ours = &agent(state).settings.domain;
+    let mut meta = m::new_meta(
+        ours,
+        peer,
+        Some(conversation.unwrap_or(&msg.meta.conversation_id)),
+    );
+    if let ReplyId::Derived = id {
+        meta.message_id = m::derived_message_id(ours, peer, &msg.meta.message_id, kind);
+    }
+    meta
 }
 
 /// Sends the response type of `msg` (if it has one), rejected with `reason` or accepted.
@@ -238,15 +263,12 @@ async fn respond(
     msg: &Message,
     rejection: Option<&str>,
     record: Option<String>,
+    id: ReplyId,
 ) -> Result<(), sqlx::Error> {
     let Some((name, reference_attr)) = msg.kind.response else {
         return Ok(());
     };
-    let meta = m::new_meta(
-        &agent(state).settings.domain,
-        peer.0,
-        Some(&msg.meta.conversation_id),
-    );
+    let meta = reply_meta(state, peer.0, msg, name, id, None);
     let element = if name == "TestMessageResponse" {
         // 3.1.0 has no Result on a TestMessageResponse: a rejection cannot be expressed.
         if rejection.is_some() {
@@ -307,7 +329,16 @@ pub async fn reject_duplicate(state: &AppState, peer: (&str, Role), msg: &Messag
             msg.meta.message_id, peer.0
         ),
     );
-    if let Err(e) = respond(state, peer, msg, Some(&rejection.reason), None).await {
+    if let Err(e) = respond(
+        state,
+        peer,
+        msg,
+        Some(&rejection.reason),
+        None,
+        ReplyId::Fresh,
+    )
+    .await
+    {
         tracing::error!(error = %e, "cannot queue the duplicate rejection");
     }
 }
@@ -331,7 +362,16 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
         }
         Err(rejection) => {
             tracing::info!(reason = %rejection.reason, "rejected");
-            match respond(&state, peer_ref, &msg, Some(&rejection.reason), None).await {
+            match respond(
+                &state,
+                peer_ref,
+                &msg,
+                Some(&rejection.reason),
+                None,
+                ReplyId::Derived,
+            )
+            .await
+            {
                 Ok(()) => {
                     state
                         .services
@@ -443,7 +483,7 @@ async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Proces
             Ok(None)
         }
         (_, "TestMessage") => {
-            respond(state, peer, msg, None, None)
+            respond(state, peer, msg, None, None, ReplyId::Derived)
                 .await
                 .map_err(internal)?;
             Ok(None)
@@ -485,15 +525,24 @@ async fn on_flex_request(
         tracing::info!(flex_request = %answer.id, %reason, "FlexRequest rejected");
         return Err(Rejection { reason });
     }
-    respond(state, peer, msg, None, Some(answer.id.clone()))
-        .await
-        .map_err(internal)?;
+    respond(
+        state,
+        peer,
+        msg,
+        None,
+        Some(answer.id.clone()),
+        ReplyId::Derived,
+    )
+    .await
+    .map_err(internal)?;
     // The D-prognosis the answer refers to, sent once per congestion point and day.
     let prognosis_message_id = match (sent, &answer.d_prognosis_id) {
         (Some(s), _) => s.message_id,
-        (None, Some(prognosis_id)) => send_prognosis(state, peer, &owner, prognosis_id, header)
-            .await
-            .map_err(|e| Rejection::of(&e))?,
+        (None, Some(prognosis_id)) => {
+            send_prognosis(state, peer, msg, &owner, prognosis_id, header)
+                .await
+                .map_err(|e| Rejection::of(&e))?
+        }
         (None, None) => {
             return Err(Rejection::new(
                 RejectionReason::InvalidMessage,
@@ -510,7 +559,7 @@ async fn on_flex_request(
         );
         return Ok(Some(answer.id));
     };
-    let meta = reply_meta(state, msg);
+    let meta = reply_meta(state, peer.0, msg, "FlexOffer", ReplyId::Derived, None);
     let element = m::flex_offer(
         &meta,
         header,
@@ -627,6 +676,7 @@ fn offer_options(offer: &FlexOffer) -> Vec<m::OfferOption> {
 async fn send_prognosis(
     state: &AppState,
     peer: (&str, Role),
+    request: &Message,
     owner: &Owner,
     prognosis_id: &str,
     header: &m::FlexHeader,
@@ -639,7 +689,22 @@ async fn send_prognosis(
             .map(|i| (i.start, i.power))
             .collect::<Vec<_>>(),
     );
-    let meta = m::new_meta(&agent(state).settings.domain, peer.0, None);
+    // A D-prognosis opens its own conversation; its MessageID still derives from the FlexRequest
+    // that made it go out, so a FlexRequest processed again does not send a second one.
+    let conversation = m::derived_message_id(
+        &agent(state).settings.domain,
+        peer.0,
+        &request.meta.message_id,
+        "DPrognosis conversation",
+    );
+    let meta = reply_meta(
+        state,
+        peer.0,
+        request,
+        "DPrognosis",
+        ReplyId::Derived,
+        Some(&conversation),
+    );
     let element = m::d_prognosis(&meta, header, 1, &isps);
     let links = Links {
         reference: None,
@@ -725,10 +790,18 @@ async fn on_flex_order(
             },
         )
         .await
-        .map_err(|e| Rejection::of(&e))?;
-    respond(state, peer, msg, None, Some(placed.id.clone()))
-        .await
-        .map_err(internal)?;
+        .map_err(|e| Rejection::of(&e))?
+        .order();
+    respond(
+        state,
+        peer,
+        msg,
+        None,
+        Some(placed.id.clone()),
+        ReplyId::Derived,
+    )
+    .await
+    .map_err(internal)?;
     Ok(Some(placed.id))
 }
 

@@ -442,6 +442,14 @@ pub fn new_meta(sender: &str, recipient: &str, conversation_id: Option<&str>) ->
     }
 }
 
+/// The MessageID of the message `sender` sends as `kind` because of message `cause` from `peer`:
+/// a name-based UUID (version 5), so that processing the same received message again (after a
+/// crash) makes the same MessageID, which the log queues once.
+pub fn derived_message_id(sender: &str, peer: &str, cause: &str, kind: &str) -> String {
+    let namespace = uuid::Uuid::new_v5(&uuid::Uuid::NAMESPACE_DNS, sender.as_bytes());
+    uuid::Uuid::new_v5(&namespace, format!("{peer}\n{cause}\n{kind}").as_bytes()).to_string()
+}
+
 fn with_meta(name: &'static str, meta: &Meta) -> Element {
     Element::new(name)
         .attr("Version", &meta.version)
@@ -576,4 +584,27 @@ pub fn runs(powers: &[(i64, i64)]) -> Vec<PowerIsp> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_derived_message_id_is_a_uuid_fixed_by_sender_peer_cause_and_kind() {
+        let id = derived_message_id("agr.example", "dso.example", "m-1", "FlexOffer");
+        assert_eq!(
+            id,
+            derived_message_id("agr.example", "dso.example", "m-1", "FlexOffer")
+        );
+        assert_eq!(uuid::Uuid::parse_str(&id).unwrap().get_version_num(), 5);
+        for other in [
+            derived_message_id("agr2.example", "dso.example", "m-1", "FlexOffer"),
+            derived_message_id("agr.example", "dso2.example", "m-1", "FlexOffer"),
+            derived_message_id("agr.example", "dso.example", "m-2", "FlexOffer"),
+            derived_message_id("agr.example", "dso.example", "m-1", "FlexRequestResponse"),
+        ] {
+            assert_ne!(id, other);
+        }
+    }
 }

@@ -4,6 +4,8 @@
 
 #![allow(dead_code)]
 
+pub mod peer;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Mutex, OnceLock};
@@ -212,17 +214,28 @@ pub struct ServerProcess {
     pub client: reqwest::Client,
 }
 
+/// A free port on 127.0.0.1 (free when asked: bind it soon).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
 impl ServerProcess {
     pub async fn start(db: &Path) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        Self::launch(db, free_port(), &[]).await
+    }
+
+    /// A server on `port` (so that it can be started again where its peers expect it), with
+    /// extra environment variables (its UFTP identity, for one).
+    pub async fn launch(db: &Path, port: u16, env: &[(&str, String)]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
             .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
             .arg(db)
             .env("HEATFLEX_POLICIES", smoke_policies())
+            .envs(env.iter().map(|(k, v)| (k, v)))
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()

@@ -3,7 +3,8 @@
 It runs the package's ShapeshifterDsoService on 127.0.0.1 and takes one JSON command per line on
 stdin, answering one JSON line on stdout. It captures the exact bytes of every payload it
 receives (by wrapping the package's unseal step) so the test can validate them against the UFTP
-3.1.0 XSDs. Like a real DSO it answers D-Prognosis and FlexOffer with Accepted responses.
+3.1.0 XSDs. Like a real DSO it answers D-Prognosis and FlexOffer with Accepted responses. On
+command it refuses deliveries with 503 for a while, as a DSO down for maintenance would.
 
     python dso_peer.py --dso-domain D --dso-private-key K --agr-domain A --agr-public-key P
         --agr-url URL --xsd-dir DIR
@@ -24,6 +25,7 @@ import shapeshifter_uftp.transport as transport
 from lxml import etree
 from nacl.bindings import crypto_sign_open
 from shapeshifter_uftp import ShapeshifterDsoService
+from shapeshifter_uftp.exceptions import TransportException
 from shapeshifter_uftp.uftp import (
     AcceptedRejected,
     AvailableRequested,
@@ -56,9 +58,25 @@ def describe(raw: bytes) -> dict:
 
 _unseal = transport.unseal_message
 
+# While set, every delivery is refused with 503 (a DSO that is down for maintenance), so the
+# sender's outbox keeps them pending; `refused` counts the refusals.
+refusing = threading.Event()
+refused = 0
+
+
+class Unavailable(TransportException):
+    """Refused delivery: the package answers a TransportException with its status code."""
+
+    http_status_code = 503
+
 
 def capturing_unseal(message, public_key):
     """Records the signed bytes exactly as received, then lets the package do its work."""
+    global refused
+    if refusing.is_set():
+        with lock:
+            refused += 1
+        raise Unavailable()
     try:
         # The package hands over the Body already base64-decoded (xs:base64Binary).
         sealed = message if isinstance(message, bytes) else b64decode(message)
@@ -226,6 +244,19 @@ def main() -> int:
             elif name == "wait":
                 found = wait_for(cmd["match"], cmd.get("timeout", 30))
                 reply = {"message": found}
+            elif name == "refuse":
+                if cmd["on"]:
+                    refusing.set()
+                else:
+                    refusing.clear()
+                reply = {"refusing": refusing.is_set()}
+            elif name == "received":
+                # Every accepted arrival, duplicates included, in order.
+                with lock:
+                    reply = {
+                        "refused": refused,
+                        "messages": [{"type": c["type"], "attrs": c["attrs"]} for c in captured],
+                    }
             elif name == "validate":
                 results = []
                 with lock:
