@@ -11,8 +11,9 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends ca-certificates python3 python3-venv libpython3.11 \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
+COPY requirements.txt /app/requirements.txt
 RUN python3 -m venv /app/.venv \
- && /app/.venv/bin/pip install --no-cache-dir fmpy==0.3.32 onnxruntime==1.31.1
+ && /app/.venv/bin/pip install --no-cache-dir -r /app/requirements.txt
 COPY --from=build /src/target/release/heatflex /usr/local/bin/heatflex
 COPY data/ /app/data/
 COPY policies/ /app/policies/

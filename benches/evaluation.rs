@@ -1,6 +1,6 @@
 //! A full Jan–Mar evaluation of the RBC and the six policies (baseline runs, and request runs
 //! for the three flexibility policies): wall time (median of 3) and building-seasons per second.
-//! Uses the shipped policies when all six are shipped, else a smoke run of the training pipeline.
+//! Uses the shipped policies.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -12,19 +12,7 @@ use heatflex::evaluation::{self, DailyWindow, EvaluationSpec};
 use heatflex_house::{Dataset, HouseParams};
 
 fn main() {
-    let shipped = common::root().join("policies");
-    let all_shipped = Controllers::discover(Some(&shipped))
-        .map(|c| {
-            heatflex::report::EXPECTED
-                .iter()
-                .all(|n| c.available().iter().any(|a| a == n))
-        })
-        .unwrap_or(false);
-    let dir = if all_shipped {
-        shipped
-    } else {
-        common::smoke_policies()
-    };
+    let dir = common::shipped_policies();
     let controllers = Controllers::discover(Some(&dir)).unwrap();
     let mut policies = vec!["rbc".to_owned()];
     policies.extend(heatflex::report::EXPECTED.iter().map(|s| s.to_string()));

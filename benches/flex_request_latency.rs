@@ -2,8 +2,7 @@
 //! the building's policy at three comfort-band shares inside the delivery guard and once without
 //! it (the default options), 200 requests over 20 January days in one run; prints p50 and p99,
 //! and the same for `GET /health` in the same run as the floor of the HTTP stack.
-//! Uses the shipped policies when they include flexibility policies, else policies from a smoke
-//! run of the training pipeline.
+//! Uses the shipped policies.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -19,24 +18,6 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (rank - lo as f64)
 }
 
-fn policies() -> std::path::PathBuf {
-    let shipped = common::root().join("policies");
-    let manifest = std::fs::read_to_string(shipped.join("manifest.json")).unwrap_or_default();
-    let flex = serde_json::from_str::<serde_json::Value>(&manifest)
-        .ok()
-        .and_then(|m| {
-            m["policies"]
-                .as_array()
-                .map(|p| p.iter().filter(|p| p["flexibility"] == true).count())
-        })
-        .unwrap_or(0);
-    if flex >= 3 {
-        shipped
-    } else {
-        common::smoke_policies()
-    }
-}
-
 fn main() {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -44,7 +25,7 @@ fn main() {
         .unwrap();
     runtime.block_on(async {
         let dir = tempfile::tempdir().unwrap();
-        let policies = policies();
+        let policies = common::shipped_policies();
         let app = common::spawn_app(&dir.path().join("bench.db"), Some(policies.clone()), ServiceConfig::default()).await;
         let b: serde_json::Value = app
             .post("/v1/buildings", &json!({"name": "bench", "congestion_point": "ean.871685900012636543"}))

@@ -5,7 +5,7 @@
 #   scripts/contract.sh    # HEATFLEX_CONTRACT_EXAMPLES, _SECONDS and _SEED override
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./scripts/setup.sh
+./scripts/setup.sh test
 HEATFLEX_CONTRACT_EXAMPLES="${HEATFLEX_CONTRACT_EXAMPLES:-100}" \
 HEATFLEX_CONTRACT_SECONDS="${HEATFLEX_CONTRACT_SECONDS:-1200}" \
   cargo test --locked --test contract -- --nocapture

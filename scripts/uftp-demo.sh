@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/lib/server.sh
-./scripts/setup.sh >/dev/null 2>&1
+./scripts/setup.sh test >/dev/null 2>&1
 PERIOD="${PERIOD:-$(TZ=Europe/Stockholm date -d tomorrow +%F)}"
 AGR=agr.heatflex.test
 DSO=dso.heatflex.test

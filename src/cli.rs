@@ -91,6 +91,15 @@ struct ServeArgs {
     /// server waits before another takes it over.
     #[arg(long, env = "HEATFLEX_JOB_LEASE_SECONDS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(3..=3600))]
     job_lease_seconds: u64,
+    /// Log lines as text for people or as one JSON object per line for a log pipeline.
+    #[arg(long, env = "HEATFLEX_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
 }
 
 impl ServeArgs {
@@ -131,6 +140,13 @@ struct EvaluateArgs {
     /// Controllers to evaluate, comma-separated (default: rbc and every shipped policy).
     #[arg(long, value_delimiter = ',')]
     controllers: Vec<String>,
+    /// The house: a TOML file (or `.json`) of parameters under the names of the API's building
+    /// `parameters` (see docs/model.md); default the study's house.
+    #[arg(long, value_name = "FILE.toml")]
+    building: Option<PathBuf>,
+    /// One house parameter, after the file (repeatable), e.g. `--param tank_volume_m3=0.5`.
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
     #[arg(long, default_value = "2024-01-01")]
     start: NaiveDate,
     #[arg(long, default_value = "2024-04-01")]
@@ -172,6 +188,13 @@ enum FlexScheduleArg {
 
 #[derive(Debug, clap::Args)]
 struct SimulateArgs {
+    /// The house: a TOML file (or `.json`) of parameters under the names of the API's building
+    /// `parameters` (see docs/model.md); default the study's house.
+    #[arg(long, value_name = "FILE.toml")]
+    building: Option<PathBuf>,
+    /// One house parameter, after the file (repeatable), e.g. `--param tank_volume_m3=0.5`.
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
     /// Controller to run: `rbc` or a shipped policy (`comfort`, `economy`, `environment`,
     /// `comfort-flex`, `economy-flex`, `environment-flex`).
     #[arg(long, default_value = "rbc")]
@@ -274,13 +297,16 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
 
 /// `heatflex serve`: the settings tree from the flags, then the application until stopped.
 fn serve(args: ServeArgs) -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
+    let logs = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| "info,tower_http=info".into()),
         )
-        .with_writer(std::io::stderr)
-        .init();
+        .with_writer(std::io::stderr);
+    match args.log_format {
+        LogFormat::Text => logs.init(),
+        LogFormat::Json => logs.json().flatten_event(true).init(),
+    }
     let uftp = args.uftp()?;
     let participants = match &args.participants {
         Some(path) => crate::uftp::agent::read_participants(path)?,
@@ -323,6 +349,8 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
 
 /// `heatflex evaluate`: a season evaluation written to a folder.
 fn evaluate_season(args: EvaluateArgs) -> anyhow::Result<()> {
+    // The house first: a bad parameter is refused before anything is loaded.
+    let params = crate::house_file::house_params(args.building.as_deref(), &args.params)?;
     let controllers = Controllers::discover(args.policies.as_deref())?;
     let names = if args.controllers.is_empty() {
         controllers.available()
@@ -338,7 +366,7 @@ fn evaluate_season(args: EvaluateArgs) -> anyhow::Result<()> {
         start: args.start,
         end: args.end,
         window: evaluation::DailyWindow::STUDY,
-        params: HouseParams::default(),
+        params,
     };
     let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
         let filled = (f * 30.0).round() as usize;
@@ -449,7 +477,7 @@ fn simulate_period(args: SimulateArgs) -> anyhow::Result<()> {
         },
         start: args.start,
         end: args.end,
-        params: HouseParams::default(),
+        params: crate::house_file::house_params(args.building.as_deref(), &args.params)?,
         keep_trace: args.trace.is_some(),
     };
     let report = simulate(&data, &controllers, &req)?;

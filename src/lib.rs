@@ -12,6 +12,7 @@
 //!                  |              |              |
 //! below      domain (types,   flex (twin,    store (traits,     simulate, evaluation,
 //!            records, jobs)   offers)        SQLite)            report, plots, controllers
+//!            (telemetry: the metrics every layer records, named in one place)
 //!                                  \                                 /
 //! crates                 heatflex_env (controllers, observations, KPIs) -> heatflex_house
 //! ```
@@ -29,6 +30,7 @@ pub mod domain;
 pub mod evaluation;
 pub mod flex;
 pub mod guard_evaluation;
+pub mod house_file;
 pub mod http;
 pub mod plots;
 pub mod report;
@@ -36,5 +38,6 @@ pub mod service;
 pub mod simulate;
 pub mod startup;
 pub mod store;
+pub mod telemetry;
 pub mod uftp;
 pub mod workers;

@@ -70,6 +70,7 @@ pub fn router(state: AppState, settings: &Settings) -> axum::Router {
     router
         .merge(SwaggerUi::new("/docs").external_url_unchecked("/api-docs/openapi.json", document))
         .layer(authenticate)
+        .layer(axum::middleware::from_fn(http::record_metrics))
         .layer(DefaultBodyLimit::max(settings.limits.body_limit_bytes))
         .layer(tower_http::trace::TraceLayer::new_for_http())
         .with_state(state)
@@ -87,6 +88,7 @@ impl Application {
     /// Opens and migrates the database, loads data and policies, registers the configured
     /// participants.
     pub async fn build(settings: Settings) -> anyhow::Result<Self> {
+        crate::telemetry::install();
         let store = Store::open(&settings.database)
             .await
             .map_err(|e| anyhow::anyhow!("database {}: {e}", settings.database.display()))?;

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{TestApp, smoke_policies, spawn_app};
+use common::{TestApp, shipped_policies, spawn_app};
 use heatflex::service::ServiceSettings as ServiceConfig;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
@@ -15,7 +15,7 @@ fn uuid() -> String {
 async fn app(dir: &tempfile::TempDir) -> TestApp {
     spawn_app(
         &dir.path().join("heatflex.db"),
-        Some(smoke_policies()),
+        Some(shipped_policies()),
         ServiceConfig::default(),
     )
     .await
@@ -614,7 +614,7 @@ async fn futures_join(handles: Vec<tokio::task::JoinHandle<Value>>) -> Vec<Value
 async fn a_restart_on_the_same_file_keeps_everything() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("heatflex.db");
-    let first = spawn_app(&db, Some(smoke_policies()), ServiceConfig::default()).await;
+    let first = spawn_app(&db, Some(shipped_policies()), ServiceConfig::default()).await;
     let b = building(&first).await;
     let id = b["id"].as_str().unwrap();
     let answer: Value = first
@@ -624,7 +624,7 @@ async fn a_restart_on_the_same_file_keeps_everything() {
         .await
         .unwrap();
     first.stop().await;
-    let second = spawn_app(&db, Some(smoke_policies()), ServiceConfig::default()).await;
+    let second = spawn_app(&db, Some(shipped_policies()), ServiceConfig::default()).await;
     let got: Value = second
         .get(&format!("/v1/buildings/{id}"))
         .await
@@ -695,7 +695,7 @@ async fn winter_app(
     let (clock, tomorrow) = common::winter_tomorrow();
     let app = spawn_app(
         &dir.path().join("heatflex.db"),
-        Some(smoke_policies()),
+        Some(shipped_policies()),
         ServiceConfig {
             clock,
             ..ServiceConfig::default()
@@ -854,7 +854,9 @@ async fn a_congestion_point_answers_with_the_sum_of_its_buildings() {
                 .to_owned(),
         );
     }
-    let request = tomorrows_request(None, tomorrow, "Europe/Stockholm", clock);
+    let mut request = tomorrows_request(None, tomorrow, "Europe/Stockholm", clock);
+    // Three houses: the requested reduction may be up to three houses' worth.
+    request["isps"][1]["min_power"] = json!(-9000);
     let answer: Value = app
         .post("/v1/flex-requests", &request)
         .await

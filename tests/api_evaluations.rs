@@ -5,7 +5,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{TestApp, smoke_policies, spawn_app};
+use common::{TestApp, shipped_policies, spawn_app};
 use heatflex::service::{JobSettings, ServiceSettings as ServiceConfig};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
@@ -44,7 +44,7 @@ async fn lifecycle_results_and_downloads() {
     let dir = tempfile::tempdir().unwrap();
     let app = spawn_app(
         &dir.path().join("h.db"),
-        Some(smoke_policies()),
+        Some(shipped_policies()),
         ServiceConfig::default(),
     )
     .await;
@@ -150,7 +150,7 @@ async fn cancel_queue_and_restart() {
         },
         ..ServiceConfig::default()
     };
-    let app = spawn_app(&db, Some(smoke_policies()), settings).await;
+    let app = spawn_app(&db, Some(shipped_policies()), settings).await;
     let b = building(&app).await;
     // A full default season (all controllers, Jan–Mar) takes a while; a second one queues.
     let long: Value = app
@@ -192,7 +192,7 @@ async fn cancel_queue_and_restart() {
     // Restart while the first is running: the new server takes it over once the stopped one's
     // lease has expired, and it runs again (a second attempt) rather than staying "running".
     app.stop().await;
-    let again = spawn_app(&db, Some(smoke_policies()), settings).await;
+    let again = spawn_app(&db, Some(shipped_policies()), settings).await;
     let long_id = long["id"].as_str().unwrap();
     let mut taken = Value::Null;
     for _ in 0..100 {
@@ -261,7 +261,7 @@ async fn bad_evaluation_input() {
     let dir = tempfile::tempdir().unwrap();
     let app = spawn_app(
         &dir.path().join("h.db"),
-        Some(smoke_policies()),
+        Some(shipped_policies()),
         ServiceConfig::default(),
     )
     .await;

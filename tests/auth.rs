@@ -5,40 +5,12 @@
 
 mod common;
 
-use std::process::Command;
-
-use common::{TestApp, client_with_token, spawn_app};
+use common::{client_with_token, heatflex, spawn_app, token};
 use heatflex::service::ServiceSettings;
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
 const CP: &str = "ean.871685900012636543";
-
-fn heatflex(app: &TestApp, args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
-        .args(args)
-        .arg("--db")
-        .arg(&app.db)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8(out.stdout).unwrap(),
-        String::from_utf8(out.stderr).unwrap(),
-    )
-}
-
-/// A token made with `heatflex tokens create`.
-fn token(app: &TestApp, account: &str, scope: &str) -> String {
-    let (ok, stdout, stderr) = heatflex(
-        app,
-        &["tokens", "create", "--account", account, "--scope", scope],
-    );
-    assert!(ok, "{stderr}");
-    let token = stdout.trim().to_owned();
-    assert!(token.starts_with("hf_") && token.len() == 46, "{token}");
-    token
-}
 
 async fn problem(r: reqwest::Response, status: StatusCode) -> Value {
     assert_eq!(r.status(), status);

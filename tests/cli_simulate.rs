@@ -13,24 +13,7 @@ fn heatflex(args: &[&str]) -> std::process::Output {
 fn json_report_has_the_kpis() {
     let dir = tempfile::tempdir().unwrap();
     let trace = dir.path().join("trace.csv");
-    let out = heatflex(&[
-        "simulate",
-        "--controller",
-        "rbc",
-        "--start",
-        "2024-01-08",
-        "--end",
-        "2024-01-15",
-        "--json",
-        "--trace",
-        trace.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = week(&["--trace", trace.to_str().unwrap()]);
     let kpis = report["kpis"].as_object().expect("a kpis object");
     // The house is reported with the run: the study's transmission-only envelope by default.
     assert_eq!(report["house"]["transmission_w_per_k"], 113.0);
@@ -135,4 +118,102 @@ fn bad_arguments_fail_with_one_line() {
         &["simulate", "--data-dir", "/nonexistent-heatflex"],
         "cannot read",
     );
+}
+
+/// `heatflex simulate` over a January week with extra arguments; its JSON report.
+fn week(extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "simulate",
+        "--controller",
+        "rbc",
+        "--start",
+        "2024-01-08",
+        "--end",
+        "2024-01-15",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let out = heatflex(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_users_house_from_a_file_or_flags_simulates_and_a_bad_parameter_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("house.toml");
+    std::fs::write(
+        &toml,
+        "# my house\ntank_volume_m3 = 0.5\ntransmission_w_per_k = 150\n",
+    )
+    .unwrap();
+    // The answer of GET /v1/buildings/{id} as a file: its `parameters` are read.
+    let json = dir.path().join("building.json");
+    std::fs::write(
+        &json,
+        r#"{"id": "b-1", "name": "Villa", "parameters": {"tank_volume_m3": 0.5, "transmission_w_per_k": 150}}"#,
+    )
+    .unwrap();
+    let (toml, json) = (toml.to_str().unwrap(), json.to_str().unwrap());
+
+    let default = week(&[]);
+    let from_toml = week(&["--building", toml]);
+    assert_eq!(from_toml["house"]["tank_volume_m3"], 0.5);
+    assert_eq!(from_toml["house"]["transmission_w_per_k"], 150.0);
+    assert_ne!(
+        from_toml["kpis"], default["kpis"],
+        "the house changed the run"
+    );
+    assert_eq!(week(&["--building", json])["kpis"], from_toml["kpis"]);
+    let from_flags = week(&[
+        "--param",
+        "tank_volume_m3=0.5",
+        "--param",
+        "transmission_w_per_k=150",
+    ]);
+    assert_eq!(from_flags["kpis"], from_toml["kpis"]);
+    // A flag overrides the file.
+    let both = week(&["--building", toml, "--param", "tank_volume_m3=1.0"]);
+    assert_eq!(both["house"]["tank_volume_m3"], 1.0);
+    assert_eq!(both["house"]["transmission_w_per_k"], 150.0);
+
+    let bad_file = dir.path().join("bad.toml");
+    std::fs::write(&bad_file, "tank_volume_m3 = \"big\"\n").unwrap();
+    let bad_file = bad_file.to_str().unwrap();
+    for (command, args, named) in [
+        (
+            "simulate",
+            vec!["--param", "tank_volume=0.5"],
+            "tank_volume",
+        ),
+        (
+            "simulate",
+            vec!["--param", "tank_volume_m3=50"],
+            "tank_volume_m3",
+        ),
+        (
+            "simulate",
+            vec!["--param", "tank_volume_m3=lots"],
+            "tank_volume_m3",
+        ),
+        ("simulate", vec!["--param", "tank_volume_m3"], "NAME=VALUE"),
+        ("simulate", vec!["--building", bad_file], "tank_volume_m3"),
+        (
+            "evaluate",
+            vec!["--param", "floor_area_m2=1"],
+            "floor_area_m2",
+        ),
+    ] {
+        let mut all = vec![command];
+        all.extend(args);
+        let out = heatflex(&all);
+        assert!(!out.status.success(), "{all:?} succeeded");
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(stderr.trim().lines().count(), 1, "{all:?}: {stderr}");
+        assert!(stderr.contains(named), "{all:?}: {stderr}");
+    }
 }

@@ -38,7 +38,7 @@ async fn swagger_ui_renders_the_api_in_chromium() {
     let dir = tempfile::tempdir().unwrap();
     let app = common::spawn_app(
         &dir.path().join("heatflex.db"),
-        Some(common::smoke_policies()),
+        Some(common::shipped_policies()),
         ServiceConfig::default(),
     )
     .await;

@@ -20,7 +20,7 @@ fn heatflex(args: &[&str]) -> serde_json::Value {
 
 #[test]
 fn a_week_evaluation_matches_simulate() {
-    let policies = common::smoke_policies();
+    let policies = common::shipped_policies();
     let p = policies.to_str().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("eval");

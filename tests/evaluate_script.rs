@@ -11,7 +11,7 @@ fn evaluate_script_end_to_end() {
     let out_dir = dir.path().join("out");
     let out = Command::new(common::root().join("scripts/evaluate.sh"))
         .env("HEATFLEX_BIN", env!("CARGO_BIN_EXE_heatflex"))
-        .env("HEATFLEX_POLICIES", common::smoke_policies())
+        .env("HEATFLEX_POLICIES", common::shipped_policies())
         .env("PERIOD_START", "2024-01-08")
         .env("PERIOD_END", "2024-01-11")
         .env("POLICIES", "rbc,economy-flex")

@@ -14,7 +14,7 @@ async fn the_flex_demo_runs_with_the_token_the_first_start_wrote() {
     let db = dir.path().join("heatflex.db");
     let app = common::spawn_app(
         &db,
-        Some(common::smoke_policies()),
+        Some(common::shipped_policies()),
         ServiceSettings::default(),
     )
     .await;

@@ -218,6 +218,7 @@ async fn the_outbox_is_held_per_peer_and_leaves_in_order() {
         None,
         "a MessageID is queued once per peer"
     );
+    assert_eq!(store.outbox_depth().await.unwrap(), 3);
     let (a, w) = (lease(400), lease(60_000));
     let seqs = |heads: Vec<heatflex::domain::uftp_log::UftpMessage>| {
         heads.into_iter().map(|m| m.seq).collect::<Vec<_>>()

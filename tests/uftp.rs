@@ -19,7 +19,7 @@ use heatflex::uftp::messages::{Role, envelope_xml};
 use serde_json::{Value, json};
 
 use common::peer::{AGR, DSO, Peer};
-use common::{TestApp, smoke_policies, spawn_app_with};
+use common::{TestApp, shipped_policies, spawn_app_with};
 
 const CONGESTION_POINT: &str = "ean.871685900012636543";
 const TZ: &str = "Europe/Stockholm";
@@ -138,7 +138,7 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     let (clock, tomorrow) = common::winter_tomorrow();
     let app = uftp_app_at(
         &dir.path().join("h.db"),
-        Some(smoke_policies()),
+        Some(shipped_policies()),
         &agr_key,
         RateLimit::default(),
         clock,
@@ -176,9 +176,10 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     let sent = peer.cmd(json!({
         "cmd": "flex_request", "period": tomorrow.to_string(), "time_zone": "Europe/Amsterdam",
         "congestion_point": CONGESTION_POINT, "expires_in_minutes": expires_in,
+        // Three houses: up to three houses' worth of reduction.
         "isps": [
             {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
-            {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
+            {"disposition": "Requested", "min_power": -9000, "max_power": -500, "start": 69, "duration": 16},
             {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}
         ]
     }));
@@ -306,7 +307,7 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         "congestion_point": CONGESTION_POINT, "expires_in_minutes": expires_in,
         "isps": [
             {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
-            {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16},
+            {"disposition": "Requested", "min_power": -9000, "max_power": -500, "start": 69, "duration": 16},
             {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}
         ]
     }));

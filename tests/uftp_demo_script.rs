@@ -9,7 +9,7 @@ use std::process::Command;
 fn uftp_demo_script_end_to_end() {
     let out = Command::new(common::root().join("scripts/uftp-demo.sh"))
         .env("HEATFLEX_BIN", env!("CARGO_BIN_EXE_heatflex"))
-        .env("HEATFLEX_POLICIES", common::smoke_policies())
+        .env("HEATFLEX_POLICIES", common::shipped_policies())
         // A winter day of the reference year: "tomorrow" depends on when the tests run.
         .env("PERIOD", "2024-01-15")
         .output()

@@ -17,13 +17,20 @@ use crate::domain::access::{Principal, Scope};
 use crate::http::problem::AppError;
 use crate::service::Services;
 
-/// Authenticates `/v1/*` requests and leaves their [`Principal`] in the request's extensions.
+/// Whether a path needs credentials: the JSON API under `/v1/` and the operators' metrics.
+/// `/health`, the docs page and the OpenAPI document stay open; UFTP messages carry signatures.
+pub fn needs_credentials(path: &str) -> bool {
+    path.starts_with("/v1/") || path == "/metrics"
+}
+
+/// Authenticates the requests that need credentials and leaves their [`Principal`] in the
+/// request's extensions.
 pub async fn authenticate(
     State(state): State<AppState>,
     mut request: Request,
     next: Next,
 ) -> Response {
-    if !request.uri().path().starts_with("/v1/") {
+    if !needs_credentials(request.uri().path()) {
         return next.run(request).await;
     }
     // Only what the check reads crosses the await: a request body is not `Sync`.
@@ -146,5 +153,18 @@ impl<S: Send + Sync> FromRequestParts<S> for Admin {
         let principal = principal_of(parts)?;
         require(principal, Scope::Admin)?;
         Ok(Admin(principal.clone()))
+    }
+}
+
+/// A caller that may scrape the operators' metrics: the `metrics` scope (or `admin`).
+#[derive(Debug, Clone)]
+pub struct Scraper;
+
+impl<S: Send + Sync> FromRequestParts<S> for Scraper {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        require(principal_of(parts)?, Scope::Metrics)?;
+        Ok(Scraper)
     }
 }

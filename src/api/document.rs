@@ -1,4 +1,5 @@
-//! What the finished OpenAPI document says about every `/v1/*` operation at once, applied after
+//! What the finished OpenAPI document says about every operation that needs credentials (`/v1/*`,
+//! `/metrics`) at once, applied after
 //! all routes are in so that none is left out: the bearer-token scheme with its 401 and 403
 //! answers, the answers of the body and query extractors (400, 413, 415, 422), and the links
 //! between operations (which response field names which resource), for clients and for the
@@ -12,7 +13,7 @@ use utoipa::openapi::{Content, OpenApi, Ref, RefOr, Response, ResponseBuilder};
 pub fn finish(openapi: &mut OpenApi) {
     declare_bearer_scheme(openapi);
     for (path, item) in openapi.paths.paths.iter_mut() {
-        if !path.starts_with("/v1/") {
+        if !super::caller::needs_credentials(path) {
             continue;
         }
         for op in [

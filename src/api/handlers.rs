@@ -33,6 +33,25 @@ pub async fn health(State(state): State<AppState>) -> Json<Health> {
     })
 }
 
+/// Operators' metrics in the Prometheus text format: requests per route, FlexRequests by
+/// outcome, twin runs, cache hits, UFTP messages and outbox depth, evaluation jobs. Needs a token
+/// with the `metrics` scope (or `admin`).
+#[utoipa::path(get, path = "/metrics", tag = "ops",
+    responses((status = 200, description = "Prometheus text exposition format 0.0.4", body = String, content_type = "text/plain")))]
+pub async fn metrics(
+    State(state): State<AppState>,
+    _scraper: super::caller::Scraper,
+) -> Result<impl IntoResponse> {
+    let text = state.services.metrics_text().await?;
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
+        )],
+        text,
+    ))
+}
+
 /// Register a building (a house with its congestion point and parameter overrides).
 #[utoipa::path(post, path = "/v1/buildings", tag = "buildings", request_body = NewBuilding,
     responses((status = 201, body = Building), (status = 422, body = Problem, content_type = "application/problem+json"),

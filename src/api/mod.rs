@@ -48,7 +48,7 @@ fn upserted(created: bool) -> axum::http::StatusCode {
         (name = "signals", description = "Day-ahead prices and CO2 intensities the aggregator submits per day of a bidding zone"),
         (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
         (name = "uftp", description = "Native UFTP 3.1.0 as an aggregator: the signed-message endpoint, the participant registry, the message log"),
-        (name = "ops", description = "Health and signed links")
+        (name = "ops", description = "Health, operators' metrics and signed links")
     )
 )]
 struct ApiDoc;
@@ -61,6 +61,7 @@ where
 {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(handlers::health))
+        .routes(routes!(handlers::metrics))
         .routes(routes!(handlers::create_building, handlers::list_buildings))
         .routes(routes!(handlers::get_building, handlers::change_building))
         .routes(routes!(measurements::create_measurement))

@@ -144,7 +144,9 @@ impl<'a> Twin<'a> {
         settings: &TwinSettings,
         (cache, key): (&WarmStarts, &str),
     ) -> anyhow::Result<Self> {
-        if let Some(start_state) = cache.get(key) {
+        let cached = cache.get(key);
+        crate::telemetry::cache_lookup("warm_start", cached.is_some());
+        if let Some(start_state) = cached {
             return Ok(Self {
                 data: inputs.data,
                 signals: inputs.signals,
@@ -171,6 +173,7 @@ impl<'a> Twin<'a> {
         day: IspDay,
         settings: &TwinSettings,
     ) -> anyhow::Result<Self> {
+        let started = std::time::Instant::now();
         let TwinInputs {
             data,
             signals,
@@ -206,6 +209,7 @@ impl<'a> Twin<'a> {
             plant.set_state(m.indoor_c, m.tank_c, hp_on);
             simulate(&mut plant, at, day.start_s)?;
         }
+        crate::telemetry::twin_run("warm_up", started.elapsed());
         Ok(Self {
             data,
             signals,
@@ -233,6 +237,7 @@ impl<'a> Twin<'a> {
         forecast_kwh: Option<&[f64]>,
         guard: Option<&GuardPlan>,
     ) -> anyhow::Result<TwinRun> {
+        let started = std::time::Instant::now();
         let horizon = Period::new(self.day.start_s, end_s).map_err(anyhow::Error::msg)?;
         let schedule_of = |ptus: &[CongestedPtu]| {
             let mut s = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
@@ -275,6 +280,12 @@ impl<'a> Twin<'a> {
             }
             None => (simulate(policy.as_mut())?, 0),
         };
+        let kind = if congested.is_empty() && guard.is_none() {
+            "baseline"
+        } else {
+            "option"
+        };
+        crate::telemetry::twin_run(kind, started.elapsed());
         Ok(TwinRun {
             horizon,
             isp_energy_kwh: outcome.realised.energy_kwh,

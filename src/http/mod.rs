@@ -1,6 +1,6 @@
 //! What both faces over HTTP share (the JSON API and the UFTP endpoint): problem documents, the
-//! validating JSON extractor and the request body limit. Depends on the service layer's error
-//! type and nothing of either face.
+//! validating JSON extractor, the request body limit and the per-route request metrics. Depends on
+//! the service layer's error type and nothing of either face.
 
 pub mod extract;
 pub mod problem;
@@ -19,4 +19,27 @@ pub fn body_limit() -> usize {
 /// Sets the body limit in force (once, when the application is built).
 pub fn set_body_limit(bytes: usize) {
     BODY_LIMIT.store(bytes, Ordering::Relaxed);
+}
+
+/// Counts every request and its latency by method and route template (not the concrete path, so
+/// the labels stay few; a path no route matches is `unmatched`).
+pub async fn record_metrics(
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    let started = std::time::Instant::now();
+    let method = request.method().clone();
+    let route = request
+        .extensions()
+        .get::<axum::extract::MatchedPath>()
+        .map_or("unmatched", |p| p.as_str())
+        .to_owned();
+    let response = next.run(request).await;
+    crate::telemetry::http_request(
+        method.as_str(),
+        &route,
+        response.status().as_u16(),
+        started.elapsed(),
+    );
+    response
 }

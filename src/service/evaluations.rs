@@ -285,16 +285,20 @@ impl Services {
         drop(running);
         match outcome {
             Ok(out) => {
-                if !self.db.finish_evaluation(&job.id, lease, &out).await? {
+                if self.db.finish_evaluation(&job.id, lease, &out).await? {
+                    crate::telemetry::evaluation_finished("done");
+                } else {
                     tracing::warn!(evaluation = %job.id, "finished, but no longer this worker's");
                 }
             }
             Err(_) if cancelled.load(Ordering::Relaxed) => {
                 tracing::info!(evaluation = %job.id, "stopped: cancelled or taken over");
+                crate::telemetry::evaluation_finished("stopped");
             }
             Err(error) => {
                 tracing::error!(evaluation = %job.id, %error, "evaluation failed");
                 self.db.fail_evaluation(&job.id, lease, &error).await?;
+                crate::telemetry::evaluation_finished("failed");
             }
         }
         Ok(true)

@@ -158,6 +158,24 @@ impl Services {
         owner: &Owner,
         body: FlexRequest,
     ) -> ServiceResult<Answered> {
+        let answered = self.answer_and_store(owner, body).await;
+        match &answered {
+            Ok(Answered::Replay(_)) => crate::telemetry::flex_request("replay", None),
+            Ok(Answered::New(a)) if !a.accepted() => {
+                crate::telemetry::flex_request("rejected", a.response.rejection_reason.as_deref())
+            }
+            Ok(Answered::New(a)) if a.offer.is_some() => {
+                crate::telemetry::flex_request("offered", None)
+            }
+            Ok(Answered::New(_)) => crate::telemetry::flex_request("no_offer", None),
+            Err(e) => {
+                crate::telemetry::flex_request("invalid", Some(e.rejection_reason().as_str()))
+            }
+        }
+        answered
+    }
+
+    async fn answer_and_store(&self, owner: &Owner, body: FlexRequest) -> ServiceResult<Answered> {
         let sender = body.sender_domain.clone().unwrap_or_else(|| "dso".into());
         // Idempotency first: the same message again gets the same answer.
         if let Some(existing) = self

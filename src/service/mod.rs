@@ -11,6 +11,7 @@ mod error;
 mod evaluations;
 mod flex;
 mod measurements;
+mod metrics;
 mod orders;
 mod participants;
 mod prognoses;

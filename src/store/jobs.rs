@@ -166,6 +166,14 @@ impl EvaluationJobs for Store {
         Ok(rows == 1)
     }
 
+    async fn evaluation_counts(&self) -> StoreResult<Vec<(String, i64)>> {
+        Ok(sqlx::query_as(
+            "SELECT status, COUNT(*) FROM evaluations GROUP BY status ORDER BY status",
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<bool>> {
         let mut tx = self.write_tx().await?;
         let exists: Option<i64> =

@@ -166,6 +166,8 @@ pub trait EvaluationJobs: Send + Sync {
         out: &EvaluationOutput,
     ) -> StoreResult<bool>;
     async fn fail_evaluation(&self, id: &str, lease: &Lease, error: &str) -> StoreResult<bool>;
+    /// The number of jobs in each state, of all owners (for operators' metrics).
+    async fn evaluation_counts(&self) -> StoreResult<Vec<(String, i64)>>;
     /// Cancels a queued or running job; `None` when the owner has no such job, `Some(false)`
     /// when it has already ended.
     async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<bool>>;
@@ -248,6 +250,8 @@ pub trait UftpLog: Send + Sync {
         period: &str,
         isp_duration: &str,
     ) -> StoreResult<Option<UftpMessage>>;
+    /// Messages queued and not yet delivered, to all peers.
+    async fn outbox_depth(&self) -> StoreResult<i64>;
     /// Messages in order, optionally of one conversation.
     async fn uftp_messages(
         &self,

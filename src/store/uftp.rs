@@ -189,6 +189,14 @@ impl UftpLog for Store {
         .await
     }
 
+    async fn outbox_depth(&self) -> Result<i64, StoreError> {
+        Ok(sqlx::query_scalar(
+            "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'out' AND status = 'pending'",
+        )
+        .fetch_one(&self.pool)
+        .await?)
+    }
+
     async fn claim_outbox(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
         let t = now();
         let mut tx = self.write_tx().await?;

@@ -217,7 +217,9 @@ async fn send(
         isp_duration: links.header.as_ref().map(|h| h.isp_duration.clone()),
         xml: element.to_document(),
     };
-    if state.services.db.enqueue_outbound(&record).await?.is_none() {
+    if state.services.db.enqueue_outbound(&record).await?.is_some() {
+        crate::telemetry::uftp_message("out", &record.message_type);
+    } else {
         tracing::info!(message_id = %meta.message_id, "already queued by an earlier run");
     }
     agent(state).wake.notify_one();
@@ -995,7 +997,10 @@ async fn deliver(state: AppState, message: UftpMessage) {
     }
     .await;
     let stored = match outcome {
-        Ok(()) => state.services.db.delivered(message.seq).await,
+        Ok(()) => {
+            crate::telemetry::uftp_delivery("delivered");
+            state.services.db.delivered(message.seq).await
+        }
         Err((error, retry)) => {
             let created = DateTime::parse_from_rfc3339(&message.created_at)
                 .map(|t| t.with_timezone(&Utc))
@@ -1009,6 +1014,7 @@ async fn deliver(state: AppState, message: UftpMessage) {
                 .flatten()
                 .map(timestamp);
             tracing::warn!(seq = message.seq, %error, retry = next.is_some(), "UFTP delivery failed");
+            crate::telemetry::uftp_delivery(if next.is_some() { "retry" } else { "failed" });
             state
                 .services
                 .db

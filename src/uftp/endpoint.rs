@@ -160,6 +160,7 @@ async fn accept(
         .insert_inbound(&inbound_record(&envelope, &message, inner))
         .await
         .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?;
+    crate::telemetry::uftp_message("in", message.kind.name);
     let peer = (envelope.sender_domain, envelope.sender_role);
     let state = state.clone();
     match seq {

@@ -1,6 +1,6 @@
-//! Shared by the black-box tests: flexibility policies made by the real training pipeline (a
-//! smoke run of train.py + export.py, built once and reused while the spec is unchanged), and a
-//! server started in-process on 127.0.0.1 port 0 with a fresh SQLite file.
+//! Shared by the black-box tests: the shipped policies (and the training pipeline's smoke run for
+//! the one test of it), a server started in-process on 127.0.0.1 port 0 with a fresh SQLite file
+//! or as its own process, and the DSO peer (`peer`).
 
 #![allow(dead_code)]
 
@@ -8,7 +8,6 @@ pub mod peer;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::{Mutex, OnceLock};
 
 use heatflex::config::Settings;
 use heatflex::service::ServiceSettings;
@@ -54,26 +53,18 @@ pub fn smoke_train_and_export(out: &Path) -> PathBuf {
     policies
 }
 
-/// Flexibility-capable policies for API tests, from the smoke pipeline (cached per spec hash).
-pub fn smoke_policies() -> PathBuf {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    static LOCK: Mutex<()> = Mutex::new(());
-    DIR.get_or_init(|| {
-        let _guard = LOCK.lock().unwrap();
-        let hash = heatflex_env::spec::PolicySpec::current().hash();
-        let dir = root()
-            .join("target")
-            .join("test-policies")
-            .join(&hash[..16]);
-        let policies = dir.join("policies");
-        if !policies.join("manifest.json").is_file() {
-            let _ = std::fs::remove_dir_all(&dir);
-            std::fs::create_dir_all(&dir).unwrap();
-            smoke_train_and_export(&dir);
-        }
-        policies
-    })
-    .clone()
+/// The shipped policies (`policies/`), which the API tests run on: no training is needed to test
+/// the service. They must have been exported for the observation and action spec the code has.
+pub fn shipped_policies() -> PathBuf {
+    let dir = root().join("policies");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap()).unwrap();
+    let current = heatflex_env::spec::PolicySpec::current().hash();
+    assert_eq!(
+        manifest["spec_hash"], current,
+        "policies/ was exported for another observation/action spec: retrain and export"
+    );
+    dir
 }
 
 /// A server on 127.0.0.1:0. `client` sends the admin token the first start made (account
@@ -129,6 +120,33 @@ pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
         shutdown: Some(tx),
         handle: Some(handle),
     }
+}
+
+/// Runs the `heatflex` binary against the app's database: success, stdout, stderr.
+pub fn heatflex(app: &TestApp, args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
+        .args(args)
+        .arg("--db")
+        .arg(&app.db)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+/// A token made with `heatflex tokens create`.
+pub fn token(app: &TestApp, account: &str, scope: &str) -> String {
+    let (ok, stdout, stderr) = heatflex(
+        app,
+        &["tokens", "create", "--account", account, "--scope", scope],
+    );
+    assert!(ok, "{stderr}");
+    let token = stdout.trim().to_owned();
+    assert!(token.starts_with("hf_") && token.len() == 46, "{token}");
+    token
 }
 
 /// A client that sends `Authorization: Bearer <token>` with every request.
@@ -206,7 +224,7 @@ pub fn winter_tomorrow() -> (heatflex::domain::Clock, chrono::NaiveDate) {
 /// The congestion point of the tests' houses.
 pub const CP: &str = "ean.871685900012636543";
 
-/// A server started as its own process (the binary, smoke policies, a SQLite file), so that a
+/// A server started as its own process (the binary, the shipped policies, a SQLite file), so that a
 /// test can SIGKILL it or read its memory; `token` is the one its first start wrote.
 pub struct ServerProcess {
     pub child: std::process::Child,
@@ -234,7 +252,7 @@ impl ServerProcess {
         let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
             .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
             .arg(db)
-            .env("HEATFLEX_POLICIES", smoke_policies())
+            .env("HEATFLEX_POLICIES", shipped_policies())
             .envs(env.iter().map(|(k, v)| (k, v)))
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
