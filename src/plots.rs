@@ -95,6 +95,34 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
         .map_err(err)
 }
 
+/// Width of the strip beside a chart that holds its legend (px).
+pub const LEGEND_STRIP_PX: u32 = 250;
+
+/// What a legend entry shows before its label.
+enum Key {
+    Line(ShapeStyle),
+    Band(ShapeStyle),
+}
+
+/// A legend drawn in its own strip beside the chart (`area`), so it can never cover the data.
+fn side_legend<DB: DrawingBackend>(area: &Area<'_, DB>, entries: &[(&str, Key)]) -> DrawResult {
+    for (i, (label, key)) in entries.iter().enumerate() {
+        let y = 60 + 24 * i as i32;
+        match key {
+            Key::Line(style) => area.draw(&PathElement::new(vec![(8, y), (30, y)], *style)),
+            Key::Band(style) => area.draw(&Rectangle::new([(8, y - 7), (30, y + 7)], *style)),
+        }
+        .map_err(err)?;
+        area.draw(&Text::new(
+            label.to_string(),
+            (38, y - 8),
+            ("sans-serif", 14),
+        ))
+        .map_err(err)?;
+    }
+    Ok(())
+}
+
 fn regression<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
     let panels: [Panel; 4] = [
         ("indoor_k", "Δ mean indoor temperature (K)", |d| {
@@ -190,6 +218,8 @@ fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawRe
         .map(|h| p.forecast_kwh.get(*h).copied().unwrap_or(0.0))
         .collect();
     let (upper, lower) = root.split_vertically(SIZE.1 * 3 / 5);
+    let (upper, upper_key) = upper.split_horizontally(SIZE.0 - LEGEND_STRIP_PX);
+    let (lower, lower_key) = lower.split_horizontally(SIZE.0 - LEGEND_STRIP_PX);
     let date = p
         .days
         .get(d)
@@ -227,9 +257,7 @@ fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawRe
             ],
             GREEN.mix(0.2).filled(),
         )])
-        .map_err(err)?
-        .label("allowed band (requested hours)")
-        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], GREEN.mix(0.4).filled()));
+        .map_err(err)?;
     let steps = |v: &[f64]| -> Vec<(f64, f64)> {
         v.iter()
             .enumerate()
@@ -238,15 +266,24 @@ fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawRe
     };
     chart
         .draw_series(LineSeries::new(steps(&prognosis), BLACK.stroke_width(2)))
-        .map_err(err)?
-        .label("D-prognosis")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], BLACK.stroke_width(2)));
+        .map_err(err)?;
     chart
         .draw_series(LineSeries::new(steps(&demand), COLOURS[3].stroke_width(2)))
-        .map_err(err)?
-        .label("demand with requests")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], COLOURS[3].stroke_width(2)));
-    legend(&mut chart)?;
+        .map_err(err)?;
+    side_legend(
+        &upper_key,
+        &[
+            (
+                "allowed band (requested hours)",
+                Key::Band(GREEN.mix(0.4).filled()),
+            ),
+            ("D-prognosis", Key::Line(BLACK.stroke_width(2))),
+            (
+                "demand with requests",
+                Key::Line(COLOURS[3].stroke_width(2)),
+            ),
+        ],
+    )?;
 
     let indoor = |trace: &[heatflex_env::TraceRow]| -> Vec<(f64, f64)> {
         trace
@@ -275,15 +312,17 @@ fn day<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawRe
         .map_err(err)?;
     chart
         .draw_series(LineSeries::new(b, BLACK.stroke_width(1)))
-        .map_err(err)?
-        .label("without requests")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], BLACK));
+        .map_err(err)?;
     chart
         .draw_series(LineSeries::new(a, COLOURS[3].stroke_width(2)))
-        .map_err(err)?
-        .label("with requests")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], COLOURS[3].stroke_width(2)));
-    legend(&mut chart)?;
+        .map_err(err)?;
+    side_legend(
+        &lower_key,
+        &[
+            ("without requests", Key::Line(BLACK.stroke_width(1))),
+            ("with requests", Key::Line(COLOURS[3].stroke_width(2))),
+        ],
+    )?;
     Ok(())
 }
 

@@ -78,6 +78,25 @@ fn a_week_evaluation_matches_simulate() {
     assert_eq!(days.lines().count(), 8);
 
     // The pictures decode, and show the series they should.
+    // The day picture's legends sit in their strip right of the charts, never over the data.
+    let day = std::fs::read_to_string(out.join("day.svg")).unwrap();
+    let strip = (1200 - heatflex::plots::LEGEND_STRIP_PX) as f64;
+    for label in ["D-prognosis", "demand with requests", "with requests"] {
+        let at = day
+            .find(&format!(">\n{label}\n</text>"))
+            .unwrap_or_else(|| panic!("no legend entry {label}"));
+        let text_start = day[..at].rfind("<text").unwrap();
+        let x: f64 = day[text_start..at]
+            .split("x=\"")
+            .nth(1)
+            .and_then(|v| v.split('"').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no x of {label}: {}", &day[text_start..at]));
+        assert!(
+            x > strip,
+            "{label} at x = {x}, inside the chart (< {strip})"
+        );
+    }
     for plot in ["regression", "day", "indoor-distribution"] {
         let svg = std::fs::read_to_string(out.join(format!("{plot}.svg"))).unwrap();
         assert!(
