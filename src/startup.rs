@@ -110,7 +110,7 @@ impl Application {
             data,
             controllers,
             settings: settings.service,
-            warm_starts: Arc::default(),
+            twin_cache: Arc::default(),
             link_key: Arc::new(store.link_key().await?),
         };
         if let Some(secret) = services.first_admin_token().await? {

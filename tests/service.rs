@@ -27,7 +27,7 @@ async fn services(dir: &tempfile::TempDir) -> Services {
         data: Arc::new(Dataset::embedded().unwrap()),
         controllers: Arc::new(Controllers::discover(None).unwrap()),
         settings: ServiceSettings::default(),
-        warm_starts: Arc::default(),
+        twin_cache: Arc::default(),
     }
 }
 

@@ -251,7 +251,7 @@ pub fn compute_options(
 ) -> anyhow::Result<Vec<ComputedOption>> {
     let day = twin.day;
     let end = horizon_end(&day, requested, &rules.twin);
-    let baseline = twin.run(end, &[], None, None)?;
+    let baseline = twin.baseline(end)?;
     let mut forecast = baseline.isp_energy_kwh.clone();
     forecast[..prognosis_kwh.len()].copy_from_slice(prognosis_kwh);
     let hours = day.isp_s as f64 / 3600.0;
@@ -443,12 +443,7 @@ pub fn aggregate(
 /// demand a day ahead: each ISP the mean of the run over `averaging_s` centred on it (see
 /// [`expected_demand`]).
 pub fn prognosis(twin: &Twin<'_>, averaging_s: i64) -> anyhow::Result<Vec<i64>> {
-    let run = twin.run(
-        twin.day.end_s.min(heatflex_house::calendar::SECONDS),
-        &[],
-        None,
-        None,
-    )?;
+    let run = twin.baseline(twin.day.end_s.min(heatflex_house::calendar::SECONDS))?;
     let hours = twin.day.isp_s as f64 / 3600.0;
     let isps = (averaging_s / twin.day.isp_s).max(1) as usize;
     Ok(expected_demand(&run.isp_energy_kwh, isps)

@@ -90,46 +90,76 @@ pub struct Twin<'a> {
     pub controller: String,
     pub day: IspDay,
     start_state: NativePlant,
+    /// The cache this twin's start state is kept in, and its key: baseline runs are kept there too.
+    reuse: Option<(&'a TwinCache, String)>,
 }
 
-/// Warmed-up start states of twins, by a key naming everything a warm-up depends on (the caller
-/// builds it: building and its parameters, policy, the day's instants, the measurement and the
-/// signals used). A warm-up is a deterministic function of those, so a hit is the same state the
-/// warm-up would reach; a changed input is a different key. Bounded; the oldest entry goes first.
-#[derive(Debug, Default)]
-pub struct WarmStarts {
-    states: Mutex<(HashMap<String, NativePlant>, VecDeque<String>)>,
+/// A bounded map by key; the oldest entry goes first.
+#[derive(Debug)]
+struct Bounded<V> {
+    entries: Mutex<(HashMap<String, V>, VecDeque<String>)>,
 }
 
-impl WarmStarts {
-    /// Start states kept (a few hundred kB).
-    pub const CAPACITY: usize = 512;
-
-    fn get(&self, key: &str) -> Option<NativePlant> {
-        self.states.lock().ok()?.0.get(key).cloned()
+impl<V: Clone> Bounded<V> {
+    fn get(&self, key: &str) -> Option<V> {
+        self.entries.lock().ok()?.0.get(key).cloned()
     }
 
-    fn put(&self, key: String, state: NativePlant) {
-        if let Ok(mut guard) = self.states.lock() {
-            let (states, order) = &mut *guard;
-            if states.insert(key.clone(), state).is_none() {
+    fn put(&self, key: String, value: V) {
+        if let Ok(mut guard) = self.entries.lock() {
+            let (entries, order) = &mut *guard;
+            if entries.insert(key.clone(), value).is_none() {
                 order.push_back(key);
             }
-            while order.len() > Self::CAPACITY {
+            while order.len() > TwinCache::CAPACITY {
                 if let Some(old) = order.pop_front() {
-                    states.remove(&old);
+                    entries.remove(&old);
                 }
             }
         }
     }
 
-    /// Entries held.
+    fn len(&self) -> usize {
+        self.entries.lock().map_or(0, |e| e.0.len())
+    }
+}
+
+impl<V> Default for Bounded<V> {
+    fn default() -> Self {
+        Self {
+            entries: Mutex::new((HashMap::new(), VecDeque::new())),
+        }
+    }
+}
+
+/// What twins computed that later requests reuse, per process: warmed-up start states, and the
+/// baseline runs (the policy without requests) from them. The key names everything a warm-up
+/// depends on (the caller builds it: building and its parameters, policy, the day's instants, the
+/// measurement and the signals used); a baseline run adds its horizon's end. Both are
+/// deterministic functions of those, so a hit is what the computation would give, and a changed
+/// input is a different key. Bounded; the oldest entries go first.
+#[derive(Debug, Default)]
+pub struct TwinCache {
+    starts: Bounded<NativePlant>,
+    baselines: Bounded<TwinRun>,
+}
+
+impl TwinCache {
+    /// Entries kept of each kind (a start state is a few hundred bytes, a run a few kB).
+    pub const CAPACITY: usize = 512;
+
+    /// Start states held.
     pub fn len(&self) -> usize {
-        self.states.lock().map_or(0, |s| s.0.len())
+        self.starts.len()
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Baseline runs held.
+    pub fn baselines(&self) -> usize {
+        self.baselines.len()
     }
 }
 
@@ -142,10 +172,11 @@ impl<'a> Twin<'a> {
         controller: &str,
         day: IspDay,
         settings: &TwinSettings,
-        (cache, key): (&WarmStarts, &str),
+        (cache, key): (&'a TwinCache, &str),
     ) -> anyhow::Result<Self> {
-        let cached = cache.get(key);
+        let cached = cache.starts.get(key);
         crate::telemetry::cache_lookup("warm_start", cached.is_some());
+        let reuse = Some((cache, key.to_owned()));
         if let Some(start_state) = cached {
             return Ok(Self {
                 data: inputs.data,
@@ -155,11 +186,30 @@ impl<'a> Twin<'a> {
                 controller: controller.to_owned(),
                 day,
                 start_state,
+                reuse,
             });
         }
-        let twin = Self::warm_up(inputs, params, controller, day, settings)?;
-        cache.put(key.to_owned(), twin.start_state.clone());
+        let mut twin = Self::warm_up(inputs, params, controller, day, settings)?;
+        cache.starts.put(key.to_owned(), twin.start_state.clone());
+        twin.reuse = reuse;
         Ok(twin)
+    }
+
+    /// The run of the controller without requests up to `end_s`: from the cache when this twin
+    /// came from one and the same run was made before, else [`Twin::run`] (stored there).
+    pub fn baseline(&self, end_s: i64) -> anyhow::Result<TwinRun> {
+        let Some((cache, key)) = &self.reuse else {
+            return self.run(end_s, &[], None, None);
+        };
+        let key = format!("{key}|until {end_s}");
+        let cached = cache.baselines.get(&key);
+        crate::telemetry::cache_lookup("baseline_run", cached.is_some());
+        if let Some(run) = cached {
+            return Ok(run);
+        }
+        let run = self.run(end_s, &[], None, None)?;
+        cache.baselines.put(key, run.clone());
+        Ok(run)
     }
 
     /// Warms the house up with `controller` to the day's start, under the day's `signals`. With a
@@ -218,6 +268,7 @@ impl<'a> Twin<'a> {
             controller: controller.to_owned(),
             day,
             start_state: plant,
+            reuse: None,
         })
     }
 
@@ -351,7 +402,7 @@ mod tests {
             controllers: &controllers,
             measurement: None,
         };
-        let cache = WarmStarts::default();
+        let cache = TwinCache::default();
         let run = |twin: &Twin<'_>| twin.run(day.end_s, &[], None, None).unwrap().isp_energy_kwh;
         let first = Twin::warm_up_cached(
             inputs,
@@ -379,6 +430,20 @@ mod tests {
             "a hit is the state a warm-up reaches"
         );
         assert_eq!(again.start_temperatures(), first.start_temperatures());
+        // A baseline run is made once per key and horizon, and is the run itself.
+        let end = day.end_s + 3600;
+        let made = first.baseline(end).unwrap();
+        assert_eq!(cache.baselines(), 1);
+        assert_eq!(again.baseline(end).unwrap(), made, "a hit");
+        assert_eq!(cache.baselines(), 1);
+        assert_eq!(
+            made,
+            fresh.run(end, &[], None, None).unwrap(),
+            "the run itself"
+        );
+        assert_eq!(fresh.baseline(end).unwrap(), made, "without a cache: run");
+        first.baseline(day.end_s).unwrap();
+        assert_eq!(cache.baselines(), 2, "another horizon is another run");
         let other_day = IspDay::new("2024-01-16".parse().unwrap(), tz, 900).unwrap();
         let other = Twin::warm_up_cached(
             inputs,

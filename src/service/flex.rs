@@ -390,7 +390,7 @@ impl Services {
             guard: super::buildings::guard_settings(building),
         };
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
-        let warm_starts = Arc::clone(&self.warm_starts);
+        let twin_cache = Arc::clone(&self.twin_cache);
         let keys: Vec<String> = policies
             .iter()
             .map(|p| {
@@ -415,7 +415,7 @@ impl Services {
                     controllers: &controllers,
                     measurement: measurement.as_ref(),
                 };
-                let cached = (warm_starts.as_ref(), key.as_str());
+                let cached = (twin_cache.as_ref(), key.as_str());
                 let twin = Twin::warm_up_cached(inputs, params, policy, day, &rules.twin, cached)?;
                 options.extend(offers::compute_options(
                     &twin,

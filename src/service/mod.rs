@@ -39,7 +39,7 @@ use crate::domain::measurement::Measurement;
 use crate::domain::records::Building;
 use crate::domain::signals::SubmittedSignals;
 use crate::flex::offers::{OfferSettings, Pricing};
-use crate::flex::twin::{TwinSettings, WarmStarts};
+use crate::flex::twin::{TwinCache, TwinSettings};
 use crate::store::Database;
 
 /// How the use cases behave (part of the settings tree, `crate::config`).
@@ -78,8 +78,8 @@ pub struct Services {
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,
     pub settings: ServiceSettings,
-    /// Twins' warmed-up start states, per process (`crate::flex::twin::WarmStarts`).
-    pub warm_starts: Arc<WarmStarts>,
+    /// Twins' warmed-up start states and baseline runs, per process (`crate::flex::twin::TwinCache`).
+    pub twin_cache: Arc<TwinCache>,
     /// Signs and checks short-lived links (the installation's key, from the database).
     pub link_key: Arc<LinkKey>,
 }
@@ -115,7 +115,7 @@ fn page(
     Ok((limit, offset))
 }
 
-/// The key of a twin's warm start: everything the warm-up reads (see `WarmStarts`).
+/// The key of a twin's warm start: everything the warm-up reads (see `TwinCache`).
 fn warm_key(
     building: &Building,
     policy: &str,

@@ -268,7 +268,7 @@ impl Services {
             &submitted,
             &settings,
         );
-        let warm_starts = Arc::clone(&self.warm_starts);
+        let twin_cache = Arc::clone(&self.twin_cache);
         let policy = policy.to_owned();
         blocking(move || {
             let (signals, sources) = day_signals(&data, &day, &settings, &zone, &submitted);
@@ -278,7 +278,7 @@ impl Services {
                 controllers: &controllers,
                 measurement: measurement.as_ref(),
             };
-            let cached = (warm_starts.as_ref(), key.as_str());
+            let cached = (twin_cache.as_ref(), key.as_str());
             let twin = Twin::warm_up_cached(inputs, params, &policy, day, &settings, cached)?;
             Ok((
                 offers::prognosis(&twin, settings.prognosis_averaging_s)?,
