@@ -103,16 +103,7 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
         ("flex-orders", &orders),
     ] {
         for id in ids {
-            let r = client
-                .get(format!("{}/v1/{kind}/{id}", again.base))
-                .send()
-                .await
-                .unwrap();
-            assert_eq!(
-                r.status(),
-                reqwest::StatusCode::OK,
-                "acknowledged {kind} {id} lost"
-            );
+            again.assert_stored(kind, id).await;
         }
     }
     let pool = sqlite(&db).await;

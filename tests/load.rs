@@ -126,16 +126,7 @@ async fn saturation_loses_nothing_and_memory_stays_flat() {
     let rss_peak = resident_kib(pid, "VmHWM:");
     let ids = acknowledged.lock().unwrap().clone();
     for id in &ids {
-        let r = client
-            .get(server.url(&format!("/v1/flex-requests/{id}")))
-            .send()
-            .await
-            .unwrap();
-        assert_eq!(
-            r.status(),
-            reqwest::StatusCode::OK,
-            "acknowledged request {id} lost"
-        );
+        server.assert_stored("flex-requests", id).await;
     }
     let c = &counts;
     let total = c.ok.load(Ordering::Relaxed)

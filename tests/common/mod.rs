@@ -295,6 +295,21 @@ impl ServerProcess {
         building["id"].as_str().unwrap().to_owned()
     }
 
+    /// Asserts that `GET /v1/{kind}/{id}` finds a record the server acknowledged.
+    pub async fn assert_stored(&self, kind: &str, id: &str) {
+        let r = self
+            .client
+            .get(self.url(&format!("/v1/{kind}/{id}")))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(
+            r.status(),
+            reqwest::StatusCode::OK,
+            "acknowledged {kind} {id} lost"
+        );
+    }
+
     /// SIGKILL, and wait for it.
     pub fn kill(&mut self) {
         self.child.kill().unwrap();
