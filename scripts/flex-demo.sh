@@ -72,6 +72,8 @@ for opt in o["options"]:
 PY
 )
 oid=$(echo "$answer" | json 'd["offer"]["id"]')
+page=$(call POST /v1/links "{\"path\": \"/v1/flex-offers/$oid\", \"expires_in_seconds\": 3600}")
+echo "== the offer's page (options side by side, its picture), for an hour: $BASE_URL$(echo "$page" | json 'd["url"]')"
 cheapest=$(echo "$answer" | json 'min(d["offer"]["options"], key=lambda o: o["price"])["option_reference"]')
 order=$(call POST /v1/flex-orders "{\"flex_offer_id\": \"$oid\", \"option_reference\": \"$cheapest\", \"order_reference\": \"demo-$(uuid)\"}")
 echo "== ordered $cheapest: order $(echo "$order" | json 'd["id"]') at $(echo "$order" | json 'd["price"]') SEK"

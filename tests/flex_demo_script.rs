@@ -39,5 +39,26 @@ async fn the_flex_demo_runs_with_the_token_the_first_start_wrote() {
     );
     assert!(stdout.contains("Accepted"), "{stdout}");
     assert!(stdout.contains("== ordered option-"), "{stdout}");
+    // The printed page link opens the offer's page without a token.
+    let page = stdout
+        .lines()
+        .find_map(|l| {
+            l.split_once("for an hour: ")
+                .map(|(_, url)| url.trim().to_owned())
+        })
+        .expect("a page link");
+    let html = reqwest::Client::new()
+        .get(&page)
+        .header("accept", "text/html")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(html.status(), reqwest::StatusCode::OK, "{page}");
+    assert!(
+        html.text()
+            .await
+            .unwrap()
+            .contains("<table id=\"options\">")
+    );
     app.stop().await;
 }

@@ -232,6 +232,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
             band_share: Some(1.0),
             price_components: Default::default(),
             parts: Vec::new(),
+            profile: None,
         }],
     };
     // The prognosis the offer refers to must exist (foreign key): an aggregator's own.

@@ -252,16 +252,6 @@ pub async fn get_flex_request(
     Ok(Json(state.services.flex_request(&owner, &id).await?.into()))
 }
 
-#[utoipa::path(get, path = "/v1/flex-offers/{id}", tag = "flexibility", params(("id" = String, Path)),
-    responses((status = 200, body = FlexOffer), (status = 404, body = Problem, content_type = "application/problem+json")))]
-pub async fn get_offer(
-    State(state): State<AppState>,
-    Caller(owner): Caller,
-    Path(id): Path<String>,
-) -> Result<Json<FlexOffer>> {
-    Ok(Json(state.services.offer(&owner, &id, None).await?.into()))
-}
-
 /// Order one option of an offer.
 #[utoipa::path(post, path = "/v1/flex-orders", tag = "flexibility", request_body = NewFlexOrder,
     responses((status = 201, body = FlexOrder),

@@ -1,5 +1,6 @@
-//! Short-lived signed links (`/v1/links`): how a browser gets an evaluation's pictures and files
-//! (`<img src>`, a download) without a long-lived token in a URL.
+//! Short-lived signed links (`/v1/links`): how a browser opens an offer's page or gets an
+//! evaluation's or an offer's pictures and files (`<img src>`, a download) without a long-lived
+//! token in a URL.
 
 use axum::Json;
 use axum::extract::State;
@@ -20,11 +21,12 @@ const DEFAULT_LINK_SECONDS: i64 = 300;
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewLink {
-    /// A GET path of the caller's account that a browser loads: `/v1/evaluations/{id}/{file}` or
-    /// `/v1/evaluations/{id}/plots/{file}`.
+    /// A GET path of the caller's account that a browser loads: `/v1/evaluations/{id}/{file}`,
+    /// `/v1/evaluations/{id}/plots/{file}`, `/v1/flex-offers/{id}` (the offer's page) or
+    /// `/v1/flex-offers/{id}/{file}` (`plot.svg`, `plot.png`).
     #[schema(
         example = "/v1/evaluations/6f1c0a9e-0000-4000-8000-000000000000/plots/day.svg",
-        pattern = r"^/v1/evaluations/[A-Za-z0-9._-]{1,128}/(plots/)?[A-Za-z0-9._-]{1,128}$"
+        pattern = r"^/v1/(evaluations/[A-Za-z0-9._-]{1,128}/(plots/)?[A-Za-z0-9._-]{1,128}|flex-offers/[A-Za-z0-9._-]{1,128}(/[A-Za-z0-9._-]{1,128})?)$"
     )]
     pub path: String,
     /// Lifetime in seconds, 1..=3600 (default 300).

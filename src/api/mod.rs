@@ -7,6 +7,8 @@ pub mod evaluations;
 pub mod handlers;
 pub mod links;
 pub mod measurements;
+pub mod offer_page;
+pub mod offers;
 pub mod participants;
 pub mod signals;
 pub mod wire;
@@ -71,7 +73,8 @@ where
         .routes(routes!(handlers::get_prognosis))
         .routes(routes!(handlers::create_flex_request))
         .routes(routes!(handlers::get_flex_request))
-        .routes(routes!(handlers::get_offer))
+        .routes(routes!(offers::get_offer))
+        .routes(routes!(offers::offer_file))
         .routes(routes!(handlers::create_order))
         .routes(routes!(handlers::get_order))
         .routes(routes!(signals::put_signals, signals::get_signals))

@@ -316,6 +316,27 @@ pub struct OfferOption {
     pub price_components: PriceComponents,
     /// On a congestion point with several buildings: each building's part (empty for one).
     pub parts: Vec<OptionPart>,
+    /// What the house does per ISP with this option and without requests (what
+    /// `/v1/flex-offers/{id}/plot.svg` draws); null on offers made before profiles were kept.
+    pub profile: Option<OptionProfile>,
+}
+
+/// Per ISP of the option's horizon, from the day's first ISP (the horizon runs past the last
+/// requested ISP into the rebound window). On a congestion point: energies summed over its
+/// buildings, temperatures and the comfort band their means.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct OptionProfile {
+    /// Electric energy per ISP with the option (kWh).
+    pub energy_kwh: Vec<f64>,
+    /// Indoor temperature per ISP with the option (°C): the mean at the ends of its control steps.
+    pub indoor_c: Vec<f64>,
+    /// Electric energy per ISP of the same policy without requests (kWh).
+    pub baseline_energy_kwh: Vec<f64>,
+    /// Indoor temperature per ISP of the same policy without requests (°C).
+    pub baseline_indoor_c: Vec<f64>,
+    /// The household's comfort band (°C).
+    pub comfort_min_c: f64,
+    pub comfort_max_c: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -485,7 +506,11 @@ same_fields!(domain::FlexOrder => FlexOrder {
 same_fields!(domain::OfferOption => OfferOption {
     option_reference, policy, price, min_activation_factor, band_share;
     into: tradeoffs, price_components;
-    lists: isps, parts
+    lists: isps, parts;
+    options: profile
+});
+same_fields!(domain::OptionProfile => OptionProfile {
+    energy_kwh, indoor_c, baseline_energy_kwh, baseline_indoor_c, comfort_min_c, comfort_max_c
 });
 same_fields!(domain::FlexOffer => FlexOffer {
     id, flex_request_id, flex_request_message_id, d_prognosis_id, building_id, buildings,

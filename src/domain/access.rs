@@ -136,13 +136,11 @@ pub struct Principal {
 /// Longest a signed link may live (seconds).
 pub const MAX_LINK_SECONDS: i64 = 3600;
 
-/// Whether a path may be reached through a signed link: the pictures and files of a resource
-/// (`/v1/evaluations/{id}/…`), which a browser loads from `<img src>` or a download link.
+/// Whether a path may be reached through a signed link: what a browser opens or loads from
+/// `<img src>` or a download link: an evaluation's files and pictures
+/// (`/v1/evaluations/{id}/{file}`, `/v1/evaluations/{id}/plots/{file}`), an offer's page and
+/// picture (`/v1/flex-offers/{id}`, `/v1/flex-offers/{id}/{file}`).
 pub fn signable_path(path: &str) -> bool {
-    let Some(rest) = path.strip_prefix("/v1/evaluations/") else {
-        return false;
-    };
-    let parts: Vec<&str> = rest.split('/').collect();
     let plain = |s: &&str| {
         !s.is_empty()
             && s.len() <= 128
@@ -151,10 +149,20 @@ pub fn signable_path(path: &str) -> bool {
             && *s != "."
             && *s != ".."
     };
-    match parts.as_slice() {
-        [_, _] | [_, "plots", _] => parts.iter().all(plain),
-        _ => false,
-    }
+    let segments = |rest: &str| -> Vec<String> { rest.split('/').map(str::to_owned).collect() };
+    let (parts, evaluation) = if let Some(rest) = path.strip_prefix("/v1/evaluations/") {
+        (segments(rest), true)
+    } else if let Some(rest) = path.strip_prefix("/v1/flex-offers/") {
+        (segments(rest), false)
+    } else {
+        return false;
+    };
+    let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
+    let shape = matches!(
+        (evaluation, parts.as_slice()),
+        (true, [_, _] | [_, "plots", _]) | (false, [_] | [_, _])
+    );
+    shape && parts.iter().all(plain)
 }
 
 /// Why a signed link was refused.
@@ -319,10 +327,12 @@ mod tests {
     }
 
     #[test]
-    fn only_the_files_and_pictures_of_evaluations_are_signable() {
+    fn only_what_a_browser_opens_of_evaluations_and_offers_is_signable() {
         for ok in [
             "/v1/evaluations/e1/report.md",
             "/v1/evaluations/e1/plots/day.svg",
+            "/v1/flex-offers/o1",
+            "/v1/flex-offers/o1/plot.png",
         ] {
             assert!(signable_path(ok), "{ok}");
         }
@@ -334,6 +344,10 @@ mod tests {
             "/v1/evaluations/e1/plots/a/b",
             "/v1/evaluations//report.md",
             "/v1/participants/DSO/x",
+            "/v1/flex-offers/",
+            "/v1/flex-offers/o1/plots/x.png",
+            "/v1/flex-offers/o1/..",
+            "/v1/flex-orders/o1",
         ] {
             assert!(!signable_path(bad), "{bad}");
         }

@@ -230,6 +230,41 @@ pub struct OfferOption {
     /// On a congestion point with several buildings: each building's part of the option.
     #[serde(default)]
     pub parts: Vec<OptionPart>,
+    /// What the house does per ISP with this option and without requests (offers made before
+    /// profiles were kept have none).
+    #[serde(default)]
+    pub profile: Option<OptionProfile>,
+}
+
+/// What the house does per ISP of an option's horizon (from the day's first ISP): with the option,
+/// and with the same policy without requests. On a congestion point energies are the buildings'
+/// sums, temperatures and the comfort band their means.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct OptionProfile {
+    /// Electric energy per ISP with the option (kWh).
+    pub energy_kwh: Vec<f64>,
+    /// Indoor temperature per ISP with the option: the mean at the ends of its control steps (°C).
+    pub indoor_c: Vec<f64>,
+    /// The same without requests.
+    pub baseline_energy_kwh: Vec<f64>,
+    pub baseline_indoor_c: Vec<f64>,
+    /// The household's comfort band (°C).
+    pub comfort_min_c: f64,
+    pub comfort_max_c: f64,
+}
+
+impl OptionProfile {
+    /// Rounded for storage: 0.1 Wh and 1 mK, far below what the model resolves.
+    pub fn rounded(mut self) -> Self {
+        let round = |v: &mut Vec<f64>, scale: f64| {
+            v.iter_mut().for_each(|x| *x = (*x * scale).round() / scale)
+        };
+        round(&mut self.energy_kwh, 1e4);
+        round(&mut self.baseline_energy_kwh, 1e4);
+        round(&mut self.indoor_c, 1e3);
+        round(&mut self.baseline_indoor_c, 1e3);
+        self
+    }
 }
 
 /// One building's part of a congestion point's option.
@@ -382,6 +417,7 @@ mod tests {
             band_share: Some(1.0),
             price_components: PriceComponents::default(),
             parts: Vec::new(),
+            profile: None,
         }
     }
 

@@ -11,7 +11,7 @@ use heatflex_house::full_speed_electric_power_w;
 use serde::{Deserialize, Serialize};
 
 use crate::domain::IspDay;
-use crate::domain::records::{PriceComponents, Tradeoffs};
+use crate::domain::records::{OptionProfile, PriceComponents, Tradeoffs};
 use crate::flex::twin::{GuardPlan, Twin, TwinRun, TwinSettings};
 
 /// How an option is priced (documented in `docs/api.md`).
@@ -89,6 +89,8 @@ pub struct ComputedOption {
     pub tradeoffs: Tradeoffs,
     pub price_sek: f64,
     pub price_components: PriceComponents,
+    /// Energy and indoor temperature per ISP of the horizon, with the option and without requests.
+    pub profile: OptionProfile,
 }
 
 /// The end of the horizon: the rebound window after the last requested ISP, at least the day's
@@ -180,7 +182,7 @@ fn option_of(
     forecast_kwh: &[f64],
     requested: &[RequestedIsp],
     band_share: Option<f64>,
-    pricing: &Pricing,
+    rules: &OptionRules,
 ) -> ComputedOption {
     let day = twin.day;
     let hours = day.isp_s as f64 / 3600.0;
@@ -212,7 +214,7 @@ fn option_of(
         delivered_kwh,
         guard_interventions: run.guard_interventions,
     };
-    let (price_sek, price_components) = price(&tradeoffs, pricing);
+    let (price_sek, price_components) = price(&tradeoffs, &rules.pricing);
     ComputedOption {
         policy: twin.controller.clone(),
         band_share,
@@ -221,6 +223,15 @@ fn option_of(
         tradeoffs,
         price_sek,
         price_components,
+        profile: OptionProfile {
+            energy_kwh: run.isp_energy_kwh.clone(),
+            indoor_c: run.isp_indoor_c.clone(),
+            baseline_energy_kwh: baseline.isp_energy_kwh.clone(),
+            baseline_indoor_c: baseline.isp_indoor_c.clone(),
+            comfort_min_c: rules.guard.comfort_min_c,
+            comfort_max_c: rules.guard.comfort_max_c,
+        }
+        .rounded(),
     }
 }
 
@@ -290,13 +301,7 @@ pub fn compute_options(
         .zip(runs)
         .map(|(share, run)| {
             Ok(option_of(
-                twin,
-                &run?,
-                &baseline,
-                &forecast,
-                requested,
-                share,
-                &rules.pricing,
+                twin, &run?, &baseline, &forecast, requested, share, rules,
             ))
         })
         .collect()
@@ -436,7 +441,30 @@ pub fn aggregate(
         tradeoffs,
         price_sek,
         price_components,
+        profile: aggregate_profiles(parts),
     }
+}
+
+/// The profile of a congestion point: energies summed per ISP, temperatures and the comfort band
+/// averaged over the buildings (every building answers the same horizon).
+fn aggregate_profiles(parts: &[&ComputedOption]) -> OptionProfile {
+    let n = parts.len() as f64;
+    let per_isp = |f: fn(&OptionProfile) -> &Vec<f64>, scale: f64| -> Vec<f64> {
+        let len = parts.iter().map(|p| f(&p.profile).len()).min().unwrap_or(0);
+        (0..len)
+            .map(|i| parts.iter().map(|p| f(&p.profile)[i]).sum::<f64>() * scale)
+            .collect()
+    };
+    let mean = |f: fn(&OptionProfile) -> f64| parts.iter().map(|p| f(&p.profile)).sum::<f64>() / n;
+    OptionProfile {
+        energy_kwh: per_isp(|p| &p.energy_kwh, 1.0),
+        indoor_c: per_isp(|p| &p.indoor_c, 1.0 / n),
+        baseline_energy_kwh: per_isp(|p| &p.baseline_energy_kwh, 1.0),
+        baseline_indoor_c: per_isp(|p| &p.baseline_indoor_c, 1.0 / n),
+        comfort_min_c: mean(|p| p.comfort_min_c),
+        comfort_max_c: mean(|p| p.comfort_max_c),
+    }
+    .rounded()
 }
 
 /// A D-prognosis: the policy's run of the day without requests, per ISP (W), as the expected
@@ -566,6 +594,7 @@ mod tests {
             },
             price_sek: 0.0,
             price_components: PriceComponents::default(),
+            profile: OptionProfile::default(),
         };
         let settings = OfferSettings::default();
         let kept = qualifying(vec![option(8), option(7), option(8)], |o| o, &settings).unwrap();

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
     CongestionSchedule, DeliveryGuard, Forecast, GuardSettings, Kpis, Period, RunOptions,
-    ScheduleSpec, run,
+    ScheduleSpec, TraceRow, run,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
@@ -55,6 +55,9 @@ pub struct TwinRun {
     pub horizon: Period,
     /// Electric energy of each ISP of the horizon (kWh).
     pub isp_energy_kwh: Vec<f64>,
+    /// Indoor temperature of each ISP of the horizon: the mean at the ends of its control steps
+    /// (°C).
+    pub isp_indoor_c: Vec<f64>,
     pub kpis: Kpis,
     /// Requested ISPs with their outcome (empty without requests).
     pub outcomes: Vec<PtuOutcome>,
@@ -306,7 +309,8 @@ impl<'a> Twin<'a> {
             mode: self.controllers.mode_of(&self.controller),
             schedule: ScheduleSpec::Fixed(schedule_of(congested)),
             forecast,
-            keep_trace: false,
+            // The trace gives the indoor temperature per ISP (a few hundred rows per run).
+            keep_trace: true,
         };
         let simulate = |controller: &mut dyn heatflex_env::Controller| {
             run(
@@ -337,14 +341,45 @@ impl<'a> Twin<'a> {
             "option"
         };
         crate::telemetry::twin_run(kind, started.elapsed());
+        let isp_indoor_c = isp_means(
+            &outcome.trace,
+            horizon.start_s,
+            self.day.isp_s,
+            outcome.realised.energy_kwh.len(),
+        );
         Ok(TwinRun {
             horizon,
+            isp_indoor_c,
             isp_energy_kwh: outcome.realised.energy_kwh,
             kpis: outcome.kpis,
             outcomes: outcome.ptu_outcomes,
             guard_interventions,
         })
     }
+}
+
+/// The mean indoor temperature of each of `isps` ISPs from `start_s` over the trace's control
+/// steps (a step belongs to the ISP it starts in; each row holds the temperature at its end).
+fn isp_means(trace: &[TraceRow], start_s: i64, isp_s: i64, isps: usize) -> Vec<f64> {
+    let mut sums = vec![(0.0, 0usize); isps];
+    for row in trace {
+        let index = ((row.time_s - start_s as f64) / isp_s as f64).floor();
+        if index >= 0.0 && (index as usize) < isps {
+            let (sum, n) = &mut sums[index as usize];
+            *sum += row.indoor_c;
+            *n += 1;
+        }
+    }
+    // An ISP no step starts in (shorter than a control step) keeps the temperature before it.
+    let mut last = trace.first().map_or(0.0, |r| r.indoor_c);
+    sums.into_iter()
+        .map(|(sum, n)| {
+            if n > 0 {
+                last = sum / n as f64;
+            }
+            last
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -135,7 +135,7 @@ impl Services {
             return Err(ServiceError::invalid(
                 "path",
                 format!(
-                    "`{path}` cannot be signed: only /v1/evaluations/{{id}}/{{file}} and /v1/evaluations/{{id}}/plots/{{file}} can"
+                    "`{path}` cannot be signed: only /v1/evaluations/{{id}}/{{file}}, /v1/evaluations/{{id}}/plots/{{file}}, /v1/flex-offers/{{id}} and /v1/flex-offers/{{id}}/{{file}} can"
                 ),
             ));
         }

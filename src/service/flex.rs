@@ -38,7 +38,10 @@ impl Answered {
 }
 
 /// Structural checks of a FlexRequest's ISPs; returns the requested ISPs one by one, in order.
-fn requested_isps(isps: &[FlexRequestIsp], count: usize) -> ServiceResult<Vec<RequestedIsp>> {
+pub(super) fn requested_isps(
+    isps: &[FlexRequestIsp],
+    count: usize,
+) -> ServiceResult<Vec<RequestedIsp>> {
     if isps.is_empty() {
         return Err(ServiceError::invalid(
             "isps",
@@ -540,6 +543,7 @@ fn offer_option((i, (o, parts)): (usize, (ComputedOption, Vec<OptionPart>))) -> 
         band_share: o.band_share,
         price_components: o.price_components,
         parts,
+        profile: Some(o.profile),
     }
 }
 

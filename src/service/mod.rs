@@ -12,6 +12,7 @@ mod evaluations;
 mod flex;
 mod measurements;
 mod metrics;
+mod offer_views;
 mod orders;
 mod participants;
 mod prognoses;
@@ -28,6 +29,7 @@ pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, NewEvaluation};
 pub use flex::Answered;
 pub use measurements::NewMeasurement;
+pub use offer_views::{OfferView, option_label};
 pub use orders::{NewOrder, Ordered};
 pub use prognoses::NewPrognosis;
 

@@ -1,9 +1,10 @@
 //! Shared by the black-box tests: the shipped policies (and the training pipeline's smoke run for
 //! the one test of it), a server started in-process on 127.0.0.1 port 0 with a fresh SQLite file
-//! or as its own process, and the DSO peer (`peer`).
+//! or as its own process, the DSO peer (`peer`) and a headless Chromium (`browser`).
 
 #![allow(dead_code)]
 
+pub mod browser;
 pub mod peer;
 
 use std::path::{Path, PathBuf};

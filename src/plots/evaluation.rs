@@ -1,5 +1,4 @@
-//! Pictures of an evaluation, rendered in Rust with plotters: SVG, and PNG (text drawn with the
-//! DejaVu Sans font shipped in `assets/fonts/`).
+//! An evaluation's pictures:
 //!
 //! - `regression`: one panel per KPI change (indoor K, cost SEK, CO₂ kg, energy kWh) against the
 //!   flexibility provided per day, one colour per policy, with its least-squares line;
@@ -7,121 +6,19 @@
 //!   band in requested hours, and the indoor temperature;
 //! - `indoor-distribution`: the share of time per 0.1 K of indoor temperature, per policy.
 
-use std::sync::Once;
-
-use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::{
+    Area, COLOURS, DrawResult, Format, Key, LEGEND_STRIP_PX, Picture, SIZE, err, legend, range,
+    render_picture, side_legend,
+};
 use crate::evaluation::{EvaluationResults, FlexDay, PolicyResult};
 
 /// The plots an evaluation offers.
 pub const PLOTS: [&str; 3] = ["regression", "day", "indoor-distribution"];
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Format {
-    Svg,
-    Png,
-}
-
-impl Format {
-    pub fn parse(ext: &str) -> Option<Format> {
-        match ext {
-            "svg" => Some(Format::Svg),
-            "png" => Some(Format::Png),
-            _ => None,
-        }
-    }
-
-    pub fn content_type(self) -> &'static str {
-        match self {
-            Format::Svg => "image/svg+xml",
-            Format::Png => "image/png",
-        }
-    }
-}
-
-const SIZE: (u32, u32) = (1200, 800);
-const COLOURS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
-
-fn font() {
-    static FONT: Once = Once::new();
-    FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
-        for style in [FontStyle::Normal, FontStyle::Bold] {
-            let _ = plotters::style::register_font("sans-serif", style, bytes);
-        }
-    });
-}
-
-type Area<'a, DB> = DrawingArea<DB, Shift>;
 /// A regression panel: regression key, title, and the daily KPI change it plots.
 type Panel = (&'static str, &'static str, fn(&FlexDay) -> f64);
-type DrawResult = Result<(), String>;
-
-fn err<E: std::fmt::Debug>(e: E) -> String {
-    format!("{e:?}")
-}
-
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-        (a.min(v), b.max(v))
-    });
-    if !lo.is_finite() {
-        return (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.08).max(1e-3);
-    (lo - pad, hi + pad)
-}
-
-/// The legend box every chart uses.
-fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-) -> DrawResult {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)
-}
-
-/// Width of the strip beside a chart that holds its legend (px).
-pub const LEGEND_STRIP_PX: u32 = 250;
-
-/// What a legend entry shows before its label.
-enum Key {
-    Line(ShapeStyle),
-    Band(ShapeStyle),
-}
-
-/// A legend drawn in its own strip beside the chart (`area`), so it can never cover the data.
-fn side_legend<DB: DrawingBackend>(area: &Area<'_, DB>, entries: &[(&str, Key)]) -> DrawResult {
-    for (i, (label, key)) in entries.iter().enumerate() {
-        let y = 60 + 24 * i as i32;
-        match key {
-            Key::Line(style) => area.draw(&PathElement::new(vec![(8, y), (30, y)], *style)),
-            Key::Band(style) => area.draw(&Rectangle::new([(8, y - 7), (30, y + 7)], *style)),
-        }
-        .map_err(err)?;
-        area.draw(&Text::new(
-            label.to_string(),
-            (38, y - 8),
-            ("sans-serif", 14),
-        ))
-        .map_err(err)?;
-    }
-    Ok(())
-}
 
 fn regression<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) -> DrawResult {
     let panels: [Panel; 4] = [
@@ -377,50 +274,27 @@ fn distribution<DB: DrawingBackend>(root: &Area<'_, DB>, r: &EvaluationResults) 
     Ok(())
 }
 
-fn draw<DB: DrawingBackend>(root: Area<'_, DB>, name: &str, r: &EvaluationResults) -> DrawResult {
-    root.fill(&WHITE).map_err(err)?;
-    match name {
-        "regression" => regression(&root, r)?,
-        "day" => day(&root, r)?,
-        "indoor-distribution" => distribution(&root, r)?,
-        other => {
-            return Err(format!(
+/// One of an evaluation's plots, by name.
+struct Plot<'a> {
+    name: &'a str,
+    results: &'a EvaluationResults,
+}
+
+impl Picture for Plot<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &Area<'_, DB>) -> DrawResult {
+        match self.name {
+            "regression" => regression(root, self.results),
+            "day" => day(root, self.results),
+            "indoor-distribution" => distribution(root, self.results),
+            other => Err(format!(
                 "unknown plot `{other}` (available: {})",
                 PLOTS.join(", ")
-            ));
+            )),
         }
     }
-    root.present().map_err(err)
 }
 
 /// Renders plot `name` of an evaluation.
 pub fn render(r: &EvaluationResults, name: &str, format: Format) -> Result<Vec<u8>, String> {
-    font();
-    match format {
-        Format::Svg => {
-            let mut svg = String::new();
-            draw(
-                SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(),
-                name,
-                r,
-            )?;
-            Ok(svg.into_bytes())
-        }
-        Format::Png => {
-            let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
-            draw(
-                BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(),
-                name,
-                r,
-            )?;
-            let mut out = Vec::new();
-            let mut encoder = png::Encoder::new(&mut out, SIZE.0, SIZE.1);
-            encoder.set_color(png::ColorType::Rgb);
-            encoder.set_depth(png::BitDepth::Eight);
-            let mut writer = encoder.write_header().map_err(err)?;
-            writer.write_image_data(&rgb).map_err(err)?;
-            writer.finish().map_err(err)?;
-            Ok(out)
-        }
-    }
+    render_picture(&Plot { name, results: r }, format)
 }

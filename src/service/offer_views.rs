@@ -1,0 +1,108 @@
+//! An offer as a reader sees it: with the FlexRequest it answers and the D-prognosis its
+//! deviations refer to, and its picture (`crate::plots::offer`).
+
+use super::flex::requested_isps;
+use super::prognoses::{day_of, expand_prognosis};
+use super::{ServiceError, ServiceResult, Services, blocking};
+use crate::domain::Owner;
+use crate::domain::records::{DPrognosis, FlexOffer, OfferOption, StoredFlexRequest};
+use crate::flex::offers::RequestedIsp;
+use crate::plots::Format;
+use crate::plots::offer::{OfferPicture, OfferedProfile};
+
+/// An offer with what its page and picture need.
+#[derive(Debug, Clone)]
+pub struct OfferView {
+    pub offer: FlexOffer,
+    pub request: StoredFlexRequest,
+    pub prognosis: DPrognosis,
+    /// The requested ISPs of the request, one by one.
+    pub requested: Vec<RequestedIsp>,
+}
+
+impl OfferView {
+    /// The picture of the offer.
+    pub fn picture(&self) -> ServiceResult<OfferPicture> {
+        let o = &self.offer;
+        let day = day_of(o.period, &o.isp_duration, &o.time_zone, "time_zone")?;
+        let prognosis_w = expand_prognosis(&self.prognosis.isps, day.count())?
+            .into_iter()
+            .map(|w| w as f64)
+            .collect();
+        let start = day.instant_of(day.start_s);
+        let day_start = match crate::domain::time::parse_time_zone(&o.time_zone) {
+            Some(tz) => format!(
+                "{} ({})",
+                start.with_timezone(&tz).format("%Y-%m-%d %H:%M"),
+                o.time_zone
+            ),
+            None => start.format("%Y-%m-%d %H:%M UTC").to_string(),
+        };
+        Ok(OfferPicture {
+            title: format!(
+                "offer for {} on {}: demand against the D-prognosis",
+                o.congestion_point, o.period
+            ),
+            isp_s: day.isp_s,
+            day_start,
+            prognosis_w,
+            requested: self
+                .requested
+                .iter()
+                .map(|r| (r.number, r.min_power_w, r.max_power_w))
+                .collect(),
+            options: o
+                .options
+                .iter()
+                .filter_map(|option| {
+                    option.profile.clone().map(|profile| OfferedProfile {
+                        label: option_label(option),
+                        policy: option.policy.clone(),
+                        profile,
+                    })
+                })
+                .collect(),
+        })
+    }
+}
+
+/// How the picture and the page name an option: reference, policy, and the guard's band share.
+pub fn option_label(o: &OfferOption) -> String {
+    match o.band_share {
+        Some(share) => format!("{}: {}, band {share}", o.option_reference, o.policy),
+        None => format!("{}: {}, no guard", o.option_reference, o.policy),
+    }
+}
+
+impl Services {
+    /// A stored offer with its FlexRequest and D-prognosis.
+    pub async fn offer_view(&self, owner: &Owner, id: &str) -> ServiceResult<OfferView> {
+        let offer = self.offer(owner, id, None).await?;
+        let request = self.flex_request(owner, &offer.flex_request_id).await?;
+        let prognosis = self.prognosis(owner, &offer.d_prognosis_id, None).await?;
+        let day = day_of(
+            offer.period,
+            &offer.isp_duration,
+            &offer.time_zone,
+            "time_zone",
+        )?;
+        let requested = requested_isps(&request.request.isps, day.count())?;
+        Ok(OfferView {
+            offer,
+            request,
+            prognosis,
+            requested,
+        })
+    }
+
+    /// The picture of a stored offer (`file`: `plot.svg` or `plot.png`).
+    pub async fn offer_plot(&self, owner: &Owner, id: &str, file: &str) -> ServiceResult<Vec<u8>> {
+        let format = file
+            .strip_prefix("plot.")
+            .and_then(Format::parse)
+            .ok_or_else(|| ServiceError::not_found("offer file", file, None))?;
+        let picture = self.offer_view(owner, id).await?.picture()?;
+        blocking(move || crate::plots::offer::render(&picture, format).map_err(anyhow::Error::msg))
+            .await
+    }
+}
