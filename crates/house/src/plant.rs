@@ -172,26 +172,78 @@ pub fn envelope_loss_coefficient(p: &HouseParams) -> f64 {
     Derived::new(p).envelope_w_per_k
 }
 
+/// Relative change of the log-mean ratio below which the radiator's Newton solve stops: the
+/// quadratic convergence puts the remaining error near 1e-14, machine precision for the output.
+const RADIATOR_NEWTON_STEP: f64 = 1e-7;
+/// Upper bound on Newton iterations (never reached in practice: 2 warm, 3–4 cold).
+const RADIATOR_MAX_ITERATIONS: u32 = 30;
+/// Starting guess of the log-mean ratio ΔT_lm/ΔT_in when there is no earlier solution.
+pub(crate) const RADIATOR_COLD_RATIO: f64 = 0.8;
+
+/// A radiator operating point: output, return temperature and the log-mean ratio
+/// ΔT_lm/ΔT_in it settled at (the next sub-step's starting guess).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RadiatorPoint {
+    heat_w: f64,
+    return_c: f64,
+    ratio: f64,
+}
+
 /// Radiator output (W) and return temperature (°C) for a supply temperature, room temperature
 /// and mass flow. EN 442 characteristic Q = K·ΔT_lm^n with the water-side balance
-/// Q = ṁ·c·(T_s − T_r); solved as a heat exchanger whose conductance K·ΔT_lm^(n−1) is found by
-/// a fixed number of fixed-point iterations (deterministic, no allocation).
-fn radiator(p: &HouseParams, k: f64, supply_c: f64, room_c: f64, flow: f64) -> (f64, f64) {
+/// Q = ṁ·c·(T_s − T_r), solved as a heat exchanger whose conductance K·ΔT_lm^(n−1) depends on
+/// its own log-mean excess. With r = ΔT_lm/ΔT_in and x = K·ΔT_lm^(n−1)/(ṁc) (the transfer
+/// units) the outlet excess is ΔT_in·e^(−x), so r = (1 − e^(−x))/x: Newton's method on that
+/// equation from `guess`, converged to machine precision (deterministic, no allocation).
+fn radiator(
+    p: &HouseParams,
+    k: f64,
+    supply_c: f64,
+    room_c: f64,
+    flow: f64,
+    guess: f64,
+) -> RadiatorPoint {
     let dt_in = supply_c - room_c;
+    let idle = RadiatorPoint {
+        heat_w: 0.0,
+        return_c: supply_c,
+        ratio: guess,
+    };
     if flow <= 0.0 || dt_in <= 0.0 {
-        return (0.0, supply_c);
+        return idle;
     }
     let mcp = flow * p.water_specific_heat_j_per_kg_k;
-    let mut dt_lm = dt_in * 0.8;
-    let mut q = 0.0;
-    for _ in 0..8 {
-        let conductance = k * dt_lm.powf(p.radiator_exponent - 1.0);
-        let effectiveness = 1.0 - (-conductance / mcp).exp();
-        q = mcp * dt_in * effectiveness;
-        let dt_out = dt_in - q / mcp;
-        dt_lm = log_mean(dt_in, dt_out.max(1e-9));
+    let m = p.radiator_exponent - 1.0;
+    let a = k / mcp;
+    let mut r = guess;
+    // Transfer units at the final ratio; the bound on iterations is never reached in practice.
+    let mut x = a * (r * dt_in).powf(m);
+    for _ in 0..RADIATOR_MAX_ITERATIONS {
+        if !(x > 0.0 && x.is_finite()) {
+            return idle;
+        }
+        let e = (-x).exp();
+        let residual = r - (1.0 - e) / x;
+        // d/dr of the residual: 1 − φ'(x)·m·x/r with φ'(x) = (e^(−x)(1 + x) − 1)/x² < 0.
+        let slope = 1.0 - (e * (1.0 + x) - 1.0) / (x * x) * m * x / r;
+        let next = (r - residual / slope).clamp(1e-9, 1.0);
+        let step = next - r;
+        r = next;
+        if step.abs() <= RADIATOR_NEWTON_STEP {
+            // x at the new ratio to first order in the last step, whose square is below the
+            // precision of the result: no further power or exponential.
+            x *= 1.0 + m * step / (r - step);
+            break;
+        }
+        x = a * (r * dt_in).powf(m);
     }
-    (q, supply_c - q / mcp)
+    // Q = ṁc·ΔT_in·(1 − e^(−x)) = ṁc·ΔT_in·r·x at the solution.
+    let heat_w = mcp * dt_in * r * x;
+    RadiatorPoint {
+        heat_w,
+        return_c: supply_c - heat_w / mcp,
+        ratio: r,
+    }
 }
 
 /// Nominal electric power of the heat pump (W): its capacity over its COP with the tank at 35 °C
@@ -389,6 +441,7 @@ impl Plant for NativePlant {
         let start = self.ledger;
         let (mut on_substeps, mut inverse_carnot_sum) = (0u32, 0.0);
         let mut return_c = self.tank_c;
+        let mut radiator_ratio = RADIATOR_COLD_RATIO;
         for i in 0..n {
             let t = self.time_s + i as f64 * h;
             let outdoor = self.weather.temperature_c(t);
@@ -409,8 +462,17 @@ impl Plant for NativePlant {
                 (0.0, 0.0)
             };
 
-            let (q_load, t_return) = radiator(p, d.radiator_k, self.tank_c, self.indoor_c, flow);
-            return_c = t_return;
+            let point = radiator(
+                p,
+                d.radiator_k,
+                self.tank_c,
+                self.indoor_c,
+                flow,
+                radiator_ratio,
+            );
+            let q_load = point.heat_w;
+            return_c = point.return_c;
+            radiator_ratio = point.ratio;
             let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
             let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
 
@@ -467,13 +529,47 @@ mod tests {
     fn radiator_gives_nominal_output_at_nominal_conditions() {
         let p = HouseParams::default();
         let d = Derived::new(&p);
-        let (q, t_ret) = radiator(&p, d.radiator_k, 55.0, 20.0, p.pump_nominal_flow_kg_per_s);
+        let cold = RADIATOR_COLD_RATIO;
+        let flow = p.pump_nominal_flow_kg_per_s;
+        let nominal = radiator(&p, d.radiator_k, 55.0, 20.0, flow, cold);
+        let (q, t_ret) = (nominal.heat_w, nominal.return_c);
         assert!((q - 7000.0).abs() < 7.0, "{q}");
         assert!((t_ret - 45.0).abs() < 0.02, "{t_ret}");
         // No flow, no heat; half the excess temperature gives (1/2)^1.3 of the output roughly.
-        assert_eq!(radiator(&p, d.radiator_k, 55.0, 20.0, 0.0).0, 0.0);
-        let (q_low, _) = radiator(&p, d.radiator_k, 37.5, 20.0, p.pump_nominal_flow_kg_per_s);
+        assert_eq!(
+            radiator(&p, d.radiator_k, 55.0, 20.0, 0.0, cold).heat_w,
+            0.0
+        );
+        let q_low = radiator(&p, d.radiator_k, 37.5, 20.0, flow, cold).heat_w;
         assert!(q_low < 0.5 * q && q_low > 0.3 * q, "{q_low}");
+    }
+
+    /// The solve meets both of its equations, Q = K·ΔT_lm^n and Q = ṁc·(T_s − T_r) with the
+    /// log-mean of the inlet and outlet excesses, to near machine precision, from a cold and from
+    /// a warm start, over the pump's range.
+    #[test]
+    fn radiator_solution_satisfies_both_equations() {
+        let p = HouseParams::default();
+        let d = Derived::new(&p);
+        for modulation in [0.1, 0.2, 0.5, 1.0] {
+            let flow = modulation * p.pump_nominal_flow_kg_per_s;
+            let mcp = flow * p.water_specific_heat_j_per_kg_k;
+            for supply in [21.0, 25.0, 35.0, 45.0, 60.0] {
+                let cold = radiator(&p, d.radiator_k, supply, 20.0, flow, RADIATOR_COLD_RATIO);
+                let warm = radiator(&p, d.radiator_k, supply * 1.001, 20.0, flow, cold.ratio);
+                for (point, s) in [(cold, supply), (warm, supply * 1.001)] {
+                    let dt_lm = log_mean(s - 20.0, point.return_c - 20.0);
+                    let characteristic = d.radiator_k * dt_lm.powf(p.radiator_exponent);
+                    let water = mcp * (s - point.return_c);
+                    let q = point.heat_w;
+                    assert!(
+                        (characteristic - q).abs() <= 1e-9 * q,
+                        "{modulation} {s}: {q}"
+                    );
+                    assert!((water - q).abs() <= 1e-9 * q, "{modulation} {s}: {q}");
+                }
+            }
+        }
     }
 
     #[test]
