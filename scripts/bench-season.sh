@@ -5,13 +5,15 @@
 # (benches/baseline/season_fmpy_loop.py, the yardstick; never changed). The commands run in turn,
 # RUNS times each after one warm-up; prints every command's median wall time and the ratios
 # taken pair by pair (so a machine whose speed drifts keeps them meaningful).
-#   RUNS=5 POLICY=comfort scripts/bench-season.sh
+# BEFORE=FILE adds a heatflex binary built from an earlier commit (native plant), so a change is
+# measured against the code before it in the same run.
+#   RUNS=5 POLICY=comfort [BEFORE=/tmp/heatflex-before] scripts/bench-season.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh serve
 cargo build --release --locked --bin heatflex
 [ -f target/fmu/heatflex_house.fmu ] || cargo xtask fmu
-RUNS="${RUNS:-5}" POLICY="${POLICY:-comfort}" .venv/bin/python - <<'PY'
+RUNS="${RUNS:-5}" POLICY="${POLICY:-comfort}" BEFORE="${BEFORE:-}" .venv/bin/python - <<'PY'
 import os
 import statistics
 import subprocess
@@ -28,6 +30,10 @@ commands = {
         ".venv/bin/python", "benches/baseline/season_fmpy_loop.py", fmu, onnx,
     ],
 }
+if os.environ["BEFORE"]:
+    commands["heatflex before, native plant"] = [
+        os.environ["BEFORE"], "simulate", "--controller", policy,
+    ]
 
 
 def wall(command):

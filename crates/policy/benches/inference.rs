@@ -1,4 +1,5 @@
-//! Policy inference through ONNX Runtime: one row (one control step), a batch of 1,024 rows, and
+//! Policy inference through ONNX Runtime: one row (one control step, through the preallocated
+//! tensors and, as the baseline, through tensors made per run), a batch of 1,024 rows, and
 //! a Jan–Mar season of the native plant driven by the policy end to end (26,208 control steps).
 
 use std::path::Path;
@@ -29,8 +30,17 @@ fn bench(c: &mut Criterion) {
         })
         .collect();
     let mut group = c.benchmark_group("policy_inference");
-    group.bench_function("one_row", |b| {
-        b.iter(|| std::hint::black_box(policy.actions(&rows[..1]).unwrap()))
+    // A control step as the season runs it (preallocated tensors) and, as its baseline, the same
+    // row through the batch path, which makes its tensors for each run.
+    let mut next = rows.iter().cycle();
+    group.bench_function("one_row_preallocated", |b| {
+        b.iter(|| std::hint::black_box(policy.action(next.next().unwrap()).unwrap()))
+    });
+    group.bench_function("one_row_tensors_per_run", |b| {
+        b.iter(|| {
+            let row = std::slice::from_ref(next.next().unwrap());
+            std::hint::black_box(policy.actions(row).unwrap())
+        })
     });
     group.bench_function("batch_1024", |b| {
         b.iter(|| std::hint::black_box(policy.actions(&rows).unwrap()))

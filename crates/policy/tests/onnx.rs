@@ -131,6 +131,8 @@ fn serving_actions_equal_the_sb3_model() {
         }
     }
     assert!(recorded.len() >= 1000);
+    // The batch path (tensors per run) gives the single-step path's actions (preallocated ones).
+    assert_eq!(policy.actions(&recorded).unwrap(), served);
     let dir = tempfile::tempdir().unwrap();
     let obs_path = dir.path().join("observations.json");
     let rows: Vec<Vec<f32>> = recorded.iter().map(|r| r.to_vec()).collect();
