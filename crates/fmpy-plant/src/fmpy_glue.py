@@ -13,6 +13,9 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2True,
+    fmi2ValueReference,
 )
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
@@ -88,10 +91,28 @@ class Session:
     def get(self, output_vrs):
         return self.slave.getReal(output_vrs)
 
-    def step(self, time, dt, input_vrs, input_values, output_vrs):
-        self.slave.setReal(input_vrs, input_values)
-        self.slave.doStep(currentCommunicationPoint=time, communicationStepSize=dt)
-        return self.slave.getReal(output_vrs)
+    def bind(self, input_vrs, output_vrs):
+        """Fixed ctypes arrays for step(): the caller writes the inputs into the first and reads
+        the outputs from the second through the buffer protocol, so that a step creates no
+        Python lists or arrays."""
+        self._input_vrs = (fmi2ValueReference * len(input_vrs))(*input_vrs)
+        self._inputs = (fmi2Real * len(input_vrs))()
+        self._output_vrs = (fmi2ValueReference * len(output_vrs))(*output_vrs)
+        self._outputs = (fmi2Real * len(output_vrs))()
+        # As native-format memoryviews: ctypes' own buffers leave out the strides that the reader
+        # asks for, and name the format with an explicit byte order ('<d').
+        return (
+            memoryview(self._inputs).cast("B").cast("d"),
+            memoryview(self._outputs).cast("B").cast("d"),
+        )
+
+    def step(self, time, dt):
+        """One communication step through FMPy's bound FMI functions (the calls of FMU2Slave's
+        setReal, doStep and getReal, on the arrays of bind())."""
+        s = self.slave
+        s.fmi2SetReal(s.component, self._input_vrs, len(self._input_vrs), self._inputs)
+        s.fmi2DoStep(s.component, time, dt, fmi2True)
+        s.fmi2GetReal(s.component, self._output_vrs, len(self._output_vrs), self._outputs)
 
     def close(self):
         try:

@@ -16,6 +16,7 @@ use std::path::Path;
 
 use heatflex_house::interface::Output;
 use heatflex_house::{HouseParams, Measurements, Plant, PlantError, PlantInput};
+use pyo3::buffer::PyBuffer;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyList, PyModule};
@@ -78,9 +79,12 @@ struct ReadOutput {
 pub struct FmuPlant {
     path: String,
     session: Py<PyAny>,
-    input_vrs: Py<PyList>,
+    /// The session's fixed input and output arrays (`Session.bind`), written and read in place.
+    input_buffer: PyBuffer<f64>,
     input_conversions: [map::Conversion; 2],
-    output_vrs: Py<PyList>,
+    output_buffer: PyBuffer<f64>,
+    /// The output values of the last step, in the order of `outputs`.
+    output_values: Vec<f64>,
     outputs: Vec<ReadOutput>,
     time_s: f64,
     last: Measurements,
@@ -307,33 +311,38 @@ impl FmuPlant {
                 step: "instantiation and initialisation".into(),
                 reason: py_err(py, e),
             })?;
-        let input_vrs = PyList::new(py, [hp_vr, pump_vr])
-            .map_err(|e| FmuError::Python(py_err(py, e)))?
-            .unbind();
-        let output_list = PyList::new(py, &output_vrs)
-            .map_err(|e| FmuError::Python(py_err(py, e)))?
-            .unbind();
+        let failed = |step: &str, e: PyErr| FmuError::Failed {
+            path: shown.into(),
+            step: step.into(),
+            reason: py_err(py, e),
+        };
+        let input_vrs =
+            PyList::new(py, [hp_vr, pump_vr]).map_err(|e| FmuError::Python(py_err(py, e)))?;
+        let output_list =
+            PyList::new(py, &output_vrs).map_err(|e| FmuError::Python(py_err(py, e)))?;
+        let values: Vec<f64> = session
+            .call_method1("get", (&output_list,))
+            .and_then(|v| v.extract())
+            .map_err(|e| failed("reading the initial outputs", e))?;
+        let (input_buffer, output_buffer) = session
+            .call_method1("bind", (input_vrs, output_list))
+            .and_then(|arrays| {
+                let (inputs, outputs): (Bound<'_, PyAny>, Bound<'_, PyAny>) = arrays.extract()?;
+                Ok((PyBuffer::get(&inputs)?, PyBuffer::get(&outputs)?))
+            })
+            .map_err(|e| failed("binding the step's arrays", e))?;
         let mut plant = Self {
             path: shown.into(),
             session: session.unbind(),
-            input_vrs,
+            input_buffer,
             input_conversions: [hp_conv, pump_conv],
-            output_vrs: output_list,
+            output_buffer,
+            output_values: vec![0.0; output_vrs.len()],
             outputs,
             time_s: start_s,
             last: Measurements::default(),
             closed: false,
         };
-        let values: Vec<f64> = plant
-            .session
-            .bind(py)
-            .call_method1("get", (plant.output_vrs.bind(py),))
-            .and_then(|v| v.extract())
-            .map_err(|e| FmuError::Failed {
-                path: plant.path.clone(),
-                step: "reading the initial outputs".into(),
-                reason: py_err(py, e),
-            })?;
         plant.last = plant.measurements_from(&values, start_s, 0.0, &Measurements::default());
         Ok(plant)
     }
@@ -428,20 +437,14 @@ impl Plant for FmuPlant {
             input.pump_modulation * pump.scale + pump.offset,
         ];
         let t = self.time_s;
-        let result: Result<Vec<f64>, String> = Python::attach(|py| {
-            let session = self.session.bind(py);
-            session
-                .call_method1(
-                    "step",
-                    (
-                        t,
-                        dt_s,
-                        self.input_vrs.bind(py),
-                        values,
-                        self.output_vrs.bind(py),
-                    ),
-                )
-                .and_then(|v| v.extract())
+        let (session, inputs, outputs) = (&self.session, &self.input_buffer, &self.output_buffer);
+        let output_values = &mut self.output_values;
+        let result: Result<(), String> = Python::attach(|py| {
+            let session = session.bind(py);
+            inputs
+                .copy_from_slice(py, &values)
+                .and_then(|()| session.call_method1("step", (t, dt_s)))
+                .and_then(|_| outputs.copy_to_slice(py, output_values))
                 .map_err(|e| {
                     let log: String = match session
                         .call_method0("last_messages")
@@ -458,10 +461,11 @@ impl Plant for FmuPlant {
                 })
         });
         match result {
-            Ok(values) => {
+            Ok(()) => {
                 let previous = self.last;
                 self.time_s = t + dt_s;
-                self.last = self.measurements_from(&values, self.time_s, dt_s, &previous);
+                self.last =
+                    self.measurements_from(&self.output_values, self.time_s, dt_s, &previous);
                 Ok(self.last)
             }
             Err(reason) => {
