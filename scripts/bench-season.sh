@@ -7,7 +7,7 @@
 # taken pair by pair (so a machine whose speed drifts keeps them meaningful).
 # BEFORE=FILE adds a heatflex binary built from an earlier commit (native plant), so a change is
 # measured against the code before it in the same run.
-#   RUNS=5 POLICY=comfort [BEFORE=/tmp/heatflex-before] scripts/bench-season.sh
+#   RUNS=5 POLICY=comfort [BEFORE=OLDER/heatflex] scripts/bench-season.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh serve
