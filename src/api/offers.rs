@@ -11,7 +11,6 @@ use super::caller::Reader;
 use super::offer_page::{self, PageLinks};
 use super::wire::FlexOffer;
 use crate::http::problem::{AppError, Problem};
-use crate::plots::Format;
 
 /// Seconds the signed picture links of an offer's page live.
 const PAGE_LINK_SECONDS: i64 = 600;
@@ -89,15 +88,10 @@ pub async fn offer_file(
     Reader(caller): Reader,
     Path((id, file)): Path<(String, String)>,
 ) -> Result<Response, AppError> {
-    let bytes = state
+    let (format, bytes) = state
         .services
         .offer_plot(&caller.account, &id, &file)
         .await?;
-    let format = if file.ends_with(".png") {
-        Format::Png
-    } else {
-        Format::Svg
-    };
     Ok((
         [(
             header::CONTENT_TYPE,

@@ -6,6 +6,7 @@ use super::prognoses::{day_of, expand_prognosis};
 use super::{ServiceError, ServiceResult, Services, blocking};
 use crate::domain::Owner;
 use crate::domain::records::{DPrognosis, FlexOffer, OfferOption, StoredFlexRequest};
+use crate::domain::time::IspDay;
 use crate::flex::offers::RequestedIsp;
 use crate::plots::Format;
 use crate::plots::offer::{OfferPicture, OfferedProfile};
@@ -16,6 +17,8 @@ pub struct OfferView {
     pub offer: FlexOffer,
     pub request: StoredFlexRequest,
     pub prognosis: DPrognosis,
+    /// The offer's day, ISP by ISP.
+    pub day: IspDay,
     /// The requested ISPs of the request, one by one.
     pub requested: Vec<RequestedIsp>,
 }
@@ -23,8 +26,7 @@ pub struct OfferView {
 impl OfferView {
     /// The picture of the offer.
     pub fn picture(&self) -> ServiceResult<OfferPicture> {
-        let o = &self.offer;
-        let day = day_of(o.period, &o.isp_duration, &o.time_zone, "time_zone")?;
+        let (o, day) = (&self.offer, self.day);
         let prognosis_w = expand_prognosis(&self.prognosis.isps, day.count())?
             .into_iter()
             .map(|w| w as f64)
@@ -91,18 +93,27 @@ impl Services {
             offer,
             request,
             prognosis,
+            day,
             requested,
         })
     }
 
-    /// The picture of a stored offer (`file`: `plot.svg` or `plot.png`).
-    pub async fn offer_plot(&self, owner: &Owner, id: &str, file: &str) -> ServiceResult<Vec<u8>> {
+    /// The picture of a stored offer (`file`: `plot.svg` or `plot.png`) and its format.
+    pub async fn offer_plot(
+        &self,
+        owner: &Owner,
+        id: &str,
+        file: &str,
+    ) -> ServiceResult<(Format, Vec<u8>)> {
         let format = file
             .strip_prefix("plot.")
             .and_then(Format::parse)
             .ok_or_else(|| ServiceError::not_found("offer file", file, None))?;
         let picture = self.offer_view(owner, id).await?.picture()?;
-        blocking(move || crate::plots::offer::render(&picture, format).map_err(anyhow::Error::msg))
-            .await
+        let bytes = blocking(move || {
+            crate::plots::offer::render(&picture, format).map_err(anyhow::Error::msg)
+        })
+        .await?;
+        Ok((format, bytes))
     }
 }

@@ -33,29 +33,28 @@ pub fn headless(profile: &Path, size: (u32, u32)) -> Command {
     cmd
 }
 
+/// Runs Chromium to the end and insists that it succeeded.
+fn succeed(mut cmd: Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// The page's DOM after its scripts ran, and a screenshot of it (PNG bytes), from two runs.
 pub fn dom_and_screenshot(dir: &Path, url: &str, size: (u32, u32)) -> (String, Vec<u8>) {
-    let dom = headless(&dir.join("profile-dom"), size)
-        .arg("--dump-dom")
-        .arg(url)
-        .output()
-        .unwrap();
-    assert!(
-        dom.status.success(),
-        "{}",
-        String::from_utf8_lossy(&dom.stderr)
-    );
+    let mut dom = headless(&dir.join("profile-dom"), size);
+    dom.arg("--dump-dom").arg(url);
+    let dom = succeed(dom);
     let shot = dir.join("screenshot.png");
-    let screenshot = headless(&dir.join("profile-shot"), size)
+    let mut screenshot = headless(&dir.join("profile-shot"), size);
+    screenshot
         .arg(format!("--screenshot={}", shot.display()))
-        .arg(url)
-        .output()
-        .unwrap();
-    assert!(
-        screenshot.status.success(),
-        "{}",
-        String::from_utf8_lossy(&screenshot.stderr)
-    );
+        .arg(url);
+    succeed(screenshot);
     let png = std::fs::read(&shot).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     (String::from_utf8_lossy(&dom.stdout).into_owned(), png)

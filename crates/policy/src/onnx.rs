@@ -185,6 +185,10 @@ impl OnnxPolicy {
     /// The deterministic action (offset index, pump index) for one raw observation, through the
     /// preallocated tensors of a single control step.
     pub fn action(&mut self, row: &[f32; 28]) -> Result<(i64, i64), PolicyError> {
+        let fail = |reason: String| PolicyError::Inference {
+            policy: self.name.clone(),
+            reason,
+        };
         self.single
             .input
             .extract_tensor_mut()
@@ -196,20 +200,13 @@ impl OnnxPolicy {
                 ort::inputs![INPUT => &self.single.input],
                 &self.single.options,
             )
-            .map_err(|e| PolicyError::Inference {
-                policy: self.name.clone(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| fail(e.to_string()))?;
         match outputs[ACTION].try_extract_tensor::<i64>() {
             Ok((_, [offset, pump])) => Ok((*offset, *pump)),
-            Ok((shape, _)) => Err(PolicyError::Inference {
-                policy: self.name.clone(),
-                reason: format!("output `{ACTION}` has shape {shape:?}, expected [1, 2]"),
-            }),
-            Err(e) => Err(PolicyError::Inference {
-                policy: self.name.clone(),
-                reason: e.to_string(),
-            }),
+            Ok((shape, _)) => Err(fail(format!(
+                "output `{ACTION}` has shape {shape:?}, expected [1, 2]"
+            ))),
+            Err(e) => Err(fail(e.to_string())),
         }
     }
 
