@@ -178,7 +178,7 @@ const RADIATOR_NEWTON_STEP: f64 = 1e-7;
 /// Upper bound on Newton iterations (never reached in practice: 2 warm, 3–4 cold).
 const RADIATOR_MAX_ITERATIONS: u32 = 30;
 /// Starting guess of the log-mean ratio ΔT_lm/ΔT_in when there is no earlier solution.
-pub(crate) const RADIATOR_COLD_RATIO: f64 = 0.8;
+const RADIATOR_COLD_RATIO: f64 = 0.8;
 
 /// A radiator operating point: output, return temperature and the log-mean ratio
 /// ΔT_lm/ΔT_in it settled at (the next sub-step's starting guess).
