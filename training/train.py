@@ -17,6 +17,7 @@ import csv
 import datetime as dt
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -50,6 +51,14 @@ SECONDARY = {
 }
 SIGNED = {"avg_setpoint_deviation_k"}
 TEMPERATURE_KPIS = {"avg_setpoint_deviation_k", "avg_abs_setpoint_deviation_k", "central_range_90_k"}
+# Set by SIGTERM/SIGINT: training stops at the next step, so a stop never lands between a
+# checkpoint and its state.json (the work since the last simulation's end is redone on resume).
+STOP_REQUESTED = False
+
+
+def request_stop(signum, _frame) -> None:
+    global STOP_REQUESTED
+    STOP_REQUESTED = True
 
 
 def measure(kpis: dict, key: str) -> float:
@@ -120,6 +129,8 @@ class Curriculum(BaseCallback):
         self.started = time.time() - state.get("wall_s", 0.0)
 
     def _on_step(self) -> bool:
+        if STOP_REQUESTED:
+            return False
         info = self.locals["infos"][0]
         reward = float(self.locals["rewards"][0])
         month = (EPOCH + dt.timedelta(seconds=info["time_s"] - 1)).month - 1
@@ -342,6 +353,13 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
         callback=callback,
         reset_num_timesteps=False,
     )
+    if STOP_REQUESTED:
+        print(
+            f"[{stage['name']}] stopped at simulation {state['sims_done']}/{stage['simulations']}"
+            " (checkpoint and state.json agree)",
+            flush=True,
+        )
+        return
     if not state.get("best"):
         state["selection_note"] = "no model met the selection rule; latest.zip is used"
     state["complete"] = True
@@ -356,6 +374,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1, help="stages trained in parallel")
     ap.add_argument("--only", help="train this one stage (its parent must be complete)")
     args = ap.parse_args()
+    signal.signal(signal.SIGTERM, request_stop)
+    signal.signal(signal.SIGINT, request_stop)
     cfg = load_config(args.config, args.smoke)
     args.out.mkdir(parents=True, exist_ok=True)
     stages = {s["name"]: s for s in cfg["stage"]}
@@ -369,6 +389,14 @@ def main() -> int:
 
     running: dict[str, subprocess.Popen] = {}
     while True:
+        if STOP_REQUESTED:
+            # Each stage finishes its step and exits with consistent files.
+            for proc in running.values():
+                proc.send_signal(signal.SIGTERM)
+            for proc in running.values():
+                proc.wait()
+            print("training stopped on request; rerun the same command to resume", flush=True)
+            return 0
         for name, proc in list(running.items()):
             if proc.poll() is not None:
                 del running[name]
