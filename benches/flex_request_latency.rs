@@ -1,7 +1,13 @@
-//! Latency of `POST /v1/flex-requests` over real HTTP on loopback: one day, 15-minute ISPs,
-//! the building's policy at three comfort-band shares inside the delivery guard and once without
-//! it (the default options), 200 requests over 20 January days in one run; prints p50 and p99,
-//! and the same for `GET /health` in the same run as the floor of the HTTP stack.
+//! `POST /v1/flex-requests` over real HTTP on loopback, in one run: one day, 15-minute ISPs, 16
+//! requested ISPs, the building's policy at three comfort-band shares inside the delivery guard
+//! and once without it (the default options).
+//! - steady, one client: 200 requests with unique message ids over 20 January days of one
+//!   building whose D-prognoses exist (each day's first request, untimed, made them); p50, p99;
+//! - steady, eight concurrent clients: 800 such requests; requests per second, p50, p99;
+//! - cold, one client: 30 requests, each for a building created just before it (untimed), so
+//!   every request warms its twin up and makes its D-prognosis and baseline; p50, p99;
+//! - `GET /health` between the steady one-client requests: the floor of the HTTP stack.
+//!
 //! Uses the shipped policies.
 
 #[path = "../tests/common/mod.rs"]
@@ -12,10 +18,66 @@ use std::time::Instant;
 use heatflex::service::ServiceSettings as ServiceConfig;
 use serde_json::json;
 
+const POINT: &str = "ean.871685900012636543";
+const DAYS: usize = 20;
+
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     let rank = q * (sorted.len() - 1) as f64;
     let (lo, hi) = (rank.floor() as usize, rank.ceil() as usize);
     sorted[lo] + (sorted[hi] - sorted[lo]) * (rank - lo as f64)
+}
+
+fn request(building: &str, day: usize) -> serde_json::Value {
+    json!({
+        "message_id": uuid::Uuid::new_v4().to_string(),
+        "conversation_id": uuid::Uuid::new_v4().to_string(),
+        "period": format!("2024-01-{:02}", 8 + day % DAYS),
+        "isp_duration": "PT15M",
+        "time_zone": "Europe/Stockholm",
+        "congestion_point": POINT,
+        "revision": 1,
+        "expiration_date_time": (chrono::Utc::now() + chrono::Duration::hours(2)).to_rfc3339(),
+        "building_id": building,
+        "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
+    })
+}
+
+/// Sends one FlexRequest, checks its answer, returns (milliseconds, options offered).
+async fn send(client: &reqwest::Client, url: &str, body: &serde_json::Value) -> (f64, usize) {
+    let t = Instant::now();
+    let r = client.post(url).json(body).send().await.unwrap();
+    assert_eq!(r.status(), reqwest::StatusCode::CREATED);
+    let answer: serde_json::Value = r.json().await.unwrap();
+    let ms = t.elapsed().as_secs_f64() * 1000.0;
+    assert_eq!(answer["response"]["result"], "Accepted");
+    (
+        ms,
+        answer["offer"]["options"].as_array().map_or(0, Vec::len),
+    )
+}
+
+fn summary(label: &str, mut ms: Vec<f64>, offered: usize) -> f64 {
+    ms.sort_by(f64::total_cmp);
+    let p50 = percentile(&ms, 0.5);
+    println!(
+        "{label}: {} requests ({offered} options offered): p50 {p50:.1} ms, p99 {:.1} ms",
+        ms.len(),
+        percentile(&ms, 0.99)
+    );
+    p50
+}
+
+async fn new_building(app: &common::TestApp, name: &str) -> String {
+    let b: serde_json::Value = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": name, "congestion_point": POINT}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    b["id"].as_str().unwrap().to_owned()
 }
 
 fn main() {
@@ -26,60 +88,78 @@ fn main() {
     runtime.block_on(async {
         let dir = tempfile::tempdir().unwrap();
         let policies = common::shipped_policies();
-        let app = common::spawn_app(&dir.path().join("bench.db"), Some(policies.clone()), ServiceConfig::default()).await;
-        let b: serde_json::Value = app
-            .post("/v1/buildings", &json!({"name": "bench", "congestion_point": "ean.871685900012636543"}))
-            .await
-            .json()
-            .await
-            .unwrap();
-        let id = b["id"].as_str().unwrap().to_owned();
-        let request = |day: usize| {
-            json!({
-                "message_id": uuid::Uuid::new_v4().to_string(),
-                "conversation_id": uuid::Uuid::new_v4().to_string(),
-                "period": format!("2024-01-{:02}", 8 + day % 20),
-                "isp_duration": "PT15M",
-                "time_zone": "Europe/Stockholm",
-                "congestion_point": "ean.871685900012636543",
-                "revision": 1,
-                "expiration_date_time": (chrono::Utc::now() + chrono::Duration::hours(2)).to_rfc3339(),
-                "building_id": id,
-                "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
-            })
-        };
-        // Warm up: loads the ONNX Runtime library and the policies once.
-        for i in 0..3 {
-            assert!(app.post("/v1/flex-requests", &request(i)).await.status().is_success());
+        let app = common::spawn_app(
+            &dir.path().join("bench.db"),
+            Some(policies.clone()),
+            ServiceConfig::default(),
+        )
+        .await;
+        let url = app.url("/v1/flex-requests");
+        let id = new_building(&app, "bench").await;
+        println!("policies: {}", policies.display());
+        // Each day's first request makes its D-prognosis (and loads ONNX Runtime once).
+        for day in 0..DAYS {
+            send(&app.client, &url, &request(&id, day)).await;
         }
+
         let (mut flex, mut health, mut offered) = (Vec::new(), Vec::new(), 0usize);
         for i in 0..200 {
-            let body = request(i);
-            let t = Instant::now();
-            let r = app.post("/v1/flex-requests", &body).await;
-            assert_eq!(r.status(), reqwest::StatusCode::CREATED);
-            let answer: serde_json::Value = r.json().await.unwrap();
-            flex.push(t.elapsed().as_secs_f64() * 1000.0);
-            assert_eq!(answer["response"]["result"], "Accepted");
-            offered += answer["offer"]["options"].as_array().map_or(0, Vec::len);
+            let (ms, n) = send(&app.client, &url, &request(&id, i)).await;
+            flex.push(ms);
+            offered += n;
             let t = Instant::now();
             app.get("/health").await.bytes().await.unwrap();
             health.push(t.elapsed().as_secs_f64() * 1000.0);
         }
-        flex.sort_by(f64::total_cmp);
-        health.sort_by(f64::total_cmp);
-        println!("policies: {}", policies.display());
-        println!(
-            "POST /v1/flex-requests (1 day, PT15M, the building's policy at 3 band shares and unguarded), 200 requests ({} options offered): p50 {:.1} ms, p99 {:.1} ms",
+        let flex_p50 = summary("POST /v1/flex-requests, steady, one client", flex, offered);
+        let health_p50 = summary("GET /health in the same run", health, 0);
+        println!("ratio of p50s: {:.0}x", flex_p50 / health_p50);
+
+        let clients = 8;
+        let per_client = 100;
+        let started = Instant::now();
+        let tasks: Vec<_> = (0..clients)
+            .map(|c| {
+                let (client, url, id) = (app.client.clone(), url.clone(), id.clone());
+                tokio::spawn(async move {
+                    let mut out = Vec::new();
+                    for i in 0..per_client {
+                        out.push(send(&client, &url, &request(&id, c * per_client + i)).await);
+                    }
+                    out
+                })
+            })
+            .collect();
+        let (mut ms, mut offered) = (Vec::new(), 0);
+        for t in tasks {
+            for (m, n) in t.await.unwrap() {
+                ms.push(m);
+                offered += n;
+            }
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        let total = ms.len();
+        summary(
+            &format!("POST /v1/flex-requests, steady, {clients} concurrent clients"),
+            ms,
             offered,
-            percentile(&flex, 0.5),
-            percentile(&flex, 0.99)
         );
         println!(
-            "GET /health in the same run: p50 {:.3} ms, p99 {:.3} ms (ratio of p50s {:.0}x)",
-            percentile(&health, 0.5),
-            percentile(&health, 0.99),
-            percentile(&flex, 0.5) / percentile(&health, 0.5)
+            "throughput: {:.0} requests/s ({total} requests in {elapsed:.2} s)",
+            total as f64 / elapsed
+        );
+
+        let (mut cold, mut offered) = (Vec::new(), 0);
+        for i in 0..30 {
+            let building = new_building(&app, &format!("cold {i}")).await;
+            let (ms, n) = send(&app.client, &url, &request(&building, i)).await;
+            cold.push(ms);
+            offered += n;
+        }
+        summary(
+            "POST /v1/flex-requests, cold (a new building each), one client",
+            cold,
+            offered,
         );
         app.stop().await;
     });

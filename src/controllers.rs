@@ -65,6 +65,10 @@ impl Controller for PooledPolicy {
             }),
         }
     }
+
+    fn memoryless(&self) -> bool {
+        self.policy.as_ref().is_some_and(|p| p.memoryless())
+    }
 }
 
 impl Drop for PooledPolicy {

@@ -150,7 +150,7 @@ fn energy_bounds(
 }
 
 /// The guard that may use `share` of the household's band (`guard` holds the whole band).
-fn guard_for_share(guard: &GuardSettings, share: f64) -> GuardSettings {
+pub(crate) fn guard_for_share(guard: &GuardSettings, share: f64) -> GuardSettings {
     let width = guard.comfort_max_c - guard.comfort_min_c;
     GuardSettings {
         comfort_min_c: guard.comfort_max_c - share * width,
@@ -275,36 +275,21 @@ pub fn compute_options(
         .map(|s| Some(*s))
         .chain(rules.offers.offer_unguarded.then_some(None))
         .collect();
-    // The runs are independent: each on its own thread.
-    let runs: Vec<anyhow::Result<TwinRun>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = guards
-            .iter()
-            .map(|share| {
-                let plan = share.map(|share| GuardPlan {
-                    settings: guard_for_share(&rules.guard, share),
-                    targets: congested.clone(),
-                });
-                let (congested, forecast) = (&congested, &forecast);
-                scope.spawn(move || twin.run(end, congested, Some(forecast), plan.as_ref()))
+    let plans: Vec<Option<GuardPlan>> = guards
+        .iter()
+        .map(|share| {
+            share.map(|share| GuardPlan {
+                settings: guard_for_share(&rules.guard, share),
+                targets: congested.clone(),
             })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(anyhow::anyhow!("an option's run panicked")))
-            })
-            .collect()
-    });
-    guards
+        })
+        .collect();
+    let runs = twin.option_runs(end, &congested, &forecast, &plans)?;
+    Ok(guards
         .into_iter()
         .zip(runs)
-        .map(|(share, run)| {
-            Ok(option_of(
-                twin, &run?, &baseline, &forecast, requested, share, rules,
-            ))
-        })
-        .collect()
+        .map(|(share, run)| option_of(twin, &run, &baseline, &forecast, requested, share, rules))
+        .collect())
 }
 
 /// The options worth offering: those delivering at least the configured share of the requested

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
-    CongestionSchedule, DeliveryGuard, Forecast, GuardSettings, Kpis, Period, RunOptions,
+    CongestionSchedule, DeliveryGuard, Forecast, GuardSettings, Kpis, Period, RunOptions, RunState,
     ScheduleSpec, TraceRow, run,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
@@ -98,12 +98,28 @@ pub struct Twin<'a> {
 }
 
 /// A bounded map by key; the oldest entry goes first.
-#[derive(Debug)]
 struct Bounded<V> {
     entries: Mutex<(HashMap<String, V>, VecDeque<String>)>,
+    capacity: usize,
+}
+
+impl<V> std::fmt::Debug for Bounded<V> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bounded")
+            .field("len", &self.entries.lock().map_or(0, |e| e.0.len()))
+            .field("capacity", &self.capacity)
+            .finish()
+    }
 }
 
 impl<V: Clone> Bounded<V> {
+    fn with_capacity(capacity: usize) -> Self {
+        Self {
+            entries: Mutex::new((HashMap::new(), VecDeque::new())),
+            capacity,
+        }
+    }
+
     fn get(&self, key: &str) -> Option<V> {
         self.entries.lock().ok()?.0.get(key).cloned()
     }
@@ -114,7 +130,7 @@ impl<V: Clone> Bounded<V> {
             if entries.insert(key.clone(), value).is_none() {
                 order.push_back(key);
             }
-            while order.len() > TwinCache::CAPACITY {
+            while order.len() > self.capacity {
                 if let Some(old) = order.pop_front() {
                     entries.remove(&old);
                 }
@@ -127,29 +143,37 @@ impl<V: Clone> Bounded<V> {
     }
 }
 
-impl<V> Default for Bounded<V> {
-    fn default() -> Self {
-        Self {
-            entries: Mutex::new((HashMap::new(), VecDeque::new())),
-        }
-    }
-}
-
 /// What twins computed that later requests reuse, per process: warmed-up start states, and the
 /// baseline runs (the policy without requests) from them. The key names everything a warm-up
 /// depends on (the caller builds it: building and its parameters, policy, the day's instants, the
 /// measurement and the signals used); a baseline run adds its horizon's end. Both are
 /// deterministic functions of those, so a hit is what the computation would give, and a changed
-/// input is a different key. Bounded; the oldest entries go first.
-#[derive(Debug, Default)]
+/// input is a different key. The options of a request share their run up to the first
+/// requested ISP (the policy with the D-prognosis, no request yet): that run's state there is kept
+/// too, under the key, the horizon, the D-prognosis and the ISP. Bounded; the oldest entries go
+/// first.
+#[derive(Debug)]
 pub struct TwinCache {
     starts: Bounded<NativePlant>,
     baselines: Bounded<TwinRun>,
+    forks: Bounded<Arc<RunState<NativePlant>>>,
+}
+
+impl Default for TwinCache {
+    fn default() -> Self {
+        Self {
+            starts: Bounded::with_capacity(Self::CAPACITY),
+            baselines: Bounded::with_capacity(Self::CAPACITY),
+            forks: Bounded::with_capacity(Self::FORK_CAPACITY),
+        }
+    }
 }
 
 impl TwinCache {
-    /// Entries kept of each kind (a start state is a few hundred bytes, a run a few kB).
+    /// Start states and baseline runs kept (a start state is a few hundred bytes, a run a few kB).
     pub const CAPACITY: usize = 512;
+    /// Fork points kept (each holds a run's state with its trace so far: up to about 40 kB).
+    pub const FORK_CAPACITY: usize = 128;
 
     /// Start states held.
     pub fn len(&self) -> usize {
@@ -163,6 +187,11 @@ impl TwinCache {
     /// Baseline runs held.
     pub fn baselines(&self) -> usize {
         self.baselines.len()
+    }
+
+    /// Fork points held.
+    pub fn forks(&self) -> usize {
+        self.forks.len()
     }
 }
 
@@ -281,6 +310,33 @@ impl<'a> Twin<'a> {
         (m.indoor_c, m.tank_c)
     }
 
+    /// The options of a run over `day start .. end_s`: `congested` ISPs (numbered from the day's
+    /// first ISP) against `forecast_kwh` (per ISP of the horizon) when given.
+    fn run_options(
+        &self,
+        horizon: Period,
+        congested: &[CongestedPtu],
+        forecast_kwh: Option<&[f64]>,
+    ) -> RunOptions {
+        let mut schedule = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
+        schedule.congested = congested.to_vec();
+        RunOptions {
+            mode: self.controllers.mode_of(&self.controller),
+            schedule: ScheduleSpec::Fixed(schedule),
+            forecast: forecast_kwh.map(|f| Forecast {
+                start_s: horizon.start_s,
+                ptu_s: self.day.isp_s,
+                energy_kwh: f.to_vec(),
+            }),
+            // The trace gives the indoor temperature per ISP (a few hundred rows per run).
+            keep_trace: true,
+        }
+    }
+
+    fn horizon(&self, end_s: i64) -> anyhow::Result<Period> {
+        Period::new(self.day.start_s, end_s).map_err(anyhow::Error::msg)
+    }
+
     /// Runs the controller from the warmed-up state over `day start .. end_s`, answering
     /// `congested` ISPs (numbered from the day's first ISP) against `forecast_kwh` (per ISP of
     /// the horizon) when given, inside the delivery guard when `guard` is given.
@@ -292,55 +348,52 @@ impl<'a> Twin<'a> {
         guard: Option<&GuardPlan>,
     ) -> anyhow::Result<TwinRun> {
         let started = std::time::Instant::now();
-        let horizon = Period::new(self.day.start_s, end_s).map_err(anyhow::Error::msg)?;
-        let schedule_of = |ptus: &[CongestedPtu]| {
-            let mut s = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
-            s.congested = ptus.to_vec();
-            s
-        };
-        let forecast = forecast_kwh.map(|f| Forecast {
-            start_s: horizon.start_s,
-            ptu_s: self.day.isp_s,
-            energy_kwh: f.to_vec(),
-        });
-        let mut plant = self.start_state.clone();
-        let mut policy = self.controllers.build(&self.controller)?;
-        let options = RunOptions {
-            mode: self.controllers.mode_of(&self.controller),
-            schedule: ScheduleSpec::Fixed(schedule_of(congested)),
-            forecast,
-            // The trace gives the indoor temperature per ISP (a few hundred rows per run).
-            keep_trace: true,
-        };
-        let simulate = |controller: &mut dyn heatflex_env::Controller| {
-            run(
-                &mut plant,
-                controller,
-                self.signals,
-                &self.params,
-                horizon,
-                options,
-            )
-        };
-        let (outcome, guard_interventions) = match guard {
-            Some(plan) => {
-                let mut guarded = DeliveryGuard::new(
-                    policy.as_mut(),
-                    self.params,
-                    plan.settings,
-                    schedule_of(&plan.targets),
-                );
-                let outcome = simulate(&mut guarded)?;
-                (outcome, guarded.interventions())
-            }
-            None => (simulate(policy.as_mut())?, 0),
-        };
+        let horizon = self.horizon(end_s)?;
+        let options = self.run_options(horizon, congested, forecast_kwh);
+        let state = RunState::start(
+            self.start_state.clone(),
+            self.signals,
+            &self.params,
+            horizon,
+            options,
+        )?;
         let kind = if congested.is_empty() && guard.is_none() {
             "baseline"
         } else {
             "option"
         };
+        let run = self.finish(state, guard, 0)?;
         crate::telemetry::twin_run(kind, started.elapsed());
+        Ok(run)
+    }
+
+    /// Finishes `state` (at control step `step`) with a fresh controller of the twin's, inside
+    /// the delivery guard when `guard` is given.
+    fn finish(
+        &self,
+        state: RunState<NativePlant>,
+        guard: Option<&GuardPlan>,
+        step: usize,
+    ) -> anyhow::Result<TwinRun> {
+        let horizon = state.period();
+        let mut policy = self.controllers.build(&self.controller)?;
+        let (outcome, guard_interventions) = match guard {
+            Some(plan) => {
+                let mut targets =
+                    CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
+                targets.congested = plan.targets.clone();
+                let mut guarded = DeliveryGuard::resumed_at(
+                    policy.as_mut(),
+                    self.params,
+                    plan.settings,
+                    targets,
+                    step,
+                );
+                let outcome = state.finish(&mut guarded)?;
+                (outcome, guarded.interventions())
+            }
+            None => (state.finish(policy.as_mut())?, 0),
+        };
         let isp_indoor_c = isp_means(
             &outcome.trace,
             horizon.start_s,
@@ -356,6 +409,115 @@ impl<'a> Twin<'a> {
             guard_interventions,
         })
     }
+
+    /// The runs of the options of a request over `day start .. end_s`, one per entry of `plans`
+    /// (the delivery guard's plan, or none: the policy alone), all answering `congested` against
+    /// `forecast_kwh` (per ISP of the horizon); the same as [`Twin::run`] for each. Up to the
+    /// first requested ISP they are one and the same run (the policy with the D-prognosis, no
+    /// request yet; the guard changes nothing there): it is simulated once, kept in the cache,
+    /// and each option forks from it on its own thread. A controller with state between steps,
+    /// or a requested ISP that does not start on a control step, runs each option from the day's
+    /// start instead.
+    pub fn option_runs(
+        &self,
+        end_s: i64,
+        congested: &[CongestedPtu],
+        forecast_kwh: &[f64],
+        plans: &[Option<GuardPlan>],
+    ) -> anyhow::Result<Vec<TwinRun>> {
+        let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
+        let first = congested.iter().map(|c| c.index).min();
+        let fork_at = first
+            .map(|i| i as i64 * self.day.isp_s)
+            .filter(|s| s % step_s == 0)
+            .map(|s| (s / step_s) as usize);
+        let memoryless = self.controllers.build(&self.controller)?.memoryless();
+        let fork = match fork_at {
+            Some(step) if memoryless => Some((self.fork_point(end_s, forecast_kwh, step)?, step)),
+            _ => None,
+        };
+        // Each option's copy of the fork point, made here (the point itself stays with the cache).
+        let mut starts = Vec::with_capacity(plans.len());
+        for _ in plans {
+            starts.push(match &fork {
+                Some((point, step)) => Some((point.fork(congested)?, *step)),
+                None => None,
+            });
+        }
+        let runs: Vec<anyhow::Result<TwinRun>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = plans
+                .iter()
+                .zip(starts)
+                .map(|(plan, start)| {
+                    scope.spawn(move || match start {
+                        Some((state, step)) => {
+                            let started = std::time::Instant::now();
+                            let run = self.finish(state, plan.as_ref(), step);
+                            crate::telemetry::twin_run("option_fork", started.elapsed());
+                            run
+                        }
+                        None => self.run(end_s, congested, Some(forecast_kwh), plan.as_ref()),
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("an option's run panicked")))
+                })
+                .collect()
+        });
+        runs.into_iter().collect()
+    }
+
+    /// The run of the policy with the D-prognosis and no request, taken to control step `step`:
+    /// from the cache when this twin came from one and the same point was reached before.
+    fn fork_point(
+        &self,
+        end_s: i64,
+        forecast_kwh: &[f64],
+        step: usize,
+    ) -> anyhow::Result<Arc<RunState<NativePlant>>> {
+        let key = self
+            .reuse
+            .as_ref()
+            .map(|(_, key)| format!("{key}|fork {end_s} {step} {}", digest(forecast_kwh)));
+        if let (Some((cache, _)), Some(key)) = (&self.reuse, &key) {
+            let cached = cache.forks.get(key);
+            crate::telemetry::cache_lookup("fork_point", cached.is_some());
+            if let Some(point) = cached {
+                return Ok(point);
+            }
+        }
+        let started = std::time::Instant::now();
+        let horizon = self.horizon(end_s)?;
+        let mut state = RunState::start(
+            self.start_state.clone(),
+            self.signals,
+            &self.params,
+            horizon,
+            self.run_options(horizon, &[], Some(forecast_kwh)),
+        )?;
+        state.advance(self.controllers.build(&self.controller)?.as_mut(), step)?;
+        let point = Arc::new(state);
+        if let (Some((cache, _)), Some(key)) = (&self.reuse, key) {
+            cache.forks.put(key, Arc::clone(&point));
+        }
+        crate::telemetry::twin_run("fork_point", started.elapsed());
+        Ok(point)
+    }
+}
+
+/// A digest of a series of values (SHA-256 of their bits): a cache key part that is equal
+/// exactly when the values are.
+fn digest(values: &[f64]) -> String {
+    use sha2::{Digest, Sha256};
+    let mut hash = Sha256::new();
+    for v in values {
+        hash.update(v.to_bits().to_le_bytes());
+    }
+    crate::domain::access::hex(&hash.finalize())
 }
 
 /// The mean indoor temperature of each of `isps` ISPs from `start_s` over the trace's control
@@ -387,20 +549,46 @@ mod tests {
     use super::*;
     use crate::domain::time::parse_time_zone;
 
+    /// A twin's inputs for 15 January 2024 (15-minute ISPs) with the shipped policies.
+    struct Fixture {
+        data: Dataset,
+        controllers: Controllers,
+        tz: chrono_tz::Tz,
+        day: IspDay,
+        settings: TwinSettings,
+    }
+
+    impl Fixture {
+        fn new() -> Self {
+            let tz = parse_time_zone("Europe/Stockholm").unwrap();
+            Self {
+                tz,
+                data: Dataset::embedded().unwrap(),
+                controllers: Controllers::discover(None).unwrap(),
+                day: IspDay::new("2024-01-15".parse().unwrap(), tz, 900).unwrap(),
+                settings: TwinSettings::default(),
+            }
+        }
+
+        fn inputs(&self) -> TwinInputs<'_> {
+            TwinInputs {
+                data: &self.data,
+                signals: &self.data.signals,
+                controllers: &self.controllers,
+                measurement: None,
+            }
+        }
+    }
+
     #[test]
     fn a_measurement_half_a_kelvin_below_the_simulation_lowers_the_start_state() {
-        let data = Dataset::embedded().unwrap();
-        let controllers = Controllers::discover(None).unwrap();
-        let tz = parse_time_zone("Europe/Stockholm").unwrap();
-        let day = IspDay::new("2024-01-15".parse().unwrap(), tz, 900).unwrap();
-        let settings = TwinSettings::default();
+        let fixture = Fixture::new();
+        let (day, settings) = (fixture.day, fixture.settings);
         let params = HouseParams::default();
         let start = |measurement: Option<&Measurement>| {
             let inputs = TwinInputs {
-                data: &data,
-                signals: &data.signals,
-                controllers: &controllers,
                 measurement,
+                ..fixture.inputs()
             };
             Twin::warm_up(inputs, params, "rbc", day, &settings)
                 .unwrap()
@@ -426,17 +614,8 @@ mod tests {
 
     #[test]
     fn a_cached_start_state_is_the_warm_ups_and_a_new_key_warms_up_again() {
-        let data = Dataset::embedded().unwrap();
-        let controllers = Controllers::discover(None).unwrap();
-        let tz = parse_time_zone("Europe/Stockholm").unwrap();
-        let day = IspDay::new("2024-01-15".parse().unwrap(), tz, 900).unwrap();
-        let settings = TwinSettings::default();
-        let inputs = TwinInputs {
-            data: &data,
-            signals: &data.signals,
-            controllers: &controllers,
-            measurement: None,
-        };
+        let fixture = Fixture::new();
+        let (day, settings, inputs) = (fixture.day, fixture.settings, fixture.inputs());
         let cache = TwinCache::default();
         let run = |twin: &Twin<'_>| twin.run(day.end_s, &[], None, None).unwrap().isp_energy_kwh;
         let first = Twin::warm_up_cached(
@@ -479,7 +658,7 @@ mod tests {
         assert_eq!(fresh.baseline(end).unwrap(), made, "without a cache: run");
         first.baseline(day.end_s).unwrap();
         assert_eq!(cache.baselines(), 2, "another horizon is another run");
-        let other_day = IspDay::new("2024-01-16".parse().unwrap(), tz, 900).unwrap();
+        let other_day = IspDay::new("2024-01-16".parse().unwrap(), fixture.tz, 900).unwrap();
         let other = Twin::warm_up_cached(
             inputs,
             HouseParams::default(),
@@ -491,5 +670,71 @@ mod tests {
         .unwrap();
         assert_eq!(cache.len(), 2);
         assert_ne!(other.start_temperatures(), first.start_temperatures());
+    }
+
+    /// The options of a request fork from one run at the first requested ISP: each is the run
+    /// made from the day's start, and the fork point is made once per key.
+    #[test]
+    fn forked_option_runs_are_the_runs_from_the_days_start() {
+        let fixture = Fixture::new();
+        let (day, settings, inputs) = (fixture.day, fixture.settings, fixture.inputs());
+        let cache = TwinCache::default();
+        let policy = "comfort-flex";
+        let twin = Twin::warm_up_cached(
+            inputs,
+            HouseParams::default(),
+            policy,
+            day,
+            &settings,
+            (&cache, "a"),
+        )
+        .unwrap();
+        let end = day.end_s + 6 * 3600;
+        let forecast = twin.baseline(end).unwrap().isp_energy_kwh;
+        let congested: Vec<CongestedPtu> = (68..84)
+            .map(|index| CongestedPtu {
+                index,
+                // Up: 2 kW more than the baseline, at least; the guard has to start the compressor.
+                min_energy_kwh: forecast[index] + 0.5,
+                max_energy_kwh: forecast[index] + 3.0,
+            })
+            .collect();
+        let guard = |share: f64| {
+            Some(GuardPlan {
+                settings: crate::flex::offers::guard_for_share(&GuardSettings::default(), share),
+                targets: congested.clone(),
+            })
+        };
+        let plans = vec![guard(0.5), guard(1.0), None];
+        let forked = twin
+            .option_runs(end, &congested, &forecast, &plans)
+            .unwrap();
+        assert_eq!(cache.forks(), 1);
+        for (plan, run) in plans.iter().zip(&forked) {
+            let whole = twin
+                .run(end, &congested, Some(&forecast), plan.as_ref())
+                .unwrap();
+            assert_eq!(run, &whole, "plan {plan:?}");
+        }
+        // The requests changed the runs, and the guard acted.
+        assert_ne!(forked[2].isp_energy_kwh, forecast);
+        let interventions: Vec<usize> = forked.iter().map(|r| r.guard_interventions).collect();
+        assert!(
+            interventions[0] > 0 && interventions[2] == 0,
+            "{interventions:?}"
+        );
+        let again = twin
+            .option_runs(end, &congested, &forecast, &plans)
+            .unwrap();
+        assert_eq!(again, forked);
+        assert_eq!(cache.forks(), 1, "a hit");
+        // Without a cache (a plain warm-up) the same runs.
+        let plain = Twin::warm_up(inputs, HouseParams::default(), policy, day, &settings).unwrap();
+        assert_eq!(
+            plain
+                .option_runs(end, &congested, &forecast, &plans)
+                .unwrap(),
+            forked
+        );
     }
 }

@@ -103,7 +103,8 @@ impl PyBuildingEnv {
         };
         let data = Dataset::embedded().map_err(value_error)?;
         let params = HouseParams::default();
-        let factory: Box<dyn FnMut(f64) -> Result<AnyPlant, PlantError> + Send> = match plant {
+        let factory: Box<dyn FnMut(f64) -> Result<AnyPlant, PlantError> + Send + Sync> = match plant
+        {
             "native" => {
                 let weather = Arc::clone(&data.weather);
                 Box::new(move |t| {

@@ -17,6 +17,11 @@ pub trait Controller: Send {
     fn name(&self) -> &str;
     /// The action for the coming control step.
     fn act(&mut self, observation: &Observation) -> Result<Action, ControllerError>;
+    /// Whether the action depends on the observation alone (no state kept between steps): a
+    /// fresh controller can then take over a run part-way and act as the one before it would.
+    fn memoryless(&self) -> bool {
+        false
+    }
 }
 
 /// The study's rule-based benchmark (SPEC §3): hysteresis on the circulation pump, on (full

@@ -12,7 +12,7 @@ use heatflex_house::{
 use serde::Serialize;
 
 use crate::action::Action;
-use crate::flex::{CongestionSchedule, FlexKpis, FlexTracker, Forecast, PtuOutcome};
+use crate::flex::{CongestedPtu, CongestionSchedule, FlexKpis, FlexTracker, Forecast, PtuOutcome};
 use crate::kpi::{KpiAccumulator, KpiSettings, Kpis};
 use crate::observation::{Observation, ObservationBuilder, ObservationSettings};
 use crate::period::{COMMUNICATION_STEP_S, CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
@@ -111,7 +111,7 @@ pub enum EnvError {
 }
 
 /// Makes a fresh plant at a simulation time (for resets).
-pub type PlantFactory<P> = Box<dyn FnMut(f64) -> Result<P, PlantError> + Send>;
+pub type PlantFactory<P> = Box<dyn FnMut(f64) -> Result<P, PlantError> + Send + Sync>;
 
 /// The result of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -388,6 +388,44 @@ impl<P: Plant> BuildingEnv<P> {
             reward_sum: self.reward_sum,
             trace: std::mem::take(&mut self.trace),
         }
+    }
+
+    /// A copy of this episode as it stands, with `requests` added for PTUs that have not begun:
+    /// continued with the same actions it gives what this one would, and with other actions the
+    /// run that would have had those requests from the start. A fork goes on with its episode and
+    /// cannot start another (it has no plant factory).
+    pub fn fork(&self, requests: &[CongestedPtu]) -> Result<Self, EnvError>
+    where
+        P: Clone,
+    {
+        let mut flex = self.flex.clone();
+        let plant = self.plant.as_ref().ok_or(EnvError::NoPlantFactory)?;
+        let now_s = plant.time_s();
+        flex.add_requests(requests, now_s)
+            .map_err(EnvError::Config)?;
+        let mut config = self.config.clone();
+        config.schedule = ScheduleSpec::Fixed(flex.schedule().clone());
+        // The observation of the coming step sees a request that starts now.
+        let mut observation = self.observation;
+        observation.set_flex(flex.observe(now_s, self.last.hp_electric_energy_j));
+        Ok(Self {
+            config,
+            signals: Arc::clone(&self.signals),
+            factory: None,
+            plant: Some(plant.clone()),
+            builder: self.builder.clone(),
+            flex,
+            kpis: self.kpis.clone(),
+            applied: self.applied,
+            last: self.last,
+            observation,
+            steps_done: self.steps_done,
+            total_steps: self.total_steps,
+            reward_sum: self.reward_sum,
+            trace: self.trace.clone(),
+            episodes: self.episodes,
+            started: self.started,
+        })
     }
 
     /// The plant (after an episode, for its energy ledger, say).

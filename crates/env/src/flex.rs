@@ -198,6 +198,35 @@ impl FlexTracker {
         (f - ptu.max_energy_kwh, f - ptu.min_energy_kwh)
     }
 
+    /// Adds requests to the schedule part-way through a run, at time `now_s`: each must be for
+    /// a PTU of the schedule that starts at or after `now_s` and is not yet requested, so the run
+    /// so far is the one it would have been with them from the start (nothing before them
+    /// depends on a later request).
+    pub fn add_requests(&mut self, requests: &[CongestedPtu], now_s: f64) -> Result<(), String> {
+        for r in requests {
+            let start_s =
+                self.schedule.start_s as f64 + (r.index * self.schedule.ptu_s as usize) as f64;
+            if r.index >= self.schedule.ptus {
+                return Err(format!(
+                    "PTU {} is outside the schedule's {} PTUs",
+                    r.index, self.schedule.ptus
+                ));
+            }
+            if start_s < now_s - 1e-6 {
+                return Err(format!(
+                    "PTU {} started at {start_s} s, before the fork at {now_s} s",
+                    r.index
+                ));
+            }
+            if self.schedule.congested_ptu(r.index).is_some() {
+                return Err(format!("PTU {} is already requested", r.index));
+            }
+            self.schedule.congested.push(*r);
+        }
+        self.schedule.congested.sort_by_key(|p| p.index);
+        Ok(())
+    }
+
     /// Starts tracking at the run's first instant with the plant's cumulative energy.
     pub fn start(&mut self, energy_j: f64) {
         self.ptu = 0;

@@ -93,6 +93,26 @@ impl<'c> DeliveryGuard<'c> {
         }
     }
 
+    /// The guard of a run forked at the start of control step `step` from a run that had none of
+    /// `targets` before it: the state a guard over the whole run would be in there, since it
+    /// changes nothing before its first guarded PTU. `step` must start a PTU: inside one, the
+    /// guard would count that PTU's energy from the fork only.
+    pub fn resumed_at(
+        inner: &'c mut dyn Controller,
+        params: HouseParams,
+        settings: GuardSettings,
+        targets: CongestionSchedule,
+        step: usize,
+    ) -> Self {
+        let mut guard = Self::new(inner, params, settings, targets);
+        if step > 0 {
+            guard.steps_done = step;
+            // The PTU of the step before: the first `account` closes it and starts the new one.
+            guard.ptu = ((step - 1) as f64 * CONTROL_STEP_S / guard.targets.ptu_s as f64) as usize;
+        }
+        guard
+    }
+
     /// Control steps whose action the guard changed.
     pub fn interventions(&self) -> usize {
         self.interventions

@@ -95,6 +95,14 @@ pub struct Observation {
 }
 
 impl Observation {
+    /// Sets the flexibility group.
+    pub fn set_flex(&mut self, flex: FlexInputs) {
+        self.flex_req_signal = if flex.request { 1.0 } else { 0.0 };
+        self.flex_limit_min = flex.limit_min_kwh;
+        self.flex_limit_max = flex.limit_max_kwh;
+        self.forecast_diff = flex.forecast_diff_kwh;
+    }
+
     /// The values in `OBSERVATION_NAMES` order, as a policy reads them.
     pub fn to_array(&self) -> [f32; 28] {
         [
@@ -222,7 +230,7 @@ impl ObservationBuilder {
         let price = signals.price_sek_per_kwh(t);
         let co2 = signals.co2_g_per_kwh(t);
         let s = self.settings;
-        let obs = Observation {
+        let mut obs = Observation {
             day_sin: day_angle.sin(),
             day_cos: day_angle.cos(),
             year_sin: year_angle.sin(),
@@ -240,10 +248,10 @@ impl ObservationBuilder {
             co2_change: co2 - signals.co2_g_per_kwh(t - 3600.0),
             temp_outdoor: now.outdoor_c,
             irradiance_ghi: now.ghi_w_m2,
-            flex_req_signal: if flex.request { 1.0 } else { 0.0 },
-            flex_limit_min: flex.limit_min_kwh,
-            flex_limit_max: flex.limit_max_kwh,
-            forecast_diff: flex.forecast_diff_kwh,
+            flex_req_signal: 0.0,
+            flex_limit_min: 0.0,
+            flex_limit_max: 0.0,
+            forecast_diff: 0.0,
             load_circ: applied_pump_modulation,
             temp_set_tank: applied_hp_set_c,
             mode: s.mode as f64,
@@ -252,6 +260,7 @@ impl ObservationBuilder {
             base_price: s.base_price_sek_per_kwh,
             base_co2: s.base_co2_g_per_kwh,
         };
+        obs.set_flex(flex);
         self.previous = Some(*now);
         self.previous_elec_demand_kw = elec_demand_kw;
         obs

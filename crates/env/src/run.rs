@@ -8,8 +8,9 @@ use serde::Serialize;
 
 use crate::controller::{Controller, ControllerError};
 use crate::env::{BuildingEnv, EnvConfig, EnvError, ScheduleSpec};
-use crate::flex::{FlexKpis, Forecast, PtuOutcome};
+use crate::flex::{CongestedPtu, FlexKpis, Forecast, PtuOutcome};
 use crate::kpi::Kpis;
+use crate::observation::Observation;
 use crate::period::{CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
 use crate::reward::Mode;
 use crate::trace::TraceRow;
@@ -74,38 +75,94 @@ pub fn run(
     period: Period,
     options: RunOptions,
 ) -> Result<RunOutcome, RunError> {
-    let config = EnvConfig {
-        params: *params,
-        schedule: options.schedule,
-        forecast: options.forecast,
-        keep_trace: options.keep_trace,
-        ..EnvConfig::new(options.mode, period)
-    };
-    let mut env = BuildingEnv::on_plant(config, Arc::clone(signals), plant)?;
-    let mut observation = env.reset(None)?;
-    let mut done = env.episode_steps() == 0;
-    while !done {
-        let action = controller
-            .act(&observation)
-            .map_err(|source| RunError::Controller {
-                time_s: observation_time(&env),
-                source,
-            })?;
-        let step = env.step(action)?;
-        observation = step.observation;
-        done = step.done;
+    RunState::start(plant, signals, params, period, options)?.finish(controller)
+}
+
+/// A run in progress: the environment on its plant and the observation of the coming control
+/// step. [`run`] drives one from start to end; on a plant that can be copied, a run can be taken
+/// part-way, forked ([`RunState::fork`], with requests added that have not begun) and each copy
+/// finished with its own controller: what the runs have in common is simulated once.
+pub struct RunState<P: Plant> {
+    env: BuildingEnv<P>,
+    observation: Observation,
+}
+
+impl<P: Plant> RunState<P> {
+    /// A run of `period` on `plant`, which must stand at the period's start.
+    pub fn start(
+        plant: P,
+        signals: &Arc<Signals>,
+        params: &HouseParams,
+        period: Period,
+        options: RunOptions,
+    ) -> Result<Self, RunError> {
+        let config = EnvConfig {
+            params: *params,
+            schedule: options.schedule,
+            forecast: options.forecast,
+            keep_trace: options.keep_trace,
+            ..EnvConfig::new(options.mode, period)
+        };
+        let mut env = BuildingEnv::on_plant(config, Arc::clone(signals), plant)?;
+        let observation = env.reset(None)?;
+        Ok(Self { env, observation })
     }
-    let summary = env.summary();
-    let had_requests = summary.flex.flex_requested_ptus > 0;
-    Ok(RunOutcome {
-        kpis: summary.kpis,
-        control_steps: summary.control_steps,
-        communication_steps: summary.control_steps * STEPS_PER_CONTROL,
-        flex: had_requests.then_some(summary.flex),
-        realised: summary.realised,
-        ptu_outcomes: summary.ptu_outcomes,
-        trace: summary.trace,
-    })
+
+    /// The period the run covers.
+    pub fn period(&self) -> Period {
+        self.env.config().period
+    }
+
+    /// Control steps taken so far.
+    pub fn steps_done(&self) -> usize {
+        self.env.steps_done()
+    }
+
+    /// Takes control steps with `controller` until `steps` are done (or the run ends).
+    pub fn advance(
+        &mut self,
+        controller: &mut dyn Controller,
+        steps: usize,
+    ) -> Result<(), RunError> {
+        let until = steps.min(self.env.episode_steps());
+        while self.env.steps_done() < until {
+            let action =
+                controller
+                    .act(&self.observation)
+                    .map_err(|source| RunError::Controller {
+                        time_s: observation_time(&self.env),
+                        source,
+                    })?;
+            self.observation = self.env.step(action)?.observation;
+        }
+        Ok(())
+    }
+
+    /// Runs to the end with `controller` and returns the outcome of the whole run.
+    pub fn finish(mut self, controller: &mut dyn Controller) -> Result<RunOutcome, RunError> {
+        self.advance(controller, usize::MAX)?;
+        let summary = self.env.summary();
+        let had_requests = summary.flex.flex_requested_ptus > 0;
+        Ok(RunOutcome {
+            kpis: summary.kpis,
+            control_steps: summary.control_steps,
+            communication_steps: summary.control_steps * STEPS_PER_CONTROL,
+            flex: had_requests.then_some(summary.flex),
+            realised: summary.realised,
+            ptu_outcomes: summary.ptu_outcomes,
+            trace: summary.trace,
+        })
+    }
+}
+
+impl<P: Plant + Clone> RunState<P> {
+    /// A copy of the run as it stands with `requests` added, each for a PTU that starts now or
+    /// later ([`BuildingEnv::fork`]).
+    pub fn fork(&self, requests: &[CongestedPtu]) -> Result<Self, RunError> {
+        let env = self.env.fork(requests)?;
+        let observation = *env.observation();
+        Ok(Self { env, observation })
+    }
 }
 
 fn observation_time<P: Plant>(env: &BuildingEnv<P>) -> f64 {

@@ -231,4 +231,9 @@ impl Controller for OnnxPolicy {
             .map_err(|e| fail(e.to_string(), &self.name))?;
         Action::new(offset, pump).map_err(|e| fail(e.to_string(), &self.name))
     }
+
+    /// The network maps one observation to its action (the argmax of each head).
+    fn memoryless(&self) -> bool {
+        true
+    }
 }
