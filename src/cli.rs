@@ -142,8 +142,17 @@ struct EvaluateArgs {
     controllers: Vec<String>,
     /// The house: a TOML file (or `.json`) of parameters under the names of the API's building
     /// `parameters` (see docs/model.md); default the study's house.
-    #[arg(long, value_name = "FILE.toml")]
+    #[arg(long, value_name = "FILE.toml", conflicts_with = "buildings")]
     building: Option<PathBuf>,
+    /// A portfolio: many houses (a JSON array, or TOML `[[building]]` tables, of what
+    /// `--building` takes, each with an optional `name`), every controller's seasons of all of
+    /// them run in step with one policy call per control step; writes `portfolio.csv` and
+    /// `portfolio.json` (KPIs per building and controller).
+    #[arg(long, value_name = "FILE.json")]
+    buildings: Option<PathBuf>,
+    /// Threads a portfolio is split over (default: the machine's cores).
+    #[arg(long, requires = "buildings")]
+    threads: Option<usize>,
     /// One house parameter, after the file (repeatable), e.g. `--param tank_volume_m3=0.5`.
     #[arg(long = "param", value_name = "NAME=VALUE")]
     params: Vec<String>,
@@ -347,19 +356,98 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     })
 }
 
-/// `heatflex evaluate`: a season evaluation written to a folder.
-fn evaluate_season(args: EvaluateArgs) -> anyhow::Result<()> {
-    // The house first: a bad parameter is refused before anything is loaded.
-    let params = crate::house_file::house_params(args.building.as_deref(), &args.params)?;
-    let controllers = Controllers::discover(args.policies.as_deref())?;
-    let names = if args.controllers.is_empty() {
+/// A progress bar on standard error: `fraction` done of 1.
+fn progress_bar(fraction: f64) {
+    let filled = (fraction.clamp(0.0, 1.0) * 30.0).round() as usize;
+    eprint!(
+        "\r[{}{}] {:>3.0} %",
+        "#".repeat(filled),
+        " ".repeat(30 - filled),
+        fraction * 100.0
+    );
+}
+
+/// The controllers `--controllers` names (checked), or all of them.
+fn chosen_controllers(controllers: &Controllers, asked: &[String]) -> anyhow::Result<Vec<String>> {
+    let names = if asked.is_empty() {
         controllers.available()
     } else {
-        args.controllers.clone()
+        asked.to_vec()
     };
     for n in &names {
         controllers.build(n)?;
     }
+    Ok(names)
+}
+
+/// `heatflex evaluate --buildings FILE`: a portfolio's seasons written to a folder.
+fn evaluate_portfolio_cmd(args: &EvaluateArgs, file: &std::path::Path) -> anyhow::Result<()> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let buildings = crate::house_file::house_list(file, &args.params)?;
+    let controllers = Controllers::discover(args.policies.as_deref())?;
+    let names = chosen_controllers(&controllers, &args.controllers)?;
+    let threads = match args.threads {
+        Some(0) => anyhow::bail!("--threads must be at least 1"),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, usize::from),
+    };
+    let data = Dataset::embedded()?;
+    let spec = crate::portfolio::PortfolioSpec {
+        buildings,
+        controllers: names,
+        start: args.start,
+        end: args.end,
+        threads,
+    };
+    let total = spec.total_steps()?;
+    let done = AtomicU64::new(0);
+    let started = std::time::Instant::now();
+    let rows = std::thread::scope(|scope| {
+        let work =
+            scope.spawn(|| crate::portfolio::evaluate_portfolio(&data, &controllers, &spec, &done));
+        while !work.is_finished() {
+            progress_bar(done.load(Ordering::Relaxed) as f64 / total.max(1) as f64);
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
+        work.join()
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("the portfolio run panicked")))
+    })?;
+    let wall_s = started.elapsed().as_secs_f64();
+    progress_bar(1.0);
+    eprintln!();
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    for (name, text) in [
+        ("portfolio.csv", crate::portfolio::portfolio_csv(&rows)),
+        ("portfolio.json", serde_json::to_string_pretty(&rows)?),
+    ] {
+        let path = args.out.join(name);
+        std::fs::write(&path, text)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    }
+    let seasons = rows.len();
+    println!(
+        "{seasons} building-seasons ({} buildings x {} controllers, {} .. {}) in {wall_s:.2} s on {} threads: {:.0} building-seasons per minute; written to {}",
+        spec.buildings.len(),
+        spec.controllers.len(),
+        args.start,
+        args.end,
+        spec.threads.min(spec.buildings.len()),
+        seasons as f64 / wall_s * 60.0,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// `heatflex evaluate`: a season evaluation written to a folder.
+fn evaluate_season(args: EvaluateArgs) -> anyhow::Result<()> {
+    if let Some(file) = &args.buildings {
+        return evaluate_portfolio_cmd(&args, file);
+    }
+    // The house first: a bad parameter is refused before anything is loaded.
+    let params = crate::house_file::house_params(args.building.as_deref(), &args.params)?;
+    let controllers = Controllers::discover(args.policies.as_deref())?;
+    let names = chosen_controllers(&controllers, &args.controllers)?;
     let data = Dataset::embedded()?;
     let spec = evaluation::EvaluationSpec {
         policies: names,
@@ -369,13 +457,7 @@ fn evaluate_season(args: EvaluateArgs) -> anyhow::Result<()> {
         params,
     };
     let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
-        let filled = (f * 30.0).round() as usize;
-        eprint!(
-            "\r[{}{}] {:>3.0} %",
-            "#".repeat(filled),
-            " ".repeat(30 - filled),
-            f * 100.0
-        );
+        progress_bar(f);
         true
     })?;
     eprintln!();

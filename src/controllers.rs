@@ -7,7 +7,9 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use heatflex_env::{Action, Controller, ControllerError, Mode, Observation, Rbc};
+use heatflex_env::{
+    Action, BatchController, Controller, ControllerError, EachRun, Mode, Observation, Rbc,
+};
 use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 
 /// The controllers available to this process.
@@ -149,10 +151,33 @@ impl Controllers {
                     pool: Arc::clone(&self.sessions),
                 }))
             }
-            _ => Err(ControllerLookupError::Unknown {
-                name: name.to_owned(),
-                available: self.available().join(", "),
-            }),
+            _ => Err(self.unknown(name)),
+        }
+    }
+
+    /// A controller of the given name for `runs` runs taken together: one RBC per run, or one
+    /// ONNX Runtime session of the policy (its own, for the long batch) asked once per step.
+    pub fn batch(
+        &self,
+        name: &str,
+        runs: usize,
+    ) -> Result<Box<dyn BatchController>, ControllerLookupError> {
+        if name == "rbc" {
+            let each = (0..runs)
+                .map(|_| Box::new(Rbc::default()) as Box<dyn Controller>)
+                .collect();
+            return Ok(Box::new(EachRun(each)));
+        }
+        match &self.manifest {
+            Some(m) if m.entry(name).is_some() => Ok(Box::new(m.open(name)?)),
+            _ => Err(self.unknown(name)),
+        }
+    }
+
+    fn unknown(&self, name: &str) -> ControllerLookupError {
+        ControllerLookupError::Unknown {
+            name: name.to_owned(),
+            available: self.available().join(", "),
         }
     }
 }

@@ -33,6 +33,7 @@ pub mod guard_evaluation;
 pub mod house_file;
 pub mod http;
 pub mod plots;
+pub mod portfolio;
 pub mod report;
 pub mod service;
 pub mod simulate;

@@ -172,3 +172,99 @@ fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
         );
     }
 }
+
+/// `--buildings`: each house's KPIs are what `simulate --building` gives for it, a bad entry is
+/// refused with its position and name, and nothing is written then.
+#[test]
+fn a_portfolio_evaluation_matches_simulate_per_building() {
+    let policies = common::shipped_policies();
+    let p = policies.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let list = dir.path().join("buildings.json");
+    std::fs::write(
+        &list,
+        r#"[{"name": "small tank", "tank_volume_m3": 0.3},
+            {"name": "from the API", "parameters": {"transmission_w_per_k": 140}},
+            {}]"#,
+    )
+    .unwrap();
+    let out = dir.path().join("portfolio");
+    let week = ["--start", "2024-01-08", "--end", "2024-01-15"];
+    let mut args = vec![
+        "evaluate",
+        "--policies",
+        p,
+        "--controllers",
+        "rbc,comfort-flex",
+        "--buildings",
+        list.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(week);
+    heatflex(&args);
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("portfolio.json")).unwrap())
+            .unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 6);
+    let houses = [
+        ("small tank", r#"{"tank_volume_m3": 0.3}"#),
+        ("from the API", r#"{"transmission_w_per_k": 140}"#),
+        ("building-3", "{}"),
+    ];
+    for (i, (name, params)) in houses.iter().enumerate() {
+        let file = dir.path().join(format!("house{i}.json"));
+        std::fs::write(&file, params).unwrap();
+        for (j, controller) in ["rbc", "comfort-flex"].iter().enumerate() {
+            let row = &rows[i * 2 + j];
+            assert_eq!(row["building"], *name);
+            assert_eq!(row["controller"], *controller);
+            let mut sim = vec![
+                "simulate",
+                "--policies",
+                p,
+                "--json",
+                "--controller",
+                controller,
+                "--building",
+                file.to_str().unwrap(),
+            ];
+            sim.extend(week);
+            assert_eq!(
+                row["kpis"],
+                heatflex(&sim)["kpis"],
+                "{name} under {controller}"
+            );
+        }
+    }
+    let csv = std::fs::read_to_string(out.join("portfolio.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7);
+
+    std::fs::write(
+        &list,
+        r#"[{"name": "ok"}, {"name": "bad", "tank_volume_m3": -1}]"#,
+    )
+    .unwrap();
+    let bad_out = dir.path().join("bad");
+    let refused = Command::new(env!("CARGO_BIN_EXE_heatflex"))
+        .args([
+            "evaluate",
+            "--policies",
+            p,
+            "--buildings",
+            list.to_str().unwrap(),
+        ])
+        .args(["--out", bad_out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let reason = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        reason.contains("building 2") && reason.contains("tank_volume_m3"),
+        "{reason}"
+    );
+    assert!(!bad_out.exists(), "nothing written");
+}

@@ -24,6 +24,42 @@ pub trait Controller: Send {
     }
 }
 
+/// Chooses the actions of many runs at once, one observation per run in a fixed order: a policy
+/// network then makes one call per control step for all of them.
+pub trait BatchController: Send {
+    fn name(&self) -> &str;
+    /// The action of each run for the coming control step, in the order of `observations`.
+    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError>;
+}
+
+/// One controller per run, asked one after the other (for controllers with state, such as the
+/// RBC).
+pub struct EachRun(pub Vec<Box<dyn Controller>>);
+
+impl BatchController for EachRun {
+    fn name(&self) -> &str {
+        self.0.first().map_or("", |c| c.name())
+    }
+
+    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
+        if observations.len() != self.0.len() {
+            return Err(ControllerError {
+                controller: self.name().to_owned(),
+                reason: format!(
+                    "{} observations for {} controllers",
+                    observations.len(),
+                    self.0.len()
+                ),
+            });
+        }
+        self.0
+            .iter_mut()
+            .zip(observations)
+            .map(|(c, o)| c.act(o))
+            .collect()
+    }
+}
+
 /// The study's rule-based benchmark (SPEC §3): hysteresis on the circulation pump, on (full
 /// modulation) when the indoor temperature is at or below 20 °C and off at or above 22 °C, with a
 /// fixed heating-curve offset of −1 step. It starts with the pump off.

@@ -16,7 +16,7 @@ pub mod spec;
 pub mod trace;
 
 pub use action::Action;
-pub use controller::{Controller, ControllerError, Rbc};
+pub use controller::{BatchController, Controller, ControllerError, EachRun, Rbc};
 pub use env::{BuildingEnv, EnvConfig, EnvError, EpisodeSummary, ScheduleSpec, Step};
 pub use flex::{CongestionSchedule, FlexKpis, Forecast};
 pub use guard::{DeliveryGuard, GuardSettings};
@@ -24,5 +24,5 @@ pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
 pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
 pub use period::{Period, PeriodError};
 pub use reward::{Mode, RewardBreakdown, RewardWeights};
-pub use run::{RunError, RunOptions, RunOutcome, RunState, run};
+pub use run::{RunError, RunOptions, RunOutcome, RunState, run, run_together};
 pub use trace::{TraceRow, write_trace_csv};

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use heatflex_house::{HouseParams, Plant, Signals};
 use serde::Serialize;
 
-use crate::controller::{Controller, ControllerError};
+use crate::controller::{BatchController, Controller, ControllerError};
 use crate::env::{BuildingEnv, EnvConfig, EnvError, ScheduleSpec};
 use crate::flex::{CongestedPtu, FlexKpis, Forecast, PtuOutcome};
 use crate::kpi::Kpis;
@@ -138,12 +138,22 @@ impl<P: Plant> RunState<P> {
         Ok(())
     }
 
+    /// Whether every control step of the period has been taken.
+    pub fn is_done(&self) -> bool {
+        self.env.steps_done() >= self.env.episode_steps()
+    }
+
     /// Runs to the end with `controller` and returns the outcome of the whole run.
     pub fn finish(mut self, controller: &mut dyn Controller) -> Result<RunOutcome, RunError> {
         self.advance(controller, usize::MAX)?;
+        Ok(self.outcome())
+    }
+
+    /// The outcome of the run so far (of the whole run once it is done).
+    pub fn outcome(mut self) -> RunOutcome {
         let summary = self.env.summary();
         let had_requests = summary.flex.flex_requested_ptus > 0;
-        Ok(RunOutcome {
+        RunOutcome {
             kpis: summary.kpis,
             control_steps: summary.control_steps,
             communication_steps: summary.control_steps * STEPS_PER_CONTROL,
@@ -151,8 +161,55 @@ impl<P: Plant> RunState<P> {
             realised: summary.realised,
             ptu_outcomes: summary.ptu_outcomes,
             trace: summary.trace,
-        })
+        }
     }
+}
+
+/// Takes `runs` through their periods together, one control step at a time, `controller`
+/// choosing every run's action in one call per step. The runs must cover periods of the same
+/// length (they stand at the same step throughout). `after_step` is told the steps done.
+pub fn run_together<P: Plant>(
+    runs: &mut [RunState<P>],
+    controller: &mut dyn BatchController,
+    mut after_step: impl FnMut(usize),
+) -> Result<(), RunError> {
+    let Some(first) = runs.first() else {
+        return Ok(());
+    };
+    let steps = first.env.episode_steps();
+    if let Some(other) = runs.iter().find(|r| r.env.episode_steps() != steps) {
+        return Err(RunError::Env(EnvError::Config(format!(
+            "runs of {} and {} control steps cannot go together",
+            steps,
+            other.env.episode_steps()
+        ))));
+    }
+    let mut observations = Vec::with_capacity(runs.len());
+    while !runs[0].is_done() {
+        observations.clear();
+        observations.extend(runs.iter().map(|r| r.observation));
+        let actions =
+            controller
+                .act_batch(&observations)
+                .map_err(|source| RunError::Controller {
+                    time_s: observation_time(&runs[0].env),
+                    source,
+                })?;
+        if actions.len() != runs.len() {
+            return Err(RunError::Controller {
+                time_s: observation_time(&runs[0].env),
+                source: ControllerError {
+                    controller: controller.name().to_owned(),
+                    reason: format!("{} actions for {} runs", actions.len(), runs.len()),
+                },
+            });
+        }
+        for (run, action) in runs.iter_mut().zip(actions) {
+            run.observation = run.env.step(action)?.observation;
+        }
+        after_step(runs[0].env.steps_done());
+    }
+    Ok(())
 }
 
 impl<P: Plant + Clone> RunState<P> {

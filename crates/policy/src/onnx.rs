@@ -8,7 +8,7 @@ use std::path::Path;
 use heatflex_env::action::Action;
 use heatflex_env::observation::Observation;
 use heatflex_env::spec::PolicySpec;
-use heatflex_env::{Controller, ControllerError};
+use heatflex_env::{BatchController, Controller, ControllerError};
 use ort::memory::Allocator;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
@@ -213,6 +213,30 @@ impl OnnxPolicy {
     /// Logits for a batch of raw observations ([batch × 18], offset then pump).
     pub fn logits(&mut self, rows: &[[f32; 28]]) -> Result<Vec<f32>, PolicyError> {
         self.run_batch::<f32>(rows, LOGITS)
+    }
+}
+
+impl BatchController for OnnxPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// One call of the network for all runs.
+    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
+        let fail = |reason: String, name: &str| ControllerError {
+            controller: name.to_owned(),
+            reason,
+        };
+        let rows: Vec<[f32; 28]> = observations.iter().map(Observation::to_array).collect();
+        let actions = self
+            .actions(&rows)
+            .map_err(|e| fail(e.to_string(), &self.name))?;
+        actions
+            .into_iter()
+            .map(|(offset, pump)| {
+                Action::new(offset, pump).map_err(|e| fail(e.to_string(), &self.name))
+            })
+            .collect()
     }
 }
 

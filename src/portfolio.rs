@@ -1,0 +1,224 @@
+//! Many buildings over one season: for each controller, every building's season is run in step
+//! with the others, the controller choosing all their actions in one call per control step (one
+//! ONNX Runtime call for all buildings of a policy), the buildings split over the cores (one batch,
+//! and one session, per core).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use chrono::NaiveDate;
+use heatflex_env::{Kpis, Period, RunOptions, RunState, run_together};
+use heatflex_house::{Dataset, HouseParams, NativePlant};
+use serde::Serialize;
+
+use crate::controllers::Controllers;
+use crate::evaluation::KPI_ROWS;
+
+/// What a portfolio evaluation runs.
+#[derive(Debug, Clone)]
+pub struct PortfolioSpec {
+    /// The houses, each with its name.
+    pub buildings: Vec<(String, HouseParams)>,
+    pub controllers: Vec<String>,
+    pub start: NaiveDate,
+    /// The day after the last one.
+    pub end: NaiveDate,
+    /// Threads the buildings are split over (at least 1).
+    pub threads: usize,
+}
+
+impl PortfolioSpec {
+    /// Control steps of all the runs together (the unit of [`evaluate_portfolio`]'s progress).
+    pub fn total_steps(&self) -> anyhow::Result<u64> {
+        let period = Period::from_dates(self.start, self.end)?;
+        Ok(period.control_steps() as u64 * (self.buildings.len() * self.controllers.len()) as u64)
+    }
+}
+
+/// One building's season under one controller.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PortfolioRow {
+    pub building: String,
+    pub controller: String,
+    pub kpis: Kpis,
+}
+
+/// Runs every controller on every building over the season; rows by building, then controller
+/// in the spec's order. `done` counts the control steps taken (of [`PortfolioSpec::total_steps`]).
+pub fn evaluate_portfolio(
+    data: &Dataset,
+    controllers: &Controllers,
+    spec: &PortfolioSpec,
+    done: &AtomicU64,
+) -> anyhow::Result<Vec<PortfolioRow>> {
+    let period = Period::from_dates(spec.start, spec.end)?;
+    let threads = spec.threads.clamp(1, spec.buildings.len().max(1));
+    let chunk = spec.buildings.len().div_ceil(threads).max(1);
+    let chunks: Vec<&[(String, HouseParams)]> = spec.buildings.chunks(chunk).collect();
+    // kpis[controller][building]
+    let mut kpis: Vec<Vec<Kpis>> = Vec::with_capacity(spec.controllers.len());
+    for name in &spec.controllers {
+        let parts: Vec<anyhow::Result<Vec<Kpis>>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = chunks
+                .iter()
+                .map(|houses| {
+                    scope.spawn(move || {
+                        season_together(data, controllers, name, houses, period, done)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a portfolio thread panicked")))
+                })
+                .collect()
+        });
+        let mut all = Vec::with_capacity(spec.buildings.len());
+        for part in parts {
+            all.extend(part?);
+        }
+        kpis.push(all);
+    }
+    let mut rows = Vec::with_capacity(spec.buildings.len() * spec.controllers.len());
+    for (b, (building, _)) in spec.buildings.iter().enumerate() {
+        for (c, controller) in spec.controllers.iter().enumerate() {
+            rows.push(PortfolioRow {
+                building: building.clone(),
+                controller: controller.clone(),
+                kpis: kpis[c][b],
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// The season of each house under `controller`, all in step.
+fn season_together(
+    data: &Dataset,
+    controllers: &Controllers,
+    controller: &str,
+    houses: &[(String, HouseParams)],
+    period: Period,
+    done: &AtomicU64,
+) -> anyhow::Result<Vec<Kpis>> {
+    let options = || RunOptions {
+        mode: controllers.mode_of(controller),
+        ..RunOptions::default()
+    };
+    let mut runs = houses
+        .iter()
+        .map(|(_, params)| {
+            let plant =
+                NativePlant::new(*params, Arc::clone(&data.weather), period.start_s as f64)?;
+            Ok(RunState::start(
+                plant,
+                &data.signals,
+                params,
+                period,
+                options(),
+            )?)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut batch = controllers.batch(controller, runs.len())?;
+    let n = runs.len() as u64;
+    run_together(&mut runs, batch.as_mut(), |_| {
+        done.fetch_add(n, Ordering::Relaxed);
+    })?;
+    Ok(runs.into_iter().map(|r| r.outcome().kpis).collect())
+}
+
+/// The rows as CSV: building, controller, then the KPIs of the evaluation's KPI table.
+pub fn portfolio_csv(rows: &[PortfolioRow]) -> String {
+    let mut out = String::from("building,controller");
+    for (name, unit, _) in KPI_ROWS.iter() {
+        out.push_str(&format!(",{name} ({unit})"));
+    }
+    out.push('\n');
+    for row in rows {
+        out.push_str(&format!("{},{}", csv_field(&row.building), row.controller));
+        for (_, _, get) in KPI_ROWS.iter() {
+            out.push_str(&format!(",{:.6}", get(&row.kpis)));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// A CSV field, quoted when it holds a comma, quote or line break.
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_owned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use heatflex_env::run;
+
+    /// Run together in a batch, each building's season is the season it has alone.
+    #[test]
+    fn a_building_in_the_portfolio_has_the_season_it_has_alone() {
+        let data = Dataset::embedded().unwrap();
+        let controllers = Controllers::discover(None).unwrap();
+        let mut small = HouseParams::default();
+        small.set("tank_volume_m3", 0.2).unwrap();
+        let spec = PortfolioSpec {
+            buildings: vec![
+                ("study".into(), HouseParams::default()),
+                ("small tank".into(), small),
+                ("study, again".into(), HouseParams::default()),
+            ],
+            controllers: vec!["rbc".into(), "comfort".into()],
+            start: "2024-01-10".parse().unwrap(),
+            end: "2024-01-13".parse().unwrap(),
+            threads: 2,
+        };
+        let done = AtomicU64::new(0);
+        let rows = evaluate_portfolio(&data, &controllers, &spec, &done).unwrap();
+        assert_eq!(done.load(Ordering::Relaxed), spec.total_steps().unwrap());
+        assert_eq!(rows.len(), 6);
+        let period = Period::from_dates(spec.start, spec.end).unwrap();
+        for row in &rows {
+            let params = spec
+                .buildings
+                .iter()
+                .find(|b| b.0 == row.building)
+                .unwrap()
+                .1;
+            let mut plant =
+                NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64).unwrap();
+            let mut alone = controllers.build(&row.controller).unwrap();
+            let options = RunOptions {
+                mode: controllers.mode_of(&row.controller),
+                ..RunOptions::default()
+            };
+            let outcome = run(
+                &mut plant,
+                alone.as_mut(),
+                &data.signals,
+                &params,
+                period,
+                options,
+            )
+            .unwrap();
+            assert_eq!(
+                row.kpis, outcome.kpis,
+                "{} under {}",
+                row.building, row.controller
+            );
+        }
+        assert_ne!(rows[0].kpis, rows[2].kpis, "another house, another season");
+        assert_eq!(
+            rows[0].kpis, rows[4].kpis,
+            "the same house, the same season"
+        );
+        let csv = portfolio_csv(&rows);
+        assert_eq!(csv.lines().count(), 7);
+        assert!(csv.contains("\"study, again\",comfort,"), "{csv}");
+    }
+}
