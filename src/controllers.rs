@@ -59,17 +59,30 @@ impl Controller for PooledPolicy {
     }
 
     fn act(&mut self, observation: &Observation) -> Result<Action, ControllerError> {
-        match self.policy.as_mut() {
-            Some(p) => p.act(observation),
-            None => Err(ControllerError {
-                controller: String::new(),
-                reason: "the policy was returned".into(),
-            }),
-        }
+        self.policy()?.act(observation)
     }
 
     fn memoryless(&self) -> bool {
         self.policy.as_ref().is_some_and(|p| p.memoryless())
+    }
+}
+
+impl BatchController for PooledPolicy {
+    fn name(&self) -> &str {
+        Controller::name(self)
+    }
+
+    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
+        self.policy()?.act_batch(observations)
+    }
+}
+
+impl PooledPolicy {
+    fn policy(&mut self) -> Result<&mut OnnxPolicy, ControllerError> {
+        self.policy.as_mut().ok_or_else(|| ControllerError {
+            controller: String::new(),
+            reason: "the policy was returned".into(),
+        })
     }
 }
 
@@ -140,23 +153,28 @@ impl Controllers {
         if name == "rbc" {
             return Ok(Box::new(Rbc::default()));
         }
+        Ok(Box::new(self.pooled(name)?))
+    }
+
+    /// An ONNX policy of the manifest from the pool (or a new session when all are busy).
+    fn pooled(&self, name: &str) -> Result<PooledPolicy, ControllerLookupError> {
         match &self.manifest {
             Some(m) if m.entry(name).is_some() => {
                 let policy = match self.sessions.take(name) {
                     Some(p) => p,
                     None => m.open(name)?,
                 };
-                Ok(Box::new(PooledPolicy {
+                Ok(PooledPolicy {
                     policy: Some(policy),
                     pool: Arc::clone(&self.sessions),
-                }))
+                })
             }
             _ => Err(self.unknown(name)),
         }
     }
 
     /// A controller of the given name for `runs` runs taken together: one RBC per run, or one
-    /// ONNX Runtime session of the policy (its own, for the long batch) asked once per step.
+    /// ONNX Runtime session of the policy (from the pool) asked once per step for all runs.
     pub fn batch(
         &self,
         name: &str,
@@ -168,10 +186,7 @@ impl Controllers {
                 .collect();
             return Ok(Box::new(EachRun(each)));
         }
-        match &self.manifest {
-            Some(m) if m.entry(name).is_some() => Ok(Box::new(m.open(name)?)),
-            _ => Err(self.unknown(name)),
-        }
+        Ok(Box::new(self.pooled(name)?))
     }
 
     fn unknown(&self, name: &str) -> ControllerLookupError {

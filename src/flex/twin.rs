@@ -7,8 +7,8 @@ use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
-    CongestionSchedule, DeliveryGuard, Forecast, GuardSettings, Kpis, Period, RunOptions, RunState,
-    ScheduleSpec, TraceRow, run,
+    CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardSettings, GuardedBatch, Kpis,
+    Period, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
@@ -362,62 +362,70 @@ impl<'a> Twin<'a> {
         } else {
             "option"
         };
-        let run = self.finish(state, guard, 0)?;
+        let run = self.finish(state, guard)?;
         crate::telemetry::twin_run(kind, started.elapsed());
         Ok(run)
     }
 
-    /// Finishes `state` (at control step `step`) with a fresh controller of the twin's, inside
-    /// the delivery guard when `guard` is given.
+    /// Finishes `state` (at the day's start) with a fresh controller of the twin's, inside the
+    /// delivery guard when `guard` is given.
     fn finish(
         &self,
         state: RunState<NativePlant>,
         guard: Option<&GuardPlan>,
-        step: usize,
     ) -> anyhow::Result<TwinRun> {
         let horizon = state.period();
         let mut policy = self.controllers.build(&self.controller)?;
         let (outcome, guard_interventions) = match guard {
             Some(plan) => {
-                let mut targets =
-                    CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
-                targets.congested = plan.targets.clone();
-                let mut guarded = DeliveryGuard::resumed_at(
-                    policy.as_mut(),
-                    self.params,
-                    plan.settings,
-                    targets,
-                    step,
-                );
+                let rule = GuardRule::new(self.params, plan.settings, self.targets(plan, horizon));
+                let mut guarded = DeliveryGuard::with_rule(policy.as_mut(), rule);
                 let outcome = state.finish(&mut guarded)?;
                 (outcome, guarded.interventions())
             }
             None => (state.finish(policy.as_mut())?, 0),
         };
+        Ok(self.twin_run(horizon, outcome, guard_interventions))
+    }
+
+    /// The guard's targets over `horizon` (its ISPs numbered from the day's first).
+    fn targets(&self, plan: &GuardPlan, horizon: Period) -> CongestionSchedule {
+        let mut targets = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
+        targets.congested = plan.targets.clone();
+        targets
+    }
+
+    fn twin_run(
+        &self,
+        horizon: Period,
+        outcome: RunOutcome,
+        guard_interventions: usize,
+    ) -> TwinRun {
         let isp_indoor_c = isp_means(
             &outcome.trace,
             horizon.start_s,
             self.day.isp_s,
             outcome.realised.energy_kwh.len(),
         );
-        Ok(TwinRun {
+        TwinRun {
             horizon,
             isp_indoor_c,
             isp_energy_kwh: outcome.realised.energy_kwh,
             kpis: outcome.kpis,
             outcomes: outcome.ptu_outcomes,
             guard_interventions,
-        })
+        }
     }
 
     /// The runs of the options of a request over `day start .. end_s`, one per entry of `plans`
     /// (the delivery guard's plan, or none: the policy alone), all answering `congested` against
     /// `forecast_kwh` (per ISP of the horizon); the same as [`Twin::run`] for each. Up to the
     /// first requested ISP they are one and the same run (the policy with the D-prognosis, no
-    /// request yet; the guard changes nothing there): it is simulated once, kept in the cache,
-    /// and each option forks from it on its own thread. A controller with state between steps,
-    /// or a requested ISP that does not start on a control step, runs each option from the day's
-    /// start instead.
+    /// request yet; the guard changes nothing there): it is simulated once and kept in the
+    /// cache; from there the options go on together, one policy call per control step for all
+    /// of them, each in its own guard. A controller with state between steps, or a requested ISP
+    /// that does not start on a control step, runs each option from the day's start instead, on
+    /// its own thread.
     pub fn option_runs(
         &self,
         end_s: i64,
@@ -432,31 +440,47 @@ impl<'a> Twin<'a> {
             .filter(|s| s % step_s == 0)
             .map(|s| (s / step_s) as usize);
         let memoryless = self.controllers.build(&self.controller)?.memoryless();
-        let fork = match fork_at {
-            Some(step) if memoryless => Some((self.fork_point(end_s, forecast_kwh, step)?, step)),
-            _ => None,
-        };
-        // Each option's copy of the fork point, made here (the point itself stays with the cache).
-        let mut starts = Vec::with_capacity(plans.len());
-        for _ in plans {
-            starts.push(match &fork {
-                Some((point, step)) => Some((point.fork(congested)?, *step)),
-                None => None,
-            });
+        if let Some(step) = fork_at.filter(|_| memoryless) {
+            let point = self.fork_point(end_s, forecast_kwh, step)?;
+            let started = std::time::Instant::now();
+            let horizon = point.period();
+            let mut runs = plans
+                .iter()
+                .map(|_| point.fork(congested))
+                .collect::<Result<Vec<_>, _>>()?;
+            let mut policy = self.controllers.batch(&self.controller, runs.len())?;
+            let rules = plans
+                .iter()
+                .map(|plan| {
+                    plan.as_ref().map(|plan| {
+                        let targets = self.targets(plan, horizon);
+                        GuardRule::resumed_at(self.params, plan.settings, targets, step)
+                    })
+                })
+                .collect();
+            let mut batch = GuardedBatch {
+                inner: policy.as_mut(),
+                rules,
+            };
+            run_together(&mut runs, &mut batch, |_| {})?;
+            let interventions = batch
+                .rules
+                .iter()
+                .map(|r| r.as_ref().map_or(0, GuardRule::interventions));
+            let out = runs
+                .into_iter()
+                .zip(interventions)
+                .map(|(run, n)| self.twin_run(horizon, run.outcome(), n))
+                .collect();
+            crate::telemetry::twin_run("option_forks", started.elapsed());
+            return Ok(out);
         }
         let runs: Vec<anyhow::Result<TwinRun>> = std::thread::scope(|scope| {
             let handles: Vec<_> = plans
                 .iter()
-                .zip(starts)
-                .map(|(plan, start)| {
-                    scope.spawn(move || match start {
-                        Some((state, step)) => {
-                            let started = std::time::Instant::now();
-                            let run = self.finish(state, plan.as_ref(), step);
-                            crate::telemetry::twin_run("option_fork", started.elapsed());
-                            run
-                        }
-                        None => self.run(end_s, congested, Some(forecast_kwh), plan.as_ref()),
+                .map(|plan| {
+                    scope.spawn(move || {
+                        self.run(end_s, congested, Some(forecast_kwh), plan.as_ref())
                     })
                 })
                 .collect();

@@ -16,7 +16,7 @@ use heatflex_house::{HouseParams, full_speed_electric_power_w, heating_curve_c};
 use serde::{Deserialize, Serialize};
 
 use crate::action::{Action, OFFSET_CHOICES};
-use crate::controller::{Controller, ControllerError};
+use crate::controller::{BatchController, Controller, ControllerError};
 use crate::flex::CongestionSchedule;
 use crate::observation::Observation;
 use crate::period::CONTROL_STEP_S;
@@ -60,11 +60,12 @@ enum Override {
     ForceOn,
 }
 
-/// A controller wrapped in the delivery guard. `targets` gives, per guarded PTU, the range of the
+/// The delivery guard's rule and its account of the current PTU: it adjusts the action a
+/// controller proposed for each control step. `targets` gives, per guarded PTU, the range of the
 /// heat pump's electric energy to keep (kWh, absolute); the run must start at `targets.start_s`
-/// and call [`Controller::act`] once per control step, as `crate::run` does.
-pub struct DeliveryGuard<'c> {
-    inner: &'c mut dyn Controller,
+/// and [`GuardRule::adjust`] be called once per control step, as [`DeliveryGuard`] does.
+#[derive(Debug, Clone)]
+pub struct GuardRule {
     params: HouseParams,
     settings: GuardSettings,
     targets: CongestionSchedule,
@@ -74,15 +75,9 @@ pub struct DeliveryGuard<'c> {
     interventions: usize,
 }
 
-impl<'c> DeliveryGuard<'c> {
-    pub fn new(
-        inner: &'c mut dyn Controller,
-        params: HouseParams,
-        settings: GuardSettings,
-        targets: CongestionSchedule,
-    ) -> Self {
+impl GuardRule {
+    pub fn new(params: HouseParams, settings: GuardSettings, targets: CongestionSchedule) -> Self {
         Self {
-            inner,
             params,
             settings,
             targets,
@@ -93,29 +88,52 @@ impl<'c> DeliveryGuard<'c> {
         }
     }
 
-    /// The guard of a run forked at the start of control step `step` from a run that had none of
-    /// `targets` before it: the state a guard over the whole run would be in there, since it
+    /// The rule of a run forked at the start of control step `step` from a run that had none of
+    /// `targets` before it: the state a rule over the whole run would be in there, since it
     /// changes nothing before its first guarded PTU. `step` must start a PTU: inside one, the
-    /// guard would count that PTU's energy from the fork only.
+    /// rule would count that PTU's energy from the fork only.
     pub fn resumed_at(
-        inner: &'c mut dyn Controller,
         params: HouseParams,
         settings: GuardSettings,
         targets: CongestionSchedule,
         step: usize,
     ) -> Self {
-        let mut guard = Self::new(inner, params, settings, targets);
+        let mut rule = Self::new(params, settings, targets);
         if step > 0 {
-            guard.steps_done = step;
+            rule.steps_done = step;
             // The PTU of the step before: the first `account` closes it and starts the new one.
-            guard.ptu = ((step - 1) as f64 * CONTROL_STEP_S / guard.targets.ptu_s as f64) as usize;
+            rule.ptu = ((step - 1) as f64 * CONTROL_STEP_S / rule.targets.ptu_s as f64) as usize;
         }
-        guard
+        rule
     }
 
     /// Control steps whose action the guard changed.
     pub fn interventions(&self) -> usize {
         self.interventions
+    }
+
+    /// The action for the coming control step: `proposed` (by `controller`), or the guard's.
+    pub fn adjust(
+        &mut self,
+        obs: &Observation,
+        proposed: Action,
+        controller: &str,
+    ) -> Result<Action, ControllerError> {
+        self.account(obs);
+        let (offset_index, pump_index) = match self.rule(obs) {
+            Override::None => (proposed.offset_index(), proposed.pump_index()),
+            Override::HoldOff => (0, self.pump_while_off(obs, proposed.pump_index())),
+            Override::ForceOn => (OFFSET_CHOICES - 1, proposed.pump_index()),
+        };
+        self.steps_done += 1;
+        if (offset_index, pump_index) == (proposed.offset_index(), proposed.pump_index()) {
+            return Ok(proposed);
+        }
+        self.interventions += 1;
+        Action::new(offset_index as i64, pump_index as i64).map_err(|e| ControllerError {
+            controller: controller.to_owned(),
+            reason: e.to_string(),
+        })
     }
 
     /// Follows the energy of the current PTU from the observation of the step that just ended.
@@ -162,9 +180,7 @@ impl<'c> DeliveryGuard<'c> {
             Override::None
         }
     }
-}
 
-impl DeliveryGuard<'_> {
     /// The pump's index while the compressor is held off: the policy's, or off once the tank is
     /// near the temperature at which the lowest setpoint would restart the compressor.
     fn pump_while_off(&self, obs: &Observation, proposed: u8) -> u8 {
@@ -178,6 +194,32 @@ impl DeliveryGuard<'_> {
     }
 }
 
+/// A controller wrapped in the delivery guard ([`GuardRule`]).
+pub struct DeliveryGuard<'c> {
+    inner: &'c mut dyn Controller,
+    rule: GuardRule,
+}
+
+impl<'c> DeliveryGuard<'c> {
+    pub fn new(
+        inner: &'c mut dyn Controller,
+        params: HouseParams,
+        settings: GuardSettings,
+        targets: CongestionSchedule,
+    ) -> Self {
+        Self::with_rule(inner, GuardRule::new(params, settings, targets))
+    }
+
+    pub fn with_rule(inner: &'c mut dyn Controller, rule: GuardRule) -> Self {
+        Self { inner, rule }
+    }
+
+    /// Control steps whose action the guard changed.
+    pub fn interventions(&self) -> usize {
+        self.rule.interventions()
+    }
+}
+
 impl Controller for DeliveryGuard<'_> {
     fn name(&self) -> &str {
         self.inner.name()
@@ -186,21 +228,39 @@ impl Controller for DeliveryGuard<'_> {
     fn act(&mut self, obs: &Observation) -> Result<Action, ControllerError> {
         // The policy always sees every step, so its own state (if any) follows the run.
         let proposed = self.inner.act(obs)?;
-        self.account(obs);
-        let (offset_index, pump_index) = match self.rule(obs) {
-            Override::None => (proposed.offset_index(), proposed.pump_index()),
-            Override::HoldOff => (0, self.pump_while_off(obs, proposed.pump_index())),
-            Override::ForceOn => (OFFSET_CHOICES - 1, proposed.pump_index()),
-        };
-        self.steps_done += 1;
-        if (offset_index, pump_index) == (proposed.offset_index(), proposed.pump_index()) {
-            return Ok(proposed);
+        self.rule.adjust(obs, proposed, self.inner.name())
+    }
+}
+
+/// A batch controller whose runs each have their own delivery guard (or none): the actions are
+/// proposed for all runs in one call, then each run's guard adjusts its own.
+pub struct GuardedBatch<'c> {
+    pub inner: &'c mut dyn BatchController,
+    pub rules: Vec<Option<GuardRule>>,
+}
+
+impl BatchController for GuardedBatch<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
+        let proposed = self.inner.act_batch(observations)?;
+        if proposed.len() != self.rules.len() {
+            return Err(ControllerError {
+                controller: self.inner.name().to_owned(),
+                reason: format!("{} actions for {} guards", proposed.len(), self.rules.len()),
+            });
         }
-        self.interventions += 1;
-        Action::new(offset_index as i64, pump_index as i64).map_err(|e| ControllerError {
-            controller: self.inner.name().to_owned(),
-            reason: e.to_string(),
-        })
+        let name = self.inner.name();
+        self.rules
+            .iter_mut()
+            .zip(observations.iter().zip(proposed))
+            .map(|(rule, (obs, action))| match rule {
+                Some(rule) => rule.adjust(obs, action, name),
+                None => Ok(action),
+            })
+            .collect()
     }
 }
 

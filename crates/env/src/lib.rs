@@ -19,7 +19,7 @@ pub use action::Action;
 pub use controller::{BatchController, Controller, ControllerError, EachRun, Rbc};
 pub use env::{BuildingEnv, EnvConfig, EnvError, EpisodeSummary, ScheduleSpec, Step};
 pub use flex::{CongestionSchedule, FlexKpis, Forecast};
-pub use guard::{DeliveryGuard, GuardSettings};
+pub use guard::{DeliveryGuard, GuardRule, GuardSettings, GuardedBatch};
 pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
 pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
 pub use period::{Period, PeriodError};
