@@ -118,7 +118,8 @@ async fn metrics_need_their_scope_parse_as_prometheus_text_and_count_a_flex_requ
         r#"heatflex_http_request_duration_seconds_count{method="POST",route="/v1/flex-requests"}"#,
     );
     at_least_one(r#"heatflex_flex_requests_total{outcome="offered",reason=""}"#);
-    for kind in ["warm_up", "baseline", "option"] {
+    // The options of a policy fork from one run at the requested window and go on together.
+    for kind in ["warm_up", "baseline", "fork_point", "option_forks"] {
         at_least_one(&format!(r#"heatflex_twin_runs_total{{kind="{kind}"}}"#));
         at_least_one(&format!(
             r#"heatflex_twin_run_duration_seconds_count{{kind="{kind}"}}"#
