@@ -201,9 +201,14 @@ impl FlexTracker {
     /// Adds requests to the schedule part-way through a run, at time `now_s`: each must be for
     /// a PTU of the schedule that starts at or after `now_s` and is not yet requested, so the run
     /// so far is the one it would have been with them from the start (nothing before them
-    /// depends on a later request).
+    /// depends on a later request). On an error the schedule is left as it was.
     pub fn add_requests(&mut self, requests: &[CongestedPtu], now_s: f64) -> Result<(), String> {
-        for r in requests {
+        let mut added = requests.to_vec();
+        added.sort_by_key(|p| p.index);
+        if let Some(w) = added.windows(2).find(|w| w[0].index == w[1].index) {
+            return Err(format!("PTU {} is requested twice", w[0].index));
+        }
+        for r in &added {
             let start_s =
                 self.schedule.start_s as f64 + (r.index * self.schedule.ptu_s as usize) as f64;
             if r.index >= self.schedule.ptus {
@@ -221,8 +226,8 @@ impl FlexTracker {
             if self.schedule.congested_ptu(r.index).is_some() {
                 return Err(format!("PTU {} is already requested", r.index));
             }
-            self.schedule.congested.push(*r);
         }
+        self.schedule.congested.extend(added);
         self.schedule.congested.sort_by_key(|p| p.index);
         Ok(())
     }

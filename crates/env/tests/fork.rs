@@ -122,4 +122,10 @@ fn a_fork_refuses_a_request_for_a_ptu_that_has_begun() {
     assert!(state.fork(&requests(69, 2)).is_ok());
     let outside = state.fork(&requests(96, 1)).err().unwrap();
     assert!(outside.to_string().contains("outside"), "{outside}");
+    let twice = [requests(70, 1), requests(70, 1)].concat();
+    let refused = state.fork(&twice).err().unwrap();
+    assert!(refused.to_string().contains("twice"), "{refused}");
+    let forked = state.fork(&requests(69, 2)).unwrap();
+    let again = forked.fork(&requests(70, 1)).err().unwrap();
+    assert!(again.to_string().contains("already"), "{again}");
 }
