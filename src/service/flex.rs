@@ -17,8 +17,7 @@ use crate::domain::records::{
 };
 use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
 use crate::flex::offers::{self, ComputedOption, OptionRules, RequestedIsp};
-use crate::flex::signals::day_signals;
-use crate::flex::twin::{Twin, TwinInputs};
+use crate::flex::twin::Twin;
 use crate::store::{FlexRequestRecords, Inserted};
 
 /// How a FlexRequest was answered.
@@ -382,10 +381,7 @@ impl Services {
         policies: &[String],
         prognosis_kwh: Vec<f64>,
     ) -> ServiceResult<BuildingAnswer> {
-        let params = building.house().map_err(ServiceError::internal)?;
-        let submitted = self.submitted_for(owner, building, &day).await?;
-        let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
-        let zone = building.bidding_zone.clone();
+        let inputs = self.day_inputs(owner, building, day).await?;
         let rules = OptionRules {
             twin: self.settings.twin,
             offers: self.settings.offers,
@@ -396,30 +392,23 @@ impl Services {
         let twin_cache = Arc::clone(&self.twin_cache);
         let keys: Vec<String> = policies
             .iter()
-            .map(|p| {
-                super::warm_key(
-                    building,
-                    p,
-                    &day,
-                    measurement.as_ref(),
-                    &submitted,
-                    &rules.twin,
-                )
-            })
+            .map(|p| inputs.key(p, &rules.twin))
             .collect();
         let policies = policies.to_vec();
         blocking(move || {
-            let (signals, sources) = day_signals(&data, &day, &rules.twin, &zone, &submitted);
+            let (signals, sources) = inputs.signals(&data, &rules.twin);
             let mut options = Vec::new();
             for (policy, key) in policies.iter().zip(&keys) {
-                let inputs = TwinInputs {
-                    data: &data,
-                    signals: &signals,
-                    controllers: &controllers,
-                    measurement: measurement.as_ref(),
-                };
                 let cached = (twin_cache.as_ref(), key.as_str());
-                let twin = Twin::warm_up_cached(inputs, params, policy, day, &rules.twin, cached)?;
+                let twin_inputs = inputs.twin_inputs(&data, &signals, &controllers);
+                let twin = Twin::warm_up_cached(
+                    twin_inputs,
+                    inputs.params,
+                    policy,
+                    day,
+                    &rules.twin,
+                    cached,
+                )?;
                 options.extend(offers::compute_options(
                     &twin,
                     &requested,
@@ -430,7 +419,7 @@ impl Services {
             Ok(BuildingAnswer {
                 options,
                 sources,
-                twin_start,
+                twin_start: inputs.twin_start.clone(),
             })
         })
         .await

@@ -117,32 +117,95 @@ fn page(
     Ok((limit, offset))
 }
 
-/// The key of a twin's warm start: everything the warm-up reads (see `TwinCache`).
-fn warm_key(
-    building: &Building,
-    policy: &str,
-    day: &IspDay,
-    measurement: Option<&Measurement>,
-    submitted: &[SubmittedSignals],
-    settings: &TwinSettings,
-) -> String {
-    let signals: Vec<String> = submitted
-        .iter()
-        .map(|s| format!("{}/{}/{}", s.zone, s.date, s.updated_at))
-        .collect();
-    format!(
-        "{}|{:?}|{}|{}|{}|{}|{}|{}|{}|{}",
-        building.id,
-        building.parameters,
-        building.bidding_zone,
-        policy,
-        day.start_s,
-        day.end_s,
-        day.shift_days,
-        measurement.map_or("-", |m| m.id.as_str()),
-        signals.join(","),
-        settings.warmup_days,
-    )
+/// What a building's twins on one day read from the store: the house, the signals submitted for
+/// the days they simulate, and the measurement they start from (with the sentence saying so).
+struct DayInputs {
+    building: Building,
+    day: IspDay,
+    params: heatflex_house::HouseParams,
+    submitted: Vec<SubmittedSignals>,
+    measurement: Option<Measurement>,
+    twin_start: String,
+}
+
+impl Services {
+    async fn day_inputs(
+        &self,
+        owner: &crate::domain::Owner,
+        building: &Building,
+        day: IspDay,
+    ) -> ServiceResult<DayInputs> {
+        let params = building.house().map_err(ServiceError::internal)?;
+        let submitted = self.submitted_for(owner, building, &day).await?;
+        let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
+        Ok(DayInputs {
+            building: building.clone(),
+            day,
+            params,
+            submitted,
+            measurement,
+            twin_start,
+        })
+    }
+}
+
+impl DayInputs {
+    /// The key of a twin's warm start with `policy`: everything the warm-up reads (see
+    /// `TwinCache`).
+    fn key(&self, policy: &str, settings: &TwinSettings) -> String {
+        let signals: Vec<String> = self
+            .submitted
+            .iter()
+            .map(|s| format!("{}/{}/{}", s.zone, s.date, s.updated_at))
+            .collect();
+        let (building, day) = (&self.building, &self.day);
+        format!(
+            "{}|{:?}|{}|{}|{}|{}|{}|{}|{}|{}",
+            building.id,
+            building.parameters,
+            building.bidding_zone,
+            policy,
+            day.start_s,
+            day.end_s,
+            day.shift_days,
+            self.measurement.as_ref().map_or("-", |m| m.id.as_str()),
+            signals.join(","),
+            settings.warmup_days,
+        )
+    }
+
+    /// The day's signals (reference data with the submitted days over it) and their sources.
+    fn signals(
+        &self,
+        data: &Dataset,
+        settings: &TwinSettings,
+    ) -> (
+        Arc<heatflex_house::Signals>,
+        crate::domain::records::SignalSources,
+    ) {
+        crate::flex::signals::day_signals(
+            data,
+            &self.day,
+            settings,
+            &self.building.bidding_zone,
+            &self.submitted,
+        )
+    }
+
+    /// A twin's inputs under `signals`.
+    fn twin_inputs<'a>(
+        &'a self,
+        data: &'a Dataset,
+        signals: &'a Arc<heatflex_house::Signals>,
+        controllers: &'a Controllers,
+    ) -> crate::flex::twin::TwinInputs<'a> {
+        crate::flex::twin::TwinInputs {
+            data,
+            signals,
+            controllers,
+            measurement: self.measurement.as_ref(),
+        }
+    }
 }
 
 /// Runs CPU work (simulation, inference) off the async runtime.

@@ -10,8 +10,7 @@ use crate::domain::records::{Building, DPrognosis, Isp, PrognosisSource, SignalS
 use crate::domain::time::{self, IspDay, SUPPORTED_DURATIONS};
 use crate::domain::{Owner, RejectionReason};
 use crate::flex::offers;
-use crate::flex::signals::day_signals;
-use crate::flex::twin::{Twin, TwinInputs};
+use crate::flex::twin::Twin;
 
 /// A D-prognosis to make (`policy`) or to accept (`isps`).
 #[derive(Debug, Clone)]
@@ -251,39 +250,25 @@ impl Services {
         day: IspDay,
         policy: &str,
     ) -> ServiceResult<(Vec<i64>, SignalSources, String)> {
-        let params = building.house().map_err(ServiceError::internal)?;
-        let submitted = self.submitted_for(owner, building, &day).await?;
-        let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
-        let zone = building.bidding_zone.clone();
+        let inputs = self.day_inputs(owner, building, day).await?;
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
             Arc::clone(&self.controllers),
             self.settings.twin,
         );
-        let key = super::warm_key(
-            building,
-            policy,
-            &day,
-            measurement.as_ref(),
-            &submitted,
-            &settings,
-        );
+        let key = inputs.key(policy, &settings);
         let twin_cache = Arc::clone(&self.twin_cache);
         let policy = policy.to_owned();
         blocking(move || {
-            let (signals, sources) = day_signals(&data, &day, &settings, &zone, &submitted);
-            let inputs = TwinInputs {
-                data: &data,
-                signals: &signals,
-                controllers: &controllers,
-                measurement: measurement.as_ref(),
-            };
+            let (signals, sources) = inputs.signals(&data, &settings);
             let cached = (twin_cache.as_ref(), key.as_str());
-            let twin = Twin::warm_up_cached(inputs, params, &policy, day, &settings, cached)?;
+            let twin_inputs = inputs.twin_inputs(&data, &signals, &controllers);
+            let twin =
+                Twin::warm_up_cached(twin_inputs, inputs.params, &policy, day, &settings, cached)?;
             Ok((
                 offers::prognosis(&twin, settings.prognosis_averaging_s)?,
                 sources,
-                twin_start,
+                inputs.twin_start.clone(),
             ))
         })
         .await
