@@ -63,7 +63,7 @@ impl Controller for PooledPolicy {
     }
 
     fn memoryless(&self) -> bool {
-        self.policy.as_ref().is_some_and(|p| p.memoryless())
+        self.policy.as_ref().is_some_and(Controller::memoryless)
     }
 }
 
@@ -72,8 +72,16 @@ impl BatchController for PooledPolicy {
         Controller::name(self)
     }
 
-    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
-        self.policy()?.act_batch(observations)
+    fn act_batch(
+        &mut self,
+        observations: &[Observation],
+        actions: &mut Vec<Action>,
+    ) -> Result<(), ControllerError> {
+        self.policy()?.act_batch(observations, actions)
+    }
+
+    fn memoryless(&self) -> bool {
+        Controller::memoryless(self)
     }
 }
 

@@ -439,8 +439,8 @@ impl<'a> Twin<'a> {
             .map(|i| i as i64 * self.day.isp_s)
             .filter(|s| s % step_s == 0)
             .map(|s| (s / step_s) as usize);
-        let memoryless = self.controllers.build(&self.controller)?.memoryless();
-        if let Some(step) = fork_at.filter(|_| memoryless) {
+        let mut policy = self.controllers.batch(&self.controller, plans.len())?;
+        if let Some(step) = fork_at.filter(|_| policy.memoryless()) {
             let point = self.fork_point(end_s, forecast_kwh, step)?;
             let started = std::time::Instant::now();
             let horizon = point.period();
@@ -448,7 +448,6 @@ impl<'a> Twin<'a> {
                 .iter()
                 .map(|_| point.fork(congested))
                 .collect::<Result<Vec<_>, _>>()?;
-            let mut policy = self.controllers.batch(&self.controller, runs.len())?;
             let rules = plans
                 .iter()
                 .map(|plan| {
@@ -475,6 +474,8 @@ impl<'a> Twin<'a> {
             crate::telemetry::twin_run("option_forks", started.elapsed());
             return Ok(out);
         }
+        // Each run from midnight takes its own controller.
+        drop(policy);
         let runs: Vec<anyhow::Result<TwinRun>> = std::thread::scope(|scope| {
             let handles: Vec<_> = plans
                 .iter()

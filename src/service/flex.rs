@@ -17,7 +17,6 @@ use crate::domain::records::{
 };
 use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
 use crate::flex::offers::{self, ComputedOption, OptionRules, RequestedIsp};
-use crate::flex::twin::Twin;
 use crate::store::{FlexRequestRecords, Inserted};
 
 /// How a FlexRequest was answered.
@@ -390,25 +389,13 @@ impl Services {
         };
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
         let twin_cache = Arc::clone(&self.twin_cache);
-        let keys: Vec<String> = policies
-            .iter()
-            .map(|p| inputs.key(p, &rules.twin))
-            .collect();
         let policies = policies.to_vec();
         blocking(move || {
             let (signals, sources) = inputs.signals(&data, &rules.twin);
             let mut options = Vec::new();
-            for (policy, key) in policies.iter().zip(&keys) {
-                let cached = (twin_cache.as_ref(), key.as_str());
-                let twin_inputs = inputs.twin_inputs(&data, &signals, &controllers);
-                let twin = Twin::warm_up_cached(
-                    twin_inputs,
-                    inputs.params,
-                    policy,
-                    day,
-                    &rules.twin,
-                    cached,
-                )?;
+            for policy in &policies {
+                let with = (data.as_ref(), controllers.as_ref());
+                let twin = inputs.twin(policy, &signals, with, &twin_cache, &rules.twin)?;
                 options.extend(offers::compute_options(
                     &twin,
                     &requested,

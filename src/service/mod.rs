@@ -192,19 +192,31 @@ impl DayInputs {
         )
     }
 
-    /// A twin's inputs under `signals`.
-    fn twin_inputs<'a>(
+    /// The twin of `policy` on this day under `signals`: its warm start from `cache`, or warmed
+    /// up and kept there.
+    fn twin<'a>(
         &'a self,
-        data: &'a Dataset,
+        policy: &str,
         signals: &'a Arc<heatflex_house::Signals>,
-        controllers: &'a Controllers,
-    ) -> crate::flex::twin::TwinInputs<'a> {
-        crate::flex::twin::TwinInputs {
+        (data, controllers): (&'a Dataset, &'a Controllers),
+        cache: &'a TwinCache,
+        settings: &TwinSettings,
+    ) -> anyhow::Result<crate::flex::twin::Twin<'a>> {
+        let inputs = crate::flex::twin::TwinInputs {
             data,
             signals,
             controllers,
             measurement: self.measurement.as_ref(),
-        }
+        };
+        let key = self.key(policy, settings);
+        crate::flex::twin::Twin::warm_up_cached(
+            inputs,
+            self.params,
+            policy,
+            self.day,
+            settings,
+            (cache, &key),
+        )
     }
 }
 

@@ -10,7 +10,6 @@ use crate::domain::records::{Building, DPrognosis, Isp, PrognosisSource, SignalS
 use crate::domain::time::{self, IspDay, SUPPORTED_DURATIONS};
 use crate::domain::{Owner, RejectionReason};
 use crate::flex::offers;
-use crate::flex::twin::Twin;
 
 /// A D-prognosis to make (`policy`) or to accept (`isps`).
 #[derive(Debug, Clone)]
@@ -256,15 +255,12 @@ impl Services {
             Arc::clone(&self.controllers),
             self.settings.twin,
         );
-        let key = inputs.key(policy, &settings);
         let twin_cache = Arc::clone(&self.twin_cache);
         let policy = policy.to_owned();
         blocking(move || {
             let (signals, sources) = inputs.signals(&data, &settings);
-            let cached = (twin_cache.as_ref(), key.as_str());
-            let twin_inputs = inputs.twin_inputs(&data, &signals, &controllers);
-            let twin =
-                Twin::warm_up_cached(twin_inputs, inputs.params, &policy, day, &settings, cached)?;
+            let with = (data.as_ref(), controllers.as_ref());
+            let twin = inputs.twin(&policy, &signals, with, &twin_cache, &settings)?;
             Ok((
                 offers::prognosis(&twin, settings.prognosis_averaging_s)?,
                 sources,

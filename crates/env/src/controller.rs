@@ -28,8 +28,17 @@ pub trait Controller: Send {
 /// network then makes one call per control step for all of them.
 pub trait BatchController: Send {
     fn name(&self) -> &str;
-    /// The action of each run for the coming control step, in the order of `observations`.
-    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError>;
+    /// Writes the action of each run for the coming control step into `actions` (cleared
+    /// first), in the order of `observations`; the caller keeps the buffer from step to step.
+    fn act_batch(
+        &mut self,
+        observations: &[Observation],
+        actions: &mut Vec<Action>,
+    ) -> Result<(), ControllerError>;
+    /// Whether each run's action depends on its observation alone ([`Controller::memoryless`]).
+    fn memoryless(&self) -> bool {
+        false
+    }
 }
 
 /// One controller per run, asked one after the other (for controllers with state, such as the
@@ -41,7 +50,11 @@ impl BatchController for EachRun {
         self.0.first().map_or("", |c| c.name())
     }
 
-    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
+    fn act_batch(
+        &mut self,
+        observations: &[Observation],
+        actions: &mut Vec<Action>,
+    ) -> Result<(), ControllerError> {
         if observations.len() != self.0.len() {
             return Err(ControllerError {
                 controller: self.name().to_owned(),
@@ -52,11 +65,15 @@ impl BatchController for EachRun {
                 ),
             });
         }
-        self.0
-            .iter_mut()
-            .zip(observations)
-            .map(|(c, o)| c.act(o))
-            .collect()
+        actions.clear();
+        for (c, o) in self.0.iter_mut().zip(observations) {
+            actions.push(c.act(o)?);
+        }
+        Ok(())
+    }
+
+    fn memoryless(&self) -> bool {
+        self.0.iter().all(|c| c.memoryless())
     }
 }
 

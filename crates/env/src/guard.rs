@@ -244,23 +244,30 @@ impl BatchController for GuardedBatch<'_> {
         self.inner.name()
     }
 
-    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
-        let proposed = self.inner.act_batch(observations)?;
-        if proposed.len() != self.rules.len() {
+    fn act_batch(
+        &mut self,
+        observations: &[Observation],
+        actions: &mut Vec<Action>,
+    ) -> Result<(), ControllerError> {
+        self.inner.act_batch(observations, actions)?;
+        if actions.len() != self.rules.len() {
             return Err(ControllerError {
                 controller: self.inner.name().to_owned(),
-                reason: format!("{} actions for {} guards", proposed.len(), self.rules.len()),
+                reason: format!("{} actions for {} guards", actions.len(), self.rules.len()),
             });
         }
         let name = self.inner.name();
-        self.rules
-            .iter_mut()
-            .zip(observations.iter().zip(proposed))
-            .map(|(rule, (obs, action))| match rule {
-                Some(rule) => rule.adjust(obs, action, name),
-                None => Ok(action),
-            })
-            .collect()
+        for ((rule, obs), action) in self.rules.iter_mut().zip(observations).zip(actions) {
+            if let Some(rule) = rule {
+                *action = rule.adjust(obs, *action, name)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn memoryless(&self) -> bool {
+        // Each guard follows its PTU's energy from step to step.
+        false
     }
 }
 

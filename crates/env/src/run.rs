@@ -185,16 +185,16 @@ pub fn run_together<P: Plant>(
         ))));
     }
     let mut observations = Vec::with_capacity(runs.len());
+    let mut actions = Vec::with_capacity(runs.len());
     while !runs[0].is_done() {
         observations.clear();
         observations.extend(runs.iter().map(|r| r.observation));
-        let actions =
-            controller
-                .act_batch(&observations)
-                .map_err(|source| RunError::Controller {
-                    time_s: observation_time(&runs[0].env),
-                    source,
-                })?;
+        controller
+            .act_batch(&observations, &mut actions)
+            .map_err(|source| RunError::Controller {
+                time_s: observation_time(&runs[0].env),
+                source,
+            })?;
         if actions.len() != runs.len() {
             return Err(RunError::Controller {
                 time_s: observation_time(&runs[0].env),
@@ -204,8 +204,8 @@ pub fn run_together<P: Plant>(
                 },
             });
         }
-        for (run, action) in runs.iter_mut().zip(actions) {
-            run.observation = run.env.step(action)?.observation;
+        for (run, action) in runs.iter_mut().zip(&actions) {
+            run.observation = run.env.step(*action)?.observation;
         }
         after_step(runs[0].env.steps_done());
     }

@@ -31,6 +31,8 @@ pub struct OnnxPolicy {
     name: String,
     session: Session,
     single: SingleRow,
+    /// The rows of the last batch of [`BatchController::act_batch`], kept for the next one.
+    batch_rows: Vec<[f32; 28]>,
 }
 
 /// The tensors of one control step, allocated once per session: the observation row is copied
@@ -140,6 +142,7 @@ impl OnnxPolicy {
             name: name.into(),
             session,
             single,
+            batch_rows: Vec::new(),
         })
     }
 
@@ -154,12 +157,13 @@ impl OnnxPolicy {
         }
     }
 
-    /// Runs the graph on a batch of raw observations and copies out one output.
-    fn run_batch<T: ort::value::PrimitiveTensorElementType + Copy + std::fmt::Debug>(
+    /// Runs the graph on a batch of raw observations and hands one output to `read`.
+    fn with_output<T: ort::value::PrimitiveTensorElementType + Copy + std::fmt::Debug, R>(
         &mut self,
         rows: &[[f32; 28]],
         output: &str,
-    ) -> Result<Vec<T>, PolicyError> {
+        read: impl FnOnce(&[T]) -> R,
+    ) -> Result<R, PolicyError> {
         let flat: &[f32] = rows.as_flattened();
         let tensor = TensorRef::from_array_view(([rows.len(), 28], flat))
             .map_err(|e| self.inference_error(e))?;
@@ -173,7 +177,16 @@ impl OnnxPolicy {
             .run(ort::inputs![INPUT => tensor])
             .map_err(fail)?;
         let (_, data) = outputs[output].try_extract_tensor::<T>().map_err(fail)?;
-        Ok(data.to_vec())
+        Ok(read(data))
+    }
+
+    /// Runs the graph on a batch of raw observations and copies out one output.
+    fn run_batch<T: ort::value::PrimitiveTensorElementType + Copy + std::fmt::Debug>(
+        &mut self,
+        rows: &[[f32; 28]],
+        output: &str,
+    ) -> Result<Vec<T>, PolicyError> {
+        self.with_output(rows, output, <[T]>::to_vec)
     }
 
     /// Deterministic actions (offset index, pump index) for a batch of raw observations.
@@ -221,22 +234,38 @@ impl BatchController for OnnxPolicy {
         &self.name
     }
 
-    /// One call of the network for all runs.
-    fn act_batch(&mut self, observations: &[Observation]) -> Result<Vec<Action>, ControllerError> {
-        let fail = |reason: String, name: &str| ControllerError {
-            controller: name.to_owned(),
-            reason,
-        };
-        let rows: Vec<[f32; 28]> = observations.iter().map(Observation::to_array).collect();
-        let actions = self
-            .actions(&rows)
-            .map_err(|e| fail(e.to_string(), &self.name))?;
-        actions
-            .into_iter()
-            .map(|(offset, pump)| {
-                Action::new(offset, pump).map_err(|e| fail(e.to_string(), &self.name))
+    /// One call of the network for all runs; the rows' buffer is kept from call to call.
+    fn act_batch(
+        &mut self,
+        observations: &[Observation],
+        actions: &mut Vec<Action>,
+    ) -> Result<(), ControllerError> {
+        let mut rows = std::mem::take(&mut self.batch_rows);
+        rows.clear();
+        rows.extend(observations.iter().map(Observation::to_array));
+        let read = self.with_output::<i64, _>(&rows, ACTION, |data| {
+            actions.clear();
+            data.chunks_exact(2).try_for_each(|c| {
+                actions.push(Action::new(c[0], c[1]).map_err(|e| e.to_string())?);
+                Ok::<_, String>(())
             })
-            .collect()
+        });
+        self.batch_rows = rows;
+        match read {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(reason)) => Err(ControllerError {
+                controller: self.name.clone(),
+                reason,
+            }),
+            Err(e) => Err(ControllerError {
+                controller: self.name.clone(),
+                reason: e.to_string(),
+            }),
+        }
+    }
+
+    fn memoryless(&self) -> bool {
+        true
     }
 }
 
