@@ -1,7 +1,6 @@
 //! `heatflex accounts …` and `heatflex tokens …`: account and token management against the
 //! database directly (an operator's tool on the machine that holds it, so it needs no token).
 
-use std::path::PathBuf;
 
 use clap::Subcommand;
 
@@ -9,14 +8,14 @@ use crate::service::ServiceError;
 use crate::service::access::{
     accounts as all_accounts, create_account, create_token, revoke_token, tokens,
 };
-use crate::store::Store;
+use crate::store::{DatabaseUrl, Store};
 
 /// The database the command works on.
 #[derive(Debug, clap::Args)]
 pub struct DbArg {
-    /// SQLite database file (created and migrated if missing).
+    /// SQLite database file (created and migrated if missing) or postgres:// URL.
     #[arg(long, env = "HEATFLEX_DB", default_value = "heatflex.db")]
-    db: PathBuf,
+    db: DatabaseUrl,
 }
 
 #[derive(Debug, Subcommand)]
@@ -82,7 +81,7 @@ fn on_store<T>(
     runtime.block_on(async {
         let store = Store::open(&db.db)
             .await
-            .map_err(|e| anyhow::anyhow!("database {}: {e}", db.db.display()))?;
+            .map_err(|e| anyhow::anyhow!("database {}: {e}", db.db))?;
         let out = work(&store).await;
         store.close().await;
         out

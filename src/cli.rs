@@ -62,9 +62,15 @@ struct ServeArgs {
     /// Address to listen on (loopback by default).
     #[arg(long, env = "HEATFLEX_BIND", default_value = "127.0.0.1:8080")]
     bind: std::net::SocketAddr,
-    /// SQLite database file (created and migrated on start).
+    /// The database: a SQLite file (created and migrated on start) or a postgres:// URL (the
+    /// database must exist; its tables are made on start), shared by several replicas.
     #[arg(long, env = "HEATFLEX_DB", default_value = "heatflex.db")]
-    db: PathBuf,
+    db: crate::store::DatabaseUrl,
+    /// Where the first start writes the admin token it makes (owner-only). Default: next to a
+    /// SQLite file; with PostgreSQL no token is made unless this is given (make one with
+    /// `heatflex tokens create`).
+    #[arg(long, env = "HEATFLEX_ADMIN_TOKEN_FILE")]
+    admin_token_file: Option<PathBuf>,
     #[arg(long, env = "HEATFLEX_POLICIES")]
     policies: Option<PathBuf>,
     /// Largest accepted request body (bytes).
@@ -329,6 +335,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         },
         uftp,
         participants,
+        admin_token_file: args.admin_token_file,
         ..crate::config::Settings::new(args.db)
     };
     let settings = crate::config::Settings {
@@ -350,7 +357,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         let listener = tokio::net::TcpListener::bind(bind)
             .await
             .map_err(|e| anyhow::anyhow!("cannot listen on {bind}: {e}"))?;
-        tracing::info!(address = %listener.local_addr()?, db = %app.settings.database.display(), "heatflex listening");
+        tracing::info!(address = %listener.local_addr()?, db = %app.settings.database, "heatflex listening");
         app.run_until_stopped(listener, crate::startup::shutdown_signal())
             .await
     })

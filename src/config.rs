@@ -6,6 +6,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use crate::http::DEFAULT_BODY_LIMIT_BYTES;
+use crate::store::DatabaseUrl;
 use crate::service::ServiceSettings;
 use crate::uftp::agent::{ParticipantSeed, UftpSettings};
 
@@ -28,8 +29,11 @@ impl Default for Limits {
 #[derive(Debug, Clone)]
 pub struct Settings {
     pub bind: SocketAddr,
-    /// The SQLite database file (created and migrated on start).
-    pub database: PathBuf,
+    /// The database: a SQLite file or PostgreSQL (migrated on start).
+    pub database: DatabaseUrl,
+    /// Where the first start writes its admin token (`None`: next to a SQLite file; none is made
+    /// on PostgreSQL).
+    pub admin_token_file: Option<PathBuf>,
     /// The policy folder (`None`: the shipped `policies/`).
     pub policies: Option<PathBuf>,
     pub service: ServiceSettings,
@@ -42,15 +46,25 @@ pub struct Settings {
 
 impl Settings {
     /// Loopback on port 8080 with `database`, the shipped policies and the default behaviour.
-    pub fn new(database: PathBuf) -> Self {
+    pub fn new(database: impl Into<DatabaseUrl>) -> Self {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
-            database,
+            database: database.into(),
+            admin_token_file: None,
             policies: None,
             service: ServiceSettings::default(),
             limits: Limits::default(),
             uftp: None,
             participants: Vec::new(),
         }
+    }
+
+    /// Where the first start leaves its admin token, if anywhere.
+    pub fn admin_token_path(&self) -> Option<PathBuf> {
+        self.admin_token_file.clone().or_else(|| {
+            self.database
+                .sqlite_path()
+                .map(crate::startup::admin_token_path)
+        })
     }
 }

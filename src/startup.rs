@@ -91,7 +91,7 @@ impl Application {
         crate::telemetry::install();
         let store = Store::open(&settings.database)
             .await
-            .map_err(|e| anyhow::anyhow!("database {}: {e}", settings.database.display()))?;
+            .map_err(|e| anyhow::anyhow!("database {}: {e}", settings.database))?;
         let data = Arc::new(Dataset::embedded()?);
         let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
         for p in &settings.participants {
@@ -113,15 +113,25 @@ impl Application {
             twin_cache: Arc::default(),
             link_key: Arc::new(store.link_key().await?),
         };
-        if let Some(secret) = services.first_admin_token().await? {
-            let path = admin_token_path(&settings.database);
-            write_owner_only(&path, secret.reveal()).map_err(|e| {
-                anyhow::anyhow!("writing the first admin token to {}: {e}", path.display())
-            })?;
-            tracing::warn!(
-                file = %path.display(),
-                "first start: an admin token of account `local` was made and written to this file (owner-only); send it as `Authorization: Bearer <token>`"
-            );
+        match settings.admin_token_path() {
+            Some(path) => {
+                if let Some(secret) = services.first_admin_token().await? {
+                    write_owner_only(&path, secret.reveal()).map_err(|e| {
+                        anyhow::anyhow!("writing the first admin token to {}: {e}", path.display())
+                    })?;
+                    tracing::warn!(
+                        file = %path.display(),
+                        "first start: an admin token of account `local` was made and written to this file (owner-only); send it as `Authorization: Bearer <token>`"
+                    );
+                }
+            }
+            None => {
+                if services.db.token_count().await? == 0 {
+                    tracing::warn!(
+                        "no API token exists and no admin token file is set: make one with `heatflex tokens create --account local --scope admin`"
+                    );
+                }
+            }
         }
         Ok(Self {
             state: AppState {

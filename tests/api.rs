@@ -59,15 +59,7 @@ fn flex_request(building_id: &str) -> Value {
 }
 
 async fn count(app: &TestApp, table: &str) -> i64 {
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", app.db.display()))
-        .await
-        .unwrap();
-    let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM {table}"))
-        .fetch_one(&pool)
-        .await
-        .unwrap();
-    pool.close().await;
-    n
+    common::count_rows(&app.db, table).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -252,9 +252,7 @@ async fn scopes_are_enforced_and_accounts_see_only_their_own_records() {
     let (_, listing, _) = heatflex(&app, &["tokens", "list", "--account", "north"]);
     assert_eq!(listing.lines().count(), 4, "{listing}");
     assert!(!listing.contains("hf_"), "{listing}");
-    let db = sqlx::SqlitePool::connect(&format!("sqlite://{}", app.db.display()))
-        .await
-        .unwrap();
+    let db = common::raw_pool(&app.db).await;
     let stored: Vec<String> = sqlx::query_scalar("SELECT sha256 FROM api_tokens")
         .fetch_all(&db)
         .await

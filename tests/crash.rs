@@ -106,7 +106,7 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
             again.assert_stored(kind, id).await;
         }
     }
-    let pool = sqlite(&db).await;
+    let pool = raw(&db).await;
     assert_nothing_half_written(&pool).await;
     pool.close().await;
     println!(
@@ -118,13 +118,12 @@ async fn acknowledged_records_survive_a_kill_and_nothing_is_half_written() {
     again.kill();
 }
 
-async fn sqlite(db: &std::path::Path) -> sqlx::SqlitePool {
-    sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap()
+/// The test's database (SQLite file or PostgreSQL, `common::db`) for direct checks.
+async fn raw(db: &std::path::Path) -> sqlx::AnyPool {
+    common::raw_pool(&common::db::database(db)).await
 }
 
-async fn assert_nothing_half_written(pool: &sqlx::SqlitePool) {
+async fn assert_nothing_half_written(pool: &sqlx::AnyPool) {
     for (what, sql) in [
         (
             "offers without their request",
@@ -158,8 +157,8 @@ fn uftp_flex_request() -> Value {
 }
 
 /// Counts of the log's rows by direction and status.
-async fn log_count(pool: &sqlx::SqlitePool, direction: &str, status: &str) -> i64 {
-    sqlx::query_scalar("SELECT COUNT(*) FROM uftp_messages WHERE direction = ? AND status = ?")
+async fn log_count(pool: &sqlx::AnyPool, direction: &str, status: &str) -> i64 {
+    sqlx::query_scalar("SELECT COUNT(*) FROM uftp_messages WHERE direction = $1 AND status = $2")
         .bind(direction)
         .bind(status)
         .fetch_one(pool)
@@ -227,7 +226,7 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
     }
     server.kill();
 
-    let pool = sqlite(&db).await;
+    let pool = raw(&db).await;
     for id in &acknowledged {
         let n: i64 = sqlx::query_scalar(
             "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'in' AND message_id = ?",
@@ -246,7 +245,7 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
     // The DSO is back; the server starts again where the DSO expects it.
     peer.cmd(json!({"cmd": "refuse", "on": false}));
     let again = ServerProcess::launch(&db, port, &identity).await;
-    let pool = sqlite(&db).await;
+    let pool = raw(&db).await;
     for _ in 0..1200 {
         if log_count(&pool, "out", "pending").await == 0
             && log_count(&pool, "in", "received").await == 0
@@ -345,7 +344,7 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
     // everything again must queue nothing new.
     let mut again = again;
     again.kill();
-    let pool = sqlite(&db).await;
+    let pool = raw(&db).await;
     sqlx::query(
         "UPDATE uftp_messages SET status = 'received', result = NULL WHERE direction = 'in'",
     )

@@ -10,12 +10,14 @@ use heatflex::domain::records::Building;
 use heatflex::domain::uftp_log::NewUftpMessage;
 use heatflex::store::{EvaluationJobs, Records, Store, UftpLog};
 
+mod common;
+
 fn lease(ms: u64) -> Lease {
     Lease::for_this_process("test", Duration::from_millis(ms))
 }
 
 async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
-    let store = Store::open(&dir.path().join("h.db")).await.unwrap();
+    let store = Store::open(&common::db::database(&dir.path().join("h.db"))).await.unwrap();
     let building = Building {
         id: "b-1".into(),
         name: "Villa".into(),

@@ -833,7 +833,7 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
 "#,
         Utc::now().to_rfc3339()
     );
-    let store = Store::open(&db).await.unwrap();
+    let store = Store::open(&common::db::database(&db)).await.unwrap();
     let dso = PrivateKey::generate().public().to_base64();
     store
         .upsert_participant(

@@ -1,7 +1,7 @@
-//! Accounts, API tokens (by the SHA-256 of their secret) and the link-signing key in SQLite.
+//! Accounts, API tokens (by the SHA-256 of their secret) and the link-signing key.
 
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 use super::{Accounts, Store, StoreError, StoreResult, now};
 use crate::domain::Owner;
@@ -11,8 +11,8 @@ fn decode_error(e: String) -> StoreError {
     sqlx::Error::Decode(e.into())
 }
 
-impl<'r> sqlx::FromRow<'r, SqliteRow> for ApiToken {
-    fn from_row(r: &'r SqliteRow) -> Result<Self, StoreError> {
+impl<'r> sqlx::FromRow<'r, AnyRow> for ApiToken {
+    fn from_row(r: &'r AnyRow) -> Result<Self, StoreError> {
         Ok(Self {
             id: r.try_get("id")?,
             account: Owner::parse(r.try_get("account")?).map_err(decode_error)?,
@@ -28,7 +28,7 @@ impl<'r> sqlx::FromRow<'r, SqliteRow> for ApiToken {
 impl Accounts for Store {
     async fn create_account(&self, name: &Owner) -> StoreResult<bool> {
         let created = sqlx::query(
-            "INSERT INTO accounts (name, created_at) VALUES (?, ?) ON CONFLICT (name) DO NOTHING",
+            "INSERT INTO accounts (name, created_at) VALUES ($1, $2) ON CONFLICT (name) DO NOTHING",
         )
         .bind(name.as_str())
         .bind(now())
@@ -56,7 +56,7 @@ impl Accounts for Store {
         // Nothing is written for an account that does not exist.
         let inserted = sqlx::query(
             "INSERT INTO api_tokens (id, account, scope, label, sha256, created_at)
-             SELECT ?, ?, ?, ?, ?, ? WHERE EXISTS (SELECT 1 FROM accounts WHERE name = ?)",
+             SELECT $1, $2, $3, $4, $5, $6 WHERE EXISTS (SELECT 1 FROM accounts WHERE name = $7)",
         )
         .bind(&token.id)
         .bind(token.account.as_str())
@@ -72,7 +72,7 @@ impl Accounts for Store {
     }
 
     async fn token_by_digest(&self, digest: &str) -> StoreResult<Option<ApiToken>> {
-        sqlx::query_as("SELECT * FROM api_tokens WHERE sha256 = ? AND revoked_at IS NULL")
+        sqlx::query_as("SELECT * FROM api_tokens WHERE sha256 = $1 AND revoked_at IS NULL")
             .bind(digest)
             .fetch_optional(&self.pool)
             .await
@@ -80,7 +80,7 @@ impl Accounts for Store {
 
     async fn tokens(&self, account: Option<&Owner>) -> StoreResult<Vec<ApiToken>> {
         sqlx::query_as(
-            "SELECT * FROM api_tokens WHERE ?1 IS NULL OR account = ?1 ORDER BY created_at, id",
+            "SELECT * FROM api_tokens WHERE $1 IS NULL OR account = $1 ORDER BY created_at, id",
         )
         .bind(account.map(Owner::as_str))
         .fetch_all(&self.pool)
@@ -89,7 +89,7 @@ impl Accounts for Store {
 
     async fn revoke_token(&self, id: &str) -> StoreResult<bool> {
         let revoked =
-            sqlx::query("UPDATE api_tokens SET revoked_at = ? WHERE id = ? AND revoked_at IS NULL")
+            sqlx::query("UPDATE api_tokens SET revoked_at = $1 WHERE id = $2 AND revoked_at IS NULL")
                 .bind(now())
                 .bind(id)
                 .execute(&self.pool)
@@ -106,7 +106,7 @@ impl Accounts for Store {
 
     async fn link_key(&self) -> StoreResult<LinkKey> {
         // The first process to ask makes the key; every later one (and every replica) reads it.
-        sqlx::query("INSERT INTO link_keys (id, key) VALUES (1, ?) ON CONFLICT (id) DO NOTHING")
+        sqlx::query("INSERT INTO link_keys (id, key) VALUES (1, $1) ON CONFLICT (id) DO NOTHING")
             .bind(LinkKey::generate().as_bytes())
             .execute(&self.pool)
             .await?;

@@ -1,8 +1,8 @@
-//! Evaluation jobs in SQLite. A job is claimed by one worker at a time under a lease; its results
+//! Evaluation jobs. A job is claimed by one worker at a time under a lease; its results
 //! and pictures are written in one transaction, and only by the worker that holds it.
 
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 use super::{EvaluationJobs, Store, StoreResult, decode, lease_end, now};
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
@@ -10,7 +10,7 @@ use crate::domain::owner::Owner;
 
 const JOB_COLUMNS: &str = "id, building_id, spec, status, progress, error, results, attempts";
 
-fn job_of_row(r: &SqliteRow) -> StoreResult<EvaluationJob> {
+fn job_of_row(r: &AnyRow) -> StoreResult<EvaluationJob> {
     let status: String = r.try_get("status")?;
     Ok(EvaluationJob {
         id: r.try_get("id")?,
@@ -35,7 +35,7 @@ impl EvaluationJobs for Store {
         let t = now();
         sqlx::query(
             "INSERT INTO evaluations (id, owner, building_id, spec, status, progress, created_at, updated_at)
-             VALUES (?, ?, ?, ?, ?, 0, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, 0, $6, $7)",
         )
         .bind(&job.id)
         .bind(owner.as_str())
@@ -51,7 +51,7 @@ impl EvaluationJobs for Store {
 
     async fn evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<EvaluationJob>> {
         let row = sqlx::query(&format!(
-            "SELECT {JOB_COLUMNS} FROM evaluations WHERE id = ? AND owner = ?"
+            "SELECT {JOB_COLUMNS} FROM evaluations WHERE id = $1 AND owner = $2"
         ))
         .bind(id)
         .bind(owner.as_str())
@@ -68,21 +68,22 @@ impl EvaluationJobs for Store {
         let t = now();
         let mut tx = self.write_tx().await?;
         sqlx::query(
-            "UPDATE evaluations SET status = 'failed', lease_owner = NULL, updated_at = ?1,
+            "UPDATE evaluations SET status = 'failed', lease_owner = NULL, updated_at = $1,
                  error = 'interrupted ' || attempts || ' times (its worker stopped before it finished)'
-             WHERE status = 'running' AND lease_until < ?1 AND attempts >= ?2",
+             WHERE status = 'running' AND lease_until < $1 AND attempts >= $2",
         )
         .bind(&t)
         .bind(max_attempts)
         .execute(&mut *tx)
         .await?;
         let row = sqlx::query(&format!(
-            "UPDATE evaluations SET status = 'running', lease_owner = ?1, lease_until = ?2,
-                 attempts = attempts + 1, updated_at = ?3
+            "UPDATE evaluations SET status = 'running', lease_owner = $1, lease_until = $2,
+                 attempts = attempts + 1, updated_at = $3
              WHERE id = (SELECT id FROM evaluations
-                         WHERE status = 'queued' OR (status = 'running' AND lease_until < ?3)
-                         ORDER BY created_at, id LIMIT 1)
-             RETURNING {JOB_COLUMNS}"
+                         WHERE status = 'queued' OR (status = 'running' AND lease_until < $3)
+                         ORDER BY created_at, id LIMIT 1{})
+             RETURNING {JOB_COLUMNS}",
+            self.skip_locked()
         ))
         .bind(&lease.holder)
         .bind(lease_end(lease))
@@ -96,8 +97,8 @@ impl EvaluationJobs for Store {
 
     async fn renew_evaluation(&self, id: &str, lease: &Lease, progress: f64) -> StoreResult<bool> {
         let rows = sqlx::query(
-            "UPDATE evaluations SET progress = ?, lease_until = ?, updated_at = ?
-             WHERE id = ? AND status = 'running' AND lease_owner = ?",
+            "UPDATE evaluations SET progress = $1, lease_until = $2, updated_at = $3
+             WHERE id = $4 AND status = 'running' AND lease_owner = $5",
         )
         .bind(progress)
         .bind(lease_end(lease))
@@ -118,9 +119,9 @@ impl EvaluationJobs for Store {
     ) -> StoreResult<bool> {
         let mut tx = self.write_tx().await?;
         let rows = sqlx::query(
-            "UPDATE evaluations SET status = 'done', progress = 1, results = ?, report = ?, kpis_csv = ?,
-                 days_csv = ?, lease_owner = NULL, updated_at = ?
-             WHERE id = ? AND status = 'running' AND lease_owner = ?",
+            "UPDATE evaluations SET status = 'done', progress = 1, results = $1, report = $2, kpis_csv = $3,
+                 days_csv = $4, lease_owner = NULL, updated_at = $5
+             WHERE id = $6 AND status = 'running' AND lease_owner = $7",
         )
         .bind(out.results.to_string())
         .bind(&out.report)
@@ -138,7 +139,7 @@ impl EvaluationJobs for Store {
         }
         for (name, format, bytes) in &out.plots {
             sqlx::query(
-                "INSERT INTO evaluation_plots (evaluation_id, name, format, bytes) VALUES (?, ?, ?, ?)",
+                "INSERT INTO evaluation_plots (evaluation_id, name, format, bytes) VALUES ($1, $2, $3, $4)",
             )
             .bind(id)
             .bind(name)
@@ -153,8 +154,8 @@ impl EvaluationJobs for Store {
 
     async fn fail_evaluation(&self, id: &str, lease: &Lease, error: &str) -> StoreResult<bool> {
         let rows = sqlx::query(
-            "UPDATE evaluations SET status = 'failed', error = ?, lease_owner = NULL, updated_at = ?
-             WHERE id = ? AND status = 'running' AND lease_owner = ?",
+            "UPDATE evaluations SET status = 'failed', error = $1, lease_owner = NULL, updated_at = $2
+             WHERE id = $3 AND status = 'running' AND lease_owner = $4",
         )
         .bind(error)
         .bind(now())
@@ -177,7 +178,7 @@ impl EvaluationJobs for Store {
     async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<bool>> {
         let mut tx = self.write_tx().await?;
         let exists: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM evaluations WHERE id = ? AND owner = ?")
+            sqlx::query_scalar("SELECT 1 FROM evaluations WHERE id = $1 AND owner = $2")
                 .bind(id)
                 .bind(owner.as_str())
                 .fetch_optional(&mut *tx)
@@ -187,8 +188,8 @@ impl EvaluationJobs for Store {
         }
         let rows = sqlx::query(
             "UPDATE evaluations SET status = 'cancelled', error = 'cancelled by the client',
-                 lease_owner = NULL, updated_at = ?
-             WHERE id = ? AND owner = ? AND status IN ('queued', 'running')",
+                 lease_owner = NULL, updated_at = $1
+             WHERE id = $2 AND owner = $3 AND status IN ('queued', 'running')",
         )
         .bind(now())
         .bind(id)
@@ -212,7 +213,7 @@ impl EvaluationJobs for Store {
             EvaluationText::DaysCsv => "days_csv",
         };
         let row = sqlx::query(&format!(
-            "SELECT {column} AS text FROM evaluations WHERE id = ? AND owner = ?"
+            "SELECT {column} AS text FROM evaluations WHERE id = $1 AND owner = $2"
         ))
         .bind(id)
         .bind(owner.as_str())
@@ -233,7 +234,7 @@ impl EvaluationJobs for Store {
     ) -> StoreResult<Option<Vec<u8>>> {
         sqlx::query_scalar(
             "SELECT p.bytes FROM evaluation_plots p JOIN evaluations e ON e.id = p.evaluation_id
-             WHERE p.evaluation_id = ? AND e.owner = ? AND p.name = ? AND p.format = ?",
+             WHERE p.evaluation_id = $1 AND e.owner = $2 AND p.name = $3 AND p.format = $4",
         )
         .bind(id)
         .bind(owner.as_str())

@@ -1,19 +1,24 @@
 //! The store: the records heatflex keeps and its work items, behind four small traits
-//! ([`Records`], [`EvaluationJobs`], [`UftpLog`], [`Accounts`]; [`Database`] is all four) that the SQLite
-//! [`Store`] implements and a PostgreSQL store will. Callers hand in and get back domain types;
-//! rows and JSON columns stay in here. Every business record is read and written under its
-//! [`Owner`]: another owner's record is simply not found. Work items are claimed with a
-//! [`Lease`]. Each request's records are written in one transaction.
-
-use std::path::Path;
-use std::str::FromStr;
+//! ([`Records`], [`EvaluationJobs`], [`UftpLog`], [`Accounts`]; [`Database`] is all four) that
+//! [`Store`] implements on SQLite (one file, the embedded default) and on PostgreSQL (the shared
+//! database of several replicas). Callers hand in and get back domain types; rows and JSON
+//! columns stay in here. Every business record is read and written under its [`Owner`]: another
+//! owner's record is simply not found. Work items are claimed with a [`Lease`]. Each request's
+//! records are written in one transaction.
+//!
+//! The SQL is one text for both backends (`$n` parameters, `ON CONFLICT`, `RETURNING`, times as
+//! RFC 3339 text that sorts as time); where the two must differ (how a writer waits its turn, how
+//! a claim skips rows another replica holds, where insertion order comes from) [`Backend`] says
+//! so. The schemas are two sets of migrations kept in step (`migrations/sqlite`,
+//! `migrations/postgres`; a test compares them).
 
 use chrono::NaiveDate;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
-use sqlx::SqlitePool;
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::AnyPool;
+use sqlx::any::AnyPoolOptions;
 
+pub use location::{Backend, DatabaseUrl};
 use crate::domain::access::{ApiToken, LinkKey};
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, Lease};
 use crate::domain::measurement::Measurement;
@@ -26,6 +31,7 @@ use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
 mod accounts;
 mod jobs;
+mod location;
 mod records;
 mod uftp;
 
@@ -36,8 +42,11 @@ type StoreResult<T> = Result<T, StoreError>;
 
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
 }
+
+type Transaction = sqlx::Transaction<'static, sqlx::Any>;
 
 /// Everything one FlexRequest produces, written together: the request (filed under
 /// `building_id`, the building it names or the first on its congestion point), its answer (with
@@ -310,31 +319,103 @@ fn encode<T: Serialize>(value: &T) -> StoreResult<String> {
 }
 
 impl Store {
-    /// Opens (creating if missing) and migrates the database file.
-    pub async fn open(path: &Path) -> StoreResult<Self> {
-        let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Normal)
-            .foreign_keys(true)
-            .busy_timeout(std::time::Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(options)
-            .await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Self { pool })
+    /// Connects to the database and brings its schema up to date: a SQLite file is created if
+    /// missing; a PostgreSQL database must exist (its tables are made on first start).
+    pub async fn open(url: &DatabaseUrl) -> StoreResult<Self> {
+        sqlx::any::install_default_drivers();
+        let backend = url.backend();
+        let pool = match backend {
+            Backend::Sqlite => {
+                AnyPoolOptions::new()
+                    .max_connections(4)
+                    .after_connect(|conn, _| {
+                        Box::pin(async move {
+                            // Readers do not wait for the writer; a writer waits its turn (up to
+                            // 10 s) instead of failing at once; a commit is durable at the next
+                            // checkpoint, which WAL makes safe against corruption.
+                            use sqlx::Executor;
+                            for pragma in [
+                                "PRAGMA journal_mode = WAL",
+                                "PRAGMA synchronous = NORMAL",
+                                "PRAGMA foreign_keys = ON",
+                                "PRAGMA busy_timeout = 10000",
+                            ] {
+                                conn.execute(pragma).await?;
+                            }
+                            Ok(())
+                        })
+                    })
+                    .connect(&url.connection_string())
+                    .await?
+            }
+            Backend::Postgres => {
+                AnyPoolOptions::new()
+                    .max_connections(8)
+                    .acquire_timeout(std::time::Duration::from_secs(10))
+                    .connect(&url.connection_string())
+                    .await?
+            }
+        };
+        let migrations = match backend {
+            Backend::Sqlite => sqlx::migrate!("./migrations/sqlite"),
+            Backend::Postgres => sqlx::migrate!("./migrations/postgres"),
+        };
+        // Replicas starting together migrate one at a time (the migrator takes a database lock).
+        migrations.run(&pool).await?;
+        Ok(Self { pool, backend })
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     pub async fn close(&self) {
         self.pool.close().await;
     }
 
-    /// A transaction that takes the write lock when it begins (`BEGIN IMMEDIATE`). A deferred
-    /// transaction that reads first and writes later fails at once (SQLITE_BUSY, no waiting) when
-    /// another connection wrote in between, as the lease-claiming workers do all the time; an
-    /// immediate one waits its turn under the busy timeout instead.
-    async fn write_tx(&self) -> StoreResult<sqlx::Transaction<'static, sqlx::Sqlite>> {
-        self.pool.begin_with("BEGIN IMMEDIATE").await
+    /// A transaction for a read followed by a write. On SQLite it takes the write lock when it
+    /// begins (`BEGIN IMMEDIATE`): a deferred transaction that reads first and writes later fails
+    /// at once (SQLITE_BUSY, no waiting) when another connection wrote in between, as the
+    /// lease-claiming workers do all the time; an immediate one waits its turn under the busy
+    /// timeout instead, and every such transaction runs alone. On PostgreSQL writers run side by
+    /// side: where a read decides a write, [`Store::exclusive_tx`] or a row lock keeps them apart.
+    async fn write_tx(&self) -> StoreResult<Transaction> {
+        match self.backend {
+            Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await,
+            Backend::Postgres => self.pool.begin().await,
+        }
+    }
+
+    /// A write transaction that runs alone among those with the same `key`, whichever replica
+    /// runs them (PostgreSQL: a transaction-scoped advisory lock on the key's hash; SQLite:
+    /// every write transaction runs alone already).
+    async fn exclusive_tx(&self, key: &str) -> StoreResult<Transaction> {
+        let mut tx = self.write_tx().await?;
+        if self.backend == Backend::Postgres {
+            sqlx::query("SELECT 1 FROM (SELECT pg_advisory_xact_lock(hashtext($1))) AS locked")
+                .bind(key)
+                .execute(&mut *tx)
+                .await?;
+        }
+        Ok(tx)
+    }
+
+    /// How a claim's `SELECT` skips rows that another replica's open claim holds (PostgreSQL);
+    /// SQLite runs one claim at a time and has no row locks.
+    fn skip_locked(&self) -> &'static str {
+        match self.backend {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE SKIP LOCKED",
+        }
+    }
+
+    /// The next insertion number of `table` (its `seq` column): one more than the largest on
+    /// SQLite, whose writers take turns; the table's sequence on PostgreSQL, whose concurrent
+    /// writers would otherwise pick the same number.
+    fn next_seq(&self, table: &str) -> String {
+        match self.backend {
+            Backend::Sqlite => format!("(SELECT COALESCE(MAX(seq), 0) + 1 FROM {table})"),
+            Backend::Postgres => format!("nextval('{table}_seq')"),
+        }
     }
 }

@@ -1,8 +1,8 @@
-//! The business records in SQLite: buildings, D-prognoses, FlexRequests with their answers,
+//! The business records: buildings, D-prognoses, FlexRequests with their answers,
 //! offers and orders, each row carrying its owner.
 
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 use super::{
     FlexRequestRecords, Inserted, OrderInserted, Records, Store, StoreResult, decode, encode, now,
@@ -14,7 +14,7 @@ use crate::domain::owner::Owner;
 use crate::domain::records::{Building, DPrognosis, FlexOffer, FlexOrder, StoredFlexRequest};
 use crate::domain::signals::SubmittedSignals;
 
-fn building_of_row(row: &SqliteRow) -> StoreResult<Building> {
+fn building_of_row(row: &AnyRow) -> StoreResult<Building> {
     Ok(Building {
         id: row.try_get("id")?,
         name: row.try_get("name")?,
@@ -30,7 +30,7 @@ fn building_of_row(row: &SqliteRow) -> StoreResult<Building> {
     })
 }
 
-fn stored_request(row: &SqliteRow) -> StoreResult<StoredFlexRequest> {
+fn stored_request(row: &AnyRow) -> StoreResult<StoredFlexRequest> {
     Ok(StoredFlexRequest {
         id: row.try_get("id")?,
         request: decode(row.try_get("request")?)?,
@@ -40,14 +40,16 @@ fn stored_request(row: &SqliteRow) -> StoreResult<StoredFlexRequest> {
 
 impl Store {
     async fn insert_prognosis_in(
-        tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+        &self,
+        tx: &mut super::Transaction,
         owner: &Owner,
         p: &DPrognosis,
     ) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO d_prognoses (id, owner, building_id, period, isp_duration, time_zone, source, policy, body, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
+        sqlx::query(&format!(
+            "INSERT INTO d_prognoses (id, owner, building_id, period, isp_duration, time_zone, source, policy, body, created_at, seq)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, {})",
+            self.next_seq("d_prognoses")
+        ))
         .bind(&p.id)
         .bind(owner.as_str())
         .bind(&p.building_id)
@@ -82,13 +84,18 @@ impl Store {
 #[async_trait::async_trait]
 impl Records for Store {
     async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
-        // One statement, so that two accounts registering on one congestion point at once cannot
-        // both get it.
-        let inserted = sqlx::query(
+        // The check and the insert in one statement, in a transaction that runs alone among those
+        // of its congestion point, so that two accounts registering on one congestion point at
+        // once (on any replicas) cannot both get it.
+        let mut tx = self
+            .exclusive_tx(&format!("congestion point {}", b.congestion_point))
+            .await?;
+        let inserted = sqlx::query(&format!(
             "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
-             SELECT ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM buildings)
-             WHERE NOT EXISTS (SELECT 1 FROM buildings WHERE congestion_point = ? AND owner <> ?)",
-        )
+             SELECT $1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, {}
+             WHERE NOT EXISTS (SELECT 1 FROM buildings WHERE congestion_point = $13 AND owner <> $14)",
+            self.next_seq("buildings")
+        ))
         .bind(&b.id)
         .bind(owner.as_str())
         .bind(&b.name)
@@ -103,15 +110,16 @@ impl Records for Store {
         .bind(&b.created_at)
         .bind(&b.congestion_point)
         .bind(owner.as_str())
-        .execute(&self.pool)
+        .execute(&mut *tx)
         .await?
         .rows_affected();
+        tx.commit().await?;
         Ok(inserted == 1)
     }
 
     async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
         let updated = sqlx::query(
-            "UPDATE buildings SET policy = ?, comfort_min_c = ?, comfort_max_c = ? WHERE id = ? AND owner = ?",
+            "UPDATE buildings SET policy = $1, comfort_min_c = $2, comfort_max_c = $3 WHERE id = $4 AND owner = $5",
         )
         .bind(&b.policy)
         .bind(b.comfort_min_c)
@@ -130,7 +138,7 @@ impl Records for Store {
         congestion_point: &str,
     ) -> StoreResult<Vec<Building>> {
         let rows = sqlx::query(
-            "SELECT * FROM buildings WHERE owner = ? AND congestion_point = ? ORDER BY seq",
+            "SELECT * FROM buildings WHERE owner = $1 AND congestion_point = $2 ORDER BY seq",
         )
         .bind(owner.as_str())
         .bind(congestion_point)
@@ -140,7 +148,7 @@ impl Records for Store {
     }
 
     async fn building(&self, owner: &Owner, id: &str) -> StoreResult<Option<Building>> {
-        let row = sqlx::query("SELECT * FROM buildings WHERE id = ? AND owner = ?")
+        let row = sqlx::query("SELECT * FROM buildings WHERE id = $1 AND owner = $2")
             .bind(id)
             .bind(owner.as_str())
             .fetch_optional(&self.pool)
@@ -155,13 +163,13 @@ impl Records for Store {
         offset: i64,
     ) -> StoreResult<(Vec<Building>, i64)> {
         let rows =
-            sqlx::query("SELECT * FROM buildings WHERE owner = ? ORDER BY seq LIMIT ? OFFSET ?")
+            sqlx::query("SELECT * FROM buildings WHERE owner = $1 ORDER BY seq LIMIT $2 OFFSET $3")
                 .bind(owner.as_str())
                 .bind(limit)
                 .bind(offset)
                 .fetch_all(&self.pool)
                 .await?;
-        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM buildings WHERE owner = ?")
+        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM buildings WHERE owner = $1")
             .bind(owner.as_str())
             .fetch_one(&self.pool)
             .await?;
@@ -176,7 +184,7 @@ impl Records for Store {
         congestion_point: &str,
     ) -> StoreResult<Option<(Owner, String)>> {
         let row = sqlx::query(
-            "SELECT owner, id FROM buildings WHERE congestion_point = ? ORDER BY seq LIMIT 1",
+            "SELECT owner, id FROM buildings WHERE congestion_point = $1 ORDER BY seq LIMIT 1",
         )
         .bind(congestion_point)
         .fetch_optional(&self.pool)
@@ -191,13 +199,13 @@ impl Records for Store {
 
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()> {
         let mut tx = self.write_tx().await?;
-        Self::insert_prognosis_in(&mut tx, owner, p).await?;
+        self.insert_prognosis_in(&mut tx, owner, p).await?;
         tx.commit().await
     }
 
     async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>> {
         self.owned_body(
-            "SELECT body FROM d_prognoses WHERE id = ? AND owner = ?",
+            "SELECT body FROM d_prognoses WHERE id = $1 AND owner = $2",
             owner,
             id,
         )
@@ -213,8 +221,8 @@ impl Records for Store {
     ) -> StoreResult<Vec<DPrognosis>> {
         let bodies: Vec<String> = sqlx::query_scalar(
             "SELECT body FROM d_prognoses
-             WHERE owner = ? AND building_id = ? AND period = ? AND isp_duration = ?
-             ORDER BY created_at DESC, rowid DESC LIMIT 50",
+             WHERE owner = $1 AND building_id = $2 AND period = $3 AND isp_duration = $4
+             ORDER BY created_at DESC, seq DESC LIMIT 50",
         )
         .bind(owner.as_str())
         .bind(building_id)
@@ -231,7 +239,7 @@ impl Records for Store {
         id: &str,
     ) -> StoreResult<Option<StoredFlexRequest>> {
         let row =
-            sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = ? AND owner = ?")
+            sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = $1 AND owner = $2")
                 .bind(id)
                 .bind(owner.as_str())
                 .fetch_optional(&self.pool)
@@ -247,7 +255,7 @@ impl Records for Store {
     ) -> StoreResult<Option<StoredFlexRequest>> {
         let row = sqlx::query(
             "SELECT id, request, answer FROM flex_requests
-             WHERE sender = ? AND message_id = ? AND owner = ?",
+             WHERE sender = $1 AND message_id = $2 AND owner = $3",
         )
         .bind(sender)
         .bind(message_id)
@@ -264,7 +272,7 @@ impl Records for Store {
     ) -> StoreResult<Inserted> {
         let mut tx = self.write_tx().await?;
         for p in &r.new_prognoses {
-            Self::insert_prognosis_in(&mut tx, owner, p).await?;
+            self.insert_prognosis_in(&mut tx, owner, p).await?;
         }
         let result = if r.answer.accepted() {
             "Accepted"
@@ -273,7 +281,7 @@ impl Records for Store {
         };
         let inserted = sqlx::query(
             "INSERT INTO flex_requests (id, owner, sender, message_id, building_id, request, answer, result, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (sender, message_id) DO NOTHING",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (sender, message_id) DO NOTHING",
         )
         .bind(&r.answer.id)
         .bind(owner.as_str())
@@ -300,7 +308,7 @@ impl Records for Store {
         if let Some(offer) = &r.answer.offer {
             sqlx::query(
                 "INSERT INTO flex_offers (id, owner, flex_request_id, d_prognosis_id, expiration_date_time, body, created_at)
-                 VALUES (?, ?, ?, ?, ?, ?, ?)",
+                 VALUES ($1, $2, $3, $4, $5, $6, $7)",
             )
             .bind(&offer.id)
             .bind(owner.as_str())
@@ -318,7 +326,7 @@ impl Records for Store {
 
     async fn offer(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOffer>> {
         self.owned_body(
-            "SELECT body FROM flex_offers WHERE id = ? AND owner = ?",
+            "SELECT body FROM flex_offers WHERE id = $1 AND owner = $2",
             owner,
             id,
         )
@@ -328,7 +336,7 @@ impl Records for Store {
     async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<OrderInserted> {
         let rows = sqlx::query(
             "INSERT INTO flex_orders (id, owner, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (flex_offer_id) DO NOTHING",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (flex_offer_id) DO NOTHING",
         )
         .bind(&order.id)
         .bind(owner.as_str())
@@ -346,7 +354,7 @@ impl Records for Store {
         }
         let taken = self
             .owned_body(
-                "SELECT body FROM flex_orders WHERE flex_offer_id = ? AND owner = ?",
+                "SELECT body FROM flex_orders WHERE flex_offer_id = $1 AND owner = $2",
                 owner,
                 &order.flex_offer_id,
             )
@@ -358,7 +366,7 @@ impl Records for Store {
     async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()> {
         sqlx::query(
             "INSERT INTO measurements (id, owner, building_id, measured_at, indoor_c, tank_c, power_w, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(&m.id)
         .bind(owner.as_str())
@@ -380,7 +388,7 @@ impl Records for Store {
         before: chrono::DateTime<chrono::Utc>,
     ) -> StoreResult<Option<Measurement>> {
         let row = sqlx::query(
-            "SELECT * FROM measurements WHERE owner = ? AND building_id = ? AND measured_at < ?
+            "SELECT * FROM measurements WHERE owner = $1 AND building_id = $2 AND measured_at < $3
              ORDER BY measured_at DESC LIMIT 1",
         )
         .bind(owner.as_str())
@@ -408,7 +416,7 @@ impl Records for Store {
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool> {
         let mut tx = self.write_tx().await?;
         let existed: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM signals WHERE owner = ? AND zone = ? AND date = ?")
+            sqlx::query_scalar("SELECT 1 FROM signals WHERE owner = $1 AND zone = $2 AND date = $3")
                 .bind(owner.as_str())
                 .bind(&s.zone)
                 .bind(s.date.to_string())
@@ -416,7 +424,7 @@ impl Records for Store {
                 .await?;
         sqlx::query(
             "INSERT INTO signals (owner, zone, date, price_sek_per_kwh, co2_g_per_kwh, created_at, updated_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?)
+             VALUES ($1, $2, $3, $4, $5, $6, $7)
              ON CONFLICT (owner, zone, date) DO UPDATE SET price_sek_per_kwh = excluded.price_sek_per_kwh,
                  co2_g_per_kwh = excluded.co2_g_per_kwh, updated_at = excluded.updated_at",
         )
@@ -442,7 +450,7 @@ impl Records for Store {
     ) -> StoreResult<Vec<SubmittedSignals>> {
         let rows = sqlx::query(
             "SELECT zone, date, price_sek_per_kwh, co2_g_per_kwh, updated_at FROM signals
-             WHERE owner = ? AND zone = ? AND date BETWEEN ? AND ? ORDER BY date",
+             WHERE owner = $1 AND zone = $2 AND date BETWEEN $3 AND $4 ORDER BY date",
         )
         .bind(owner.as_str())
         .bind(zone)
@@ -472,7 +480,7 @@ impl Records for Store {
 
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>> {
         self.owned_body(
-            "SELECT body FROM flex_orders WHERE id = ? AND owner = ?",
+            "SELECT body FROM flex_orders WHERE id = $1 AND owner = $2",
             owner,
             id,
         )

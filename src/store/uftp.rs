@@ -1,15 +1,15 @@
-//! The UFTP tables in SQLite: the participant registry and the message log, which is also the
+//! The UFTP tables: the participant registry and the message log, which is also the
 //! outbox, claimed per peer.
 
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 use super::{Store, StoreError, UftpLog, lease_end, now};
 use crate::domain::jobs::Lease;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
-impl<'r> sqlx::FromRow<'r, SqliteRow> for Participant {
-    fn from_row(r: &'r SqliteRow) -> Result<Self, StoreError> {
+impl<'r> sqlx::FromRow<'r, AnyRow> for Participant {
+    fn from_row(r: &'r AnyRow) -> Result<Self, StoreError> {
         Ok(Self {
             domain: r.try_get("domain")?,
             role: r.try_get("role")?,
@@ -21,8 +21,8 @@ impl<'r> sqlx::FromRow<'r, SqliteRow> for Participant {
     }
 }
 
-impl<'r> sqlx::FromRow<'r, SqliteRow> for UftpMessage {
-    fn from_row(r: &'r SqliteRow) -> Result<Self, StoreError> {
+impl<'r> sqlx::FromRow<'r, AnyRow> for UftpMessage {
+    fn from_row(r: &'r AnyRow) -> Result<Self, StoreError> {
         Ok(Self {
             seq: r.try_get("seq")?,
             direction: r.try_get("direction")?,
@@ -61,7 +61,7 @@ impl Store {
             "INSERT INTO uftp_messages (direction, peer_domain, peer_role, message_type, message_id,
                  conversation_id, reference_message_id, record_id, congestion_point, period,
                  isp_duration, xml, status, next_attempt_at, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15)
              ON CONFLICT (direction, peer_domain, message_id) DO NOTHING RETURNING seq",
         )
         .bind(direction)
@@ -97,7 +97,7 @@ impl UftpLog for Store {
     ) -> Result<bool, StoreError> {
         let mut tx = self.write_tx().await?;
         let existed: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM participants WHERE domain = ? AND role = ?")
+            sqlx::query_scalar("SELECT 1 FROM participants WHERE domain = $1 AND role = $2")
                 .bind(domain)
                 .bind(role)
                 .fetch_optional(&mut *tx)
@@ -105,7 +105,7 @@ impl UftpLog for Store {
         let at = now();
         sqlx::query(
             "INSERT INTO participants (domain, role, public_key, endpoint, created_at, updated_at)
-             VALUES (?, ?, ?, ?, ?, ?)
+             VALUES ($1, $2, $3, $4, $5, $6)
              ON CONFLICT (domain, role) DO UPDATE SET public_key = excluded.public_key,
                  endpoint = excluded.endpoint, updated_at = excluded.updated_at",
         )
@@ -126,7 +126,7 @@ impl UftpLog for Store {
         domain: &str,
         role: &str,
     ) -> Result<Option<Participant>, StoreError> {
-        sqlx::query_as("SELECT * FROM participants WHERE domain = ? AND role = ?")
+        sqlx::query_as("SELECT * FROM participants WHERE domain = $1 AND role = $2")
             .bind(domain)
             .bind(role)
             .fetch_optional(&self.pool)
@@ -140,7 +140,7 @@ impl UftpLog for Store {
     }
 
     async fn delete_participant(&self, domain: &str, role: &str) -> Result<bool, StoreError> {
-        let rows = sqlx::query("DELETE FROM participants WHERE domain = ? AND role = ?")
+        let rows = sqlx::query("DELETE FROM participants WHERE domain = $1 AND role = $2")
             .bind(domain)
             .bind(role)
             .execute(&self.pool)
@@ -168,8 +168,8 @@ impl UftpLog for Store {
         record_id: Option<&str>,
     ) -> Result<(), StoreError> {
         sqlx::query(
-            "UPDATE uftp_messages SET status = 'processed', result = ?, rejection_reason = ?,
-                 record_id = COALESCE(?, record_id) WHERE seq = ?",
+            "UPDATE uftp_messages SET status = 'processed', result = $1, rejection_reason = $2,
+                 record_id = COALESCE($3, record_id) WHERE seq = $4",
         )
         .bind(result)
         .bind(reason)
@@ -199,9 +199,11 @@ impl UftpLog for Store {
 
     async fn claim_outbox(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
         let t = now();
-        let mut tx = self.write_tx().await?;
+        // Claims run one at a time across replicas: each takes and releases several peers' leases,
+        // and two claims interleaving could each wait for a lease row the other holds.
+        let mut tx = self.exclusive_tx("outbox claim").await?;
         sqlx::query(
-            "DELETE FROM outbox_leases WHERE lease_until < ?1 OR (lease_owner = ?2 AND peer_domain NOT IN
+            "DELETE FROM outbox_leases WHERE lease_until < $1 OR (lease_owner = $2 AND peer_domain NOT IN
                  (SELECT peer_domain FROM uftp_messages WHERE direction = 'out' AND status = 'pending'))",
         )
         .bind(&t)
@@ -210,7 +212,7 @@ impl UftpLog for Store {
         .await?;
         sqlx::query(
             "INSERT INTO outbox_leases (peer_domain, lease_owner, lease_until)
-             SELECT DISTINCT peer_domain, ?1, ?2 FROM uftp_messages WHERE direction = 'out' AND status = 'pending'
+             SELECT DISTINCT peer_domain, $1, $2 FROM uftp_messages WHERE direction = 'out' AND status = 'pending'
              ON CONFLICT (peer_domain) DO UPDATE SET lease_until = excluded.lease_until
                  WHERE outbox_leases.lease_owner = excluded.lease_owner",
         )
@@ -220,7 +222,7 @@ impl UftpLog for Store {
         .await?;
         let heads = sqlx::query_as(
             "SELECT m.* FROM uftp_messages m JOIN outbox_leases l ON l.peer_domain = m.peer_domain
-             WHERE l.lease_owner = ? AND m.direction = 'out' AND m.status = 'pending'
+             WHERE l.lease_owner = $1 AND m.direction = 'out' AND m.status = 'pending'
                AND m.seq = (SELECT MIN(seq) FROM uftp_messages o WHERE o.direction = 'out'
                             AND o.status = 'pending' AND o.peer_domain = m.peer_domain
                             AND o.peer_role = m.peer_role)
@@ -236,7 +238,7 @@ impl UftpLog for Store {
     async fn delivered(&self, seq: i64) -> Result<(), StoreError> {
         sqlx::query(
             "UPDATE uftp_messages SET status = 'delivered', attempts = attempts + 1,
-                 delivered_at = ?, next_attempt_at = NULL, last_error = NULL WHERE seq = ?",
+                 delivered_at = $1, next_attempt_at = NULL, last_error = NULL WHERE seq = $2",
         )
         .bind(now())
         .bind(seq)
@@ -253,9 +255,9 @@ impl UftpLog for Store {
         next_attempt_at: Option<&str>,
     ) -> Result<(), StoreError> {
         sqlx::query(
-            "UPDATE uftp_messages SET attempts = attempts + 1, last_error = ?,
-                 next_attempt_at = ?, status = CASE WHEN ? IS NULL THEN 'failed' ELSE status END
-             WHERE seq = ?",
+            "UPDATE uftp_messages SET attempts = attempts + 1, last_error = $1,
+                 next_attempt_at = $2, status = CASE WHEN $3 IS NULL THEN 'failed' ELSE status END
+             WHERE seq = $4",
         )
         .bind(error)
         .bind(next_attempt_at)
@@ -273,7 +275,7 @@ impl UftpLog for Store {
         message_id: &str,
     ) -> Result<Option<UftpMessage>, StoreError> {
         sqlx::query_as(
-            "SELECT * FROM uftp_messages WHERE direction = 'out' AND peer_domain = ? AND message_id = ?",
+            "SELECT * FROM uftp_messages WHERE direction = 'out' AND peer_domain = $1 AND message_id = $2",
         )
         .bind(peer_domain)
         .bind(message_id)
@@ -290,8 +292,8 @@ impl UftpLog for Store {
         reason: Option<&str>,
     ) -> Result<bool, StoreError> {
         let rows = sqlx::query(
-            "UPDATE uftp_messages SET result = ?, rejection_reason = ?
-             WHERE direction = 'out' AND peer_domain = ? AND message_id = ?",
+            "UPDATE uftp_messages SET result = $1, rejection_reason = $2
+             WHERE direction = 'out' AND peer_domain = $3 AND message_id = $4",
         )
         .bind(result)
         .bind(reason)
@@ -313,7 +315,7 @@ impl UftpLog for Store {
     ) -> Result<Option<UftpMessage>, StoreError> {
         sqlx::query_as(
             "SELECT * FROM uftp_messages WHERE direction = 'out' AND message_type = 'D-Prognosis'
-               AND peer_domain = ? AND congestion_point = ? AND period = ? AND isp_duration = ?
+               AND peer_domain = $1 AND congestion_point = $2 AND period = $3 AND isp_duration = $4
              ORDER BY seq DESC LIMIT 1",
         )
         .bind(peer_domain)
@@ -332,8 +334,8 @@ impl UftpLog for Store {
         offset: i64,
     ) -> Result<Vec<UftpMessage>, StoreError> {
         sqlx::query_as(
-            "SELECT * FROM uftp_messages WHERE (?1 IS NULL OR conversation_id = ?1)
-             ORDER BY seq LIMIT ?2 OFFSET ?3",
+            "SELECT * FROM uftp_messages WHERE ($1 IS NULL OR conversation_id = $1)
+             ORDER BY seq LIMIT $2 OFFSET $3",
         )
         .bind(conversation_id)
         .bind(limit)

@@ -1,10 +1,12 @@
 //! Shared by the black-box tests: the shipped policies (and the training pipeline's smoke run for
-//! the one test of it), a server started in-process on 127.0.0.1 port 0 with a fresh SQLite file
-//! or as its own process, the DSO peer (`peer`) and a headless Chromium (`browser`).
+//! the one test of it), a server started in-process on 127.0.0.1 port 0 with a fresh database
+//! (a SQLite file, or PostgreSQL with `HEATFLEX_TEST_DB=postgres`: `db`) or as its own process,
+//! the DSO peer (`peer`) and a headless Chromium (`browser`).
 
 #![allow(dead_code)]
 
 pub mod browser;
+pub mod db;
 pub mod peer;
 
 use std::path::{Path, PathBuf};
@@ -72,7 +74,7 @@ pub fn shipped_policies() -> PathBuf {
 /// `local`); `anonymous` sends no credentials.
 pub struct TestApp {
     pub base: String,
-    pub db: PathBuf,
+    pub db: heatflex::store::DatabaseUrl,
     pub client: reqwest::Client,
     pub anonymous: reqwest::Client,
     /// The first start's admin token of account `local`.
@@ -90,11 +92,20 @@ pub async fn spawn_app(db: &Path, policies: Option<PathBuf>, service: ServiceSet
     .await
 }
 
-/// A server with the given settings (bound to 127.0.0.1:0 whatever `settings.bind` says).
+/// A server with the given settings (bound to 127.0.0.1:0 whatever `settings.bind` says; on
+/// the test backend's database for the SQLite file `settings.database` names, with the admin
+/// token next to that file).
 pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
     settings.bind = "127.0.0.1:0".parse().unwrap();
+    let file = settings
+        .database
+        .sqlite_path()
+        .expect("tests name a SQLite file")
+        .to_path_buf();
+    let token_path = heatflex::startup::admin_token_path(&file);
+    settings.database = db::database(&file);
+    settings.admin_token_file = Some(token_path.clone());
     let db = settings.database.clone();
-    let db = db.as_path();
     let app = Application::build(settings).await.expect("application");
     let listener = tokio::net::TcpListener::bind(app.settings.bind)
         .await
@@ -108,13 +119,13 @@ pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
         .await
         .unwrap();
     });
-    let token = std::fs::read_to_string(heatflex::startup::admin_token_path(db))
+    let token = std::fs::read_to_string(&token_path)
         .expect("the first start leaves an admin token next to the database")
         .trim()
         .to_owned();
     TestApp {
         base,
-        db: db.to_path_buf(),
+        db,
         client: client_with_token(&token),
         anonymous: reqwest::Client::new(),
         token,
@@ -128,7 +139,7 @@ pub fn heatflex(app: &TestApp, args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
         .args(args)
         .arg("--db")
-        .arg(&app.db)
+        .arg(db::db_arg(&app.db))
         .output()
         .unwrap();
     (
@@ -250,9 +261,12 @@ impl ServerProcess {
     /// A server on `port` (so that it can be started again where its peers expect it), with
     /// extra environment variables (its UFTP identity, for one).
     pub async fn launch(db: &Path, port: u16, env: &[(&str, String)]) -> Self {
+        let token_path = heatflex::startup::admin_token_path(db);
         let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
             .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
-            .arg(db)
+            .arg(db::db_arg(&db::database(db)))
+            .arg("--admin-token-file")
+            .arg(&token_path)
             .env("HEATFLEX_POLICIES", shipped_policies())
             .envs(env.iter().map(|(k, v)| (k, v)))
             .stdout(std::process::Stdio::null())
@@ -262,8 +276,7 @@ impl ServerProcess {
         let base = format!("http://127.0.0.1:{port}");
         for _ in 0..300 {
             if reqwest::get(format!("{base}/health")).await.is_ok() {
-                let token = std::fs::read_to_string(heatflex::startup::admin_token_path(db))
-                    .expect("the first start's token");
+                let token = std::fs::read_to_string(&token_path).expect("the first start's token");
                 return Self {
                     child,
                     base,
@@ -337,4 +350,21 @@ pub fn flex_request_for(building: &str) -> serde_json::Value {
         "building_id": building,
         "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
     })
+}
+
+/// A connection pool on a test's database, for checks of what was written.
+pub async fn raw_pool(db: &heatflex::store::DatabaseUrl) -> sqlx::AnyPool {
+    sqlx::any::install_default_drivers();
+    sqlx::AnyPool::connect(&db.connection_string()).await.unwrap()
+}
+
+/// The number of rows of a table.
+pub async fn count_rows(db: &heatflex::store::DatabaseUrl, table: &str) -> i64 {
+    let pool = raw_pool(db).await;
+    let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM {table}"))
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    n
 }
