@@ -8,4 +8,9 @@ cd "$(dirname "$0")/.."
 # Library, binary and integration tests. The workspace has no doc examples, and rustdoc was seen
 # reading a stale .rmeta of pyo3 after clippy's and maturin's builds in the same target folder.
 cargo test --workspace --locked --lib --bins --tests "$@"
+# The black-box suite once more on PostgreSQL (each test process starts a throw-away cluster on
+# 127.0.0.1; the schema and two-replica tests above run on it already).
+HEATFLEX_TEST_DB=postgres cargo test --locked \
+  --test api --test api_evaluations --test auth --test crash --test metrics \
+  --test service --test store --test uftp --test contract "$@"
 .venv/bin/python -m pytest training/tests -q

@@ -69,6 +69,7 @@ pub fn router(state: AppState, settings: &Settings) -> axum::Router {
     );
     router
         .merge(SwaggerUi::new("/docs").external_url_unchecked("/api-docs/openapi.json", document))
+        .layer(axum::middleware::from_fn(http::refuse_nul_in_path))
         .layer(authenticate)
         .layer(axum::middleware::from_fn(http::record_metrics))
         .layer(DefaultBodyLimit::max(settings.limits.body_limit_bytes))

@@ -1,7 +1,7 @@
-//! Background workers of a running server: the season-evaluation worker and the UFTP outbox (and,
-//! on start, the processing of UFTP messages received before a restart). Both take their work from
-//! the store under a lease, so several processes on one database share it and a dead one's work is
-//! taken over.
+//! Background workers of a running server: the season-evaluation worker, the UFTP outbox and the
+//! take-over of UFTP messages a stopped process received but did not finish. All take their work
+//! from the store under a lease, so several processes on one database share it and a dead one's
+//! work is taken over.
 
 use std::time::Duration;
 
@@ -18,13 +18,9 @@ pub struct Workers {
 pub async fn start(services: Services, uftp: UftpState) -> anyhow::Result<Workers> {
     let mut tasks = vec![tokio::spawn(run_evaluations(services))];
     if uftp.agent.is_some() {
-        let resumed = agent::resume(&uftp).await?;
-        if resumed > 0 {
-            tracing::info!(
-                resumed,
-                "UFTP messages received before the restart are processed again"
-            );
-        }
+        // Received messages of a stopped process (this one before a restart, or another
+        // replica) are taken over once their lease expires; the outbox is claimed per peer.
+        tasks.push(tokio::spawn(agent::run_inbound_takeover(uftp.clone())));
         tasks.push(tokio::spawn(agent::run_outbox(uftp)));
     }
     Ok(Workers { tasks })

@@ -229,7 +229,7 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
     let pool = raw(&db).await;
     for id in &acknowledged {
         let n: i64 = sqlx::query_scalar(
-            "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'in' AND message_id = ?",
+            "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'in' AND message_id = $1",
         )
         .bind(id)
         .fetch_one(&pool)

@@ -853,7 +853,15 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
         xml,
         ..Default::default()
     };
-    assert!(store.insert_inbound(&logged_in).await.unwrap().is_some());
+    // Held by a process that stopped: its lease has run out.
+    let stopped = heatflex::domain::jobs::Lease::for_this_process("stopped", Duration::ZERO);
+    assert!(
+        store
+            .insert_inbound(&logged_in, &stopped)
+            .await
+            .unwrap()
+            .is_some()
+    );
     store.close().await;
 
     let app = uftp_app(&db, None, &agr_key, RateLimit::default()).await;

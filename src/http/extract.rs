@@ -1,6 +1,8 @@
 //! A JSON body extractor whose failures are problem+json naming the field (via the JSON path
 //! of the first error), with the content type and size checked first, and a query extractor
-//! that does the same for query parameters.
+//! that does the same for query parameters. Neither lets text with U+0000 (NUL) through: no
+//! field needs it and PostgreSQL cannot store it, so it is refused here, by name, on every
+//! backend alike.
 
 use axum::body::Bytes;
 use axum::extract::{FromRequest, FromRequestParts, Request};
@@ -9,6 +11,43 @@ use axum::http::request::Parts;
 use serde::de::DeserializeOwned;
 
 use super::problem::AppError;
+
+const NUL_DETAIL: &str = "text must not contain U+0000 (NUL)";
+
+/// The JSON path (`a.b[0].c`) of the first string, or object key, that holds U+0000. JSON can
+/// only write it as the escape `\u0000`, so a body without those six bytes is not parsed again.
+fn nul_path(body: &[u8]) -> Option<String> {
+    fn walk(value: &serde_json::Value, path: &str) -> Option<String> {
+        let at = |key: &str| {
+            if path.is_empty() {
+                key.to_owned()
+            } else {
+                format!("{path}.{key}")
+            }
+        };
+        match value {
+            serde_json::Value::String(s) if s.contains('\0') => {
+                Some(if path.is_empty() { "body".into() } else { path.into() })
+            }
+            serde_json::Value::Array(items) => items
+                .iter()
+                .enumerate()
+                .find_map(|(i, v)| walk(v, &format!("{}[{i}]", if path.is_empty() { "body" } else { path }))),
+            serde_json::Value::Object(fields) => fields.iter().find_map(|(k, v)| {
+                if k.contains('\0') {
+                    Some(at(&k.replace('\0', "\\u0000")))
+                } else {
+                    walk(v, &at(k))
+                }
+            }),
+            _ => None,
+        }
+    }
+    if !body.windows(6).any(|w| w == b"\\u0000") {
+        return None;
+    }
+    walk(&serde_json::from_slice(body).ok()?, "")
+}
 
 /// A JSON request body of type `T`.
 pub struct ValidJson<T>(pub T);
@@ -35,7 +74,13 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ValidJson<T> {
         }
         let de = &mut serde_json::Deserializer::from_slice(&bytes);
         match serde_path_to_error::deserialize(de) {
-            Ok(v) => Ok(ValidJson(v)),
+            Ok(v) => match nul_path(&bytes) {
+                None => Ok(ValidJson(v)),
+                Some(field) => Err(AppError::invalid(
+                    field.clone(),
+                    format!("`{field}`: {NUL_DETAIL}"),
+                )),
+            },
             Err(e) => {
                 let path = e.path().to_string();
                 let inner = e.into_inner();
@@ -75,6 +120,14 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ValidQuery<T> 
 
     async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
         let query = parts.uri.query().unwrap_or("");
+        if let Some((name, _)) = form_urlencoded::parse(query.as_bytes())
+            .find(|(name, value)| name.contains('\0') || value.contains('\0'))
+        {
+            return Err(AppError::invalid(
+                name.to_string(),
+                format!("query parameter `{name}`: {NUL_DETAIL}"),
+            ));
+        }
         let de = serde_urlencoded::Deserializer::new(form_urlencoded::parse(query.as_bytes()));
         serde_path_to_error::deserialize(de)
             .map(ValidQuery)
@@ -90,5 +143,23 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ValidQuery<T> 
                     format!("query parameter `{field}`: {}", e.into_inner()),
                 )
             })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nul_path;
+
+    #[test]
+    fn nul_is_found_where_it_is() {
+        assert_eq!(nul_path(br#"{"name": "a\u0000b"}"#).as_deref(), Some("name"));
+        assert_eq!(
+            nul_path(br#"{"isps": [{"x": "ok"}, {"y": "\u0000"}]}"#).as_deref(),
+            Some("isps[1].y")
+        );
+        assert_eq!(nul_path(br#"{"a": {"b": "\u0000"}}"#).as_deref(), Some("a.b"));
+        // An escaped backslash followed by "u0000" is six printable characters, not NUL.
+        assert_eq!(nul_path(br#"{"name": "a\\u0000b"}"#), None);
+        assert_eq!(nul_path(br#"{"name": "plain"}"#), None);
     }
 }

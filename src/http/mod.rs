@@ -43,3 +43,21 @@ pub async fn record_metrics(
     );
     response
 }
+
+/// A path with U+0000 (`%00`) names nothing: no identifier holds it (the extractors refuse it in
+/// bodies and queries), and PostgreSQL could not even compare it. 404 before any handler looks.
+pub async fn refuse_nul_in_path(
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    // `%00` is the only way a URI can carry NUL; a literal "%00" in a name is sent as `%2500`.
+    if request.uri().path().contains("%00") {
+        let path = request.uri().path().to_owned();
+        return problem::AppError::from(crate::service::ServiceError::not_found(
+            "resource", path, None,
+        ))
+        .into_response();
+    }
+    next.run(request).await
+}

@@ -210,8 +210,9 @@ pub trait UftpLog: Send + Sync {
     async fn participant(&self, domain: &str, role: &str) -> StoreResult<Option<Participant>>;
     async fn participants(&self) -> StoreResult<Vec<Participant>>;
     async fn delete_participant(&self, domain: &str, role: &str) -> StoreResult<bool>;
-    /// Logs a received message; `None` when the sender already sent this MessageID.
-    async fn insert_inbound(&self, m: &NewUftpMessage) -> StoreResult<Option<i64>>;
+    /// Logs a received message, held under `lease` while this worker processes it; `None` when
+    /// the sender already sent this MessageID.
+    async fn insert_inbound(&self, m: &NewUftpMessage, lease: &Lease) -> StoreResult<Option<i64>>;
     /// Queues a message for delivery; `None` when a message with its MessageID is already queued
     /// for that peer (the same reply made again when a message is processed again after a crash).
     async fn enqueue_outbound(&self, m: &NewUftpMessage) -> StoreResult<Option<i64>>;
@@ -223,8 +224,9 @@ pub trait UftpLog: Send + Sync {
         reason: Option<&str>,
         record_id: Option<&str>,
     ) -> StoreResult<()>;
-    /// Received messages whose processing did not finish (the service stopped first).
-    async fn unprocessed_inbound(&self) -> StoreResult<Vec<UftpMessage>>;
+    /// Takes over received messages whose processing did not finish and whose lease has expired
+    /// (the worker that received them stopped first), in order.
+    async fn claim_inbound(&self, lease: &Lease) -> StoreResult<Vec<UftpMessage>>;
     /// Claims every peer with pending messages that no other worker holds (or whose holder's
     /// lease expired), releases this worker's peers with nothing pending, and returns the oldest
     /// pending message of each peer this worker now holds.

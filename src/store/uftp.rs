@@ -55,13 +55,14 @@ impl Store {
         direction: &str,
         status: &str,
         m: &NewUftpMessage,
+        lease: Option<&Lease>,
     ) -> Result<Option<i64>, StoreError> {
         let at = now();
         let seq: Option<i64> = sqlx::query_scalar(
             "INSERT INTO uftp_messages (direction, peer_domain, peer_role, message_type, message_id,
                  conversation_id, reference_message_id, record_id, congestion_point, period,
-                 isp_duration, xml, status, next_attempt_at, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15)
+                 isp_duration, xml, status, next_attempt_at, created_at, lease_owner, lease_until)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17)
              ON CONFLICT (direction, peer_domain, message_id) DO NOTHING RETURNING seq",
         )
         .bind(direction)
@@ -79,6 +80,8 @@ impl Store {
         .bind(status)
         .bind((direction == "out").then(|| at.clone()))
         .bind(&at)
+        .bind(lease.map(|l| l.holder.as_str()))
+        .bind(lease.map(lease_end))
         .fetch_optional(&self.pool)
         .await?;
         Ok(seq)
@@ -149,14 +152,17 @@ impl UftpLog for Store {
         Ok(rows == 1)
     }
 
-    /// Logs a received message; `None` when the sender already sent this MessageID.
-    async fn insert_inbound(&self, m: &NewUftpMessage) -> Result<Option<i64>, StoreError> {
-        self.insert_message("in", "received", m).await
+    async fn insert_inbound(
+        &self,
+        m: &NewUftpMessage,
+        lease: &Lease,
+    ) -> Result<Option<i64>, StoreError> {
+        self.insert_message("in", "received", m, Some(lease)).await
     }
 
     /// Queues a message for delivery, once per MessageID and peer.
     async fn enqueue_outbound(&self, m: &NewUftpMessage) -> Result<Option<i64>, StoreError> {
-        self.insert_message("out", "pending", m).await
+        self.insert_message("out", "pending", m, None).await
     }
 
     /// Records heatflex's answer to a received message.
@@ -169,7 +175,8 @@ impl UftpLog for Store {
     ) -> Result<(), StoreError> {
         sqlx::query(
             "UPDATE uftp_messages SET status = 'processed', result = $1, rejection_reason = $2,
-                 record_id = COALESCE($3, record_id) WHERE seq = $4",
+                 record_id = COALESCE($3, record_id), lease_owner = NULL, lease_until = NULL
+             WHERE seq = $4",
         )
         .bind(result)
         .bind(reason)
@@ -180,13 +187,22 @@ impl UftpLog for Store {
         Ok(())
     }
 
-    /// Received messages whose processing did not finish (the service stopped first).
-    async fn unprocessed_inbound(&self) -> Result<Vec<UftpMessage>, StoreError> {
-        sqlx::query_as(
-            "SELECT * FROM uftp_messages WHERE direction = 'in' AND status = 'received' ORDER BY seq",
+    async fn claim_inbound(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
+        // One statement: on PostgreSQL a replica claiming at the same time waits for the rows
+        // this one updates, then finds their leases current and leaves them.
+        let t = now();
+        let mut claimed: Vec<UftpMessage> = sqlx::query_as(
+            "UPDATE uftp_messages SET lease_owner = $1, lease_until = $2
+             WHERE direction = 'in' AND status = 'received' AND (lease_until IS NULL OR lease_until < $3)
+             RETURNING *",
         )
+        .bind(&lease.holder)
+        .bind(lease_end(lease))
+        .bind(&t)
         .fetch_all(&self.pool)
-        .await
+        .await?;
+        claimed.sort_by_key(|m| m.seq);
+        Ok(claimed)
     }
 
     async fn outbox_depth(&self) -> Result<i64, StoreError> {

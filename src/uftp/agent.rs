@@ -131,6 +131,8 @@ struct Bucket {
 /// The running participant: settings, the HTTP client of the outbox, rate limits.
 pub struct Agent {
     pub settings: UftpSettings,
+    /// What this process holds the messages it received under while it processes them.
+    pub inbound_lease: Lease,
     http: reqwest::Client,
     wake: tokio::sync::Notify,
     buckets: Mutex<HashMap<String, Bucket>>,
@@ -143,6 +145,7 @@ impl Agent {
             .build()?;
         Ok(Self {
             settings,
+            inbound_lease: Lease::for_this_process("inbound", INBOUND_LEASE),
             http,
             wake: tokio::sync::Notify::new(),
             buckets: Mutex::new(HashMap::new()),
@@ -391,8 +394,12 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
 }
 
 /// Re-processes messages received before a restart whose processing had not finished.
-pub async fn resume(state: &AppState) -> Result<usize, sqlx::Error> {
-    let pending = state.services.db.unprocessed_inbound().await?;
+pub async fn take_over_inbound(state: &AppState) -> Result<usize, sqlx::Error> {
+    let pending = state
+        .services
+        .db
+        .claim_inbound(&agent(state).inbound_lease)
+        .await?;
     let n = pending.len();
     for row in pending {
         let Some(role) = Role::parse(&row.peer_role) else {
@@ -894,6 +901,28 @@ fn ordered_option<'a>(
         ));
     }
     Ok(option)
+}
+
+/// How long a received message is held by the process that received it: longer than its
+/// processing takes (a FlexRequest's twin runs take well under a second), so that only a dead
+/// process's messages are taken over, at most this long after it died.
+const INBOUND_LEASE: Duration = Duration::from_secs(30);
+
+/// Takes over, while the server runs, the received messages of processes that died before they
+/// finished them (a restart of this one, or another replica on the database).
+pub async fn run_inbound_takeover(state: AppState) {
+    loop {
+        match take_over_inbound(&state).await {
+            Ok(0) => {}
+            Ok(n) => tracing::info!(
+                taken_over = n,
+                "UFTP messages whose receiver stopped before processing them are processed here"
+            ),
+            Err(sqlx::Error::PoolClosed) => return,
+            Err(e) => tracing::error!(error = %e, "taking over received UFTP messages"),
+        }
+        tokio::time::sleep(INBOUND_LEASE / 6).await;
+    }
 }
 
 /// How long the outbox holds a peer without renewing: longer than its longest idle wait (30 s)

@@ -157,7 +157,10 @@ async fn accept(
     let seq = state
         .services
         .db
-        .insert_inbound(&inbound_record(&envelope, &message, inner))
+        .insert_inbound(
+            &inbound_record(&envelope, &message, inner),
+            &agent_ref.inbound_lease,
+        )
         .await
         .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?;
     crate::telemetry::uftp_message("in", message.kind.name);

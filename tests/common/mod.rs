@@ -262,11 +262,22 @@ impl ServerProcess {
     /// extra environment variables (its UFTP identity, for one).
     pub async fn launch(db: &Path, port: u16, env: &[(&str, String)]) -> Self {
         let token_path = heatflex::startup::admin_token_path(db);
+        Self::launch_on(&db::database(db), &token_path, port, env).await
+    }
+
+    /// A server on `db` (one of several replicas on one database, say) that writes the first
+    /// start's admin token to `token_path`, or finds it there from an earlier start.
+    pub async fn launch_on(
+        db: &heatflex::store::DatabaseUrl,
+        token_path: &Path,
+        port: u16,
+        env: &[(&str, String)],
+    ) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
             .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
-            .arg(db::db_arg(&db::database(db)))
+            .arg(db::db_arg(db))
             .arg("--admin-token-file")
-            .arg(&token_path)
+            .arg(token_path)
             .env("HEATFLEX_POLICIES", shipped_policies())
             .envs(env.iter().map(|(k, v)| (k, v)))
             .stdout(std::process::Stdio::null())
@@ -276,7 +287,7 @@ impl ServerProcess {
         let base = format!("http://127.0.0.1:{port}");
         for _ in 0..300 {
             if reqwest::get(format!("{base}/health")).await.is_ok() {
-                let token = std::fs::read_to_string(&token_path).expect("the first start's token");
+                let token = std::fs::read_to_string(token_path).expect("the first start's token");
                 return Self {
                     child,
                     base,

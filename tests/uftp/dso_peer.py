@@ -183,6 +183,7 @@ def main() -> int:
     schema = etree.XMLSchema(etree.parse(f"{args.xsd_dir}/UFTP-dso.xsd"))
     client = dso.agr_client(args.agr_domain)
     answer({"ready": True, "port": port, "endpoint": urls[(args.dso_domain, "DSO")]})
+    last_flex_request = None
     for line in sys.stdin:
         cmd = json.loads(line)
         name = cmd["cmd"]
@@ -210,7 +211,16 @@ def main() -> int:
                     ],
                 )
                 client.send_flex_request(fr)  # raises unless HTTP 200
+                last_flex_request = fr
                 reply = {"message_id": fr.message_id, "conversation_id": fr.conversation_id}
+            elif name == "route":
+                # Where the next messages go (one replica of the AGR or another).
+                client.recipient_endpoint = cmd["agr_url"]
+                reply = {"agr_url": client.recipient_endpoint}
+            elif name == "resend":
+                # The last FlexRequest again, same MessageID, to the current route.
+                client.send_flex_request(last_flex_request)
+                reply = {"message_id": last_flex_request.message_id}
             elif name == "flex_order":
                 offer = cmd["offer"]
                 option = offer["options"][cmd.get("option", 0)]

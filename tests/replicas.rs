@@ -1,0 +1,252 @@
+//! Two replicas on one PostgreSQL database (the test cluster, `common::db`), each its own server
+//! process: a message sent to both at once is processed once; an evaluation job survives the
+//! SIGKILL of the replica running it; the UFTP replies of both replicas reach the DSO each once,
+//! under its MessageID.
+
+mod common;
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use common::peer::{AGR, DSO, Peer};
+use common::{CP, ServerProcess, flex_request_for, free_port};
+use heatflex::store::DatabaseUrl;
+use heatflex::uftp::keys::PrivateKey;
+use serde_json::{Value, json};
+
+/// A fresh database of the test cluster for one test.
+fn fresh_database() -> DatabaseUrl {
+    common::db::postgres_database(&format!("replicas_{}", uuid::Uuid::new_v4().simple()))
+}
+
+/// Two servers on `db`, the second started once the first has made the schema and admin token.
+async fn two_replicas(
+    dir: &tempfile::TempDir,
+    db: &DatabaseUrl,
+    env: &[(&str, String)],
+) -> (ServerProcess, ServerProcess) {
+    let token = dir.path().join("admin-token");
+    let a = ServerProcess::launch_on(db, &token, free_port(), env).await;
+    let b = ServerProcess::launch_on(db, &token, free_port(), env).await;
+    (a, b)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_request_sent_to_both_replicas_at_once_is_processed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = fresh_database();
+    let (a, b) = two_replicas(&dir, &db, &[]).await;
+    let building = a.register_building().await;
+    // Each request goes to both replicas at the same moment, several times over.
+    let requests: Vec<Value> = (0..6).map(|_| flex_request_for(&building)).collect();
+    let mut answers: HashMap<String, Vec<Value>> = HashMap::new();
+    for request in &requests {
+        let send = |server: &ServerProcess| {
+            server
+                .client
+                .post(server.url("/v1/flex-requests"))
+                .json(request)
+                .send()
+        };
+        let (ra, rb) = tokio::join!(send(&a), send(&b));
+        for r in [ra.unwrap(), rb.unwrap()] {
+            assert!(r.status().is_success(), "{}", r.status());
+            let answer: Value = r.json().await.unwrap();
+            answers
+                .entry(request["message_id"].as_str().unwrap().to_owned())
+                .or_default()
+                .push(answer);
+        }
+    }
+    for (message_id, pair) in &answers {
+        assert_eq!(
+            pair[0]["id"], pair[1]["id"],
+            "both replicas answer {message_id} with the one stored request"
+        );
+        assert_eq!(pair[0], pair[1], "the same answer from both replicas");
+        assert!(pair[0]["offer"].is_object(), "an offer: {}", pair[0]);
+    }
+    let pool = common::raw_pool(&db).await;
+    for request in &requests {
+        let stored: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM flex_requests WHERE message_id = $1")
+            .bind(request["message_id"].as_str().unwrap())
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+        assert_eq!(stored, 1, "one request row per message id");
+    }
+    let offers: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM flex_offers")
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    assert_eq!(offers, requests.len() as i64, "one offer per request");
+    pool.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_evaluation_survives_the_kill_of_the_replica_running_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = fresh_database();
+    // A short lease, so that the other replica takes the job over soon after the kill.
+    let env = [("HEATFLEX_JOB_LEASE_SECONDS", "3".to_owned())];
+    let (mut a, mut b) = two_replicas(&dir, &db, &env).await;
+    let building = a.register_building().await;
+    // A full default season (all controllers, Jan–Mar) runs long enough to be killed mid-way.
+    let job: Value = a
+        .client
+        .post(a.url("/v1/evaluations"))
+        .json(&json!({"building_id": building}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let id = job["id"].as_str().unwrap().to_owned();
+    let pool = common::raw_pool(&db).await;
+    let mut holder = String::new();
+    for _ in 0..600 {
+        let row: Option<(String, String)> = sqlx::query_as(
+            "SELECT status, COALESCE(lease_owner, '') FROM evaluations WHERE id = $1",
+        )
+        .bind(&id)
+        .fetch_optional(&pool)
+        .await
+        .unwrap();
+        if let Some((status, owner)) = row
+            && status == "running"
+        {
+            holder = owner;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // The holder is "evaluations-<pid>-<nonce>": kill that replica, keep the other.
+    let pid: u32 = holder
+        .split('-')
+        .nth(1)
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no running job (lease owner `{holder}`)"));
+    let survivor = if a.child.id() == pid {
+        a.kill();
+        &b
+    } else {
+        assert_eq!(b.child.id(), pid, "the job runs on one of the two replicas");
+        b.kill();
+        &a
+    };
+    let mut last = Value::Null;
+    for _ in 0..3000 {
+        last = survivor
+            .client
+            .get(survivor.url(&format!("/v1/evaluations/{id}")))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if last["status"] == "done" || last["status"] == "failed" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(last["status"], "done", "{last}");
+    assert_eq!(last["attempts"], 2, "run again by the survivor: {last}");
+    let holder_after: Option<String> =
+        sqlx::query_scalar("SELECT lease_owner FROM evaluations WHERE id = $1")
+            .bind(&id)
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+    assert_eq!(holder_after, None, "released when done");
+    let results = survivor
+        .client
+        .get(survivor.url(&format!("/v1/evaluations/{id}/kpis.csv")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(results.status(), 200);
+    assert!(results.text().await.unwrap().lines().count() > 2);
+    pool.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn uftp_replies_of_both_replicas_reach_the_dso_each_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = fresh_database();
+    let (agr_key, dso_key) = (PrivateKey::generate(), PrivateKey::generate());
+    // Both replicas are the one AGR: same domain, same key.
+    let identity = [
+        ("HEATFLEX_UFTP_DOMAIN", AGR.to_owned()),
+        ("HEATFLEX_UFTP_SIGNING_KEY", agr_key.to_base64()),
+    ];
+    let (a, b) = two_replicas(&dir, &db, &identity).await;
+    a.register_building().await;
+    let endpoint = |s: &ServerProcess| s.url("/shapeshifter/api/v3/message");
+    let mut peer = Peer::start(&endpoint(&a), &agr_key, &dso_key);
+    let r = a
+        .client
+        .put(a.url(&format!("/v1/participants/DSO/{DSO}")))
+        .json(&json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+
+    // FlexRequests to either replica in turn; each is also sent again, same MessageID, to the
+    // other replica.
+    let mut sent = Vec::new();
+    for i in 0..6 {
+        let (first, second) = if i % 2 == 0 { (&a, &b) } else { (&b, &a) };
+        peer.cmd(json!({"cmd": "route", "agr_url": endpoint(first)}));
+        let m = peer.cmd(json!({
+            "cmd": "flex_request", "period": "2024-01-15", "time_zone": "Europe/Stockholm",
+            "congestion_point": CP, "expires_in_minutes": 120,
+            "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
+        }));
+        peer.cmd(json!({"cmd": "route", "agr_url": endpoint(second)}));
+        peer.cmd(json!({"cmd": "resend"}));
+        sent.push(m["message_id"].as_str().unwrap().to_owned());
+    }
+    for id in &sent {
+        peer.wait("FlexOffer", json!({"FlexRequestMessageID": id}));
+    }
+    // Let any second delivery arrive before counting.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let received = peer.cmd(json!({"cmd": "received"}));
+    let messages = received["messages"].as_array().unwrap();
+    let mut ids: HashMap<String, usize> = HashMap::new();
+    for m in messages {
+        *ids.entry(m["attrs"]["MessageID"].as_str().unwrap().to_owned())
+            .or_default() += 1;
+    }
+    let twice: Vec<_> = ids.iter().filter(|(_, n)| **n > 1).collect();
+    assert!(twice.is_empty(), "delivered more than once: {twice:?}");
+    let offers_for = |id: &str| {
+        messages
+            .iter()
+            .filter(|m| m["type"] == "FlexOffer" && m["attrs"]["FlexRequestMessageID"] == id)
+            .count()
+    };
+    for id in &sent {
+        assert_eq!(offers_for(id), 1, "one FlexOffer for FlexRequest {id}");
+    }
+    // Each FlexRequest was answered once as itself and once as a duplicate.
+    let pool = common::raw_pool(&db).await;
+    let pending: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'out' AND status <> 'delivered'",
+    )
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    assert_eq!(pending, 0, "the outbox drained");
+    let logged: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'in' AND message_type = 'FlexRequest'",
+    )
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    assert_eq!(logged, sent.len() as i64, "each FlexRequest logged once");
+    pool.close().await;
+}
