@@ -1,7 +1,6 @@
 //! `heatflex accounts …` and `heatflex tokens …`: account and token management against the
 //! database directly (an operator's tool on the machine that holds it, so it needs no token).
 
-
 use clap::Subcommand;
 
 use crate::service::ServiceError;
@@ -85,6 +84,18 @@ fn on_store<T>(
         let out = work(&store).await;
         store.close().await;
         out
+    })
+}
+
+/// `heatflex migrate`: opening the store applies what is missing.
+pub fn migrate(db: DbArg) -> anyhow::Result<()> {
+    on_store(&db, async |store| {
+        let (version, applied) = store.schema_version().await?;
+        eprintln!(
+            "{}: schema at version {version} ({applied} migrations applied)",
+            db.db
+        );
+        Ok(())
     })
 }
 

@@ -48,6 +48,9 @@ enum Command {
     /// API tokens (against the database).
     #[command(subcommand)]
     Tokens(crate::access_cli::TokensCommand),
+    /// Bring the database's schema up to date and exit (a server does it on start too): the
+    /// separate step of a deployment that migrates before it rolls out new replicas.
+    Migrate(crate::access_cli::DbArg),
 }
 
 #[derive(Debug, Subcommand)]
@@ -307,6 +310,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate_period(args),
         Command::Accounts(command) => crate::access_cli::accounts(command),
         Command::Tokens(command) => crate::access_cli::tokens_command(command),
+        Command::Migrate(db) => crate::access_cli::migrate(db),
     }
 }
 

@@ -6,8 +6,8 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use crate::http::DEFAULT_BODY_LIMIT_BYTES;
-use crate::store::DatabaseUrl;
 use crate::service::ServiceSettings;
+use crate::store::DatabaseUrl;
 use crate::uftp::agent::{ParticipantSeed, UftpSettings};
 
 /// Limits of the HTTP faces.

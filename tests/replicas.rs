@@ -68,11 +68,12 @@ async fn a_request_sent_to_both_replicas_at_once_is_processed_once() {
     }
     let pool = common::raw_pool(&db).await;
     for request in &requests {
-        let stored: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM flex_requests WHERE message_id = $1")
-            .bind(request["message_id"].as_str().unwrap())
-            .fetch_one(&pool)
-            .await
-            .unwrap();
+        let stored: i64 =
+            sqlx::query_scalar("SELECT COUNT(*) FROM flex_requests WHERE message_id = $1")
+                .bind(request["message_id"].as_str().unwrap())
+                .fetch_one(&pool)
+                .await
+                .unwrap();
         assert_eq!(stored, 1, "one request row per message id");
     }
     let offers: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM flex_offers")

@@ -115,3 +115,38 @@ async fn sqlite_and_postgres_schemas_are_the_same() {
     assert_eq!(sqlite_indexes, postgres_indexes);
     assert!(sqlite_indexes.contains("uftp_messages_outbox"));
 }
+
+#[test]
+fn migrate_brings_a_new_database_up_to_date_and_names_a_bad_one() {
+    let url = common::db::postgres_database(&format!("migrate_{}", uuid::Uuid::new_v4().simple()));
+    let run = |db: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_heatflex"))
+            .args(["migrate", "--db", db])
+            .output()
+            .unwrap()
+    };
+    let out = run(&common::db::db_arg(&url));
+    let said = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{said}");
+    let files = migration_files("postgres").len();
+    assert!(
+        said.contains(&format!("({files} migrations applied)")),
+        "{said}"
+    );
+    // Again: nothing to do, the same version.
+    let again = run(&common::db::db_arg(&url));
+    assert_eq!(String::from_utf8_lossy(&again.stderr), said);
+
+    let out = run("mysql://somewhere/db");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("mysql://"));
+    // A refused connection is told as such, its password never shown.
+    let port = common::free_port();
+    let out = run(&format!("postgres://heatflex:s3cret@127.0.0.1:{port}/db"));
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        said.contains("Connection refused") && !said.contains("s3cret"),
+        "{said}"
+    );
+}

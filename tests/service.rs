@@ -20,7 +20,9 @@ use heatflex_house::Dataset;
 mod common;
 
 async fn services(dir: &tempfile::TempDir) -> Services {
-    let store = Store::open(&common::db::database(&dir.path().join("h.db"))).await.unwrap();
+    let store = Store::open(&common::db::database(&dir.path().join("h.db")))
+        .await
+        .unwrap();
     let link_key = Arc::new(heatflex::store::Accounts::link_key(&store).await.unwrap());
     Services {
         link_key,

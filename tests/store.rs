@@ -17,7 +17,9 @@ fn lease(ms: u64) -> Lease {
 }
 
 async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
-    let store = Store::open(&common::db::database(&dir.path().join("h.db"))).await.unwrap();
+    let store = Store::open(&common::db::database(&dir.path().join("h.db")))
+        .await
+        .unwrap();
     let building = Building {
         id: "b-1".into(),
         name: "Villa".into(),

@@ -536,7 +536,7 @@ impl<'a> Twin<'a> {
 
 /// A digest of a series of values (SHA-256 of their bits): a cache key part that is equal
 /// exactly when the values are.
-fn digest(values: &[f64]) -> String {
+pub(crate) fn digest(values: &[f64]) -> String {
     use sha2::{Digest, Sha256};
     let mut hash = Sha256::new();
     for v in values {

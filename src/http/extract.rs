@@ -26,13 +26,17 @@ fn nul_path(body: &[u8]) -> Option<String> {
             }
         };
         match value {
-            serde_json::Value::String(s) if s.contains('\0') => {
-                Some(if path.is_empty() { "body".into() } else { path.into() })
-            }
-            serde_json::Value::Array(items) => items
-                .iter()
-                .enumerate()
-                .find_map(|(i, v)| walk(v, &format!("{}[{i}]", if path.is_empty() { "body" } else { path }))),
+            serde_json::Value::String(s) if s.contains('\0') => Some(if path.is_empty() {
+                "body".into()
+            } else {
+                path.into()
+            }),
+            serde_json::Value::Array(items) => items.iter().enumerate().find_map(|(i, v)| {
+                walk(
+                    v,
+                    &format!("{}[{i}]", if path.is_empty() { "body" } else { path }),
+                )
+            }),
             serde_json::Value::Object(fields) => fields.iter().find_map(|(k, v)| {
                 if k.contains('\0') {
                     Some(at(&k.replace('\0', "\\u0000")))
@@ -152,12 +156,18 @@ mod tests {
 
     #[test]
     fn nul_is_found_where_it_is() {
-        assert_eq!(nul_path(br#"{"name": "a\u0000b"}"#).as_deref(), Some("name"));
+        assert_eq!(
+            nul_path(br#"{"name": "a\u0000b"}"#).as_deref(),
+            Some("name")
+        );
         assert_eq!(
             nul_path(br#"{"isps": [{"x": "ok"}, {"y": "\u0000"}]}"#).as_deref(),
             Some("isps[1].y")
         );
-        assert_eq!(nul_path(br#"{"a": {"b": "\u0000"}}"#).as_deref(), Some("a.b"));
+        assert_eq!(
+            nul_path(br#"{"a": {"b": "\u0000"}}"#).as_deref(),
+            Some("a.b")
+        );
         // An escaped backslash followed by "u0000" is six printable characters, not NUL.
         assert_eq!(nul_path(br#"{"name": "a\\u0000b"}"#), None);
         assert_eq!(nul_path(br#"{"name": "plain"}"#), None);

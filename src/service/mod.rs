@@ -151,12 +151,25 @@ impl Services {
 
 impl DayInputs {
     /// The key of a twin's warm start with `policy`: everything the warm-up reads (see
-    /// `TwinCache`).
+    /// `TwinCache`), by content (building parameters, the measurement's id, digests of the
+    /// submitted signals), so that each replica's cache is right without telling the others
+    /// when a record changes.
     fn key(&self, policy: &str, settings: &TwinSettings) -> String {
+        use crate::flex::twin::digest;
         let signals: Vec<String> = self
             .submitted
             .iter()
-            .map(|s| format!("{}/{}/{}", s.zone, s.date, s.updated_at))
+            .map(|s| {
+                format!(
+                    "{}/{}/{}/{}",
+                    s.zone,
+                    s.date,
+                    digest(&s.price_sek_per_kwh),
+                    s.co2_g_per_kwh
+                        .as_deref()
+                        .map_or_else(|| "-".into(), digest)
+                )
+            })
             .collect();
         let (building, day) = (&self.building, &self.day);
         format!(

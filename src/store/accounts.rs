@@ -88,13 +88,14 @@ impl Accounts for Store {
     }
 
     async fn revoke_token(&self, id: &str) -> StoreResult<bool> {
-        let revoked =
-            sqlx::query("UPDATE api_tokens SET revoked_at = $1 WHERE id = $2 AND revoked_at IS NULL")
-                .bind(now())
-                .bind(id)
-                .execute(&self.pool)
-                .await?
-                .rows_affected();
+        let revoked = sqlx::query(
+            "UPDATE api_tokens SET revoked_at = $1 WHERE id = $2 AND revoked_at IS NULL",
+        )
+        .bind(now())
+        .bind(id)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
         Ok(revoked == 1)
     }
 

@@ -123,20 +123,29 @@ mod tests {
             Backend::Postgres
         );
         assert_eq!(
-            "postgresql://h/db".parse::<DatabaseUrl>().unwrap().backend(),
+            "postgresql://h/db"
+                .parse::<DatabaseUrl>()
+                .unwrap()
+                .backend(),
             Backend::Postgres
         );
         let file: DatabaseUrl = "data/heatflex.db".parse().unwrap();
         assert_eq!(file.sqlite_path(), Some(Path::new("data/heatflex.db")));
-        assert!("mysql://h/db".parse::<DatabaseUrl>().unwrap_err().contains("mysql://"));
+        assert!(
+            "mysql://h/db"
+                .parse::<DatabaseUrl>()
+                .unwrap_err()
+                .contains("mysql://")
+        );
         assert!("  ".parse::<DatabaseUrl>().is_err());
     }
 
     #[test]
     fn passwords_are_not_shown() {
-        let url: DatabaseUrl = "postgres://heatflex:s3cret@db.internal:5432/heatflex?sslmode=require"
-            .parse()
-            .unwrap();
+        let url: DatabaseUrl =
+            "postgres://heatflex:s3cret@db.internal:5432/heatflex?sslmode=require"
+                .parse()
+                .unwrap();
         let shown = url.to_string();
         assert!(!shown.contains("s3cret"), "{shown}");
         assert_eq!(

@@ -18,7 +18,6 @@ use serde::de::DeserializeOwned;
 use sqlx::AnyPool;
 use sqlx::any::AnyPoolOptions;
 
-pub use location::{Backend, DatabaseUrl};
 use crate::domain::access::{ApiToken, LinkKey};
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, Lease};
 use crate::domain::measurement::Measurement;
@@ -28,6 +27,7 @@ use crate::domain::records::{
 };
 use crate::domain::signals::SubmittedSignals;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
+pub use location::{Backend, DatabaseUrl};
 
 mod accounts;
 mod jobs;
@@ -351,6 +351,13 @@ impl Store {
                     .await?
             }
             Backend::Postgres => {
+                // One connection first: the pool would report a refused connection, a wrong
+                // password or a missing database only as a timeout.
+                use sqlx::Connection;
+                sqlx::AnyConnection::connect(&url.connection_string())
+                    .await?
+                    .close()
+                    .await?;
                 AnyPoolOptions::new()
                     .max_connections(8)
                     .acquire_timeout(std::time::Duration::from_secs(10))
@@ -369,6 +376,13 @@ impl Store {
 
     pub fn backend(&self) -> Backend {
         self.backend
+    }
+
+    /// The newest migration applied, and how many are.
+    pub async fn schema_version(&self) -> StoreResult<(i64, i64)> {
+        sqlx::query_as("SELECT MAX(version), COUNT(*) FROM _sqlx_migrations WHERE success")
+            .fetch_one(&self.pool)
+            .await
     }
 
     pub async fn close(&self) {

@@ -238,12 +238,13 @@ impl Records for Store {
         owner: &Owner,
         id: &str,
     ) -> StoreResult<Option<StoredFlexRequest>> {
-        let row =
-            sqlx::query("SELECT id, request, answer FROM flex_requests WHERE id = $1 AND owner = $2")
-                .bind(id)
-                .bind(owner.as_str())
-                .fetch_optional(&self.pool)
-                .await?;
+        let row = sqlx::query(
+            "SELECT id, request, answer FROM flex_requests WHERE id = $1 AND owner = $2",
+        )
+        .bind(id)
+        .bind(owner.as_str())
+        .fetch_optional(&self.pool)
+        .await?;
         row.as_ref().map(stored_request).transpose()
     }
 
@@ -415,13 +416,14 @@ impl Records for Store {
 
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool> {
         let mut tx = self.write_tx().await?;
-        let existed: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM signals WHERE owner = $1 AND zone = $2 AND date = $3")
-                .bind(owner.as_str())
-                .bind(&s.zone)
-                .bind(s.date.to_string())
-                .fetch_optional(&mut *tx)
-                .await?;
+        let existed: Option<i64> = sqlx::query_scalar(
+            "SELECT 1 FROM signals WHERE owner = $1 AND zone = $2 AND date = $3",
+        )
+        .bind(owner.as_str())
+        .bind(&s.zone)
+        .bind(s.date.to_string())
+        .fetch_optional(&mut *tx)
+        .await?;
         sqlx::query(
             "INSERT INTO signals (owner, zone, date, price_sek_per_kwh, co2_g_per_kwh, created_at, updated_at)
              VALUES ($1, $2, $3, $4, $5, $6, $7)

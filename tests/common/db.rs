@@ -70,7 +70,17 @@ impl Cluster {
     /// Runs one statement with psql over the cluster's socket; its unaligned output.
     fn psql(&self, sql: &str) -> String {
         let out = Command::new(self.bin.join("psql"))
-            .args(["-X", "-q", "-t", "-A", "-v", "ON_ERROR_STOP=1", "-U", "postgres", "-h"])
+            .args([
+                "-X",
+                "-q",
+                "-t",
+                "-A",
+                "-v",
+                "ON_ERROR_STOP=1",
+                "-U",
+                "postgres",
+                "-h",
+            ])
             .arg(&self.socket_dir)
             .args(["-p", &self.port.to_string(), "-d", "postgres", "-c", sql])
             .output()

@@ -366,7 +366,9 @@ pub fn flex_request_for(building: &str) -> serde_json::Value {
 /// A connection pool on a test's database, for checks of what was written.
 pub async fn raw_pool(db: &heatflex::store::DatabaseUrl) -> sqlx::AnyPool {
     sqlx::any::install_default_drivers();
-    sqlx::AnyPool::connect(&db.connection_string()).await.unwrap()
+    sqlx::AnyPool::connect(&db.connection_string())
+        .await
+        .unwrap()
 }
 
 /// The number of rows of a table.
