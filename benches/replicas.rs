@@ -2,7 +2,7 @@
 //! and the release binary as separate server processes on 127.0.0.1 (as they would be deployed):
 //! - FlexRequests (the latency bench's request and checks: one day, PT15M, 16 requested ISPs,
 //!   the default options) from eight concurrent clients, steady state (each replica has made each day's twin
-//!   once, untimed), 400 requests spread over the replicas: requests/s, p50, p99;
+//!   once, untimed), 1,600 requests spread over the replicas: requests/s, p50, p99;
 //! - season evaluations (RBC and `comfort`, Jan–Mar, one building each) queued at once and run
 //!   by the replicas' evaluation workers: building-seasons per minute;
 //! for SQLite with one server (the main command), PostgreSQL with one, PostgreSQL with two.
@@ -21,8 +21,8 @@ use heatflex::store::DatabaseUrl;
 use serde_json::{Value, json};
 
 const CLIENTS: usize = 8;
-const REQUESTS: usize = 400;
-const EVALUATIONS: usize = 6;
+const REQUESTS: usize = 1600;
+const EVALUATIONS: usize = 12;
 
 struct Setup {
     label: &'static str,
