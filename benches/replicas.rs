@@ -5,6 +5,7 @@
 //!   once, untimed), 1,600 requests spread over the replicas: requests/s, p50, p99;
 //! - season evaluations (RBC and `comfort`, Jan–Mar, one building each) queued at once and run
 //!   by the replicas' evaluation workers: building-seasons per minute;
+//!
 //! for SQLite with one server (the main command), PostgreSQL with one, PostgreSQL with two.
 //! Everything shares this machine's cores (servers, PostgreSQL, the load client): divide by the
 //! cores for per-core figures.

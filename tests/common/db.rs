@@ -202,6 +202,9 @@ fn start_cluster() -> Cluster {
         data = data.display(),
         root = root.display(),
     );
+    // Not waited for: it outlives this process by design (it ends after it, so it leaves no
+    // zombie behind).
+    #[allow(clippy::zombie_processes)]
     Command::new("setsid")
         .args(["sh", "-c", &stop])
         .stdin(Stdio::null())
