@@ -6,7 +6,8 @@
 //! - season evaluations (RBC and `comfort`, Jan–Mar, one building each) queued at once and run
 //!   by the replicas' evaluation workers: building-seasons per minute;
 //!
-//! for SQLite with one server (the main command), PostgreSQL with one, PostgreSQL with two.
+//! for SQLite with one server (the main command), PostgreSQL with one, PostgreSQL with two, and
+//! PostgreSQL with one server running two evaluation jobs at once.
 //! Everything shares this machine's cores (servers, PostgreSQL, the load client): divide by the
 //! cores for per-core figures.
 
@@ -34,12 +35,17 @@ async fn start(
     label: &'static str,
     db: &DatabaseUrl,
     replicas: usize,
+    evaluation_workers: usize,
     dir: &std::path::Path,
 ) -> Setup {
-    let token = dir.join(format!("{label}.admin-token").replace(' ', "-"));
+    let token = dir.join(format!("{label}.admin-token").replace([' ', ','], "-"));
+    let env = [(
+        "HEATFLEX_EVALUATION_WORKERS",
+        evaluation_workers.to_string(),
+    )];
     let mut servers = Vec::new();
     for _ in 0..replicas {
-        servers.push(ServerProcess::launch_on(db, &token, free_port(), &[]).await);
+        servers.push(ServerProcess::launch_on(db, &token, free_port(), &env).await);
     }
     Setup { label, servers }
 }
@@ -159,19 +165,20 @@ fn main() {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         println!("cores: {cores} (shared by the servers, PostgreSQL and the load client)");
         let mut rows = Vec::new();
-        for (label, backend, replicas) in [
-            ("SQLite, 1 replica", "sqlite", 1),
-            ("PostgreSQL, 1 replica", "postgres", 1),
-            ("PostgreSQL, 2 replicas", "postgres", 2),
+        for (label, backend, replicas, workers) in [
+            ("SQLite, 1 replica", "sqlite", 1, 1),
+            ("PostgreSQL, 1 replica", "postgres", 1, 1),
+            ("PostgreSQL, 2 replicas", "postgres", 2, 1),
+            ("PostgreSQL, 1 replica, 2 evaluation workers", "postgres", 1, 2),
         ] {
             let db = match backend {
-                "sqlite" => DatabaseUrl::sqlite(dir.path().join(format!("{replicas}.db"))),
+                "sqlite" => DatabaseUrl::sqlite(dir.path().join("sizing.db")),
                 _ => common::db::postgres_database(&format!(
                     "sizing_{}",
                     uuid::Uuid::new_v4().simple()
                 )),
             };
-            let setup = start(label, &db, replicas, dir.path()).await;
+            let setup = start(label, &db, replicas, workers, dir.path()).await;
             let requests = flex_requests(&setup).await;
             let seasons = evaluations(&setup).await;
             rows.push((label, requests, seasons));

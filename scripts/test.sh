@@ -12,5 +12,6 @@ cargo test --workspace --locked --lib --bins --tests "$@"
 # 127.0.0.1; the schema and two-replica tests above run on it already).
 HEATFLEX_TEST_DB=postgres cargo test --locked \
   --test api --test api_evaluations --test auth --test crash --test metrics \
-  --test service --test store --test uftp --test contract "$@"
+  --test service --test store --test uftp --test contract --test docs_page --test offer_page \
+  --test load "$@"
 .venv/bin/python -m pytest training/tests -q

@@ -100,6 +100,9 @@ struct ServeArgs {
     /// server waits before another takes it over.
     #[arg(long, env = "HEATFLEX_JOB_LEASE_SECONDS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(3..=3600))]
     job_lease_seconds: u64,
+    /// Evaluation jobs this server runs at once (each on one core).
+    #[arg(long, env = "HEATFLEX_EVALUATION_WORKERS", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    evaluation_workers: u64,
     /// Log lines as text for people or as one JSON object per line for a log pipeline.
     #[arg(long, env = "HEATFLEX_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
@@ -346,6 +349,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         service: crate::service::ServiceSettings {
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
+                workers: args.evaluation_workers as usize,
                 ..settings.service.jobs
             },
             ..settings.service

@@ -14,9 +14,12 @@ pub struct Workers {
     tasks: Vec<tokio::task::JoinHandle<()>>,
 }
 
-/// Starts the evaluation worker, and the UFTP workers when heatflex speaks UFTP.
+/// Starts the evaluation workers, and the UFTP workers when heatflex speaks UFTP.
 pub async fn start(services: Services, uftp: UftpState) -> anyhow::Result<Workers> {
-    let mut tasks = vec![tokio::spawn(run_evaluations(services))];
+    // Each worker holds its own lease, so the jobs it runs are told apart in the database.
+    let mut tasks: Vec<_> = (0..services.settings.jobs.workers.max(1))
+        .map(|_| tokio::spawn(run_evaluations(services.clone())))
+        .collect();
     if uftp.agent.is_some() {
         // Received messages of a stopped process (this one before a restart, or another
         // replica) are taken over once their lease expires; the outbox is claimed per peer.
@@ -34,7 +37,8 @@ impl Workers {
     }
 }
 
-/// Runs evaluation jobs one at a time, as they are queued or their leases expire.
+/// Runs evaluation jobs one at a time, as they are queued or their leases expire (a server runs
+/// `JobSettings::workers` of these).
 async fn run_evaluations(services: Services) {
     let settings = services.settings.jobs;
     let lease = Lease::for_this_process("evaluations", settings.lease);

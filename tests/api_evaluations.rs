@@ -23,6 +23,15 @@ async fn building(app: &TestApp) -> String {
     b["id"].as_str().unwrap().to_owned()
 }
 
+/// `DELETE /v1/evaluations/{id}`: cancels the job.
+async fn cancel(app: &TestApp, id: &str) -> reqwest::Response {
+    app.client
+        .delete(app.url(&format!("/v1/evaluations/{id}")))
+        .send()
+        .await
+        .unwrap()
+}
+
 async fn wait(app: &TestApp, id: &str, until: &[&str]) -> Value {
     for _ in 0..600 {
         let s: Value = app
@@ -124,12 +133,7 @@ async fn lifecycle_results_and_downloads() {
             .status(),
         StatusCode::NOT_FOUND
     );
-    let r = app
-        .client
-        .delete(app.url(&format!("/v1/evaluations/{id}")))
-        .send()
-        .await
-        .unwrap();
+    let r = cancel(&app, id).await;
     assert_eq!(
         r.status(),
         StatusCode::CONFLICT,
@@ -177,15 +181,7 @@ async fn cancel_queue_and_restart() {
         .unwrap();
     assert_eq!(q["status"], "queued", "one job at a time");
     assert!(running["progress"].as_f64().unwrap() < 1.0);
-    let r = app
-        .client
-        .delete(app.url(&format!(
-            "/v1/evaluations/{}",
-            queued["id"].as_str().unwrap()
-        )))
-        .send()
-        .await
-        .unwrap();
+    let r = cancel(&app, queued["id"].as_str().unwrap()).await;
     assert_eq!(r.status(), StatusCode::OK);
     assert_eq!(r.json::<Value>().await.unwrap()["status"], "cancelled");
     assert_eq!(running["attempts"], 1);
@@ -209,12 +205,7 @@ async fn cancel_queue_and_restart() {
     }
     assert_eq!(taken["attempts"], 2, "taken over: {taken}");
     assert_eq!(taken["status"], "running", "{taken}");
-    let r = again
-        .client
-        .delete(again.url(&format!("/v1/evaluations/{long_id}")))
-        .send()
-        .await
-        .unwrap();
+    let r = cancel(&again, long_id).await;
     assert_eq!(r.status(), StatusCode::OK);
     let c: Value = again
         .get(&format!(
@@ -235,12 +226,7 @@ async fn cancel_queue_and_restart() {
         .unwrap();
     let id = third["id"].as_str().unwrap();
     wait(&again, id, &["running"]).await;
-    let r = again
-        .client
-        .delete(again.url(&format!("/v1/evaluations/{id}")))
-        .send()
-        .await
-        .unwrap();
+    let r = cancel(&again, id).await;
     assert_eq!(r.json::<Value>().await.unwrap()["status"], "cancelled");
     tokio::time::sleep(Duration::from_millis(500)).await;
     let s: Value = again
@@ -300,5 +286,54 @@ async fn bad_evaluation_input() {
         app.get("/v1/evaluations/nope").await.status(),
         StatusCode::NOT_FOUND
     );
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_workers_run_two_jobs_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let settings = ServiceConfig {
+        jobs: JobSettings {
+            workers: 2,
+            ..JobSettings::default()
+        },
+        ..ServiceConfig::default()
+    };
+    let app = spawn_app(&dir.path().join("h.db"), Some(shipped_policies()), settings).await;
+    let b = building(&app).await;
+    // Two full default seasons: long enough to be seen running together.
+    let mut ids = Vec::new();
+    for _ in 0..2 {
+        let job: Value = app
+            .post("/v1/evaluations", &json!({"building_id": b}))
+            .await
+            .json()
+            .await
+            .unwrap();
+        ids.push(job["id"].as_str().unwrap().to_owned());
+    }
+    let mut together = false;
+    for _ in 0..600 {
+        let mut running = 0;
+        for id in &ids {
+            let s: Value = app
+                .get(&format!("/v1/evaluations/{id}"))
+                .await
+                .json()
+                .await
+                .unwrap();
+            running += usize::from(s["status"] == "running");
+        }
+        if running == 2 {
+            together = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(together, "both jobs running at the same time");
+    for id in &ids {
+        let r = cancel(&app, id).await;
+        assert_eq!(r.status(), StatusCode::OK);
+    }
     app.stop().await;
 }

@@ -32,7 +32,8 @@ pub struct NewParticipant {
 #[derive(Debug, Clone, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct MessageQuery {
-    /// Only this conversation.
+    /// Only this conversation (any text without U+0000, which no stored id holds).
+    #[param(pattern = r"^[^\x00]*$")]
     pub conversation_id: Option<String>,
     /// Page size, 1..500 (default 100).
     #[param(minimum = 1, maximum = 500)]

@@ -25,6 +25,9 @@ pub struct JobSettings {
     pub poll: Duration,
     /// A job whose workers died this many times is failed rather than taken again.
     pub max_attempts: i64,
+    /// Jobs this process runs at once, each on one core (its simulations are sequential): more
+    /// evaluation throughput per replica, fewer cores left for FlexRequests while they run.
+    pub workers: usize,
 }
 
 impl Default for JobSettings {
@@ -33,6 +36,7 @@ impl Default for JobSettings {
             lease: Duration::from_secs(30),
             poll: Duration::from_secs(1),
             max_attempts: 3,
+            workers: 1,
         }
     }
 }
