@@ -965,6 +965,14 @@ async fn submitted_prices_set_the_cost_of_the_options() {
     assert!(stored["co2_g_per_kwh"].is_null());
     let mut request = flex_request(id);
     request["period"] = json!(date);
+    // Two hours of the evening (8 ISPs) rather than the usual four: on this calendar day the
+    // household's policy delivers 11 of 16 in the longer window, too few for an offer, and what
+    // is checked here is where an offer's prices come from, not how much it can deliver.
+    request["isps"] = json!([
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+        {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 8},
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 77, "duration": 20}
+    ]);
     let answer: Value = app
         .post("/v1/flex-requests", &request)
         .await
