@@ -61,10 +61,14 @@ impl Settings {
 
     /// Where the first start leaves its admin token, if anywhere.
     pub fn admin_token_path(&self) -> Option<PathBuf> {
-        self.admin_token_file.clone().or_else(|| {
-            self.database
-                .sqlite_path()
-                .map(crate::startup::admin_token_path)
-        })
+        self.admin_token_file
+            .clone()
+            .or_else(|| self.database.sqlite_path().map(admin_token_path))
     }
+}
+
+/// Where the first start of a SQLite database leaves its admin token: next to the database file
+/// (`heatflex.db` → `heatflex.admin-token`).
+pub fn admin_token_path(database: &std::path::Path) -> PathBuf {
+    database.with_extension("admin-token")
 }

@@ -165,11 +165,7 @@ impl Application {
     }
 }
 
-/// Where the first start of a database leaves its admin token: next to the database file
-/// (`heatflex.db` → `heatflex.admin-token`).
-pub fn admin_token_path(database: &std::path::Path) -> std::path::PathBuf {
-    database.with_extension("admin-token")
-}
+pub use crate::config::admin_token_path;
 
 /// Writes a secret to a file only its owner can read (mode 0600, also when it existed).
 fn write_owner_only(path: &std::path::Path, secret: &str) -> std::io::Result<()> {
