@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use common::{ServerProcess, free_port};
 use flex_support::{DAYS, percentile, request, send};
 use heatflex::store::DatabaseUrl;
-use serde_json::{Value, json};
+use serde_json::json;
 
 const CLIENTS: usize = 8;
 const REQUESTS: usize = 1600;
@@ -50,25 +50,15 @@ async fn start(
     Setup { label, servers }
 }
 
-async fn post(server: &ServerProcess, path: &str, body: &Value) -> Value {
-    let r = server
-        .client
-        .post(server.url(path))
-        .json(body)
-        .send()
-        .await
-        .unwrap();
-    assert!(r.status().is_success(), "{path}: {}", r.status());
-    r.json().await.unwrap()
-}
-
 /// Requests/s of eight clients in the steady state.
 async fn flex_requests(setup: &Setup) -> f64 {
     let building = setup.servers[0].register_building().await;
     // Each replica makes each day's twin (and the first its D-prognosis) before the clock runs.
     for server in &setup.servers {
         for day in 0..DAYS {
-            post(server, "/v1/flex-requests", &request(&building, day)).await;
+            server
+                .post_json("/v1/flex-requests", &request(&building, day))
+                .await;
         }
     }
     let started = Instant::now();
@@ -114,27 +104,19 @@ async fn evaluations(setup: &Setup) -> f64 {
     for i in 0..EVALUATIONS {
         let server = &setup.servers[i % setup.servers.len()];
         let building = server.register_building().await;
-        let job = post(
-            server,
-            "/v1/evaluations",
-            &json!({"building_id": building, "policies": ["rbc", "comfort"], "start": "2024-01-01", "end": "2024-04-01"}),
-        )
-        .await;
+        let job = server
+            .post_json(
+                "/v1/evaluations",
+                &json!({"building_id": building, "policies": ["rbc", "comfort"], "start": "2024-01-01", "end": "2024-04-01"}),
+            )
+            .await;
         jobs.push(job["id"].as_str().unwrap().to_owned());
     }
     let mut seasons = 0;
     for id in &jobs {
         let server = &setup.servers[0];
         loop {
-            let status: Value = server
-                .client
-                .get(server.url(&format!("/v1/evaluations/{id}")))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let status = server.get_json(&format!("/v1/evaluations/{id}")).await;
             match status["status"].as_str().unwrap() {
                 "done" => {
                     seasons += status["results"]["policies"].as_array().unwrap().len();

@@ -154,8 +154,7 @@ impl Application {
         let workers = workers::start(
             self.state.services.clone(),
             UftpState::from_ref(&self.state),
-        )
-        .await?;
+        );
         axum::serve(listener, router(self.state, &self.settings))
             .with_graceful_shutdown(shutdown)
             .await?;

@@ -15,7 +15,7 @@ pub struct Workers {
 }
 
 /// Starts the evaluation workers, and the UFTP workers when heatflex speaks UFTP.
-pub async fn start(services: Services, uftp: UftpState) -> anyhow::Result<Workers> {
+pub fn start(services: Services, uftp: UftpState) -> Workers {
     // Each worker holds its own lease, so the jobs it runs are told apart in the database.
     let mut tasks: Vec<_> = (0..services.settings.jobs.workers.max(1))
         .map(|_| tokio::spawn(run_evaluations(services.clone())))
@@ -26,7 +26,7 @@ pub async fn start(services: Services, uftp: UftpState) -> anyhow::Result<Worker
         tasks.push(tokio::spawn(agent::run_inbound_takeover(uftp.clone())));
         tasks.push(tokio::spawn(agent::run_outbox(uftp)));
     }
-    Ok(Workers { tasks })
+    Workers { tasks }
 }
 
 impl Workers {

@@ -9,7 +9,7 @@ mod common;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use common::peer::{AGR, DSO, Peer};
+use common::peer::{AGR, Peer};
 use common::{CP, ServerProcess, flex_request_for, free_port};
 use heatflex::uftp::keys::PrivateKey;
 use serde_json::{Value, json};
@@ -183,14 +183,7 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
         &agr_key,
         &dso_key,
     );
-    let r = server
-        .client
-        .put(server.url(&format!("/v1/participants/DSO/{DSO}")))
-        .json(&json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 201);
+    server.register_dso(&dso_key, &peer.endpoint).await;
 
     // An offer the DSO will order during the burst.
     let first = peer.cmd(uftp_flex_request());

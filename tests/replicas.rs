@@ -8,7 +8,7 @@ mod common;
 use std::collections::HashMap;
 use std::time::Duration;
 
-use common::peer::{AGR, DSO, Peer};
+use common::peer::{AGR, Peer};
 use common::{CP, ServerProcess, flex_request_for, free_port};
 use heatflex::store::DatabaseUrl;
 use heatflex::uftp::keys::PrivateKey;
@@ -93,16 +93,9 @@ async fn an_evaluation_survives_the_kill_of_the_replica_running_it() {
     let (mut a, mut b) = two_replicas(&dir, &db, &env).await;
     let building = a.register_building().await;
     // A full default season (all controllers, Jan–Mar) runs long enough to be killed mid-way.
-    let job: Value = a
-        .client
-        .post(a.url("/v1/evaluations"))
-        .json(&json!({"building_id": building}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let job = a
+        .post_json("/v1/evaluations", &json!({"building_id": building}))
+        .await;
     let id = job["id"].as_str().unwrap().to_owned();
     let pool = common::raw_pool(&db).await;
     let mut holder = String::new();
@@ -138,15 +131,7 @@ async fn an_evaluation_survives_the_kill_of_the_replica_running_it() {
     };
     let mut last = Value::Null;
     for _ in 0..3000 {
-        last = survivor
-            .client
-            .get(survivor.url(&format!("/v1/evaluations/{id}")))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        last = survivor.get_json(&format!("/v1/evaluations/{id}")).await;
         if last["status"] == "done" || last["status"] == "failed" {
             break;
         }
@@ -186,14 +171,7 @@ async fn uftp_replies_of_both_replicas_reach_the_dso_each_once() {
     a.register_building().await;
     let endpoint = |s: &ServerProcess| s.url("/shapeshifter/api/v3/message");
     let mut peer = Peer::start(&endpoint(&a), &agr_key, &dso_key);
-    let r = a
-        .client
-        .put(a.url(&format!("/v1/participants/DSO/{DSO}")))
-        .json(&json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 201);
+    a.register_dso(&dso_key, &peer.endpoint).await;
 
     // FlexRequests to either replica in turn; each is also sent again, same MessageID, to the
     // other replica.

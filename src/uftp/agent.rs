@@ -393,7 +393,8 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
     }
 }
 
-/// Re-processes messages received before a restart whose processing had not finished.
+/// Processes again the received messages whose processing did not finish and whose lease has
+/// expired (their process stopped: this one before a restart, or another replica).
 pub async fn take_over_inbound(state: &AppState) -> Result<usize, sqlx::Error> {
     let pending = state
         .services

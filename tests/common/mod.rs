@@ -305,18 +305,51 @@ impl ServerProcess {
         format!("{}{path}", self.base)
     }
 
-    /// Registers a house on [`CP`] and returns its id.
-    pub async fn register_building(&self) -> String {
-        let building: serde_json::Value = self
+    /// `POST path` with a JSON body; the JSON answer, which must be a success.
+    pub async fn post_json(&self, path: &str, body: &serde_json::Value) -> serde_json::Value {
+        let r = self
             .client
-            .post(self.url("/v1/buildings"))
-            .json(&serde_json::json!({"name": "Villa", "congestion_point": CP}))
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .unwrap();
+        assert!(r.status().is_success(), "POST {path}: {}", r.status());
+        r.json().await.unwrap()
+    }
+
+    /// `GET path`; its JSON answer.
+    pub async fn get_json(&self, path: &str) -> serde_json::Value {
+        self.client
+            .get(self.url(path))
             .send()
             .await
             .unwrap()
             .json()
             .await
+            .unwrap()
+    }
+
+    /// Registers the test DSO (`peer::DSO`) with its key and the endpoint of its peer process.
+    pub async fn register_dso(&self, dso_key: &heatflex::uftp::keys::PrivateKey, endpoint: &str) {
+        let r = self
+            .client
+            .put(self.url(&format!("/v1/participants/DSO/{}", peer::DSO)))
+            .json(&serde_json::json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint}))
+            .send()
+            .await
             .unwrap();
+        assert_eq!(r.status(), 201, "the DSO registered");
+    }
+
+    /// Registers a house on [`CP`] and returns its id.
+    pub async fn register_building(&self) -> String {
+        let building = self
+            .post_json(
+                "/v1/buildings",
+                &serde_json::json!({"name": "Villa", "congestion_point": CP}),
+            )
+            .await;
         building["id"].as_str().unwrap().to_owned()
     }
 
