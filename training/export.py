@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 import onnx  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 from provenance import git_commit  # noqa: E402
+from run_folders import stage_dir, stage_seed  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from train import KPI_COLUMNS  # noqa: E402
 
@@ -137,6 +138,9 @@ def main() -> int:
         "--command", default="python training/train.py --jobs 2", help="the training command to record"
     )
     ap.add_argument("--stages", help="comma-separated stage names (default: the six final policies)")
+    ap.add_argument(
+        "--parents", type=Path, help="the run the stages RUN lacks come from (train.py --parents)"
+    )
     args = ap.parse_args()
     cfg = tomllib.loads(args.config.read_text())
     stages = {s["name"]: s for s in cfg["stage"]}
@@ -148,7 +152,7 @@ def main() -> int:
     entries = []
     for name in wanted:
         stage = stages[name]
-        run_dir = args.run / name
+        run_dir = stage_dir(name, args.run, args.parents)
         state = json.loads((run_dir / "state.json").read_text())
         source = run_dir / "best.zip" if (run_dir / "best.zip").exists() else run_dir / "latest.zip"
         model = PPO.load(source, device="cpu")
@@ -160,7 +164,7 @@ def main() -> int:
         onnx.save(to_onnx(model, name, spec, spec_hash), onnx_path)
         lineage, parent = [], name
         while parent:
-            s = json.loads((args.run / parent / "state.json").read_text())
+            s = json.loads((stage_dir(parent, args.run, args.parents) / "state.json").read_text())
             lineage.append(
                 {
                     "stage": parent,
@@ -199,8 +203,8 @@ def main() -> int:
                     "config": str(args.config.relative_to(ROOT))
                     if args.config.is_relative_to(ROOT)
                     else str(args.config),
-                    "seed": cfg["ppo"]["seed"] + [s["name"] for s in cfg["stage"]].index(name),
-                    "ppo": cfg["ppo"],
+                    "seed": stage_seed(cfg, name, state),
+                    "ppo": {**cfg["ppo"], "seed": state.get("ppo_seed", cfg["ppo"]["seed"])},
                     "period": cfg["period"],
                     "evaluation_period": cfg.get("evaluation"),
                     "training_hash": state.get("training_hash"),

@@ -4,6 +4,8 @@
     python training/train.py                 # the full curriculum of training/curriculum.toml
     python training/train.py --jobs 2        # independent stages in parallel processes
     python training/train.py --smoke --out DIR   # a few short rollouts of the same pipeline
+    python training/train.py --only economy --seed 20251201 --parents training/runs/full \
+        --out training/runs/seed-20251201     # one stage again on another seed, same parent
 
 Each stage writes to OUT/<stage>/: latest.zip (checkpoint after every simulation), best.zip (the
 model kept by the selection rule), state.json (progress, kept models, KPIs; a rerun resumes from
@@ -32,6 +34,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from heatflex_gym import HeatflexEnv  # noqa: E402
 from provenance import git_commit  # noqa: E402
+from run_folders import is_complete, stage_dir, stage_seed  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
@@ -245,7 +248,7 @@ LOG_COLUMNS = [
 ]
 
 
-def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
+def run_stage(stage: dict, cfg: dict, out_root: Path, parents: Path | None = None) -> None:
     torch.set_num_threads(1)
     out = out_root / stage["name"]
     out.mkdir(parents=True, exist_ok=True)
@@ -262,6 +265,7 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
             "git_commit": git_commit(),
             "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
             "training_hash": heatflex_env_core.training_hash(),
+            "ppo_seed": cfg["ppo"]["seed"],
         }
     )
     # A curriculum is frozen on its spec, house and rewards: resuming under other ones would mix
@@ -273,18 +277,25 @@ def run_stage(stage: dict, cfg: dict, out_root: Path) -> None:
             file=sys.stderr,
         )
         raise SystemExit(2)
+    # Folders from before the seed was recorded ran on the curriculum's own seed.
+    if state.get("ppo_seed", cfg["ppo"]["seed"]) != cfg["ppo"]["seed"]:
+        print(
+            f"[{stage['name']}] was started with ppo.seed {state['ppo_seed']}, not "
+            f"{cfg['ppo']['seed']}: resume it with the same --seed or start a new --out folder",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
     state.setdefault("resumed_at_commits", [])
     if state["sims_done"] > 0:
         state["resumed_at_commits"].append(git_commit())
     if state.get("complete"):
         print(f"[{stage['name']}] complete", flush=True)
         return
-    index = [s["name"] for s in cfg["stage"]].index(stage["name"])
-    seed = cfg["ppo"]["seed"] + index
+    seed = stage_seed(cfg, stage["name"], state)
     forecast, eval_forecast, reference = None, None, None
     parent_model = None
     if stage.get("parent"):
-        parent_dir = out_root / stage["parent"]
+        parent_dir = stage_dir(stage["parent"], out_root, parents)
         parent_model = parent_dir / "best.zip"
         if not parent_model.exists():
             parent_model = parent_dir / "latest.zip"
@@ -373,19 +384,26 @@ def main() -> int:
     ap.add_argument("--smoke", action="store_true", help="a short run of the whole pipeline")
     ap.add_argument("--jobs", type=int, default=1, help="stages trained in parallel")
     ap.add_argument("--only", help="train this one stage (its parent must be complete)")
+    ap.add_argument("--seed", type=int, help="ppo.seed instead of the curriculum's (stage seeds follow it)")
+    ap.add_argument("--parents", type=Path, help="a run whose complete stages serve as parents OUT lacks")
     args = ap.parse_args()
     signal.signal(signal.SIGTERM, request_stop)
     signal.signal(signal.SIGINT, request_stop)
     cfg = load_config(args.config, args.smoke)
+    if args.seed is not None:
+        cfg["ppo"]["seed"] = args.seed
     args.out.mkdir(parents=True, exist_ok=True)
     stages = {s["name"]: s for s in cfg["stage"]}
     if args.only:
-        run_stage(stages[args.only], cfg, args.out)
+        parent = stages[args.only].get("parent")
+        if parent and not is_complete(stage_dir(parent, args.out, args.parents)):
+            print(f"[{args.only}] its parent {parent} is not complete", file=sys.stderr)
+            return 2
+        run_stage(stages[args.only], cfg, args.out, args.parents)
         return 0
 
     def complete(name: str) -> bool:
-        p = args.out / name / "state.json"
-        return p.exists() and json.loads(p.read_text()).get("complete", False)
+        return is_complete(stage_dir(name, args.out, args.parents))
 
     running: dict[str, subprocess.Popen] = {}
     while True:
@@ -422,6 +440,10 @@ def main() -> int:
             ]
             if args.smoke:
                 cmd.append("--smoke")
+            if args.seed is not None:
+                cmd += ["--seed", str(args.seed)]
+            if args.parents is not None:
+                cmd += ["--parents", str(args.parents)]
             running[name] = subprocess.Popen(cmd)
         time.sleep(1.0)
 

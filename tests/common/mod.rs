@@ -92,10 +92,23 @@ pub async fn spawn_app(db: &Path, policies: Option<PathBuf>, service: ServiceSet
     .await
 }
 
+/// The in-process servers' warnings and errors (an internal error's reference id and cause) go
+/// to the test's captured output, which a failing test prints; `RUST_LOG` widens it.
+fn log_to_test_output() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("heatflex=warn"));
+    // One subscriber per test process: a second test of the same binary finds it set.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_test_writer()
+        .try_init();
+}
+
 /// A server with the given settings (bound to 127.0.0.1:0 whatever `settings.bind` says; on
 /// the test backend's database for the SQLite file `settings.database` names, with the admin
 /// token next to that file).
 pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
+    log_to_test_output();
     settings.bind = "127.0.0.1:0".parse().unwrap();
     let file = settings
         .database
