@@ -1,11 +1,13 @@
 //! The store's work items under leases, on a real SQLite file: an evaluation job is held by one
 //! worker at a time and taken over once its worker's lease expires; the UFTP outbox is held per
-//! peer, so each peer's messages leave in order from one worker.
+//! peer, so each peer's messages leave in order from one worker; values that may be missing are
+//! stored as such in any order.
 
 use std::time::Duration;
 
 use heatflex::domain::Owner;
 use heatflex::domain::jobs::{EvaluationJob, EvaluationOutput, JobState, Lease};
+use heatflex::domain::measurement::{Measurement, Reading};
 use heatflex::domain::records::Building;
 use heatflex::domain::uftp_log::NewUftpMessage;
 use heatflex::store::{EvaluationJobs, Records, Store, UftpLog};
@@ -258,4 +260,55 @@ async fn the_outbox_is_held_per_peer_and_leaves_in_order() {
     store.delivered(z1).await.unwrap();
     assert!(store.claim_outbox(&w).await.unwrap().is_empty());
     assert!(store.claim_outbox(&a).await.unwrap().is_empty());
+}
+
+/// Measurements with and without the heat pump's power, in turns, the first one without: each
+/// is stored with what it had (on PostgreSQL a NULL bound first once fixed the statement's
+/// parameter type and refused every later power, see `insert_measurement`).
+#[tokio::test]
+async fn measurements_with_and_without_a_power_are_stored_in_any_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, building) = store_with_building(&dir).await;
+    let owner = Owner::local();
+    let start = chrono::DateTime::parse_from_rfc3339("2024-01-10T06:00:00Z")
+        .unwrap()
+        .to_utc();
+    let now = start + chrono::Duration::days(1);
+    let powers = [
+        None,
+        Some(1234.5),
+        None,
+        Some(0.25),
+        Some(9155.992581079508),
+        None,
+    ];
+    for (i, power_w) in powers.iter().enumerate() {
+        let reading = Reading {
+            measured_at: start + chrono::Duration::minutes(i as i64),
+            indoor_c: 20.5,
+            tank_c: 38.0,
+            power_w: *power_w,
+        };
+        let m = Measurement::new(
+            format!("m-{i}"),
+            building.clone(),
+            reading,
+            now,
+            now.to_rfc3339(),
+        )
+        .unwrap();
+        store.insert_measurement(&owner, &m).await.unwrap();
+    }
+    for (i, power_w) in powers.iter().enumerate() {
+        let before = start + chrono::Duration::minutes(i as i64) + chrono::Duration::seconds(30);
+        let latest = store
+            .latest_measurement(&owner, &building, before)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (latest.id.as_str(), latest.power_w),
+            (format!("m-{i}").as_str(), *power_w)
+        );
+    }
 }

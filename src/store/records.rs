@@ -365,20 +365,28 @@ impl Records for Store {
     }
 
     async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO measurements (id, owner, building_id, measured_at, indoor_c, tank_c, power_w, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
-        )
-        .bind(&m.id)
-        .bind(owner.as_str())
-        .bind(&m.building_id)
-        .bind(super::timestamp(m.measured_at))
-        .bind(m.indoor_c)
-        .bind(m.tank_c)
-        .bind(m.power_w)
-        .bind(&m.created_at)
-        .execute(&self.pool)
-        .await?;
+        // A missing power is the literal NULL, in a statement text of its own, never a bound
+        // NULL: sqlx 0.8.6's Any driver sends a NULL f64 as a float4 parameter (its NULL
+        // mapping of `Real` and `Double` is swapped, transact-rs/sqlx#4284), PostgreSQL prepares
+        // and caches the statement with that type, and the next measurement with a power on the
+        // same connection is refused ("incorrect binary data format in bind parameter").
+        let power = if m.power_w.is_some() { "$8" } else { "NULL" };
+        let sql = format!(
+            "INSERT INTO measurements (id, owner, building_id, measured_at, indoor_c, tank_c, created_at, power_w)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, {power})"
+        );
+        let mut query = sqlx::query(&sql)
+            .bind(&m.id)
+            .bind(owner.as_str())
+            .bind(&m.building_id)
+            .bind(super::timestamp(m.measured_at))
+            .bind(m.indoor_c)
+            .bind(m.tank_c)
+            .bind(&m.created_at);
+        if let Some(power_w) = m.power_w {
+            query = query.bind(power_w);
+        }
+        query.execute(&self.pool).await?;
         Ok(())
     }
 
