@@ -20,6 +20,82 @@ pub struct Column {
     pub kpis: Kpis,
     /// Stage 3: KPIs of the run answering the study's requests.
     pub with_requests: Option<Kpis>,
+    /// How the heat pump ran without requests: what its seasonal COP comes from.
+    pub operation: Operation,
+}
+
+/// How a controller ran the heat pump over the season, from its control-step trace: the COP of
+/// the plant depends on the tank temperature the compressor heats against and on its speed
+/// (part load leaves the condenser water cooler), so these say where a COP difference comes from.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Operation {
+    /// Time means (°C).
+    pub tank_mean_c: f64,
+    pub hp_set_mean_c: f64,
+    /// The tank temperature weighted by the heat pump's electricity in each step (°C): what the
+    /// compressor heated against when it used its energy.
+    pub tank_while_heating_c: f64,
+    /// The share of control steps in which the heat pump used electricity.
+    pub running_share: f64,
+    /// Its mean electric power over those steps (kW).
+    pub running_power_kw: f64,
+}
+
+impl Operation {
+    fn of(trace: &[heatflex_env::trace::TraceRow]) -> Self {
+        let n = trace.len().max(1) as f64;
+        let running: Vec<&heatflex_env::trace::TraceRow> =
+            trace.iter().filter(|r| r.hp_electric_w > 0.0).collect();
+        let electric: f64 = running.iter().map(|r| r.hp_electric_w).sum();
+        Self {
+            tank_mean_c: trace.iter().map(|r| r.tank_c).sum::<f64>() / n,
+            hp_set_mean_c: trace.iter().map(|r| r.hp_set_c).sum::<f64>() / n,
+            tank_while_heating_c: running
+                .iter()
+                .map(|r| r.tank_c * r.hp_electric_w)
+                .sum::<f64>()
+                / electric.max(f64::MIN_POSITIVE),
+            running_share: running.len() as f64 / n,
+            running_power_kw: electric / running.len().max(1) as f64 / 1000.0,
+        }
+    }
+}
+
+/// A policy's electricity and cost against the RBC's, split into parts that add up exactly.
+/// Electricity is the heat pump's heat over the system COP (`E = Q_hp / COP`, the circulation
+/// pump included in E), and the heat pump's heat is what the house took plus what the tank lost
+/// or kept (`Q_hp = Q_house + L`); cost is electricity times the effective rate (`C = E · r`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GapToRbc {
+    pub electricity_kwh: f64,
+    /// `(Q_house − Q_house,rbc) / COP_rbc`: the house kept warmer or cooler.
+    pub from_house_heat_kwh: f64,
+    /// `(L − L_rbc) / COP_rbc`: tank losses and the heat left in it at the end.
+    pub from_tank_kwh: f64,
+    /// `Q_hp · (1/COP − 1/COP_rbc)`: the same heat made at another COP.
+    pub from_cop_kwh: f64,
+    pub cost_sek: f64,
+    /// `(E − E_rbc) · r_rbc`: the electricity difference at the RBC's effective rate.
+    pub cost_from_electricity_sek: f64,
+    /// `E · (r − r_rbc)`: when the electricity was used, against the price.
+    pub cost_from_timing_sek: f64,
+}
+
+impl GapToRbc {
+    pub fn new(k: &Kpis, rbc: &Kpis) -> Self {
+        let tank_loss = |k: &Kpis| k.heat_pump_heat_kwh - k.heat_delivered_kwh;
+        let electricity_kwh = k.total_electricity_kwh - rbc.total_electricity_kwh;
+        Self {
+            electricity_kwh,
+            from_house_heat_kwh: (k.heat_delivered_kwh - rbc.heat_delivered_kwh) / rbc.seasonal_cop,
+            from_tank_kwh: (tank_loss(k) - tank_loss(rbc)) / rbc.seasonal_cop,
+            from_cop_kwh: k.heat_pump_heat_kwh * (1.0 / k.seasonal_cop - 1.0 / rbc.seasonal_cop),
+            cost_sek: k.total_cost_sek - rbc.total_cost_sek,
+            cost_from_electricity_sek: electricity_kwh * rbc.effective_rate_sek_per_kwh,
+            cost_from_timing_sek: k.total_electricity_kwh
+                * (k.effective_rate_sek_per_kwh - rbc.effective_rate_sek_per_kwh),
+        }
+    }
 }
 
 /// The study's RBC at one heating-curve offset.
@@ -150,28 +226,26 @@ pub fn columns(
             start,
             end,
             params: HouseParams::default(),
-            keep_trace: false,
+            keep_trace: flex_schedule == FlexSchedule::None,
         };
-        let (kpis, with_requests) = if flexibility {
-            let r = simulate(data, controllers, &request(FlexSchedule::Study))?;
-            (
-                r.baseline_kpis.unwrap_or(r.outcome.kpis),
-                Some(r.outcome.kpis),
-            )
-        } else {
-            (
-                simulate(data, controllers, &request(FlexSchedule::None))?
+        // The run without requests (a stage-3 policy's D-prognosis run), with its trace.
+        let own = simulate(data, controllers, &request(FlexSchedule::None))?.outcome;
+        let with_requests = if flexibility {
+            Some(
+                simulate(data, controllers, &request(FlexSchedule::Study))?
                     .outcome
                     .kpis,
-                None,
             )
+        } else {
+            None
         };
         out.push(Column {
             name,
             stage,
             mode,
-            kpis,
+            kpis: own.kpis,
             with_requests,
+            operation: Operation::of(&own.trace),
         });
     }
     Ok(out)
@@ -418,6 +492,86 @@ fn status(controllers: &Controllers) -> String {
     s
 }
 
+/// Each policy's electricity and cost against the RBC's, decomposed ([`GapToRbc`]), and how each
+/// controller ran the heat pump ([`Operation`]).
+fn gap_section(cols: &[Column]) -> String {
+    let Some(rbc) = cols.iter().find(|c| c.name == "rbc") else {
+        return String::new();
+    };
+    let policies: Vec<&Column> = cols.iter().filter(|c| c.name != "rbc").collect();
+    let mut s = String::from(
+        "\n## Where the electricity and cost differ from the RBC\n\n\
+         Without requests. The parts add up to the difference: electricity is the heat pump's heat \
+         over the seasonal COP (circulation pump included), `E = Q_hp / COP`, and the heat pump's \
+         heat is what the house took plus what the tank lost or kept, `Q_hp = Q_house + L`; so \
+         `ΔE = ΔQ_house / COP_rbc + ΔL / COP_rbc + Q_hp · (1/COP − 1/COP_rbc)`. Cost is electricity \
+         times the effective rate: `ΔC = ΔE · r_rbc + E · (r − r_rbc)`, the second part being \
+         when the electricity was used against the price.\n\n",
+    );
+    let header: Vec<String> = policies.iter().map(|c| format!("`{}`", c.name)).collect();
+    let _ = writeln!(s, "| against the RBC | unit | {} |", header.join(" | "));
+    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(policies.len()));
+    type GapRow = (&'static str, &'static str, fn(&GapToRbc) -> f64);
+    let rows: [GapRow; 7] = [
+        ("Electricity", "kWh", |g| g.electricity_kwh),
+        ("… from the heat the house took", "kWh", |g| {
+            g.from_house_heat_kwh
+        }),
+        ("… from tank losses and storage", "kWh", |g| {
+            g.from_tank_kwh
+        }),
+        ("… from the seasonal COP", "kWh", |g| g.from_cop_kwh),
+        ("Cost", "SEK", |g| g.cost_sek),
+        ("… from the electricity (at the RBC's rate)", "SEK", |g| {
+            g.cost_from_electricity_sek
+        }),
+        ("… from timing against the price", "SEK", |g| {
+            g.cost_from_timing_sek
+        }),
+    ];
+    let gaps: Vec<GapToRbc> = policies
+        .iter()
+        .map(|c| GapToRbc::new(&c.kpis, &rbc.kpis))
+        .collect();
+    for (label, unit, get) in rows {
+        let values: Vec<String> = gaps.iter().map(|g| format!("{:+.1}", get(g))).collect();
+        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
+    }
+    s.push_str(
+        "\nHow each controller ran the heat pump. Its COP falls with the tank temperature the \
+         compressor heats against and with its speed (at full speed the condenser water leaves \
+         hotter): the tank temperature weighted by the heat pump's electricity, and the mean \
+         electric power in the steps it ran, say which.\n\n",
+    );
+    let header: Vec<String> = cols.iter().map(|c| format!("`{}`", c.name)).collect();
+    let _ = writeln!(s, "| operation | unit | {} |", header.join(" | "));
+    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(cols.len()));
+    type OperationRow = (&'static str, &'static str, fn(&Column) -> f64);
+    let rows: [OperationRow; 8] = [
+        ("Heat the house took", "kWh", |c| c.kpis.heat_delivered_kwh),
+        ("Heat pump heat", "kWh", |c| c.kpis.heat_pump_heat_kwh),
+        ("Seasonal COP", "–", |c| c.kpis.seasonal_cop),
+        ("Mean `hpSet`", "°C", |c| c.operation.hp_set_mean_c),
+        ("Mean tank temperature", "°C", |c| c.operation.tank_mean_c),
+        (
+            "Tank temperature while heating (electricity-weighted)",
+            "°C",
+            |c| c.operation.tank_while_heating_c,
+        ),
+        ("Steps with the heat pump running", "%", |c| {
+            c.operation.running_share * 100.0
+        }),
+        ("Mean electric power while running", "kW", |c| {
+            c.operation.running_power_kw
+        }),
+    ];
+    for (label, unit, get) in rows {
+        let values: Vec<String> = cols.iter().map(|c| format!("{:.2}", get(c))).collect();
+        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
+    }
+    s
+}
+
 /// The markdown report.
 pub fn markdown(
     cols: &[Column],
@@ -468,6 +622,7 @@ pub fn markdown(
             let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
         }
     }
+    s.push_str(&gap_section(cols));
     let mut checks = expectations(cols);
     if !sweep.is_empty() {
         s.push_str(&sweep_section(sweep, &mut checks));
@@ -482,4 +637,60 @@ pub fn markdown(
     }
     s.push_str(&status(controllers));
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kpis(house: f64, hp_heat: f64, electricity: f64, rate: f64) -> Kpis {
+        Kpis {
+            heat_delivered_kwh: house,
+            heat_pump_heat_kwh: hp_heat,
+            total_electricity_kwh: electricity,
+            seasonal_cop: hp_heat / electricity,
+            effective_rate_sek_per_kwh: rate,
+            total_cost_sek: electricity * rate,
+            ..Kpis::default()
+        }
+    }
+
+    #[test]
+    fn the_parts_of_the_gap_add_up_to_the_difference() {
+        let rbc = kpis(5100.0, 5364.0, 1282.3, 0.638);
+        let policy = kpis(5050.0, 5306.0, 1431.7, 0.584);
+        let g = GapToRbc::new(&policy, &rbc);
+        let parts = g.from_house_heat_kwh + g.from_tank_kwh + g.from_cop_kwh;
+        assert!((parts - g.electricity_kwh).abs() < 1e-9, "{parts} vs {g:?}");
+        assert!((g.electricity_kwh - 149.4).abs() < 1e-9);
+        // Less heat taken and a lower COP: the COP carries more than the whole gap.
+        assert!(g.from_house_heat_kwh < 0.0 && g.from_cop_kwh > g.electricity_kwh);
+        let cost = g.cost_from_electricity_sek + g.cost_from_timing_sek;
+        assert!((cost - g.cost_sek).abs() < 1e-9, "{cost} vs {g:?}");
+        assert!(g.cost_from_timing_sek < 0.0);
+    }
+
+    #[test]
+    fn operation_weights_the_tank_by_the_electricity_used() {
+        let row = |tank_c, hp_electric_w| heatflex_env::trace::TraceRow {
+            time_s: 0.0,
+            indoor_c: 21.0,
+            tank_c,
+            supply_c: tank_c,
+            hp_set_c: 38.0,
+            pump_modulation: 1.0,
+            hp_electric_w,
+            heat_delivered_w: 0.0,
+            outdoor_c: 0.0,
+            ghi_w_m2: 0.0,
+            price_sek_per_kwh: 0.0,
+            co2_g_per_kwh: 0.0,
+        };
+        let op = Operation::of(&[row(36.0, 0.0), row(38.0, 1000.0), row(41.0, 3000.0)]);
+        assert!((op.tank_mean_c - 115.0 / 3.0).abs() < 1e-12);
+        assert!((op.tank_while_heating_c - (38.0 + 3.0 * 41.0) / 4.0).abs() < 1e-12);
+        assert!((op.running_share - 2.0 / 3.0).abs() < 1e-12);
+        assert!((op.running_power_kw - 2.0).abs() < 1e-12);
+        assert_eq!(op.hp_set_mean_c, 38.0);
+    }
 }
