@@ -397,7 +397,6 @@ fn chosen_controllers(controllers: &Controllers, asked: &[String]) -> anyhow::Re
 
 /// `heatflex evaluate --buildings FILE`: a portfolio's seasons written to a folder.
 fn evaluate_portfolio_cmd(args: &EvaluateArgs, file: &std::path::Path) -> anyhow::Result<()> {
-    use std::sync::atomic::{AtomicU64, Ordering};
     let buildings = crate::house_file::house_list(file, &args.params)?;
     let controllers = Controllers::discover(args.policies.as_deref())?;
     let names = chosen_controllers(&controllers, &args.controllers)?;
@@ -415,13 +414,13 @@ fn evaluate_portfolio_cmd(args: &EvaluateArgs, file: &std::path::Path) -> anyhow
         threads,
     };
     let total = spec.total_steps()?;
-    let done = AtomicU64::new(0);
+    let progress = crate::portfolio::PortfolioProgress::default();
     let started = std::time::Instant::now();
     let rows = std::thread::scope(|scope| {
-        let work =
-            scope.spawn(|| crate::portfolio::evaluate_portfolio(&data, &controllers, &spec, &done));
+        let work = scope
+            .spawn(|| crate::portfolio::evaluate_portfolio(&data, &controllers, &spec, &progress));
         while !work.is_finished() {
-            progress_bar(done.load(Ordering::Relaxed) as f64 / total.max(1) as f64);
+            progress_bar(progress.fraction(total));
             std::thread::sleep(std::time::Duration::from_millis(200));
         }
         work.join()

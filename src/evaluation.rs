@@ -59,7 +59,9 @@ pub struct EvaluationSpec {
     pub start: NaiveDate,
     pub end: NaiveDate,
     pub window: DailyWindow,
-    #[serde(skip)]
+    /// The building's house. Stored with the job: the worker that runs it (perhaps on another
+    /// replica, after a takeover) evaluates the house the request named, not the default one.
+    #[serde(default)]
     pub params: HouseParams,
 }
 

@@ -3,13 +3,14 @@
 //! ONNX Runtime call for all buildings of a policy), the buildings split over the cores (one batch,
 //! and one session, per core).
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use chrono::NaiveDate;
 use heatflex_env::{Kpis, Period, RunOptions, RunState, run_together};
 use heatflex_house::{Dataset, HouseParams, NativePlant};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::controllers::Controllers;
 use crate::evaluation::KPI_ROWS;
@@ -35,21 +36,70 @@ impl PortfolioSpec {
     }
 }
 
+/// A portfolio evaluation as a job stores it (`POST /v1/evaluations` with `building_ids`): each
+/// house with the id of its building, read when the job was made.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PortfolioJobSpec {
+    pub buildings: Vec<PortfolioHouse>,
+    pub policies: Vec<String>,
+    pub start: NaiveDate,
+    pub end: NaiveDate,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PortfolioHouse {
+    pub building_id: String,
+    pub params: HouseParams,
+}
+
+impl PortfolioJobSpec {
+    /// What [`evaluate_portfolio`] runs, on `threads` threads; rows are named by building id.
+    pub fn run_spec(&self, threads: usize) -> PortfolioSpec {
+        PortfolioSpec {
+            buildings: self
+                .buildings
+                .iter()
+                .map(|h| (h.building_id.clone(), h.params))
+                .collect(),
+            controllers: self.policies.clone(),
+            start: self.start,
+            end: self.end,
+            threads,
+        }
+    }
+}
+
 /// One building's season under one controller.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PortfolioRow {
     pub building: String,
     pub controller: String,
     pub kpis: Kpis,
 }
 
+/// How far a portfolio evaluation is, and whether it is to stop.
+#[derive(Debug, Default)]
+pub struct PortfolioProgress {
+    /// Control steps taken (of [`PortfolioSpec::total_steps`]).
+    pub done: AtomicU64,
+    /// Set to stop the runs at their next control step (the evaluation then fails as stopped).
+    pub stop: AtomicBool,
+}
+
+impl PortfolioProgress {
+    /// The fraction done, 0..1.
+    pub fn fraction(&self, total_steps: u64) -> f64 {
+        self.done.load(Ordering::Relaxed) as f64 / total_steps.max(1) as f64
+    }
+}
+
 /// Runs every controller on every building over the season; rows by building, then controller
-/// in the spec's order. `done` counts the control steps taken (of [`PortfolioSpec::total_steps`]).
+/// in the spec's order.
 pub fn evaluate_portfolio(
     data: &Dataset,
     controllers: &Controllers,
     spec: &PortfolioSpec,
-    done: &AtomicU64,
+    progress: &PortfolioProgress,
 ) -> anyhow::Result<Vec<PortfolioRow>> {
     let period = Period::from_dates(spec.start, spec.end)?;
     let threads = spec.threads.clamp(1, spec.buildings.len().max(1));
@@ -63,7 +113,7 @@ pub fn evaluate_portfolio(
                 .iter()
                 .map(|houses| {
                     scope.spawn(move || {
-                        season_together(data, controllers, name, houses, period, done)
+                        season_together(data, controllers, name, houses, period, progress)
                     })
                 })
                 .collect();
@@ -101,7 +151,7 @@ fn season_together(
     controller: &str,
     houses: &[(String, HouseParams)],
     period: Period,
-    done: &AtomicU64,
+    progress: &PortfolioProgress,
 ) -> anyhow::Result<Vec<Kpis>> {
     let options = || RunOptions {
         mode: controllers.mode_of(controller),
@@ -124,7 +174,12 @@ fn season_together(
     let mut batch = controllers.batch(controller, runs.len())?;
     let n = runs.len() as u64;
     run_together(&mut runs, batch.as_mut(), |_| {
-        done.fetch_add(n, Ordering::Relaxed);
+        progress.done.fetch_add(n, Ordering::Relaxed);
+        if progress.stop.load(Ordering::Relaxed) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     })?;
     Ok(runs.into_iter().map(|r| r.outcome().kpis).collect())
 }
@@ -144,6 +199,83 @@ pub fn portfolio_csv(rows: &[PortfolioRow]) -> String {
         out.push('\n');
     }
     out
+}
+
+/// The KPIs summarised per controller over the portfolio's buildings.
+const SUMMARY_ROWS: [crate::evaluation::KpiRow; 6] = [
+    ("avg_setpoint_deviation_k", "K", |k| {
+        k.avg_setpoint_deviation_k
+    }),
+    ("avg_abs_setpoint_deviation_k", "K", |k| {
+        k.avg_abs_setpoint_deviation_k
+    }),
+    ("total_cost_sek", "SEK", |k| k.total_cost_sek),
+    ("total_electricity_kwh", "kWh", |k| k.total_electricity_kwh),
+    ("co2_kg", "kg", |k| k.co2_kg),
+    ("seasonal_cop", "–", |k| k.seasonal_cop),
+];
+
+/// The report of a portfolio evaluation: per controller, the spread of each KPI over the
+/// buildings (10th percentile, median, 90th percentile, mean) and the portfolio's totals.
+pub fn portfolio_markdown(
+    rows: &[PortfolioRow],
+    controllers: &[String],
+    start: NaiveDate,
+    end: NaiveDate,
+    generated_by: &str,
+) -> String {
+    use std::fmt::Write as _;
+    let buildings = rows.len() / controllers.len().max(1);
+    let mut s = format!(
+        "# Portfolio evaluation {start} .. {end}\n\nGenerated by `{generated_by}`. {buildings} buildings \
+         × {} controllers, native plant, without requests; every building's season is in \
+         `kpis.csv`.\n",
+        controllers.len()
+    );
+    for controller in controllers {
+        let mine: Vec<&Kpis> = rows
+            .iter()
+            .filter(|r| &r.controller == controller)
+            .map(|r| &r.kpis)
+            .collect();
+        let _ = write!(
+            s,
+            "\n## `{controller}`\n\n| KPI | unit | p10 | median | p90 | mean |\n| --- | --- | ---: | ---: | ---: | ---: |\n"
+        );
+        for (name, unit, get) in SUMMARY_ROWS {
+            let mut values: Vec<f64> = mine.iter().map(|k| get(k)).collect();
+            values.sort_by(f64::total_cmp);
+            let mean = values.iter().sum::<f64>() / values.len().max(1) as f64;
+            let _ = writeln!(
+                s,
+                "| {name} | {unit} | {:.3} | {:.3} | {:.3} | {mean:.3} |",
+                percentile(&values, 0.1),
+                percentile(&values, 0.5),
+                percentile(&values, 0.9)
+            );
+        }
+        let total = |get: fn(&Kpis) -> f64| mine.iter().map(|k| get(k)).sum::<f64>();
+        let _ = writeln!(
+            s,
+            "\nPortfolio total: {:.1} kWh, {:.1} SEK, {:.1} kg CO₂.",
+            total(|k| k.total_electricity_kwh),
+            total(|k| k.total_cost_sek),
+            total(|k| k.co2_kg)
+        );
+    }
+    s
+}
+
+/// The `q`-quantile of sorted values, linearly interpolated (0 for none).
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    match sorted.len() {
+        0 => 0.0,
+        n => {
+            let at = q * (n - 1) as f64;
+            let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
+            sorted[lo] + (sorted[hi] - sorted[lo]) * (at - lo as f64)
+        }
+    }
 }
 
 /// A CSV field, quoted when it holds a comma, quote or line break.
@@ -178,9 +310,13 @@ mod tests {
             end: "2024-01-13".parse().unwrap(),
             threads: 2,
         };
-        let done = AtomicU64::new(0);
-        let rows = evaluate_portfolio(&data, &controllers, &spec, &done).unwrap();
-        assert_eq!(done.load(Ordering::Relaxed), spec.total_steps().unwrap());
+        let progress = PortfolioProgress::default();
+        let rows = evaluate_portfolio(&data, &controllers, &spec, &progress).unwrap();
+        assert_eq!(
+            progress.done.load(Ordering::Relaxed),
+            spec.total_steps().unwrap()
+        );
+        assert_eq!(progress.fraction(spec.total_steps().unwrap()), 1.0);
         assert_eq!(rows.len(), 6);
         let period = Period::from_dates(spec.start, spec.end).unwrap();
         for row in &rows {

@@ -1,5 +1,6 @@
 //! Evaluation jobs over HTTP: 202 → progress → done with results and downloads; cancel; a
-//! restart while running (the job is taken over once its lease expires); two at once; bad input.
+//! restart while running (the job is taken over once its lease expires); two at once; bad input;
+//! a portfolio of buildings in one job.
 
 mod common;
 
@@ -275,6 +276,22 @@ async fn bad_evaluation_input() {
             json!({"building_id": b, "isp_duration": "PT15M"}),
             "isp_duration",
         ),
+        (json!({"policies": ["rbc"]}), "building_id"),
+        (
+            json!({"building_id": b, "building_ids": [b]}),
+            "building_ids",
+        ),
+        (json!({"building_ids": []}), "building_ids"),
+        (json!({"building_ids": [b, "nope"]}), "building_ids[1]"),
+        (json!({"building_ids": [b, b]}), "building_ids[1]"),
+        (
+            json!({"building_ids": [b], "isp_duration": "PT60M"}),
+            "isp_duration",
+        ),
+        (
+            json!({"building_ids": [b], "schedule": {"start_hour": 15, "end_hour": 22, "min_kwh_per_h": 0.0, "max_kwh_per_h": 0.5}}),
+            "schedule",
+        ),
     ];
     for (body, field) in cases {
         let r = app.post("/v1/evaluations", &body).await;
@@ -335,5 +352,195 @@ async fn two_workers_run_two_jobs_at_once() {
         let r = cancel(&app, id).await;
         assert_eq!(r.status(), StatusCode::OK);
     }
+    app.stop().await;
+}
+
+/// A building whose house is not the study's (half the tank, a quarter more transmission).
+async fn other_building(app: &TestApp) -> String {
+    let b: Value = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Leaky villa", "congestion_point": "ean.871685900012636543",
+                    "parameters": {"tank_volume_m3": 0.4, "transmission_w_per_k": 140.0}}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    b["id"].as_str().unwrap().to_owned()
+}
+
+/// KPIs of `controller` at `building` in a finished portfolio job.
+fn portfolio_kpis<'a>(done: &'a Value, building: &str, controller: &str) -> &'a Value {
+    let rows = done["results"]["portfolio"].as_array().unwrap();
+    &rows
+        .iter()
+        .find(|r| r["building"] == building && r["controller"] == controller)
+        .unwrap_or_else(|| panic!("no row of {building} under {controller}"))["kpis"]
+}
+
+/// `building_ids`: one job runs every building's season under every controller, with progress
+/// on the way; each building's season is its own house's (the one a season evaluation of that
+/// building gives), the report summarises, `kpis.csv` has a row per building and controller,
+/// and there are no days or pictures.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_portfolio_runs_every_building_in_one_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = spawn_app(
+        &dir.path().join("h.db"),
+        Some(shipped_policies()),
+        ServiceConfig::default(),
+    )
+    .await;
+    let (study, leaky, again) = (
+        building(&app).await,
+        other_building(&app).await,
+        building(&app).await,
+    );
+    let period = json!({"start": "2024-01-08", "end": "2024-01-22"});
+    let body = json!({"building_ids": [study, leaky, again], "policies": ["rbc", "comfort"],
+                      "start": period["start"], "end": period["end"]});
+    let r = app.post("/v1/evaluations", &body).await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let first: Value = r.json().await.unwrap();
+    let id = first["id"].as_str().unwrap().to_owned();
+    assert_eq!(first["building_ids"], json!([study, leaky, again]));
+    assert_eq!(first["building_id"], study.as_str());
+    assert_eq!(first["links"]["days_csv"], Value::Null);
+    assert_eq!(first["links"]["plots"], json!([]));
+    let mut seen = Vec::new();
+    let done = loop {
+        let s: Value = app
+            .get(&format!("/v1/evaluations/{id}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        seen.push(s["progress"].as_f64().unwrap());
+        if ["done", "failed"].contains(&s["status"].as_str().unwrap()) {
+            break s;
+        }
+        assert!(seen.len() < 1200, "no end: {s}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(done["status"], "done", "{done}");
+    assert_eq!(done["progress"], 1.0);
+    assert!(
+        seen.windows(2).all(|w| w[0] <= w[1]),
+        "progress went back: {seen:?}"
+    );
+    assert_eq!(done["results"]["portfolio"].as_array().unwrap().len(), 6);
+    let (study_rbc, leaky_rbc) = (
+        portfolio_kpis(&done, &study, "rbc"),
+        portfolio_kpis(&done, &leaky, "rbc"),
+    );
+    assert_eq!(
+        study_rbc,
+        portfolio_kpis(&done, &again, "rbc"),
+        "same house, same season"
+    );
+    assert!(
+        leaky_rbc["total_electricity_kwh"].as_f64() > study_rbc["total_electricity_kwh"].as_f64(),
+        "more transmission, more electricity: {leaky_rbc} vs {study_rbc}"
+    );
+    // The leaky house's own season evaluation gives the same season (it, too, runs the building's
+    // house, not the study's).
+    let r = app
+        .post(
+            "/v1/evaluations",
+            &json!({"building_id": leaky, "policies": ["rbc", "comfort"],
+                    "start": period["start"], "end": period["end"]}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let season_id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let season = wait(&app, &season_id, &["done", "failed"]).await;
+    assert_eq!(season["status"], "done", "{season}");
+    for (i, controller) in ["rbc", "comfort"].iter().enumerate() {
+        assert_eq!(
+            &season["results"]["policies"][i]["kpis"],
+            portfolio_kpis(&done, &leaky, controller),
+            "{controller}"
+        );
+    }
+    let text = |file: &'static str| {
+        let (app, id) = (&app, &id);
+        async move { app.get(&format!("/v1/evaluations/{id}/{file}")).await }
+    };
+    let csv = text("kpis.csv").await.text().await.unwrap();
+    assert_eq!(csv.lines().count(), 7, "{csv}");
+    assert!(
+        csv.lines()
+            .nth(2)
+            .unwrap()
+            .starts_with(&format!("{study},comfort,")),
+        "{csv}"
+    );
+    let report = text("report.md").await.text().await.unwrap();
+    assert!(report.contains("3 buildings × 2 controllers"), "{report}");
+    assert!(report.contains("## `comfort`"), "{report}");
+    assert_eq!(text("days.csv").await.status(), StatusCode::NOT_FOUND);
+    assert_eq!(
+        app.get(&format!("/v1/evaluations/{id}/plots/day.svg"))
+            .await
+            .status(),
+        StatusCode::NOT_FOUND
+    );
+    app.stop().await;
+}
+
+/// A cancelled portfolio stops within a control step and keeps its record, cancelled.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancelled_portfolio_stops() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = spawn_app(
+        &dir.path().join("h.db"),
+        Some(shipped_policies()),
+        ServiceConfig::default(),
+    )
+    .await;
+    let mut ids = Vec::new();
+    for _ in 0..20 {
+        ids.push(building(&app).await);
+    }
+    let r = app
+        .post("/v1/evaluations", &json!({"building_ids": ids}))
+        .await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    wait(&app, &id, &["running"]).await;
+    assert_eq!(cancel(&app, &id).await.status(), StatusCode::OK);
+    let cancelled = wait(&app, &id, &["cancelled"]).await;
+    let at = cancelled["progress"].as_f64().unwrap();
+    assert!(at < 1.0, "{cancelled}");
+    // The worker stopped: the next job runs (one worker), and the cancelled one stays cancelled.
+    let b = building(&app).await;
+    let r = app
+        .post(
+            "/v1/evaluations",
+            &json!({"building_ids": [b], "policies": ["rbc"], "start": "2024-01-08", "end": "2024-01-09"}),
+        )
+        .await;
+    let next = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    assert_eq!(
+        wait(&app, &next, &["done", "failed"]).await["status"],
+        "done"
+    );
+    let after: Value = app
+        .get(&format!("/v1/evaluations/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(after["status"], "cancelled");
     app.stop().await;
 }

@@ -18,7 +18,7 @@ use crate::evaluation::DailyWindow;
 use crate::http::extract::ValidJson;
 use crate::http::problem::{AppError, Problem};
 use crate::plots::{Format, PLOTS};
-use crate::service::{self, ServiceError};
+use crate::service::{self, JobSpec, ServiceError};
 
 /// A daily congestion window of an evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -33,11 +33,19 @@ pub struct WindowWire {
     pub max_kwh_per_h: f64,
 }
 
-/// An evaluation to run.
+/// An evaluation to run: one building's season answering a daily congestion window
+/// (`building_id`), or a portfolio of buildings over the season without requests
+/// (`building_ids`, at most 10,000; its report summarises the controllers over the buildings
+/// and `kpis.csv` has every building's season). Give one of the two.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewEvaluation {
-    pub building_id: String,
+    #[serde(default)]
+    pub building_id: Option<String>,
+    /// The buildings of a portfolio evaluation, each once.
+    #[serde(default)]
+    #[schema(min_items = 1, max_items = 10000)]
+    pub building_ids: Option<Vec<String>>,
     /// Controllers (default: `rbc` and every shipped policy).
     #[serde(default)]
     pub policies: Option<Vec<String>>,
@@ -48,10 +56,11 @@ pub struct NewEvaluation {
     #[serde(default)]
     #[schema(value_type = Option<String>, format = Date)]
     pub end: Option<NaiveDate>,
-    /// The congestion schedule (default: the study's 15:00–22:00, 0–0.5 kWh per hour).
+    /// The congestion schedule (default: the study's 15:00–22:00, 0–0.5 kWh per hour); not
+    /// with `building_ids`.
     #[serde(default)]
     pub schedule: Option<WindowWire>,
-    /// PTU length of the schedule: `PT60M` (the study's).
+    /// PTU length of the schedule: `PT60M` (the study's); not with `building_ids`.
     #[serde(default)]
     pub isp_duration: Option<String>,
 }
@@ -59,7 +68,10 @@ pub struct NewEvaluation {
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct EvaluationStatus {
     pub id: String,
+    /// The building of a season evaluation; the first of a portfolio's.
     pub building_id: String,
+    /// Every building evaluated (one for a season evaluation).
+    pub building_ids: Vec<String>,
     /// `queued`, `running`, `done`, `failed` or `cancelled`.
     pub status: String,
     /// Fraction done, 0..1.
@@ -69,7 +81,8 @@ pub struct EvaluationStatus {
     pub attempts: i64,
     pub error: Option<String>,
     pub spec: serde_json::Value,
-    /// When done: KPIs per controller, per-day flexibility and regressions.
+    /// When done: KPIs per controller, per-day flexibility and regressions; for a portfolio,
+    /// `portfolio`: every building's KPIs under every controller.
     pub results: Option<serde_json::Value>,
     /// Downloads (when done).
     pub links: Links,
@@ -79,26 +92,38 @@ pub struct EvaluationStatus {
 pub struct Links {
     pub report: String,
     pub kpis_csv: String,
-    pub days_csv: String,
+    /// A season evaluation's days (a portfolio has none).
+    pub days_csv: Option<String>,
+    /// A season evaluation's pictures (a portfolio has none).
     pub plots: Vec<String>,
 }
 
-fn links(id: &str) -> Links {
+fn links(id: &str, portfolio: bool) -> Links {
     Links {
         report: format!("/v1/evaluations/{id}/report.md"),
         kpis_csv: format!("/v1/evaluations/{id}/kpis.csv"),
-        days_csv: format!("/v1/evaluations/{id}/days.csv"),
-        plots: PLOTS
-            .iter()
-            .flat_map(|p| ["svg", "png"].map(|e| format!("/v1/evaluations/{id}/plots/{p}.{e}")))
-            .collect(),
+        days_csv: (!portfolio).then(|| format!("/v1/evaluations/{id}/days.csv")),
+        plots: if portfolio {
+            Vec::new()
+        } else {
+            PLOTS
+                .iter()
+                .flat_map(|p| ["svg", "png"].map(|e| format!("/v1/evaluations/{id}/plots/{p}.{e}")))
+                .collect()
+        },
     }
 }
 
 impl From<EvaluationJob> for EvaluationStatus {
     fn from(job: EvaluationJob) -> Self {
+        let spec = JobSpec::of(&job).ok();
+        let building_ids = spec.as_ref().map_or_else(
+            || vec![job.building_id.clone()],
+            |s| s.building_ids(&job.building_id),
+        );
         Self {
-            links: links(&job.id),
+            links: links(&job.id, matches!(spec, Some(JobSpec::Portfolio(_)))),
+            building_ids,
             id: job.id,
             building_id: job.building_id,
             status: job.state.as_str().to_owned(),
@@ -114,7 +139,7 @@ impl From<EvaluationJob> for EvaluationStatus {
 /// Start a season evaluation.
 #[utoipa::path(post, path = "/v1/evaluations", tag = "evaluations", request_body = NewEvaluation,
     responses((status = 202, body = EvaluationStatus), (status = 422, body = Problem, content_type = "application/problem+json")))]
-#[tracing::instrument(skip_all, fields(building = %body.building_id))]
+#[tracing::instrument(skip_all, fields(building = ?body.building_id))]
 pub async fn create_evaluation(
     State(state): State<AppState>,
     Caller(owner): Caller,
@@ -126,6 +151,7 @@ pub async fn create_evaluation(
             &owner,
             service::NewEvaluation {
                 building_id: body.building_id,
+                building_ids: body.building_ids,
                 policies: body.policies,
                 start: body.start,
                 end: body.end,

@@ -3,6 +3,7 @@
 //! work: callers run it on a blocking thread.
 
 use std::collections::{HashMap, VecDeque};
+use std::ops::ControlFlow;
 use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
@@ -461,7 +462,7 @@ impl<'a> Twin<'a> {
                 inner: policy.as_mut(),
                 rules,
             };
-            run_together(&mut runs, &mut batch, |_| {})?;
+            run_together(&mut runs, &mut batch, |_| ControlFlow::Continue(()))?;
             let interventions = batch
                 .rules
                 .iter()

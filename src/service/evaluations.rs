@@ -14,6 +14,10 @@ use crate::domain::Owner;
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
 use crate::evaluation::{self, DailyWindow, EvaluationSpec};
 use crate::plots::{self, Format, PLOTS};
+use crate::portfolio::{self, PortfolioHouse, PortfolioJobSpec, PortfolioProgress};
+
+/// The most buildings one portfolio evaluation takes.
+pub const MAX_PORTFOLIO_BUILDINGS: usize = 10_000;
 
 /// How evaluation jobs are run (part of the settings tree).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,10 +52,36 @@ impl JobSettings {
     }
 }
 
-/// An evaluation to run.
+/// What a job evaluates, as stored with it: one building's season with the study's requests, or
+/// a portfolio's seasons without requests. (Untagged: the specs stored before portfolios existed
+/// read as seasons.)
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+pub enum JobSpec {
+    Portfolio(PortfolioJobSpec),
+    Season(Box<EvaluationSpec>),
+}
+
+impl JobSpec {
+    /// The spec stored with `job`.
+    pub fn of(job: &EvaluationJob) -> Result<Self, String> {
+        serde_json::from_value(job.spec.clone()).map_err(|e| format!("stored spec: {e}"))
+    }
+
+    /// The buildings it evaluates.
+    pub fn building_ids(&self, season_building: &str) -> Vec<String> {
+        match self {
+            JobSpec::Portfolio(p) => p.buildings.iter().map(|h| h.building_id.clone()).collect(),
+            JobSpec::Season(_) => vec![season_building.to_owned()],
+        }
+    }
+}
+
+/// An evaluation to run: one building's season (`building_id`) or a portfolio (`building_ids`).
 #[derive(Debug, Clone)]
 pub struct NewEvaluation {
-    pub building_id: String,
+    pub building_id: Option<String>,
+    pub building_ids: Option<Vec<String>>,
     /// Controllers to evaluate (default: every installed one).
     pub policies: Option<Vec<String>>,
     pub start: Option<NaiveDate>,
@@ -68,12 +98,23 @@ impl Services {
         &self,
         owner: &Owner,
         body: NewEvaluation,
-    ) -> ServiceResult<EvaluationSpec> {
-        let params = self
-            .building(owner, &body.building_id, Some("building_id"))
-            .await?
-            .house()
-            .map_err(ServiceError::internal)?;
+    ) -> ServiceResult<(String, JobSpec)> {
+        let season = match (&body.building_id, &body.building_ids) {
+            (Some(_), Some(_)) => {
+                return Err(ServiceError::invalid(
+                    "building_ids",
+                    "give `building_id` (one building's season) or `building_ids` (a portfolio), not both",
+                ));
+            }
+            (None, None) => {
+                return Err(ServiceError::invalid(
+                    "building_id",
+                    "give `building_id` (one building's season) or `building_ids` (a portfolio)",
+                ));
+            }
+            (Some(id), None) => Some(id.clone()),
+            (None, Some(_)) => None,
+        };
         let available = self.controllers.available();
         let policies = body.policies.unwrap_or_else(|| available.clone());
         if policies.is_empty() {
@@ -113,17 +154,91 @@ impl Services {
                 ));
             }
         }
+        let Some(building_id) = season else {
+            // A portfolio runs each season without requests.
+            for (given, field) in [
+                (body.window.is_some(), "schedule"),
+                (body.isp_duration.is_some(), "isp_duration"),
+            ] {
+                if given {
+                    return Err(ServiceError::invalid(
+                        field,
+                        "a portfolio evaluation runs without requests: leave it out",
+                    ));
+                }
+            }
+            let buildings = self
+                .portfolio_houses(owner, body.building_ids.unwrap_or_default())
+                .await?;
+            let first = buildings[0].building_id.clone();
+            return Ok((
+                first,
+                JobSpec::Portfolio(PortfolioJobSpec {
+                    buildings,
+                    policies,
+                    start,
+                    end,
+                }),
+            ));
+        };
+        let params = self
+            .building(owner, &building_id, Some("building_id"))
+            .await?
+            .house()
+            .map_err(ServiceError::internal)?;
         let window = match body.window {
             None => DailyWindow::STUDY,
             Some(w) => checked_window(w)?,
         };
-        Ok(EvaluationSpec {
-            policies,
-            start,
-            end,
-            window,
-            params,
-        })
+        Ok((
+            building_id,
+            JobSpec::Season(Box::new(EvaluationSpec {
+                policies,
+                start,
+                end,
+                window,
+                params,
+            })),
+        ))
+    }
+
+    /// The houses of a portfolio: each building of the account once, at most
+    /// [`MAX_PORTFOLIO_BUILDINGS`].
+    async fn portfolio_houses(
+        &self,
+        owner: &Owner,
+        ids: Vec<String>,
+    ) -> ServiceResult<Vec<PortfolioHouse>> {
+        if ids.is_empty() || ids.len() > MAX_PORTFOLIO_BUILDINGS {
+            return Err(ServiceError::invalid(
+                "building_ids",
+                format!(
+                    "give 1 to {MAX_PORTFOLIO_BUILDINGS} buildings ({} given)",
+                    ids.len()
+                ),
+            ));
+        }
+        let mut seen = std::collections::HashSet::with_capacity(ids.len());
+        let mut houses = Vec::with_capacity(ids.len());
+        for (i, id) in ids.into_iter().enumerate() {
+            let field = format!("building_ids[{i}]");
+            if !seen.insert(id.clone()) {
+                return Err(ServiceError::invalid(
+                    field,
+                    format!("building `{id}` is listed twice"),
+                ));
+            }
+            let params = self
+                .building(owner, &id, Some(&field))
+                .await?
+                .house()
+                .map_err(ServiceError::internal)?;
+            houses.push(PortfolioHouse {
+                building_id: id,
+                params,
+            });
+        }
+        Ok(houses)
     }
 }
 
@@ -171,8 +286,7 @@ impl Services {
         owner: &Owner,
         body: NewEvaluation,
     ) -> ServiceResult<EvaluationJob> {
-        let building_id = body.building_id.clone();
-        let spec = self.evaluation_spec(owner, body).await?;
+        let (building_id, spec) = self.evaluation_spec(owner, body).await?;
         let job = EvaluationJob {
             id: new_id(),
             building_id,
@@ -236,7 +350,12 @@ impl Services {
         id: &str,
         which: EvaluationText,
     ) -> ServiceResult<String> {
-        self.finished_evaluation(owner, id).await?;
+        let job = self.finished_evaluation(owner, id).await?;
+        if which == EvaluationText::DaysCsv
+            && matches!(JobSpec::of(&job), Ok(JobSpec::Portfolio(_)))
+        {
+            return Err(ServiceError::not_found("evaluation file", "days.csv", None));
+        }
         Ok(self
             .db
             .evaluation_text(owner, id, which)
@@ -315,8 +434,12 @@ impl Services {
         progress: Arc<AtomicU64>,
         cancelled: Arc<AtomicBool>,
     ) -> Result<EvaluationOutput, String> {
-        let spec: EvaluationSpec =
-            serde_json::from_value(job.spec.clone()).map_err(|e| format!("stored spec: {e}"))?;
+        let spec = match JobSpec::of(job)? {
+            JobSpec::Season(spec) => *spec,
+            JobSpec::Portfolio(spec) => {
+                return self.evaluate_portfolio_job(spec, progress, cancelled).await;
+            }
+        };
         let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
         tokio::task::spawn_blocking(move || {
             let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
@@ -340,6 +463,57 @@ impl Services {
                 kpis_csv: results.kpi_csv(),
                 days_csv: results.days_csv(),
                 plots: pictures,
+            })
+        })
+        .await
+        .map_err(|e| e.to_string())?
+    }
+}
+
+impl Services {
+    /// Runs a portfolio job on every core, one ONNX Runtime call per control step for each core's
+    /// buildings; `progress` follows its control steps, `cancelled` stops it within a step.
+    async fn evaluate_portfolio_job(
+        &self,
+        spec: PortfolioJobSpec,
+        progress: Arc<AtomicU64>,
+        cancelled: Arc<AtomicBool>,
+    ) -> Result<EvaluationOutput, String> {
+        let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
+        tokio::task::spawn_blocking(move || {
+            let threads = std::thread::available_parallelism().map_or(1, usize::from);
+            let run = spec.run_spec(threads);
+            let total = run.total_steps().map_err(|e| format!("{e:#}"))?;
+            let steps = PortfolioProgress::default();
+            let rows = std::thread::scope(|scope| {
+                let work = scope
+                    .spawn(|| portfolio::evaluate_portfolio(&data, &controllers, &run, &steps));
+                while !work.is_finished() {
+                    progress.store(steps.fraction(total).to_bits(), Ordering::Relaxed);
+                    if cancelled.load(Ordering::Relaxed) {
+                        steps.stop.store(true, Ordering::Relaxed);
+                    }
+                    std::thread::sleep(Duration::from_millis(100));
+                }
+                work.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a portfolio thread panicked")))
+            })
+            .map_err(|e| format!("{e:#}"))?;
+            let report = portfolio::portfolio_markdown(
+                &rows,
+                &spec.policies,
+                spec.start,
+                spec.end,
+                "POST /v1/evaluations",
+            );
+            Ok(EvaluationOutput {
+                results: serde_json::json!({
+                    "portfolio": serde_json::to_value(&rows).map_err(|e| e.to_string())?
+                }),
+                report,
+                kpis_csv: portfolio::portfolio_csv(&rows),
+                days_csv: String::new(),
+                plots: Vec::new(),
             })
         })
         .await

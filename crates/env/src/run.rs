@@ -1,6 +1,7 @@
 //! The season runner: drives a `Plant` with a `Controller` at the study's time steps, records the
 //! KPIs and (optionally) a trace of every control step.
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 use heatflex_house::{HouseParams, Plant, Signals};
@@ -25,6 +26,9 @@ pub enum RunError {
         time_s: f64,
         source: ControllerError,
     },
+    /// The caller asked the runs to stop (a cancelled job).
+    #[error("stopped after {steps_done} control steps")]
+    Stopped { steps_done: usize },
 }
 
 /// The outcome of a run.
@@ -167,11 +171,12 @@ impl<P: Plant> RunState<P> {
 
 /// Takes `runs` through their periods together, one control step at a time, `controller`
 /// choosing every run's action in one call per step. The runs must cover periods of the same
-/// length (they stand at the same step throughout). `after_step` is told the steps done.
+/// length (they stand at the same step throughout). `after_step` is told the steps done and says
+/// whether to go on: [`ControlFlow::Break`] stops the runs where they stand ([`RunError::Stopped`]).
 pub fn run_together<P: Plant>(
     runs: &mut [RunState<P>],
     controller: &mut dyn BatchController,
-    mut after_step: impl FnMut(usize),
+    mut after_step: impl FnMut(usize) -> ControlFlow<()>,
 ) -> Result<(), RunError> {
     let Some(first) = runs.first() else {
         return Ok(());
@@ -207,7 +212,10 @@ pub fn run_together<P: Plant>(
         for (run, action) in runs.iter_mut().zip(&actions) {
             run.observation = run.env.step(*action)?.observation;
         }
-        after_step(runs[0].env.steps_done());
+        let steps_done = runs[0].env.steps_done();
+        if after_step(steps_done).is_break() {
+            return Err(RunError::Stopped { steps_done });
+        }
     }
     Ok(())
 }
