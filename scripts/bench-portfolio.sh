@@ -4,6 +4,9 @@
 # January–March season under POLICY, as whole processes:
 #   - `heatflex evaluate --buildings FILE --controllers POLICY` (all houses in step, one ONNX call
 #     per control step per thread, THREADS threads);
+#   - the same portfolio as one job of the API (`POST /v1/evaluations` with `building_ids`, on a
+#     `heatflex serve` of its own on a free loopback port with a fresh database; the buildings are
+#     registered before, untimed; timed from the POST to the job's `done`);
 #   - the baseline measured in the same run: `heatflex simulate --controller POLICY --building F`
 #     once per house of the first SAMPLE houses, one after the other (one house per process, one
 #     policy call per house and step), scaled to building-seasons per minute.
@@ -17,10 +20,12 @@ RUNS="${RUNS:-3}" BUILDINGS="${BUILDINGS:-100}" SAMPLE="${SAMPLE:-4}" POLICY="${
   THREADS="${THREADS:-2}" .venv/bin/python - <<'PY'
 import json
 import os
+import socket
 import statistics
 import subprocess
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 runs, count, sample = int(os.environ["RUNS"]), int(os.environ["BUILDINGS"]), int(os.environ["SAMPLE"])
@@ -56,20 +61,83 @@ def wall(commands):
 
 
 one_by_one = [[binary, "simulate", "--controller", policy, "--building", str(p)] for p in singles]
-wall([portfolio]), wall(one_by_one[:1])
-rates = {"portfolio": [], "one by one": []}
-for _ in range(runs):
-    rates["portfolio"].append(count / wall([portfolio]) * 60.0)
-    rates["one by one"].append(sample / wall(one_by_one) * 60.0)
+
+with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+base = f"http://127.0.0.1:{port}"
+server = subprocess.Popen(
+    [binary, "serve", "--bind", f"127.0.0.1:{port}", "--db", str(work / "heatflex.db")],
+    stdout=subprocess.DEVNULL,
+    stderr=subprocess.DEVNULL,
+)
+
+
+def api(method, path, body=None):
+    request = urllib.request.Request(
+        base + path,
+        method=method,
+        data=None if body is None else json.dumps(body).encode(),
+        headers={"authorization": f"Bearer {token}", "content-type": "application/json"},
+    )
+    with urllib.request.urlopen(request) as answer:
+        return json.loads(answer.read())
+
+
+try:
+    for _ in range(100):
+        try:
+            urllib.request.urlopen(base + "/health")
+            break
+        except OSError:
+            time.sleep(0.1)
+    token = (work / "heatflex.admin-token").read_text().strip()
+    ids = [
+        api(
+            "POST",
+            "/v1/buildings",
+            {
+                "name": h["name"],
+                "congestion_point": "ean.871685900012636543",
+                "parameters": {k: v for k, v in h.items() if k != "name"},
+            },
+        )["id"]
+        for h in houses
+    ]
+
+    def api_job():
+        start = time.perf_counter()
+        job = api("POST", "/v1/evaluations", {"building_ids": ids, "policies": [policy]})
+        while job["status"] in ("queued", "running"):
+            time.sleep(0.05)
+            job = api("GET", f"/v1/evaluations/{job['id']}")
+        assert job["status"] == "done", job
+        return time.perf_counter() - start
+
+    wall([portfolio]), wall(one_by_one[:1]), api_job()
+    rates = {"portfolio": [], "api": [], "one by one": []}
+    for _ in range(runs):
+        rates["portfolio"].append(count / wall([portfolio]) * 60.0)
+        rates["api"].append(count / api_job() * 60.0)
+        rates["one by one"].append(sample / wall(one_by_one) * 60.0)
+finally:
+    server.terminate()
+    server.wait()
 ratios = [a / b for a, b in zip(rates["portfolio"], rates["one by one"])]
+api_ratios = [a / b for a, b in zip(rates["api"], rates["one by one"])]
 print(f"Jan-Mar season, policy {policy}, {runs} rounds (median building-seasons per minute)")
 print(
     f"  heatflex evaluate --buildings ({count} houses, {threads} threads)"
     f"  {statistics.median(rates['portfolio']):7.0f} /min"
 )
 print(
+    f"  POST /v1/evaluations with building_ids ({count} houses, one job)"
+    f"  {statistics.median(rates['api']):7.0f} /min"
+)
+print(
     f"  heatflex simulate, one house per process ({sample} houses)"
     f"   {statistics.median(rates['one by one']):7.0f} /min"
 )
 print(f"  ratio portfolio / one by one: {statistics.median(ratios):.2f}x")
+print(f"  ratio API job / one by one: {statistics.median(api_ratios):.2f}x")
 PY

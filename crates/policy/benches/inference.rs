@@ -1,6 +1,9 @@
 //! Policy inference through ONNX Runtime: one row (one control step, through the preallocated
 //! tensors and, as the baseline, through tensors made per run), a batch of 1,024 rows, and
 //! a Jan–Mar season of the native plant driven by the policy end to end (26,208 control steps).
+//! The floor: one row through a graph that returns its input (`identity.onnx`, made by
+//! `identity_onnx.py`), in a session built as the policies' are, with the same preallocated
+//! input and output: what one `Run` costs in ONNX Runtime itself, whatever the network.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -45,6 +48,19 @@ fn bench(c: &mut Criterion) {
     group.bench_function("batch_1024", |b| {
         b.iter(|| std::hint::black_box(policy.actions(&rows).unwrap()))
     });
+    let (mut floor, mut input, options) = identity_session();
+    group.bench_function("one_row_identity_graph_floor", |b| {
+        b.iter(|| {
+            input
+                .extract_tensor_mut()
+                .1
+                .copy_from_slice(next.next().unwrap());
+            let outputs = floor
+                .run_with_options(ort::inputs!["observation" => &input], &options)
+                .unwrap();
+            std::hint::black_box(outputs["out"].try_extract_tensor::<f32>().unwrap().1[0])
+        })
+    });
     group.finish();
 
     let params = HouseParams::default();
@@ -77,6 +93,35 @@ fn bench(c: &mut Criterion) {
         )
     });
     season.finish();
+}
+
+/// The identity graph in a session built like a policy's (level-3 optimisation, one intra-op
+/// thread), with a preallocated [1, 28] input and output.
+fn identity_session() -> (
+    ort::session::Session,
+    ort::value::Tensor<f32>,
+    ort::session::RunOptions<ort::session::HasSelectedOutputs>,
+) {
+    use ort::session::builder::GraphOptimizationLevel;
+    use ort::session::{OutputSelector, RunOptions, Session};
+    let env = heatflex_policy::runtime::environment().unwrap();
+    let session = Session::builder(env)
+        .unwrap()
+        .with_optimization_level(GraphOptimizationLevel::Level3)
+        .unwrap()
+        .with_intra_threads(1)
+        .unwrap()
+        .commit_from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/identity.onnx"))
+        .unwrap();
+    let allocator = ort::memory::Allocator::default();
+    let options = RunOptions::new().unwrap().with_outputs(
+        OutputSelector::no_default().with("out").preallocate(
+            "out",
+            ort::value::Tensor::<f32>::new(&allocator, [1usize, 28]).unwrap(),
+        ),
+    );
+    let input = ort::value::Tensor::<f32>::new(&allocator, [1usize, 28]).unwrap();
+    (session, input, options)
 }
 
 criterion_group!(benches, bench);
