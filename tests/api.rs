@@ -1133,6 +1133,12 @@ async fn measurements_set_the_twins_start_and_stale_ones_are_ignored() {
             json!({"measured_at": "2024-01-14T21:00:00Z", "indoor_c": 20.0, "tank_c": 150.0}),
             "tank_c",
         ),
+        // One step of a double above the 95 °C bound: JSON numbers are read correctly rounded,
+        // so this is not taken for 95.0.
+        (
+            json!({"measured_at": "2024-01-14T21:00:00Z", "indoor_c": 20.0, "tank_c": 95.00000000000001}),
+            "tank_c",
+        ),
         (
             json!({"measured_at": "2099-01-01T00:00:00Z", "indoor_c": 20.0, "tank_c": 35.0}),
             "measured_at",
