@@ -370,9 +370,9 @@ async fn other_building(app: &TestApp) -> String {
     b["id"].as_str().unwrap().to_owned()
 }
 
-/// KPIs of `controller` at `building` in a finished portfolio job.
-fn portfolio_kpis<'a>(done: &'a Value, building: &str, controller: &str) -> &'a Value {
-    let rows = done["results"]["portfolio"].as_array().unwrap();
+/// KPIs of `controller` at `building` in a finished portfolio job's `results.json`.
+fn portfolio_kpis<'a>(results: &'a Value, building: &str, controller: &str) -> &'a Value {
+    let rows = results["portfolio"].as_array().unwrap();
     &rows
         .iter()
         .find(|r| r["building"] == building && r["controller"] == controller)
@@ -429,14 +429,23 @@ async fn a_portfolio_runs_every_building_in_one_job() {
         seen.windows(2).all(|w| w[0] <= w[1]),
         "progress went back: {seen:?}"
     );
-    assert_eq!(done["results"]["portfolio"].as_array().unwrap().len(), 6);
+    // The polled status stays small: no rows, and the spec without the houses.
+    assert_eq!(done["results"], Value::Null);
+    assert_eq!(done["spec"]["buildings"], 3);
+    let results: Value = app
+        .get(&format!("/v1/evaluations/{id}/results.json"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(results["portfolio"].as_array().unwrap().len(), 6);
     let (study_rbc, leaky_rbc) = (
-        portfolio_kpis(&done, &study, "rbc"),
-        portfolio_kpis(&done, &leaky, "rbc"),
+        portfolio_kpis(&results, &study, "rbc"),
+        portfolio_kpis(&results, &leaky, "rbc"),
     );
     assert_eq!(
         study_rbc,
-        portfolio_kpis(&done, &again, "rbc"),
+        portfolio_kpis(&results, &again, "rbc"),
         "same house, same season"
     );
     assert!(
@@ -462,7 +471,7 @@ async fn a_portfolio_runs_every_building_in_one_job() {
     for (i, controller) in ["rbc", "comfort"].iter().enumerate() {
         assert_eq!(
             &season["results"]["policies"][i]["kpis"],
-            portfolio_kpis(&done, &leaky, controller),
+            portfolio_kpis(&results, &leaky, controller),
             "{controller}"
         );
     }

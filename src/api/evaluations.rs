@@ -80,9 +80,12 @@ pub struct EvaluationStatus {
     /// worker running it stopped (a restart, a killed replica).
     pub attempts: i64,
     pub error: Option<String>,
+    /// What it evaluates; for a portfolio without each house's parameters (`building_ids` names
+    /// the buildings).
     pub spec: serde_json::Value,
-    /// When done: KPIs per controller, per-day flexibility and regressions; for a portfolio,
-    /// `portfolio`: every building's KPIs under every controller.
+    /// When done: KPIs per controller, per-day flexibility and regressions. A portfolio's rows
+    /// (every building under every controller) are not repeated in the status, which is polled:
+    /// they are in `results.json` and `kpis.csv`.
     pub results: Option<serde_json::Value>,
     /// Downloads (when done).
     pub links: Links,
@@ -130,8 +133,19 @@ impl From<EvaluationJob> for EvaluationStatus {
             progress: job.progress,
             attempts: job.attempts,
             error: job.error,
-            spec: job.spec,
-            results: job.results,
+            spec: match &spec {
+                Some(JobSpec::Portfolio(p)) => serde_json::json!({
+                    "policies": p.policies,
+                    "start": p.start,
+                    "end": p.end,
+                    "buildings": p.buildings.len(),
+                }),
+                _ => job.spec,
+            },
+            results: match spec {
+                Some(JobSpec::Portfolio(_)) => None,
+                _ => job.results,
+            },
         }
     }
 }
