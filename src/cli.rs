@@ -413,19 +413,17 @@ fn evaluate_portfolio_cmd(args: &EvaluateArgs, file: &std::path::Path) -> anyhow
         end: args.end,
         threads,
     };
-    let total = spec.total_steps()?;
-    let progress = crate::portfolio::PortfolioProgress::default();
     let started = std::time::Instant::now();
-    let rows = std::thread::scope(|scope| {
-        let work = scope
-            .spawn(|| crate::portfolio::evaluate_portfolio(&data, &controllers, &spec, &progress));
-        while !work.is_finished() {
-            progress_bar(progress.fraction(total));
-            std::thread::sleep(std::time::Duration::from_millis(200));
-        }
-        work.join()
-            .unwrap_or_else(|_| Err(anyhow::anyhow!("the portfolio run panicked")))
-    })?;
+    let rows = crate::portfolio::evaluate_portfolio_watched(
+        &data,
+        &controllers,
+        &spec,
+        std::time::Duration::from_millis(200),
+        |fraction| {
+            progress_bar(fraction);
+            std::ops::ControlFlow::Continue(())
+        },
+    )?;
     let wall_s = started.elapsed().as_secs_f64();
     progress_bar(1.0);
     eprintln!();

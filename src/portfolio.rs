@@ -144,6 +144,32 @@ pub fn evaluate_portfolio(
     Ok(rows)
 }
 
+/// [`evaluate_portfolio`] on a thread of its own, telling `watch` the fraction done every `every`
+/// until it ends; `watch` answering [`ControlFlow::Break`] stops the runs at their next control
+/// step (the evaluation then fails as stopped). The command line draws a progress bar with it, a
+/// job records its progress and stops when cancelled.
+pub fn evaluate_portfolio_watched(
+    data: &Dataset,
+    controllers: &Controllers,
+    spec: &PortfolioSpec,
+    every: std::time::Duration,
+    mut watch: impl FnMut(f64) -> ControlFlow<()>,
+) -> anyhow::Result<Vec<PortfolioRow>> {
+    let total = spec.total_steps()?;
+    let progress = PortfolioProgress::default();
+    std::thread::scope(|scope| {
+        let work = scope.spawn(|| evaluate_portfolio(data, controllers, spec, &progress));
+        while !work.is_finished() {
+            if watch(progress.fraction(total)).is_break() {
+                progress.stop.store(true, Ordering::Relaxed);
+            }
+            std::thread::sleep(every);
+        }
+        work.join()
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("a portfolio thread panicked")))
+    })
+}
+
 /// The season of each house under `controller`, all in step.
 fn season_together(
     data: &Dataset,

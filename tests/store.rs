@@ -93,7 +93,7 @@ fn output() -> EvaluationOutput {
         results: serde_json::json!({"ok": true}),
         report: "# report".into(),
         kpis_csv: "kpi".into(),
-        days_csv: "day".into(),
+        days_csv: Some("day".into()),
         plots: vec![("day".into(), "svg".into(), b"<svg/>".to_vec())],
     }
 }

@@ -68,7 +68,8 @@ pub struct EvaluationOutput {
     pub results: serde_json::Value,
     pub report: String,
     pub kpis_csv: String,
-    pub days_csv: String,
+    /// A season's days (a portfolio has none).
+    pub days_csv: Option<String>,
     /// (name, format, bytes) of each picture.
     pub plots: Vec<(String, String, Vec<u8>)>,
 }
@@ -79,6 +80,17 @@ pub enum EvaluationText {
     Report,
     KpisCsv,
     DaysCsv,
+}
+
+impl EvaluationText {
+    /// The file it is downloaded as.
+    pub fn file(self) -> &'static str {
+        match self {
+            EvaluationText::Report => "report.md",
+            EvaluationText::KpisCsv => "kpis.csv",
+            EvaluationText::DaysCsv => "days.csv",
+        }
+    }
 }
 
 /// A worker's claim: who holds an item, and for how long without renewal.

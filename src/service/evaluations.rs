@@ -3,6 +3,7 @@
 //! runs it. Jobs live in the store, not in memory: a job whose worker dies is taken over by the next
 //! worker once its lease has expired.
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
@@ -14,7 +15,7 @@ use crate::domain::Owner;
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
 use crate::evaluation::{self, DailyWindow, EvaluationSpec};
 use crate::plots::{self, Format, PLOTS};
-use crate::portfolio::{self, PortfolioHouse, PortfolioJobSpec, PortfolioProgress};
+use crate::portfolio::{self, PortfolioHouse, PortfolioJobSpec};
 
 /// The most buildings one portfolio evaluation takes.
 pub const MAX_PORTFOLIO_BUILDINGS: usize = 10_000;
@@ -350,17 +351,12 @@ impl Services {
         id: &str,
         which: EvaluationText,
     ) -> ServiceResult<String> {
-        let job = self.finished_evaluation(owner, id).await?;
-        if which == EvaluationText::DaysCsv
-            && matches!(JobSpec::of(&job), Ok(JobSpec::Portfolio(_)))
-        {
-            return Err(ServiceError::not_found("evaluation file", "days.csv", None));
-        }
-        Ok(self
-            .db
+        self.finished_evaluation(owner, id).await?;
+        // A file the job did not make (a portfolio's days) is not there.
+        self.db
             .evaluation_text(owner, id, which)
             .await?
-            .unwrap_or_default())
+            .ok_or_else(|| ServiceError::not_found("evaluation file", which.file(), None))
     }
 
     /// A finished evaluation's picture (`name` one of [`PLOTS`], `format` `svg` or `png`).
@@ -461,7 +457,7 @@ impl Services {
                 results: serde_json::to_value(&results).map_err(|e| e.to_string())?,
                 report: results.markdown("POST /v1/evaluations"),
                 kpis_csv: results.kpi_csv(),
-                days_csv: results.days_csv(),
+                days_csv: Some(results.days_csv()),
                 plots: pictures,
             })
         })
@@ -483,21 +479,20 @@ impl Services {
         tokio::task::spawn_blocking(move || {
             let threads = std::thread::available_parallelism().map_or(1, usize::from);
             let run = spec.run_spec(threads);
-            let total = run.total_steps().map_err(|e| format!("{e:#}"))?;
-            let steps = PortfolioProgress::default();
-            let rows = std::thread::scope(|scope| {
-                let work = scope
-                    .spawn(|| portfolio::evaluate_portfolio(&data, &controllers, &run, &steps));
-                while !work.is_finished() {
-                    progress.store(steps.fraction(total).to_bits(), Ordering::Relaxed);
+            let rows = portfolio::evaluate_portfolio_watched(
+                &data,
+                &controllers,
+                &run,
+                Duration::from_millis(100),
+                |fraction| {
+                    progress.store(fraction.to_bits(), Ordering::Relaxed);
                     if cancelled.load(Ordering::Relaxed) {
-                        steps.stop.store(true, Ordering::Relaxed);
+                        ControlFlow::Break(())
+                    } else {
+                        ControlFlow::Continue(())
                     }
-                    std::thread::sleep(Duration::from_millis(100));
-                }
-                work.join()
-                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a portfolio thread panicked")))
-            })
+                },
+            )
             .map_err(|e| format!("{e:#}"))?;
             let report = portfolio::portfolio_markdown(
                 &rows,
@@ -512,7 +507,7 @@ impl Services {
                 }),
                 report,
                 kpis_csv: portfolio::portfolio_csv(&rows),
-                days_csv: String::new(),
+                days_csv: None,
                 plots: Vec::new(),
             })
         })

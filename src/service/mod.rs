@@ -26,7 +26,7 @@ use heatflex_house::Dataset;
 pub use access::SignedLink;
 pub use buildings::{BuildingSettings, NewBuilding};
 pub use error::{ServiceError, ServiceResult};
-pub use evaluations::{JobSettings, JobSpec, MAX_PORTFOLIO_BUILDINGS, NewEvaluation};
+pub use evaluations::{JobSettings, JobSpec, NewEvaluation};
 pub use flex::Answered;
 pub use measurements::NewMeasurement;
 pub use offer_views::{OfferView, option_label};
