@@ -492,6 +492,28 @@ fn status(controllers: &Controllers) -> String {
     s
 }
 
+/// A row of a report table: label, unit, and how to read the value from a column's item.
+type Row<T> = (&'static str, &'static str, fn(&T) -> f64);
+
+/// A markdown table of the report: a column per item, headed by its controller's name (`names`),
+/// a row per entry of `rows`, each value written by `format`.
+fn table<T>(
+    s: &mut String,
+    corner: &str,
+    names: &[&str],
+    items: &[T],
+    rows: &[Row<T>],
+    format: fn(f64) -> String,
+) {
+    let header: Vec<String> = names.iter().map(|n| format!("`{n}`")).collect();
+    let _ = writeln!(s, "| {corner} | unit | {} |", header.join(" | "));
+    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(names.len()));
+    for (label, unit, get) in rows {
+        let values: Vec<String> = items.iter().map(|item| format(get(item))).collect();
+        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
+    }
+}
+
 /// Each policy's electricity and cost against the RBC's, decomposed ([`GapToRbc`]), and how each
 /// controller ran the heat pump ([`Operation`]).
 fn gap_section(cols: &[Column]) -> String {
@@ -508,11 +530,7 @@ fn gap_section(cols: &[Column]) -> String {
          times the effective rate: `ΔC = ΔE · r_rbc + E · (r − r_rbc)`, the second part being \
          when the electricity was used against the price.\n\n",
     );
-    let header: Vec<String> = policies.iter().map(|c| format!("`{}`", c.name)).collect();
-    let _ = writeln!(s, "| against the RBC | unit | {} |", header.join(" | "));
-    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(policies.len()));
-    type GapRow = (&'static str, &'static str, fn(&GapToRbc) -> f64);
-    let rows: [GapRow; 7] = [
+    let rows: [Row<GapToRbc>; 7] = [
         ("Electricity", "kWh", |g| g.electricity_kwh),
         ("… from the heat the house took", "kWh", |g| {
             g.from_house_heat_kwh
@@ -533,21 +551,17 @@ fn gap_section(cols: &[Column]) -> String {
         .iter()
         .map(|c| GapToRbc::new(&c.kpis, &rbc.kpis))
         .collect();
-    for (label, unit, get) in rows {
-        let values: Vec<String> = gaps.iter().map(|g| format!("{:+.1}", get(g))).collect();
-        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
-    }
+    let names: Vec<&str> = policies.iter().map(|c| c.name.as_str()).collect();
+    table(&mut s, "against the RBC", &names, &gaps, &rows, |v| {
+        format!("{v:+.1}")
+    });
     s.push_str(
         "\nHow each controller ran the heat pump. Its COP falls with the tank temperature the \
          compressor heats against and with its speed (at full speed the condenser water leaves \
          hotter): the tank temperature weighted by the heat pump's electricity, and the mean \
          electric power in the steps it ran, say which.\n\n",
     );
-    let header: Vec<String> = cols.iter().map(|c| format!("`{}`", c.name)).collect();
-    let _ = writeln!(s, "| operation | unit | {} |", header.join(" | "));
-    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(cols.len()));
-    type OperationRow = (&'static str, &'static str, fn(&Column) -> f64);
-    let rows: [OperationRow; 8] = [
+    let rows: [Row<Column>; 8] = [
         ("Heat the house took", "kWh", |c| c.kpis.heat_delivered_kwh),
         ("Heat pump heat", "kWh", |c| c.kpis.heat_pump_heat_kwh),
         ("Seasonal COP", "–", |c| c.kpis.seasonal_cop),
@@ -565,10 +579,10 @@ fn gap_section(cols: &[Column]) -> String {
             c.operation.running_power_kw
         }),
     ];
-    for (label, unit, get) in rows {
-        let values: Vec<String> = cols.iter().map(|c| format!("{:.2}", get(c))).collect();
-        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
-    }
+    let names: Vec<&str> = cols.iter().map(|c| c.name.as_str()).collect();
+    table(&mut s, "operation", &names, cols, &rows, |v| {
+        format!("{v:.2}")
+    });
     s
 }
 
@@ -590,22 +604,16 @@ pub fn markdown(
          without requests (their D-prognosis run) and, below, answering the study's daily \
          15:00–22:00, 0–500 Wh/h requests. Provenance of each policy: `policies/manifest.json`.\n"
     );
-    let header: Vec<String> = cols.iter().map(|c| format!("`{}`", c.name)).collect();
-    let _ = writeln!(s, "| KPI | unit | {} |", header.join(" | "));
-    let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(cols.len()));
-    for (label, unit, get) in ROWS {
-        let values: Vec<String> = cols
-            .iter()
-            .map(|c| format!("{:.3}", get(&c.kpis)))
-            .collect();
-        let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
-    }
-    let flex: Vec<&Column> = cols.iter().filter(|c| c.with_requests.is_some()).collect();
+    let three = |v: f64| format!("{v:.3}");
+    let names: Vec<&str> = cols.iter().map(|c| c.name.as_str()).collect();
+    let kpis: Vec<Kpis> = cols.iter().map(|c| c.kpis).collect();
+    table(&mut s, "KPI", &names, &kpis, &ROWS, three);
+    let flex: Vec<(&str, Kpis)> = cols
+        .iter()
+        .filter_map(|c| c.with_requests.map(|k| (c.name.as_str(), k)))
+        .collect();
     if !flex.is_empty() {
         let _ = writeln!(s, "\n## Answering the study's requests\n");
-        let header: Vec<String> = flex.iter().map(|c| format!("`{}`", c.name)).collect();
-        let _ = writeln!(s, "| KPI | unit | {} |", header.join(" | "));
-        let _ = writeln!(s, "| --- | --- |{}", " ---: |".repeat(flex.len()));
         let rows: [KpiRow; 2] = [
             ("Response rate", "%", |k| {
                 k.flex_response_rate.unwrap_or(0.0) * 100.0
@@ -614,13 +622,9 @@ pub fn markdown(
                 k.flex_activated_kwh.unwrap_or(0.0)
             }),
         ];
-        for (label, unit, get) in rows.into_iter().chain(ROWS) {
-            let values: Vec<String> = flex
-                .iter()
-                .map(|c| format!("{:.3}", get(c.with_requests.as_ref().unwrap_or(&c.kpis))))
-                .collect();
-            let _ = writeln!(s, "| {label} | {unit} | {} |", values.join(" | "));
-        }
+        let rows: Vec<KpiRow> = rows.into_iter().chain(ROWS).collect();
+        let (names, kpis): (Vec<&str>, Vec<Kpis>) = flex.into_iter().unzip();
+        table(&mut s, "KPI", &names, &kpis, &rows, three);
     }
     s.push_str(&gap_section(cols));
     let mut checks = expectations(cols);
