@@ -11,17 +11,38 @@ use heatflex::service::{JobSettings, ServiceSettings as ServiceConfig};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
+/// A server with the shipped policies and the default settings, on a database in `dir`.
+async fn app_in(dir: &tempfile::TempDir) -> TestApp {
+    spawn_app(
+        &dir.path().join("h.db"),
+        Some(shipped_policies()),
+        ServiceConfig::default(),
+    )
+    .await
+}
+
+/// A building of the study's house.
 async fn building(app: &TestApp) -> String {
-    let b: Value = app
-        .post(
-            "/v1/buildings",
-            &json!({"name": "Villa", "congestion_point": "ean.871685900012636543"}),
-        )
-        .await
-        .json()
-        .await
-        .unwrap();
+    building_from(
+        app,
+        json!({"name": "Villa", "congestion_point": "ean.871685900012636543"}),
+    )
+    .await
+}
+
+async fn building_from(app: &TestApp, body: Value) -> String {
+    let b: Value = app.post("/v1/buildings", &body).await.json().await.unwrap();
     b["id"].as_str().unwrap().to_owned()
+}
+
+/// `POST /v1/evaluations`: accepted (202); the job's id.
+async fn start(app: &TestApp, body: Value) -> String {
+    let r = app.post("/v1/evaluations", &body).await;
+    assert_eq!(r.status(), StatusCode::ACCEPTED, "{body}");
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned()
 }
 
 /// `DELETE /v1/evaluations/{id}`: cancels the job.
@@ -52,12 +73,7 @@ async fn wait(app: &TestApp, id: &str, until: &[&str]) -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lifecycle_results_and_downloads() {
     let dir = tempfile::tempdir().unwrap();
-    let app = spawn_app(
-        &dir.path().join("h.db"),
-        Some(shipped_policies()),
-        ServiceConfig::default(),
-    )
-    .await;
+    let app = app_in(&dir).await;
     let b = building(&app).await;
     let body = json!({"building_id": b, "policies": ["rbc", "economy-flex"], "start": "2024-01-08", "end": "2024-01-15"});
     let r = app.post("/v1/evaluations", &body).await;
@@ -246,12 +262,7 @@ async fn cancel_queue_and_restart() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_evaluation_input() {
     let dir = tempfile::tempdir().unwrap();
-    let app = spawn_app(
-        &dir.path().join("h.db"),
-        Some(shipped_policies()),
-        ServiceConfig::default(),
-    )
-    .await;
+    let app = app_in(&dir).await;
     let b = building(&app).await;
     let cases = [
         (json!({"building_id": "nope"}), "building_id"),
@@ -357,17 +368,12 @@ async fn two_workers_run_two_jobs_at_once() {
 
 /// A building whose house is not the study's (half the tank, a quarter more transmission).
 async fn other_building(app: &TestApp) -> String {
-    let b: Value = app
-        .post(
-            "/v1/buildings",
-            &json!({"name": "Leaky villa", "congestion_point": "ean.871685900012636543",
-                    "parameters": {"tank_volume_m3": 0.4, "transmission_w_per_k": 140.0}}),
-        )
-        .await
-        .json()
-        .await
-        .unwrap();
-    b["id"].as_str().unwrap().to_owned()
+    building_from(
+        app,
+        json!({"name": "Leaky villa", "congestion_point": "ean.871685900012636543",
+               "parameters": {"tank_volume_m3": 0.4, "transmission_w_per_k": 140.0}}),
+    )
+    .await
 }
 
 /// KPIs of `controller` at `building` in a finished portfolio job's `results.json`.
@@ -386,12 +392,7 @@ fn portfolio_kpis<'a>(results: &'a Value, building: &str, controller: &str) -> &
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_portfolio_runs_every_building_in_one_job() {
     let dir = tempfile::tempdir().unwrap();
-    let app = spawn_app(
-        &dir.path().join("h.db"),
-        Some(shipped_policies()),
-        ServiceConfig::default(),
-    )
-    .await;
+    let app = app_in(&dir).await;
     let (study, leaky, again) = (
         building(&app).await,
         other_building(&app).await,
@@ -454,18 +455,12 @@ async fn a_portfolio_runs_every_building_in_one_job() {
     );
     // The leaky house's own season evaluation gives the same season (it, too, runs the building's
     // house, not the study's).
-    let r = app
-        .post(
-            "/v1/evaluations",
-            &json!({"building_id": leaky, "policies": ["rbc", "comfort"],
-                    "start": period["start"], "end": period["end"]}),
-        )
-        .await;
-    assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let season_id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let season_id = start(
+        &app,
+        json!({"building_id": leaky, "policies": ["rbc", "comfort"],
+               "start": period["start"], "end": period["end"]}),
+    )
+    .await;
     let season = wait(&app, &season_id, &["done", "failed"]).await;
     assert_eq!(season["status"], "done", "{season}");
     for (i, controller) in ["rbc", "comfort"].iter().enumerate() {
@@ -505,24 +500,12 @@ async fn a_portfolio_runs_every_building_in_one_job() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cancelled_portfolio_stops() {
     let dir = tempfile::tempdir().unwrap();
-    let app = spawn_app(
-        &dir.path().join("h.db"),
-        Some(shipped_policies()),
-        ServiceConfig::default(),
-    )
-    .await;
+    let app = app_in(&dir).await;
     let mut ids = Vec::new();
     for _ in 0..20 {
         ids.push(building(&app).await);
     }
-    let r = app
-        .post("/v1/evaluations", &json!({"building_ids": ids}))
-        .await;
-    assert_eq!(r.status(), StatusCode::ACCEPTED);
-    let id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let id = start(&app, json!({"building_ids": ids})).await;
     wait(&app, &id, &["running"]).await;
     assert_eq!(cancel(&app, &id).await.status(), StatusCode::OK);
     let cancelled = wait(&app, &id, &["cancelled"]).await;
@@ -530,16 +513,11 @@ async fn a_cancelled_portfolio_stops() {
     assert!(at < 1.0, "{cancelled}");
     // The worker stopped: the next job runs (one worker), and the cancelled one stays cancelled.
     let b = building(&app).await;
-    let r = app
-        .post(
-            "/v1/evaluations",
-            &json!({"building_ids": [b], "policies": ["rbc"], "start": "2024-01-08", "end": "2024-01-09"}),
-        )
-        .await;
-    let next = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let next = start(
+        &app,
+        json!({"building_ids": [b], "policies": ["rbc"], "start": "2024-01-08", "end": "2024-01-09"}),
+    )
+    .await;
     assert_eq!(
         wait(&app, &next, &["done", "failed"]).await["status"],
         "done"
