@@ -6,6 +6,8 @@
     python training/train.py --smoke --out DIR   # a few short rollouts of the same pipeline
     python training/train.py --only economy --seed 20251201 --parents training/runs/full \
         --out training/runs/seed-20251201     # one stage again on another seed, same parent
+    python training/train.py --only economy --simulations 100 --parents training/runs/full \
+        --out training/runs/longer            # a copy of a complete stage, trained on to 100
 
 Each stage writes to OUT/<stage>/: latest.zip (checkpoint after every simulation), best.zip (the
 model kept by the selection rule), state.json (progress, kept models, KPIs; a rerun resumes from
@@ -288,6 +290,16 @@ def run_stage(stage: dict, cfg: dict, out_root: Path, parents: Path | None = Non
     state.setdefault("resumed_at_commits", [])
     if state["sims_done"] > 0:
         state["resumed_at_commits"].append(git_commit())
+    if state.get("extended"):
+        # A resume of a longer training goes on to the length it was given.
+        stage = dict(stage, simulations=max(stage["simulations"], state["extended"][-1]["to"]))
+    if state.get("complete") and state["sims_done"] < stage["simulations"]:
+        # Longer training (`--simulations`): the same run goes on from its last checkpoint, its
+        # kept model and selection state carried over.
+        state["complete"] = False
+        state.setdefault("extended", []).append(
+            {"from": state["sims_done"], "to": stage["simulations"], "at_commit": git_commit()}
+        )
     if state.get("complete"):
         print(f"[{stage['name']}] complete", flush=True)
         return
@@ -386,7 +398,14 @@ def main() -> int:
     ap.add_argument("--only", help="train this one stage (its parent must be complete)")
     ap.add_argument("--seed", type=int, help="ppo.seed instead of the curriculum's (stage seeds follow it)")
     ap.add_argument("--parents", type=Path, help="a run whose complete stages serve as parents OUT lacks")
+    ap.add_argument(
+        "--simulations",
+        type=int,
+        help="with --only: train the stage to this many simulations (a complete run goes on)",
+    )
     args = ap.parse_args()
+    if args.simulations is not None and not args.only:
+        ap.error("--simulations needs --only")
     signal.signal(signal.SIGTERM, request_stop)
     signal.signal(signal.SIGINT, request_stop)
     cfg = load_config(args.config, args.smoke)
@@ -399,6 +418,8 @@ def main() -> int:
         if parent and not is_complete(stage_dir(parent, args.out, args.parents)):
             print(f"[{args.only}] its parent {parent} is not complete", file=sys.stderr)
             return 2
+        if args.simulations is not None:
+            stages[args.only]["simulations"] = args.simulations
         run_stage(stages[args.only], cfg, args.out, args.parents)
         return 0
 
