@@ -234,6 +234,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
                 ..Tradeoffs::default()
             },
             band_share: Some(1.0),
+            preheat_hours: 0.0,
             price_components: Default::default(),
             parts: Vec::new(),
             profile: None,

@@ -125,6 +125,12 @@ pub fn render(view: &OfferView, links: &PageLinks) -> String {
         options,
         |x| x.band_share.map_or("no guard".into(), |s| format!("{s}")),
     );
+    row(
+        &mut out,
+        "pre-heating before the first requested ISP (h)",
+        options,
+        |x| format!("{}", x.preheat_hours),
+    );
     row(&mut out, &format!("price ({})", o.currency), options, |x| {
         format!("{:.4}", x.price)
     });

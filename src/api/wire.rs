@@ -313,6 +313,10 @@ pub struct OfferOption {
     /// of it, down to its lower edge when holding the heat pump off); null: the policy without the
     /// guard.
     pub band_share: Option<f64>,
+    /// Hours the delivery guard pre-heated house and tank before the first requested ISP (0:
+    /// none): compressor and circulation pump at full while the house is below the band's upper
+    /// edge. The energy it takes is in `profile` and `tradeoffs`, not in `isps`.
+    pub preheat_hours: f64,
     pub price_components: PriceComponents,
     /// On a congestion point with several buildings: each building's part (empty for one).
     pub parts: Vec<OptionPart>,
@@ -504,7 +508,7 @@ same_fields!(domain::FlexOrder => FlexOrder {
     lists: isps
 });
 same_fields!(domain::OfferOption => OfferOption {
-    option_reference, policy, price, min_activation_factor, band_share;
+    option_reference, policy, price, min_activation_factor, band_share, preheat_hours;
     into: tradeoffs, price_components;
     lists: isps, parts;
     options: profile

@@ -225,6 +225,10 @@ pub struct OfferOption {
     /// all of it); `None`: the policy without the guard.
     #[serde(default)]
     pub band_share: Option<f64>,
+    /// Hours the delivery guard pre-heated the house and tank before the first requested ISP (0:
+    /// none; offers made before pre-heating existed have none).
+    #[serde(default)]
+    pub preheat_hours: f64,
     #[serde(default)]
     pub price_components: PriceComponents,
     /// On a congestion point with several buildings: each building's part of the option.
@@ -415,6 +419,7 @@ mod tests {
                 ..Tradeoffs::default()
             },
             band_share: Some(1.0),
+            preheat_hours: 0.0,
             price_components: PriceComponents::default(),
             parts: Vec::new(),
             profile: None,

@@ -1,6 +1,7 @@
 //! From a FlexRequest to offer options. The building's policy answers the requested ISPs on the
-//! twin inside the delivery guard, once for each share of the comfort band the guard may use (and
-//! once without the guard); each option carries the power it delivers per requested ISP against the D-prognosis,
+//! twin inside the delivery guard, once for each share of the comfort band the guard may use, for
+//! a request to consume less once for each pre-heating time (and once without the guard); each
+//! option carries the power it delivers per requested ISP against the D-prognosis,
 //! its trade-offs against the policy's own run without requests, and a price. Options that
 //! deliver too few of the requested ISPs are not offered. Buildings on one congestion point answer
 //! with their share of the bounds and their options are summed. Rules: `docs/api.md`.
@@ -46,6 +47,10 @@ pub struct OfferSettings {
     pub min_delivered_share: f64,
     /// Offer the policy without the guard as well, when it delivers enough.
     pub offer_unguarded: bool,
+    /// For a request to consume less: one more guarded option per entry, pre-heating for this
+    /// many hours before the first requested ISP (house to the band's upper edge, tank hot) and
+    /// then using the whole band (0: no such option).
+    pub preheat_hours: [f64; 2],
 }
 
 impl Default for OfferSettings {
@@ -54,6 +59,7 @@ impl Default for OfferSettings {
             band_shares: [1.0, 0.75, 0.5],
             min_delivered_share: 0.8,
             offer_unguarded: true,
+            preheat_hours: [1.0, 2.0],
         }
     }
 }
@@ -82,6 +88,8 @@ pub struct ComputedOption {
     pub policy: String,
     /// Share of the comfort band the guard could use (`None`: the policy without the guard).
     pub band_share: Option<f64>,
+    /// Hours the guard pre-heated before the first requested ISP (0: none).
+    pub preheat_hours: f64,
     /// Deviation from the D-prognosis per requested ISP (kWh).
     pub deviation_kwh: Vec<f64>,
     /// Offered power per requested ISP: (ISP number, W).
@@ -181,7 +189,7 @@ fn option_of(
     baseline: &TwinRun,
     forecast_kwh: &[f64],
     requested: &[RequestedIsp],
-    band_share: Option<f64>,
+    guard: OptionGuard,
     rules: &OptionRules,
 ) -> ComputedOption {
     let day = twin.day;
@@ -217,7 +225,8 @@ fn option_of(
     let (price_sek, price_components) = price(&tradeoffs, &rules.pricing);
     ComputedOption {
         policy: twin.controller.clone(),
-        band_share,
+        band_share: guard.band_share,
+        preheat_hours: guard.preheat_hours,
         isps: power_of(requested, &deviation_kwh, hours),
         deviation_kwh,
         tradeoffs,
@@ -251,6 +260,56 @@ fn power_of(requested: &[RequestedIsp], deviation_kwh: &[f64], hours: f64) -> Ve
         .collect()
 }
 
+/// How the delivery guard runs one option.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OptionGuard {
+    /// Share of the comfort band it may use; `None`: no guard.
+    band_share: Option<f64>,
+    /// Hours of pre-heating before the first requested ISP (0: none).
+    preheat_hours: f64,
+}
+
+impl OfferSettings {
+    /// The settings for one FlexRequest (all its buildings' shares): pre-heating only when its
+    /// first requested ISP asks to consume less.
+    pub fn for_request(&self, requested: &[RequestedIsp]) -> Self {
+        let first_asks_less = requested
+            .iter()
+            .min_by_key(|r| r.number)
+            .is_some_and(|r| r.max_power_w < 0.0);
+        Self {
+            preheat_hours: if first_asks_less {
+                self.preheat_hours
+            } else {
+                [0.0; 2]
+            },
+            ..*self
+        }
+    }
+}
+
+/// The guards of an offer's options, in the order they are offered: one per share of the
+/// comfort band, one per pre-heating (with the whole band), then the policy without the guard.
+fn option_guards(settings: &OfferSettings) -> Vec<OptionGuard> {
+    let shares = settings.band_shares.iter().map(|s| OptionGuard {
+        band_share: Some(*s),
+        preheat_hours: 0.0,
+    });
+    let preheats = settings
+        .preheat_hours
+        .iter()
+        .filter(|h| **h > 0.0)
+        .map(|h| OptionGuard {
+            band_share: Some(1.0),
+            preheat_hours: *h,
+        });
+    let unguarded = settings.offer_unguarded.then_some(OptionGuard {
+        band_share: None,
+        preheat_hours: 0.0,
+    });
+    shares.chain(preheats).chain(unguarded).collect()
+}
+
 /// Every candidate option of the twin's policy for `requested` against `prognosis_kwh` (energy
 /// per ISP of the day; the policy's own run fills the rebound window): one per share of the
 /// comfort band, then the policy without the guard. Not yet filtered by what they deliver.
@@ -268,18 +327,15 @@ pub fn compute_options(
     let hours = day.isp_s as f64 / 3600.0;
     // The policy sees the request as it was made; the guard holds the same range.
     let congested = energy_bounds(requested, &forecast, hours);
-    let guards: Vec<Option<f64>> = rules
-        .offers
-        .band_shares
-        .iter()
-        .map(|s| Some(*s))
-        .chain(rules.offers.offer_unguarded.then_some(None))
-        .collect();
+    let guards = option_guards(&rules.offers);
     let plans: Vec<Option<GuardPlan>> = guards
         .iter()
-        .map(|share| {
-            share.map(|share| GuardPlan {
-                settings: guard_for_share(&rules.guard, share),
+        .map(|g| {
+            g.band_share.map(|share| GuardPlan {
+                settings: GuardSettings {
+                    preheat_s: g.preheat_hours * 3600.0,
+                    ..guard_for_share(&rules.guard, share)
+                },
                 targets: congested.clone(),
             })
         })
@@ -288,12 +344,13 @@ pub fn compute_options(
     Ok(guards
         .into_iter()
         .zip(runs)
-        .map(|(share, run)| option_of(twin, &run, &baseline, &forecast, requested, share, rules))
+        .map(|(guard, run)| option_of(twin, &run, &baseline, &forecast, requested, guard, rules))
         .collect())
 }
 
 /// The options worth offering: those delivering at least the configured share of the requested
-/// ISPs, without repeats (two band shares the guard answered alike), or why there are none.
+/// ISPs, without repeats (two guards that answered with the same powers: the cheaper stays), or
+/// why there are none.
 /// `option_of` finds the computed option in a candidate.
 pub fn qualifying<T>(
     candidates: Vec<T>,
@@ -312,10 +369,15 @@ pub fn qualifying<T>(
     let mut kept: Vec<T> = Vec::new();
     for candidate in candidates {
         let option = option_of(&candidate);
-        let enough = option.tradeoffs.delivered_share + 1e-9 >= settings.min_delivered_share;
-        let repeat = kept.iter().any(|k| option_of(k).isps == option.isps);
-        if enough && !repeat {
-            kept.push(candidate);
+        if option.tradeoffs.delivered_share + 1e-9 < settings.min_delivered_share {
+            continue;
+        }
+        // The DSO sees the powers and the price: of two options with the same powers only the
+        // cheaper is worth offering (the earlier on a tie).
+        match kept.iter().position(|k| option_of(k).isps == option.isps) {
+            Some(i) if option.price_sek < option_of(&kept[i]).price_sek => kept[i] = candidate,
+            Some(_) => {}
+            None => kept.push(candidate),
         }
     }
     if kept.is_empty() {
@@ -421,6 +483,7 @@ pub fn aggregate(
     ComputedOption {
         policy: first.policy.clone(),
         band_share: first.band_share,
+        preheat_hours: first.preheat_hours,
         isps: power_of(requested, &deviation_kwh, hours),
         deviation_kwh,
         tradeoffs,
@@ -569,6 +632,7 @@ mod tests {
         let option = |delivered: usize| ComputedOption {
             policy: "p".into(),
             band_share: Some(1.0),
+            preheat_hours: 0.0,
             deviation_kwh: vec![],
             isps: vec![(1, delivered as i64)],
             tradeoffs: Tradeoffs {
@@ -584,10 +648,126 @@ mod tests {
         let settings = OfferSettings::default();
         let kept = qualifying(vec![option(8), option(7), option(8)], |o| o, &settings).unwrap();
         assert_eq!(kept.len(), 1, "the repeat is dropped too");
+        let priced = |delivered: usize, price_sek: f64| ComputedOption {
+            price_sek,
+            ..option(delivered)
+        };
+        let kept = qualifying(
+            vec![
+                priced(8, 2.0),
+                priced(9, 1.0),
+                priced(8, 1.5),
+                priced(8, 1.5),
+            ],
+            |o| o,
+            &settings,
+        )
+        .unwrap();
+        let prices: Vec<f64> = kept.iter().map(|o| o.price_sek).collect();
+        assert_eq!(
+            prices,
+            [1.5, 1.0],
+            "the cheaper of the same powers, in its place"
+        );
         let none = qualifying(vec![option(7)], |o| o, &settings).unwrap_err();
         assert!(
             none.contains("80 %") && none.contains("delivers 7"),
             "{none}"
         );
+    }
+
+    #[test]
+    fn pre_heating_options_are_made_for_requests_to_consume_less_only() {
+        let settings = OfferSettings::default();
+        let up = RequestedIsp {
+            min_power_w: 500.0,
+            max_power_w: 3000.0,
+            ..down(70)
+        };
+        let preheats = |requested: &[RequestedIsp]| -> Vec<f64> {
+            option_guards(&settings.for_request(requested))
+                .iter()
+                .map(|g| g.preheat_hours)
+                .filter(|h| *h > 0.0)
+                .collect()
+        };
+        assert_eq!(preheats(&[down(70), down(71)]), [1.0, 2.0]);
+        assert!(preheats(&[up]).is_empty());
+        // The first requested ISP decides.
+        assert!(preheats(&[down(72), up]).is_empty());
+        let guards = option_guards(&settings.for_request(&[down(70)]));
+        assert_eq!(
+            guards.len(),
+            6,
+            "three band shares, two pre-heatings, no guard"
+        );
+        assert_eq!(guards.last().unwrap().band_share, None);
+    }
+
+    /// 9 January 2024, the `comfort` policy, 17:00–21:00 down by 0.5–3 kW: held off from 21 °C the
+    /// house reaches the band's lower edge before the window ends; pre-heated for an hour (the
+    /// tank charged, the house a little warmer) it holds through, and the energy it took shows
+    /// before the window.
+    #[test]
+    fn pre_heating_lets_a_long_hold_deliver_and_costs_energy_before_it() {
+        use crate::controllers::Controllers;
+        use crate::domain::time::parse_time_zone;
+        use crate::flex::twin::TwinInputs;
+        use heatflex_house::{Dataset, HouseParams};
+
+        let tz = parse_time_zone("Europe/Stockholm").unwrap();
+        let data = Dataset::embedded().unwrap();
+        let controllers = Controllers::discover(None).unwrap();
+        let rules = OptionRules {
+            twin: TwinSettings::default(),
+            offers: OfferSettings::default(),
+            pricing: Pricing::default(),
+            guard: GuardSettings::default(),
+        };
+        let day = IspDay::new("2024-01-09".parse().unwrap(), tz, 900).unwrap();
+        let inputs = TwinInputs {
+            data: &data,
+            signals: &data.signals,
+            controllers: &controllers,
+            measurement: None,
+        };
+        let twin =
+            Twin::warm_up(inputs, HouseParams::default(), "comfort", day, &rules.twin).unwrap();
+        let prognosis_kwh: Vec<f64> = prognosis(&twin, 7200)
+            .unwrap()
+            .iter()
+            .map(|w| *w as f64 / 4000.0)
+            .collect();
+        let requested: Vec<RequestedIsp> = (69..85).map(down).collect();
+        let rules = OptionRules {
+            offers: rules.offers.for_request(&requested),
+            ..rules
+        };
+        let options = compute_options(&twin, &requested, &prognosis_kwh, &rules).unwrap();
+        let find = |preheat: f64| {
+            options
+                .iter()
+                .find(|o| o.band_share == Some(1.0) && o.preheat_hours == preheat)
+                .unwrap()
+        };
+        let (held, preheated) = (find(0.0), find(1.0));
+        let (a, b) = (&held.tradeoffs, &preheated.tradeoffs);
+        assert!(
+            b.delivered_isps > a.delivered_isps && b.delivered_isps == requested.len(),
+            "{} and {} of {} delivered",
+            a.delivered_isps,
+            b.delivered_isps,
+            requested.len()
+        );
+        assert!(
+            b.min_indoor_c > a.min_indoor_c,
+            "{} vs {}",
+            b.min_indoor_c,
+            a.min_indoor_c
+        );
+        // The hour before the window (ISPs 65..68): more energy than the run without requests.
+        let before = |p: &OptionProfile| p.energy_kwh[64..68].iter().sum::<f64>();
+        let (with, without) = (before(&preheated.profile), before(&held.profile));
+        assert!(with > without + 0.5, "{with} kWh against {without} kWh");
     }
 }

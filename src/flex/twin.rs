@@ -435,9 +435,17 @@ impl<'a> Twin<'a> {
         plans: &[Option<GuardPlan>],
     ) -> anyhow::Result<Vec<TwinRun>> {
         let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
+        let isp_s = self.day.isp_s;
+        // The earliest a guard acts: the first requested ISP, or a pre-heating before it.
+        let lead_s = plans
+            .iter()
+            .flatten()
+            .map(|p| p.settings.preheat_s.max(0.0).ceil() as i64)
+            .max()
+            .unwrap_or(0);
         let first = congested.iter().map(|c| c.index).min();
         let fork_at = first
-            .map(|i| i as i64 * self.day.isp_s)
+            .map(|i| ((i as i64 * isp_s - lead_s).max(0) / isp_s) * isp_s)
             .filter(|s| s % step_s == 0)
             .map(|s| (s / step_s) as usize);
         let mut policy = self.controllers.batch(&self.controller, plans.len())?;
@@ -731,7 +739,15 @@ mod tests {
                 targets: congested.clone(),
             })
         };
-        let plans = vec![guard(0.5), guard(1.0), None];
+        // A pre-heating guard acts an hour before the first requested ISP: the fork moves there.
+        let preheated = GuardPlan {
+            settings: GuardSettings {
+                preheat_s: 3600.0,
+                ..GuardSettings::default()
+            },
+            targets: congested.clone(),
+        };
+        let plans = vec![guard(0.5), guard(1.0), None, Some(preheated)];
         let forked = twin
             .option_runs(end, &congested, &forecast, &plans)
             .unwrap();
@@ -746,7 +762,7 @@ mod tests {
         assert_ne!(forked[2].isp_energy_kwh, forecast);
         let interventions: Vec<usize> = forked.iter().map(|r| r.guard_interventions).collect();
         assert!(
-            interventions[0] > 0 && interventions[2] == 0,
+            interventions[0] > 0 && interventions[2] == 0 && interventions[3] > interventions[1],
             "{interventions:?}"
         );
         let again = twin

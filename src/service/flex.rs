@@ -310,9 +310,12 @@ impl Services {
         for (((building, _), kwh), requested) in
             references.parts.iter().zip(prognoses_kwh).zip(shares)
         {
-            let policies = self.offering_policies(body, building)?;
+            let offered = Offered {
+                policies: self.offering_policies(body, building)?,
+                settings: self.settings.offers.for_request(&checked.requested),
+            };
             answers.push(
-                self.simulate_options(owner, building, checked.day, requested, &policies, kwh)
+                self.simulate_options(owner, building, checked.day, requested, &offered, kwh)
                     .await?,
             );
         }
@@ -322,7 +325,7 @@ impl Services {
             &checked.requested,
             hours,
             &self.settings.pricing,
-        );
+        )?;
         let prognosis_id = references.reference.id.clone();
         let response = FlexRequestResponse {
             result: "Accepted".into(),
@@ -377,19 +380,19 @@ impl Services {
         building: &Building,
         day: IspDay,
         requested: Vec<RequestedIsp>,
-        policies: &[String],
+        offered: &Offered,
         prognosis_kwh: Vec<f64>,
     ) -> ServiceResult<BuildingAnswer> {
         let inputs = self.day_inputs(owner, building, day).await?;
         let rules = OptionRules {
             twin: self.settings.twin,
-            offers: self.settings.offers,
+            offers: offered.settings,
             pricing: self.settings.pricing,
             guard: super::buildings::guard_settings(building),
         };
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
         let twin_cache = Arc::clone(&self.twin_cache);
-        let policies = policies.to_vec();
+        let policies = offered.policies.clone();
         blocking(move || {
             let (signals, sources) = inputs.signals(&data, &rules.twin);
             let mut options = Vec::new();
@@ -434,6 +437,13 @@ impl Services {
     }
 }
 
+/// What a building offers for a request: its policies' options under the request's settings
+/// (the same for every building of a congestion point, so their options line up).
+struct Offered {
+    policies: Vec<String>,
+    settings: offers::OfferSettings,
+}
+
 /// The options of the request: one building's candidates as they are, or, on a congestion point,
 /// the sum of each building's candidate at the same place, with every building's part.
 fn combine(
@@ -442,16 +452,22 @@ fn combine(
     requested: &[RequestedIsp],
     hours: f64,
     pricing: &offers::Pricing,
-) -> Vec<(ComputedOption, Vec<OptionPart>)> {
+) -> ServiceResult<Vec<(ComputedOption, Vec<OptionPart>)>> {
     if answers.len() == 1 {
-        return answers[0]
+        return Ok(answers[0]
             .options
             .iter()
             .cloned()
             .map(|o| (o, Vec::new()))
-            .collect();
+            .collect());
     }
-    (0..answers[0].options.len())
+    let counts: Vec<usize> = answers.iter().map(|a| a.options.len()).collect();
+    if counts.windows(2).any(|w| w[0] != w[1]) {
+        return Err(ServiceError::internal(anyhow::anyhow!(
+            "the buildings of a congestion point computed {counts:?} options: they must line up"
+        )));
+    }
+    Ok((0..counts[0])
         .map(|k| {
             let parts: Vec<&ComputedOption> = answers.iter().map(|a| &a.options[k]).collect();
             let split = parts
@@ -467,7 +483,7 @@ fn combine(
                 .collect();
             (offers::aggregate(&parts, requested, hours, pricing), split)
         })
-        .collect()
+        .collect())
 }
 
 /// What the twins started from: the one building's, or each building's in turn.
@@ -517,6 +533,7 @@ fn offer_option((i, (o, parts)): (usize, (ComputedOption, Vec<OptionPart>))) -> 
         min_activation_factor: 1.0,
         tradeoffs: o.tradeoffs,
         band_share: o.band_share,
+        preheat_hours: o.preheat_hours,
         price_components: o.price_components,
         parts,
         profile: Some(o.profile),

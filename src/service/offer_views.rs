@@ -70,10 +70,14 @@ impl OfferView {
 
 /// How the picture and the page name an option: reference, policy, and the guard's band share.
 pub fn option_label(o: &OfferOption) -> String {
-    match o.band_share {
-        Some(share) => format!("{}: {}, band {share}", o.option_reference, o.policy),
-        None => format!("{}: {}, no guard", o.option_reference, o.policy),
-    }
+    let guard = match o.band_share {
+        Some(share) if o.preheat_hours > 0.0 => {
+            format!("band {share}, pre-heat {} h", o.preheat_hours)
+        }
+        Some(share) => format!("band {share}"),
+        None => "no guard".into(),
+    };
+    format!("{}: {}, {guard}", o.option_reference, o.policy)
 }
 
 impl Services {

@@ -1,7 +1,8 @@
 //! The delivery guard: a shield around a flexibility policy that, during requested PTUs, keeps the
 //! heat pump inside what keeps the PTU's electric energy within its bounds, as long as the indoor
 //! temperature stays inside the household's comfort band. Outside requested PTUs, and whenever
-//! holding the bound would leave the band, the policy acts alone.
+//! holding the bound would leave the band, the policy acts alone; but an option may pre-heat
+//! (`GuardSettings::preheat_s`) before the first requested PTU.
 //!
 //! The guard overrides the heating-curve offset, the action that switches the compressor: the
 //! lowest offset lowers `hpSet` by three curve steps, far enough below the tank for the compressor
@@ -15,7 +16,7 @@
 use heatflex_house::{HouseParams, full_speed_electric_power_w, heating_curve_c};
 use serde::{Deserialize, Serialize};
 
-use crate::action::{Action, OFFSET_CHOICES};
+use crate::action::{Action, OFFSET_CHOICES, PUMP_CHOICES};
 use crate::controller::{BatchController, Controller, ControllerError};
 use crate::flex::CongestionSchedule;
 use crate::observation::Observation;
@@ -39,6 +40,14 @@ pub struct GuardSettings {
     /// steps of the radiators' draw (3–7 kW from the reference tank's 3.1 MJ/K, 0.3–0.7 K per
     /// step).
     pub tank_reserve_k: f64,
+    /// Before the first guarded PTU, for this long (s), the guard charges the house and the tank:
+    /// compressor at full speed and circulation pump at full flow while the house is cooler than
+    /// the band's upper edge, so a hold of the compressor that follows starts from the top of the
+    /// band with a hot tank. 0: no pre-heating. Only for requests to consume less (the offer
+    /// decides); the energy it takes falls before the requested PTUs and is in the option's
+    /// profile and trade-offs.
+    #[serde(default)]
+    pub preheat_s: f64,
 }
 
 impl Default for GuardSettings {
@@ -48,6 +57,7 @@ impl Default for GuardSettings {
             comfort_max_c: 22.0,
             step_energy_margin: 1.05,
             tank_reserve_k: 1.0,
+            preheat_s: 0.0,
         }
     }
 }
@@ -58,6 +68,8 @@ enum Override {
     None,
     HoldOff,
     ForceOn,
+    /// Compressor and circulation pump at full before the first guarded PTU.
+    Preheat,
 }
 
 /// The delivery guard's rule and its account of the current PTU: it adjusts the action a
@@ -124,6 +136,7 @@ impl GuardRule {
             Override::None => (proposed.offset_index(), proposed.pump_index()),
             Override::HoldOff => (0, self.pump_while_off(obs, proposed.pump_index())),
             Override::ForceOn => (OFFSET_CHOICES - 1, proposed.pump_index()),
+            Override::Preheat => (OFFSET_CHOICES - 1, PUMP_CHOICES - 1),
         };
         self.steps_done += 1;
         if (offset_index, pump_index) == (proposed.offset_index(), proposed.pump_index()) {
@@ -152,10 +165,10 @@ impl GuardRule {
 
     /// What the guard must do in the coming step to keep the current PTU within its target.
     fn rule(&self, obs: &Observation) -> Override {
-        let Some(target) = self.targets.congested_ptu(self.ptu) else {
-            return Override::None;
-        };
         let elapsed_s = self.steps_done as f64 * CONTROL_STEP_S;
+        let Some(target) = self.targets.congested_ptu(self.ptu) else {
+            return self.preheat_rule(obs, elapsed_s);
+        };
         let ptu_end_s = ((self.ptu + 1) as i64 * self.targets.ptu_s) as f64;
         let steps_left = ((ptu_end_s - elapsed_s) / CONTROL_STEP_S).round().max(1.0);
         let full_step_kwh = full_speed_electric_power_w(&self.params, obs.temp_tank) / 1000.0
@@ -179,6 +192,41 @@ impl GuardRule {
         } else {
             Override::None
         }
+    }
+
+    /// Outside guarded PTUs: pre-heat in the window before the first of them, while the house is
+    /// below the band's upper edge.
+    fn preheat_rule(&self, obs: &Observation, elapsed_s: f64) -> Override {
+        let Some(first_s) = self.first_guarded_start_s() else {
+            return Override::None;
+        };
+        let preheating = (first_s - self.settings.preheat_s..first_s).contains(&elapsed_s);
+        if self.settings.preheat_s > 0.0
+            && preheating
+            && obs.temp_indoor < self.settings.comfort_max_c
+        {
+            Override::Preheat
+        } else {
+            Override::None
+        }
+    }
+
+    /// Start of the first guarded PTU, from the start of the run (s).
+    fn first_guarded_start_s(&self) -> Option<f64> {
+        self.targets
+            .congested
+            .iter()
+            .map(|c| c.index)
+            .min()
+            .map(|i| (i as i64 * self.targets.ptu_s) as f64)
+    }
+
+    /// The first control step at which the guard may change an action: its pre-heating's start
+    /// or, without one, its first guarded PTU's (a fork before it is exact).
+    pub fn first_active_step(&self) -> Option<usize> {
+        self.first_guarded_start_s().map(|first_s| {
+            ((first_s - self.settings.preheat_s).max(0.0) / CONTROL_STEP_S).floor() as usize
+        })
     }
 
     /// The pump's index while the compressor is held off: the policy's, or off once the tank is
@@ -449,5 +497,66 @@ mod tests {
             reached >= 2.5 - 1e-9,
             "{forced} steps forced on: {reached} kWh"
         );
+    }
+
+    #[test]
+    fn pre_heats_before_the_first_guarded_ptu_up_to_the_bands_upper_edge() {
+        /// Always asks for the lowest offset and a slow pump.
+        struct Idle;
+        impl Controller for Idle {
+            fn name(&self) -> &str {
+                "idle"
+            }
+            fn act(&mut self, _: &Observation) -> Result<Action, ControllerError> {
+                Ok(Action::new(0, 2).unwrap())
+            }
+        }
+        let mut idle = Idle;
+        let settings = GuardSettings {
+            preheat_s: 1800.0,
+            ..GuardSettings::default()
+        };
+        // The guarded PTU is the second hour; pre-heating the half hour before it.
+        let mut guard = DeliveryGuard::new(
+            &mut idle,
+            HouseParams::default(),
+            settings,
+            targets(0.0, 0.0),
+        );
+        let actions: Vec<Action> = (0..12)
+            .map(|_| guard.act(&observation(21.0, 0.0)).unwrap())
+            .collect();
+        let full = |a: &Action| a.offset_steps() == 3 && a.pump_modulation() == 1.0;
+        assert!(
+            actions[..6].iter().all(|a| a.offset_steps() == -3),
+            "{actions:?}"
+        );
+        assert!(actions[6..].iter().all(full), "{actions:?}");
+        assert_eq!(guard.rule.first_active_step(), Some(6));
+        // At the band's upper edge the policy acts again; in the guarded PTU the cap holds off.
+        let mut guard = DeliveryGuard::new(
+            &mut idle,
+            HouseParams::default(),
+            settings,
+            targets(0.0, 0.0),
+        );
+        for _ in 0..6 {
+            guard.act(&observation(21.0, 0.0)).unwrap();
+        }
+        assert_eq!(
+            guard
+                .act(&observation(22.0, 0.0))
+                .unwrap()
+                .pump_modulation(),
+            0.2
+        );
+        assert!(full(&guard.act(&observation(21.9, 0.0)).unwrap()));
+        // Without pre-heating the guard acts from the guarded PTU only.
+        let plain = GuardRule::new(
+            HouseParams::default(),
+            GuardSettings::default(),
+            targets(0.0, 0.0),
+        );
+        assert_eq!(plain.first_active_step(), Some(12));
     }
 }
