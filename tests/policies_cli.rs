@@ -117,4 +117,44 @@ fn smoke_training_exports_policies_that_serve() {
             .as_f64()
             .is_some()
     );
+
+    // Longer training: the complete smoke `economy` goes on to two simulations from its
+    // checkpoint, and a plain resume afterwards keeps that length (nothing more to do).
+    let run = dir.path().join("run");
+    let train = |extra: &[&str]| {
+        Command::new(common::venv_python())
+            .arg(root().join("training/train.py"))
+            .args(["--smoke", "--only", "economy", "--out"])
+            .arg(&run)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let state = || -> serde_json::Value {
+        let text = std::fs::read_to_string(run.join("economy/state.json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    assert_eq!(state()["sims_done"], 1);
+    let longer = train(&["--simulations", "2"]);
+    assert!(longer.status.success(), "{longer:?}");
+    let s = state();
+    assert_eq!(
+        (s["sims_done"].as_i64(), s["complete"].as_bool()),
+        (Some(2), Some(true))
+    );
+    assert_eq!(s["extended"][0]["from"], 1);
+    assert_eq!(s["extended"][0]["to"], 2);
+    let log = std::fs::read_to_string(run.join("economy/log.csv")).unwrap();
+    assert_eq!(
+        log.lines().count(),
+        3,
+        "a header and a row per simulation: {log}"
+    );
+    let again = train(&[]);
+    let stdout = String::from_utf8_lossy(&again.stdout);
+    assert!(
+        again.status.success() && stdout.contains("complete"),
+        "{stdout}"
+    );
+    assert_eq!(state()["sims_done"], 2);
 }
