@@ -312,7 +312,8 @@ fn option_guards(settings: &OfferSettings) -> Vec<OptionGuard> {
 
 /// Every candidate option of the twin's policy for `requested` against `prognosis_kwh` (energy
 /// per ISP of the day; the policy's own run fills the rebound window): one per share of the
-/// comfort band, then the policy without the guard. Not yet filtered by what they deliver.
+/// comfort band, one per pre-heating time, then the policy without the guard
+/// ([`option_guards`]). Not yet filtered by what they deliver.
 pub fn compute_options(
     twin: &Twin<'_>,
     requested: &[RequestedIsp],

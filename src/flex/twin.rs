@@ -436,23 +436,26 @@ impl<'a> Twin<'a> {
     ) -> anyhow::Result<Vec<TwinRun>> {
         let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
         let isp_s = self.day.isp_s;
-        // The earliest a guard acts: the first requested ISP, or a pre-heating before it.
-        let lead_s = plans
-            .iter()
-            .flatten()
-            .map(|p| p.settings.preheat_s.max(0.0).ceil() as i64)
-            .max()
-            .unwrap_or(0);
-        let first = congested.iter().map(|c| c.index).min();
-        let fork_at = first
-            .map(|i| ((i as i64 * isp_s - lead_s).max(0) / isp_s) * isp_s)
+        let horizon = self.horizon(end_s)?;
+        // The earliest any run is changed: the first requested ISP, or where a guard starts to
+        // act (a pre-heating before it), at the start of its ISP.
+        let guards_act = plans.iter().flatten().filter_map(|plan| {
+            GuardRule::new(self.params, plan.settings, self.targets(plan, horizon))
+                .first_active_step()
+                .map(|step| step as i64 * step_s)
+        });
+        let first_requested = congested.iter().map(|c| c.index as i64 * isp_s).min();
+        let fork_at = first_requested
+            .into_iter()
+            .chain(guards_act)
+            .min()
+            .map(|s| s / isp_s * isp_s)
             .filter(|s| s % step_s == 0)
             .map(|s| (s / step_s) as usize);
         let mut policy = self.controllers.batch(&self.controller, plans.len())?;
         if let Some(step) = fork_at.filter(|_| policy.memoryless()) {
             let point = self.fork_point(end_s, forecast_kwh, step)?;
             let started = std::time::Instant::now();
-            let horizon = point.period();
             let mut runs = plans
                 .iter()
                 .map(|_| point.fork(congested))

@@ -307,12 +307,13 @@ impl Services {
             .map_err(ServiceError::internal)?;
         let shares = offers::split_bounds(&checked.requested, &prognoses_kwh, &full_power, hours);
         let mut answers = Vec::with_capacity(references.parts.len());
+        let settings = self.settings.offers.for_request(&checked.requested);
         for (((building, _), kwh), requested) in
             references.parts.iter().zip(prognoses_kwh).zip(shares)
         {
             let offered = Offered {
                 policies: self.offering_policies(body, building)?,
-                settings: self.settings.offers.for_request(&checked.requested),
+                settings,
             };
             answers.push(
                 self.simulate_options(owner, building, checked.day, requested, &offered, kwh)

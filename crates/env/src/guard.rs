@@ -336,6 +336,18 @@ mod tests {
         }
     }
 
+    /// Always asks for the lowest offset and a slow pump.
+    struct Idle;
+
+    impl Controller for Idle {
+        fn name(&self) -> &str {
+            "idle"
+        }
+        fn act(&mut self, _: &Observation) -> Result<Action, ControllerError> {
+            Ok(Action::new(0, 2).unwrap())
+        }
+    }
+
     fn targets(min: f64, max: f64) -> CongestionSchedule {
         let mut s = CongestionSchedule::none(0, 7200, 3600);
         s.congested.push(CongestedPtu {
@@ -455,16 +467,6 @@ mod tests {
             -3
         );
 
-        /// Always asks for the lowest offset.
-        struct Idle;
-        impl Controller for Idle {
-            fn name(&self) -> &str {
-                "idle"
-            }
-            fn act(&mut self, _: &Observation) -> Result<Action, ControllerError> {
-                Ok(Action::new(0, 5).unwrap())
-            }
-        }
         let mut idle = Idle;
         // A floor of 2.5 kWh in the hour: the guard starts the compressor in time.
         let mut guard = DeliveryGuard::new(
@@ -501,16 +503,6 @@ mod tests {
 
     #[test]
     fn pre_heats_before_the_first_guarded_ptu_up_to_the_bands_upper_edge() {
-        /// Always asks for the lowest offset and a slow pump.
-        struct Idle;
-        impl Controller for Idle {
-            fn name(&self) -> &str {
-                "idle"
-            }
-            fn act(&mut self, _: &Observation) -> Result<Action, ControllerError> {
-                Ok(Action::new(0, 2).unwrap())
-            }
-        }
         let mut idle = Idle;
         let settings = GuardSettings {
             preheat_s: 1800.0,
