@@ -166,10 +166,13 @@ impl KpiAccumulator {
         let s = self.settings;
         let d = self.duration_s.max(f64::MIN_POSITIVE);
         let kwh = self.electricity_j / 3.6e6;
-        let mut sorted = self.indoor_samples.clone();
-        sorted.sort_by(f64::total_cmp);
-        let p5 = percentile(&sorted, 0.05);
-        let p95 = percentile(&sorted, 0.95);
+        let mut samples = self.indoor_samples.clone();
+        let p5 = select_percentile(&mut samples, 0.05);
+        let p95 = select_percentile(&mut samples, 0.95);
+        let (min, max) = (
+            samples.iter().copied().min_by(f64::total_cmp),
+            samples.iter().copied().max_by(f64::total_cmp),
+        );
         let ratio = |num: f64, den: f64| if den > 0.0 { num / den } else { 0.0 };
         Kpis {
             hours: self.duration_s / 3600.0,
@@ -179,8 +182,8 @@ impl KpiAccumulator {
             indoor_p5_c: p5,
             indoor_p95_c: p95,
             indoor_mean_c: self.indoor_integral / d,
-            indoor_min_c: sorted.first().copied().unwrap_or(f64::NAN),
-            indoor_max_c: sorted.last().copied().unwrap_or(f64::NAN),
+            indoor_min_c: min.unwrap_or(f64::NAN),
+            indoor_max_c: max.unwrap_or(f64::NAN),
             time_in_band_share: self.in_band_s / d,
             total_cost_sek: self.cost_sek,
             effective_rate_sek_per_kwh: ratio(self.cost_sek, kwh),
@@ -203,6 +206,24 @@ impl KpiAccumulator {
     }
 }
 
+/// `percentile` of the samples as if sorted, by selection (linear time, where a season's
+/// 131,040 samples took most of `finish` to sort); reorders them. The same value as sorting
+/// first: the two closest ranks are the same order statistics.
+pub fn select_percentile(samples: &mut [f64], q: f64) -> f64 {
+    match samples.len() {
+        0 => f64::NAN,
+        1 => samples[0],
+        n => {
+            let rank = q.clamp(0.0, 1.0) * (n - 1) as f64;
+            let lo = rank.floor() as usize;
+            let (_, &mut low, above) = samples.select_nth_unstable_by(lo, f64::total_cmp);
+            // The next order statistic is the smallest of those above (none: the last rank).
+            let high = above.iter().copied().min_by(f64::total_cmp).unwrap_or(low);
+            low + (high - low) * (rank - lo as f64)
+        }
+    }
+}
+
 /// Percentile of sorted samples with linear interpolation between closest ranks (the default
 /// of NumPy's `percentile`).
 pub fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -221,6 +242,32 @@ pub fn percentile(sorted: &[f64], q: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn selected_percentiles_are_the_sorted_ones() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for n in [1usize, 2, 3, 10, 101, 1000] {
+            let samples: Vec<f64> = (0..n)
+                .map(|i| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    // Repeated values too, as a thermostat's samples have.
+                    ((state % 400) as f64) / 20.0 + if i % 3 == 0 { 0.0 } else { 1e-3 }
+                })
+                .collect();
+            let mut sorted = samples.clone();
+            sorted.sort_by(f64::total_cmp);
+            for q in [0.0, 0.05, 0.5, 0.95, 1.0] {
+                let mut work = samples.clone();
+                assert_eq!(
+                    select_percentile(&mut work, q),
+                    percentile(&sorted, q),
+                    "{n} {q}"
+                );
+            }
+        }
+    }
 
     fn step(t_s: f64, indoor: f64, el_w: f64) -> Measurements {
         Measurements {

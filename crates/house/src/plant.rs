@@ -181,12 +181,51 @@ const RADIATOR_MAX_ITERATIONS: u32 = 30;
 const RADIATOR_COLD_RATIO: f64 = 0.8;
 
 /// A radiator operating point: output, return temperature and the log-mean ratio
-/// ΔT_lm/ΔT_in it settled at (the next sub-step's starting guess).
+/// ΔT_lm/ΔT_in it settled at (where the next solve starts, through `RadiatorGuess`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct RadiatorPoint {
     heat_w: f64,
     return_c: f64,
     ratio: f64,
+}
+
+/// Where the radiator's next Newton solve starts: the last solution's log-mean ratio and, when
+/// the one before it was solved at the same flow, the linear extrapolation of the two (the room
+/// and the tank move smoothly from one sub-step to the next, so the trend lands closer than the
+/// last value and the solve usually stops after one iteration instead of two). Carried from step
+/// to step: only where the solve starts depends on it, not where it ends (the Newton tolerance
+/// bounds the difference near 1e-14 of the output).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RadiatorGuess {
+    flow_kg_per_s: f64,
+    last: f64,
+    before: Option<f64>,
+}
+
+impl RadiatorGuess {
+    /// The starting ratio for a solve at `flow`.
+    fn ratio(guess: Option<Self>, flow: f64) -> f64 {
+        match guess {
+            Some(g) if g.flow_kg_per_s == flow => match g.before {
+                Some(before) => (2.0 * g.last - before).clamp(1e-9, 1.0),
+                None => g.last,
+            },
+            Some(g) => g.last,
+            None => RADIATOR_COLD_RATIO,
+        }
+    }
+
+    /// The guess after a solve at `flow` gave `point` (an idle radiator breaks the trend).
+    fn after(guess: Option<Self>, flow: f64, point: RadiatorPoint) -> Option<Self> {
+        if point.heat_w <= 0.0 {
+            return guess.map(|g| Self { before: None, ..g });
+        }
+        Some(Self {
+            flow_kg_per_s: flow,
+            last: point.ratio,
+            before: guess.filter(|g| g.flow_kg_per_s == flow).map(|g| g.last),
+        })
+    }
 }
 
 /// Radiator output (W) and return temperature (°C) for a supply temperature, room temperature
@@ -224,8 +263,9 @@ fn radiator(
         }
         let e = (-x).exp();
         let residual = r - (1.0 - e) / x;
-        // d/dr of the residual: 1 − φ'(x)·m·x/r with φ'(x) = (e^(−x)(1 + x) − 1)/x² < 0.
-        let slope = 1.0 - (e * (1.0 + x) - 1.0) / (x * x) * m * x / r;
+        // d/dr of the residual: 1 − φ'(x)·m·x/r with φ'(x) = (e^(−x)(1 + x) − 1)/x² < 0, i.e.
+        // 1 − (e^(−x)(1 + x) − 1)·m/(x·r) (one division).
+        let slope = 1.0 - (e * (1.0 + x) - 1.0) * m / (x * r);
         let next = (r - residual / slope).clamp(1e-9, 1.0);
         let step = next - r;
         r = next;
@@ -326,6 +366,8 @@ pub struct NativePlant {
     indoor_c: f64,
     tank_c: f64,
     compressor: Compressor,
+    /// Where the radiator's next solve starts (`None`: cold).
+    radiator_guess: Option<RadiatorGuess>,
     ledger: EnergyLedger,
     last: Measurements,
 }
@@ -347,6 +389,7 @@ impl NativePlant {
             indoor_c: params.initial_indoor_c,
             tank_c: params.initial_tank_c,
             compressor: Compressor::default(),
+            radiator_guess: None,
             ledger: EnergyLedger::default(),
             last: Measurements::default(),
         };
@@ -386,6 +429,7 @@ impl NativePlant {
         self.indoor_c = indoor_c;
         self.tank_c = tank_c;
         self.compressor = Compressor::started(hp_on, &self.params);
+        self.radiator_guess = None;
         self.last.indoor_c = indoor_c;
         self.last.tank_c = tank_c;
         self.last.supply_c = tank_c;
@@ -441,7 +485,6 @@ impl Plant for NativePlant {
         let start = self.ledger;
         let (mut on_substeps, mut inverse_carnot_sum) = (0u32, 0.0);
         let mut return_c = self.tank_c;
-        let mut radiator_ratio = RADIATOR_COLD_RATIO;
         for i in 0..n {
             let t = self.time_s + i as f64 * h;
             let outdoor = self.weather.temperature_c(t);
@@ -468,11 +511,11 @@ impl Plant for NativePlant {
                 self.tank_c,
                 self.indoor_c,
                 flow,
-                radiator_ratio,
+                RadiatorGuess::ratio(self.radiator_guess, flow),
             );
+            self.radiator_guess = RadiatorGuess::after(self.radiator_guess, flow, point);
             let q_load = point.heat_w;
             return_c = point.return_c;
-            radiator_ratio = point.ratio;
             let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
             let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
 
@@ -570,6 +613,44 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The carried start of the radiator's solve changes where it starts, not where it ends: a
+    /// day of steps with the guess carried stays within 1e-12 of the same day solved cold in
+    /// every step (pump levels and setpoints changing, the compressor cycling).
+    #[test]
+    fn carried_radiator_guess_only_moves_the_start() {
+        let w = Arc::new(WeatherSeries::constant(-5.0, 50.0, [20.0, 10.0, 10.0, 5.0]));
+        let p = HouseParams::default();
+        let mut carried = NativePlant::new(p, Arc::clone(&w), 0.0).unwrap();
+        let mut cold = carried.clone();
+        for i in 0..1440u32 {
+            let input = PlantInput {
+                hp_set_c: 35.0 + f64::from((i / 30) % 9),
+                pump_modulation: [1.0, 0.4, 0.1, 0.0][((i / 45) % 4) as usize],
+            };
+            cold.radiator_guess = None;
+            let (a, b) = (
+                carried.step(input, 60.0).unwrap(),
+                cold.step(input, 60.0).unwrap(),
+            );
+            for (x, y) in [
+                (a.indoor_c, b.indoor_c),
+                (a.tank_c, b.tank_c),
+                (a.load_heat_w, b.load_heat_w),
+            ] {
+                assert!(
+                    (x - y).abs() <= 1e-12 * y.abs().max(1.0),
+                    "step {i}: {x} against {y}"
+                );
+            }
+        }
+        assert!(carried.radiator_guess.is_some());
+        carried.set_state(20.0, 40.0, false);
+        assert_eq!(
+            carried.radiator_guess, None,
+            "a new state starts the solve cold"
+        );
     }
 
     #[test]

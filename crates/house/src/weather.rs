@@ -87,7 +87,7 @@ impl WeatherSeries {
     }
 
     fn hour_of(&self, t_s: f64) -> usize {
-        ((t_s / 3600.0).floor().max(0.0) as usize).min(self.ghi_w_m2.len() - 1)
+        hour_index(t_s, self.ghi_w_m2.len())
     }
 
     /// Outdoor temperature at simulation time `t_s`, linear between the hourly samples.
@@ -108,6 +108,13 @@ impl WeatherSeries {
     pub fn facade_w_m2(&self, t_s: f64) -> [f64; 4] {
         self.facade_w_m2[self.hour_of(t_s)]
     }
+}
+
+/// Index of the hour that contains `t_s` among `hours` (clamped to them). The cast truncates,
+/// which is the floor for the non-negative times the `max` leaves (NaN becomes 0 either way):
+/// `floor` is a libm call on baseline x86-64, and this runs in every sub-step.
+fn hour_index(t_s: f64, hours: usize) -> usize {
+    ((t_s / 3600.0).max(0.0) as usize).min(hours - 1)
 }
 
 /// One hour's price and grid intensity.
@@ -161,7 +168,7 @@ impl Signals {
 
     /// Index of the calendar hour that contains `t_s` (clamped to the calendar).
     pub fn hour_of(t_s: f64) -> usize {
-        ((t_s / 3600.0).floor().max(0.0) as usize).min(HOURS - 1)
+        hour_index(t_s, HOURS)
     }
 
     /// Day-ahead price (SEK/kWh) of the hour containing `t_s`.
