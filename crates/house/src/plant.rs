@@ -483,6 +483,7 @@ impl Plant for NativePlant {
         let n = p.substeps_per_step;
         let h = dt_s / n as f64;
         let start = self.ledger;
+        let (h_tank, h_house) = (h / d.tank_capacity_j_per_k, h / p.heat_capacity_j_per_k);
         let (mut on_substeps, mut inverse_carnot_sum) = (0u32, 0.0);
         let mut return_c = self.tank_c;
         for i in 0..n {
@@ -519,9 +520,8 @@ impl Plant for NativePlant {
             let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
             let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
 
-            self.tank_c += h * (q_hp - q_load - q_tank_loss) / d.tank_capacity_j_per_k;
-            self.indoor_c += h * (q_load + q_tank_loss + solar + d.internal_gains_w - q_env)
-                / p.heat_capacity_j_per_k;
+            self.tank_c += (q_hp - q_load - q_tank_loss) * h_tank;
+            self.indoor_c += (q_load + q_tank_loss + solar + d.internal_gains_w - q_env) * h_house;
 
             let l = &mut self.ledger;
             l.hp_heat_j += h * q_hp;
