@@ -180,50 +180,55 @@ const RADIATOR_MAX_ITERATIONS: u32 = 30;
 /// Starting guess of the log-mean ratio ΔT_lm/ΔT_in when there is no earlier solution.
 const RADIATOR_COLD_RATIO: f64 = 0.8;
 
-/// A radiator operating point: output, return temperature and the log-mean ratio
-/// ΔT_lm/ΔT_in it settled at (where the next solve starts, through `RadiatorGuess`).
+/// A radiator operating point: output, return temperature, the log-mean ratio ΔT_lm/ΔT_in it
+/// settled at and how that ratio moves with the inlet excess ΔT_in (where the next solve starts,
+/// through `RadiatorGuess`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct RadiatorPoint {
     heat_w: f64,
     return_c: f64,
     ratio: f64,
+    dt_in_k: f64,
+    ratio_per_k: f64,
 }
 
-/// Where the radiator's next Newton solve starts: the last solution's log-mean ratio and, when
-/// the one before it was solved at the same flow, the linear extrapolation of the two (the room
-/// and the tank move smoothly from one sub-step to the next, so the trend lands closer than the
-/// last value and the solve usually stops after one iteration instead of two). Carried from step
-/// to step: only where the solve starts depends on it, not where it ends (the Newton tolerance
-/// bounds the difference near 1e-14 of the output).
+/// Where the radiator's next Newton solve starts. At a given flow the ratio r = ΔT_lm/ΔT_in is a
+/// smooth function of the inlet excess ΔT_in alone, so the last solution and its derivative
+/// dr/dΔT_in (from the solve's own slope) predict the next one to first order: the tank and the
+/// room move the excess by a few 10⁻⁴ of it in a sub-step, and the solve usually stops after
+/// one iteration. At another flow the last ratio is the start, with none the cold ratio. Carried
+/// from step to step: only where the solve starts depends on it, not where it ends (the Newton
+/// tolerance bounds the difference near 1e-14 of the output).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct RadiatorGuess {
     flow_kg_per_s: f64,
-    last: f64,
-    before: Option<f64>,
+    ratio: f64,
+    dt_in_k: f64,
+    ratio_per_k: f64,
 }
 
 impl RadiatorGuess {
-    /// The starting ratio for a solve at `flow`.
-    fn ratio(guess: Option<Self>, flow: f64) -> f64 {
+    /// The starting ratio for a solve at `flow` and inlet excess `dt_in`.
+    fn start(guess: Option<Self>, flow: f64, dt_in: f64) -> f64 {
         match guess {
-            Some(g) if g.flow_kg_per_s == flow => match g.before {
-                Some(before) => (2.0 * g.last - before).clamp(1e-9, 1.0),
-                None => g.last,
-            },
-            Some(g) => g.last,
+            Some(g) if g.flow_kg_per_s == flow => {
+                (g.ratio + g.ratio_per_k * (dt_in - g.dt_in_k)).clamp(1e-9, 1.0)
+            }
+            Some(g) => g.ratio,
             None => RADIATOR_COLD_RATIO,
         }
     }
 
-    /// The guess after a solve at `flow` gave `point` (an idle radiator breaks the trend).
+    /// The guess after a solve at `flow` gave `point` (an idle radiator leaves it as it was).
     fn after(guess: Option<Self>, flow: f64, point: RadiatorPoint) -> Option<Self> {
         if point.heat_w <= 0.0 {
-            return guess.map(|g| Self { before: None, ..g });
+            return guess;
         }
         Some(Self {
             flow_kg_per_s: flow,
-            last: point.ratio,
-            before: guess.filter(|g| g.flow_kg_per_s == flow).map(|g| g.last),
+            ratio: point.ratio,
+            dt_in_k: point.dt_in_k,
+            ratio_per_k: point.ratio_per_k,
         })
     }
 }
@@ -233,20 +238,22 @@ impl RadiatorGuess {
 /// Q = ṁ·c·(T_s − T_r), solved as a heat exchanger whose conductance K·ΔT_lm^(n−1) depends on
 /// its own log-mean excess. With r = ΔT_lm/ΔT_in and x = K·ΔT_lm^(n−1)/(ṁc) (the transfer
 /// units) the outlet excess is ΔT_in·e^(−x), so r = (1 − e^(−x))/x: Newton's method on that
-/// equation from `guess`, converged to machine precision (deterministic, no allocation).
+/// equation from where `guess` says, converged to machine precision (deterministic, no
+/// allocation).
 fn radiator(
     p: &HouseParams,
     k: f64,
-    supply_c: f64,
-    room_c: f64,
-    flow: f64,
-    guess: f64,
+    (supply_c, room_c, flow): (f64, f64, f64),
+    guess: Option<RadiatorGuess>,
 ) -> RadiatorPoint {
     let dt_in = supply_c - room_c;
+    let mut r = RadiatorGuess::start(guess, flow, dt_in);
     let idle = RadiatorPoint {
         heat_w: 0.0,
         return_c: supply_c,
-        ratio: guess,
+        ratio: r,
+        dt_in_k: dt_in,
+        ratio_per_k: 0.0,
     };
     if flow <= 0.0 || dt_in <= 0.0 {
         return idle;
@@ -254,9 +261,10 @@ fn radiator(
     let mcp = flow * p.water_specific_heat_j_per_kg_k;
     let m = p.radiator_exponent - 1.0;
     let a = k / mcp;
-    let mut r = guess;
     // Transfer units at the final ratio; the bound on iterations is never reached in practice.
     let mut x = a * (r * dt_in).powf(m);
+    // ∂residual/∂ΔT_in over ∂residual/∂r at the last iterate: −dr/dΔT_in.
+    let mut ratio_per_k = 0.0;
     for _ in 0..RADIATOR_MAX_ITERATIONS {
         if !(x > 0.0 && x.is_finite()) {
             return idle;
@@ -264,8 +272,10 @@ fn radiator(
         let e = (-x).exp();
         let residual = r - (1.0 - e) / x;
         // d/dr of the residual: 1 − φ'(x)·m·x/r with φ'(x) = (e^(−x)(1 + x) − 1)/x² < 0, i.e.
-        // 1 − (e^(−x)(1 + x) − 1)·m/(x·r) (one division).
-        let slope = 1.0 - (e * (1.0 + x) - 1.0) * m / (x * r);
+        // 1 − (e^(−x)(1 + x) − 1)·m/(x·r) (one division); d/dΔT_in of it: the same term with
+        // ΔT_in in place of r.
+        let curvature = (e * (1.0 + x) - 1.0) * m / x;
+        let slope = 1.0 - curvature / r;
         let next = (r - residual / slope).clamp(1e-9, 1.0);
         let step = next - r;
         r = next;
@@ -273,6 +283,7 @@ fn radiator(
             // x at the new ratio to first order in the last step, whose square is below the
             // precision of the result: no further power or exponential.
             x *= 1.0 + m * step / (r - step);
+            ratio_per_k = curvature / (dt_in * slope);
             break;
         }
         x = a * (r * dt_in).powf(m);
@@ -283,6 +294,8 @@ fn radiator(
         heat_w,
         return_c: supply_c - heat_w / mcp,
         ratio: r,
+        dt_in_k: dt_in,
+        ratio_per_k,
     }
 }
 
@@ -509,10 +522,8 @@ impl Plant for NativePlant {
             let point = radiator(
                 p,
                 d.radiator_k,
-                self.tank_c,
-                self.indoor_c,
-                flow,
-                RadiatorGuess::ratio(self.radiator_guess, flow),
+                (self.tank_c, self.indoor_c, flow),
+                self.radiator_guess,
             );
             self.radiator_guess = RadiatorGuess::after(self.radiator_guess, flow, point);
             let q_load = point.heat_w;
@@ -572,18 +583,17 @@ mod tests {
     fn radiator_gives_nominal_output_at_nominal_conditions() {
         let p = HouseParams::default();
         let d = Derived::new(&p);
-        let cold = RADIATOR_COLD_RATIO;
         let flow = p.pump_nominal_flow_kg_per_s;
-        let nominal = radiator(&p, d.radiator_k, 55.0, 20.0, flow, cold);
+        let nominal = radiator(&p, d.radiator_k, (55.0, 20.0, flow), None);
         let (q, t_ret) = (nominal.heat_w, nominal.return_c);
         assert!((q - 7000.0).abs() < 7.0, "{q}");
         assert!((t_ret - 45.0).abs() < 0.02, "{t_ret}");
         // No flow, no heat; half the excess temperature gives (1/2)^1.3 of the output roughly.
         assert_eq!(
-            radiator(&p, d.radiator_k, 55.0, 20.0, 0.0, cold).heat_w,
+            radiator(&p, d.radiator_k, (55.0, 20.0, 0.0), None).heat_w,
             0.0
         );
-        let q_low = radiator(&p, d.radiator_k, 37.5, 20.0, flow, cold).heat_w;
+        let q_low = radiator(&p, d.radiator_k, (37.5, 20.0, flow), None).heat_w;
         assert!(q_low < 0.5 * q && q_low > 0.3 * q, "{q_low}");
     }
 
@@ -598,8 +608,9 @@ mod tests {
             let flow = modulation * p.pump_nominal_flow_kg_per_s;
             let mcp = flow * p.water_specific_heat_j_per_kg_k;
             for supply in [21.0, 25.0, 35.0, 45.0, 60.0] {
-                let cold = radiator(&p, d.radiator_k, supply, 20.0, flow, RADIATOR_COLD_RATIO);
-                let warm = radiator(&p, d.radiator_k, supply * 1.001, 20.0, flow, cold.ratio);
+                let cold = radiator(&p, d.radiator_k, (supply, 20.0, flow), None);
+                let guess = RadiatorGuess::after(None, flow, cold);
+                let warm = radiator(&p, d.radiator_k, (supply * 1.001, 20.0, flow), guess);
                 for (point, s) in [(cold, supply), (warm, supply * 1.001)] {
                     let dt_lm = log_mean(s - 20.0, point.return_c - 20.0);
                     let characteristic = d.radiator_k * dt_lm.powf(p.radiator_exponent);
