@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use chrono::NaiveDate;
+use heatflex_env::kpi::percentile;
 use heatflex_env::{Kpis, Period, RunOptions, RunState, run_together};
 use heatflex_house::{Dataset, HouseParams, NativePlant};
 use serde::{Deserialize, Serialize};
@@ -290,18 +291,6 @@ pub fn portfolio_markdown(
         );
     }
     s
-}
-
-/// The `q`-quantile of sorted values, linearly interpolated (0 for none).
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    match sorted.len() {
-        0 => 0.0,
-        n => {
-            let at = q * (n - 1) as f64;
-            let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
-            sorted[lo] + (sorted[hi] - sorted[lo]) * (at - lo as f64)
-        }
-    }
 }
 
 /// A CSV field, quoted when it holds a comma, quote or line break.

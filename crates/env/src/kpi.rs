@@ -214,12 +214,11 @@ pub fn select_percentile(samples: &mut [f64], q: f64) -> f64 {
         0 => f64::NAN,
         1 => samples[0],
         n => {
-            let rank = q.clamp(0.0, 1.0) * (n - 1) as f64;
-            let lo = rank.floor() as usize;
+            let (lo, weight) = closest_ranks(n, q);
             let (_, &mut low, above) = samples.select_nth_unstable_by(lo, f64::total_cmp);
             // The next order statistic is the smallest of those above (none: the last rank).
             let high = above.iter().copied().min_by(f64::total_cmp).unwrap_or(low);
-            low + (high - low) * (rank - lo as f64)
+            low + (high - low) * weight
         }
     }
 }
@@ -231,12 +230,19 @@ pub fn percentile(sorted: &[f64], q: f64) -> f64 {
         0 => f64::NAN,
         1 => sorted[0],
         n => {
-            let rank = q.clamp(0.0, 1.0) * (n - 1) as f64;
-            let lo = rank.floor() as usize;
+            let (lo, weight) = closest_ranks(n, q);
             let hi = (lo + 1).min(n - 1);
-            sorted[lo] + (sorted[hi] - sorted[lo]) * (rank - lo as f64)
+            sorted[lo] + (sorted[hi] - sorted[lo]) * weight
         }
     }
+}
+
+/// The lower of the two ranks closest to the `q`-quantile among `n` ≥ 2 sorted samples, and the
+/// weight of the rank above it.
+fn closest_ranks(n: usize, q: f64) -> (usize, f64) {
+    let rank = q.clamp(0.0, 1.0) * (n - 1) as f64;
+    let lo = rank.floor() as usize;
+    (lo, rank - lo as f64)
 }
 
 #[cfg(test)]

@@ -180,19 +180,16 @@ const RADIATOR_MAX_ITERATIONS: u32 = 30;
 /// Starting guess of the log-mean ratio ΔT_lm/ΔT_in when there is no earlier solution.
 const RADIATOR_COLD_RATIO: f64 = 0.8;
 
-/// A radiator operating point: output, return temperature, the log-mean ratio ΔT_lm/ΔT_in it
-/// settled at and how that ratio moves with the inlet excess ΔT_in (where the next solve starts,
-/// through `RadiatorGuess`).
+/// A radiator operating point: output, return temperature and where the next solve at the same
+/// flow starts (`None` when the radiator is idle: the previous start stays).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct RadiatorPoint {
     heat_w: f64,
     return_c: f64,
-    ratio: f64,
-    dt_in_k: f64,
-    ratio_per_k: f64,
+    next: Option<RadiatorGuess>,
 }
 
-/// Where the radiator's next Newton solve starts. At a given flow the ratio r = ΔT_lm/ΔT_in is a
+/// Where the radiator's next Newton solve starts: the last solution. At a given flow the ratio r = ΔT_lm/ΔT_in is a
 /// smooth function of the inlet excess ΔT_in alone, so the last solution and its derivative
 /// dr/dΔT_in (from the solve's own slope) predict the next one to first order: the tank and the
 /// room move the excess by a few 10⁻⁴ of it in a sub-step, and the solve usually stops after
@@ -218,19 +215,6 @@ impl RadiatorGuess {
             None => RADIATOR_COLD_RATIO,
         }
     }
-
-    /// The guess after a solve at `flow` gave `point` (an idle radiator leaves it as it was).
-    fn after(guess: Option<Self>, flow: f64, point: RadiatorPoint) -> Option<Self> {
-        if point.heat_w <= 0.0 {
-            return guess;
-        }
-        Some(Self {
-            flow_kg_per_s: flow,
-            ratio: point.ratio,
-            dt_in_k: point.dt_in_k,
-            ratio_per_k: point.ratio_per_k,
-        })
-    }
 }
 
 /// Radiator output (W) and return temperature (°C) for a supply temperature, room temperature
@@ -247,13 +231,10 @@ fn radiator(
     guess: Option<RadiatorGuess>,
 ) -> RadiatorPoint {
     let dt_in = supply_c - room_c;
-    let mut r = RadiatorGuess::start(guess, flow, dt_in);
     let idle = RadiatorPoint {
         heat_w: 0.0,
         return_c: supply_c,
-        ratio: r,
-        dt_in_k: dt_in,
-        ratio_per_k: 0.0,
+        next: None,
     };
     if flow <= 0.0 || dt_in <= 0.0 {
         return idle;
@@ -261,9 +242,10 @@ fn radiator(
     let mcp = flow * p.water_specific_heat_j_per_kg_k;
     let m = p.radiator_exponent - 1.0;
     let a = k / mcp;
+    let mut r = RadiatorGuess::start(guess, flow, dt_in);
     // Transfer units at the final ratio; the bound on iterations is never reached in practice.
     let mut x = a * (r * dt_in).powf(m);
-    // ∂residual/∂ΔT_in over ∂residual/∂r at the last iterate: −dr/dΔT_in.
+    // dr/dΔT_in at the solution, −(∂residual/∂ΔT_in)/(∂residual/∂r).
     let mut ratio_per_k = 0.0;
     for _ in 0..RADIATOR_MAX_ITERATIONS {
         if !(x > 0.0 && x.is_finite()) {
@@ -293,9 +275,12 @@ fn radiator(
     RadiatorPoint {
         heat_w,
         return_c: supply_c - heat_w / mcp,
-        ratio: r,
-        dt_in_k: dt_in,
-        ratio_per_k,
+        next: Some(RadiatorGuess {
+            flow_kg_per_s: flow,
+            ratio: r,
+            dt_in_k: dt_in,
+            ratio_per_k,
+        }),
     }
 }
 
@@ -525,7 +510,7 @@ impl Plant for NativePlant {
                 (self.tank_c, self.indoor_c, flow),
                 self.radiator_guess,
             );
-            self.radiator_guess = RadiatorGuess::after(self.radiator_guess, flow, point);
+            self.radiator_guess = point.next.or(self.radiator_guess);
             let q_load = point.heat_w;
             return_c = point.return_c;
             let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
@@ -609,8 +594,7 @@ mod tests {
             let mcp = flow * p.water_specific_heat_j_per_kg_k;
             for supply in [21.0, 25.0, 35.0, 45.0, 60.0] {
                 let cold = radiator(&p, d.radiator_k, (supply, 20.0, flow), None);
-                let guess = RadiatorGuess::after(None, flow, cold);
-                let warm = radiator(&p, d.radiator_k, (supply * 1.001, 20.0, flow), guess);
+                let warm = radiator(&p, d.radiator_k, (supply * 1.001, 20.0, flow), cold.next);
                 for (point, s) in [(cold, supply), (warm, supply * 1.001)] {
                     let dt_lm = log_mean(s - 20.0, point.return_c - 20.0);
                     let characteristic = d.radiator_k * dt_lm.powf(p.radiator_exponent);
