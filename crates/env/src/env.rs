@@ -284,10 +284,76 @@ impl<P: Plant> BuildingEnv<P> {
 
     /// Applies an action for one control step.
     pub fn step(&mut self, action: Action) -> Result<Step, EnvError> {
+        let (t0, start) = self.begin_control_step(action)?;
+        for _ in 0..STEPS_PER_CONTROL {
+            let plant = self.plant.as_mut().ok_or(EnvError::NoPlantFactory)?;
+            let t = plant.time_s();
+            let measurements = plant
+                .step(self.applied, COMMUNICATION_STEP_S)
+                .map_err(|source| EnvError::Plant { time_s: t, source })?;
+            self.record_communication_step(t, measurements);
+        }
+        self.end_control_step(t0, start)
+    }
+
+    /// Takes one control step in each of `envs`, each with its own action: what
+    /// [`BuildingEnv::step`] does on each in turn, with the plants stepped together by
+    /// [`Plant::step_each`] (which a model may interleave). The new observations are each env's
+    /// [`BuildingEnv::observation`]. `measurements` is scratch space kept by the caller.
+    pub fn step_together(
+        envs: &mut [&mut Self],
+        actions: &[Action],
+        measurements: &mut Vec<Measurements>,
+    ) -> Result<(), EnvError> {
+        if envs.len() != actions.len() {
+            return Err(EnvError::Config(format!(
+                "{} actions for {} environments",
+                actions.len(),
+                envs.len()
+            )));
+        }
+        let mut starts = Vec::with_capacity(envs.len());
+        for (env, action) in envs.iter_mut().zip(actions) {
+            starts.push(env.begin_control_step(*action)?);
+        }
+        let inputs: Vec<PlantInput> = envs.iter().map(|env| env.applied).collect();
+        measurements.clear();
+        {
+            let mut plants = envs
+                .iter_mut()
+                .map(|env| env.plant.as_mut().ok_or(EnvError::NoPlantFactory))
+                .collect::<Result<Vec<&mut P>, _>>()?;
+            P::step_each(
+                &mut plants,
+                &inputs,
+                COMMUNICATION_STEP_S,
+                STEPS_PER_CONTROL,
+                measurements,
+            )
+            .map_err(|source| EnvError::Plant {
+                time_s: starts.first().map_or(0.0, |(t0, _)| *t0),
+                source,
+            })?;
+        }
+        let per_env = measurements.chunks_exact(STEPS_PER_CONTROL);
+        for ((env, (t0, start)), steps) in envs.iter_mut().zip(starts).zip(per_env) {
+            let mut t = t0;
+            for m in steps {
+                env.record_communication_step(t, *m);
+                t = m.time_s;
+            }
+            env.end_control_step(t0, start)?;
+        }
+        Ok(())
+    }
+
+    /// Applies `action` for the coming control step: the time it starts at and the measurements
+    /// it starts from.
+    fn begin_control_step(&mut self, action: Action) -> Result<(f64, Measurements), EnvError> {
         if !self.started || self.steps_done >= self.total_steps {
             return Err(EnvError::EpisodeOver);
         }
-        let plant = self.plant.as_mut().ok_or(EnvError::NoPlantFactory)?;
+        let plant = self.plant.as_ref().ok_or(EnvError::NoPlantFactory)?;
         let t0 = plant.time_s();
         self.applied = PlantInput {
             hp_set_c: heating_curve_c(
@@ -297,20 +363,28 @@ impl<P: Plant> BuildingEnv<P> {
             ),
             pump_modulation: action.pump_modulation(),
         };
-        let start = self.last;
-        for _ in 0..STEPS_PER_CONTROL {
-            let t = plant.time_s();
-            self.last = plant
-                .step(self.applied, COMMUNICATION_STEP_S)
-                .map_err(|source| EnvError::Plant { time_s: t, source })?;
-            self.kpis.record(
-                &self.last,
-                COMMUNICATION_STEP_S,
-                self.signals.price_sek_per_kwh(t),
-                self.signals.co2_g_per_kwh(t),
-            );
-        }
-        let t_end = plant.time_s();
+        Ok((t0, self.last))
+    }
+
+    /// Books one communication step that started at `t`.
+    fn record_communication_step(&mut self, t: f64, measurements: Measurements) {
+        self.last = measurements;
+        self.kpis.record(
+            &self.last,
+            COMMUNICATION_STEP_S,
+            self.signals.price_sek_per_kwh(t),
+            self.signals.co2_g_per_kwh(t),
+        );
+    }
+
+    /// Closes the control step that started at `t0` from `start`: flexibility, observation,
+    /// reward and trace.
+    fn end_control_step(&mut self, t0: f64, start: Measurements) -> Result<Step, EnvError> {
+        let t_end = self
+            .plant
+            .as_ref()
+            .ok_or(EnvError::NoPlantFactory)?
+            .time_s();
         let energy = self.last.hp_electric_energy_j;
         let status = self.flex.step_status(t0, t_end, energy);
         let next_flex = self.flex.observe(t_end, energy);

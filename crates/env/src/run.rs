@@ -191,6 +191,7 @@ pub fn run_together<P: Plant>(
     }
     let mut observations = Vec::with_capacity(runs.len());
     let mut actions = Vec::with_capacity(runs.len());
+    let mut measurements = Vec::new();
     while !runs[0].is_done() {
         observations.clear();
         observations.extend(runs.iter().map(|r| r.observation));
@@ -209,8 +210,12 @@ pub fn run_together<P: Plant>(
                 },
             });
         }
-        for (run, action) in runs.iter_mut().zip(&actions) {
-            run.observation = run.env.step(*action)?.observation;
+        {
+            let mut envs: Vec<&mut BuildingEnv<P>> = runs.iter_mut().map(|r| &mut r.env).collect();
+            BuildingEnv::step_together(&mut envs, &actions, &mut measurements)?;
+        }
+        for run in runs.iter_mut() {
+            run.observation = *run.env.observation();
         }
         let steps_done = runs[0].env.steps_done();
         if after_step(steps_done).is_break() {

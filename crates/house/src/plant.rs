@@ -76,6 +76,29 @@ pub trait Plant {
     fn measurements(&self) -> Measurements;
     /// Advances the plant by one communication step of `dt_s` seconds with inputs held constant.
     fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError>;
+
+    /// Steps every plant of `plants` `steps` times by `dt_s`, each with its own input held
+    /// constant, and appends the measurements to `out` plant by plant (`steps` for the first
+    /// plant, then the second's): the same as [`Plant::step`] on each in turn, which is what this
+    /// default does; a model may interleave the plants' work. On an error the plants may stand at
+    /// different times.
+    fn step_each(
+        plants: &mut [&mut Self],
+        inputs: &[PlantInput],
+        dt_s: f64,
+        steps: usize,
+        out: &mut Vec<Measurements>,
+    ) -> Result<(), PlantError>
+    where
+        Self: Sized,
+    {
+        for (plant, input) in plants.iter_mut().zip(inputs) {
+            for _ in 0..steps {
+                out.push(plant.step(*input, dt_s)?);
+            }
+        }
+        Ok(())
+    }
 }
 
 impl<P: Plant + ?Sized> Plant for &mut P {
@@ -251,20 +274,24 @@ fn radiator(
         if !(x > 0.0 && x.is_finite()) {
             return idle;
         }
+        // The reciprocals depend on x and r alone, so the processor computes them while the
+        // exponential runs: one division is left on the solve's path instead of five.
+        let (inverse_x, inverse_r) = (1.0 / x, 1.0 / r);
         let e = (-x).exp();
-        let residual = r - (1.0 - e) / x;
+        let residual = r - (1.0 - e) * inverse_x;
         // d/dr of the residual: 1 − φ'(x)·m·x/r with φ'(x) = (e^(−x)(1 + x) − 1)/x² < 0, i.e.
-        // 1 − (e^(−x)(1 + x) − 1)·m/(x·r) (one division); d/dΔT_in of it: the same term with
-        // ΔT_in in place of r.
-        let curvature = (e * (1.0 + x) - 1.0) * m / x;
-        let slope = 1.0 - curvature / r;
+        // 1 − (e^(−x)(1 + x) − 1)·m/(x·r); d/dΔT_in of it: the same term with ΔT_in in place
+        // of r.
+        let curvature = (e * (1.0 + x) - 1.0) * m * inverse_x;
+        let slope = 1.0 - curvature * inverse_r;
         let next = (r - residual / slope).clamp(1e-9, 1.0);
         let step = next - r;
         r = next;
         if step.abs() <= RADIATOR_NEWTON_STEP {
-            // x at the new ratio to first order in the last step, whose square is below the
-            // precision of the result: no further power or exponential.
-            x *= 1.0 + m * step / (r - step);
+            // x at the new ratio to first order in the last step (relative to the ratio before
+            // it), whose square is below the precision of the result: no further power or
+            // exponential.
+            x *= 1.0 + m * step * inverse_r;
             ratio_per_k = curvature / (dt_in * slope);
             break;
         }
@@ -470,68 +497,159 @@ impl Plant for NativePlant {
     }
 
     fn step(&mut self, input: PlantInput, dt_s: f64) -> Result<Measurements, PlantError> {
+        let mut frame = self.begin_step(input, dt_s)?;
+        for i in 0..frame.substeps {
+            self.substep(&mut frame, i);
+        }
+        Ok(self.finish_step(&frame))
+    }
+
+    /// Sub-step by sub-step across the plants: each plant does exactly what [`Plant::step`]
+    /// does (the same operations in the same order, so the same results to the bit), but the
+    /// independent dependency chains of neighbouring plants stand next to each other in the
+    /// instruction stream, and the processor overlaps one plant's latency (a sub-step is a chain
+    /// of divisions, a `pow` and an `exp`) with the next plant's work. Every input is checked
+    /// before any plant moves.
+    fn step_each(
+        plants: &mut [&mut Self],
+        inputs: &[PlantInput],
+        dt_s: f64,
+        steps: usize,
+        out: &mut Vec<Measurements>,
+    ) -> Result<(), PlantError> {
+        if plants.len() != inputs.len() {
+            return Err(PlantError::Failed(format!(
+                "{} inputs for {} plants",
+                inputs.len(),
+                plants.len()
+            )));
+        }
+        let mut frames = Vec::with_capacity(plants.len());
+        for (plant, input) in plants.iter().zip(inputs) {
+            frames.push(plant.begin_step(*input, dt_s)?);
+        }
+        let first = out.len();
+        out.resize(first + plants.len() * steps, Measurements::default());
+        for step in 0..steps {
+            if step > 0 {
+                for ((plant, frame), input) in plants.iter().zip(frames.iter_mut()).zip(inputs) {
+                    *frame = plant.begin_step(*input, dt_s)?;
+                }
+            }
+            // Plants of another sub-step count run their sub-steps after the common ones.
+            let common = frames.iter().map(|f| f.substeps).min().unwrap_or(0);
+            for i in 0..common {
+                for (plant, frame) in plants.iter_mut().zip(frames.iter_mut()) {
+                    plant.substep(frame, i);
+                }
+            }
+            for (k, (plant, frame)) in plants.iter_mut().zip(frames.iter_mut()).enumerate() {
+                for i in common..frame.substeps {
+                    plant.substep(frame, i);
+                }
+                out[first + k * steps + step] = plant.finish_step(frame);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One communication step in progress: the inputs resolved once, the sub-steps' tallies.
+#[derive(Debug, Clone, Copy)]
+struct StepFrame {
+    dt_s: f64,
+    hp_set_c: f64,
+    flow_kg_per_s: f64,
+    pump_w: f64,
+    substeps: u32,
+    h: f64,
+    h_over_tank_capacity: f64,
+    h_over_house_capacity: f64,
+    ledger_at_start: EnergyLedger,
+    on_substeps: u32,
+    inverse_carnot_sum: f64,
+    return_c: f64,
+}
+
+impl NativePlant {
+    fn begin_step(&self, input: PlantInput, dt_s: f64) -> Result<StepFrame, PlantError> {
         Self::check(input, dt_s)?;
+        let p = &self.params;
+        let n = p.substeps_per_step;
+        let h = dt_s / n as f64;
+        Ok(StepFrame {
+            dt_s,
+            hp_set_c: input.hp_set_c.min(p.hp_max_setpoint_c),
+            flow_kg_per_s: input.pump_modulation * p.pump_nominal_flow_kg_per_s,
+            pump_w: p.pump_full_power_w * input.pump_modulation.powi(3),
+            substeps: n,
+            h,
+            h_over_tank_capacity: h / self.derived.tank_capacity_j_per_k,
+            h_over_house_capacity: h / p.heat_capacity_j_per_k,
+            ledger_at_start: self.ledger,
+            on_substeps: 0,
+            inverse_carnot_sum: 0.0,
+            return_c: self.tank_c,
+        })
+    }
+
+    /// Sub-step `i` of the step `frame` describes (explicit Euler over `frame.h`).
+    #[inline(always)]
+    fn substep(&mut self, frame: &mut StepFrame, i: u32) {
         let p = &self.params;
         let d = &self.derived;
         let cp = p.water_specific_heat_j_per_kg_k;
-        let hp_set = input.hp_set_c.min(p.hp_max_setpoint_c);
-        let flow = input.pump_modulation * p.pump_nominal_flow_kg_per_s;
-        let pump_w = p.pump_full_power_w * input.pump_modulation.powi(3);
+        let h = frame.h;
+        let t = self.time_s + i as f64 * h;
+        let outdoor = self.weather.temperature_c(t);
+        let facade = self.weather.facade_w_m2(t);
+        let solar: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
 
-        let n = p.substeps_per_step;
-        let h = dt_s / n as f64;
-        let start = self.ledger;
-        let (h_tank, h_house) = (h / d.tank_capacity_j_per_k, h / p.heat_capacity_j_per_k);
-        let (mut on_substeps, mut inverse_carnot_sum) = (0u32, 0.0);
-        let mut return_c = self.tank_c;
-        for i in 0..n {
-            let t = self.time_s + i as f64 * h;
-            let outdoor = self.weather.temperature_c(t);
-            let facade = self.weather.facade_w_m2(t);
-            let solar: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
+        let speed = self.compressor.speed(p, frame.hp_set_c, self.tank_c, h);
+        let (q_hp, p_hp) = if speed > 0.0 {
+            let q = speed * p.hp_heating_capacity_w;
+            let leaving_c = self.tank_c + q / (p.hp_condenser_flow_kg_per_s * cp);
+            let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
+            let cop = p.hp_carnot_efficiency * condensing_k / (condensing_k - d.evaporating_k);
+            let leaving_k = leaving_c + KELVIN;
+            frame.on_substeps += 1;
+            frame.inverse_carnot_sum += (leaving_k - d.source_outlet_k) / leaving_k;
+            (q, q / cop)
+        } else {
+            (0.0, 0.0)
+        };
 
-            let speed = self.compressor.speed(p, hp_set, self.tank_c, h);
-            let (q_hp, p_hp) = if speed > 0.0 {
-                let q = speed * p.hp_heating_capacity_w;
-                let leaving_c = self.tank_c + q / (p.hp_condenser_flow_kg_per_s * cp);
-                let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
-                let cop = p.hp_carnot_efficiency * condensing_k / (condensing_k - d.evaporating_k);
-                let leaving_k = leaving_c + KELVIN;
-                on_substeps += 1;
-                inverse_carnot_sum += (leaving_k - d.source_outlet_k) / leaving_k;
-                (q, q / cop)
-            } else {
-                (0.0, 0.0)
-            };
+        let point = radiator(
+            p,
+            d.radiator_k,
+            (self.tank_c, self.indoor_c, frame.flow_kg_per_s),
+            self.radiator_guess,
+        );
+        self.radiator_guess = point.next.or(self.radiator_guess);
+        let q_load = point.heat_w;
+        frame.return_c = point.return_c;
+        let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
+        let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
 
-            let point = radiator(
-                p,
-                d.radiator_k,
-                (self.tank_c, self.indoor_c, flow),
-                self.radiator_guess,
-            );
-            self.radiator_guess = point.next.or(self.radiator_guess);
-            let q_load = point.heat_w;
-            return_c = point.return_c;
-            let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
-            let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
+        self.tank_c += (q_hp - q_load - q_tank_loss) * frame.h_over_tank_capacity;
+        self.indoor_c += (q_load + q_tank_loss + solar + d.internal_gains_w - q_env)
+            * frame.h_over_house_capacity;
 
-            self.tank_c += (q_hp - q_load - q_tank_loss) * h_tank;
-            self.indoor_c += (q_load + q_tank_loss + solar + d.internal_gains_w - q_env) * h_house;
+        let l = &mut self.ledger;
+        l.hp_heat_j += h * q_hp;
+        l.hp_electric_j += h * p_hp;
+        l.pump_electric_j += h * frame.pump_w;
+        l.load_heat_j += h * q_load;
+        l.tank_loss_j += h * q_tank_loss;
+        l.envelope_loss_j += h * q_env;
+        l.solar_gain_j += h * solar;
+        l.internal_gain_j += h * d.internal_gains_w;
+    }
 
-            let l = &mut self.ledger;
-            l.hp_heat_j += h * q_hp;
-            l.hp_electric_j += h * p_hp;
-            l.pump_electric_j += h * pump_w;
-            l.load_heat_j += h * q_load;
-            l.tank_loss_j += h * q_tank_loss;
-            l.envelope_loss_j += h * q_env;
-            l.solar_gain_j += h * solar;
-            l.internal_gain_j += h * d.internal_gains_w;
-        }
+    fn finish_step(&mut self, frame: &StepFrame) -> Measurements {
+        let dt_s = frame.dt_s;
         self.time_s += dt_s;
-
-        let l = self.ledger;
+        let (l, start) = (self.ledger, frame.ledger_at_start);
         let hp_heat = l.hp_heat_j - start.hp_heat_j;
         let hp_el = l.hp_electric_j - start.hp_electric_j;
         self.last = Measurements {
@@ -539,24 +657,24 @@ impl Plant for NativePlant {
             indoor_c: self.indoor_c,
             tank_c: self.tank_c,
             supply_c: self.tank_c,
-            return_c,
+            return_c: frame.return_c,
             outdoor_c: self.weather.temperature_c(self.time_s),
             ghi_w_m2: self.weather.ghi_w_m2(self.time_s - 0.5 * dt_s),
             hp_electric_w: hp_el / dt_s,
-            pump_electric_w: pump_w,
+            pump_electric_w: frame.pump_w,
             hp_heat_w: hp_heat / dt_s,
             load_heat_w: (l.load_heat_j - start.load_heat_j) / dt_s,
-            hp_on_fraction: on_substeps as f64 / n as f64,
+            hp_on_fraction: frame.on_substeps as f64 / frame.substeps as f64,
             cop: if hp_el > 0.0 { hp_heat / hp_el } else { 0.0 },
-            carnot_cop: if on_substeps > 0 {
-                on_substeps as f64 / inverse_carnot_sum
+            carnot_cop: if frame.on_substeps > 0 {
+                frame.on_substeps as f64 / frame.inverse_carnot_sum
             } else {
                 0.0
             },
             hp_electric_energy_j: l.hp_electric_j,
             load_heat_energy_j: l.load_heat_j,
         };
-        Ok(self.last)
+        self.last
     }
 }
 
@@ -646,6 +764,60 @@ mod tests {
             carried.radiator_guess, None,
             "a new state starts the solve cold"
         );
+    }
+
+    /// Plants stepped together, sub-step by sub-step across them, end where each stepped alone
+    /// ends, to the bit, sub-step counts differing; an invalid input moves none of them.
+    #[test]
+    fn plants_stepped_together_step_as_they_do_alone() {
+        let w = Arc::new(WeatherSeries::constant(-5.0, 50.0, [20.0, 10.0, 10.0, 5.0]));
+        let mut fine = HouseParams::default();
+        fine.set("substeps_per_step", 9.0).unwrap();
+        fine.set("tank_volume_m3", 0.3).unwrap();
+        let params = [HouseParams::default(), fine, HouseParams::default()];
+        let mut together: Vec<NativePlant> = params
+            .iter()
+            .map(|p| NativePlant::new(*p, Arc::clone(&w), 0.0).unwrap())
+            .collect();
+        let mut alone = together.clone();
+        let mut out = Vec::new();
+        for i in 0..600u32 {
+            let inputs: Vec<PlantInput> = (0..3u32)
+                .map(|k| PlantInput {
+                    hp_set_c: 35.0 + f64::from((i / 20 + k) % 9),
+                    pump_modulation: [1.0, 0.4, 0.1, 0.0][((i / 30 + k) % 4) as usize],
+                })
+                .collect();
+            out.clear();
+            let mut refs: Vec<&mut NativePlant> = together.iter_mut().collect();
+            NativePlant::step_each(&mut refs, &inputs, 60.0, 2, &mut out).unwrap();
+            for (k, (plant, input)) in alone.iter_mut().zip(&inputs).enumerate() {
+                for s in 0..2 {
+                    assert_eq!(out[k * 2 + s], plant.step(*input, 60.0).unwrap(), "{i} {k}");
+                }
+            }
+        }
+        for (a, b) in together.iter().zip(&alone) {
+            assert_eq!(a.ledger(), b.ledger());
+        }
+        let mut refs: Vec<&mut NativePlant> = together.iter_mut().collect();
+        let bad = [
+            PlantInput {
+                hp_set_c: 40.0,
+                pump_modulation: 0.5,
+            },
+            PlantInput {
+                hp_set_c: 40.0,
+                pump_modulation: 2.0,
+            },
+            PlantInput {
+                hp_set_c: 40.0,
+                pump_modulation: 0.5,
+            },
+        ];
+        let err = NativePlant::step_each(&mut refs, &bad, 60.0, 1, &mut out).unwrap_err();
+        assert!(err.to_string().contains("loaCirPumMod"), "{err}");
+        assert!(together.iter().all(|p| p.time_s() == 1200.0 * 60.0));
     }
 
     #[test]

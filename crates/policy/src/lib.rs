@@ -8,6 +8,7 @@
 
 pub mod manifest;
 pub mod onnx;
+pub mod prune;
 pub mod runtime;
 
 pub use manifest::{Manifest, PolicyEntry};

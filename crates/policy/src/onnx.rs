@@ -1,11 +1,17 @@
 //! An exported PPO policy run by ONNX Runtime. The graph takes the 28 raw observations
 //! (`observation`, float32 [batch, 28]), normalises them inside, and returns the logits
-//! (`logits`, [batch, 18]) and the deterministic action (`action`, int64 [batch, 2]: the argmax of
-//! each sub-action).
+//! (`logits`, [batch, 18]: 7 offsets, then 11 pump levels) and the deterministic action (`action`,
+//! int64 [batch, 2]: the argmax of each sub-action).
+//!
+//! The session runs the graph cut down to `logits` ([`crate::prune`]): the normalisation and the
+//! three dense layers in ONNX Runtime, and each head's argmax here, as ONNX's `ArgMax` takes it
+//! (the first of equal maxima). The tail of `Slice`, `ArgMax` and `Concat` nodes cost more per
+//! control step than the network; the actions are the graph's own `action` (tested against the
+//! whole graph and Stable-Baselines3).
 
 use std::path::Path;
 
-use heatflex_env::action::Action;
+use heatflex_env::action::{Action, OFFSET_CHOICES, PUMP_CHOICES};
 use heatflex_env::observation::Observation;
 use heatflex_env::spec::PolicySpec;
 use heatflex_env::{BatchController, Controller, ControllerError};
@@ -15,16 +21,16 @@ use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
 use ort::value::{Tensor, TensorElementType, TensorRef, ValueType};
 
 use crate::PolicyError;
-use crate::runtime;
+use crate::{prune, runtime};
 
 /// Metadata key under which the exporter stores the spec hash in the ONNX model.
 pub const SPEC_HASH_KEY: &str = "heatflex_spec_hash";
 const INPUT: &str = "observation";
-const ACTION: &str = "action";
 const LOGITS: &str = "logits";
 const OBSERVATIONS: i64 = 28;
-/// Logits per row: 9 offsets and 9 pump levels.
-const ACTIONS: usize = 18;
+/// Logits of the offset head, then of the pump head.
+const OFFSETS: usize = OFFSET_CHOICES as usize;
+const ACTIONS: usize = OFFSETS + PUMP_CHOICES as usize;
 
 /// A loaded policy.
 pub struct OnnxPolicy {
@@ -36,7 +42,7 @@ pub struct OnnxPolicy {
 }
 
 /// The tensors of one control step, allocated once per session: the observation row is copied
-/// into `input` and ONNX Runtime writes both outputs into the tensors preallocated in `options`,
+/// into `input` and ONNX Runtime writes the logits into the tensor preallocated in `options`,
 /// so a step allocates no tensors (measured: about a quarter less time per call than tensors
 /// made for each run, `cargo bench -p heatflex-policy --bench inference`).
 struct SingleRow {
@@ -49,8 +55,6 @@ impl SingleRow {
         let allocator = Allocator::default();
         let options = RunOptions::new()?.with_outputs(
             OutputSelector::no_default()
-                .with(ACTION)
-                .preallocate(ACTION, Tensor::<i64>::new(&allocator, [1usize, 2])?)
                 .with(LOGITS)
                 .preallocate(LOGITS, Tensor::<f32>::new(&allocator, [1usize, ACTIONS])?),
         );
@@ -78,17 +82,21 @@ fn graph(policy: &str, problem: impl Into<String>) -> PolicyError {
 
 impl OnnxPolicy {
     /// Loads a policy file and checks it: the spec hash in its metadata must be this
-    /// environment's, the input float32 [batch, 28], the outputs `action` (int64) and `logits`.
+    /// environment's, the input float32 [batch, 28], the output `logits` float32 [batch, 18].
     pub fn load(name: &str, path: &Path) -> Result<Self, PolicyError> {
         let env = runtime::environment()?;
         let ort_err = |e: ort::Error| graph(name, format!("{}: {e}", path.display()));
+        let model =
+            std::fs::read(path).map_err(|e| graph(name, format!("{}: {e}", path.display())))?;
+        let network = prune::prune_to_output(&model, LOGITS)
+            .map_err(|e| graph(name, format!("{}: {e}", path.display())))?;
         let session = Session::builder(env)
             .map_err(ort_err)?
             .with_optimization_level(GraphOptimizationLevel::Level3)
             .map_err(|e| graph(name, e.to_string()))?
             .with_intra_threads(1)
             .map_err(|e| graph(name, e.to_string()))?
-            .commit_from_file(path)
+            .commit_from_memory(&network)
             .map_err(ort_err)?;
         let expected = PolicySpec::current().hash();
         let found = session
@@ -127,14 +135,21 @@ impl OnnxPolicy {
                 ));
             }
         }
-        for (output, ty) in [
-            (ACTION, TensorElementType::Int64),
-            (LOGITS, TensorElementType::Float32),
-        ] {
-            let found = session.outputs().iter().find(|o| o.name() == output);
-            match found.map(|o| o.dtype()) {
-                Some(ValueType::Tensor { ty: t, .. }) if *t == ty => {}
-                _ => return Err(graph(name, format!("no {ty:?} output `{output}`"))),
+        match session
+            .outputs()
+            .iter()
+            .find(|o| o.name() == LOGITS)
+            .map(|o| o.dtype())
+        {
+            Some(ValueType::Tensor { ty, shape, .. })
+                if *ty == TensorElementType::Float32
+                    && shape.len() == 2
+                    && shape[1] == ACTIONS as i64 => {}
+            other => {
+                return Err(graph(
+                    name,
+                    format!("output `{LOGITS}` must be float32 [batch, {ACTIONS}], is {other:?}"),
+                ));
             }
         }
         let single = SingleRow::new().map_err(|e| graph(name, e.to_string()))?;
@@ -191,8 +206,11 @@ impl OnnxPolicy {
 
     /// Deterministic actions (offset index, pump index) for a batch of raw observations.
     pub fn actions(&mut self, rows: &[[f32; 28]]) -> Result<Vec<(i64, i64)>, PolicyError> {
-        let data = self.run_batch::<i64>(rows, ACTION)?;
-        Ok(data.chunks_exact(2).map(|c| (c[0], c[1])).collect())
+        let logits = self.run_batch::<f32>(rows, LOGITS)?;
+        logits
+            .chunks_exact(ACTIONS)
+            .map(|row| head_argmaxes(row).map_err(|e| self.inference_error(e)))
+            .collect()
     }
 
     /// The deterministic action (offset index, pump index) for one raw observation, through the
@@ -214,11 +232,8 @@ impl OnnxPolicy {
                 &self.single.options,
             )
             .map_err(|e| fail(e.to_string()))?;
-        match outputs[ACTION].try_extract_tensor::<i64>() {
-            Ok((_, [offset, pump])) => Ok((*offset, *pump)),
-            Ok((shape, _)) => Err(fail(format!(
-                "output `{ACTION}` has shape {shape:?}, expected [1, 2]"
-            ))),
+        match outputs[LOGITS].try_extract_tensor::<f32>() {
+            Ok((_, logits)) => head_argmaxes(logits).map_err(fail),
             Err(e) => Err(fail(e.to_string())),
         }
     }
@@ -227,6 +242,31 @@ impl OnnxPolicy {
     pub fn logits(&mut self, rows: &[[f32; 28]]) -> Result<Vec<f32>, PolicyError> {
         self.run_batch::<f32>(rows, LOGITS)
     }
+}
+
+/// The deterministic action of one row of logits: each head's argmax, the first of equal maxima
+/// (ONNX `ArgMax` with its default `select_last_index` = 0). A NaN logit is refused rather than
+/// read as some action.
+fn head_argmaxes(logits: &[f32]) -> Result<(i64, i64), String> {
+    if logits.len() != ACTIONS {
+        return Err(format!(
+            "output `{LOGITS}` has {} values per row, expected {ACTIONS}",
+            logits.len()
+        ));
+    }
+    let argmax = |head: &[f32]| {
+        let mut best = 0;
+        for (i, value) in head.iter().enumerate() {
+            if value.is_nan() {
+                return Err(format!("output `{LOGITS}` holds NaN"));
+            }
+            if *value > head[best] {
+                best = i;
+            }
+        }
+        Ok(best as i64)
+    };
+    Ok((argmax(&logits[..OFFSETS])?, argmax(&logits[OFFSETS..])?))
 }
 
 impl BatchController for OnnxPolicy {
@@ -243,10 +283,11 @@ impl BatchController for OnnxPolicy {
         let mut rows = std::mem::take(&mut self.batch_rows);
         rows.clear();
         rows.extend(observations.iter().map(Observation::to_array));
-        let read = self.with_output::<i64, _>(&rows, ACTION, |data| {
+        let read = self.with_output::<f32, _>(&rows, LOGITS, |logits| {
             actions.clear();
-            data.chunks_exact(2).try_for_each(|c| {
-                actions.push(Action::new(c[0], c[1]).map_err(|e| e.to_string())?);
+            logits.chunks_exact(ACTIONS).try_for_each(|row| {
+                let (offset, pump) = head_argmaxes(row)?;
+                actions.push(Action::new(offset, pump).map_err(|e| e.to_string())?);
                 Ok::<_, String>(())
             })
         });
@@ -288,5 +329,25 @@ impl Controller for OnnxPolicy {
     /// The network maps one observation to its action (the argmax of each head).
     fn memoryless(&self) -> bool {
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_head_takes_its_first_maximum_and_nan_is_refused() {
+        let mut logits = [0.0f32; ACTIONS];
+        logits[2] = 1.5;
+        logits[5] = 1.5;
+        logits[OFFSETS + 10] = -0.5;
+        logits[OFFSETS..].iter_mut().for_each(|v| *v -= 1.0);
+        logits[OFFSETS + 10] = 3.0;
+        assert_eq!(head_argmaxes(&logits), Ok((2, 10)));
+        assert_eq!(head_argmaxes(&[0.0; ACTIONS]), Ok((0, 0)));
+        logits[OFFSETS + 3] = f32::NAN;
+        assert!(head_argmaxes(&logits).unwrap_err().contains("NaN"));
+        assert!(head_argmaxes(&logits[1..]).unwrap_err().contains("18"));
     }
 }

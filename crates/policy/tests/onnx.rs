@@ -162,3 +162,66 @@ fn serving_actions_equal_the_sb3_model() {
     let distinct: std::collections::HashSet<_> = served.iter().collect();
     assert!(distinct.len() > 1, "one action only: {distinct:?}");
 }
+
+/// The session runs the graph cut down to its logits and takes each head's argmax itself: the
+/// actions equal the whole graph's own `action` output, for every shipped policy, on the
+/// observations of a week the policy drives and on the same rows with the room, tank and outdoor
+/// temperatures moved (so that many actions and near-ties come up).
+#[test]
+fn served_actions_equal_the_whole_graphs_action_output() {
+    use ort::session::Session;
+    let m = manifest();
+    let data = Dataset::embedded().unwrap();
+    let period =
+        Period::from_dates("2024-01-08".parse().unwrap(), "2024-01-15".parse().unwrap()).unwrap();
+    for entry in &m.policies {
+        let mut policy = m.open(&entry.name).unwrap();
+        let plant = NativePlant::new(
+            HouseParams::default(),
+            Arc::clone(&data.weather),
+            period.start_s as f64,
+        )
+        .unwrap();
+        let mut env = BuildingEnv::on_plant(
+            EnvConfig::new(Mode::parse(&entry.mode).unwrap(), period),
+            Arc::clone(&data.signals),
+            plant,
+        )
+        .unwrap();
+        let mut obs = env.reset(None).unwrap();
+        let mut rows = Vec::new();
+        loop {
+            rows.push(obs.to_array());
+            let step = env.step(policy.act(&obs).unwrap()).unwrap();
+            obs = step.observation;
+            if step.done {
+                break;
+            }
+        }
+        let recorded = rows.len();
+        for i in 0..recorded {
+            let mut row = rows[i];
+            row[0] += ((i % 9) as f32 - 4.0) * 0.25;
+            row[1] += ((i % 13) as f32 - 6.0) * 1.5;
+            row[2] += ((i % 7) as f32 - 3.0) * 2.0;
+            rows.push(row);
+        }
+        let env = heatflex_policy::runtime::environment().unwrap();
+        let mut whole = Session::builder(env)
+            .unwrap()
+            .commit_from_file(m.dir.join(&entry.file))
+            .unwrap();
+        let input = ort::value::TensorRef::from_array_view(([rows.len(), 28], rows.as_flattened()))
+            .unwrap();
+        let outputs = whole.run(ort::inputs!["observation" => input]).unwrap();
+        let (_, action) = outputs["action"].try_extract_tensor::<i64>().unwrap();
+        let expected: Vec<(i64, i64)> = action.chunks_exact(2).map(|c| (c[0], c[1])).collect();
+        let served = policy.actions(&rows).unwrap();
+        assert_eq!(served, expected, "{}", entry.name);
+        for (row, want) in rows.iter().zip(&expected).step_by(97) {
+            assert_eq!(policy.action(row).unwrap(), *want, "{}", entry.name);
+        }
+        let distinct: std::collections::HashSet<_> = expected.iter().collect();
+        assert!(distinct.len() > 3, "{}: {distinct:?}", entry.name);
+    }
+}
