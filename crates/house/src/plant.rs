@@ -203,13 +203,43 @@ const RADIATOR_MAX_ITERATIONS: u32 = 30;
 /// Starting guess of the log-mean ratio ΔT_lm/ΔT_in when there is no earlier solution.
 const RADIATOR_COLD_RATIO: f64 = 0.8;
 
-/// A radiator operating point: output, return temperature and where the next solve at the same
-/// flow starts (`None` when the radiator is idle: the previous start stays).
+/// A radiator operating point: output, supply, the water's capacity flow ṁc (0 when idle) and
+/// where the next solve at the same flow starts (`None` when the radiator is idle: the previous
+/// start stays).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct RadiatorPoint {
     heat_w: f64,
-    return_c: f64,
+    supply_c: f64,
+    capacity_flow_w_per_k: f64,
     next: Option<RadiatorGuess>,
+}
+
+impl RadiatorPoint {
+    /// The radiator with the water standing or no excess: no heat, the supply returns.
+    fn idle(supply_c: f64) -> Self {
+        Self {
+            heat_w: 0.0,
+            supply_c,
+            capacity_flow_w_per_k: 0.0,
+            next: None,
+        }
+    }
+
+    #[cfg(test)]
+    fn return_c(&self) -> f64 {
+        return_c(self.supply_c, self.heat_w, self.capacity_flow_w_per_k)
+    }
+}
+
+/// The return temperature of a radiator at `supply_c` giving `heat_w` at the capacity flow
+/// `capacity_flow_w_per_k` (the supply when the water stands). Taken once per step, for its
+/// last sub-step: the only one a step reports.
+fn return_c(supply_c: f64, heat_w: f64, capacity_flow_w_per_k: f64) -> f64 {
+    if capacity_flow_w_per_k > 0.0 {
+        supply_c - heat_w / capacity_flow_w_per_k
+    } else {
+        supply_c
+    }
 }
 
 /// Where the radiator's next Newton solve starts: the last solution. At a given flow the ratio r = ΔT_lm/ΔT_in is a
@@ -240,74 +270,205 @@ impl RadiatorGuess {
     }
 }
 
-/// Radiator output (W) and return temperature (°C) for a supply temperature, room temperature
-/// and mass flow. EN 442 characteristic Q = K·ΔT_lm^n with the water-side balance
+/// Radiator output (W) and return temperature for a supply temperature, room temperature and
+/// mass flow. EN 442 characteristic Q = K·ΔT_lm^n with the water-side balance
 /// Q = ṁ·c·(T_s − T_r), solved as a heat exchanger whose conductance K·ΔT_lm^(n−1) depends on
 /// its own log-mean excess. With r = ΔT_lm/ΔT_in and x = K·ΔT_lm^(n−1)/(ṁc) (the transfer
 /// units) the outlet excess is ΔT_in·e^(−x), so r = (1 − e^(−x))/x: Newton's method on that
 /// equation from where `guess` says, converged to machine precision (deterministic, no
 /// allocation).
-fn radiator(
-    p: &HouseParams,
-    k: f64,
-    (supply_c, room_c, flow): (f64, f64, f64),
-    guess: Option<RadiatorGuess>,
-) -> RadiatorPoint {
-    let dt_in = supply_c - room_c;
-    let idle = RadiatorPoint {
-        heat_w: 0.0,
-        return_c: supply_c,
-        next: None,
+#[inline(always)]
+fn radiator(solve: RadiatorSolve) -> RadiatorPoint {
+    let Some(mut newton) = RadiatorNewton::start(solve) else {
+        return RadiatorPoint::idle(solve.supply_c);
     };
-    if flow <= 0.0 || dt_in <= 0.0 {
-        return idle;
-    }
-    let mcp = flow * p.water_specific_heat_j_per_kg_k;
-    let m = p.radiator_exponent - 1.0;
-    let a = k / mcp;
-    let mut r = RadiatorGuess::start(guess, flow, dt_in);
-    // Transfer units at the final ratio; the bound on iterations is never reached in practice.
-    let mut x = a * (r * dt_in).powf(m);
-    // dr/dΔT_in at the solution, −(∂residual/∂ΔT_in)/(∂residual/∂r).
-    let mut ratio_per_k = 0.0;
+    newton.power();
     for _ in 0..RADIATOR_MAX_ITERATIONS {
-        if !(x > 0.0 && x.is_finite()) {
-            return idle;
+        if !newton.exponential() {
+            return RadiatorPoint::idle(solve.supply_c);
         }
-        // The reciprocals depend on x and r alone, so the processor computes them while the
-        // exponential runs: one division is left on the solve's path instead of five.
-        let (inverse_x, inverse_r) = (1.0 / x, 1.0 / r);
-        let e = (-x).exp();
-        let residual = r - (1.0 - e) * inverse_x;
+        if newton.converged_step() {
+            break;
+        }
+        newton.power();
+    }
+    newton.point()
+}
+
+/// [`radiator`] for `L` independent radiators (of `L` plants stepped together), stage by stage
+/// across them: each lane makes exactly the scalar solve's calls in its order, so the results
+/// are the same to the bit, but the lanes' `pow` and `exp`, whose latency is most of a solve,
+/// stand next to each other and the processor overlaps them (two independent chains of `pow`
+/// run in 0.56 of the time of one chain twice as long on the project's machines).
+#[inline(always)]
+fn radiators<const L: usize>(solves: &[RadiatorSolve; L]) -> [RadiatorPoint; L] {
+    let mut out = [RadiatorPoint::idle(0.0); L];
+    let mut lanes = [None; L];
+    for l in 0..L {
+        out[l] = RadiatorPoint::idle(solves[l].supply_c);
+        lanes[l] = RadiatorNewton::start(solves[l]);
+        if let Some(newton) = &mut lanes[l] {
+            newton.power();
+        }
+    }
+    for _ in 0..RADIATOR_MAX_ITERATIONS {
+        for lane in &mut lanes {
+            if lane.as_mut().is_some_and(|newton| !newton.exponential()) {
+                *lane = None;
+            }
+        }
+        for (lane, point) in lanes.iter_mut().zip(&mut out) {
+            if let Some(newton) = lane
+                && newton.converged_step()
+            {
+                *point = newton.point();
+                *lane = None;
+            }
+        }
+        if lanes.iter().all(Option::is_none) {
+            return out;
+        }
+        for newton in lanes.iter_mut().flatten() {
+            newton.power();
+        }
+    }
+    for (lane, point) in lanes.iter().zip(&mut out) {
+        if let Some(newton) = lane {
+            *point = newton.point();
+        }
+    }
+    out
+}
+
+/// What a radiator's solve takes from the pump's flow, the same in every sub-step of a step.
+#[derive(Debug, Clone, Copy)]
+struct RadiatorFlow {
+    flow_kg_per_s: f64,
+    /// ṁc (W/K).
+    capacity_flow_w_per_k: f64,
+    /// a = K/(ṁc), so that the transfer units are x = a·ΔT_lm^m.
+    transfer_per_power: f64,
+    /// m = n − 1.
+    exponent_m: f64,
+}
+
+impl RadiatorFlow {
+    fn new(p: &HouseParams, k: f64, flow_kg_per_s: f64) -> Self {
+        let capacity_flow_w_per_k = flow_kg_per_s * p.water_specific_heat_j_per_kg_k;
+        Self {
+            flow_kg_per_s,
+            capacity_flow_w_per_k,
+            transfer_per_power: k / capacity_flow_w_per_k,
+            exponent_m: p.radiator_exponent - 1.0,
+        }
+    }
+}
+
+/// One radiator solve's inputs: the flow, supply and room temperatures (°C) and where the solve
+/// starts.
+#[derive(Debug, Clone, Copy)]
+struct RadiatorSolve {
+    flow: RadiatorFlow,
+    supply_c: f64,
+    room_c: f64,
+    guess: Option<RadiatorGuess>,
+}
+
+/// A radiator's Newton solve in progress (one lane of [`radiators`], or [`radiator`]'s).
+#[derive(Debug, Clone, Copy)]
+struct RadiatorNewton {
+    solve: RadiatorSolve,
+    dt_in: f64,
+    /// The ratio r and the transfer units x at it.
+    r: f64,
+    x: f64,
+    /// e^(−x), 1/x and 1/r of the last evaluation.
+    e: f64,
+    inverse_x: f64,
+    inverse_r: f64,
+    /// dr/dΔT_in at the solution, −(∂residual/∂ΔT_in)/(∂residual/∂r) (0 until converged).
+    ratio_per_k: f64,
+}
+
+impl RadiatorNewton {
+    /// The solve from the guess's start (`None` when the radiator is idle: no flow or no excess).
+    #[inline(always)]
+    fn start(solve: RadiatorSolve) -> Option<Self> {
+        let dt_in = solve.supply_c - solve.room_c;
+        if solve.flow.flow_kg_per_s <= 0.0 || dt_in <= 0.0 {
+            return None;
+        }
+        Some(Self {
+            solve,
+            dt_in,
+            r: RadiatorGuess::start(solve.guess, solve.flow.flow_kg_per_s, dt_in),
+            x: 0.0,
+            e: 0.0,
+            inverse_x: 0.0,
+            inverse_r: 0.0,
+            ratio_per_k: 0.0,
+        })
+    }
+
+    /// The transfer units at the current ratio (the bound on iterations is never reached).
+    #[inline(always)]
+    fn power(&mut self) {
+        let f = &self.solve.flow;
+        self.x = f.transfer_per_power * (self.r * self.dt_in).powf(f.exponent_m);
+    }
+
+    /// The exponential (and the reciprocals, which depend on x and r alone, so the processor
+    /// computes them beside it: one division is left on the solve's path instead of five);
+    /// false when x has no meaning (the radiator is then idle).
+    #[inline(always)]
+    fn exponential(&mut self) -> bool {
+        if !(self.x > 0.0 && self.x.is_finite()) {
+            return false;
+        }
+        (self.inverse_x, self.inverse_r) = (1.0 / self.x, 1.0 / self.r);
+        self.e = (-self.x).exp();
+        true
+    }
+
+    /// One Newton step; true when it converged (x then follows the last step to first order).
+    #[inline(always)]
+    fn converged_step(&mut self) -> bool {
+        let (r, x, e, m) = (self.r, self.x, self.e, self.solve.flow.exponent_m);
+        let residual = r - (1.0 - e) * self.inverse_x;
         // d/dr of the residual: 1 − φ'(x)·m·x/r with φ'(x) = (e^(−x)(1 + x) − 1)/x² < 0, i.e.
         // 1 − (e^(−x)(1 + x) − 1)·m/(x·r); d/dΔT_in of it: the same term with ΔT_in in place
         // of r.
-        let curvature = (e * (1.0 + x) - 1.0) * m * inverse_x;
-        let slope = 1.0 - curvature * inverse_r;
+        let curvature = (e * (1.0 + x) - 1.0) * m * self.inverse_x;
+        let slope = 1.0 - curvature * self.inverse_r;
         let next = (r - residual / slope).clamp(1e-9, 1.0);
         let step = next - r;
-        r = next;
-        if step.abs() <= RADIATOR_NEWTON_STEP {
-            // x at the new ratio to first order in the last step (relative to the ratio before
-            // it), whose square is below the precision of the result: no further power or
-            // exponential.
-            x *= 1.0 + m * step * inverse_r;
-            ratio_per_k = curvature / (dt_in * slope);
-            break;
+        self.r = next;
+        if step.abs() > RADIATOR_NEWTON_STEP {
+            return false;
         }
-        x = a * (r * dt_in).powf(m);
+        // x at the new ratio to first order in the last step (relative to the ratio before it),
+        // whose square is below the precision of the result: no further power or exponential.
+        self.x *= 1.0 + m * step * self.inverse_r;
+        self.ratio_per_k = curvature / (self.dt_in * slope);
+        true
     }
-    // Q = ṁc·ΔT_in·(1 − e^(−x)) = ṁc·ΔT_in·r·x at the solution.
-    let heat_w = mcp * dt_in * r * x;
-    RadiatorPoint {
-        heat_w,
-        return_c: supply_c - heat_w / mcp,
-        next: Some(RadiatorGuess {
-            flow_kg_per_s: flow,
-            ratio: r,
-            dt_in_k: dt_in,
-            ratio_per_k,
-        }),
+
+    /// The operating point at the current ratio and transfer units.
+    #[inline(always)]
+    fn point(&self) -> RadiatorPoint {
+        let mcp = self.solve.flow.capacity_flow_w_per_k;
+        RadiatorPoint {
+            // Q = ṁc·ΔT_in·(1 − e^(−x)) = ṁc·ΔT_in·r·x at the solution.
+            heat_w: mcp * self.dt_in * self.r * self.x,
+            supply_c: self.solve.supply_c,
+            capacity_flow_w_per_k: mcp,
+            next: Some(RadiatorGuess {
+                flow_kg_per_s: self.solve.flow.flow_kg_per_s,
+                ratio: self.r,
+                dt_in_k: self.dt_in,
+                ratio_per_k: self.ratio_per_k,
+            }),
+        }
     }
 }
 
@@ -538,8 +699,14 @@ impl Plant for NativePlant {
             }
             // Plants of another sub-step count run their sub-steps after the common ones.
             let common = frames.iter().map(|f| f.substeps).min().unwrap_or(0);
+            let (plant_lanes, plants_left) = plants.as_chunks_mut::<PLANT_LANES>();
+            let (frame_lanes, frames_left) = frames.as_chunks_mut::<PLANT_LANES>();
             for i in 0..common {
-                for (plant, frame) in plants.iter_mut().zip(frames.iter_mut()) {
+                for (lane_plants, lane_frames) in plant_lanes.iter_mut().zip(frame_lanes.iter_mut())
+                {
+                    Self::substeps(lane_plants, lane_frames, i);
+                }
+                for (plant, frame) in plants_left.iter_mut().zip(frames_left.iter_mut()) {
                     plant.substep(frame, i);
                 }
             }
@@ -559,7 +726,6 @@ impl Plant for NativePlant {
 struct StepFrame {
     dt_s: f64,
     hp_set_c: f64,
-    flow_kg_per_s: f64,
     pump_w: f64,
     substeps: u32,
     h: f64,
@@ -568,8 +734,23 @@ struct StepFrame {
     ledger_at_start: EnergyLedger,
     on_substeps: u32,
     inverse_carnot_sum: f64,
-    return_c: f64,
+    radiator: RadiatorFlow,
+    /// The last sub-step's radiator: supply (°C), output (W) and capacity flow (W/K).
+    last_radiator: (f64, f64, f64),
 }
+
+/// A sub-step's heat sources before the radiator is solved.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sources {
+    outdoor_c: f64,
+    solar_w: f64,
+    hp_heat_w: f64,
+    hp_electric_w: f64,
+}
+
+/// Plants whose sub-steps [`Plant::step_each`] runs side by side ([`radiators`]); measured with
+/// `cargo bench -p heatflex-house --bench plant_lanes`.
+const PLANT_LANES: usize = 4;
 
 impl NativePlant {
     fn begin_step(&self, input: PlantInput, dt_s: f64) -> Result<StepFrame, PlantError> {
@@ -577,10 +758,10 @@ impl NativePlant {
         let p = &self.params;
         let n = p.substeps_per_step;
         let h = dt_s / n as f64;
+        let flow_kg_per_s = input.pump_modulation * p.pump_nominal_flow_kg_per_s;
         Ok(StepFrame {
             dt_s,
             hp_set_c: input.hp_set_c.min(p.hp_max_setpoint_c),
-            flow_kg_per_s: input.pump_modulation * p.pump_nominal_flow_kg_per_s,
             pump_w: p.pump_full_power_w * input.pump_modulation.powi(3),
             substeps: n,
             h,
@@ -589,24 +770,67 @@ impl NativePlant {
             ledger_at_start: self.ledger,
             on_substeps: 0,
             inverse_carnot_sum: 0.0,
-            return_c: self.tank_c,
+            radiator: RadiatorFlow::new(p, self.derived.radiator_k, flow_kg_per_s),
+            last_radiator: (self.tank_c, 0.0, 0.0),
         })
     }
 
     /// Sub-step `i` of the step `frame` describes (explicit Euler over `frame.h`).
     #[inline(always)]
     fn substep(&mut self, frame: &mut StepFrame, i: u32) {
+        let sources = self.sources(frame, i);
+        let point = radiator(self.radiator_solve(frame));
+        self.apply(frame, sources, point);
+    }
+
+    /// Sub-step `i` of `L` plants side by side: the heat sources of every plant, then their
+    /// radiators together ([`radiators`]), then every plant's state and ledger; each plant ends
+    /// where [`NativePlant::substep`] takes it, to the bit.
+    #[inline(always)]
+    fn substeps<const L: usize>(
+        plants: &mut [&mut NativePlant; L],
+        frames: &mut [StepFrame; L],
+        i: u32,
+    ) {
+        let mut sources = [Sources::default(); L];
+        for l in 0..L {
+            sources[l] = plants[l].sources(&mut frames[l], i);
+        }
+        let mut solves = [plants[0].radiator_solve(&frames[0]); L];
+        for l in 1..L {
+            solves[l] = plants[l].radiator_solve(&frames[l]);
+        }
+        let points = radiators(&solves);
+        for l in 0..L {
+            plants[l].apply(&mut frames[l], sources[l], points[l]);
+        }
+    }
+
+    /// The radiator's solve in the coming sub-step.
+    #[inline(always)]
+    fn radiator_solve(&self, frame: &StepFrame) -> RadiatorSolve {
+        RadiatorSolve {
+            flow: frame.radiator,
+            supply_c: self.tank_c,
+            room_c: self.indoor_c,
+            guess: self.radiator_guess,
+        }
+    }
+
+    /// The weather's and the heat pump's part of sub-step `i`.
+    #[inline(always)]
+    fn sources(&mut self, frame: &mut StepFrame, i: u32) -> Sources {
         let p = &self.params;
         let d = &self.derived;
         let cp = p.water_specific_heat_j_per_kg_k;
         let h = frame.h;
         let t = self.time_s + i as f64 * h;
-        let outdoor = self.weather.temperature_c(t);
+        let outdoor_c = self.weather.temperature_c(t);
         let facade = self.weather.facade_w_m2(t);
-        let solar: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
+        let solar_w: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
 
         let speed = self.compressor.speed(p, frame.hp_set_c, self.tank_c, h);
-        let (q_hp, p_hp) = if speed > 0.0 {
+        let (hp_heat_w, hp_electric_w) = if speed > 0.0 {
             let q = speed * p.hp_heating_capacity_w;
             let leaving_c = self.tank_c + q / (p.hp_condenser_flow_kg_per_s * cp);
             let condensing_k = leaving_c + p.hp_condenser_approach_k + KELVIN;
@@ -618,18 +842,27 @@ impl NativePlant {
         } else {
             (0.0, 0.0)
         };
+        Sources {
+            outdoor_c,
+            solar_w,
+            hp_heat_w,
+            hp_electric_w,
+        }
+    }
 
-        let point = radiator(
-            p,
-            d.radiator_k,
-            (self.tank_c, self.indoor_c, frame.flow_kg_per_s),
-            self.radiator_guess,
-        );
+    /// The rest of a sub-step once its radiator is solved: the two states and the ledger.
+    #[inline(always)]
+    fn apply(&mut self, frame: &mut StepFrame, sources: Sources, point: RadiatorPoint) {
+        let p = &self.params;
+        let d = &self.derived;
+        let h = frame.h;
         self.radiator_guess = point.next.or(self.radiator_guess);
         let q_load = point.heat_w;
-        frame.return_c = point.return_c;
+        frame.last_radiator = (point.supply_c, point.heat_w, point.capacity_flow_w_per_k);
+        let q_hp = sources.hp_heat_w;
+        let solar = sources.solar_w;
         let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
-        let q_env = d.envelope_w_per_k * (self.indoor_c - outdoor);
+        let q_env = d.envelope_w_per_k * (self.indoor_c - sources.outdoor_c);
 
         self.tank_c += (q_hp - q_load - q_tank_loss) * frame.h_over_tank_capacity;
         self.indoor_c += (q_load + q_tank_loss + solar + d.internal_gains_w - q_env)
@@ -637,7 +870,7 @@ impl NativePlant {
 
         let l = &mut self.ledger;
         l.hp_heat_j += h * q_hp;
-        l.hp_electric_j += h * p_hp;
+        l.hp_electric_j += h * sources.hp_electric_w;
         l.pump_electric_j += h * frame.pump_w;
         l.load_heat_j += h * q_load;
         l.tank_loss_j += h * q_tank_loss;
@@ -657,7 +890,10 @@ impl NativePlant {
             indoor_c: self.indoor_c,
             tank_c: self.tank_c,
             supply_c: self.tank_c,
-            return_c: frame.return_c,
+            return_c: {
+                let (supply_c, heat_w, capacity_flow) = frame.last_radiator;
+                return_c(supply_c, heat_w, capacity_flow)
+            },
             outdoor_c: self.weather.temperature_c(self.time_s),
             ghi_w_m2: self.weather.ghi_w_m2(self.time_s - 0.5 * dt_s),
             hp_electric_w: hp_el / dt_s,
@@ -682,21 +918,36 @@ impl NativePlant {
 mod tests {
     use super::*;
 
+    /// The solve at (supply °C, room °C, mass flow kg/s) from `guess`.
+    fn radiator_at(
+        p: &HouseParams,
+        k: f64,
+        (supply_c, room_c, flow): (f64, f64, f64),
+        guess: Option<RadiatorGuess>,
+    ) -> RadiatorPoint {
+        radiator(RadiatorSolve {
+            flow: RadiatorFlow::new(p, k, flow),
+            supply_c,
+            room_c,
+            guess,
+        })
+    }
+
     #[test]
     fn radiator_gives_nominal_output_at_nominal_conditions() {
         let p = HouseParams::default();
         let d = Derived::new(&p);
         let flow = p.pump_nominal_flow_kg_per_s;
-        let nominal = radiator(&p, d.radiator_k, (55.0, 20.0, flow), None);
-        let (q, t_ret) = (nominal.heat_w, nominal.return_c);
+        let nominal = radiator_at(&p, d.radiator_k, (55.0, 20.0, flow), None);
+        let (q, t_ret) = (nominal.heat_w, nominal.return_c());
         assert!((q - 7000.0).abs() < 7.0, "{q}");
         assert!((t_ret - 45.0).abs() < 0.02, "{t_ret}");
         // No flow, no heat; half the excess temperature gives (1/2)^1.3 of the output roughly.
         assert_eq!(
-            radiator(&p, d.radiator_k, (55.0, 20.0, 0.0), None).heat_w,
+            radiator_at(&p, d.radiator_k, (55.0, 20.0, 0.0), None).heat_w,
             0.0
         );
-        let q_low = radiator(&p, d.radiator_k, (37.5, 20.0, flow), None).heat_w;
+        let q_low = radiator_at(&p, d.radiator_k, (37.5, 20.0, flow), None).heat_w;
         assert!(q_low < 0.5 * q && q_low > 0.3 * q, "{q_low}");
     }
 
@@ -711,12 +962,12 @@ mod tests {
             let flow = modulation * p.pump_nominal_flow_kg_per_s;
             let mcp = flow * p.water_specific_heat_j_per_kg_k;
             for supply in [21.0, 25.0, 35.0, 45.0, 60.0] {
-                let cold = radiator(&p, d.radiator_k, (supply, 20.0, flow), None);
-                let warm = radiator(&p, d.radiator_k, (supply * 1.001, 20.0, flow), cold.next);
+                let cold = radiator_at(&p, d.radiator_k, (supply, 20.0, flow), None);
+                let warm = radiator_at(&p, d.radiator_k, (supply * 1.001, 20.0, flow), cold.next);
                 for (point, s) in [(cold, supply), (warm, supply * 1.001)] {
-                    let dt_lm = log_mean(s - 20.0, point.return_c - 20.0);
+                    let dt_lm = log_mean(s - 20.0, point.return_c() - 20.0);
                     let characteristic = d.radiator_k * dt_lm.powf(p.radiator_exponent);
-                    let water = mcp * (s - point.return_c);
+                    let water = mcp * (s - point.return_c());
                     let q = point.heat_w;
                     assert!(
                         (characteristic - q).abs() <= 1e-9 * q,
@@ -766,15 +1017,26 @@ mod tests {
         );
     }
 
-    /// Plants stepped together, sub-step by sub-step across them, end where each stepped alone
-    /// ends, to the bit, sub-step counts differing; an invalid input moves none of them.
+    /// Plants stepped together, side by side in lanes and after them one by one, end where each
+    /// stepped alone ends, to the bit, sub-step counts differing; an invalid input moves none.
     #[test]
     fn plants_stepped_together_step_as_they_do_alone() {
         let w = Arc::new(WeatherSeries::constant(-5.0, 50.0, [20.0, 10.0, 10.0, 5.0]));
         let mut fine = HouseParams::default();
         fine.set("substeps_per_step", 9.0).unwrap();
         fine.set("tank_volume_m3", 0.3).unwrap();
-        let params = [HouseParams::default(), fine, HouseParams::default()];
+        let mut small = HouseParams::default();
+        small.set("tank_volume_m3", 0.2).unwrap();
+        small.set("transmission_w_per_k", 150.0).unwrap();
+        // Six: a full set of lanes and two plants after it.
+        let params = [
+            HouseParams::default(),
+            fine,
+            small,
+            HouseParams::default(),
+            small,
+            HouseParams::default(),
+        ];
         let mut together: Vec<NativePlant> = params
             .iter()
             .map(|p| NativePlant::new(*p, Arc::clone(&w), 0.0).unwrap())
@@ -782,7 +1044,7 @@ mod tests {
         let mut alone = together.clone();
         let mut out = Vec::new();
         for i in 0..600u32 {
-            let inputs: Vec<PlantInput> = (0..3u32)
+            let inputs: Vec<PlantInput> = (0..6u32)
                 .map(|k| PlantInput {
                     hp_set_c: 35.0 + f64::from((i / 20 + k) % 9),
                     pump_modulation: [1.0, 0.4, 0.1, 0.0][((i / 30 + k) % 4) as usize],
@@ -801,20 +1063,11 @@ mod tests {
             assert_eq!(a.ledger(), b.ledger());
         }
         let mut refs: Vec<&mut NativePlant> = together.iter_mut().collect();
-        let bad = [
-            PlantInput {
-                hp_set_c: 40.0,
-                pump_modulation: 0.5,
-            },
-            PlantInput {
-                hp_set_c: 40.0,
-                pump_modulation: 2.0,
-            },
-            PlantInput {
-                hp_set_c: 40.0,
-                pump_modulation: 0.5,
-            },
-        ];
+        let mut bad = [PlantInput {
+            hp_set_c: 40.0,
+            pump_modulation: 0.5,
+        }; 6];
+        bad[4].pump_modulation = 2.0;
         let err = NativePlant::step_each(&mut refs, &bad, 60.0, 1, &mut out).unwrap_err();
         assert!(err.to_string().contains("loaCirPumMod"), "{err}");
         assert!(together.iter().all(|p| p.time_s() == 1200.0 * 60.0));
