@@ -3,11 +3,13 @@
 //! (`logits`, [batch, 18]: 7 offsets, then 11 pump levels) and the deterministic action (`action`,
 //! int64 [batch, 2]: the argmax of each sub-action).
 //!
-//! The session runs the graph cut down to `logits` ([`crate::prune`]): the normalisation and the
-//! three dense layers in ONNX Runtime, and each head's argmax here, as ONNX's `ArgMax` takes it
-//! (the first of equal maxima). The tail of `Slice`, `ArgMax` and `Concat` nodes cost more per
-//! control step than the network; the actions are the graph's own `action` (tested against the
-//! whole graph and Stable-Baselines3).
+//! The session runs the graph cut down to the three dense layers ([`crate::prune`]): the
+//! normalisation, read out of the graph, is applied here in float32 as the graph's `Sub` and
+//! `Div` do, and each head's argmax is taken here as ONNX's `ArgMax` takes it (the first of
+//! equal maxima). ONNX Runtime pays for every node in every run, and those five nodes cost more
+//! per control step than the network; the logits are the whole graph's to the bit and the
+//! actions its own `action` (tested against the whole graph and Stable-Baselines3). A graph
+//! that does not open with that normalisation is run from its raw input.
 
 use std::path::Path;
 
@@ -36,9 +38,28 @@ const ACTIONS: usize = OFFSETS + PUMP_CHOICES as usize;
 pub struct OnnxPolicy {
     name: String,
     session: Session,
+    entry: Entry,
     single: SingleRow,
     /// The rows of the last batch of [`BatchController::act_batch`], kept for the next one.
     batch_rows: Vec<[f32; 28]>,
+    /// The rows of the last batch as they enter the session, kept for the next one.
+    staged_rows: Vec<[f32; 28]>,
+}
+
+/// How raw observations enter the session: normalised here when the normalisation was split off
+/// the graph, else as they are.
+struct Entry {
+    input: String,
+    normalisation: Option<prune::Normalisation>,
+}
+
+impl Entry {
+    fn fill(&self, raw: &[f32; 28], out: &mut [f32]) {
+        match &self.normalisation {
+            Some(n) => n.apply(raw, out),
+            None => out.copy_from_slice(raw),
+        }
+    }
 }
 
 /// The tensors of one control step, allocated once per session: the observation row is copied
@@ -88,8 +109,26 @@ impl OnnxPolicy {
         let ort_err = |e: ort::Error| graph(name, format!("{}: {e}", path.display()));
         let model =
             std::fs::read(path).map_err(|e| graph(name, format!("{}: {e}", path.display())))?;
-        let network = prune::prune_to_output(&model, LOGITS)
-            .map_err(|e| graph(name, format!("{}: {e}", path.display())))?;
+        let file_err = |e: String| graph(name, format!("{}: {e}", path.display()));
+        let (entry, network) =
+            match prune::split_normalisation(&model, INPUT, LOGITS, OBSERVATIONS as usize)
+                .map_err(file_err)?
+            {
+                Some((normalisation, input, network)) => (
+                    Entry {
+                        input,
+                        normalisation: Some(normalisation),
+                    },
+                    network,
+                ),
+                None => (
+                    Entry {
+                        input: INPUT.into(),
+                        normalisation: None,
+                    },
+                    prune::prune_to_output(&model, LOGITS).map_err(file_err)?,
+                ),
+            };
         let session = Session::builder(env)
             .map_err(ort_err)?
             .with_optimization_level(GraphOptimizationLevel::Level3)
@@ -112,11 +151,12 @@ impl OnnxPolicy {
             });
         }
         let inputs = session.inputs();
-        if inputs.len() != 1 || inputs[0].name() != INPUT {
+        if inputs.len() != 1 || inputs[0].name() != entry.input {
             return Err(graph(
                 name,
                 format!(
-                    "expected one input `{INPUT}`, found {:?}",
+                    "expected one input `{}`, found {:?}",
+                    entry.input,
                     inputs.iter().map(|i| i.name()).collect::<Vec<_>>()
                 ),
             ));
@@ -156,8 +196,10 @@ impl OnnxPolicy {
         Ok(Self {
             name: name.into(),
             session,
+            entry,
             single,
             batch_rows: Vec::new(),
+            staged_rows: Vec::new(),
         })
     }
 
@@ -179,6 +221,24 @@ impl OnnxPolicy {
         output: &str,
         read: impl FnOnce(&[T]) -> R,
     ) -> Result<R, PolicyError> {
+        let mut staged = std::mem::take(&mut self.staged_rows);
+        staged.clear();
+        staged.extend(rows.iter().map(|raw| {
+            let mut row = [0.0; 28];
+            self.entry.fill(raw, &mut row);
+            row
+        }));
+        let result = self.run_staged(&staged, output, read);
+        self.staged_rows = staged;
+        result
+    }
+
+    fn run_staged<T: ort::value::PrimitiveTensorElementType + Copy + std::fmt::Debug, R>(
+        &mut self,
+        rows: &[[f32; 28]],
+        output: &str,
+        read: impl FnOnce(&[T]) -> R,
+    ) -> Result<R, PolicyError> {
         let flat: &[f32] = rows.as_flattened();
         let tensor = TensorRef::from_array_view(([rows.len(), 28], flat))
             .map_err(|e| self.inference_error(e))?;
@@ -189,7 +249,7 @@ impl OnnxPolicy {
         };
         let outputs = self
             .session
-            .run(ort::inputs![INPUT => tensor])
+            .run(ort::inputs![self.entry.input.as_str() => tensor])
             .map_err(fail)?;
         let (_, data) = outputs[output].try_extract_tensor::<T>().map_err(fail)?;
         Ok(read(data))
@@ -220,15 +280,12 @@ impl OnnxPolicy {
             policy: self.name.clone(),
             reason,
         };
-        self.single
-            .input
-            .extract_tensor_mut()
-            .1
-            .copy_from_slice(row);
+        self.entry
+            .fill(row, self.single.input.extract_tensor_mut().1);
         let outputs = self
             .session
             .run_with_options(
-                ort::inputs![INPUT => &self.single.input],
+                ort::inputs![self.entry.input.as_str() => &self.single.input],
                 &self.single.options,
             )
             .map_err(|e| fail(e.to_string()))?;

@@ -4,9 +4,14 @@
 //! field (opsets, metadata such as the spec hash, attributes) is copied byte for byte, so the
 //! kept nodes compute exactly what they did in the whole graph.
 //!
-//! Why: ONNX Runtime runs every node of a session whatever outputs a run asks for, and a policy's
-//! tail (two `Slice`, two `ArgMax`, a `Concat`) cost more per control step than its three dense
-//! layers (`cargo bench -p heatflex-policy --bench inference`).
+//! A graph that opens with the elementwise normalisation `(input − offset) / scale` (a `Sub` and
+//! a `Div` by constants) can also start after it ([`split_normalisation`]): the constants are
+//! read out, and the normalised value becomes the graph's input.
+//!
+//! Why: ONNX Runtime runs every node of a session whatever outputs a run asks for and pays for
+//! each node in every run, and a policy's tail (two `Slice`, two `ArgMax`, a `Concat`) and its
+//! two normalisation nodes cost more per control step than its three dense layers
+//! (`cargo bench -p heatflex-policy --bench inference`).
 
 use std::collections::HashSet;
 
@@ -19,8 +24,15 @@ const GRAPH_OUTPUT: u32 = 12;
 const GRAPH_VALUE_INFO: u32 = 13;
 const NODE_INPUT: u32 = 1;
 const NODE_OUTPUT: u32 = 2;
+const NODE_OP_TYPE: u32 = 4;
 const VALUE_INFO_NAME: u32 = 1;
+const TENSOR_DIMS: u32 = 1;
+const TENSOR_DATA_TYPE: u32 = 2;
+const TENSOR_FLOAT_DATA: u32 = 4;
 const TENSOR_NAME: u32 = 8;
+const TENSOR_RAW_DATA: u32 = 9;
+/// `TensorProto.DataType.FLOAT`.
+const FLOAT: u64 = 1;
 
 const WIRE_VARINT: u8 = 0;
 const WIRE_I64: u8 = 1;
@@ -125,6 +137,55 @@ fn put_message(out: &mut Vec<u8>, number: u32, payload: &[u8]) {
 
 /// The model (serialised `ModelProto`) with its graph cut down to what `output` needs.
 pub fn prune_to_output(model: &[u8], output: &str) -> Result<Vec<u8>, String> {
+    rewrite_graph(model, |graph| prune_graph(graph, output, None))
+}
+
+/// The constants of a graph's opening normalisation, one per input column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalisation {
+    pub offset: Vec<f32>,
+    pub scale: Vec<f32>,
+}
+
+impl Normalisation {
+    /// `(raw − offset) / scale` column by column, in float32 as the graph's `Sub` and `Div`
+    /// compute it (one IEEE rounding each), so the values are the graph's to the bit.
+    pub fn apply(&self, raw: &[f32], out: &mut [f32]) {
+        for (((o, r), offset), scale) in out.iter_mut().zip(raw).zip(&self.offset).zip(&self.scale)
+        {
+            *o = (r - offset) / scale;
+        }
+    }
+}
+
+/// When the graph feeds `input` only to `Sub(input, offset)` and that only to
+/// `Div(·, scale)`, both by float constants of `columns` values: the constants, the name of the
+/// normalised value, and the model cut down to what `output` needs from that value on (the
+/// normalised value its input, shaped as `input` was). `None` when the graph opens otherwise.
+pub fn split_normalisation(
+    model: &[u8],
+    input: &str,
+    output: &str,
+    columns: usize,
+) -> Result<Option<(Normalisation, String, Vec<u8>)>, String> {
+    let graph = fields(model)?
+        .into_iter()
+        .find(|f| f.number == MODEL_GRAPH)
+        .and_then(|f| f.payload)
+        .ok_or("no graph")?;
+    let Some((normalisation, normalised)) = find_normalisation(graph, input, columns)? else {
+        return Ok(None);
+    };
+    let cut = rewrite_graph(model, |graph| {
+        prune_graph(graph, output, Some((input, normalised.as_str())))
+    })?;
+    Ok(Some((normalisation, normalised, cut)))
+}
+
+fn rewrite_graph(
+    model: &[u8],
+    rewrite: impl Fn(&[u8]) -> Result<Vec<u8>, String>,
+) -> Result<Vec<u8>, String> {
     let top = fields(model)?;
     let mut out = Vec::with_capacity(model.len());
     let mut graphs = 0;
@@ -132,7 +193,7 @@ pub fn prune_to_output(model: &[u8], output: &str) -> Result<Vec<u8>, String> {
         match (field.number, field.payload) {
             (MODEL_GRAPH, Some(graph)) => {
                 graphs += 1;
-                put_message(&mut out, MODEL_GRAPH, &prune_graph(graph, output)?);
+                put_message(&mut out, MODEL_GRAPH, &rewrite(graph)?);
             }
             _ => out.extend_from_slice(field.raw),
         }
@@ -143,7 +204,120 @@ pub fn prune_to_output(model: &[u8], output: &str) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-fn prune_graph(graph: &[u8], output: &str) -> Result<Vec<u8>, String> {
+/// A node's operator, inputs and outputs.
+struct Node<'a> {
+    op: &'a str,
+    inputs: Vec<&'a str>,
+    outputs: Vec<&'a str>,
+}
+
+fn nodes(graph: &[u8]) -> Result<Vec<Node<'_>>, String> {
+    fields(graph)?
+        .into_iter()
+        .filter(|f| f.number == GRAPH_NODE)
+        .filter_map(|f| f.payload)
+        .map(|node| {
+            Ok(Node {
+                op: strings(node, NODE_OP_TYPE)?
+                    .first()
+                    .copied()
+                    .unwrap_or_default(),
+                inputs: strings(node, NODE_INPUT)?,
+                outputs: strings(node, NODE_OUTPUT)?,
+            })
+        })
+        .collect()
+}
+
+fn find_normalisation(
+    graph: &[u8],
+    input: &str,
+    columns: usize,
+) -> Result<Option<(Normalisation, String)>, String> {
+    let nodes = nodes(graph)?;
+    let readers = |value: &str| -> Vec<&Node<'_>> {
+        nodes.iter().filter(|n| n.inputs.contains(&value)).collect()
+    };
+    let [sub] = readers(input)[..] else {
+        return Ok(None);
+    };
+    let (Some(&centred), [first, offset]) = (sub.outputs.first(), &sub.inputs[..]) else {
+        return Ok(None);
+    };
+    if sub.op != "Sub" || *first != input || sub.outputs.len() != 1 {
+        return Ok(None);
+    }
+    let [div] = readers(centred)[..] else {
+        return Ok(None);
+    };
+    let (Some(&normalised), [numerator, scale]) = (div.outputs.first(), &div.inputs[..]) else {
+        return Ok(None);
+    };
+    if div.op != "Div" || *numerator != centred || div.outputs.len() != 1 {
+        return Ok(None);
+    }
+    let (Some(offset), Some(scale)) = (
+        float_initializer(graph, offset, columns)?,
+        float_initializer(graph, scale, columns)?,
+    ) else {
+        return Ok(None);
+    };
+    Ok(Some((
+        Normalisation { offset, scale },
+        normalised.to_owned(),
+    )))
+}
+
+/// The values of the float initializer `name` when it holds exactly `count` of them in one
+/// dimension.
+fn float_initializer(graph: &[u8], name: &str, count: usize) -> Result<Option<Vec<f32>>, String> {
+    for field in fields(graph)? {
+        let (GRAPH_INITIALIZER, Some(tensor)) = (field.number, field.payload) else {
+            continue;
+        };
+        if name_of(tensor, TENSOR_NAME)? != name {
+            continue;
+        }
+        let mut dims = Vec::new();
+        let mut data_type = 0;
+        let mut values = Vec::new();
+        for f in fields(tensor)? {
+            match (f.number, f.payload) {
+                (TENSOR_DIMS, None) => dims.push(varint(f.raw, &mut tag_len(f.raw)?)?),
+                (TENSOR_DIMS, Some(packed)) => {
+                    let mut pos = 0;
+                    while pos < packed.len() {
+                        dims.push(varint(packed, &mut pos)?);
+                    }
+                }
+                (TENSOR_DATA_TYPE, None) => data_type = varint(f.raw, &mut tag_len(f.raw)?)?,
+                (TENSOR_RAW_DATA, Some(raw)) | (TENSOR_FLOAT_DATA, Some(raw)) => values.extend(
+                    raw.chunks_exact(4)
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+                ),
+                (TENSOR_FLOAT_DATA, None) => {
+                    let b = &f.raw[f.raw.len() - 4..];
+                    values.push(f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+                }
+                _ => {}
+            }
+        }
+        let fits = data_type == FLOAT && dims == [count as u64] && values.len() == count;
+        return Ok(fits.then_some(values));
+    }
+    Ok(None)
+}
+
+/// Where a field's value starts after its tag.
+fn tag_len(raw: &[u8]) -> Result<usize, String> {
+    let mut pos = 0;
+    varint(raw, &mut pos)?;
+    Ok(pos)
+}
+
+/// The graph cut down to what `output` needs; with `start` = (old input, new input) the graph
+/// begins at the new input instead, which takes the old one's type.
+fn prune_graph(graph: &[u8], output: &str, start: Option<(&str, &str)>) -> Result<Vec<u8>, String> {
     let all = fields(graph)?;
     if !all.iter().any(|f| {
         f.number == GRAPH_OUTPUT
@@ -152,15 +326,16 @@ fn prune_graph(graph: &[u8], output: &str) -> Result<Vec<u8>, String> {
     }) {
         return Err(format!("no output `{output}`"));
     }
-    // Walk the nodes backwards from the output: a node is kept when it makes a needed value,
-    // and its inputs are needed in turn.
+    // Walk the nodes backwards from the output: a node is kept when it makes a needed value
+    // that is not the new input, and its inputs are needed in turn.
+    let given = start.map(|(_, new)| new);
     let mut needed: HashSet<String> = HashSet::from([output.to_owned()]);
     let mut kept_nodes = HashSet::new();
     for (index, field) in all.iter().enumerate().rev() {
         if let (GRAPH_NODE, Some(node)) = (field.number, field.payload)
             && strings(node, NODE_OUTPUT)?
                 .iter()
-                .any(|o| needed.contains(*o))
+                .any(|o| needed.contains(*o) && Some(*o) != given)
         {
             kept_nodes.insert(index);
             needed.extend(strings(node, NODE_INPUT)?.into_iter().map(str::to_owned));
@@ -171,13 +346,30 @@ fn prune_graph(graph: &[u8], output: &str) -> Result<Vec<u8>, String> {
         let keep = match (field.number, field.payload) {
             (GRAPH_NODE, Some(_)) => kept_nodes.contains(&index),
             (GRAPH_INITIALIZER, Some(tensor)) => needed.contains(&name_of(tensor, TENSOR_NAME)?),
-            (GRAPH_INPUT | GRAPH_VALUE_INFO, Some(info)) => {
-                needed.contains(&name_of(info, VALUE_INFO_NAME)?)
-            }
+            (GRAPH_INPUT, Some(info)) => match start {
+                Some((old, new)) if name_of(info, VALUE_INFO_NAME)? == old => {
+                    put_message(&mut out, GRAPH_INPUT, &renamed(info, new)?);
+                    false
+                }
+                _ => needed.contains(&name_of(info, VALUE_INFO_NAME)?),
+            },
+            (GRAPH_VALUE_INFO, Some(info)) => needed.contains(&name_of(info, VALUE_INFO_NAME)?),
             (GRAPH_OUTPUT, Some(info)) => name_of(info, VALUE_INFO_NAME)? == output,
             _ => true,
         };
         if keep {
+            out.extend_from_slice(field.raw);
+        }
+    }
+    Ok(out)
+}
+
+/// A value info with another name, its type and the rest unchanged.
+fn renamed(info: &[u8], name: &str) -> Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(info.len() + name.len());
+    put_message(&mut out, VALUE_INFO_NAME, name.as_bytes());
+    for field in fields(info)? {
+        if field.number != VALUE_INFO_NAME {
             out.extend_from_slice(field.raw);
         }
     }
@@ -208,5 +400,40 @@ mod tests {
         assert!(prune_to_output(&model[..model.len() / 2], "logits").is_err());
         assert!(prune_to_output(&model, "no_such_output").is_err());
         assert!(prune_to_output(b"\x0f\x01", "logits").is_err());
+    }
+
+    /// The shipped graph opens with (observation − obs_offset) / obs_scale: split off, the
+    /// constants are the spec's in float32 and the rest of the graph starts at `x0`.
+    #[test]
+    fn the_normalisation_is_split_off_a_policy_graph() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/comfort.onnx");
+        let model = std::fs::read(path).unwrap();
+        let (norm, input, cut) = split_normalisation(&model, "observation", "logits", 28)
+            .unwrap()
+            .unwrap();
+        assert_eq!(input, "x0");
+        let spec = heatflex_env::spec::PolicySpec::current();
+        for (i, o) in spec.observations.iter().enumerate() {
+            assert_eq!(norm.offset[i], o.offset as f32, "{}", o.name);
+            assert_eq!(norm.scale[i], o.scale as f32, "{}", o.name);
+        }
+        let graph = fields(&cut)
+            .unwrap()
+            .into_iter()
+            .find(|f| f.number == MODEL_GRAPH)
+            .and_then(|f| f.payload)
+            .unwrap();
+        let ops: Vec<&str> = nodes(graph).unwrap().iter().map(|n| n.op).collect();
+        assert_eq!(ops, ["Gemm", "Tanh", "Gemm", "Tanh", "Gemm"]);
+        // Another column count, or an input the graph does not open with: no split.
+        assert_eq!(
+            split_normalisation(&model, "observation", "logits", 27).unwrap(),
+            None
+        );
+        assert_eq!(
+            split_normalisation(&model, "x0", "logits", 28).unwrap(),
+            None
+        );
     }
 }

@@ -163,8 +163,9 @@ fn serving_actions_equal_the_sb3_model() {
     assert!(distinct.len() > 1, "one action only: {distinct:?}");
 }
 
-/// The session runs the graph cut down to its logits and takes each head's argmax itself: the
-/// actions equal the whole graph's own `action` output, for every shipped policy, on the
+/// The session runs the graph's dense layers only, normalising the observations and taking each
+/// head's argmax itself: the logits equal the whole graph's to the bit and the actions its own
+/// `action` output, for every shipped policy, on the
 /// observations of a week the policy drives and on the same rows with the room, tank and outdoor
 /// temperatures moved (so that many actions and near-ties come up).
 #[test]
@@ -218,6 +219,21 @@ fn served_actions_equal_the_whole_graphs_action_output() {
         let expected: Vec<(i64, i64)> = action.chunks_exact(2).map(|c| (c[0], c[1])).collect();
         let served = policy.actions(&rows).unwrap();
         assert_eq!(served, expected, "{}", entry.name);
+        // The logits too, to the bit: the normalisation taken out of the graph computes what its
+        // Sub and Div computed.
+        let (_, whole_logits) = outputs["logits"].try_extract_tensor::<f32>().unwrap();
+        let served_logits = policy.logits(&rows).unwrap();
+        assert_eq!(served_logits.len(), whole_logits.len());
+        let differing = served_logits
+            .iter()
+            .zip(whole_logits)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        assert_eq!(
+            differing, 0,
+            "{}: logits differ from the whole graph's",
+            entry.name
+        );
         for (row, want) in rows.iter().zip(&expected).step_by(97) {
             assert_eq!(policy.action(row).unwrap(), *want, "{}", entry.name);
         }
