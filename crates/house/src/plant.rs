@@ -665,12 +665,13 @@ impl Plant for NativePlant {
         Ok(self.finish_step(&frame))
     }
 
-    /// Sub-step by sub-step across the plants: each plant does exactly what [`Plant::step`]
-    /// does (the same operations in the same order, so the same results to the bit), but the
-    /// independent dependency chains of neighbouring plants stand next to each other in the
-    /// instruction stream, and the processor overlaps one plant's latency (a sub-step is a chain
-    /// of divisions, a `pow` and an `exp`) with the next plant's work. Every input is checked
-    /// before any plant moves.
+    /// Sub-step by sub-step across the plants, [`PLANT_LANES`] of them side by side
+    /// ([`NativePlant::substeps`]) and the rest one by one: each plant does exactly what
+    /// [`Plant::step`] does (the same operations in the same order, so the same results to the
+    /// bit), but the independent dependency chains of neighbouring plants stand next to each
+    /// other in the instruction stream, and the processor overlaps one plant's latency (a
+    /// sub-step is a chain through a `pow` and an `exp`) with the others' work. Every input is
+    /// checked before any plant moves.
     fn step_each(
         plants: &mut [&mut Self],
         inputs: &[PlantInput],

@@ -93,6 +93,42 @@ fn wrong_spec_hash_shape_or_checksum_is_refused() {
 
 /// Actions of the SB3 model (deterministic) equal the Rust ort actions on 1,440 observations
 /// recorded from the Rust environment driven by the same policy (Jan 1–5).
+/// The observations of the study's house driven by `policy` in its `mode` from `start` to `end`
+/// (exclusive), and the actions it took (offset index, pump index).
+fn drive(
+    policy: &mut OnnxPolicy,
+    mode: &str,
+    start: &str,
+    end: &str,
+) -> (Vec<[f32; 28]>, Vec<(i64, i64)>) {
+    let data = Dataset::embedded().unwrap();
+    let period = Period::from_dates(start.parse().unwrap(), end.parse().unwrap()).unwrap();
+    let plant = NativePlant::new(
+        HouseParams::default(),
+        Arc::clone(&data.weather),
+        period.start_s as f64,
+    )
+    .unwrap();
+    let mut env = BuildingEnv::on_plant(
+        EnvConfig::new(Mode::parse(mode).unwrap(), period),
+        Arc::clone(&data.signals),
+        plant,
+    )
+    .unwrap();
+    let mut obs = env.reset(None).unwrap();
+    let (mut observations, mut actions) = (Vec::new(), Vec::new());
+    loop {
+        let a = policy.act(&obs).unwrap();
+        observations.push(obs.to_array());
+        actions.push((a.offset_index() as i64, a.pump_index() as i64));
+        let step = env.step(a).unwrap();
+        obs = step.observation;
+        if step.done {
+            return (observations, actions);
+        }
+    }
+}
+
 #[test]
 fn serving_actions_equal_the_sb3_model() {
     let m = manifest();
@@ -101,35 +137,7 @@ fn serving_actions_equal_the_sb3_model() {
     assert!(checkpoint.is_file(), "{} is shipped", checkpoint.display());
     let mut policy = m.open(&entry.name).unwrap();
 
-    let data = Dataset::embedded().unwrap();
-    let period =
-        Period::from_dates("2024-01-01".parse().unwrap(), "2024-01-06".parse().unwrap()).unwrap();
-    let mode = Mode::parse(&entry.mode).unwrap();
-    let plant = NativePlant::new(
-        HouseParams::default(),
-        Arc::clone(&data.weather),
-        period.start_s as f64,
-    )
-    .unwrap();
-    let mut env = BuildingEnv::on_plant(
-        EnvConfig::new(mode, period),
-        Arc::clone(&data.signals),
-        plant,
-    )
-    .unwrap();
-    let mut obs = env.reset(None).unwrap();
-    let mut recorded = Vec::new();
-    let mut served = Vec::new();
-    loop {
-        let a = policy.act(&obs).unwrap();
-        recorded.push(obs.to_array());
-        served.push((a.offset_index() as i64, a.pump_index() as i64));
-        let step = env.step(a).unwrap();
-        obs = step.observation;
-        if step.done {
-            break;
-        }
-    }
+    let (recorded, served) = drive(&mut policy, &entry.mode, "2024-01-01", "2024-01-06");
     assert!(recorded.len() >= 1000);
     // The batch path (tensors per run) gives the single-step path's actions (preallocated ones).
     assert_eq!(policy.actions(&recorded).unwrap(), served);
@@ -172,33 +180,9 @@ fn serving_actions_equal_the_sb3_model() {
 fn served_actions_equal_the_whole_graphs_action_output() {
     use ort::session::Session;
     let m = manifest();
-    let data = Dataset::embedded().unwrap();
-    let period =
-        Period::from_dates("2024-01-08".parse().unwrap(), "2024-01-15".parse().unwrap()).unwrap();
     for entry in &m.policies {
         let mut policy = m.open(&entry.name).unwrap();
-        let plant = NativePlant::new(
-            HouseParams::default(),
-            Arc::clone(&data.weather),
-            period.start_s as f64,
-        )
-        .unwrap();
-        let mut env = BuildingEnv::on_plant(
-            EnvConfig::new(Mode::parse(&entry.mode).unwrap(), period),
-            Arc::clone(&data.signals),
-            plant,
-        )
-        .unwrap();
-        let mut obs = env.reset(None).unwrap();
-        let mut rows = Vec::new();
-        loop {
-            rows.push(obs.to_array());
-            let step = env.step(policy.act(&obs).unwrap()).unwrap();
-            obs = step.observation;
-            if step.done {
-                break;
-            }
-        }
+        let (mut rows, _) = drive(&mut policy, &entry.mode, "2024-01-08", "2024-01-15");
         let recorded = rows.len();
         for i in 0..recorded {
             let mut row = rows[i];
