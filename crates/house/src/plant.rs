@@ -225,20 +225,14 @@ impl RadiatorPoint {
         }
     }
 
-    #[cfg(test)]
+    /// The return temperature (°C; the supply when the water stands). Taken once per step, for
+    /// its last sub-step: the only one a step reports.
     fn return_c(&self) -> f64 {
-        return_c(self.supply_c, self.heat_w, self.capacity_flow_w_per_k)
-    }
-}
-
-/// The return temperature of a radiator at `supply_c` giving `heat_w` at the capacity flow
-/// `capacity_flow_w_per_k` (the supply when the water stands). Taken once per step, for its
-/// last sub-step: the only one a step reports.
-fn return_c(supply_c: f64, heat_w: f64, capacity_flow_w_per_k: f64) -> f64 {
-    if capacity_flow_w_per_k > 0.0 {
-        supply_c - heat_w / capacity_flow_w_per_k
-    } else {
-        supply_c
+        if self.capacity_flow_w_per_k > 0.0 {
+            self.supply_c - self.heat_w / self.capacity_flow_w_per_k
+        } else {
+            self.supply_c
+        }
     }
 }
 
@@ -736,8 +730,8 @@ struct StepFrame {
     on_substeps: u32,
     inverse_carnot_sum: f64,
     radiator: RadiatorFlow,
-    /// The last sub-step's radiator: supply (°C), output (W) and capacity flow (W/K).
-    last_radiator: (f64, f64, f64),
+    /// The last sub-step's radiator.
+    last_radiator: RadiatorPoint,
 }
 
 /// A sub-step's heat sources before the radiator is solved.
@@ -772,7 +766,7 @@ impl NativePlant {
             on_substeps: 0,
             inverse_carnot_sum: 0.0,
             radiator: RadiatorFlow::new(p, self.derived.radiator_k, flow_kg_per_s),
-            last_radiator: (self.tank_c, 0.0, 0.0),
+            last_radiator: RadiatorPoint::idle(self.tank_c),
         })
     }
 
@@ -859,7 +853,7 @@ impl NativePlant {
         let h = frame.h;
         self.radiator_guess = point.next.or(self.radiator_guess);
         let q_load = point.heat_w;
-        frame.last_radiator = (point.supply_c, point.heat_w, point.capacity_flow_w_per_k);
+        frame.last_radiator = point;
         let q_hp = sources.hp_heat_w;
         let solar = sources.solar_w;
         let q_tank_loss = p.tank_loss_w_per_k * (self.tank_c - self.indoor_c);
@@ -891,10 +885,7 @@ impl NativePlant {
             indoor_c: self.indoor_c,
             tank_c: self.tank_c,
             supply_c: self.tank_c,
-            return_c: {
-                let (supply_c, heat_w, capacity_flow) = frame.last_radiator;
-                return_c(supply_c, heat_w, capacity_flow)
-            },
+            return_c: frame.last_radiator.return_c(),
             outdoor_c: self.weather.temperature_c(self.time_s),
             ghi_w_m2: self.weather.ghi_w_m2(self.time_s - 0.5 * dt_s),
             hp_electric_w: hp_el / dt_s,
