@@ -40,9 +40,7 @@ pub struct OnnxPolicy {
     session: Session,
     entry: Entry,
     single: SingleRow,
-    /// The rows of the last batch of [`BatchController::act_batch`], kept for the next one.
-    batch_rows: Vec<[f32; 28]>,
-    /// The rows of the last batch as they enter the session, kept for the next one.
+    /// The rows of the last batch as they entered the session, kept for the next one.
     staged_rows: Vec<[f32; 28]>,
 }
 
@@ -198,7 +196,6 @@ impl OnnxPolicy {
             session,
             entry,
             single,
-            batch_rows: Vec::new(),
             staged_rows: Vec::new(),
         })
     }
@@ -214,18 +211,19 @@ impl OnnxPolicy {
         }
     }
 
-    /// Runs the graph on a batch of raw observations and hands one output to `read`.
+    /// Runs the graph on a batch of raw observations and hands one output to `read`; the rows
+    /// are staged (normalised) in a buffer kept from batch to batch.
     fn with_output<T: ort::value::PrimitiveTensorElementType + Copy + std::fmt::Debug, R>(
         &mut self,
-        rows: &[[f32; 28]],
+        rows: impl IntoIterator<Item = [f32; 28]>,
         output: &str,
         read: impl FnOnce(&[T]) -> R,
     ) -> Result<R, PolicyError> {
         let mut staged = std::mem::take(&mut self.staged_rows);
         staged.clear();
-        staged.extend(rows.iter().map(|raw| {
+        staged.extend(rows.into_iter().map(|raw| {
             let mut row = [0.0; 28];
-            self.entry.fill(raw, &mut row);
+            self.entry.fill(&raw, &mut row);
             row
         }));
         let result = self.run_staged(&staged, output, read);
@@ -261,7 +259,7 @@ impl OnnxPolicy {
         rows: &[[f32; 28]],
         output: &str,
     ) -> Result<Vec<T>, PolicyError> {
-        self.with_output(rows, output, <[T]>::to_vec)
+        self.with_output(rows.iter().copied(), output, <[T]>::to_vec)
     }
 
     /// Deterministic actions (offset index, pump index) for a batch of raw observations.
@@ -337,10 +335,8 @@ impl BatchController for OnnxPolicy {
         observations: &[Observation],
         actions: &mut Vec<Action>,
     ) -> Result<(), ControllerError> {
-        let mut rows = std::mem::take(&mut self.batch_rows);
-        rows.clear();
-        rows.extend(observations.iter().map(Observation::to_array));
-        let read = self.with_output::<f32, _>(&rows, LOGITS, |logits| {
+        let rows = observations.iter().map(Observation::to_array);
+        let read = self.with_output::<f32, _>(rows, LOGITS, |logits| {
             actions.clear();
             logits.chunks_exact(ACTIONS).try_for_each(|row| {
                 let (offset, pump) = head_argmaxes(row)?;
@@ -348,7 +344,6 @@ impl BatchController for OnnxPolicy {
                 Ok::<_, String>(())
             })
         });
-        self.batch_rows = rows;
         match read {
             Ok(Ok(())) => Ok(()),
             Ok(Err(reason)) => Err(ControllerError {
