@@ -39,12 +39,14 @@ const WIRE_I64: u8 = 1;
 const WIRE_LEN: u8 = 2;
 const WIRE_I32: u8 = 5;
 
-/// One field of a protobuf message: its number, its bytes as they stand (tag included) and, for
-/// a length-delimited field, its payload.
+/// One field of a protobuf message: its number, its bytes as they stand (tag included) and its
+/// value: the payload of a length-delimited field, the number of the others (a varint, or the
+/// little-endian bits of a fixed-width field).
 struct Field<'a> {
     number: u32,
     raw: &'a [u8],
     payload: Option<&'a [u8]>,
+    scalar: u64,
 }
 
 fn varint(bytes: &[u8], pos: &mut usize) -> Result<u64, String> {
@@ -67,26 +69,25 @@ fn fields(message: &[u8]) -> Result<Vec<Field<'_>>, String> {
         let start = pos;
         let tag = varint(message, &mut pos)?;
         let number = u32::try_from(tag >> 3).map_err(|_| "field number out of range")?;
-        let payload = match (tag & 7) as u8 {
-            WIRE_VARINT => {
-                varint(message, &mut pos)?;
-                None
-            }
-            WIRE_I64 => {
-                pos += 8;
-                None
-            }
-            WIRE_I32 => {
-                pos += 4;
-                None
-            }
+        let mut fixed = |width: usize| -> Result<u64, String> {
+            let bytes = message.get(pos..pos + width).ok_or("truncated field")?;
+            pos += width;
+            Ok(bytes
+                .iter()
+                .rev()
+                .fold(0u64, |value, b| (value << 8) | u64::from(*b)))
+        };
+        let (payload, scalar) = match (tag & 7) as u8 {
+            WIRE_VARINT => (None, varint(message, &mut pos)?),
+            WIRE_I64 => (None, fixed(8)?),
+            WIRE_I32 => (None, fixed(4)?),
             WIRE_LEN => {
                 let len = usize::try_from(varint(message, &mut pos)?)
                     .map_err(|_| "length out of range")?;
                 let end = pos.checked_add(len).ok_or("length out of range")?;
                 let payload = message.get(pos..end).ok_or("truncated field")?;
                 pos = end;
-                Some(payload)
+                (Some(payload), 0)
             }
             other => return Err(format!("unsupported wire type {other} (field {number})")),
         };
@@ -95,6 +96,7 @@ fn fields(message: &[u8]) -> Result<Vec<Field<'_>>, String> {
             number,
             raw,
             payload,
+            scalar,
         });
     }
     Ok(out)
@@ -235,27 +237,12 @@ fn find_normalisation(
     columns: usize,
 ) -> Result<Option<(Normalisation, String)>, String> {
     let nodes = nodes(graph)?;
-    let readers = |value: &str| -> Vec<&Node<'_>> {
-        nodes.iter().filter(|n| n.inputs.contains(&value)).collect()
-    };
-    let [sub] = readers(input)[..] else {
+    let Some((offset, centred)) = sole_reader(&nodes, input, "Sub") else {
         return Ok(None);
     };
-    let (Some(&centred), [first, offset]) = (sub.outputs.first(), &sub.inputs[..]) else {
+    let Some((scale, normalised)) = sole_reader(&nodes, centred, "Div") else {
         return Ok(None);
     };
-    if sub.op != "Sub" || *first != input || sub.outputs.len() != 1 {
-        return Ok(None);
-    }
-    let [div] = readers(centred)[..] else {
-        return Ok(None);
-    };
-    let (Some(&normalised), [numerator, scale]) = (div.outputs.first(), &div.inputs[..]) else {
-        return Ok(None);
-    };
-    if div.op != "Div" || *numerator != centred || div.outputs.len() != 1 {
-        return Ok(None);
-    }
     let (Some(offset), Some(scale)) = (
         float_initializer(graph, offset, columns)?,
         float_initializer(graph, scale, columns)?,
@@ -266,6 +253,19 @@ fn find_normalisation(
         Normalisation { offset, scale },
         normalised.to_owned(),
     )))
+}
+
+/// When `value` is read by one node alone, an `op` taking it as its first of two inputs and
+/// making one output: that node's second input and its output.
+fn sole_reader<'a>(nodes: &[Node<'a>], value: &str, op: &str) -> Option<(&'a str, &'a str)> {
+    let mut readers = nodes.iter().filter(|n| n.inputs.contains(&value));
+    let (Some(node), None) = (readers.next(), readers.next()) else {
+        return None;
+    };
+    match (node.op == op, &node.inputs[..], &node.outputs[..]) {
+        (true, [first, other], [made]) if *first == value => Some((other, made)),
+        _ => None,
+    }
 }
 
 /// The values of the float initializer `name` when it holds exactly `count` of them in one
@@ -283,22 +283,19 @@ fn float_initializer(graph: &[u8], name: &str, count: usize) -> Result<Option<Ve
         let mut values = Vec::new();
         for f in fields(tensor)? {
             match (f.number, f.payload) {
-                (TENSOR_DIMS, None) => dims.push(varint(f.raw, &mut tag_len(f.raw)?)?),
+                (TENSOR_DIMS, None) => dims.push(f.scalar),
                 (TENSOR_DIMS, Some(packed)) => {
                     let mut pos = 0;
                     while pos < packed.len() {
                         dims.push(varint(packed, &mut pos)?);
                     }
                 }
-                (TENSOR_DATA_TYPE, None) => data_type = varint(f.raw, &mut tag_len(f.raw)?)?,
+                (TENSOR_DATA_TYPE, None) => data_type = f.scalar,
                 (TENSOR_RAW_DATA, Some(raw)) | (TENSOR_FLOAT_DATA, Some(raw)) => values.extend(
                     raw.chunks_exact(4)
                         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
                 ),
-                (TENSOR_FLOAT_DATA, None) => {
-                    let b = &f.raw[f.raw.len() - 4..];
-                    values.push(f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-                }
+                (TENSOR_FLOAT_DATA, None) => values.push(f32::from_bits(f.scalar as u32)),
                 _ => {}
             }
         }
@@ -306,13 +303,6 @@ fn float_initializer(graph: &[u8], name: &str, count: usize) -> Result<Option<Ve
         return Ok(fits.then_some(values));
     }
     Ok(None)
-}
-
-/// Where a field's value starts after its tag.
-fn tag_len(raw: &[u8]) -> Result<usize, String> {
-    let mut pos = 0;
-    varint(raw, &mut pos)?;
-    Ok(pos)
 }
 
 /// The graph cut down to what `output` needs; with `start` = (old input, new input) the graph
