@@ -21,7 +21,7 @@ use serde_json::json;
 
 mod flex_support;
 
-use flex_support::{POINT, request, send, summary};
+use flex_support::{CLOCK_START, POINT, request, send, summary};
 
 async fn new_building(app: &common::TestApp, name: &str) -> String {
     let b: serde_json::Value = app
@@ -47,7 +47,10 @@ fn main() {
         let app = common::spawn_app(
             &dir.path().join("bench.db"),
             Some(policies.clone()),
-            ServiceConfig::default(),
+            ServiceConfig {
+                clock: heatflex::domain::Clock::starting_at(CLOCK_START.parse().unwrap()),
+                ..ServiceConfig::default()
+            },
         )
         .await;
         let url = app.url("/v1/flex-requests");

@@ -39,10 +39,13 @@ async fn start(
     dir: &std::path::Path,
 ) -> Setup {
     let token = dir.join(format!("{label}.admin-token").replace([' ', ','], "-"));
-    let env = [(
-        "HEATFLEX_EVALUATION_WORKERS",
-        evaluation_workers.to_string(),
-    )];
+    let env = [
+        (
+            "HEATFLEX_EVALUATION_WORKERS",
+            evaluation_workers.to_string(),
+        ),
+        ("HEATFLEX_CLOCK_START", flex_support::CLOCK_START.to_owned()),
+    ];
     let mut servers = Vec::new();
     for _ in 0..replicas {
         servers.push(ServerProcess::launch_on(db, &token, free_port(), &env).await);

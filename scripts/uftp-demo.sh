@@ -8,7 +8,8 @@
 # API with its trade-offs, and the message log printed. When no option delivers enough, heatflex
 # sends no FlexOffer and the script prints the stored reason. Both processes are stopped by PID at
 # the end.
-#   scripts/uftp-demo.sh     # PERIOD (default tomorrow in Stockholm), HEATFLEX_POLICIES as for serve
+#   scripts/uftp-demo.sh     # PERIOD (default tomorrow in Stockholm); HEATFLEX_POLICIES and
+#                            # HEATFLEX_CLOCK_START (a PERIOD in the past needs it) as for serve
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/lib/server.sh
@@ -45,14 +46,21 @@ import json, sys
 d, what = json.load(sys.stdin), sys.argv[1]
 if what == "offer":
     for o in d["options"]:
-        isps = ", ".join(f"{i['Start']}: {i['Power']} W" for i in o["isps"][:4])
-        print(f"   {o['attrs']['OptionReference']}: {o['attrs']['Price']} SEK; ISPs {isps} ...")
+        isps = [(int(i["Start"]), int(i.get("Duration", 1)), int(i["Power"])) for i in o["isps"]]
+        after = [(s, w) for s, n, w in isps for s in range(s, s + n) if s > 84]
+        first = ", ".join(f"{s}: {w} W" for s, _, w in isps[:3])
+        peak = max((w for _, w in after), default=0)
+        print(f"   {o['attrs']['OptionReference']}: {o['attrs']['Price']} SEK; ISPs {first} ...;"
+              f" {len(after)} ISPs after the window (peak {peak:+d} W)")
 elif what == "tradeoffs":
     for o in d["options"]:
         t = o["tradeoffs"]
+        e = t["end_state"]
         print(f"   {o['option_reference']} ({o['policy']}): {t['delivered_isps']}/{t['requested_isps']} ISPs delivered,"
               f" dT indoor {t['delta_mean_indoor_k']:+.3f} K, dCost {t['delta_cost_sek']:+.2f} SEK,"
-              f" dCO2 {t['delta_co2_kg']:+.3f} kg, dE {t['delta_energy_horizon_kwh']:+.2f} kWh")
+              f" dCO2 {t['delta_co2_kg']:+.3f} kg, dE {t['delta_energy_horizon_kwh']:+.2f} kWh over {t['horizon_hours']:.1f} h,"
+              f" heat left borrowed {e['valued_heat_kwh']:+.2f} kWh (valued {e['restore_cost_sek']:+.2f} SEK),"
+              f" bounds kept by {o['shaping']}")
 else:
     for m in d:
         print(f"   {m['direction']:>3} {m['message_type']:<20} {m['status']:<9} {m['result'] or ''}")
@@ -86,10 +94,10 @@ echo "== heatflex ($AGR) at $BASE_URL, the package's DSO ($DSO) at $endpoint"
 
 sent=$(peer "{\"cmd\": \"flex_request\", \"period\": \"$PERIOD\", \"time_zone\": \"Europe/Stockholm\", \"congestion_point\": \"$CP\", \"isps\": [
   {\"disposition\": \"Available\", \"min_power\": -10000, \"max_power\": 10000, \"start\": 1, \"duration\": 68},
-  {\"disposition\": \"Requested\", \"min_power\": -3000, \"max_power\": -500, \"start\": 69, \"duration\": 16},
-  {\"disposition\": \"Available\", \"min_power\": -10000, \"max_power\": 10000, \"start\": 85, \"duration\": 12}]}")
+  {\"disposition\": \"Requested\", \"min_power\": -9000, \"max_power\": -500, \"start\": 69, \"duration\": 16},
+  {\"disposition\": \"Available\", \"min_power\": -10000, \"max_power\": 1500, \"start\": 85, \"duration\": 12}]}")
 request_id=$(echo "$sent" | field 'd["message_id"]')
-echo "== DSO -> FlexRequest $request_id ($PERIOD 17:00-21:00, 0.5-3 kW less)"
+echo "== DSO -> FlexRequest $request_id ($PERIOD 17:00-21:00, 0.5-9 kW less; at most 1.5 kW more after 21:00)"
 wait_for() { peer "{\"cmd\": \"wait\", \"match\": {\"type\": \"$1\", \"attrs\": $2}, \"timeout\": 60}"; }
 response=$(wait_for FlexRequestResponse "{\"FlexRequestMessageID\": \"$request_id\"}")
 echo "== heatflex -> FlexRequestResponse: $(echo "$response" | field 'd["message"]["attrs"]["Result"] + " " + d["message"]["attrs"].get("RejectionReason", "")')"

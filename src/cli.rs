@@ -106,6 +106,14 @@ struct ServeArgs {
     /// Log lines as text for people or as one JSON object per line for a log pipeline.
     #[arg(long, env = "HEATFLEX_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
+    /// Start the service's clock at this instant (RFC 3339) and let it run on from there, for
+    /// demonstrations and tests of a chosen day: request expiry, the dispatch lead time and a
+    /// measurement's age are judged by it (stored timestamps keep the system time).
+    #[arg(long, env = "HEATFLEX_CLOCK_START")]
+    clock_start: Option<chrono::DateTime<chrono::FixedOffset>>,
+    /// Minutes a requested ISP must lie ahead of the FlexRequest, for the order and the dispatch.
+    #[arg(long, env = "HEATFLEX_DISPATCH_LEAD_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(i64).range(0..=1440))]
+    dispatch_lead_minutes: i64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -345,8 +353,14 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         admin_token_file: args.admin_token_file,
         ..crate::config::Settings::new(args.db)
     };
+    let clock = match args.clock_start {
+        Some(start) => crate::domain::Clock::starting_at(start.with_timezone(&chrono::Utc)),
+        None => crate::domain::Clock::system(),
+    };
     let settings = crate::config::Settings {
         service: crate::service::ServiceSettings {
+            clock,
+            dispatch_lead_minutes: args.dispatch_lead_minutes,
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
                 workers: args.evaluation_workers as usize,

@@ -131,7 +131,7 @@ async fn building_prognosis_request_offer_order() {
         (Some(chosen), Some(19.5))
     );
     for (body, field) in [
-        (json!({"policy": "rbc"}), "policy"),
+        (json!({"policy": "turbo"}), "policy"),
         (json!({"comfort_max_c": 40.0}), "comfort_max_c"),
         (json!({"comfort_min_c": 21.5}), "comfort_max_c"),
         (json!({"colour": 1}), "colour"),
@@ -197,11 +197,27 @@ async fn building_prognosis_request_offer_order() {
             o["tradeoffs"]["delivered_share"].as_f64().unwrap() >= 0.8,
             "{o}"
         );
-        assert_eq!(
-            o["isps"].as_array().unwrap().len(),
-            16,
-            "one ISP per requested ISP"
-        );
+        // Every requested ISP, and every other one the option changes by more than 50 W (its
+        // pre-heating before, its recovery after), from its first change on.
+        let listed: Vec<(i64, i64)> = o["isps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| (i["start"].as_i64().unwrap(), i["power"].as_i64().unwrap()))
+            .collect();
+        for n in 69..85 {
+            assert!(listed.iter().any(|(s, _)| *s == n), "ISP {n}: {listed:?}");
+        }
+        let preheat = o["preheat_hours"].as_f64().unwrap();
+        for (n, w) in &listed {
+            if !(69..85).contains(n) {
+                assert!(w.abs() > 50, "ISP {n} listed at {w} W");
+                assert!(
+                    *n as f64 >= 69.0 - preheat * 4.0,
+                    "ISP {n} before the option's first change"
+                );
+            }
+        }
         assert!(o["price"].as_f64().unwrap() >= 0.0);
         let t = &o["tradeoffs"];
         for key in [
@@ -397,7 +413,14 @@ async fn bad_input_is_problem_json_and_stores_nothing() {
             Box::new(|r| r["congestion_point"] = json!("cp-1")),
             "congestion_point",
         ),
-        (Box::new(|r| r["policies"] = json!(["rbc"])), "policies[0]"),
+        (
+            Box::new(|r| r["policies"] = json!(["turbo"])),
+            "policies[0]",
+        ),
+        (
+            Box::new(|r| r["policies"] = json!(["comfort-flex", "economy-flex", "comfort-flex"])),
+            "policies[2]",
+        ),
         (
             Box::new(|r| r["d_prognosis_id"] = json!("missing")),
             "d_prognosis_id",
@@ -574,10 +597,15 @@ async fn concurrent_requests_keep_their_records_apart() {
         assert_eq!(stored["answer"], answer);
         let first_isp = request["isps"][0]["start"].as_i64().unwrap();
         for o in answer["offer"]["options"].as_array().unwrap() {
-            assert_eq!(
-                o["isps"][0]["start"].as_i64(),
-                Some(first_isp),
-                "options belong to their request"
+            let listed: Vec<i64> = o["isps"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|i| i["start"].as_i64().unwrap())
+                .collect();
+            assert!(
+                (first_isp..first_isp + 4).all(|n| listed.contains(&n)),
+                "options belong to their request: {listed:?}"
             );
         }
     }
@@ -944,9 +972,16 @@ async fn submitted_prices_set_the_cost_of_the_options() {
     let id = b["id"].as_str().unwrap();
     assert_eq!(b["bidding_zone"], "SE3");
     let year = chrono::Utc::now().year() + 1;
-    let (date, next) = (format!("{year}-01-15"), format!("{year}-01-16"));
+    let date = format!("{year}-01-15");
     let flat = 2.0;
-    for day in [&date, &next] {
+    // The day, the horizon's day after it, and the day after that, whose mean price values the
+    // heat an option still owes the house at its horizon's end.
+    let days = [
+        date.clone(),
+        format!("{year}-01-16"),
+        format!("{year}-01-17"),
+    ];
+    for day in &days {
         let r = app
             .put(
                 &format!("/v1/signals/SE3/{day}"),
@@ -997,11 +1032,16 @@ async fn submitted_prices_set_the_cost_of_the_options() {
             t["delta_cost_sek"].as_f64().unwrap(),
             t["delta_energy_horizon_kwh"].as_f64().unwrap(),
         );
+        let restore = t["end_state"]["restore_electricity_kwh"].as_f64().unwrap();
         assert!(
-            (cost - flat * energy).abs() < 0.01,
-            "{}: cost {cost} vs {flat} × {energy}",
+            (cost - flat * (energy + restore)).abs() < 0.01,
+            "{}: cost {cost} vs {flat} × ({energy} + {restore})",
             o["policy"]
         );
+        let metered = o["price_components"]["household_cost_sek"]
+            .as_f64()
+            .unwrap();
+        assert!((metered - flat * energy).abs() < 0.01, "{o}");
     }
     // Bad submissions name their field and store nothing.
     let cases = [
@@ -1161,5 +1201,271 @@ async fn measurements_set_the_twins_start_and_stale_ones_are_ignored() {
         )
         .await;
     assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    app.stop().await;
+}
+
+/// The ISPs of one day in one length, `per_hour` of them an hour: 17:00–21:00 requested down
+/// by 0.5–3 kW, the rest of the day available.
+fn request_in(building_id: &str, isp: &str, per_hour: i64) -> Value {
+    let mut request = flex_request(building_id);
+    request["isp_duration"] = json!(isp);
+    request["isps"] = json!([
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 17 * per_hour},
+        {"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 17 * per_hour + 1, "duration": 4 * per_hour},
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 21 * per_hour + 1, "duration": 3 * per_hour}
+    ]);
+    request
+}
+
+/// Requests of 15, 30 and 60 minutes for one building and day, in turn, are each answered against
+/// a D-prognosis of their own ISP length, all three from the same run (the day's energy agrees
+/// within their rounding to whole watts).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pt15m_pt30m_and_pt60m_requests_for_one_day_are_all_answered() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap();
+    let mut day_kwh = Vec::new();
+    for (isp, per_hour) in [("PT15M", 4), ("PT30M", 2), ("PT60M", 1)] {
+        let r = app
+            .post("/v1/flex-requests", &request_in(id, isp, per_hour))
+            .await;
+        assert_eq!(r.status(), StatusCode::CREATED, "{isp}");
+        let answer: Value = r.json().await.unwrap();
+        assert_eq!(answer["response"]["result"], "Accepted", "{isp}: {answer}");
+        let prognosis: Value = app
+            .get(&format!(
+                "/v1/d-prognoses/{}",
+                answer["d_prognosis_id"].as_str().unwrap()
+            ))
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(prognosis["isp_duration"], isp);
+        let isps = prognosis["isps"].as_array().unwrap();
+        assert_eq!(isps.len() as i64, 24 * per_hour, "{isp}");
+        let w: i64 = isps.iter().map(|i| i["power"].as_i64().unwrap()).sum();
+        day_kwh.push(w as f64 / per_hour as f64 / 1000.0);
+    }
+    assert!(
+        day_kwh.iter().all(|e| (e - day_kwh[0]).abs() < 0.03),
+        "{day_kwh:?}"
+    );
+    app.stop().await;
+}
+
+/// The service's clock stands at 23:00 in Stockholm on 14 January: a period that is over, and a
+/// requested ISP that begins before an order could be dispatched (15 minutes from now), are
+/// refused with the UFTP reason, naming the field; an ISP far enough ahead on the same day is
+/// answered, and the offer lists no ISP that has begun.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn requests_that_cannot_be_honoured_in_time_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let b = building(&app).await;
+    let id = b["id"].as_str().unwrap();
+    let mut over = flex_request(id);
+    over["period"] = json!("2024-01-13");
+    let p = assert_problem(
+        app.post("/v1/flex-requests", &over).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("period"),
+    )
+    .await;
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("Period Out Of Bounds"),
+        "{p}"
+    );
+    let mut begun = flex_request(id);
+    begun["period"] = json!("2024-01-14");
+    let p = assert_problem(
+        app.post("/v1/flex-requests", &begun).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("isps[1].start"),
+    )
+    .await;
+    assert!(
+        p["detail"].as_str().unwrap().contains("ISPs Out Of Bounds"),
+        "{p}"
+    );
+    // 23:00 local is ISP 93: it has begun; 23:15 (ISP 94) lies within the lead time of the
+    // clock, which runs on from 23:00; 23:30 (ISP 95) is ahead of it.
+    let late = |start: i64| {
+        let mut r = flex_request(id);
+        r["period"] = json!("2024-01-14");
+        r["isps"] = json!([
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": start - 1},
+            {"disposition": "Requested", "min_power": 500, "max_power": 3000, "start": start, "duration": 97 - start}
+        ]);
+        r
+    };
+    assert_problem(
+        app.post("/v1/flex-requests", &late(93)).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("isps[1].start"),
+    )
+    .await;
+    assert_problem(
+        app.post("/v1/flex-requests", &late(94)).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        Some("isps[1].start"),
+    )
+    .await;
+    let r = app.post("/v1/flex-requests", &late(95)).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let answer: Value = r.json().await.unwrap();
+    assert_eq!(answer["response"]["result"], "Accepted", "{answer}");
+    if let Some(options) = answer["offer"]["options"].as_array() {
+        for o in options {
+            for i in o["isps"].as_array().unwrap() {
+                assert!(i["start"].as_i64().unwrap() >= 95, "{i}");
+            }
+        }
+    }
+    app.stop().await;
+}
+
+/// A household that keeps its own heating curve: `rbc` is its policy at registration and by
+/// PATCH, its D-prognosis is the RBC's run, and a request gets options of the curve inside the
+/// delivery guard (the rule alone does not answer requests, so it is not offered).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_household_on_its_own_heating_curve_offers_flexibility_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa Kurva", "congestion_point": common::CP, "policy": "rbc"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let b: Value = r.json().await.unwrap();
+    assert_eq!(b["policy"], "rbc");
+    let id = b["id"].as_str().unwrap();
+    for policy in ["comfort-flex", "rbc"] {
+        let r = app
+            .patch(&format!("/v1/buildings/{id}"), &json!({"policy": policy}))
+            .await;
+        assert_eq!(r.status(), StatusCode::OK);
+    }
+    // Two hours of the evening: the house coasts on its band while the curve is held down.
+    let mut request = flex_request(id);
+    request["isps"] = json!([
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+        {"disposition": "Requested", "min_power": -3000, "max_power": -200, "start": 69, "duration": 8},
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 77, "duration": 20}
+    ]);
+    let answer: Value = app
+        .post("/v1/flex-requests", &request)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let prognosis: Value = app
+        .get(&format!(
+            "/v1/d-prognoses/{}",
+            answer["d_prognosis_id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(prognosis["policy"], "rbc");
+    let options = answer["offer"]["options"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no offer: {answer}"));
+    for o in options {
+        assert_eq!(o["policy"], "rbc");
+        assert!(o["band_share"].is_number(), "guarded: {o}");
+        assert!(o["tradeoffs"]["guard_interventions"].as_u64().unwrap() > 0);
+    }
+    app.stop().await;
+}
+
+/// Three houses on a congested feeder: after 21:00 the DSO accepts at most 1.5 kW above the
+/// D-prognosis for the three. Every option offered lists its recovery after the window and keeps
+/// it inside that bound in every ISP it lists; what it leaves the house in, and its value, is in
+/// the answer and the stored offer.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_recovery_is_in_the_offer_and_inside_the_available_bounds() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    for tank in [0.5, 0.75, 1.0] {
+        let r = app
+            .post(
+                "/v1/buildings",
+                &json!({"name": format!("tank {tank}"), "congestion_point": common::CP,
+                        "parameters": {"tank_volume_m3": tank}}),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::CREATED);
+    }
+    let mut request = flex_request("");
+    request.as_object_mut().unwrap().remove("building_id");
+    request["isps"][1]["min_power"] = json!(-9000);
+    request["isps"][2]["max_power"] = json!(1500);
+    let answer: Value = app
+        .post("/v1/flex-requests", &request)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let offer = &answer["offer"];
+    let options = offer["options"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no offer: {answer}"));
+    let mut recovery_listed = false;
+    for o in options {
+        for i in o["isps"].as_array().unwrap() {
+            let (n, w) = (i["start"].as_i64().unwrap(), i["power"].as_i64().unwrap());
+            if n > 84 {
+                recovery_listed = true;
+                assert!(w <= 1500, "{}: ISP {n} at {w} W", o["option_reference"]);
+            }
+        }
+        let e = &o["tradeoffs"]["end_state"];
+        for key in [
+            "delta_indoor_k",
+            "delta_tank_k",
+            "delta_stored_heat_kwh",
+            "cop",
+        ] {
+            assert!(e[key].is_number(), "{key}: {e}");
+        }
+        // Three houses, each within 0.1 kWh when settled.
+        if e["settled"].as_bool().unwrap() {
+            assert!(
+                e["delta_stored_heat_kwh"].as_f64().unwrap().abs() <= 0.3,
+                "{e}"
+            );
+        }
+        // What is still owed is valued: restore = −heat / COP, in the cost and in the price.
+        let restore = e["restore_electricity_kwh"].as_f64().unwrap();
+        let heat = e["valued_heat_kwh"].as_f64().unwrap();
+        assert!(
+            (restore + heat / e["cop"].as_f64().unwrap()).abs() < 1e-6,
+            "{e}"
+        );
+        assert_eq!(
+            o["price_components"]["borrowed_heat_sek"], e["restore_cost_sek"],
+            "{o}"
+        );
+    }
+    assert!(recovery_listed, "{offer}");
+    let stored: Value = app
+        .get(&format!(
+            "/v1/flex-offers/{}",
+            offer["id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(&stored, offer);
     app.stop().await;
 }

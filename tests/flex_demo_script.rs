@@ -37,7 +37,19 @@ async fn the_flex_demo_runs_with_the_token_the_first_start_wrote() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    eprintln!("{stdout}");
     assert!(stdout.contains("Accepted"), "{stdout}");
+    // Each option says what it changes besides the requested ISPs and what it leaves borrowed;
+    // at least one lists its recovery after the window, kept inside the 1.5 kW bound.
+    assert!(stdout.contains(" after it (peak"), "{stdout}");
+    assert!(stdout.contains("valued"), "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .filter(|l| l.contains(" after it (peak"))
+            .any(|l| !l.contains(" 0 after it")),
+        "{stdout}"
+    );
     assert!(stdout.contains("== ordered option-"), "{stdout}");
     // The printed page link opens the offer's page without a token.
     let page = stdout

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use chrono::{Duration, Utc};
+use chrono::Duration;
 use heatflex::controllers::Controllers;
 use heatflex::domain::records::{
     Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp, FlexRequestResponse,
@@ -30,7 +30,10 @@ async fn services(dir: &tempfile::TempDir) -> Services {
         evaluation_wake: Arc::new(tokio::sync::Notify::new()),
         data: Arc::new(Dataset::embedded().unwrap()),
         controllers: Arc::new(Controllers::discover(None).unwrap()),
-        settings: ServiceSettings::default(),
+        settings: ServiceSettings {
+            clock: common::test_clock(),
+            ..ServiceSettings::default()
+        },
         twin_cache: Arc::default(),
     }
 }
@@ -140,7 +143,7 @@ fn request(building_id: &str) -> FlexRequest {
         time_zone: "Europe/Stockholm".into(),
         congestion_point: "ean.871685900012636543".into(),
         revision: 1,
-        expiration_date_time: (Utc::now() + Duration::hours(1)).fixed_offset(),
+        expiration_date_time: (common::test_clock().now() + Duration::hours(1)).fixed_offset(),
         isps: vec![FlexRequestIsp {
             disposition: Disposition::Requested,
             min_power: -2000,
@@ -160,7 +163,7 @@ async fn flex_request_checks_name_the_field_and_the_uftp_reason() {
     let s = services(&dir).await;
     let b = s.register_building(&me(), new_building()).await.unwrap();
     let expired = FlexRequest {
-        expiration_date_time: (Utc::now() - Duration::minutes(1)).fixed_offset(),
+        expiration_date_time: (common::test_clock().now() - Duration::minutes(1)).fixed_offset(),
         ..request(&b.id)
     };
     let e = s.answer_flex_request(&me(), expired).await.err().unwrap();
@@ -238,6 +241,9 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
             price_components: Default::default(),
             parts: Vec::new(),
             profile: None,
+            after_period: None,
+            shaping: Default::default(),
+            shaped_isps: Vec::new(),
         }],
     };
     // The prognosis the offer refers to must exist (foreign key): an aggregator's own.

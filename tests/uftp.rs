@@ -176,11 +176,12 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     let sent = peer.cmd(json!({
         "cmd": "flex_request", "period": tomorrow.to_string(), "time_zone": "Europe/Amsterdam",
         "congestion_point": CONGESTION_POINT, "expires_in_minutes": expires_in,
-        // Three houses: up to three houses' worth of reduction.
+        // Three houses: up to three houses' worth of reduction; after the window a congested
+        // feeder's room, 1.5 kW above the D-prognosis for the three.
         "isps": [
             {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
             {"disposition": "Requested", "min_power": -9000, "max_power": -500, "start": 69, "duration": 16},
-            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 85, "duration": 12}
+            {"disposition": "Available", "min_power": -10000, "max_power": 1500, "start": 85, "duration": 12}
         ]
     }));
     let request_id = sent["message_id"].as_str().unwrap().to_owned();
@@ -239,14 +240,31 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
             Some(4),
             "4-decimal price {price}"
         );
+        // Every ISP the option changes, the recovery after the window too, inside the
+        // request's bounds.
         for i in o["isps"].as_array().unwrap() {
             let start: i64 = i["Start"].as_str().unwrap().parse().unwrap();
-            assert!(
-                (69..85).contains(&start),
-                "offered only in the requested ISPs: {i}"
-            );
+            let duration: i64 = i["Duration"].as_str().map_or(1, |d| d.parse().unwrap());
+            let power: i64 = i["Power"].as_str().unwrap().parse().unwrap();
+            assert!(start >= 61, "before the earliest pre-heating: {i}");
+            if start + duration > 85 {
+                assert!(
+                    power <= 1500,
+                    "above the Available bound after the window: {i}"
+                );
+            }
         }
     }
+    assert!(
+        options
+            .iter()
+            .any(|o| o["isps"].as_array().unwrap().iter().any(|i| {
+                let start: i64 = i["Start"].as_str().unwrap().parse().unwrap();
+                let duration: i64 = i["Duration"].as_str().map_or(1, |d| d.parse().unwrap());
+                start + duration > 85
+            })),
+        "the recovery after the window is in the offer: {offer}"
+    );
 
     // The same offer, with its trade-offs, through the JSON API.
     let logged_offer = logged(&app, &conversation, |m| {

@@ -10,8 +10,9 @@ fn uftp_demo_script_end_to_end() {
     let out = Command::new(common::root().join("scripts/uftp-demo.sh"))
         .env("HEATFLEX_BIN", env!("CARGO_BIN_EXE_heatflex"))
         .env("HEATFLEX_POLICIES", common::shipped_policies())
-        // A winter day of the reference year: "tomorrow" depends on when the tests run.
+        // A winter day of the reference year, "tomorrow" on the service's clock.
         .env("PERIOD", "2024-01-15")
+        .env("HEATFLEX_CLOCK_START", common::TEST_NOW)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);

@@ -9,6 +9,9 @@ use serde_json::json;
 
 pub const POINT: &str = "ean.871685900012636543";
 pub const DAYS: usize = 20;
+/// The service's clock in the benches: the day before their first day, so every request's
+/// window lies ahead of it.
+pub const CLOCK_START: &str = "2024-01-07T12:00:00Z";
 
 pub fn percentile(sorted: &[f64], q: f64) -> f64 {
     let rank = q * (sorted.len() - 1) as f64;

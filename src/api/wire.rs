@@ -33,14 +33,17 @@ pub struct Tradeoffs {
     pub delta_energy_window_kwh: f64,
     /// Change of the electric energy over the whole horizon (day and rebound window) (kWh).
     pub delta_energy_horizon_kwh: f64,
-    /// Change of the electricity cost (SEK) and of the CO₂ emissions (kg) over the horizon.
+    /// Change of the electricity cost (SEK) and of the CO₂ emissions (kg) over the horizon, with
+    /// the heat still borrowed at its end valued (`end_state`).
     pub delta_cost_sek: f64,
     pub delta_co2_kg: f64,
     /// Requested ISPs, and those delivered inside the requested bounds.
     pub requested_isps: usize,
     pub delivered_isps: usize,
     pub delivered_share: f64,
-    /// End of the simulated horizon (hours after the day's start).
+    /// End of the simulated horizon (hours after the day's start): at least `rebound_s` after
+    /// the last requested ISP, then on until the heat the option borrowed is back, at most
+    /// `max_horizon_s` after it.
     pub horizon_hours: f64,
     /// Electric energy in the requested window with the option, and in the D-prognosis (kWh).
     pub window_energy_kwh: f64,
@@ -49,16 +52,69 @@ pub struct Tradeoffs {
     pub delivered_kwh: f64,
     /// Control steps (5 min) whose heating-curve offset the delivery guard changed.
     pub guard_interventions: usize,
+    pub end_state: EndState,
 }
 
-/// How an option's price is made up (SEK): price = margin + max(0, household_cost + comfort +
-/// co2).
+/// The state an option leaves the house in at its horizon's end, against the same policy's run
+/// without requests, and what restoring it takes. Temperatures and stored heat are averaged over
+/// the horizon's last `prognosis_averaging_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct EndState {
+    /// Indoor and tank temperature against the run without requests (K).
+    pub delta_indoor_k: f64,
+    pub delta_tank_k: f64,
+    /// Heat stored in envelope and tank against it, C·ΔT_indoor + C_tank·ΔT_tank (kWh;
+    /// negative: heat borrowed from the house).
+    pub delta_stored_heat_kwh: f64,
+    /// True when that was within the tolerance (the horizon ended there); false when the
+    /// horizon reached its maximum first.
+    pub settled: bool,
+    /// The stored heat's difference at the horizon's last instant (kWh): what is valued, since
+    /// it pairs with the electricity metered up to that instant.
+    pub valued_heat_kwh: f64,
+    /// The COP the heat is restored at: the run without requests' over the horizon.
+    pub cop: f64,
+    /// Electricity that restores the borrowed heat, −ΔQ / COP (kWh; negative: stored heat the
+    /// household will not have to buy).
+    pub restore_electricity_kwh: f64,
+    /// That electricity at the mean price and CO₂ intensity of the 24 h after the horizon (SEK,
+    /// kg): included in `delta_cost_sek`, `delta_co2_kg` and the price.
+    pub restore_cost_sek: f64,
+    pub restore_co2_kg: f64,
+}
+
+/// What an option changes after the period's end, which a FlexOffer for the day cannot carry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AfterPeriod {
+    /// Net electric energy of the deviations from the period's end to the horizon's (kWh).
+    pub energy_kwh: f64,
+    /// The largest deviation there (W, signed; positive: more consumption).
+    pub peak_w: i64,
+    /// The end of the last ISP whose deviation exceeds the listing threshold.
+    #[schema(value_type = String, format = DateTime)]
+    pub ends_at: DateTime<FixedOffset>,
+}
+
+/// How an option keeps the request's Available bounds: `none`, by itself; `capped`, the delivery
+/// guard capped (or, for a lower bound, raised) the heat pump's power in `shaped_isps`, which
+/// spreads the recovery over more ISPs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Shaping {
+    None,
+    Capped,
+}
+
+/// How an option's price is made up (SEK): price = margin + max(0, household_cost +
+/// borrowed_heat + comfort + co2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PriceComponents {
     /// The aggregator's margin on the delivered kWh.
     pub margin_sek: f64,
     /// The household's extra electricity cost over the horizon (negative: it saves).
     pub household_cost_sek: f64,
+    /// The value of the heat still borrowed at the horizon's end (`end_state.restore_cost_sek`).
+    pub borrowed_heat_sek: f64,
     /// The compensation for extra discomfort.
     pub comfort_sek: f64,
     /// The value of the extra CO₂.
@@ -306,7 +362,9 @@ pub struct OfferOption {
     /// compensation (see `price_components`).
     pub price: f64,
     pub min_activation_factor: f64,
-    /// Offered power deviation per requested ISP (W).
+    /// Offered power deviation (W) per ISP the option changes: every requested ISP, and every
+    /// other ISP of the day from its first change on (its pre-heating, its recovery) whose
+    /// deviation from the D-prognosis exceeds `listed_deviation_w` per building.
     pub isps: Vec<Isp>,
     pub tradeoffs: Tradeoffs,
     /// The share of the building's comfort band the delivery guard let this option use (1: all
@@ -315,7 +373,7 @@ pub struct OfferOption {
     pub band_share: Option<f64>,
     /// Hours the delivery guard pre-heated house and tank before the first requested ISP (0:
     /// none): compressor and circulation pump at full while the house is below the band's upper
-    /// edge. The energy it takes is in `profile` and `tradeoffs`, not in `isps`.
+    /// edge (inside the request's Available bounds). Its ISPs are in `isps`.
     pub preheat_hours: f64,
     pub price_components: PriceComponents,
     /// On a congestion point with several buildings: each building's part (empty for one).
@@ -323,6 +381,11 @@ pub struct OfferOption {
     /// What the house does per ISP with this option and without requests (what
     /// `/v1/flex-offers/{id}/plot.svg` draws); null on offers made before profiles were kept.
     pub profile: Option<OptionProfile>,
+    /// What the option changes after the period's end (null: nothing above the threshold).
+    pub after_period: Option<AfterPeriod>,
+    pub shaping: Shaping,
+    /// The Available ISPs in which the delivery guard shaped the power.
+    pub shaped_isps: Vec<i64>,
 }
 
 /// Per ISP of the option's horizon, from the day's first ISP (the horizon runs past the last
@@ -459,11 +522,27 @@ same_fields!(domain::Tradeoffs => Tradeoffs {
     min_indoor_c, baseline_min_indoor_c, delta_discomfort_kh, delta_energy_window_kwh,
     delta_energy_horizon_kwh, delta_cost_sek, delta_co2_kg, requested_isps, delivered_isps,
     delivered_share, horizon_hours, window_energy_kwh, prognosis_window_energy_kwh, delivered_kwh,
-    guard_interventions
+    guard_interventions;
+    into: end_state
 });
+same_fields!(domain::EndState => EndState {
+    delta_indoor_k, delta_tank_k, delta_stored_heat_kwh, settled, valued_heat_kwh, cop,
+    restore_electricity_kwh,
+    restore_cost_sek, restore_co2_kg
+});
+same_fields!(domain::AfterPeriod => AfterPeriod { energy_kwh, peak_w, ends_at });
 same_fields!(domain::PriceComponents => PriceComponents {
-    margin_sek, household_cost_sek, comfort_sek, co2_sek
+    margin_sek, household_cost_sek, borrowed_heat_sek, comfort_sek, co2_sek
 });
+
+impl From<domain::Shaping> for Shaping {
+    fn from(s: domain::Shaping) -> Self {
+        match s {
+            domain::Shaping::None => Self::None,
+            domain::Shaping::Capped => Self::Capped,
+        }
+    }
+}
 same_fields!(domain::OptionPart => OptionPart {
     building_id, d_prognosis_id, price;
     into: tradeoffs;
@@ -508,10 +587,11 @@ same_fields!(domain::FlexOrder => FlexOrder {
     lists: isps
 });
 same_fields!(domain::OfferOption => OfferOption {
-    option_reference, policy, price, min_activation_factor, band_share, preheat_hours;
-    into: tradeoffs, price_components;
+    option_reference, policy, price, min_activation_factor, band_share, preheat_hours,
+    shaped_isps;
+    into: tradeoffs, price_components, shaping;
     lists: isps, parts;
-    options: profile
+    options: profile, after_period
 });
 same_fields!(domain::OptionProfile => OptionProfile {
     energy_kwh, indoor_c, baseline_energy_kwh, baseline_indoor_c, comfort_min_c, comfort_max_c

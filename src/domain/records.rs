@@ -198,6 +198,61 @@ pub struct Tradeoffs {
     /// Control steps whose action the delivery guard changed.
     #[serde(default)]
     pub guard_interventions: usize,
+    /// Where the horizon ends against the run without requests, and the value of the heat still
+    /// borrowed there (already in `delta_cost_sek` and `delta_co2_kg`).
+    #[serde(default)]
+    pub end_state: EndState,
+}
+
+/// The state an option leaves the house in at its horizon's end, against the same policy's run
+/// without requests, and what restoring it takes. Temperatures and stored heat are averaged over
+/// the horizon's last `prognosis_averaging_s` (a cycling compressor keeps two runs' instantaneous
+/// tank temperatures out of phase).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EndState {
+    pub delta_indoor_k: f64,
+    pub delta_tank_k: f64,
+    /// C·ΔT_indoor + C_tank·ΔT_tank (kWh of heat; negative: heat borrowed from the house).
+    pub delta_stored_heat_kwh: f64,
+    /// Whether the difference had fallen within the tolerance (the horizon ended there), or the
+    /// horizon reached its maximum first.
+    pub settled: bool,
+    /// The stored heat's difference at the horizon's last instant (kWh): what is valued, since it
+    /// pairs with the electricity metered up to that instant (a tank charged just before the end
+    /// has cost electricity its heat returns).
+    #[serde(default)]
+    pub valued_heat_kwh: f64,
+    /// The COP the heat is restored at: the run without requests' over the horizon.
+    pub cop: f64,
+    /// Electricity the household spends restoring the borrowed heat, −ΔQ / COP (kWh; negative:
+    /// stored heat it will not have to buy).
+    pub restore_electricity_kwh: f64,
+    /// That electricity at the mean price and CO₂ intensity of the 24 h after the horizon.
+    pub restore_cost_sek: f64,
+    pub restore_co2_kg: f64,
+}
+
+/// What an option changes after the period's end, which a FlexOffer for the day cannot carry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AfterPeriod {
+    /// Net electric energy of the deviations from the period's end to the horizon's (kWh).
+    pub energy_kwh: f64,
+    /// The largest deviation there (W, signed; positive: more consumption).
+    pub peak_w: i64,
+    /// The end of the last ISP whose deviation exceeds the listing threshold.
+    pub ends_at: DateTime<FixedOffset>,
+}
+
+/// How an option keeps the request's Available bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Shaping {
+    /// It kept them without the guard acting on an Available ISP.
+    #[default]
+    None,
+    /// The delivery guard capped (or, for a lower bound, raised) the heat pump's power in
+    /// Available ISPs, which spreads the recovery over more ISPs.
+    Capped,
 }
 
 /// How an option's price is made up (SEK): the aggregator's margin on the delivered kWh, plus the
@@ -206,7 +261,11 @@ pub struct Tradeoffs {
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct PriceComponents {
     pub margin_sek: f64,
+    /// The extra electricity cost over the horizon.
     pub household_cost_sek: f64,
+    /// The value of the heat still borrowed at the horizon's end (`EndState::restore_cost_sek`).
+    #[serde(default)]
+    pub borrowed_heat_sek: f64,
     pub comfort_sek: f64,
     pub co2_sek: f64,
 }
@@ -238,6 +297,14 @@ pub struct OfferOption {
     /// profiles were kept have none).
     #[serde(default)]
     pub profile: Option<OptionProfile>,
+    /// What the option changes after the period's end (none: nothing above the threshold).
+    #[serde(default)]
+    pub after_period: Option<AfterPeriod>,
+    /// How it keeps the request's Available bounds, and the ISPs where the guard shaped it.
+    #[serde(default)]
+    pub shaping: Shaping,
+    #[serde(default)]
+    pub shaped_isps: Vec<i64>,
 }
 
 /// What the house does per ISP of an option's horizon (from the day's first ISP): with the option,
@@ -423,6 +490,9 @@ mod tests {
             price_components: PriceComponents::default(),
             parts: Vec::new(),
             profile: None,
+            after_period: None,
+            shaping: Shaping::None,
+            shaped_isps: Vec::new(),
         }
     }
 

@@ -104,6 +104,12 @@ impl IspDay {
         calendar::instant_of(sim_s) + chrono::Duration::days(self.shift_days)
     }
 
+    /// The simulation time of a real instant on this day's twin (the inverse of
+    /// [`IspDay::instant_of`]).
+    pub fn sim_s_of(&self, instant: chrono::DateTime<chrono::Utc>) -> i64 {
+        calendar::seconds_of(instant) - self.shift_days * 86_400
+    }
+
     /// Number of ISPs in the day (92/96/100 quarter-hours around DST changes).
     pub fn count(&self) -> usize {
         ((self.end_s - self.start_s) / self.isp_s) as usize

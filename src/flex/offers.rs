@@ -1,10 +1,15 @@
 //! From a FlexRequest to offer options. The building's policy answers the requested ISPs on the
 //! twin inside the delivery guard, once for each share of the comfort band the guard may use, for
-//! a request to consume less once for each pre-heating time (and once without the guard); each
-//! option carries the power it delivers per requested ISP against the D-prognosis,
-//! its trade-offs against the policy's own run without requests, and a price. Options that
-//! deliver too few of the requested ISPs are not offered. Buildings on one congestion point answer
-//! with their share of the bounds and their options are summed. Rules: `docs/api.md`.
+//! a request to consume less once for each pre-heating time (and once without the guard); the
+//! guard holds the requested bounds on the requested ISPs and the request's available bounds on
+//! the ISPs the option changes around them (its pre-heating and its recovery). Each option lists
+//! every ISP of the day it changes by more than a threshold with its deviation from the
+//! D-prognosis, reports what it changes after the day, carries its trade-offs against the
+//! policy's own run without requests over a horizon that runs until the heat it borrowed from the
+//! house is back (what is still borrowed is valued), and a price. Options that deliver too few
+//! of the requested ISPs, or break an available bound, are not offered. Buildings on one
+//! congestion point answer with their share of the bounds and their options are summed. Rules:
+//! `docs/api.md`.
 
 use heatflex_env::GuardSettings;
 use heatflex_env::flex::CongestedPtu;
@@ -12,8 +17,8 @@ use heatflex_house::full_speed_electric_power_w;
 use serde::{Deserialize, Serialize};
 
 use crate::domain::IspDay;
-use crate::domain::records::{OptionProfile, PriceComponents, Tradeoffs};
-use crate::flex::twin::{GuardPlan, Twin, TwinRun, TwinSettings};
+use crate::domain::records::{EndState, OptionProfile, PriceComponents, Tradeoffs};
+use crate::flex::twin::{EndDifference, GuardPlan, RunHorizon, Twin, TwinRun, TwinSettings};
 
 /// How an option is priced (documented in `docs/api.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -36,7 +41,7 @@ impl Default for Pricing {
     }
 }
 
-/// Which options an offer holds.
+/// Which options an offer holds, and which ISPs they list.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OfferSettings {
     /// One guarded option per share of the household's comfort band the guard may use to deliver:
@@ -51,6 +56,10 @@ pub struct OfferSettings {
     /// many hours before the first requested ISP (house to the band's upper edge, tank hot) and
     /// then using the whole band (0: no such option).
     pub preheat_hours: [f64; 2],
+    /// An ISP besides the requested ones is listed in an option (pre-heating, recovery) when the
+    /// option's deviation from the D-prognosis there is larger than this, per building (W): below
+    /// it is the twin's rounding, not a change a DSO would see.
+    pub listed_deviation_w: f64,
 }
 
 impl Default for OfferSettings {
@@ -60,6 +69,7 @@ impl Default for OfferSettings {
             min_delivered_share: 0.8,
             offer_unguarded: true,
             preheat_hours: [1.0, 2.0],
+            listed_deviation_w: 50.0,
         }
     }
 }
@@ -73,11 +83,42 @@ pub struct OptionRules {
     pub guard: GuardSettings,
 }
 
-/// One requested ISP of the day (1-based number) with its bounds (W, deviation from the
-/// D-prognosis, positive = more consumption).
+/// One ISP of the day (1-based number) with its bounds (W, deviation from the D-prognosis,
+/// positive = more consumption): a requested one, or an available one.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RequestedIsp {
     pub number: usize,
+    pub min_power_w: f64,
+    pub max_power_w: f64,
+}
+
+/// The ISPs a FlexRequest lists, by disposition, each list in order of ISP.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RequestBounds {
+    pub requested: Vec<RequestedIsp>,
+    pub available: Vec<RequestedIsp>,
+}
+
+impl RequestBounds {
+    /// The first requested ISP's index (from the day's first ISP, 0-based).
+    pub fn first_requested(&self) -> usize {
+        self.requested.iter().map(|r| r.number).min().unwrap_or(1) - 1
+    }
+}
+
+/// What an option changes after the period's end (simulation seconds for the end).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AfterPeriod {
+    pub energy_kwh: f64,
+    pub peak_w: i64,
+    pub ends_s: i64,
+}
+
+/// An Available ISP whose bounds an option's deviation breaks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Breach {
+    pub number: usize,
+    pub deviation_w: i64,
     pub min_power_w: f64,
     pub max_power_w: f64,
 }
@@ -90,10 +131,20 @@ pub struct ComputedOption {
     pub band_share: Option<f64>,
     /// Hours the guard pre-heated before the first requested ISP (0: none).
     pub preheat_hours: f64,
-    /// Deviation from the D-prognosis per requested ISP (kWh).
+    /// Deviation from the D-prognosis per ISP of the horizon from the day's first (kWh; after the
+    /// day, where no D-prognosis reaches, from the run without requests).
     pub deviation_kwh: Vec<f64>,
-    /// Offered power per requested ISP: (ISP number, W).
+    /// The first ISP (index) the option changes: its first requested ISP or its pre-heating's
+    /// first; before it the option is the run the house makes without an order.
+    pub first_changed: usize,
+    /// The listing threshold this option was listed with (kWh per ISP).
+    pub listed_deviation_kwh: f64,
+    /// Offered power per listed ISP of the day: (ISP number, W).
     pub isps: Vec<(usize, i64)>,
+    /// What it changes after the day.
+    pub after_period: Option<AfterPeriod>,
+    /// Available ISPs (numbers) in which the guard shaped the power to keep their bounds.
+    pub shaped_isps: Vec<usize>,
     pub tradeoffs: Tradeoffs,
     pub price_sek: f64,
     pub price_components: PriceComponents,
@@ -101,18 +152,41 @@ pub struct ComputedOption {
     pub profile: OptionProfile,
 }
 
-/// The end of the horizon: the rebound window after the last requested ISP, at least the day's
-/// end, at most the end of the data.
+/// The end of the horizon's shortest form: the rebound window after the last requested ISP, at
+/// least the day's end, at most the end of the data.
 pub fn horizon_end(day: &IspDay, requested: &[RequestedIsp], settings: &TwinSettings) -> i64 {
+    let last_end = last_requested_end(day, requested);
+    (last_end + settings.rebound_s)
+        .max(day.end_s)
+        .min(heatflex_house::calendar::SECONDS)
+}
+
+/// How far the options' runs may go: from [`horizon_end`] on until the borrowed heat is back,
+/// `max_horizon_s` after the last requested ISP at most.
+pub fn run_horizon(
+    day: &IspDay,
+    requested: &[RequestedIsp],
+    settings: &TwinSettings,
+) -> RunHorizon {
+    let min_end_s = horizon_end(day, requested, settings);
+    let max_end_s = (last_requested_end(day, requested) + settings.max_horizon_s)
+        .min(heatflex_house::calendar::SECONDS)
+        .max(min_end_s);
+    RunHorizon {
+        min_end_s,
+        max_end_s,
+        averaging_s: settings.prognosis_averaging_s,
+        tolerance_j: settings.stored_heat_tolerance_kwh * 3.6e6,
+    }
+}
+
+fn last_requested_end(day: &IspDay, requested: &[RequestedIsp]) -> i64 {
     let last = requested
         .iter()
         .map(|r| r.number)
         .max()
         .unwrap_or(day.count());
-    let last_end = day.isp_start_s(last) + day.isp_s;
-    (last_end + settings.rebound_s)
-        .max(day.end_s)
-        .min(heatflex_house::calendar::SECONDS)
+    day.isp_start_s(last) + day.isp_s
 }
 
 /// Energy of the ISPs of the requested window (first to last requested ISP).
@@ -124,28 +198,30 @@ fn window_energy(isp_energy_kwh: &[f64], requested: &[RequestedIsp]) -> f64 {
         .sum()
 }
 
-/// Requested ISPs delivered inside their bounds, and the flexibility they deliver (kWh).
-fn delivery(requested: &[RequestedIsp], deviation_kwh: &[f64], hours: f64) -> (usize, f64) {
+/// Whether a deviation (kWh) lies inside an ISP's bounds.
+fn inside(isp: &RequestedIsp, deviation_kwh: f64, hours: f64) -> bool {
     let tolerance = 1e-9;
+    (isp.min_power_w * hours / 1000.0 - tolerance..=isp.max_power_w * hours / 1000.0 + tolerance)
+        .contains(&deviation_kwh)
+}
+
+/// Requested ISPs delivered inside their bounds, and the flexibility they deliver (kWh).
+/// `deviation_kwh` runs over the ISPs of the horizon.
+fn delivery(requested: &[RequestedIsp], deviation_kwh: &[f64], hours: f64) -> (usize, f64) {
     requested
         .iter()
-        .zip(deviation_kwh)
-        .filter(|(r, d)| {
-            (r.min_power_w * hours / 1000.0 - tolerance
-                ..=r.max_power_w * hours / 1000.0 + tolerance)
-                .contains(*d)
-        })
+        .map(|r| (r, deviation_kwh.get(r.number - 1).copied().unwrap_or(0.0)))
+        .filter(|(r, d)| inside(r, *d, hours))
         .fold((0, 0.0), |(n, kwh), (_, d)| (n + 1, kwh + d.abs()))
 }
 
-/// The requested range of each requested ISP as absolute energy (kWh) around the forecast.
-fn energy_bounds(
-    requested: &[RequestedIsp],
+/// The range of each ISP as absolute energy (kWh) around the forecast.
+fn energy_bounds<'a>(
+    isps: impl IntoIterator<Item = &'a RequestedIsp>,
     forecast_kwh: &[f64],
     hours: f64,
 ) -> Vec<CongestedPtu> {
-    requested
-        .iter()
+    isps.into_iter()
         .map(|r| {
             let f = forecast_kwh[r.number - 1];
             CongestedPtu {
@@ -168,38 +244,166 @@ pub(crate) fn guard_for_share(guard: &GuardSettings, share: f64) -> GuardSetting
 }
 
 /// The price of an option (SEK, 4 decimals) with its parts: the margin on the delivered kWh
-/// plus the household's compensation when positive, so an option that delivers is never free.
+/// plus the household's compensation (its extra electricity over the horizon, the heat still
+/// borrowed at its end, discomfort and CO₂) when positive, so an option that delivers is never
+/// free.
 pub fn price(tradeoffs: &Tradeoffs, pricing: &Pricing) -> (f64, PriceComponents) {
+    let borrowed = tradeoffs.end_state.restore_cost_sek;
     let components = PriceComponents {
         margin_sek: pricing.margin_sek_per_kwh * tradeoffs.delivered_kwh,
-        household_cost_sek: tradeoffs.delta_cost_sek,
+        household_cost_sek: tradeoffs.delta_cost_sek - borrowed,
+        borrowed_heat_sek: borrowed,
         comfort_sek: pricing.discomfort_sek_per_kh * tradeoffs.delta_discomfort_kh,
         co2_sek: pricing.co2_sek_per_kg * tradeoffs.delta_co2_kg,
     };
-    let compensation = components.household_cost_sek + components.comfort_sek + components.co2_sek;
+    let compensation = components.household_cost_sek
+        + components.borrowed_heat_sek
+        + components.comfort_sek
+        + components.co2_sek;
     let total = components.margin_sek + compensation.max(0.0);
     ((total * 10_000.0).round() / 10_000.0, components)
 }
 
+/// The state an option leaves the house in at the horizon's end and what restoring it costs:
+/// the heat still borrowed over the COP the run without requests realised over the horizon, at
+/// the mean price and CO₂ intensity of the 24 hours after it.
+fn end_state(
+    twin: &Twin<'_>,
+    end: &EndDifference,
+    baseline: &TwinRun,
+    tolerance_j: f64,
+) -> EndState {
+    let cop = if baseline.kpis.seasonal_cop > 0.0 {
+        baseline.kpis.seasonal_cop
+    } else {
+        // A horizon without heating: the compressor's COP at full speed with the tank as it ends.
+        let tank_c = baseline.step_states.last().map_or(40.0, |s| s.1);
+        twin.params.hp_heating_capacity_w / full_speed_electric_power_w(&twin.params, tank_c)
+    };
+    let restore_kwh = -end.stored_heat_at_end_j / 3.6e6 / cop;
+    let (price, co2) = mean_signals(twin, baseline.horizon.end_s);
+    EndState {
+        delta_indoor_k: end.indoor_k,
+        delta_tank_k: end.tank_k,
+        delta_stored_heat_kwh: end.stored_heat_j / 3.6e6,
+        settled: end.stored_heat_j.abs() <= tolerance_j,
+        valued_heat_kwh: end.stored_heat_at_end_j / 3.6e6,
+        cop,
+        restore_electricity_kwh: restore_kwh,
+        restore_cost_sek: restore_kwh * price,
+        restore_co2_kg: restore_kwh * co2 / 1000.0,
+    }
+}
+
+/// How long after the horizon's end the prices and CO₂ intensities run that value the heat an
+/// option still owes (s): the next day, when a policy that holds its setpoint repays it.
+pub const RESTORE_SIGNALS_S: i64 = 24 * 3600;
+
+/// The mean price (SEK/kWh) and CO₂ intensity (g/kWh) of the [`RESTORE_SIGNALS_S`] from
+/// `start_s`, of the twin's day signals (hours past the data's end are left out).
+fn mean_signals(twin: &Twin<'_>, start_s: i64) -> (f64, f64) {
+    let hours: Vec<f64> = (0..RESTORE_SIGNALS_S / 3600)
+        .map(|h| (start_s + h * 3600 + 1800) as f64)
+        .filter(|t| *t < heatflex_house::calendar::SECONDS as f64)
+        .collect();
+    if hours.is_empty() {
+        let t = (heatflex_house::calendar::SECONDS - 1800) as f64;
+        return (
+            twin.signals.price_sek_per_kwh(t),
+            twin.signals.co2_g_per_kwh(t),
+        );
+    }
+    let n = hours.len() as f64;
+    (
+        hours
+            .iter()
+            .map(|t| twin.signals.price_sek_per_kwh(*t))
+            .sum::<f64>()
+            / n,
+        hours
+            .iter()
+            .map(|t| twin.signals.co2_g_per_kwh(*t))
+            .sum::<f64>()
+            / n,
+    )
+}
+
+/// What an option's deviations offer: every requested ISP, and every other ISP of the day from
+/// `first_changed` on whose deviation is larger than `threshold_kwh` (ISP number, W); and what
+/// the deviations after the day's `day_isps` ISPs add up to.
+fn offered(
+    deviation_kwh: &[f64],
+    requested: &[RequestedIsp],
+    first_changed: usize,
+    day: &IspDay,
+    threshold_kwh: f64,
+) -> (Vec<(usize, i64)>, Option<AfterPeriod>) {
+    let hours = day.isp_s as f64 / 3600.0;
+    let watts = |kwh: f64| (kwh * 1000.0 / hours).round() as i64;
+    let day_isps = day.count().min(deviation_kwh.len());
+    let listed = (first_changed..day_isps)
+        .filter(|&k| {
+            requested.iter().any(|r| r.number == k + 1) || deviation_kwh[k].abs() > threshold_kwh
+        })
+        .map(|k| (k + 1, watts(deviation_kwh[k])))
+        .collect();
+    let after = &deviation_kwh[day_isps..];
+    let last = after.iter().rposition(|d| d.abs() > threshold_kwh);
+    let after_period = last.map(|last| AfterPeriod {
+        energy_kwh: after.iter().sum(),
+        peak_w: watts(
+            after
+                .iter()
+                .copied()
+                .max_by(|a, b| a.abs().total_cmp(&b.abs()))
+                .unwrap_or(0.0),
+        ),
+        ends_s: day.end_s + (last as i64 + 1) * day.isp_s,
+    });
+    (listed, after_period)
+}
+
+/// The first listed ISP that is Available in the request and whose deviation lies outside its
+/// bounds.
+pub fn breach(option: &ComputedOption, available: &[RequestedIsp], hours: f64) -> Option<Breach> {
+    option.isps.iter().find_map(|&(number, w)| {
+        let isp = available.iter().find(|a| a.number == number)?;
+        let d = option.deviation_kwh[number - 1];
+        (!inside(isp, d, hours)).then_some(Breach {
+            number,
+            deviation_w: w,
+            min_power_w: isp.min_power_w,
+            max_power_w: isp.max_power_w,
+        })
+    })
+}
+
 /// An option from a run of the twin, against the D-prognosis (`forecast_kwh` per ISP of the
-/// horizon) and the policy's run without requests.
+/// horizon) and the policy's run without requests over the same horizon.
+#[allow(clippy::too_many_arguments)]
 fn option_of(
     twin: &Twin<'_>,
     run: &TwinRun,
+    end: &EndDifference,
     baseline: &TwinRun,
     forecast_kwh: &[f64],
-    requested: &[RequestedIsp],
+    bounds: &RequestBounds,
     guard: OptionGuard,
     rules: &OptionRules,
 ) -> ComputedOption {
     let day = twin.day;
+    let requested = &bounds.requested;
     let hours = day.isp_s as f64 / 3600.0;
-    let deviation_kwh: Vec<f64> = requested
+    let deviation_kwh: Vec<f64> = run
+        .isp_energy_kwh
         .iter()
-        .map(|r| run.isp_energy_kwh[r.number - 1] - forecast_kwh[r.number - 1])
+        .zip(forecast_kwh)
+        .map(|(e, f)| e - f)
         .collect();
     let (delivered, delivered_kwh) = delivery(requested, &deviation_kwh, hours);
     let (a, b) = (&run.kpis, &baseline.kpis);
+    let tolerance_j = rules.twin.stored_heat_tolerance_kwh * 3.6e6;
+    let end_state = end_state(twin, end, baseline, tolerance_j);
     let tradeoffs = Tradeoffs {
         delta_mean_indoor_k: a.indoor_mean_c - b.indoor_mean_c,
         delta_avg_setpoint_deviation_k: a.avg_setpoint_deviation_k - b.avg_setpoint_deviation_k,
@@ -211,8 +415,8 @@ fn option_of(
         delta_energy_window_kwh: window_energy(&run.isp_energy_kwh, requested)
             - window_energy(&baseline.isp_energy_kwh, requested),
         delta_energy_horizon_kwh: a.total_electricity_kwh - b.total_electricity_kwh,
-        delta_cost_sek: a.total_cost_sek - b.total_cost_sek,
-        delta_co2_kg: a.co2_kg - b.co2_kg,
+        delta_cost_sek: a.total_cost_sek - b.total_cost_sek + end_state.restore_cost_sek,
+        delta_co2_kg: a.co2_kg - b.co2_kg + end_state.restore_co2_kg,
         requested_isps: requested.len(),
         delivered_isps: delivered,
         delivered_share: share(delivered, requested.len()),
@@ -221,14 +425,34 @@ fn option_of(
         prognosis_window_energy_kwh: window_energy(forecast_kwh, requested),
         delivered_kwh,
         guard_interventions: run.guard_interventions,
+        end_state,
     };
     let (price_sek, price_components) = price(&tradeoffs, &rules.pricing);
+    let first_changed = guard.first_changed(bounds, &day);
+    let listed_deviation_kwh = rules.offers.listed_deviation_w * hours / 1000.0;
+    let (isps, after_period) = offered(
+        &deviation_kwh,
+        requested,
+        first_changed,
+        &day,
+        listed_deviation_kwh,
+    );
+    let shaped_isps = run
+        .guard_isps
+        .iter()
+        .map(|k| k + 1)
+        .filter(|n| bounds.available.iter().any(|a| a.number == *n))
+        .collect();
     ComputedOption {
         policy: twin.controller.clone(),
         band_share: guard.band_share,
         preheat_hours: guard.preheat_hours,
-        isps: power_of(requested, &deviation_kwh, hours),
         deviation_kwh,
+        first_changed,
+        listed_deviation_kwh,
+        isps,
+        after_period,
+        shaped_isps,
         tradeoffs,
         price_sek,
         price_components,
@@ -252,14 +476,6 @@ fn share(part: usize, whole: usize) -> f64 {
     }
 }
 
-fn power_of(requested: &[RequestedIsp], deviation_kwh: &[f64], hours: f64) -> Vec<(usize, i64)> {
-    requested
-        .iter()
-        .zip(deviation_kwh)
-        .map(|(r, d)| (r.number, (d * 1000.0 / hours).round() as i64))
-        .collect()
-}
-
 /// How the delivery guard runs one option.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct OptionGuard {
@@ -269,20 +485,30 @@ struct OptionGuard {
     preheat_hours: f64,
 }
 
+impl OptionGuard {
+    /// The first ISP (index) this option changes: its pre-heating's first, else the first
+    /// requested.
+    fn first_changed(&self, bounds: &RequestBounds, day: &IspDay) -> usize {
+        let lead = (self.preheat_hours * 3600.0 / day.isp_s as f64).ceil() as usize;
+        bounds.first_requested().saturating_sub(lead)
+    }
+}
+
 impl OfferSettings {
     /// The settings for one FlexRequest (all its buildings' shares): pre-heating only when its
-    /// first requested ISP asks to consume less.
-    pub fn for_request(&self, requested: &[RequestedIsp]) -> Self {
-        let first_asks_less = requested
-            .iter()
-            .min_by_key(|r| r.number)
-            .is_some_and(|r| r.max_power_w < 0.0);
+    /// first requested ISP asks to consume less, and only as long as there is time for it before
+    /// that ISP from `earliest_s` (simulation seconds) on, when an order could first be
+    /// dispatched.
+    pub fn for_request(&self, requested: &[RequestedIsp], day: &IspDay, earliest_s: i64) -> Self {
+        let first = requested.iter().min_by_key(|r| r.number);
+        let first_asks_less = first.is_some_and(|r| r.max_power_w < 0.0);
+        let first_start_s = first.map_or(day.start_s, |r| day.isp_start_s(r.number));
+        let preheat_hours = self.preheat_hours.map(|h| {
+            let fits = first_start_s as f64 - h * 3600.0 >= earliest_s as f64;
+            if first_asks_less && fits { h } else { 0.0 }
+        });
         Self {
-            preheat_hours: if first_asks_less {
-                self.preheat_hours
-            } else {
-                [0.0; 2]
-            },
+            preheat_hours,
             ..*self
         }
     }
@@ -310,54 +536,75 @@ fn option_guards(settings: &OfferSettings) -> Vec<OptionGuard> {
     shares.chain(preheats).chain(unguarded).collect()
 }
 
-/// Every candidate option of the twin's policy for `requested` against `prognosis_kwh` (energy
-/// per ISP of the day; the policy's own run fills the rebound window): one per share of the
-/// comfort band, one per pre-heating time, then the policy without the guard
-/// ([`option_guards`]). Not yet filtered by what they deliver.
+/// Every candidate option of the twin's policy for `bounds` against `prognosis_kwh` (energy per
+/// ISP of the day; the policy's own run fills the horizon after it): one per share of the comfort
+/// band, one per pre-heating time, then the policy without the guard ([`option_guards`]). Each
+/// guard holds the requested bounds on the requested ISPs and the available bounds on every
+/// available ISP from the option's first change on. Not yet filtered by what they deliver.
 pub fn compute_options(
     twin: &Twin<'_>,
-    requested: &[RequestedIsp],
+    bounds: &RequestBounds,
     prognosis_kwh: &[f64],
     rules: &OptionRules,
 ) -> anyhow::Result<Vec<ComputedOption>> {
     let day = twin.day;
-    let end = horizon_end(&day, requested, &rules.twin);
-    let baseline = twin.baseline(end)?;
-    let mut forecast = baseline.isp_energy_kwh.clone();
+    let horizon = run_horizon(&day, &bounds.requested, &rules.twin);
+    let mut forecast = twin.baseline(horizon.max_end_s)?.isp_energy_kwh;
     forecast[..prognosis_kwh.len()].copy_from_slice(prognosis_kwh);
     let hours = day.isp_s as f64 / 3600.0;
     // The policy sees the request as it was made; the guard holds the same range.
-    let congested = energy_bounds(requested, &forecast, hours);
+    let congested = energy_bounds(&bounds.requested, &forecast, hours);
     let guards = option_guards(&rules.offers);
     let plans: Vec<Option<GuardPlan>> = guards
         .iter()
         .map(|g| {
-            g.band_share.map(|share| GuardPlan {
-                settings: GuardSettings {
-                    preheat_s: g.preheat_hours * 3600.0,
-                    ..guard_for_share(&rules.guard, share)
-                },
-                targets: congested.clone(),
+            g.band_share.map(|share| {
+                let first_changed = g.first_changed(bounds, &day);
+                let available = bounds.available.iter().filter(|a| a.number > first_changed);
+                GuardPlan {
+                    settings: GuardSettings {
+                        preheat_s: g.preheat_hours * 3600.0,
+                        ..guard_for_share(&rules.guard, share)
+                    },
+                    targets: congested.clone(),
+                    available: energy_bounds(available, &forecast, hours),
+                    household_band_c: (rules.guard.comfort_min_c, rules.guard.comfort_max_c),
+                }
             })
         })
         .collect();
-    let runs = twin.option_runs(end, &congested, &forecast, &plans)?;
+    let runs = twin.option_runs(&horizon, &congested, &forecast, &plans)?;
     Ok(guards
         .into_iter()
-        .zip(runs)
-        .map(|(guard, run)| option_of(twin, &run, &baseline, &forecast, requested, guard, rules))
+        .zip(runs.options.iter().zip(&runs.ends))
+        .map(|(guard, (run, end))| {
+            option_of(
+                twin,
+                run,
+                end,
+                &runs.baseline,
+                &forecast,
+                bounds,
+                guard,
+                rules,
+            )
+        })
         .collect())
 }
 
 /// The options worth offering: those delivering at least the configured share of the requested
-/// ISPs, without repeats (two guards that answered with the same powers: the cheaper stays), or
-/// why there are none.
+/// ISPs and keeping every Available ISP they list inside its bounds, without repeats (two guards
+/// that answered with the same powers: the cheaper stays), or why there are none.
 /// `option_of` finds the computed option in a candidate.
 pub fn qualifying<T>(
     candidates: Vec<T>,
     option_of: impl Fn(&T) -> &ComputedOption,
     settings: &OfferSettings,
+    available: &[RequestedIsp],
+    hours: f64,
 ) -> Result<Vec<T>, String> {
+    let delivers =
+        |o: &ComputedOption| o.tradeoffs.delivered_share + 1e-9 >= settings.min_delivered_share;
     let best = candidates
         .iter()
         .map(&option_of)
@@ -367,10 +614,15 @@ pub fn qualifying<T>(
                 .total_cmp(&b.tradeoffs.delivered_share)
         })
         .map(|o| (o.tradeoffs.delivered_isps, o.tradeoffs.requested_isps));
+    let mut first_breach = None;
     let mut kept: Vec<T> = Vec::new();
     for candidate in candidates {
         let option = option_of(&candidate);
-        if option.tradeoffs.delivered_share + 1e-9 < settings.min_delivered_share {
+        if !delivers(option) {
+            continue;
+        }
+        if let Some(b) = breach(option, available, hours) {
+            first_breach.get_or_insert(b);
             continue;
         }
         // The DSO sees the powers and the price: of two options with the same powers only the
@@ -382,6 +634,18 @@ pub fn qualifying<T>(
         }
     }
     if kept.is_empty() {
+        if let Some(b) = first_breach {
+            return Err(format!(
+                "every option that delivers at least {:.0} % of the requested ISPs breaks an \
+                 Available bound: ISP {} deviates {:+} W from the D-prognosis, outside its bounds \
+                 {}..{} W",
+                settings.min_delivered_share * 100.0,
+                b.number,
+                b.deviation_w,
+                b.min_power_w,
+                b.max_power_w
+            ));
+        }
         let (delivered, requested) = best.unwrap_or((0, 0));
         return Err(format!(
             "no option delivers at least {:.0} % of the {requested} requested ISPs inside their \
@@ -440,17 +704,25 @@ pub fn full_power_w(params: &heatflex_house::HouseParams) -> f64 {
 
 /// The option of a congestion point from the same option of each of its buildings: powers,
 /// energies, costs and delivered kWh add up; temperatures are the buildings' means (the lowest for
-/// the minimum); delivery is judged again on the sum against the whole request.
+/// the minimum); delivery, the listed ISPs and what happens after the day are judged again on the
+/// sum against the whole request (the listing threshold is the buildings' together).
 pub fn aggregate(
     parts: &[&ComputedOption],
     requested: &[RequestedIsp],
-    hours: f64,
+    day: &IspDay,
     pricing: &Pricing,
 ) -> ComputedOption {
     let first = parts[0];
     let n = parts.len() as f64;
-    let deviation_kwh: Vec<f64> = (0..requested.len())
-        .map(|i| parts.iter().map(|p| p.deviation_kwh[i]).sum())
+    let hours = day.isp_s as f64 / 3600.0;
+    let horizon_isps = parts
+        .iter()
+        .map(|p| p.deviation_kwh.len())
+        .max()
+        .unwrap_or(0);
+    // A building whose horizon ended earlier had settled: no deviation after it.
+    let deviation_kwh: Vec<f64> = (0..horizon_isps)
+        .map(|k| parts.iter().filter_map(|p| p.deviation_kwh.get(k)).sum())
         .collect();
     let (delivered, delivered_kwh) = delivery(requested, &deviation_kwh, hours);
     let sum = |f: fn(&Tradeoffs) -> f64| parts.iter().map(|p| f(&p.tradeoffs)).sum::<f64>();
@@ -459,6 +731,30 @@ pub fn aggregate(
             .iter()
             .map(|p| f(&p.tradeoffs))
             .fold(f64::INFINITY, f64::min)
+    };
+    let max = |f: fn(&Tradeoffs) -> f64| {
+        parts
+            .iter()
+            .map(|p| f(&p.tradeoffs))
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let ends =
+        |f: fn(&EndState) -> f64| parts.iter().map(|p| f(&p.tradeoffs.end_state)).sum::<f64>();
+    let restore_kwh = ends(|e| e.restore_electricity_kwh);
+    let end_state = EndState {
+        delta_indoor_k: ends(|e| e.delta_indoor_k) / n,
+        delta_tank_k: ends(|e| e.delta_tank_k) / n,
+        delta_stored_heat_kwh: ends(|e| e.delta_stored_heat_kwh),
+        settled: parts.iter().all(|p| p.tradeoffs.end_state.settled),
+        valued_heat_kwh: ends(|e| e.valued_heat_kwh),
+        cop: if restore_kwh != 0.0 {
+            -ends(|e| e.valued_heat_kwh) / restore_kwh
+        } else {
+            ends(|e| e.cop) / n
+        },
+        restore_electricity_kwh: restore_kwh,
+        restore_cost_sek: ends(|e| e.restore_cost_sek),
+        restore_co2_kg: ends(|e| e.restore_co2_kg),
     };
     let tradeoffs = Tradeoffs {
         delta_mean_indoor_k: sum(|t| t.delta_mean_indoor_k) / n,
@@ -474,19 +770,36 @@ pub fn aggregate(
         requested_isps: requested.len(),
         delivered_isps: delivered,
         delivered_share: share(delivered, requested.len()),
-        horizon_hours: first.tradeoffs.horizon_hours,
+        horizon_hours: max(|t| t.horizon_hours),
         window_energy_kwh: sum(|t| t.window_energy_kwh),
         prognosis_window_energy_kwh: sum(|t| t.prognosis_window_energy_kwh),
         delivered_kwh,
         guard_interventions: parts.iter().map(|p| p.tradeoffs.guard_interventions).sum(),
+        end_state,
     };
     let (price_sek, price_components) = price(&tradeoffs, pricing);
+    let first_changed = parts.iter().map(|p| p.first_changed).min().unwrap_or(0);
+    let listed_deviation_kwh = parts.iter().map(|p| p.listed_deviation_kwh).sum();
+    let (isps, after_period) = offered(
+        &deviation_kwh,
+        requested,
+        first_changed,
+        day,
+        listed_deviation_kwh,
+    );
+    let mut shaped_isps: Vec<usize> = parts.iter().flat_map(|p| p.shaped_isps.clone()).collect();
+    shaped_isps.sort_unstable();
+    shaped_isps.dedup();
     ComputedOption {
         policy: first.policy.clone(),
         band_share: first.band_share,
         preheat_hours: first.preheat_hours,
-        isps: power_of(requested, &deviation_kwh, hours),
         deviation_kwh,
+        first_changed,
+        listed_deviation_kwh,
+        isps,
+        after_period,
+        shaped_isps,
         tradeoffs,
         price_sek,
         price_components,
@@ -628,14 +941,17 @@ mod tests {
         assert_eq!(idle[0][0].min_power_w, -1500.0);
     }
 
-    #[test]
-    fn options_that_deliver_too_little_are_dropped_with_a_reason() {
-        let option = |delivered: usize| ComputedOption {
+    fn computed(delivered: usize) -> ComputedOption {
+        ComputedOption {
             policy: "p".into(),
             band_share: Some(1.0),
             preheat_hours: 0.0,
-            deviation_kwh: vec![],
+            deviation_kwh: vec![0.0; 4],
+            first_changed: 0,
+            listed_deviation_kwh: 0.0125,
             isps: vec![(1, delivered as i64)],
+            after_period: None,
+            shaped_isps: Vec::new(),
             tradeoffs: Tradeoffs {
                 requested_isps: 10,
                 delivered_isps: delivered,
@@ -645,9 +961,21 @@ mod tests {
             price_sek: 0.0,
             price_components: PriceComponents::default(),
             profile: OptionProfile::default(),
-        };
+        }
+    }
+
+    #[test]
+    fn options_that_deliver_too_little_are_dropped_with_a_reason() {
+        let option = computed;
         let settings = OfferSettings::default();
-        let kept = qualifying(vec![option(8), option(7), option(8)], |o| o, &settings).unwrap();
+        let kept = qualifying(
+            vec![option(8), option(7), option(8)],
+            |o| o,
+            &settings,
+            &[],
+            0.25,
+        )
+        .unwrap();
         assert_eq!(kept.len(), 1, "the repeat is dropped too");
         let priced = |delivered: usize, price_sek: f64| ComputedOption {
             price_sek,
@@ -662,6 +990,8 @@ mod tests {
             ],
             |o| o,
             &settings,
+            &[],
+            0.25,
         )
         .unwrap();
         let prices: Vec<f64> = kept.iter().map(|o| o.price_sek).collect();
@@ -670,7 +1000,7 @@ mod tests {
             [1.5, 1.0],
             "the cheaper of the same powers, in its place"
         );
-        let none = qualifying(vec![option(7)], |o| o, &settings).unwrap_err();
+        let none = qualifying(vec![option(7)], |o| o, &settings, &[], 0.25).unwrap_err();
         assert!(
             none.contains("80 %") && none.contains("delivers 7"),
             "{none}"
@@ -678,25 +1008,111 @@ mod tests {
     }
 
     #[test]
-    fn pre_heating_options_are_made_for_requests_to_consume_less_only() {
+    fn an_option_that_breaks_an_available_bound_it_lists_is_dropped_naming_isp_and_bound() {
+        let settings = OfferSettings::default();
+        let cap = RequestedIsp {
+            number: 3,
+            min_power_w: -10_000.0,
+            max_power_w: 1500.0,
+        };
+        // 0.5 kWh in a quarter-hour is 2 kW above the D-prognosis: over the 1.5 kW cap.
+        let over = ComputedOption {
+            deviation_kwh: vec![0.0, 0.0, 0.5, 0.0],
+            isps: vec![(1, -1000), (3, 2000)],
+            ..computed(10)
+        };
+        let under = ComputedOption {
+            deviation_kwh: vec![0.0, 0.0, 0.375, 0.0],
+            isps: vec![(1, -1000), (3, 1500)],
+            ..computed(10)
+        };
+        let b = breach(&over, &[cap], 0.25).unwrap();
+        assert_eq!((b.number, b.deviation_w, b.max_power_w), (3, 2000, 1500.0));
+        assert_eq!(breach(&under, &[cap], 0.25), None, "on the bound is inside");
+        let kept = qualifying(
+            vec![over.clone(), under.clone()],
+            |o| o,
+            &settings,
+            &[cap],
+            0.25,
+        )
+        .unwrap();
+        assert_eq!(kept, vec![under]);
+        let none = qualifying(vec![over], |o| o, &settings, &[cap], 0.25).unwrap_err();
+        assert!(
+            none.contains("ISP 3") && none.contains("+2000 W") && none.contains("1500"),
+            "{none}"
+        );
+    }
+
+    #[test]
+    fn every_isp_an_option_changes_is_listed_and_what_follows_the_day_is_summed() {
+        let tz = crate::domain::time::parse_time_zone("Europe/Stockholm").unwrap();
+        let day = IspDay::new("2024-01-15".parse().unwrap(), tz, 3600).unwrap();
+        let requested = [down(19), down(20)];
+        // Per ISP (kWh in an hour, so kW): noise before the change, a pre-heating at 17, the
+        // requested hours, a rebound at 21–22, small noise, then two hours past midnight.
+        let mut deviation = vec![0.3; 24];
+        deviation[16] = 1.2;
+        deviation[18] = -0.9;
+        deviation[19] = -0.01;
+        deviation[20] = 1.5;
+        deviation[21] = 0.6;
+        deviation[22] = 0.04;
+        deviation[23] = -0.04;
+        deviation.extend([0.4, -0.2, 0.01]);
+        let (isps, after) = offered(&deviation, &requested, 16, &day, 0.05);
+        assert_eq!(
+            isps,
+            vec![
+                (17, 1200),
+                (18, 300),
+                (19, -900),
+                (20, -10),
+                (21, 1500),
+                (22, 600)
+            ],
+            "from the first change on: requested always, others above 50 W"
+        );
+        let after = after.unwrap();
+        assert!((after.energy_kwh - 0.21).abs() < 1e-12);
+        assert_eq!(after.peak_w, 400);
+        assert_eq!(
+            after.ends_s,
+            day.end_s + 2 * 3600,
+            "the end of the last one above 50 W"
+        );
+        let (_, none) = offered(&deviation[..24], &requested, 16, &day, 0.05);
+        assert_eq!(none, None);
+    }
+
+    #[test]
+    fn pre_heating_options_are_made_for_requests_to_consume_less_with_time_for_them() {
+        let tz = crate::domain::time::parse_time_zone("Europe/Stockholm").unwrap();
+        let day = IspDay::new("2024-01-15".parse().unwrap(), tz, 900).unwrap();
         let settings = OfferSettings::default();
         let up = RequestedIsp {
             min_power_w: 500.0,
             max_power_w: 3000.0,
             ..down(70)
         };
-        let preheats = |requested: &[RequestedIsp]| -> Vec<f64> {
-            option_guards(&settings.for_request(requested))
+        let preheats = |requested: &[RequestedIsp], earliest_s: i64| -> Vec<f64> {
+            option_guards(&settings.for_request(requested, &day, earliest_s))
                 .iter()
                 .map(|g| g.preheat_hours)
                 .filter(|h| *h > 0.0)
                 .collect()
         };
-        assert_eq!(preheats(&[down(70), down(71)]), [1.0, 2.0]);
-        assert!(preheats(&[up]).is_empty());
+        assert_eq!(preheats(&[down(70), down(71)], day.start_s), [1.0, 2.0]);
+        assert!(preheats(&[up], day.start_s).is_empty());
         // The first requested ISP decides.
-        assert!(preheats(&[down(72), up]).is_empty());
-        let guards = option_guards(&settings.for_request(&[down(70)]));
+        assert!(preheats(&[down(72), up], day.start_s).is_empty());
+        // ISP 70 begins at 17:15: after 15:15 only the hour's pre-heating can still be made, after
+        // 16:15 none.
+        let at_16_15 = day.isp_start_s(66);
+        assert_eq!(preheats(&[down(70)], at_16_15 - 1), [1.0]);
+        assert!(preheats(&[down(70)], at_16_15 + 1).is_empty());
+        let guards = option_guards(&settings.for_request(&[down(70)], &day, day.start_s));
         assert_eq!(
             guards.len(),
             6,
@@ -705,46 +1121,77 @@ mod tests {
         assert_eq!(guards.last().unwrap().band_share, None);
     }
 
+    /// The shipped policies, the embedded data and a day's twin of the study's house.
+    struct Fixture {
+        data: heatflex_house::Dataset,
+        controllers: crate::controllers::Controllers,
+        day: IspDay,
+    }
+
+    impl Fixture {
+        fn new(date: &str) -> Self {
+            let tz = crate::domain::time::parse_time_zone("Europe/Stockholm").unwrap();
+            Self {
+                data: heatflex_house::Dataset::embedded().unwrap(),
+                controllers: crate::controllers::Controllers::discover(None).unwrap(),
+                day: IspDay::new(date.parse().unwrap(), tz, 900).unwrap(),
+            }
+        }
+
+        fn twin(&self, policy: &str, settings: &TwinSettings) -> Twin<'_> {
+            let inputs = crate::flex::twin::TwinInputs {
+                data: &self.data,
+                signals: &self.data.signals,
+                controllers: &self.controllers,
+                measurement: None,
+            };
+            let params = heatflex_house::HouseParams::default();
+            Twin::warm_up(inputs, params, policy, self.day, settings).unwrap()
+        }
+
+        /// The options for `bounds` under `twin` settings, with the D-prognosis of the twin.
+        fn options(
+            &self,
+            policy: &str,
+            twin_settings: TwinSettings,
+            bounds: &RequestBounds,
+        ) -> Vec<ComputedOption> {
+            let twin = self.twin(policy, &twin_settings);
+            let prognosis_kwh: Vec<f64> = prognosis(&twin, twin_settings.prognosis_averaging_s)
+                .unwrap()
+                .iter()
+                .map(|w| *w as f64 / 4000.0)
+                .collect();
+            let rules = OptionRules {
+                twin: twin_settings,
+                offers: OfferSettings::default().for_request(
+                    &bounds.requested,
+                    &self.day,
+                    self.day.start_s,
+                ),
+                pricing: Pricing::default(),
+                guard: GuardSettings::default(),
+            };
+            compute_options(&twin, bounds, &prognosis_kwh, &rules).unwrap()
+        }
+    }
+
+    fn evening_hold() -> RequestBounds {
+        RequestBounds {
+            requested: (69..85).map(down).collect(),
+            available: Vec::new(),
+        }
+    }
+
     /// 9 January 2024, the `comfort` policy, 17:00–21:00 down by 0.5–3 kW: held off from 21 °C the
     /// house reaches the band's lower edge before the window ends; pre-heated for an hour (the
     /// tank charged, the house a little warmer) it holds through, and the energy it took shows
-    /// before the window.
+    /// before the window, in ISPs the option lists.
     #[test]
     fn pre_heating_lets_a_long_hold_deliver_and_costs_energy_before_it() {
-        use crate::controllers::Controllers;
-        use crate::domain::time::parse_time_zone;
-        use crate::flex::twin::TwinInputs;
-        use heatflex_house::{Dataset, HouseParams};
-
-        let tz = parse_time_zone("Europe/Stockholm").unwrap();
-        let data = Dataset::embedded().unwrap();
-        let controllers = Controllers::discover(None).unwrap();
-        let rules = OptionRules {
-            twin: TwinSettings::default(),
-            offers: OfferSettings::default(),
-            pricing: Pricing::default(),
-            guard: GuardSettings::default(),
-        };
-        let day = IspDay::new("2024-01-09".parse().unwrap(), tz, 900).unwrap();
-        let inputs = TwinInputs {
-            data: &data,
-            signals: &data.signals,
-            controllers: &controllers,
-            measurement: None,
-        };
-        let twin =
-            Twin::warm_up(inputs, HouseParams::default(), "comfort", day, &rules.twin).unwrap();
-        let prognosis_kwh: Vec<f64> = prognosis(&twin, 7200)
-            .unwrap()
-            .iter()
-            .map(|w| *w as f64 / 4000.0)
-            .collect();
-        let requested: Vec<RequestedIsp> = (69..85).map(down).collect();
-        let rules = OptionRules {
-            offers: rules.offers.for_request(&requested),
-            ..rules
-        };
-        let options = compute_options(&twin, &requested, &prognosis_kwh, &rules).unwrap();
+        let fixture = Fixture::new("2024-01-09");
+        let bounds = evening_hold();
+        let options = fixture.options("comfort", TwinSettings::default(), &bounds);
         let find = |preheat: f64| {
             options
                 .iter()
@@ -753,12 +1200,12 @@ mod tests {
         };
         let (held, preheated) = (find(0.0), find(1.0));
         let (a, b) = (&held.tradeoffs, &preheated.tradeoffs);
+        let requested = bounds.requested.len();
         assert!(
-            b.delivered_isps > a.delivered_isps && b.delivered_isps == requested.len(),
-            "{} and {} of {} delivered",
+            b.delivered_isps > a.delivered_isps && b.delivered_isps == requested,
+            "{} and {} of {requested} delivered",
             a.delivered_isps,
             b.delivered_isps,
-            requested.len()
         );
         assert!(
             b.min_indoor_c > a.min_indoor_c,
@@ -766,9 +1213,109 @@ mod tests {
             b.min_indoor_c,
             a.min_indoor_c
         );
-        // The hour before the window (ISPs 65..68): more energy than the run without requests.
+        // The hour before the window (ISPs 65..68): more energy than the run without requests,
+        // and listed.
         let before = |p: &OptionProfile| p.energy_kwh[64..68].iter().sum::<f64>();
         let (with, without) = (before(&preheated.profile), before(&held.profile));
         assert!(with > without + 0.5, "{with} kWh against {without} kWh");
+        assert!(
+            preheated
+                .isps
+                .iter()
+                .any(|(n, w)| (65..69).contains(n) && *w > 0),
+            "{:?}",
+            preheated.isps
+        );
+        assert!(held.isps.iter().all(|(n, _)| *n >= 69), "{:?}", held.isps);
+    }
+
+    /// A four-hour hold on 15 January with `comfort-flex`: its recovery shows in the ISPs after
+    /// the window, which the option lists; with the ISPs after it capped at 0.4 kW above the
+    /// D-prognosis the guard shapes the recovery (and says so), and the options offered keep the
+    /// cap in every ISP they list; the policy alone breaks it and is not offered.
+    #[test]
+    fn the_recovery_is_listed_and_kept_inside_a_tight_available_bound() {
+        let fixture = Fixture::new("2024-01-15");
+        let free = fixture.options("comfort-flex", TwinSettings::default(), &evening_hold());
+        let rebound = |o: &ComputedOption| -> i64 {
+            o.isps
+                .iter()
+                .filter(|(n, _)| *n > 84)
+                .map(|(_, w)| *w)
+                .max()
+                .unwrap_or(0)
+        };
+        let whole_band = &free[0];
+        assert!(
+            rebound(whole_band) > 400,
+            "the recovery without a cap: {:?}",
+            whole_band.isps
+        );
+        assert!(whole_band.shaped_isps.is_empty());
+        let capped = RequestBounds {
+            available: (85..97)
+                .map(|number| RequestedIsp {
+                    number,
+                    min_power_w: -10_000.0,
+                    max_power_w: 400.0,
+                })
+                .collect(),
+            ..evening_hold()
+        };
+        let options = fixture.options("comfort-flex", TwinSettings::default(), &capped);
+        let settings = OfferSettings::default();
+        let offered = qualifying(options.clone(), |o| o, &settings, &capped.available, 0.25);
+        let offered = offered.unwrap();
+        assert!(!offered.is_empty());
+        for o in &offered {
+            assert!(rebound(o) <= 400, "{:?}", o.isps);
+            assert!(o.band_share.is_some(), "only guarded options keep the cap");
+        }
+        assert!(
+            offered.iter().any(|o| !o.shaped_isps.is_empty()),
+            "the guard capped the recovery"
+        );
+        let alone = options.iter().find(|o| o.band_share.is_none()).unwrap();
+        assert!(
+            breach(alone, &capped.available, 0.25).is_some(),
+            "{:?}",
+            alone.isps
+        );
+    }
+
+    /// What an option still owes the house at a short horizon's end, valued as the electricity
+    /// that restores it, against the electricity the same option's run carried on until the
+    /// averaged difference vanishes spends after that end (a four-hour hold, `comfort-flex`).
+    #[test]
+    fn borrowed_heat_is_valued_within_ten_per_cent_of_its_repayment() {
+        let fixture = Fixture::new("2024-01-15");
+        let short = TwinSettings {
+            max_horizon_s: TwinSettings::default().rebound_s,
+            ..TwinSettings::default()
+        };
+        let long = TwinSettings {
+            max_horizon_s: 48 * 3600,
+            stored_heat_tolerance_kwh: 0.01,
+            ..TwinSettings::default()
+        };
+        let at = |settings| fixture.options("comfort-flex", settings, &evening_hold())[0].clone();
+        let (s, l) = (at(short), at(long));
+        let (es, el) = (&s.tradeoffs.end_state, &l.tradeoffs.end_state);
+        assert!(es.valued_heat_kwh < -0.1, "{es:?}");
+        assert!(l.tradeoffs.horizon_hours > s.tradeoffs.horizon_hours);
+        let repaid = l.tradeoffs.delta_energy_horizon_kwh - s.tradeoffs.delta_energy_horizon_kwh
+            + el.restore_electricity_kwh;
+        let valued = es.restore_electricity_kwh;
+        eprintln!(
+            "valued {valued:.3} kWh at {:.1} h ({es:?}), repaid {repaid:.3} kWh by {:.1} h ({el:?}); cost {:.3} vs {:.3} SEK",
+            s.tradeoffs.horizon_hours,
+            l.tradeoffs.horizon_hours,
+            s.tradeoffs.delta_cost_sek,
+            l.tradeoffs.delta_cost_sek
+        );
+        assert!(
+            (valued - repaid).abs() <= 0.1 * repaid.abs(),
+            "valued {valued} kWh, repaid {repaid} kWh"
+        );
     }
 }

@@ -16,6 +16,7 @@ use crate::domain::IspDay;
 use crate::domain::records::SignalSources;
 use crate::domain::signals::SubmittedSignals;
 use crate::domain::time::reference_signal_date;
+use crate::flex::offers::RESTORE_SIGNALS_S;
 
 use super::twin::TwinSettings;
 
@@ -23,7 +24,8 @@ use super::twin::TwinSettings;
 pub const REFERENCE_ZONE: &str = "SE3";
 pub const REFERENCE_ZONE_TIME: Tz = chrono_tz::Europe::Stockholm;
 
-/// The local days (of the reference zone) a twin of `day` simulates: warm-up, day and rebound.
+/// The local days (of the reference zone) a twin of `day` reads: warm-up, day, the longest
+/// horizon after it and the day whose prices value what an option still owes at its end.
 pub fn horizon_dates(day: &IspDay, settings: &TwinSettings) -> (NaiveDate, NaiveDate) {
     let (first_s, last_s) = horizon_seconds(day, settings);
     let date = |s: i64| {
@@ -37,11 +39,13 @@ pub fn horizon_dates(day: &IspDay, settings: &TwinSettings) -> (NaiveDate, Naive
 fn horizon_seconds(day: &IspDay, settings: &TwinSettings) -> (i64, i64) {
     (
         (day.start_s - settings.warmup_days * 86_400).max(0),
-        (day.end_s + settings.rebound_s).min(calendar::SECONDS),
+        (day.end_s + settings.rebound_s.max(settings.max_horizon_s) + RESTORE_SIGNALS_S)
+            .min(calendar::SECONDS),
     )
 }
 
-/// The signals of `day`'s twin (warm-up, day and rebound), and where they came from: each hour
+/// The signals of `day`'s twin (warm-up, day, horizon and the valuation's day after it), and
+/// where they came from: each hour
 /// takes what the aggregator submitted for that hour of its local day in `zone`, else the
 /// reference series by the rule of this module.
 pub fn day_signals(

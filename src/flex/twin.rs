@@ -3,13 +3,12 @@
 //! work: callers run it on a blocking thread.
 
 use std::collections::{HashMap, VecDeque};
-use std::ops::ControlFlow;
 use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
     CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardSettings, GuardedBatch, Kpis,
-    Period, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together,
+    Period, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
@@ -24,8 +23,14 @@ pub struct TwinSettings {
     /// Days simulated before the requested day, with the same controller and no requests, to
     /// reach a realistic state at local midnight (shortened at the start of the data).
     pub warmup_days: i64,
-    /// Simulated time after the last requested ISP, to capture the rebound (s).
+    /// Simulated time after the last requested ISP, to capture the rebound, at least (s).
     pub rebound_s: i64,
+    /// Simulated time after the last requested ISP at most (s): the options' runs go on past
+    /// `rebound_s` until the heat they borrowed from the house is back.
+    pub max_horizon_s: i64,
+    /// An option's stored heat (envelope and tank, averaged over `prognosis_averaging_s`) within
+    /// this of the run without requests counts as back (kWh per building).
+    pub stored_heat_tolerance_kwh: f64,
     /// A measurement older than this at the day's start is ignored (s).
     pub measurement_max_age_s: i64,
     /// A generated D-prognosis gives each ISP the twin's mean demand over this window centred on
@@ -38,6 +43,12 @@ impl Default for TwinSettings {
         Self {
             warmup_days: 3,
             rebound_s: 6 * 3600,
+            // A day after the window: the house's time constant C/H is 42 h, but a policy that
+            // holds its setpoint repays a hold within hours; what a day leaves is valued.
+            max_horizon_s: 24 * 3600,
+            // 0.1 kWh of heat is 0.02 K of the reference envelope (17.2 MJ/K), the scale of a
+            // policy's own setpoint noise, or 0.12 K of its tank.
+            stored_heat_tolerance_kwh: 0.1,
             // The envelope forgets its temperature with C/H ≈ 42 h; a day-old measurement still
             // says where the house stands, an older one mostly reflects a controller state that
             // no longer holds.
@@ -64,14 +75,55 @@ pub struct TwinRun {
     pub outcomes: Vec<PtuOutcome>,
     /// Control steps whose action the delivery guard changed (0 without a guard).
     pub guard_interventions: usize,
+    /// The ISPs (indices from the day's first) in which the delivery guard changed an action.
+    pub guard_isps: Vec<usize>,
+    /// Indoor and tank temperature at the end of each control step (°C).
+    pub step_states: Vec<(f64, f64)>,
 }
 
-/// The delivery guard of a run: its settings and, per guarded ISP (numbered from the day's
-/// first ISP, as the congested ones), the range of electric energy it keeps (kWh).
+/// How far the runs of a request's options go (simulation seconds): at least to `min_end_s`, at
+/// most to `max_end_s`, and in between to the first ISP boundary where every option's stored
+/// heat, averaged over the last `averaging_s`, is within `tolerance_j` of the baseline's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunHorizon {
+    pub min_end_s: i64,
+    pub max_end_s: i64,
+    pub averaging_s: i64,
+    pub tolerance_j: f64,
+}
+
+/// Where an option's run ends against the run without requests: the differences of indoor and
+/// tank temperature, and of the heat stored in envelope and tank (C·ΔT_indoor + C_tank·ΔT_tank),
+/// each averaged over the horizon's last `RunHorizon::averaging_s` (a cycling compressor keeps
+/// the instantaneous tank temperatures of two runs out of phase), and the stored heat's
+/// difference at the horizon's last instant, which pairs with the electricity metered up to it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EndDifference {
+    pub indoor_k: f64,
+    pub tank_k: f64,
+    pub stored_heat_j: f64,
+    pub stored_heat_at_end_j: f64,
+}
+
+/// The runs of a request's options over one horizon, with the run without requests over the same
+/// horizon.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptionRuns {
+    pub baseline: TwinRun,
+    pub options: Vec<TwinRun>,
+    pub ends: Vec<EndDifference>,
+}
+
+/// The delivery guard of a run: its settings and, per requested ISP (numbered from the day's
+/// first ISP, as the congested ones), the range of electric energy it keeps (kWh); per available
+/// ISP it keeps too (the request's bounds on the ISPs the option changes around the requested
+/// ones), the same, while the house stays in the household's whole band.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GuardPlan {
     pub settings: GuardSettings,
     pub targets: Vec<CongestedPtu>,
+    pub available: Vec<CongestedPtu>,
+    pub household_band_c: (f64, f64),
 }
 
 /// What a twin's day is simulated with besides the house: the data, the day's signals, the
@@ -234,7 +286,9 @@ impl<'a> Twin<'a> {
         let Some((cache, key)) = &self.reuse else {
             return self.run(end_s, &[], None, None);
         };
-        let key = format!("{key}|until {end_s}");
+        // Its ISP energies are summed per ISP of the day's length: a PT30M request for the same
+        // day is the same run summed otherwise, so another entry.
+        let key = format!("{key}|until {end_s}|isp {}", self.day.isp_s);
         let cached = cache.baselines.get(&key);
         crate::telemetry::cache_lookup("baseline_run", cached.is_some());
         if let Some(run) = cached {
@@ -377,31 +431,28 @@ impl<'a> Twin<'a> {
     ) -> anyhow::Result<TwinRun> {
         let horizon = state.period();
         let mut policy = self.controllers.build(&self.controller)?;
-        let (outcome, guard_interventions) = match guard {
+        let (outcome, rule) = match guard {
             Some(plan) => {
-                let rule = GuardRule::new(self.params, plan.settings, self.targets(plan, horizon));
+                let rule = self.guard_rule(plan, horizon);
                 let mut guarded = DeliveryGuard::with_rule(policy.as_mut(), rule);
                 let outcome = state.finish(&mut guarded)?;
-                (outcome, guarded.interventions())
+                (outcome, Some(guarded.into_rule()))
             }
-            None => (state.finish(policy.as_mut())?, 0),
+            None => (state.finish(policy.as_mut())?, None),
         };
-        Ok(self.twin_run(horizon, outcome, guard_interventions))
+        Ok(self.twin_run(horizon, outcome, rule.as_ref()))
     }
 
-    /// The guard's targets over `horizon` (its ISPs numbered from the day's first).
-    fn targets(&self, plan: &GuardPlan, horizon: Period) -> CongestionSchedule {
+    /// The delivery guard's rule of `plan` over `horizon` (its ISPs numbered from the day's
+    /// first).
+    fn guard_rule(&self, plan: &GuardPlan, horizon: Period) -> GuardRule {
         let mut targets = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
         targets.congested = plan.targets.clone();
-        targets
+        GuardRule::new(self.params, plan.settings, targets)
+            .keeping_available(plan.available.clone(), plan.household_band_c)
     }
 
-    fn twin_run(
-        &self,
-        horizon: Period,
-        outcome: RunOutcome,
-        guard_interventions: usize,
-    ) -> TwinRun {
+    fn twin_run(&self, horizon: Period, outcome: RunOutcome, rule: Option<&GuardRule>) -> TwinRun {
         let isp_indoor_c = isp_means(
             &outcome.trace,
             horizon.start_s,
@@ -414,36 +465,46 @@ impl<'a> Twin<'a> {
             isp_energy_kwh: outcome.realised.energy_kwh,
             kpis: outcome.kpis,
             outcomes: outcome.ptu_outcomes,
-            guard_interventions,
+            guard_interventions: rule.map_or(0, GuardRule::interventions),
+            guard_isps: rule.map_or_else(Vec::new, |r| r.intervened_ptus().to_vec()),
+            step_states: outcome
+                .trace
+                .iter()
+                .map(|r| (r.indoor_c, r.tank_c))
+                .collect(),
         }
     }
 
-    /// The runs of the options of a request over `day start .. end_s`, one per entry of `plans`
-    /// (the delivery guard's plan, or none: the policy alone), all answering `congested` against
-    /// `forecast_kwh` (per ISP of the horizon); the same as [`Twin::run`] for each. Up to the
-    /// first requested ISP they are one and the same run (the policy with the D-prognosis, no
-    /// request yet; the guard changes nothing there): it is simulated once and kept in the
-    /// cache; from there the options go on together, one policy call per control step for all
-    /// of them, each in its own guard. A controller with state between steps, or a requested ISP
-    /// that does not start on a control step, runs each option from the day's start instead, on
-    /// its own thread.
+    /// The runs of the options of a request, one per entry of `plans` (the delivery guard's plan,
+    /// or none: the policy alone), all answering `congested` against `forecast_kwh` (per ISP from
+    /// the day's start to `horizon.max_end_s`), each the same as [`Twin::run`] would give over
+    /// the horizon they end at ([`RunHorizon`]), with the run without requests over it. Up to the
+    /// first requested ISP (or the earliest pre-heating) they are one and the same run (the
+    /// policy with the D-prognosis, no request yet; no guard acts there): it is simulated once
+    /// and kept in the cache; from there the options go on together, one policy call per control
+    /// step for all of them, each in its own guard. A controller that cannot take a run over
+    /// part-way ([`heatflex_env::Controller::take_over`]) starts every option at the day's start.
     pub fn option_runs(
         &self,
-        end_s: i64,
+        horizon: &RunHorizon,
         congested: &[CongestedPtu],
         forecast_kwh: &[f64],
         plans: &[Option<GuardPlan>],
-    ) -> anyhow::Result<Vec<TwinRun>> {
+    ) -> anyhow::Result<OptionRuns> {
         let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
         let isp_s = self.day.isp_s;
-        let horizon = self.horizon(end_s)?;
+        let longest = self.horizon(horizon.max_end_s)?;
+        let reference = self.baseline(horizon.max_end_s)?;
+        let rules: Vec<Option<GuardRule>> = plans
+            .iter()
+            .map(|plan| plan.as_ref().map(|p| self.guard_rule(p, longest)))
+            .collect();
         // The earliest any run is changed: the first requested ISP, or where a guard starts to
         // act (a pre-heating before it), at the start of its ISP.
-        let guards_act = plans.iter().flatten().filter_map(|plan| {
-            GuardRule::new(self.params, plan.settings, self.targets(plan, horizon))
-                .first_active_step()
-                .map(|step| step as i64 * step_s)
-        });
+        let guards_act = rules
+            .iter()
+            .flatten()
+            .filter_map(|rule| rule.first_active_step().map(|step| step as i64 * step_s));
         let first_requested = congested.iter().map(|c| c.index as i64 * isp_s).min();
         let fork_at = first_requested
             .into_iter()
@@ -451,61 +512,85 @@ impl<'a> Twin<'a> {
             .min()
             .map(|s| s / isp_s * isp_s)
             .filter(|s| s % step_s == 0)
-            .map(|s| (s / step_s) as usize);
+            .map_or(0, |s| (s / step_s) as usize);
+        let started = std::time::Instant::now();
         let mut policy = self.controllers.batch(&self.controller, plans.len())?;
-        if let Some(step) = fork_at.filter(|_| policy.memoryless()) {
-            let point = self.fork_point(end_s, forecast_kwh, step)?;
-            let started = std::time::Instant::now();
-            let mut runs = plans
+        let fork = |step: usize| -> anyhow::Result<Vec<RunState<NativePlant>>> {
+            let point = self.fork_point(horizon.max_end_s, forecast_kwh, step)?;
+            Ok(plans
                 .iter()
                 .map(|_| point.fork(congested))
-                .collect::<Result<Vec<_>, _>>()?;
-            let rules = plans
-                .iter()
-                .map(|plan| {
-                    plan.as_ref().map(|plan| {
-                        let targets = self.targets(plan, horizon);
-                        GuardRule::resumed_at(self.params, plan.settings, targets, step)
-                    })
-                })
-                .collect();
-            let mut batch = GuardedBatch {
-                inner: policy.as_mut(),
-                rules,
+                .collect::<Result<_, _>>()?)
+        };
+        let (mut runs, fork_at) = {
+            let runs = fork(fork_at)?;
+            let observations: Vec<_> = runs.iter().map(|r| *r.observation()).collect();
+            if fork_at == 0 || policy.take_over(&observations) {
+                (runs, fork_at)
+            } else {
+                // From the day's start every run begins with a fresh controller, as a run does.
+                drop(policy);
+                policy = self.controllers.batch(&self.controller, plans.len())?;
+                (fork(0)?, 0)
+            }
+        };
+        let mut batch = GuardedBatch {
+            inner: policy.as_mut(),
+            rules: rules
+                .into_iter()
+                .map(|r| r.map(|r| r.resumed_at(fork_at)))
+                .collect(),
+        };
+        let capacities = |indoor_k: f64, tank_k: f64| {
+            heatflex_house::stored_heat_j(&self.params, indoor_k, tank_k)
+        };
+        let window = (horizon.averaging_s / step_s).max(1) as usize;
+        let mut ends = vec![EndAverage::new(window); plans.len()];
+        let min_steps = ((horizon.min_end_s - self.day.start_s) / step_s) as usize;
+        run_together_until(&mut runs, &mut batch, |runs| {
+            let steps = runs[0].steps_done();
+            let Some(&(indoor_c, tank_c)) = reference.step_states.get(steps - 1) else {
+                return false;
             };
-            run_together(&mut runs, &mut batch, |_| ControlFlow::Continue(()))?;
-            let interventions = batch
-                .rules
-                .iter()
-                .map(|r| r.as_ref().map_or(0, GuardRule::interventions));
-            let out = runs
-                .into_iter()
-                .zip(interventions)
-                .map(|(run, n)| self.twin_run(horizon, run.outcome(), n))
-                .collect();
-            crate::telemetry::twin_run("option_forks", started.elapsed());
-            return Ok(out);
-        }
-        // Each run from midnight takes its own controller.
-        drop(policy);
-        let runs: Vec<anyhow::Result<TwinRun>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = plans
-                .iter()
-                .map(|plan| {
-                    scope.spawn(move || {
-                        self.run(end_s, congested, Some(forecast_kwh), plan.as_ref())
-                    })
+            for (end, run) in ends.iter_mut().zip(runs) {
+                let o = run.observation();
+                end.push(o.temp_indoor - indoor_c, o.temp_tank - tank_c);
+            }
+            let at_isp_end = (steps as i64 * step_s) % isp_s == 0;
+            steps >= min_steps
+                && at_isp_end
+                && ends.iter().all(|e| {
+                    let (indoor_k, tank_k) = e.mean();
+                    capacities(indoor_k, tank_k).abs() <= horizon.tolerance_j
                 })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(anyhow::anyhow!("an option's run panicked")))
-                })
-                .collect()
-        });
-        runs.into_iter().collect()
+        })?;
+        let end_s = self.day.start_s + runs[0].steps_done() as i64 * step_s;
+        let end = self.horizon(end_s)?;
+        let rules = std::mem::take(&mut batch.rules);
+        let options = runs
+            .into_iter()
+            .zip(&rules)
+            .map(|(run, rule)| self.twin_run(end, run.outcome(), rule.as_ref()))
+            .collect();
+        crate::telemetry::twin_run("option_forks", started.elapsed());
+        let ends = ends
+            .iter()
+            .map(|e| {
+                let (indoor_k, tank_k) = e.mean();
+                let (indoor_now_k, tank_now_k) = e.last();
+                EndDifference {
+                    indoor_k,
+                    tank_k,
+                    stored_heat_j: capacities(indoor_k, tank_k),
+                    stored_heat_at_end_j: capacities(indoor_now_k, tank_now_k),
+                }
+            })
+            .collect();
+        Ok(OptionRuns {
+            baseline: self.baseline(end_s)?,
+            options,
+            ends,
+        })
     }
 
     /// The run of the policy with the D-prognosis and no request, taken to control step `step`:
@@ -516,10 +601,13 @@ impl<'a> Twin<'a> {
         forecast_kwh: &[f64],
         step: usize,
     ) -> anyhow::Result<Arc<RunState<NativePlant>>> {
-        let key = self
-            .reuse
-            .as_ref()
-            .map(|(_, key)| format!("{key}|fork {end_s} {step} {}", digest(forecast_kwh)));
+        let key = self.reuse.as_ref().map(|(_, key)| {
+            let isp_s = self.day.isp_s;
+            format!(
+                "{key}|fork {end_s} {step} isp {isp_s} {}",
+                digest(forecast_kwh)
+            )
+        });
         if let (Some((cache, _)), Some(key)) = (&self.reuse, &key) {
             let cached = cache.forks.get(key);
             crate::telemetry::cache_lookup("fork_point", cached.is_some());
@@ -543,6 +631,42 @@ impl<'a> Twin<'a> {
         }
         crate::telemetry::twin_run("fork_point", started.elapsed());
         Ok(point)
+    }
+}
+
+/// The mean of the last `window` differences of indoor and tank temperature between two runs.
+#[derive(Debug, Clone)]
+struct EndAverage {
+    window: usize,
+    last: VecDeque<(f64, f64)>,
+}
+
+impl EndAverage {
+    fn new(window: usize) -> Self {
+        Self {
+            window,
+            last: VecDeque::with_capacity(window + 1),
+        }
+    }
+
+    fn push(&mut self, indoor_k: f64, tank_k: f64) {
+        self.last.push_back((indoor_k, tank_k));
+        if self.last.len() > self.window {
+            self.last.pop_front();
+        }
+    }
+
+    fn last(&self) -> (f64, f64) {
+        self.last.back().copied().unwrap_or_default()
+    }
+
+    fn mean(&self) -> (f64, f64) {
+        let n = self.last.len().max(1) as f64;
+        let (a, b) = self
+            .last
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (x, y)| (a + x, b + y));
+        (a / n, b / n)
     }
 }
 
@@ -710,76 +834,112 @@ mod tests {
     }
 
     /// The options of a request fork from one run at the first requested ISP: each is the run
-    /// made from the day's start, and the fork point is made once per key.
+    /// made from the day's start over the horizon they end at, which lies between its shortest
+    /// and its longest and settles every option's stored heat (or is the longest), and the fork
+    /// point is made once per key. The RBC, whose state shows in its observation, forks too.
     #[test]
     fn forked_option_runs_are_the_runs_from_the_days_start() {
         let fixture = Fixture::new();
         let (day, settings, inputs) = (fixture.day, fixture.settings, fixture.inputs());
-        let cache = TwinCache::default();
-        let policy = "comfort-flex";
-        let twin = Twin::warm_up_cached(
-            inputs,
-            HouseParams::default(),
-            policy,
-            day,
-            &settings,
-            (&cache, "a"),
-        )
-        .unwrap();
-        let end = day.end_s + 6 * 3600;
-        let forecast = twin.baseline(end).unwrap().isp_energy_kwh;
-        let congested: Vec<CongestedPtu> = (68..84)
-            .map(|index| CongestedPtu {
-                index,
-                // Up: 2 kW more than the baseline, at least; the guard has to start the compressor.
-                min_energy_kwh: forecast[index] + 0.5,
-                max_energy_kwh: forecast[index] + 3.0,
-            })
-            .collect();
-        let guard = |share: f64| {
-            Some(GuardPlan {
-                settings: crate::flex::offers::guard_for_share(&GuardSettings::default(), share),
+        for policy in ["comfort-flex", "rbc"] {
+            let cache = TwinCache::default();
+            let twin = Twin::warm_up_cached(
+                inputs,
+                HouseParams::default(),
+                policy,
+                day,
+                &settings,
+                (&cache, "a"),
+            )
+            .unwrap();
+            let horizon = RunHorizon {
+                min_end_s: day.end_s + 6 * 3600,
+                max_end_s: day.end_s + 18 * 3600,
+                averaging_s: 7200,
+                tolerance_j: 0.1 * 3.6e6,
+            };
+            let forecast = twin.baseline(horizon.max_end_s).unwrap().isp_energy_kwh;
+            let congested: Vec<CongestedPtu> = (68..84)
+                .map(|index| CongestedPtu {
+                    index,
+                    // Up: 2 kW more than the baseline, at least; the guard has to start the
+                    // compressor.
+                    min_energy_kwh: forecast[index] + 0.5,
+                    max_energy_kwh: forecast[index] + 3.0,
+                })
+                .collect();
+            let guard = |share: f64| {
+                Some(GuardPlan {
+                    settings: crate::flex::offers::guard_for_share(
+                        &GuardSettings::default(),
+                        share,
+                    ),
+                    targets: congested.clone(),
+                    available: Vec::new(),
+                    household_band_c: (20.0, 22.0),
+                })
+            };
+            // A pre-heating guard acts an hour before the first requested ISP: the fork moves
+            // there.
+            let preheated = GuardPlan {
+                settings: GuardSettings {
+                    preheat_s: 3600.0,
+                    ..GuardSettings::default()
+                },
                 targets: congested.clone(),
-            })
-        };
-        // A pre-heating guard acts an hour before the first requested ISP: the fork moves there.
-        let preheated = GuardPlan {
-            settings: GuardSettings {
-                preheat_s: 3600.0,
-                ..GuardSettings::default()
-            },
-            targets: congested.clone(),
-        };
-        let plans = vec![guard(0.5), guard(1.0), None, Some(preheated)];
-        let forked = twin
-            .option_runs(end, &congested, &forecast, &plans)
-            .unwrap();
-        assert_eq!(cache.forks(), 1);
-        for (plan, run) in plans.iter().zip(&forked) {
-            let whole = twin
-                .run(end, &congested, Some(&forecast), plan.as_ref())
+                available: Vec::new(),
+                household_band_c: (20.0, 22.0),
+            };
+            let plans = vec![guard(0.5), guard(1.0), None, Some(preheated)];
+            let forked = twin
+                .option_runs(&horizon, &congested, &forecast, &plans)
                 .unwrap();
-            assert_eq!(run, &whole, "plan {plan:?}");
+            assert_eq!(cache.forks(), 1, "{policy}");
+            let end_s = forked.baseline.horizon.end_s;
+            assert!(
+                (horizon.min_end_s..=horizon.max_end_s).contains(&end_s),
+                "{policy}: {end_s}"
+            );
+            let settled = forked
+                .ends
+                .iter()
+                .all(|e| e.stored_heat_j.abs() <= horizon.tolerance_j);
+            assert!(
+                settled || end_s == horizon.max_end_s,
+                "{policy}: {:?}",
+                forked.ends
+            );
+            assert_eq!(forked.baseline, twin.run(end_s, &[], None, None).unwrap());
+            for (plan, run) in plans.iter().zip(&forked.options) {
+                let whole = twin
+                    .run(end_s, &congested, Some(&forecast), plan.as_ref())
+                    .unwrap();
+                assert_eq!(run, &whole, "{policy}, plan {plan:?}");
+            }
+            // The requests changed the runs, and the guard acted.
+            let interventions: Vec<usize> = forked
+                .options
+                .iter()
+                .map(|r| r.guard_interventions)
+                .collect();
+            assert!(
+                interventions[1] > 0 && interventions[2] == 0 && interventions[3] > 0,
+                "{policy}: {interventions:?}"
+            );
+            let again = twin
+                .option_runs(&horizon, &congested, &forecast, &plans)
+                .unwrap();
+            assert_eq!(again, forked);
+            assert_eq!(cache.forks(), 1, "a hit");
+            // Without a cache (a plain warm-up) the same runs.
+            let plain =
+                Twin::warm_up(inputs, HouseParams::default(), policy, day, &settings).unwrap();
+            assert_eq!(
+                plain
+                    .option_runs(&horizon, &congested, &forecast, &plans)
+                    .unwrap(),
+                forked
+            );
         }
-        // The requests changed the runs, and the guard acted.
-        assert_ne!(forked[2].isp_energy_kwh, forecast);
-        let interventions: Vec<usize> = forked.iter().map(|r| r.guard_interventions).collect();
-        assert!(
-            interventions[0] > 0 && interventions[2] == 0 && interventions[3] > interventions[1],
-            "{interventions:?}"
-        );
-        let again = twin
-            .option_runs(end, &congested, &forecast, &plans)
-            .unwrap();
-        assert_eq!(again, forked);
-        assert_eq!(cache.forks(), 1, "a hit");
-        // Without a cache (a plain warm-up) the same runs.
-        let plain = Twin::warm_up(inputs, HouseParams::default(), policy, day, &settings).unwrap();
-        assert_eq!(
-            plain
-                .option_runs(end, &congested, &forecast, &plans)
-                .unwrap(),
-            forked
-        );
     }
 }

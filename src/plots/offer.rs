@@ -1,5 +1,6 @@
-//! An offer's picture: above, the D-prognosis, the requested range of each requested ISP and each
-//! option's demand; below, the indoor temperature of each option and of its policy without
+//! An offer's picture: above, the D-prognosis, the request's bounds over the whole day (the
+//! requested range of each requested ISP, the available range of the others) and each option's
+//! demand with the ISPs it lists besides the requested ones marked; below, the indoor temperature of each option and of its policy without
 //! requests, with the household's comfort band. Over the options' whole horizon (the day and the
 //! rebound window after the last requested ISP); legends in strips beside the charts.
 
@@ -23,6 +24,8 @@ pub struct OfferPicture {
     pub prognosis_w: Vec<f64>,
     /// Requested ISPs: number (from 1) and bounds as deviations from the D-prognosis (W).
     pub requested: Vec<(usize, f64, f64)>,
+    /// Available ISPs, the same way.
+    pub available: Vec<(usize, f64, f64)>,
     /// Each option's label, policy and profile.
     pub options: Vec<OfferedProfile>,
 }
@@ -32,6 +35,10 @@ pub struct OfferPicture {
 pub struct OfferedProfile {
     pub label: String,
     pub policy: String,
+    /// ISPs (numbers) the option lists besides the requested ones: pre-heating and recovery.
+    pub listed: Vec<usize>,
+    /// The heat it leaves borrowed at the horizon's end and that heat's value, in a few words.
+    pub end_note: String,
     pub profile: OptionProfile,
 }
 
@@ -76,10 +83,9 @@ impl OfferPicture {
         kwh / self.isp_hours()
     }
 
-    /// The requested range of each requested ISP in absolute power (kW), not below zero.
-    fn bounds_kw(&self) -> Vec<(usize, f64, f64)> {
-        self.requested
-            .iter()
+    /// The range of each ISP of `isps` in absolute power (kW), not below zero.
+    fn bounds_kw(&self, isps: &[(usize, f64, f64)]) -> Vec<(usize, f64, f64)> {
+        isps.iter()
             .map(|&(n, min_w, max_w)| {
                 let f = self.prognosis_w.get(n - 1).copied().unwrap_or(0.0);
                 (
@@ -93,7 +99,20 @@ impl OfferPicture {
 
     fn demand<DB: DrawingBackend>(&self, area: &Area<'_, DB>, key: &Area<'_, DB>) -> DrawResult {
         let (h, end) = (self.isp_hours(), self.horizon_hours());
-        let bounds = self.bounds_kw();
+        let bounds = self.bounds_kw(&self.requested);
+        // Bounds far outside the demand (a DSO's "anything goes") would flatten the chart: the
+        // available range is drawn clipped to a little above the highest demand.
+        let demand_top = self
+            .options
+            .iter()
+            .flat_map(|o| o.profile.energy_kwh.iter().map(|e| self.kw(*e)))
+            .chain(self.prognosis_w.iter().map(|w| w / 1000.0))
+            .fold(0.0, f64::max);
+        let available: Vec<(usize, f64, f64)> = self
+            .bounds_kw(&self.available)
+            .into_iter()
+            .map(|(n, lo, hi)| (n, lo.min(demand_top * 1.25), hi.min(demand_top * 1.25)))
+            .collect();
         let option_kw = |o: &OfferedProfile| -> Vec<f64> {
             o.profile.energy_kwh.iter().map(|e| self.kw(*e)).collect()
         };
@@ -102,7 +121,7 @@ impl OfferPicture {
                 .iter()
                 .flat_map(option_kw)
                 .chain(self.prognosis_w.iter().map(|w| w / 1000.0))
-                .chain(bounds.iter().flat_map(|b| [b.1, b.2]))
+                .chain(bounds.iter().chain(&available).flat_map(|b| [b.1, b.2]))
                 .chain([0.0]),
         );
         let mut chart = ChartBuilder::on(area)
@@ -117,6 +136,13 @@ impl OfferPicture {
             .y_desc("mean power per ISP (kW)")
             .label_style(("sans-serif", 14))
             .draw()
+            .map_err(err)?;
+        let spare = RGBColor(230, 150, 40).mix(0.18).filled();
+        chart
+            .draw_series(available.iter().map(|&(n, lo, hi)| {
+                let x = (n - 1) as f64 * h;
+                Rectangle::new([(x, lo), (x + h, hi)], spare)
+            }))
             .map_err(err)?;
         let band = GREEN.mix(0.25).filled();
         chart
@@ -133,16 +159,42 @@ impl OfferPicture {
             .map_err(err)?;
         let mut entries = vec![
             ("requested range", Key::Band(GREEN.mix(0.45).filled())),
+            (
+                "available range",
+                Key::Band(RGBColor(230, 150, 40).mix(0.35).filled()),
+            ),
             ("D-prognosis", Key::Line(BLACK.stroke_width(2))),
         ];
         for (i, o) in self.options.iter().enumerate() {
-            let style = COLOURS[i % COLOURS.len()].stroke_width(2);
+            let colour = COLOURS[i % COLOURS.len()];
+            let style = colour.stroke_width(2);
+            let kw = option_kw(o);
             chart
-                .draw_series(LineSeries::new(self.steps(option_kw(o).into_iter()), style))
+                .draw_series(LineSeries::new(self.steps(kw.iter().copied()), style))
+                .map_err(err)?;
+            // The ISPs it lists besides the requested ones (its pre-heating and recovery).
+            chart
+                .draw_series(o.listed.iter().filter_map(|&n| {
+                    kw.get(n - 1)
+                        .map(|y| Circle::new(((n as f64 - 0.5) * h, *y), 3, colour.filled()))
+                }))
                 .map_err(err)?;
             entries.push((o.label.as_str(), Key::Line(style)));
         }
-        side_legend(key, &entries)
+        side_legend(key, &entries)?;
+        // What each option leaves borrowed at its horizon's end, below the legend.
+        let top = 60 + 24 * entries.len() as i32 + 8;
+        let notes = std::iter::once("left at the horizon end:")
+            .chain(self.options.iter().map(|o| o.end_note.as_str()));
+        for (i, note) in notes.enumerate() {
+            key.draw(&Text::new(
+                note.to_owned(),
+                (8, top + 20 * i as i32),
+                ("sans-serif", 14),
+            ))
+            .map_err(err)?;
+        }
+        Ok(())
     }
 
     fn indoor<DB: DrawingBackend>(&self, area: &Area<'_, DB>, key: &Area<'_, DB>) -> DrawResult {
@@ -257,9 +309,12 @@ mod tests {
             day_start: "2025-01-15 00:00 Europe/Stockholm".into(),
             prognosis_w: vec![1600.0, 1600.0, 1600.0, 1600.0],
             requested: vec![(2, -3000.0, -500.0), (3, -3000.0, -500.0)],
+            available: vec![(1, -10000.0, 10000.0), (4, -10000.0, 500.0)],
             options: vec![OfferedProfile {
                 label: "option-1: comfort-flex, band 1".into(),
                 policy: "comfort-flex".into(),
+                listed: vec![4],
+                end_note: "option-1: -0.40 kWh heat, +0.12 SEK".into(),
                 profile,
             }],
         }
@@ -268,7 +323,11 @@ mod tests {
     #[test]
     fn the_requested_range_is_absolute_and_not_below_zero() {
         let p = picture();
-        assert_eq!(p.bounds_kw(), vec![(2, 0.0, 1.1), (3, 0.0, 1.1)]);
+        assert_eq!(
+            p.bounds_kw(&p.requested),
+            vec![(2, 0.0, 1.1), (3, 0.0, 1.1)]
+        );
+        assert_eq!(p.bounds_kw(&p.available)[1], (4, 0.0, 2.1));
         assert_eq!(p.horizon_hours(), 1.25, "the options' five ISPs");
         assert_eq!(p.steps([2.0].into_iter()), vec![(0.0, 2.0), (0.25, 2.0)]);
         assert_eq!(p.kw(0.5), 2.0);
@@ -280,6 +339,9 @@ mod tests {
         for text in [
             "D-prognosis",
             "requested range",
+            "available range",
+            "left at the horizon end:",
+            "option-1: -0.40 kWh heat, +0.12 SEK",
             "option-1: comfort-flex, band 1",
             "comfort-flex, no requests",
             "comfort band",

@@ -137,12 +137,13 @@ impl Services {
 
     fn apply_settings(&self, b: &mut Building, s: &BuildingSettings) -> ServiceResult<()> {
         if let Some(policy) = &s.policy {
-            if !self.flex_policies().contains(policy) {
+            let answering = self.answering_controllers();
+            if !answering.contains(policy) {
                 return Err(ServiceError::invalid(
                     "policy",
                     format!(
-                        "`{policy}` is not a flexibility policy (available: {})",
-                        self.flex_policies().join(", ")
+                        "`{policy}` cannot answer flexibility requests (available: {})",
+                        answering.join(", ")
                     ),
                 ));
             }

@@ -12,11 +12,11 @@ use super::prognoses::{day_of, expand_prognosis, isp_numbers};
 use super::references::References;
 use super::{ServiceError, ServiceResult, Services, blocking, new_id};
 use crate::domain::records::{
-    Building, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
-    FlexRequestResponse, Isp, OfferOption, OptionPart, SignalSources, StoredFlexRequest,
+    AfterPeriod, Building, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
+    FlexRequestResponse, Isp, OfferOption, OptionPart, Shaping, SignalSources, StoredFlexRequest,
 };
 use crate::domain::{EntityAddress, IspDay, IspDuration, Owner, RejectionReason, UftpId, Watts};
-use crate::flex::offers::{self, ComputedOption, OptionRules, RequestedIsp};
+use crate::flex::offers::{self, ComputedOption, OptionRules, RequestBounds, RequestedIsp};
 use crate::store::{FlexRequestRecords, Inserted};
 
 /// How a FlexRequest was answered.
@@ -35,11 +35,12 @@ impl Answered {
     }
 }
 
-/// Structural checks of a FlexRequest's ISPs; returns the requested ISPs one by one, in order.
-pub(super) fn requested_isps(
+/// Structural checks of a FlexRequest's ISPs; returns its requested and its available ISPs one by
+/// one, each in order.
+pub(super) fn request_bounds(
     isps: &[FlexRequestIsp],
     count: usize,
-) -> ServiceResult<Vec<RequestedIsp>> {
+) -> ServiceResult<RequestBounds> {
     if isps.is_empty() {
         return Err(ServiceError::invalid(
             "isps",
@@ -47,7 +48,7 @@ pub(super) fn requested_isps(
         ));
     }
     let mut seen = vec![false; count];
-    let mut requested = Vec::new();
+    let mut bounds = RequestBounds::default();
     for (i, isp) in isps.iter().enumerate() {
         let field = format!("isps[{i}]");
         let numbers = isp_numbers(&field, isp.start, isp.duration, count)?;
@@ -79,34 +80,45 @@ pub(super) fn requested_isps(
                 )
                 .reason(RejectionReason::IspConflict));
             }
+            let bounded = RequestedIsp {
+                number: n as usize,
+                min_power_w: isp.min_power as f64,
+                max_power_w: isp.max_power as f64,
+            };
             if is_requested {
-                requested.push(RequestedIsp {
-                    number: n as usize,
-                    min_power_w: isp.min_power as f64,
-                    max_power_w: isp.max_power as f64,
-                });
+                bounds.requested.push(bounded);
+            } else {
+                bounds.available.push(bounded);
             }
         }
     }
-    if requested.is_empty() {
+    if bounds.requested.is_empty() {
         return Err(ServiceError::invalid(
             "isps",
             "at least one ISP must have disposition Requested",
         ));
     }
-    requested.sort_by_key(|r| r.number);
-    Ok(requested)
+    bounds.requested.sort_by_key(|r| r.number);
+    bounds.available.sort_by_key(|r| r.number);
+    Ok(bounds)
 }
 
 /// What a FlexRequest asks, once its fields have been checked.
 struct Checked {
     day: IspDay,
     isp: IspDuration,
-    requested: Vec<RequestedIsp>,
+    bounds: RequestBounds,
     now: DateTime<FixedOffset>,
+    /// When an order could first be dispatched to the houses (simulation seconds of the day's
+    /// twin): nothing of an option may change before it.
+    earliest_s: i64,
 }
 
-fn check_request(body: &FlexRequest, now: DateTime<FixedOffset>) -> ServiceResult<Checked> {
+fn check_request(
+    body: &FlexRequest,
+    now: DateTime<FixedOffset>,
+    lead: chrono::Duration,
+) -> ServiceResult<Checked> {
     let uuid = |field: &str, value: &str| {
         value
             .parse::<UftpId>()
@@ -133,15 +145,63 @@ fn check_request(body: &FlexRequest, now: DateTime<FixedOffset>) -> ServiceResul
         )
         .reason(RejectionReason::ReferenceMessageExpired));
     }
-    let requested = requested_isps(&body.isps, day.count())?;
+    let bounds = request_bounds(&body.isps, day.count())?;
+    let earliest = check_not_past(body, &day, now.with_timezone(&chrono::Utc), lead)?;
     let isp = IspDuration::parse(&body.isp_duration)
         .ok_or_else(|| ServiceError::internal("the ISP duration was checked with the day"))?;
     Ok(Checked {
         day,
         isp,
-        requested,
+        bounds,
         now,
+        earliest_s: day.sim_s_of(earliest),
     })
+}
+
+/// Refuses a request heatflex cannot honour in time: a period that is over ("Period Out Of
+/// Bounds"), or a requested ISP that begins before an order could be placed and dispatched,
+/// `lead` from now ("ISPs Out Of Bounds"). Returns that earliest instant.
+fn check_not_past(
+    body: &FlexRequest,
+    day: &IspDay,
+    now: DateTime<chrono::Utc>,
+    lead: chrono::Duration,
+) -> ServiceResult<DateTime<chrono::Utc>> {
+    let day_end = day.instant_of(day.end_s);
+    if day_end <= now {
+        return Err(ServiceError::invalid(
+            "period",
+            format!(
+                "period {} ended at {}: there is nothing left to offer (Period Out Of Bounds)",
+                body.period,
+                day_end.to_rfc3339()
+            ),
+        )
+        .reason(RejectionReason::PeriodOutOfBounds));
+    }
+    let earliest = now + lead;
+    let requested = body
+        .isps
+        .iter()
+        .enumerate()
+        .filter(|(_, isp)| isp.disposition == Disposition::Requested);
+    for (i, isp) in requested {
+        let begins = day.instant_of(day.isp_start_s(isp.start as usize));
+        if begins < earliest {
+            return Err(ServiceError::invalid(
+                format!("isps[{i}].start"),
+                format!(
+                    "requested ISP {} begins at {}, before an order could be placed and                      dispatched ({} min from now, {}) (ISPs Out Of Bounds)",
+                    isp.start,
+                    begins.to_rfc3339(),
+                    lead.num_minutes(),
+                    earliest.to_rfc3339()
+                ),
+            )
+            .reason(RejectionReason::IspsOutOfBounds));
+        }
+    }
+    Ok(earliest)
 }
 
 /// One building's answer: its candidate options (in the same order for every building) and what
@@ -186,7 +246,8 @@ impl Services {
         {
             return Ok(Answered::Replay(replay(existing, &body)));
         }
-        let checked = check_request(&body, self.settings.clock.now().fixed_offset())?;
+        let lead = chrono::Duration::minutes(self.settings.dispatch_lead_minutes);
+        let checked = check_request(&body, self.settings.clock.now().fixed_offset(), lead)?;
         let buildings = self.answering_buildings(owner, &body).await?;
         let request_id = new_id();
         let filed_under = buildings[0].id.clone();
@@ -249,28 +310,37 @@ impl Services {
         Ok(on_point)
     }
 
-    /// The policies a building's options are made with: those the request names (each must be a
-    /// flexibility policy), or the building's own.
+    /// The controllers a building's options are made with: those the request names (each one
+    /// that can answer requests, [`Services::answering_controllers`], and each once), or the
+    /// building's own.
     fn offering_policies(
         &self,
         body: &FlexRequest,
         building: &Building,
     ) -> ServiceResult<Vec<String>> {
-        let flex = self.flex_policies();
+        let answering = self.answering_controllers();
         match &body.policies {
             Some(list) if list.is_empty() => Err(ServiceError::invalid(
                 "policies",
                 "give at least one policy, or leave `policies` out",
             )),
             Some(list) => {
-                if let Some((i, p)) = list.iter().enumerate().find(|(_, p)| !flex.contains(p)) {
-                    return Err(ServiceError::invalid(
-                        format!("policies[{i}]"),
-                        format!(
-                            "`{p}` is not a flexibility policy (available: {})",
-                            flex.join(", ")
-                        ),
-                    ));
+                for (i, p) in list.iter().enumerate() {
+                    if !answering.contains(p) {
+                        return Err(ServiceError::invalid(
+                            format!("policies[{i}]"),
+                            format!(
+                                "`{p}` cannot answer flexibility requests (available: {})",
+                                answering.join(", ")
+                            ),
+                        ));
+                    }
+                    if list[..i].contains(p) {
+                        return Err(ServiceError::invalid(
+                            format!("policies[{i}]"),
+                            format!("`{p}` is named twice: each policy is simulated once"),
+                        ));
+                    }
                 }
                 Ok(list.clone())
             }
@@ -305,26 +375,37 @@ impl Services {
             .map(|(b, _)| b.house().map(|h| offers::full_power_w(&h)))
             .collect::<Result<_, _>>()
             .map_err(ServiceError::internal)?;
-        let shares = offers::split_bounds(&checked.requested, &prognoses_kwh, &full_power, hours);
+        let bounds = &checked.bounds;
+        let split =
+            |isps: &[RequestedIsp]| offers::split_bounds(isps, &prognoses_kwh, &full_power, hours);
+        let shares = split(&bounds.requested)
+            .into_iter()
+            .zip(split(&bounds.available))
+            .map(|(requested, available)| RequestBounds {
+                requested,
+                available,
+            });
         let mut answers = Vec::with_capacity(references.parts.len());
-        let settings = self.settings.offers.for_request(&checked.requested);
-        for (((building, _), kwh), requested) in
-            references.parts.iter().zip(prognoses_kwh).zip(shares)
+        let settings =
+            self.settings
+                .offers
+                .for_request(&bounds.requested, &checked.day, checked.earliest_s);
+        for (((building, _), kwh), share) in references.parts.iter().zip(&prognoses_kwh).zip(shares)
         {
             let offered = Offered {
                 policies: self.offering_policies(body, building)?,
                 settings,
             };
             answers.push(
-                self.simulate_options(owner, building, checked.day, requested, &offered, kwh)
+                self.simulate_options(owner, building, checked.day, share, &offered, kwh.clone())
                     .await?,
             );
         }
         let candidates = combine(
             &answers,
             references,
-            &checked.requested,
-            hours,
+            &bounds.requested,
+            &checked.day,
             &self.settings.pricing,
         )?;
         let prognosis_id = references.reference.id.clone();
@@ -333,7 +414,14 @@ impl Services {
             rejection_reason: None,
             flex_request_message_id: body.message_id.clone(),
         };
-        let options = match offers::qualifying(candidates, |(o, _)| o, &self.settings.offers) {
+        let qualified = offers::qualifying(
+            candidates,
+            |(o, _)| o,
+            &self.settings.offers,
+            &bounds.available,
+            hours,
+        );
+        let options = match qualified {
             Ok(options) => options,
             Err(reason) => {
                 return Ok(FlexRequestAnswer {
@@ -360,7 +448,11 @@ impl Services {
             time_zone: body.time_zone.clone(),
             expiration_date_time: body.expiration_date_time.min(checked.now + validity),
             currency: "SEK".into(),
-            options: options.into_iter().enumerate().map(offer_option).collect(),
+            options: options
+                .into_iter()
+                .enumerate()
+                .map(|option| offer_option(option, &checked.day, &body.time_zone))
+                .collect(),
             signals: Some(answers[0].sources.clone()),
             twin_start: Some(twin_starts(&answers, references)),
         };
@@ -380,7 +472,7 @@ impl Services {
         owner: &Owner,
         building: &Building,
         day: IspDay,
-        requested: Vec<RequestedIsp>,
+        bounds: RequestBounds,
         offered: &Offered,
         prognosis_kwh: Vec<f64>,
     ) -> ServiceResult<BuildingAnswer> {
@@ -402,7 +494,7 @@ impl Services {
                 let twin = inputs.twin(policy, &signals, with, &twin_cache, &rules.twin)?;
                 options.extend(offers::compute_options(
                     &twin,
-                    &requested,
+                    &bounds,
                     &prognosis_kwh,
                     &rules,
                 )?);
@@ -451,7 +543,7 @@ fn combine(
     answers: &[BuildingAnswer],
     references: &References,
     requested: &[RequestedIsp],
-    hours: f64,
+    day: &IspDay,
     pricing: &offers::Pricing,
 ) -> ServiceResult<Vec<(ComputedOption, Vec<OptionPart>)>> {
     if answers.len() == 1 {
@@ -471,6 +563,9 @@ fn combine(
     Ok((0..counts[0])
         .map(|k| {
             let parts: Vec<&ComputedOption> = answers.iter().map(|a| &a.options[k]).collect();
+            let sum = offers::aggregate(&parts, requested, day, pricing);
+            // Each building's part in the ISPs the sum lists, so the parts add up to it.
+            let hours = day.isp_s as f64 / 3600.0;
             let split = parts
                 .iter()
                 .zip(&references.parts)
@@ -478,11 +573,22 @@ fn combine(
                     building_id: b.id.clone(),
                     d_prognosis_id: p.id.clone(),
                     price: o.price_sek,
-                    isps: isps_of(o),
+                    isps: sum
+                        .isps
+                        .iter()
+                        .map(|&(n, _)| Isp {
+                            start: n as i64,
+                            duration: 1,
+                            power: o
+                                .deviation_kwh
+                                .get(n - 1)
+                                .map_or(0, |d| (d * 1000.0 / hours).round() as i64),
+                        })
+                        .collect(),
                     tradeoffs: o.tradeoffs,
                 })
                 .collect();
-            (offers::aggregate(&parts, requested, hours, pricing), split)
+            (sum, split)
         })
         .collect())
 }
@@ -525,8 +631,32 @@ fn isps_of(o: &ComputedOption) -> Vec<Isp> {
         .collect()
 }
 
-fn offer_option((i, (o, parts)): (usize, (ComputedOption, Vec<OptionPart>))) -> OfferOption {
+fn offer_option(
+    (i, (o, parts)): (usize, (ComputedOption, Vec<OptionPart>)),
+    day: &IspDay,
+    time_zone: &str,
+) -> OfferOption {
+    let local = |sim_s: i64| {
+        let instant = day.instant_of(sim_s);
+        match crate::domain::time::parse_time_zone(time_zone) {
+            Some(tz) => instant.with_timezone(&tz).fixed_offset(),
+            None => instant.fixed_offset(),
+        }
+    };
+    let after_period = o.after_period.map(|a| AfterPeriod {
+        energy_kwh: (a.energy_kwh * 10_000.0).round() / 10_000.0,
+        peak_w: a.peak_w,
+        ends_at: local(a.ends_s),
+    });
+    let shaping = if o.shaped_isps.is_empty() {
+        Shaping::None
+    } else {
+        Shaping::Capped
+    };
     OfferOption {
+        after_period,
+        shaping,
+        shaped_isps: o.shaped_isps.iter().map(|n| *n as i64).collect(),
         option_reference: format!("option-{}", i + 1),
         isps: isps_of(&o),
         policy: o.policy,
@@ -557,7 +687,7 @@ mod tests {
 
     #[test]
     fn requested_isps_are_expanded_in_order_and_checked() {
-        let r = requested_isps(
+        let r = request_bounds(
             &[
                 isp(Disposition::Requested, 5, -3000, -500),
                 isp(Disposition::Available, 1, 0, 0),
@@ -567,15 +697,19 @@ mod tests {
         )
         .unwrap();
         assert_eq!(
-            r.iter().map(|r| r.number).collect::<Vec<_>>(),
+            r.requested.iter().map(|r| r.number).collect::<Vec<_>>(),
             vec![3, 4, 5, 6]
         );
-        let both_ways = requested_isps(&[isp(Disposition::Requested, 1, -10, 10)], 96);
+        assert_eq!(
+            r.available.iter().map(|r| r.number).collect::<Vec<_>>(),
+            vec![1, 2]
+        );
+        let both_ways = request_bounds(&[isp(Disposition::Requested, 1, -10, 10)], 96);
         assert_eq!(
             both_ways.unwrap_err().rejection_reason(),
             RejectionReason::RequestedPowerDiscrepancy
         );
-        let overlap = requested_isps(
+        let overlap = request_bounds(
             &[
                 isp(Disposition::Requested, 1, 0, 10),
                 isp(Disposition::Available, 2, 0, 10),
@@ -586,9 +720,9 @@ mod tests {
             overlap.unwrap_err().rejection_reason(),
             RejectionReason::IspConflict
         );
-        let none = requested_isps(&[isp(Disposition::Available, 1, 0, 10)], 96).unwrap_err();
+        let none = request_bounds(&[isp(Disposition::Available, 1, 0, 10)], 96).unwrap_err();
         assert_eq!(none.field(), Some("isps"));
-        let inverted = requested_isps(&[isp(Disposition::Requested, 1, 10, 0)], 96).unwrap_err();
+        let inverted = request_bounds(&[isp(Disposition::Requested, 1, 10, 0)], 96).unwrap_err();
         assert_eq!(inverted.field(), Some("isps[0].min_power"));
     }
 }

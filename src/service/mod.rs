@@ -52,6 +52,9 @@ pub struct ServiceSettings {
     pub offers: OfferSettings,
     /// An offer is valid this long (and never past the request's expiration).
     pub offer_validity_minutes: i64,
+    /// The least time between answering a FlexRequest and the start of a requested ISP: the
+    /// DSO's order and the dispatch to the house have to fit in it (minutes).
+    pub dispatch_lead_minutes: i64,
     pub jobs: JobSettings,
     /// What "now" is for expiry and freshness checks.
     pub clock: Clock,
@@ -64,6 +67,7 @@ impl Default for ServiceSettings {
             pricing: Pricing::default(),
             offers: OfferSettings::default(),
             offer_validity_minutes: 60,
+            dispatch_lead_minutes: 15,
             jobs: JobSettings::default(),
             clock: Clock::system(),
         }
@@ -256,6 +260,16 @@ impl Services {
                     .collect()
             })
             .unwrap_or_default()
+    }
+
+    /// The one rule for which controllers may run a building and answer its requests: the RBC
+    /// (the household's own heating curve, its offset moved by the delivery guard) and the
+    /// installed flexibility policies; a later controller joins here when it can answer
+    /// requests.
+    pub fn answering_controllers(&self) -> Vec<String> {
+        let mut names = vec!["rbc".to_owned()];
+        names.extend(self.flex_policies());
+        names
     }
 
     /// Refuses a controller that is not installed, naming `field`.

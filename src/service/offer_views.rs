@@ -1,13 +1,13 @@
 //! An offer as a reader sees it: with the FlexRequest it answers and the D-prognosis its
 //! deviations refer to, and its picture (`crate::plots::offer`).
 
-use super::flex::requested_isps;
+use super::flex::request_bounds;
 use super::prognoses::{day_of, expand_prognosis};
 use super::{ServiceError, ServiceResult, Services, blocking};
 use crate::domain::Owner;
 use crate::domain::records::{DPrognosis, FlexOffer, OfferOption, StoredFlexRequest};
 use crate::domain::time::IspDay;
-use crate::flex::offers::RequestedIsp;
+use crate::flex::offers::RequestBounds;
 use crate::plots::Format;
 use crate::plots::offer::{OfferPicture, OfferedProfile};
 
@@ -19,11 +19,20 @@ pub struct OfferView {
     pub prognosis: DPrognosis,
     /// The offer's day, ISP by ISP.
     pub day: IspDay,
-    /// The requested ISPs of the request, one by one.
-    pub requested: Vec<RequestedIsp>,
+    /// The request's ISPs, one by one, requested and available.
+    pub bounds: RequestBounds,
 }
 
 impl OfferView {
+    /// When ISP `n` of the offer's day begins, in the offer's time zone (`HH:MM`).
+    pub fn isp_local_start(&self, n: usize) -> String {
+        let start = self.day.instant_of(self.day.isp_start_s(n));
+        match crate::domain::time::parse_time_zone(&self.offer.time_zone) {
+            Some(tz) => start.with_timezone(&tz).format("%H:%M").to_string(),
+            None => start.format("%H:%M UTC").to_string(),
+        }
+    }
+
     /// The picture of the offer.
     pub fn picture(&self) -> ServiceResult<OfferPicture> {
         let (o, day) = (&self.offer, self.day);
@@ -49,7 +58,14 @@ impl OfferView {
             day_start,
             prognosis_w,
             requested: self
+                .bounds
                 .requested
+                .iter()
+                .map(|r| (r.number, r.min_power_w, r.max_power_w))
+                .collect(),
+            available: self
+                .bounds
+                .available
                 .iter()
                 .map(|r| (r.number, r.min_power_w, r.max_power_w))
                 .collect(),
@@ -59,7 +75,19 @@ impl OfferView {
                 .filter_map(|option| {
                     option.profile.clone().map(|profile| OfferedProfile {
                         label: option_label(option),
+                        end_note: format!(
+                            "{}: {:+.2} kWh heat, {:+.2} SEK",
+                            option.option_reference,
+                            option.tradeoffs.end_state.valued_heat_kwh,
+                            option.tradeoffs.end_state.restore_cost_sek
+                        ),
                         policy: option.policy.clone(),
+                        listed: option
+                            .isps
+                            .iter()
+                            .map(|i| i.start as usize)
+                            .filter(|n| !self.bounds.requested.iter().any(|r| r.number == *n))
+                            .collect(),
                         profile,
                     })
                 })
@@ -92,13 +120,13 @@ impl Services {
             &offer.time_zone,
             "time_zone",
         )?;
-        let requested = requested_isps(&request.request.isps, day.count())?;
+        let bounds = request_bounds(&request.request.isps, day.count())?;
         Ok(OfferView {
             offer,
             request,
             prognosis,
             day,
-            requested,
+            bounds,
         })
     }
 

@@ -104,11 +104,24 @@ fn log_to_test_output() {
         .try_init();
 }
 
+/// Where the tests' service clock stands unless a test sets its own: the evening before the
+/// reference winter day most tests ask about (15 January 2024 in Stockholm, whose first ISP
+/// begins at 23:00 UTC), so their requests lie ahead of it as a DSO's do.
+pub const TEST_NOW: &str = "2024-01-14T22:00:00Z";
+
+/// The tests' service clock ([`TEST_NOW`]).
+pub fn test_clock() -> heatflex::domain::Clock {
+    heatflex::domain::Clock::starting_at(TEST_NOW.parse().unwrap())
+}
+
 /// A server with the given settings (bound to 127.0.0.1:0 whatever `settings.bind` says; on
 /// the test backend's database for the SQLite file `settings.database` names, with the admin
-/// token next to that file).
+/// token next to that file; on [`test_clock`] unless the settings set a clock).
 pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
     log_to_test_output();
+    if settings.service.clock == heatflex::domain::Clock::system() {
+        settings.service.clock = test_clock();
+    }
     settings.bind = "127.0.0.1:0".parse().unwrap();
     let file = settings
         .database
@@ -292,6 +305,7 @@ impl ServerProcess {
             .arg("--admin-token-file")
             .arg(token_path)
             .env("HEATFLEX_POLICIES", shipped_policies())
+            .env("HEATFLEX_CLOCK_START", TEST_NOW)
             .envs(env.iter().map(|(k, v)| (k, v)))
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())

@@ -22,6 +22,12 @@ pub trait Controller: Send {
     fn memoryless(&self) -> bool {
         false
     }
+    /// Readies this fresh controller to take a run over part-way, at `observation`: true when it
+    /// then acts as the controller that ran so far would (a memoryless one needs nothing; one
+    /// whose state shows in the observation reads it from there).
+    fn take_over(&mut self, _observation: &Observation) -> bool {
+        self.memoryless()
+    }
 }
 
 /// Chooses the actions of many runs at once, one observation per run in a fixed order: a policy
@@ -38,6 +44,10 @@ pub trait BatchController: Send {
     /// Whether each run's action depends on its observation alone ([`Controller::memoryless`]).
     fn memoryless(&self) -> bool {
         false
+    }
+    /// [`Controller::take_over`] for each run, at its observation.
+    fn take_over(&mut self, _observations: &[Observation]) -> bool {
+        self.memoryless()
     }
 }
 
@@ -74,6 +84,15 @@ impl BatchController for EachRun {
 
     fn memoryless(&self) -> bool {
         self.0.iter().all(|c| c.memoryless())
+    }
+
+    fn take_over(&mut self, observations: &[Observation]) -> bool {
+        observations.len() == self.0.len()
+            && self
+                .0
+                .iter_mut()
+                .zip(observations)
+                .fold(true, |all, (c, o)| c.take_over(o) && all)
     }
 }
 
@@ -124,6 +143,13 @@ impl Controller for Rbc {
             reason: e.to_string(),
         })
     }
+
+    /// The rule's only state is whether the pump runs, and the observation says what the pump
+    /// was last set to (`load_circ`): a run of the rule alone, taken over, goes on as it was.
+    fn take_over(&mut self, observation: &Observation) -> bool {
+        self.pump_on = observation.load_circ > 0.0;
+        true
+    }
 }
 
 #[cfg(test)]
@@ -148,5 +174,23 @@ mod tests {
             "stays off inside the band"
         );
         assert_eq!(act(19.0).offset_steps(), -1);
+    }
+
+    #[test]
+    fn a_fresh_rule_takes_over_with_the_pump_as_it_was_last_set() {
+        let mut running = Rbc::default();
+        let cold = Observation {
+            temp_indoor: 19.5,
+            ..Observation::default()
+        };
+        let inside = Observation {
+            temp_indoor: 21.0,
+            load_circ: running.act(&cold).unwrap().pump_modulation(),
+            ..Observation::default()
+        };
+        let mut fresh = Rbc::default();
+        assert!(fresh.take_over(&inside));
+        assert_eq!(fresh.act(&inside), running.act(&inside));
+        assert_eq!(fresh.act(&inside).unwrap().pump_modulation(), 1.0);
     }
 }

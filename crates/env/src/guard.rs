@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::action::{Action, OFFSET_CHOICES, PUMP_CHOICES};
 use crate::controller::{BatchController, Controller, ControllerError};
-use crate::flex::CongestionSchedule;
+use crate::flex::{CongestedPtu, CongestionSchedule};
 use crate::observation::Observation;
 use crate::period::CONTROL_STEP_S;
 
@@ -81,10 +81,18 @@ pub struct GuardRule {
     params: HouseParams,
     settings: GuardSettings,
     targets: CongestionSchedule,
+    /// PTUs guarded besides the requested ones (a request's available bounds on the PTUs an
+    /// option changes around them), each with its energy range (kWh), in order of index.
+    available: Vec<CongestedPtu>,
+    /// The comfort band the guard keeps in those PTUs (°C): the household's whole band, which
+    /// an option using only a share of it for the requested PTUs keeps in reserve for them.
+    available_band_c: (f64, f64),
     steps_done: usize,
     ptu: usize,
     ptu_energy_kwh: f64,
     interventions: usize,
+    /// The PTUs in which the guard changed an action, in order.
+    intervened_ptus: Vec<usize>,
 }
 
 impl GuardRule {
@@ -92,36 +100,53 @@ impl GuardRule {
         Self {
             params,
             settings,
+            available_band_c: (settings.comfort_min_c, settings.comfort_max_c),
             targets,
+            available: Vec::new(),
             steps_done: 0,
             ptu: 0,
             ptu_energy_kwh: 0.0,
             interventions: 0,
+            intervened_ptus: Vec::new(),
         }
     }
 
-    /// The rule of a run forked at the start of control step `step` from a run that had none of
-    /// `targets` before it: the state a rule over the whole run would be in there, since it
-    /// changes nothing before its first guarded PTU. `step` must start a PTU: inside one, the
-    /// rule would count that PTU's energy from the fork only.
-    pub fn resumed_at(
-        params: HouseParams,
-        settings: GuardSettings,
-        targets: CongestionSchedule,
-        step: usize,
+    /// The same rule keeping `available` PTUs (indices from the run's first, not requested) inside
+    /// their energy ranges too, while the house stays inside `band_c`: the cap and floor of the
+    /// requested PTUs, but with the household's whole band (a share option keeps the rest of it
+    /// for its recovery).
+    pub fn keeping_available(
+        mut self,
+        mut available: Vec<CongestedPtu>,
+        band_c: (f64, f64),
     ) -> Self {
-        let mut rule = Self::new(params, settings, targets);
+        available.sort_by_key(|p| p.index);
+        self.available = available;
+        self.available_band_c = band_c;
+        self
+    }
+
+    /// This rule taking over a run forked at the start of control step `step` from a run that
+    /// had none of its targets before it: the state the rule over the whole run would be in
+    /// there, since it changes nothing before [`GuardRule::first_active_step`]. `step` must start
+    /// a PTU: inside one, the rule would count that PTU's energy from the fork only.
+    pub fn resumed_at(mut self, step: usize) -> Self {
         if step > 0 {
-            rule.steps_done = step;
+            self.steps_done = step;
             // The PTU of the step before: the first `account` closes it and starts the new one.
-            rule.ptu = ((step - 1) as f64 * CONTROL_STEP_S / rule.targets.ptu_s as f64) as usize;
+            self.ptu = ((step - 1) as f64 * CONTROL_STEP_S / self.targets.ptu_s as f64) as usize;
         }
-        rule
+        self
     }
 
     /// Control steps whose action the guard changed.
     pub fn interventions(&self) -> usize {
         self.interventions
+    }
+
+    /// The PTUs (numbered from the run's first) in which the guard changed an action, in order.
+    pub fn intervened_ptus(&self) -> &[usize] {
+        &self.intervened_ptus
     }
 
     /// The action for the coming control step: `proposed` (by `controller`), or the guard's.
@@ -143,6 +168,9 @@ impl GuardRule {
             return Ok(proposed);
         }
         self.interventions += 1;
+        if self.intervened_ptus.last() != Some(&self.ptu) {
+            self.intervened_ptus.push(self.ptu);
+        }
         Action::new(offset_index as i64, pump_index as i64).map_err(|e| ControllerError {
             controller: controller.to_owned(),
             reason: e.to_string(),
@@ -163,11 +191,21 @@ impl GuardRule {
         }
     }
 
-    /// What the guard must do in the coming step to keep the current PTU within its target.
+    /// What the guard must do in the coming step to keep the current PTU within its target: a
+    /// requested PTU's with the settings' band, an available one's with the household's.
     fn rule(&self, obs: &Observation) -> Override {
         let elapsed_s = self.steps_done as f64 * CONTROL_STEP_S;
-        let Some(target) = self.targets.congested_ptu(self.ptu) else {
-            return self.preheat_rule(obs, elapsed_s);
+        let preheat = self.preheat_rule(obs, elapsed_s);
+        let requested = self.targets.congested_ptu(self.ptu);
+        let (target, (band_min_c, band_max_c)) = match requested {
+            Some(t) => (
+                t,
+                (self.settings.comfort_min_c, self.settings.comfort_max_c),
+            ),
+            None => match self.available_ptu(self.ptu) {
+                Some(t) => (t, self.available_band_c),
+                None => return preheat,
+            },
         };
         let ptu_end_s = ((self.ptu + 1) as i64 * self.targets.ptu_s) as f64;
         let steps_left = ((ptu_end_s - elapsed_s) / CONTROL_STEP_S).round().max(1.0);
@@ -179,25 +217,33 @@ impl GuardRule {
         let used = self.ptu_energy_kwh;
         let tolerance = 1e-9;
         if used + full_step_kwh * margin > target.max_energy_kwh + tolerance
-            && obs.temp_indoor > self.settings.comfort_min_c
+            && obs.temp_indoor > band_min_c
         {
             // Running this step could break the cap.
             Override::HoldOff
         } else if used + full_step_kwh / margin * (steps_left - 1.0)
             < target.min_energy_kwh - tolerance
-            && obs.temp_indoor < self.settings.comfort_max_c
+            && obs.temp_indoor < band_max_c
         {
             // Waiting this step would leave too little time to reach the floor.
             Override::ForceOn
         } else {
-            Override::None
+            // Inside the bounds either way: a pre-heating goes on (a full step fits the cap).
+            preheat
         }
     }
 
-    /// Outside guarded PTUs: pre-heat in the window before the first of them, while the house is
-    /// below the band's upper edge.
+    fn available_ptu(&self, index: usize) -> Option<&CongestedPtu> {
+        self.available
+            .binary_search_by_key(&index, |p| p.index)
+            .ok()
+            .map(|i| &self.available[i])
+    }
+
+    /// Pre-heat in the window before the first requested PTU, while the house is below the band's
+    /// upper edge (inside a guarded PTU only where its cap allows a full step).
     fn preheat_rule(&self, obs: &Observation, elapsed_s: f64) -> Override {
-        let Some(first_s) = self.first_guarded_start_s() else {
+        let Some(first_s) = self.preheat_end_s() else {
             return Override::None;
         };
         let preheating = (first_s - self.settings.preheat_s..first_s).contains(&elapsed_s);
@@ -211,22 +257,39 @@ impl GuardRule {
         }
     }
 
-    /// Start of the first guarded PTU, from the start of the run (s).
+    /// Start of the first requested PTU, from the start of the run (s).
     fn first_guarded_start_s(&self) -> Option<f64> {
         self.targets
             .congested
             .iter()
             .map(|c| c.index)
             .min()
-            .map(|i| (i as i64 * self.targets.ptu_s) as f64)
+            .map(|i| self.ptu_start_s(i))
     }
 
-    /// The first control step at which the guard may change an action: its pre-heating's start
-    /// or, without one, its first guarded PTU's (a fork before it is exact).
+    fn ptu_start_s(&self, index: usize) -> f64 {
+        (index as i64 * self.targets.ptu_s) as f64
+    }
+
+    /// Where pre-heating ends: the start of the first requested PTU.
+    fn preheat_end_s(&self) -> Option<f64> {
+        self.first_guarded_start_s()
+    }
+
+    /// The first control step at which the guard may change an action: its pre-heating's start,
+    /// its first requested PTU's or its first available PTU's, whichever is earliest (a fork
+    /// before it is exact).
     pub fn first_active_step(&self) -> Option<usize> {
-        self.first_guarded_start_s().map(|first_s| {
-            ((first_s - self.settings.preheat_s).max(0.0) / CONTROL_STEP_S).floor() as usize
-        })
+        let preheat_start = self
+            .preheat_end_s()
+            .map(|end_s| (end_s - self.settings.preheat_s).max(0.0));
+        let first_available = self.available.first().map(|p| self.ptu_start_s(p.index));
+        preheat_start
+            .into_iter()
+            .chain(self.first_guarded_start_s())
+            .chain(first_available)
+            .min_by(f64::total_cmp)
+            .map(|start_s| (start_s / CONTROL_STEP_S).floor() as usize)
     }
 
     /// The pump's index while the compressor is held off: the policy's, or off once the tank is
@@ -265,6 +328,11 @@ impl<'c> DeliveryGuard<'c> {
     /// Control steps whose action the guard changed.
     pub fn interventions(&self) -> usize {
         self.rule.interventions()
+    }
+
+    /// The rule, with its account of what it did.
+    pub fn into_rule(self) -> GuardRule {
+        self.rule
     }
 }
 
@@ -550,5 +618,100 @@ mod tests {
             targets(0.0, 0.0),
         );
         assert_eq!(plain.first_active_step(), Some(12));
+    }
+
+    /// Pre-heating in an hour the request caps (an Available PTU before the requested one): full
+    /// steps while one still fits the cap, then held off; the rule records the hours it acted in.
+    #[test]
+    fn pre_heats_inside_an_available_cap_and_records_where_it_acted() {
+        let params = HouseParams::default();
+        let settings = GuardSettings {
+            preheat_s: 3600.0,
+            ..GuardSettings::default()
+        };
+        let mut schedule = CongestionSchedule::none(0, 3 * 3600, 3600);
+        schedule.congested = vec![CongestedPtu {
+            index: 2,
+            min_energy_kwh: 0.0,
+            max_energy_kwh: 10.0,
+        }];
+        let cap = CongestedPtu {
+            index: 1,
+            min_energy_kwh: 0.0,
+            max_energy_kwh: 0.5,
+        };
+        let rule =
+            GuardRule::new(params, settings, schedule).keeping_available(vec![cap], (20.0, 22.0));
+        assert_eq!(rule.first_active_step(), Some(12), "the pre-heating's hour");
+        let mut idle = Idle;
+        let mut guard = DeliveryGuard::with_rule(&mut idle, rule);
+        let full_kw = full_speed_electric_power_w(&params, 40.0) / 1000.0;
+        let mut previous_full = false;
+        let mut full_steps = [0; 3];
+        for step in 0..36 {
+            let kw = if previous_full { full_kw } else { 0.0 };
+            let action = guard.act(&observation(21.0, kw)).unwrap();
+            previous_full = action.offset_steps() == 3;
+            full_steps[step / 12] += previous_full as usize;
+        }
+        let step_kwh = full_kw * CONTROL_STEP_S / 3600.0 * 1.05;
+        assert_eq!(full_steps[0], 0, "before the pre-heating: the policy's own");
+        assert!(
+            full_steps[1] >= 1 && full_steps[1] as f64 <= (0.5 / step_kwh).floor(),
+            "{full_steps:?}"
+        );
+        assert_eq!(full_steps[2], 0, "no pre-heating in the requested hour");
+        assert_eq!(guard.into_rule().intervened_ptus(), [1]);
+    }
+
+    /// An option using half the band holds the requested hour only down to the band's middle,
+    /// but keeps an available hour's cap with the household's whole band: the rest of the band is
+    /// its reserve for the recovery.
+    #[test]
+    fn an_available_cap_is_kept_with_the_households_whole_band() {
+        let settings = GuardSettings {
+            comfort_min_c: 21.0,
+            comfort_max_c: 21.0,
+            ..GuardSettings::default()
+        };
+        let mut schedule = CongestionSchedule::none(0, 3 * 3600, 3600);
+        schedule.congested = vec![CongestedPtu {
+            index: 1,
+            min_energy_kwh: 0.0,
+            max_energy_kwh: 0.0,
+        }];
+        let cap = CongestedPtu {
+            index: 2,
+            min_energy_kwh: 0.0,
+            max_energy_kwh: 0.0,
+        };
+        let rule = GuardRule::new(HouseParams::default(), settings, schedule)
+            .keeping_available(vec![cap], (20.0, 22.0));
+        assert_eq!(rule.first_active_step(), Some(12));
+        let mut greedy = Greedy;
+        let mut guard = DeliveryGuard::with_rule(&mut greedy, rule);
+        for _ in 0..12 {
+            assert_eq!(
+                guard.act(&observation(20.6, 0.0)).unwrap().offset_steps(),
+                3
+            );
+        }
+        // The requested hour at 20.6 °C: below the half band's edge, the policy heats.
+        assert_eq!(
+            guard.act(&observation(20.6, 0.0)).unwrap().offset_steps(),
+            3
+        );
+        for _ in 0..11 {
+            guard.act(&observation(20.6, 0.0)).unwrap();
+        }
+        // The available hour at 20.6 °C: inside the household's band, the cap holds.
+        assert_eq!(
+            guard.act(&observation(20.6, 0.0)).unwrap().offset_steps(),
+            -3
+        );
+        assert_eq!(
+            guard.act(&observation(19.9, 0.0)).unwrap().offset_steps(),
+            3
+        );
     }
 }

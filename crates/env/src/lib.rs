@@ -24,5 +24,5 @@ pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
 pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
 pub use period::{Period, PeriodError};
 pub use reward::{Mode, RewardBreakdown, RewardWeights};
-pub use run::{RunError, RunOptions, RunOutcome, RunState, run, run_together};
+pub use run::{RunError, RunOptions, RunOutcome, RunState, run, run_together, run_together_until};
 pub use trace::{TraceRow, write_trace_csv};

@@ -122,6 +122,11 @@ impl<P: Plant> RunState<P> {
         self.env.steps_done()
     }
 
+    /// The observation of the coming control step: the state the run stands in.
+    pub fn observation(&self) -> &Observation {
+        &self.observation
+    }
+
     /// Takes control steps with `controller` until `steps` are done (or the run ends).
     pub fn advance(
         &mut self,
@@ -178,6 +183,29 @@ pub fn run_together<P: Plant>(
     controller: &mut dyn BatchController,
     mut after_step: impl FnMut(usize) -> ControlFlow<()>,
 ) -> Result<(), RunError> {
+    let mut stopped = None;
+    run_together_until(runs, controller, |runs| {
+        let steps_done = runs[0].steps_done();
+        let stop = after_step(steps_done).is_break();
+        if stop {
+            stopped = Some(steps_done);
+        }
+        stop
+    })?;
+    match stopped {
+        Some(steps_done) => Err(RunError::Stopped { steps_done }),
+        None => Ok(()),
+    }
+}
+
+/// [`run_together`] until the runs are done or `enough`, asked after every control step with the
+/// runs as they stand, says they have gone far enough: the runs then stand there, to be taken on
+/// or ended ([`RunState::outcome`]).
+pub fn run_together_until<P: Plant>(
+    runs: &mut [RunState<P>],
+    controller: &mut dyn BatchController,
+    mut enough: impl FnMut(&[RunState<P>]) -> bool,
+) -> Result<(), RunError> {
     let Some(first) = runs.first() else {
         return Ok(());
     };
@@ -217,9 +245,8 @@ pub fn run_together<P: Plant>(
         for run in runs.iter_mut() {
             run.observation = *run.env.observation();
         }
-        let steps_done = runs[0].env.steps_done();
-        if after_step(steps_done).is_break() {
-            return Err(RunError::Stopped { steps_done });
+        if enough(runs) {
+            break;
         }
     }
     Ok(())

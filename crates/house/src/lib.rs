@@ -13,6 +13,6 @@ pub mod weather;
 pub use params::{HouseParams, ParamError};
 pub use plant::{
     EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput,
-    full_speed_electric_power_w, heating_curve_c, nominal_electric_power_w,
+    full_speed_electric_power_w, heating_curve_c, nominal_electric_power_w, stored_heat_j,
 };
 pub use weather::{Dataset, HourSignal, Signals, WeatherSeries};

@@ -195,6 +195,12 @@ pub fn envelope_loss_coefficient(p: &HouseParams) -> f64 {
     Derived::new(p).envelope_w_per_k
 }
 
+/// The heat stored in the indoor node and the tank at these temperatures, relative to 0 °C (J):
+/// the envelope's effective heat capacity and the tank water's.
+pub fn stored_heat_j(p: &HouseParams, indoor_c: f64, tank_c: f64) -> f64 {
+    p.heat_capacity_j_per_k * indoor_c + Derived::new(p).tank_capacity_j_per_k * tank_c
+}
+
 /// Relative change of the log-mean ratio below which the radiator's Newton solve stops: the
 /// quadratic convergence puts the remaining error near 1e-14, machine precision for the output.
 const RADIATOR_NEWTON_STEP: f64 = 1e-7;
