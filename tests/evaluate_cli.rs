@@ -135,8 +135,9 @@ fn a_week_evaluation_matches_simulate() {
 }
 
 /// `heatflex report guard` on the shipped policies over two January weeks: one row per
-/// flexibility policy, and inside the guard each answers more of the study's requested hours
-/// inside their bounds than alone.
+/// flexibility policy and for the RBC, and inside the guard each answers more of the study's
+/// requested hours inside their bounds than alone; the household's view of the guarded answers
+/// follows, side by side.
 #[test]
 fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
     let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
@@ -156,20 +157,36 @@ fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8(out.stdout).unwrap();
-    let rows: Vec<Vec<&str>> = text
-        .lines()
-        .filter(|l| l.starts_with("| ") && l.contains("-flex"))
-        .map(|l| l.split('|').map(str::trim).collect())
-        .collect();
-    assert_eq!(rows.len(), 3, "{text}");
+    let (guard, household) = text
+        .split_once("The guarded answers side by side")
+        .expect("two tables");
+    fn rows(table: &str) -> Vec<Vec<String>> {
+        table
+            .lines()
+            .filter(|l| l.starts_with("| ") && (l.contains("-flex") || l.starts_with("| rbc")))
+            .map(|l| l.split('|').map(|c| c.trim().to_owned()).collect())
+            .collect()
+    }
+    let guard_rows = rows(guard);
+    assert_eq!(guard_rows.len(), 4, "{text}");
+    assert_eq!(guard_rows[0][1], "rbc");
     let percent = |cell: &str| cell.trim_end_matches(" %").parse::<f64>().unwrap();
-    for row in rows {
-        let (alone, guarded) = (percent(row[2]), percent(row[3]));
+    for row in guard_rows {
+        let (alone, guarded) = (percent(&row[2]), percent(&row[3]));
         assert!(
             guarded > alone,
             "{}: {guarded} % against {alone} % alone",
             row[1]
         );
+    }
+    let household_rows = rows(household);
+    assert_eq!(household_rows.len(), 4, "{text}");
+    for row in household_rows {
+        // Response rate, activated kWh, Δcost, rebound peaks: numbers.
+        assert!(percent(&row[2]) > 0.0, "{row:?}");
+        row[4].parse::<f64>().unwrap();
+        let (median, max) = row[7].split_once(" / ").unwrap();
+        assert!(median.parse::<f64>().unwrap() <= max.parse::<f64>().unwrap());
     }
 }
 

@@ -549,7 +549,8 @@ pub fn compute_options(
 ) -> anyhow::Result<Vec<ComputedOption>> {
     let day = twin.day;
     let horizon = run_horizon(&day, &bounds.requested, &rules.twin);
-    let mut forecast = twin.baseline(horizon.max_end_s)?.isp_energy_kwh;
+    let reference = twin.baseline(horizon.max_end_s)?;
+    let mut forecast = reference.isp_energy_kwh.clone();
     forecast[..prognosis_kwh.len()].copy_from_slice(prognosis_kwh);
     let hours = day.isp_s as f64 / 3600.0;
     // The policy sees the request as it was made; the guard holds the same range.
@@ -573,7 +574,7 @@ pub fn compute_options(
             })
         })
         .collect();
-    let runs = twin.option_runs(&horizon, &congested, &forecast, &plans)?;
+    let runs = twin.option_runs(&horizon, &reference, &congested, &forecast, &plans)?;
     Ok(guards
         .into_iter()
         .zip(runs.options.iter().zip(&runs.ends))

@@ -478,7 +478,8 @@ impl<'a> Twin<'a> {
     /// The runs of the options of a request, one per entry of `plans` (the delivery guard's plan,
     /// or none: the policy alone), all answering `congested` against `forecast_kwh` (per ISP from
     /// the day's start to `horizon.max_end_s`), each the same as [`Twin::run`] would give over
-    /// the horizon they end at ([`RunHorizon`]), with the run without requests over it. Up to the
+    /// the horizon they end at ([`RunHorizon`]), with the run without requests over it;
+    /// `reference` is that run to `horizon.max_end_s` ([`Twin::baseline`]). Up to the
     /// first requested ISP (or the earliest pre-heating) they are one and the same run (the
     /// policy with the D-prognosis, no request yet; no guard acts there): it is simulated once
     /// and kept in the cache; from there the options go on together, one policy call per control
@@ -487,6 +488,7 @@ impl<'a> Twin<'a> {
     pub fn option_runs(
         &self,
         horizon: &RunHorizon,
+        reference: &TwinRun,
         congested: &[CongestedPtu],
         forecast_kwh: &[f64],
         plans: &[Option<GuardPlan>],
@@ -494,7 +496,6 @@ impl<'a> Twin<'a> {
         let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
         let isp_s = self.day.isp_s;
         let longest = self.horizon(horizon.max_end_s)?;
-        let reference = self.baseline(horizon.max_end_s)?;
         let rules: Vec<Option<GuardRule>> = plans
             .iter()
             .map(|plan| plan.as_ref().map(|p| self.guard_rule(p, longest)))
@@ -858,7 +859,8 @@ mod tests {
                 averaging_s: 7200,
                 tolerance_j: 0.1 * 3.6e6,
             };
-            let forecast = twin.baseline(horizon.max_end_s).unwrap().isp_energy_kwh;
+            let reference = twin.baseline(horizon.max_end_s).unwrap();
+            let forecast = reference.isp_energy_kwh.clone();
             let congested: Vec<CongestedPtu> = (68..84)
                 .map(|index| CongestedPtu {
                     index,
@@ -892,7 +894,7 @@ mod tests {
             };
             let plans = vec![guard(0.5), guard(1.0), None, Some(preheated)];
             let forked = twin
-                .option_runs(&horizon, &congested, &forecast, &plans)
+                .option_runs(&horizon, &reference, &congested, &forecast, &plans)
                 .unwrap();
             assert_eq!(cache.forks(), 1, "{policy}");
             let end_s = forked.baseline.horizon.end_s;
@@ -927,7 +929,7 @@ mod tests {
                 "{policy}: {interventions:?}"
             );
             let again = twin
-                .option_runs(&horizon, &congested, &forecast, &plans)
+                .option_runs(&horizon, &reference, &congested, &forecast, &plans)
                 .unwrap();
             assert_eq!(again, forked);
             assert_eq!(cache.forks(), 1, "a hit");
@@ -936,7 +938,7 @@ mod tests {
                 Twin::warm_up(inputs, HouseParams::default(), policy, day, &settings).unwrap();
             assert_eq!(
                 plain
-                    .option_runs(&horizon, &congested, &forecast, &plans)
+                    .option_runs(&horizon, &reference, &congested, &forecast, &plans)
                     .unwrap(),
                 forked
             );
