@@ -102,7 +102,7 @@ wait_for() { peer "{\"cmd\": \"wait\", \"match\": {\"type\": \"$1\", \"attrs\": 
 response=$(wait_for FlexRequestResponse "{\"FlexRequestMessageID\": \"$request_id\"}")
 echo "== heatflex -> FlexRequestResponse: $(echo "$response" | field 'd["message"]["attrs"]["Result"] + " " + d["message"]["attrs"].get("RejectionReason", "")')"
 if [ "$(echo "$response" | field 'd["message"]["attrs"]["Result"]')" != Accepted ]; then
-  echo "(no offer: FlexRequests are answered by the stage-3 policies; see README, Policies)" >&2
+  echo "(no offer: FlexRequests are answered by the stage-3 policies; see docs/controllers.md)" >&2
   exit 1
 fi
 wait_for D-Prognosis "{\"Period\": \"$PERIOD\"}" >/dev/null
