@@ -89,8 +89,11 @@ for opt in o["options"]:
     if opt["after_period"]:
         a = opt["after_period"]
         line += f"; after midnight {a['energy_kwh']:+.2f} kWh, peak {a['peak_w']:+d} W, until {a['ends_at'][11:16]}"
-    line += (f"; horizon {t['horizon_hours']:.1f} h, heat {'back' if e['settled'] else 'still borrowed'}"
-             f" ({e['delta_stored_heat_kwh']:+.2f} kWh averaged), valued {e['restore_cost_sek']:+.2f} SEK")
+    # The stored heat against the run without requests: negative is heat the house still owes.
+    d = e["delta_stored_heat_kwh"]
+    state = "back" if e["settled"] else ("still owed" if d < 0 else "left over")
+    line += (f"; horizon {t['horizon_hours']:.1f} h, heat {state} ({d:+.2f} kWh averaged,"
+             f" {e['valued_heat_kwh']:+.2f} kWh at the end), valued {e['restore_cost_sek']:+.2f} SEK")
     print(line)
 PY
 )

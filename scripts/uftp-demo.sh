@@ -59,7 +59,7 @@ elif what == "tradeoffs":
         print(f"   {o['option_reference']} ({o['policy']}): {t['delivered_isps']}/{t['requested_isps']} ISPs delivered,"
               f" dT indoor {t['delta_mean_indoor_k']:+.3f} K, dCost {t['delta_cost_sek']:+.2f} SEK,"
               f" dCO2 {t['delta_co2_kg']:+.3f} kg, dE {t['delta_energy_horizon_kwh']:+.2f} kWh over {t['horizon_hours']:.1f} h,"
-              f" heat left borrowed {e['valued_heat_kwh']:+.2f} kWh (valued {e['restore_cost_sek']:+.2f} SEK),"
+              f" stored heat at the end {e['valued_heat_kwh']:+.2f} kWh against the run without requests (valued {e['restore_cost_sek']:+.2f} SEK),"
               f" bounds kept by {o['shaping']}")
 else:
     for m in d:
@@ -89,7 +89,7 @@ peer() { # command JSON (one line) -> the peer's answer
 IFS= read -r ready <&4
 endpoint=$(echo "$ready" | field 'd["endpoint"]')
 call PUT "/v1/participants/DSO/$DSO" \
-  "{\"public_key\": \"$(echo "$dso_keys" | value public_key)\", \"endpoint\": \"$endpoint\"}" >/dev/null
+  "{\"public_key\": \"$(echo "$dso_keys" | value public_key)\", \"endpoint\": \"$endpoint\", \"congestion_points\": [\"$CP\"]}" >/dev/null
 echo "== heatflex ($AGR) at $BASE_URL, the package's DSO ($DSO) at $endpoint"
 
 sent=$(peer "{\"cmd\": \"flex_request\", \"period\": \"$PERIOD\", \"time_zone\": \"Europe/Stockholm\", \"congestion_point\": \"$CP\", \"isps\": [

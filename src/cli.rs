@@ -93,6 +93,9 @@ struct ServeArgs {
     /// ... or a file holding it.
     #[arg(long, env = "HEATFLEX_UFTP_SIGNING_KEY_FILE", group = "uftp_key")]
     uftp_signing_key_file: Option<PathBuf>,
+    /// Minutes a received UFTP message's TimeStamp may lie from this server's clock, either way.
+    #[arg(long, env = "HEATFLEX_UFTP_TIMESTAMP_WINDOW_MINUTES", default_value_t = 180, value_parser = clap::value_parser!(u64).range(1..=10_080))]
+    uftp_timestamp_window_minutes: u64,
     /// TOML file of `[[participant]]` tables (domain, role, public_key, endpoint) registered at start.
     #[arg(long, env = "HEATFLEX_PARTICIPANTS")]
     participants: Option<PathBuf>,
@@ -114,6 +117,28 @@ struct ServeArgs {
     /// Minutes a requested ISP must lie ahead of the FlexRequest, for the order and the dispatch.
     #[arg(long, env = "HEATFLEX_DISPATCH_LEAD_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(i64).range(0..=1440))]
     dispatch_lead_minutes: i64,
+    /// Requests a second one account may send to the JSON API (a token bucket per account).
+    #[arg(long, env = "HEATFLEX_ACCOUNT_REQUESTS_PER_SECOND", default_value_t = crate::config::DEFAULT_ACCOUNT_REQUESTS.per_second)]
+    account_requests_per_second: f64,
+    /// ... and the burst it may send at once.
+    #[arg(long, env = "HEATFLEX_ACCOUNT_REQUESTS_BURST", default_value_t = crate::config::DEFAULT_ACCOUNT_REQUESTS.burst)]
+    account_requests_burst: f64,
+    /// Simulating requests (FlexRequests, D-prognoses, pictures) of one account running at once
+    /// (default: half the cores, at least one).
+    #[arg(long, env = "HEATFLEX_SIMULATIONS_PER_ACCOUNT", value_parser = clap::value_parser!(u64).range(1..=1024))]
+    simulations_per_account: Option<u64>,
+    /// ... and waiting behind them before the next gets 503.
+    #[arg(long, env = "HEATFLEX_SIMULATION_QUEUE_PER_ACCOUNT", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=1024))]
+    simulation_queue_per_account: u64,
+    /// The most buildings of one congestion point a FlexRequest simulates.
+    #[arg(long, env = "HEATFLEX_MAX_BUILDINGS_PER_POINT", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    max_buildings_per_point: u64,
+    /// The most building-days × controllers of one evaluation job.
+    #[arg(long, env = "HEATFLEX_MAX_EVALUATION_SIZE", default_value_t = 1_820_000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    max_evaluation_size: u64,
+    /// Evaluation jobs one account may have queued or running at once.
+    #[arg(long, env = "HEATFLEX_MAX_JOBS_PER_ACCOUNT", default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    max_jobs_per_account: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -148,7 +173,11 @@ impl ServeArgs {
                     domain: domain.clone(),
                     signing_key,
                     retry: Default::default(),
-                    rate_limit: Default::default(),
+                    rate_limit: crate::uftp::agent::DEFAULT_RATE_LIMIT,
+                    timestamp_window: std::time::Duration::from_secs(
+                        60 * self.uftp_timestamp_window_minutes,
+                    ),
+                    inbound_lease: crate::uftp::agent::DEFAULT_INBOUND_LEASE,
                 }))
             }
         }
@@ -347,6 +376,10 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         policies: args.policies,
         limits: crate::config::Limits {
             body_limit_bytes: args.body_limit,
+            account_requests: crate::http::rate_limit::RateLimit {
+                per_second: args.account_requests_per_second,
+                burst: args.account_requests_burst,
+            },
         },
         uftp,
         participants,
@@ -361,6 +394,16 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         service: crate::service::ServiceSettings {
             clock,
             dispatch_lead_minutes: args.dispatch_lead_minutes,
+            admission: crate::service::AdmissionSettings {
+                per_account: args
+                    .simulations_per_account
+                    .map_or(settings.service.admission.per_account, |n| n as usize),
+                queued_per_account: args.simulation_queue_per_account as usize,
+                ..settings.service.admission
+            },
+            max_buildings_per_point: args.max_buildings_per_point as usize,
+            max_evaluation_size: args.max_evaluation_size as usize,
+            max_jobs_per_account: args.max_jobs_per_account as usize,
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
                 workers: args.evaluation_workers as usize,

@@ -6,6 +6,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use crate::http::DEFAULT_BODY_LIMIT_BYTES;
+use crate::http::rate_limit::RateLimit;
 use crate::service::ServiceSettings;
 use crate::store::DatabaseUrl;
 use crate::uftp::agent::{ParticipantSeed, UftpSettings};
@@ -15,12 +16,23 @@ use crate::uftp::agent::{ParticipantSeed, UftpSettings};
 pub struct Limits {
     /// Largest accepted request body (bytes), JSON and UFTP alike.
     pub body_limit_bytes: usize,
+    /// Requests per account on the JSON API (a token bucket per account and process; 429 with
+    /// `Retry-After` when it is empty).
+    pub account_requests: RateLimit,
 }
+
+/// The JSON API's default per account: 200 requests a second, bursts of 1,000 (a day-ahead
+/// round of D-prognoses for a large fleet fits; a flood does not).
+pub const DEFAULT_ACCOUNT_REQUESTS: RateLimit = RateLimit {
+    per_second: 200.0,
+    burst: 1000.0,
+};
 
 impl Default for Limits {
     fn default() -> Self {
         Self {
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
+            account_requests: DEFAULT_ACCOUNT_REQUESTS,
         }
     }
 }

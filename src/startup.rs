@@ -10,6 +10,7 @@ use utoipa_swagger_ui::SwaggerUi;
 
 use crate::config::Settings;
 use crate::controllers::Controllers;
+use crate::http::rate_limit::KeyedBuckets;
 use crate::service::Services;
 use crate::store::{Accounts, Store, UftpLog};
 use crate::uftp::UftpState;
@@ -22,12 +23,15 @@ pub struct AppState {
     pub services: Services,
     /// The UFTP participant, when configured.
     pub uftp: Option<Arc<Agent>>,
+    /// Requests per account on the JSON API.
+    pub account_requests: Arc<KeyedBuckets>,
 }
 
 impl FromRef<AppState> for api::AppState {
     fn from_ref(s: &AppState) -> Self {
         Self {
             services: s.services.clone(),
+            account_requests: Arc::clone(&s.account_requests),
         }
     }
 }
@@ -97,7 +101,13 @@ impl Application {
         let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
         for p in &settings.participants {
             store
-                .upsert_participant(&p.domain, &p.role, p.public_key.trim(), &p.endpoint)
+                .upsert_participant(
+                    &p.domain,
+                    &p.role,
+                    p.public_key.trim(),
+                    &p.endpoint,
+                    &p.congestion_points,
+                )
                 .await?;
         }
         let agent = settings
@@ -105,15 +115,13 @@ impl Application {
             .clone()
             .map(|s| Agent::new(s).map(Arc::new))
             .transpose()?;
-        let services = Services {
-            db: Arc::new(store.clone()),
-            evaluation_wake: Arc::new(tokio::sync::Notify::new()),
+        let services = Services::new(
+            Arc::new(store.clone()),
             data,
             controllers,
-            settings: settings.service,
-            twin_cache: Arc::default(),
-            link_key: Arc::new(store.link_key().await?),
-        };
+            settings.service,
+            store.link_key().await?,
+        );
         match settings.admin_token_path() {
             Some(path) => {
                 if let Some(secret) = services.first_admin_token().await? {
@@ -122,14 +130,14 @@ impl Application {
                     })?;
                     tracing::warn!(
                         file = %path.display(),
-                        "first start: an admin token of account `local` was made and written to this file (owner-only); send it as `Authorization: Bearer <token>`"
+                        "first start: an operator token of account `local` was made and written to this file (owner-only); send it as `Authorization: Bearer <token>`"
                     );
                 }
             }
             None => {
                 if services.db.token_count().await? == 0 {
                     tracing::warn!(
-                        "no API token exists and no admin token file is set: make one with `heatflex tokens create --account local --scope admin`"
+                        "no API token exists and no admin token file is set: make one with `heatflex tokens create --account local --scope operator`"
                     );
                 }
             }
@@ -138,6 +146,7 @@ impl Application {
             state: AppState {
                 services,
                 uftp: agent,
+                account_requests: Arc::new(KeyedBuckets::new(settings.limits.account_requests)),
             },
             settings,
             store,
@@ -155,10 +164,12 @@ impl Application {
             self.state.services.clone(),
             UftpState::from_ref(&self.state),
         );
+        let checkpoints = tokio::spawn(self.store.clone().run_checkpoints());
         axum::serve(listener, router(self.state, &self.settings))
             .with_graceful_shutdown(shutdown)
             .await?;
         workers.stop();
+        checkpoints.abort();
         self.store.close().await;
         Ok(())
     }

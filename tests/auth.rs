@@ -198,13 +198,27 @@ async fn scopes_are_enforced_and_accounts_see_only_their_own_records() {
         .unwrap();
     let p = problem(r, StatusCode::CONFLICT).await;
     assert_eq!(p["field"], "congestion_point", "{p}");
-    let r = north
-        .post(app.url("/v1/buildings"))
-        .json(&json!({"name": "Villa Björk", "congestion_point": "ean.871685900012636544"}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), StatusCode::CREATED);
+    // A free congestion point is north's only once the installation operator assigned it.
+    let register = || {
+        north
+            .post(app.url("/v1/buildings"))
+            .json(&json!({"name": "Villa Björk", "congestion_point": "ean.871685900012636544"}))
+            .send()
+    };
+    let p = problem(register().await.unwrap(), StatusCode::CONFLICT).await;
+    assert!(
+        p["detail"].as_str().unwrap().contains("not assigned"),
+        "{p}"
+    );
+    let assign = json!({"account": "north"});
+    let path = "/v1/congestion-points/ean.871685900012636544";
+    let r = north.put(app.url(path)).json(&assign).send().await.unwrap();
+    problem(r, StatusCode::FORBIDDEN).await;
+    assert_eq!(app.put(path, &assign).await.status(), StatusCode::CREATED);
+    assert_eq!(app.put(path, &assign).await.status(), StatusCode::OK);
+    let r = app.put(path, &json!({"account": "local"})).await;
+    assert_eq!(r.status(), StatusCode::CONFLICT, "one account's");
+    assert_eq!(register().await.unwrap().status(), StatusCode::CREATED);
     let listed: Value = app.get("/v1/buildings").await.json().await.unwrap();
     assert_eq!(listed["items"].as_array().unwrap().len(), 1, "{listed}");
 
@@ -245,8 +259,13 @@ async fn scopes_are_enforced_and_accounts_see_only_their_own_records() {
     assert_eq!(
         app.get("/v1/participants").await.status(),
         StatusCode::OK,
-        "admin reaches the registry"
+        "the first start's operator token reaches the registry"
     );
+    // An account's admin does not: the registry is the installation operator's.
+    let admin = client_with_token(&token(&app, "local", "admin"));
+    let r = admin.get(app.url("/v1/participants")).send().await.unwrap();
+    let p = problem(r, StatusCode::FORBIDDEN).await;
+    assert!(p["detail"].as_str().unwrap().contains("operator"), "{p}");
 
     // Listing shows ids, scopes and labels, never a secret; the database holds only digests.
     let (_, listing, _) = heatflex(&app, &["tokens", "list", "--account", "north"]);
@@ -373,5 +392,56 @@ async fn a_signed_link_opens_one_path_of_one_account_for_a_while() {
         .unwrap();
     let p = problem(r, StatusCode::UNAUTHORIZED).await;
     assert!(p["detail"].as_str().unwrap().contains("expired"), "{p}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_message_id_another_account_used_is_a_new_request_never_a_500() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = spawn_app(&dir.path().join("h.db"), None, ServiceSettings::default()).await;
+    let (ok, _, stderr) = heatflex(&app, &["accounts", "create", "north"]);
+    assert!(ok, "{stderr}");
+    let north = client_with_token(&token(&app, "north", "write"));
+    let mine: Value = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa", "congestion_point": CP}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let assign = json!({"account": "north"});
+    let r = app
+        .put("/v1/congestion-points/ean.871685900012636544", &assign)
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let r = north
+        .post(app.url("/v1/buildings"))
+        .json(&json!({"name": "Stuga", "congestion_point": "ean.871685900012636544"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let theirs: Value = r.json().await.unwrap();
+    // The same sender (a JSON request names none: "dso") and MessageID in both accounts.
+    let mut request = common::flex_request_for(mine["id"].as_str().unwrap());
+    let r = app.post("/v1/flex-requests", &request).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    request["building_id"] = theirs["id"].clone();
+    request["congestion_point"] = json!("ean.871685900012636544");
+    let r = north
+        .post(app.url("/v1/flex-requests"))
+        .json(&request)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        r.status(),
+        StatusCode::CREATED,
+        "a request of its own, not a replay and not an error"
+    );
+    let answer: Value = r.json().await.unwrap();
+    assert_eq!(answer["response"]["result"], "Accepted", "{answer}");
     app.stop().await;
 }

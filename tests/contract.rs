@@ -27,7 +27,9 @@ async fn schemathesis_finds_no_failure_in_any_operation() {
             domain: "agr.heatflex.test".into(),
             signing_key: PrivateKey::generate(),
             retry: Default::default(),
-            rate_limit: Default::default(),
+            rate_limit: heatflex::uftp::agent::DEFAULT_RATE_LIMIT,
+            timestamp_window: heatflex::uftp::agent::DEFAULT_TIMESTAMP_WINDOW,
+            inbound_lease: heatflex::uftp::agent::DEFAULT_INBOUND_LEASE,
         }),
         ..Settings::new(dir.path().join("h.db"))
     })

@@ -335,9 +335,33 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
 
     // The worst moment to die: every message's replies queued, no outcome recorded. Processing
     // everything again must queue nothing new.
+    // Worse still for a FlexRequest: killed after its D-Prognosis was queued and before its
+    // FlexOffer was (the FlexOffers are taken out of the log). Processing it again finds that
+    // D-Prognosis sent; it is still the same request, and its FlexOffer goes out.
     let mut again = again;
     again.kill();
     let pool = raw(&db).await;
+    let offers_sent = |pool: sqlx::AnyPool| async move {
+        let rows: Vec<(String,)> = sqlx::query_as(
+            "SELECT reference_message_id FROM uftp_messages
+             WHERE direction = 'out' AND message_type = 'FlexOffer' ORDER BY reference_message_id",
+        )
+        .fetch_all(&pool)
+        .await
+        .unwrap();
+        rows.into_iter().map(|r| r.0).collect::<Vec<_>>()
+    };
+    let offered_before = offers_sent(pool.clone()).await;
+    assert!(!offered_before.is_empty());
+    // (All but the first request's: the order refers to that FlexOffer.)
+    sqlx::query(
+        "DELETE FROM uftp_messages WHERE direction = 'out' AND message_type = 'FlexOffer'
+             AND reference_message_id <> $1",
+    )
+    .bind(&requests[0])
+    .execute(&pool)
+    .await
+    .unwrap();
     sqlx::query(
         "UPDATE uftp_messages SET status = 'received', result = NULL WHERE direction = 'in'",
     )
@@ -364,6 +388,23 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
         out as usize,
         logged.len(),
         "processing again queued nothing new"
+    );
+    assert_eq!(
+        offers_sent(pool.clone()).await,
+        offered_before,
+        "one FlexOffer per FlexRequest again"
+    );
+    let request_outcomes: Vec<(Option<String>,)> = sqlx::query_as(
+        "SELECT result FROM uftp_messages WHERE direction = 'in' AND message_type = 'FlexRequest'",
+    )
+    .fetch_all(&pool)
+    .await
+    .unwrap();
+    assert!(
+        request_outcomes
+            .iter()
+            .all(|(r,)| r.as_deref() == Some("Accepted")),
+        "every FlexRequest processed again is Accepted, none a Duplicate Identifier: {request_outcomes:?}"
     );
     let ordered_once: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM flex_orders")
         .fetch_one(&pool)

@@ -138,3 +138,75 @@ async fn metrics_need_their_scope_parse_as_prometheus_text_and_count_a_flex_requ
     );
     app.stop().await;
 }
+
+/// Series of a metric family for paths no route matches, in a scrape (one per label set; the
+/// other test of this binary records matched routes meanwhile).
+fn unmatched_series(text: &str, family: &str) -> usize {
+    text.lines()
+        .filter(|l| l.starts_with(family) && l[family.len()..].starts_with('{'))
+        .filter(|l| l.contains(r#"route="unmatched""#))
+        .count()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn made_up_methods_and_paths_from_anyone_add_at_most_one_series() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = spawn_app(&dir.path().join("h.db"), None, ServiceSettings::default()).await;
+    let scraper = client_with_token(&token(&app, "local", "metrics"));
+    let scrape = || async {
+        let r = scraper.get(app.url("/metrics")).send().await.unwrap();
+        assert_eq!(r.status(), StatusCode::OK);
+        r.text().await.unwrap()
+    };
+    // One request of each label set the flood can reach, so the counts compare like with like.
+    let r = app
+        .anonymous
+        .request(
+            reqwest::Method::from_bytes(b"WARMUP").unwrap(),
+            app.url("/nowhere"),
+        )
+        .send()
+        .await
+        .unwrap();
+    let flood_status = r.status();
+    scrape().await;
+    let before = scrape().await;
+    // 1,000 unauthenticated requests, each with a method and a path of its own (a small
+    // linear congruential generator: reproducible, and every method differs).
+    let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+    for n in 0..1000 {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let letters: String = (0..8)
+            .map(|i| (b'A' + ((state >> (8 * i)) % 26) as u8) as char)
+            .collect();
+        let method = reqwest::Method::from_bytes(format!("{letters}{n}").as_bytes()).unwrap();
+        let r = app
+            .anonymous
+            .request(method, app.url(&format!("/nowhere/{letters}/{n}")))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), flood_status);
+    }
+    let after = scrape().await;
+    for family in [
+        "heatflex_http_requests_total",
+        "heatflex_http_request_duration_seconds_count",
+    ] {
+        let (b, a) = (
+            unmatched_series(&before, family),
+            unmatched_series(&after, family),
+        );
+        assert!(
+            a <= b + 1,
+            "{family}: {b} series before the flood, {a} after\n{after}"
+        );
+    }
+    assert!(
+        after.contains(r#"method="other",route="unmatched""#),
+        "{after}"
+    );
+    app.stop().await;
+}

@@ -23,19 +23,17 @@ async fn services(dir: &tempfile::TempDir) -> Services {
     let store = Store::open(&common::db::database(&dir.path().join("h.db")))
         .await
         .unwrap();
-    let link_key = Arc::new(heatflex::store::Accounts::link_key(&store).await.unwrap());
-    Services {
-        link_key,
-        db: Arc::new(store),
-        evaluation_wake: Arc::new(tokio::sync::Notify::new()),
-        data: Arc::new(Dataset::embedded().unwrap()),
-        controllers: Arc::new(Controllers::discover(None).unwrap()),
-        settings: ServiceSettings {
+    let link_key = heatflex::store::Accounts::link_key(&store).await.unwrap();
+    Services::new(
+        Arc::new(store),
+        Arc::new(Dataset::embedded().unwrap()),
+        Arc::new(Controllers::discover(None).unwrap()),
+        ServiceSettings {
             clock: common::test_clock(),
             ..ServiceSettings::default()
         },
-        twin_cache: Arc::default(),
-    }
+        link_key,
+    )
 }
 
 /// The account of a single-tenant installation.
@@ -58,7 +56,10 @@ fn new_building() -> NewBuilding {
 async fn a_building_is_registered_with_every_parameter_and_read_back() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(&me(), new_building()).await.unwrap();
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
     assert_eq!(b.time_zone, "Europe/Stockholm");
     assert_eq!(b.parameters["tank_volume_m3"], 1.0);
     assert_eq!(b.parameters["transmission_w_per_k"], 113.0);
@@ -69,6 +70,7 @@ async fn a_building_is_registered_with_every_parameter_and_read_back() {
     let bad = s
         .register_building(
             &me(),
+            true,
             NewBuilding {
                 parameters: [("tank_volume_m3".to_string(), 99.0)].into(),
                 ..new_building()
@@ -80,6 +82,7 @@ async fn a_building_is_registered_with_every_parameter_and_read_back() {
     let bad = s
         .register_building(
             &me(),
+            true,
             NewBuilding {
                 congestion_point: "cp-1".into(),
                 ..new_building()
@@ -100,7 +103,10 @@ async fn a_building_is_registered_with_every_parameter_and_read_back() {
 async fn an_aggregator_prognosis_must_cover_the_day() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(&me(), new_building()).await.unwrap();
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
     let day = |isps: Vec<Isp>| NewPrognosis {
         period: "2024-01-15".parse().unwrap(),
         isp_duration: "PT60M".into(),
@@ -161,7 +167,10 @@ fn request(building_id: &str) -> FlexRequest {
 async fn flex_request_checks_name_the_field_and_the_uftp_reason() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(&me(), new_building()).await.unwrap();
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
     let expired = FlexRequest {
         expiration_date_time: (common::test_clock().now() - Duration::minutes(1)).fixed_offset(),
         ..request(&b.id)
@@ -298,7 +307,10 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
 async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
-    let b = s.register_building(&me(), new_building()).await.unwrap();
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
     let offer = stored_offer(&s, &b.id).await;
     let order = |factor: f64| NewOrder {
         flex_offer_id: offer.id.clone(),
@@ -349,7 +361,10 @@ async fn another_owner_sees_none_of_the_records() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;
     let other = Owner::parse("another-aggregator").unwrap();
-    let b = s.register_building(&me(), new_building()).await.unwrap();
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
     let offer = stored_offer(&s, &b.id).await;
     let placed = s
         .place_order(

@@ -10,7 +10,7 @@ use heatflex::domain::jobs::{EvaluationJob, EvaluationOutput, JobState, Lease};
 use heatflex::domain::measurement::{Measurement, Reading};
 use heatflex::domain::records::Building;
 use heatflex::domain::uftp_log::NewUftpMessage;
-use heatflex::store::{EvaluationJobs, Records, Store, UftpLog};
+use heatflex::store::{Assignment, BuildingInsert, EvaluationJobs, Records, Store, UftpLog};
 
 mod common;
 
@@ -35,17 +35,18 @@ async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
         comfort_max_c: 22.0,
         created_at: "2026-12-16T00:00:00.000Z".into(),
     };
-    assert!(
+    assert_eq!(
         store
-            .insert_building(&Owner::local(), &building)
+            .insert_building(&Owner::local(), &building, true)
             .await
-            .unwrap()
+            .unwrap(),
+        BuildingInsert::Inserted
     );
     (store, building.id)
 }
 
 #[tokio::test]
-async fn a_congestion_point_belongs_to_the_first_account_registered_on_it() {
+async fn a_congestion_point_is_one_accounts_and_is_assigned_before_it_is_used() {
     let dir = tempfile::tempdir().unwrap();
     let (store, id) = store_with_building(&dir).await;
     let local = store.building(&Owner::local(), &id).await.unwrap().unwrap();
@@ -54,24 +55,55 @@ async fn a_congestion_point_belongs_to_the_first_account_registered_on_it() {
         id: "b-2".into(),
         ..local.clone()
     };
-    assert!(!store.insert_building(&north, &theirs).await.unwrap());
+    // The operator's registration claimed the point for `local`: nobody else gets it, not even
+    // by claiming.
+    for claim in [false, true] {
+        assert_eq!(
+            store.insert_building(&north, &theirs, claim).await.unwrap(),
+            BuildingInsert::AnotherAccounts
+        );
+    }
     assert!(
         store.building(&north, "b-2").await.unwrap().is_none(),
         "nothing written"
     );
+    assert_eq!(
+        store
+            .assign_congestion_point(&local.congestion_point, &north)
+            .await
+            .unwrap(),
+        Assignment::AnotherAccounts("local".into())
+    );
+    // A free point is not north's until it is assigned to north.
     theirs.congestion_point = "ean.871685900012636544".into();
-    assert!(store.insert_building(&north, &theirs).await.unwrap());
+    assert_eq!(
+        store.insert_building(&north, &theirs, false).await.unwrap(),
+        BuildingInsert::NotAssigned
+    );
+    assert_eq!(
+        store
+            .assign_congestion_point(&theirs.congestion_point, &north)
+            .await
+            .unwrap(),
+        Assignment::Assigned
+    );
+    assert_eq!(
+        store.insert_building(&north, &theirs, false).await.unwrap(),
+        BuildingInsert::Inserted
+    );
     let again = Building {
         id: "b-3".into(),
         ..local
     };
-    assert!(
+    assert_eq!(
         store
-            .insert_building(&Owner::local(), &again)
+            .insert_building(&Owner::local(), &again, false)
             .await
             .unwrap(),
+        BuildingInsert::Inserted,
         "the owner adds more buildings on its congestion point"
     );
+    assert_eq!(store.congestion_point_claims().await.unwrap().len(), 2);
     store.close().await;
 }
 
@@ -103,8 +135,18 @@ async fn an_evaluation_is_held_by_one_worker_and_taken_over_when_its_lease_expir
     let dir = tempfile::tempdir().unwrap();
     let (store, b) = store_with_building(&dir).await;
     let me = Owner::local();
-    store.insert_evaluation(&me, &job("e-1", &b)).await.unwrap();
-    store.insert_evaluation(&me, &job("e-2", &b)).await.unwrap();
+    assert!(
+        store
+            .insert_evaluation(&me, &job("e-1", &b), 10)
+            .await
+            .unwrap()
+    );
+    assert!(
+        store
+            .insert_evaluation(&me, &job("e-2", &b), 10)
+            .await
+            .unwrap()
+    );
     let (a, w) = (lease(400), lease(60_000));
 
     let first = store.claim_evaluation(&a, 3).await.unwrap().unwrap();
@@ -163,7 +205,12 @@ async fn a_job_whose_workers_keep_dying_is_failed_after_its_attempts() {
     let dir = tempfile::tempdir().unwrap();
     let (store, b) = store_with_building(&dir).await;
     let me = Owner::local();
-    store.insert_evaluation(&me, &job("e-1", &b)).await.unwrap();
+    assert!(
+        store
+            .insert_evaluation(&me, &job("e-1", &b), 10)
+            .await
+            .unwrap()
+    );
     for attempt in 1..=2 {
         let taken = store
             .claim_evaluation(&lease(50), 2)
@@ -311,4 +358,50 @@ async fn measurements_with_and_without_a_power_are_stored_in_any_order() {
             (format!("m-{i}").as_str(), *power_w)
         );
     }
+}
+
+#[tokio::test]
+async fn jobs_are_capped_per_account_and_claimed_round_robin_by_account() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, b) = store_with_building(&dir).await;
+    let me = Owner::local();
+    let north = Owner::parse("north").unwrap();
+    let theirs = Building {
+        id: "b-north".into(),
+        congestion_point: "ean.871685900012636544".into(),
+        ..store.building(&me, &b).await.unwrap().unwrap()
+    };
+    assert_eq!(
+        store.insert_building(&north, &theirs, true).await.unwrap(),
+        BuildingInsert::Inserted
+    );
+    // One account queues three jobs (its cap), then another account one.
+    for id in ["a-1", "a-2", "a-3"] {
+        assert!(store.insert_evaluation(&me, &job(id, &b), 3).await.unwrap());
+    }
+    assert!(
+        !store
+            .insert_evaluation(&me, &job("a-4", &b), 3)
+            .await
+            .unwrap(),
+        "the fourth is over the cap"
+    );
+    assert!(
+        store.evaluation(&me, "a-4").await.unwrap().is_none(),
+        "nothing written"
+    );
+    assert!(
+        store
+            .insert_evaluation(&north, &job("n-1", "b-north"), 3)
+            .await
+            .unwrap(),
+        "another account has its own cap"
+    );
+    // The late account's job does not wait behind the first account's queue.
+    let w = lease(60_000);
+    let mut order = Vec::new();
+    while let Some(j) = store.claim_evaluation(&w, 3).await.unwrap() {
+        order.push(j.id);
+    }
+    assert_eq!(order, ["a-1", "n-1", "a-2", "a-3"]);
 }

@@ -13,7 +13,7 @@ use chrono::Utc;
 use heatflex::config::Settings;
 use heatflex::domain::Clock;
 use heatflex::service::ServiceSettings as ServiceConfig;
-use heatflex::uftp::agent::{RateLimit, RetryPolicy, UftpSettings};
+use heatflex::uftp::agent::{DEFAULT_RATE_LIMIT, RateLimit, RetryPolicy, UftpSettings};
 use heatflex::uftp::keys::PrivateKey;
 use heatflex::uftp::messages::{Role, envelope_xml};
 use serde_json::{Value, json};
@@ -35,6 +35,8 @@ fn settings(key: &PrivateKey, rate_limit: RateLimit) -> UftpSettings {
             request_timeout: Duration::from_secs(10),
         },
         rate_limit,
+        timestamp_window: heatflex::uftp::agent::DEFAULT_TIMESTAMP_WINDOW,
+        inbound_lease: heatflex::uftp::agent::DEFAULT_INBOUND_LEASE,
     }
 }
 
@@ -140,7 +142,7 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         &dir.path().join("h.db"),
         Some(shipped_policies()),
         &agr_key,
-        RateLimit::default(),
+        DEFAULT_RATE_LIMIT,
         clock,
     )
     .await;
@@ -162,8 +164,11 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
 
     // The DSO is first registered at a dead endpoint: replies are retried, not lost.
     let dead = "http://127.0.0.1:9/shapeshifter/api/v3/message";
-    let put =
-        |endpoint: &str| json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint});
+    // Bound by the operator to the point of the three houses, and to one without a building.
+    let put = |endpoint: &str| {
+        json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint,
+               "congestion_points": [CONGESTION_POINT, "ean.000000000000000001"]})
+    };
     let r = app
         .client
         .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
@@ -362,6 +367,26 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     })
     .await;
 
+    // An order of the first option whose first ISP runs for 10^9 ISPs: refused as ISPs Out Of
+    // Bounds from its Start and Duration, before anything is expanded.
+    let mut huge = offer.clone();
+    huge["options"][0]["isps"][0]["Duration"] = json!("1000000000");
+    let bad = peer.cmd(
+        json!({"cmd": "flex_order", "offer": huge, "option": 0, "order_reference": "order-huge"}),
+    );
+    let refused = peer.wait(
+        "FlexOrderResponse",
+        json!({"FlexOrderMessageID": bad["message_id"]}),
+    );
+    assert_eq!(refused["attrs"]["Result"], "Rejected", "{refused}");
+    assert!(
+        refused["attrs"]["RejectionReason"]
+            .as_str()
+            .unwrap()
+            .starts_with("ISPs Out Of Bounds"),
+        "{refused}"
+    );
+
     // The DSO orders the first option.
     let ordered = peer.cmd(json!({"cmd": "flex_order", "offer": offer, "option": 0}));
     let order_message = ordered["message_id"].as_str().unwrap();
@@ -374,7 +399,7 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         "{order_response}"
     );
     let logged_order = logged(&app, &conversation, |m| {
-        m["message_type"] == "FlexOrder" && m["status"] == "processed"
+        m["message_type"] == "FlexOrder" && m["status"] == "processed" && m["result"] == "Accepted"
     })
     .await;
     let order: Value = app
@@ -429,6 +454,7 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         let mismatched = uuid();
         let expired = uuid();
         let unknown_cp = uuid();
+        let unbound_cp = uuid();
         let prognosis_in = uuid();
         vec![
             (
@@ -466,6 +492,18 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
                 "FlexRequestResponse",
                 "FlexRequestMessageID",
                 "Reference Message Expired",
+            ),
+            (
+                "a congestion point the DSO is not bound to",
+                flex_request_xml(
+                    DSO,
+                    &unbound_cp,
+                    "ean.000000000000000002",
+                    chrono::Duration::hours(2),
+                ),
+                "FlexRequestResponse",
+                "FlexRequestMessageID",
+                "Invalid Congestion Point: dso.heatflex.test is not bound to ean.000000000000000002",
             ),
             (
                 "unknown congestion point",
@@ -514,13 +552,21 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         assert!(got.starts_with(reason), "{case}: {got}");
     }
 
-    // DST days: 92 and 100 ISPs in the D-prognosis, still schema-valid; real dates of other
-    // years in another zone UFTP admits (Amsterdam), answered in that zone.
+    // DST days ahead of the service's clock (the EU's last Sundays of March and October): 92
+    // and 100 ISPs in the D-prognosis, still schema-valid; a later year in another zone UFTP
+    // admits (Amsterdam), answered in that zone.
     // (Whether or not an offer is made, the D-prognosis is sent.)
+    let last_sunday = |year: i32, month: u32| {
+        use chrono::Datelike;
+        let next = chrono::NaiveDate::from_ymd_opt(year, month + 1, 1).unwrap();
+        let last = next.pred_opt().unwrap();
+        last - chrono::Duration::days(i64::from(last.weekday().num_days_from_sunday()))
+    };
+    let year = chrono::Datelike::year(&tomorrow);
     for (period, zone, count) in [
-        ("2024-03-31", TZ, 92),
-        ("2024-10-27", TZ, 100),
-        ("2027-03-28", "Europe/Amsterdam", 92),
+        (last_sunday(year, 3).to_string(), TZ, 92),
+        (last_sunday(year, 10).to_string(), TZ, 100),
+        (last_sunday(year + 1, 3).to_string(), "Europe/Amsterdam", 92),
     ] {
         let sent = peer.cmd(json!({
             "cmd": "flex_request", "period": period, "time_zone": zone, "congestion_point": CONGESTION_POINT,
@@ -548,6 +594,36 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
         assert_eq!(covered, count, "{period}");
         assert_eq!(prognosis["attrs"]["TimeZone"], zone, "{period}");
     }
+
+    // The log by scope: an account's admin sees the messages of its own congestion points only,
+    // and the registry is the operator's.
+    let (ok, _, stderr) = common::heatflex(&app, &["accounts", "create", "north"]);
+    assert!(ok, "{stderr}");
+    let north_admin = common::client_with_token(&common::token(&app, "north", "admin"));
+    let local_admin = common::client_with_token(&common::token(&app, "local", "admin"));
+    let seen = |client: reqwest::Client| {
+        let url = app.url(&format!("/v1/uftp/messages?conversation_id={conversation}"));
+        async move {
+            let r = client.get(url).send().await.unwrap();
+            assert_eq!(r.status(), 200);
+            r.json::<Vec<Value>>().await.unwrap().len()
+        }
+    };
+    assert_eq!(
+        seen(north_admin.clone()).await,
+        0,
+        "another account's messages"
+    );
+    assert!(
+        seen(local_admin).await > 0,
+        "its own congestion point's messages"
+    );
+    let r = north_admin
+        .get(app.url("/v1/participants"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 403, "the registry is the operator's");
 
     // Every message heatflex sent validates against the UFTP 3.1.0 XSDs.
     let results = peer.cmd(json!({"cmd": "validate"}))["results"]
@@ -622,7 +698,10 @@ async fn transport_refusals_carry_the_spec_http_codes() {
     let r = app
         .client
         .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
-        .json(&json!({"public_key": dso_key.public().to_base64(), "endpoint": "http://127.0.0.1:9/x"}))
+        .json(
+            &json!({"public_key": dso_key.public().to_base64(), "endpoint": "http://127.0.0.1:9/x",
+                      "congestion_points": [CONGESTION_POINT]}),
+        )
         .send()
         .await
         .unwrap();
@@ -711,6 +790,12 @@ async fn transport_refusals_carry_the_spec_http_codes() {
     .unwrap();
     assert!(status_line.contains(" 411 "), "{status_line}");
 
+    // A flood of envelopes that claim the DSO's domain without its signature, more than its
+    // whole burst: each is 401, and none spends the DSO's bucket.
+    for _ in 0..20 {
+        let (status, _) = problem(post_xml(&app, flip_signature_byte(&good)).await).await;
+        assert_eq!(status, 401);
+    }
     // Nothing refused was logged; the one good message is.
     assert_eq!(post_xml(&app, good.clone()).await.status(), 200);
     let log: Vec<Value> = app.get("/v1/uftp/messages").await.json().await.unwrap();
@@ -719,6 +804,39 @@ async fn transport_refusals_carry_the_spec_http_codes() {
         1,
         "{log:#?}"
     );
+
+    // A message signed hours ago (captured, and sent again): refused as Invalid Message with a
+    // signed rejection; the same bytes once more get no signed answer at all, only a 400.
+    let attribute = |xml: &str, name: &str| {
+        let at = xml.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+        xml[at..at + xml[at..].find('"').unwrap()].to_owned()
+    };
+    let fresh = flex_request_xml(DSO, &uuid(), CONGESTION_POINT, chrono::Duration::hours(1));
+    let old = (Utc::now() - chrono::Duration::hours(4)).to_rfc3339();
+    let stale = fresh.replace(&attribute(&fresh, "TimeStamp"), &old);
+    let stale_signed = signed(&dso_key, DSO, Role::Dso, &stale);
+    assert_eq!(post_xml(&app, stale_signed.clone()).await.status(), 200);
+    let conversation = attribute(&stale, "ConversationID");
+    let refused = logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexRequest" && m["status"] == "processed"
+    })
+    .await;
+    assert_eq!(refused["result"], "Rejected", "{refused}");
+    assert!(
+        refused["rejection_reason"]
+            .as_str()
+            .unwrap()
+            .starts_with("Invalid Message: TimeStamp"),
+        "{refused}"
+    );
+    let (status, body) = problem(post_xml(&app, stale_signed).await).await;
+    assert_eq!(status, 400, "{body}");
+    let outbound = messages(&app, &conversation)
+        .await
+        .into_iter()
+        .filter(|m| m["direction"] == "out")
+        .count();
+    assert_eq!(outbound, 1, "one signed rejection, none for the replay");
 
     // The burst of 12 runs out (refills at 0.001/s): the sender is rate-limited.
     let mut statuses = Vec::new();
@@ -859,6 +977,7 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
             "DSO",
             &dso,
             "http://127.0.0.1:9/shapeshifter/api/v3/message",
+            &[],
         )
         .await
         .unwrap();
@@ -882,7 +1001,7 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
     );
     store.close().await;
 
-    let app = uftp_app(&db, None, &agr_key, RateLimit::default()).await;
+    let app = uftp_app(&db, None, &agr_key, DEFAULT_RATE_LIMIT).await;
     let reply = logged(&app, &conversation, |m| {
         m["message_type"] == "TestMessageResponse"
     })

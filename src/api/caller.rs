@@ -38,6 +38,20 @@ pub async fn authenticate(
     let uri = request.uri().clone();
     match principal(&state.services, authorization, &uri).await {
         Ok(principal) => {
+            // Charged to the account once it is known, so nobody can spend another's requests.
+            if let Err(wait) = state.account_requests.take(principal.account.as_str()) {
+                let limit = state.account_requests.limit();
+                return AppError::RateLimited {
+                    detail: format!(
+                        "account `{}` sent more than {} requests a second (bursts of {})",
+                        principal.account.as_str(),
+                        limit.per_second,
+                        limit.burst
+                    ),
+                    retry_after_s: crate::http::rate_limit::retry_after_secs(wait),
+                }
+                .into_response();
+            }
             request.extensions_mut().insert(principal);
             next.run(request).await
         }
@@ -142,7 +156,7 @@ impl<S: Send + Sync> FromRequestParts<S> for Reader {
     }
 }
 
-/// A caller with the `admin` scope: the installation-wide participant registry and message log.
+/// A caller with the `admin` scope (or `operator`): the account's own UFTP messages.
 #[derive(Debug, Clone)]
 pub struct Admin(pub Principal);
 
@@ -153,6 +167,21 @@ impl<S: Send + Sync> FromRequestParts<S> for Admin {
         let principal = principal_of(parts)?;
         require(principal, Scope::Admin)?;
         Ok(Admin(principal.clone()))
+    }
+}
+
+/// The installation operator (`operator` scope): the participant registry and the
+/// installation-wide UFTP log.
+#[derive(Debug, Clone)]
+pub struct Operator(pub Principal);
+
+impl<S: Send + Sync> FromRequestParts<S> for Operator {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        let principal = principal_of(parts)?;
+        require(principal, Scope::Operator)?;
+        Ok(Operator(principal.clone()))
     }
 }
 

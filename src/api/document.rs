@@ -1,6 +1,6 @@
 //! What the finished OpenAPI document says about every operation that needs credentials (`/v1/*`,
 //! `/metrics`) at once, applied after
-//! all routes are in so that none is left out: the bearer-token scheme with its 401 and 403
+//! all routes are in so that none is left out: the bearer-token scheme with its 401, 403 and 429
 //! answers, the answers of the body and query extractors (400, 413, 415, 422), and the links
 //! between operations (which response field names which resource), for clients and for the
 //! stateful contract tests.
@@ -36,6 +36,10 @@ pub fn finish(openapi: &mut OpenApi) {
                     "No valid credentials: a missing, malformed, unknown or revoked token, or a bad or expired signed link",
                 ),
                 ("403", "The token's scope does not allow this call"),
+                (
+                    "429",
+                    "The account sent more requests than its rate limit allows; `Retry-After` says when to try again",
+                ),
             ];
             if op.request_body.is_some() {
                 answers.extend([

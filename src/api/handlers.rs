@@ -7,7 +7,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
 
 use super::AppState;
-use super::caller::Caller;
+use super::caller::{Caller, Reader};
 use super::wire::*;
 use crate::http::extract::{ValidJson, ValidQuery};
 use crate::http::problem::{AppError, Problem};
@@ -55,17 +55,24 @@ pub async fn metrics(
 /// Register a building (a house with its congestion point and parameter overrides).
 #[utoipa::path(post, path = "/v1/buildings", tag = "buildings", request_body = NewBuilding,
     responses((status = 201, body = Building), (status = 422, body = Problem, content_type = "application/problem+json"),
-              (status = 409, description = "The congestion point is served by another account", body = Problem, content_type = "application/problem+json")))]
+              (status = 409, description = "The congestion point is another account's, or not assigned to this account (the installation operator assigns it)", body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(name = %body.name))]
 pub async fn create_building(
     State(state): State<AppState>,
     Caller(owner): Caller,
+    Reader(principal): Reader,
     ValidJson(body): ValidJson<NewBuilding>,
 ) -> Result<impl IntoResponse> {
+    // The installation operator's own registration assigns a free congestion point to its
+    // account; any other account's points are assigned by the operator first.
+    let claim = principal
+        .scope
+        .allows(crate::domain::access::Scope::Operator);
     let building = state
         .services
         .register_building(
             &owner,
+            claim,
             service::NewBuilding {
                 name: body.name,
                 congestion_point: body.congestion_point,
@@ -171,7 +178,8 @@ pub async fn list_policies(
 
 /// Generate a D-prognosis for a day (`policy`) or submit the aggregator's own (`isps`).
 #[utoipa::path(post, path = "/v1/buildings/{id}/d-prognoses", tag = "d-prognoses", params(("id" = String, Path)), request_body = NewDPrognosis,
-    responses((status = 201, body = DPrognosis), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")))]
+    responses((status = 201, body = DPrognosis), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json"),
+              (status = 503, description = "The account's simulation queue is full; `Retry-After` says when to try again", body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(building = %id))]
 pub async fn create_prognosis(
     State(state): State<AppState>,
@@ -179,6 +187,7 @@ pub async fn create_prognosis(
     Path(id): Path<String>,
     ValidJson(body): ValidJson<NewDPrognosis>,
 ) -> Result<impl IntoResponse> {
+    let _slot = state.services.admission.admit(&owner).await?;
     let prognosis = state
         .services
         .make_prognosis(
@@ -217,13 +226,15 @@ pub async fn get_prognosis(
 #[utoipa::path(post, path = "/v1/flex-requests", tag = "flexibility", request_body = NewFlexRequest,
     responses((status = 201, description = "Accepted (with an offer) or Rejected with the UFTP reason", body = FlexRequestAnswer),
               (status = 200, description = "A replay of a request already answered", body = FlexRequestAnswer),
-              (status = 422, body = Problem, content_type = "application/problem+json")))]
+              (status = 422, body = Problem, content_type = "application/problem+json"),
+              (status = 503, description = "The account's simulation queue is full; `Retry-After` says when to try again", body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(message_id = %body.message_id))]
 pub async fn create_flex_request(
     State(state): State<AppState>,
     Caller(owner): Caller,
     ValidJson(body): ValidJson<NewFlexRequest>,
 ) -> Result<axum::response::Response> {
+    let _slot = state.services.admission.admit(&owner).await?;
     Ok(
         match state
             .services

@@ -24,6 +24,8 @@ use crate::service::Services;
 #[derive(Clone)]
 pub struct AppState {
     pub services: Services,
+    /// Requests per account (the authentication middleware charges them).
+    pub account_requests: std::sync::Arc<crate::http::rate_limit::KeyedBuckets>,
 }
 
 /// 201 for a record a `PUT` created, 200 for one it replaced.
@@ -92,4 +94,6 @@ where
             participants::delete_participant
         ))
         .routes(routes!(participants::list_messages))
+        .routes(routes!(participants::list_congestion_points))
+        .routes(routes!(participants::assign_congestion_point))
 }

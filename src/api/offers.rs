@@ -82,12 +82,14 @@ pub async fn get_offer(
 /// options' horizon. A browser's `<img src>` reaches it with a signed link.
 #[utoipa::path(get, path = "/v1/flex-offers/{id}/{file}", tag = "flexibility", params(("id" = String, Path), ("file" = String, Path, description = "plot.svg or plot.png"), ("account" = Option<String>, Query, description = "signed link (POST /v1/links): its account"), ("expires" = Option<i64>, Query, description = "signed link: expiry, Unix seconds"), ("signature" = Option<String>, Query, description = "signed link: HMAC-SHA256, base64url")),
     responses((status = 200, content(("image/svg+xml"), ("image/png"))),
-              (status = 404, body = Problem, content_type = "application/problem+json")))]
+              (status = 404, body = Problem, content_type = "application/problem+json"),
+              (status = 503, description = "The account's simulation queue is full; `Retry-After` says when to try again", body = Problem, content_type = "application/problem+json")))]
 pub async fn offer_file(
     State(state): State<AppState>,
     Reader(caller): Reader,
     Path((id, file)): Path<(String, String)>,
 ) -> Result<Response, AppError> {
+    let _slot = state.services.admission.admit(&caller.account).await?;
     let (format, bytes) = state
         .services
         .offer_plot(&caller.account, &id, &file)

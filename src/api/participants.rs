@@ -10,8 +10,9 @@ use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
-use super::caller::Admin;
+use super::caller::{Admin, Operator};
 use super::wire::{Participant, UftpMessage};
+use crate::domain::access::Scope;
 use crate::http::extract::{ValidJson, ValidQuery};
 use crate::http::problem::{AppError, Problem};
 
@@ -27,6 +28,11 @@ pub struct NewParticipant {
     /// URL their UFTP messages are POSTed to, e.g. `https://dso.example/shapeshifter/api/v3/message`.
     #[schema(pattern = r"^[hH][tT][tT][pP][sS]?://")]
     pub endpoint: String,
+    /// For a DSO: the congestion points (UFTP EntityAddresses) it may send FlexRequests for;
+    /// a request for any other is refused as Invalid Congestion Point. Default: none.
+    #[serde(default)]
+    #[schema(max_items = 10000)]
+    pub congestion_points: Vec<String>,
 }
 
 #[derive(Debug, Clone, Deserialize, IntoParams)]
@@ -52,13 +58,19 @@ pub struct MessageQuery {
 #[tracing::instrument(skip_all, fields(%role, %domain))]
 pub async fn put_participant(
     State(state): State<AppState>,
-    _admin: Admin,
+    _operator: Operator,
     Path((role, domain)): Path<(String, String)>,
     ValidJson(body): ValidJson<NewParticipant>,
 ) -> Result<impl IntoResponse> {
     let (participant, created) = state
         .services
-        .put_participant(&domain, &role, &body.public_key, &body.endpoint)
+        .put_participant(
+            &domain,
+            &role,
+            &body.public_key,
+            &body.endpoint,
+            &body.congestion_points,
+        )
         .await?;
     let status = super::upserted(created);
     Ok((status, Json(Participant::from(participant))))
@@ -68,7 +80,7 @@ pub async fn put_participant(
     responses((status = 200, body = [Participant])))]
 pub async fn list_participants(
     State(state): State<AppState>,
-    _admin: Admin,
+    _operator: Operator,
 ) -> Result<Json<Vec<Participant>>> {
     Ok(Json(
         state
@@ -86,7 +98,7 @@ pub async fn list_participants(
     responses((status = 200, body = Participant), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_participant(
     State(state): State<AppState>,
-    _admin: Admin,
+    _operator: Operator,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<Json<Participant>> {
     Ok(Json(
@@ -99,7 +111,7 @@ pub async fn get_participant(
     responses((status = 204), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn delete_participant(
     State(state): State<AppState>,
-    _admin: Admin,
+    _operator: Operator,
     Path((role, domain)): Path<(String, String)>,
 ) -> Result<StatusCode> {
     state.services.delete_participant(&domain, &role).await?;
@@ -111,16 +123,93 @@ pub async fn delete_participant(
     responses((status = 200, body = [UftpMessage]), (status = 422, body = Problem, content_type = "application/problem+json")))]
 pub async fn list_messages(
     State(state): State<AppState>,
-    _admin: Admin,
+    Admin(caller): Admin,
     ValidQuery(q): ValidQuery<MessageQuery>,
 ) -> Result<Json<Vec<UftpMessage>>> {
+    // An account's admin sees the messages of its own congestion points; the operator all.
+    let account = (!caller.scope.allows(Scope::Operator)).then_some(&caller.account);
     Ok(Json(
         state
             .services
-            .uftp_messages(q.conversation_id.as_deref(), q.limit, q.offset)
+            .uftp_messages(account, q.conversation_id.as_deref(), q.limit, q.offset)
             .await?
             .into_iter()
             .map(UftpMessage::from)
+            .collect(),
+    ))
+}
+
+/// Which account a congestion point is assigned to.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewAssignment {
+    /// The account whose buildings may sit on the congestion point.
+    #[schema(pattern = r"^[a-z0-9][a-z0-9_-]{0,63}$")]
+    pub account: String,
+}
+
+/// A congestion point and the account it is assigned to.
+#[derive(Debug, Clone, serde::Serialize, ToSchema)]
+pub struct CongestionPointAssignment {
+    pub congestion_point: String,
+    pub account: String,
+    pub assigned_at: String,
+}
+
+impl From<(String, String, String)> for CongestionPointAssignment {
+    fn from((congestion_point, account, assigned_at): (String, String, String)) -> Self {
+        Self {
+            congestion_point,
+            account,
+            assigned_at,
+        }
+    }
+}
+
+/// Assign a congestion point to an account (the installation operator's approval): only that
+/// account may register buildings on it, and a DSO's FlexRequest for it reaches that account.
+#[utoipa::path(put, path = "/v1/congestion-points/{entity_address}", tag = "uftp",
+    params(("entity_address" = String, Path, description = "UFTP EntityAddress")),
+    request_body = NewAssignment,
+    responses((status = 201, description = "Assigned", body = CongestionPointAssignment),
+              (status = 200, description = "Assigned to this account already", body = CongestionPointAssignment),
+              (status = 409, description = "Assigned to another account", body = Problem, content_type = "application/problem+json"),
+              (status = 422, body = Problem, content_type = "application/problem+json")))]
+pub async fn assign_congestion_point(
+    State(state): State<AppState>,
+    _operator: Operator,
+    Path(entity_address): Path<String>,
+    ValidJson(body): ValidJson<NewAssignment>,
+) -> Result<impl IntoResponse> {
+    let created = state
+        .services
+        .assign_congestion_point(&entity_address, &body.account)
+        .await?;
+    let assignment = state
+        .services
+        .congestion_point_claims()
+        .await?
+        .into_iter()
+        .find(|(p, _, _)| p == &entity_address)
+        .map(CongestionPointAssignment::from)
+        .ok_or_else(|| AppError::internal("assignment vanished"))?;
+    Ok((super::upserted(created), Json(assignment)))
+}
+
+/// Every assigned congestion point, with its account.
+#[utoipa::path(get, path = "/v1/congestion-points", tag = "uftp",
+    responses((status = 200, body = [CongestionPointAssignment])))]
+pub async fn list_congestion_points(
+    State(state): State<AppState>,
+    _operator: Operator,
+) -> Result<Json<Vec<CongestionPointAssignment>>> {
+    Ok(Json(
+        state
+            .services
+            .congestion_point_claims()
+            .await?
+            .into_iter()
+            .map(CongestionPointAssignment::from)
             .collect(),
     ))
 }

@@ -657,6 +657,8 @@ pub struct Participant {
     pub public_key: String,
     /// URL their messages are POSTed to.
     pub endpoint: String,
+    /// For a DSO: the congestion points (UFTP EntityAddresses) it may send FlexRequests for.
+    pub congestion_points: Vec<String>,
     pub created_at: String,
     pub updated_at: String,
 }
@@ -694,7 +696,7 @@ pub struct UftpMessage {
 }
 
 same_fields!(crate::domain::uftp_log::Participant => Participant {
-    domain, role, public_key, endpoint, created_at, updated_at
+    domain, role, public_key, endpoint, congestion_points, created_at, updated_at
 });
 same_fields!(crate::domain::uftp_log::UftpMessage => UftpMessage {
     seq, direction, peer_domain, peer_role, message_type, message_id, conversation_id,

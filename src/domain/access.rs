@@ -19,20 +19,31 @@ pub enum Scope {
     Read,
     /// Read, and create or change the account's records.
     Write,
-    /// Everything `write` may, and the participant registry (installation-wide).
+    /// Everything `write` may, the metrics, and the account's own UFTP messages.
     Admin,
     /// Scrape metrics, nothing else.
     Metrics,
+    /// The installation operator: everything `admin` may, the participant registry and the
+    /// installation-wide UFTP log (tokens of this scope are made on the command line, as all are).
+    Operator,
 }
 
 impl Scope {
-    pub const ALL: [Scope; 4] = [Scope::Read, Scope::Write, Scope::Admin, Scope::Metrics];
+    pub const ALL: [Scope; 5] = [
+        Scope::Read,
+        Scope::Write,
+        Scope::Admin,
+        Scope::Metrics,
+        Scope::Operator,
+    ];
 
     pub fn parse(text: &str) -> Result<Self, String> {
         Self::ALL
             .into_iter()
             .find(|s| s.as_str() == text)
-            .ok_or_else(|| format!("`{text}` is not a scope (read, write, admin or metrics)"))
+            .ok_or_else(|| {
+                format!("`{text}` is not a scope (read, write, admin, metrics or operator)")
+            })
     }
 
     pub fn as_str(self) -> &'static str {
@@ -41,6 +52,7 @@ impl Scope {
             Scope::Write => "write",
             Scope::Admin => "admin",
             Scope::Metrics => "metrics",
+            Scope::Operator => "operator",
         }
     }
 
@@ -48,7 +60,11 @@ impl Scope {
     pub fn allows(self, needed: Scope) -> bool {
         matches!(
             (self, needed),
-            (Scope::Admin, _)
+            (Scope::Operator, _)
+                | (
+                    Scope::Admin,
+                    Scope::Read | Scope::Write | Scope::Admin | Scope::Metrics
+                )
                 | (Scope::Write, Scope::Read | Scope::Write)
                 | (Scope::Read, Scope::Read)
                 | (Scope::Metrics, Scope::Metrics)
@@ -265,6 +281,11 @@ mod tests {
                 (Admin, Admin),
                 (Admin, Metrics),
                 (Metrics, Metrics),
+                (Operator, Read),
+                (Operator, Write),
+                (Operator, Admin),
+                (Operator, Metrics),
+                (Operator, Operator),
             ]
         );
         for s in Scope::ALL {

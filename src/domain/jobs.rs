@@ -113,6 +113,19 @@ impl Lease {
             duration,
         }
     }
+
+    /// A lease of the same worker and length under a holder of its own: one piece of work
+    /// (a received message) that this worker must not mistake for another of its own.
+    pub fn for_one(&self) -> Self {
+        Self {
+            holder: format!(
+                "{}.{}",
+                self.holder,
+                &uuid::Uuid::new_v4().simple().to_string()[..8]
+            ),
+            duration: self.duration,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -11,6 +11,8 @@ pub struct Participant {
     pub public_key: String,
     /// URL their messages are POSTed to.
     pub endpoint: String,
+    /// For a DSO: the congestion points it may send FlexRequests for.
+    pub congestion_points: Vec<String>,
     pub created_at: String,
     pub updated_at: String,
 }

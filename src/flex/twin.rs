@@ -43,9 +43,12 @@ impl Default for TwinSettings {
         Self {
             warmup_days: 3,
             rebound_s: 6 * 3600,
-            // A day after the window: the house's time constant C/H is 42 h, but a policy that
-            // holds its setpoint repays a hold within hours; what a day leaves is valued.
-            max_horizon_s: 24 * 3600,
+            // Half a day after the window: a policy that holds its setpoint repays a hold
+            // within hours, and what is left is valued (within 10 % of the repayment a 48-hour
+            // run measures, `borrowed_heat_is_valued_within_ten_per_cent_of_its_repayment`). A
+            // day cost a third more time per request, and 8 of the 13 latency bench days with an
+            // offer still ended at it (docs/performance.md).
+            max_horizon_s: 12 * 3600,
             // 0.1 kWh of heat is 0.02 K of the reference envelope (17.2 MJ/K), the scale of a
             // policy's own setpoint noise, or 0.12 K of its tank.
             stored_heat_tolerance_kwh: 0.1,

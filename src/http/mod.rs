@@ -4,6 +4,7 @@
 
 pub mod extract;
 pub mod problem;
+pub mod rate_limit;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -22,13 +23,15 @@ pub fn set_body_limit(bytes: usize) {
 }
 
 /// Counts every request and its latency by method and route template (not the concrete path, so
-/// the labels stay few; a path no route matches is `unmatched`).
+/// the labels stay few: a path no route matches is `unmatched`, and a method outside HTTP's
+/// standard ones is `other`, since both come from whoever sends the request, before any
+/// authentication).
 pub async fn record_metrics(
     request: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> axum::response::Response {
     let started = std::time::Instant::now();
-    let method = request.method().clone();
+    let method = method_label(request.method());
     let route = request
         .extensions()
         .get::<axum::extract::MatchedPath>()
@@ -36,12 +39,33 @@ pub async fn record_metrics(
         .to_owned();
     let response = next.run(request).await;
     crate::telemetry::http_request(
-        method.as_str(),
+        method,
         &route,
         response.status().as_u16(),
         started.elapsed(),
     );
     response
+}
+
+/// The metric label of a request method: one of HTTP's standard methods (RFC 9110 and PATCH),
+/// else `other`.
+fn method_label(method: &axum::http::Method) -> &'static str {
+    use axum::http::Method;
+    const STANDARD: [(Method, &str); 9] = [
+        (Method::GET, "GET"),
+        (Method::HEAD, "HEAD"),
+        (Method::POST, "POST"),
+        (Method::PUT, "PUT"),
+        (Method::DELETE, "DELETE"),
+        (Method::CONNECT, "CONNECT"),
+        (Method::OPTIONS, "OPTIONS"),
+        (Method::TRACE, "TRACE"),
+        (Method::PATCH, "PATCH"),
+    ];
+    STANDARD
+        .iter()
+        .find(|(m, _)| m == method)
+        .map_or("other", |(_, label)| label)
 }
 
 /// A path with U+0000 (`%00`) names nothing: no identifier holds it (the extractors refuse it in

@@ -45,6 +45,9 @@ pub enum AppError {
     /// Valid credentials whose scope does not allow the call (403).
     #[error("this call needs a token with scope `{needed}`; this one has `{have}`")]
     Forbidden { needed: Scope, have: Scope },
+    /// The account sent more requests than its rate limit allows (429).
+    #[error("{detail}")]
+    RateLimited { detail: String, retry_after_s: u64 },
 }
 
 impl AppError {
@@ -64,6 +67,7 @@ impl AppError {
             AppError::Malformed { .. } => return StatusCode::BAD_REQUEST,
             AppError::Unauthenticated { .. } => return StatusCode::UNAUTHORIZED,
             AppError::Forbidden { .. } => return StatusCode::FORBIDDEN,
+            AppError::RateLimited { .. } => return StatusCode::TOO_MANY_REQUESTS,
         };
         match service {
             ServiceError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
@@ -71,6 +75,8 @@ impl AppError {
             ServiceError::NotFound { field: Some(_), .. } => StatusCode::UNPROCESSABLE_ENTITY,
             ServiceError::NotFound { .. } => StatusCode::NOT_FOUND,
             ServiceError::Conflict { .. } => StatusCode::CONFLICT,
+            ServiceError::Busy { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            ServiceError::AtCap { .. } => StatusCode::TOO_MANY_REQUESTS,
             ServiceError::Internal(_) | ServiceError::Tagged { .. } => {
                 StatusCode::INTERNAL_SERVER_ERROR
             }
@@ -85,12 +91,28 @@ impl AppError {
             AppError::Malformed { .. } => return "malformed-json",
             AppError::Unauthenticated { .. } => return "unauthenticated",
             AppError::Forbidden { .. } => return "forbidden",
+            AppError::RateLimited { .. } => return "rate-limited",
         };
         match service {
             ServiceError::Invalid { .. } => "invalid-field",
             ServiceError::NotFound { .. } => "not-found",
             ServiceError::Conflict { .. } => "conflict",
+            ServiceError::Busy { .. } => "busy",
+            ServiceError::AtCap { .. } => "at-cap",
             ServiceError::Internal(_) | ServiceError::Tagged { .. } => "internal-error",
+        }
+    }
+
+    /// Seconds after which the same request may succeed (429 and 503).
+    fn retry_after_s(&self) -> Option<u64> {
+        match self {
+            AppError::RateLimited { retry_after_s, .. } => Some(*retry_after_s),
+            AppError::Service(e) => match e.untagged() {
+                ServiceError::Busy { retry_after_s, .. }
+                | ServiceError::AtCap { retry_after_s, .. } => Some(*retry_after_s),
+                _ => None,
+            },
+            _ => None,
         }
     }
 
@@ -126,6 +148,7 @@ impl AppError {
 impl IntoResponse for AppError {
     fn into_response(self) -> Response {
         let problem = self.problem();
+        let retry_after = self.retry_after_s();
         let status =
             StatusCode::from_u16(problem.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
         let mut response = (status, Json(problem)).into_response();
@@ -133,6 +156,11 @@ impl IntoResponse for AppError {
             header::CONTENT_TYPE,
             HeaderValue::from_static("application/problem+json"),
         );
+        if let Some(seconds) = retry_after {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
+        }
         if status == StatusCode::UNAUTHORIZED {
             // RFC 6750 §3: the scheme the client should use.
             response.headers_mut().insert(

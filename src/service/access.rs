@@ -100,7 +100,7 @@ impl Services {
         let (_, secret) = create_token(
             &*self.db,
             Owner::local().as_str(),
-            Scope::Admin.as_str(),
+            Scope::Operator.as_str(),
             "made at first start",
         )
         .await?;

@@ -8,6 +8,7 @@ use heatflex_house::HouseParams;
 use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::{Building, DEFAULT_COMFORT_BAND_C};
 use crate::domain::{EntityAddress, Owner, signals, time};
+use crate::store::{Assignment, BuildingInsert};
 
 /// The time zone of a building registered without one.
 pub const DEFAULT_TIME_ZONE: &str = "Europe/Stockholm";
@@ -48,10 +49,13 @@ pub(super) fn guard_settings(building: &Building) -> GuardSettings {
 const COMFORT_LIMITS_C: (f64, f64) = (15.0, 26.0);
 
 impl Services {
-    /// Registers a building: its name, congestion point, time zone and house parameters.
+    /// Registers a building: its name, congestion point, time zone and house parameters. Its
+    /// congestion point must be assigned to the account ([`Services::assign_congestion_point`]);
+    /// with `claim` (the installation operator registering), a free one is assigned at once.
     pub async fn register_building(
         &self,
         owner: &Owner,
+        claim: bool,
         body: NewBuilding,
     ) -> ServiceResult<Building> {
         if body.name.trim().is_empty() || body.name.len() > 200 {
@@ -108,16 +112,25 @@ impl Services {
             created_at: now_text(),
         };
         self.apply_settings(&mut building, &body.settings)?;
-        if !self.db.insert_building(owner, &building).await? {
-            return Err(ServiceError::conflict(
+        match self.db.insert_building(owner, &building, claim).await? {
+            BuildingInsert::Inserted => Ok(building),
+            BuildingInsert::AnotherAccounts => Err(ServiceError::conflict(
                 Some("congestion_point"),
                 format!(
                     "congestion point {} is served by another account: a DSO's FlexRequest for a congestion point reaches one account",
                     building.congestion_point
                 ),
-            ));
+            )),
+            BuildingInsert::NotAssigned => Err(ServiceError::conflict(
+                Some("congestion_point"),
+                format!(
+                    "congestion point {point} is not assigned to account `{}`: the installation operator assigns it (PUT /v1/congestion-points/{point} with {{\"account\": \"{}\"}})",
+                    owner.as_str(),
+                    owner.as_str(),
+                    point = building.congestion_point,
+                ),
+            )),
         }
-        Ok(building)
     }
 
     /// Changes a building's policy or comfort band.
@@ -210,5 +223,46 @@ impl Services {
         let (limit, offset) = super::page(limit, offset, 20, 100)?;
         let (items, total) = self.db.buildings(owner, limit, offset).await?;
         Ok((items, total, limit, offset))
+    }
+}
+
+impl Services {
+    /// Assigns a congestion point to an account (the installation operator's approval of its
+    /// claim): `true` when newly assigned. A point already another account's is a conflict.
+    pub async fn assign_congestion_point(
+        &self,
+        congestion_point: &str,
+        account: &str,
+    ) -> ServiceResult<bool> {
+        let point: EntityAddress =
+            congestion_point
+                .parse()
+                .map_err(|e: crate::domain::ParseError| {
+                    ServiceError::invalid("entity_address", e.to_string())
+                })?;
+        let owner = Owner::parse(account).map_err(|e| ServiceError::invalid("account", e))?;
+        if !self.db.accounts().await?.iter().any(|(a, _)| a == &owner) {
+            return Err(ServiceError::invalid(
+                "account",
+                format!("there is no account `{account}` (heatflex accounts create)"),
+            ));
+        }
+        match self
+            .db
+            .assign_congestion_point(point.as_str(), &owner)
+            .await?
+        {
+            Assignment::Assigned => Ok(true),
+            Assignment::Unchanged => Ok(false),
+            Assignment::AnotherAccounts(other) => Err(ServiceError::conflict(
+                Some("account"),
+                format!("congestion point {point} is assigned to account `{other}`"),
+            )),
+        }
+    }
+
+    /// Every assigned congestion point: (point, account, when).
+    pub async fn congestion_point_claims(&self) -> ServiceResult<Vec<(String, String, String)>> {
+        Ok(self.db.congestion_point_claims().await?)
     }
 }

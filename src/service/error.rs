@@ -21,6 +21,14 @@ pub enum ServiceError {
     },
     #[error("{0}")]
     Internal(String),
+    /// The service cannot take the work now (its simulation queue is full for this account);
+    /// the same request may succeed after `retry_after_s`.
+    #[error("{detail}")]
+    Busy { detail: String, retry_after_s: u64 },
+    /// The account is at one of its caps (queued jobs); it may try again after
+    /// `retry_after_s`, or after it freed one.
+    #[error("{detail}")]
+    AtCap { detail: String, retry_after_s: u64 },
     /// An error UFTP reports with a specific rejection reason; JSON clients see `source`.
     #[error("{source}")]
     Tagged {

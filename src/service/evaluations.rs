@@ -118,20 +118,7 @@ impl Services {
         };
         let available = self.controllers.available();
         let policies = body.policies.unwrap_or_else(|| available.clone());
-        if policies.is_empty() {
-            return Err(ServiceError::invalid(
-                "policies",
-                "give at least one controller",
-            ));
-        }
-        for (i, p) in policies.iter().enumerate() {
-            if !available.contains(p) {
-                return Err(ServiceError::invalid(
-                    format!("policies[{i}]"),
-                    format!("unknown policy `{p}` (available: {})", available.join(", ")),
-                ));
-            }
-        }
+        Self::check_controller_list(&policies, &available, "policies", "is not installed")?;
         let start = body
             .start
             .unwrap_or(NaiveDate::from_ymd_opt(2024, 1, 1).expect("date"));
@@ -146,6 +133,23 @@ impl Services {
         }
         heatflex_env::Period::from_dates(start, end)
             .map_err(|e| ServiceError::invalid("start", e.to_string()))?;
+        let buildings = body.building_ids.as_ref().map_or(1, Vec::len);
+        let size = buildings
+            .saturating_mul(policies.len())
+            .saturating_mul((end - start).num_days() as usize);
+        let cap = self.settings.max_evaluation_size;
+        if size > cap {
+            return Err(ServiceError::invalid(
+                "policies",
+                format!(
+                    "{buildings} buildings × {} controllers × {} days is {size} building-days \
+                     to simulate; an evaluation may have at most {cap} (setting \
+                     `max_evaluation_size`)",
+                    policies.len(),
+                    (end - start).num_days()
+                ),
+            ));
+        }
         match body.isp_duration.as_deref() {
             None | Some("PT60M") | Some("PT1H") => {}
             Some(other) => {
@@ -298,7 +302,17 @@ impl Services {
             results: None,
             attempts: 0,
         };
-        self.db.insert_evaluation(owner, &job).await?;
+        let cap = self.settings.max_jobs_per_account;
+        if !self.db.insert_evaluation(owner, &job, cap).await? {
+            return Err(ServiceError::AtCap {
+                detail: format!(
+                    "account `{}` has {cap} evaluations queued or running, the most it may have \
+                     (setting `max_jobs_per_account`): wait for one to finish or cancel one",
+                    owner.as_str()
+                ),
+                retry_after_s: 60,
+            });
+        }
         self.evaluation_wake.notify_one();
         Ok(job)
     }

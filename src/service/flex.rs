@@ -10,7 +10,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prognoses::{day_of, expand_prognosis, isp_numbers};
 use super::references::References;
-use super::{ServiceError, ServiceResult, Services, blocking, new_id};
+use super::{ServiceError, ServiceResult, Services, new_id};
 use crate::domain::records::{
     AfterPeriod, Building, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
     FlexRequestResponse, Isp, OfferOption, OptionPart, Shaping, SignalSources, StoredFlexRequest,
@@ -307,6 +307,18 @@ impl Services {
             )
             .reason(RejectionReason::InvalidCongestionPoint));
         }
+        let cap = self.settings.max_buildings_per_point;
+        if on_point.len() > cap {
+            return Err(ServiceError::invalid(
+                "congestion_point",
+                format!(
+                    "{} has {} buildings of this account; a FlexRequest simulates at most {cap} \
+                     (setting `max_buildings_per_point`)",
+                    body.congestion_point,
+                    on_point.len()
+                ),
+            ));
+        }
         Ok(on_point)
     }
 
@@ -318,30 +330,14 @@ impl Services {
         body: &FlexRequest,
         building: &Building,
     ) -> ServiceResult<Vec<String>> {
-        let answering = self.answering_controllers();
         match &body.policies {
-            Some(list) if list.is_empty() => Err(ServiceError::invalid(
-                "policies",
-                "give at least one policy, or leave `policies` out",
-            )),
             Some(list) => {
-                for (i, p) in list.iter().enumerate() {
-                    if !answering.contains(p) {
-                        return Err(ServiceError::invalid(
-                            format!("policies[{i}]"),
-                            format!(
-                                "`{p}` cannot answer flexibility requests (available: {})",
-                                answering.join(", ")
-                            ),
-                        ));
-                    }
-                    if list[..i].contains(p) {
-                        return Err(ServiceError::invalid(
-                            format!("policies[{i}]"),
-                            format!("`{p}` is named twice: each policy is simulated once"),
-                        ));
-                    }
-                }
+                Self::check_controller_list(
+                    list,
+                    &self.answering_controllers(),
+                    "policies",
+                    "cannot answer flexibility requests",
+                )?;
                 Ok(list.clone())
             }
             None => Ok(vec![self.policy_of(building)?]),
@@ -486,7 +482,7 @@ impl Services {
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
         let twin_cache = Arc::clone(&self.twin_cache);
         let policies = offered.policies.clone();
-        blocking(move || {
+        self.blocking(owner, move || {
             let (signals, sources) = inputs.signals(&data, &rules.twin);
             let mut options = Vec::new();
             for policy in &policies {
@@ -607,9 +603,19 @@ fn twin_starts(answers: &[BuildingAnswer], references: &References) -> String {
 }
 
 /// The answer to a message already received: the same answer for the same request, a Duplicate
-/// Identifier rejection for a different one under the same id.
+/// Identifier rejection for a different one under the same id. The same request is the same
+/// message (every field its sender sent); the D-prognosis it names may also be the one the first
+/// answer chose (a UFTP FlexRequest processed again after a crash names the D-Prognosis its first
+/// processing sent).
 fn replay(existing: StoredFlexRequest, body: &FlexRequest) -> FlexRequestAnswer {
-    if &existing.request == body {
+    let reference_ok = body.d_prognosis_id.is_none()
+        || body.d_prognosis_id == existing.request.d_prognosis_id
+        || body.d_prognosis_id == existing.answer.d_prognosis_id;
+    let sent = |r: &FlexRequest| FlexRequest {
+        d_prognosis_id: None,
+        ..r.clone()
+    };
+    if reference_ok && sent(&existing.request) == sent(body) {
         existing.answer
     } else {
         FlexRequestAnswer::rejected(

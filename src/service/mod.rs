@@ -6,6 +6,7 @@
 //! [`ServiceError`]s into their own wire formats. Simulation runs on blocking threads here.
 
 pub mod access;
+mod admission;
 mod buildings;
 mod error;
 mod evaluations;
@@ -24,6 +25,7 @@ use std::sync::Arc;
 use heatflex_house::Dataset;
 
 pub use access::SignedLink;
+pub use admission::{Admission, AdmissionSettings, CorePermit, Ticket};
 pub use buildings::{BuildingSettings, NewBuilding};
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, JobSpec, NewEvaluation};
@@ -31,7 +33,8 @@ pub use flex::Answered;
 pub use measurements::NewMeasurement;
 pub use offer_views::{OfferView, option_label};
 pub use orders::{NewOrder, Ordered};
-pub use prognoses::NewPrognosis;
+pub use participants::check_congestion_points;
+pub use prognoses::{NewPrognosis, check_isp_runs};
 
 use crate::controllers::Controllers;
 use crate::domain::Clock;
@@ -56,6 +59,16 @@ pub struct ServiceSettings {
     /// DSO's order and the dispatch to the house have to fit in it (minutes).
     pub dispatch_lead_minutes: i64,
     pub jobs: JobSettings,
+    /// How much simulation runs at once, per process and per account.
+    pub admission: AdmissionSettings,
+    /// The most buildings on one congestion point a FlexRequest simulates (each is a twin run
+    /// per controller); a request for a larger point gets 422 naming this cap.
+    pub max_buildings_per_point: usize,
+    /// The most building-days × controllers one evaluation job may simulate; a larger one gets
+    /// 422 naming this cap.
+    pub max_evaluation_size: usize,
+    /// The most evaluation jobs one account may have queued or running at once.
+    pub max_jobs_per_account: usize,
     /// What "now" is for expiry and freshness checks.
     pub clock: Clock,
 }
@@ -69,6 +82,10 @@ impl Default for ServiceSettings {
             offer_validity_minutes: 60,
             dispatch_lead_minutes: 15,
             jobs: JobSettings::default(),
+            admission: AdmissionSettings::default(),
+            max_buildings_per_point: 1000,
+            max_evaluation_size: 10_000 * 91 * 2,
+            max_jobs_per_account: 4,
             clock: Clock::system(),
         }
     }
@@ -88,6 +105,8 @@ pub struct Services {
     pub twin_cache: Arc<TwinCache>,
     /// Signs and checks short-lived links (the installation's key, from the database).
     pub link_key: Arc<LinkKey>,
+    /// How much simulation runs at once, per process and per account.
+    pub admission: Arc<Admission>,
 }
 
 fn new_id() -> String {
@@ -237,17 +256,44 @@ impl DayInputs {
     }
 }
 
-/// Runs CPU work (simulation, inference) off the async runtime.
-async fn blocking<T: Send + 'static>(
-    f: impl FnOnce() -> anyhow::Result<T> + Send + 'static,
-) -> ServiceResult<T> {
-    tokio::task::spawn_blocking(f)
+impl Services {
+    /// The services over a store, with a fresh twin cache and admission bounds of `settings`.
+    pub fn new(
+        db: Arc<dyn Database>,
+        data: Arc<Dataset>,
+        controllers: Arc<Controllers>,
+        settings: ServiceSettings,
+        link_key: LinkKey,
+    ) -> Self {
+        Self {
+            db,
+            evaluation_wake: Arc::new(tokio::sync::Notify::new()),
+            data,
+            controllers,
+            admission: Arc::new(Admission::new(settings.admission)),
+            settings,
+            twin_cache: Arc::default(),
+            link_key: Arc::new(link_key),
+        }
+    }
+
+    /// Runs CPU work (simulation, inference) off the async runtime, on one of the process's
+    /// cores in `owner`'s turn ([`Admission`]).
+    async fn blocking<T: Send + 'static>(
+        &self,
+        owner: &crate::domain::Owner,
+        f: impl FnOnce() -> anyhow::Result<T> + Send + 'static,
+    ) -> ServiceResult<T> {
+        let core = self.admission.core(owner).await?;
+        tokio::task::spawn_blocking(move || {
+            let _core = core;
+            f()
+        })
         .await
         .map_err(ServiceError::internal)?
         .map_err(|e| ServiceError::internal(format!("{e:#}")))
-}
+    }
 
-impl Services {
     /// The names of the installed flexibility (stage-3) policies.
     pub fn flex_policies(&self) -> Vec<String> {
         self.controllers
@@ -270,6 +316,38 @@ impl Services {
         let mut names = vec!["rbc".to_owned()];
         names.extend(self.flex_policies());
         names
+    }
+
+    /// Refuses a list of controllers with an entry that is not among `allowed` or that is named
+    /// twice (each is simulated once), naming the entry `field[i]`. `why` says what `allowed`
+    /// holds.
+    fn check_controller_list(
+        list: &[String],
+        allowed: &[String],
+        field: &str,
+        why: &str,
+    ) -> ServiceResult<()> {
+        if list.is_empty() {
+            return Err(ServiceError::invalid(
+                field,
+                format!("give at least one controller, or leave `{field}` out"),
+            ));
+        }
+        for (i, p) in list.iter().enumerate() {
+            if !allowed.contains(p) {
+                return Err(ServiceError::invalid(
+                    format!("{field}[{i}]"),
+                    format!("`{p}` {why} (available: {})", allowed.join(", ")),
+                ));
+            }
+            if list[..i].contains(p) {
+                return Err(ServiceError::invalid(
+                    format!("{field}[{i}]"),
+                    format!("`{p}` is named twice: each controller is simulated once"),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Refuses a controller that is not installed, naming `field`.

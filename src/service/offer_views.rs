@@ -3,7 +3,7 @@
 
 use super::flex::request_bounds;
 use super::prognoses::{day_of, expand_prognosis};
-use super::{ServiceError, ServiceResult, Services, blocking};
+use super::{ServiceError, ServiceResult, Services};
 use crate::domain::Owner;
 use crate::domain::records::{DPrognosis, FlexOffer, OfferOption, StoredFlexRequest};
 use crate::domain::time::IspDay;
@@ -142,10 +142,11 @@ impl Services {
             .and_then(Format::parse)
             .ok_or_else(|| ServiceError::not_found("offer file", file, None))?;
         let picture = self.offer_view(owner, id).await?.picture()?;
-        let bytes = blocking(move || {
-            crate::plots::offer::render(&picture, format).map_err(anyhow::Error::msg)
-        })
-        .await?;
+        let bytes = self
+            .blocking(owner, move || {
+                crate::plots::offer::render(&picture, format).map_err(anyhow::Error::msg)
+            })
+            .await?;
         Ok((format, bytes))
     }
 }

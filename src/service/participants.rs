@@ -1,6 +1,7 @@
 //! The UFTP participant registry and the message log, as use cases.
 
 use super::{ServiceError, ServiceResult, Services};
+use crate::domain::address::EntityAddress;
 use crate::domain::check_participant;
 use crate::domain::uftp_log::{Participant, UftpMessage};
 
@@ -12,11 +13,13 @@ impl Services {
         role: &str,
         public_key: &str,
         endpoint: &str,
+        congestion_points: &[String],
     ) -> ServiceResult<(Participant, bool)> {
         check_participant(domain, role, public_key, endpoint)?;
+        check_congestion_points(role, congestion_points)?;
         let created = self
             .db
-            .upsert_participant(domain, role, public_key.trim(), endpoint)
+            .upsert_participant(domain, role, public_key.trim(), endpoint, congestion_points)
             .await?;
         let participant = self
             .db
@@ -45,9 +48,11 @@ impl Services {
         }
     }
 
-    /// UFTP messages received and sent, in order (a page of at most 500).
+    /// UFTP messages received and sent, in order (a page of at most 500): of the congestion
+    /// points of `account`'s buildings, or all of them (`None`: the installation operator).
     pub async fn uftp_messages(
         &self,
+        account: Option<&crate::domain::Owner>,
         conversation_id: Option<&str>,
         limit: Option<i64>,
         offset: Option<i64>,
@@ -55,9 +60,31 @@ impl Services {
         let (limit, offset) = super::page(limit, offset, 100, 500)?;
         Ok(self
             .db
-            .uftp_messages(conversation_id, limit, offset)
+            .uftp_messages(account, conversation_id, limit, offset)
             .await?)
     }
+}
+
+/// The congestion points a participant is bound to: EntityAddresses, each once, for a DSO only.
+pub fn check_congestion_points(role: &str, points: &[String]) -> ServiceResult<()> {
+    if !points.is_empty() && role != "DSO" {
+        return Err(ServiceError::invalid(
+            "congestion_points",
+            "only a DSO is bound to congestion points",
+        ));
+    }
+    for (i, p) in points.iter().enumerate() {
+        let field = format!("congestion_points[{i}]");
+        p.parse::<EntityAddress>()
+            .map_err(|e| ServiceError::invalid(&field, e.to_string()))?;
+        if points[..i].contains(p) {
+            return Err(ServiceError::invalid(
+                field,
+                format!("`{p}` is listed twice"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn not_found(domain: &str, role: &str) -> ServiceError {

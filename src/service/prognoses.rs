@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use chrono::NaiveDate;
 
-use super::{ServiceError, ServiceResult, Services, blocking, new_id, now_text};
+use super::{ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::{Building, DPrognosis, Isp, PrognosisSource, SignalSources};
 use crate::domain::time::{self, IspDay, SUPPORTED_DURATIONS};
 use crate::domain::{Owner, RejectionReason};
@@ -77,17 +77,31 @@ pub(super) fn isp_numbers(
         )
         .reason(RejectionReason::IspsOutOfBounds));
     }
-    if duration < 1 || (start + duration - 1) as usize > count {
+    // Saturating: a Duration of 10^18 names no ISP of any day, and must not wrap to one.
+    let last = start.saturating_add(duration.saturating_sub(1));
+    if duration < 1 || last as usize > count {
         return Err(ServiceError::invalid(
             format!("{field}.duration"),
-            format!(
-                "ISPs {start}..{} run past the day's {count} ISPs",
-                start + duration - 1
-            ),
+            format!("ISPs {start}..{last} run past the day's {count} ISPs"),
         )
         .reason(RejectionReason::IspsOutOfBounds));
     }
     Ok(start..start + duration)
+}
+
+/// Checks that runs of ISPs (`Start`, `Duration`) of a message for a day lie inside that day,
+/// before anything expands them one by one.
+pub fn check_isp_runs(
+    period: NaiveDate,
+    isp_duration: &str,
+    time_zone: &str,
+    runs: impl IntoIterator<Item = (i64, i64)>,
+) -> ServiceResult<()> {
+    let count = day_of(period, isp_duration, time_zone, "time_zone")?.count();
+    for (i, (start, duration)) in runs.into_iter().enumerate() {
+        isp_numbers(&format!("isps[{i}]"), start, duration, count)?;
+    }
+    Ok(())
 }
 
 /// Checks a prognosis: every ISP of the day exactly once; returns the power per ISP.
@@ -257,7 +271,7 @@ impl Services {
         );
         let twin_cache = Arc::clone(&self.twin_cache);
         let policy = policy.to_owned();
-        blocking(move || {
+        self.blocking(owner, move || {
             let (signals, sources) = inputs.signals(&data, &settings);
             let with = (data.as_ref(), controllers.as_ref());
             let twin = inputs.twin(&policy, &signals, with, &twin_cache, &settings)?;

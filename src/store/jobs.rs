@@ -31,11 +31,20 @@ fn job_of_row(r: &AnyRow) -> StoreResult<EvaluationJob> {
 
 #[async_trait::async_trait]
 impl EvaluationJobs for Store {
-    async fn insert_evaluation(&self, owner: &Owner, job: &EvaluationJob) -> StoreResult<()> {
+    async fn insert_evaluation(
+        &self,
+        owner: &Owner,
+        job: &EvaluationJob,
+        max_active: usize,
+    ) -> StoreResult<bool> {
         let t = now();
-        sqlx::query(
+        // One statement, so that the count and the insert see the same table (on SQLite's single
+        // writer exactly; on PostgreSQL two concurrent inserts may each see the other missing).
+        let inserted = sqlx::query(
             "INSERT INTO evaluations (id, owner, building_id, spec, status, progress, created_at, updated_at)
-             VALUES ($1, $2, $3, $4, $5, 0, $6, $7)",
+             SELECT $1, $2, $3, $4, $5, 0, $6, $7
+             WHERE (SELECT COUNT(*) FROM evaluations
+                    WHERE owner = $2 AND status IN ('queued', 'running')) < $8",
         )
         .bind(&job.id)
         .bind(owner.as_str())
@@ -44,9 +53,11 @@ impl EvaluationJobs for Store {
         .bind(job.state.as_str())
         .bind(&t)
         .bind(&t)
+        .bind(i64::try_from(max_active).unwrap_or(i64::MAX))
         .execute(&self.pool)
-        .await?;
-        Ok(())
+        .await?
+        .rows_affected();
+        Ok(inserted == 1)
     }
 
     async fn evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<EvaluationJob>> {
@@ -78,10 +89,15 @@ impl EvaluationJobs for Store {
         .await?;
         let row = sqlx::query(&format!(
             "UPDATE evaluations SET status = 'running', lease_owner = $1, lease_until = $2,
-                 attempts = attempts + 1, updated_at = $3
-             WHERE id = (SELECT id FROM evaluations
-                         WHERE status = 'queued' OR (status = 'running' AND lease_until < $3)
-                         ORDER BY created_at, id LIMIT 1{})
+                 attempts = attempts + 1, updated_at = $3, claimed_at = $3
+             WHERE id = (SELECT e.id FROM evaluations e
+                         WHERE e.status = 'queued' OR (e.status = 'running' AND e.lease_until < $3)
+                         ORDER BY (SELECT MAX(c.claimed_at) FROM evaluations c
+                                   WHERE c.owner = e.owner) IS NOT NULL,
+                                  (SELECT MAX(c.claimed_at) FROM evaluations c
+                                   WHERE c.owner = e.owner),
+                                  e.created_at, e.id
+                         LIMIT 1{})
              RETURNING {JOB_COLUMNS}",
             self.skip_locked()
         ))

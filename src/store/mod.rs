@@ -79,7 +79,23 @@ pub enum OrderInserted {
 pub trait Records: Send + Sync {
     /// Registers a building; `false` (and nothing written) when its congestion point already has
     /// buildings of another owner.
-    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<bool>;
+    /// Registers a building on a congestion point assigned to `owner` ([`BuildingInsert`]); with
+    /// `claim`, a point not yet assigned is assigned to `owner` first (the installation
+    /// operator's own registration).
+    async fn insert_building(
+        &self,
+        owner: &Owner,
+        b: &Building,
+        claim: bool,
+    ) -> StoreResult<BuildingInsert>;
+    /// Assigns a congestion point to an account (the installation operator's approval).
+    async fn assign_congestion_point(
+        &self,
+        congestion_point: &str,
+        owner: &Owner,
+    ) -> StoreResult<Assignment>;
+    /// Every assigned congestion point: (point, account, when).
+    async fn congestion_point_claims(&self) -> StoreResult<Vec<(String, String, String)>>;
     async fn building(&self, owner: &Owner, id: &str) -> StoreResult<Option<Building>>;
     /// A page of the owner's buildings in registration order, and how many there are.
     async fn buildings(
@@ -151,13 +167,49 @@ pub trait Records: Send + Sync {
     ) -> StoreResult<Vec<SubmittedSignals>>;
 }
 
+/// What registering a building gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BuildingInsert {
+    Inserted,
+    /// Its congestion point is assigned to another account.
+    AnotherAccounts,
+    /// Its congestion point is assigned to no account yet.
+    NotAssigned,
+}
+
+/// What assigning a congestion point gave.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Assignment {
+    Assigned,
+    /// It was assigned to this account already.
+    Unchanged,
+    /// It is another account's (named).
+    AnotherAccounts(String),
+}
+
+/// What processing a received message gave: the response's result, the rejection reason, and
+/// the record it made.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct InboundAnswer<'a> {
+    pub result: Option<&'a str>,
+    pub reason: Option<&'a str>,
+    pub record_id: Option<&'a str>,
+}
+
 /// Season evaluations as jobs, claimed with a lease.
 #[async_trait::async_trait]
 pub trait EvaluationJobs: Send + Sync {
-    async fn insert_evaluation(&self, owner: &Owner, job: &EvaluationJob) -> StoreResult<()>;
+    /// Queues `job` unless `owner` already has `max_active` jobs queued or running (`false`).
+    async fn insert_evaluation(
+        &self,
+        owner: &Owner,
+        job: &EvaluationJob,
+        max_active: usize,
+    ) -> StoreResult<bool>;
     async fn evaluation(&self, owner: &Owner, id: &str) -> StoreResult<Option<EvaluationJob>>;
-    /// Takes the oldest queued job, or a running one whose lease has expired (its worker died),
-    /// and marks it running under `lease`. Jobs taken `max_attempts` times already are failed
+    /// Takes a queued job, or a running one whose lease has expired (its worker died), and marks
+    /// it running under `lease`: round-robin by account (the account whose last job was claimed
+    /// longest ago, or never, first; its oldest job). Jobs taken `max_attempts` times already are failed
     /// instead of taken again.
     async fn claim_evaluation(
         &self,
@@ -206,6 +258,7 @@ pub trait UftpLog: Send + Sync {
         role: &str,
         public_key: &str,
         endpoint: &str,
+        congestion_points: &[String],
     ) -> StoreResult<bool>;
     async fn participant(&self, domain: &str, role: &str) -> StoreResult<Option<Participant>>;
     async fn participants(&self) -> StoreResult<Vec<Participant>>;
@@ -216,14 +269,17 @@ pub trait UftpLog: Send + Sync {
     /// Queues a message for delivery; `None` when a message with its MessageID is already queued
     /// for that peer (the same reply made again when a message is processed again after a crash).
     async fn enqueue_outbound(&self, m: &NewUftpMessage) -> StoreResult<Option<i64>>;
-    /// Records heatflex's answer to a received message.
+    /// Extends the lease of a received message this worker is processing; `false` when it no
+    /// longer holds it (another took it over, or it is finished).
+    async fn renew_inbound(&self, seq: i64, lease: &Lease) -> StoreResult<bool>;
+    /// Records heatflex's answer to a received message, if `lease` still holds it; `false`
+    /// (and nothing written) when it does not.
     async fn finish_inbound(
         &self,
         seq: i64,
-        result: Option<&str>,
-        reason: Option<&str>,
-        record_id: Option<&str>,
-    ) -> StoreResult<()>;
+        lease: &Lease,
+        answer: InboundAnswer<'_>,
+    ) -> StoreResult<bool>;
     /// Takes over received messages whose processing did not finish and whose lease has expired
     /// (the worker that received them stopped first), in order.
     async fn claim_inbound(&self, lease: &Lease) -> StoreResult<Vec<UftpMessage>>;
@@ -263,9 +319,11 @@ pub trait UftpLog: Send + Sync {
     ) -> StoreResult<Option<UftpMessage>>;
     /// Messages queued and not yet delivered, to all peers.
     async fn outbox_depth(&self) -> StoreResult<i64>;
-    /// Messages in order, optionally of one conversation.
+    /// Messages in order, optionally of one conversation; with `account`, only those of the
+    /// congestion points its buildings sit on.
     async fn uftp_messages(
         &self,
+        account: Option<&Owner>,
         conversation_id: Option<&str>,
         limit: i64,
         offset: i64,
@@ -334,13 +392,16 @@ impl Store {
                         Box::pin(async move {
                             // Readers do not wait for the writer; a writer waits its turn (up to
                             // 10 s) instead of failing at once; a commit is durable at the next
-                            // checkpoint, which WAL makes safe against corruption.
+                            // checkpoint, which WAL makes safe against corruption. Checkpoints
+                            // run in the background ([`Store::run_checkpoints`]); a commit does
+                            // one itself only past 10,000 pages of log, should they fall behind.
                             use sqlx::Executor;
                             for pragma in [
                                 "PRAGMA journal_mode = WAL",
                                 "PRAGMA synchronous = NORMAL",
                                 "PRAGMA foreign_keys = ON",
                                 "PRAGMA busy_timeout = 10000",
+                                "PRAGMA wal_autocheckpoint = 10000",
                             ] {
                                 conn.execute(pragma).await?;
                             }
@@ -365,12 +426,22 @@ impl Store {
                     .await?
             }
         };
-        let migrations = match backend {
-            Backend::Sqlite => sqlx::migrate!("./migrations/sqlite"),
-            Backend::Postgres => sqlx::migrate!("./migrations/postgres"),
-        };
-        // Replicas starting together migrate one at a time (the migrator takes a database lock).
-        migrations.run(&pool).await?;
+        match backend {
+            // On a connection of its own without foreign-key enforcement: a migration that
+            // rebuilds a table (SQLite cannot drop or change a constraint in place) copies it and
+            // replaces the old one, which enforcement would refuse for the rows that refer to it.
+            Backend::Sqlite => {
+                use sqlx::{Connection, Executor};
+                let mut conn = sqlx::AnyConnection::connect(&url.connection_string()).await?;
+                conn.execute("PRAGMA busy_timeout = 10000").await?;
+                conn.execute("PRAGMA foreign_keys = OFF").await?;
+                sqlx::migrate!("./migrations/sqlite").run(&mut conn).await?;
+                conn.close().await?;
+            }
+            // Replicas starting together migrate one at a time (the migrator takes a database
+            // lock).
+            Backend::Postgres => sqlx::migrate!("./migrations/postgres").run(&pool).await?,
+        }
         Ok(Self { pool, backend })
     }
 
@@ -387,6 +458,27 @@ impl Store {
 
     pub async fn close(&self) {
         self.pool.close().await;
+    }
+
+    /// Copies a SQLite file's write-ahead log into the database every second, away from the
+    /// requests: a commit that had to checkpoint itself (every 1,000 pages by default, about 75
+    /// answered FlexRequests) waited for the file's fsync, tens of milliseconds. Passive: it
+    /// never blocks a reader or the writer. Returns when the pool closes; PostgreSQL needs none.
+    pub async fn run_checkpoints(self) {
+        if self.backend != Backend::Sqlite {
+            return;
+        }
+        loop {
+            tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+            match sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+                .execute(&self.pool)
+                .await
+            {
+                Ok(_) => {}
+                Err(sqlx::Error::PoolClosed) => return,
+                Err(e) => tracing::warn!(error = %e, "SQLite checkpoint"),
+            }
+        }
     }
 
     /// A transaction for a read followed by a write. On SQLite it takes the write lock when it

@@ -5,7 +5,8 @@ use sqlx::Row;
 use sqlx::any::AnyRow;
 
 use super::{
-    FlexRequestRecords, Inserted, OrderInserted, Records, Store, StoreResult, decode, encode, now,
+    Assignment, BuildingInsert, FlexRequestRecords, Inserted, OrderInserted, Records, Store,
+    StoreResult, decode, encode, now,
 };
 use chrono::NaiveDate;
 
@@ -83,17 +84,43 @@ impl Store {
 
 #[async_trait::async_trait]
 impl Records for Store {
-    async fn insert_building(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
-        // The check and the insert in one statement, in a transaction that runs alone among those
-        // of its congestion point, so that two accounts registering on one congestion point at
-        // once (on any replicas) cannot both get it.
+    async fn insert_building(
+        &self,
+        owner: &Owner,
+        b: &Building,
+        claim: bool,
+    ) -> StoreResult<BuildingInsert> {
+        // The claim, its check and the insert in a transaction that runs alone among those of its
+        // congestion point, so that two accounts registering on one point at once (on any
+        // replicas) cannot both get it.
         let mut tx = self
             .exclusive_tx(&format!("congestion point {}", b.congestion_point))
             .await?;
-        let inserted = sqlx::query(&format!(
+        if claim {
+            sqlx::query(
+                "INSERT INTO congestion_point_claims (congestion_point, owner, assigned_at)
+                 VALUES ($1, $2, $3) ON CONFLICT (congestion_point) DO NOTHING",
+            )
+            .bind(&b.congestion_point)
+            .bind(owner.as_str())
+            .bind(now())
+            .execute(&mut *tx)
+            .await?;
+        }
+        let claimed_by: Option<String> = sqlx::query_scalar(
+            "SELECT owner FROM congestion_point_claims WHERE congestion_point = $1",
+        )
+        .bind(&b.congestion_point)
+        .fetch_optional(&mut *tx)
+        .await?;
+        match claimed_by {
+            None => return Ok(BuildingInsert::NotAssigned),
+            Some(o) if o != owner.as_str() => return Ok(BuildingInsert::AnotherAccounts),
+            Some(_) => {}
+        }
+        sqlx::query(&format!(
             "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
-             SELECT $1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, {}
-             WHERE NOT EXISTS (SELECT 1 FROM buildings WHERE congestion_point = $13 AND owner <> $14)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, {})",
             self.next_seq("buildings")
         ))
         .bind(&b.id)
@@ -108,13 +135,53 @@ impl Records for Store {
         .bind(b.comfort_min_c)
         .bind(b.comfort_max_c)
         .bind(&b.created_at)
-        .bind(&b.congestion_point)
-        .bind(owner.as_str())
         .execute(&mut *tx)
-        .await?
-        .rows_affected();
+        .await?;
         tx.commit().await?;
-        Ok(inserted == 1)
+        Ok(BuildingInsert::Inserted)
+    }
+
+    async fn assign_congestion_point(
+        &self,
+        congestion_point: &str,
+        owner: &Owner,
+    ) -> StoreResult<Assignment> {
+        let mut tx = self
+            .exclusive_tx(&format!("congestion point {congestion_point}"))
+            .await?;
+        let claimed_by: Option<String> = sqlx::query_scalar(
+            "SELECT owner FROM congestion_point_claims WHERE congestion_point = $1",
+        )
+        .bind(congestion_point)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let outcome = match claimed_by {
+            Some(o) if o == owner.as_str() => Assignment::Unchanged,
+            Some(o) => Assignment::AnotherAccounts(o),
+            None => {
+                sqlx::query(
+                    "INSERT INTO congestion_point_claims (congestion_point, owner, assigned_at)
+                     VALUES ($1, $2, $3)",
+                )
+                .bind(congestion_point)
+                .bind(owner.as_str())
+                .bind(now())
+                .execute(&mut *tx)
+                .await?;
+                Assignment::Assigned
+            }
+        };
+        tx.commit().await?;
+        Ok(outcome)
+    }
+
+    async fn congestion_point_claims(&self) -> StoreResult<Vec<(String, String, String)>> {
+        sqlx::query_as(
+            "SELECT congestion_point, owner, assigned_at FROM congestion_point_claims
+             ORDER BY congestion_point",
+        )
+        .fetch_all(&self.pool)
+        .await
     }
 
     async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
@@ -282,7 +349,7 @@ impl Records for Store {
         };
         let inserted = sqlx::query(
             "INSERT INTO flex_requests (id, owner, sender, message_id, building_id, request, answer, result, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (sender, message_id) DO NOTHING",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (owner, sender, message_id) DO NOTHING",
         )
         .bind(&r.answer.id)
         .bind(owner.as_str())
@@ -298,8 +365,7 @@ impl Records for Store {
         .rows_affected();
         if inserted == 0 {
             tx.rollback().await?;
-            // A sender's message ids are unique across owners: one another owner's request used
-            // is not revealed (the lookup under this owner finds nothing and the write fails).
+            // Unique per owner: the conflict is this owner's own request (a concurrent copy).
             let existing = self
                 .request_by_message(owner, &r.sender, &r.request.message_id)
                 .await?

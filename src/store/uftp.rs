@@ -4,7 +4,8 @@
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
-use super::{Store, StoreError, UftpLog, lease_end, now};
+use super::{InboundAnswer, Store, StoreError, UftpLog, lease_end, now};
+use crate::domain::Owner;
 use crate::domain::jobs::Lease;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
@@ -15,6 +16,7 @@ impl<'r> sqlx::FromRow<'r, AnyRow> for Participant {
             role: r.try_get("role")?,
             public_key: r.try_get("public_key")?,
             endpoint: r.try_get("endpoint")?,
+            congestion_points: super::decode(&r.try_get::<String, _>("congestion_points")?)?,
             created_at: r.try_get("created_at")?,
             updated_at: r.try_get("updated_at")?,
         })
@@ -97,6 +99,7 @@ impl UftpLog for Store {
         role: &str,
         public_key: &str,
         endpoint: &str,
+        congestion_points: &[String],
     ) -> Result<bool, StoreError> {
         let mut tx = self.write_tx().await?;
         let existed: Option<i64> =
@@ -107,10 +110,12 @@ impl UftpLog for Store {
                 .await?;
         let at = now();
         sqlx::query(
-            "INSERT INTO participants (domain, role, public_key, endpoint, created_at, updated_at)
-             VALUES ($1, $2, $3, $4, $5, $6)
+            "INSERT INTO participants (domain, role, public_key, endpoint, created_at, updated_at,
+                 congestion_points)
+             VALUES ($1, $2, $3, $4, $5, $6, $7)
              ON CONFLICT (domain, role) DO UPDATE SET public_key = excluded.public_key,
-                 endpoint = excluded.endpoint, updated_at = excluded.updated_at",
+                 endpoint = excluded.endpoint, updated_at = excluded.updated_at,
+                 congestion_points = excluded.congestion_points",
         )
         .bind(domain)
         .bind(role)
@@ -118,6 +123,7 @@ impl UftpLog for Store {
         .bind(endpoint)
         .bind(&at)
         .bind(&at)
+        .bind(super::encode(&congestion_points)?)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -165,26 +171,41 @@ impl UftpLog for Store {
         self.insert_message("out", "pending", m, None).await
     }
 
-    /// Records heatflex's answer to a received message.
+    async fn renew_inbound(&self, seq: i64, lease: &Lease) -> Result<bool, StoreError> {
+        let rows = sqlx::query(
+            "UPDATE uftp_messages SET lease_until = $1
+             WHERE seq = $2 AND lease_owner = $3 AND status = 'received'",
+        )
+        .bind(lease_end(lease))
+        .bind(seq)
+        .bind(&lease.holder)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    /// Records heatflex's answer to a received message, by the lease's holder only.
     async fn finish_inbound(
         &self,
         seq: i64,
-        result: Option<&str>,
-        reason: Option<&str>,
-        record_id: Option<&str>,
-    ) -> Result<(), StoreError> {
-        sqlx::query(
+        lease: &Lease,
+        answer: InboundAnswer<'_>,
+    ) -> Result<bool, StoreError> {
+        let rows = sqlx::query(
             "UPDATE uftp_messages SET status = 'processed', result = $1, rejection_reason = $2,
                  record_id = COALESCE($3, record_id), lease_owner = NULL, lease_until = NULL
-             WHERE seq = $4",
+             WHERE seq = $4 AND lease_owner = $5 AND status = 'received'",
         )
-        .bind(result)
-        .bind(reason)
-        .bind(record_id)
+        .bind(answer.result)
+        .bind(answer.reason)
+        .bind(answer.record_id)
         .bind(seq)
+        .bind(&lease.holder)
         .execute(&self.pool)
-        .await?;
-        Ok(())
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
     }
 
     async fn claim_inbound(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
@@ -345,17 +366,21 @@ impl UftpLog for Store {
     /// Messages in order, optionally of one conversation.
     async fn uftp_messages(
         &self,
+        account: Option<&Owner>,
         conversation_id: Option<&str>,
         limit: i64,
         offset: i64,
     ) -> Result<Vec<UftpMessage>, StoreError> {
         sqlx::query_as(
             "SELECT * FROM uftp_messages WHERE ($1 IS NULL OR conversation_id = $1)
+                 AND ($4 IS NULL OR congestion_point IN
+                      (SELECT congestion_point FROM buildings WHERE owner = $4))
              ORDER BY seq LIMIT $2 OFFSET $3",
         )
         .bind(conversation_id)
         .bind(limit)
         .bind(offset)
+        .bind(account.map(Owner::as_str))
         .fetch_all(&self.pool)
         .await
     }

@@ -2,9 +2,7 @@
 //! has answered HTTP 200) and the outbox that delivers heatflex's signed replies, in order per
 //! peer, retrying with exponential back-off on 5xx, 404, 429, timeouts and refused connections.
 
-use std::collections::HashMap;
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use chrono::{DateTime, SecondsFormat, Utc};
 
@@ -17,7 +15,9 @@ use crate::domain::keys::PrivateKey;
 use crate::domain::records::{Disposition, FlexOffer, FlexRequest, FlexRequestIsp, OfferOption};
 use crate::domain::uftp_log::{NewUftpMessage, UftpMessage};
 use crate::domain::{RejectionReason, check_participant};
+use crate::http::rate_limit::KeyedBuckets;
 use crate::service::{NewOrder, ServiceError};
+use crate::store::InboundAnswer;
 
 /// Delivery retries (the spec: temporary failures are retried with back-off for at least 1 h).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,20 +62,13 @@ impl RetryPolicy {
 }
 
 /// Incoming messages per sender domain: a token bucket.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RateLimit {
-    pub per_second: f64,
-    pub burst: f64,
-}
+pub use crate::http::rate_limit::RateLimit;
 
-impl Default for RateLimit {
-    fn default() -> Self {
-        Self {
-            per_second: 20.0,
-            burst: 100.0,
-        }
-    }
-}
+/// The UFTP endpoint's default: 20 messages a second per sender, bursts of 100.
+pub const DEFAULT_RATE_LIMIT: RateLimit = RateLimit {
+    per_second: 20.0,
+    burst: 100.0,
+};
 
 /// heatflex's identity as a UFTP participant.
 #[derive(Debug, Clone)]
@@ -85,7 +78,18 @@ pub struct UftpSettings {
     pub signing_key: PrivateKey,
     pub retry: RetryPolicy,
     pub rate_limit: RateLimit,
+    /// How far a received message's TimeStamp may lie from the receiving clock, either way;
+    /// beyond it the message is refused ("Invalid Message"), so a captured message cannot be
+    /// replayed later.
+    pub timestamp_window: Duration,
+    /// How long a received message is held by the process working on it without renewing
+    /// ([`DEFAULT_INBOUND_LEASE`]).
+    pub inbound_lease: Duration,
 }
+
+/// The default window of a received TimeStamp: three hours, since a sender retries a message
+/// that failed for at least an hour (the spec) and clocks drift.
+pub const DEFAULT_TIMESTAMP_WINDOW: Duration = Duration::from_secs(3 * 3600);
 
 /// A participant from the configuration file.
 #[derive(Debug, Clone, serde::Deserialize)]
@@ -95,6 +99,9 @@ pub struct ParticipantSeed {
     pub role: String,
     pub public_key: String,
     pub endpoint: String,
+    /// For a DSO: the congestion points it may send FlexRequests for.
+    #[serde(default)]
+    pub congestion_points: Vec<String>,
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -111,21 +118,19 @@ pub fn read_participants(path: &std::path::Path) -> anyhow::Result<Vec<Participa
     let file: ParticipantsFile =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     for (i, p) in file.participant.iter().enumerate() {
-        check_participant(&p.domain, &p.role, &p.public_key, &p.endpoint).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: participant {} ({}): {e}",
-                path.display(),
-                i + 1,
-                e.field
-            )
-        })?;
+        check_participant(&p.domain, &p.role, &p.public_key, &p.endpoint)
+            .map_err(crate::service::ServiceError::from)
+            .and_then(|()| crate::service::check_congestion_points(&p.role, &p.congestion_points))
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: participant {} ({}): {e}",
+                    path.display(),
+                    i + 1,
+                    e.field().unwrap_or("participant")
+                )
+            })?;
     }
     Ok(file.participant)
-}
-
-struct Bucket {
-    tokens: f64,
-    at: Instant,
 }
 
 /// The running participant: settings, the HTTP client of the outbox, rate limits.
@@ -135,47 +140,30 @@ pub struct Agent {
     pub inbound_lease: Lease,
     http: reqwest::Client,
     wake: tokio::sync::Notify,
-    buckets: Mutex<HashMap<String, Bucket>>,
+    buckets: KeyedBuckets,
 }
 
 impl Agent {
     pub fn new(settings: UftpSettings) -> anyhow::Result<Self> {
+        // No redirects: a message goes to the endpoint registered for its recipient and nowhere
+        // else (a redirect would carry a signed message to an address nobody registered).
         let http = reqwest::Client::builder()
             .timeout(settings.retry.request_timeout)
+            .redirect(reqwest::redirect::Policy::none())
             .build()?;
         Ok(Self {
+            inbound_lease: Lease::for_this_process("inbound", settings.inbound_lease),
+            buckets: KeyedBuckets::new(settings.rate_limit),
             settings,
-            inbound_lease: Lease::for_this_process("inbound", INBOUND_LEASE),
             http,
             wake: tokio::sync::Notify::new(),
-            buckets: Mutex::new(HashMap::new()),
         })
     }
 
-    /// Takes one token of `sender`'s bucket; `false` when it is empty.
-    pub fn admit(&self, sender: &str) -> bool {
-        let limit = self.settings.rate_limit;
-        let mut buckets = self.buckets.lock().unwrap_or_else(|p| p.into_inner());
-        let now = Instant::now();
-        // Sender domains are not yet authenticated here: keep the table small.
-        if buckets.len() >= 4096 {
-            buckets.retain(|_, b| {
-                b.tokens + now.duration_since(b.at).as_secs_f64() * limit.per_second < limit.burst
-            });
-        }
-        let b = buckets.entry(sender.to_owned()).or_insert(Bucket {
-            tokens: limit.burst,
-            at: now,
-        });
-        b.tokens =
-            (b.tokens + now.duration_since(b.at).as_secs_f64() * limit.per_second).min(limit.burst);
-        b.at = now;
-        if b.tokens >= 1.0 {
-            b.tokens -= 1.0;
-            true
-        } else {
-            false
-        }
+    /// Takes one token of `sender`'s bucket (an authenticated sender), or says how long until
+    /// one is there.
+    pub fn admit(&self, sender: &str) -> Result<(), std::time::Duration> {
+        self.buckets.take(sender)
     }
 }
 
@@ -348,21 +336,48 @@ pub async fn reject_duplicate(state: &AppState, peer: (&str, Role), msg: &Messag
     }
 }
 
-/// Processes a logged message (after HTTP 200 was answered) and records the outcome.
-#[tracing::instrument(skip_all, fields(seq, kind = msg.kind.name, message_id = %msg.meta.message_id))]
-pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Message) {
+/// A received message as it is held for processing: its row, the lease its processing holds
+/// it under, and when it was received.
+pub struct Held {
+    pub seq: i64,
+    pub lease: Lease,
+    pub received_at: DateTime<Utc>,
+}
+
+/// Processes a logged message (after HTTP 200 was answered) and records the outcome. The lease
+/// is renewed while it runs, so that a slow answer (a large congestion point) is not taken over
+/// and started again in parallel; only the lease's holder records the outcome.
+#[tracing::instrument(skip_all, fields(seq = held.seq, kind = msg.kind.name, message_id = %msg.meta.message_id))]
+pub async fn process(state: AppState, held: Held, peer: (String, Role), msg: Message) {
+    let heartbeat = {
+        let (db, seq, lease) = (state.services.db.clone(), held.seq, held.lease.clone());
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(lease.duration / 3).await;
+                match db.renew_inbound(seq, &lease).await {
+                    Ok(true) => {}
+                    Ok(false) => return,
+                    Err(e) => tracing::warn!(error = %e, "renewing a received message's lease"),
+                }
+            }
+        })
+    };
     let peer_ref = (peer.0.as_str(), peer.1);
-    let outcome = match check_routing(&state, peer_ref, &msg) {
+    let outcome = match check_routing(&state, peer_ref, &msg, held.received_at) {
         Err(r) => Err(r),
         Ok(()) => dispatch(&state, peer_ref, &msg).await,
     };
     let stored = match &outcome {
         Ok(record) => {
-            let result = msg.kind.response.map(|_| "Accepted");
+            let answer = InboundAnswer {
+                result: msg.kind.response.map(|_| "Accepted"),
+                reason: None,
+                record_id: record.as_deref(),
+            };
             state
                 .services
                 .db
-                .finish_inbound(seq, result, None, record.as_deref())
+                .finish_inbound(held.seq, &held.lease, answer)
                 .await
         }
         Err(rejection) => {
@@ -378,42 +393,51 @@ pub async fn process(state: AppState, seq: i64, peer: (String, Role), msg: Messa
             .await
             {
                 Ok(()) => {
+                    let answer = InboundAnswer {
+                        result: Some("Rejected"),
+                        reason: Some(&rejection.reason),
+                        record_id: None,
+                    };
                     state
                         .services
                         .db
-                        .finish_inbound(seq, Some("Rejected"), Some(&rejection.reason), None)
+                        .finish_inbound(held.seq, &held.lease, answer)
                         .await
                 }
                 Err(e) => Err(e),
             }
         }
     };
-    if let Err(e) = stored {
-        tracing::error!(error = %e, "cannot record the outcome of a UFTP message");
+    heartbeat.abort();
+    match stored {
+        Ok(true) => {}
+        Ok(false) => tracing::warn!(
+            "the message's lease was lost before its processing ended: the holder's outcome stands"
+        ),
+        Err(e) => tracing::error!(error = %e, "cannot record the outcome of a UFTP message"),
     }
 }
 
 /// Processes again the received messages whose processing did not finish and whose lease has
 /// expired (their process stopped: this one before a restart, or another replica).
 pub async fn take_over_inbound(state: &AppState) -> Result<usize, sqlx::Error> {
-    let pending = state
-        .services
-        .db
-        .claim_inbound(&agent(state).inbound_lease)
-        .await?;
+    let lease = agent(state).inbound_lease.for_one();
+    let pending = state.services.db.claim_inbound(&lease).await?;
     let n = pending.len();
     for row in pending {
         let Some(role) = Role::parse(&row.peer_role) else {
             continue;
         };
+        let received_at = DateTime::parse_from_rfc3339(&row.created_at)
+            .map_or_else(|_| Utc::now(), |t| t.with_timezone(&Utc));
         match m::parse_message(&row.xml) {
             Ok(msg) => {
-                tokio::spawn(process(
-                    state.clone(),
-                    row.seq,
-                    (row.peer_domain, role),
-                    msg,
-                ));
+                let held = Held {
+                    seq: row.seq,
+                    lease: lease.clone(),
+                    received_at,
+                };
+                tokio::spawn(process(state.clone(), held, (row.peer_domain, role), msg));
             }
             Err(e) => tracing::error!(seq = row.seq, error = %e, "stored message no longer parses"),
         }
@@ -421,8 +445,31 @@ pub async fn take_over_inbound(state: &AppState) -> Result<usize, sqlx::Error> {
     Ok(n)
 }
 
+/// Whether a message's TimeStamp lies within the window of the clock that received it.
+pub fn timely(agent: &Agent, msg: &Message, received_at: DateTime<Utc>) -> bool {
+    let window = chrono::Duration::from_std(agent.settings.timestamp_window)
+        .unwrap_or(chrono::Duration::MAX);
+    (msg.meta.time_stamp.with_timezone(&Utc) - received_at).abs() <= window
+}
+
 /// The envelope and addressing checks the spec asks for after the signature.
-fn check_routing(state: &AppState, peer: (&str, Role), msg: &Message) -> Result<(), Rejection> {
+fn check_routing(
+    state: &AppState,
+    peer: (&str, Role),
+    msg: &Message,
+    received_at: DateTime<Utc>,
+) -> Result<(), Rejection> {
+    if !timely(agent(state), msg, received_at) {
+        return Err(Rejection::new(
+            RejectionReason::InvalidMessage,
+            format!(
+                "TimeStamp {} is more than {} minutes from the time it was received ({})",
+                msg.meta.time_stamp.to_rfc3339(),
+                agent(state).settings.timestamp_window.as_secs() / 60,
+                timestamp(received_at)
+            ),
+        ));
+    }
     if msg.meta.sender_domain != peer.0 {
         return Err(Rejection::new(
             RejectionReason::InvalidSender,
@@ -522,6 +569,13 @@ async fn on_flex_request(
         request,
         sent.as_ref().and_then(|s| s.record_id.clone()),
     );
+    // Accepted with HTTP 200 already: it waits for its account's slot rather than be refused.
+    let _slot = state
+        .services
+        .admission
+        .wait(&owner)
+        .await
+        .map_err(|e| Rejection::of(&e))?;
     let answer = match state.services.answer_flex_request(&owner, body).await {
         Ok(answered) => answered.answer(),
         Err(e) => return Err(Rejection::of(&e)),
@@ -600,6 +654,23 @@ async fn route(
     header: &m::FlexHeader,
 ) -> Result<(Owner, Option<UftpMessage>), Rejection> {
     let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
+    let bound = state
+        .services
+        .db
+        .participant(dso, Role::Dso.as_str())
+        .await
+        .map_err(internal)?
+        .is_some_and(|p| p.congestion_points.contains(&header.congestion_point));
+    if !bound {
+        return Err(Rejection::new(
+            RejectionReason::InvalidCongestionPoint,
+            format!(
+                "{dso} is not bound to {} (the installation operator binds a DSO to its \
+                 congestion points: PUT /v1/participants/DSO/{dso} with `congestion_points`)",
+                header.congestion_point
+            ),
+        ));
+    }
     let Some((owner, _)) = state
         .services
         .db
@@ -875,6 +946,14 @@ fn ordered_option<'a>(
         ));
     };
     let factor = order.activation_factor;
+    // Bounded before they are expanded one by one (a Duration may be any integer).
+    crate::service::check_isp_runs(
+        h.period,
+        &h.isp_duration,
+        &h.time_zone,
+        order.isps.iter().map(|i| (i.start, i.duration)),
+    )
+    .map_err(|e| Rejection::of(&e))?;
     // The same rule as the order the service will store: the option scaled by the factor.
     let expected: Vec<(i64, i64)> = option
         .isps_for(factor)
@@ -904,10 +983,10 @@ fn ordered_option<'a>(
     Ok(option)
 }
 
-/// How long a received message is held by the process that received it: longer than its
-/// processing takes (a FlexRequest's twin runs take well under a second), so that only a dead
-/// process's messages are taken over, at most this long after it died.
-const INBOUND_LEASE: Duration = Duration::from_secs(30);
+/// How long a received message is held by the process that received it without renewing (it
+/// renews a third of this while it processes), so that only a dead process's messages are taken
+/// over, at most this long after it died.
+pub const DEFAULT_INBOUND_LEASE: Duration = Duration::from_secs(30);
 
 /// Takes over, while the server runs, the received messages of processes that died before they
 /// finished them (a restart of this one, or another replica on the database).
@@ -922,7 +1001,7 @@ pub async fn run_inbound_takeover(state: AppState) {
             Err(sqlx::Error::PoolClosed) => return,
             Err(e) => tracing::error!(error = %e, "taking over received UFTP messages"),
         }
-        tokio::time::sleep(INBOUND_LEASE / 6).await;
+        tokio::time::sleep(agent(&state).settings.inbound_lease / 6).await;
     }
 }
 
@@ -983,6 +1062,25 @@ fn temporary(status: reqwest::StatusCode) -> bool {
         || status == reqwest::StatusCode::TOO_MANY_REQUESTS
 }
 
+/// The bytes of a refusal's body that are kept for the log: at most this many are read.
+const ERROR_BODY_BYTES: usize = 1024;
+
+/// The start of an error response's body, as text: reads at most [`ERROR_BODY_BYTES`] of it, so
+/// a peer answering with an endless body cannot hold the outbox or its memory.
+async fn error_body_start(mut response: reqwest::Response) -> String {
+    let mut kept = Vec::new();
+    while kept.len() < ERROR_BODY_BYTES {
+        match response.chunk().await {
+            Ok(Some(chunk)) => {
+                let room = ERROR_BODY_BYTES - kept.len();
+                kept.extend_from_slice(&chunk[..chunk.len().min(room)]);
+            }
+            Ok(None) | Err(_) => break,
+        }
+    }
+    String::from_utf8_lossy(&kept).into_owned()
+}
+
 async fn deliver(state: AppState, message: UftpMessage) {
     let agent = agent(&state);
     let settings = &agent.settings;
@@ -1016,14 +1114,11 @@ async fn deliver(state: AppState, message: UftpMessage) {
         if status == reqwest::StatusCode::OK {
             return Ok(());
         }
-        let text: String = response
-            .text()
-            .await
-            .unwrap_or_default()
-            .chars()
-            .take(300)
-            .collect();
-        Err((format!("HTTP {status}: {text}"), temporary(status)))
+        let text = error_body_start(response).await;
+        Err((
+            format!("HTTP {status}: {}", text.escape_debug()),
+            temporary(status),
+        ))
     }
     .await;
     let stored = match outcome {
@@ -1085,10 +1180,17 @@ mod tests {
                 per_second: 0.001,
                 burst: 3.0,
             },
+            timestamp_window: DEFAULT_TIMESTAMP_WINDOW,
+            inbound_lease: DEFAULT_INBOUND_LEASE,
         })
         .unwrap();
-        let admitted: Vec<bool> = (0..4).map(|_| agent.admit("dso.heatflex.test")).collect();
+        let admitted: Vec<bool> = (0..4)
+            .map(|_| agent.admit("dso.heatflex.test").is_ok())
+            .collect();
         assert_eq!(admitted, [true, true, true, false]);
-        assert!(agent.admit("other.heatflex.test"), "buckets are per sender");
+        assert!(
+            agent.admit("other.heatflex.test").is_ok(),
+            "buckets are per sender"
+        );
     }
 }

@@ -120,7 +120,9 @@ pub async fn receive(
     match accept(&state, &headers, body).await {
         Ok(()) => StatusCode::OK.into_response(),
         Err(refusal) => {
-            tracing::info!(status = refusal.status.as_u16(), detail = %refusal.detail, "UFTP message refused");
+            // The detail may quote the sender's bytes: escaped, so no control character reaches
+            // the log as itself.
+            tracing::info!(status = refusal.status.as_u16(), detail = %refusal.detail.escape_debug(), "UFTP message refused");
             refusal.into_response()
         }
     }
@@ -141,26 +143,28 @@ async fn accept(
     let text = read_body(headers, body)?;
     let envelope = messages::parse_envelope(&text)
         .map_err(|e| Refusal::new(400, "envelope", format!("SignedMessage: {e}")))?;
-    if !agent_ref.admit(&envelope.sender_domain) {
+    let received_at = chrono::Utc::now();
+    let inner = open_signed(state, &envelope).await?;
+    // Charged only once the signature verifies: the domain an envelope claims is not the
+    // sender until then, and an unsigned flood naming a DSO must not spend that DSO's bucket.
+    if let Err(wait) = agent_ref.admit(&envelope.sender_domain) {
         return Err(Refusal::new(
             429,
             "rate-limited",
             format!(
-                "too many messages from {}; retry later",
-                envelope.sender_domain
+                "too many messages from {}; retry in {} s",
+                envelope.sender_domain,
+                crate::http::rate_limit::retry_after_secs(wait)
             ),
         ));
     }
-    let inner = open_signed(state, &envelope).await?;
     let message = messages::parse_message(&inner)
         .map_err(|e| Refusal::new(400, "payload", format!("payload: {e}")))?;
+    let lease = agent_ref.inbound_lease.for_one();
     let seq = state
         .services
         .db
-        .insert_inbound(
-            &inbound_record(&envelope, &message, inner),
-            &agent_ref.inbound_lease,
-        )
+        .insert_inbound(&inbound_record(&envelope, &message, inner), &lease)
         .await
         .map_err(|e| Refusal::new(500, "store", format!("store: {e}")))?;
     crate::telemetry::uftp_message("in", message.kind.name);
@@ -168,7 +172,24 @@ async fn accept(
     let state = state.clone();
     match seq {
         Some(seq) => {
-            tokio::spawn(agent::process(state, seq, peer, message));
+            let held = agent::Held {
+                seq,
+                lease,
+                received_at,
+            };
+            tokio::spawn(agent::process(state, held, peer, message));
+        }
+        // A known MessageID whose TimeStamp is out of its window: a replay of a captured
+        // message, which gets no signed answer (each would be one more message for its sender).
+        None if !agent::timely(agent_ref, &message, received_at) => {
+            return Err(Refusal::new(
+                400,
+                "stale",
+                format!(
+                    "MessageID {} was already received, and its TimeStamp is outside the window",
+                    message.meta.message_id.escape_debug()
+                ),
+            ));
         }
         None => {
             tokio::spawn(async move {

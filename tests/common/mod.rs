@@ -362,7 +362,8 @@ impl ServerProcess {
         let r = self
             .client
             .put(self.url(&format!("/v1/participants/DSO/{}", peer::DSO)))
-            .json(&serde_json::json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint}))
+            .json(&serde_json::json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint,
+                                      "congestion_points": [CP]}))
             .send()
             .await
             .unwrap();
@@ -380,14 +381,26 @@ impl ServerProcess {
         building["id"].as_str().unwrap().to_owned()
     }
 
-    /// Asserts that `GET /v1/{kind}/{id}` finds a record the server acknowledged.
+    /// Asserts that `GET /v1/{kind}/{id}` finds a record the server acknowledged (waiting as
+    /// `Retry-After` says when the account's rate limit answers 429 first).
     pub async fn assert_stored(&self, kind: &str, id: &str) {
-        let r = self
-            .client
-            .get(self.url(&format!("/v1/{kind}/{id}")))
-            .send()
-            .await
-            .unwrap();
+        let r = loop {
+            let r = self
+                .client
+                .get(self.url(&format!("/v1/{kind}/{id}")))
+                .send()
+                .await
+                .unwrap();
+            if r.status() != reqwest::StatusCode::TOO_MANY_REQUESTS {
+                break r;
+            }
+            let wait: u64 = r.headers()["retry-after"]
+                .to_str()
+                .unwrap()
+                .parse()
+                .unwrap();
+            tokio::time::sleep(std::time::Duration::from_secs(wait)).await;
+        };
         assert_eq!(
             r.status(),
             reqwest::StatusCode::OK,

@@ -1,0 +1,246 @@
+//! One account floods, another goes about its business, over real HTTP on loopback in one run:
+//! - **idle:** account `quiet` sends 100 single-building FlexRequests one after another (steady:
+//!   its days' D-prognoses exist); p50, p99;
+//! - **flood:** account `flooder` has 16 clients sending FlexRequests for its 100-house congestion
+//!   point as fast as they are answered, and queues evaluations until it is refused; meanwhile
+//!   `quiet` sends the same 100 requests again; p50, p99, and what the flooder got (201, 429,
+//!   503);
+//! - **a job behind a queue:** while the flooder's jobs are queued and one runs, `quiet` queues a
+//!   short evaluation; how long until it runs, against how long one of the flooder's jobs takes.
+//!
+//! Prints the ratio of `quiet`'s p99 under the flood to its idle p99. Uses the shipped policies.
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+mod flex_support;
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use flex_support::{CLOCK_START, DAYS, request, send, summary};
+use heatflex::service::ServiceSettings;
+use serde_json::{Value, json};
+
+const FLOODED_POINT: &str = "ean.871685900012636999";
+const FLOOD_BUILDINGS: usize = 100;
+const FLOOD_CLIENTS: usize = 16;
+const QUIET_REQUESTS: usize = 100;
+
+/// A client of a new account with a write token.
+fn account(app: &common::TestApp, name: &str) -> reqwest::Client {
+    let (ok, _, stderr) = common::heatflex(app, &["accounts", "create", name]);
+    assert!(ok, "{stderr}");
+    common::client_with_token(&common::token(app, name, "write"))
+}
+
+/// A building of the account `client` acts for on `point` (the operator assigned it `account`).
+async fn building(
+    app: &common::TestApp,
+    (client, account): (&reqwest::Client, &str),
+    point: &str,
+) -> String {
+    let r = app
+        .put(
+            &format!("/v1/congestion-points/{point}"),
+            &json!({"account": account}),
+        )
+        .await;
+    assert!(r.status().is_success(), "{}", r.status());
+    let r = client
+        .post(app.url("/v1/buildings"))
+        .json(&json!({"name": "house", "congestion_point": point}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned()
+}
+
+/// The FlexRequest of `day` for the whole flooded point (no `building_id`).
+fn point_request(day: usize) -> Value {
+    let mut r = request("", day);
+    let body = r.as_object_mut().unwrap();
+    body.remove("building_id");
+    body.insert("congestion_point".into(), json!(FLOODED_POINT));
+    r
+}
+
+/// The quiet account's requests, timed.
+async fn quiet_round(app: &common::TestApp, quiet: &reqwest::Client, id: &str) -> Vec<f64> {
+    let url = app.url("/v1/flex-requests");
+    let mut ms = Vec::with_capacity(QUIET_REQUESTS);
+    for i in 0..QUIET_REQUESTS {
+        ms.push(send(quiet, &url, &request(id, i)).await.0);
+    }
+    ms
+}
+
+/// Queues a two-day evaluation of one building; its id, or the refusal's status.
+async fn queue_evaluation(
+    app: &common::TestApp,
+    client: &reqwest::Client,
+    building: &str,
+) -> Result<String, u16> {
+    let r = client
+        .post(app.url("/v1/evaluations"))
+        .json(
+            &json!({"building_id": building, "policies": ["rbc", "comfort"],
+                      "start": "2024-01-08", "end": "2024-01-22"}),
+        )
+        .send()
+        .await
+        .unwrap();
+    if r.status() != 202 {
+        return Err(r.status().as_u16());
+    }
+    Ok(r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned())
+}
+
+async fn job_state(app: &common::TestApp, client: &reqwest::Client, id: &str) -> String {
+    let job: Value = client
+        .get(app.url(&format!("/v1/evaluations/{id}")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    job["status"].as_str().unwrap().to_owned()
+}
+
+/// Polls until the job is in none of the states `from`.
+async fn until_not(app: &common::TestApp, client: &reqwest::Client, id: &str, from: &[&str]) {
+    while from.contains(&job_state(app, client, id).await.as_str()) {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+fn main() {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let app = common::spawn_app(
+            &dir.path().join("bench.db"),
+            Some(common::shipped_policies()),
+            ServiceSettings {
+                clock: heatflex::domain::Clock::starting_at(CLOCK_START.parse().unwrap()),
+                ..ServiceSettings::default()
+            },
+        )
+        .await;
+        let quiet = account(&app, "quiet");
+        let flooder = account(&app, "flooder");
+        let quiet_building = building(&app, (&quiet, "quiet"), flex_support::POINT).await;
+        let mut flood_buildings = Vec::new();
+        for _ in 0..FLOOD_BUILDINGS {
+            flood_buildings.push(building(&app, (&flooder, "flooder"), FLOODED_POINT).await);
+        }
+        let url = app.url("/v1/flex-requests");
+        // Each day's first request makes its D-prognoses and warms its twins up.
+        for day in 0..DAYS {
+            send(&quiet, &url, &request(&quiet_building, day)).await;
+        }
+        let warm = Instant::now();
+        send(&flooder, &url, &point_request(0)).await;
+        println!(
+            "the flooded point's first request (100 twins warmed up): {:.2} s",
+            warm.elapsed().as_secs_f64()
+        );
+
+        let idle = quiet_round(&app, &quiet, &quiet_building).await;
+        let idle_p99 = {
+            let mut s = idle.clone();
+            s.sort_by(f64::total_cmp);
+            flex_support::percentile(&s, 0.99)
+        };
+        summary("quiet account, idle", idle, 0);
+
+        // The flood: its requests and their answers, counted by status.
+        let flooding = Arc::new(AtomicBool::new(true));
+        let clients: Vec<_> = (0..FLOOD_CLIENTS)
+            .map(|c| {
+                let (client, url, flooding) =
+                    (flooder.clone(), url.clone(), Arc::clone(&flooding));
+                tokio::spawn(async move {
+                    let mut statuses = BTreeMap::<u16, usize>::new();
+                    let mut n = c;
+                    while flooding.load(Ordering::Relaxed) {
+                        // The first day only: its D-prognoses and twins are warm.
+                        let r = client.post(&url).json(&point_request(n * DAYS)).send().await;
+                        n += 1;
+                        if let Ok(r) = r {
+                            let status = r.status().as_u16();
+                            *statuses.entry(status).or_default() += 1;
+                            if status == 503 || status == 429 {
+                                // A well-behaved client waits as told; a flooder does not.
+                                continue;
+                            }
+                            let _ = r.bytes().await;
+                        }
+                    }
+                    statuses
+                })
+            })
+            .collect();
+        let mut queued = Vec::new();
+        let refused_at = loop {
+            match queue_evaluation(&app, &flooder, &flood_buildings[queued.len()]).await {
+                Ok(id) => queued.push(id),
+                Err(status) => break status,
+            }
+        };
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let flooded = quiet_round(&app, &quiet, &quiet_building).await;
+        let flooded_p99 = {
+            let mut s = flooded.clone();
+            s.sort_by(f64::total_cmp);
+            flex_support::percentile(&s, 0.99)
+        };
+        summary("quiet account, while the flooder floods", flooded, 0);
+
+        // A job behind the flooder's queue: the first of its jobs runs (or has run); time one of
+        // them, then the quiet account's from queueing to running.
+        let first = &queued[0];
+        until_not(&app, &flooder, first, &["queued"]).await;
+        let started = Instant::now();
+        until_not(&app, &flooder, first, &["running"]).await;
+        let one_job = started.elapsed().as_secs_f64();
+        let quiet_job = queue_evaluation(&app, &quiet, &quiet_building).await.unwrap();
+        let queued_at = Instant::now();
+        until_not(&app, &quiet, &quiet_job, &["queued"]).await;
+        let waited = queued_at.elapsed().as_secs_f64();
+
+        flooding.store(false, Ordering::Relaxed);
+        let mut statuses = BTreeMap::<u16, usize>::new();
+        for c in clients {
+            for (s, n) in c.await.unwrap() {
+                *statuses.entry(s).or_default() += n;
+            }
+        }
+        println!(
+            "the flooder's FlexRequests by status: {statuses:?}; its evaluations: {} queued, then {refused_at}",
+            queued.len()
+        );
+        println!(
+            "the quiet account's p99 under the flood: {:.2}x its idle p99",
+            flooded_p99 / idle_p99
+        );
+        println!(
+            "the quiet account's evaluation started {waited:.2} s after it was queued, behind {} of the flooder's; one of those took {one_job:.2} s",
+            queued.len() - 1
+        );
+        app.stop().await;
+    });
+}
