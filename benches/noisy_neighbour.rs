@@ -2,7 +2,8 @@
 //! - **idle:** account `quiet` sends 100 single-building FlexRequests one after another (steady:
 //!   its days' D-prognoses exist); p50, p99;
 //! - **flood:** account `flooder` has 16 clients sending FlexRequests for its 100-house congestion
-//!   point as fast as they are answered, and queues evaluations until it is refused; meanwhile
+//!   point as fast as they are answered (waiting as `Retry-After` says when refused; with `SPIN=1`
+//!   not), and queues evaluations until it is refused; meanwhile
 //!   `quiet` sends the same 100 requests again; p50, p99, and what the flooder got (201, 429,
 //!   503);
 //! - **a job behind a queue:** while the flooder's jobs are queued and one runs, `quiet` queues a
@@ -81,17 +82,19 @@ async fn quiet_round(app: &common::TestApp, quiet: &reqwest::Client, id: &str) -
     ms
 }
 
-/// Queues a two-day evaluation of one building; its id, or the refusal's status.
+/// Queues an evaluation of one building, the RBC and `comfort` from `start` to `end`; its id,
+/// or the refusal's status.
 async fn queue_evaluation(
     app: &common::TestApp,
     client: &reqwest::Client,
     building: &str,
+    (start, end): (&str, &str),
 ) -> Result<String, u16> {
     let r = client
         .post(app.url("/v1/evaluations"))
         .json(
             &json!({"building_id": building, "policies": ["rbc", "comfort"],
-                      "start": "2024-01-08", "end": "2024-01-22"}),
+                      "start": start, "end": end}),
         )
         .send()
         .await
@@ -105,23 +108,34 @@ async fn queue_evaluation(
         .to_owned())
 }
 
+/// A job's status (waiting as `Retry-After` says when the account is rate-limited).
 async fn job_state(app: &common::TestApp, client: &reqwest::Client, id: &str) -> String {
-    let job: Value = client
-        .get(app.url(&format!("/v1/evaluations/{id}")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    job["status"].as_str().unwrap().to_owned()
+    loop {
+        let r = client
+            .get(app.url(&format!("/v1/evaluations/{id}")))
+            .send()
+            .await
+            .unwrap();
+        if let Some(wait) = retry_after(&r) {
+            tokio::time::sleep(wait).await;
+            continue;
+        }
+        let job: Value = r.json().await.unwrap();
+        return job["status"].as_str().unwrap().to_owned();
+    }
 }
 
-/// Polls until the job is in none of the states `from`.
-async fn until_not(app: &common::TestApp, client: &reqwest::Client, id: &str, from: &[&str]) {
-    while from.contains(&job_state(app, client, id).await.as_str()) {
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+/// The wait a 429 or 503 asks for.
+fn retry_after(r: &reqwest::Response) -> Option<Duration> {
+    let s = r.status().as_u16();
+    (s == 429 || s == 503).then(|| {
+        let seconds = r.headers()["retry-after"]
+            .to_str()
+            .unwrap()
+            .parse()
+            .unwrap();
+        Duration::from_secs(seconds)
+    })
 }
 
 fn main() {
@@ -167,12 +181,15 @@ fn main() {
         };
         summary("quiet account, idle", idle, 0);
 
-        // The flood: its requests and their answers, counted by status.
+        // The flood: its requests and their answers, counted by status. With SPIN=1 the flooder
+        // ignores `Retry-After` and sends again at once.
+        let spin = std::env::var("SPIN").is_ok_and(|v| v == "1");
         let flooding = Arc::new(AtomicBool::new(true));
         let clients: Vec<_> = (0..FLOOD_CLIENTS)
             .map(|c| {
                 let (client, url, flooding) =
                     (flooder.clone(), url.clone(), Arc::clone(&flooding));
+                let spin = spin;
                 tokio::spawn(async move {
                     let mut statuses = BTreeMap::<u16, usize>::new();
                     let mut n = c;
@@ -183,8 +200,10 @@ fn main() {
                         if let Ok(r) = r {
                             let status = r.status().as_u16();
                             *statuses.entry(status).or_default() += 1;
-                            if status == 503 || status == 429 {
-                                // A well-behaved client waits as told; a flooder does not.
+                            if let Some(wait) = retry_after(&r) {
+                                if !spin {
+                                    tokio::time::sleep(wait).await;
+                                }
                                 continue;
                             }
                             let _ = r.bytes().await;
@@ -194,14 +213,51 @@ fn main() {
                 })
             })
             .collect();
+        println!("the flooder ignores Retry-After: {spin}");
         let mut queued = Vec::new();
         let refused_at = loop {
-            match queue_evaluation(&app, &flooder, &flood_buildings[queued.len()]).await {
+            let season = ("2024-01-01", "2024-04-01");
+            match queue_evaluation(&app, &flooder, &flood_buildings[queued.len()], season).await {
                 Ok(id) => queued.push(id),
                 Err(status) => break status,
             }
         };
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        // A job behind the flooder's queue: the quiet account queues a fortnight at once; when
+        // it starts, against how long each of the flooder's seasons runs (polled every 20 ms).
+        let fortnight = ("2024-01-08", "2024-01-22");
+        let quiet_job = queue_evaluation(&app, &quiet, &quiet_building, fortnight)
+            .await
+            .unwrap();
+        let t0 = Instant::now();
+        let mut started = BTreeMap::<String, f64>::new();
+        let mut ended = BTreeMap::<String, f64>::new();
+        let jobs: Vec<(&reqwest::Client, String)> = queued
+            .iter()
+            .map(|id| (&flooder, id.clone()))
+            .chain([(&quiet, quiet_job.clone())])
+            .collect();
+        while ended.len() < jobs.len() {
+            for (client, id) in &jobs {
+                let state = job_state(&app, client, id).await;
+                let t = t0.elapsed().as_secs_f64();
+                if state != "queued" {
+                    started.entry(id.clone()).or_insert(t);
+                }
+                if state != "queued" && state != "running" {
+                    ended.entry(id.clone()).or_insert(t);
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let mut durations: Vec<f64> = queued.iter().map(|id| ended[id] - started[id]).collect();
+        durations.sort_by(f64::total_cmp);
+        let one_job = durations[durations.len() / 2];
+        let waited = started[&quiet_job];
+        let flooder_after_quiet = queued
+            .iter()
+            .filter(|id| started[*id] > waited)
+            .count();
+
         let flooded = quiet_round(&app, &quiet, &quiet_building).await;
         let flooded_p99 = {
             let mut s = flooded.clone();
@@ -209,18 +265,6 @@ fn main() {
             flex_support::percentile(&s, 0.99)
         };
         summary("quiet account, while the flooder floods", flooded, 0);
-
-        // A job behind the flooder's queue: the first of its jobs runs (or has run); time one of
-        // them, then the quiet account's from queueing to running.
-        let first = &queued[0];
-        until_not(&app, &flooder, first, &["queued"]).await;
-        let started = Instant::now();
-        until_not(&app, &flooder, first, &["running"]).await;
-        let one_job = started.elapsed().as_secs_f64();
-        let quiet_job = queue_evaluation(&app, &quiet, &quiet_building).await.unwrap();
-        let queued_at = Instant::now();
-        until_not(&app, &quiet, &quiet_job, &["queued"]).await;
-        let waited = queued_at.elapsed().as_secs_f64();
 
         flooding.store(false, Ordering::Relaxed);
         let mut statuses = BTreeMap::<u16, usize>::new();
@@ -238,8 +282,8 @@ fn main() {
             flooded_p99 / idle_p99
         );
         println!(
-            "the quiet account's evaluation started {waited:.2} s after it was queued, behind {} of the flooder's; one of those took {one_job:.2} s",
-            queued.len() - 1
+            "the quiet account's evaluation started {waited:.2} s after it was queued, behind the flooder's {} queued first ({flooder_after_quiet} of them started after it); one of the flooder's seasons ran {one_job:.2} s (median)",
+            queued.len()
         );
         app.stop().await;
     });

@@ -3,7 +3,7 @@
 //!   blocking threads never outnumber the cores. A free core goes to the accounts waiting for one
 //!   in turn (round-robin), not first-come-first-served: an account alone uses every core, and
 //!   a second account's work waits for at most one piece of the first's, however much of it is
-//!   queued.
+//!   queued. A running evaluation job holds one core in a turn of its own.
 //! - **Requests.** A request that simulates first takes one of its account's slots for its whole
 //!   run: at most `per_account` of one account's requests are in flight and at most
 //!   `queued_per_account` wait behind them, each at most `max_wait`. Beyond that the JSON API
@@ -61,11 +61,19 @@ struct FairCores {
     state: Mutex<CoreQueue>,
 }
 
+/// Whose turn a waiter waits in: an account's requests, or the evaluation jobs (one turn for all
+/// of them: a job holds its core while it runs, and the workers are few).
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Turn {
+    Account(Owner),
+    Jobs,
+}
+
 #[derive(Default)]
 struct CoreQueue {
     free: usize,
-    /// The accounts with waiters, in the order they are served next, each with its waiters.
-    turns: VecDeque<(Owner, VecDeque<oneshot::Sender<CorePermit>>)>,
+    /// The turns with waiters, in the order they are served next, each with its waiters.
+    turns: VecDeque<(Turn, VecDeque<oneshot::Sender<CorePermit>>)>,
 }
 
 /// One core, held while one piece of CPU work runs; dropping it hands the core on.
@@ -93,7 +101,7 @@ impl FairCores {
         self.state.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    async fn acquire(self: &Arc<Self>, owner: &Owner) -> ServiceResult<CorePermit> {
+    async fn acquire(self: &Arc<Self>, turn: Turn) -> ServiceResult<CorePermit> {
         let receiver = {
             let mut queue = self.lock();
             if queue.free > 0 && queue.turns.is_empty() {
@@ -103,11 +111,9 @@ impl FairCores {
                 });
             }
             let (sender, receiver) = oneshot::channel();
-            match queue.turns.iter_mut().find(|(o, _)| o == owner) {
+            match queue.turns.iter_mut().find(|(t, _)| *t == turn) {
                 Some((_, waiters)) => waiters.push_back(sender),
-                None => queue
-                    .turns
-                    .push_back((owner.clone(), VecDeque::from([sender]))),
+                None => queue.turns.push_back((turn, VecDeque::from([sender]))),
             }
             receiver
         };
@@ -121,7 +127,7 @@ impl FairCores {
         let next = {
             let mut queue = cores.lock();
             loop {
-                let Some((owner, mut waiters)) = queue.turns.pop_front() else {
+                let Some((turn, mut waiters)) = queue.turns.pop_front() else {
                     queue.free += 1;
                     break None;
                 };
@@ -129,7 +135,7 @@ impl FairCores {
                     continue;
                 };
                 if !waiters.is_empty() {
-                    queue.turns.push_back((owner, waiters));
+                    queue.turns.push_back((turn, waiters));
                 }
                 if !waiter.is_closed() {
                     break Some(waiter);
@@ -240,7 +246,14 @@ impl Admission {
 
     /// One of the process's cores for one piece of `owner`'s CPU work, in its account's turn.
     pub(super) async fn core(&self, owner: &Owner) -> ServiceResult<CorePermit> {
-        self.cores.acquire(owner).await
+        self.cores.acquire(Turn::Account(owner.clone())).await
+    }
+
+    /// One of the process's cores for an evaluation job, held while it runs, in the jobs' turn:
+    /// a running job leaves the requests one core fewer instead of competing with them unseen.
+    /// (A portfolio job with several threads still counts as one.)
+    pub(super) async fn job_core(&self) -> ServiceResult<CorePermit> {
+        self.cores.acquire(Turn::Jobs).await
     }
 }
 

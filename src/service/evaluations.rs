@@ -451,7 +451,9 @@ impl Services {
             }
         };
         let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
+        let core = self.admission.job_core().await.map_err(|e| e.to_string())?;
         tokio::task::spawn_blocking(move || {
+            let _core = core;
             let results = evaluation::evaluate(&data, &controllers, &spec, |f| {
                 progress.store((f * 0.95).to_bits(), Ordering::Relaxed);
                 !cancelled.load(Ordering::Relaxed)
@@ -490,7 +492,9 @@ impl Services {
         cancelled: Arc<AtomicBool>,
     ) -> Result<EvaluationOutput, String> {
         let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
+        let core = self.admission.job_core().await.map_err(|e| e.to_string())?;
         tokio::task::spawn_blocking(move || {
+            let _core = core;
             let threads = std::thread::available_parallelism().map_or(1, usize::from);
             let run = spec.run_spec(threads);
             let rows = portfolio::evaluate_portfolio_watched(
