@@ -189,7 +189,6 @@ fn main() {
             .map(|c| {
                 let (client, url, flooding) =
                     (flooder.clone(), url.clone(), Arc::clone(&flooding));
-                let spin = spin;
                 tokio::spawn(async move {
                     let mut statuses = BTreeMap::<u16, usize>::new();
                     let mut n = c;

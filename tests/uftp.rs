@@ -1015,3 +1015,87 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
     assert_eq!(received["result"], "Accepted", "{received}");
     app.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_message_processed_longer_than_its_lease_is_not_started_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let agr_key = PrivateKey::generate();
+    let dso_key = PrivateKey::generate();
+    // A lease of 1 s against a FlexRequest whose 100 houses warm up cold, several seconds.
+    let app = spawn_app_with(Settings {
+        policies: Some(shipped_policies()),
+        uftp: Some(UftpSettings {
+            inbound_lease: Duration::from_secs(1),
+            ..settings(&agr_key, DEFAULT_RATE_LIMIT)
+        }),
+        ..Settings::new(dir.path().join("h.db"))
+    })
+    .await;
+    for n in 0..100 {
+        let r = app
+            .post(
+                "/v1/buildings",
+                &json!({"name": format!("House {n}"), "congestion_point": CONGESTION_POINT}),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+    }
+    let r = app
+        .put(
+            &format!("/v1/participants/DSO/{DSO}"),
+            &json!({"public_key": dso_key.public().to_base64(), "endpoint": "http://127.0.0.1:9/x",
+                    "congestion_points": [CONGESTION_POINT]}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let scraper = common::client_with_token(&common::token(&app, "local", "metrics"));
+    let replays = || async {
+        let text = scraper
+            .get(app.url("/metrics"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        text.lines()
+            .find_map(|l| {
+                l.strip_prefix(r#"heatflex_flex_requests_total{outcome="replay",reason=""} "#)
+            })
+            .map_or(0.0, |v| v.trim().parse::<f64>().unwrap())
+    };
+    let before = replays().await;
+    let message_id = uuid();
+    let inner = flex_request_xml(
+        DSO,
+        &message_id,
+        CONGESTION_POINT,
+        chrono::Duration::hours(1),
+    );
+    let started = std::time::Instant::now();
+    let r = post_xml(&app, signed(&dso_key, DSO, Role::Dso, &inner)).await;
+    assert_eq!(r.status(), 200);
+    let conversation = inner
+        .split("ConversationID=\"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap()
+        .to_owned();
+    logged(&app, &conversation, |m| {
+        m["message_type"] == "FlexRequest" && m["status"] == "processed"
+    })
+    .await;
+    let took = started.elapsed();
+    assert!(
+        took > Duration::from_secs(2),
+        "the processing outlasted its lease several times over: {took:?}"
+    );
+    assert_eq!(
+        replays().await,
+        before,
+        "processed once, not taken over and answered again beside itself"
+    );
+    app.stop().await;
+}

@@ -169,7 +169,7 @@ impl From<(String, String, String)> for CongestionPointAssignment {
 /// Assign a congestion point to an account (the installation operator's approval): only that
 /// account may register buildings on it, and a DSO's FlexRequest for it reaches that account.
 #[utoipa::path(put, path = "/v1/congestion-points/{entity_address}", tag = "uftp",
-    params(("entity_address" = String, Path, description = "UFTP EntityAddress")),
+    params(("entity_address" = String, Path, description = "UFTP EntityAddress", pattern = r"^(ean\.[0-9]{12,34}|ea1\.[0-9]{4}-[0-9]{2}\..+:.*)$")),
     request_body = NewAssignment,
     responses((status = 201, description = "Assigned", body = CongestionPointAssignment),
               (status = 200, description = "Assigned to this account already", body = CongestionPointAssignment),
