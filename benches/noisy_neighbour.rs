@@ -21,6 +21,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use common::retry_after;
 use flex_support::{CLOCK_START, DAYS, request, send, summary};
 use heatflex::service::ServiceSettings;
 use serde_json::{Value, json};
@@ -123,19 +124,6 @@ async fn job_state(app: &common::TestApp, client: &reqwest::Client, id: &str) ->
         let job: Value = r.json().await.unwrap();
         return job["status"].as_str().unwrap().to_owned();
     }
-}
-
-/// The wait a 429 or 503 asks for.
-fn retry_after(r: &reqwest::Response) -> Option<Duration> {
-    let s = r.status().as_u16();
-    (s == 429 || s == 503).then(|| {
-        let seconds = r.headers()["retry-after"]
-            .to_str()
-            .unwrap()
-            .parse()
-            .unwrap();
-        Duration::from_secs(seconds)
-    })
 }
 
 fn main() {

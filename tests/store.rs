@@ -80,13 +80,11 @@ async fn a_congestion_point_is_one_accounts_and_is_assigned_before_it_is_used() 
         store.insert_building(&north, &theirs, false).await.unwrap(),
         BuildingInsert::NotAssigned
     );
-    assert_eq!(
-        store
-            .assign_congestion_point(&theirs.congestion_point, &north)
-            .await
-            .unwrap(),
-        Assignment::Assigned
-    );
+    let assigned = store
+        .assign_congestion_point(&theirs.congestion_point, &north)
+        .await
+        .unwrap();
+    assert!(matches!(assigned, Assignment::Assigned(_)), "{assigned:?}");
     assert_eq!(
         store.insert_building(&north, &theirs, false).await.unwrap(),
         BuildingInsert::Inserted

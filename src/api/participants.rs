@@ -181,18 +181,15 @@ pub async fn assign_congestion_point(
     Path(entity_address): Path<String>,
     ValidJson(body): ValidJson<NewAssignment>,
 ) -> Result<impl IntoResponse> {
-    let created = state
+    let (assigned_at, created) = state
         .services
         .assign_congestion_point(&entity_address, &body.account)
         .await?;
-    let assignment = state
-        .services
-        .congestion_point_claims()
-        .await?
-        .into_iter()
-        .find(|(p, _, _)| p == &entity_address)
-        .map(CongestionPointAssignment::from)
-        .ok_or_else(|| AppError::internal("assignment vanished"))?;
+    let assignment = CongestionPointAssignment {
+        congestion_point: entity_address,
+        account: body.account,
+        assigned_at,
+    };
     Ok((super::upserted(created), Json(assignment)))
 }
 

@@ -31,7 +31,7 @@ pub async fn record_metrics(
     next: axum::middleware::Next,
 ) -> axum::response::Response {
     let started = std::time::Instant::now();
-    let method = method_label(request.method());
+    let method = method_label(request.method()).to_owned();
     let route = request
         .extensions()
         .get::<axum::extract::MatchedPath>()
@@ -39,7 +39,7 @@ pub async fn record_metrics(
         .to_owned();
     let response = next.run(request).await;
     crate::telemetry::http_request(
-        method,
+        &method,
         &route,
         response.status().as_u16(),
         started.elapsed(),
@@ -49,23 +49,24 @@ pub async fn record_metrics(
 
 /// The metric label of a request method: one of HTTP's standard methods (RFC 9110 and PATCH),
 /// else `other`.
-fn method_label(method: &axum::http::Method) -> &'static str {
+fn method_label(method: &axum::http::Method) -> &str {
     use axum::http::Method;
-    const STANDARD: [(Method, &str); 9] = [
-        (Method::GET, "GET"),
-        (Method::HEAD, "HEAD"),
-        (Method::POST, "POST"),
-        (Method::PUT, "PUT"),
-        (Method::DELETE, "DELETE"),
-        (Method::CONNECT, "CONNECT"),
-        (Method::OPTIONS, "OPTIONS"),
-        (Method::TRACE, "TRACE"),
-        (Method::PATCH, "PATCH"),
+    const STANDARD: [Method; 9] = [
+        Method::GET,
+        Method::HEAD,
+        Method::POST,
+        Method::PUT,
+        Method::DELETE,
+        Method::CONNECT,
+        Method::OPTIONS,
+        Method::TRACE,
+        Method::PATCH,
     ];
-    STANDARD
-        .iter()
-        .find(|(m, _)| m == method)
-        .map_or("other", |(_, label)| label)
+    if STANDARD.contains(method) {
+        method.as_str()
+    } else {
+        "other"
+    }
 }
 
 /// A path with U+0000 (`%00`) names nothing: no identifier holds it (the extractors refuse it in

@@ -182,10 +182,6 @@ impl Admission {
         }
     }
 
-    pub fn settings(&self) -> AdmissionSettings {
-        self.settings
-    }
-
     fn slots(&self, owner: &Owner) -> Arc<AccountSlots> {
         let mut accounts = self.accounts.lock().unwrap_or_else(|p| p.into_inner());
         // Accounts are authenticated (a token names one): the map holds at most one entry each.

@@ -228,12 +228,13 @@ impl Services {
 
 impl Services {
     /// Assigns a congestion point to an account (the installation operator's approval of its
-    /// claim): `true` when newly assigned. A point already another account's is a conflict.
+    /// claim): when it was assigned, and `true` when that is now. A point already another
+    /// account's is a conflict.
     pub async fn assign_congestion_point(
         &self,
         congestion_point: &str,
         account: &str,
-    ) -> ServiceResult<bool> {
+    ) -> ServiceResult<(String, bool)> {
         let point: EntityAddress =
             congestion_point
                 .parse()
@@ -252,8 +253,8 @@ impl Services {
             .assign_congestion_point(point.as_str(), &owner)
             .await?
         {
-            Assignment::Assigned => Ok(true),
-            Assignment::Unchanged => Ok(false),
+            Assignment::Assigned(at) => Ok((at, true)),
+            Assignment::Unchanged(at) => Ok((at, false)),
             Assignment::AnotherAccounts(other) => Err(ServiceError::conflict(
                 Some("account"),
                 format!("congestion point {point} is assigned to account `{other}`"),

@@ -191,7 +191,7 @@ fn check_not_past(
             return Err(ServiceError::invalid(
                 format!("isps[{i}].start"),
                 format!(
-                    "requested ISP {} begins at {}, before an order could be placed and                      dispatched ({} min from now, {}) (ISPs Out Of Bounds)",
+                    "requested ISP {} begins at {}, before an order could be placed and dispatched ({} min from now, {}) (ISPs Out Of Bounds)",
                     isp.start,
                     begins.to_rfc3339(),
                     lead.num_minutes(),

@@ -25,7 +25,7 @@ use std::sync::Arc;
 use heatflex_house::Dataset;
 
 pub use access::SignedLink;
-pub use admission::{Admission, AdmissionSettings, CorePermit, Ticket};
+pub use admission::{Admission, AdmissionSettings};
 pub use buildings::{BuildingSettings, NewBuilding};
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, JobSpec, NewEvaluation};

@@ -177,12 +177,12 @@ pub enum BuildingInsert {
     NotAssigned,
 }
 
-/// What assigning a congestion point gave.
+/// What assigning a congestion point gave (with when it was assigned).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Assignment {
-    Assigned,
+    Assigned(String),
     /// It was assigned to this account already.
-    Unchanged,
+    Unchanged(String),
     /// It is another account's (named).
     AnotherAccounts(String),
 }

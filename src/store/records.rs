@@ -149,26 +149,27 @@ impl Records for Store {
         let mut tx = self
             .exclusive_tx(&format!("congestion point {congestion_point}"))
             .await?;
-        let claimed_by: Option<String> = sqlx::query_scalar(
-            "SELECT owner FROM congestion_point_claims WHERE congestion_point = $1",
+        let claimed: Option<(String, String)> = sqlx::query_as(
+            "SELECT owner, assigned_at FROM congestion_point_claims WHERE congestion_point = $1",
         )
         .bind(congestion_point)
         .fetch_optional(&mut *tx)
         .await?;
-        let outcome = match claimed_by {
-            Some(o) if o == owner.as_str() => Assignment::Unchanged,
-            Some(o) => Assignment::AnotherAccounts(o),
+        let outcome = match claimed {
+            Some((o, at)) if o == owner.as_str() => Assignment::Unchanged(at),
+            Some((o, _)) => Assignment::AnotherAccounts(o),
             None => {
+                let at = now();
                 sqlx::query(
                     "INSERT INTO congestion_point_claims (congestion_point, owner, assigned_at)
                      VALUES ($1, $2, $3)",
                 )
                 .bind(congestion_point)
                 .bind(owner.as_str())
-                .bind(now())
+                .bind(&at)
                 .execute(&mut *tx)
                 .await?;
-                Assignment::Assigned
+                Assignment::Assigned(at)
             }
         };
         tx.commit().await?;

@@ -391,15 +391,10 @@ impl ServerProcess {
                 .send()
                 .await
                 .unwrap();
-            if r.status() != reqwest::StatusCode::TOO_MANY_REQUESTS {
-                break r;
+            match retry_after(&r) {
+                Some(wait) => tokio::time::sleep(wait).await,
+                None => break r,
             }
-            let wait: u64 = r.headers()["retry-after"]
-                .to_str()
-                .unwrap()
-                .parse()
-                .unwrap();
-            tokio::time::sleep(std::time::Duration::from_secs(wait)).await;
         };
         assert_eq!(
             r.status(),
@@ -421,6 +416,20 @@ impl Drop for ServerProcess {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// The wait a 429 or 503 answer asks for in its `Retry-After` (whole seconds); `None` for any
+/// other answer.
+pub fn retry_after(r: &reqwest::Response) -> Option<std::time::Duration> {
+    let status = r.status().as_u16();
+    (status == 429 || status == 503).then(|| {
+        let seconds = r.headers()["retry-after"]
+            .to_str()
+            .unwrap()
+            .parse()
+            .unwrap();
+        std::time::Duration::from_secs(seconds)
+    })
 }
 
 /// A FlexRequest for a building's 15 January 2024 evening (unique message id, expiring in 2 h).
