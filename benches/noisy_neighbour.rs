@@ -18,7 +18,7 @@ mod flex_support;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use common::retry_after;
@@ -73,14 +73,21 @@ fn point_request(day: usize) -> Value {
     r
 }
 
-/// The quiet account's requests, timed.
-async fn quiet_round(app: &common::TestApp, quiet: &reqwest::Client, id: &str) -> Vec<f64> {
+/// The quiet account's requests, timed, and the options they were offered.
+async fn quiet_round(
+    app: &common::TestApp,
+    quiet: &reqwest::Client,
+    id: &str,
+) -> (Vec<f64>, usize) {
     let url = app.url("/v1/flex-requests");
     let mut ms = Vec::with_capacity(QUIET_REQUESTS);
+    let mut offered = 0;
     for i in 0..QUIET_REQUESTS {
-        ms.push(send(quiet, &url, &request(id, i)).await.0);
+        let (took, options) = send(quiet, &url, &request(id, i)).await;
+        ms.push(took);
+        offered += options;
     }
-    ms
+    (ms, offered)
 }
 
 /// Queues an evaluation of one building, the RBC and `comfort` from `start` to `end`; its id,
@@ -109,20 +116,27 @@ async fn queue_evaluation(
         .to_owned())
 }
 
-/// A job's status (waiting as `Retry-After` says when the account is rate-limited).
-async fn job_state(app: &common::TestApp, client: &reqwest::Client, id: &str) -> String {
+/// When the job at `url` started and ended, in seconds since `t0`, polled every 20 ms (waiting
+/// as `Retry-After` says when the account is rate-limited, which coarsens the flooder's own
+/// polls under `SPIN=1`).
+async fn job_times(client: reqwest::Client, url: String, t0: Instant) -> (f64, f64) {
+    let mut started = None;
     loop {
-        let r = client
-            .get(app.url(&format!("/v1/evaluations/{id}")))
-            .send()
-            .await
-            .unwrap();
+        let r = client.get(&url).send().await.unwrap();
         if let Some(wait) = retry_after(&r) {
             tokio::time::sleep(wait).await;
             continue;
         }
         let job: Value = r.json().await.unwrap();
-        return job["status"].as_str().unwrap().to_owned();
+        let t = t0.elapsed().as_secs_f64();
+        let state = job["status"].as_str().unwrap();
+        if state != "queued" {
+            let started = *started.get_or_insert(t);
+            if state != "running" {
+                return (started, t);
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
 
@@ -161,28 +175,35 @@ fn main() {
             warm.elapsed().as_secs_f64()
         );
 
-        let idle = quiet_round(&app, &quiet, &quiet_building).await;
+        let (idle, offered) = quiet_round(&app, &quiet, &quiet_building).await;
         let idle_p99 = {
             let mut s = idle.clone();
             s.sort_by(f64::total_cmp);
             flex_support::percentile(&s, 0.99)
         };
-        summary("quiet account, idle", idle, 0);
+        summary("quiet account, idle", idle, offered);
 
         // The flood: its requests and their answers, counted by status. With SPIN=1 the flooder
         // ignores `Retry-After` and sends again at once.
         let spin = std::env::var("SPIN").is_ok_and(|v| v == "1");
         let flooding = Arc::new(AtomicBool::new(true));
+        let in_flight = Arc::new(AtomicUsize::new(0));
         let clients: Vec<_> = (0..FLOOD_CLIENTS)
             .map(|c| {
-                let (client, url, flooding) =
-                    (flooder.clone(), url.clone(), Arc::clone(&flooding));
+                let (client, url, flooding, in_flight) = (
+                    flooder.clone(),
+                    url.clone(),
+                    Arc::clone(&flooding),
+                    Arc::clone(&in_flight),
+                );
                 tokio::spawn(async move {
                     let mut statuses = BTreeMap::<u16, usize>::new();
                     let mut n = c;
                     while flooding.load(Ordering::Relaxed) {
                         // The first day only: its D-prognoses and twins are warm.
+                        in_flight.fetch_add(1, Ordering::Relaxed);
                         let r = client.post(&url).json(&point_request(n * DAYS)).send().await;
+                        in_flight.fetch_sub(1, Ordering::Relaxed);
                         n += 1;
                         if let Ok(r) = r {
                             let status = r.status().as_u16();
@@ -216,42 +237,33 @@ fn main() {
             .await
             .unwrap();
         let t0 = Instant::now();
-        let mut started = BTreeMap::<String, f64>::new();
-        let mut ended = BTreeMap::<String, f64>::new();
-        let jobs: Vec<(&reqwest::Client, String)> = queued
-            .iter()
-            .map(|id| (&flooder, id.clone()))
-            .chain([(&quiet, quiet_job.clone())])
-            .collect();
-        while ended.len() < jobs.len() {
-            for (client, id) in &jobs {
-                let state = job_state(&app, client, id).await;
-                let t = t0.elapsed().as_secs_f64();
-                if state != "queued" {
-                    started.entry(id.clone()).or_insert(t);
-                }
-                if state != "queued" && state != "running" {
-                    ended.entry(id.clone()).or_insert(t);
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
+        // Each job polled by its own task, so one account's rate limit does not delay the other's.
+        let poll = |client: &reqwest::Client, id: &str| {
+            let url = app.url(&format!("/v1/evaluations/{id}"));
+            tokio::spawn(job_times(client.clone(), url, t0))
+        };
+        let flooder_polls: Vec<_> = queued.iter().map(|id| poll(&flooder, id)).collect();
+        let (waited, _) = poll(&quiet, &quiet_job).await.unwrap();
+        let mut flooder_jobs = Vec::new();
+        for p in flooder_polls {
+            flooder_jobs.push(p.await.unwrap());
         }
-        let mut durations: Vec<f64> = queued.iter().map(|id| ended[id] - started[id]).collect();
+        let mut durations: Vec<f64> = flooder_jobs.iter().map(|(s, e)| e - s).collect();
         durations.sort_by(f64::total_cmp);
         let one_job = durations[durations.len() / 2];
-        let waited = started[&quiet_job];
-        let flooder_after_quiet = queued
-            .iter()
-            .filter(|id| started[*id] > waited)
-            .count();
+        let flooder_after_quiet = flooder_jobs.iter().filter(|(s, _)| *s > waited).count();
 
-        let flooded = quiet_round(&app, &quiet, &quiet_building).await;
+        let (flooded, offered) = quiet_round(&app, &quiet, &quiet_building).await;
+        let still_flooding = in_flight.load(Ordering::Relaxed);
         let flooded_p99 = {
             let mut s = flooded.clone();
             s.sort_by(f64::total_cmp);
             flex_support::percentile(&s, 0.99)
         };
-        summary("quiet account, while the flooder floods", flooded, 0);
+        summary("quiet account, while the flooder floods", flooded, offered);
+        println!(
+            "the flooder's FlexRequests in flight when the quiet account's last one was answered: {still_flooding}"
+        );
 
         flooding.store(false, Ordering::Relaxed);
         let mut statuses = BTreeMap::<u16, usize>::new();

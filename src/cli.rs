@@ -124,12 +124,16 @@ struct ServeArgs {
     #[arg(long, env = "HEATFLEX_ACCOUNT_REQUESTS_BURST", default_value_t = crate::config::DEFAULT_ACCOUNT_REQUESTS.burst)]
     account_requests_burst: f64,
     /// Simulating requests (FlexRequests, D-prognoses, pictures) of one account running at once
-    /// (default: half the cores, at least one).
+    /// (default: four per core).
     #[arg(long, env = "HEATFLEX_SIMULATIONS_PER_ACCOUNT", value_parser = clap::value_parser!(u64).range(1..=1024))]
     simulations_per_account: Option<u64>,
     /// ... and waiting behind them before the next gets 503.
     #[arg(long, env = "HEATFLEX_SIMULATION_QUEUE_PER_ACCOUNT", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=1024))]
     simulation_queue_per_account: u64,
+    /// How long (ms) an account that ran simulation keeps a core in reserve: no other account
+    /// takes the last free core from it meanwhile (0: cores go to whoever waits).
+    #[arg(long, env = "HEATFLEX_CORE_RESERVE_MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(0..=60_000))]
+    core_reserve_ms: u64,
     /// The most buildings of one congestion point a FlexRequest simulates.
     #[arg(long, env = "HEATFLEX_MAX_BUILDINGS_PER_POINT", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     max_buildings_per_point: u64,
@@ -399,6 +403,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
                     .simulations_per_account
                     .map_or(settings.service.admission.per_account, |n| n as usize),
                 queued_per_account: args.simulation_queue_per_account as usize,
+                keep_core_for: std::time::Duration::from_millis(args.core_reserve_ms),
                 ..settings.service.admission
             },
             max_buildings_per_point: args.max_buildings_per_point as usize,

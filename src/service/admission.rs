@@ -3,7 +3,10 @@
 //!   blocking threads never outnumber the cores. A free core goes to the accounts waiting for one
 //!   in turn (round-robin), not first-come-first-served: an account alone uses every core, and
 //!   a second account's work waits for at most one piece of the first's, however much of it is
-//!   queued. A running evaluation job holds one core in a turn of its own.
+//!   queued. A running evaluation job holds one core in a turn of its own. And an account
+//!   that used a core within `keep_core_for` keeps one in reserve: no other account takes the
+//!   last free core from it, so a tenant sending one request after another does not wait
+//!   behind a flooder's piece of work each time (work-conserving again once it lapses).
 //! - **Requests.** A request that simulates first takes one of its account's slots for its whole
 //!   run: at most `per_account` of one account's requests are in flight and at most
 //!   `queued_per_account` wait behind them, each at most `max_wait`. Beyond that the JSON API
@@ -16,6 +19,8 @@ use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+
+use tokio::time::Instant;
 
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, oneshot};
 
@@ -33,6 +38,11 @@ pub struct AdmissionSettings {
     pub queued_per_account: usize,
     /// Longest wait for a slot before 503.
     pub max_wait: Duration,
+    /// How long an account that used a core keeps one in reserve: while it does, no other
+    /// account takes the process's last free core, so an account sending one request after
+    /// another finds a core free instead of waiting behind a flooder's piece of work. (Costs
+    /// the flooder at most one core for this long after the other account's last request.)
+    pub keep_core_for: Duration,
 }
 
 impl Default for AdmissionSettings {
@@ -43,6 +53,7 @@ impl Default for AdmissionSettings {
             per_account: 4 * cores,
             queued_per_account: 4,
             max_wait: Duration::from_secs(10),
+            keep_core_for: Duration::from_millis(500),
         }
     }
 }
@@ -59,14 +70,22 @@ struct AccountSlots {
 /// The process's cores, handed out round-robin over the accounts waiting for one.
 struct FairCores {
     state: Mutex<CoreQueue>,
+    /// How long a turn that used a core keeps one in reserve ([`AdmissionSettings::keep_core_for`]).
+    keep_core_for: Duration,
 }
 
 /// Whose turn a waiter waits in: an account's requests, or the evaluation jobs (one turn for all
 /// of them: a job holds its core while it runs, and the workers are few).
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 enum Turn {
     Account(Owner),
     Jobs,
+}
+
+/// What the queue knows of a turn that has held a core lately.
+struct Party {
+    held: usize,
+    last_seen: Instant,
 }
 
 #[derive(Default)]
@@ -74,26 +93,110 @@ struct CoreQueue {
     free: usize,
     /// The turns with waiters, in the order they are served next, each with its waiters.
     turns: VecDeque<(Turn, VecDeque<oneshot::Sender<CorePermit>>)>,
+    /// The turns holding a core, or that asked for one within `keep_core_for`.
+    parties: HashMap<Turn, Party>,
+}
+
+impl CoreQueue {
+    /// Whether `turn` may take a free core now: its first core always; another only while a free
+    /// core is left for every other turn that holds none but waits or was active lately.
+    fn may_take(&self, turn: &Turn, now: Instant, keep: Duration) -> bool {
+        if self.free == 0 {
+            return false;
+        }
+        if self.parties.get(turn).is_none_or(|p| p.held == 0) {
+            return true;
+        }
+        let waiting = |t: &Turn| self.turns.iter().any(|(w, _)| w == t);
+        let kept = self
+            .parties
+            .iter()
+            .filter(|(t, p)| {
+                *t != turn && p.held == 0 && (now.duration_since(p.last_seen) < keep || waiting(t))
+            })
+            .count();
+        self.free > kept
+    }
+
+    fn seen(&mut self, turn: &Turn, now: Instant) -> &mut Party {
+        let party = self.parties.entry(turn.clone()).or_insert(Party {
+            held: 0,
+            last_seen: now,
+        });
+        party.last_seen = now;
+        party
+    }
+
+    /// Takes a free core for `turn`.
+    fn take(&mut self, turn: &Turn, now: Instant) {
+        self.free -= 1;
+        self.seen(turn, now).held += 1;
+    }
+
+    /// Hands free cores to waiters that may take them, in turn; returns whom to send them to.
+    fn dispatch(
+        &mut self,
+        now: Instant,
+        keep: Duration,
+    ) -> Vec<(Turn, oneshot::Sender<CorePermit>)> {
+        let mut grants = Vec::new();
+        'cores: while self.free > 0 {
+            for position in 0..self.turns.len() {
+                let turn = self.turns[position].0.clone();
+                if !self.may_take(&turn, now, keep) {
+                    continue;
+                }
+                let waiters = &mut self.turns[position].1;
+                let waiter = waiters.pop_front();
+                let emptied = waiters.is_empty();
+                // Served: the turn goes to the back of the line (or leaves it).
+                let (turn, waiters) = self.turns.remove(position).expect("in range");
+                if !emptied {
+                    self.turns.push_back((turn.clone(), waiters));
+                }
+                match waiter {
+                    Some(waiter) if !waiter.is_closed() => {
+                        self.take(&turn, now);
+                        grants.push((turn, waiter));
+                    }
+                    // A cancelled waiter: look again from the front.
+                    _ => {}
+                }
+                continue 'cores;
+            }
+            break;
+        }
+        // Forget turns that hold nothing, wait for nothing and were not seen lately.
+        let turns = &self.turns;
+        self.parties.retain(|t, p| {
+            p.held > 0
+                || now.duration_since(p.last_seen) < keep
+                || turns.iter().any(|(w, _)| w == t)
+        });
+        grants
+    }
 }
 
 /// One core, held while one piece of CPU work runs; dropping it hands the core on.
 pub struct CorePermit {
     cores: Arc<FairCores>,
+    turn: Turn,
 }
 
 impl Drop for CorePermit {
     fn drop(&mut self) {
-        FairCores::release(&self.cores);
+        FairCores::release(&self.cores, &self.turn);
     }
 }
 
 impl FairCores {
-    fn new(cores: usize) -> Arc<Self> {
+    fn new(cores: usize, keep_core_for: Duration) -> Arc<Self> {
         Arc::new(Self {
             state: Mutex::new(CoreQueue {
                 free: cores.max(1),
-                turns: VecDeque::new(),
+                ..CoreQueue::default()
             }),
+            keep_core_for,
         })
     }
 
@@ -102,12 +205,19 @@ impl FairCores {
     }
 
     async fn acquire(self: &Arc<Self>, turn: Turn) -> ServiceResult<CorePermit> {
-        let receiver = {
+        let (receiver, grants) = {
             let mut queue = self.lock();
-            if queue.free > 0 && queue.turns.is_empty() {
-                queue.free -= 1;
+            let now = Instant::now();
+            queue.seen(&turn, now);
+            // Reservations may have lapsed since the last hand-over: serve the line first.
+            let grants = queue.dispatch(now, self.keep_core_for);
+            if queue.may_take(&turn, now, self.keep_core_for) {
+                queue.take(&turn, now);
+                drop(queue);
+                self.send(grants);
                 return Ok(CorePermit {
                     cores: Arc::clone(self),
+                    turn,
                 });
             }
             let (sender, receiver) = oneshot::channel();
@@ -115,38 +225,47 @@ impl FairCores {
                 Some((_, waiters)) => waiters.push_back(sender),
                 None => queue.turns.push_back((turn, VecDeque::from([sender]))),
             }
-            receiver
+            (receiver, grants)
         };
+        self.send(grants);
         // A waiter dropped after its core was sent drops the permit with it, which hands the
-        // core on: no core is lost to a cancelled request.
-        receiver.await.map_err(ServiceError::internal)
-    }
-
-    /// Hands a released core to the next account in turn, or keeps it free.
-    fn release(cores: &Arc<Self>) {
-        let next = {
-            let mut queue = cores.lock();
-            loop {
-                let Some((turn, mut waiters)) = queue.turns.pop_front() else {
-                    queue.free += 1;
-                    break None;
-                };
-                let Some(waiter) = waiters.pop_front() else {
-                    continue;
-                };
-                if !waiters.is_empty() {
-                    queue.turns.push_back((turn, waiters));
-                }
-                if !waiter.is_closed() {
-                    break Some(waiter);
+        // core on: no core is lost to a cancelled request. A core kept in reserve is handed
+        // over when its reservation lapses, by the first waiter to time out (nothing else
+        // happens then).
+        let mut receiver = receiver;
+        if self.keep_core_for.is_zero() {
+            return receiver.await.map_err(ServiceError::internal);
+        }
+        loop {
+            match tokio::time::timeout(self.keep_core_for, &mut receiver).await {
+                Ok(permit) => return permit.map_err(ServiceError::internal),
+                Err(_) => {
+                    let grants = self.lock().dispatch(Instant::now(), self.keep_core_for);
+                    self.send(grants);
                 }
             }
+        }
+    }
+
+    /// Returns a core and hands free cores to the next turns that may take them.
+    fn release(cores: &Arc<Self>, turn: &Turn) {
+        let grants = {
+            let mut queue = cores.lock();
+            let now = Instant::now();
+            queue.free += 1;
+            queue.seen(turn, now).held -= 1;
+            queue.dispatch(now, cores.keep_core_for)
         };
-        if let Some(waiter) = next {
-            // Outside the lock: a waiter gone meanwhile returns the permit, whose drop hands the
-            // core on again.
+        cores.send(grants);
+    }
+
+    /// Sends granted cores, outside the lock: a waiter gone meanwhile returns its permit, whose
+    /// drop hands the core on again.
+    fn send(self: &Arc<Self>, grants: Vec<(Turn, oneshot::Sender<CorePermit>)>) {
+        for (turn, waiter) in grants {
             let _ = waiter.send(CorePermit {
-                cores: Arc::clone(cores),
+                cores: Arc::clone(self),
+                turn,
             });
         }
     }
@@ -176,7 +295,7 @@ impl Drop for Waiting<'_> {
 impl Admission {
     pub fn new(settings: AdmissionSettings) -> Self {
         Self {
-            cores: FairCores::new(settings.cores),
+            cores: FairCores::new(settings.cores, settings.keep_core_for),
             accounts: Mutex::new(HashMap::new()),
             settings,
         }
@@ -263,6 +382,7 @@ mod tests {
             per_account,
             queued_per_account: queued,
             max_wait: Duration::from_millis(wait_ms),
+            keep_core_for: Duration::from_millis(500),
         })
     }
 
@@ -346,5 +466,39 @@ mod tests {
         // Every core came back: one is free again at once.
         let again = tokio::time::timeout(Duration::from_secs(1), admission.core(&b)).await;
         assert!(again.is_ok(), "a core was lost");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_core_is_kept_for_an_account_active_lately_and_handed_on_when_it_lapses() {
+        let (a, b) = (Owner::parse("a").unwrap(), Owner::parse("b").unwrap());
+        let admission = Arc::new(Admission::new(AdmissionSettings {
+            cores: 2,
+            ..admission(16, 0, 1_000).settings
+        }));
+        // `b` ran a piece a moment ago; `a` holds one core and asks for the second.
+        drop(admission.core(&b).await.unwrap());
+        let _first = admission.core(&a).await.unwrap();
+        let second = {
+            let (admission, a) = (Arc::clone(&admission), a.clone());
+            tokio::spawn(async move {
+                let core = admission.core(&a).await.unwrap();
+                (Instant::now(), core)
+            })
+        };
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert!(!second.is_finished(), "`a` took the core kept for `b`");
+        // `b`'s next piece finds its core free at once.
+        let asked = Instant::now();
+        let b_core = admission.core(&b).await.unwrap();
+        assert_eq!(asked.elapsed(), Duration::ZERO);
+        drop(b_core);
+        // Once `b` has been quiet for the reservation, `a` gets the core.
+        let (granted, _core) = second.await.unwrap();
+        let keep = admission.settings.keep_core_for;
+        assert!(
+            granted >= asked + keep,
+            "handed over before the reservation lapsed"
+        );
+        assert!(granted < asked + 3 * keep, "the kept core stayed idle");
     }
 }
