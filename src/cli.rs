@@ -130,6 +130,9 @@ struct ServeArgs {
     /// ... and waiting behind them before the next gets 503.
     #[arg(long, env = "HEATFLEX_SIMULATION_QUEUE_PER_ACCOUNT", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=1024))]
     simulation_queue_per_account: u64,
+    /// Days a building's meter intervals and state samples are kept (0: for ever).
+    #[arg(long, env = "HEATFLEX_HISTORY_RETENTION_DAYS", default_value_t = 3 * 365 + 1, value_parser = clap::value_parser!(u32).range(0..=36_600))]
+    history_retention_days: u32,
     /// How long (ms) an account that ran simulation keeps a core in reserve: no other account
     /// takes the last free core from it meanwhile (0: cores go to whoever waits).
     #[arg(long, env = "HEATFLEX_CORE_RESERVE_MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(0..=60_000))]
@@ -409,6 +412,8 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             max_buildings_per_point: args.max_buildings_per_point as usize,
             max_evaluation_size: args.max_evaluation_size as usize,
             max_jobs_per_account: args.max_jobs_per_account as usize,
+            history_retention_days: (args.history_retention_days > 0)
+                .then_some(args.history_retention_days),
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
                 workers: args.evaluation_workers as usize,

@@ -165,11 +165,13 @@ impl Application {
             UftpState::from_ref(&self.state),
         );
         let checkpoints = tokio::spawn(self.store.clone().run_checkpoints());
+        let retention = tokio::spawn(self.state.services.clone().run_history_retention());
         axum::serve(listener, router(self.state, &self.settings))
             .with_graceful_shutdown(shutdown)
             .await?;
         workers.stop();
         checkpoints.abort();
+        retention.abort();
         self.store.close().await;
         Ok(())
     }

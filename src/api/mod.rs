@@ -5,6 +5,7 @@ pub mod caller;
 pub mod document;
 pub mod evaluations;
 pub mod handlers;
+pub mod history;
 pub mod links;
 pub mod measurements;
 pub mod offer_page;
@@ -69,6 +70,7 @@ where
         .routes(routes!(handlers::create_building, handlers::list_buildings))
         .routes(routes!(handlers::get_building, handlers::change_building))
         .routes(routes!(measurements::create_measurement))
+        .routes(routes!(history::upload_history, history::get_history))
         .routes(routes!(handlers::list_policies))
         .routes(routes!(links::create_link))
         .routes(routes!(handlers::create_prognosis))

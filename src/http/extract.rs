@@ -56,59 +56,69 @@ fn nul_path(body: &[u8]) -> Option<String> {
 /// A JSON request body of type `T`.
 pub struct ValidJson<T>(pub T);
 
+/// Whether a request's content type is `essence` (parameters such as `charset` aside).
+pub fn content_type_is(headers: &axum::http::HeaderMap, essence: &str) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|v| v.trim().eq_ignore_ascii_case(essence))
+}
+
 impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ValidJson<T> {
     type Rejection = AppError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let json = req
-            .headers()
-            .get(header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.split(';').next())
-            .is_some_and(|v| v.trim().eq_ignore_ascii_case("application/json"));
-        if !json {
-            return Err(AppError::UnsupportedMediaType);
+        if !content_type_is(req.headers(), "application/json") {
+            return Err(AppError::UnsupportedMediaType {
+                accepted: "application/json",
+            });
         }
         let bytes = Bytes::from_request(req, state).await?;
-        // Every body is a JSON object; serde would also fill a struct from an array
-        // (`[null, null]`), which the schema does not allow.
-        let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
-        if first.is_some_and(|b| *b != b'{') {
-            return Err(AppError::invalid("body", "the body must be a JSON object"));
-        }
-        let de = &mut serde_json::Deserializer::from_slice(&bytes);
-        match serde_path_to_error::deserialize(de) {
-            Ok(v) => match nul_path(&bytes) {
-                None => Ok(ValidJson(v)),
-                Some(field) => Err(AppError::invalid(
+        parse_json(&bytes).map(ValidJson)
+    }
+}
+
+/// A JSON object body of type `T`, its failures named by field.
+pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
+    // Every body is a JSON object; serde would also fill a struct from an array
+    // (`[null, null]`), which the schema does not allow.
+    let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
+    if first.is_some_and(|b| *b != b'{') {
+        return Err(AppError::invalid("body", "the body must be a JSON object"));
+    }
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    match serde_path_to_error::deserialize(de) {
+        Ok(v) => match nul_path(bytes) {
+            None => Ok(v),
+            Some(field) => Err(AppError::invalid(
+                field.clone(),
+                format!("`{field}`: {NUL_DETAIL}"),
+            )),
+        },
+        Err(e) => {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if inner.is_syntax() || inner.is_eof() {
+                Err(AppError::Malformed {
+                    detail: inner.to_string(),
+                })
+            } else {
+                // A missing field is reported at its parent: name the field itself.
+                let message = inner.to_string();
+                let missing = message
+                    .strip_prefix("missing field `")
+                    .and_then(|rest| rest.split('`').next());
+                let field = match (path.as_str(), missing) {
+                    (".", Some(name)) => name.to_owned(),
+                    (parent, Some(name)) => format!("{parent}.{name}"),
+                    (".", None) => "body".to_owned(),
+                    (p, None) => p.to_owned(),
+                };
+                Err(AppError::invalid(
                     field.clone(),
-                    format!("`{field}`: {NUL_DETAIL}"),
-                )),
-            },
-            Err(e) => {
-                let path = e.path().to_string();
-                let inner = e.into_inner();
-                if inner.is_syntax() || inner.is_eof() {
-                    Err(AppError::Malformed {
-                        detail: inner.to_string(),
-                    })
-                } else {
-                    // A missing field is reported at its parent: name the field itself.
-                    let message = inner.to_string();
-                    let missing = message
-                        .strip_prefix("missing field `")
-                        .and_then(|rest| rest.split('`').next());
-                    let field = match (path.as_str(), missing) {
-                        (".", Some(name)) => name.to_owned(),
-                        (parent, Some(name)) => format!("{parent}.{name}"),
-                        (".", None) => "body".to_owned(),
-                        (p, None) => p.to_owned(),
-                    };
-                    Err(AppError::invalid(
-                        field.clone(),
-                        format!("`{field}`: {inner}"),
-                    ))
-                }
+                    format!("`{field}`: {inner}"),
+                ))
             }
         }
     }
@@ -123,7 +133,13 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ValidQuery<T> 
     type Rejection = AppError;
 
     async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
-        let query = parts.uri.query().unwrap_or("");
+        Self::parse(parts.uri.query().unwrap_or(""))
+    }
+}
+
+impl<T: DeserializeOwned> ValidQuery<T> {
+    /// The parameters of a query string (without its `?`).
+    pub fn parse(query: &str) -> Result<Self, AppError> {
         if let Some((name, _)) = form_urlencoded::parse(query.as_bytes())
             .find(|(name, value)| name.contains('\0') || value.contains('\0'))
         {

@@ -33,8 +33,8 @@ pub struct Problem {
 pub enum AppError {
     #[error(transparent)]
     Service(#[from] ServiceError),
-    #[error("request body must be application/json")]
-    UnsupportedMediaType,
+    #[error("request body must be {accepted}")]
+    UnsupportedMediaType { accepted: &'static str },
     #[error("request body is larger than {limit} bytes")]
     TooLarge { limit: usize },
     #[error("malformed JSON: {detail}")]
@@ -62,7 +62,7 @@ impl AppError {
     fn status(&self) -> StatusCode {
         let service = match self {
             AppError::Service(e) => e.untagged(),
-            AppError::UnsupportedMediaType => return StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            AppError::UnsupportedMediaType { .. } => return StatusCode::UNSUPPORTED_MEDIA_TYPE,
             AppError::TooLarge { .. } => return StatusCode::PAYLOAD_TOO_LARGE,
             AppError::Malformed { .. } => return StatusCode::BAD_REQUEST,
             AppError::Unauthenticated { .. } => return StatusCode::UNAUTHORIZED,
@@ -86,7 +86,7 @@ impl AppError {
     fn kind(&self) -> &'static str {
         let service = match self {
             AppError::Service(e) => e.untagged(),
-            AppError::UnsupportedMediaType => return "unsupported-media-type",
+            AppError::UnsupportedMediaType { .. } => return "unsupported-media-type",
             AppError::TooLarge { .. } => return "body-too-large",
             AppError::Malformed { .. } => return "malformed-json",
             AppError::Unauthenticated { .. } => return "unauthenticated",

@@ -11,6 +11,7 @@ mod buildings;
 mod error;
 mod evaluations;
 mod flex;
+mod history;
 mod measurements;
 mod metrics;
 mod offer_views;
@@ -30,6 +31,7 @@ pub use buildings::{BuildingSettings, NewBuilding};
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, JobSpec, NewEvaluation};
 pub use flex::Answered;
+pub use history::{HistoryUpload, HistoryView, HistoryWritten, MAX_READ_DAYS};
 pub use measurements::NewMeasurement;
 pub use offer_views::{OfferView, option_label};
 pub use orders::{NewOrder, Ordered};
@@ -69,6 +71,10 @@ pub struct ServiceSettings {
     pub max_evaluation_size: usize,
     /// The most evaluation jobs one account may have queued or running at once.
     pub max_jobs_per_account: usize,
+    /// Days a building's meter intervals and state samples are kept (`None`: for ever). Three
+    /// years by default: a heating season to calibrate on, a year to compare it with, and the
+    /// time a settlement may be disputed.
+    pub history_retention_days: Option<u32>,
     /// What "now" is for expiry and freshness checks.
     pub clock: Clock,
 }
@@ -86,6 +92,7 @@ impl Default for ServiceSettings {
             max_buildings_per_point: 1000,
             max_evaluation_size: 10_000 * 91 * 2,
             max_jobs_per_account: 4,
+            history_retention_days: Some(3 * 365 + 1),
             clock: Clock::system(),
         }
     }

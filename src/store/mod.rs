@@ -1,5 +1,6 @@
-//! The store: the records heatflex keeps and its work items, behind four small traits
-//! ([`Records`], [`EvaluationJobs`], [`UftpLog`], [`Accounts`]; [`Database`] is all four) that
+//! The store: the records heatflex keeps and its work items, behind five small traits
+//! ([`Records`], [`EvaluationJobs`], [`UftpLog`], [`Accounts`], [`History`]; [`Database`] is all
+//! five) that
 //! [`Store`] implements on SQLite (one file, the embedded default) and on PostgreSQL (the shared
 //! database of several replicas). Callers hand in and get back domain types; rows and JSON
 //! columns stay in here. Every business record is read and written under its [`Owner`]: another
@@ -30,6 +31,7 @@ use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 pub use location::{Backend, DatabaseUrl};
 
 mod accounts;
+mod history;
 mod jobs;
 mod location;
 mod records;
@@ -352,10 +354,54 @@ pub trait Accounts: Send + Sync {
     async fn link_key(&self) -> StoreResult<LinkKey>;
 }
 
-/// Everything a running service keeps.
-pub trait Database: Records + EvaluationJobs + UftpLog + Accounts {}
+/// What upserting an upload of meter intervals gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IntervalsUpserted {
+    Done {
+        new: usize,
+        replaced: usize,
+    },
+    /// Nothing written: a stored interval of another length overlaps the upload (its energy would
+    /// be counted twice).
+    OtherInterval {
+        start: chrono::DateTime<chrono::Utc>,
+        interval_s: i64,
+    },
+}
 
-impl<T: Records + EvaluationJobs + UftpLog + Accounts> Database for T {}
+/// Each building's history: meter intervals and state samples, under its owner.
+#[async_trait::async_trait]
+pub trait History: Send + Sync {
+    /// Stores an upload in one transaction, a row with a stored start replacing it.
+    async fn upsert_intervals(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        batch: &crate::domain::history::MeterBatch,
+    ) -> StoreResult<IntervalsUpserted>;
+    /// The intervals starting in `[from, to)`, in order.
+    async fn intervals(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        range: (chrono::DateTime<chrono::Utc>, chrono::DateTime<chrono::Utc>),
+    ) -> StoreResult<Vec<crate::domain::history::StoredInterval>>;
+    /// The state samples taken in `[from, to)`, in order, at most `limit`.
+    async fn measurements(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        range: (chrono::DateTime<chrono::Utc>, chrono::DateTime<chrono::Utc>),
+        limit: i64,
+    ) -> StoreResult<Vec<Measurement>>;
+    /// Removes intervals and samples older than `before` (the retention setting); how many.
+    async fn prune_history(&self, before: chrono::DateTime<chrono::Utc>) -> StoreResult<u64>;
+}
+
+/// Everything a running service keeps.
+pub trait Database: Records + EvaluationJobs + UftpLog + Accounts + History {}
+
+impl<T: Records + EvaluationJobs + UftpLog + Accounts + History> Database for T {}
 
 fn now() -> String {
     timestamp(chrono::Utc::now())

@@ -472,21 +472,9 @@ impl Records for Store {
         .bind(super::timestamp(before))
         .fetch_optional(&self.pool)
         .await?;
-        row.map(|r| {
-            let at: String = r.try_get("measured_at")?;
-            Ok(Measurement {
-                id: r.try_get("id")?,
-                building_id: r.try_get("building_id")?,
-                measured_at: chrono::DateTime::parse_from_rfc3339(&at)
-                    .map_err(|e| sqlx::Error::Decode(e.into()))?
-                    .with_timezone(&chrono::Utc),
-                indoor_c: r.try_get("indoor_c")?,
-                tank_c: r.try_get("tank_c")?,
-                power_w: r.try_get("power_w")?,
-                created_at: r.try_get("created_at")?,
-            })
-        })
-        .transpose()
+        row.as_ref()
+            .map(super::history::measurement_of_row)
+            .transpose()
     }
 
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool> {
