@@ -300,7 +300,11 @@ async fn a_bad_upload_names_its_row_and_column_and_stores_nothing() {
     )
     .await;
     assert_eq!(p["field"], "rows");
-    let huge = format!("time,electricity_kwh\n{}", "x".repeat(17 * 1024 * 1024));
+    // Just past the limit: the server reads up to it, so the answer arrives before the rest.
+    let huge = format!(
+        "time,electricity_kwh\n{}",
+        "x".repeat(16 * 1024 * 1024 + 1024)
+    );
     problem(
         upload_csv(&app, &id, huge).await,
         StatusCode::PAYLOAD_TOO_LARGE,

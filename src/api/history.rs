@@ -50,8 +50,10 @@ pub struct HistoryRow {
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct HistoryUploadBody {
-    /// The intervals' length (`PT1M`..`PT60M`, `PT1H`); default: the smallest step between rows.
+    /// The intervals' length (`PT1M`..`PT60M`, `PT1H`); default: the most common step between
+    /// rows.
     #[serde(default)]
+    #[schema(pattern = r"^PT([1-9]|[1-5][0-9]|60)M$|^PT1H$")]
     pub interval: Option<String>,
     /// 1 to 100,000 intervals, uniform, in order.
     pub rows: Vec<HistoryRow>,
@@ -78,7 +80,9 @@ pub struct HistoryUploaded {
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct UploadQuery {
-    /// The intervals' length (`PT1M`..`PT60M`, `PT1H`); default: the smallest step between rows.
+    /// The intervals' length (`PT1M`..`PT60M`, `PT1H`); default: the most common step between
+    /// rows.
+    #[param(pattern = r"^PT([1-9]|[1-5][0-9]|60)M$|^PT1H$")]
     pub interval: Option<String>,
 }
 
@@ -100,6 +104,19 @@ fn interval_of(text: Option<&str>) -> Result<Option<i64>, AppError> {
     .transpose()
 }
 
+/// Whether reading a body failed at its length limit (`http_body_util::LengthLimitError`,
+/// somewhere in the error's chain).
+fn is_length_limit(e: &axum::Error) -> bool {
+    let mut source: Option<&dyn std::error::Error> = Some(e);
+    while let Some(s) = source {
+        if s.to_string() == "length limit exceeded" {
+            return true;
+        }
+        source = s.source();
+    }
+    false
+}
+
 impl<S: Send + Sync> FromRequest<S> for UploadBody {
     type Rejection = AppError;
 
@@ -111,11 +128,20 @@ impl<S: Send + Sync> FromRequest<S> for UploadBody {
             });
         }
         let query = req.uri().query().unwrap_or("").to_owned();
-        let bytes = axum::body::to_bytes(req.into_body(), HISTORY_BODY_LIMIT_BYTES)
-            .await
-            .map_err(|_| AppError::TooLarge {
-                limit: HISTORY_BODY_LIMIT_BYTES,
-            })?;
+        let too_large = AppError::TooLarge {
+            limit: HISTORY_BODY_LIMIT_BYTES,
+        };
+        let bytes = match axum::body::to_bytes(req.into_body(), HISTORY_BODY_LIMIT_BYTES).await {
+            Ok(bytes) => bytes,
+            // A body past the limit (read up to it, so the client gets the answer instead of a
+            // reset connection); anything else is a body that could not be read.
+            Err(e) if is_length_limit(&e) => return Err(too_large),
+            Err(e) => {
+                return Err(AppError::Malformed {
+                    detail: format!("the body could not be read: {e}"),
+                });
+            }
+        };
         let ValidQuery(q) = ValidQuery::<UploadQuery>::parse(&query)?;
         if csv {
             let rows =
@@ -205,6 +231,7 @@ pub struct HistoryQuery {
     #[param(value_type = String, format = DateTime)]
     pub to: DateTime<Utc>,
     /// `PT15M`, `PT1H` or `P1D` (local days of the building's time zone); default: as stored.
+    #[param(pattern = r"^(PT15M|PT1H|P1D)$")]
     pub resolution: Option<String>,
 }
 
