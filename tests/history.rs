@@ -153,16 +153,26 @@ async fn uploads_are_upserted_and_read_back_as_stored_and_aggregated() {
     let got = days[1]["electricity_kwh"].as_f64().unwrap();
     assert!((got - day_two).abs() < 1e-9, "{got} against {day_two}");
 
-    // State samples of the range come with the intervals.
-    let r = app
-        .post(
-            &format!("/v1/buildings/{id}/measurements"),
-            &json!({"measured_at": "2023-12-02T06:00:00Z", "indoor_c": 20.5, "tank_c": 41.0}),
-        )
-        .await;
+    // State samples of the range come with the intervals; the same instant again (a retry, a
+    // correction) replaces its sample, keeping its id.
+    let samples_path = format!("/v1/buildings/{id}/measurements");
+    let app_ref = &app;
+    let sample = |tank_c: f64| {
+        let body =
+            json!({"measured_at": "2023-12-02T06:00:00Z", "indoor_c": 20.5, "tank_c": tank_c});
+        let path = samples_path.clone();
+        async move { app_ref.post(&path, &body).await }
+    };
+    let r = sample(41.0).await;
     assert_eq!(r.status(), StatusCode::CREATED);
+    let first: Value = r.json().await.unwrap();
+    let r = sample(41.5).await;
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(r.json::<Value>().await.unwrap()["id"], first["id"]);
     let with_sample: Value = history(&app, &id, range).await.json().await.unwrap();
-    assert_eq!(with_sample["samples"][0]["tank_c"], 41.0);
+    let samples = with_sample["samples"].as_array().unwrap();
+    assert_eq!(samples.len(), 1);
+    assert_eq!(samples[0]["tank_c"], 41.5);
 
     // Hourly rows cannot be read at PT15M; a later upload of hours over stored quarters is refused.
     let hourly = "time,electricity_kwh\n2023-12-05T00:00:00Z,1.0\n2023-12-05T01:00:00Z,1.1\n";

@@ -309,7 +309,7 @@ async fn the_outbox_is_held_per_peer_and_leaves_in_order() {
 
 /// Measurements with and without the heat pump's power, in turns, the first one without: each
 /// is stored with what it had (on PostgreSQL a NULL bound first once fixed the statement's
-/// parameter type and refused every later power, see `insert_measurement`).
+/// parameter type and refused every later power, see `upsert_measurement`).
 #[tokio::test]
 async fn measurements_with_and_without_a_power_are_stored_in_any_order() {
     let dir = tempfile::tempdir().unwrap();
@@ -342,8 +342,43 @@ async fn measurements_with_and_without_a_power_are_stored_in_any_order() {
             now.to_rfc3339(),
         )
         .unwrap();
-        store.insert_measurement(&owner, &m).await.unwrap();
+        assert_eq!(
+            store.upsert_measurement(&owner, &m).await.unwrap(),
+            (format!("m-{i}"), true)
+        );
     }
+    // The first instant again, with a power: it replaces the sample and keeps its id.
+    let again = Measurement::new(
+        "m-again".into(),
+        building.clone(),
+        Reading {
+            measured_at: start,
+            indoor_c: 21.0,
+            tank_c: 39.0,
+            power_w: Some(800.0),
+        },
+        now,
+        now.to_rfc3339(),
+    )
+    .unwrap();
+    assert_eq!(
+        store.upsert_measurement(&owner, &again).await.unwrap(),
+        ("m-0".to_owned(), false)
+    );
+    let first = store
+        .latest_measurement(&owner, &building, start + chrono::Duration::seconds(30))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        (first.id.as_str(), first.power_w, first.tank_c),
+        ("m-0", Some(800.0), 39.0)
+    );
+    let replaced = Measurement {
+        power_w: None,
+        ..again
+    };
+    assert!(!store.upsert_measurement(&owner, &replaced).await.unwrap().1);
     for (i, power_w) in powers.iter().enumerate() {
         let before = start + chrono::Duration::minutes(i as i64) + chrono::Duration::seconds(30);
         let latest = store

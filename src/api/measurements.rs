@@ -3,7 +3,6 @@
 
 use axum::Json;
 use axum::extract::{Path, State};
-use axum::http::StatusCode;
 use axum::response::IntoResponse;
 use chrono::{DateTime, Utc};
 use serde::{Deserialize, Serialize};
@@ -60,10 +59,11 @@ impl From<Measurement> for StoredMeasurement {
     }
 }
 
-/// Record a measurement of the house.
+/// Record a measurement (a state sample) of the house: 201; one of the same `measured_at` is
+/// replaced (a retry or a correction), keeping its id: 200.
 #[utoipa::path(post, path = "/v1/buildings/{id}/measurements", tag = "buildings", params(("id" = String, Path)),
     request_body = NewMeasurement,
-    responses((status = 201, body = StoredMeasurement), (status = 404, body = Problem, content_type = "application/problem+json"),
+    responses((status = 201, body = StoredMeasurement), (status = 200, body = StoredMeasurement), (status = 404, body = Problem, content_type = "application/problem+json"),
               (status = 422, body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(building = %id))]
 pub async fn create_measurement(
@@ -72,7 +72,7 @@ pub async fn create_measurement(
     Path(id): Path<String>,
     ValidJson(body): ValidJson<NewMeasurement>,
 ) -> Result<impl IntoResponse, AppError> {
-    let m = state
+    let (m, new) = state
         .services
         .record_measurement(
             &owner,
@@ -85,5 +85,5 @@ pub async fn create_measurement(
             },
         )
         .await?;
-    Ok((StatusCode::CREATED, Json(StoredMeasurement::from(m))))
+    Ok((super::upserted(new), Json(StoredMeasurement::from(m))))
 }

@@ -7,13 +7,14 @@ use crate::domain::records::Building;
 use crate::domain::{IspDay, Owner};
 
 impl Services {
-    /// Records a measurement of one of the owner's buildings.
+    /// Records a measurement (a state sample) of one of the owner's buildings; one of the same
+    /// instant is replaced, keeping its id. The sample as stored, and whether it is new.
     pub async fn record_measurement(
         &self,
         owner: &Owner,
         building_id: &str,
         body: NewMeasurement,
-    ) -> ServiceResult<Measurement> {
+    ) -> ServiceResult<(Measurement, bool)> {
         let building = self.building(owner, building_id, None).await?;
         let m = Measurement::new(
             new_id(),
@@ -23,8 +24,8 @@ impl Services {
             now_text(),
         )
         .map_err(|e| ServiceError::invalid(e.field, e.detail))?;
-        self.db.insert_measurement(owner, &m).await?;
-        Ok(m)
+        let (id, new) = self.db.upsert_measurement(owner, &m).await?;
+        Ok((Measurement { id, ..m }, new))
     }
 
     /// The measurement the building's twin of `day` starts from (the latest before the day, if not

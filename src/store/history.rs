@@ -25,7 +25,7 @@ fn parse_time(text: &str) -> StoreResult<DateTime<Utc>> {
 }
 
 /// An optional value bound as text and cast in SQL: sqlx's Any driver sends a NULL `f64` as a
-/// float4 parameter, which PostgreSQL then caches for the statement (see `insert_measurement`);
+/// float4 parameter, which PostgreSQL then caches for the statement (see `upsert_measurement`);
 /// a NULL text has no such trouble, and a float's shortest text reads back as the same float.
 fn optional(v: Option<f64>) -> Option<String> {
     v.map(|v| v.to_string())

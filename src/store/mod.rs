@@ -149,7 +149,13 @@ pub trait Records: Send + Sync {
     /// Stores an order unless its offer already has one (an offer is ordered once).
     async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<OrderInserted>;
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
-    async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()>;
+    /// Stores a state sample; one of the same building and instant is replaced instead. The id
+    /// kept, and whether the sample is new.
+    async fn upsert_measurement(
+        &self,
+        owner: &Owner,
+        m: &Measurement,
+    ) -> StoreResult<(String, bool)>;
     /// The owner's latest measurement of a building taken before `before`.
     async fn latest_measurement(
         &self,

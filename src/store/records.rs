@@ -431,30 +431,77 @@ impl Records for Store {
         Ok(OrderInserted::Taken(Box::new(taken)))
     }
 
-    async fn insert_measurement(&self, owner: &Owner, m: &Measurement) -> StoreResult<()> {
+    async fn upsert_measurement(
+        &self,
+        owner: &Owner,
+        m: &Measurement,
+    ) -> StoreResult<(String, bool)> {
         // A missing power is the literal NULL, in a statement text of its own, never a bound
         // NULL: sqlx 0.8.6's Any driver sends a NULL f64 as a float4 parameter (its NULL
         // mapping of `Real` and `Double` is swapped, transact-rs/sqlx#4284), PostgreSQL prepares
         // and caches the statement with that type, and the next measurement with a power on the
         // same connection is refused ("incorrect binary data format in bind parameter").
-        let power = if m.power_w.is_some() { "$8" } else { "NULL" };
-        let sql = format!(
-            "INSERT INTO measurements (id, owner, building_id, measured_at, indoor_c, tank_c, created_at, power_w)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, {power})"
-        );
-        let mut query = sqlx::query(&sql)
-            .bind(&m.id)
-            .bind(owner.as_str())
-            .bind(&m.building_id)
-            .bind(super::timestamp(m.measured_at))
-            .bind(m.indoor_c)
-            .bind(m.tank_c)
-            .bind(&m.created_at);
-        if let Some(power_w) = m.power_w {
-            query = query.bind(power_w);
-        }
-        query.execute(&self.pool).await?;
-        Ok(())
+        let power = |n: usize| {
+            if m.power_w.is_some() {
+                format!("${n}")
+            } else {
+                "NULL".to_owned()
+            }
+        };
+        // Samples of one building take turns, so the one read is the one replaced.
+        let mut tx = self
+            .exclusive_tx(&format!("samples:{}", m.building_id))
+            .await?;
+        let at = super::timestamp(m.measured_at);
+        let stored: Option<String> = sqlx::query_scalar(
+            "SELECT id FROM measurements WHERE owner = $1 AND building_id = $2 AND measured_at = $3",
+        )
+        .bind(owner.as_str())
+        .bind(&m.building_id)
+        .bind(&at)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let kept = match stored {
+            Some(id) => {
+                let sql = format!(
+                    "UPDATE measurements SET indoor_c = $1, tank_c = $2, created_at = $3, power_w = {}
+                     WHERE id = $4",
+                    power(5)
+                );
+                let mut query = sqlx::query(&sql)
+                    .bind(m.indoor_c)
+                    .bind(m.tank_c)
+                    .bind(&m.created_at)
+                    .bind(&id);
+                if let Some(power_w) = m.power_w {
+                    query = query.bind(power_w);
+                }
+                query.execute(&mut *tx).await?;
+                (id, false)
+            }
+            None => {
+                let sql = format!(
+                    "INSERT INTO measurements (id, owner, building_id, measured_at, indoor_c, tank_c, created_at, power_w)
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, {})",
+                    power(8)
+                );
+                let mut query = sqlx::query(&sql)
+                    .bind(&m.id)
+                    .bind(owner.as_str())
+                    .bind(&m.building_id)
+                    .bind(&at)
+                    .bind(m.indoor_c)
+                    .bind(m.tank_c)
+                    .bind(&m.created_at);
+                if let Some(power_w) = m.power_w {
+                    query = query.bind(power_w);
+                }
+                query.execute(&mut *tx).await?;
+                (m.id.clone(), true)
+            }
+        };
+        tx.commit().await?;
+        Ok(kept)
     }
 
     async fn latest_measurement(
