@@ -72,6 +72,13 @@ async fn history(app: &TestApp, id: &str, query: &str) -> reqwest::Response {
         .await
 }
 
+/// A read that succeeds, its body.
+async fn read(app: &TestApp, id: &str, query: &str) -> Value {
+    let r = history(app, id, query).await;
+    assert_eq!(r.status(), StatusCode::OK);
+    r.json().await.unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn uploads_are_upserted_and_read_back_as_stored_and_aggregated() {
     let dir = tempfile::tempdir().unwrap();
@@ -111,7 +118,7 @@ async fn uploads_are_upserted_and_read_back_as_stored_and_aggregated() {
 
     // As stored: the corrected rows, blanks as null.
     let range = "from=2023-11-30T23:00:00Z&to=2023-12-03T23:00:00Z";
-    let stored: Value = history(&app, &id, range).await.json().await.unwrap();
+    let stored = read(&app, &id, range).await;
     let intervals = stored["intervals"].as_array().unwrap();
     assert_eq!(intervals.len(), 193);
     assert_eq!(intervals[0]["electricity_kwh"], 0.5);
@@ -122,11 +129,7 @@ async fn uploads_are_upserted_and_read_back_as_stored_and_aggregated() {
     assert_eq!(intervals[6]["duration_s"], 900);
 
     // Hours: energy summed; heat only where every quarter has it; temperature means.
-    let hours: Value = history(&app, &id, &format!("{range}&resolution=PT1H"))
-        .await
-        .json()
-        .await
-        .unwrap();
+    let hours = read(&app, &id, &format!("{range}&resolution=PT1H")).await;
     let hours = hours["intervals"].as_array().unwrap();
     assert_eq!(hours.len(), 49);
     assert_eq!(hours[0]["electricity_kwh"], 2.0);
@@ -140,11 +143,7 @@ async fn uploads_are_upserted_and_read_back_as_stored_and_aggregated() {
     assert_eq!(hours[48]["coverage"], 0.25);
 
     // Local days of the building's zone (Europe/Stockholm): midnight is 23:00 UTC.
-    let days: Value = history(&app, &id, &format!("{range}&resolution=P1D"))
-        .await
-        .json()
-        .await
-        .unwrap();
+    let days = read(&app, &id, &format!("{range}&resolution=P1D")).await;
     let days = days["intervals"].as_array().unwrap();
     assert_eq!(days.len(), 3);
     assert_eq!(days[0]["time"], "2023-11-30T23:00:00Z");
@@ -169,7 +168,7 @@ async fn uploads_are_upserted_and_read_back_as_stored_and_aggregated() {
     let r = sample(41.5).await;
     assert_eq!(r.status(), StatusCode::OK);
     assert_eq!(r.json::<Value>().await.unwrap()["id"], first["id"]);
-    let with_sample: Value = history(&app, &id, range).await.json().await.unwrap();
+    let with_sample = read(&app, &id, range).await;
     let samples = with_sample["samples"].as_array().unwrap();
     assert_eq!(samples.len(), 1);
     assert_eq!(samples[0]["tank_c"], 41.5);

@@ -142,49 +142,57 @@ impl<S: Send + Sync> FromRequest<S> for UploadBody {
                 });
             }
         };
-        let ValidQuery(q) = ValidQuery::<UploadQuery>::parse(&query)?;
-        if csv {
-            let rows =
-                read_csv(&bytes).map_err(|e| AppError::invalid(e.field(), e.detail.clone()))?;
-            return Ok(Self(HistoryUpload {
-                rows,
-                interval_s: interval_of(q.interval.as_deref())?,
-            }));
-        }
-        let body: HistoryUploadBody = parse_json(&bytes)?;
-        let rows = body
-            .rows
-            .into_iter()
-            .map(|r| RawRow {
-                time: r.time,
-                cells: [
-                    r.electricity_kwh,
-                    r.indoor_c,
-                    r.outdoor_c,
-                    r.tank_c,
-                    r.supply_c,
-                    r.heat_kwh,
-                ]
-                .map(|v| v.map(Cell::Number)),
-            })
-            .collect();
-        if let (Some(a), Some(b)) = (&body.interval, &q.interval)
-            && a != b
-        {
-            return Err(AppError::invalid(
-                "interval",
-                format!(
-                    "the query says `{}` and the body `{}`: give one",
-                    b.escape_debug(),
-                    a.escape_debug()
-                ),
-            ));
-        }
-        Ok(Self(HistoryUpload {
-            rows,
-            interval_s: interval_of(body.interval.or(q.interval).as_deref())?,
-        }))
+        // Up to 16 MiB of CSV or JSON to parse: CPU work, off the async runtime.
+        tokio::task::spawn_blocking(move || parse_upload(&bytes, csv, &query))
+            .await
+            .map_err(AppError::internal)?
+            .map(Self)
     }
+}
+
+/// The rows and interval of an upload's body (`csv`: `text/csv`, else JSON) and query.
+fn parse_upload(bytes: &[u8], csv: bool, query: &str) -> Result<HistoryUpload, AppError> {
+    let ValidQuery(q) = ValidQuery::<UploadQuery>::parse(query)?;
+    if csv {
+        let rows = read_csv(bytes).map_err(|e| AppError::invalid(e.field(), e.detail.clone()))?;
+        return Ok(HistoryUpload {
+            rows,
+            interval_s: interval_of(q.interval.as_deref())?,
+        });
+    }
+    let body: HistoryUploadBody = parse_json(bytes)?;
+    let rows = body
+        .rows
+        .into_iter()
+        .map(|r| RawRow {
+            time: r.time,
+            cells: [
+                r.electricity_kwh,
+                r.indoor_c,
+                r.outdoor_c,
+                r.tank_c,
+                r.supply_c,
+                r.heat_kwh,
+            ]
+            .map(|v| v.map(Cell::Number)),
+        })
+        .collect();
+    if let (Some(a), Some(b)) = (&body.interval, &q.interval)
+        && a != b
+    {
+        return Err(AppError::invalid(
+            "interval",
+            format!(
+                "the query says `{}` and the body `{}`: give one",
+                b.escape_debug(),
+                a.escape_debug()
+            ),
+        ));
+    }
+    Ok(HistoryUpload {
+        rows,
+        interval_s: interval_of(body.interval.or(q.interval).as_deref())?,
+    })
 }
 
 /// Upload meter intervals: `text/csv` with a header row (`time`, `electricity_kwh`, and any of
@@ -257,16 +265,17 @@ pub struct HistoryInterval {
 
 impl From<Aggregate> for HistoryInterval {
     fn from(a: Aggregate) -> Self {
+        let v = a.values;
         Self {
-            time: a.start,
+            time: v.start,
             duration_s: a.duration_s,
             coverage: a.coverage,
-            electricity_kwh: a.electricity_kwh,
-            indoor_c: a.indoor_c,
-            outdoor_c: a.outdoor_c,
-            tank_c: a.tank_c,
-            supply_c: a.supply_c,
-            heat_kwh: a.heat_kwh,
+            electricity_kwh: v.electricity_kwh,
+            indoor_c: v.indoor_c,
+            outdoor_c: v.outdoor_c,
+            tank_c: v.tank_c,
+            supply_c: v.supply_c,
+            heat_kwh: v.heat_kwh,
         }
     }
 }

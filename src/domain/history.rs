@@ -91,8 +91,8 @@ pub struct MeterBatch {
     rows: Vec<MeterInterval>,
 }
 
-/// What is wrong with an upload: the row (0-based, in the order sent) and column at fault, or the
-/// upload as a whole (`row: None`).
+/// What is wrong with an upload: the row (0-based, in the order sent) and column at fault (empty:
+/// the whole row), or the upload as a whole (`row: None`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{detail}")]
 pub struct HistoryError {
@@ -118,11 +118,13 @@ impl HistoryError {
         }
     }
 
-    /// The request field at fault: `rows[i].column`, or the column alone.
+    /// The request field at fault: `rows[i].column`, `rows[i]` (the whole row), or the column
+    /// alone.
     pub fn field(&self) -> String {
-        match self.row {
-            Some(i) => format!("rows[{i}].{}", self.column),
-            None => self.column.to_owned(),
+        match (self.row, self.column) {
+            (Some(i), "") => format!("rows[{i}]"),
+            (Some(i), column) => format!("rows[{i}].{column}"),
+            (None, column) => column.to_owned(),
         }
     }
 }
@@ -245,24 +247,19 @@ impl MeterBatch {
                 ),
             ));
         }
-        let first = starts[0];
+        // On the grid, every step is a whole number of intervals: a gap, or mixed intervals
+        // where it is not.
         for (i, start) in starts.iter().enumerate() {
             if start.timestamp() % interval_s != 0 {
                 return Err(HistoryError::at(
                     i,
                     "time",
                     format!(
-                        "{} is not on the {}-min grid (intervals start at whole multiples of it)",
+                        "{} is not on the {}-min grid (intervals start at whole multiples of it; \
+                         mixed intervals?)",
                         start.to_rfc3339(),
                         interval_s / 60
                     ),
-                ));
-            }
-            if (*start - first).num_seconds() % interval_s != 0 {
-                return Err(HistoryError::at(
-                    i,
-                    "time",
-                    format!("mixed intervals: {} min and others", interval_s / 60),
                 ));
             }
         }
@@ -373,9 +370,10 @@ pub fn read_csv(bytes: &[u8]) -> Result<Vec<RawRow>, HistoryError> {
     }
     let mut rows = Vec::new();
     for (i, record) in reader.records().enumerate() {
-        let record = record.map_err(|e| {
-            let column = "time";
-            HistoryError::at(i, column, format!("unreadable CSV row ({e})"))
+        let record = record.map_err(|e| HistoryError {
+            row: Some(i),
+            column: "",
+            detail: format!("row {}: unreadable CSV row ({e})", i + 1),
         })?;
         if rows.len() == MAX_ROWS {
             return Err(HistoryError::whole(
@@ -396,21 +394,16 @@ pub fn read_csv(bytes: &[u8]) -> Result<Vec<RawRow>, HistoryError> {
     Ok(rows)
 }
 
-/// What an aggregated interval holds: sums of energy, means of temperatures weighted by the
-/// stored intervals they cover, and the share of the bucket that stored intervals cover.
+/// An interval read back: as stored, or a bucket of stored intervals with the sums of energy,
+/// the means of temperatures weighted by the intervals that have them, and the share of the bucket
+/// that stored intervals cover. A bucket's `heat_kwh` is there only when every stored interval in
+/// it has a heat reading (a sum over part of the bucket would read as too little heat).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Aggregate {
-    pub start: DateTime<Utc>,
+    /// Its start and values.
+    pub values: MeterInterval,
     pub duration_s: i64,
     pub coverage: f64,
-    pub electricity_kwh: f64,
-    pub indoor_c: Option<f64>,
-    pub outdoor_c: Option<f64>,
-    pub tank_c: Option<f64>,
-    pub supply_c: Option<f64>,
-    /// The heat in the bucket when every stored interval in it has a heat reading, else `None`
-    /// (a sum over part of the bucket would read as too little heat).
-    pub heat_kwh: Option<f64>,
 }
 
 /// The resolutions history is read at, besides as stored.
@@ -440,17 +433,24 @@ impl Resolution {
         }
     }
 
+    /// The length of its buckets, when fixed (s); a local day's varies.
+    fn fixed_s(self) -> Option<i64> {
+        match self {
+            Self::QuarterHour => Some(900),
+            Self::Hour => Some(3600),
+            Self::Day => None,
+        }
+    }
+
     /// The bucket `t` falls in: its start and end.
     fn bucket(self, t: DateTime<Utc>, tz: chrono_tz::Tz) -> (DateTime<Utc>, DateTime<Utc>) {
-        let fixed = |s: i64| {
-            let start = t.timestamp().div_euclid(s) * s;
-            let at = |x| Utc.timestamp_opt(x, 0).single().expect("in range");
-            (at(start), at(start + s))
-        };
-        match self {
-            Self::QuarterHour => fixed(900),
-            Self::Hour => fixed(3600),
-            Self::Day => {
+        match self.fixed_s() {
+            Some(s) => {
+                let start = t.timestamp().div_euclid(s) * s;
+                let at = |x| Utc.timestamp_opt(x, 0).single().expect("in range");
+                (at(start), at(start + s))
+            }
+            None => {
                 let day = t.with_timezone(&tz).date_naive();
                 // The day's first instant: midnight, or the hour after it where a clock
                 // change skips midnight (a few zones do).
@@ -467,14 +467,37 @@ impl Resolution {
     }
 }
 
-/// Weighted means and sums of the stored intervals per bucket of `resolution`, in order. A
-/// stored interval longer than the bucket (hourly rows read at PT15M) cannot be split and is
-/// refused by the caller before this is called.
+/// The stored intervals as they are (`resolution: None`), or their weighted means and sums per
+/// bucket of `resolution`, in order. A stored interval longer than the bucket (hourly rows read at
+/// PT15M) cannot be split: refused, naming `resolution`.
 pub fn aggregate(
     stored: &[StoredInterval],
-    resolution: Resolution,
+    resolution: Option<Resolution>,
     tz: chrono_tz::Tz,
-) -> Vec<Aggregate> {
+) -> Result<Vec<Aggregate>, HistoryError> {
+    let Some(resolution) = resolution else {
+        return Ok(stored
+            .iter()
+            .map(|s| Aggregate {
+                values: s.row,
+                duration_s: s.interval_s,
+                coverage: 1.0,
+            })
+            .collect());
+    };
+    if let Some(bucket_s) = resolution.fixed_s()
+        && let Some(long) = stored.iter().find(|s| s.interval_s > bucket_s)
+    {
+        return Err(HistoryError::whole(
+            "resolution",
+            format!(
+                "intervals of {} min are stored from {} on: they cannot be split into {}",
+                long.interval_s / 60,
+                long.row.start.to_rfc3339(),
+                resolution.as_str()
+            ),
+        ));
+    }
     #[derive(Default)]
     struct Acc {
         end: Option<DateTime<Utc>>,
@@ -483,7 +506,6 @@ pub fn aggregate(
         means: [(f64, f64); 4],
         heat: f64,
         heat_complete: bool,
-        rows: usize,
     }
     let mut buckets: BTreeMap<DateTime<Utc>, Acc> = BTreeMap::new();
     for s in stored {
@@ -514,9 +536,8 @@ pub fn aggregate(
             Some(h) => acc.heat += h,
             None => acc.heat_complete = false,
         }
-        acc.rows += 1;
     }
-    buckets
+    Ok(buckets
         .into_iter()
         .map(|(start, acc)| {
             let duration_s = (acc.end.expect("set") - start).num_seconds();
@@ -525,18 +546,21 @@ pub fn aggregate(
                 (weight > 0.0).then(|| sum / weight)
             };
             Aggregate {
-                start,
+                values: MeterInterval {
+                    start,
+                    electricity_kwh: acc.electricity,
+                    indoor_c: mean(0),
+                    outdoor_c: mean(1),
+                    tank_c: mean(2),
+                    supply_c: mean(3),
+                    // Every bucket holds a stored interval.
+                    heat_kwh: acc.heat_complete.then_some(acc.heat),
+                },
                 duration_s,
                 coverage: acc.covered_s as f64 / duration_s as f64,
-                electricity_kwh: acc.electricity,
-                indoor_c: mean(0),
-                outdoor_c: mean(1),
-                tank_c: mean(2),
-                supply_c: mean(3),
-                heat_kwh: (acc.heat_complete && acc.rows > 0).then_some(acc.heat),
             }
         })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]
@@ -658,16 +682,17 @@ mod tests {
             },
         })
         .collect();
-        let hours = aggregate(&stored, Resolution::Hour, chrono_tz::Europe::Stockholm);
+        let tz = chrono_tz::Europe::Stockholm;
+        let hours = aggregate(&stored, Some(Resolution::Hour), tz).unwrap();
         assert_eq!(hours.len(), 1);
-        assert_eq!(hours[0].electricity_kwh, 4.0);
+        assert_eq!(hours[0].values.electricity_kwh, 4.0);
         assert_eq!(hours[0].coverage, 0.75);
-        assert_eq!(hours[0].indoor_c, Some(21.0));
-        assert_eq!(hours[0].heat_kwh, None);
+        assert_eq!(hours[0].values.indoor_c, Some(21.0));
+        assert_eq!(hours[0].values.heat_kwh, None);
         // A local day: 2025-12-01 in Stockholm starts at 23:00 UTC the day before.
-        let days = aggregate(&stored, Resolution::Day, chrono_tz::Europe::Stockholm);
+        let days = aggregate(&stored, Some(Resolution::Day), tz).unwrap();
         assert_eq!(
-            days[0].start,
+            days[0].values.start,
             "2025-11-30T23:00:00Z".parse::<DateTime<Utc>>().unwrap()
         );
         assert_eq!(days[0].duration_s, 86_400);

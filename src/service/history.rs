@@ -7,7 +7,7 @@ use chrono::{DateTime, Utc};
 use super::{ServiceError, ServiceResult, Services};
 use crate::domain::Owner;
 use crate::domain::history::{
-    Aggregate, HistoryError, MAX_ROWS, MeterBatch, RawRow, Resolution, StoredInterval, aggregate,
+    Aggregate, HistoryError, MAX_ROWS, MeterBatch, RawRow, Resolution, aggregate,
 };
 use crate::domain::measurement::Measurement;
 use crate::store::IntervalsUpserted;
@@ -42,22 +42,6 @@ fn refused(e: HistoryError) -> ServiceError {
     ServiceError::invalid(e.field(), e.detail)
 }
 
-/// A stored interval read as it is: its own bucket, fully covered.
-fn as_stored(s: &StoredInterval) -> Aggregate {
-    let r = s.row;
-    Aggregate {
-        start: r.start,
-        duration_s: s.interval_s,
-        coverage: 1.0,
-        electricity_kwh: r.electricity_kwh,
-        indoor_c: r.indoor_c,
-        outdoor_c: r.outdoor_c,
-        tank_c: r.tank_c,
-        supply_c: r.supply_c,
-        heat_kwh: r.heat_kwh,
-    }
-}
-
 impl Services {
     /// Checks an upload of meter intervals and stores all of it, or nothing.
     pub async fn record_history(
@@ -67,7 +51,13 @@ impl Services {
         upload: HistoryUpload,
     ) -> ServiceResult<HistoryWritten> {
         let building = self.building(owner, building_id, None).await?;
-        let batch = MeterBatch::parse(upload.rows, upload.interval_s, self.settings.clock.now())
+        let now = self.settings.clock.now();
+        // Up to 100,000 rows to check: CPU work, off the async runtime.
+        let batch = self
+            .blocking(owner, move || {
+                Ok(MeterBatch::parse(upload.rows, upload.interval_s, now))
+            })
+            .await?
             .map_err(refused)?;
         let (from, to) = batch.span();
         match self
@@ -115,31 +105,13 @@ impl Services {
             ));
         }
         let stored = self.db.intervals(owner, &building.id, (from, to)).await?;
-        let intervals = match resolution {
-            None => stored.iter().map(as_stored).collect(),
-            Some(resolution) => {
-                let bucket_s = match resolution {
-                    Resolution::QuarterHour => 900,
-                    Resolution::Hour => 3600,
-                    Resolution::Day => i64::MAX,
-                };
-                if let Some(long) = stored.iter().find(|s| s.interval_s > bucket_s) {
-                    return Err(ServiceError::invalid(
-                        "resolution",
-                        format!(
-                            "intervals of {} min are stored from {} on: they cannot be split \
-                             into {}",
-                            long.interval_s / 60,
-                            long.row.start.to_rfc3339(),
-                            resolution.as_str()
-                        ),
-                    ));
-                }
-                let tz = crate::domain::time::parse_time_zone(&building.time_zone)
-                    .ok_or_else(|| ServiceError::internal("a stored building's time zone"))?;
-                aggregate(&stored, resolution, tz)
-            }
-        };
+        let tz = crate::domain::time::parse_time_zone(&building.time_zone)
+            .ok_or_else(|| ServiceError::internal("a stored building's time zone"))?;
+        // A year of 15-minute rows to sum up: CPU work, off the async runtime.
+        let intervals = self
+            .blocking(owner, move || Ok(aggregate(&stored, resolution, tz)))
+            .await?
+            .map_err(refused)?;
         if intervals.len() > MAX_ROWS {
             return Err(ServiceError::invalid(
                 "resolution",
