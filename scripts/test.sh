@@ -12,6 +12,7 @@ cargo test --workspace --locked --lib --bins --tests "$@"
 # 127.0.0.1; the schema and two-replica tests above run on it already).
 HEATFLEX_TEST_DB=postgres cargo test --locked \
   --test api --test api_evaluations --test auth --test crash --test history --test metrics \
+  --test weather \
   --test service --test store --test uftp --test contract --test docs_page --test offer_page \
   --test load "$@"
 .venv/bin/python -m pytest training/tests -q

@@ -28,6 +28,7 @@ async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
         congestion_point: "ean.871685900012636543".into(),
         time_zone: "Europe/Stockholm".into(),
         bidding_zone: "SE3".into(),
+        weather_location: "stockholm-arlanda".into(),
         parameters: Default::default(),
         overrides: Default::default(),
         policy: None,

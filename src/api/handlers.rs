@@ -81,6 +81,7 @@ pub async fn create_building(
                 parameters: body.parameters,
                 settings: service::BuildingSettings {
                     policy: body.policy,
+                    weather_location: body.weather_location,
                     comfort_min_c: body.comfort_min_c,
                     comfort_max_c: body.comfort_max_c,
                 },
@@ -108,6 +109,7 @@ pub async fn change_building(
 ) -> Result<Json<Building>> {
     let settings = service::BuildingSettings {
         policy: body.policy,
+        weather_location: body.weather_location,
         comfort_min_c: body.comfort_min_c,
         comfort_max_c: body.comfort_max_c,
     };

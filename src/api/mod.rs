@@ -12,6 +12,7 @@ pub mod offer_page;
 pub mod offers;
 pub mod participants;
 pub mod signals;
+pub mod weather;
 pub mod wire;
 
 use axum::extract::FromRef;
@@ -51,6 +52,7 @@ fn upserted(created: bool) -> axum::http::StatusCode {
         (name = "d-prognoses", description = "Baseline demand per ISP"),
         (name = "flexibility", description = "FlexRequest → FlexOffer → FlexOrder"),
         (name = "signals", description = "Day-ahead prices and CO2 intensities the aggregator submits per day of a bidding zone"),
+        (name = "weather", description = "Weather locations, and the forecasts and observations the aggregator submits per local day of one"),
         (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
         (name = "uftp", description = "Native UFTP 3.1.0 as an aggregator: the signed-message endpoint, the participant registry, the message log"),
         (name = "ops", description = "Health, operators' metrics and signed links")
@@ -82,6 +84,9 @@ where
         .routes(routes!(handlers::create_order))
         .routes(routes!(handlers::get_order))
         .routes(routes!(signals::put_signals, signals::get_signals))
+        .routes(routes!(weather::list_locations))
+        .routes(routes!(weather::put_location, weather::get_location))
+        .routes(routes!(weather::put_weather, weather::get_weather))
         .routes(routes!(evaluations::create_evaluation))
         .routes(routes!(
             evaluations::get_evaluation,

@@ -49,7 +49,7 @@ impl From<SubmittedSignals> for DaySignals {
     }
 }
 
-fn date_of(text: &str) -> Result<NaiveDate, AppError> {
+pub(super) fn date_of(text: &str) -> Result<NaiveDate, AppError> {
     text.parse().map_err(|_| {
         AppError::from(ServiceError::invalid(
             "date",

@@ -154,6 +154,11 @@ pub struct NewBuilding {
     /// Overrides of house parameters by name (see docs/model.md), checked against physical ranges.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
+    /// The weather location whose forecasts and observations its twin reads (default
+    /// `stockholm-arlanda`; see `PUT /v1/weather-locations/{name}`).
+    #[serde(default)]
+    #[schema(pattern = "^[a-z0-9][a-z0-9-]{0,63}$")]
+    pub weather_location: Option<String>,
     /// The flexibility policy that runs its heat pump (default: the first installed, see
     /// `GET /v1/policies`).
     #[serde(default)]
@@ -167,12 +172,16 @@ pub struct NewBuilding {
     pub comfort_max_c: Option<f64>,
 }
 
-/// A change of a building's policy or comfort band (fields left out keep their value).
+/// A change of a building's policy, comfort band or weather location (fields left out keep their
+/// value).
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BuildingSettings {
     #[serde(default)]
     pub policy: Option<String>,
+    #[serde(default)]
+    #[schema(pattern = "^[a-z0-9][a-z0-9-]{0,63}$")]
+    pub weather_location: Option<String>,
     #[serde(default)]
     #[schema(minimum = 15, maximum = 26)]
     pub comfort_min_c: Option<f64>,
@@ -188,6 +197,8 @@ pub struct Building {
     pub congestion_point: String,
     pub time_zone: String,
     pub bidding_zone: String,
+    /// The weather location its twin reads.
+    pub weather_location: String,
     /// Every house parameter the twin uses.
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.
@@ -512,7 +523,7 @@ macro_rules! same_fields {
 }
 
 same_fields!(domain::Building => Building {
-    id, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy,
+    id, name, congestion_point, time_zone, bidding_zone, weather_location, parameters, overrides, policy,
     comfort_min_c, comfort_max_c, created_at
 });
 same_fields!(domain::Isp => Isp { start, duration, power });

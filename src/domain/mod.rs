@@ -18,6 +18,7 @@ pub mod signals;
 pub mod time;
 pub mod uftp_log;
 pub mod units;
+pub mod weather;
 
 pub use address::{EntityAddress, ParseError, UftpId, is_uuid};
 pub use clock::Clock;

@@ -12,6 +12,10 @@ fn one() -> i64 {
     1
 }
 
+fn default_weather_location() -> String {
+    super::weather::SHIPPED_LOCATION.to_owned()
+}
+
 fn default_zone() -> String {
     super::signals::DEFAULT_BIDDING_ZONE.to_owned()
 }
@@ -38,6 +42,10 @@ pub struct Building {
     /// The day-ahead bidding zone its household buys in (`SE1`..`SE4`).
     #[serde(default = "default_zone")]
     pub bidding_zone: String,
+    /// The weather location its twin reads forecasts and observations of
+    /// (`domain::weather`).
+    #[serde(default = "default_weather_location")]
+    pub weather_location: String,
     /// Every house parameter the twin uses.
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.

@@ -1143,6 +1143,7 @@ mod tests {
             let inputs = crate::flex::twin::TwinInputs {
                 data: &self.data,
                 signals: &self.data.signals,
+                weather: &self.data.weather,
                 controllers: &self.controllers,
                 measurement: None,
             };

@@ -10,12 +10,13 @@ use std::sync::Arc;
 use chrono::{Datelike, NaiveDate, TimeZone, Timelike};
 use chrono_tz::Tz;
 use heatflex_house::data::PriceHour;
-use heatflex_house::{Dataset, Signals, calendar};
+use heatflex_house::{Dataset, GivenHour, Signals, WeatherSeries, calendar};
 
 use crate::domain::IspDay;
 use crate::domain::records::SignalSources;
 use crate::domain::signals::SubmittedSignals;
 use crate::domain::time::reference_signal_date;
+use crate::domain::weather::{SubmittedWeather, WeatherKind, WeatherLocation};
 use crate::flex::offers::RESTORE_SIGNALS_S;
 
 use super::twin::TwinSettings;
@@ -23,6 +24,14 @@ use super::twin::TwinSettings;
 /// The day-ahead market zone of the reference series, and the zone its local days are read in.
 pub const REFERENCE_ZONE: &str = "SE3";
 pub const REFERENCE_ZONE_TIME: Tz = chrono_tz::Europe::Stockholm;
+
+/// What a twin's day reads from outside the house: its prices and CO₂ intensities, and its
+/// weather.
+#[derive(Debug, Clone)]
+pub struct DayOutside {
+    pub signals: Arc<Signals>,
+    pub weather: Arc<WeatherSeries>,
+}
 
 /// The local days (of the reference zone) a twin of `day` reads: warm-up, day, the longest
 /// horizon after it and the day whose prices value what an option still owes at its end.
@@ -56,12 +65,7 @@ pub fn day_signals(
     submitted: &[SubmittedSignals],
 ) -> (Arc<Signals>, SignalSources) {
     let tz = REFERENCE_ZONE_TIME;
-    let weather_date = calendar::display_time((day.start_s + day.end_s) / 2).date_naive();
-    let weather = format!(
-        "typical year (IWEC Stockholm Arlanda) of {} {}",
-        weather_date.format("%B"),
-        weather_date.day()
-    );
+    let weather = typical_weather(day);
     let reference = reference_signal_date(day.date);
     let rule = if reference == day.date {
         format!("reference series of {reference} ({REFERENCE_ZONE})")
@@ -121,6 +125,88 @@ pub fn day_signals(
         co2: source(co2_given),
     };
     (Arc::new(signals), sources)
+}
+
+/// The source of a day's weather that nobody submitted.
+fn typical_weather(day: &IspDay) -> String {
+    let weather_date = calendar::display_time((day.start_s + day.end_s) / 2).date_naive();
+    format!(
+        "typical year (IWEC Stockholm Arlanda) of {} {}",
+        weather_date.format("%B"),
+        weather_date.day()
+    )
+}
+
+/// The weather of `day`'s twin and where it came from: each hour of the twin's days takes the
+/// observation submitted for that hour of its local day at `location`, else the forecast, else
+/// the typical year (`heatflex_house::WeatherSeries::with_given_hours` says what an hour's values
+/// stand for). Only the shipped typical year exists: a location elsewhere falls back to it too.
+pub fn day_weather(
+    data: &Dataset,
+    day: &IspDay,
+    settings: &TwinSettings,
+    location: &WeatherLocation,
+    submitted: &[SubmittedWeather],
+) -> (Arc<WeatherSeries>, String) {
+    let typical = typical_weather(day);
+    if submitted.is_empty() {
+        return (Arc::clone(&data.weather), typical);
+    }
+    let tz = location.tz();
+    let (first_s, last_s) = horizon_seconds(day, settings);
+    let hours = (first_s / 3600) as usize..(last_s as usize).div_ceil(3600);
+    let day_hours = (day.start_s / 3600) as usize..(day.end_s / 3600) as usize;
+    let (mut observed, mut forecast) = (0, 0);
+    let site = (location.latitude_deg, location.longitude_deg);
+    let series = data.weather.with_given_hours(site, |h| {
+        if !hours.contains(&h) {
+            return None;
+        }
+        let start = day.instant_of(h as i64 * 3600);
+        let date = start.with_timezone(&tz).date_naive();
+        let index = hour_index(tz, date, start);
+        let of_kind = |kind: WeatherKind| {
+            submitted
+                .iter()
+                .find(|w| w.date == date && w.kind == kind && index < w.hours.outdoor_c.len())
+        };
+        let given = of_kind(WeatherKind::Observed).or_else(|| of_kind(WeatherKind::Forecast))?;
+        if day_hours.contains(&h) {
+            match given.kind {
+                WeatherKind::Observed => observed += 1,
+                WeatherKind::Forecast => forecast += 1,
+            }
+        }
+        let hour = GivenHour {
+            temperature_c: given.hours.outdoor_c[index],
+            ghi_w_m2: given.hours.ghi_w_m2[index],
+            beam_diffuse_w_m2: given.beam_diffuse(index),
+        };
+        Some((start + chrono::Duration::minutes(30), hour))
+    });
+    let total = day_hours.len();
+    let at = &location.name;
+    let source = match (observed, forecast) {
+        (0, 0) => typical,
+        (n, 0) if n == total => format!("observed at {at} for every hour of the day"),
+        (0, n) if n == total => format!("forecast for {at} for every hour of the day"),
+        (o, f) => {
+            let mut parts = Vec::new();
+            if o > 0 {
+                parts.push(format!("observed at {at} for {o}"));
+            }
+            if f > 0 {
+                parts.push(format!("forecast for {at} for {f}"));
+            }
+            let rest = if o + f < total {
+                format!(", the others from the {typical}")
+            } else {
+                String::new()
+            };
+            format!("{} of the day's {total} hours{rest}", parts.join(", "))
+        }
+    };
+    (Arc::new(series), source)
 }
 
 /// Hours from local midnight of `date` in `tz` to `instant` (counting real hours across DST).

@@ -135,6 +135,8 @@ pub struct GuardPlan {
 pub struct TwinInputs<'a> {
     pub data: &'a Dataset,
     pub signals: &'a Arc<Signals>,
+    /// The day's weather (`crate::flex::signals::day_weather`).
+    pub weather: &'a Arc<heatflex_house::WeatherSeries>,
     pub controllers: &'a Controllers,
     pub measurement: Option<&'a Measurement>,
 }
@@ -317,11 +319,12 @@ impl<'a> Twin<'a> {
         let TwinInputs {
             data,
             signals,
+            weather,
             controllers,
             measurement,
         } = inputs;
         let warm_start = (day.start_s - settings.warmup_days * 86_400).max(0);
-        let mut plant = NativePlant::new(params, Arc::clone(&data.weather), warm_start as f64)?;
+        let mut plant = NativePlant::new(params, Arc::clone(weather), warm_start as f64)?;
         let step = heatflex_env::period::CONTROL_STEP_S as i64;
         let measured_s = measurement.map(|m| {
             let sim_s = calendar::seconds_of(m.measured_at) - day.shift_days * 86_400;
@@ -739,6 +742,7 @@ mod tests {
             TwinInputs {
                 data: &self.data,
                 signals: &self.data.signals,
+                weather: &self.data.weather,
                 controllers: &self.controllers,
                 measurement: None,
             }

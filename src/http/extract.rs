@@ -153,15 +153,17 @@ impl<T: DeserializeOwned> ValidQuery<T> {
             .map(ValidQuery)
             .map_err(|e| {
                 let path = e.path().to_string();
-                let field = if path == "." {
-                    "query".to_owned()
-                } else {
-                    path
+                let inner = e.into_inner().to_string();
+                // A missing parameter fails at the top level: serde's message names it.
+                let missing = inner
+                    .strip_prefix("missing field `")
+                    .and_then(|rest| rest.split('`').next());
+                let field = match (path.as_str(), missing) {
+                    (".", Some(name)) => name.to_owned(),
+                    (".", None) => "query".to_owned(),
+                    _ => path,
                 };
-                AppError::invalid(
-                    field.clone(),
-                    format!("query parameter `{field}`: {}", e.into_inner()),
-                )
+                AppError::invalid(field.clone(), format!("query parameter `{field}`: {inner}"))
             })
     }
 }

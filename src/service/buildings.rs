@@ -32,6 +32,8 @@ pub struct NewBuilding {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct BuildingSettings {
     pub policy: Option<String>,
+    /// The weather location its twin reads (`domain::weather`).
+    pub weather_location: Option<String>,
     pub comfort_min_c: Option<f64>,
     pub comfort_max_c: Option<f64>,
 }
@@ -101,6 +103,7 @@ impl Services {
             congestion_point: congestion_point.to_string(),
             time_zone,
             bidding_zone,
+            weather_location: crate::domain::weather::SHIPPED_LOCATION.to_owned(),
             parameters: HouseParams::NAMES
                 .iter()
                 .map(|n| (n.to_string(), params.get(n).unwrap_or_default()))
@@ -112,6 +115,8 @@ impl Services {
             created_at: now_text(),
         };
         self.apply_settings(&mut building, &body.settings)?;
+        self.apply_weather_location(owner, &mut building, &body.settings)
+            .await?;
         match self.db.insert_building(owner, &building, claim).await? {
             BuildingInsert::Inserted => Ok(building),
             BuildingInsert::AnotherAccounts => Err(ServiceError::conflict(
@@ -142,10 +147,32 @@ impl Services {
     ) -> ServiceResult<Building> {
         let mut building = self.building(owner, id, None).await?;
         self.apply_settings(&mut building, &settings)?;
+        self.apply_weather_location(owner, &mut building, &settings)
+            .await?;
         if !self.db.update_building_settings(owner, &building).await? {
             return Err(ServiceError::not_found("building", id, None));
         }
         Ok(building)
+    }
+
+    async fn apply_weather_location(
+        &self,
+        owner: &Owner,
+        b: &mut Building,
+        s: &BuildingSettings,
+    ) -> ServiceResult<()> {
+        if let Some(name) = &s.weather_location {
+            if self.find_weather_location(owner, name).await?.is_none() {
+                return Err(ServiceError::invalid(
+                    "weather_location",
+                    format!(
+                        "weather location `{name}` is not known (PUT /v1/weather-locations/{name} first)"
+                    ),
+                ));
+            }
+            b.weather_location = name.clone();
+        }
+        Ok(())
     }
 
     fn apply_settings(&self, b: &mut Building, s: &BuildingSettings) -> ServiceResult<()> {

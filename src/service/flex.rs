@@ -483,11 +483,11 @@ impl Services {
         let twin_cache = Arc::clone(&self.twin_cache);
         let policies = offered.policies.clone();
         self.blocking(owner, move || {
-            let (signals, sources) = inputs.signals(&data, &rules.twin);
+            let (outside, sources) = inputs.signals(&data, &rules.twin);
             let mut options = Vec::new();
             for policy in &policies {
                 let with = (data.as_ref(), controllers.as_ref());
-                let twin = inputs.twin(policy, &signals, with, &twin_cache, &rules.twin)?;
+                let twin = inputs.twin(policy, &outside, with, &twin_cache, &rules.twin)?;
                 options.extend(offers::compute_options(
                     &twin,
                     &bounds,

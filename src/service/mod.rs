@@ -20,6 +20,7 @@ mod participants;
 mod prognoses;
 mod references;
 mod signals;
+mod weather;
 
 use std::sync::Arc;
 
@@ -46,6 +47,7 @@ use crate::domain::measurement::Measurement;
 use crate::domain::records::Building;
 use crate::domain::signals::SubmittedSignals;
 use crate::flex::offers::{OfferSettings, Pricing};
+use crate::flex::signals::DayOutside;
 use crate::flex::twin::{TwinCache, TwinSettings};
 use crate::store::Database;
 
@@ -147,13 +149,15 @@ fn page(
     Ok((limit, offset))
 }
 
-/// What a building's twins on one day read from the store: the house, the signals submitted for
-/// the days they simulate, and the measurement they start from (with the sentence saying so).
+/// What a building's twins on one day read from the store: the house, the signals and weather
+/// submitted for the days they simulate, and the measurement they start from (with the sentence
+/// saying so).
 struct DayInputs {
     building: Building,
     day: IspDay,
     params: heatflex_house::HouseParams,
     submitted: Vec<SubmittedSignals>,
+    weather: weather::DayWeather,
     measurement: Option<Measurement>,
     twin_start: String,
 }
@@ -167,12 +171,14 @@ impl Services {
     ) -> ServiceResult<DayInputs> {
         let params = building.house().map_err(ServiceError::internal)?;
         let submitted = self.submitted_for(owner, building, &day).await?;
+        let weather = self.weather_for(owner, building, &day).await?;
         let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
         Ok(DayInputs {
             building: building.clone(),
             day,
             params,
             submitted,
+            weather,
             measurement,
             twin_start,
         })
@@ -182,7 +188,7 @@ impl Services {
 impl DayInputs {
     /// The key of a twin's warm start with `policy`: everything the warm-up reads (see
     /// `TwinCache`), by content (building parameters, the measurement's id, digests of the
-    /// submitted signals), so that each replica's cache is right without telling the others
+    /// submitted signals and weather, the location's coordinates), so that each replica's cache is right without telling the others
     /// when a record changes.
     fn key(&self, policy: &str, settings: &TwinSettings) -> String {
         use crate::flex::twin::digest;
@@ -201,12 +207,37 @@ impl DayInputs {
                 )
             })
             .collect();
+        let location = &self.weather.location;
+        let weather: Vec<String> = self
+            .weather
+            .submitted
+            .iter()
+            .map(|w| {
+                let h = &w.hours;
+                let split = match (&h.dni_w_m2, &h.dhi_w_m2) {
+                    (Some(dni), Some(dhi)) => format!("{}/{}", digest(dni), digest(dhi)),
+                    _ => "-".into(),
+                };
+                format!(
+                    "{}/{}/{}/{}/{split}",
+                    w.date,
+                    w.kind.as_str(),
+                    digest(&h.outdoor_c),
+                    digest(&h.ghi_w_m2)
+                )
+            })
+            .collect();
         let (building, day) = (&self.building, &self.day);
         format!(
-            "{}|{:?}|{}|{}|{}|{}|{}|{}|{}|{}",
+            "{}|{:?}|{}|{}@{},{},{}:{}|{}|{}|{}|{}|{}|{}|{}",
             building.id,
             building.parameters,
             building.bidding_zone,
+            location.name,
+            location.latitude_deg,
+            location.longitude_deg,
+            location.time_zone,
+            weather.join(","),
             policy,
             day.start_s,
             day.end_s,
@@ -217,22 +248,29 @@ impl DayInputs {
         )
     }
 
-    /// The day's signals (reference data with the submitted days over it) and their sources.
+    /// The day's signals and weather (reference data with the submitted days over it) and their
+    /// sources.
     fn signals(
         &self,
         data: &Dataset,
         settings: &TwinSettings,
-    ) -> (
-        Arc<heatflex_house::Signals>,
-        crate::domain::records::SignalSources,
-    ) {
-        crate::flex::signals::day_signals(
+    ) -> (DayOutside, crate::domain::records::SignalSources) {
+        let (signals, mut sources) = crate::flex::signals::day_signals(
             data,
             &self.day,
             settings,
             &self.building.bidding_zone,
             &self.submitted,
-        )
+        );
+        let (weather, weather_source) = crate::flex::signals::day_weather(
+            data,
+            &self.day,
+            settings,
+            &self.weather.location,
+            &self.weather.submitted,
+        );
+        sources.weather = weather_source;
+        (DayOutside { signals, weather }, sources)
     }
 
     /// The twin of `policy` on this day under `signals`: its warm start from `cache`, or warmed
@@ -240,14 +278,15 @@ impl DayInputs {
     fn twin<'a>(
         &'a self,
         policy: &str,
-        signals: &'a Arc<heatflex_house::Signals>,
+        outside: &'a DayOutside,
         (data, controllers): (&'a Dataset, &'a Controllers),
         cache: &'a TwinCache,
         settings: &TwinSettings,
     ) -> anyhow::Result<crate::flex::twin::Twin<'a>> {
         let inputs = crate::flex::twin::TwinInputs {
             data,
-            signals,
+            signals: &outside.signals,
+            weather: &outside.weather,
             controllers,
             measurement: self.measurement.as_ref(),
         };

@@ -272,9 +272,9 @@ impl Services {
         let twin_cache = Arc::clone(&self.twin_cache);
         let policy = policy.to_owned();
         self.blocking(owner, move || {
-            let (signals, sources) = inputs.signals(&data, &settings);
+            let (outside, sources) = inputs.signals(&data, &settings);
             let with = (data.as_ref(), controllers.as_ref());
-            let twin = inputs.twin(&policy, &signals, with, &twin_cache, &settings)?;
+            let twin = inputs.twin(&policy, &outside, with, &twin_cache, &settings)?;
             Ok((
                 offers::prognosis(&twin, settings.prognosis_averaging_s)?,
                 sources,

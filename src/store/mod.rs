@@ -36,6 +36,7 @@ mod jobs;
 mod location;
 mod records;
 mod uftp;
+mod weather;
 
 /// What the store can fail with.
 pub type StoreError = sqlx::Error;
@@ -404,10 +405,44 @@ pub trait History: Send + Sync {
     async fn prune_history(&self, before: chrono::DateTime<chrono::Utc>) -> StoreResult<u64>;
 }
 
-/// Everything a running service keeps.
-pub trait Database: Records + EvaluationJobs + UftpLog + Accounts + History {}
+/// Weather locations and the days of weather submitted for them, under their owner.
+#[async_trait::async_trait]
+pub trait Weather: Send + Sync {
+    /// Creates or replaces a location; `true` when new.
+    async fn put_weather_location(
+        &self,
+        owner: &Owner,
+        location: &crate::domain::weather::WeatherLocation,
+    ) -> StoreResult<bool>;
+    async fn weather_location(
+        &self,
+        owner: &Owner,
+        name: &str,
+    ) -> StoreResult<Option<crate::domain::weather::WeatherLocation>>;
+    /// The owner's locations by name.
+    async fn weather_locations(
+        &self,
+        owner: &Owner,
+    ) -> StoreResult<Vec<crate::domain::weather::WeatherLocation>>;
+    /// Creates or replaces a day of one kind; `true` when new.
+    async fn put_weather(
+        &self,
+        owner: &Owner,
+        weather: &crate::domain::weather::SubmittedWeather,
+    ) -> StoreResult<bool>;
+    /// The days of both kinds submitted for `location` from `first` to `last` (inclusive).
+    async fn submitted_weather(
+        &self,
+        owner: &Owner,
+        location: &str,
+        dates: (NaiveDate, NaiveDate),
+    ) -> StoreResult<Vec<crate::domain::weather::SubmittedWeather>>;
+}
 
-impl<T: Records + EvaluationJobs + UftpLog + Accounts + History> Database for T {}
+/// Everything a running service keeps.
+pub trait Database: Records + EvaluationJobs + UftpLog + Accounts + History + Weather {}
+
+impl<T: Records + EvaluationJobs + UftpLog + Accounts + History + Weather> Database for T {}
 
 fn now() -> String {
     timestamp(chrono::Utc::now())

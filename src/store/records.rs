@@ -22,6 +22,7 @@ fn building_of_row(row: &AnyRow) -> StoreResult<Building> {
         congestion_point: row.try_get("congestion_point")?,
         time_zone: row.try_get("time_zone")?,
         bidding_zone: row.try_get("bidding_zone")?,
+        weather_location: row.try_get("weather_location")?,
         parameters: decode(row.try_get("parameters")?)?,
         overrides: decode(row.try_get("overrides")?)?,
         policy: row.try_get("policy")?,
@@ -119,8 +120,8 @@ impl Records for Store {
             Some(_) => {}
         }
         sqlx::query(&format!(
-            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, {})",
+            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, weather_location, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, {})",
             self.next_seq("buildings")
         ))
         .bind(&b.id)
@@ -129,6 +130,7 @@ impl Records for Store {
         .bind(&b.congestion_point)
         .bind(&b.time_zone)
         .bind(&b.bidding_zone)
+        .bind(&b.weather_location)
         .bind(encode(&b.parameters)?)
         .bind(encode(&b.overrides)?)
         .bind(&b.policy)
@@ -187,11 +189,12 @@ impl Records for Store {
 
     async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
         let updated = sqlx::query(
-            "UPDATE buildings SET policy = $1, comfort_min_c = $2, comfort_max_c = $3 WHERE id = $4 AND owner = $5",
+            "UPDATE buildings SET policy = $1, comfort_min_c = $2, comfort_max_c = $3, weather_location = $4 WHERE id = $5 AND owner = $6",
         )
         .bind(&b.policy)
         .bind(b.comfort_min_c)
         .bind(b.comfort_max_c)
+        .bind(&b.weather_location)
         .bind(&b.id)
         .bind(owner.as_str())
         .execute(&self.pool)

@@ -15,4 +15,4 @@ pub use plant::{
     EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput,
     full_speed_electric_power_w, heating_curve_c, nominal_electric_power_w, stored_heat_j,
 };
-pub use weather::{Dataset, HourSignal, Signals, WeatherSeries};
+pub use weather::{Dataset, GivenHour, HourSignal, Signals, WeatherSeries};

@@ -100,6 +100,50 @@ pub fn vertical_irradiance(
     beam + 0.5 * dhi + 0.5 * ground_albedo * ghi
 }
 
+/// Solar constant (W/m²), the value Duffie & Beckman use (§1.2; 1367 W/m², WRC).
+pub const SOLAR_CONSTANT_W_M2: f64 = 1367.0;
+
+/// Below this cosine of the zenith angle (sun under about 3.7° high) the clearness index is
+/// meaningless (a small extraterrestrial irradiance in the denominator): the hour's global
+/// irradiance is taken as all diffuse.
+pub const LOW_SUN_COS_ZENITH: f64 = 0.065;
+
+/// Extraterrestrial irradiance on a horizontal plane (W/m²) on `day_of_year` with the sun at
+/// `cos_zenith` (Duffie & Beckman eq. 1.4.1b and 1.10.1).
+pub fn extraterrestrial_horizontal(day_of_year: u32, cos_zenith: f64) -> f64 {
+    let eccentricity = 1.0 + 0.033 * (2.0 * PI * day_of_year as f64 / 365.0).cos();
+    SOLAR_CONSTANT_W_M2 * eccentricity * cos_zenith.max(0.0)
+}
+
+/// Diffuse fraction of global horizontal irradiance at clearness index `kt`: the Erbs, Klein &
+/// Duffie (1982) correlation (Solar Energy 28(4), 293–302), as Duffie & Beckman eq. 2.10.1 give it.
+pub fn erbs_diffuse_fraction(kt: f64) -> f64 {
+    if kt <= 0.22 {
+        1.0 - 0.09 * kt
+    } else if kt <= 0.80 {
+        0.9511 - 0.1604 * kt + 4.388 * kt.powi(2) - 16.638 * kt.powi(3) + 12.336 * kt.powi(4)
+    } else {
+        0.165
+    }
+}
+
+/// Direct normal and diffuse horizontal irradiance (W/m²) of an hour that has only its global
+/// horizontal irradiance `ghi`, split by [`erbs_diffuse_fraction`] at the sun position `sun` (the
+/// middle of the hour) on `day_of_year`. With the sun too low ([`LOW_SUN_COS_ZENITH`]) all of it
+/// is diffuse. The clearness index is capped at 1 (a measured hour can exceed the
+/// extraterrestrial value under broken clouds).
+pub fn erbs_split(ghi: f64, sun: SunPosition, day_of_year: u32) -> (f64, f64) {
+    if ghi <= 0.0 {
+        return (0.0, 0.0);
+    }
+    if sun.cos_zenith < LOW_SUN_COS_ZENITH {
+        return (0.0, ghi);
+    }
+    let kt = (ghi / extraterrestrial_horizontal(day_of_year, sun.cos_zenith)).min(1.0);
+    let dhi = erbs_diffuse_fraction(kt) * ghi;
+    ((ghi - dhi) / sun.cos_zenith, dhi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,5 +172,30 @@ mod tests {
         // Sun 7° high: beam on the south wall ≈ 500·cos(7°).
         assert!(south > 450.0, "{south}");
         assert!((north - (25.0 + 10.0)).abs() < 1e-9, "{north}");
+    }
+
+    #[test]
+    fn the_erbs_split_keeps_the_global_irradiance_and_follows_the_clearness() {
+        // A clear June noon at Arlanda: mostly beam; an overcast one: nearly all diffuse.
+        let sun = sun_position(172, 12.5, 59.65, 17.95, 1.0);
+        let g0 = extraterrestrial_horizontal(172, sun.cos_zenith);
+        for (kt, max_diffuse_share) in [(0.75, 0.25), (0.15, 1.0)] {
+            let ghi = kt * g0;
+            let (dni, dhi) = erbs_split(ghi, sun, 172);
+            assert!((dni * sun.cos_zenith + dhi - ghi).abs() < 1e-9);
+            assert!(dhi / ghi <= max_diffuse_share, "kt {kt}: {}", dhi / ghi);
+            assert!(dhi / ghi >= 0.16);
+        }
+        // The correlation is continuous at its knots.
+        for kt in [0.22, 0.80] {
+            let (a, b) = (
+                erbs_diffuse_fraction(kt - 1e-9),
+                erbs_diffuse_fraction(kt + 1e-9),
+            );
+            assert!((a - b).abs() < 2e-3, "{kt}: {a} {b}");
+        }
+        // Sun below the horizon at mid-hour (a December 08:00 hour): all diffuse.
+        let dawn = sun_position(355, 8.5, 59.65, 17.95, 1.0);
+        assert_eq!(erbs_split(20.0, dawn, 355), (0.0, 20.0));
     }
 }

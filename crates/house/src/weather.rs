@@ -4,9 +4,11 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use chrono::{DateTime, Datelike, Timelike, Utc};
+
 use crate::calendar::{self, HOURS};
 use crate::data::{self, DataError, EpwYear, Location, PriceHour};
-use crate::solar::{self, Facade};
+use crate::solar::{self, Facade, SunPosition};
 
 /// Albedo of the ground in front of the windows (–). 0.2 is the customary value for grass and
 /// bare ground (Duffie & Beckman, Table 2.15.1); snow (0.7) is not modelled.
@@ -86,6 +88,33 @@ impl WeatherSeries {
         self.location
     }
 
+    /// A copy in which each calendar hour for which `given` returns a weather hour takes it: its
+    /// temperature as the sample at the hour's start, its irradiance as the hour's, on the facades
+    /// of a site at `latitude_deg`/`longitude_deg` with the sun at the middle of the hour (the
+    /// real instant `given` returns with it, which for a day of another year is not the
+    /// calendar's). Irradiance given as global only is split by Erbs et al. (`solar::erbs_split`).
+    pub fn with_given_hours(
+        &self,
+        (latitude_deg, longitude_deg): (f64, f64),
+        mut given: impl FnMut(usize) -> Option<(DateTime<Utc>, GivenHour)>,
+    ) -> Self {
+        let mut out = self.clone();
+        for hour in 0..HOURS {
+            let Some((mid_hour, h)) = given(hour) else {
+                continue;
+            };
+            let sun = sun_at(mid_hour, (latitude_deg, longitude_deg));
+            let (dni, dhi) = h
+                .beam_diffuse_w_m2
+                .unwrap_or_else(|| solar::erbs_split(h.ghi_w_m2, sun, mid_hour.ordinal()));
+            out.temperature_samples_c[hour] = h.temperature_c;
+            out.ghi_w_m2[hour] = h.ghi_w_m2;
+            out.facade_w_m2[hour] = Facade::ALL
+                .map(|f| solar::vertical_irradiance(f, sun, h.ghi_w_m2, dni, dhi, GROUND_ALBEDO));
+        }
+        out
+    }
+
     fn hour_of(&self, t_s: f64) -> usize {
         hour_index(t_s, self.ghi_w_m2.len())
     }
@@ -108,6 +137,30 @@ impl WeatherSeries {
     pub fn facade_w_m2(&self, t_s: f64) -> [f64; 4] {
         self.facade_w_m2[self.hour_of(t_s)]
     }
+}
+
+/// The sun's position at a real instant over a site (latitude, longitude east positive).
+pub fn sun_at(instant: DateTime<Utc>, (latitude_deg, longitude_deg): (f64, f64)) -> SunPosition {
+    let utc_h = instant.hour() as f64 + instant.minute() as f64 / 60.0;
+    solar::sun_position(instant.ordinal(), utc_h, latitude_deg, longitude_deg, 0.0)
+}
+
+/// The direct normal and diffuse horizontal irradiance (W/m²) the twin takes for an hour with
+/// global irradiance `ghi` only, the sun at `mid_hour` over `site` (`solar::erbs_split`).
+pub fn erbs_split_at(ghi: f64, mid_hour: DateTime<Utc>, site: (f64, f64)) -> (f64, f64) {
+    solar::erbs_split(ghi, sun_at(mid_hour, site), mid_hour.ordinal())
+}
+
+/// One hour of weather from outside the typical year: a forecast or an observation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GivenHour {
+    /// Outdoor dry-bulb temperature at the hour's start (°C).
+    pub temperature_c: f64,
+    /// Mean global horizontal irradiance over the hour (W/m²).
+    pub ghi_w_m2: f64,
+    /// Mean direct normal and diffuse horizontal irradiance over the hour (W/m²), when measured
+    /// or forecast; else the global irradiance is split by a decomposition model.
+    pub beam_diffuse_w_m2: Option<(f64, f64)>,
 }
 
 /// Index of the hour that contains `t_s` among `hours` (clamped to them). The cast truncates,
@@ -233,5 +286,45 @@ impl Dataset {
         let price = data::parse_prices(p, pn)?;
         let co2 = data::parse_co2(c, cn)?;
         Ok(Self::from_parts(&epw, price, &co2))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn given_hours_replace_only_their_own_samples_and_sunlit_facades_follow_the_sun() {
+        let base = WeatherSeries::constant(0.0, 0.0, [0.0; 4]);
+        // Calendar hour 12 is 2024-01-01 11:00–12:00 UTC+1; its middle 10:30 UTC.
+        let mid = calendar::instant_of(12 * 3600 + 1800);
+        let hour = GivenHour {
+            temperature_c: -12.0,
+            ghi_w_m2: 150.0,
+            beam_diffuse_w_m2: None,
+        };
+        let given = base.with_given_hours((59.65, 17.95), |h| (h == 12).then_some((mid, hour)));
+        assert_eq!(given.temperature_c(12.0 * 3600.0), -12.0);
+        assert_eq!(
+            given.temperature_c(12.5 * 3600.0),
+            -6.0,
+            "halfway to the next sample"
+        );
+        assert_eq!(given.temperature_c(11.0 * 3600.0), 0.0);
+        assert_eq!(given.ghi_w_m2(12.5 * 3600.0), 150.0);
+        assert_eq!(given.ghi_w_m2(13.5 * 3600.0), 0.0);
+        let [south, east, west, north] = given.facade_w_m2(12.5 * 3600.0);
+        assert!(
+            south > east && south > west && south > north,
+            "{south} {east} {west} {north}"
+        );
+        // A measured split is used as given: all diffuse lights every facade alike.
+        let diffuse = GivenHour {
+            beam_diffuse_w_m2: Some((0.0, 150.0)),
+            ..hour
+        };
+        let d = base.with_given_hours((59.65, 17.95), |h| (h == 12).then_some((mid, diffuse)));
+        let f = d.facade_w_m2(12.5 * 3600.0);
+        assert!(f.iter().all(|v| (v - f[0]).abs() < 1e-9), "{f:?}");
     }
 }
