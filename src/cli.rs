@@ -36,6 +36,11 @@ enum Command {
     Openapi,
     /// Run a season evaluation locally and write its report, tables and results to a folder.
     Evaluate(EvaluateArgs),
+    /// Calibrate a house's twin to its meter history and write the report and parameters.
+    Calibrate(crate::calibration_cli::CalibrateArgs),
+    /// Write a synthetic house's meter history with its true and known parameters (the houses
+    /// the calibration is tested on).
+    SyntheticHouse(crate::calibration_cli::SyntheticArgs),
     /// Generated reports.
     #[command(subcommand)]
     Report(ReportCommand),
@@ -348,6 +353,8 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Evaluate(args) => evaluate_season(args),
+        Command::Calibrate(args) => crate::calibration_cli::calibrate(args),
+        Command::SyntheticHouse(args) => crate::calibration_cli::synthetic_house(args),
         Command::Openapi => {
             println!("{}", crate::startup::openapi_json());
             Ok(())

@@ -23,6 +23,8 @@
 
 pub mod access_cli;
 pub mod api;
+pub mod calibration;
+pub mod calibration_cli;
 pub mod cli;
 pub mod config;
 pub mod controllers;

@@ -1,6 +1,7 @@
 //! The HTTP API: axum router, OpenAPI document (utoipa, generated from the wire types and
 //! handlers), the Swagger UI at `/docs/`, and the server with graceful shutdown.
 
+pub mod calibrations;
 pub mod caller;
 pub mod document;
 pub mod evaluations;
@@ -73,6 +74,11 @@ where
         .routes(routes!(handlers::get_building, handlers::change_building))
         .routes(routes!(measurements::create_measurement))
         .routes(routes!(history::upload_history, history::get_history))
+        .routes(routes!(calibrations::create_calibration))
+        .routes(routes!(calibrations::parameter_versions))
+        .routes(routes!(calibrations::get_calibration))
+        .routes(routes!(calibrations::calibration_file))
+        .routes(routes!(calibrations::apply_calibration))
         .routes(routes!(handlers::list_policies))
         .routes(routes!(links::create_link))
         .routes(routes!(handlers::create_prognosis))

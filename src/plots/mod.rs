@@ -6,6 +6,7 @@ use std::sync::Once;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+pub mod calibration;
 pub mod evaluation;
 pub mod offer;
 

@@ -59,6 +59,9 @@ impl JobSettings {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(untagged)]
 pub enum JobSpec {
+    /// A building's twin fitted to its history (`super::calibrations`); first, as its one field
+    /// `calibration` tells it apart.
+    Calibration(super::calibrations::CalibrationJobSpec),
     Portfolio(PortfolioJobSpec),
     Season(Box<EvaluationSpec>),
 }
@@ -73,7 +76,7 @@ impl JobSpec {
     pub fn building_ids(&self, season_building: &str) -> Vec<String> {
         match self {
             JobSpec::Portfolio(p) => p.buildings.iter().map(|h| h.building_id.clone()).collect(),
-            JobSpec::Season(_) => vec![season_building.to_owned()],
+            JobSpec::Season(_) | JobSpec::Calibration(_) => vec![season_building.to_owned()],
         }
     }
 }
@@ -292,22 +295,27 @@ impl Services {
         body: NewEvaluation,
     ) -> ServiceResult<EvaluationJob> {
         let (building_id, spec) = self.evaluation_spec(owner, body).await?;
-        let job = EvaluationJob {
-            id: new_id(),
-            building_id,
-            spec: serde_json::to_value(&spec).map_err(ServiceError::internal)?,
-            state: JobState::Queued,
-            progress: 0.0,
-            error: None,
-            results: None,
-            attempts: 0,
-        };
+        self.queue_job(owner, &building_id, &spec, "evaluations")
+            .await
+    }
+
+    /// Queues a job (an evaluation or a calibration: `what`, for the refusal at the cap) for a
+    /// worker; the account's jobs of both kinds count against `max_jobs_per_account`.
+    pub(super) async fn queue_job(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        spec: &JobSpec,
+        what: &str,
+    ) -> ServiceResult<EvaluationJob> {
+        let job = new_job(building_id, spec)?;
         let cap = self.settings.max_jobs_per_account;
         if !self.db.insert_evaluation(owner, &job, cap).await? {
             return Err(ServiceError::AtCap {
                 detail: format!(
-                    "account `{}` has {cap} evaluations queued or running, the most it may have \
-                     (setting `max_jobs_per_account`): wait for one to finish or cancel one",
+                    "account `{}` has {cap} jobs (evaluations and calibrations) queued or running, \
+                     the most it may have (setting `max_jobs_per_account`): wait for one to \
+                     finish or cancel one; {what} are queued again then",
                     owner.as_str()
                 ),
                 retry_after_s: 60,
@@ -317,15 +325,17 @@ impl Services {
         Ok(job)
     }
 
+    /// An evaluation job of the owner (a calibration's id is not one).
     pub async fn evaluation(&self, owner: &Owner, id: &str) -> ServiceResult<EvaluationJob> {
-        self.db
-            .evaluation(owner, id)
-            .await?
-            .ok_or_else(|| ServiceError::not_found("evaluation", id, None))
+        match self.db.evaluation(owner, id).await? {
+            Some(job) if !matches!(JobSpec::of(&job), Ok(JobSpec::Calibration(_))) => Ok(job),
+            _ => Err(ServiceError::not_found("evaluation", id, None)),
+        }
     }
 
     /// Cancels a queued or running evaluation (its worker stops at its next heartbeat).
     pub async fn cancel_evaluation(&self, owner: &Owner, id: &str) -> ServiceResult<EvaluationJob> {
+        self.evaluation(owner, id).await?;
         match self.db.cancel_evaluation(owner, id).await? {
             None => Err(ServiceError::not_found("evaluation", id, None)),
             Some(true) => self.evaluation(owner, id).await,
@@ -449,6 +459,9 @@ impl Services {
             JobSpec::Portfolio(spec) => {
                 return self.evaluate_portfolio_job(spec, progress, cancelled).await;
             }
+            JobSpec::Calibration(spec) => {
+                return self.calibrate_job(spec, progress, cancelled).await;
+            }
         };
         let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
         let core = self.admission.job_core().await.map_err(|e| e.to_string())?;
@@ -557,4 +570,18 @@ async fn heartbeat(
             Err(e) => tracing::warn!(evaluation = %id, error = %e, "cannot renew the lease"),
         }
     }
+}
+
+/// A new job's record.
+fn new_job(building_id: &str, spec: &JobSpec) -> ServiceResult<EvaluationJob> {
+    Ok(EvaluationJob {
+        id: new_id(),
+        building_id: building_id.to_owned(),
+        spec: serde_json::to_value(spec).map_err(ServiceError::internal)?,
+        state: JobState::Queued,
+        progress: 0.0,
+        error: None,
+        results: None,
+        attempts: 0,
+    })
 }

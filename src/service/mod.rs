@@ -8,6 +8,7 @@
 pub mod access;
 mod admission;
 mod buildings;
+mod calibrations;
 mod error;
 mod evaluations;
 mod flex;
@@ -29,6 +30,7 @@ use heatflex_house::Dataset;
 pub use access::SignedLink;
 pub use admission::{Admission, AdmissionSettings};
 pub use buildings::{BuildingSettings, NewBuilding};
+pub use calibrations::{Applied, NewCalibration};
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, JobSpec, NewEvaluation};
 pub use flex::Answered;

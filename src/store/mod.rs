@@ -36,6 +36,7 @@ mod jobs;
 mod location;
 mod records;
 mod uftp;
+mod versions;
 mod weather;
 
 /// What the store can fail with.
@@ -439,10 +440,59 @@ pub trait Weather: Send + Sync {
     ) -> StoreResult<Vec<crate::domain::weather::SubmittedWeather>>;
 }
 
-/// Everything a running service keeps.
-pub trait Database: Records + EvaluationJobs + UftpLog + Accounts + History + Weather {}
+/// One parameter set a building has had.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ParameterVersion {
+    pub version: i64,
+    pub parameters: std::collections::BTreeMap<String, f64>,
+    /// `registration` or `calibration <id>`.
+    pub source: String,
+    pub created_at: String,
+}
 
-impl<T: Records + EvaluationJobs + UftpLog + Accounts + History + Weather> Database for T {}
+/// What applying a parameter set gave.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParametersApplied {
+    /// The new version and the one it replaced.
+    Applied {
+        version: i64,
+        previous: i64,
+    },
+    /// A version from this source exists already (nothing written).
+    AlreadyApplied(i64),
+    NoBuilding,
+}
+
+/// The parameter sets of each building, under its owner.
+#[async_trait::async_trait]
+pub trait ParameterVersions: Send + Sync {
+    /// In one transaction: keeps the building's current set as version 1 if it has no versions
+    /// yet, stores `parameters` as the next version from `source`, and makes them the building's.
+    async fn apply_parameters(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        parameters: &std::collections::BTreeMap<String, f64>,
+        source: &str,
+    ) -> StoreResult<ParametersApplied>;
+    /// The building's versions, oldest first (empty: it has its registration's set only).
+    async fn parameter_versions(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+    ) -> StoreResult<Vec<ParameterVersion>>;
+}
+
+/// Everything a running service keeps.
+pub trait Database:
+    Records + EvaluationJobs + UftpLog + Accounts + History + Weather + ParameterVersions
+{
+}
+
+impl<T> Database for T where
+    T: Records + EvaluationJobs + UftpLog + Accounts + History + Weather + ParameterVersions
+{
+}
 
 fn now() -> String {
     timestamp(chrono::Utc::now())

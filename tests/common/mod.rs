@@ -243,6 +243,13 @@ impl TestApp {
         r.json().await.unwrap()
     }
 
+    /// `POST path` with a JSON body; its JSON answer, which must be a success.
+    pub async fn post_json(&self, path: &str, body: &serde_json::Value) -> serde_json::Value {
+        let r = self.post(path, body).await;
+        assert!(r.status().is_success(), "POST {path}: {}", r.status());
+        r.json().await.unwrap()
+    }
+
     /// Stops the server gracefully and waits for it.
     pub async fn stop(mut self) {
         if let Some(tx) = self.shutdown.take() {

@@ -1,0 +1,492 @@
+//! Calibration of a building's twin to its meter history: closed-loop output-error least squares.
+//!
+//! The twin is run over the history by the house's own controller (the RBC: its heating curve and
+//! thermostat), from the first measured state, under the history's outdoor temperatures; its
+//! electricity (and indoor, tank, supply temperatures and heat where the history has them) are
+//! compared with the meter's, per block of [`FIT_BLOCK_S`]. Nelder–Mead (argmin) minimises the
+//! sum of squared scaled residuals over the fitted parameters ([`Fitted`]); standard errors and
+//! correlations come from the Jacobian at the optimum (Gauss–Newton covariance). The last
+//! `validate_days` are left out of the fit and scored with ASHRAE Guideline 14's statistics
+//! ([`stats`]), for the calibrated and the default twin side by side.
+
+pub mod fit;
+pub mod report;
+pub mod stats;
+pub mod synthetic;
+
+use std::sync::Arc;
+
+use chrono::{DateTime, Utc};
+use heatflex_env::period::CONTROL_STEP_S;
+use heatflex_env::{Period, Rbc, RunOptions, run};
+use heatflex_house::{Dataset, GivenHour, HouseParams, NativePlant, WeatherSeries, calendar};
+
+use crate::domain::history::{Resolution, StoredInterval, aggregate};
+
+/// The least fitting data (days, besides the validation days).
+pub const MIN_FIT_DAYS: i64 = 14;
+/// The first day of the history only brings the twin's state in line with the house (its
+/// residuals are not fitted): the tank and the building's mass settle within hours.
+pub const WARMUP_DAYS: i64 = 1;
+/// Residuals are compared per block of this length (s): longer than the thermostat's on/off
+/// cycle (2–6 h in the study's house), whose phase a twin cannot be expected to follow, and
+/// shorter than a day, so that the heat capacity shows in the response to the day's swings.
+pub const FIT_BLOCK_S: i64 = 6 * 3600;
+/// The fewest covered blocks a fit takes (two days' worth): fewer, and the history has too many
+/// gaps for five parameters.
+pub const MIN_FIT_BLOCKS: usize = 8;
+/// A block is fitted when the history covers at least this share of it.
+pub const MIN_BLOCK_COVERAGE: f64 = 0.9;
+/// Scales of the residuals (what one unit of misfit is): indoor temperature, K; tank and supply
+/// temperatures, K. Energies are scaled by the mean measured block energy.
+pub const INDOOR_SCALE_K: f64 = 0.5;
+pub const WATER_SCALE_K: f64 = 2.0;
+
+/// A history that cannot be calibrated on, with the field at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{detail}")]
+pub struct CalibrationError {
+    pub field: String,
+    pub detail: String,
+}
+
+fn refused(field: &str, detail: impl Into<String>) -> CalibrationError {
+    CalibrationError {
+        field: field.to_owned(),
+        detail: detail.into(),
+    }
+}
+
+/// One hour of the history: sums of energy, means of temperatures, and how much of it the
+/// history covers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HistoryHour {
+    pub start: DateTime<Utc>,
+    pub coverage: f64,
+    pub electricity_kwh: f64,
+    pub indoor_c: Option<f64>,
+    pub outdoor_c: Option<f64>,
+    pub tank_c: Option<f64>,
+    pub supply_c: Option<f64>,
+    pub heat_kwh: Option<f64>,
+}
+
+/// The history on the twin's clock: hour `h` of `hours` starts `h` hours after `start`, the
+/// midnight (UTC+1, the calendar's zone) before the first interval.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub start: DateTime<Utc>,
+    /// Every hour from `start` to the last interval's day's end (`None`: no interval in it).
+    pub hours: Vec<Option<HistoryHour>>,
+    pub days: i64,
+    pub validate_days: i64,
+    /// Share of hours with a measured outdoor temperature (the rest: the typical year).
+    pub outdoor_share: f64,
+    pub has_heat: bool,
+    pub has_water: bool,
+    pub has_indoor: bool,
+}
+
+impl Prepared {
+    /// Checks and lays out a history for calibration.
+    pub fn new(stored: &[StoredInterval], validate_days: i64) -> Result<Self, CalibrationError> {
+        let (first, last) = match (stored.first(), stored.last()) {
+            (Some(f), Some(l)) => (f, l),
+            _ => return Err(refused("history", "the history has no intervals")),
+        };
+        if !(1..=60).contains(&validate_days) {
+            return Err(refused(
+                "validate_days",
+                format!("`validate_days` must be 1..60, got {validate_days}"),
+            ));
+        }
+        if stored.iter().all(|s| s.row.electricity_kwh == 0.0) {
+            return Err(refused(
+                "electricity_kwh",
+                "the meter reads 0 in every interval: there is nothing to calibrate on",
+            ));
+        }
+        let zone = calendar::display_zone();
+        let day_start = |t: DateTime<Utc>| {
+            let local = t.with_timezone(&zone).date_naive();
+            local
+                .and_hms_opt(0, 0, 0)
+                .expect("midnight")
+                .and_local_timezone(zone)
+                .single()
+                .expect("a fixed offset")
+                .with_timezone(&Utc)
+        };
+        let start = day_start(first.row.start);
+        let end_instant = last.row.start + chrono::Duration::seconds(last.interval_s);
+        let end = day_start(end_instant - chrono::Duration::seconds(1)) + chrono::Duration::days(1);
+        let days = (end - start).num_days();
+        if days > calendar::HOURS as i64 / 24 {
+            return Err(refused(
+                "history",
+                format!("{days} days: a calibration takes at most a year of history"),
+            ));
+        }
+        if days - validate_days < MIN_FIT_DAYS {
+            return Err(refused(
+                "history",
+                format!(
+                    "{days} days of history leave {} for the fit after {validate_days} validation days: at least {MIN_FIT_DAYS} are needed",
+                    days - validate_days
+                ),
+            ));
+        }
+        let hourly = aggregate(stored, Some(Resolution::Hour), chrono_tz::UTC)
+            .map_err(|e| refused("history", e.detail))?;
+        let mut hours = vec![None; (days * 24) as usize];
+        for a in &hourly {
+            let h = (a.values.start - start).num_hours();
+            if let Some(slot) = usize::try_from(h).ok().and_then(|h| hours.get_mut(h)) {
+                *slot = Some(HistoryHour {
+                    start: a.values.start,
+                    coverage: a.coverage,
+                    electricity_kwh: a.values.electricity_kwh,
+                    indoor_c: a.values.indoor_c,
+                    outdoor_c: a.values.outdoor_c,
+                    tank_c: a.values.tank_c,
+                    supply_c: a.values.supply_c,
+                    heat_kwh: a.values.heat_kwh,
+                });
+            }
+        }
+        let present: Vec<&HistoryHour> = hours.iter().flatten().collect();
+        let outdoor_share =
+            present.iter().filter(|h| h.outdoor_c.is_some()).count() as f64 / hours.len() as f64;
+        Ok(Self {
+            start,
+            days,
+            validate_days,
+            outdoor_share,
+            has_heat: present.iter().any(|h| h.heat_kwh.is_some()),
+            has_water: present
+                .iter()
+                .any(|h| h.tank_c.is_some() || h.supply_c.is_some()),
+            has_indoor: present.iter().any(|h| h.indoor_c.is_some()),
+            hours,
+        })
+    }
+
+    /// Seconds of the twin's run.
+    pub fn end_s(&self) -> i64 {
+        self.days * 86_400
+    }
+
+    /// The first second of the validation days.
+    pub fn validation_start_s(&self) -> i64 {
+        (self.days - self.validate_days) * 86_400
+    }
+
+    /// The twin's weather: each hour takes the history's outdoor temperature (the mean of the
+    /// hours either side of its start: the history's are means over their hour), else the
+    /// typical year's; irradiance is the typical year's of the same month, day and hour (a meter
+    /// history has none), split by Erbs with the sun over `site` (latitude, longitude).
+    pub fn weather(&self, data: &Dataset, site: (f64, f64)) -> Arc<WeatherSeries> {
+        let mean = |h: usize| {
+            self.hours
+                .get(h)
+                .copied()
+                .flatten()
+                .and_then(|x| x.outdoor_c)
+        };
+        let typical = &data.weather;
+        let hours = self.hours.len();
+        let series = typical.with_given_hours(site, |h| {
+            if h > hours {
+                return None;
+            }
+            let instant = self.start + chrono::Duration::hours(h as i64);
+            let reference_s = typical_seconds(instant);
+            let before = h.checked_sub(1).and_then(mean);
+            let temperature_c = match (before, mean(h)) {
+                (Some(a), Some(b)) => (a + b) / 2.0,
+                (Some(a), None) | (None, Some(a)) => a,
+                (None, None) => typical.temperature_c(reference_s as f64),
+            };
+            let hour = GivenHour {
+                temperature_c,
+                ghi_w_m2: typical.ghi_w_m2(reference_s as f64 + 1800.0),
+                beam_diffuse_w_m2: None,
+            };
+            Some((instant + chrono::Duration::minutes(30), hour))
+        });
+        Arc::new(series)
+    }
+}
+
+/// The calendar second with the same month, day and time of day as `instant` (UTC+1).
+fn typical_seconds(instant: DateTime<Utc>) -> i64 {
+    use chrono::Datelike;
+    let local = instant.with_timezone(&calendar::display_zone());
+    let date = chrono::NaiveDate::from_ymd_opt(2024, local.month(), local.day())
+        .unwrap_or_else(|| chrono::NaiveDate::from_ymd_opt(2024, 2, 28).expect("a date"));
+    let time = local.time();
+    calendar::seconds_of_date(date) + i64::from(chrono::Timelike::num_seconds_from_midnight(&time))
+}
+
+/// What the twin gave per hour of a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TwinHour {
+    pub electricity_kwh: f64,
+    pub indoor_c: f64,
+    pub tank_c: f64,
+    pub supply_c: f64,
+    pub heat_kwh: f64,
+}
+
+/// Runs the house's own controller on the twin of `params` over the whole history, from the first
+/// measured indoor and tank temperatures (else the parameters' initial state), hour by hour.
+pub fn run_twin(
+    prepared: &Prepared,
+    params: &HouseParams,
+    weather: &Arc<WeatherSeries>,
+    data: &Dataset,
+) -> anyhow::Result<Vec<TwinHour>> {
+    let mut hours = vec![TwinHour::default(); prepared.hours.len()];
+    let start = prepared.measured_state(0, params);
+    simulate(
+        params,
+        weather,
+        data,
+        (0, prepared.end_s()),
+        start,
+        &mut hours,
+    )?;
+    Ok(hours)
+}
+
+impl Prepared {
+    /// The indoor and tank temperatures measured in the first hour from `hour` that has them
+    /// (within the next six), else the parameters' initial ones: the twin's start.
+    fn measured_state(&self, hour: usize, params: &HouseParams) -> (f64, f64) {
+        let near = || self.hours.iter().skip(hour).take(6).flatten();
+        let indoor = near()
+            .find_map(|h| h.indoor_c)
+            .unwrap_or(params.initial_indoor_c);
+        let tank = near()
+            .find_map(|h| h.tank_c.or(h.supply_c))
+            .unwrap_or(params.initial_tank_c);
+        (indoor, tank)
+    }
+}
+
+/// Runs the RBC on a fresh twin over `from_s..to_s` from `(indoor, tank)` and adds its hours to
+/// `hours` (hour 0 at second 0).
+fn simulate(
+    params: &HouseParams,
+    weather: &Arc<WeatherSeries>,
+    data: &Dataset,
+    (from_s, to_s): (i64, i64),
+    (indoor, tank): (f64, f64),
+    hours: &mut [TwinHour],
+) -> anyhow::Result<()> {
+    let mut plant = NativePlant::new(*params, Arc::clone(weather), from_s as f64)?;
+    plant.set_state(indoor, tank, false);
+    let period = Period::new(from_s, to_s).map_err(anyhow::Error::msg)?;
+    let options = RunOptions {
+        keep_trace: true,
+        ..RunOptions::default()
+    };
+    let outcome = run(
+        &mut plant,
+        &mut Rbc::default(),
+        &data.signals,
+        params,
+        period,
+        options,
+    )?;
+    let per_hour = 3600.0 / CONTROL_STEP_S;
+    for row in &outcome.trace {
+        let h = (row.time_s / 3600.0) as usize;
+        if let Some(t) = hours.get_mut(h) {
+            t.electricity_kwh += row.hp_electric_w * CONTROL_STEP_S / 3.6e6;
+            t.heat_kwh += row.heat_delivered_w * CONTROL_STEP_S / 3.6e6;
+            t.indoor_c += row.indoor_c / per_hour;
+            t.tank_c += row.tank_c / per_hour;
+            t.supply_c += row.supply_c / per_hour;
+        }
+    }
+    Ok(())
+}
+
+/// A running calibration's count of twin runs (its progress) and a flag that stops it.
+#[derive(Debug, Default)]
+pub struct Watch {
+    pub runs: std::sync::atomic::AtomicUsize,
+    pub cancelled: std::sync::atomic::AtomicBool,
+}
+
+impl Watch {
+    /// The share done, from the runs so far against a typical fit's (never 1 before the end).
+    pub fn progress(&self) -> f64 {
+        let runs = self.runs.load(std::sync::atomic::Ordering::Relaxed) as f64;
+        (runs / (fit::MAX_ITERATIONS as f64 * 1.2)).min(0.95)
+    }
+}
+
+/// The method's name, as the report states it.
+pub const METHOD: &str = "closed-loop output-error least squares: the twin run by the house's own controller (RBC: heating curve and thermostat) over the history, residuals per 6-h block, minimised by Nelder–Mead (argmin 0.10); standard errors from the Gauss–Newton covariance s²(JᵀJ)⁻¹ with a central-difference Jacobian at the optimum";
+
+/// A parameter held at the base's value, and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct Held {
+    pub name: &'static str,
+    pub value: f64,
+    pub reason: String,
+}
+
+/// What the history held.
+#[derive(Debug, Clone, Serialize)]
+pub struct HistorySummary {
+    pub from: DateTime<Utc>,
+    pub to: DateTime<Utc>,
+    pub days: i64,
+    pub warmup_days: i64,
+    pub fit_days: i64,
+    pub validate_days: i64,
+    pub fit_blocks: usize,
+    /// Share of hours with a measured outdoor temperature (the others: the typical year's).
+    pub outdoor_share: f64,
+    pub heat_meter: bool,
+    pub water_temperatures: bool,
+    pub indoor_temperatures: bool,
+}
+
+/// The calibrated and the base twin on the validation days, each run on from the start of the
+/// history (Guideline 14's calibrated simulation: no state is reset on the way).
+#[derive(Debug, Clone, Serialize)]
+pub struct ValidationPair {
+    pub calibrated: stats::Validation,
+    /// The parameters before calibration (the base house).
+    pub base: stats::Validation,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Optimiser {
+    pub iterations: u64,
+    pub cost: f64,
+    pub residuals: usize,
+    pub twin_runs: usize,
+}
+
+/// The report (`report.json`, and the calibration job's result).
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub method: &'static str,
+    pub history: HistorySummary,
+    pub fitted: Vec<fit::FittedValue>,
+    pub held: Vec<Held>,
+    /// Correlations of the fitted parameters, in `fitted` order.
+    pub correlation: Vec<Vec<f64>>,
+    pub optimiser: Optimiser,
+    pub validation: ValidationPair,
+    /// The whole calibrated parameter set (what `building.toml` holds).
+    pub parameters: std::collections::BTreeMap<String, f64>,
+}
+
+/// A calibration's report, its house, and its hourly series for the picture.
+pub struct Outcome {
+    pub report: Report,
+    pub house: HouseParams,
+    pub prepared: Prepared,
+    pub calibrated: Vec<TwinHour>,
+    pub base: Vec<TwinHour>,
+}
+
+use serde::Serialize;
+
+/// Every parameter of a house by name.
+pub fn parameter_map(p: &HouseParams) -> std::collections::BTreeMap<String, f64> {
+    HouseParams::NAMES
+        .iter()
+        .map(|n| (n.to_string(), p.get(n).unwrap_or_default()))
+        .collect()
+}
+
+/// Calibrates `base` to a history. `site` is where the sun is (latitude, longitude); `watch` counts
+/// the twin's runs (for progress) and stops the fit when cancelled. A history that cannot be
+/// calibrated on is refused naming the problem.
+pub fn calibrate(
+    stored: &[StoredInterval],
+    base: HouseParams,
+    data: &Dataset,
+    (validate_days, site): (i64, (f64, f64)),
+    watch: &Watch,
+) -> Result<Outcome, CalibrationError> {
+    let internal = |e: anyhow::Error| refused("twin", format!("{e:#}"));
+    base.validate()
+        .map_err(|e| refused(&format!("parameters.{}", e.field()), e.to_string()))?;
+    let prepared = Prepared::new(stored, validate_days)?;
+    let weather = prepared.weather(data, site);
+    let (fitted, held) = fit::choose(&prepared);
+    let problem = fit::Problem::new(
+        &prepared,
+        base,
+        fitted.clone(),
+        Arc::clone(&weather),
+        (data, watch),
+    );
+    let fit_blocks = problem.block_count();
+    if fit_blocks < MIN_FIT_BLOCKS {
+        return Err(refused(
+            "history",
+            format!(
+                "only {fit_blocks} blocks of 6 h are covered in the fitting days (at least {MIN_FIT_BLOCKS}): too many gaps"
+            ),
+        ));
+    }
+    let optimum = fit::optimise(problem).map_err(internal)?;
+    let (house, _) = fit::house_at(&base, &fitted, &optimum.x);
+    let calibrated = run_twin(&prepared, &house, &weather, data).map_err(internal)?;
+    let base_run = run_twin(&prepared, &base, &weather, data).map_err(internal)?;
+    let validation = ValidationPair {
+        calibrated: stats::validation(&prepared, &calibrated),
+        base: stats::validation(&prepared, &base_run),
+    };
+    let report = Report {
+        method: METHOD,
+        history: HistorySummary {
+            from: stored[0].row.start,
+            to: stored[stored.len() - 1].row.start
+                + chrono::Duration::seconds(stored[stored.len() - 1].interval_s),
+            days: prepared.days,
+            warmup_days: WARMUP_DAYS,
+            fit_days: prepared.days - validate_days,
+            validate_days,
+            fit_blocks,
+            outdoor_share: prepared.outdoor_share,
+            heat_meter: prepared.has_heat,
+            water_temperatures: prepared.has_water,
+            indoor_temperatures: prepared.has_indoor,
+        },
+        fitted: optimum.values,
+        held: held
+            .into_iter()
+            .map(|(f, reason)| Held {
+                name: f.name(),
+                value: fit::value_of(f, &base, &base),
+                reason,
+            })
+            .collect(),
+        correlation: optimum.correlation,
+        optimiser: Optimiser {
+            iterations: optimum.iterations,
+            cost: optimum.cost,
+            residuals: optimum.residual_count,
+            twin_runs: watch.runs.load(std::sync::atomic::Ordering::Relaxed),
+        },
+        validation,
+        parameters: parameter_map(&house),
+    };
+    Ok(Outcome {
+        report,
+        house,
+        prepared,
+        calibrated,
+        base: base_run,
+    })
+}
