@@ -15,4 +15,6 @@ HEATFLEX_TEST_DB=postgres cargo test --locked \
   --test weather \
   --test service --test store --test uftp --test contract --test docs_page --test offer_page \
   --test load "$@"
+# The calibration job on PostgreSQL too (the synthetic houses' fit, the same on both, runs once above).
+HEATFLEX_TEST_DB=postgres cargo test --locked --test calibration a_calibration_job "$@"
 .venv/bin/python -m pytest training/tests -q

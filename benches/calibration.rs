@@ -1,0 +1,82 @@
+//! The calibration on the project's six synthetic houses (`heatflex::calibration::synthetic`):
+//! four weeks of 15-minute data each (21 days fitted after one of warm-up, 7 validated), one
+//! house at a time on one core. Prints each house's fitted parameters against the truth, the
+//! Guideline 14 statistics of the calibrated and the base twin on the validation days, the time
+//! each calibration took, and their median: the figures of docs/model.md's calibration table.
+//!
+//!     cargo bench --bench calibration
+
+use std::time::Instant;
+
+use heatflex::calibration::{self, fit::Fitted, synthetic};
+
+fn main() {
+    let data = heatflex_house::Dataset::embedded().unwrap();
+    let start: chrono::DateTime<chrono::Utc> = "2023-12-10T23:00:00Z".parse().unwrap();
+    let mut times = Vec::new();
+    println!(
+        "| house | data | UA W/K (true) | C MJ/K (true) | aperture (true) | Carnot (true) | curve °C (true) | daily CV(RMSE) cal / base | daily NMBE cal / base | hourly CV(RMSE) cal / base | indoor RMSE h / d | s |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for seed in 1..=6u64 {
+        let house = synthetic::House::new(seed);
+        let history = house.history(&data, start, 28).unwrap();
+        let watch = calibration::Watch::default();
+        let started = Instant::now();
+        let outcome =
+            calibration::calibrate(&history, house.base, &data, (7, (59.65, 17.95)), &watch).unwrap();
+        let seconds = started.elapsed().as_secs_f64();
+        times.push(seconds);
+        let r = &outcome.report;
+        let truth = |f: Fitted| calibration::fit::value_of(f, &house.truth, &house.base);
+        let cell = |f: Fitted, scale: f64, digits: usize| {
+            let t = truth(f) / scale;
+            match r.fitted.iter().find(|v| v.meaning == f) {
+                Some(v) => {
+                    let flag = if !v.identifiable {
+                        " ⁿ"
+                    } else if !v.correlated_with.is_empty() {
+                        " ʳ"
+                    } else {
+                        ""
+                    };
+                    format!(
+                        "{:.digits$} ± {:.digits$}{flag} ({t:.digits$}, {:+.0} %)",
+                        v.value / scale,
+                        v.standard_error.unwrap_or(f64::NAN) / scale,
+                        100.0 * (v.value / scale / t - 1.0)
+                    )
+                }
+                None => format!("held ({t:.digits$})"),
+            }
+        };
+        let (c, b) = (&r.validation.calibrated, &r.validation.base);
+        let data_kind = format!(
+            "{}{}",
+            if house.heat_meter { "heat meter" } else { "no heat meter" },
+            if house.tank_sensor { ", tank" } else { "" }
+        );
+        println!(
+            "| {seed} | {data_kind} | {} | {} | {} | {} | {} | {:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K | {seconds:.1} |",
+            cell(Fitted::Transmission, 1.0, 0),
+            cell(Fitted::HeatCapacity, 1e6, 1),
+            cell(Fitted::SolarAperture, 1.0, 2),
+            cell(Fitted::CarnotEfficiency, 1.0, 3),
+            cell(Fitted::CurveLevel, 1.0, 1),
+            c.daily_cv_rmse_pct,
+            b.daily_cv_rmse_pct,
+            c.daily_nmbe_pct,
+            b.daily_nmbe_pct,
+            c.hourly_cv_rmse_pct,
+            b.hourly_cv_rmse_pct,
+            c.indoor_rmse_k.unwrap_or(f64::NAN),
+            c.daily_indoor_rmse_k.unwrap_or(f64::NAN),
+        );
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "\ncalibration of four weeks of 15-minute data, one core: median {:.1} s, slowest {:.1} s (goal ≤ 30 s)",
+        (times[2] + times[3]) / 2.0,
+        times[5]
+    );
+}
