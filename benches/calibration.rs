@@ -23,8 +23,17 @@ fn main() {
         let history = house.history(&data, start, 28).unwrap();
         let watch = calibration::Watch::default();
         let started = Instant::now();
-        let outcome =
-            calibration::calibrate(&history, house.base, &data, (7, (59.65, 17.95)), &watch).unwrap();
+        let outcome = calibration::calibrate(
+            &history,
+            house.base,
+            &data,
+            (
+                7,
+                (&heatflex::domain::weather::WeatherLocation::shipped(), &[]),
+            ),
+            &watch,
+        )
+        .unwrap();
         let seconds = started.elapsed().as_secs_f64();
         times.push(seconds);
         let r = &outcome.report;
@@ -53,7 +62,11 @@ fn main() {
         let (c, b) = (&r.validation.calibrated, &r.validation.base);
         let data_kind = format!(
             "{}{}",
-            if house.heat_meter { "heat meter" } else { "no heat meter" },
+            if house.heat_meter {
+                "heat meter"
+            } else {
+                "no heat meter"
+            },
             if house.tank_sensor { ", tank" } else { "" }
         );
         println!(

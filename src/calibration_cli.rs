@@ -68,12 +68,15 @@ pub fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     let data = heatflex_house::Dataset::embedded()?;
     let watch = calibration::Watch::default();
     let started = std::time::Instant::now();
-    let site = (
-        crate::domain::weather::SHIPPED_LATITUDE_DEG,
-        crate::domain::weather::SHIPPED_LONGITUDE_DEG,
-    );
-    let outcome = calibration::calibrate(&stored, base, &data, (args.validate_days, site), &watch)
-        .map_err(|e| anyhow::anyhow!("cannot calibrate ({}): {}", e.field, e.detail))?;
+    let location = crate::domain::weather::WeatherLocation::shipped();
+    let outcome = calibration::calibrate(
+        &stored,
+        base,
+        &data,
+        (args.validate_days, (&location, &[])),
+        &watch,
+    )
+    .map_err(|e| anyhow::anyhow!("cannot calibrate ({}): {}", e.field, e.detail))?;
     report::write(&outcome, &args.out)?;
     let v = &outcome.report.validation;
     println!(

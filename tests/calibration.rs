@@ -21,10 +21,6 @@ fn start() -> chrono::DateTime<chrono::Utc> {
     "2023-12-10T23:00:00Z".parse().unwrap()
 }
 
-fn site() -> (f64, f64) {
-    (59.65, 17.95)
-}
-
 #[test]
 fn synthetic_houses_are_recovered_and_beat_the_base_twin_on_the_validation_days() {
     let data = heatflex_house::Dataset::embedded().unwrap();
@@ -36,9 +32,17 @@ fn synthetic_houses_are_recovered_and_beat_the_base_twin_on_the_validation_days(
                     let house = synthetic::House::new(seed);
                     let history = house.history(data, start(), 28).unwrap();
                     let watch = calibration::Watch::default();
-                    let outcome =
-                        calibration::calibrate(&history, house.base, data, (7, site()), &watch)
-                            .unwrap();
+                    let outcome = calibration::calibrate(
+                        &history,
+                        house.base,
+                        data,
+                        (
+                            7,
+                            (&heatflex::domain::weather::WeatherLocation::shipped(), &[]),
+                        ),
+                        &watch,
+                    )
+                    .unwrap();
                     (house, outcome.report)
                 })
             })
@@ -230,7 +234,11 @@ fn the_command_line_writes_the_report_and_refuses_bad_histories_naming_the_probl
     for (name, text, expected) in [
         ("no electricity", without_electricity, "electricity_kwh"),
         ("out of order", swapped.join("\n"), "rows[5].time"),
-        ("text in a number", text_in_number.join("\n"), "rows[8].electricity_kwh"),
+        (
+            "text in a number",
+            text_in_number.join("\n"),
+            "rows[8].electricity_kwh",
+        ),
         ("mixed intervals", mixed.join("\n"), "rows"),
         ("constant zero", zeros, "electricity_kwh"),
         ("under 14 days", short, "at least 14"),

@@ -22,6 +22,7 @@ use heatflex_env::{Period, Rbc, RunOptions, run};
 use heatflex_house::{Dataset, GivenHour, HouseParams, NativePlant, WeatherSeries, calendar};
 
 use crate::domain::history::{Resolution, StoredInterval, aggregate};
+use crate::domain::weather::{SubmittedWeather, WeatherLocation, submitted_hour};
 
 /// The least fitting data (days, besides the validation days).
 pub const MIN_FIT_DAYS: i64 = 14;
@@ -181,11 +182,17 @@ impl Prepared {
         (self.days - self.validate_days) * 86_400
     }
 
-    /// The twin's weather: each hour takes the history's outdoor temperature (the mean of the
-    /// hours either side of its start: the history's are means over their hour), else the
-    /// typical year's; irradiance is the typical year's of the same month, day and hour (a meter
-    /// history has none), split by Erbs with the sun over `site` (latitude, longitude).
-    pub fn weather(&self, data: &Dataset, site: (f64, f64)) -> Arc<WeatherSeries> {
+    /// The twin's weather and where it came from. Each hour's outdoor temperature is the
+    /// history's (the mean of the hours either side of its start: the history's are means over
+    /// their hour), else the weather submitted for the building's location (the observation, else
+    /// the forecast), else the typical year's; its irradiance is the submitted one, else the
+    /// typical year's of the same month, day and hour (a meter history has none), split by Erbs
+    /// with the sun over the location where only global irradiance is given.
+    pub fn weather(
+        &self,
+        data: &Dataset,
+        (location, submitted): (&WeatherLocation, &[SubmittedWeather]),
+    ) -> (Arc<WeatherSeries>, WeatherUse) {
         let mean = |h: usize| {
             self.hours
                 .get(h)
@@ -195,27 +202,64 @@ impl Prepared {
         };
         let typical = &data.weather;
         let hours = self.hours.len();
+        let tz = location.tz();
+        let mut used = WeatherUse {
+            hours,
+            ..WeatherUse::default()
+        };
+        let site = (location.latitude_deg, location.longitude_deg);
         let series = typical.with_given_hours(site, |h| {
             if h > hours {
                 return None;
             }
             let instant = self.start + chrono::Duration::hours(h as i64);
             let reference_s = typical_seconds(instant);
+            let given = submitted_hour(submitted, tz, instant).map(|(w, i)| w.given_hour(i));
             let before = h.checked_sub(1).and_then(mean);
-            let temperature_c = match (before, mean(h)) {
-                (Some(a), Some(b)) => (a + b) / 2.0,
-                (Some(a), None) | (None, Some(a)) => a,
+            let measured = match (before, mean(h)) {
+                (Some(a), Some(b)) => Some((a + b) / 2.0),
+                (Some(a), None) | (None, Some(a)) => Some(a),
+                (None, None) => None,
+            };
+            let counted = usize::from(h < hours);
+            let temperature_c = match (measured, given) {
+                (Some(t), _) => {
+                    used.temperature_history += counted;
+                    t
+                }
+                (None, Some(g)) => {
+                    used.temperature_submitted += counted;
+                    g.temperature_c
+                }
                 (None, None) => typical.temperature_c(reference_s as f64),
             };
-            let hour = GivenHour {
-                temperature_c,
-                ghi_w_m2: typical.ghi_w_m2(reference_s as f64 + 1800.0),
-                beam_diffuse_w_m2: None,
+            let hour = match given {
+                Some(g) => {
+                    used.irradiance_submitted += counted;
+                    GivenHour { temperature_c, ..g }
+                }
+                None => GivenHour {
+                    temperature_c,
+                    ghi_w_m2: typical.ghi_w_m2(reference_s as f64 + 1800.0),
+                    beam_diffuse_w_m2: None,
+                },
             };
             Some((instant + chrono::Duration::minutes(30), hour))
         });
-        Arc::new(series)
+        (Arc::new(series), used)
     }
+}
+
+/// How many of the history's hours took their weather from where.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct WeatherUse {
+    pub hours: usize,
+    /// Outdoor temperature from the history's own column.
+    pub temperature_history: usize,
+    /// From the weather submitted for the location (observation, else forecast).
+    pub temperature_submitted: usize,
+    /// Irradiance submitted for the location (the others: the typical year's).
+    pub irradiance_submitted: usize,
 }
 
 /// The calendar second with the same month, day and time of day as `instant` (UTC+1).
@@ -349,8 +393,10 @@ pub struct HistorySummary {
     pub fit_days: i64,
     pub validate_days: i64,
     pub fit_blocks: usize,
-    /// Share of hours with a measured outdoor temperature (the others: the typical year's).
+    /// Share of hours with a measured outdoor temperature.
     pub outdoor_share: f64,
+    /// Where each hour's weather came from (the rest: the typical year).
+    pub weather: WeatherUse,
     pub heat_meter: bool,
     pub water_temperatures: bool,
     pub indoor_temperatures: bool,
@@ -407,21 +453,22 @@ pub fn parameter_map(p: &HouseParams) -> std::collections::BTreeMap<String, f64>
         .collect()
 }
 
-/// Calibrates `base` to a history. `site` is where the sun is (latitude, longitude); `watch` counts
+/// Calibrates `base` to a history, at a weather location with the weather submitted for it (see
+/// [`Prepared::weather`]); `watch` counts
 /// the twin's runs (for progress) and stops the fit when cancelled. A history that cannot be
 /// calibrated on is refused naming the problem.
 pub fn calibrate(
     stored: &[StoredInterval],
     base: HouseParams,
     data: &Dataset,
-    (validate_days, site): (i64, (f64, f64)),
+    (validate_days, weather): (i64, (&WeatherLocation, &[SubmittedWeather])),
     watch: &Watch,
 ) -> Result<Outcome, CalibrationError> {
     let internal = |e: anyhow::Error| refused("twin", format!("{e:#}"));
     base.validate()
         .map_err(|e| refused(&format!("parameters.{}", e.field()), e.to_string()))?;
     let prepared = Prepared::new(stored, validate_days)?;
-    let weather = prepared.weather(data, site);
+    let (weather, weather_use) = prepared.weather(data, weather);
     let (fitted, held) = fit::choose(&prepared);
     let problem = fit::Problem::new(
         &prepared,
@@ -459,6 +506,7 @@ pub fn calibrate(
             validate_days,
             fit_blocks,
             outdoor_share: prepared.outdoor_share,
+            weather: weather_use,
             heat_meter: prepared.has_heat,
             water_temperatures: prepared.has_water,
             indoor_temperatures: prepared.has_indoor,
@@ -489,4 +537,64 @@ pub fn calibrate(
         calibrated,
         base: base_run,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::history::MeterInterval;
+    use crate::domain::weather::{HourlyWeather, WeatherKind};
+
+    #[test]
+    fn the_history_s_temperature_comes_first_then_the_submitted_weather_then_the_typical_year() {
+        let start: DateTime<Utc> = "2023-12-10T23:00:00Z".parse().unwrap();
+        let stored: Vec<StoredInterval> = (0..15 * 96)
+            .map(|i| StoredInterval {
+                interval_s: 900,
+                row: MeterInterval {
+                    start: start + chrono::Duration::minutes(15 * i),
+                    electricity_kwh: 0.3,
+                    indoor_c: Some(21.0),
+                    // No outdoor temperature on the fourth day (14 Dec, local).
+                    outdoor_c: (i / 96 != 3).then_some(-2.0),
+                    tank_c: None,
+                    supply_c: None,
+                    heat_kwh: None,
+                },
+            })
+            .collect();
+        let prepared = Prepared::new(&stored, 1).unwrap();
+        let location = WeatherLocation::shipped();
+        let mut ghi = vec![0.0; 24];
+        ghi[12] = 300.0;
+        let observed = SubmittedWeather {
+            location: location.name.clone(),
+            date: "2023-12-14".parse().unwrap(),
+            kind: WeatherKind::Observed,
+            hours: HourlyWeather {
+                outdoor_c: vec![-25.0; 24],
+                ghi_w_m2: ghi,
+                dni_w_m2: None,
+                dhi_w_m2: None,
+            },
+            updated_at: String::new(),
+        };
+        let data = Dataset::embedded().unwrap();
+        let (series, used) = prepared.weather(&data, (&location, &[observed]));
+        let second = |day: i64, hour: i64| ((day * 24 + hour) * 3600) as f64;
+        assert_eq!(
+            series.temperature_c(second(1, 6)),
+            -2.0,
+            "the history's own"
+        );
+        assert_eq!(series.temperature_c(second(3, 6)), -25.0, "the observation");
+        assert_eq!(series.ghi_w_m2(second(3, 12) + 60.0), 300.0);
+        assert_eq!(series.ghi_w_m2(second(3, 13) + 60.0), 0.0);
+        assert_eq!(
+            used.temperature_submitted, 23,
+            "hours of the day the history lacks, but its first"
+        );
+        assert_eq!(used.irradiance_submitted, 24);
+        assert_eq!(used.temperature_history, 15 * 24 - 23);
+    }
 }

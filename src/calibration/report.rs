@@ -79,6 +79,16 @@ pub fn markdown(r: &Report) -> String {
         if h.water_temperatures { "yes" } else { "no" },
         if h.indoor_temperatures { "yes" } else { "no" },
     );
+    let w = &h.weather;
+    let _ = writeln!(
+        md,
+        "Weather of the {} hours: outdoor temperature from the history in {}, from the weather submitted for the location in {}, the typical year's in the other {}; irradiance submitted in {}, the typical year's in the rest.\n",
+        w.hours,
+        w.temperature_history,
+        w.temperature_submitted,
+        w.hours - w.temperature_history - w.temperature_submitted,
+        w.irradiance_submitted
+    );
     let _ = writeln!(md, "Method: {}.\n", r.method);
     md.push_str("## Fitted parameters\n\n| parameter | fitted | ± s.e. | base | flags |\n| --- | --- | --- | --- | --- |\n");
     for f in &r.fitted {

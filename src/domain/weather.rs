@@ -304,6 +304,40 @@ impl SubmittedWeather {
     }
 }
 
+/// The submitted hour holding `instant` at a location in `tz`: the observation of that local
+/// hour if there is one, else the forecast; with its index from local midnight.
+pub fn submitted_hour(
+    submitted: &[SubmittedWeather],
+    tz: Tz,
+    instant: chrono::DateTime<chrono::Utc>,
+) -> Option<(&SubmittedWeather, usize)> {
+    let date = instant.with_timezone(&tz).date_naive();
+    let midnight = tz
+        .from_local_datetime(&date.and_hms_opt(0, 0, 0)?)
+        .earliest()?
+        .with_timezone(&chrono::Utc);
+    let index = ((instant - midnight).num_seconds().max(0) / 3600) as usize;
+    let of_kind = |kind: WeatherKind| {
+        submitted
+            .iter()
+            .find(|w| w.date == date && w.kind == kind && index < w.hours.outdoor_c.len())
+    };
+    of_kind(WeatherKind::Observed)
+        .or_else(|| of_kind(WeatherKind::Forecast))
+        .map(|w| (w, index))
+}
+
+impl SubmittedWeather {
+    /// Hour `i` as the twin takes it.
+    pub fn given_hour(&self, i: usize) -> heatflex_house::GivenHour {
+        heatflex_house::GivenHour {
+            temperature_c: self.hours.outdoor_c[i],
+            ghi_w_m2: self.hours.ghi_w_m2[i],
+            beam_diffuse_w_m2: self.beam_diffuse(i),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

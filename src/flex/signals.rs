@@ -10,13 +10,13 @@ use std::sync::Arc;
 use chrono::{Datelike, NaiveDate, TimeZone, Timelike};
 use chrono_tz::Tz;
 use heatflex_house::data::PriceHour;
-use heatflex_house::{Dataset, GivenHour, Signals, WeatherSeries, calendar};
+use heatflex_house::{Dataset, Signals, WeatherSeries, calendar};
 
 use crate::domain::IspDay;
 use crate::domain::records::SignalSources;
 use crate::domain::signals::SubmittedSignals;
 use crate::domain::time::reference_signal_date;
-use crate::domain::weather::{SubmittedWeather, WeatherKind, WeatherLocation};
+use crate::domain::weather::{SubmittedWeather, WeatherKind, WeatherLocation, submitted_hour};
 use crate::flex::offers::RESTORE_SIGNALS_S;
 
 use super::twin::TwinSettings;
@@ -163,26 +163,17 @@ pub fn day_weather(
             return None;
         }
         let start = day.instant_of(h as i64 * 3600);
-        let date = start.with_timezone(&tz).date_naive();
-        let index = hour_index(tz, date, start);
-        let of_kind = |kind: WeatherKind| {
-            submitted
-                .iter()
-                .find(|w| w.date == date && w.kind == kind && index < w.hours.outdoor_c.len())
-        };
-        let given = of_kind(WeatherKind::Observed).or_else(|| of_kind(WeatherKind::Forecast))?;
+        let (given, index) = submitted_hour(submitted, tz, start)?;
         if day_hours.contains(&h) {
             match given.kind {
                 WeatherKind::Observed => observed += 1,
                 WeatherKind::Forecast => forecast += 1,
             }
         }
-        let hour = GivenHour {
-            temperature_c: given.hours.outdoor_c[index],
-            ghi_w_m2: given.hours.ghi_w_m2[index],
-            beam_diffuse_w_m2: given.beam_diffuse(index),
-        };
-        Some((start + chrono::Duration::minutes(30), hour))
+        Some((
+            start + chrono::Duration::minutes(30),
+            given.given_hour(index),
+        ))
     });
     let total = day_hours.len();
     let at = &location.name;

@@ -36,8 +36,9 @@ pub struct CalibrationTarget {
     pub validate_days: i64,
     /// The building's parameters when the calibration was asked for (the base).
     pub parameters: BTreeMap<String, f64>,
-    /// The weather location's latitude and longitude.
-    pub site: (f64, f64),
+    /// The building's weather location (its coordinates and submitted weather are read when the
+    /// job runs).
+    pub weather_location: String,
 }
 
 /// A calibration to run.
@@ -92,10 +93,6 @@ impl Services {
         tokio::task::spawn_blocking(check)
             .await
             .map_err(ServiceError::internal)??;
-        let location = self
-            .find_weather_location(owner, &building.weather_location)
-            .await?
-            .unwrap_or_else(crate::domain::weather::WeatherLocation::shipped);
         let spec = JobSpec::Calibration(CalibrationJobSpec {
             calibration: CalibrationTarget {
                 owner: owner.as_str().to_owned(),
@@ -104,7 +101,7 @@ impl Services {
                 to: body.to,
                 validate_days,
                 parameters: building.parameters.clone(),
-                site: (location.latitude_deg, location.longitude_deg),
+                weather_location: building.weather_location.clone(),
             },
         });
         self.queue_job(owner, building_id, &spec, "calibrations")
@@ -264,6 +261,25 @@ impl Services {
         for (name, value) in &target.parameters {
             base.set(name, *value).map_err(|e| e.to_string())?;
         }
+        let location = self
+            .find_weather_location(&owner, &target.weather_location)
+            .await
+            .map_err(|e| e.to_string())?
+            .unwrap_or_else(crate::domain::weather::WeatherLocation::shipped);
+        // The local days the history spans at the location, a day either side.
+        let tz = location.tz();
+        let day = |t: DateTime<Utc>, by: i64| {
+            t.with_timezone(&tz).date_naive() + chrono::Duration::days(by)
+        };
+        let submitted = self
+            .db
+            .submitted_weather(
+                &owner,
+                &location.name,
+                (day(target.from, -1), day(target.to, 1)),
+            )
+            .await
+            .map_err(|e| e.to_string())?;
         let data = Arc::clone(&self.data);
         let core = self.admission.job_core().await.map_err(|e| e.to_string())?;
         tokio::task::spawn_blocking(move || {
@@ -289,7 +305,7 @@ impl Services {
                 &stored,
                 base,
                 &data,
-                (target.validate_days, target.site),
+                (target.validate_days, (&location, &submitted)),
                 &watch,
             );
             drop(watch);
