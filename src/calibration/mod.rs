@@ -375,6 +375,27 @@ impl Watch {
 /// The method's name, as the report states it.
 pub const METHOD: &str = "closed-loop output-error least squares: the twin run by the house's own controller (RBC: heating curve and thermostat) over the history, residuals per 6-h block, minimised by Nelder–Mead (argmin 0.10); standard errors from the Gauss–Newton covariance s²(JᵀJ)⁻¹ with a central-difference Jacobian at the optimum";
 
+/// What a calibration job fits, as stored with it. The owner is kept so that the worker reads
+/// the history of the account that asked.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct CalibrationJobSpec {
+    pub calibration: CalibrationTarget,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct CalibrationTarget {
+    pub owner: String,
+    pub building_id: String,
+    pub from: DateTime<Utc>,
+    pub to: DateTime<Utc>,
+    pub validate_days: i64,
+    /// The building's parameters when the calibration was asked for (the base).
+    pub parameters: std::collections::BTreeMap<String, f64>,
+    /// The building's weather location (its coordinates and submitted weather are read when the
+    /// job runs).
+    pub weather_location: String,
+}
+
 /// A parameter held at the base's value, and why.
 #[derive(Debug, Clone, Serialize)]
 pub struct Held {

@@ -7,11 +7,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use chrono::{DateTime, Utc};
-use serde::{Deserialize, Serialize};
 
 use super::evaluations::JobSpec;
 use super::{ServiceError, ServiceResult, Services};
 use crate::calibration::{self, Prepared, report};
+use crate::calibration::{CalibrationJobSpec, CalibrationTarget};
 use crate::domain::Owner;
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState};
 use crate::domain::records::Building;
@@ -19,27 +19,6 @@ use crate::store::{ParameterVersion, ParametersApplied};
 
 /// The longest history a calibration reads (days).
 pub const MAX_CALIBRATION_DAYS: i64 = 366;
-
-/// What a calibration job fits, as stored with it. The owner is kept so that the worker reads
-/// the history of the account that asked.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CalibrationJobSpec {
-    pub calibration: CalibrationTarget,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CalibrationTarget {
-    pub owner: String,
-    pub building_id: String,
-    pub from: DateTime<Utc>,
-    pub to: DateTime<Utc>,
-    pub validate_days: i64,
-    /// The building's parameters when the calibration was asked for (the base).
-    pub parameters: BTreeMap<String, f64>,
-    /// The building's weather location (its coordinates and submitted weather are read when the
-    /// job runs).
-    pub weather_location: String,
-}
 
 /// A calibration to run.
 #[derive(Debug, Clone)]

@@ -61,7 +61,7 @@ impl JobSettings {
 pub enum JobSpec {
     /// A building's twin fitted to its history (`super::calibrations`); first, as its one field
     /// `calibration` tells it apart.
-    Calibration(super::calibrations::CalibrationJobSpec),
+    Calibration(crate::calibration::CalibrationJobSpec),
     Portfolio(PortfolioJobSpec),
     Season(Box<EvaluationSpec>),
 }
