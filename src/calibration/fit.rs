@@ -9,6 +9,8 @@ use argmin::solver::neldermead::NelderMead;
 use heatflex_house::{Dataset, HouseParams, WeatherSeries};
 use serde::Serialize;
 
+use crate::domain::history::MeterInterval;
+
 use super::{
     FIT_BLOCK_S, INDOOR_SCALE_K, MIN_BLOCK_COVERAGE, Prepared, TwinHour, WARMUP_DAYS,
     WATER_SCALE_K, run_twin,
@@ -180,14 +182,14 @@ fn blocks(prepared: &Prepared) -> Blocks {
             covered >= MIN_BLOCK_COVERAGE * r.len() as f64
         })
         .collect();
-    let mean = |f: &dyn Fn(&super::HistoryHour) -> Option<f64>| {
+    let mean = |f: &dyn Fn(&MeterInterval) -> Option<f64>| {
         let v: Vec<f64> = blocks
             .iter()
             .map(|r| {
                 prepared.hours[r.clone()]
                     .iter()
                     .flatten()
-                    .filter_map(f)
+                    .filter_map(|a| f(&a.values))
                     .sum()
             })
             .collect();
@@ -210,16 +212,16 @@ fn residuals(prepared: &Prepared, b: &Blocks, twin: &[TwinHour]) -> Vec<f64> {
             let Some(m) = prepared.hours[h] else { continue };
             let s = twin[h];
             e_sim += s.electricity_kwh * m.coverage;
-            e_meas += m.electricity_kwh;
-            if let Some(q) = m.heat_kwh {
+            e_meas += m.values.electricity_kwh;
+            if let Some(q) = m.values.heat_kwh {
                 q_sim += s.heat_kwh * m.coverage;
                 q_meas += q;
                 heat_n += 1;
             }
             for (slot, (measured, simulated, scale)) in temps.iter_mut().zip([
-                (m.indoor_c, s.indoor_c, INDOOR_SCALE_K),
-                (m.tank_c, s.tank_c, WATER_SCALE_K),
-                (m.supply_c, s.supply_c, WATER_SCALE_K),
+                (m.values.indoor_c, s.indoor_c, INDOOR_SCALE_K),
+                (m.values.tank_c, s.tank_c, WATER_SCALE_K),
+                (m.values.supply_c, s.supply_c, WATER_SCALE_K),
             ]) {
                 if let Some(v) = measured {
                     slot.0 += (simulated - v) / scale;

@@ -21,7 +21,7 @@ use heatflex_env::period::CONTROL_STEP_S;
 use heatflex_env::{Period, Rbc, RunOptions, run};
 use heatflex_house::{Dataset, GivenHour, HouseParams, NativePlant, WeatherSeries, calendar};
 
-use crate::domain::history::{Resolution, StoredInterval, aggregate};
+use crate::domain::history::{Aggregate, MeterInterval, Resolution, StoredInterval, aggregate};
 use crate::domain::weather::{SubmittedWeather, WeatherLocation, submitted_hour};
 
 /// The least fitting data (days, besides the validation days).
@@ -58,27 +58,13 @@ fn refused(field: &str, detail: impl Into<String>) -> CalibrationError {
     }
 }
 
-/// One hour of the history: sums of energy, means of temperatures, and how much of it the
-/// history covers.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HistoryHour {
-    pub start: DateTime<Utc>,
-    pub coverage: f64,
-    pub electricity_kwh: f64,
-    pub indoor_c: Option<f64>,
-    pub outdoor_c: Option<f64>,
-    pub tank_c: Option<f64>,
-    pub supply_c: Option<f64>,
-    pub heat_kwh: Option<f64>,
-}
-
 /// The history on the twin's clock: hour `h` of `hours` starts `h` hours after `start`, the
 /// midnight (UTC+1, the calendar's zone) before the first interval.
 #[derive(Debug, Clone)]
 pub struct Prepared {
     pub start: DateTime<Utc>,
     /// Every hour from `start` to the last interval's day's end (`None`: no interval in it).
-    pub hours: Vec<Option<HistoryHour>>,
+    pub hours: Vec<Option<Aggregate>>,
     pub days: i64,
     pub validate_days: i64,
     /// Share of hours with a measured outdoor temperature (the rest: the typical year).
@@ -143,19 +129,10 @@ impl Prepared {
         for a in &hourly {
             let h = (a.values.start - start).num_hours();
             if let Some(slot) = usize::try_from(h).ok().and_then(|h| hours.get_mut(h)) {
-                *slot = Some(HistoryHour {
-                    start: a.values.start,
-                    coverage: a.coverage,
-                    electricity_kwh: a.values.electricity_kwh,
-                    indoor_c: a.values.indoor_c,
-                    outdoor_c: a.values.outdoor_c,
-                    tank_c: a.values.tank_c,
-                    supply_c: a.values.supply_c,
-                    heat_kwh: a.values.heat_kwh,
-                });
+                *slot = Some(*a);
             }
         }
-        let present: Vec<&HistoryHour> = hours.iter().flatten().collect();
+        let present: Vec<&MeterInterval> = hours.iter().flatten().map(|a| &a.values).collect();
         let outdoor_share =
             present.iter().filter(|h| h.outdoor_c.is_some()).count() as f64 / hours.len() as f64;
         Ok(Self {
@@ -198,7 +175,7 @@ impl Prepared {
                 .get(h)
                 .copied()
                 .flatten()
-                .and_then(|x| x.outdoor_c)
+                .and_then(|x| x.values.outdoor_c)
         };
         let typical = &data.weather;
         let hours = self.hours.len();
@@ -309,27 +286,28 @@ impl Prepared {
     fn measured_state(&self, hour: usize, params: &HouseParams) -> (f64, f64) {
         let near = || self.hours.iter().skip(hour).take(6).flatten();
         let indoor = near()
-            .find_map(|h| h.indoor_c)
+            .find_map(|h| h.values.indoor_c)
             .unwrap_or(params.initial_indoor_c);
         let tank = near()
-            .find_map(|h| h.tank_c.or(h.supply_c))
+            .find_map(|h| h.values.tank_c.or(h.values.supply_c))
             .unwrap_or(params.initial_tank_c);
         (indoor, tank)
     }
 }
 
-/// Runs the RBC on a fresh twin over `from_s..to_s` from `(indoor, tank)` and adds its hours to
-/// `hours` (hour 0 at second 0).
-fn simulate(
+/// The trace of the RBC on a fresh twin of `params` over `from_s..to_s` (whole days), started
+/// from `(indoor, tank)` when given, else from the parameters' initial state.
+pub(crate) fn rbc_trace(
     params: &HouseParams,
     weather: &Arc<WeatherSeries>,
     data: &Dataset,
     (from_s, to_s): (i64, i64),
-    (indoor, tank): (f64, f64),
-    hours: &mut [TwinHour],
-) -> anyhow::Result<()> {
+    start: Option<(f64, f64)>,
+) -> anyhow::Result<Vec<heatflex_env::trace::TraceRow>> {
     let mut plant = NativePlant::new(*params, Arc::clone(weather), from_s as f64)?;
-    plant.set_state(indoor, tank, false);
+    if let Some((indoor, tank)) = start {
+        plant.set_state(indoor, tank, false);
+    }
     let period = Period::new(from_s, to_s).map_err(anyhow::Error::msg)?;
     let options = RunOptions {
         keep_trace: true,
@@ -343,8 +321,22 @@ fn simulate(
         period,
         options,
     )?;
+    Ok(outcome.trace)
+}
+
+/// Runs the RBC on a fresh twin over `from_s..to_s` from `(indoor, tank)` and adds its hours to
+/// `hours` (hour 0 at second 0).
+fn simulate(
+    params: &HouseParams,
+    weather: &Arc<WeatherSeries>,
+    data: &Dataset,
+    (from_s, to_s): (i64, i64),
+    (indoor, tank): (f64, f64),
+    hours: &mut [TwinHour],
+) -> anyhow::Result<()> {
+    let trace = rbc_trace(params, weather, data, (from_s, to_s), Some((indoor, tank)))?;
     let per_hour = 3600.0 / CONTROL_STEP_S;
-    for row in &outcome.trace {
+    for row in &trace {
         let h = (row.time_s / 3600.0) as usize;
         if let Some(t) = hours.get_mut(h) {
             t.electricity_kwh += row.hp_electric_w * CONTROL_STEP_S / 3.6e6;

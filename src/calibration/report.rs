@@ -25,7 +25,7 @@ pub fn picture(outcome: &Outcome) -> CalibrationPicture {
                 hours
                     .clone()
                     .filter_map(|h| p.hours[h])
-                    .map(|m| m.electricity_kwh)
+                    .map(|m| m.values.electricity_kwh)
                     .sum()
             });
             // Over the time the meter covers, as the statistics compare them.
@@ -42,7 +42,7 @@ pub fn picture(outcome: &Outcome) -> CalibrationPicture {
         .hours
         .iter()
         .zip(&outcome.calibrated)
-        .map(|(m, c)| (m.and_then(|m| m.indoor_c), c.indoor_c))
+        .map(|(m, c)| (m.and_then(|m| m.values.indoor_c), c.indoor_c))
         .collect();
     CalibrationPicture {
         title: "Calibration: metered against the twin (validation days shaded)".into(),
@@ -182,10 +182,10 @@ pub fn series_csv(outcome: &Outcome) -> String {
             text,
             "{},{coverage:.2},{},{:.3},{:.3},{},{:.2},{}",
             start.to_rfc3339_opts(chrono::SecondsFormat::Secs, true),
-            cell(m.map(|m| m.electricity_kwh)),
+            cell(m.map(|m| m.values.electricity_kwh)),
             c.electricity_kwh * coverage,
             b.electricity_kwh * coverage,
-            cell(m.and_then(|m| m.indoor_c)),
+            cell(m.and_then(|m| m.values.indoor_c)),
             c.indoor_c,
             h >= validation_from
         );

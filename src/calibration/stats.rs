@@ -57,7 +57,12 @@ pub fn validation(prepared: &Prepared, twin: &[TwinHour]) -> Validation {
     let first = (prepared.validation_start_s() / 3600) as usize;
     let covered = |h: usize| prepared.hours[h].filter(|m| m.coverage >= MIN_HOUR_COVERAGE);
     let pair = |h: usize| {
-        prepared.hours[h].map(|m| (m.electricity_kwh, twin[h].electricity_kwh * m.coverage))
+        prepared.hours[h].map(|m| {
+            (
+                m.values.electricity_kwh,
+                twin[h].electricity_kwh * m.coverage,
+            )
+        })
     };
     let hourly: Vec<(f64, f64)> = (first..prepared.hours.len())
         .filter(|h| covered(*h).is_some())
@@ -66,7 +71,7 @@ pub fn validation(prepared: &Prepared, twin: &[TwinHour]) -> Validation {
     let indoor: Vec<(f64, f64)> = (first..prepared.hours.len())
         .filter_map(|h| {
             covered(h)
-                .and_then(|m| m.indoor_c)
+                .and_then(|m| m.values.indoor_c)
                 .map(|v| (v, twin[h].indoor_c))
         })
         .collect();
@@ -88,7 +93,7 @@ pub fn validation(prepared: &Prepared, twin: &[TwinHour]) -> Validation {
                 .clone()
                 .filter_map(|h| {
                     covered(h)
-                        .and_then(|m| m.indoor_c)
+                        .and_then(|m| m.values.indoor_c)
                         .map(|v| (v, twin[h].indoor_c))
                 })
                 .collect();

@@ -15,8 +15,7 @@ use std::sync::Arc;
 
 use chrono::{DateTime, Utc};
 use heatflex_env::period::CONTROL_STEP_S;
-use heatflex_env::{Period, Rbc, RunOptions, run};
-use heatflex_house::{Dataset, GivenHour, HouseParams, NativePlant, WeatherSeries};
+use heatflex_house::{Dataset, GivenHour, HouseParams, WeatherSeries};
 
 use crate::domain::history::{MeterInterval, StoredInterval};
 
@@ -112,27 +111,15 @@ impl House {
     ) -> anyhow::Result<Vec<StoredInterval>> {
         let lead_start = start - chrono::Duration::days(LEAD_DAYS);
         let weather = typical_weather(data, lead_start, (LEAD_DAYS + days) as usize * 24);
-        let mut plant = NativePlant::new(self.truth, weather, 0.0)?;
-        let period = Period::new(0, (LEAD_DAYS + days) * 86_400).map_err(anyhow::Error::msg)?;
-        let options = RunOptions {
-            keep_trace: true,
-            ..RunOptions::default()
-        };
-        let outcome = run(
-            &mut plant,
-            &mut Rbc::default(),
-            &data.signals,
-            &self.truth,
-            period,
-            options,
-        )?;
+        let span = (0, (LEAD_DAYS + days) * 86_400);
+        let trace = super::rbc_trace(&self.truth, &weather, data, span, None)?;
         let mut d = Draw(self.seed ^ 0xA5A5_A5A5);
         let per_interval = (INTERVAL_S as f64 / CONTROL_STEP_S) as usize;
         let lead_rows = (LEAD_DAYS * 86_400) as usize / CONTROL_STEP_S as usize;
         let outage_start = (d.between(2.0, days as f64 - 9.0) * 96.0) as usize;
         let round = |v: f64, step: f64| (v / step).round() * step;
         let mut rows = Vec::new();
-        for (i, chunk) in outcome.trace[lead_rows..].chunks(per_interval).enumerate() {
+        for (i, chunk) in trace[lead_rows..].chunks(per_interval).enumerate() {
             let lost = (outage_start..outage_start + 32).contains(&i) || d.next() < 0.01;
             let noise = d.normal();
             let tank_noise = d.normal();
