@@ -38,9 +38,12 @@ pub enum TokensCommand {
     Create {
         #[arg(long)]
         account: String,
-        /// read, write, admin or metrics.
+        /// read, write, admin, metrics, operator or gateway.
         #[arg(long)]
         scope: String,
+        /// The building a `gateway` token serves (only for that scope).
+        #[arg(long)]
+        building: Option<String>,
         /// What the token is for (shown in listings).
         #[arg(long, default_value = "")]
         label: String,
@@ -121,26 +124,34 @@ pub fn tokens_command(command: TokensCommand) -> anyhow::Result<()> {
             account,
             scope,
             label,
+            building,
             db,
         } => on_store(&db, async |store| {
-            let (token, secret) = create_token(store, &account, &scope, &label)
-                .await
-                .map_err(cli_error)?;
+            let (token, secret) =
+                create_token(store, &account, &scope, &label, building.as_deref())
+                    .await
+                    .map_err(cli_error)?;
             println!("{}", secret.reveal());
+            let bound = token
+                .building
+                .as_deref()
+                .map(|b| format!(", building {b}"))
+                .unwrap_or_default();
             eprintln!(
-                "token {} (account `{}`, scope {}): shown once, keep it secret",
+                "token {} (account `{}`, scope {}{bound}): shown once, keep it secret",
                 token.id, token.account, token.scope
             );
             Ok(())
         }),
         TokensCommand::List { account, db } => on_store(&db, async |store| {
-            println!("id\taccount\tscope\tcreated_at\trevoked_at\tlabel");
+            println!("id\taccount\tscope\tbuilding\tcreated_at\trevoked_at\tlabel");
             for t in tokens(store, account.as_deref()).await.map_err(cli_error)? {
                 println!(
-                    "{}\t{}\t{}\t{}\t{}\t{}",
+                    "{}\t{}\t{}\t{}\t{}\t{}\t{}",
                     t.id,
                     t.account,
                     t.scope,
+                    t.building.as_deref().unwrap_or("-"),
                     t.created_at,
                     t.revoked_at.as_deref().unwrap_or("-"),
                     t.label

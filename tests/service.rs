@@ -253,6 +253,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
             after_period: None,
             shaping: Default::default(),
             shaped_isps: Vec::new(),
+            dispatch: Vec::new(),
         }],
     };
     // The prognosis the offer refers to must exist (foreign key): an aggregator's own.

@@ -197,3 +197,34 @@ impl<S: Send + Sync> FromRequestParts<S> for Scraper {
         Ok(Scraper)
     }
 }
+
+/// A caller that may exchange telemetry and instructions: a `gateway` token (for the one
+/// building it is bound to; another building answers 404, as another account's does) or the
+/// account's `write` and above (for any of its buildings).
+#[derive(Debug, Clone)]
+pub struct GatewayCaller {
+    pub account: Owner,
+    pub bound: Option<String>,
+}
+
+impl GatewayCaller {
+    pub fn access(&self) -> crate::service::gateway::GatewayAccess<'_> {
+        crate::service::gateway::GatewayAccess {
+            owner: &self.account,
+            bound: self.bound.as_deref(),
+        }
+    }
+}
+
+impl<S: Send + Sync> FromRequestParts<S> for GatewayCaller {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        let principal = principal_of(parts)?;
+        require(principal, Scope::Gateway)?;
+        Ok(GatewayCaller {
+            account: principal.account.clone(),
+            bound: principal.building.clone(),
+        })
+    }
+}

@@ -5,6 +5,7 @@ pub mod calibrations;
 pub mod caller;
 pub mod document;
 pub mod evaluations;
+pub mod gateway;
 pub mod handlers;
 pub mod history;
 pub mod links;
@@ -53,6 +54,7 @@ fn upserted(created: bool) -> axum::http::StatusCode {
         (name = "d-prognoses", description = "Baseline demand per ISP"),
         (name = "flexibility", description = "FlexRequest → FlexOffer → FlexOrder"),
         (name = "signals", description = "Day-ahead prices and CO2 intensities the aggregator submits per day of a bidding zone"),
+        (name = "gateways", description = "Houses' gateways: what a heat pump accepts, telemetry in and instructions out, the instructions' statuses"),
         (name = "weather", description = "Weather locations, and the forecasts and observations the aggregator submits per local day of one"),
         (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
         (name = "uftp", description = "Native UFTP 3.1.0 as an aggregator: the signed-message endpoint, the participant registry, the message log"),
@@ -73,6 +75,10 @@ where
         .routes(routes!(handlers::create_building, handlers::list_buildings))
         .routes(routes!(handlers::get_building, handlers::change_building))
         .routes(routes!(measurements::create_measurement))
+        .routes(routes!(gateway::put_gateway, gateway::get_gateway))
+        .routes(routes!(gateway::post_telemetry))
+        .routes(routes!(gateway::get_dispatch))
+        .routes(routes!(gateway::post_instruction_status))
         .routes(routes!(history::upload_history, history::get_history))
         .routes(routes!(calibrations::create_calibration))
         .routes(routes!(calibrations::parameter_versions))

@@ -11,8 +11,9 @@ use sha2::{Digest, Sha256};
 
 use super::Owner;
 
-/// What a token allows. `read` ⊂ `write` ⊂ `admin`; `metrics` allows only the metrics endpoint
-/// (and `admin` allows it too).
+/// What a token allows. `read` ⊂ `write` ⊂ `admin` ⊂ `operator`; `metrics` allows only the
+/// metrics endpoint (and `admin` allows it too); `gateway` only a house gateway's exchange (and
+/// `write` allows it too).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scope {
     /// Read the account's records.
@@ -26,15 +27,20 @@ pub enum Scope {
     /// The installation operator: everything `admin` may, the participant registry and the
     /// installation-wide UFTP log (tokens of this scope are made on the command line, as all are).
     Operator,
+    /// A house's gateway: telemetry in and instructions out for the one building its token is
+    /// bound to, nothing else (`write` and above may make these calls for any of the account's
+    /// buildings).
+    Gateway,
 }
 
 impl Scope {
-    pub const ALL: [Scope; 5] = [
+    pub const ALL: [Scope; 6] = [
         Scope::Read,
         Scope::Write,
         Scope::Admin,
         Scope::Metrics,
         Scope::Operator,
+        Scope::Gateway,
     ];
 
     pub fn parse(text: &str) -> Result<Self, String> {
@@ -42,7 +48,9 @@ impl Scope {
             .into_iter()
             .find(|s| s.as_str() == text)
             .ok_or_else(|| {
-                format!("`{text}` is not a scope (read, write, admin, metrics or operator)")
+                format!(
+                    "`{text}` is not a scope (read, write, admin, metrics, operator or gateway)"
+                )
             })
     }
 
@@ -53,6 +61,7 @@ impl Scope {
             Scope::Admin => "admin",
             Scope::Metrics => "metrics",
             Scope::Operator => "operator",
+            Scope::Gateway => "gateway",
         }
     }
 
@@ -63,11 +72,12 @@ impl Scope {
             (Scope::Operator, _)
                 | (
                     Scope::Admin,
-                    Scope::Read | Scope::Write | Scope::Admin | Scope::Metrics
+                    Scope::Read | Scope::Write | Scope::Admin | Scope::Metrics | Scope::Gateway
                 )
-                | (Scope::Write, Scope::Read | Scope::Write)
+                | (Scope::Write, Scope::Read | Scope::Write | Scope::Gateway)
                 | (Scope::Read, Scope::Read)
                 | (Scope::Metrics, Scope::Metrics)
+                | (Scope::Gateway, Scope::Gateway)
         )
     }
 }
@@ -130,6 +140,8 @@ pub struct ApiToken {
     pub label: String,
     pub created_at: String,
     pub revoked_at: Option<String>,
+    /// The one building a `gateway` token may reach (none for every other scope).
+    pub building: Option<String>,
 }
 
 /// How a call proved who it is.
@@ -147,6 +159,8 @@ pub struct Principal {
     pub account: Owner,
     pub scope: Scope,
     pub credential: Credential,
+    /// The building a gateway token is bound to.
+    pub building: Option<String>,
 }
 
 /// Longest a signed link may live (seconds).
@@ -263,7 +277,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn scopes_nest_and_metrics_stands_apart() {
+    fn scopes_nest_and_metrics_and_gateway_stand_apart() {
         use Scope::*;
         let allowed: Vec<(Scope, Scope)> = Scope::ALL
             .into_iter()
@@ -276,16 +290,20 @@ mod tests {
                 (Read, Read),
                 (Write, Read),
                 (Write, Write),
+                (Write, Gateway),
                 (Admin, Read),
                 (Admin, Write),
                 (Admin, Admin),
                 (Admin, Metrics),
+                (Admin, Gateway),
                 (Metrics, Metrics),
                 (Operator, Read),
                 (Operator, Write),
                 (Operator, Admin),
                 (Operator, Metrics),
                 (Operator, Operator),
+                (Operator, Gateway),
+                (Gateway, Gateway),
             ]
         );
         for s in Scope::ALL {

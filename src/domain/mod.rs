@@ -6,6 +6,7 @@
 pub mod access;
 pub mod address;
 pub mod clock;
+pub mod dispatch;
 pub mod history;
 pub mod jobs;
 pub mod keys;

@@ -313,6 +313,10 @@ pub struct OfferOption {
     pub shaping: Shaping,
     #[serde(default)]
     pub shaped_isps: Vec<i64>,
+    /// How each building runs the option, frozen when it is offered: what an order of it
+    /// dispatches (offers made before dispatch existed have none).
+    #[serde(default)]
+    pub dispatch: Vec<crate::domain::dispatch::OptionDispatch>,
 }
 
 /// What the house does per ISP of an option's horizon (from the day's first ISP): with the option,
@@ -499,6 +503,7 @@ mod tests {
             parts: Vec::new(),
             profile: None,
             after_period: None,
+            dispatch: Vec::new(),
             shaping: Shaping::None,
             shaped_isps: Vec::new(),
         }

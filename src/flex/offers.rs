@@ -150,6 +150,21 @@ pub struct ComputedOption {
     pub price_components: PriceComponents,
     /// Energy and indoor temperature per ISP of the horizon, with the option and without requests.
     pub profile: OptionProfile,
+    /// How each building runs the option, in the buildings' order (one for a building's own
+    /// option): what dispatching an order of it runs.
+    pub house_runs: Vec<HouseRun>,
+}
+
+/// How one building's twin ran an option: the delivery guard (none: the policy alone), the
+/// request as the policy saw it and the energy per ISP it was measured against, and the
+/// simulation seconds from which the option changes what the house does until its run's end.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HouseRun {
+    pub guard: Option<GuardPlan>,
+    pub congested: Vec<CongestedPtu>,
+    pub forecast_kwh: Vec<f64>,
+    pub changes_from_s: i64,
+    pub ends_s: i64,
 }
 
 /// The end of the horizon's shortest form: the rebound window after the last requested ISP, at
@@ -389,6 +404,7 @@ fn option_of(
     forecast_kwh: &[f64],
     bounds: &RequestBounds,
     guard: OptionGuard,
+    plan: Option<GuardPlan>,
     rules: &OptionRules,
 ) -> ComputedOption {
     let day = twin.day;
@@ -465,6 +481,13 @@ fn option_of(
             comfort_max_c: rules.guard.comfort_max_c,
         }
         .rounded(),
+        house_runs: vec![HouseRun {
+            guard: plan,
+            congested: energy_bounds(requested, forecast_kwh, hours),
+            forecast_kwh: forecast_kwh.to_vec(),
+            changes_from_s: day.start_s + first_changed as i64 * day.isp_s,
+            ends_s: run.horizon.end_s,
+        }],
     }
 }
 
@@ -577,8 +600,9 @@ pub fn compute_options(
     let runs = twin.option_runs(&horizon, &reference, &congested, &forecast, &plans)?;
     Ok(guards
         .into_iter()
+        .zip(plans)
         .zip(runs.options.iter().zip(&runs.ends))
-        .map(|(guard, (run, end))| {
+        .map(|((guard, plan), (run, end))| {
             option_of(
                 twin,
                 run,
@@ -587,6 +611,7 @@ pub fn compute_options(
                 &forecast,
                 bounds,
                 guard,
+                plan,
                 rules,
             )
         })
@@ -805,6 +830,7 @@ pub fn aggregate(
         price_sek,
         price_components,
         profile: aggregate_profiles(parts),
+        house_runs: parts.iter().flat_map(|p| p.house_runs.clone()).collect(),
     }
 }
 
@@ -962,6 +988,7 @@ mod tests {
             price_sek: 0.0,
             price_components: PriceComponents::default(),
             profile: OptionProfile::default(),
+            house_runs: Vec::new(),
         }
     }
 

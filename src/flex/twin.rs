@@ -7,14 +7,15 @@ use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
-    CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardSettings, GuardedBatch, Kpis,
-    Period, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
+    CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardedBatch, Kpis, Period, RunOptions,
+    RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
 
 use crate::controllers::Controllers;
 use crate::domain::IspDay;
+pub use crate::domain::dispatch::GuardPlan;
 use crate::domain::measurement::Measurement;
 
 /// How the twin is set up (documented in `docs/api.md`).
@@ -117,16 +118,58 @@ pub struct OptionRuns {
     pub ends: Vec<EndDifference>,
 }
 
-/// The delivery guard of a run: its settings and, per requested ISP (numbered from the day's
-/// first ISP, as the congested ones), the range of electric energy it keeps (kWh); per available
-/// ISP it keeps too (the request's bounds on the ISPs the option changes around the requested
-/// ones), the same, while the house stays in the household's whole band.
-#[derive(Debug, Clone, PartialEq)]
-pub struct GuardPlan {
-    pub settings: GuardSettings,
-    pub targets: Vec<CongestedPtu>,
-    pub available: Vec<CongestedPtu>,
-    pub household_band_c: (f64, f64),
+/// What a dispatched run answers: the delivery guard (none: the controller alone) and the
+/// request as the controller sees it, against the energy per ISP from the day's start.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DispatchInputs<'a> {
+    pub guard: Option<&'a GuardPlan>,
+    pub congested: &'a [CongestedPtu],
+    pub forecast_kwh: Option<&'a [f64]>,
+}
+
+/// A measured state put into a dispatched run before a control step (counted from the day's
+/// start).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resync {
+    pub step: usize,
+    pub indoor_c: f64,
+    pub tank_c: f64,
+}
+
+/// One control step of a dispatched run: its action and what the twin expects of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DispatchStep {
+    /// From the day's start.
+    pub step: usize,
+    pub action: heatflex_env::Action,
+    /// Mean electric power over the step (W).
+    pub expected_power_w: f64,
+    /// The supply setpoint the action gives (°C).
+    pub supply_setpoint_c: f64,
+    /// Indoor and tank temperature at the step's end (°C).
+    pub indoor_c: f64,
+    pub tank_c: f64,
+}
+
+/// A controller that keeps the actions it passes on.
+struct Recording<'c> {
+    inner: &'c mut dyn heatflex_env::Controller,
+    actions: Vec<heatflex_env::Action>,
+}
+
+impl heatflex_env::Controller for Recording<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn act(
+        &mut self,
+        observation: &heatflex_env::Observation,
+    ) -> Result<heatflex_env::Action, heatflex_env::ControllerError> {
+        let action = self.inner.act(observation)?;
+        self.actions.push(action);
+        Ok(action)
+    }
 }
 
 /// What a twin's day is simulated with besides the house: the data, the day's signals, the
@@ -428,6 +471,72 @@ impl<'a> Twin<'a> {
         Ok(run)
     }
 
+    /// The run a house is dispatched with: the controller (inside the delivery guard when `guard`
+    /// is given, answering `congested` against `forecast_kwh`) from the day's start to `end_s`,
+    /// with the house's measured state put into the twin before the control step `resync` names
+    /// (counted from the day's start), and the control steps of `record` (from the day's start)
+    /// returned with their actions and what the twin expects of them. A resync at step 0 or
+    /// none runs from the warmed-up start.
+    pub fn dispatch_run(
+        &self,
+        end_s: i64,
+        plan: &DispatchInputs<'_>,
+        resync: Option<Resync>,
+        record: std::ops::Range<usize>,
+    ) -> anyhow::Result<Vec<DispatchStep>> {
+        let started = std::time::Instant::now();
+        let horizon = self.horizon(end_s)?;
+        let options = self.run_options(horizon, plan.congested, plan.forecast_kwh);
+        let mut state = RunState::start(
+            self.start_state.clone(),
+            self.signals,
+            &self.params,
+            horizon,
+            options,
+        )?;
+        let mut policy = self.controllers.build(&self.controller)?;
+        let mut guarded;
+        let inner: &mut dyn heatflex_env::Controller = match plan.guard {
+            Some(p) => {
+                guarded = DeliveryGuard::with_rule(policy.as_mut(), self.guard_rule(p, horizon));
+                &mut guarded
+            }
+            None => policy.as_mut(),
+        };
+        let mut recording = Recording {
+            inner,
+            actions: Vec::new(),
+        };
+        if let Some(r) = resync {
+            state.advance(&mut recording, r.step)?;
+            if state.steps_done() == r.step {
+                state.resync(|plant| {
+                    let hp_on = plant.measurements().hp_on_fraction > 0.0;
+                    plant.set_state(r.indoor_c, r.tank_c, hp_on);
+                })?;
+            }
+        }
+        state.advance(&mut recording, record.end)?;
+        let actions = recording.actions;
+        let outcome = state.outcome();
+        crate::telemetry::twin_run("dispatch", started.elapsed());
+        Ok(outcome
+            .trace
+            .iter()
+            .zip(actions)
+            .enumerate()
+            .skip(record.start)
+            .map(|(step, (row, action))| DispatchStep {
+                step,
+                action,
+                expected_power_w: row.hp_electric_w,
+                supply_setpoint_c: row.hp_set_c,
+                indoor_c: row.indoor_c,
+                tank_c: row.tank_c,
+            })
+            .collect())
+    }
+
     /// Finishes `state` (at the day's start) with a fresh controller of the twin's, inside the
     /// delivery guard when `guard` is given.
     fn finish(
@@ -716,6 +825,7 @@ fn isp_means(trace: &[TraceRow], start_s: i64, isp_s: i64, isps: usize) -> Vec<f
 mod tests {
     use super::*;
     use crate::domain::time::parse_time_zone;
+    use heatflex_env::GuardSettings;
 
     /// A twin's inputs for 15 January 2024 (15-minute ISPs) with the shipped policies.
     struct Fixture {

@@ -36,15 +36,32 @@ pub async fn accounts<D: Accounts + ?Sized>(db: &D) -> ServiceResult<Vec<(Owner,
     Ok(db.accounts().await?)
 }
 
-/// Makes a token for an account; the secret is returned here and never again.
+/// Makes a token for an account (a `gateway` token for one of its buildings, and only that
+/// scope is bound to a building); the secret is returned here and never again.
 pub async fn create_token<D: Accounts + ?Sized>(
     db: &D,
     account: &str,
     scope: &str,
     label: &str,
+    building: Option<&str>,
 ) -> ServiceResult<(ApiToken, TokenSecret)> {
     let account = Owner::parse(account).map_err(|e| ServiceError::invalid("account", e))?;
     let scope = Scope::parse(scope).map_err(|e| ServiceError::invalid("scope", e))?;
+    match (scope, building) {
+        (Scope::Gateway, None) => {
+            return Err(ServiceError::invalid(
+                "building",
+                "a gateway token needs the building it serves (`--building ID`)",
+            ));
+        }
+        (other, Some(_)) if other != Scope::Gateway => {
+            return Err(ServiceError::invalid(
+                "building",
+                format!("only a gateway token is bound to a building, not a `{other}` one"),
+            ));
+        }
+        _ => {}
+    }
     if label.chars().count() > 200 || label.chars().any(char::is_control) {
         return Err(ServiceError::invalid(
             "label",
@@ -59,16 +76,17 @@ pub async fn create_token<D: Accounts + ?Sized>(
         label: label.to_owned(),
         created_at: now_text(),
         revoked_at: None,
+        building: building.map(str::to_owned),
     };
     if !db
         .insert_token(&token, &token_digest(secret.reveal()))
         .await?
     {
-        return Err(ServiceError::not_found(
-            "account",
-            token.account.as_str(),
-            Some("account"),
-        ));
+        return Err(match &token.building {
+            // The account's building, or the account itself, is missing: told alike.
+            Some(b) => ServiceError::not_found("building", b, Some("building")),
+            None => ServiceError::not_found("account", token.account.as_str(), Some("account")),
+        });
     }
     Ok((token, secret))
 }
@@ -102,6 +120,7 @@ impl Services {
             Owner::local().as_str(),
             Scope::Operator.as_str(),
             "made at first start",
+            None,
         )
         .await?;
         Ok(Some(secret))
@@ -121,6 +140,7 @@ impl Services {
                 account: t.account,
                 scope: t.scope,
                 credential: Credential::Token(t.id),
+                building: t.building,
             }))
     }
 
@@ -179,6 +199,7 @@ impl Services {
             credential: Credential::Link {
                 path: path.to_owned(),
             },
+            building: None,
         })
     }
 }

@@ -11,6 +11,7 @@ use chrono::{DateTime, FixedOffset};
 use super::prognoses::{day_of, expand_prognosis, isp_numbers};
 use super::references::References;
 use super::{ServiceError, ServiceResult, Services, new_id};
+use crate::domain::dispatch::OptionDispatch;
 use crate::domain::records::{
     AfterPeriod, Building, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
     FlexRequestResponse, Isp, OfferOption, OptionPart, Shaping, SignalSources, StoredFlexRequest,
@@ -447,7 +448,10 @@ impl Services {
             options: options
                 .into_iter()
                 .enumerate()
-                .map(|option| offer_option(option, &checked.day, &body.time_zone))
+                .map(|option| {
+                    let buildings = references.parts.iter().map(|(b, _)| b.id.as_str());
+                    offer_option(option, buildings, &checked.day, &body.time_zone)
+                })
                 .collect(),
             signals: Some(answers[0].sources.clone()),
             twin_start: Some(twin_starts(&answers, references)),
@@ -637,11 +641,27 @@ fn isps_of(o: &ComputedOption) -> Vec<Isp> {
         .collect()
 }
 
-fn offer_option(
+fn offer_option<'b>(
     (i, (o, parts)): (usize, (ComputedOption, Vec<OptionPart>)),
+    buildings: impl Iterator<Item = &'b str>,
     day: &IspDay,
     time_zone: &str,
 ) -> OfferOption {
+    let dispatch = buildings
+        .zip(&o.house_runs)
+        .map(|(building_id, run)| OptionDispatch {
+            building_id: building_id.to_owned(),
+            date: day.date,
+            time_zone: time_zone.to_owned(),
+            isp_s: day.isp_s,
+            policy: o.policy.clone(),
+            guard: run.guard.clone(),
+            congested: run.congested.clone(),
+            forecast_kwh: run.forecast_kwh.clone(),
+            starts_at: day.instant_of(run.changes_from_s),
+            ends_at: day.instant_of(run.ends_s),
+        })
+        .collect();
     let local = |sim_s: i64| {
         let instant = day.instant_of(sim_s);
         match crate::domain::time::parse_time_zone(time_zone) {
@@ -674,6 +694,7 @@ fn offer_option(
         price_components: o.price_components,
         parts,
         profile: Some(o.profile),
+        dispatch,
     }
 }
 

@@ -12,6 +12,7 @@ mod calibrations;
 mod error;
 mod evaluations;
 mod flex;
+pub mod gateway;
 mod history;
 mod measurements;
 mod metrics;
@@ -79,6 +80,8 @@ pub struct ServiceSettings {
     /// years by default: a heating season to calibrate on, a year to compare it with, and the
     /// time a settlement may be disputed.
     pub history_retention_days: Option<u32>,
+    /// How gateways' plans are made.
+    pub dispatch: gateway::DispatchSettings,
     /// What "now" is for expiry and freshness checks.
     pub clock: Clock,
 }
@@ -97,6 +100,7 @@ impl Default for ServiceSettings {
             max_evaluation_size: 10_000 * 91 * 2,
             max_jobs_per_account: 4,
             history_retention_days: Some(3 * 365 + 1),
+            dispatch: gateway::DispatchSettings::default(),
             clock: Clock::system(),
         }
     }

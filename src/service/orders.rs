@@ -98,7 +98,11 @@ impl Services {
             isps: option.isps_for(factor),
             created_at: now_text(),
         };
-        match self.db.insert_order(owner, &order).await? {
+        match self
+            .db
+            .insert_order(owner, &order, &option.dispatch)
+            .await?
+        {
             OrderInserted::New => Ok(Ordered::New(order)),
             OrderInserted::Taken(taken)
                 if taken.option_reference == order.option_reference

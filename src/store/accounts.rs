@@ -20,6 +20,7 @@ impl<'r> sqlx::FromRow<'r, AnyRow> for ApiToken {
             label: r.try_get("label")?,
             created_at: r.try_get("created_at")?,
             revoked_at: r.try_get("revoked_at")?,
+            building: r.try_get("building_id")?,
         })
     }
 }
@@ -53,10 +54,14 @@ impl Accounts for Store {
     }
 
     async fn insert_token(&self, token: &ApiToken, digest: &str) -> StoreResult<bool> {
-        // Nothing is written for an account that does not exist.
+        // Nothing is written for an account that does not exist, nor for a building that is not
+        // the account's.
         let inserted = sqlx::query(
-            "INSERT INTO api_tokens (id, account, scope, label, sha256, created_at)
-             SELECT $1, $2, $3, $4, $5, $6 WHERE EXISTS (SELECT 1 FROM accounts WHERE name = $7)",
+            "INSERT INTO api_tokens (id, account, scope, label, sha256, created_at, building_id)
+             SELECT $1, $2, $3, $4, $5, $6, $8
+             WHERE EXISTS (SELECT 1 FROM accounts WHERE name = $7)
+               AND ($8 IS NULL
+                    OR EXISTS (SELECT 1 FROM buildings WHERE id = $8 AND owner = $7))",
         )
         .bind(&token.id)
         .bind(token.account.as_str())
@@ -65,6 +70,7 @@ impl Accounts for Store {
         .bind(digest)
         .bind(&token.created_at)
         .bind(token.account.as_str())
+        .bind(token.building.as_deref())
         .execute(&self.pool)
         .await?
         .rows_affected();

@@ -31,6 +31,7 @@ use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 pub use location::{Backend, DatabaseUrl};
 
 mod accounts;
+mod gateway;
 mod history;
 mod jobs;
 mod location;
@@ -148,8 +149,14 @@ pub trait Records: Send + Sync {
         r: &FlexRequestRecords,
     ) -> StoreResult<Inserted>;
     async fn offer(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOffer>>;
-    /// Stores an order unless its offer already has one (an offer is ordered once).
-    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<OrderInserted>;
+    /// Stores an order, with what it dispatches to each building, unless its offer already has
+    /// one (an offer is ordered once).
+    async fn insert_order(
+        &self,
+        owner: &Owner,
+        order: &FlexOrder,
+        dispatch: &[crate::domain::dispatch::OptionDispatch],
+    ) -> StoreResult<OrderInserted>;
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
     /// Stores a state sample; one of the same building and instant is replaced instead. The id
     /// kept, and whether the sample is new.
@@ -483,14 +490,106 @@ pub trait ParameterVersions: Send + Sync {
     ) -> StoreResult<Vec<ParameterVersion>>;
 }
 
+/// What storing a batch of telemetry gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TelemetryUpserted {
+    pub new: usize,
+    pub replaced: usize,
+}
+
+/// What reporting an instruction's status gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StatusPut {
+    /// Stored, after the status it had (none: the first report).
+    Stored {
+        previous: Option<crate::domain::dispatch::InstructionStatus>,
+    },
+    /// Refused: the status cannot follow the one it has.
+    Refused {
+        current: crate::domain::dispatch::InstructionStatus,
+    },
+}
+
+/// Houses' gateways, under their owner: registrations, telemetry, dispatched orders and the
+/// instructions' statuses.
+#[async_trait::async_trait]
+pub trait Gateways: Send + Sync {
+    /// Creates or replaces a building's gateway registration; `true` when new.
+    async fn put_gateway(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        registration: &crate::domain::dispatch::GatewayRegistration,
+    ) -> StoreResult<bool>;
+    async fn gateway(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+    ) -> StoreResult<Option<crate::domain::dispatch::GatewayRegistration>>;
+    /// Stores telemetry samples (each with the id it gets if new) as state samples, in one
+    /// transaction; a sample of a stored instant replaces it.
+    async fn upsert_telemetry(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        samples: &[(String, crate::domain::dispatch::TelemetrySample)],
+        received_at: &str,
+    ) -> StoreResult<TelemetryUpserted>;
+    /// The latest state sample at or before an instant, as telemetry.
+    async fn latest_telemetry(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        at_or_before: chrono::DateTime<chrono::Utc>,
+    ) -> StoreResult<Option<crate::domain::dispatch::TelemetrySample>>;
+    /// What the owner's orders dispatch to a building between two instants (by order id).
+    async fn dispatch_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        from: chrono::DateTime<chrono::Utc>,
+        to: chrono::DateTime<chrono::Utc>,
+    ) -> StoreResult<Vec<(String, crate::domain::dispatch::OptionDispatch)>>;
+    /// Records an instruction's status if it may follow the one stored.
+    async fn put_instruction_status(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        instruction_id: &str,
+        status: crate::domain::dispatch::InstructionStatus,
+        reason: Option<&str>,
+    ) -> StoreResult<StatusPut>;
+    /// The statuses of a building's instructions with ids from `first` to `last`.
+    async fn instruction_statuses(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        first: &str,
+        last: &str,
+    ) -> StoreResult<
+        Vec<(
+            String,
+            crate::domain::dispatch::InstructionStatus,
+            Option<String>,
+        )>,
+    >;
+}
+
 /// Everything a running service keeps.
 pub trait Database:
-    Records + EvaluationJobs + UftpLog + Accounts + History + Weather + ParameterVersions
+    Records + EvaluationJobs + UftpLog + Accounts + History + Weather + ParameterVersions + Gateways
 {
 }
 
 impl<T> Database for T where
-    T: Records + EvaluationJobs + UftpLog + Accounts + History + Weather + ParameterVersions
+    T: Records
+        + EvaluationJobs
+        + UftpLog
+        + Accounts
+        + History
+        + Weather
+        + ParameterVersions
+        + Gateways
 {
 }
 

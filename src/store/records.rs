@@ -404,7 +404,14 @@ impl Records for Store {
         .await
     }
 
-    async fn insert_order(&self, owner: &Owner, order: &FlexOrder) -> StoreResult<OrderInserted> {
+    async fn insert_order(
+        &self,
+        owner: &Owner,
+        order: &FlexOrder,
+        dispatch: &[crate::domain::dispatch::OptionDispatch],
+    ) -> StoreResult<OrderInserted> {
+        // The order and what it dispatches are written together or not at all.
+        let mut tx = self.write_tx().await?;
         let rows = sqlx::query(
             "INSERT INTO flex_orders (id, owner, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (flex_offer_id) DO NOTHING",
@@ -417,12 +424,29 @@ impl Records for Store {
         .bind(order.activation_factor)
         .bind(encode(order)?)
         .bind(now())
-        .execute(&self.pool)
+        .execute(&mut *tx)
         .await?
         .rows_affected();
         if rows == 1 {
+            for d in dispatch {
+                sqlx::query(
+                    "INSERT INTO order_dispatch
+                         (owner, order_id, building_id, starts_at, ends_at, dispatch)
+                     VALUES ($1, $2, $3, $4, $5, $6)",
+                )
+                .bind(owner.as_str())
+                .bind(&order.id)
+                .bind(&d.building_id)
+                .bind(super::timestamp(d.starts_at))
+                .bind(super::timestamp(d.ends_at))
+                .bind(encode(d)?)
+                .execute(&mut *tx)
+                .await?;
+            }
+            tx.commit().await?;
             return Ok(OrderInserted::New);
         }
+        tx.rollback().await?;
         let taken = self
             .owned_body(
                 "SELECT body FROM flex_orders WHERE flex_offer_id = $1 AND owner = $2",

@@ -502,6 +502,24 @@ impl<P: Plant> BuildingEnv<P> {
         })
     }
 
+    /// Puts a measured state into the plant between control steps (a house's telemetry): `set`
+    /// changes the plant, and the coming observation, the last measurements and the observation
+    /// builder's memory read the plant's new indoor and tank temperatures. The energy ledger and
+    /// the requests' accounting go on as they stood.
+    pub fn resync(&mut self, set: impl FnOnce(&mut P)) -> Result<(), EnvError> {
+        let plant = self.plant.as_mut().ok_or(EnvError::NoPlantFactory)?;
+        set(plant);
+        let now = plant.measurements();
+        self.last.indoor_c = now.indoor_c;
+        self.last.tank_c = now.tank_c;
+        self.last.supply_c = now.supply_c;
+        self.last.return_c = now.return_c;
+        self.observation.temp_indoor = now.indoor_c;
+        self.observation.temp_tank = now.tank_c;
+        self.builder.resync(now.indoor_c, now.tank_c);
+        Ok(())
+    }
+
     /// The plant (after an episode, for its energy ledger, say).
     pub fn into_plant(self) -> Option<P> {
         self.plant

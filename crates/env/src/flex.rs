@@ -11,7 +11,7 @@ use serde::Serialize;
 use crate::observation::FlexInputs;
 
 /// One congested PTU: the allowed range of the house's electric energy in it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct CongestedPtu {
     /// Index of the PTU from the start of the schedule.
     pub index: usize,

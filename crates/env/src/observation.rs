@@ -186,6 +186,15 @@ pub struct ObservationBuilder {
 const YEAR_S: f64 = 365.25 * 86_400.0;
 
 impl ObservationBuilder {
+    /// Replaces the indoor and tank temperature the last observation was built from (a measured
+    /// state put into the plant between control steps): the next step's changes count from them.
+    pub fn resync(&mut self, indoor_c: f64, tank_c: f64) {
+        if let Some(previous) = &mut self.previous {
+            previous.indoor_c = indoor_c;
+            previous.tank_c = tank_c;
+        }
+    }
+
     pub fn new(settings: ObservationSettings) -> Self {
         Self {
             settings,

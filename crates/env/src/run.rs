@@ -147,6 +147,14 @@ impl<P: Plant> RunState<P> {
         Ok(())
     }
 
+    /// Puts a measured state into the run's plant before the coming control step
+    /// ([`BuildingEnv::resync`]).
+    pub fn resync(&mut self, set: impl FnOnce(&mut P)) -> Result<(), RunError> {
+        self.env.resync(set)?;
+        self.observation = *self.env.observation();
+        Ok(())
+    }
+
     /// Whether every control step of the period has been taken.
     pub fn is_done(&self) -> bool {
         self.env.steps_done() >= self.env.episode_steps()

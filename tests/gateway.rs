@@ -1,0 +1,498 @@
+//! A house's gateway over real HTTP: a token bound to one building, the registration, telemetry
+//! stored as state samples and answered with the plan, the plan of an ordered option (what was
+//! offered, inside the delivery guard, re-synchronised to the telemetry), and the instructions'
+//! statuses.
+
+mod common;
+
+use chrono::{DateTime, Duration, Utc};
+use common::{TestApp, client_with_token, heatflex, shipped_policies, spawn_app_with};
+use heatflex::config::Settings;
+use heatflex::domain::Clock;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+async fn app_at(dir: &tempfile::TempDir, now: Option<&str>) -> TestApp {
+    let mut settings = Settings {
+        policies: Some(shipped_policies()),
+        ..Settings::new(dir.path().join("heatflex.db"))
+    };
+    if let Some(now) = now {
+        settings.service.clock = Clock::starting_at(now.parse().unwrap());
+    }
+    spawn_app_with(settings).await
+}
+
+async fn building(app: &TestApp, extra: Value) -> String {
+    let mut body = json!({"name": "Villa Ek", "congestion_point": common::CP});
+    for (k, v) in extra.as_object().unwrap() {
+        body[k] = v.clone();
+    }
+    let r = app.post("/v1/buildings", &body).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned()
+}
+
+fn gateway_token(app: &TestApp, building: &str) -> String {
+    let (ok, stdout, stderr) = heatflex(
+        app,
+        &[
+            "tokens",
+            "create",
+            "--account",
+            "local",
+            "--scope",
+            "gateway",
+            "--building",
+            building,
+        ],
+    );
+    assert!(ok, "{stderr}");
+    stdout.trim().to_owned()
+}
+
+fn sample(at: DateTime<Utc>, indoor_c: f64, tank_c: f64) -> Value {
+    json!({"measured_at": at.to_rfc3339(), "indoor_c": indoor_c, "tank_c": tank_c,
+           "outdoor_c": -4.0, "power_w": 1200.0, "mode": "LOCAL"})
+}
+
+async fn problem_field(r: reqwest::Response, status: StatusCode) -> Value {
+    assert_eq!(r.status(), status);
+    assert_eq!(
+        r.headers()["content-type"].to_str().unwrap(),
+        "application/problem+json"
+    );
+    let p: Value = r.json().await.unwrap();
+    p["field"].clone()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gateway_token_reaches_its_own_building_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app_at(&dir, None).await;
+    let mine = building(&app, json!({})).await;
+    let other = building(&app, json!({"name": "Villa Alm"})).await;
+
+    // The CLI binds a gateway token to one of the account's buildings, and only a gateway token.
+    for (args, field) in [
+        (vec!["--scope", "gateway"], "building"),
+        (
+            vec!["--scope", "read", "--building", mine.as_str()],
+            "building",
+        ),
+        (vec!["--scope", "gateway", "--building", "nope"], "building"),
+    ] {
+        let mut all = vec!["tokens", "create", "--account", "local"];
+        all.extend(args);
+        let (ok, _, stderr) = heatflex(&app, &all);
+        assert!(!ok && stderr.contains(field), "{all:?}: {stderr}");
+    }
+    let token = gateway_token(&app, &mine);
+    let gateway = client_with_token(&token);
+    let url = |p: &str| app.url(p);
+
+    let registration = json!({"accepts": {"sg_ready": true, "power_limit": true},
+                              "min_on_s": 600, "min_off_s": 900,
+                              "comfort_min_c": 19.5, "comfort_max_c": 23.0});
+    let put = |path: String, body: Value| {
+        let gateway = gateway.clone();
+        async move { gateway.put(path).json(&body).send().await.unwrap() }
+    };
+    // Before a registration: what plans assume, every form.
+    let assumed: Value = gateway
+        .get(url(&format!("/v1/buildings/{mine}/gateway")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(assumed["registered"], false);
+    assert_eq!(assumed["accepts"]["curve_offset"], true);
+    assert_eq!(assumed["comfort_min_c"], 20.0);
+    let r = put(
+        url(&format!("/v1/buildings/{mine}/gateway")),
+        registration.clone(),
+    )
+    .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let r = put(
+        url(&format!("/v1/buildings/{mine}/gateway")),
+        registration.clone(),
+    )
+    .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let got: Value = gateway
+        .get(url(&format!("/v1/buildings/{mine}/gateway")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(got["min_off_s"], 900);
+    assert_eq!(got["registered"], true);
+    assert_eq!(got["accepts"]["sg_ready"], true);
+    assert_eq!(got["accepts"]["curve_offset"], false);
+    for (body, field) in [
+        (
+            json!({"accepts": {}, "comfort_min_c": 20.0, "comfort_max_c": 22.0}),
+            "accepts",
+        ),
+        (
+            json!({"accepts": {"sg_ready": true}, "comfort_min_c": 21.5, "comfort_max_c": 22.0}),
+            "comfort_max_c",
+        ),
+        (
+            json!({"accepts": {"sg_ready": true}, "min_on_s": 99999, "comfort_min_c": 20.0, "comfort_max_c": 22.0}),
+            "min_on_s",
+        ),
+    ] {
+        let r = put(url(&format!("/v1/buildings/{mine}/gateway")), body).await;
+        assert_eq!(
+            problem_field(r, StatusCode::UNPROCESSABLE_ENTITY).await,
+            field
+        );
+    }
+
+    // Another building answers as one of another account would; every other operation is 403.
+    let now: DateTime<Utc> = common::TEST_NOW.parse().unwrap();
+    let telemetry = json!({"samples": [sample(now - Duration::minutes(2), 21.0, 40.0)]});
+    for r in [
+        put(
+            url(&format!("/v1/buildings/{other}/gateway")),
+            registration.clone(),
+        )
+        .await,
+        gateway
+            .post(url(&format!("/v1/buildings/{other}/telemetry")))
+            .json(&telemetry)
+            .send()
+            .await
+            .unwrap(),
+        gateway
+            .get(url(&format!("/v1/buildings/{other}/dispatch")))
+            .send()
+            .await
+            .unwrap(),
+    ] {
+        assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    }
+    for r in [
+        gateway.get(url("/v1/buildings")).send().await.unwrap(),
+        gateway
+            .get(url(&format!("/v1/buildings/{mine}")))
+            .send()
+            .await
+            .unwrap(),
+        gateway
+            .get(url(&format!("/v1/buildings/{mine}/history")))
+            .send()
+            .await
+            .unwrap(),
+        gateway
+            .post(url("/v1/flex-requests"))
+            .json(&common::flex_request_for(&mine))
+            .send()
+            .await
+            .unwrap(),
+        gateway.get(url("/v1/flex-offers/x")).send().await.unwrap(),
+        gateway
+            .post(url("/v1/flex-orders"))
+            .json(&json!({"flex_offer_id": "x", "option_reference": "option-1", "order_reference": "o"}))
+            .send()
+            .await
+            .unwrap(),
+        gateway.get(url("/v1/flex-orders/x")).send().await.unwrap(),
+    ] {
+        assert_eq!(r.status(), StatusCode::FORBIDDEN, "{}", r.url());
+    }
+
+    // A bad sample stores none of its request, and names itself.
+    let bad = json!({"samples": [sample(now - Duration::minutes(3), 21.0, 40.0),
+                                 sample(now - Duration::minutes(2), 21.0, 140.0)]});
+    let r = gateway
+        .post(url(&format!("/v1/buildings/{mine}/telemetry")))
+        .json(&bad)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        problem_field(r, StatusCode::UNPROCESSABLE_ENTITY).await,
+        "samples[1].tank_c"
+    );
+    let mut listed = sample(now, 21.0, 40.0);
+    listed["applied"] = json!([null, null]);
+    let r = gateway
+        .post(url(&format!("/v1/buildings/{mine}/telemetry")))
+        .json(&json!({ "samples": [listed] }))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        problem_field(r, StatusCode::UNPROCESSABLE_ENTITY).await,
+        "samples[0].applied"
+    );
+    let future = json!({"samples": [sample(now + Duration::hours(1), 21.0, 40.0)]});
+    let r = gateway
+        .post(url(&format!("/v1/buildings/{mine}/telemetry")))
+        .json(&future)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        problem_field(r, StatusCode::UNPROCESSABLE_ENTITY).await,
+        "samples[0].measured_at"
+    );
+    assert_eq!(common::count_rows(&app.db, "measurements").await, 0);
+
+    // Telemetry is stored once per instant and answered with the plan: the building runs the
+    // default learned policy, so it has one all day.
+    let two = json!({"samples": [sample(now - Duration::minutes(3), 21.0, 40.0),
+                                 sample(now - Duration::minutes(2), 21.1, 40.5)]});
+    let post_two = || {
+        gateway
+            .post(url(&format!("/v1/buildings/{mine}/telemetry")))
+            .json(&two)
+            .send()
+    };
+    let r = post_two().await.unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(r.headers()["heatflex-samples-new"], "2");
+    let plan: Value = r.json().await.unwrap();
+    let r = post_two().await.unwrap();
+    assert_eq!(r.headers()["heatflex-samples-replaced"], "2");
+    assert_eq!(common::count_rows(&app.db, "measurements").await, 2);
+    assert!(plan["order_id"].is_null());
+    assert_eq!(plan["on_expiry"], "LOCAL_CURVE");
+    assert_eq!(plan["heartbeat_timeout_s"], 600);
+    let instructions = plan["instructions"].as_array().unwrap();
+    assert_eq!(instructions.len(), 12, "{plan}");
+    let first = &instructions[0];
+    // One instruction per 5-minute step, aligned to the clock, in the forms the device takes.
+    let at: DateTime<Utc> = first["execution_time"].as_str().unwrap().parse().unwrap();
+    assert_eq!(at.timestamp() % 300, 0);
+    assert!(at <= now && now < at + Duration::minutes(5));
+    assert!(first["sg_ready"].is_string() && first["power_limit_w"].is_number());
+    assert!(first.get("curve_offset_steps").is_none() && first.get("supply_setpoint_c").is_none());
+    assert_eq!(
+        plan["valid_until"]
+            .as_str()
+            .unwrap()
+            .parse::<DateTime<Utc>>()
+            .unwrap(),
+        at + Duration::minutes(60)
+    );
+
+    // Statuses follow the life-cycle.
+    let id = first["id"].as_str().unwrap();
+    let status = |building: &str, id: &str, body: Value| {
+        let gateway = gateway.clone();
+        let path = url(&format!(
+            "/v1/buildings/{building}/instructions/{id}/status"
+        ));
+        async move { gateway.post(path).json(&body).send().await.unwrap() }
+    };
+    let r = status(&mine, id, json!({"status": "ACCEPTED"})).await;
+    assert_eq!(r.status(), StatusCode::OK);
+    assert!(r.json::<Value>().await.unwrap()["previous"].is_null());
+    let r = status(&mine, id, json!({"status": "STARTED"})).await;
+    assert_eq!(r.json::<Value>().await.unwrap()["previous"], "ACCEPTED");
+    let r = status(&mine, id, json!({"status": "ACCEPTED"})).await;
+    assert_eq!(problem_field(r, StatusCode::CONFLICT).await, "status");
+    let second = instructions[1]["id"].as_str().unwrap();
+    let r = status(&mine, second, json!({"status": "REJECTED"})).await;
+    assert_eq!(
+        problem_field(r, StatusCode::UNPROCESSABLE_ENTITY).await,
+        "reason"
+    );
+    let r = status(
+        &mine,
+        second,
+        json!({"status": "REJECTED", "reason": "defrost"}),
+    )
+    .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    // The plan shows what was reported; another building's instruction is not found.
+    let again: Value = gateway
+        .get(url(&format!("/v1/buildings/{mine}/dispatch")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(again["instructions"][0]["status"], "STARTED");
+    assert_eq!(again["instructions"][1]["status"], "REJECTED");
+    let r = status(
+        &mine,
+        &format!("{other}-20240114T2200Z"),
+        json!({"status": "ACCEPTED"}),
+    )
+    .await;
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    let r = status(&other, id, json!({"status": "ACCEPTED"})).await;
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_twin_is_resynchronised_to_the_latest_telemetry() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app_at(&dir, Some("2024-01-15T10:02:00Z")).await;
+    let id = building(&app, json!({})).await;
+    let now: DateTime<Utc> = "2024-01-15T10:02:00Z".parse().unwrap();
+    let post = |samples: Value| {
+        let client = app.client.clone();
+        let path = app.url(&format!("/v1/buildings/{id}/telemetry"));
+        async move {
+            let r = client
+                .post(path)
+                .json(&json!({ "samples": samples }))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), StatusCode::OK);
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    let warm = post(json!([sample(now - Duration::minutes(1), 22.6, 48.0)])).await;
+    let cold = post(json!([sample(now, 19.2, 30.0)])).await;
+    assert_eq!(
+        warm["resynced_to"]
+            .as_str()
+            .unwrap()
+            .parse::<DateTime<Utc>>()
+            .unwrap(),
+        now - Duration::minutes(1)
+    );
+    assert_eq!(
+        cold["resynced_to"]
+            .as_str()
+            .unwrap()
+            .parse::<DateTime<Utc>>()
+            .unwrap(),
+        now
+    );
+    let indoor = |plan: &Value| {
+        plan["instructions"][0]["expected_indoor_c"]
+            .as_f64()
+            .unwrap()
+    };
+    // Five minutes on, each house is still near where it was measured.
+    assert!((indoor(&warm) - 22.6).abs() < 0.3, "{}", indoor(&warm));
+    assert!((indoor(&cold) - 19.2).abs() < 0.3, "{}", indoor(&cold));
+    app.stop().await;
+}
+
+/// An ordered option of a building on the heating curve (`rbc`): nothing to instruct before the
+/// option; during it, the option's run as offered (what the twin ran when the offer was made,
+/// inside its delivery guard), and with telemetry, that run from the measured state.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_ordered_option_is_dispatched_as_it_was_offered() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app_at(&dir, None).await;
+    let id = building(&app, json!({"policy": "rbc"})).await;
+    let r = app
+        .post("/v1/flex-requests", &common::flex_request_for(&id))
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let answer: Value = r.json().await.unwrap();
+    let offer = &answer["offer"];
+    let option = offer["options"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["band_share"].is_number() && o["preheat_hours"] == 0.0)
+        .unwrap_or_else(|| panic!("a guarded option without pre-heating: {offer}"))
+        .clone();
+    let r = app
+        .post(
+            "/v1/flex-orders",
+            &json!({"flex_offer_id": offer["id"], "option_reference": option["option_reference"],
+                    "order_reference": "evening"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let order: Value = r.json().await.unwrap();
+    // The evening before: a house on its curve gets nothing to run.
+    let token = gateway_token(&app, &id);
+    let gateway = client_with_token(&token);
+    let dispatch = |app: &TestApp| {
+        let path = app.url(&format!("/v1/buildings/{id}/dispatch"));
+        let gateway = gateway.clone();
+        async move { gateway.get(path).send().await.unwrap() }
+    };
+    assert_eq!(dispatch(&app).await.status(), StatusCode::NO_CONTENT);
+    app.stop().await;
+
+    // 10 minutes into the first requested ISP (69: 16:00–16:15 UTC).
+    let during = app_at(&dir, Some("2024-01-15T16:10:00Z")).await;
+    let r = dispatch(&during).await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let plan: Value = r.json().await.unwrap();
+    assert_eq!(plan["order_id"], order["id"]);
+    assert_eq!(plan["controller"], "rbc");
+    assert!(plan["resynced_to"].is_null());
+    let instructions = plan["instructions"].as_array().unwrap();
+    assert_eq!(instructions[0]["execution_time"], "2024-01-15T16:10:00Z");
+    // Each whole ISP of the plan uses what the option's run used in it when it was offered.
+    let profile = option["profile"]["energy_kwh"].as_array().unwrap();
+    for (isp, steps) in [(70, 1..4), (71, 4..7), (72, 7..10)] {
+        let planned_kwh: f64 = instructions[steps]
+            .iter()
+            .map(|i| i["expected_power_w"].as_f64().unwrap() * 300.0 / 3.6e6)
+            .sum();
+        let offered_kwh = profile[isp - 1].as_f64().unwrap();
+        assert!(
+            (planned_kwh - offered_kwh).abs() < 0.002,
+            "ISP {isp}: planned {planned_kwh} kWh, offered {offered_kwh} kWh"
+        );
+    }
+    let baseline = option["profile"]["baseline_energy_kwh"].as_array().unwrap();
+    assert!(
+        baseline[69].as_f64().unwrap() - profile[69].as_f64().unwrap() > 0.05,
+        "the option changes ISP 70: {option}"
+    );
+    // The guard holds the compressor in the requested ISPs: SG Ready blocks where it is off.
+    for i in instructions {
+        if i["sg_ready"] == "BLOCKED" {
+            assert!(i["expected_power_w"].as_f64().unwrap() < 500.0, "{i}");
+            assert_eq!(i["power_limit_w"], 0.0);
+        }
+    }
+    assert!(
+        instructions.iter().any(|i| i["sg_ready"] != "NORMAL"),
+        "the guard acts in the requested ISPs: {plan}"
+    );
+
+    // With telemetry the run goes on from the measured state: a house measured colder than its
+    // twin is expected colder.
+    let now: DateTime<Utc> = "2024-01-15T16:10:00Z".parse().unwrap();
+    let r = gateway
+        .post(during.url(&format!("/v1/buildings/{id}/telemetry")))
+        .json(&json!({"samples": [sample(now, 19.6, 30.0)]}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let resynced: Value = r.json().await.unwrap();
+    assert_eq!(resynced["order_id"], order["id"]);
+    assert_eq!(resynced["resynced_to"], "2024-01-15T16:10:00Z");
+    let first_indoor = |p: &Value| p["instructions"][0]["expected_indoor_c"].as_f64().unwrap();
+    assert!(
+        first_indoor(&resynced) < first_indoor(&plan) - 0.3,
+        "measured 19.6 °C: {} against the twin's {}",
+        first_indoor(&resynced),
+        first_indoor(&plan)
+    );
+    during.stop().await;
+
+    // After the option's run, a house on its curve has nothing to run again.
+    let after = app_at(&dir, Some("2024-01-16T12:00:00Z")).await;
+    assert_eq!(dispatch(&after).await.status(), StatusCode::NO_CONTENT);
+    after.stop().await;
+}
