@@ -41,6 +41,10 @@ enum Command {
     /// Write a synthetic house's meter history with its true and known parameters (the houses
     /// the calibration is tested on).
     SyntheticHouse(crate::calibration_cli::SyntheticArgs),
+    /// Play a real house against a server: its own plant and noisy sensors, telemetry every
+    /// control step through the gateway API, the plan's instructions when it has them and its
+    /// own heating curve when not (or when asked to refuse them).
+    EmulateHouse(crate::emulate_cli::EmulateArgs),
     /// Generated reports.
     #[command(subcommand)]
     Report(ReportCommand),
@@ -119,6 +123,16 @@ struct ServeArgs {
     /// measurement's age are judged by it (stored timestamps keep the system time).
     #[arg(long, env = "HEATFLEX_CLOCK_START")]
     clock_start: Option<chrono::DateTime<chrono::FixedOffset>>,
+    /// With `--clock-start`: clock seconds per real second (1..720; 720 runs a day in two
+    /// minutes). The clock's anchor is kept in the database, so a restart (or a replica) with the
+    /// same start and speed carries on instead of jumping back to the start.
+    #[arg(
+        long,
+        env = "HEATFLEX_CLOCK_SPEED",
+        default_value_t = 1.0,
+        requires = "clock_start"
+    )]
+    clock_speed: f64,
     /// Minutes a requested ISP must lie ahead of the FlexRequest, for the order and the dispatch.
     #[arg(long, env = "HEATFLEX_DISPATCH_LEAD_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(i64).range(0..=1440))]
     dispatch_lead_minutes: i64,
@@ -355,6 +369,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
         Command::Evaluate(args) => evaluate_season(args),
         Command::Calibrate(args) => crate::calibration_cli::calibrate(args),
         Command::SyntheticHouse(args) => crate::calibration_cli::synthetic_house(args),
+        Command::EmulateHouse(args) => crate::emulate_cli::emulate_house(args),
         Command::Openapi => {
             println!("{}", crate::startup::openapi_json());
             Ok(())
@@ -400,10 +415,18 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         admin_token_file: args.admin_token_file,
         ..crate::config::Settings::new(args.db)
     };
-    let clock = match args.clock_start {
-        Some(start) => crate::domain::Clock::starting_at(start.with_timezone(&chrono::Utc)),
-        None => crate::domain::Clock::system(),
-    };
+    if !(1.0..=crate::domain::clock::MAX_SPEED).contains(&args.clock_speed) {
+        anyhow::bail!(
+            "--clock-speed {} is outside 1..{}",
+            args.clock_speed,
+            crate::domain::clock::MAX_SPEED
+        );
+    }
+    let clock_request = args.clock_start.map(|start| crate::config::ClockRequest {
+        start: start.with_timezone(&chrono::Utc),
+        speed: args.clock_speed,
+    });
+    let clock = crate::domain::Clock::system();
     let settings = crate::config::Settings {
         service: crate::service::ServiceSettings {
             clock,
@@ -428,6 +451,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             },
             ..settings.service
         },
+        clock_request,
         ..settings
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()

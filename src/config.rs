@@ -54,6 +54,16 @@ pub struct Settings {
     pub uftp: Option<UftpSettings>,
     /// Participants registered (or updated) at start.
     pub participants: Vec<ParticipantSeed>,
+    /// A service clock to start at an instant and run at a speed, anchored in the database so a
+    /// restart or a replica carries on from it (`None`: `service.clock` as it is).
+    pub clock_request: Option<ClockRequest>,
+}
+
+/// `--clock-start` and `--clock-speed`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockRequest {
+    pub start: chrono::DateTime<chrono::Utc>,
+    pub speed: f64,
 }
 
 impl Settings {
@@ -68,6 +78,7 @@ impl Settings {
             limits: Limits::default(),
             uftp: None,
             participants: Vec::new(),
+            clock_request: None,
         }
     }
 

@@ -29,6 +29,7 @@ pub mod cli;
 pub mod config;
 pub mod controllers;
 pub mod domain;
+pub mod emulate_cli;
 pub mod evaluation;
 pub mod flex;
 pub mod guard_evaluation;

@@ -92,11 +92,23 @@ pub struct Application {
 impl Application {
     /// Opens and migrates the database, loads data and policies, registers the configured
     /// participants.
-    pub async fn build(settings: Settings) -> anyhow::Result<Self> {
+    pub async fn build(mut settings: Settings) -> anyhow::Result<Self> {
         crate::telemetry::install();
         let store = Store::open(&settings.database)
             .await
             .map_err(|e| anyhow::anyhow!("database {}: {e}", settings.database))?;
+        if let Some(asked) = settings.clock_request {
+            let (anchor, new) = store.clock_anchor(asked.start, asked.speed).await?;
+            settings.service.clock =
+                crate::domain::Clock::anchored(anchor, asked.start, asked.speed);
+            tracing::info!(
+                start = %asked.start,
+                speed = asked.speed,
+                now = %settings.service.clock.now(),
+                "service clock {}",
+                if new { "started" } else { "carried on from its stored anchor" }
+            );
+        }
         let data = Arc::new(Dataset::embedded()?);
         let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
         for p in &settings.participants {

@@ -128,6 +128,11 @@ pub fn uftp_delivery(result: &'static str) {
     counter!("heatflex_uftp_deliveries_total", "result" => result).increment(1);
 }
 
+/// An order's projected delivery fell under 80 % of its requested ISPs (the AGR tells the DSO).
+pub fn delivery_at_risk() {
+    counter!("heatflex_deliveries_at_risk_total").increment(1);
+}
+
 pub fn evaluation_finished(state: &'static str) {
     counter!("heatflex_evaluation_jobs_finished_total", "state" => state).increment(1);
 }

@@ -472,9 +472,49 @@ async fn an_ordered_option_is_dispatched_as_it_was_offered() {
     // With telemetry the run goes on from the measured state: a house measured colder than its
     // twin is expected colder.
     let now: DateTime<Utc> = "2024-01-15T16:10:00Z".parse().unwrap();
+    // The order's delivery before any telemetry: the twin's own plan delivers; nothing is
+    // measured of an ISP that is not over.
+    let delivery_path = format!("/v1/flex-orders/{}/delivery", order["id"].as_str().unwrap());
+    let delivery: Value = during.get(&delivery_path).await.json().await.unwrap();
+    assert_eq!(delivery["complete"], false);
+    assert_eq!(delivery["houses"][0]["followed"], true, "{delivery}");
+    assert_eq!(delivery["houses"][0]["samples"], 0);
+    let isp = |d: &Value, n: i64| {
+        d["isps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|i| i["start"] == n)
+            .unwrap()
+            .clone()
+    };
+    let first = isp(&delivery, 69);
+    assert!(
+        first["measured_w"].is_null() && first["requested"] == true,
+        "{first}"
+    );
+    assert_eq!(
+        first["target_w"].as_f64().unwrap(),
+        first["baseline_w"].as_f64().unwrap() + first["ordered_w"].as_f64().unwrap()
+    );
+    let projected = |d: &Value| d["projected_isps_delivered_share"].as_f64().unwrap();
+    assert!(
+        projected(&delivery) >= 0.8,
+        "the twin's own plan delivers: {delivery}"
+    );
+
+    let following = |at: DateTime<Utc>, indoor_c: f64| {
+        let mut s = sample(at, indoor_c, 30.0);
+        s["mode"] = json!("FOLLOWING");
+        s["power_w"] = json!(0.0);
+        s
+    };
     let r = gateway
         .post(during.url(&format!("/v1/buildings/{id}/telemetry")))
-        .json(&json!({"samples": [sample(now, 19.6, 30.0)]}))
+        .json(
+            &json!({"samples": [following(now - Duration::minutes(5), 20.4),
+                                  following(now, 19.6)]}),
+        )
         .send()
         .await
         .unwrap();
@@ -489,10 +529,119 @@ async fn an_ordered_option_is_dispatched_as_it_was_offered() {
         first_indoor(&resynced),
         first_indoor(&plan)
     );
+    // Measured at 19.6 °C, under the band, the house must heat: the projection falls under 80 %,
+    // which is counted for the operators (who tell the DSO); the house still follows.
+    let delivery: Value = during.get(&delivery_path).await.json().await.unwrap();
+    assert_eq!(delivery["houses"][0]["samples"], 2);
+    assert_eq!(delivery["houses"][0]["followed"], true, "{delivery}");
+    assert!(projected(&delivery) < 0.8, "{delivery}");
+    let metrics = during.get("/metrics").await.text().await.unwrap();
+    assert!(
+        metrics
+            .lines()
+            .any(|l| l.starts_with("heatflex_deliveries_at_risk_total") && !l.ends_with(" 0")),
+        "{metrics}"
+    );
+    // A rejected instruction marks the house as not following.
+    let next = resynced["instructions"][1]["id"].as_str().unwrap();
+    let r = gateway
+        .post(during.url(&format!("/v1/buildings/{id}/instructions/{next}/status")))
+        .json(&json!({"status": "REJECTED", "reason": "household override"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let delivery: Value = during.get(&delivery_path).await.json().await.unwrap();
+    assert_eq!(delivery["houses"][0]["followed"], false);
+    assert!(
+        delivery["houses"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("household override"),
+        "{delivery}"
+    );
+    // A gateway token cannot read the order's delivery.
+    let r = gateway
+        .get(during.url(&delivery_path))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::FORBIDDEN);
     during.stop().await;
 
-    // After the option's run, a house on its curve has nothing to run again.
+    // After the option's run, a house on its curve has nothing to run again, and the delivery is
+    // complete: ISP 69, measured at 0 W while the guard held the compressor, delivered its order.
     let after = app_at(&dir, Some("2024-01-16T12:00:00Z")).await;
     assert_eq!(dispatch(&after).await.status(), StatusCode::NO_CONTENT);
+    let delivery: Value = after.get(&delivery_path).await.json().await.unwrap();
+    assert_eq!(delivery["complete"], true);
+    let first = isp(&delivery, 69);
+    assert_eq!(first["measured_w"], 0.0, "{first}");
+    let ordered = first["ordered_w"].as_f64().unwrap();
+    let expected_delivered = (first["measured_w"].as_f64().unwrap()
+        - first["baseline_w"].as_f64().unwrap())
+    .clamp(ordered, 0.0);
+    assert_eq!(
+        first["delivered_w"].as_f64().unwrap(),
+        expected_delivered.round()
+    );
+    let counted = delivery["isps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| i["requested"] == true && i["ordered_w"] != 0.0)
+        .count();
+    let delivered_69 = expected_delivered.abs() >= 0.8 * ordered.abs();
+    assert_eq!(
+        delivery["isps_delivered_share"].as_f64().unwrap(),
+        if delivered_69 {
+            1.0 / counted as f64
+        } else {
+            0.0
+        },
+        "only ISP 69 was measured: {delivery}"
+    );
     after.stop().await;
+}
+
+/// `--clock-start T --clock-speed K`: the clock runs K times as fast, and a restart carries on
+/// from its stored anchor instead of jumping back to T.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fast_clock_carries_on_across_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("heatflex.db");
+    let port = common::free_port();
+    let speed = [("HEATFLEX_CLOCK_SPEED", "720".to_owned())];
+    let clock = |server: &common::ServerProcess| {
+        let url = server.url("/health");
+        async move {
+            let health: Value = reqwest::get(url).await.unwrap().json().await.unwrap();
+            assert_eq!(health["clock_speed"], 720.0);
+            health["clock"]
+                .as_str()
+                .unwrap()
+                .parse::<DateTime<Utc>>()
+                .unwrap()
+        }
+    };
+    let start: DateTime<Utc> = common::TEST_NOW.parse().unwrap();
+    let mut first = common::ServerProcess::launch(&db, port, &speed).await;
+    let before = clock(&first).await;
+    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    let later = clock(&first).await;
+    // One real second or more is at least 12 clock minutes.
+    assert!(
+        later - before >= Duration::minutes(12),
+        "{before} → {later}"
+    );
+    first.child.kill().unwrap();
+    first.child.wait().unwrap();
+    let mut second = common::ServerProcess::launch(&db, port, &speed).await;
+    let after = clock(&second).await;
+    assert!(
+        after > later && after > start + Duration::minutes(12),
+        "{later} → {after}"
+    );
+    second.child.kill().unwrap();
+    second.child.wait().unwrap();
 }

@@ -534,3 +534,94 @@ pub async fn post_instruction_status(
         previous: previous.map(status_wire),
     }))
 }
+
+/// One ISP of an order's delivery (W; positive = consumption).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct DeliveryIsp {
+    /// ISP number of the day (from 1).
+    pub start: i64,
+    /// Whether the FlexRequest asked for it (the others are pre-heating and rebound ISPs).
+    pub requested: bool,
+    /// The D-prognosis the offer refers to.
+    pub baseline_w: f64,
+    pub ordered_w: f64,
+    /// Baseline plus ordered.
+    pub target_w: f64,
+    /// The houses' twins' expected mean power, re-synchronised to their latest telemetry.
+    pub planned_w: f64,
+    /// The houses' measured mean power (none until every house has telemetry in the ISP and the
+    /// ISP is past).
+    pub measured_w: Option<f64>,
+    /// The part of measured − baseline in the ordered direction, at most the ordered power.
+    pub delivered_w: Option<f64>,
+}
+
+/// Whether a house followed its instructions.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct HouseDelivery {
+    pub building_id: String,
+    pub followed: bool,
+    pub reason: Option<String>,
+    pub samples: usize,
+}
+
+/// What an order has delivered so far and what its plan projects.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Delivery {
+    pub order_id: String,
+    pub congestion_point: String,
+    pub isps: Vec<DeliveryIsp>,
+    pub houses: Vec<HouseDelivery>,
+    /// Requested ISPs measured to deliver at least 80 % of the ordered power, as a share of all
+    /// requested ISPs.
+    pub isps_delivered_share: f64,
+    /// The same with the plan standing in for ISPs not measured yet.
+    pub projected_isps_delivered_share: f64,
+    /// The option's last step is past.
+    pub complete: bool,
+}
+
+/// What an order has delivered, per ISP and per house, and what its plan projects for the rest.
+#[utoipa::path(get, path = "/v1/flex-orders/{id}/delivery", tag = "gateways", params(("id" = String, Path)),
+    responses((status = 200, body = Delivery),
+              (status = 404, body = Problem, content_type = "application/problem+json"),
+              (status = 409, body = Problem, content_type = "application/problem+json")))]
+#[tracing::instrument(skip_all, fields(order = %id))]
+pub async fn get_delivery(
+    State(state): State<AppState>,
+    super::caller::Caller(owner): super::caller::Caller,
+    Path(id): Path<String>,
+) -> Result<Json<Delivery>, AppError> {
+    let d = state.services.order_delivery(&owner, &id).await?;
+    Ok(Json(Delivery {
+        order_id: d.order_id,
+        congestion_point: d.congestion_point,
+        isps: d
+            .isps
+            .into_iter()
+            .map(|i| DeliveryIsp {
+                start: i.start,
+                requested: i.requested,
+                baseline_w: i.baseline_w,
+                ordered_w: i.ordered_w,
+                target_w: i.target_w,
+                planned_w: i.planned_w,
+                measured_w: i.measured_w,
+                delivered_w: i.delivered_w,
+            })
+            .collect(),
+        houses: d
+            .houses
+            .into_iter()
+            .map(|h| HouseDelivery {
+                building_id: h.building_id,
+                followed: h.followed,
+                reason: h.reason,
+                samples: h.samples,
+            })
+            .collect(),
+        isps_delivered_share: d.isps_delivered_share,
+        projected_isps_delivered_share: d.projected_isps_delivered_share,
+        complete: d.complete,
+    }))
+}

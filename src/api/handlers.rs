@@ -30,6 +30,8 @@ pub async fn health(State(state): State<AppState>) -> Json<Health> {
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         policies: state.services.controllers.available().len(),
+        clock: state.services.settings.clock.now(),
+        clock_speed: state.services.settings.clock.speed(),
     })
 }
 

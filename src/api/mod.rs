@@ -79,6 +79,7 @@ where
         .routes(routes!(gateway::post_telemetry))
         .routes(routes!(gateway::get_dispatch))
         .routes(routes!(gateway::post_instruction_status))
+        .routes(routes!(gateway::get_delivery))
         .routes(routes!(history::upload_history, history::get_history))
         .routes(routes!(calibrations::create_calibration))
         .routes(routes!(calibrations::parameter_versions))

@@ -496,6 +496,11 @@ pub struct Health {
     pub status: String,
     pub version: String,
     pub policies: usize,
+    /// What the service's clock reads (a gateway or a house emulator follows it).
+    #[schema(value_type = String, format = DateTime)]
+    pub clock: chrono::DateTime<chrono::Utc>,
+    /// Clock seconds per real second (1: real time).
+    pub clock_speed: f64,
 }
 
 // --- conversions between this face's wire format and the domain -----------------------------

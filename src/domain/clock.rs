@@ -1,12 +1,21 @@
-//! The service's clock: the system's, or one shifted to start at a chosen instant (so tests and
-//! demonstrations can make "tomorrow" a winter day). Business decisions — a request's or an offer's
-//! expiry, a measurement from the future — read it; stored timestamps keep the system time.
+//! The service's clock: the system's, or one that starts at a chosen instant and runs on at a
+//! chosen speed (so tests and demonstrations can make "tomorrow" a winter day, and run it in
+//! minutes). Business decisions — a request's or an offer's expiry, a measurement from the future,
+//! the plan a gateway runs — read it; stored timestamps keep the system time.
 
 use chrono::{DateTime, Duration, Utc};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// The fastest a clock may run: a day in two minutes.
+pub const MAX_SPEED: f64 = 720.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Clock {
-    offset_ms: i64,
+    /// The system instant at which the clock read `anchor_ms` (ms since the epoch; both 0 for the
+    /// system clock).
+    real_anchor_ms: i64,
+    anchor_ms: i64,
+    /// Clock seconds per system second (`0` stands for 1, so that the default is the system clock).
+    speed: f64,
 }
 
 impl Clock {
@@ -17,13 +26,38 @@ impl Clock {
 
     /// A clock that reads `now` at this moment and runs on from there.
     pub fn starting_at(now: DateTime<Utc>) -> Self {
+        Self::anchored(Utc::now(), now, 1.0)
+    }
+
+    /// A clock that read `reads` at the system instant `at` and runs `speed` times as fast as the
+    /// system clock (0 < speed ≤ [`MAX_SPEED`]).
+    pub fn anchored(at: DateTime<Utc>, reads: DateTime<Utc>, speed: f64) -> Self {
         Self {
-            offset_ms: (now - Utc::now()).num_milliseconds(),
+            real_anchor_ms: at.timestamp_millis(),
+            anchor_ms: reads.timestamp_millis(),
+            speed: if speed == 1.0 { 0.0 } else { speed },
         }
     }
 
+    pub fn speed(&self) -> f64 {
+        if self.speed == 0.0 { 1.0 } else { self.speed }
+    }
+
+    /// The time this clock reads at the system instant `real`.
+    pub fn at(&self, real: DateTime<Utc>) -> DateTime<Utc> {
+        let elapsed_ms = (real.timestamp_millis() - self.real_anchor_ms) as f64;
+        let ms = self.anchor_ms + (elapsed_ms * self.speed()).round() as i64;
+        DateTime::from_timestamp_millis(ms).unwrap_or(real)
+    }
+
     pub fn now(&self) -> DateTime<Utc> {
-        Utc::now() + Duration::milliseconds(self.offset_ms)
+        self.at(Utc::now())
+    }
+
+    /// The system time a span of this clock's time takes.
+    pub fn real_duration(&self, clock_time: Duration) -> std::time::Duration {
+        let ms = clock_time.num_milliseconds().max(0) as f64 / self.speed();
+        std::time::Duration::from_millis(ms.round() as u64)
     }
 }
 
@@ -38,5 +72,26 @@ mod tests {
         let now = clock.now();
         assert!(now >= start - Duration::seconds(1) && now < start + Duration::seconds(5));
         assert!((Clock::system().now() - Utc::now()).num_seconds().abs() < 2);
+    }
+
+    #[test]
+    fn a_fast_clock_runs_at_its_speed_from_its_anchor() {
+        let real: DateTime<Utc> = "2026-12-21T10:00:00Z".parse().unwrap();
+        let start: DateTime<Utc> = "2024-01-15T00:00:00Z".parse().unwrap();
+        let clock = Clock::anchored(real, start, 720.0);
+        assert_eq!(clock.at(real), start);
+        assert_eq!(
+            clock.at(real + Duration::minutes(2)),
+            start + Duration::hours(24)
+        );
+        assert_eq!(
+            clock.real_duration(Duration::minutes(5)),
+            std::time::Duration::from_millis(417)
+        );
+        assert_eq!(
+            Clock::anchored(real, start, 1.0),
+            Clock::anchored(real, start, 1.0)
+        );
+        assert_eq!(Clock::system().speed(), 1.0);
     }
 }

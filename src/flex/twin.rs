@@ -134,6 +134,9 @@ pub struct Resync {
     pub step: usize,
     pub indoor_c: f64,
     pub tank_c: f64,
+    /// Whether the house's compressor was running (from its measured power), if known: the
+    /// compressor's hysteresis then starts from the house's state, not the twin's.
+    pub compressor_on: Option<bool>,
 }
 
 /// One control step of a dispatched run: its action and what the twin expects of it.
@@ -511,7 +514,9 @@ impl<'a> Twin<'a> {
             state.advance(&mut recording, r.step)?;
             if state.steps_done() == r.step {
                 state.resync(|plant| {
-                    let hp_on = plant.measurements().hp_on_fraction > 0.0;
+                    let hp_on = r
+                        .compressor_on
+                        .unwrap_or_else(|| plant.measurements().hp_on_fraction > 0.0);
                     plant.set_state(r.indoor_c, r.tank_c, hp_on);
                 })?;
             }

@@ -261,48 +261,13 @@ impl Services {
         if from >= last {
             return Ok(None);
         }
-        let sample = self
-            .db
-            .latest_telemetry(owner, &building.id, now)
-            .await?
-            .filter(|s| {
-                (now - s.measured_at).num_seconds() <= settings.telemetry_max_age_s
-                    && s.measured_at >= day_start
-            });
-        let resync = sample.as_ref().map(|s| Resync {
-            // The sample's state stands at the nearest step boundary, never past the current one.
-            step: ((((s.measured_at - day_start).num_milliseconds() as f64)
-                / (STEP_S as f64 * 1000.0))
-                .round() as usize)
-                .min(first),
-            indoor_c: s.indoor_c,
-            tank_c: s.tank_c,
-        });
-        let registration = self.db.gateway(owner, &building.id).await?;
-        let inputs = self.day_inputs(owner, building, day).await?;
-        let (data, controllers) = (self.data.clone(), self.controllers.clone());
-        let twin_cache = std::sync::Arc::clone(&self.twin_cache);
-        let twin_settings = self.settings.twin;
-        let planned = what.clone();
-        let steps = self
-            .blocking(owner, move || {
-                let (outside, _) = inputs.signals(&data, &twin_settings);
-                let with = (data.as_ref(), controllers.as_ref());
-                let policy = planned.policy();
-                let twin = inputs.twin(policy, &outside, with, &twin_cache, &twin_settings)?;
-                let run = match &planned {
-                    Planned::Order(_, d) => DispatchInputs {
-                        guard: d.guard.as_ref(),
-                        congested: &d.congested,
-                        forecast_kwh: Some(&d.forecast_kwh),
-                    },
-                    Planned::Policy(_) => DispatchInputs::default(),
-                };
-                let steps = twin.dispatch_run(end_s, &run, resync, from..last)?;
-                Ok((steps, crate::flex::offers::full_power_w(&twin.params)))
-            })
+        let (sample, resync) = self
+            .resync_point(owner, building, day_start, now, first)
             .await?;
-        let (steps, full_power_w) = steps;
+        let registration = self.db.gateway(owner, &building.id).await?;
+        let (steps, full_power_w) = self
+            .planned_run(owner, building, day, &what, end_s, resync, from..last)
+            .await?;
         let accepts = registration
             .unwrap_or_else(|| unregistered(building))
             .accepts;
@@ -345,6 +310,11 @@ impl Services {
         let Some(last_instruction) = instructions.last() else {
             return Ok(None);
         };
+        let served: Vec<(String, DateTime<Utc>, f64)> = instructions
+            .iter()
+            .map(|i| (i.id.clone(), i.execution_time, i.expected_power_w))
+            .collect();
+        self.db.record_served(owner, &building.id, &served).await?;
         Ok(Some(DispatchPlan {
             building_id: building.id.clone(),
             generated_at: now,
@@ -380,9 +350,90 @@ fn unregistered(building: &Building) -> GatewayRegistration {
     }
 }
 
+impl Services {
+    /// The latest telemetry sample of the day a plan may start from (at most
+    /// `telemetry_max_age_s` old), and where it goes into the twin: the step boundary nearest to
+    /// it, never past `current_step`.
+    pub(super) async fn resync_point(
+        &self,
+        owner: &Owner,
+        building: &Building,
+        day_start: DateTime<Utc>,
+        now: DateTime<Utc>,
+        current_step: usize,
+    ) -> ServiceResult<(Option<TelemetrySample>, Option<Resync>)> {
+        let max_age = self.settings.dispatch.telemetry_max_age_s;
+        let full_power_w =
+            crate::flex::offers::full_power_w(&building.house().map_err(ServiceError::internal)?);
+        let sample = self
+            .db
+            .latest_telemetry(owner, &building.id, now)
+            .await?
+            .filter(|s| {
+                (now - s.measured_at).num_seconds() <= max_age && s.measured_at >= day_start
+            });
+        let resync = sample.as_ref().map(|s| Resync {
+            step: ((((s.measured_at - day_start).num_milliseconds() as f64)
+                / (STEP_S as f64 * 1000.0))
+                .round() as usize)
+                .min(current_step),
+            indoor_c: s.indoor_c,
+            tank_c: s.tank_c,
+            // A gateway's power says whether the compressor runs; a measurement of the
+            // measurements endpoint without one leaves the twin's state.
+            compressor_on: (s.mode != crate::domain::dispatch::GatewayMode::Local
+                || s.power_w > 0.0)
+                .then_some(s.power_w > dispatch::COMPRESSOR_OFF_SHARE * full_power_w),
+        });
+        Ok((sample, resync))
+    }
+
+    /// The control steps `record` of what `planned` runs on the building's twin of `day` until
+    /// `end_s` (CPU work, off the runtime), and the compressor's full-speed power (W).
+    #[allow(clippy::too_many_arguments)]
+    pub(super) async fn planned_run(
+        &self,
+        owner: &Owner,
+        building: &Building,
+        day: IspDay,
+        planned: &Planned,
+        end_s: i64,
+        resync: Option<Resync>,
+        record: std::ops::Range<usize>,
+    ) -> ServiceResult<(Vec<crate::flex::twin::DispatchStep>, f64)> {
+        let inputs = self.day_inputs(owner, building, day).await?;
+        let (data, controllers) = (self.data.clone(), self.controllers.clone());
+        let twin_cache = std::sync::Arc::clone(&self.twin_cache);
+        let twin_settings = self.settings.twin;
+        let planned = planned.clone();
+        self.blocking(owner, move || {
+            let (outside, _) = inputs.signals(&data, &twin_settings);
+            let with = (data.as_ref(), controllers.as_ref());
+            let twin = inputs.twin(
+                planned.policy(),
+                &outside,
+                with,
+                &twin_cache,
+                &twin_settings,
+            )?;
+            let run = match &planned {
+                Planned::Order(_, d) => DispatchInputs {
+                    guard: d.guard.as_ref(),
+                    congested: &d.congested,
+                    forecast_kwh: Some(&d.forecast_kwh),
+                },
+                Planned::Policy(_) => DispatchInputs::default(),
+            };
+            let steps = twin.dispatch_run(end_s, &run, resync, record)?;
+            Ok((steps, crate::flex::offers::full_power_w(&twin.params)))
+        })
+        .await
+    }
+}
+
 /// What a plan runs: an ordered option (by order id), or the building's learned policy.
 #[derive(Debug, Clone)]
-enum Planned {
+pub(super) enum Planned {
     Order(String, Box<OptionDispatch>),
     Policy(String),
 }
@@ -397,7 +448,7 @@ impl Planned {
 }
 
 /// The day an ordered option's twin ran.
-fn dispatch_day(d: &OptionDispatch) -> ServiceResult<IspDay> {
+pub(super) fn dispatch_day(d: &OptionDispatch) -> ServiceResult<IspDay> {
     crate::domain::time::parse_time_zone(&d.time_zone)
         .and_then(|tz| IspDay::new(d.date, tz, d.isp_s))
         .ok_or_else(|| {

@@ -9,6 +9,7 @@ pub mod access;
 mod admission;
 mod buildings;
 mod calibrations;
+pub mod delivery;
 mod error;
 mod evaluations;
 mod flex;

@@ -182,6 +182,29 @@ impl Gateways for Store {
         row.as_ref().map(sample_of_row).transpose()
     }
 
+    async fn telemetry_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        from: DateTime<Utc>,
+        to: DateTime<Utc>,
+    ) -> StoreResult<Vec<TelemetrySample>> {
+        sqlx::query(
+            "SELECT * FROM measurements
+             WHERE owner = $1 AND building_id = $2 AND measured_at >= $3 AND measured_at < $4
+             ORDER BY measured_at",
+        )
+        .bind(owner.as_str())
+        .bind(building_id)
+        .bind(timestamp(from))
+        .bind(timestamp(to))
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(sample_of_row)
+        .collect()
+    }
+
     async fn dispatch_between(
         &self,
         owner: &Owner,
@@ -257,6 +280,63 @@ impl Gateways for Store {
         .await?;
         tx.commit().await?;
         Ok(StatusPut::Stored { previous: before })
+    }
+
+    async fn record_served(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        steps: &[(String, DateTime<Utc>, f64)],
+    ) -> StoreResult<()> {
+        let mut tx = self.write_tx().await?;
+        let served_at = super::now();
+        for (id, at, power) in steps {
+            sqlx::query(
+                "INSERT INTO served_instructions
+                     (owner, building_id, instruction_id, execution_time, expected_power_w, served_at)
+                 VALUES ($1, $2, $3, $4, $5, $6)
+                 ON CONFLICT (owner, building_id, instruction_id)
+                 DO UPDATE SET expected_power_w = excluded.expected_power_w,
+                     served_at = excluded.served_at",
+            )
+            .bind(owner.as_str())
+            .bind(building_id)
+            .bind(id)
+            .bind(timestamp(*at))
+            .bind(*power)
+            .bind(&served_at)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn served_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        from: DateTime<Utc>,
+        to: DateTime<Utc>,
+    ) -> StoreResult<Vec<(DateTime<Utc>, f64)>> {
+        sqlx::query(
+            "SELECT execution_time, expected_power_w FROM served_instructions
+             WHERE owner = $1 AND building_id = $2 AND execution_time >= $3
+               AND execution_time < $4
+             ORDER BY execution_time",
+        )
+        .bind(owner.as_str())
+        .bind(building_id)
+        .bind(timestamp(from))
+        .bind(timestamp(to))
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| {
+            let at: String = r.try_get("execution_time")?;
+            Ok((parse_time(&at)?, r.try_get("expected_power_w")?))
+        })
+        .collect()
     }
 
     async fn instruction_statuses(

@@ -542,6 +542,15 @@ pub trait Gateways: Send + Sync {
         building_id: &str,
         at_or_before: chrono::DateTime<chrono::Utc>,
     ) -> StoreResult<Option<crate::domain::dispatch::TelemetrySample>>;
+    /// The state samples of a building from `from` (inclusive) to `to` (exclusive), as telemetry,
+    /// in time order.
+    async fn telemetry_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        from: chrono::DateTime<chrono::Utc>,
+        to: chrono::DateTime<chrono::Utc>,
+    ) -> StoreResult<Vec<crate::domain::dispatch::TelemetrySample>>;
     /// What the owner's orders dispatch to a building between two instants (by order id).
     async fn dispatch_between(
         &self,
@@ -559,6 +568,23 @@ pub trait Gateways: Send + Sync {
         status: crate::domain::dispatch::InstructionStatus,
         reason: Option<&str>,
     ) -> StoreResult<StatusPut>;
+    /// Records what a served plan expects of each step (instruction id, its time, W), replacing
+    /// what an earlier plan expected of the same steps.
+    async fn record_served(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        steps: &[(String, chrono::DateTime<chrono::Utc>, f64)],
+    ) -> StoreResult<()>;
+    /// What the plans served for a building expected of its steps from `from` to `to`
+    /// (exclusive), by execution time.
+    async fn served_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        from: chrono::DateTime<chrono::Utc>,
+        to: chrono::DateTime<chrono::Utc>,
+    ) -> StoreResult<Vec<(chrono::DateTime<chrono::Utc>, f64)>>;
     /// The statuses of a building's instructions with ids from `first` to `last`.
     async fn instruction_statuses(
         &self,
@@ -728,6 +754,53 @@ impl Store {
             Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await,
             Backend::Postgres => self.pool.begin().await,
         }
+    }
+
+    /// The system instant at which the service clock asked for (`start`, `speed`) read `start`:
+    /// the stored anchor when it was asked for before (a restart, a replica), else now, stored.
+    pub async fn clock_anchor(
+        &self,
+        start: chrono::DateTime<chrono::Utc>,
+        speed: f64,
+    ) -> StoreResult<(chrono::DateTime<chrono::Utc>, bool)> {
+        let requested = timestamp(start);
+        let mut tx = self.exclusive_tx("service_clock").await?;
+        let stored = sqlx::query(
+            "SELECT requested_start, speed, real_anchor FROM service_clock WHERE id = 1",
+        )
+        .fetch_optional(&mut *tx)
+        .await?;
+        if let Some(row) = stored {
+            use sqlx::Row;
+            let (was, was_speed, anchor): (String, f64, String) = (
+                row.try_get("requested_start")?,
+                row.try_get("speed")?,
+                row.try_get("real_anchor")?,
+            );
+            if was == requested && was_speed == speed {
+                tx.rollback().await?;
+                let anchor = chrono::DateTime::parse_from_rfc3339(&anchor)
+                    .map_err(|e| sqlx::Error::Decode(e.into()))?
+                    .with_timezone(&chrono::Utc);
+                return Ok((anchor, false));
+            }
+        }
+        let anchor = chrono::Utc::now();
+        sqlx::query(
+            "INSERT INTO service_clock (id, requested_start, speed, real_anchor, updated_at)
+             VALUES (1, $1, $2, $3, $4)
+             ON CONFLICT (id) DO UPDATE SET requested_start = excluded.requested_start,
+                 speed = excluded.speed, real_anchor = excluded.real_anchor,
+                 updated_at = excluded.updated_at",
+        )
+        .bind(&requested)
+        .bind(speed)
+        .bind(timestamp(anchor))
+        .bind(now())
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok((anchor, true))
     }
 
     /// A write transaction that runs alone among those with the same `key`, whichever replica

@@ -1,0 +1,394 @@
+//! What an order delivers, per ISP and per house: the baseline (the D-prognosis the offer refers
+//! to), the ordered power, the target, what the houses' twins plan (re-synchronised to their
+//! latest telemetry) and what their telemetry measured, and whether each house followed.
+//! `docs/api.md` ("Dispatch") has the rules.
+
+use chrono::{DateTime, Duration, Utc};
+
+use super::gateway::{Planned, dispatch_day};
+use super::prognoses::expand_prognosis;
+use super::{ServiceError, ServiceResult, Services};
+use crate::domain::Owner;
+use crate::domain::dispatch::{GatewayMode, InstructionStatus, instruction_id};
+use crate::domain::records::Disposition;
+
+/// A requested ISP counts as delivered at this share of its ordered power (sthlmflex/NODES
+/// validate at 80 %; the tracking goal).
+pub const DELIVERED_SHARE: f64 = 0.8;
+
+/// A house's measured power is off its expected power when the difference exceeds this share of
+/// the expected power …
+pub const OFF_SHARE: f64 = 0.3;
+/// … and this many watts (the larger of the two) …
+pub const OFF_FLOOR_W: f64 = 500.0;
+/// … for this many control steps in a row.
+pub const OFF_STEPS: usize = 2;
+
+/// One ISP of an order's delivery (W; positive = consumption, as UFTP).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeliveryIsp {
+    /// ISP number of the day (1-based).
+    pub start: i64,
+    /// Whether the FlexRequest asked for this ISP (the rest are the option's pre-heating and
+    /// rebound ISPs).
+    pub requested: bool,
+    pub baseline_w: f64,
+    pub ordered_w: f64,
+    pub target_w: f64,
+    /// The houses' expected mean power: of each step, what the last plan served for it expected,
+    /// else the twins' run from their latest telemetry.
+    pub planned_w: f64,
+    /// The houses' measured mean power, when every house has telemetry in the ISP.
+    pub measured_w: Option<f64>,
+    /// The part of measured − baseline in the ordered direction, at most the ordered power.
+    pub delivered_w: Option<f64>,
+}
+
+/// Whether a house followed its instructions during the order, and why not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HouseDelivery {
+    pub building_id: String,
+    pub followed: bool,
+    pub reason: Option<String>,
+    /// Telemetry samples received during the order's run so far.
+    pub samples: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrderDelivery {
+    pub order_id: String,
+    pub congestion_point: String,
+    pub isps: Vec<DeliveryIsp>,
+    pub houses: Vec<HouseDelivery>,
+    /// The share of requested ISPs measured to deliver at least [`DELIVERED_SHARE`] of their
+    /// ordered power.
+    pub isps_delivered_share: f64,
+    /// The same with the plan standing in for the ISPs not measured yet.
+    pub projected_isps_delivered_share: f64,
+    /// Whether the option's run (its last rebound step) is past.
+    pub complete: bool,
+}
+
+/// The flexibility delivered in an ISP: the part of `actual − baseline` in the direction of
+/// `ordered`, capped at |ordered| (a move the other way, or over-delivery, earns nothing more).
+pub fn delivered_w(actual_w: f64, baseline_w: f64, ordered_w: f64) -> f64 {
+    let s = ordered_w.signum();
+    s * (s * (actual_w - baseline_w)).clamp(0.0, ordered_w.abs())
+}
+
+fn delivered_enough(delivered_w: f64, ordered_w: f64) -> bool {
+    ordered_w != 0.0 && delivered_w.abs() >= DELIVERED_SHARE * ordered_w.abs() - 1e-9
+}
+
+const STEP_S: i64 = heatflex_env::period::CONTROL_STEP_S as i64;
+
+impl Services {
+    /// What an order has delivered so far, and what its plan projects for the rest.
+    pub async fn order_delivery(&self, owner: &Owner, id: &str) -> ServiceResult<OrderDelivery> {
+        let order = self.order(owner, id).await?;
+        let offer = self
+            .db
+            .offer(owner, &order.flex_offer_id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("FlexOffer", &order.flex_offer_id, None))?;
+        let option = offer
+            .options
+            .iter()
+            .find(|o| o.option_reference == order.option_reference)
+            .ok_or_else(|| {
+                ServiceError::internal(anyhow::anyhow!(
+                    "order {id}: offer {} has no option {}",
+                    offer.id,
+                    order.option_reference
+                ))
+            })?;
+        if option.dispatch.is_empty() {
+            return Err(ServiceError::conflict(
+                None,
+                format!("order {id} was placed on an offer made before dispatch existed"),
+            ));
+        }
+        let request = self.flex_request(owner, &offer.flex_request_id).await?;
+        let prognosis = self
+            .db
+            .prognosis(owner, &offer.d_prognosis_id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("D-prognosis", &offer.d_prognosis_id, None))?;
+        let day = dispatch_day(&option.dispatch[0])?;
+        let isp_s = day.isp_s;
+        let baseline = expand_prognosis(&prognosis.isps, day.count())?;
+        let requested: Vec<i64> = request
+            .request
+            .isps
+            .iter()
+            .filter(|i| i.disposition == Disposition::Requested)
+            .flat_map(|i| i.start..i.start + i.duration)
+            .collect();
+        let day_start = day.instant_of(day.start_s);
+        let now = self.settings.clock.now();
+        let ends_at = option
+            .dispatch
+            .iter()
+            .map(|d| d.ends_at)
+            .max()
+            .unwrap_or(day_start);
+        // Each house's twin over the whole run, from its latest telemetry, and its samples.
+        let mut planned_w = vec![0.0; order.isps.len()];
+        let mut measured: Vec<Option<f64>> = vec![Some(0.0); order.isps.len()];
+        let mut houses = Vec::new();
+        for d in &option.dispatch {
+            let building = self.building(owner, &d.building_id, None).await?;
+            let end_s = day.sim_s_of(d.ends_at);
+            let steps = ((end_s - day.start_s) / STEP_S) as usize;
+            let current =
+                ((now - day_start).num_seconds().div_euclid(STEP_S)).clamp(0, steps as i64);
+            let (_, resync) = self
+                .resync_point(owner, &building, day_start, now, current as usize)
+                .await?;
+            let planned = Planned::Order(id.to_owned(), Box::new(d.clone()));
+            let (run, _) = self
+                .planned_run(owner, &building, day, &planned, end_s, resync, 0..steps)
+                .await?;
+            // What each step was expected to draw: as the last plan served for it said, else as
+            // the twin's run from the latest telemetry says.
+            let served = self
+                .db
+                .served_between(owner, &building.id, d.starts_at, d.ends_at)
+                .await?;
+            let mut expected_w: Vec<f64> = run.iter().map(|r| r.expected_power_w).collect();
+            for (at, power) in served {
+                let step = (at - day_start).num_seconds().div_euclid(STEP_S);
+                if let Some(slot) = usize::try_from(step)
+                    .ok()
+                    .and_then(|k| expected_w.get_mut(k))
+                {
+                    *slot = power;
+                }
+            }
+            let samples = self
+                .db
+                .telemetry_between(
+                    owner,
+                    &building.id,
+                    d.starts_at,
+                    d.ends_at.min(now) + Duration::seconds(1),
+                )
+                .await?;
+            for (k, isp) in order.isps.iter().enumerate() {
+                let from = (isp.start - 1) * isp_s / STEP_S;
+                let to = from + isp_s / STEP_S;
+                let expected: Vec<f64> = expected_w
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, _)| (from..to).contains(&(*k as i64)))
+                    .map(|(_, w)| *w)
+                    .collect();
+                if !expected.is_empty() {
+                    planned_w[k] += expected.iter().sum::<f64>() / expected.len() as f64;
+                }
+                // A sample's power is the mean over the time before its instant: the ISP's are
+                // those in (start, end].
+                let isp_start = day_start + Duration::seconds((isp.start - 1) * isp_s);
+                let isp_end = isp_start + Duration::seconds(isp_s);
+                let powers: Vec<f64> = samples
+                    .iter()
+                    .filter(|s| s.measured_at > isp_start && s.measured_at <= isp_end)
+                    .map(|s| s.power_w)
+                    .collect();
+                measured[k] = match (measured[k], powers.is_empty() || isp_end > now) {
+                    (Some(sum), false) => {
+                        Some(sum + powers.iter().sum::<f64>() / powers.len() as f64)
+                    }
+                    _ => None,
+                };
+            }
+            houses.push(
+                // A rejection of a step still to come counts too: that step will not be run.
+                self.house_followed(
+                    owner,
+                    &building.id,
+                    d.starts_at,
+                    d.ends_at,
+                    &expected_w,
+                    day_start,
+                    &samples,
+                )
+                .await?,
+            );
+        }
+        let isps: Vec<DeliveryIsp> = order
+            .isps
+            .iter()
+            .zip(planned_w)
+            .zip(measured)
+            .map(|((isp, planned_w), measured_w)| {
+                let baseline_w = baseline[(isp.start - 1) as usize] as f64;
+                let ordered_w = isp.power as f64;
+                DeliveryIsp {
+                    start: isp.start,
+                    requested: requested.contains(&isp.start),
+                    baseline_w,
+                    ordered_w,
+                    target_w: baseline_w + ordered_w,
+                    planned_w: planned_w.round(),
+                    measured_w: measured_w.map(f64::round),
+                    delivered_w: measured_w.map(|a| delivered_w(a, baseline_w, ordered_w).round()),
+                }
+            })
+            .collect();
+        let counted: Vec<&DeliveryIsp> = isps
+            .iter()
+            .filter(|i| i.requested && i.ordered_w != 0.0)
+            .collect();
+        let share = |n: usize| {
+            if counted.is_empty() {
+                0.0
+            } else {
+                n as f64 / counted.len() as f64
+            }
+        };
+        let delivered = counted
+            .iter()
+            .filter(|i| {
+                i.delivered_w
+                    .is_some_and(|d| delivered_enough(d, i.ordered_w))
+            })
+            .count();
+        let projected = counted
+            .iter()
+            .filter(|i| {
+                let d = i
+                    .delivered_w
+                    .unwrap_or_else(|| delivered_w(i.planned_w, i.baseline_w, i.ordered_w));
+                delivered_enough(d, i.ordered_w)
+            })
+            .count();
+        let (isps_delivered_share, projected_isps_delivered_share) =
+            (share(delivered), share(projected));
+        let delivery = OrderDelivery {
+            order_id: order.id.clone(),
+            congestion_point: offer.congestion_point.clone(),
+            isps,
+            houses,
+            isps_delivered_share,
+            projected_isps_delivered_share,
+            complete: now >= ends_at,
+        };
+        if delivery.projected_isps_delivered_share < DELIVERED_SHARE && !delivery.complete {
+            crate::telemetry::delivery_at_risk();
+            tracing::warn!(
+                order = %order.id,
+                congestion_point = %offer.congestion_point,
+                projected = delivery.projected_isps_delivered_share,
+                "an order's projected delivery is under 80 % of its requested ISPs: tell the DSO"
+            );
+        }
+        Ok(delivery)
+    }
+
+    /// Whether a house followed: it rejected none of its instructions of `from..to`, reported
+    /// no other mode than `FOLLOWING`, and its measured power was never off the twin's expected
+    /// power by more than max([`OFF_SHARE`], [`OFF_FLOOR_W`]) for [`OFF_STEPS`] steps in a row.
+    #[allow(clippy::too_many_arguments)]
+    async fn house_followed(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        from: DateTime<Utc>,
+        to: DateTime<Utc>,
+        expected_w: &[f64],
+        day_start: DateTime<Utc>,
+        samples: &[crate::domain::dispatch::TelemetrySample],
+    ) -> ServiceResult<HouseDelivery> {
+        let statuses = self
+            .db
+            .instruction_statuses(
+                owner,
+                building_id,
+                &instruction_id(building_id, from),
+                &instruction_id(building_id, to),
+            )
+            .await?;
+        let mut reason = statuses
+            .iter()
+            .find(|(_, s, _)| *s == InstructionStatus::Rejected)
+            .map(|(i, _, why)| {
+                format!(
+                    "rejected {i}: {}",
+                    why.as_deref().unwrap_or("no reason given")
+                )
+            });
+        if reason.is_none() {
+            reason = samples
+                .iter()
+                .find(|s| s.mode != GatewayMode::Following)
+                .map(|s| {
+                    format!(
+                        "reported {} at {}",
+                        s.mode.as_str(),
+                        s.measured_at.to_rfc3339()
+                    )
+                });
+        }
+        if reason.is_none() {
+            let mut off_in_a_row = 0;
+            for s in samples {
+                // The sample's power is the mean of the step that ended at its instant.
+                let step = ((s.measured_at - day_start).num_seconds() - 1).div_euclid(STEP_S);
+                let Some(&expected) = usize::try_from(step).ok().and_then(|k| expected_w.get(k))
+                else {
+                    continue;
+                };
+                let allowed = (OFF_SHARE * expected).max(OFF_FLOOR_W);
+                if (s.power_w - expected).abs() > allowed {
+                    off_in_a_row += 1;
+                    if off_in_a_row >= OFF_STEPS {
+                        reason = Some(format!(
+                            "measured {:.0} W against {:.0} W expected at {}",
+                            s.power_w,
+                            expected,
+                            s.measured_at.to_rfc3339()
+                        ));
+                        break;
+                    }
+                } else {
+                    off_in_a_row = 0;
+                }
+            }
+        }
+        Ok(HouseDelivery {
+            building_id: building_id.to_owned(),
+            followed: reason.is_none(),
+            reason,
+            samples: samples.len(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// USEF's worked example (settle-phase): baseline 10 MW, 2 MW ordered down.
+    #[test]
+    fn delivered_flexibility_is_the_part_in_the_ordered_direction_capped_at_the_order() {
+        let mw = 1e6;
+        for (actual, want) in [
+            (7.0, -2.0),
+            (8.0, -2.0),
+            (9.0, -1.0),
+            (10.0, 0.0),
+            (11.0, 0.0),
+        ] {
+            assert_eq!(
+                delivered_w(actual * mw, 10.0 * mw, -2.0 * mw),
+                want * mw,
+                "{actual}"
+            );
+        }
+        assert_eq!(delivered_w(1500.0, 1000.0, 800.0), 500.0);
+        assert!(delivered_enough(-1600.0, -2000.0));
+        assert!(!delivered_enough(-1599.0, -2000.0));
+        assert!(!delivered_enough(0.0, 0.0));
+    }
+}
