@@ -11,39 +11,23 @@
 # stopped by their PIDs when the script ends.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/lib/server.sh
 SPEED="${SPEED:-240}"
 START="2024-01-15T14:30:00Z"
 UNTIL="2024-01-15T21:30:00Z"
-BIN="${HEATFLEX_BIN:-target/release/heatflex}"
-[ -x "$BIN" ] || cargo build --release --locked --quiet
-work=$(mktemp -d)
-pids=()
+bin="${HEATFLEX_BIN:-target/release/heatflex}"
+[ -x "$bin" ] || cargo build --release --locked --bin heatflex >&2
+workdir=$(mktemp -d)
+server_pid=""
+houses=()
 cleanup() {
-  for pid in "${pids[@]}"; do kill "$pid" 2>/dev/null || true; done
+  for pid in $server_pid "${houses[@]}"; do kill "$pid" 2>/dev/null || true; done
   wait 2>/dev/null || true
-  if [ -n "${KEEP:-}" ]; then echo "kept $work"; else rm -rf "$work"; fi
+  if [ -n "${KEEP:-}" ]; then echo "kept $workdir"; else rm -rf "$workdir"; fi
 }
 trap cleanup EXIT
-port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-BASE_URL="http://127.0.0.1:$port"
-"$BIN" serve --db "$work/heatflex.db" --bind "127.0.0.1:$port" --clock-start "$START" \
-  --clock-speed "$SPEED" > "$work/server.log" 2>&1 &
-pids+=($!)
-for _ in $(seq 100); do curl -sf "$BASE_URL/health" > /dev/null && break; sleep 0.2; done
-TOKEN=$(cat "$work/heatflex.admin-token")
+HEATFLEX_CLOCK_START="$START" HEATFLEX_CLOCK_SPEED="$SPEED" start_server
 json() { python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1], {'d': d}))" "$1"; }
-call() { # method path [body]: prints the body, fails on a non-2xx answer
-  local out status
-  out=$(mktemp)
-  status=$(curl -sS -o "$out" -w '%{http_code}' -X "$1" "$BASE_URL$2" -H "authorization: Bearer $TOKEN" -H 'content-type: application/json' ${3:+--data "$3"})
-  if [ "${status:0:1}" != 2 ]; then
-    echo "$1 $2 -> HTTP $status: $(cat "$out")" >&2
-    rm -f "$out"
-    exit 1
-  fi
-  cat "$out"
-  rm -f "$out"
-}
 uuid() { python3 -c 'import uuid; print(uuid.uuid4())'; }
 echo "== heatflex at $BASE_URL, clock $(call GET /health | json 'd["clock"]') at ${SPEED}x"
 
@@ -56,16 +40,16 @@ offsets=(
 for i in 0 1 2; do
   building=$(call POST /v1/buildings "{\"name\": \"House $((i + 1))\", \"congestion_point\": \"ean.871685900012636543\", \"policy\": \"rbc\"}")
   bid=$(echo "$building" | json 'd["id"]')
-  "$BIN" tokens create --db "$work/heatflex.db" --account local --scope gateway --building "$bid" \
-    --label "emulated house $((i + 1))" > "$work/gateway-$i.token" 2> /dev/null
-  chmod 600 "$work/gateway-$i.token"
-  printf "${offsets[$i]}\n" > "$work/house-$i.toml"
+  "$bin" tokens create --db "$workdir/heatflex.db" --account local --scope gateway --building "$bid" \
+    --label "emulated house $((i + 1))" > "$workdir/gateway-$i.token" 2> /dev/null
+  chmod 600 "$workdir/gateway-$i.token"
+  printf "${offsets[$i]}\n" > "$workdir/house-$i.toml"
   refuse=()
   if [ "${REFUSE:-0}" = 1 ] && [ "$i" = 2 ]; then refuse=(--refuse); fi
-  "$BIN" emulate-house --building "$work/house-$i.toml" --building-id "$bid" \
-    --token-file "$work/gateway-$i.token" --server "$BASE_URL" --seed $((i + 1)) \
-    --until "$UNTIL" --log "$work/house-$i.csv" "${refuse[@]}" 2> "$work/house-$i.log" &
-  pids+=($!)
+  "$bin" emulate-house --building "$workdir/house-$i.toml" --building-id "$bid" \
+    --token-file "$workdir/gateway-$i.token" --server "$BASE_URL" --seed $((i + 1)) \
+    --until "$UNTIL" --log "$workdir/house-$i.csv" "${refuse[@]}" 2> "$workdir/house-$i.log" &
+  houses+=($!)
   echo "== house $((i + 1)): building $bid, emulated with $(printf "${offsets[$i]}" | tr '\n' ' ')${refuse[*]:+ (refuses every instruction)}"
 done
 
@@ -88,7 +72,7 @@ option=$(echo "$answer" | json 'sorted([o for o in d["offer"]["options"] if o["b
 order=$(call POST /v1/flex-orders "{\"flex_offer_id\": \"$offer\", \"option_reference\": \"$option\", \"order_reference\": \"evening\"}")
 oid=$(echo "$order" | json 'd["id"]')
 echo "== ordered $option of offer $offer at clock $now: order $oid; the evening runs (about $(( (7 * 3600) / SPEED )) s)"
-for pid in "${pids[@]:1}"; do wait "$pid"; done
+for pid in "${houses[@]}"; do wait "$pid"; done
 call GET "/v1/flex-orders/$oid/delivery" | python3 <(cat <<'PY'
 import datetime as t, json, sys
 d = json.load(sys.stdin)

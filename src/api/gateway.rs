@@ -12,11 +12,13 @@ use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
 use super::caller::GatewayCaller;
+use super::wire::{all, same_fields};
 use crate::domain::dispatch::{
     self as domain, ControlForms, DispatchPlan, GatewayRegistration, TelemetrySample,
 };
 use crate::http::extract::{ValidJson, ValidQuery};
 use crate::http::problem::{AppError, Problem};
+use crate::service::delivery as delivered;
 use crate::service::gateway::NewRegistration;
 
 /// An object field read only from a JSON object: serde's derive would also read a struct from an
@@ -592,36 +594,16 @@ pub async fn get_delivery(
     super::caller::Caller(owner): super::caller::Caller,
     Path(id): Path<String>,
 ) -> Result<Json<Delivery>, AppError> {
-    let d = state.services.order_delivery(&owner, &id).await?;
-    Ok(Json(Delivery {
-        order_id: d.order_id,
-        congestion_point: d.congestion_point,
-        isps: d
-            .isps
-            .into_iter()
-            .map(|i| DeliveryIsp {
-                start: i.start,
-                requested: i.requested,
-                baseline_w: i.baseline_w,
-                ordered_w: i.ordered_w,
-                target_w: i.target_w,
-                planned_w: i.planned_w,
-                measured_w: i.measured_w,
-                delivered_w: i.delivered_w,
-            })
-            .collect(),
-        houses: d
-            .houses
-            .into_iter()
-            .map(|h| HouseDelivery {
-                building_id: h.building_id,
-                followed: h.followed,
-                reason: h.reason,
-                samples: h.samples,
-            })
-            .collect(),
-        isps_delivered_share: d.isps_delivered_share,
-        projected_isps_delivered_share: d.projected_isps_delivered_share,
-        complete: d.complete,
-    }))
+    Ok(Json(
+        state.services.order_delivery(&owner, &id).await?.into(),
+    ))
 }
+
+same_fields!(delivered::DeliveryIsp => DeliveryIsp {
+    start, requested, baseline_w, ordered_w, target_w, planned_w, measured_w, delivered_w
+});
+same_fields!(delivered::HouseDelivery => HouseDelivery { building_id, followed, reason, samples });
+same_fields!(delivered::OrderDelivery => Delivery {
+    order_id, congestion_point, isps_delivered_share, projected_isps_delivered_share, complete;
+    lists: isps, houses
+});

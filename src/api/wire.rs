@@ -526,6 +526,7 @@ macro_rules! same_fields {
         }
     };
 }
+pub(super) use same_fields;
 
 same_fields!(domain::Building => Building {
     id, name, congestion_point, time_zone, bidding_zone, weather_location, parameters, overrides, policy,
@@ -593,7 +594,7 @@ impl From<domain::Disposition> for Disposition {
 }
 
 /// A list converted element by element.
-fn all<A, B: From<A>>(items: Vec<A>) -> Vec<B> {
+pub(super) fn all<A, B: From<A>>(items: Vec<A>) -> Vec<B> {
     items.into_iter().map(B::from).collect()
 }
 
