@@ -41,7 +41,8 @@ pub struct EmulateArgs {
     /// Stop when the server's clock reaches this instant (default: run until stopped).
     #[arg(long)]
     until: Option<DateTime<chrono::FixedOffset>>,
-    /// Write one CSV row per control step (time, indoor, tank, power, mode, instruction).
+    /// Write one CSV row per control step (time, indoor, tank, power, mode, instruction, and
+    /// whether the server acknowledged the step's telemetry).
     #[arg(long)]
     log: Option<PathBuf>,
 }
@@ -272,7 +273,10 @@ async fn run(
         Some(path) => {
             let mut f = std::fs::File::create(path)?;
             use std::io::Write;
-            writeln!(f, "time,indoor_c,tank_c,power_w,mode,instruction")?;
+            writeln!(
+                f,
+                "time,indoor_c,tank_c,power_w,mode,instruction,acknowledged"
+            )?;
             Some(f)
         }
         None => None,
@@ -294,6 +298,7 @@ async fn run(
             "power_w": last_power_w,
             "mode": if following { "FOLLOWING" } else { "LOCAL" },
         });
+        let mut acknowledged = false;
         match http
             .post(format!("{base}/v1/buildings/{building}/telemetry"))
             .json(&json!({ "samples": [sample] }))
@@ -301,10 +306,16 @@ async fn run(
             .await
         {
             Ok(r) if r.status() == reqwest::StatusCode::OK => {
-                let plan: Value = r.json().await?;
-                held.take(&plan, at)?;
+                acknowledged = true;
+                // A plan that does not read is as good as none: the held one runs on.
+                if let Ok(plan) = r.json::<Value>().await {
+                    held.take(&plan, at)?;
+                }
             }
-            Ok(r) if r.status() == reqwest::StatusCode::NO_CONTENT => held = Held::default(),
+            Ok(r) if r.status() == reqwest::StatusCode::NO_CONTENT => {
+                acknowledged = true;
+                held = Held::default();
+            }
             Ok(r) => eprintln!("telemetry at {at}: {} {}", r.status(), r.text().await?),
             // The link is down: the held plan runs on until it expires or the heartbeat times out.
             Err(e) => eprintln!("telemetry at {at}: {e}"),
@@ -332,7 +343,7 @@ async fn run(
             let o = state.observation();
             writeln!(
                 f,
-                "{},{:.3},{:.3},{},{},{}",
+                "{},{:.3},{:.3},{},{},{},{acknowledged}",
                 at.to_rfc3339(),
                 o.temp_indoor,
                 o.temp_tank,

@@ -645,3 +645,163 @@ async fn a_fast_clock_carries_on_across_a_restart() {
     second.child.kill().unwrap();
     second.child.wait().unwrap();
 }
+
+/// The server is killed during an ordered option: the emulated house runs the plan it holds, hands
+/// back to its own curve within the heartbeat timeout and stays in its comfort band; after the
+/// restart the plan resumes, and every sample the server acknowledged is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lost_link_hands_back_to_the_curve_and_the_plan_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("heatflex.db");
+    let port = common::free_port();
+    let clock = [
+        ("HEATFLEX_CLOCK_START", "2024-01-15T15:30:00Z".to_owned()),
+        ("HEATFLEX_CLOCK_SPEED", "480".to_owned()),
+    ];
+    let server = common::ServerProcess::launch(&db, port, &clock).await;
+    let building = server
+        .post_json(
+            "/v1/buildings",
+            &json!({"name": "Villa Ek", "congestion_point": common::CP, "policy": "rbc"}),
+        )
+        .await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let answer = server
+        .post_json("/v1/flex-requests", &common::flex_request_for(&building))
+        .await;
+    let option = answer["offer"]["options"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["band_share"].is_number())
+        .unwrap()["option_reference"]
+        .clone();
+    server
+        .post_json(
+            "/v1/flex-orders",
+            &json!({"flex_offer_id": answer["offer"]["id"], "option_reference": option,
+                    "order_reference": "evening"}),
+        )
+        .await;
+    let cli = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_heatflex"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let db_arg = common::db::db_arg(&server_db(&db));
+    let token = cli(&[
+        "tokens",
+        "create",
+        "--db",
+        &db_arg,
+        "--account",
+        "local",
+        "--scope",
+        "gateway",
+        "--building",
+        &building,
+    ]);
+    let token_file = dir.path().join("gateway.token");
+    std::fs::write(&token_file, token.trim()).unwrap();
+    let log = dir.path().join("house.csv");
+    let mut house = std::process::Command::new(env!("CARGO_BIN_EXE_heatflex"))
+        .args([
+            "emulate-house",
+            "--building-id",
+            &building,
+            "--server",
+            &server.base,
+        ])
+        .arg("--token-file")
+        .arg(&token_file)
+        .args(["--until", "2024-01-15T18:30:00Z", "--log"])
+        .arg(&log)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let clock_of = |base: String| async move {
+        let health: Value = reqwest::get(format!("{base}/health"))
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        health["clock"]
+            .as_str()
+            .unwrap()
+            .parse::<DateTime<Utc>>()
+            .unwrap()
+    };
+    // Into the requested window (16:00 UTC on), then the server dies for about 40 clock minutes.
+    let target: DateTime<Utc> = "2024-01-15T16:30:00Z".parse().unwrap();
+    while clock_of(server.base.clone()).await < target {
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    }
+    let mut server = server;
+    let killed_at = clock_of(server.base.clone()).await;
+    server.child.kill().unwrap();
+    server.child.wait().unwrap();
+    tokio::time::sleep(std::time::Duration::from_secs(5)).await;
+    let mut server = common::ServerProcess::launch(&db, port, &clock).await;
+    let back_at = clock_of(server.base.clone()).await;
+    assert!(house.wait().unwrap().success());
+    let rows: Vec<Vec<String>> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect();
+    let at = |r: &Vec<String>| r[0].parse::<DateTime<Utc>>().unwrap();
+    let mode = |from: DateTime<Utc>, to: DateTime<Utc>| -> Vec<String> {
+        rows.iter()
+            .filter(|r| at(r) >= from && at(r) < to)
+            .map(|r| r[4].clone())
+            .collect()
+    };
+    let heartbeat = Duration::seconds(600);
+    // Following before the loss; its own curve from a heartbeat after it until the restart;
+    // following again once the link is back (inside the order's window).
+    assert!(
+        mode(killed_at - Duration::minutes(20), killed_at)
+            .iter()
+            .all(|m| m == "FOLLOWING")
+    );
+    let lost = mode(killed_at + heartbeat, back_at);
+    assert!(
+        !lost.is_empty() && lost.iter().all(|m| m == "LOCAL"),
+        "{lost:?}"
+    );
+    let resumed = mode(
+        back_at + Duration::minutes(10),
+        "2024-01-15T20:00:00Z".parse().unwrap(),
+    );
+    assert!(resumed.iter().any(|m| m == "FOLLOWING"), "{resumed:?}");
+    // The household's band (20-22 °C) holds throughout, within the sensor's noise and a step.
+    for r in &rows {
+        let indoor: f64 = r[1].parse().unwrap();
+        assert!((19.7..=22.5).contains(&indoor), "{r:?}");
+    }
+    // Every acknowledged sample is stored.
+    let acknowledged = rows.iter().filter(|r| r[6] == "true").count() as i64;
+    assert!(acknowledged > 0);
+    assert_eq!(
+        common::count_rows(&server_db(&db), "measurements").await,
+        acknowledged
+    );
+    server.child.kill().unwrap();
+    server.child.wait().unwrap();
+}
+
+/// The database a server process of these tests runs on (the test backend's for the file).
+fn server_db(file: &std::path::Path) -> heatflex::store::DatabaseUrl {
+    common::db::database(file)
+}
