@@ -51,26 +51,6 @@ pub struct EmulateArgs {
 const WARMUP_DAYS: i64 = 3;
 const STEP_S: i64 = heatflex_env::period::CONTROL_STEP_S as i64;
 
-/// The server's clock as the emulator follows it: read once, then run on at its speed.
-struct ServerClock {
-    read_at: std::time::Instant,
-    reads: DateTime<Utc>,
-    speed: f64,
-}
-
-impl ServerClock {
-    fn now(&self) -> DateTime<Utc> {
-        let elapsed = self.read_at.elapsed().as_secs_f64() * self.speed;
-        self.reads + Duration::milliseconds((elapsed * 1000.0) as i64)
-    }
-
-    /// Real time until the clock reads `t`.
-    fn until(&self, t: DateTime<Utc>) -> std::time::Duration {
-        let ms = (t - self.now()).num_milliseconds().max(0) as f64 / self.speed;
-        std::time::Duration::from_millis(ms as u64)
-    }
-}
-
 /// One instruction the emulator may run: its id, time and action.
 #[derive(Debug, Clone)]
 struct Step {
@@ -211,14 +191,15 @@ async fn run(
         .with_context(|| format!("the server at {base}"))?
         .json()
         .await?;
-    let clock = ServerClock {
-        read_at: std::time::Instant::now(),
-        reads: health["clock"]
+    // The server's clock as the emulator follows it: read once, then run on at its speed.
+    let clock = crate::domain::Clock::anchored(
+        Utc::now(),
+        health["clock"]
             .as_str()
             .context("the server's /health tells its clock")?
             .parse()?,
-        speed: health["clock_speed"].as_f64().unwrap_or(1.0),
-    };
+        health["clock_speed"].as_f64().unwrap_or(1.0),
+    );
     let building = &args.building_id;
     let registration = json!({"accepts": {"curve_offset": true, "supply_setpoint": true,
                                           "sg_ready": true, "power_limit": true},
@@ -285,7 +266,7 @@ async fn run(
     while !state.is_done() {
         let step_s = first_step + state.steps_done() as i64 * STEP_S;
         let at = instant_of(step_s);
-        tokio::time::sleep(clock.until(at)).await;
+        tokio::time::sleep(clock.real_duration(at - clock.now())).await;
         // Telemetry of the state the step starts from, answered with the plan.
         let o = *state.observation();
         let step = held.step_at(at).cloned();

@@ -3,13 +3,9 @@
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
-use super::{Accounts, Store, StoreError, StoreResult, now};
+use super::{Accounts, Store, StoreError, StoreResult, decode_error, now};
 use crate::domain::Owner;
 use crate::domain::access::{ApiToken, LinkKey, Scope};
-
-fn decode_error(e: String) -> StoreError {
-    sqlx::Error::Decode(e.into())
-}
 
 impl<'r> sqlx::FromRow<'r, AnyRow> for ApiToken {
     fn from_row(r: &'r AnyRow) -> Result<Self, StoreError> {

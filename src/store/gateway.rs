@@ -6,22 +6,13 @@ use chrono::{DateTime, Utc};
 use sqlx::Row;
 
 use super::{
-    Gateways, StatusPut, Store, StoreResult, TelemetryUpserted, decode, encode, timestamp,
+    Gateways, StatusPut, Store, StoreResult, TelemetryUpserted, decode, decode_error, encode,
+    parse_time, timestamp,
 };
 use crate::domain::Owner;
 use crate::domain::dispatch::{
     Applied, GatewayMode, GatewayRegistration, InstructionStatus, OptionDispatch, TelemetrySample,
 };
-
-fn parse_time(text: &str) -> StoreResult<DateTime<Utc>> {
-    DateTime::parse_from_rfc3339(text)
-        .map(|t| t.with_timezone(&Utc))
-        .map_err(|e| sqlx::Error::Decode(e.into()))
-}
-
-fn decode_error(e: String) -> sqlx::Error {
-    sqlx::Error::Decode(e.into())
-}
 
 fn sample_of_row(r: &sqlx::any::AnyRow) -> StoreResult<TelemetrySample> {
     let at: String = r.try_get("measured_at")?;

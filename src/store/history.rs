@@ -6,7 +6,7 @@ use std::collections::HashSet;
 use chrono::{DateTime, Utc};
 use sqlx::Row;
 
-use super::{History, IntervalsUpserted, Store, StoreResult, timestamp};
+use super::{History, IntervalsUpserted, Store, StoreResult, parse_time, timestamp};
 use crate::domain::history::{MeterBatch, MeterInterval, StoredInterval};
 use crate::domain::measurement::Measurement;
 use crate::domain::owner::Owner;
@@ -17,12 +17,6 @@ const ROWS_PER_STATEMENT: usize = 400;
 /// A stored interval that starts this long before an upload may still overlap it (the longest
 /// interval accepted).
 const LONGEST_INTERVAL_S: i64 = crate::domain::history::INTERVAL_RANGE_S.1;
-
-fn parse_time(text: &str) -> StoreResult<DateTime<Utc>> {
-    DateTime::parse_from_rfc3339(text)
-        .map(|t| t.with_timezone(&Utc))
-        .map_err(|e| sqlx::Error::Decode(e.into()))
-}
 
 /// An optional value bound as text and cast in SQL: sqlx's Any driver sends a NULL `f64` as a
 /// float4 parameter, which PostgreSQL then caches for the statement (see `upsert_measurement`);

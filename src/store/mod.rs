@@ -632,6 +632,18 @@ fn lease_end(lease: &Lease) -> String {
     timestamp(chrono::Utc::now() + lease.duration)
 }
 
+/// A stored RFC 3339 time.
+fn parse_time(text: &str) -> StoreResult<chrono::DateTime<chrono::Utc>> {
+    chrono::DateTime::parse_from_rfc3339(text)
+        .map(|t| t.with_timezone(&chrono::Utc))
+        .map_err(|e| sqlx::Error::Decode(e.into()))
+}
+
+/// A stored value that does not read as its type.
+fn decode_error(e: String) -> StoreError {
+    sqlx::Error::Decode(e.into())
+}
+
 fn decode<T: DeserializeOwned>(text: &str) -> StoreResult<T> {
     serde_json::from_str(text).map_err(|e| sqlx::Error::Decode(Box::new(e)))
 }
@@ -779,10 +791,7 @@ impl Store {
             );
             if was == requested && was_speed == speed {
                 tx.rollback().await?;
-                let anchor = chrono::DateTime::parse_from_rfc3339(&anchor)
-                    .map_err(|e| sqlx::Error::Decode(e.into()))?
-                    .with_timezone(&chrono::Utc);
-                return Ok((anchor, false));
+                return Ok((parse_time(&anchor)?, false));
             }
         }
         let anchor = chrono::Utc::now();
