@@ -11,7 +11,7 @@ use std::sync::Arc;
 use anyhow::{Context, anyhow};
 use chrono::{DateTime, Duration, Utc};
 use heatflex_env::{Action, Controller, Period, Rbc, RunOptions, RunState};
-use heatflex_house::{Dataset, NativePlant, calendar};
+use heatflex_house::{CompressorTimers, Dataset, NativePlant, calendar};
 use serde_json::{Value, json};
 
 /// `heatflex emulate-house`.
@@ -32,6 +32,13 @@ pub struct EmulateArgs {
     /// Refuse every instruction (reported `REJECTED`) and run the house's own curve.
     #[arg(long)]
     refuse: bool,
+    /// The compressor's minimum run time once started (s): the emulated heat pump keeps it and
+    /// registers it, as a real one's controller would.
+    #[arg(long, default_value_t = 0)]
+    min_on_s: i64,
+    /// The compressor's minimum standstill once stopped (s), kept and registered likewise.
+    #[arg(long, default_value_t = 0)]
+    min_off_s: i64,
     /// Standard deviation of the indoor sensor's noise (K); the tank's is three times it.
     #[arg(long, default_value_t = 0.1)]
     sensor_noise_k: f64,
@@ -203,6 +210,7 @@ async fn run(
     let building = &args.building_id;
     let registration = json!({"accepts": {"curve_offset": true, "supply_setpoint": true,
                                           "sg_ready": true, "power_limit": true},
+                              "min_on_s": args.min_on_s, "min_off_s": args.min_off_s,
                               "comfort_min_c": 19.0, "comfort_max_c": 23.0});
     let r = http
         .put(format!("{base}/v1/buildings/{building}/gateway"))
@@ -229,6 +237,10 @@ async fn run(
     let signals = Arc::clone(&data.signals);
     let warm_start = (first_step - WARMUP_DAYS * 86_400).max(0);
     let mut plant = NativePlant::new(params, Arc::clone(&data.weather), warm_start as f64)?;
+    plant.set_timers(CompressorTimers {
+        min_on_s: args.min_on_s as f64,
+        min_off_s: args.min_off_s as f64,
+    });
     heatflex_env::run(
         &mut plant,
         &mut Rbc::default(),

@@ -388,6 +388,61 @@ async fn the_twin_is_resynchronised_to_the_latest_telemetry() {
     app.stop().await;
 }
 
+/// The plan keeps a registered compressor timer, counted from the telemetry: a compressor that
+/// ran for half an hour and stopped at the latest sample stays off for its minimum standstill in
+/// a cold house, where the same house without timers starts it at once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_plan_keeps_the_compressors_timers() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app_at(&dir, Some("2024-01-15T10:02:00Z")).await;
+    let now: DateTime<Utc> = "2024-01-15T10:00:00Z".parse().unwrap();
+    let history: Vec<Value> = (0..=6)
+        .map(|k| {
+            let mut s = sample(now - Duration::minutes(30 - 5 * k), 19.6, 31.0);
+            s["mode"] = json!("FOLLOWING");
+            s["power_w"] = json!(if k == 6 { 0.0 } else { 3000.0 });
+            s
+        })
+        .collect();
+    let mut first_powers = Vec::new();
+    for min_off_s in [0, 1800] {
+        let id = building(&app, json!({})).await;
+        let r = app
+            .put(
+                &format!("/v1/buildings/{id}/gateway"),
+                &json!({"accepts": {"curve_offset": true, "power_limit": true},
+                        "min_on_s": 600, "min_off_s": min_off_s,
+                        "comfort_min_c": 19.0, "comfort_max_c": 23.0}),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::CREATED);
+        let r = app
+            .post(
+                &format!("/v1/buildings/{id}/telemetry"),
+                &json!({ "samples": history }),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::OK, "{}", r.text().await.unwrap());
+        let plan: Value = r.json().await.unwrap();
+        assert_eq!(plan["instructions"][0]["execution_time"], "2024-01-15T10:00:00Z");
+        let powers: Vec<f64> = plan["instructions"].as_array().unwrap()[..6]
+            .iter()
+            .map(|i| i["expected_power_w"].as_f64().unwrap())
+            .collect();
+        first_powers.push(powers);
+    }
+    let (free, timed) = (&first_powers[0], &first_powers[1]);
+    assert!(
+        free[0] > 500.0,
+        "a cold house without timers heats at once: {free:?}"
+    );
+    assert!(
+        timed.iter().all(|&w| w < 100.0),
+        "a compressor stopped at 10:00 with a 30-minute standstill is off until 10:30: {timed:?}"
+    );
+    app.stop().await;
+}
+
 /// An ordered option of a building on the heating curve (`rbc`): nothing to instruct before the
 /// option; during it, the option's run as offered (what the twin ran when the offer was made,
 /// inside its delivery guard), and with telemetry, that run from the measured state.

@@ -189,6 +189,14 @@ impl DispatchError {
 }
 
 impl GatewayRegistration {
+    /// The compressor timers a plan's twin keeps.
+    pub fn timers(&self) -> heatflex_house::CompressorTimers {
+        heatflex_house::CompressorTimers {
+            min_on_s: self.min_on_s as f64,
+            min_off_s: self.min_off_s as f64,
+        }
+    }
+
     /// Checks a registration: at least one form, timers within 0..[`MAX_TIMER_S`], and a band
     /// of at least 1 K within the measurement's indoor range.
     pub fn check(&self) -> Result<(), DispatchError> {

@@ -10,7 +10,7 @@ use heatflex_env::{
     CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardedBatch, Kpis, Period, RunOptions,
     RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
 };
-use heatflex_house::{Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
+use heatflex_house::{CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
 use serde::Serialize;
 
 use crate::controllers::Controllers;
@@ -125,6 +125,8 @@ pub struct DispatchInputs<'a> {
     pub guard: Option<&'a GuardPlan>,
     pub congested: &'a [CongestedPtu],
     pub forecast_kwh: Option<&'a [f64]>,
+    /// The house's compressor timers, which the twin's compressor keeps (none: the study's).
+    pub timers: CompressorTimers,
 }
 
 /// A measured state put into a dispatched run before a control step (counted from the day's
@@ -137,6 +139,9 @@ pub struct Resync {
     /// Whether the house's compressor was running (from its measured power), if known: the
     /// compressor's hysteresis then starts from the house's state, not the twin's.
     pub compressor_on: Option<bool>,
+    /// How long it had been so (s), as the telemetry before tells it: the compressor's timers
+    /// count from there (none: free to switch).
+    pub compressor_in_state_s: Option<f64>,
 }
 
 /// One control step of a dispatched run: its action and what the twin expects of it.
@@ -490,13 +495,9 @@ impl<'a> Twin<'a> {
         let started = std::time::Instant::now();
         let horizon = self.horizon(end_s)?;
         let options = self.run_options(horizon, plan.congested, plan.forecast_kwh);
-        let mut state = RunState::start(
-            self.start_state.clone(),
-            self.signals,
-            &self.params,
-            horizon,
-            options,
-        )?;
+        let mut plant = self.start_state.clone();
+        plant.set_timers(plan.timers);
+        let mut state = RunState::start(plant, self.signals, &self.params, horizon, options)?;
         let mut policy = self.controllers.build(&self.controller)?;
         let mut guarded;
         let inner: &mut dyn heatflex_env::Controller = match plan.guard {
@@ -518,6 +519,9 @@ impl<'a> Twin<'a> {
                         .compressor_on
                         .unwrap_or_else(|| plant.measurements().hp_on_fraction > 0.0);
                     plant.set_state(r.indoor_c, r.tank_c, hp_on);
+                    if let Some(age) = r.compressor_in_state_s {
+                        plant.set_compressor_in_state_s(age);
+                    }
                 })?;
             }
         }

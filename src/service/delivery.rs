@@ -142,12 +142,32 @@ impl Services {
             let steps = ((end_s - day.start_s) / STEP_S) as usize;
             let current =
                 ((now - day_start).num_seconds().div_euclid(STEP_S)).clamp(0, steps as i64);
+            let timers = self
+                .db
+                .gateway(owner, &building.id)
+                .await?
+                .map(|g| g.timers())
+                .unwrap_or_default();
             let (_, resync) = self
-                .resync_point(owner, &building, day_start, now, current as usize)
+                .resync_point(
+                    owner,
+                    &building,
+                    (day_start, now),
+                    current as usize,
+                    timers,
+                )
                 .await?;
             let planned = Planned::Order(id.to_owned(), Box::new(d.clone()));
             let (run, _) = self
-                .planned_run(owner, &building, day, &planned, end_s, resync, 0..steps)
+                .planned_run(
+                    owner,
+                    &building,
+                    day,
+                    &planned,
+                    end_s,
+                    (resync, timers),
+                    0..steps,
+                )
                 .await?;
             // What each step was expected to draw: as the last plan served for it said, else as
             // the twin's run from the latest telemetry says.

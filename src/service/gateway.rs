@@ -14,6 +14,7 @@ use crate::domain::measurement::{INDOOR_RANGE_C, MAX_CLOCK_SKEW_S, POWER_RANGE_W
 use crate::domain::records::Building;
 use crate::domain::{IspDay, Owner};
 use crate::flex::twin::{DispatchInputs, Resync};
+use heatflex_house::CompressorTimers;
 use crate::store::{StatusPut, TelemetryUpserted};
 
 /// How plans are made (documented in `docs/api.md`, "Dispatch").
@@ -261,16 +262,32 @@ impl Services {
         if from >= last {
             return Ok(None);
         }
+        let registration = self
+            .db
+            .gateway(owner, &building.id)
+            .await?
+            .unwrap_or_else(|| unregistered(building));
         let (sample, resync) = self
-            .resync_point(owner, building, day_start, now, first)
+            .resync_point(
+                owner,
+                building,
+                (day_start, now),
+                first,
+                registration.timers(),
+            )
             .await?;
-        let registration = self.db.gateway(owner, &building.id).await?;
         let (steps, full_power_w) = self
-            .planned_run(owner, building, day, &what, end_s, resync, from..last)
+            .planned_run(
+                owner,
+                building,
+                day,
+                &what,
+                end_s,
+                (resync, registration.timers()),
+                from..last,
+            )
             .await?;
-        let accepts = registration
-            .unwrap_or_else(|| unregistered(building))
-            .accepts;
+        let accepts = registration.accepts;
         let first_id = dispatch::instruction_id(&building.id, day_start);
         let last_id = dispatch::instruction_id(&building.id, lookahead_end);
         let statuses = self
@@ -353,14 +370,15 @@ fn unregistered(building: &Building) -> GatewayRegistration {
 impl Services {
     /// The latest telemetry sample of the day a plan may start from (at most
     /// `telemetry_max_age_s` old), and where it goes into the twin: the step boundary nearest to
-    /// it, never past `current_step`.
+    /// it, never past `current_step`. With compressor `timers`, the samples before it tell how
+    /// long the compressor had been running or stopped.
     pub(super) async fn resync_point(
         &self,
         owner: &Owner,
         building: &Building,
-        day_start: DateTime<Utc>,
-        now: DateTime<Utc>,
+        (day_start, now): (DateTime<Utc>, DateTime<Utc>),
         current_step: usize,
+        timers: CompressorTimers,
     ) -> ServiceResult<(Option<TelemetrySample>, Option<Resync>)> {
         let max_age = self.settings.dispatch.telemetry_max_age_s;
         let full_power_w =
@@ -372,24 +390,55 @@ impl Services {
             .filter(|s| {
                 (now - s.measured_at).num_seconds() <= max_age && s.measured_at >= day_start
             });
-        let resync = sample.as_ref().map(|s| Resync {
+        let running = |s: &TelemetrySample| s.power_w > dispatch::COMPRESSOR_OFF_SHARE * full_power_w;
+        let Some(s) = sample else {
+            return Ok((None, None));
+        };
+        // A gateway's power says whether the compressor runs; a measurement of the measurements
+        // endpoint without one leaves the twin's state.
+        let compressor_on = (s.mode != crate::domain::dispatch::GatewayMode::Local
+            || s.power_w > 0.0)
+            .then(|| running(&s));
+        let longest_timer = timers.min_on_s.max(timers.min_off_s);
+        let compressor_in_state_s = match compressor_on {
+            Some(on) if longest_timer > 0.0 => {
+                let window = Duration::seconds(longest_timer.ceil() as i64);
+                let before = self
+                    .db
+                    .telemetry_between(owner, &building.id, s.measured_at - window, s.measured_at)
+                    .await?;
+                // Since the earliest sample of the present run or stop; the whole window when
+                // nothing in it differs (the timers allow a switch either way).
+                let since = before
+                    .iter()
+                    .rev()
+                    .take_while(|b| running(b) == on)
+                    .last()
+                    .map(|b| b.measured_at);
+                Some(match (since, before.iter().any(|b| running(b) != on)) {
+                    (_, false) => f64::INFINITY,
+                    (Some(t), true) => (s.measured_at - t).num_seconds() as f64,
+                    (None, true) => 0.0,
+                })
+            }
+            _ => None,
+        };
+        let resync = Resync {
             step: ((((s.measured_at - day_start).num_milliseconds() as f64)
                 / (STEP_S as f64 * 1000.0))
                 .round() as usize)
                 .min(current_step),
             indoor_c: s.indoor_c,
             tank_c: s.tank_c,
-            // A gateway's power says whether the compressor runs; a measurement of the
-            // measurements endpoint without one leaves the twin's state.
-            compressor_on: (s.mode != crate::domain::dispatch::GatewayMode::Local
-                || s.power_w > 0.0)
-                .then_some(s.power_w > dispatch::COMPRESSOR_OFF_SHARE * full_power_w),
-        });
-        Ok((sample, resync))
+            compressor_on,
+            compressor_in_state_s,
+        };
+        Ok((Some(s), Some(resync)))
     }
 
     /// The control steps `record` of what `planned` runs on the building's twin of `day` until
-    /// `end_s` (CPU work, off the runtime), and the compressor's full-speed power (W).
+    /// `end_s`, from the measured state `resync` and with the house's compressor `timers` (CPU
+    /// work, off the runtime), and the compressor's full-speed power (W).
     #[allow(clippy::too_many_arguments)]
     pub(super) async fn planned_run(
         &self,
@@ -398,7 +447,7 @@ impl Services {
         day: IspDay,
         planned: &Planned,
         end_s: i64,
-        resync: Option<Resync>,
+        (resync, timers): (Option<Resync>, CompressorTimers),
         record: std::ops::Range<usize>,
     ) -> ServiceResult<(Vec<crate::flex::twin::DispatchStep>, f64)> {
         let inputs = self.day_inputs(owner, building, day).await?;
@@ -421,8 +470,12 @@ impl Services {
                     guard: d.guard.as_ref(),
                     congested: &d.congested,
                     forecast_kwh: Some(&d.forecast_kwh),
+                    timers,
                 },
-                Planned::Policy(_) => DispatchInputs::default(),
+                Planned::Policy(_) => DispatchInputs {
+                    timers,
+                    ..DispatchInputs::default()
+                },
             };
             let steps = twin.dispatch_run(end_s, &run, resync, record)?;
             Ok((steps, crate::flex::offers::full_power_w(&twin.params)))

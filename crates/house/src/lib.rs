@@ -12,7 +12,7 @@ pub mod weather;
 
 pub use params::{HouseParams, ParamError};
 pub use plant::{
-    EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput,
+    CompressorTimers, EnergyLedger, Measurements, NativePlant, Plant, PlantError, PlantInput,
     full_speed_electric_power_w, heating_curve_c, nominal_electric_power_w, stored_heat_j,
 };
 pub use weather::{Dataset, GivenHour, HourSignal, Signals, WeatherSeries};

@@ -511,26 +511,55 @@ struct Compressor {
     running: bool,
     /// The PI loop's integral part (speed, 0..1).
     integral: f64,
+    /// How long the compressor has been in its present state, running or not (s); infinite when
+    /// unknown (a state set from outside), which leaves it free to switch.
+    in_state_s: f64,
+}
+
+/// A heat pump's anti-short-cycle timers: once started the compressor runs at least
+/// `min_on_s`, once stopped it stays off at least `min_off_s` (s). The study's model has none
+/// (both 0, the default); a gateway registers its device's (`docs/api.md`, "Dispatch").
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CompressorTimers {
+    pub min_on_s: f64,
+    pub min_off_s: f64,
 }
 
 impl Compressor {
-    /// A compressor that is (or is not) running, at its minimum speed.
+    /// A compressor that is (or is not) running, at its minimum speed, free to switch.
     fn started(running: bool, p: &HouseParams) -> Self {
         Self {
             running,
             integral: p.hp_min_speed,
+            in_state_s: f64::INFINITY,
         }
     }
 
     /// The speed (0 = off, else `hp_min_speed..=1`) for the next `h` seconds with the tank at
-    /// `tank_c` and the setpoint `hp_set_c`.
-    fn speed(&mut self, p: &HouseParams, hp_set_c: f64, tank_c: f64, h: f64) -> f64 {
+    /// `tank_c` and the setpoint `hp_set_c`; the dead band switches it only once `timers` allow.
+    fn speed(
+        &mut self,
+        p: &HouseParams,
+        timers: CompressorTimers,
+        hp_set_c: f64,
+        tank_c: f64,
+        h: f64,
+    ) -> f64 {
         let error = hp_set_c - tank_c;
-        if self.running && error <= -p.hp_hysteresis_half_width_k {
+        if self.running
+            && error <= -p.hp_hysteresis_half_width_k
+            && self.in_state_s >= timers.min_on_s
+        {
             self.running = false;
-        } else if !self.running && error >= p.hp_hysteresis_half_width_k {
+            self.in_state_s = 0.0;
+        } else if !self.running
+            && error >= p.hp_hysteresis_half_width_k
+            && self.in_state_s >= timers.min_off_s
+        {
             *self = Self::started(true, p);
+            self.in_state_s = 0.0;
         }
+        self.in_state_s += h;
         if !self.running {
             return 0.0;
         }
@@ -552,6 +581,7 @@ pub struct NativePlant {
     indoor_c: f64,
     tank_c: f64,
     compressor: Compressor,
+    timers: CompressorTimers,
     /// Where the radiator's next solve starts (`None`: cold).
     radiator_guess: Option<RadiatorGuess>,
     ledger: EnergyLedger,
@@ -574,7 +604,11 @@ impl NativePlant {
             time_s: start_s,
             indoor_c: params.initial_indoor_c,
             tank_c: params.initial_tank_c,
-            compressor: Compressor::default(),
+            compressor: Compressor {
+                in_state_s: f64::INFINITY,
+                ..Compressor::default()
+            },
+            timers: CompressorTimers::default(),
             radiator_guess: None,
             ledger: EnergyLedger::default(),
             last: Measurements::default(),
@@ -620,6 +654,18 @@ impl NativePlant {
         self.last.tank_c = tank_c;
         self.last.supply_c = tank_c;
         self.last.return_c = tank_c;
+    }
+
+    /// Says how long the compressor has been in its present state (s), as a house's measured
+    /// history tells it, so its timers count from there; after [`NativePlant::set_state`] it
+    /// is free to switch.
+    pub fn set_compressor_in_state_s(&mut self, in_state_s: f64) {
+        self.compressor.in_state_s = in_state_s;
+    }
+
+    /// Makes the compressor keep `timers` from now on (the study's model has none).
+    pub fn set_timers(&mut self, timers: CompressorTimers) {
+        self.timers = timers;
     }
 
     fn check(input: PlantInput, dt_s: f64) -> Result<(), PlantError> {
@@ -830,7 +876,9 @@ impl NativePlant {
         let facade = self.weather.facade_w_m2(t);
         let solar_w: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
 
-        let speed = self.compressor.speed(p, frame.hp_set_c, self.tank_c, h);
+        let speed = self
+            .compressor
+            .speed(p, self.timers, frame.hp_set_c, self.tank_c, h);
         let (hp_heat_w, hp_electric_w) = if speed > 0.0 {
             let q = speed * p.hp_heating_capacity_w;
             let leaving_c = self.tank_c + q / (p.hp_condenser_flow_kg_per_s * cp);
@@ -1092,5 +1140,53 @@ mod tests {
         let err = plant.step(bad, 60.0).unwrap_err();
         assert!(err.to_string().contains("loaCirPumMod"), "{err}");
         assert_eq!(plant.time_s(), 0.0, "a refused step must not advance time");
+    }
+
+    /// The compressor's run and stop lengths (s) of a plant stepped a minute at a time under a
+    /// setpoint that swings around the tank, the first and last (cut by the run's ends) left out.
+    fn cycle_lengths(timers: CompressorTimers) -> (Vec<f64>, Vec<f64>) {
+        let w = Arc::new(WeatherSeries::constant(-5.0, 0.0, [0.0; 4]));
+        let mut plant = NativePlant::new(HouseParams::default(), w, 0.0).unwrap();
+        plant.set_timers(timers);
+        let (mut on, mut off, mut run, mut was) = (Vec::new(), Vec::new(), 0.0, None);
+        for i in 0..600u32 {
+            // Five minutes above the tank, five below: a dead band crossed every five minutes.
+            let tank = plant.measurements().tank_c;
+            let hp_set_c = if (i / 5) % 2 == 0 { tank + 3.0 } else { tank - 3.0 };
+            let m = plant
+                .step(
+                    PlantInput {
+                        hp_set_c,
+                        pump_modulation: 1.0,
+                    },
+                    60.0,
+                )
+                .unwrap();
+            let running = m.hp_on_fraction > 0.0;
+            if was.is_some_and(|w| w != running) {
+                if was == Some(true) { on.push(run) } else { off.push(run) }
+                run = 0.0;
+            }
+            was = Some(running);
+            run += 60.0;
+        }
+        (on.split_off(1.min(on.len())), off.split_off(1.min(off.len())))
+    }
+
+    #[test]
+    fn the_compressor_keeps_its_timers() {
+        let (on, off) = cycle_lengths(CompressorTimers::default());
+        assert!(
+            on.iter().chain(&off).any(|&s| s < 900.0),
+            "without timers the compressor follows the five-minute swings: {on:?} {off:?}"
+        );
+        let timers = CompressorTimers {
+            min_on_s: 1200.0,
+            min_off_s: 900.0,
+        };
+        let (on, off) = cycle_lengths(timers);
+        assert!(on.len() > 3 && off.len() > 3, "{on:?} {off:?}");
+        assert!(on.iter().all(|&s| s >= 1200.0), "runs {on:?}");
+        assert!(off.iter().all(|&s| s >= 900.0), "stops {off:?}");
     }
 }
