@@ -424,7 +424,10 @@ async fn the_plan_keeps_the_compressors_timers() {
             .await;
         assert_eq!(r.status(), StatusCode::OK, "{}", r.text().await.unwrap());
         let plan: Value = r.json().await.unwrap();
-        assert_eq!(plan["instructions"][0]["execution_time"], "2024-01-15T10:00:00Z");
+        assert_eq!(
+            plan["instructions"][0]["execution_time"],
+            "2024-01-15T10:00:00Z"
+        );
         let powers: Vec<f64> = plan["instructions"].as_array().unwrap()[..6]
             .iter()
             .map(|i| i["expected_power_w"].as_f64().unwrap())
@@ -655,6 +658,92 @@ async fn an_ordered_option_is_dispatched_as_it_was_offered() {
             0.0
         },
         "only ISP 69 was measured: {delivery}"
+    );
+    after.stop().await;
+}
+
+/// Re-dispatch: two houses of a congestion point ordered to consume more in the evening; when one
+/// rejects its instructions, the plan of the other raises its guard's floors to make up for it,
+/// so it is planned to draw more in the requested ISPs still to come.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_houses_that_follow_are_replanned_when_one_does_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app_at(&dir, None).await;
+    let a = building(&app, json!({"policy": "rbc"})).await;
+    let b = building(&app, json!({"name": "Villa Alm", "policy": "rbc"})).await;
+    let mut request = common::flex_request_for(&a);
+    request.as_object_mut().unwrap().remove("building_id");
+    request["isps"] = json!([{"disposition": "Requested", "min_power": 400, "max_power": 9000,
+                              "start": 69, "duration": 8}]);
+    let r = app.post("/v1/flex-requests", &request).await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let answer: Value = r.json().await.unwrap();
+    let offer = &answer["offer"];
+    let option = offer["options"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["band_share"] == 1.0 && o["preheat_hours"] == 0.0)
+        .unwrap_or_else(|| panic!("a guarded option: {offer}"))
+        .clone();
+    let r = app
+        .post(
+            "/v1/flex-orders",
+            &json!({"flex_offer_id": offer["id"], "option_reference": option["option_reference"],
+                    "order_reference": "evening"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    app.stop().await;
+
+    // 16:05 UTC, in the first requested ISP (69: 16:00–16:15): both follow.
+    let plan_of = |app: &TestApp, id: &str| {
+        let path = app.url(&format!("/v1/buildings/{id}/dispatch"));
+        let client = app.client.clone();
+        async move {
+            let r = client.get(path).send().await.unwrap();
+            assert_eq!(r.status(), StatusCode::OK);
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    // What a plan expects in the requested ISPs 70–72 (16:15–17:00), kWh.
+    let requested_kwh = |plan: &Value| -> f64 {
+        plan["instructions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|i| {
+                let at = i["execution_time"].as_str().unwrap();
+                ("2024-01-15T16:15:00Z".."2024-01-15T17:00:00Z").contains(&at)
+            })
+            .map(|i| i["expected_power_w"].as_f64().unwrap() * 300.0 / 3.6e6)
+            .sum()
+    };
+    let before = app_at(&dir, Some("2024-01-15T16:05:00Z")).await;
+    let a_alone = plan_of(&before, &a).await;
+    let b_plan = plan_of(&before, &b).await;
+    for i in b_plan["instructions"].as_array().unwrap() {
+        let r = before
+            .post(
+                &format!(
+                    "/v1/buildings/{b}/instructions/{}/status",
+                    i["id"].as_str().unwrap()
+                ),
+                &json!({"status": "REJECTED", "reason": "the household is away"}),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::OK);
+    }
+    before.stop().await;
+
+    // The next control step: B does not follow, and A is planned to make up for it.
+    let after = app_at(&dir, Some("2024-01-15T16:10:00Z")).await;
+    let a_replanned = plan_of(&after, &a).await;
+    assert!(
+        requested_kwh(&a_replanned) > requested_kwh(&a_alone) + 0.05,
+        "A draws more in ISPs 70–72 once B refuses: {} kWh against {} kWh",
+        requested_kwh(&a_replanned),
+        requested_kwh(&a_alone)
     );
     after.stop().await;
 }

@@ -375,6 +375,70 @@ pub struct DispatchPlan {
     pub instructions: Vec<Instruction>,
 }
 
+/// Re-plans an order's houses when some do not follow (`following[i]` false): in each guarded
+/// ISP from `from_index` on, a house that does not follow is taken to run its D-prognosis
+/// (`forecast_kwh`) instead of keeping its guard's range, and the houses that follow share what
+/// that moves the congestion point off the sum of the ranges. For a request to consume less, the
+/// excess over the house's cap is taken off the others' caps in proportion to them (a cap never
+/// goes below 0 kWh: what 0 cannot hold stays undelivered); for one to consume more, the shortfall
+/// under its floor is added to the others' floors in proportion to how far each floor lies above
+/// its own forecast. Houses without a guard, and ISPs no following house guards, are left alone.
+pub fn redispatch(houses: &mut [OptionDispatch], following: &[bool], from_index: usize) {
+    let forecast = |d: &OptionDispatch, index: usize| d.forecast_kwh.get(index).copied();
+    let mut excess: std::collections::BTreeMap<usize, (f64, f64)> = Default::default();
+    for (d, _) in houses.iter().zip(following).filter(|(_, f)| !**f) {
+        let Some(guard) = &d.guard else { continue };
+        for t in guard.targets.iter().filter(|t| t.index >= from_index) {
+            let Some(f) = forecast(d, t.index) else {
+                continue;
+            };
+            let e = excess.entry(t.index).or_default();
+            e.0 += (f - t.max_energy_kwh).max(0.0);
+            e.1 += (t.min_energy_kwh - f).max(0.0);
+        }
+    }
+    for (index, (over_cap, under_floor)) in excess {
+        let mut followers: Vec<(usize, f64)> = Vec::new();
+        for (i, d) in houses.iter().enumerate().filter(|(i, _)| following[*i]) {
+            if let Some(f) = forecast(d, index) {
+                followers.push((i, f));
+            }
+        }
+        fn target(d: &mut OptionDispatch, index: usize) -> Option<&mut CongestedPtu> {
+            d.guard
+                .as_mut()
+                .and_then(|g| g.targets.iter_mut().find(|t| t.index == index))
+        }
+        let caps: f64 = followers
+            .iter()
+            .filter_map(|&(i, _)| target(&mut houses[i], index).map(|t| t.max_energy_kwh.max(0.0)))
+            .sum();
+        if over_cap > 0.0 && caps > 0.0 {
+            let cut = over_cap.min(caps) / caps;
+            for &(i, _) in &followers {
+                if let Some(t) = target(&mut houses[i], index) {
+                    t.max_energy_kwh = (t.max_energy_kwh.max(0.0) * (1.0 - cut)).max(0.0);
+                    t.min_energy_kwh = t.min_energy_kwh.min(t.max_energy_kwh);
+                }
+            }
+        }
+        let raises: f64 = followers
+            .iter()
+            .filter_map(|&(i, f)| {
+                target(&mut houses[i], index).map(|t| (t.min_energy_kwh - f).max(0.0))
+            })
+            .sum();
+        if under_floor > 0.0 && raises > 0.0 {
+            for &(i, f) in &followers {
+                if let Some(t) = target(&mut houses[i], index) {
+                    t.min_energy_kwh += under_floor * (t.min_energy_kwh - f).max(0.0) / raises;
+                    t.max_energy_kwh = t.max_energy_kwh.max(t.min_energy_kwh);
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -473,6 +537,87 @@ mod tests {
                 ..ok
             }),
             "comfort_min_c"
+        );
+    }
+
+    fn house(id: &str, forecast: f64, targets: &[(usize, f64, f64)]) -> OptionDispatch {
+        OptionDispatch {
+            building_id: id.to_owned(),
+            date: "2024-01-15".parse().unwrap(),
+            time_zone: "Europe/Stockholm".to_owned(),
+            isp_s: 900,
+            policy: "rbc".to_owned(),
+            guard: Some(GuardPlan {
+                settings: GuardSettings::default(),
+                targets: targets
+                    .iter()
+                    .map(|&(index, min_energy_kwh, max_energy_kwh)| CongestedPtu {
+                        index,
+                        min_energy_kwh,
+                        max_energy_kwh,
+                    })
+                    .collect(),
+                available: Vec::new(),
+                household_band_c: (20.0, 22.0),
+            }),
+            congested: Vec::new(),
+            forecast_kwh: vec![forecast; 96],
+            starts_at: "2024-01-15T15:00:00Z".parse().unwrap(),
+            ends_at: "2024-01-15T20:00:00Z".parse().unwrap(),
+        }
+    }
+
+    fn caps(houses: &[OptionDispatch], index: usize) -> Vec<(f64, f64)> {
+        houses
+            .iter()
+            .map(|d| {
+                let t = d
+                    .guard
+                    .as_ref()
+                    .unwrap()
+                    .targets
+                    .iter()
+                    .find(|t| t.index == index)
+                    .unwrap();
+                (
+                    (t.min_energy_kwh * 1e6).round() / 1e6,
+                    (t.max_energy_kwh * 1e6).round() / 1e6,
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_houses_that_follow_take_over_what_one_that_does_not_leaves() {
+        // Three houses asked to draw at most 0.1, 0.2 and 0.1 kWh of a 0.3 kWh forecast.
+        let down = |cap: f64| house("h", 0.3, &[(68, -1.0, cap), (69, -1.0, cap)]);
+        let all = vec![down(0.1), down(0.2), down(0.1)];
+        let mut houses = all.clone();
+        redispatch(&mut houses, &[true, true, true], 0);
+        assert_eq!(houses, all, "nobody to make up for");
+        // The third runs its forecast: 0.2 kWh over its cap, taken off the others' 0.3 kWh of
+        // caps in proportion (a third is left); ISP 68 is past.
+        redispatch(&mut houses, &[true, true, false], 69);
+        assert_eq!(caps(&houses, 68), caps(&all, 68));
+        assert_eq!(
+            caps(&houses, 69),
+            vec![(-1.0, 0.033333), (-1.0, 0.066667), (-1.0, 0.1)]
+        );
+        // More than the others can give: their caps go to 0, not below.
+        let mut houses = vec![down(0.05), down(0.05), down(0.0)];
+        redispatch(&mut houses, &[true, true, false], 0);
+        assert_eq!(
+            caps(&houses, 69),
+            vec![(-1.0, 0.0), (-1.0, 0.0), (-1.0, 0.0)]
+        );
+        // A request to consume more: floors over a 0.1 kWh forecast, the shortfall shared by how
+        // far each floor lies above its forecast.
+        let up = |floor: f64| house("h", 0.1, &[(70, floor, 5.0)]);
+        let mut houses = vec![up(0.4), up(0.2), up(0.3)];
+        redispatch(&mut houses, &[true, true, false], 0);
+        assert_eq!(
+            caps(&houses, 70),
+            vec![(0.55, 5.0), (0.25, 5.0), (0.3, 5.0)]
         );
     }
 }

@@ -10,7 +10,9 @@ use heatflex_env::{
     CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardedBatch, Kpis, Period, RunOptions,
     RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
 };
-use heatflex_house::{CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals, calendar};
+use heatflex_house::{
+    CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals, calendar,
+};
 use serde::Serialize;
 
 use crate::controllers::Controllers;

@@ -3,13 +3,17 @@
 //! latest telemetry) and what their telemetry measured, and whether each house followed.
 //! `docs/api.md` ("Dispatch") has the rules.
 
+use std::sync::Arc;
+
 use chrono::{DateTime, Duration, Utc};
 
 use super::gateway::{Planned, dispatch_day};
 use super::prognoses::expand_prognosis;
 use super::{ServiceError, ServiceResult, Services};
 use crate::domain::Owner;
-use crate::domain::dispatch::{GatewayMode, InstructionStatus, instruction_id};
+use crate::domain::dispatch::{
+    GatewayMode, InstructionStatus, OptionDispatch, instruction_id, redispatch,
+};
 use crate::domain::records::Disposition;
 
 /// A requested ISP counts as delivered at this share of its ordered power (sthlmflex/NODES
@@ -82,6 +86,42 @@ fn delivered_enough(delivered_w: f64, ordered_w: f64) -> bool {
 
 const STEP_S: i64 = heatflex_env::period::CONTROL_STEP_S as i64;
 
+/// Whether each house of an order follows (by building id), as of one control step: every
+/// house's plan reads it, so it is worked out once per order and step.
+#[derive(Debug, Default)]
+pub struct FollowingCache {
+    by_order: std::sync::Mutex<std::collections::HashMap<String, StepFollowing>>,
+}
+
+/// The control step (from the order's day's start) and whether each house followed as of it.
+type StepFollowing = (i64, Arc<Vec<bool>>);
+
+/// Orders whose following houses the cache keeps at most: a bound, not a working set.
+const FOLLOWING_CACHE_ORDERS: usize = 10_000;
+
+impl FollowingCache {
+    fn get(&self, order_id: &str, step: i64) -> Option<Arc<Vec<bool>>> {
+        let map = self.by_order.lock().unwrap_or_else(|e| e.into_inner());
+        map.get(order_id)
+            .filter(|(s, _)| *s == step)
+            .map(|(_, f)| Arc::clone(f))
+    }
+
+    /// Whether every house of the order is known to follow as of `step`.
+    pub fn all_follow(&self, order_id: &str, step: i64) -> bool {
+        self.get(order_id, step)
+            .is_some_and(|f| f.iter().all(|f| *f))
+    }
+
+    fn put(&self, order_id: &str, step: i64, following: Arc<Vec<bool>>) {
+        let mut map = self.by_order.lock().unwrap_or_else(|e| e.into_inner());
+        if map.len() >= FOLLOWING_CACHE_ORDERS {
+            map.retain(|_, (s, _)| *s >= step);
+        }
+        map.insert(order_id.to_owned(), (step, following));
+    }
+}
+
 impl Services {
     /// What an order has delivered so far, and what its plan projects for the rest.
     pub async fn order_delivery(&self, owner: &Owner, id: &str) -> ServiceResult<OrderDelivery> {
@@ -136,7 +176,10 @@ impl Services {
         let mut planned_w = vec![0.0; order.isps.len()];
         let mut measured: Vec<Option<f64>> = vec![Some(0.0); order.isps.len()];
         let mut houses = Vec::new();
-        for d in &option.dispatch {
+        let dispatches = self
+            .redispatched(owner, id, option.dispatch.clone(), now)
+            .await?;
+        for d in &dispatches {
             let building = self.building(owner, &d.building_id, None).await?;
             let end_s = day.sim_s_of(d.ends_at);
             let steps = ((end_s - day.start_s) / STEP_S) as usize;
@@ -149,13 +192,7 @@ impl Services {
                 .map(|g| g.timers())
                 .unwrap_or_default();
             let (_, resync) = self
-                .resync_point(
-                    owner,
-                    &building,
-                    (day_start, now),
-                    current as usize,
-                    timers,
-                )
+                .resync_point(owner, &building, (day_start, now), current as usize, timers)
                 .await?;
             let planned = Planned::Order(id.to_owned(), Box::new(d.clone()));
             let (run, _) = self
@@ -306,6 +343,90 @@ impl Services {
         Ok(delivery)
     }
 
+    /// An order's houses (`houses`, as they were ordered) re-planned for those that do not
+    /// follow as of `now` ([`redispatch`]): from the current ISP on, the houses that follow hold
+    /// what the others leave. Whether a house follows is read from the plans served to it (what
+    /// each step was expected to draw), its telemetry and its instructions' statuses, once per
+    /// order and control step.
+    pub(super) async fn redispatched(
+        &self,
+        owner: &Owner,
+        order_id: &str,
+        mut houses: Vec<OptionDispatch>,
+        now: DateTime<Utc>,
+    ) -> ServiceResult<Vec<OptionDispatch>> {
+        let Some(first) = houses.first() else {
+            return Ok(houses);
+        };
+        let day = dispatch_day(first)?;
+        let day_start = day.instant_of(day.start_s);
+        let step = (now - day_start).num_seconds().div_euclid(STEP_S);
+        let following = match self.following.get(order_id, step) {
+            Some(f) if f.len() == houses.len() => f,
+            _ => {
+                let mut following = Vec::with_capacity(houses.len());
+                for d in &houses {
+                    following.push(self.follows(owner, d, day_start, now).await?);
+                }
+                let following = Arc::new(following);
+                self.following.put(order_id, step, Arc::clone(&following));
+                following
+            }
+        };
+        if following.iter().all(|f| *f) {
+            return Ok(houses);
+        }
+        let current_isp = ((now - day_start).num_seconds().div_euclid(day.isp_s)).max(0) as usize;
+        redispatch(&mut houses, &following, current_isp);
+        Ok(houses)
+    }
+
+    /// Whether the house of `d` follows so far: [`Services::house_followed`] against what the
+    /// plans served to it expected.
+    async fn follows(
+        &self,
+        owner: &Owner,
+        d: &OptionDispatch,
+        day_start: DateTime<Utc>,
+        now: DateTime<Utc>,
+    ) -> ServiceResult<bool> {
+        let served = self
+            .db
+            .served_between(owner, &d.building_id, d.starts_at, d.ends_at)
+            .await?;
+        let steps = ((d.ends_at - day_start).num_seconds().div_euclid(STEP_S)).max(0) as usize;
+        let mut expected_w = vec![f64::NAN; steps];
+        for (at, power) in served {
+            if let Some(slot) = usize::try_from((at - day_start).num_seconds().div_euclid(STEP_S))
+                .ok()
+                .and_then(|k| expected_w.get_mut(k))
+            {
+                *slot = power;
+            }
+        }
+        let samples = self
+            .db
+            .telemetry_between(
+                owner,
+                &d.building_id,
+                d.starts_at,
+                d.ends_at.min(now) + Duration::seconds(1),
+            )
+            .await?;
+        let house = self
+            .house_followed(
+                owner,
+                &d.building_id,
+                d.starts_at,
+                d.ends_at,
+                &expected_w,
+                day_start,
+                &samples,
+            )
+            .await?;
+        Ok(house.followed)
+    }
+
     /// Whether a house followed: it rejected none of its instructions of `from..to`, reported
     /// no other mode than `FOLLOWING`, and its measured power was never off the twin's expected
     /// power by more than max([`OFF_SHARE`], [`OFF_FLOOR_W`]) for [`OFF_STEPS`] steps in a row.
@@ -355,7 +476,11 @@ impl Services {
             for s in samples {
                 // The sample's power is the mean of the step that ended at its instant.
                 let step = ((s.measured_at - day_start).num_seconds() - 1).div_euclid(STEP_S);
-                let Some(&expected) = usize::try_from(step).ok().and_then(|k| expected_w.get(k))
+                // A step no plan was served for (NaN) tells nothing.
+                let Some(&expected) = usize::try_from(step)
+                    .ok()
+                    .and_then(|k| expected_w.get(k))
+                    .filter(|w| w.is_finite())
                 else {
                     continue;
                 };

@@ -14,8 +14,8 @@ use crate::domain::measurement::{INDOOR_RANGE_C, MAX_CLOCK_SKEW_S, POWER_RANGE_W
 use crate::domain::records::Building;
 use crate::domain::{IspDay, Owner};
 use crate::flex::twin::{DispatchInputs, Resync};
-use heatflex_house::CompressorTimers;
 use crate::store::{StatusPut, TelemetryUpserted};
+use heatflex_house::CompressorTimers;
 
 /// How plans are made (documented in `docs/api.md`, "Dispatch").
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -232,7 +232,10 @@ impl Services {
             .await?;
         let policy = self.policy_of(building)?;
         let (day, what) = match ordered.into_iter().next() {
-            Some((order_id, d)) => (dispatch_day(&d)?, Planned::Order(order_id, Box::new(d))),
+            Some((order_id, d)) => {
+                let d = self.redispatched_house(owner, &order_id, d, now).await?;
+                (dispatch_day(&d)?, Planned::Order(order_id, Box::new(d)))
+            }
             None if policy == "rbc" => return Ok(None),
             None => {
                 let tz = crate::domain::time::parse_time_zone(&building.time_zone)
@@ -349,6 +352,37 @@ impl Services {
     }
 }
 
+impl Services {
+    /// The dispatch of one house of an order, re-planned for the order's houses that do not
+    /// follow ([`Services::redispatched`]).
+    async fn redispatched_house(
+        &self,
+        owner: &Owner,
+        order_id: &str,
+        d: OptionDispatch,
+        now: DateTime<Utc>,
+    ) -> ServiceResult<OptionDispatch> {
+        let day = dispatch_day(&d)?;
+        let step = (now - day.instant_of(day.start_s))
+            .num_seconds()
+            .div_euclid(STEP_S);
+        // Every house following (the common case, known once per step): nothing to re-plan.
+        if self.following.all_follow(order_id, step) {
+            return Ok(d);
+        }
+        let houses = self.db.order_dispatches(owner, order_id).await?;
+        if houses.len() < 2 {
+            return Ok(d);
+        }
+        Ok(self
+            .redispatched(owner, order_id, houses, now)
+            .await?
+            .into_iter()
+            .find(|h| h.building_id == d.building_id)
+            .unwrap_or(d))
+    }
+}
+
 /// What plans assume of a building without a gateway registration: every form, no timers, the
 /// building's comfort band.
 fn unregistered(building: &Building) -> GatewayRegistration {
@@ -390,7 +424,8 @@ impl Services {
             .filter(|s| {
                 (now - s.measured_at).num_seconds() <= max_age && s.measured_at >= day_start
             });
-        let running = |s: &TelemetrySample| s.power_w > dispatch::COMPRESSOR_OFF_SHARE * full_power_w;
+        let running =
+            |s: &TelemetrySample| s.power_w > dispatch::COMPRESSOR_OFF_SHARE * full_power_w;
         let Some(s) = sample else {
             return Ok((None, None));
         };

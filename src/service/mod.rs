@@ -123,6 +123,8 @@ pub struct Services {
     pub link_key: Arc<LinkKey>,
     /// How much simulation runs at once, per process and per account.
     pub admission: Arc<Admission>,
+    /// Which houses of an order follow, as of a control step, per order (`delivery::Following`).
+    pub following: Arc<delivery::FollowingCache>,
 }
 
 fn new_id() -> String {
@@ -327,6 +329,7 @@ impl Services {
             settings,
             twin_cache: Arc::default(),
             link_key: Arc::new(link_key),
+            following: Arc::default(),
         }
     }
 

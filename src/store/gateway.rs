@@ -222,6 +222,24 @@ impl Gateways for Store {
         .collect()
     }
 
+    async fn order_dispatches(
+        &self,
+        owner: &Owner,
+        order_id: &str,
+    ) -> StoreResult<Vec<OptionDispatch>> {
+        sqlx::query_scalar::<_, String>(
+            "SELECT dispatch FROM order_dispatch WHERE owner = $1 AND order_id = $2
+             ORDER BY building_id",
+        )
+        .bind(owner.as_str())
+        .bind(order_id)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|text| decode(text))
+        .collect()
+    }
+
     async fn put_instruction_status(
         &self,
         owner: &Owner,

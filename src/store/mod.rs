@@ -559,6 +559,12 @@ pub trait Gateways: Send + Sync {
         from: chrono::DateTime<chrono::Utc>,
         to: chrono::DateTime<chrono::Utc>,
     ) -> StoreResult<Vec<(String, crate::domain::dispatch::OptionDispatch)>>;
+    /// Every building's dispatch of one of the owner's orders, by building id.
+    async fn order_dispatches(
+        &self,
+        owner: &Owner,
+        order_id: &str,
+    ) -> StoreResult<Vec<crate::domain::dispatch::OptionDispatch>>;
     /// Records an instruction's status if it may follow the one stored.
     async fn put_instruction_status(
         &self,

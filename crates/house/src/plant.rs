@@ -1152,7 +1152,11 @@ mod tests {
         for i in 0..600u32 {
             // Five minutes above the tank, five below: a dead band crossed every five minutes.
             let tank = plant.measurements().tank_c;
-            let hp_set_c = if (i / 5) % 2 == 0 { tank + 3.0 } else { tank - 3.0 };
+            let hp_set_c = if (i / 5) % 2 == 0 {
+                tank + 3.0
+            } else {
+                tank - 3.0
+            };
             let m = plant
                 .step(
                     PlantInput {
@@ -1164,13 +1168,20 @@ mod tests {
                 .unwrap();
             let running = m.hp_on_fraction > 0.0;
             if was.is_some_and(|w| w != running) {
-                if was == Some(true) { on.push(run) } else { off.push(run) }
+                if was == Some(true) {
+                    on.push(run)
+                } else {
+                    off.push(run)
+                }
                 run = 0.0;
             }
             was = Some(running);
             run += 60.0;
         }
-        (on.split_off(1.min(on.len())), off.split_off(1.min(off.len())))
+        (
+            on.split_off(1.min(on.len())),
+            off.split_off(1.min(off.len())),
+        )
     }
 
     #[test]
