@@ -3,12 +3,12 @@
 # SQLite file with its clock at 15:30 Stockholm time on 15 January 2024 running 240 times as
 # fast; three houses on one congestion point on the heating curve (`rbc`), each played by
 # `heatflex emulate-house` with parameters 10-20 % off its twin's and noisy sensors; a DSO's
-# FlexRequest for 17:00-21:00 (0.5 to 9 kW less), the guarded option that delivers most ordered;
-# the evening run; then the order's delivery per ISP and per house
-# (`GET /v1/flex-orders/{id}/delivery`).
-#   [REFUSE=1] [SPEED=240] scripts/operate-demo.sh
-# REFUSE=1 makes the third house refuse every instruction. The server and the houses are
-# stopped by their PIDs when the script ends.
+# FlexRequest for 17:00-21:00 (0.5 to 9 kW less), the guarded option with pre-heating that
+# delivers most ordered (then the cheapest); the evening run; then the order's delivery per ISP
+# and per house (`GET /v1/flex-orders/{id}/delivery`) and the at-risk alerts raised.
+#   [REFUSE=1] [SPEED=240] [OPTION=option-N] scripts/operate-demo.sh
+# REFUSE=1 makes the third house refuse every instruction; OPTION orders another option of the
+# offer. The server and the houses are stopped by their PIDs when the script ends.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/lib/server.sh
@@ -68,7 +68,9 @@ if [ "$(echo "$answer" | json 'd["offer"] is None')" = True ]; then
   exit 1
 fi
 offer=$(echo "$answer" | json 'd["offer"]["id"]')
-option=$(echo "$answer" | json 'sorted([o for o in d["offer"]["options"] if o["band_share"] is not None], key=lambda o: (-o["tradeoffs"]["delivered_isps"], o["price"]))[0]["option_reference"]')
+# Pre-heating first: an option without it starts the evening from the twin's state, which a
+# house leakier than its twin does not reach on its own curve (docs/api.md, "Dispatch").
+option="${OPTION:-$(echo "$answer" | json 'sorted([o for o in d["offer"]["options"] if o["band_share"] is not None], key=lambda o: (o["preheat_hours"] == 0, -o["tradeoffs"]["delivered_isps"], o["price"]))[0]["option_reference"]')}"
 order=$(call POST /v1/flex-orders "{\"flex_offer_id\": \"$offer\", \"option_reference\": \"$option\", \"order_reference\": \"evening\"}")
 oid=$(echo "$order" | json 'd["id"]')
 echo "== ordered $option of offer $offer at clock $now: order $oid; the evening runs (about $(( (7 * 3600) / SPEED )) s)"
@@ -90,3 +92,5 @@ for h in d["houses"]:
 print(f"isps_delivered_share {d['isps_delivered_share']:.3f}, projected {d['projected_isps_delivered_share']:.3f}, complete {str(d['complete']).lower()}")
 PY
 )
+alerts=$(call GET /metrics | awk '$1 == "heatflex_deliveries_at_risk_total" {print $2}')
+echo "deliveries at risk (projected under 80 %, the operator tells the DSO): ${alerts:-0}"

@@ -48,4 +48,18 @@ fn operate_demo_script_end_to_end() {
         .parse()
         .unwrap();
     assert!((0.0..=1.0).contains(&share), "{shares}");
+    // The two houses that follow are already held off: they cannot make up for the third, and
+    // the projected delivery raises the alert.
+    let alerts = stdout
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix(
+                "deliveries at risk (projected under 80 %, the operator tells the DSO): ",
+            )
+        })
+        .unwrap_or_else(|| panic!("no alert count in\n{stdout}"));
+    assert!(
+        share < 0.8 && alerts.parse::<u64>().unwrap() >= 1,
+        "{shares}; {alerts} alerts"
+    );
 }

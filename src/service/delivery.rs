@@ -231,6 +231,18 @@ impl Services {
                     d.ends_at.min(now) + Duration::seconds(1),
                 )
                 .await?;
+            // A rejection of a step still to come counts too: that step will not be run.
+            let house = self
+                .house_followed(
+                    owner,
+                    &building.id,
+                    d.starts_at,
+                    d.ends_at,
+                    &expected_w,
+                    day_start,
+                    &samples,
+                )
+                .await?;
             for (k, isp) in order.isps.iter().enumerate() {
                 let from = (isp.start - 1) * isp_s / STEP_S;
                 let to = from + isp_s / STEP_S;
@@ -240,13 +252,22 @@ impl Services {
                     .filter(|(k, _)| (from..to).contains(&(*k as i64)))
                     .map(|(_, w)| *w)
                     .collect();
-                if !expected.is_empty() {
-                    planned_w[k] += expected.iter().sum::<f64>() / expected.len() as f64;
-                }
                 // A sample's power is the mean over the time before its instant: the ISP's are
                 // those in (start, end].
                 let isp_start = day_start + Duration::seconds((isp.start - 1) * isp_s);
                 let isp_end = isp_start + Duration::seconds(isp_s);
+                // A house that does not follow is expected to run its D-prognosis in the ISPs
+                // still to come (as the re-dispatch takes it), whatever its plans said.
+                let forecast_w = d
+                    .forecast_kwh
+                    .get((isp.start - 1) as usize)
+                    .filter(|_| !house.followed && isp_end > now)
+                    .map(|kwh| kwh * 3.6e6 / isp_s as f64);
+                if let Some(w) = forecast_w {
+                    planned_w[k] += w;
+                } else if !expected.is_empty() {
+                    planned_w[k] += expected.iter().sum::<f64>() / expected.len() as f64;
+                }
                 let powers: Vec<f64> = samples
                     .iter()
                     .filter(|s| s.measured_at > isp_start && s.measured_at <= isp_end)
@@ -259,19 +280,7 @@ impl Services {
                     _ => None,
                 };
             }
-            houses.push(
-                // A rejection of a step still to come counts too: that step will not be run.
-                self.house_followed(
-                    owner,
-                    &building.id,
-                    d.starts_at,
-                    d.ends_at,
-                    &expected_w,
-                    day_start,
-                    &samples,
-                )
-                .await?,
-            );
+            houses.push(house);
         }
         let isps: Vec<DeliveryIsp> = order
             .isps
