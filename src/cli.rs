@@ -142,6 +142,13 @@ struct ServeArgs {
     /// ... and the burst it may send at once.
     #[arg(long, env = "HEATFLEX_ACCOUNT_REQUESTS_BURST", default_value_t = crate::config::DEFAULT_ACCOUNT_REQUESTS.burst)]
     account_requests_burst: f64,
+    /// Requests a second one house gateway may send (a token bucket per gateway token, not
+    /// charged to its account's).
+    #[arg(long, env = "HEATFLEX_GATEWAY_REQUESTS_PER_SECOND", default_value_t = crate::config::DEFAULT_GATEWAY_REQUESTS.per_second)]
+    gateway_requests_per_second: f64,
+    /// ... and the burst it may send at once.
+    #[arg(long, env = "HEATFLEX_GATEWAY_REQUESTS_BURST", default_value_t = crate::config::DEFAULT_GATEWAY_REQUESTS.burst)]
+    gateway_requests_burst: f64,
     /// Simulating requests (FlexRequests, D-prognoses, pictures) of one account running at once
     /// (default: four per core).
     #[arg(long, env = "HEATFLEX_SIMULATIONS_PER_ACCOUNT", value_parser = clap::value_parser!(u64).range(1..=1024))]
@@ -408,6 +415,10 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             account_requests: crate::http::rate_limit::RateLimit {
                 per_second: args.account_requests_per_second,
                 burst: args.account_requests_burst,
+            },
+            gateway_requests: crate::http::rate_limit::RateLimit {
+                per_second: args.gateway_requests_per_second,
+                burst: args.gateway_requests_burst,
             },
         },
         uftp,

@@ -19,6 +19,10 @@ pub struct Limits {
     /// Requests per account on the JSON API (a token bucket per account and process; 429 with
     /// `Retry-After` when it is empty).
     pub account_requests: RateLimit,
+    /// Requests per gateway token (a bucket per building's gateway and process, instead of the
+    /// account's): a fleet's telemetry does not spend its account's API budget, and one gateway
+    /// cannot spend its neighbours'.
+    pub gateway_requests: RateLimit,
 }
 
 /// The JSON API's default per account: 200 requests a second, bursts of 1,000 (a day-ahead
@@ -28,11 +32,19 @@ pub const DEFAULT_ACCOUNT_REQUESTS: RateLimit = RateLimit {
     burst: 1000.0,
 };
 
+/// A gateway's default: one request a second, bursts of 20 (a gateway posts every minute or
+/// control step and long-polls at most once a minute; a reconnecting one catches up in a burst).
+pub const DEFAULT_GATEWAY_REQUESTS: RateLimit = RateLimit {
+    per_second: 1.0,
+    burst: 20.0,
+};
+
 impl Default for Limits {
     fn default() -> Self {
         Self {
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             account_requests: DEFAULT_ACCOUNT_REQUESTS,
+            gateway_requests: DEFAULT_GATEWAY_REQUESTS,
         }
     }
 }

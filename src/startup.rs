@@ -25,6 +25,8 @@ pub struct AppState {
     pub uftp: Option<Arc<Agent>>,
     /// Requests per account on the JSON API.
     pub account_requests: Arc<KeyedBuckets>,
+    /// Requests per gateway token on the JSON API.
+    pub gateway_requests: Arc<KeyedBuckets>,
 }
 
 impl FromRef<AppState> for api::AppState {
@@ -32,6 +34,7 @@ impl FromRef<AppState> for api::AppState {
         Self {
             services: s.services.clone(),
             account_requests: Arc::clone(&s.account_requests),
+            gateway_requests: Arc::clone(&s.gateway_requests),
         }
     }
 }
@@ -159,6 +162,7 @@ impl Application {
                 services,
                 uftp: agent,
                 account_requests: Arc::new(KeyedBuckets::new(settings.limits.account_requests)),
+                gateway_requests: Arc::new(KeyedBuckets::new(settings.limits.gateway_requests)),
             },
             settings,
             store,

@@ -388,6 +388,67 @@ async fn the_twin_is_resynchronised_to_the_latest_telemetry() {
     app.stop().await;
 }
 
+/// A gateway's requests are charged to its own bucket, not its account's: one that runs out is
+/// told so (429, `Retry-After`), and neither the account nor another building's gateway notices.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gateway_spends_its_own_request_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut settings = Settings {
+        policies: Some(shipped_policies()),
+        ..Settings::new(dir.path().join("heatflex.db"))
+    };
+    settings.limits.gateway_requests = heatflex::http::rate_limit::RateLimit {
+        per_second: 0.001,
+        burst: 3.0,
+    };
+    settings.limits.account_requests = heatflex::http::rate_limit::RateLimit {
+        per_second: 0.001,
+        burst: 20.0,
+    };
+    let app = spawn_app_with(settings).await;
+    let (a, b) = (
+        building(&app, json!({})).await,
+        building(&app, json!({})).await,
+    );
+    let (gateway_a, gateway_b) = (
+        client_with_token(&gateway_token(&app, &a)),
+        client_with_token(&gateway_token(&app, &b)),
+    );
+    let get = |client: &reqwest::Client, id: &str| {
+        client
+            .get(app.url(&format!("/v1/buildings/{id}/gateway")))
+            .send()
+    };
+    for _ in 0..3 {
+        assert_eq!(get(&gateway_a, &a).await.unwrap().status(), StatusCode::OK);
+    }
+    let refused = get(&gateway_a, &a).await.unwrap();
+    assert_eq!(refused.status(), StatusCode::TOO_MANY_REQUESTS);
+    assert!(refused.headers().contains_key("retry-after"));
+    let problem: Value = refused.json().await.unwrap();
+    assert!(
+        problem["detail"]
+            .as_str()
+            .unwrap()
+            .contains(&format!("the gateway of building {a}")),
+        "{problem}"
+    );
+    assert_eq!(get(&gateway_b, &b).await.unwrap().status(), StatusCode::OK);
+    // The account made two buildings and two tokens' worth of nothing: its own 20 are left but
+    // for those two requests, whatever its gateways sent.
+    for _ in 0..18 {
+        assert_eq!(
+            app.get(&format!("/v1/buildings/{a}")).await.status(),
+            StatusCode::OK
+        );
+    }
+    assert_eq!(
+        app.get(&format!("/v1/buildings/{a}")).await.status(),
+        StatusCode::TOO_MANY_REQUESTS
+    );
+    app.stop().await;
+}
+
 /// The plan keeps a registered compressor timer, counted from the telemetry: a compressor that
 /// ran for half an hour and stopped at the latest sample stays off for its minimum standstill in
 /// a cold house, where the same house without timers starts it at once.

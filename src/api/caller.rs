@@ -38,15 +38,26 @@ pub async fn authenticate(
     let uri = request.uri().clone();
     match principal(&state.services, authorization, &uri).await {
         Ok(principal) => {
-            // Charged to the account once it is known, so nobody can spend another's requests.
-            if let Err(wait) = state.account_requests.take(principal.account.as_str()) {
-                let limit = state.account_requests.limit();
+            // Charged to the account once it is known, so nobody can spend another's requests; a
+            // gateway's to its own bucket, so a fleet's telemetry leaves the account's budget.
+            let (buckets, key, who) = match &principal.building {
+                Some(building) if principal.scope == crate::domain::access::Scope::Gateway => (
+                    &state.gateway_requests,
+                    format!("{}/{building}", principal.account.as_str()),
+                    format!("the gateway of building {building}"),
+                ),
+                _ => (
+                    &state.account_requests,
+                    principal.account.as_str().to_owned(),
+                    format!("account `{}`", principal.account.as_str()),
+                ),
+            };
+            if let Err(wait) = buckets.take(&key) {
+                let limit = buckets.limit();
                 return AppError::RateLimited {
                     detail: format!(
-                        "account `{}` sent more than {} requests a second (bursts of {})",
-                        principal.account.as_str(),
-                        limit.per_second,
-                        limit.burst
+                        "{who} sent more than {} requests a second (bursts of {})",
+                        limit.per_second, limit.burst
                     ),
                     retry_after_s: crate::http::rate_limit::retry_after_secs(wait),
                 }

@@ -30,6 +30,8 @@ pub struct AppState {
     pub services: Services,
     /// Requests per account (the authentication middleware charges them).
     pub account_requests: std::sync::Arc<crate::http::rate_limit::KeyedBuckets>,
+    /// Requests per gateway token, which are not charged to the account's.
+    pub gateway_requests: std::sync::Arc<crate::http::rate_limit::KeyedBuckets>,
 }
 
 /// 201 for a record a `PUT` created, 200 for one it replaced.

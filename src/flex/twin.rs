@@ -273,7 +273,7 @@ pub struct TwinCache {
 impl Default for TwinCache {
     fn default() -> Self {
         Self {
-            starts: Bounded::with_capacity(Self::CAPACITY),
+            starts: Bounded::with_capacity(Self::START_CAPACITY),
             baselines: Bounded::with_capacity(Self::CAPACITY),
             forks: Bounded::with_capacity(Self::FORK_CAPACITY),
         }
@@ -281,8 +281,12 @@ impl Default for TwinCache {
 }
 
 impl TwinCache {
-    /// Start states and baseline runs kept (a start state is a few hundred bytes, a run a few kB).
+    /// Baseline runs kept (a run is a few kB).
     pub const CAPACITY: usize = 512;
+    /// Start states kept (about a kilobyte each): one per building and day that plans run for,
+    /// so that the houses under orders of a large fleet (`benches/gateway_load.rs`: a thousand)
+    /// are not warmed up again at every telemetry post.
+    pub const START_CAPACITY: usize = 16_384;
     /// Fork points kept (each holds a run's state with its trace so far: up to about 40 kB).
     pub const FORK_CAPACITY: usize = 128;
 
