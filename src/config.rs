@@ -32,11 +32,14 @@ pub const DEFAULT_ACCOUNT_REQUESTS: RateLimit = RateLimit {
     burst: 1000.0,
 };
 
-/// A gateway's default: one request a second, bursts of 20 (a gateway posts every minute or
-/// control step and long-polls at most once a minute; a reconnecting one catches up in a burst).
+/// A gateway's default: one request a second of the service's clock, bursts of 60 (a gateway
+/// posts every minute or control step, long-polls at most once a minute and reports up to four
+/// statuses an instruction; one back from an hour offline sends its twelve instructions'
+/// statuses at once). The rate runs on the service's clock: at `--clock-speed K` a gateway
+/// following it sends K times as often in real time, and may.
 pub const DEFAULT_GATEWAY_REQUESTS: RateLimit = RateLimit {
     per_second: 1.0,
-    burst: 20.0,
+    burst: 60.0,
 };
 
 impl Default for Limits {

@@ -10,7 +10,7 @@ use utoipa_swagger_ui::SwaggerUi;
 
 use crate::config::Settings;
 use crate::controllers::Controllers;
-use crate::http::rate_limit::KeyedBuckets;
+use crate::http::rate_limit::{KeyedBuckets, RateLimit};
 use crate::service::Services;
 use crate::store::{Accounts, Store, UftpLog};
 use crate::uftp::UftpState;
@@ -162,7 +162,11 @@ impl Application {
                 services,
                 uftp: agent,
                 account_requests: Arc::new(KeyedBuckets::new(settings.limits.account_requests)),
-                gateway_requests: Arc::new(KeyedBuckets::new(settings.limits.gateway_requests)),
+                gateway_requests: Arc::new(KeyedBuckets::new(RateLimit {
+                    per_second: settings.limits.gateway_requests.per_second
+                        * settings.service.clock.speed(),
+                    ..settings.limits.gateway_requests
+                })),
             },
             settings,
             store,
