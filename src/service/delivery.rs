@@ -208,40 +208,9 @@ impl Services {
                 .await?;
             // What each step was expected to draw: as the last plan served for it said, else as
             // the twin's run from the latest telemetry says.
-            let served = self
-                .db
-                .served_between(owner, &building.id, d.starts_at, d.ends_at)
-                .await?;
-            let mut expected_w: Vec<f64> = run.iter().map(|r| r.expected_power_w).collect();
-            for (at, power) in served {
-                let step = (at - day_start).num_seconds().div_euclid(STEP_S);
-                if let Some(slot) = usize::try_from(step)
-                    .ok()
-                    .and_then(|k| expected_w.get_mut(k))
-                {
-                    *slot = power;
-                }
-            }
-            let samples = self
-                .db
-                .telemetry_between(
-                    owner,
-                    &building.id,
-                    d.starts_at,
-                    d.ends_at.min(now) + Duration::seconds(1),
-                )
-                .await?;
-            // A rejection of a step still to come counts too: that step will not be run.
-            let house = self
-                .house_followed(
-                    owner,
-                    &building.id,
-                    d.starts_at,
-                    d.ends_at,
-                    &expected_w,
-                    day_start,
-                    &samples,
-                )
+            let expected_w: Vec<f64> = run.iter().map(|r| r.expected_power_w).collect();
+            let (expected_w, samples, house) = self
+                .observed(owner, d, (day_start, now), expected_w)
                 .await?;
             for (k, isp) in order.isps.iter().enumerate() {
                 let from = (isp.start - 1) * isp_s / STEP_S;
@@ -391,7 +360,7 @@ impl Services {
     }
 
     /// Whether the house of `d` follows so far: [`Services::house_followed`] against what the
-    /// plans served to it expected.
+    /// plans served to it expected (a step no plan was served for tells nothing).
     async fn follows(
         &self,
         owner: &Owner,
@@ -399,12 +368,32 @@ impl Services {
         day_start: DateTime<Utc>,
         now: DateTime<Utc>,
     ) -> ServiceResult<bool> {
+        let steps = ((d.ends_at - day_start).num_seconds().div_euclid(STEP_S)).max(0) as usize;
+        let (_, _, house) = self
+            .observed(owner, d, (day_start, now), vec![f64::NAN; steps])
+            .await?;
+        Ok(house.followed)
+    }
+
+    /// What is known of the house of `d` during its order by `now`: each step's expected power
+    /// (`expected_w`, per step from the day's start, overwritten by what the last plan served for
+    /// the step expected), its telemetry samples, and whether it followed. A rejection of a step
+    /// still to come counts too: that step will not be run.
+    async fn observed(
+        &self,
+        owner: &Owner,
+        d: &OptionDispatch,
+        (day_start, now): (DateTime<Utc>, DateTime<Utc>),
+        mut expected_w: Vec<f64>,
+    ) -> ServiceResult<(
+        Vec<f64>,
+        Vec<crate::domain::dispatch::TelemetrySample>,
+        HouseDelivery,
+    )> {
         let served = self
             .db
             .served_between(owner, &d.building_id, d.starts_at, d.ends_at)
             .await?;
-        let steps = ((d.ends_at - day_start).num_seconds().div_euclid(STEP_S)).max(0) as usize;
-        let mut expected_w = vec![f64::NAN; steps];
         for (at, power) in served {
             if let Some(slot) = usize::try_from((at - day_start).num_seconds().div_euclid(STEP_S))
                 .ok()
@@ -433,7 +422,7 @@ impl Services {
                 &samples,
             )
             .await?;
-        Ok(house.followed)
+        Ok((expected_w, samples, house))
     }
 
     /// Whether a house followed: it rejected none of its instructions of `from..to`, reported
