@@ -108,6 +108,10 @@ struct ServeArgs {
     /// TOML file of `[[participant]]` tables (domain, role, public_key, endpoint) registered at start.
     #[arg(long, env = "HEATFLEX_PARTICIPANTS")]
     participants: Option<PathBuf>,
+    /// Seconds a received UFTP message, and a peer's outbox, are held by the process working on
+    /// them without renewing: how long a stopped server's UFTP work waits before another takes it.
+    #[arg(long, env = "HEATFLEX_UFTP_LEASE_SECONDS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(3..=3600))]
+    uftp_lease_seconds: u64,
     /// Seconds an evaluation worker holds its job without renewing: how long a job of a stopped
     /// server waits before another takes it over.
     #[arg(long, env = "HEATFLEX_JOB_LEASE_SECONDS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(3..=3600))]
@@ -210,7 +214,7 @@ impl ServeArgs {
                     timestamp_window: std::time::Duration::from_secs(
                         60 * self.uftp_timestamp_window_minutes,
                     ),
-                    inbound_lease: crate::uftp::agent::DEFAULT_INBOUND_LEASE,
+                    lease: std::time::Duration::from_secs(self.uftp_lease_seconds),
                 }))
             }
         }

@@ -112,6 +112,14 @@ impl Application {
                 if new { "started" } else { "carried on from its stored anchor" }
             );
         }
+        // The service's timers run on its clock; a fast clock's leases keep a floor of system
+        // time (`Clock::lease_span`).
+        let clock = settings.service.clock;
+        let store = store.on_clock(clock);
+        settings.service.jobs.lease = clock.lease_span(settings.service.jobs.lease);
+        if let Some(uftp) = settings.uftp.as_mut() {
+            uftp.lease = clock.lease_span(uftp.lease);
+        }
         let data = Arc::new(Dataset::embedded()?);
         let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
         for p in &settings.participants {

@@ -29,7 +29,7 @@ async fn schemathesis_finds_no_failure_in_any_operation() {
             retry: Default::default(),
             rate_limit: heatflex::uftp::agent::DEFAULT_RATE_LIMIT,
             timestamp_window: heatflex::uftp::agent::DEFAULT_TIMESTAMP_WINDOW,
-            inbound_lease: heatflex::uftp::agent::DEFAULT_INBOUND_LEASE,
+            lease: heatflex::uftp::agent::DEFAULT_LEASE,
         }),
         ..Settings::new(dir.path().join("h.db"))
     })

@@ -175,6 +175,8 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
     let identity = [
         ("HEATFLEX_UFTP_DOMAIN", AGR.to_owned()),
         ("HEATFLEX_UFTP_SIGNING_KEY", agr_key.to_base64()),
+        // The killed server's messages and outbox are taken over 3 s after it died.
+        ("HEATFLEX_UFTP_LEASE_SECONDS", "3".to_owned()),
     ];
     let mut server = ServerProcess::launch(&db, port, &identity).await;
     server.register_building().await;

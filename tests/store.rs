@@ -439,3 +439,77 @@ async fn jobs_are_capped_per_account_and_claimed_round_robin_by_account() {
     }
     assert_eq!(order, ["a-1", "n-1", "a-2", "a-3"]);
 }
+
+/// Leases and due times are written and compared on the service's clock, not the system's: two
+/// handles on one database whose clocks read 10 minutes apart see a 5-minute lease of the first
+/// as current and as expired, whatever the system time; a queued message is due at the clock's now.
+#[tokio::test]
+async fn leases_and_due_times_run_on_the_service_clock() {
+    use chrono::{TimeZone, Utc};
+    let dir = tempfile::tempdir().unwrap();
+    let (store, b) = store_with_building(&dir).await;
+    let evening = Utc.with_ymd_and_hms(2024, 1, 14, 22, 0, 0).unwrap();
+    let clock_at = |t| heatflex::domain::Clock::anchored(Utc::now(), t, 1.0);
+    let now = store.clone().on_clock(clock_at(evening));
+    let later = store
+        .clone()
+        .on_clock(clock_at(evening + chrono::Duration::minutes(10)));
+    let (a, w) = (lease(300_000), lease(300_000));
+
+    let me = Owner::local();
+    assert!(
+        now.insert_evaluation(&me, &job("e-1", &b), 10)
+            .await
+            .unwrap()
+    );
+    assert_eq!(
+        now.claim_evaluation(&a, 3).await.unwrap().unwrap().id,
+        "e-1"
+    );
+    assert!(
+        now.claim_evaluation(&w, 3).await.unwrap().is_none(),
+        "held for 5 min of the clock"
+    );
+    let taken = later.claim_evaluation(&w, 3).await.unwrap().unwrap();
+    assert_eq!(
+        (taken.id.as_str(), taken.attempts),
+        ("e-1", 2),
+        "expired 10 min on"
+    );
+
+    let x1 = now
+        .enqueue_outbound(&message("x.example", 1))
+        .await
+        .unwrap()
+        .expect("queued");
+    let heads = now.claim_outbox(&a).await.unwrap();
+    assert_eq!(heads.len(), 1);
+    let due = chrono::DateTime::parse_from_rfc3339(heads[0].next_attempt_at.as_deref().unwrap())
+        .unwrap()
+        .with_timezone(&Utc);
+    assert!(
+        (due - evening).num_seconds().abs() < 60,
+        "due at the clock's now ({evening}), not the system's: {due}"
+    );
+    assert!(now.claim_outbox(&w).await.unwrap().is_empty(), "a holds x");
+    assert_eq!(
+        later.claim_outbox(&w).await.unwrap()[0].seq,
+        x1,
+        "a's lease ran out"
+    );
+
+    let received = message("y.example", 2);
+    now.insert_inbound(&received, &a)
+        .await
+        .unwrap()
+        .expect("logged");
+    assert!(
+        now.claim_inbound(&w).await.unwrap().is_empty(),
+        "a processes it"
+    );
+    assert_eq!(
+        later.claim_inbound(&w).await.unwrap().len(),
+        1,
+        "taken over"
+    );
+}

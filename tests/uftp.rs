@@ -36,7 +36,7 @@ fn settings(key: &PrivateKey, rate_limit: RateLimit) -> UftpSettings {
         },
         rate_limit,
         timestamp_window: heatflex::uftp::agent::DEFAULT_TIMESTAMP_WINDOW,
-        inbound_lease: heatflex::uftp::agent::DEFAULT_INBOUND_LEASE,
+        lease: heatflex::uftp::agent::DEFAULT_LEASE,
     }
 }
 
@@ -196,6 +196,17 @@ async fn a_shapeshifter_dso_trades_flexibility_with_heatflex_end_to_end() {
     })
     .await;
     assert_eq!(retried["status"], "pending", "{retried}");
+    // Retries run on the service's clock (a winter day next year), not the system's.
+    let due: chrono::DateTime<Utc> = retried["next_attempt_at"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (due - clock.now()).num_seconds().abs() < 60,
+        "next attempt {due}, the service's clock {}",
+        clock.now()
+    );
     assert!(
         retried["last_error"]
             .as_str()
@@ -969,7 +980,11 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
 "#,
         Utc::now().to_rfc3339()
     );
-    let store = Store::open(&common::db::database(&db)).await.unwrap();
+    // On the service's clock, which leases are written and compared on.
+    let store = Store::open(&common::db::database(&db))
+        .await
+        .unwrap()
+        .on_clock(common::test_clock());
     let dso = PrivateKey::generate().public().to_base64();
     store
         .upsert_participant(
@@ -1025,7 +1040,7 @@ async fn a_message_processed_longer_than_its_lease_is_not_started_twice() {
     let app = spawn_app_with(Settings {
         policies: Some(shipped_policies()),
         uftp: Some(UftpSettings {
-            inbound_lease: Duration::from_secs(1),
+            lease: Duration::from_secs(1),
             ..settings(&agr_key, DEFAULT_RATE_LIMIT)
         }),
         ..Settings::new(dir.path().join("h.db"))

@@ -47,9 +47,10 @@ impl Default for JobSettings {
 }
 
 impl JobSettings {
-    /// Progress is written, and the lease renewed, this often while a job runs.
-    fn heartbeat(&self) -> Duration {
-        (self.lease / 3).min(Duration::from_secs(1))
+    /// Progress is written, and the lease (of the service's clock's time) renewed, this often
+    /// while a job runs.
+    fn heartbeat(&self, clock: &crate::domain::Clock) -> Duration {
+        clock.real_span(self.lease / 3).min(Duration::from_secs(1))
     }
 }
 
@@ -556,7 +557,7 @@ async fn heartbeat(
     progress: Arc<AtomicU64>,
     cancelled: Arc<AtomicBool>,
 ) {
-    let every = services.settings.jobs.heartbeat();
+    let every = services.settings.jobs.heartbeat(&services.settings.clock);
     loop {
         tokio::time::sleep(every).await;
         let fraction = f64::from_bits(progress.load(Ordering::Relaxed));

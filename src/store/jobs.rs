@@ -4,7 +4,7 @@
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
-use super::{EvaluationJobs, Store, StoreResult, decode, lease_end, now};
+use super::{EvaluationJobs, Store, StoreResult, decode, now};
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
 use crate::domain::owner::Owner;
 
@@ -76,22 +76,23 @@ impl EvaluationJobs for Store {
         lease: &Lease,
         max_attempts: i64,
     ) -> StoreResult<Option<EvaluationJob>> {
-        let t = now();
+        let (t, clock_t) = (now(), self.clock_now());
         let mut tx = self.write_tx().await?;
         sqlx::query(
             "UPDATE evaluations SET status = 'failed', lease_owner = NULL, updated_at = $1,
                  error = 'interrupted ' || attempts || ' times (its worker stopped before it finished)'
-             WHERE status = 'running' AND lease_until < $1 AND attempts >= $2",
+             WHERE status = 'running' AND lease_until < $3 AND attempts >= $2",
         )
         .bind(&t)
         .bind(max_attempts)
+        .bind(&clock_t)
         .execute(&mut *tx)
         .await?;
         let row = sqlx::query(&format!(
             "UPDATE evaluations SET status = 'running', lease_owner = $1, lease_until = $2,
                  attempts = attempts + 1, updated_at = $3, claimed_at = $3
              WHERE id = (SELECT e.id FROM evaluations e
-                         WHERE e.status = 'queued' OR (e.status = 'running' AND e.lease_until < $3)
+                         WHERE e.status = 'queued' OR (e.status = 'running' AND e.lease_until < $4)
                          ORDER BY (SELECT MAX(c.claimed_at) FROM evaluations c
                                    WHERE c.owner = e.owner) IS NOT NULL,
                                   (SELECT MAX(c.claimed_at) FROM evaluations c
@@ -102,8 +103,9 @@ impl EvaluationJobs for Store {
             self.skip_locked()
         ))
         .bind(&lease.holder)
-        .bind(lease_end(lease))
+        .bind(self.lease_end(lease))
         .bind(&t)
+        .bind(&clock_t)
         .fetch_optional(&mut *tx)
         .await?;
         let job = row.as_ref().map(job_of_row).transpose()?;
@@ -117,7 +119,7 @@ impl EvaluationJobs for Store {
              WHERE id = $4 AND status = 'running' AND lease_owner = $5",
         )
         .bind(progress)
-        .bind(lease_end(lease))
+        .bind(self.lease_end(lease))
         .bind(now())
         .bind(id)
         .bind(&lease.holder)

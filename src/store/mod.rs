@@ -49,6 +49,9 @@ type StoreResult<T> = Result<T, StoreError>;
 pub struct Store {
     pool: AnyPool,
     backend: Backend,
+    /// The service's clock, which leases and retry times are written and compared on (the system
+    /// clock until [`Store::on_clock`]).
+    clock: crate::domain::Clock,
 }
 
 type Transaction = sqlx::Transaction<'static, sqlx::Any>;
@@ -633,11 +636,6 @@ fn timestamp(t: chrono::DateTime<chrono::Utc>) -> String {
     t.to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
 }
 
-/// The end of a lease taken now.
-fn lease_end(lease: &Lease) -> String {
-    timestamp(chrono::Utc::now() + lease.duration)
-}
-
 /// A stored RFC 3339 time.
 fn parse_time(text: &str) -> StoreResult<chrono::DateTime<chrono::Utc>> {
     chrono::DateTime::parse_from_rfc3339(text)
@@ -722,7 +720,26 @@ impl Store {
             // lock).
             Backend::Postgres => sqlx::migrate!("./migrations/postgres").run(&pool).await?,
         }
-        Ok(Self { pool, backend })
+        Ok(Self {
+            pool,
+            backend,
+            clock: crate::domain::Clock::system(),
+        })
+    }
+
+    /// The same store with its leases and retry times on `clock`, the service's.
+    pub fn on_clock(self, clock: crate::domain::Clock) -> Self {
+        Self { clock, ..self }
+    }
+
+    /// The service's time now, as leases and retry times are stored.
+    fn clock_now(&self) -> String {
+        timestamp(self.clock.now())
+    }
+
+    /// The end of a lease taken now, on the service's clock.
+    fn lease_end(&self, lease: &Lease) -> String {
+        timestamp(self.clock.now() + lease.duration)
     }
 
     pub fn backend(&self) -> Backend {

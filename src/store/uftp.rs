@@ -4,7 +4,7 @@
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
-use super::{InboundAnswer, Store, StoreError, UftpLog, lease_end, now};
+use super::{InboundAnswer, Store, StoreError, UftpLog, now};
 use crate::domain::Owner;
 use crate::domain::jobs::Lease;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
@@ -80,10 +80,11 @@ impl Store {
         .bind(&m.isp_duration)
         .bind(&m.xml)
         .bind(status)
-        .bind((direction == "out").then(|| at.clone()))
+        // An outbound message is first due now, on the service's clock as its retries are.
+        .bind((direction == "out").then(|| self.clock_now()))
         .bind(&at)
         .bind(lease.map(|l| l.holder.as_str()))
-        .bind(lease.map(lease_end))
+        .bind(lease.map(|l| self.lease_end(l)))
         .fetch_optional(&self.pool)
         .await?;
         Ok(seq)
@@ -176,7 +177,7 @@ impl UftpLog for Store {
             "UPDATE uftp_messages SET lease_until = $1
              WHERE seq = $2 AND lease_owner = $3 AND status = 'received'",
         )
-        .bind(lease_end(lease))
+        .bind(self.lease_end(lease))
         .bind(seq)
         .bind(&lease.holder)
         .execute(&self.pool)
@@ -211,14 +212,14 @@ impl UftpLog for Store {
     async fn claim_inbound(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
         // One statement: on PostgreSQL a replica claiming at the same time waits for the rows
         // this one updates, then finds their leases current and leaves them.
-        let t = now();
+        let t = self.clock_now();
         let mut claimed: Vec<UftpMessage> = sqlx::query_as(
             "UPDATE uftp_messages SET lease_owner = $1, lease_until = $2
              WHERE direction = 'in' AND status = 'received' AND (lease_until IS NULL OR lease_until < $3)
              RETURNING *",
         )
         .bind(&lease.holder)
-        .bind(lease_end(lease))
+        .bind(self.lease_end(lease))
         .bind(&t)
         .fetch_all(&self.pool)
         .await?;
@@ -235,7 +236,7 @@ impl UftpLog for Store {
     }
 
     async fn claim_outbox(&self, lease: &Lease) -> Result<Vec<UftpMessage>, StoreError> {
-        let t = now();
+        let t = self.clock_now();
         // Claims run one at a time across replicas: each takes and releases several peers' leases,
         // and two claims interleaving could each wait for a lease row the other holds.
         let mut tx = self.exclusive_tx("outbox claim").await?;
@@ -254,7 +255,7 @@ impl UftpLog for Store {
                  WHERE outbox_leases.lease_owner = excluded.lease_owner",
         )
         .bind(&lease.holder)
-        .bind(lease_end(lease))
+        .bind(self.lease_end(lease))
         .execute(&mut *tx)
         .await?;
         let heads = sqlx::query_as(

@@ -82,9 +82,9 @@ pub struct UftpSettings {
     /// beyond it the message is refused ("Invalid Message"), so a captured message cannot be
     /// replayed later.
     pub timestamp_window: Duration,
-    /// How long a received message is held by the process working on it without renewing
-    /// ([`DEFAULT_INBOUND_LEASE`]).
-    pub inbound_lease: Duration,
+    /// How long (of the service's clock) a received message, and a peer's outbox, are held by
+    /// the process working on them without renewing ([`DEFAULT_LEASE`]).
+    pub lease: Duration,
 }
 
 /// The default window of a received TimeStamp: three hours, since a sender retries a message
@@ -152,7 +152,7 @@ impl Agent {
             .redirect(reqwest::redirect::Policy::none())
             .build()?;
         Ok(Self {
-            inbound_lease: Lease::for_this_process("inbound", settings.inbound_lease),
+            inbound_lease: Lease::for_this_process("inbound", settings.lease),
             buckets: KeyedBuckets::new(settings.rate_limit),
             settings,
             http,
@@ -351,9 +351,10 @@ pub struct Held {
 pub async fn process(state: AppState, held: Held, peer: (String, Role), msg: Message) {
     let heartbeat = {
         let (db, seq, lease) = (state.services.db.clone(), held.seq, held.lease.clone());
+        let beat = state.services.settings.clock.real_span(lease.duration / 3);
         tokio::spawn(async move {
             loop {
-                tokio::time::sleep(lease.duration / 3).await;
+                tokio::time::sleep(beat).await;
                 match db.renew_inbound(seq, &lease).await {
                     Ok(true) => {}
                     Ok(false) => return,
@@ -983,10 +984,10 @@ fn ordered_option<'a>(
     Ok(option)
 }
 
-/// How long a received message is held by the process that received it without renewing (it
-/// renews a third of this while it processes), so that only a dead process's messages are taken
-/// over, at most this long after it died.
-pub const DEFAULT_INBOUND_LEASE: Duration = Duration::from_secs(30);
+/// How long a received message, and a peer's outbox, are held by the process working on them
+/// without renewing (it renews at a third of this while it works), so that only a dead process's
+/// work is taken over, at most this long after it died.
+pub const DEFAULT_LEASE: Duration = Duration::from_secs(30);
 
 /// Takes over, while the server runs, the received messages of processes that died before they
 /// finished them (a restart of this one, or another replica on the database).
@@ -1001,19 +1002,23 @@ pub async fn run_inbound_takeover(state: AppState) {
             Err(sqlx::Error::PoolClosed) => return,
             Err(e) => tracing::error!(error = %e, "taking over received UFTP messages"),
         }
-        tokio::time::sleep(agent(&state).settings.inbound_lease / 6).await;
+        let clock = state.services.settings.clock;
+        tokio::time::sleep(clock.real_span(agent(&state).settings.lease / 6)).await;
     }
 }
 
-/// How long the outbox holds a peer without renewing: longer than its longest idle wait (30 s)
-/// plus one delivery attempt, so a live worker never loses a peer to another.
-const OUTBOX_LEASE: Duration = Duration::from_secs(90);
+/// The longest the outbox sleeps (system time) without looking for new messages.
+const OUTBOX_IDLE: Duration = Duration::from_secs(30);
 
 /// Delivers queued messages until the store closes: the oldest pending message of each peer
-/// this worker holds, peers in parallel.
+/// this worker holds, peers in parallel. Due times and the lease are on the service's clock.
 pub async fn run_outbox(state: AppState) {
     let agent_ref = agent(&state);
-    let lease = Lease::for_this_process("outbox", OUTBOX_LEASE);
+    let clock = state.services.settings.clock;
+    // The settings' lease, which startup has put on the clock (`Clock::lease_span`). A live
+    // worker renews it at a third of that while it waits or delivers, so it never loses a peer.
+    let lease = Lease::for_this_process("outbox", agent_ref.settings.lease);
+    let renew_every = clock.real_span(lease.duration / 3);
     loop {
         let heads = match state.services.db.claim_outbox(&lease).await {
             Ok(h) => h,
@@ -1024,7 +1029,7 @@ pub async fn run_outbox(state: AppState) {
                 continue;
             }
         };
-        let now = Utc::now();
+        let now = clock.now();
         let mut next_due: Option<DateTime<Utc>> = None;
         let mut deliveries = tokio::task::JoinSet::new();
         for head in heads {
@@ -1041,13 +1046,27 @@ pub async fn run_outbox(state: AppState) {
             }
         }
         if !deliveries.is_empty() {
-            while deliveries.join_next().await.is_some() {}
+            // A peer slower than the lease (a fast clock's lease is a few seconds of system time)
+            // keeps its holder: the claim renews this worker's leases.
+            let mut renewal = tokio::time::interval(renew_every);
+            renewal.tick().await;
+            loop {
+                tokio::select! {
+                    done = deliveries.join_next() => if done.is_none() { break },
+                    _ = renewal.tick() => {
+                        if let Err(e) = state.services.db.claim_outbox(&lease).await {
+                            tracing::warn!(error = %e, "renewing the outbox's lease");
+                        }
+                    }
+                }
+            }
             continue;
         }
         let wait = next_due
-            .and_then(|d| (d - now).to_std().ok())
-            .unwrap_or(Duration::from_secs(30))
-            .min(Duration::from_secs(30));
+            .map(|d| clock.real_duration(d - now))
+            .unwrap_or(OUTBOX_IDLE)
+            .min(OUTBOX_IDLE)
+            .min(renew_every);
         tokio::select! {
             _ = agent_ref.wake.notified() => {}
             _ = tokio::time::sleep(wait) => {}
@@ -1127,14 +1146,17 @@ async fn deliver(state: AppState, message: UftpMessage) {
             state.services.db.delivered(message.seq).await
         }
         Err((error, retry)) => {
-            let created = DateTime::parse_from_rfc3339(&message.created_at)
-                .map(|t| t.with_timezone(&Utc))
-                .unwrap_or_else(|_| Utc::now());
+            // Retries run on the service's clock: the time it read when the message was queued
+            // (stored in system time) and now.
+            let clock = state.services.settings.clock;
+            let queued = DateTime::parse_from_rfc3339(&message.created_at)
+                .map(|t| clock.at(t.with_timezone(&Utc)))
+                .unwrap_or_else(|_| clock.now());
             let next = retry
                 .then(|| {
                     settings
                         .retry
-                        .next_attempt(message.attempts, created, Utc::now())
+                        .next_attempt(message.attempts, queued, clock.now())
                 })
                 .flatten()
                 .map(timestamp);
@@ -1181,7 +1203,7 @@ mod tests {
                 burst: 3.0,
             },
             timestamp_window: DEFAULT_TIMESTAMP_WINDOW,
-            inbound_lease: DEFAULT_INBOUND_LEASE,
+            lease: DEFAULT_LEASE,
         })
         .unwrap();
         let admitted: Vec<bool> = (0..4)
