@@ -36,7 +36,7 @@ async fn schemathesis_finds_no_failure_in_any_operation() {
     .await;
     let schemathesis = venv_python().with_file_name("schemathesis");
     let examples = setting("HEATFLEX_CONTRACT_EXAMPLES", "10");
-    let seconds = setting("HEATFLEX_CONTRACT_SECONDS", "240");
+    let seconds = setting("HEATFLEX_CONTRACT_SECONDS", "120");
     let seed = setting("HEATFLEX_CONTRACT_SEED", "20261217");
     let report = dir.path().join("schemathesis");
     let app_url = app.url("/api-docs/openapi.json");
