@@ -15,6 +15,7 @@ pub mod owner;
 pub mod participant;
 pub mod records;
 pub mod rejection;
+pub mod settlement;
 pub mod signals;
 pub mod time;
 pub mod uftp_log;

@@ -15,6 +15,7 @@ use crate::domain::dispatch::{
     GatewayMode, InstructionStatus, OptionDispatch, instruction_id, redispatch,
 };
 use crate::domain::records::Disposition;
+use crate::domain::settlement::delivered_w;
 
 /// A requested ISP counts as delivered at this share of its ordered power (sthlmflex/NODES
 /// validate at 80 %; the tracking goal).
@@ -71,13 +72,6 @@ pub struct OrderDelivery {
     pub projected_isps_delivered_share: f64,
     /// Whether the option's run (its last rebound step) is past.
     pub complete: bool,
-}
-
-/// The flexibility delivered in an ISP: the part of `actual − baseline` in the direction of
-/// `ordered`, capped at |ordered| (a move the other way, or over-delivery, earns nothing more).
-pub fn delivered_w(actual_w: f64, baseline_w: f64, ordered_w: f64) -> f64 {
-    let s = ordered_w.signum();
-    s * (s * (actual_w - baseline_w)).clamp(0.0, ordered_w.abs())
 }
 
 fn delivered_enough(delivered_w: f64, ordered_w: f64) -> bool {
@@ -512,24 +506,8 @@ impl Services {
 mod tests {
     use super::*;
 
-    /// USEF's worked example (settle-phase): baseline 10 MW, 2 MW ordered down.
     #[test]
-    fn delivered_flexibility_is_the_part_in_the_ordered_direction_capped_at_the_order() {
-        let mw = 1e6;
-        for (actual, want) in [
-            (7.0, -2.0),
-            (8.0, -2.0),
-            (9.0, -1.0),
-            (10.0, 0.0),
-            (11.0, 0.0),
-        ] {
-            assert_eq!(
-                delivered_w(actual * mw, 10.0 * mw, -2.0 * mw),
-                want * mw,
-                "{actual}"
-            );
-        }
-        assert_eq!(delivered_w(1500.0, 1000.0, 800.0), 500.0);
+    fn an_isp_counts_as_delivered_from_80_percent_of_its_order() {
         assert!(delivered_enough(-1600.0, -2000.0));
         assert!(!delivered_enough(-1599.0, -2000.0));
         assert!(!delivered_enough(0.0, 0.0));

@@ -1,0 +1,370 @@
+//! Settling an order's delivered flexibility, ISP by ISP, as UFTP's settle phase and USEF's rules
+//! have it (`docs/settlement.md` has the sources):
+//!
+//! - the baseline B is the D-prognosis the order refers to, frozen when it was made;
+//! - the ordered flexibility F is the order's ISP power (already scaled by its activation factor);
+//! - the actual A is the ISP-average power from the building's history;
+//! - delivered is the part of A − B in the direction of F, at most |F| (a move the other way earns
+//!   nothing, over-delivery nothing more);
+//! - the deficiency is how far A exceeds B + F in the congesting direction (single-sided: only
+//!   using more of the congested capacity than agreed is penalised).
+//!
+//! Powers in W, positive = consumption (UFTP); energies in kWh; money in the order's currency,
+//! rounded to 4 decimals as UFTP's CurrencyAmount.
+
+use serde::{Deserialize, Serialize};
+
+use super::records::{Disposition, FlexRequestIsp};
+
+/// How an order's price is earned (a per-DSO contract setting).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PriceMode {
+    /// The order's price (the option's × the activation factor), paid in full when the delivered
+    /// energy share reaches the contract's threshold, else nothing (SWITCH, NODES/sthlmflex).
+    #[default]
+    LumpSum,
+    /// A fee per delivered energy, capped at the ordered (USEF's illustrative P × Q).
+    PerDelivered,
+}
+
+/// A DSO's settlement contract: what the AGR is paid for an order, and what it pays back.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Contract {
+    pub price_mode: PriceMode,
+    /// `lump_sum`: the delivered energy share (0..1) at which the price is paid.
+    pub delivery_threshold: f64,
+    /// `per_delivered`: the fee per MWh delivered (the order's currency).
+    pub fee_per_mwh: f64,
+    /// The penalty per MWh of deficiency (0: none).
+    pub penalty_per_mwh: f64,
+}
+
+/// The NODES/sthlmflex threshold: an order delivered under 80 % of its energy earns nothing.
+pub const DEFAULT_DELIVERY_THRESHOLD: f64 = 0.8;
+
+impl Default for Contract {
+    fn default() -> Self {
+        Self {
+            price_mode: PriceMode::LumpSum,
+            delivery_threshold: DEFAULT_DELIVERY_THRESHOLD,
+            fee_per_mwh: 0.0,
+            penalty_per_mwh: 0.0,
+        }
+    }
+}
+
+/// A contract setting out of its range, by field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct ContractError {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+impl Contract {
+    /// Checks the ranges: a threshold in 0..1, rates finite and not negative.
+    pub fn checked(self) -> Result<Self, ContractError> {
+        let bad = |field, reason: &str| ContractError {
+            field,
+            reason: reason.to_owned(),
+        };
+        if !(0.0..=1.0).contains(&self.delivery_threshold) {
+            return Err(bad("delivery_threshold", "must be in 0..1"));
+        }
+        for (field, v) in [
+            ("fee_per_mwh", self.fee_per_mwh),
+            ("penalty_per_mwh", self.penalty_per_mwh),
+        ] {
+            if !v.is_finite() || !(0.0..=1e7).contains(&v) {
+                return Err(bad(field, "must be in 0..10,000,000 per MWh"));
+            }
+        }
+        Ok(self)
+    }
+}
+
+/// The flexibility delivered in an ISP: the part of `actual − baseline` in the direction of
+/// `ordered`, capped at |ordered| (W).
+pub fn delivered_w(actual_w: f64, baseline_w: f64, ordered_w: f64) -> f64 {
+    let s = ordered_w.signum();
+    s * (s * (actual_w - baseline_w)).clamp(0.0, ordered_w.abs())
+}
+
+/// How far `actual` exceeds `baseline + ordered` in the congesting direction `c` (+1: too much
+/// consumption, −1: too little), W, never negative.
+pub fn deficiency_w(actual_w: f64, baseline_w: f64, ordered_w: f64, c: f64) -> f64 {
+    (c * (actual_w - (baseline_w + ordered_w))).max(0.0)
+}
+
+/// The congesting direction of a FlexRequest: +1 when its Requested ISPs ask for less
+/// consumption (MaxPower ≤ 0, a congested feeder), −1 when they ask for more (MinPower ≥ 0, too
+/// much generation). A request without a clear direction counts as +1, the usual case. The
+/// option's pre-heating and rebound ISPs are judged in the same direction (heatflex's reading:
+/// the specification does not spell them out).
+pub fn congestion_direction(isps: &[FlexRequestIsp]) -> f64 {
+    let requested: Vec<&FlexRequestIsp> = isps
+        .iter()
+        .filter(|i| i.disposition == Disposition::Requested)
+        .collect();
+    if !requested.is_empty() && requested.iter().all(|i| i.min_power >= 0 && i.max_power > 0) {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+/// One ISP's inputs: B, F and A (W); `actual_w` is `None` where the history does not cover it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IspInput {
+    pub start: i64,
+    pub baseline_w: f64,
+    pub ordered_w: f64,
+    pub actual_w: Option<f64>,
+}
+
+/// One settled ISP (W).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SettledIsp {
+    pub start: i64,
+    pub baseline_w: f64,
+    pub ordered_w: f64,
+    pub actual_w: Option<f64>,
+    /// 0 where the history does not cover the ISP.
+    pub delivered_w: f64,
+    /// 0 where the history does not cover the ISP.
+    pub deficiency_w: f64,
+}
+
+/// An order settled.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Settlement {
+    pub isps: Vec<SettledIsp>,
+    pub ordered_kwh: f64,
+    pub delivered_kwh: f64,
+    /// Delivered over ordered energy (1 when nothing was ordered).
+    pub delivered_energy_share: f64,
+    pub deficiency_kwh: f64,
+    pub price: f64,
+    pub penalty: f64,
+    /// `price − penalty`.
+    pub net: f64,
+    /// The share of ISPs the history covers.
+    pub coverage: f64,
+}
+
+fn money(v: f64) -> f64 {
+    (v * 10_000.0).round() / 10_000.0
+}
+
+/// Settles an order's ISPs (each `isp_s` long) in congesting direction `c` under `contract`;
+/// `order_price` is the order's price (the option's × the activation factor).
+pub fn settle(
+    isps: &[IspInput],
+    isp_s: i64,
+    c: f64,
+    order_price: f64,
+    contract: &Contract,
+) -> Settlement {
+    let kwh = |w: f64| w * isp_s as f64 / 3.6e6;
+    let settled: Vec<SettledIsp> = isps
+        .iter()
+        .map(|i| {
+            let (delivered, deficiency) = i.actual_w.map_or((0.0, 0.0), |a| {
+                (
+                    delivered_w(a, i.baseline_w, i.ordered_w),
+                    deficiency_w(a, i.baseline_w, i.ordered_w, c),
+                )
+            });
+            SettledIsp {
+                start: i.start,
+                baseline_w: i.baseline_w,
+                ordered_w: i.ordered_w,
+                actual_w: i.actual_w,
+                delivered_w: delivered,
+                deficiency_w: deficiency,
+            }
+        })
+        .collect();
+    let ordered_kwh: f64 = settled.iter().map(|i| kwh(i.ordered_w.abs())).sum();
+    let delivered_kwh: f64 = settled.iter().map(|i| kwh(i.delivered_w.abs())).sum();
+    let deficiency_kwh: f64 = settled.iter().map(|i| kwh(i.deficiency_w)).sum();
+    let share = if ordered_kwh > 0.0 {
+        delivered_kwh / ordered_kwh
+    } else {
+        1.0
+    };
+    let price = money(match contract.price_mode {
+        PriceMode::LumpSum if share >= contract.delivery_threshold - 1e-9 => order_price,
+        PriceMode::LumpSum => 0.0,
+        PriceMode::PerDelivered => contract.fee_per_mwh * delivered_kwh / 1000.0,
+    });
+    let penalty = money(contract.penalty_per_mwh * deficiency_kwh / 1000.0);
+    let covered = settled.iter().filter(|i| i.actual_w.is_some()).count();
+    Settlement {
+        coverage: if settled.is_empty() {
+            1.0
+        } else {
+            covered as f64 / settled.len() as f64
+        },
+        isps: settled,
+        ordered_kwh,
+        delivered_kwh,
+        delivered_energy_share: share,
+        deficiency_kwh,
+        price,
+        penalty,
+        net: money(price - penalty),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// USEF's worked example (settle phase, "Settlement calculations"): baseline 10 MW, 2 MW
+    /// ordered down, a fee of 7 €/MW and a penalty of 11 €/MW, single-sided. With rates per MWh,
+    /// one ISP of an hour is the example's settlement interval.
+    #[test]
+    fn usefs_worked_example_settles_at_its_figures() {
+        let contract = Contract {
+            price_mode: PriceMode::PerDelivered,
+            delivery_threshold: 0.0,
+            fee_per_mwh: 7.0,
+            penalty_per_mwh: 11.0,
+        };
+        let mw = 1e6;
+        for (allocation, delivered, deficiency, net) in [
+            (7.0, 2.0, 0.0, 14.0),
+            (8.0, 2.0, 0.0, 14.0),
+            (9.0, 1.0, 1.0, -4.0),
+            (10.0, 0.0, 2.0, -22.0),
+            (11.0, 0.0, 3.0, -33.0),
+        ] {
+            let isp = IspInput {
+                start: 1,
+                baseline_w: 10.0 * mw,
+                ordered_w: -2.0 * mw,
+                actual_w: Some(allocation * mw),
+            };
+            let s = settle(&[isp], 3600, 1.0, 0.0, &contract);
+            assert_eq!(s.isps[0].delivered_w, -delivered * mw, "{allocation} MW");
+            assert_eq!(s.isps[0].deficiency_w, deficiency * mw, "{allocation} MW");
+            assert_eq!(s.net, net, "{allocation} MW");
+        }
+        assert_eq!(delivered_w(1500.0, 1000.0, 800.0), 500.0, "over-delivery is capped");
+    }
+
+    #[test]
+    fn a_lump_sum_is_paid_from_the_threshold_on_and_missing_data_delivers_nothing() {
+        let contract = Contract::default();
+        let isp = |start, actual_w| IspInput {
+            start,
+            baseline_w: 2000.0,
+            ordered_w: -1000.0,
+            actual_w,
+        };
+        let full = settle(
+            &[isp(1, Some(1000.0)), isp(2, Some(900.0))],
+            900,
+            1.0,
+            50.0,
+            &contract,
+        );
+        assert_eq!((full.delivered_energy_share, full.price), (1.0, 50.0));
+        assert_eq!((full.deficiency_kwh, full.coverage), (0.0, 1.0));
+        // Half delivered in one ISP, nothing known of the other: a quarter, under 80 %.
+        let short = settle(&[isp(1, Some(1500.0)), isp(2, None)], 900, 1.0, 50.0, &contract);
+        assert_eq!(short.delivered_energy_share, 0.25);
+        assert_eq!((short.price, short.coverage), (0.0, 0.5));
+        assert!((short.deficiency_kwh - 0.125).abs() < 1e-12, "{short:?}");
+        // Too little consumption asked for: using less than B + F is the deficiency.
+        let up = IspInput {
+            start: 1,
+            baseline_w: 1000.0,
+            ordered_w: 1000.0,
+            actual_w: Some(1200.0),
+        };
+        let s = settle(&[up], 900, -1.0, 10.0, &contract);
+        assert_eq!((s.isps[0].delivered_w, s.isps[0].deficiency_w), (200.0, 800.0));
+    }
+
+    #[test]
+    fn the_congesting_direction_follows_the_requested_isps() {
+        let isp = |disposition, min_power, max_power| FlexRequestIsp {
+            disposition,
+            min_power,
+            max_power,
+            start: 1,
+            duration: 1,
+        };
+        use Disposition::{Available, Requested};
+        assert_eq!(congestion_direction(&[isp(Requested, -9000, -500)]), 1.0);
+        assert_eq!(
+            congestion_direction(&[isp(Available, -9000, 9000), isp(Requested, 500, 9000)]),
+            -1.0
+        );
+        assert_eq!(congestion_direction(&[isp(Available, -9000, 9000)]), 1.0);
+    }
+
+    #[test]
+    fn contracts_out_of_range_name_their_field() {
+        let bad = Contract {
+            delivery_threshold: 1.5,
+            ..Contract::default()
+        };
+        assert_eq!(bad.checked().unwrap_err().field, "delivery_threshold");
+        let bad = Contract {
+            penalty_per_mwh: -1.0,
+            ..Contract::default()
+        };
+        assert_eq!(bad.checked().unwrap_err().field, "penalty_per_mwh");
+        assert!(Contract::default().checked().is_ok());
+    }
+
+    proptest! {
+        /// Whatever the powers and the contract: delivered lies between 0 and the ordered, in its
+        /// direction; the deficiency is never negative; the net is the price less the penalty.
+        #[test]
+        fn delivered_is_bounded_deficiency_not_negative_net_is_price_less_penalty(
+            isps in proptest::collection::vec(
+                (-20_000i64..20_000, -10_000i64..10_000, proptest::option::of(-20_000i64..20_000)),
+                1..40,
+            ),
+            up in any::<bool>(),
+            per_delivered in any::<bool>(),
+            threshold in 0.0f64..1.0,
+            fee in 0.0f64..5000.0,
+            penalty in 0.0f64..5000.0,
+            price in 0.0f64..1000.0,
+        ) {
+            let inputs: Vec<IspInput> = isps
+                .iter()
+                .enumerate()
+                .map(|(k, (b, f, a))| IspInput {
+                    start: k as i64 + 1,
+                    baseline_w: *b as f64,
+                    ordered_w: *f as f64,
+                    actual_w: a.map(|a| a as f64),
+                })
+                .collect();
+            let contract = Contract {
+                price_mode: if per_delivered { PriceMode::PerDelivered } else { PriceMode::LumpSum },
+                delivery_threshold: threshold,
+                fee_per_mwh: fee,
+                penalty_per_mwh: penalty,
+            };
+            let s = settle(&inputs, 900, if up { -1.0 } else { 1.0 }, price, &contract);
+            for i in &s.isps {
+                prop_assert!(i.delivered_w.abs() <= i.ordered_w.abs() + 1e-9);
+                prop_assert!(i.delivered_w * i.ordered_w >= 0.0);
+                prop_assert!(i.deficiency_w >= 0.0);
+            }
+            prop_assert!(s.delivered_kwh <= s.ordered_kwh + 1e-9);
+            prop_assert!((0.0..=1.0 + 1e-12).contains(&s.delivered_energy_share));
+            prop_assert!(s.deficiency_kwh >= 0.0 && s.penalty >= 0.0 && s.price >= 0.0);
+            prop_assert!((s.net - (s.price - s.penalty)).abs() < 1e-9);
+        }
+    }
+}
