@@ -12,7 +12,7 @@ cargo test --workspace --locked --lib --bins --tests "$@"
 # 127.0.0.1; the schema and two-replica tests above run on it already).
 HEATFLEX_TEST_DB=postgres cargo test --locked \
   --test api --test api_evaluations --test auth --test crash --test history --test metrics \
-  --test weather --test gateway \
+  --test weather --test gateway --test settlement \
   --test service --test store --test uftp --test contract --test docs_page --test offer_page \
   --test load "$@"
 # The calibration job on PostgreSQL too (the synthetic houses' fit, the same on both, runs once above).

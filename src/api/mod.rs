@@ -13,6 +13,7 @@ pub mod measurements;
 pub mod offer_page;
 pub mod offers;
 pub mod participants;
+pub mod settlements;
 pub mod signals;
 pub mod weather;
 pub mod wire;
@@ -57,6 +58,7 @@ fn upserted(created: bool) -> axum::http::StatusCode {
         (name = "flexibility", description = "FlexRequest → FlexOffer → FlexOrder"),
         (name = "signals", description = "Day-ahead prices and CO2 intensities the aggregator submits per day of a bidding zone"),
         (name = "gateways", description = "Houses' gateways: what a heat pump accepts, telemetry in and instructions out, the instructions' statuses"),
+        (name = "settlement", description = "Orders settled from the buildings' history against their frozen D-prognoses: per ISP, per month, under each DSO's contract"),
         (name = "weather", description = "Weather locations, and the forecasts and observations the aggregator submits per local day of one"),
         (name = "evaluations", description = "Season evaluations: KPI tables, trade-off regressions, plots"),
         (name = "uftp", description = "Native UFTP 3.1.0 as an aggregator: the signed-message endpoint, the participant registry, the message log"),
@@ -82,6 +84,12 @@ where
         .routes(routes!(gateway::get_dispatch))
         .routes(routes!(gateway::post_instruction_status))
         .routes(routes!(gateway::get_delivery))
+        .routes(routes!(settlements::get_settlement))
+        .routes(routes!(settlements::get_statement))
+        .routes(routes!(
+            settlements::put_contract,
+            settlements::get_contract
+        ))
         .routes(routes!(history::upload_history, history::get_history))
         .routes(routes!(calibrations::create_calibration))
         .routes(routes!(calibrations::parameter_versions))

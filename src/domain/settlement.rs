@@ -28,9 +28,21 @@ pub enum PriceMode {
     PerDelivered,
 }
 
+/// Which meter an order is settled on. heatflex's twin, D-prognoses and history count the heat
+/// pump alone, so settlement is on the heat pump's sub-meter (UFTP allows plant sub-metering);
+/// the setting states the boundary in each DSO's contract and in every settlement, and is where a
+/// connection-level boundary would go once the connection's meter is in the history.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MeterBoundary {
+    #[default]
+    HeatPump,
+}
+
 /// A DSO's settlement contract: what the AGR is paid for an order, and what it pays back.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Contract {
+    pub meter_boundary: MeterBoundary,
     pub price_mode: PriceMode,
     /// `lump_sum`: the delivered energy share (0..1) at which the price is paid.
     pub delivery_threshold: f64,
@@ -46,6 +58,7 @@ pub const DEFAULT_DELIVERY_THRESHOLD: f64 = 0.8;
 impl Default for Contract {
     fn default() -> Self {
         Self {
+            meter_boundary: MeterBoundary::HeatPump,
             price_mode: PriceMode::LumpSum,
             delivery_threshold: DEFAULT_DELIVERY_THRESHOLD,
             fee_per_mwh: 0.0,
@@ -107,11 +120,65 @@ pub fn congestion_direction(isps: &[FlexRequestIsp]) -> f64 {
         .iter()
         .filter(|i| i.disposition == Disposition::Requested)
         .collect();
-    if !requested.is_empty() && requested.iter().all(|i| i.min_power >= 0 && i.max_power > 0) {
+    if !requested.is_empty()
+        && requested
+            .iter()
+            .all(|i| i.min_power >= 0 && i.max_power > 0)
+    {
         -1.0
     } else {
         1.0
     }
+}
+
+/// Where an ISP's actual power came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActualSource {
+    /// Meter intervals (the heat pump's sub-meter) that tile the ISP.
+    Meter,
+    /// The gateway's state samples, each the mean power of the control step before it, one for
+    /// every step of the ISP (used where no meter intervals tile it).
+    Telemetry,
+}
+
+/// The length of the control step a state sample's power is the mean of (s).
+pub const SAMPLE_STEP_S: i64 = 300;
+
+/// A building's average power over `[start, start + isp_s)` (W) from its history: the meter
+/// intervals that start in it, when they tile it exactly; else its samples' powers in
+/// `(start, start + isp_s]`, when there is one for each control step; else `None`.
+pub fn isp_average_power(
+    intervals: &[super::history::StoredInterval],
+    samples: &[super::measurement::Measurement],
+    start: chrono::DateTime<chrono::Utc>,
+    isp_s: i64,
+) -> Option<(f64, ActualSource)> {
+    let end = start + chrono::Duration::seconds(isp_s);
+    let inside: Vec<_> = intervals
+        .iter()
+        .filter(|i| i.row.start >= start && i.row.start < end)
+        .collect();
+    let tiled = !inside.is_empty()
+        && inside.iter().map(|i| i.interval_s).sum::<i64>() == isp_s
+        && inside
+            .iter()
+            .all(|i| i.row.start + chrono::Duration::seconds(i.interval_s) <= end);
+    if tiled {
+        let kwh: f64 = inside.iter().map(|i| i.row.electricity_kwh).sum();
+        return Some((kwh * 3.6e6 / isp_s as f64, ActualSource::Meter));
+    }
+    let powers: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.measured_at > start && s.measured_at <= end)
+        .filter_map(|s| s.power_w)
+        .collect();
+    (!powers.is_empty() && powers.len() as i64 * SAMPLE_STEP_S >= isp_s).then(|| {
+        (
+            powers.iter().sum::<f64>() / powers.len() as f64,
+            ActualSource::Telemetry,
+        )
+    })
 }
 
 /// One ISP's inputs: B, F and A (W); `actual_w` is `None` where the history does not cover it.
@@ -233,6 +300,7 @@ mod tests {
             delivery_threshold: 0.0,
             fee_per_mwh: 7.0,
             penalty_per_mwh: 11.0,
+            ..Contract::default()
         };
         let mw = 1e6;
         for (allocation, delivered, deficiency, net) in [
@@ -253,7 +321,11 @@ mod tests {
             assert_eq!(s.isps[0].deficiency_w, deficiency * mw, "{allocation} MW");
             assert_eq!(s.net, net, "{allocation} MW");
         }
-        assert_eq!(delivered_w(1500.0, 1000.0, 800.0), 500.0, "over-delivery is capped");
+        assert_eq!(
+            delivered_w(1500.0, 1000.0, 800.0),
+            500.0,
+            "over-delivery is capped"
+        );
     }
 
     #[test]
@@ -275,7 +347,13 @@ mod tests {
         assert_eq!((full.delivered_energy_share, full.price), (1.0, 50.0));
         assert_eq!((full.deficiency_kwh, full.coverage), (0.0, 1.0));
         // Half delivered in one ISP, nothing known of the other: a quarter, under 80 %.
-        let short = settle(&[isp(1, Some(1500.0)), isp(2, None)], 900, 1.0, 50.0, &contract);
+        let short = settle(
+            &[isp(1, Some(1500.0)), isp(2, None)],
+            900,
+            1.0,
+            50.0,
+            &contract,
+        );
         assert_eq!(short.delivered_energy_share, 0.25);
         assert_eq!((short.price, short.coverage), (0.0, 0.5));
         assert!((short.deficiency_kwh - 0.125).abs() < 1e-12, "{short:?}");
@@ -287,7 +365,53 @@ mod tests {
             actual_w: Some(1200.0),
         };
         let s = settle(&[up], 900, -1.0, 10.0, &contract);
-        assert_eq!((s.isps[0].delivered_w, s.isps[0].deficiency_w), (200.0, 800.0));
+        assert_eq!(
+            (s.isps[0].delivered_w, s.isps[0].deficiency_w),
+            (200.0, 800.0)
+        );
+    }
+
+    #[test]
+    fn an_isps_power_comes_from_intervals_that_tile_it_else_from_a_sample_per_step() {
+        use super::super::history::{MeterInterval, StoredInterval};
+        use super::super::measurement::Measurement;
+        let t0: chrono::DateTime<chrono::Utc> = "2024-01-15T16:00:00Z".parse().unwrap();
+        let at = |min: i64| t0 + chrono::Duration::minutes(min);
+        let interval = |min, kwh| StoredInterval {
+            interval_s: 300,
+            row: MeterInterval {
+                start: at(min),
+                electricity_kwh: kwh,
+                indoor_c: None,
+                outdoor_c: None,
+                tank_c: None,
+                supply_c: None,
+                heat_kwh: None,
+            },
+        };
+        let sample = |min, w| Measurement {
+            id: String::new(),
+            building_id: String::new(),
+            measured_at: at(min),
+            indoor_c: 21.0,
+            tank_c: 45.0,
+            power_w: Some(w),
+            created_at: String::new(),
+        };
+        let intervals = [interval(0, 0.1), interval(5, 0.2), interval(10, 0.3)];
+        let samples = [sample(5, 1000.0), sample(10, 2000.0), sample(15, 3000.0)];
+        let (w, source) = isp_average_power(&intervals, &samples, t0, 900).unwrap();
+        assert!((w - 2400.0).abs() < 1e-9, "0.6 kWh in 15 min: {w}");
+        assert_eq!(source, ActualSource::Meter);
+        assert_eq!(
+            isp_average_power(&intervals[..2], &samples, t0, 900),
+            Some((2000.0, ActualSource::Telemetry)),
+            "intervals with a gap: the samples"
+        );
+        assert_eq!(
+            isp_average_power(&intervals[..2], &samples[..2], t0, 900),
+            None
+        );
     }
 
     #[test]
@@ -354,6 +478,7 @@ mod tests {
                 delivery_threshold: threshold,
                 fee_per_mwh: fee,
                 penalty_per_mwh: penalty,
+                ..Contract::default()
             };
             let s = settle(&inputs, 900, if up { -1.0 } else { 1.0 }, price, &contract);
             for i in &s.isps {

@@ -22,6 +22,7 @@ mod orders;
 mod participants;
 mod prognoses;
 mod references;
+pub mod settlements;
 mod signals;
 mod weather;
 

@@ -100,7 +100,7 @@ impl Services {
         };
         match self
             .db
-            .insert_order(owner, &order, &option.dispatch)
+            .insert_order(owner, &order, offer.period, &option.dispatch)
             .await?
         {
             OrderInserted::New => Ok(Ordered::New(order)),

@@ -158,9 +158,17 @@ pub trait Records: Send + Sync {
         &self,
         owner: &Owner,
         order: &FlexOrder,
+        period: chrono::NaiveDate,
         dispatch: &[crate::domain::dispatch::OptionDispatch],
     ) -> StoreResult<OrderInserted>;
     async fn order(&self, owner: &Owner, id: &str) -> StoreResult<Option<FlexOrder>>;
+    /// The orders of local days (their offers' UFTP Period) in `[from, to)`, by day and id.
+    async fn orders_of_days(
+        &self,
+        owner: &Owner,
+        from: chrono::NaiveDate,
+        to: chrono::NaiveDate,
+    ) -> StoreResult<Vec<FlexOrder>>;
     /// Stores a state sample; one of the same building and instant is replaced instead. The id
     /// kept, and whether the sample is new.
     async fn upsert_measurement(
@@ -283,6 +291,15 @@ pub trait UftpLog: Send + Sync {
     async fn participant(&self, domain: &str, role: &str) -> StoreResult<Option<Participant>>;
     async fn participants(&self) -> StoreResult<Vec<Participant>>;
     async fn delete_participant(&self, domain: &str, role: &str) -> StoreResult<bool>;
+    /// Sets a participant's settlement contract (JSON); `false` when there is no such participant.
+    async fn set_settlement_contract(
+        &self,
+        domain: &str,
+        role: &str,
+        contract: &str,
+    ) -> StoreResult<bool>;
+    /// A participant's settlement contract (JSON), if one was set.
+    async fn settlement_contract(&self, domain: &str, role: &str) -> StoreResult<Option<String>>;
     /// Logs a received message, held under `lease` while this worker processes it; `None` when
     /// the sender already sent this MessageID.
     async fn insert_inbound(&self, m: &NewUftpMessage, lease: &Lease) -> StoreResult<Option<i64>>;

@@ -408,13 +408,14 @@ impl Records for Store {
         &self,
         owner: &Owner,
         order: &FlexOrder,
+        period: chrono::NaiveDate,
         dispatch: &[crate::domain::dispatch::OptionDispatch],
     ) -> StoreResult<OrderInserted> {
         // The order and what it dispatches are written together or not at all.
         let mut tx = self.write_tx().await?;
         let rows = sqlx::query(
-            "INSERT INTO flex_orders (id, owner, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (flex_offer_id) DO NOTHING",
+            "INSERT INTO flex_orders (id, owner, flex_offer_id, option_reference, order_reference, activation_factor, body, created_at, period)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (flex_offer_id) DO NOTHING",
         )
         .bind(&order.id)
         .bind(owner.as_str())
@@ -424,6 +425,7 @@ impl Records for Store {
         .bind(order.activation_factor)
         .bind(encode(order)?)
         .bind(now())
+        .bind(period.to_string())
         .execute(&mut *tx)
         .await?
         .rows_affected();
@@ -624,5 +626,23 @@ impl Records for Store {
             id,
         )
         .await
+    }
+
+    async fn orders_of_days(
+        &self,
+        owner: &Owner,
+        from: chrono::NaiveDate,
+        to: chrono::NaiveDate,
+    ) -> StoreResult<Vec<FlexOrder>> {
+        let bodies: Vec<String> = sqlx::query_scalar(
+            "SELECT body FROM flex_orders WHERE owner = $1 AND period >= $2 AND period < $3
+             ORDER BY period, id",
+        )
+        .bind(owner.as_str())
+        .bind(from.to_string())
+        .bind(to.to_string())
+        .fetch_all(&self.pool)
+        .await?;
+        bodies.iter().map(|b| decode(b)).collect()
     }
 }

@@ -149,6 +149,41 @@ impl UftpLog for Store {
             .await
     }
 
+    async fn set_settlement_contract(
+        &self,
+        domain: &str,
+        role: &str,
+        contract: &str,
+    ) -> Result<bool, StoreError> {
+        let rows = sqlx::query(
+            "UPDATE participants SET settlement_contract = $1, updated_at = $2
+             WHERE domain = $3 AND role = $4",
+        )
+        .bind(contract)
+        .bind(now())
+        .bind(domain)
+        .bind(role)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    async fn settlement_contract(
+        &self,
+        domain: &str,
+        role: &str,
+    ) -> Result<Option<String>, StoreError> {
+        let contract: Option<Option<String>> = sqlx::query_scalar(
+            "SELECT settlement_contract FROM participants WHERE domain = $1 AND role = $2",
+        )
+        .bind(domain)
+        .bind(role)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(contract.flatten())
+    }
+
     async fn delete_participant(&self, domain: &str, role: &str) -> Result<bool, StoreError> {
         let rows = sqlx::query("DELETE FROM participants WHERE domain = $1 AND role = $2")
             .bind(domain)
