@@ -1114,3 +1114,199 @@ async fn a_message_processed_longer_than_its_lease_is_not_started_twice() {
     );
     app.stop().await;
 }
+
+/// The settle phase with the real shapeshifter-uftp DSO: it orders an evening over UFTP, the
+/// day's meter history comes in, and it sends a FlexSettlement with its own figures. Figures that
+/// agree with heatflex's settlement are Accepted; ActualPower 30 % off in one ISP is Disputed,
+/// naming that ISP and both values; a settlement that leaves the order out is Rejected as
+/// Missing Settlement Items, and an order heatflex does not know is Disputed. Every message both ways is signed, and heatflex's XSD-valid.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_dsos_flex_settlement_is_accepted_when_it_agrees_and_disputed_naming_the_isp() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("h.db");
+    let (agr_key, dso_key) = (PrivateKey::generate(), PrivateKey::generate());
+    let (clock, tomorrow) = common::winter_tomorrow();
+    let app = uftp_app_at(&db, None, &agr_key, DEFAULT_RATE_LIMIT, clock).await;
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa Settle", "congestion_point": CONGESTION_POINT, "policy": "rbc"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let building = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let mut peer = Peer::start(&app.url("/shapeshifter/api/v3/message"), &agr_key, &dso_key);
+    let r = app
+        .client
+        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
+        .json(
+            &json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint,
+                      "congestion_points": [CONGESTION_POINT]}),
+        )
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let expires_in = (clock.now() - Utc::now()).num_minutes() + 120;
+    let sent = peer.cmd(json!({
+        "cmd": "flex_request", "period": tomorrow.to_string(), "time_zone": TZ,
+        "congestion_point": CONGESTION_POINT, "expires_in_minutes": expires_in,
+        "isps": [{"disposition": "Requested", "min_power": -3000, "max_power": -500, "start": 69, "duration": 16}]
+    }));
+    let offer = peer.wait(
+        "FlexOffer",
+        json!({"FlexRequestMessageID": sent["message_id"]}),
+    );
+    let ordered = peer.cmd(json!({"cmd": "flex_order", "offer": offer, "option": 0,
+                                  "order_reference": "evening-1"}));
+    let response = peer.wait(
+        "FlexOrderResponse",
+        json!({"FlexOrderMessageID": ordered["message_id"]}),
+    );
+    assert_eq!(response["attrs"]["Result"], "Accepted", "{response}");
+    app.stop().await;
+
+    // The morning after: the server restarts on the same database, the history comes in.
+    let day_start = chrono::NaiveDate::and_hms_opt(&tomorrow, 0, 0, 0)
+        .unwrap()
+        .and_local_timezone(chrono_tz::Europe::Stockholm)
+        .unwrap()
+        .with_timezone(&Utc);
+    let after = Clock::starting_at(day_start + chrono::Duration::hours(31));
+    let app = uftp_app_at(&db, None, &agr_key, DEFAULT_RATE_LIMIT, after).await;
+    peer.cmd(json!({"cmd": "route", "agr_url": app.url("/shapeshifter/api/v3/message")}));
+    let month = tomorrow.format("%Y-%m").to_string();
+    let statement: Value = app
+        .get(&format!("/v1/settlements?month={month}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        statement["orders"].as_array().unwrap().len(),
+        1,
+        "{statement}"
+    );
+    assert_eq!(statement["orders"][0]["dso"], DSO);
+    let order_id = statement["orders"][0]["order_id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let path = format!("/v1/flex-orders/{order_id}/settlement");
+    let before: Value = app.get(&path).await.json().await.unwrap();
+    let ordered_w: std::collections::HashMap<i64, (f64, f64)> = before["isps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| {
+            (
+                i["start"].as_i64().unwrap(),
+                (
+                    i["baseline_w"].as_f64().unwrap(),
+                    i["ordered_w"].as_f64().unwrap(),
+                ),
+            )
+        })
+        .collect();
+    // Outside the order's ISPs the house ran some 1.2 kW; in them, baseline plus ordered.
+    let rows: Vec<Value> = (1..=96)
+        .map(|n: i64| {
+            let w = ordered_w.get(&n).map_or(1200.0, |(b, f)| (b + f).max(0.0));
+            json!({"time": (day_start + chrono::Duration::minutes(15 * (n - 1))).to_rfc3339(),
+                   "electricity_kwh": w * 0.25 / 1000.0})
+        })
+        .collect();
+    let r = app
+        .post(
+            &format!("/v1/buildings/{building}/history"),
+            &json!({"interval": "PT15M", "rows": rows}),
+        )
+        .await;
+    assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
+    let ours: Value = app.get(&path).await.json().await.unwrap();
+    assert_eq!(ours["totals"]["complete"], true, "{ours}");
+
+    // `listed`: the order as itself, else under a reference heatflex does not know.
+    let settlement = |isps: &Vec<Value>, listed: bool| {
+        let t = &ours["totals"];
+        let reference = if listed { "evening-1" } else { "evening-9" };
+        let orders = json!([{"order_reference": reference, "period": tomorrow.to_string(),
+                             "congestion_point": CONGESTION_POINT, "price": t["price"],
+                             "penalty": t["penalty"], "net": t["net"], "isps": isps}]);
+        json!({"cmd": "flex_settlement", "period_start": format!("{month}-01"),
+               "period_end": format!("{month}-28"), "orders": orders})
+    };
+    let isps = ours["isps"].as_array().unwrap().clone();
+    let answer = |peer: &mut Peer, sent: Value| {
+        peer.wait(
+            "FlexSettlementResponse",
+            json!({"FlexSettlementMessageID": sent["message_id"]}),
+        )
+    };
+
+    // The DSO's figures are heatflex's: Accepted.
+    let sent = peer.cmd(settlement(&isps, true));
+    assert!(sent["error"].is_null(), "{sent}");
+    let agreed = answer(&mut peer, sent);
+    assert_eq!(agreed["attrs"]["Result"], "Accepted", "{agreed}");
+    assert_eq!(agreed["statuses"][0]["OrderReference"], "evening-1");
+    assert_eq!(agreed["statuses"][0]["Disposition"], "Accepted", "{agreed}");
+
+    // ActualPower 30 % off in one ISP (the one that drew most): Disputed, naming it and both
+    // values.
+    let mut off = isps.clone();
+    let k = (0..off.len())
+        .max_by(|&a, &b| {
+            let w = |i: usize| off[i]["actual_w"].as_f64().unwrap();
+            w(a).total_cmp(&w(b))
+        })
+        .unwrap();
+    assert!(off[k]["actual_w"].as_f64().unwrap() > 1000.0, "{off:?}");
+    let actual = off[k]["actual_w"].as_f64().unwrap();
+    off[k]["actual_w"] = json!((actual * 1.3).round());
+    let sent = peer.cmd(settlement(&off, true));
+    let disputed = answer(&mut peer, sent);
+    assert_eq!(disputed["attrs"]["Result"], "Accepted", "{disputed}");
+    let status = &disputed["statuses"][0];
+    assert_eq!(status["Disposition"], "Disputed", "{disputed}");
+    let reason = status["DisputeReason"].as_str().unwrap();
+    assert!(
+        reason.contains(&format!(
+            "ISP {} ActualPower {} W, heatflex {} W",
+            off[k]["start"],
+            (actual * 1.3).round(),
+            actual
+        )),
+        "{reason}"
+    );
+
+    // The order left out (and one heatflex does not know listed): Rejected, naming the one
+    // left out; the unknown one Disputed.
+    let sent = peer.cmd(settlement(&isps, false));
+    let left_out = answer(&mut peer, sent);
+    assert_eq!(left_out["attrs"]["Result"], "Rejected", "{left_out}");
+    assert_eq!(left_out["statuses"][0]["Disposition"], "Disputed");
+    assert!(
+        left_out["statuses"][0]["DisputeReason"]
+            .as_str()
+            .unwrap()
+            .contains("heatflex has no order evening-9"),
+        "{left_out}"
+    );
+    assert!(
+        left_out["attrs"]["RejectionReason"]
+            .as_str()
+            .unwrap()
+            .contains("Missing Settlement Items: evening-1"),
+        "{left_out}"
+    );
+
+    let validated = peer.cmd(json!({"cmd": "validate"}));
+    for r in validated["results"].as_array().unwrap() {
+        assert_eq!(r["valid"], true, "{r}");
+    }
+    app.stop().await;
+}

@@ -38,7 +38,7 @@ pub enum PriceMode {
 }
 
 fn default_threshold() -> f64 {
-    domain::DEFAULT_DELIVERY_THRESHOLD
+    domain::Contract::default().delivery_threshold
 }
 
 /// A DSO's settlement contract. Fields left out take their defaults.
@@ -62,6 +62,23 @@ pub struct SettlementContract {
     #[serde(default)]
     #[schema(minimum = 0.0, maximum = 10000000.0)]
     pub penalty_per_mwh: f64,
+    /// A FlexSettlement's power agrees with heatflex's within the larger of this share of the
+    /// ISP's ordered power (default 0.05) …
+    #[serde(default = "default_tolerance_share")]
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub tolerance_share: f64,
+    /// … and this many watts (default 50).
+    #[serde(default = "default_tolerance_floor_w")]
+    #[schema(minimum = 0.0, maximum = 1000000.0)]
+    pub tolerance_floor_w: f64,
+}
+
+fn default_tolerance_share() -> f64 {
+    domain::Contract::default().tolerance_share
+}
+
+fn default_tolerance_floor_w() -> f64 {
+    domain::Contract::default().tolerance_floor_w
 }
 
 impl From<SettlementContract> for domain::Contract {
@@ -77,6 +94,8 @@ impl From<SettlementContract> for domain::Contract {
             delivery_threshold: c.delivery_threshold,
             fee_per_mwh: c.fee_per_mwh,
             penalty_per_mwh: c.penalty_per_mwh,
+            tolerance_share: c.tolerance_share,
+            tolerance_floor_w: c.tolerance_floor_w,
         }
     }
 }
@@ -94,6 +113,8 @@ impl From<domain::Contract> for SettlementContract {
             delivery_threshold: c.delivery_threshold,
             fee_per_mwh: c.fee_per_mwh,
             penalty_per_mwh: c.penalty_per_mwh,
+            tolerance_share: c.tolerance_share,
+            tolerance_floor_w: c.tolerance_floor_w,
         }
     }
 }

@@ -39,8 +39,11 @@ pub enum MeterBoundary {
     HeatPump,
 }
 
-/// A DSO's settlement contract: what the AGR is paid for an order, and what it pays back.
+/// A DSO's settlement contract: what the AGR is paid for an order, what it pays back, and how
+/// closely a DSO's statement must agree. Stored as JSON; a field a stored contract lacks takes
+/// its default.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Contract {
     pub meter_boundary: MeterBoundary,
     pub price_mode: PriceMode,
@@ -50,6 +53,11 @@ pub struct Contract {
     pub fee_per_mwh: f64,
     /// The penalty per MWh of deficiency (0: none).
     pub penalty_per_mwh: f64,
+    /// A DSO's FlexSettlement figure agrees with heatflex's within the larger of this share of
+    /// the ISP's ordered power …
+    pub tolerance_share: f64,
+    /// … and this many watts.
+    pub tolerance_floor_w: f64,
 }
 
 /// The NODES/sthlmflex threshold: an order delivered under 80 % of its energy earns nothing.
@@ -63,6 +71,8 @@ impl Default for Contract {
             delivery_threshold: DEFAULT_DELIVERY_THRESHOLD,
             fee_per_mwh: 0.0,
             penalty_per_mwh: 0.0,
+            tolerance_share: 0.05,
+            tolerance_floor_w: 50.0,
         }
     }
 }
@@ -84,6 +94,12 @@ impl Contract {
         };
         if !(0.0..=1.0).contains(&self.delivery_threshold) {
             return Err(bad("delivery_threshold", "must be in 0..1"));
+        }
+        if !(0.0..=1.0).contains(&self.tolerance_share) {
+            return Err(bad("tolerance_share", "must be in 0..1"));
+        }
+        if !(0.0..=1e6).contains(&self.tolerance_floor_w) {
+            return Err(bad("tolerance_floor_w", "must be in 0..1,000,000 W"));
         }
         for (field, v) in [
             ("fee_per_mwh", self.fee_per_mwh),
@@ -285,6 +301,103 @@ pub fn settle(
     }
 }
 
+/// What a DSO's FlexSettlement states for one ISP of an order (W).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StatedIsp {
+    pub start: i64,
+    pub baseline_w: f64,
+    pub ordered_w: f64,
+    pub actual_w: f64,
+    pub delivered_w: f64,
+    pub deficiency_w: f64,
+}
+
+/// What a DSO's FlexSettlement states for an order: its ISPs (one per ISP) and the money.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatedOrder {
+    pub isps: Vec<StatedIsp>,
+    pub price: f64,
+    pub penalty: f64,
+    pub net: f64,
+}
+
+/// The most disagreements a dispute reason lists (the rest are counted).
+const LISTED_DISPUTES: usize = 5;
+
+/// Where a DSO's figures for an order disagree with heatflex's `ours`, each naming the ISP (or
+/// the money field) and both values; empty when they agree. Powers agree within the larger of
+/// the contract's share of the ISP's ordered power and its floor; the price and the penalty
+/// within the same share of heatflex's (at least 0.01); the net must be the stated price less the
+/// stated penalty.
+pub fn disputes(ours: &Settlement, theirs: &StatedOrder, contract: &Contract) -> Vec<String> {
+    let mut found = Vec::new();
+    let mut seen = Vec::new();
+    for t in &theirs.isps {
+        let Some(o) = ours.isps.iter().find(|o| o.start == t.start) else {
+            found.push(format!("ISP {} is not one of the order's", t.start));
+            continue;
+        };
+        seen.push(t.start);
+        let tolerance =
+            (contract.tolerance_share * o.ordered_w.abs()).max(contract.tolerance_floor_w);
+        let fields = [
+            ("BaselinePower", Some(o.baseline_w), t.baseline_w),
+            ("OrderedFlexPower", Some(o.ordered_w), t.ordered_w),
+            ("ActualPower", o.actual_w, t.actual_w),
+            ("DeliveredFlexPower", Some(o.delivered_w), t.delivered_w),
+            ("PowerDeficiency", Some(o.deficiency_w), t.deficiency_w),
+        ];
+        for (name, ours_w, theirs_w) in fields {
+            match ours_w {
+                None => found.push(format!(
+                    "ISP {} {name} {theirs_w:.0} W: heatflex has no meter data for it",
+                    t.start
+                )),
+                Some(w) if (w - theirs_w).abs() > tolerance => found.push(format!(
+                    "ISP {} {name} {theirs_w:.0} W, heatflex {w:.0} W",
+                    t.start
+                )),
+                Some(_) => {}
+            }
+        }
+    }
+    for o in &ours.isps {
+        if !seen.contains(&o.start) {
+            found.push(format!("ISP {} of the order is missing", o.start));
+        }
+    }
+    for (name, ours_money, theirs_money) in [
+        ("Price", ours.price, theirs.price),
+        ("Penalty", ours.penalty, theirs.penalty),
+    ] {
+        if (ours_money - theirs_money).abs()
+            > (contract.tolerance_share * ours_money.abs()).max(0.01)
+        {
+            found.push(format!("{name} {theirs_money}, heatflex {ours_money}"));
+        }
+    }
+    if (theirs.net - (theirs.price - theirs.penalty)).abs() > 1e-4 {
+        found.push(format!(
+            "NetSettlement {} is not Price − Penalty ({})",
+            theirs.net,
+            money(theirs.price - theirs.penalty)
+        ));
+    }
+    found
+}
+
+/// The reason of a dispute: the first [`LISTED_DISPUTES`] disagreements and how many more.
+pub fn dispute_reason(disputes: &[String]) -> Option<String> {
+    if disputes.is_empty() {
+        return None;
+    }
+    let mut reason = disputes[..disputes.len().min(LISTED_DISPUTES)].join("; ");
+    if disputes.len() > LISTED_DISPUTES {
+        reason.push_str(&format!("; and {} more", disputes.len() - LISTED_DISPUTES));
+    }
+    Some(reason)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -430,6 +543,50 @@ mod tests {
             -1.0
         );
         assert_eq!(congestion_direction(&[isp(Available, -9000, 9000)]), 1.0);
+    }
+
+    #[test]
+    fn a_dsos_figures_agree_within_the_tolerance_and_a_dispute_names_the_isp_and_both_values() {
+        let contract = Contract::default();
+        let inputs: Vec<IspInput> = (69..73)
+            .map(|start| IspInput {
+                start,
+                baseline_w: 3000.0,
+                ordered_w: -2000.0,
+                actual_w: Some(1200.0),
+            })
+            .collect();
+        let ours = settle(&inputs, 900, 1.0, 40.0, &contract);
+        let stated = |actual_w: f64| StatedOrder {
+            isps: ours
+                .isps
+                .iter()
+                .map(|i| StatedIsp {
+                    start: i.start,
+                    baseline_w: i.baseline_w,
+                    ordered_w: i.ordered_w,
+                    actual_w: if i.start == 70 { actual_w } else { 1200.0 },
+                    delivered_w: i.delivered_w,
+                    deficiency_w: i.deficiency_w,
+                })
+                .collect(),
+            price: 40.0,
+            penalty: 0.0,
+            net: 40.0,
+        };
+        // 5 % of 2 kW is 100 W.
+        assert!(disputes(&ours, &stated(1290.0), &contract).is_empty());
+        let off = disputes(&ours, &stated(1200.0 * 1.3), &contract);
+        assert_eq!(off, ["ISP 70 ActualPower 1560 W, heatflex 1200 W"]);
+        let mut short = stated(1200.0);
+        short.isps.pop();
+        short.net = 39.0;
+        let reason = dispute_reason(&disputes(&ours, &short, &contract)).unwrap();
+        assert!(
+            reason.contains("ISP 72 of the order is missing"),
+            "{reason}"
+        );
+        assert!(reason.contains("NetSettlement 39"), "{reason}");
     }
 
     #[test]

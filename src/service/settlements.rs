@@ -173,6 +173,27 @@ impl Services {
         })
     }
 
+    /// The orders of a DSO (its contract applies: it asked for them) of the local days
+    /// `from..=to`, settled.
+    pub async fn dso_settlements(
+        &self,
+        owner: &Owner,
+        dso: &str,
+        (from, to): (NaiveDate, NaiveDate),
+    ) -> ServiceResult<Vec<OrderSettlement>> {
+        let Some(after) = to.succ_opt() else {
+            return Ok(Vec::new());
+        };
+        let mut settled = Vec::new();
+        for order in self.db.orders_of_days(owner, from, after).await? {
+            let s = self.settled(owner, order).await?;
+            if s.dso.as_deref() == Some(dso) {
+                settled.push(s);
+            }
+        }
+        Ok(settled)
+    }
+
     async fn settled(&self, owner: &Owner, order: FlexOrder) -> ServiceResult<OrderSettlement> {
         let offer = self
             .db

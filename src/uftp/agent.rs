@@ -258,11 +258,48 @@ async fn respond(
     record: Option<String>,
     id: ReplyId,
 ) -> Result<(), sqlx::Error> {
+    respond_with(state, peer, msg, rejection, record, id, None).await
+}
+
+/// [`respond`], with a FlexSettlementResponse's order statuses (`None`: each of the message's
+/// orders disputed with the rejection, or accepted without one).
+async fn respond_with(
+    state: &AppState,
+    peer: (&str, Role),
+    msg: &Message,
+    rejection: Option<&str>,
+    record: Option<String>,
+    id: ReplyId,
+    statuses: Option<Vec<m::OrderSettlementStatus>>,
+) -> Result<(), sqlx::Error> {
     let Some((name, reference_attr)) = msg.kind.response else {
         return Ok(());
     };
     let meta = reply_meta(state, peer.0, msg, name, id, None);
-    let element = if name == "TestMessageResponse" {
+    let element = if name == "FlexSettlementResponse" {
+        let statuses = statuses.unwrap_or_else(|| {
+            let listed: Vec<Option<String>> = match &msg.body {
+                Body::FlexSettlement(s) => {
+                    s.orders.iter().map(|o| o.order_reference.clone()).collect()
+                }
+                _ => Vec::new(),
+            };
+            // The XSD wants at least one status.
+            let listed = if listed.is_empty() {
+                vec![None]
+            } else {
+                listed
+            };
+            listed
+                .into_iter()
+                .map(|order_reference| m::OrderSettlementStatus {
+                    order_reference,
+                    dispute_reason: rejection.map(str::to_owned),
+                })
+                .collect()
+        });
+        m::flex_settlement_response(&meta, &msg.meta.message_id, rejection, &statuses)
+    } else if name == "TestMessageResponse" {
         // 3.1.0 has no Result on a TestMessageResponse: a rejection cannot be expressed.
         if rejection.is_some() {
             return Ok(());
@@ -522,6 +559,9 @@ async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Proces
     match (&msg.body, msg.kind.name) {
         (Body::FlexRequest(request), _) => on_flex_request(state, peer, msg, request).await,
         (Body::FlexOrder(order), _) => on_flex_order(state, peer, msg, order).await,
+        (Body::FlexSettlement(settlement), _) => {
+            on_flex_settlement(state, peer, msg, settlement).await
+        }
         (Body::Answer(answer), _) => {
             let reference = answer.reference.as_deref().unwrap_or_default();
             let known = state
@@ -550,9 +590,156 @@ async fn dispatch(state: &AppState, peer: (&str, Role), msg: &Message) -> Proces
             RejectionReason::InvalidMessage,
             "heatflex holds no reservation contracts",
         )),
-        // FlexSettlement, TestMessageResponse: logged, nothing to answer.
+        // TestMessageResponse and the rest: logged, nothing to answer.
         _ => Ok(None),
     }
+}
+
+/// A DSO's FlexSettlement, checked order by order and ISP by ISP against heatflex's settlement
+/// of the same orders from the history (`docs/settlement.md`): each order Accepted, or Disputed
+/// naming the ISPs and both values; Rejected ("Missing Settlement Items") when an order of the
+/// DSO in the period is not listed.
+async fn on_flex_settlement(
+    state: &AppState,
+    peer: (&str, Role),
+    msg: &Message,
+    settlement: &m::FlexSettlement,
+) -> Processed {
+    use crate::domain::settlement::{StatedIsp, StatedOrder, dispute_reason, disputes};
+    let failed = |e: ServiceError| Rejection::of(&e);
+    let internal = |e: sqlx::Error| Rejection::of(&ServiceError::from(e));
+    if settlement.period_end < settlement.period_start {
+        return Err(Rejection::new(
+            RejectionReason::InvalidMessage,
+            format!(
+                "PeriodEnd {} is before PeriodStart {}",
+                settlement.period_end, settlement.period_start
+            ),
+        ));
+    }
+    // Every account with a building on the DSO's congestion points, and its orders of the DSO in
+    // the period.
+    let points = state
+        .services
+        .db
+        .participant(peer.0, Role::Dso.as_str())
+        .await
+        .map_err(internal)?
+        .map(|p| p.congestion_points)
+        .unwrap_or_default();
+    let mut owners: Vec<Owner> = Vec::new();
+    for point in &points {
+        if let Some((owner, _)) = state
+            .services
+            .db
+            .building_on_congestion_point(point)
+            .await
+            .map_err(internal)?
+            && !owners.contains(&owner)
+        {
+            owners.push(owner);
+        }
+    }
+    let mut ours = Vec::new();
+    for owner in &owners {
+        ours.extend(
+            state
+                .services
+                .dso_settlements(
+                    owner,
+                    peer.0,
+                    (settlement.period_start, settlement.period_end),
+                )
+                .await
+                .map_err(failed)?,
+        );
+    }
+    let mut matched = vec![false; ours.len()];
+    let mut statuses = Vec::new();
+    for listed in &settlement.orders {
+        let found = ours.iter().position(|o| {
+            Some(&o.order_reference) == listed.order_reference.as_ref()
+                && o.period == listed.period
+                && o.congestion_point == listed.congestion_point
+        });
+        let reason = match found {
+            None => Some(format!(
+                "heatflex has no order {} of {} on {} from {}",
+                listed
+                    .order_reference
+                    .as_deref()
+                    .unwrap_or("(no OrderReference)"),
+                listed.period,
+                listed.congestion_point,
+                peer.0
+            )),
+            Some(k) => {
+                matched[k] = true;
+                let stated = StatedOrder {
+                    isps: listed
+                        .isps
+                        .iter()
+                        .flat_map(|i| {
+                            (i.start..i.start + i.duration).map(move |start| StatedIsp {
+                                start,
+                                baseline_w: i.baseline_power as f64,
+                                ordered_w: i.ordered_flex_power as f64,
+                                actual_w: i.actual_power as f64,
+                                delivered_w: i.delivered_flex_power as f64,
+                                deficiency_w: i.power_deficiency as f64,
+                            })
+                        })
+                        .collect(),
+                    price: listed.price,
+                    penalty: listed.penalty,
+                    net: listed.net_settlement,
+                };
+                // heatflex's figures are whole watts on the wire, as the DSO's.
+                let mut rounded = ours[k].totals.clone();
+                for i in &mut rounded.isps {
+                    i.baseline_w = i.baseline_w.round();
+                    i.ordered_w = i.ordered_w.round();
+                    i.actual_w = i.actual_w.map(f64::round);
+                    i.delivered_w = i.delivered_w.round();
+                    i.deficiency_w = i.deficiency_w.round();
+                }
+                dispute_reason(&disputes(&rounded, &stated, &ours[k].contract))
+            }
+        };
+        if let Some(r) = &reason {
+            tracing::info!(order = ?listed.order_reference, reason = %r, "FlexSettlement disputed");
+        }
+        statuses.push(m::OrderSettlementStatus {
+            order_reference: listed.order_reference.clone(),
+            dispute_reason: reason,
+        });
+    }
+    let missing: Vec<&str> = ours
+        .iter()
+        .zip(&matched)
+        .filter(|(_, m)| !**m)
+        .map(|(o, _)| o.order_reference.as_str())
+        .collect();
+    let rejection =
+        (!missing.is_empty()).then(|| format!("Missing Settlement Items: {}", missing.join(", ")));
+    if statuses.is_empty() {
+        statuses.push(m::OrderSettlementStatus {
+            order_reference: None,
+            dispute_reason: rejection.clone(),
+        });
+    }
+    respond_with(
+        state,
+        peer,
+        msg,
+        rejection.as_deref(),
+        None,
+        ReplyId::Derived,
+        Some(statuses),
+    )
+    .await
+    .map_err(internal)?;
+    Ok(None)
 }
 
 async fn on_flex_request(

@@ -96,7 +96,12 @@ pub const MESSAGE_TYPES: &[MessageType] = &[
         )),
         None,
     ),
-    t("FlexSettlement", true, None, None),
+    t(
+        "FlexSettlement",
+        true,
+        Some(("FlexSettlementResponse", "FlexSettlementMessageID")),
+        None,
+    ),
     t("TestMessage", true, Some(("TestMessageResponse", "")), None),
     t("TestMessageResponse", true, None, None),
     t(
@@ -232,6 +237,41 @@ pub struct FlexOrder {
     pub isps: Vec<PowerIsp>,
 }
 
+/// One ISP of a DSO's FlexOrderSettlement (W).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SettlementIsp {
+    pub start: i64,
+    pub duration: i64,
+    pub baseline_power: i64,
+    pub ordered_flex_power: i64,
+    pub actual_power: i64,
+    pub delivered_flex_power: i64,
+    pub power_deficiency: i64,
+}
+
+/// One order of a DSO's FlexSettlement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlexOrderSettlement {
+    pub order_reference: Option<String>,
+    pub period: NaiveDate,
+    pub congestion_point: String,
+    pub d_prognosis_message_id: Option<String>,
+    pub price: f64,
+    pub penalty: f64,
+    pub net_settlement: f64,
+    pub isps: Vec<SettlementIsp>,
+}
+
+/// A DSO's FlexSettlement: its orders of the period (ContractSettlement elements, for bilateral
+/// contracts heatflex does not hold, are not read).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlexSettlement {
+    pub period_start: NaiveDate,
+    pub period_end: NaiveDate,
+    pub currency: String,
+    pub orders: Vec<FlexOrderSettlement>,
+}
+
 /// The `Result` and reference of a response.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Answer {
@@ -244,6 +284,7 @@ pub struct Answer {
 pub enum Body {
     FlexRequest(FlexRequest),
     FlexOrder(FlexOrder),
+    FlexSettlement(FlexSettlement),
     Answer(Answer),
     /// A type heatflex checks only for its metadata.
     Other,
@@ -407,6 +448,9 @@ pub fn parse_message(text: &str) -> Result<Message, XmlError> {
             },
             isps: power_isps(&root)?,
         }),
+        // UFTP 3.0/3.1's XSD gives FlexSettlement a `Result` (it extends the response type) and
+        // needs a ContractSettlement: neither is required or read here.
+        "FlexSettlement" => Body::FlexSettlement(flex_settlement(&root)?),
         _ => match kind.answers {
             Some(attr) => {
                 let result = root.req("Result")?;
@@ -426,6 +470,111 @@ pub fn parse_message(text: &str) -> Result<Message, XmlError> {
         },
     };
     Ok(Message { kind, meta, body })
+}
+
+fn optional_decimal(node: &Node, attr: &str) -> Result<f64, XmlError> {
+    match node.opt(attr) {
+        None => Ok(0.0),
+        Some(_) => node.decimal(attr),
+    }
+}
+
+fn flex_settlement(root: &Node) -> Result<FlexSettlement, XmlError> {
+    let orders = root
+        .children("FlexOrderSettlement")
+        .iter()
+        .map(|(path, n)| {
+            let n = Node::new(*n, path);
+            let isps = n
+                .children("ISP")
+                .iter()
+                .map(|(path, i)| {
+                    let i = Node::new(*i, path);
+                    Ok(SettlementIsp {
+                        start: positive(&i, "Start", i.integer("Start")?)?,
+                        duration: positive(&i, "Duration", i.opt_integer("Duration", 1)?)?,
+                        baseline_power: i.integer("BaselinePower")?,
+                        ordered_flex_power: i.integer("OrderedFlexPower")?,
+                        actual_power: i.integer("ActualPower")?,
+                        delivered_flex_power: i.integer("DeliveredFlexPower")?,
+                        power_deficiency: i.opt_integer("PowerDeficiency", 0)?,
+                    })
+                })
+                .collect::<Result<Vec<_>, XmlError>>()?;
+            if isps.is_empty() {
+                return Err(XmlError::new(
+                    n.path(),
+                    "at least one ISP element is required",
+                ));
+            }
+            let congestion_point = n.req("CongestionPoint")?;
+            if congestion_point
+                .parse::<crate::domain::EntityAddress>()
+                .is_err()
+            {
+                return Err(XmlError::new(
+                    format!("{}@CongestionPoint", n.path()),
+                    format!("`{congestion_point}` is not an EntityAddress"),
+                ));
+            }
+            Ok(FlexOrderSettlement {
+                order_reference: n.opt("OrderReference").map(str::to_owned),
+                period: n.date("Period")?,
+                congestion_point: congestion_point.to_owned(),
+                d_prognosis_message_id: n.opt_uuid("D-PrognosisMessageID")?.map(str::to_owned),
+                price: n.decimal("Price")?,
+                penalty: optional_decimal(&n, "Penalty")?,
+                net_settlement: n.decimal("NetSettlement")?,
+                isps,
+            })
+        })
+        .collect::<Result<Vec<_>, XmlError>>()?;
+    Ok(FlexSettlement {
+        period_start: root.date("PeriodStart")?,
+        period_end: root.date("PeriodEnd")?,
+        currency: root.req("Currency")?.to_owned(),
+        orders,
+    })
+}
+
+/// How heatflex finds one order of a DSO's settlement: Accepted, or Disputed with the reason.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrderSettlementStatus {
+    pub order_reference: Option<String>,
+    pub dispute_reason: Option<String>,
+}
+
+/// FlexSettlementResponse: Accepted or Rejected (a reason), and a status per order (the XSD
+/// wants at least one).
+pub fn flex_settlement_response(
+    meta: &Meta,
+    reference: &str,
+    rejection: Option<&str>,
+    statuses: &[OrderSettlementStatus],
+) -> Element {
+    let mut e = response(
+        "FlexSettlementResponse",
+        "FlexSettlementMessageID",
+        meta,
+        reference,
+        rejection,
+    );
+    for status in statuses {
+        e = e.child(
+            Element::new("FlexOrderSettlementStatus")
+                .opt_attr("OrderReference", status.order_reference.as_deref())
+                .attr(
+                    "Disposition",
+                    if status.dispute_reason.is_some() {
+                        "Disputed"
+                    } else {
+                        "Accepted"
+                    },
+                )
+                .opt_attr("DisputeReason", status.dispute_reason.as_deref()),
+        );
+    }
+    e
 }
 
 /// A new message's metadata: our domain, now, a fresh MessageID.

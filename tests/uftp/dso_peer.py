@@ -20,6 +20,7 @@ import threading
 import time
 from base64 import b64decode
 from datetime import UTC, datetime, timedelta
+from decimal import Decimal
 
 import shapeshifter_uftp.transport as transport
 from lxml import etree
@@ -29,12 +30,18 @@ from shapeshifter_uftp.exceptions import TransportException
 from shapeshifter_uftp.uftp import (
     AcceptedRejected,
     AvailableRequested,
+    ContractSettlement,
+    ContractSettlementISP,
+    ContractSettlementPeriod,
     DPrognosisResponse,
     FlexOfferResponse,
     FlexOrder,
     FlexOrderISP,
+    FlexOrderSettlement,
+    FlexOrderSettlementISP,
     FlexRequest,
     FlexRequestISP,
+    FlexSettlement,
     TestMessage,
 )
 from xsdata.models.datatype import XmlDate
@@ -53,6 +60,7 @@ def describe(raw: bytes) -> dict:
         {"attrs": dict(o.attrib), "isps": [dict(i.attrib) for i in o.findall("ISP")]}
         for o in root.findall("OfferOption")
     ]
+    out["statuses"] = [dict(s.attrib) for s in root.findall("FlexOrderSettlementStatus")]
     return out
 
 
@@ -247,6 +255,52 @@ def main() -> int:
                 )
                 client.send_flex_order(order)
                 reply = {"message_id": order.message_id}
+            elif name == "flex_settlement":
+                # The DSO's own figures per order and ISP. The package (as the 3.1.0 XSD) wants
+                # a ContractSettlement too, though no bilateral contract exists: one of zeros.
+                period = XmlDate.from_string(cmd["period_start"])
+                settlement = FlexSettlement(
+                    period_start=period,
+                    period_end=XmlDate.from_string(cmd["period_end"]),
+                    currency=cmd.get("currency", "SEK"),
+                    flex_order_settlements=[
+                        FlexOrderSettlement(
+                            order_reference=o["order_reference"],
+                            period=XmlDate.from_string(o["period"]),
+                            congestion_point=o["congestion_point"],
+                            d_prognosis_message_id=o.get("d_prognosis_message_id"),
+                            price=Decimal(str(o["price"])).quantize(Decimal("0.0001")),
+                            penalty=Decimal(str(o["penalty"])).quantize(Decimal("0.0001")),
+                            net_settlement=Decimal(str(o["net"])).quantize(Decimal("0.0001")),
+                            isps=[
+                                FlexOrderSettlementISP(
+                                    start=i["start"],
+                                    duration=1,
+                                    baseline_power=int(i["baseline_w"]),
+                                    ordered_flex_power=int(i["ordered_w"]),
+                                    actual_power=int(i["actual_w"]),
+                                    delivered_flex_power=int(i["delivered_w"]),
+                                    power_deficiency=int(i["deficiency_w"]),
+                                )
+                                for i in o["isps"]
+                            ],
+                        )
+                        for o in cmd["orders"]
+                    ],
+                    contract_settlements=[
+                        ContractSettlement(
+                            contract_id="none",
+                            periods=[
+                                ContractSettlementPeriod(
+                                    period=period,
+                                    isps=[ContractSettlementISP(start=1, reserved_power=0)],
+                                )
+                            ],
+                        )
+                    ],
+                )
+                client.send_flex_settlement(settlement)
+                reply = {"message_id": settlement.message_id}
             elif name == "test_message":
                 message = TestMessage()
                 client.send_test_message(message)
