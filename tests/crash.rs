@@ -370,15 +370,32 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
     .execute(&pool)
     .await
     .unwrap();
+    // Only the messages logged before this restart: the FlexOffers sent again draw fresh
+    // FlexOfferResponses from the DSO, which may be arriving at any moment.
+    let last_seq: i64 = sqlx::query_scalar("SELECT MAX(seq) FROM uftp_messages")
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    let unprocessed_before = |pool: sqlx::AnyPool| async move {
+        let n: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM uftp_messages WHERE direction = 'in' AND status = 'received'
+                 AND seq <= $1",
+        )
+        .bind(last_seq)
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+        n
+    };
     let third = ServerProcess::launch(&db, port, &identity).await;
     for _ in 0..1200 {
-        if log_count(&pool, "in", "received").await == 0 {
+        if unprocessed_before(pool.clone()).await == 0 {
             break;
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     assert_eq!(
-        log_count(&pool, "in", "received").await,
+        unprocessed_before(pool.clone()).await,
         0,
         "processed again"
     );
