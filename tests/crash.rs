@@ -394,11 +394,7 @@ async fn uftp_messages_survive_a_kill_and_each_pending_reply_is_delivered_under_
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    assert_eq!(
-        unprocessed_before(pool.clone()).await,
-        0,
-        "processed again"
-    );
+    assert_eq!(unprocessed_before(pool.clone()).await, 0, "processed again");
     let out: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM uftp_messages WHERE direction = 'out'")
         .fetch_one(&pool)
         .await
