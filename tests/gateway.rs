@@ -6,22 +6,10 @@
 mod common;
 
 use chrono::{DateTime, Duration, Utc};
-use common::{TestApp, client_with_token, heatflex, shipped_policies, spawn_app_with};
+use common::{TestApp, app_at, client_with_token, heatflex, shipped_policies, spawn_app_with};
 use heatflex::config::Settings;
-use heatflex::domain::Clock;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
-
-async fn app_at(dir: &tempfile::TempDir, now: Option<&str>) -> TestApp {
-    let mut settings = Settings {
-        policies: Some(shipped_policies()),
-        ..Settings::new(dir.path().join("heatflex.db"))
-    };
-    if let Some(now) = now {
-        settings.service.clock = Clock::starting_at(now.parse().unwrap());
-    }
-    spawn_app_with(settings).await
-}
 
 async fn building(app: &TestApp, extra: Value) -> String {
     let mut body = json!({"name": "Villa Ek", "congestion_point": common::CP});
@@ -207,6 +195,16 @@ async fn a_gateway_token_reaches_its_own_building_and_nothing_else() {
             .await
             .unwrap(),
         gateway.get(url("/v1/flex-orders/x")).send().await.unwrap(),
+        gateway
+            .get(url("/v1/flex-orders/x/settlement"))
+            .send()
+            .await
+            .unwrap(),
+        gateway
+            .get(url("/v1/settlements?month=2024-01"))
+            .send()
+            .await
+            .unwrap(),
     ] {
         assert_eq!(r.status(), StatusCode::FORBIDDEN, "{}", r.url());
     }

@@ -5,22 +5,9 @@
 
 mod common;
 
-use common::{TestApp, shipped_policies, spawn_app_with};
-use heatflex::config::Settings;
-use heatflex::domain::Clock;
+use common::app_at;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
-
-async fn app_at(dir: &tempfile::TempDir, now: Option<&str>) -> TestApp {
-    let mut settings = Settings {
-        policies: Some(shipped_policies()),
-        ..Settings::new(dir.path().join("heatflex.db"))
-    };
-    if let Some(now) = now {
-        settings.service.clock = Clock::starting_at(now.parse().unwrap());
-    }
-    spawn_app_with(settings).await
-}
 
 async fn problem_field(r: reqwest::Response, status: StatusCode) -> Value {
     assert_eq!(r.status(), status);

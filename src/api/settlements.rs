@@ -189,7 +189,7 @@ pub struct OrderSettlement {
 impl From<service::OrderSettlement> for OrderSettlement {
     fn from(s: service::OrderSettlement) -> Self {
         let t = &s.totals;
-        let kwh = |v: f64| (v * 10_000.0).round() / 10_000.0;
+        let kwh = domain::four_decimals;
         Self {
             totals: SettlementTotals {
                 ordered_kwh: kwh(t.ordered_kwh),
@@ -205,17 +205,20 @@ impl From<service::OrderSettlement> for OrderSettlement {
             isps: s
                 .isps
                 .iter()
-                .map(|i| SettlementIsp {
-                    start: i.settled.start,
-                    baseline_w: i.settled.baseline_w.round(),
-                    ordered_w: i.settled.ordered_w.round(),
-                    actual_w: i.settled.actual_w.map(f64::round),
-                    delivered_w: i.settled.delivered_w.round(),
-                    deficiency_w: i.settled.deficiency_w.round(),
-                    source: i.source.map(|s| match s {
-                        domain::ActualSource::Meter => ActualSource::Meter,
-                        domain::ActualSource::Telemetry => ActualSource::Telemetry,
-                    }),
+                .map(|i| {
+                    let w = i.settled.in_whole_watts();
+                    SettlementIsp {
+                        start: w.start,
+                        baseline_w: w.baseline_w,
+                        ordered_w: w.ordered_w,
+                        actual_w: w.actual_w,
+                        delivered_w: w.delivered_w,
+                        deficiency_w: w.deficiency_w,
+                        source: i.source.map(|s| match s {
+                            domain::ActualSource::Meter => ActualSource::Meter,
+                            domain::ActualSource::Telemetry => ActualSource::Telemetry,
+                        }),
+                    }
                 })
                 .collect(),
             order_id: s.order_id,
@@ -343,7 +346,7 @@ impl From<service::Statement> for Statement {
             t.net += o.totals.net;
         }
         for t in &mut totals {
-            let money = |v: f64| (v * 10_000.0).round() / 10_000.0;
+            let money = domain::four_decimals;
             (t.price, t.penalty, t.net) = (money(t.price), money(t.penalty), money(t.net));
         }
         Self {

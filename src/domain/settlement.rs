@@ -236,8 +236,25 @@ pub struct Settlement {
     pub coverage: f64,
 }
 
-fn money(v: f64) -> f64 {
+/// A value to 4 decimals: UFTP's CurrencyAmount, and the energies and shares heatflex reports.
+pub fn four_decimals(v: f64) -> f64 {
     (v * 10_000.0).round() / 10_000.0
+}
+
+use four_decimals as money;
+
+impl SettledIsp {
+    /// The ISP in whole watts, as UFTP carries powers and heatflex reports them.
+    pub fn in_whole_watts(self) -> Self {
+        Self {
+            baseline_w: self.baseline_w.round(),
+            ordered_w: self.ordered_w.round(),
+            actual_w: self.actual_w.map(f64::round),
+            delivered_w: self.delivered_w.round(),
+            deficiency_w: self.deficiency_w.round(),
+            ..self
+        }
+    }
 }
 
 /// Settles an order's ISPs (each `isp_s` long) in congesting direction `c` under `contract`;

@@ -697,11 +697,7 @@ async fn on_flex_settlement(
                 // heatflex's figures are whole watts on the wire, as the DSO's.
                 let mut rounded = ours[k].totals.clone();
                 for i in &mut rounded.isps {
-                    i.baseline_w = i.baseline_w.round();
-                    i.ordered_w = i.ordered_w.round();
-                    i.actual_w = i.actual_w.map(f64::round);
-                    i.delivered_w = i.delivered_w.round();
-                    i.deficiency_w = i.deficiency_w.round();
+                    *i = i.in_whole_watts();
                 }
                 dispute_reason(&disputes(&rounded, &stated, &ours[k].contract))
             }

@@ -114,6 +114,19 @@ pub fn test_clock() -> heatflex::domain::Clock {
     heatflex::domain::Clock::starting_at(TEST_NOW.parse().unwrap())
 }
 
+/// A server on `dir`'s `heatflex.db` with the shipped policies, its clock at `now` (`None`: the
+/// tests' clock); a second call on the same folder carries on with the same database.
+pub async fn app_at(dir: &tempfile::TempDir, now: Option<&str>) -> TestApp {
+    let mut settings = Settings {
+        policies: Some(shipped_policies()),
+        ..Settings::new(dir.path().join("heatflex.db"))
+    };
+    if let Some(now) = now {
+        settings.service.clock = heatflex::domain::Clock::starting_at(now.parse().unwrap());
+    }
+    spawn_app_with(settings).await
+}
+
 /// A server with the given settings (bound to 127.0.0.1:0 whatever `settings.bind` says; on
 /// the test backend's database for the SQLite file `settings.database` names, with the admin
 /// token next to that file; on [`test_clock`] unless the settings set a clock).
