@@ -1,13 +1,13 @@
-//! Background workers of a running server: the season-evaluation worker, the UFTP outbox and the
-//! take-over of UFTP messages a stopped process received but did not finish. All take their work
-//! from the store under a lease, so several processes on one database share it and a dead one's
-//! work is taken over.
+//! Background workers of a running server: the season-evaluation worker, the UFTP outbox, the
+//! Metering scan and the take-over of UFTP messages a stopped process received but did not
+//! finish. All take their work from the store under a lease (Metering: under a unique revision),
+//! so several processes on one database share it and a dead one's work is taken over.
 
 use std::time::Duration;
 
 use crate::domain::jobs::Lease;
 use crate::service::Services;
-use crate::uftp::{UftpState, agent};
+use crate::uftp::{UftpState, agent, metering};
 
 /// Running workers; stopped when the server stops.
 pub struct Workers {
@@ -24,6 +24,7 @@ pub fn start(services: Services, uftp: UftpState) -> Workers {
         // Received messages of a stopped process (this one before a restart, or another
         // replica) are taken over once their lease expires; the outbox is claimed per peer.
         tasks.push(tokio::spawn(agent::run_inbound_takeover(uftp.clone())));
+        tasks.push(tokio::spawn(metering::run_metering(uftp.clone())));
         tasks.push(tokio::spawn(agent::run_outbox(uftp)));
     }
     Workers { tasks }

@@ -270,6 +270,42 @@ async fn an_order_is_settled_from_the_meter_history_against_its_frozen_baseline(
         .status(),
         StatusCode::NOT_FOUND
     );
+    assert_eq!(
+        problem_field(
+            app.put(&contract_path, &json!({"metering_isp_minutes": 20}))
+                .await,
+            StatusCode::UNPROCESSABLE_ENTITY
+        )
+        .await,
+        "metering_isp_minutes"
+    );
+    // A metering point id is a GSRN (18 digits, the GS1 check digit last), one building's.
+    for bad in ["735999100123456780", "73599910012345678"] {
+        assert_eq!(
+            problem_field(
+                app.patch(&format!("/v1/buildings/{id}"), &json!({"ean": bad}))
+                    .await,
+                StatusCode::UNPROCESSABLE_ENTITY
+            )
+            .await,
+            "ean",
+            "{bad}"
+        );
+    }
+    let r = app
+        .patch(
+            &format!("/v1/buildings/{id}"),
+            &json!({"ean": "735999100123456787"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Next door", "congestion_point": common::CP, "ean": "735999100123456787"}),
+        )
+        .await;
+    assert_eq!(problem_field(r, StatusCode::CONFLICT).await, "ean");
     let (ok, _, stderr) = common::heatflex(&app, &["accounts", "create", "north"]);
     assert!(ok, "{stderr}");
     let other = common::client_with_token(&common::token(&app, "north", "admin"));

@@ -34,6 +34,7 @@ async fn store_with_building(dir: &tempfile::TempDir) -> (Store, String) {
         policy: None,
         comfort_min_c: 20.0,
         comfort_max_c: 22.0,
+        ean: None,
         created_at: "2026-12-16T00:00:00.000Z".into(),
     };
     assert_eq!(

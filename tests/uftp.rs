@@ -1310,3 +1310,164 @@ async fn a_dsos_flex_settlement_is_accepted_when_it_agrees_and_disputed_naming_t
     }
     app.stop().await;
 }
+
+/// A DSO whose contract asks for Metering gets one message per connection and day once the day
+/// is metered, and a new revision after a correction; a day the history does not cover is not
+/// sent. Its MeteringResponse is recorded; every message is XSD-valid (with 18-digit EANs).
+#[tokio::test(flavor = "multi_thread")]
+async fn metering_goes_out_per_connection_and_day_and_again_as_a_new_revision_after_a_correction() {
+    const GSRN: &str = "735999100123456787";
+    let dir = tempfile::tempdir().unwrap();
+    let (agr_key, dso_key) = (PrivateKey::generate(), PrivateKey::generate());
+    let (clock, tomorrow) = common::winter_tomorrow();
+    let app = uftp_app_at(
+        &dir.path().join("h.db"),
+        None,
+        &agr_key,
+        DEFAULT_RATE_LIMIT,
+        clock,
+    )
+    .await;
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa Meter", "congestion_point": CONGESTION_POINT, "ean": GSRN}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let building: Value = r.json().await.unwrap();
+    assert_eq!(building["ean"], GSRN);
+    let id = building["id"].as_str().unwrap().to_owned();
+    let mut peer = Peer::start(&app.url("/shapeshifter/api/v3/message"), &agr_key, &dso_key);
+    let r = app
+        .client
+        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
+        .json(
+            &json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint,
+                      "congestion_points": [CONGESTION_POINT]}),
+        )
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+
+    // Yesterday metered in full, the day before with one quarter-hour missing.
+    let yesterday = tomorrow - chrono::Duration::days(2);
+    let before = yesterday - chrono::Duration::days(1);
+    let midnight = |d: chrono::NaiveDate| {
+        d.and_hms_opt(0, 0, 0)
+            .unwrap()
+            .and_local_timezone(chrono_tz::Europe::Stockholm)
+            .unwrap()
+            .with_timezone(&Utc)
+    };
+    let kwh = |n: i64| 0.25 * (1.0 + (n % 8) as f64 * 0.25);
+    let rows: Vec<Value> = (0..96)
+        .map(|n| (midnight(before), n))
+        .filter(|(_, n)| *n != 40)
+        .chain((0..96).map(|n| (midnight(yesterday), n)))
+        .map(|(start, n)| {
+            json!({"time": (start + chrono::Duration::minutes(15 * n)).to_rfc3339(),
+                   "electricity_kwh": kwh(n)})
+        })
+        .collect();
+    let r = app
+        .post(
+            &format!("/v1/buildings/{id}/history"),
+            &json!({"interval": "PT15M", "rows": rows}),
+        )
+        .await;
+    assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
+
+    // The contract asks for Metering from now on: the metered day goes out.
+    let r = app
+        .client
+        .put(app.url(&format!("/v1/participants/DSO/{DSO}/settlement-contract")))
+        .json(&json!({"metering_messages": true}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
+    let ean = format!("E{GSRN}");
+    let first = peer.wait(
+        "Metering",
+        json!({"Period": yesterday.to_string(), "Revision": "1", "EAN": ean}),
+    );
+    assert_eq!(first["attrs"]["ISP-Duration"], "PT15M");
+    assert_eq!(first["attrs"]["TimeZone"], TZ);
+    let profile = |m: &Value, kind: &str| -> Vec<String> {
+        let p = m["profiles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["attrs"]["ProfileType"] == kind)
+            .unwrap_or_else(|| panic!("no {kind} profile: {m}"));
+        p["isps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| i["Value"].as_str().unwrap().to_owned())
+            .collect()
+    };
+    let power = profile(&first, "Power");
+    assert_eq!(power.len(), 96);
+    assert_eq!(power[0], "1.000", "kWh per quarter-hour × 4 = kW");
+    assert_eq!(power[3], "1.750");
+    assert_eq!(profile(&first, "ImportEnergy")[3], "0.4375");
+
+    // A meter correction of one quarter-hour: revision 2 carries it.
+    let corrected = json!({"interval": "PT15M", "rows": [
+        {"time": (midnight(yesterday) + chrono::Duration::minutes(15 * 3)).to_rfc3339(),
+         "electricity_kwh": 0.5}]});
+    let r = app
+        .post(&format!("/v1/buildings/{id}/history"), &corrected)
+        .await;
+    assert_eq!(r.status(), 200);
+    let second = peer.wait(
+        "Metering",
+        json!({"Period": yesterday.to_string(), "Revision": "2", "EAN": ean}),
+    );
+    assert_eq!(profile(&second, "Power")[3], "2.000");
+    assert_eq!(profile(&second, "Power")[4], power[4]);
+    assert_ne!(second["attrs"]["MessageID"], first["attrs"]["MessageID"]);
+
+    // Both revisions are on record with the DSO's answers; the day not covered was never sent.
+    let month = yesterday.format("%Y-%m").to_string();
+    let mut sent = Value::Null;
+    for _ in 0..100 {
+        sent = app
+            .get(&format!("/v1/buildings/{id}/metering?month={month}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        if sent
+            .as_array()
+            .is_some_and(|s| s.len() == 2 && s.iter().all(|r| r["result"] == "Accepted"))
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    let sent = sent.as_array().unwrap();
+    assert_eq!(sent.len(), 2, "{sent:?}");
+    for (r, revision) in sent.iter().zip([1, 2]) {
+        assert_eq!(r["period"], yesterday.to_string());
+        assert_eq!(r["revision"], revision);
+        assert_eq!(r["result"], "Accepted", "{r}");
+    }
+    let received = peer.cmd(json!({"cmd": "received"}));
+    let meterings: Vec<&Value> = received["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["type"] == "Metering")
+        .collect();
+    assert_eq!(meterings.len(), 2, "{meterings:?}");
+
+    let validated = peer.cmd(json!({"cmd": "validate"}));
+    for r in validated["results"].as_array().unwrap() {
+        assert_eq!(r["valid"], true, "{r}");
+    }
+    app.stop().await;
+}

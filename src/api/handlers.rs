@@ -86,6 +86,7 @@ pub async fn create_building(
                     weather_location: body.weather_location,
                     comfort_min_c: body.comfort_min_c,
                     comfort_max_c: body.comfort_max_c,
+                    ean: body.ean,
                 },
             },
         )
@@ -114,6 +115,7 @@ pub async fn change_building(
         weather_location: body.weather_location,
         comfort_min_c: body.comfort_min_c,
         comfort_max_c: body.comfort_max_c,
+        ean: body.ean,
     };
     Ok(Json(
         state

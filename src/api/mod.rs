@@ -86,6 +86,7 @@ where
         .routes(routes!(gateway::get_delivery))
         .routes(routes!(settlements::get_settlement))
         .routes(routes!(settlements::get_statement))
+        .routes(routes!(settlements::get_metering))
         .routes(routes!(
             settlements::put_contract,
             settlements::get_contract

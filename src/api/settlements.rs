@@ -71,6 +71,19 @@ pub struct SettlementContract {
     #[serde(default = "default_tolerance_floor_w")]
     #[schema(minimum = 0.0, maximum = 1000000.0)]
     pub tolerance_floor_w: f64,
+    /// The DSO's programme asks for a UFTP Metering message per connection (a building with an
+    /// `ean` on one of the DSO's congestion points) and day, sent once the day is metered and
+    /// again as a new revision after a correction (default false).
+    #[serde(default)]
+    pub metering_messages: bool,
+    /// The ISP length of the Metering messages in minutes: 15, 30 or 60 (default 15).
+    #[serde(default = "default_metering_isp_minutes")]
+    #[schema(minimum = 15, maximum = 60)]
+    pub metering_isp_minutes: u32,
+}
+
+fn default_metering_isp_minutes() -> u32 {
+    domain::Contract::default().metering_isp_minutes
 }
 
 fn default_tolerance_share() -> f64 {
@@ -96,6 +109,8 @@ impl From<SettlementContract> for domain::Contract {
             penalty_per_mwh: c.penalty_per_mwh,
             tolerance_share: c.tolerance_share,
             tolerance_floor_w: c.tolerance_floor_w,
+            metering_messages: c.metering_messages,
+            metering_isp_minutes: c.metering_isp_minutes,
         }
     }
 }
@@ -115,6 +130,8 @@ impl From<domain::Contract> for SettlementContract {
             penalty_per_mwh: c.penalty_per_mwh,
             tolerance_share: c.tolerance_share,
             tolerance_floor_w: c.tolerance_floor_w,
+            metering_messages: c.metering_messages,
+            metering_isp_minutes: c.metering_isp_minutes,
         }
     }
 }
@@ -469,5 +486,67 @@ pub async fn get_contract(
             .settlement_contract(&domain, &role)
             .await?
             .into(),
+    ))
+}
+
+#[derive(Debug, Clone, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct MonthQuery {
+    /// The month, `YYYY-MM`, of the local days.
+    #[param(pattern = r"^[0-9]{4}-(0[1-9]|1[0-2])$")]
+    pub month: String,
+}
+
+/// One revision of a UFTP Metering message heatflex sent for a building's day.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct MeteringRevision {
+    pub dso: String,
+    /// The metering point's id (the message's `EAN` is `E` and these digits).
+    pub ean: String,
+    /// The local day (UFTP Period).
+    #[schema(value_type = String, format = Date)]
+    pub period: String,
+    pub revision: i64,
+    pub message_id: String,
+    /// When it was queued, on the service's clock.
+    pub queued_at: String,
+    /// The DSO's MeteringResponse (`Accepted` or `Rejected`); none until it answered.
+    pub result: Option<String>,
+    pub rejection_reason: Option<String>,
+}
+
+/// The Metering messages sent for a building's days of a month, every revision (a new one
+/// after each correction of a day's meter data), with the DSOs' answers.
+#[utoipa::path(get, path = "/v1/buildings/{id}/metering", tag = "settlement",
+    params(("id" = String, Path), MonthQuery),
+    responses((status = 200, body = Vec<MeteringRevision>),
+              (status = 404, body = Problem, content_type = "application/problem+json"),
+              (status = 422, body = Problem, content_type = "application/problem+json")))]
+#[tracing::instrument(skip_all, fields(building = %id))]
+pub async fn get_metering(
+    State(state): State<AppState>,
+    Caller(owner): Caller,
+    Path(id): Path<String>,
+    ValidQuery(query): ValidQuery<MonthQuery>,
+) -> Result<Json<Vec<MeteringRevision>>> {
+    let (from, next) = service::month_days(&query.month)?;
+    let last = next.pred_opt().unwrap_or(next);
+    let sent = state
+        .services
+        .meterings_sent(&owner, &id, (from, last))
+        .await?;
+    Ok(Json(
+        sent.into_iter()
+            .map(|s| MeteringRevision {
+                dso: s.dso_domain,
+                ean: s.ean,
+                period: s.period,
+                revision: s.revision,
+                message_id: s.message_id,
+                queued_at: s.created_at,
+                result: s.result,
+                rejection_reason: s.rejection_reason,
+            })
+            .collect(),
     ))
 }

@@ -170,10 +170,15 @@ pub struct NewBuilding {
     #[serde(default)]
     #[schema(minimum = 15, maximum = 26)]
     pub comfort_max_c: Option<f64>,
+    /// Its metering point's id, for UFTP Metering: 18 digits (a GSRN) ending in the GS1 check
+    /// digit, unique within the account.
+    #[serde(default)]
+    #[schema(pattern = "^[0-9]{18}$")]
+    pub ean: Option<String>,
 }
 
-/// A change of a building's policy, comfort band or weather location (fields left out keep their
-/// value).
+/// A change of a building's policy, comfort band, weather location or metering point id (fields
+/// left out keep their value).
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BuildingSettings {
@@ -188,6 +193,11 @@ pub struct BuildingSettings {
     #[serde(default)]
     #[schema(minimum = 15, maximum = 26)]
     pub comfort_max_c: Option<f64>,
+    /// Its metering point's id, for UFTP Metering: 18 digits (a GSRN) ending in the GS1 check
+    /// digit, unique within the account.
+    #[serde(default)]
+    #[schema(pattern = "^[0-9]{18}$")]
+    pub ean: Option<String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -208,6 +218,8 @@ pub struct Building {
     /// The comfort band the delivery guard keeps (°C).
     pub comfort_min_c: f64,
     pub comfort_max_c: f64,
+    /// Its metering point's id (a GSRN), if set.
+    pub ean: Option<String>,
     pub created_at: String,
 }
 
@@ -530,7 +542,7 @@ pub(super) use same_fields;
 
 same_fields!(domain::Building => Building {
     id, name, congestion_point, time_zone, bidding_zone, weather_location, parameters, overrides, policy,
-    comfort_min_c, comfort_max_c, created_at
+    comfort_min_c, comfort_max_c, ean, created_at
 });
 same_fields!(domain::Isp => Isp { start, duration, power });
 same_fields!(Isp => domain::Isp { start, duration, power });

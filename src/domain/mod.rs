@@ -11,6 +11,7 @@ pub mod history;
 pub mod jobs;
 pub mod keys;
 pub mod measurement;
+pub mod metering;
 pub mod owner;
 pub mod participant;
 pub mod records;

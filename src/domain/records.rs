@@ -58,6 +58,9 @@ pub struct Building {
     pub comfort_min_c: f64,
     #[serde(default = "comfort_max")]
     pub comfort_max_c: f64,
+    /// Its metering point's id (an 18-digit GSRN, [`super::metering::Gsrn`]), for UFTP Metering.
+    #[serde(default)]
+    pub ean: Option<String>,
     pub created_at: String,
 }
 

@@ -58,6 +58,11 @@ pub struct Contract {
     pub tolerance_share: f64,
     /// … and this many watts.
     pub tolerance_floor_w: f64,
+    /// The DSO's programme asks for a UFTP Metering message per connection (a building with an
+    /// `ean` on one of its congestion points) and day, before settlement.
+    pub metering_messages: bool,
+    /// The ISP length of those messages (min): UFTP's is market-wide, PT15M in the Nordics.
+    pub metering_isp_minutes: u32,
 }
 
 /// The NODES/sthlmflex threshold: an order delivered under 80 % of its energy earns nothing.
@@ -73,6 +78,8 @@ impl Default for Contract {
             penalty_per_mwh: 0.0,
             tolerance_share: 0.05,
             tolerance_floor_w: 50.0,
+            metering_messages: false,
+            metering_isp_minutes: 15,
         }
     }
 }
@@ -97,6 +104,12 @@ impl Contract {
         }
         if !(0.0..=1.0).contains(&self.tolerance_share) {
             return Err(bad("tolerance_share", "must be in 0..1"));
+        }
+        if !matches!(self.metering_isp_minutes, 15 | 30 | 60) {
+            return Err(bad(
+                "metering_isp_minutes",
+                "must be 15, 30 or 60 (the ISP lengths heatflex simulates)",
+            ));
         }
         if !(0.0..=1e6).contains(&self.tolerance_floor_w) {
             return Err(bad("tolerance_floor_w", "must be in 0..1,000,000 W"));

@@ -36,6 +36,8 @@ pub struct BuildingSettings {
     pub weather_location: Option<String>,
     pub comfort_min_c: Option<f64>,
     pub comfort_max_c: Option<f64>,
+    /// Its metering point's id (checked as a [`crate::domain::metering::Gsrn`]).
+    pub ean: Option<String>,
 }
 
 /// The delivery guard of a building's options: its comfort band.
@@ -112,11 +114,13 @@ impl Services {
             policy: None,
             comfort_min_c: DEFAULT_COMFORT_BAND_C.0,
             comfort_max_c: DEFAULT_COMFORT_BAND_C.1,
+            ean: None,
             created_at: now_text(),
         };
         self.apply_settings(&mut building, &body.settings)?;
         self.apply_weather_location(owner, &mut building, &body.settings)
             .await?;
+        self.apply_ean(owner, &mut building, &body.settings).await?;
         match self.db.insert_building(owner, &building, claim).await? {
             BuildingInsert::Inserted => Ok(building),
             BuildingInsert::AnotherAccounts => Err(ServiceError::conflict(
@@ -149,10 +153,37 @@ impl Services {
         self.apply_settings(&mut building, &settings)?;
         self.apply_weather_location(owner, &mut building, &settings)
             .await?;
+        self.apply_ean(owner, &mut building, &settings).await?;
         if !self.db.update_building_settings(owner, &building).await? {
             return Err(ServiceError::not_found("building", id, None));
         }
         Ok(building)
+    }
+
+    /// A metering point id is a GSRN, and one building's within the account (the store's unique
+    /// index backs this check against a concurrent registration).
+    async fn apply_ean(
+        &self,
+        owner: &Owner,
+        b: &mut Building,
+        s: &BuildingSettings,
+    ) -> ServiceResult<()> {
+        let Some(ean) = &s.ean else {
+            return Ok(());
+        };
+        let ean: crate::domain::metering::Gsrn = ean
+            .parse()
+            .map_err(|e: String| ServiceError::invalid("ean", e))?;
+        if let Some(other) = self.db.building_by_ean(owner, ean.as_str()).await?
+            && other != b.id
+        {
+            return Err(ServiceError::conflict(
+                Some("ean"),
+                format!("metering point {ean} is building {other}'s"),
+            ));
+        }
+        b.ean = Some(ean.to_string());
+        Ok(())
     }
 
     async fn apply_weather_location(

@@ -65,13 +65,16 @@ impl Services {
             .upsert_intervals(owner, &building.id, &batch)
             .await?
         {
-            IntervalsUpserted::Done { new, replaced } => Ok(HistoryWritten {
-                new,
-                replaced,
-                interval_s: batch.interval_s(),
-                from,
-                to,
-            }),
+            IntervalsUpserted::Done { new, replaced } => {
+                self.metering_wake.notify_one();
+                Ok(HistoryWritten {
+                    new,
+                    replaced,
+                    interval_s: batch.interval_s(),
+                    from,
+                    to,
+                })
+            }
             IntervalsUpserted::OtherInterval { start, interval_s } => Err(ServiceError::invalid(
                 "interval",
                 format!(

@@ -16,6 +16,7 @@ mod flex;
 pub mod gateway;
 mod history;
 mod measurements;
+pub mod metering;
 mod metrics;
 mod offer_views;
 mod orders;
@@ -115,6 +116,9 @@ pub struct Services {
     pub db: Arc<dyn Database>,
     /// Wakes an idle evaluation worker of this process when a job is queued.
     pub evaluation_wake: Arc<tokio::sync::Notify>,
+    /// Wakes this process's Metering scan when meter intervals or a DSO's contract change
+    /// (`crate::uftp::metering`).
+    pub metering_wake: Arc<tokio::sync::Notify>,
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,
     pub settings: ServiceSettings,
@@ -324,6 +328,7 @@ impl Services {
         Self {
             db,
             evaluation_wake: Arc::new(tokio::sync::Notify::new()),
+            metering_wake: Arc::new(tokio::sync::Notify::new()),
             data,
             controllers,
             admission: Arc::new(Admission::new(settings.admission)),

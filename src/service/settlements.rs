@@ -102,6 +102,7 @@ impl Services {
                 None,
             ));
         }
+        self.metering_wake.notify_one();
         Ok(contract)
     }
 
@@ -112,7 +113,11 @@ impl Services {
             .await
     }
 
-    async fn stored_contract(&self, domain: &str, role: &str) -> ServiceResult<Contract> {
+    pub(super) async fn stored_contract(
+        &self,
+        domain: &str,
+        role: &str,
+    ) -> ServiceResult<Contract> {
         match self.db.settlement_contract(domain, role).await? {
             Some(json) => serde_json::from_str(&json).map_err(|e| {
                 ServiceError::internal(anyhow::anyhow!("{role} {domain}: stored contract: {e}"))

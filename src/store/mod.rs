@@ -22,6 +22,7 @@ use sqlx::any::AnyPoolOptions;
 use crate::domain::access::{ApiToken, LinkKey};
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, Lease};
 use crate::domain::measurement::Measurement;
+use crate::domain::metering::MeteringSent;
 use crate::domain::owner::Owner;
 use crate::domain::records::{
     Building, DPrognosis, FlexOffer, FlexOrder, FlexRequest, FlexRequestAnswer, StoredFlexRequest,
@@ -125,6 +126,13 @@ pub trait Records: Send + Sync {
         &self,
         congestion_point: &str,
     ) -> StoreResult<Option<(Owner, String)>>;
+    /// The building of the account with this metering point id, if any.
+    async fn building_by_ean(&self, owner: &Owner, ean: &str) -> StoreResult<Option<String>>;
+    /// Every building with a metering point id on a congestion point, with its account.
+    async fn metered_buildings(
+        &self,
+        congestion_point: &str,
+    ) -> StoreResult<Vec<(Owner, Building)>>;
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()>;
     async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>>;
     /// A building's D-prognoses of one day and ISP duration, newest first (at most 50).
@@ -365,6 +373,30 @@ pub trait UftpLog: Send + Sync {
         limit: i64,
         offset: i64,
     ) -> StoreResult<Vec<UftpMessage>>;
+    /// The latest revision of a Metering message sent to a DSO for a metering point and day,
+    /// and the digest of its values.
+    async fn latest_metering(
+        &self,
+        dso_domain: &str,
+        ean: &str,
+        period: &str,
+    ) -> StoreResult<Option<(i64, String)>>;
+    /// Records a Metering revision and queues its message, together; `false` (nothing written)
+    /// when that revision was recorded already (by another replica).
+    async fn record_metering(
+        &self,
+        owner: &Owner,
+        sent: &MeteringSent,
+        message: &NewUftpMessage,
+    ) -> StoreResult<bool>;
+    /// The Metering revisions sent for a building's local days `from..to` (`YYYY-MM-DD`), with
+    /// the DSOs' answers.
+    async fn meterings_sent(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        days: (&str, &str),
+    ) -> StoreResult<Vec<MeteringSent>>;
 }
 
 /// Aggregator accounts and their API tokens (stored by the SHA-256 of the secret), and the key

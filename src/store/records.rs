@@ -28,6 +28,7 @@ fn building_of_row(row: &AnyRow) -> StoreResult<Building> {
         policy: row.try_get("policy")?,
         comfort_min_c: row.try_get("comfort_min_c")?,
         comfort_max_c: row.try_get("comfort_max_c")?,
+        ean: row.try_get("ean")?,
         created_at: row.try_get("created_at")?,
     })
 }
@@ -120,8 +121,8 @@ impl Records for Store {
             Some(_) => {}
         }
         sqlx::query(&format!(
-            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, weather_location, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, seq)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, {})",
+            "INSERT INTO buildings (id, owner, name, congestion_point, time_zone, bidding_zone, weather_location, parameters, overrides, policy, comfort_min_c, comfort_max_c, created_at, ean, seq)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, {})",
             self.next_seq("buildings")
         ))
         .bind(&b.id)
@@ -137,6 +138,7 @@ impl Records for Store {
         .bind(b.comfort_min_c)
         .bind(b.comfort_max_c)
         .bind(&b.created_at)
+        .bind(&b.ean)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -189,12 +191,13 @@ impl Records for Store {
 
     async fn update_building_settings(&self, owner: &Owner, b: &Building) -> StoreResult<bool> {
         let updated = sqlx::query(
-            "UPDATE buildings SET policy = $1, comfort_min_c = $2, comfort_max_c = $3, weather_location = $4 WHERE id = $5 AND owner = $6",
+            "UPDATE buildings SET policy = $1, comfort_min_c = $2, comfort_max_c = $3, weather_location = $4, ean = $5 WHERE id = $6 AND owner = $7",
         )
         .bind(&b.policy)
         .bind(b.comfort_min_c)
         .bind(b.comfort_max_c)
         .bind(&b.weather_location)
+        .bind(&b.ean)
         .bind(&b.id)
         .bind(owner.as_str())
         .execute(&self.pool)
@@ -266,6 +269,33 @@ impl Records for Store {
             Ok((owner, r.try_get("id")?))
         })
         .transpose()
+    }
+
+    async fn building_by_ean(&self, owner: &Owner, ean: &str) -> StoreResult<Option<String>> {
+        sqlx::query_scalar("SELECT id FROM buildings WHERE owner = $1 AND ean = $2")
+            .bind(owner.as_str())
+            .bind(ean)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    async fn metered_buildings(
+        &self,
+        congestion_point: &str,
+    ) -> StoreResult<Vec<(Owner, Building)>> {
+        let rows = sqlx::query(
+            "SELECT * FROM buildings WHERE congestion_point = $1 AND ean IS NOT NULL ORDER BY seq",
+        )
+        .bind(congestion_point)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let owner =
+                    Owner::parse(r.try_get("owner")?).map_err(|e| sqlx::Error::Decode(e.into()))?;
+                Ok((owner, building_of_row(r)?))
+            })
+            .collect()
     }
 
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()> {

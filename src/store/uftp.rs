@@ -7,6 +7,7 @@ use sqlx::any::AnyRow;
 use super::{InboundAnswer, Store, StoreError, UftpLog, now};
 use crate::domain::Owner;
 use crate::domain::jobs::Lease;
+use crate::domain::metering::MeteringSent;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
 impl<'r> sqlx::FromRow<'r, AnyRow> for Participant {
@@ -52,8 +53,9 @@ impl<'r> sqlx::FromRow<'r, AnyRow> for UftpMessage {
 }
 
 impl Store {
-    async fn insert_message(
+    async fn insert_message<'e, E: sqlx::Executor<'e, Database = sqlx::Any>>(
         &self,
+        executor: E,
         direction: &str,
         status: &str,
         m: &NewUftpMessage,
@@ -85,7 +87,7 @@ impl Store {
         .bind(&at)
         .bind(lease.map(|l| l.holder.as_str()))
         .bind(lease.map(|l| self.lease_end(l)))
-        .fetch_optional(&self.pool)
+        .fetch_optional(executor)
         .await?;
         Ok(seq)
     }
@@ -199,12 +201,14 @@ impl UftpLog for Store {
         m: &NewUftpMessage,
         lease: &Lease,
     ) -> Result<Option<i64>, StoreError> {
-        self.insert_message("in", "received", m, Some(lease)).await
+        self.insert_message(&self.pool, "in", "received", m, Some(lease))
+            .await
     }
 
     /// Queues a message for delivery, once per MessageID and peer.
     async fn enqueue_outbound(&self, m: &NewUftpMessage) -> Result<Option<i64>, StoreError> {
-        self.insert_message("out", "pending", m, None).await
+        self.insert_message(&self.pool, "out", "pending", m, None)
+            .await
     }
 
     async fn renew_inbound(&self, seq: i64, lease: &Lease) -> Result<bool, StoreError> {
@@ -419,5 +423,94 @@ impl UftpLog for Store {
         .bind(account.map(Owner::as_str))
         .fetch_all(&self.pool)
         .await
+    }
+
+    async fn latest_metering(
+        &self,
+        dso_domain: &str,
+        ean: &str,
+        period: &str,
+    ) -> Result<Option<(i64, String)>, StoreError> {
+        sqlx::query_as(
+            "SELECT revision, digest FROM metering_sent
+             WHERE dso_domain = $1 AND ean = $2 AND period = $3
+             ORDER BY revision DESC LIMIT 1",
+        )
+        .bind(dso_domain)
+        .bind(ean)
+        .bind(period)
+        .fetch_optional(&self.pool)
+        .await
+    }
+
+    async fn record_metering(
+        &self,
+        owner: &Owner,
+        sent: &MeteringSent,
+        message: &NewUftpMessage,
+    ) -> Result<bool, StoreError> {
+        let mut tx = self.write_tx().await?;
+        let inserted = sqlx::query(
+            "INSERT INTO metering_sent (dso_domain, owner, building_id, ean, period, revision,
+                 digest, message_id, created_at)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)
+             ON CONFLICT (dso_domain, ean, period, revision) DO NOTHING",
+        )
+        .bind(&sent.dso_domain)
+        .bind(owner.as_str())
+        .bind(&sent.building_id)
+        .bind(&sent.ean)
+        .bind(&sent.period)
+        .bind(sent.revision)
+        .bind(&sent.digest)
+        .bind(&sent.message_id)
+        .bind(&sent.created_at)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
+        if inserted {
+            self.insert_message(&mut *tx, "out", "pending", message, None)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(inserted)
+    }
+
+    async fn meterings_sent(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        (from, to): (&str, &str),
+    ) -> Result<Vec<MeteringSent>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT s.*, m.result, m.rejection_reason FROM metering_sent s
+             LEFT JOIN uftp_messages m ON m.direction = 'out' AND m.peer_domain = s.dso_domain
+                 AND m.message_id = s.message_id
+             WHERE s.owner = $1 AND s.building_id = $2 AND s.period >= $3 AND s.period < $4
+             ORDER BY s.period, s.dso_domain, s.revision",
+        )
+        .bind(owner.as_str())
+        .bind(building_id)
+        .bind(from)
+        .bind(to)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(MeteringSent {
+                    dso_domain: r.try_get("dso_domain")?,
+                    building_id: r.try_get("building_id")?,
+                    ean: r.try_get("ean")?,
+                    period: r.try_get("period")?,
+                    revision: r.try_get("revision")?,
+                    digest: r.try_get("digest")?,
+                    message_id: r.try_get("message_id")?,
+                    created_at: r.try_get("created_at")?,
+                    result: r.try_get("result")?,
+                    rejection_reason: r.try_get("rejection_reason")?,
+                })
+            })
+            .collect()
     }
 }

@@ -139,7 +139,8 @@ pub struct Agent {
     /// What this process holds the messages it received under while it processes them.
     pub inbound_lease: Lease,
     http: reqwest::Client,
-    wake: tokio::sync::Notify,
+    /// Wakes the outbox when a message is queued.
+    pub(super) wake: tokio::sync::Notify,
     buckets: KeyedBuckets,
 }
 

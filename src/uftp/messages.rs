@@ -651,6 +651,33 @@ pub fn d_prognosis(meta: &Meta, header: &FlexHeader, revision: i64, isps: &[Powe
     e
 }
 
+/// A Metering message: a connection's day, its `Power` (kW) and `ImportEnergy` (kWh) profiles.
+pub fn metering(
+    meta: &Meta,
+    ean: &str,
+    period: chrono::NaiveDate,
+    (time_zone, isp_duration): (&str, &str),
+    revision: i64,
+    values: &crate::domain::metering::MeteredDay,
+) -> Element {
+    let profile = |kind: &str, unit: &str, values: &[String]| {
+        values.iter().enumerate().fold(
+            Element::new("Profile")
+                .attr("ProfileType", kind)
+                .attr("Unit", unit),
+            |e, (n, v)| e.child(Element::new("ISP").attr("Start", n + 1).attr("Value", v)),
+        )
+    };
+    with_meta("Metering", meta)
+        .attr("Revision", revision)
+        .attr("ISP-Duration", isp_duration)
+        .attr("TimeZone", time_zone)
+        .attr("Period", period)
+        .attr("EAN", ean)
+        .child(profile("Power", "kW", &values.power_kw))
+        .child(profile("ImportEnergy", "kWh", &values.import_kwh))
+}
+
 fn power_isp(isp: &PowerIsp) -> Element {
     Element::new("ISP")
         .attr("Power", isp.power)

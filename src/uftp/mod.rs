@@ -7,6 +7,7 @@
 pub mod agent;
 pub mod endpoint;
 pub mod messages;
+pub mod metering;
 pub mod xml;
 
 /// The signing keys (kept where the participant rules are; named here for UFTP users).

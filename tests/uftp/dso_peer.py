@@ -3,7 +3,8 @@
 It runs the package's ShapeshifterDsoService on 127.0.0.1 and takes one JSON command per line on
 stdin, answering one JSON line on stdout. It captures the exact bytes of every payload it
 receives (by wrapping the package's unseal step) so the test can validate them against the UFTP
-3.1.0 XSDs. Like a real DSO it answers D-Prognosis and FlexOffer with Accepted responses. On
+3.1.0 XSDs. Like a real DSO it answers D-Prognosis, FlexOffer and Metering with Accepted
+responses. On
 command it refuses deliveries with 503 for a while, as a DSO down for maintenance would.
 
     python dso_peer.py --dso-domain D --dso-private-key K --agr-domain A --agr-public-key P
@@ -14,8 +15,10 @@ import argparse
 import json
 import logging
 import os
+import shutil
 import socket
 import sys
+import tempfile
 import threading
 import time
 from base64 import b64decode
@@ -42,6 +45,7 @@ from shapeshifter_uftp.uftp import (
     FlexRequest,
     FlexRequestISP,
     FlexSettlement,
+    MeteringResponse,
     TestMessage,
 )
 from xsdata.models.datatype import XmlDate
@@ -61,6 +65,10 @@ def describe(raw: bytes) -> dict:
         for o in root.findall("OfferOption")
     ]
     out["statuses"] = [dict(s.attrib) for s in root.findall("FlexOrderSettlementStatus")]
+    out["profiles"] = [
+        {"attrs": dict(p.attrib), "isps": [dict(i.attrib) for i in p.findall("ISP")]}
+        for p in root.findall("Profile")
+    ]
     return out
 
 
@@ -119,13 +127,41 @@ class Dso(ShapeshifterDsoService):
             )
         )
 
+    def process_metering(self, m):
+        self.agr_client(m.sender_domain).send_metering_response(
+            MeteringResponse(
+                metering_message_id=m.message_id,
+                conversation_id=m.conversation_id,
+                result=AcceptedRejected.ACCEPTED,
+            )
+        )
+
     def _ignore(self, m):
         pass
 
     process_flex_request_response = process_flex_order_response = _ignore
     process_flex_offer_revocation = process_flex_reservation_update_response = _ignore
-    process_flex_settlement_response = process_metering = _ignore
+    process_flex_settlement_response = _ignore
     process_dso_portfolio_query_response = process_dso_portfolio_update_response = _ignore
+
+
+def load_schema(xsd_dir: str) -> etree.XMLSchema:
+    """The 3.1.0 DSO schema, with Metering's EAN as 'E' and 18 digits.
+
+    The 3.1.0 XSD's EANType says 'E' and 16 digits, which no 18-digit metering point id (a GSRN,
+    as Swedish metering points are) fits; the spec's fix (PR #196), the shapeshifter-uftp
+    package and the Java library (PR #221) take 18. Nothing else of the schema is changed.
+    """
+    with tempfile.TemporaryDirectory(prefix="uftp-xsd-") as patched:
+        for name in os.listdir(xsd_dir):
+            shutil.copy(os.path.join(xsd_dir, name), patched)
+        metering = os.path.join(patched, "UFTP-metering.xsd")
+        with open(metering, encoding="utf-8") as f:
+            text = f.read()
+        assert "[Ee][0-9]{16}" in text, "the 3.1.0 EANType pattern"
+        with open(metering, "w", encoding="utf-8") as f:
+            f.write(text.replace("[Ee][0-9]{16}", "[Ee][0-9]{18}"))
+        return etree.XMLSchema(etree.parse(os.path.join(patched, "UFTP-dso.xsd")))
 
 
 def free_port() -> int:
@@ -188,7 +224,7 @@ def main() -> int:
     if starter.is_alive():
         answer({"error": f"the DSO service did not start on port {port}"})
         return 1
-    schema = etree.XMLSchema(etree.parse(f"{args.xsd_dir}/UFTP-dso.xsd"))
+    schema = load_schema(args.xsd_dir)
     client = dso.agr_client(args.agr_domain)
     answer({"ready": True, "port": port, "endpoint": urls[(args.dso_domain, "DSO")]})
     last_flex_request = None
