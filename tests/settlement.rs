@@ -158,6 +158,70 @@ async fn an_order_is_settled_from_the_meter_history_against_its_frozen_baseline(
             .all(|i| i["source"] == "meter")
     );
 
+    // The day is over, so the shortfall is explained with the ex-post baseline. Nothing the
+    // frozen baseline was made from has changed (no measurement, no weather): the re-run equals
+    // it, there is no forecast error, and a perfect delivery leaves nothing to explain.
+    let x = &settled["explanation"];
+    assert_eq!(x["forecast_error_kwh"], 0.0, "{x}");
+    assert_eq!(x["ex_post_baseline_kwh"], x["frozen_baseline_kwh"], "{x}");
+    assert!(x["shortfall_kwh"].as_f64().unwrap().abs() < 1e-3, "{x}");
+    assert_eq!(x["isps"].as_array().unwrap().len(), isps.len());
+    assert!(
+        x["inputs"][0]["weather"]
+            .as_str()
+            .unwrap()
+            .contains("typical"),
+        "{x}"
+    );
+    // The day turned out 12 K colder than the typical one: the house would have used more, so
+    // the frozen baseline understated it; forecast error and non-delivery still add up to the
+    // shortfall, and the money stays on the frozen baseline.
+    let ghi: Vec<f64> = (0..24)
+        .map(|h| if (9..=14).contains(&h) { 80.0 } else { 0.0 })
+        .collect();
+    let r = app
+        .put(
+            "/v1/weather/stockholm-arlanda/2024-01-15?kind=observed",
+            &json!({"outdoor_c": vec![-15.0; 24], "ghi_w_m2": ghi}),
+        )
+        .await;
+    assert_eq!(
+        r.status(),
+        StatusCode::CREATED,
+        "{}",
+        r.text().await.unwrap()
+    );
+    let colder = app.get_json(&path).await;
+    let x = &colder["explanation"];
+    let kwh = |k: &str| x[k].as_f64().unwrap();
+    assert!(
+        kwh("ex_post_baseline_kwh") > kwh("frozen_baseline_kwh") + 0.5,
+        "{x}"
+    );
+    assert!(
+        (kwh("forecast_error_kwh") + kwh("non_delivery_kwh") - kwh("shortfall_kwh")).abs() < 2e-3,
+        "{x}"
+    );
+    assert!(
+        x["isps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["forecast_error_w"].as_f64().unwrap().abs() > 100.0),
+        "{x}"
+    );
+    assert!(
+        x["inputs"][0]["weather"]
+            .as_str()
+            .unwrap()
+            .contains("observed"),
+        "{x}"
+    );
+    assert_eq!(
+        colder["totals"], settled["totals"],
+        "the money is the frozen baseline's"
+    );
+
     // The meter corrected: the house ran its baseline, so nothing is delivered, the deficiency is
     // the ordered reduction, and the lump sum is not earned.
     let nothing = day_history(|n| powers[n as usize - 1] as f64);

@@ -181,6 +181,78 @@ pub struct SettlementTotals {
     pub complete: bool,
 }
 
+/// One ISP's shortfall against the frozen target, explained (W, in the ordered direction:
+/// positive is less of the ordered move than agreed).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct ExplainedIsp {
+    pub start: i64,
+    /// E: the building's controller re-run over the day from the measured state on the
+    /// observed weather.
+    pub ex_post_baseline_w: f64,
+    /// s·(B + F − A), s the sign of F.
+    pub shortfall_w: f64,
+    /// s·(B − E): the frozen baseline's forecast error (frozen minus ex-post).
+    pub forecast_error_w: f64,
+    /// s·(E + F − A): the ordered move the house did not make from where it would have been.
+    pub non_delivery_w: f64,
+}
+
+/// What a building's ex-post baseline was run on.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct ExPostInputs {
+    pub building_id: String,
+    pub policy: String,
+    pub weather: String,
+    pub start_state: String,
+}
+
+/// The frozen-baseline shortfall split into forecast error and non-delivery, for explanation
+/// (price and penalty use the frozen baseline alone). kWh over the covered ordered ISPs.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Explanation {
+    pub shortfall_kwh: f64,
+    pub forecast_error_kwh: f64,
+    pub non_delivery_kwh: f64,
+    pub frozen_baseline_kwh: f64,
+    pub ex_post_baseline_kwh: f64,
+    pub isps: Vec<ExplainedIsp>,
+    pub inputs: Vec<ExPostInputs>,
+}
+
+impl From<service::Explanation> for Explanation {
+    fn from(x: service::Explanation) -> Self {
+        let kwh = domain::four_decimals;
+        Self {
+            shortfall_kwh: kwh(x.shortfall_kwh),
+            forecast_error_kwh: kwh(x.forecast_error_kwh),
+            non_delivery_kwh: kwh(x.non_delivery_kwh),
+            frozen_baseline_kwh: kwh(x.frozen_baseline_kwh),
+            ex_post_baseline_kwh: kwh(x.ex_post_baseline_kwh),
+            isps: x
+                .isps
+                .iter()
+                .map(|i| ExplainedIsp {
+                    start: i.start,
+                    ex_post_baseline_w: i.ex_post_baseline_w.round(),
+                    shortfall_w: i.shortfall_w.round(),
+                    forecast_error_w: i.forecast_error_w.round(),
+                    non_delivery_w: i.non_delivery_w.round(),
+                })
+                .collect(),
+            inputs: x
+                .inputs
+                .into_iter()
+                .map(|i| ExPostInputs {
+                    building_id: i.building_id,
+                    policy: i.policy,
+                    weather: i.weather,
+                    start_state: i.start_state,
+                })
+                .collect(),
+        }
+    }
+}
+
 /// An order settled from its buildings' history as it stands (recomputed on every read).
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct OrderSettlement {
@@ -201,6 +273,9 @@ pub struct OrderSettlement {
     pub buildings: Vec<String>,
     pub isps: Vec<SettlementIsp>,
     pub totals: SettlementTotals,
+    /// Once the order's day is over: the shortfall split into the frozen baseline's forecast
+    /// error and non-delivery (null before, and in statements).
+    pub explanation: Option<Explanation>,
 }
 
 impl From<service::OrderSettlement> for OrderSettlement {
@@ -249,6 +324,7 @@ impl From<service::OrderSettlement> for OrderSettlement {
             dso: s.dso,
             contract: s.contract.into(),
             buildings: s.buildings,
+            explanation: s.explanation.map(Into::into),
         }
     }
 }

@@ -331,6 +331,37 @@ pub fn settle(
     }
 }
 
+/// An ISP's shortfall against the frozen baseline, explained with the ex-post baseline E (the
+/// building's controller re-run over the day from the measured state on the observed weather):
+/// W, in the ordered direction (positive: less of the ordered move than agreed).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ExplainedIsp {
+    pub start: i64,
+    pub ex_post_baseline_w: f64,
+    /// s·(B + F − A) with s the sign of F: how far the actual falls short of the frozen target.
+    pub shortfall_w: f64,
+    /// s·(B − E): the part the frozen baseline's own error explains (frozen minus ex-post, in
+    /// the ordered direction).
+    pub forecast_error_w: f64,
+    /// s·(E + F − A): the part the house did not move from where it would have been.
+    pub non_delivery_w: f64,
+}
+
+/// Splits an ISP's shortfall into forecast error and non-delivery (the two add up to it);
+/// `None` where the history does not cover it.
+pub fn explain(isp: &SettledIsp, ex_post_w: f64) -> Option<ExplainedIsp> {
+    let actual = isp.actual_w?;
+    let s = if isp.ordered_w < 0.0 { -1.0 } else { 1.0 };
+    let (b, f, e) = (isp.baseline_w, isp.ordered_w, ex_post_w);
+    Some(ExplainedIsp {
+        start: isp.start,
+        ex_post_baseline_w: e,
+        shortfall_w: s * (b + f - actual),
+        forecast_error_w: s * (b - e),
+        non_delivery_w: s * (e + f - actual),
+    })
+}
+
 /// What a DSO's FlexSettlement states for one ISP of an order (W).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StatedIsp {
@@ -678,5 +709,53 @@ mod tests {
             prop_assert!(s.deficiency_kwh >= 0.0 && s.penalty >= 0.0 && s.price >= 0.0);
             prop_assert!((s.net - (s.price - s.penalty)).abs() < 1e-9);
         }
+
+        /// Forecast error and non-delivery add up to the shortfall against the frozen baseline;
+        /// an ex-post baseline equal to the frozen one leaves all of it to non-delivery.
+        #[test]
+        fn forecast_error_and_non_delivery_add_up_to_the_shortfall(
+            b in -20_000i64..20_000,
+            f in -10_000i64..10_000,
+            a in -20_000i64..20_000,
+            e in -20_000i64..20_000,
+        ) {
+            let isp = SettledIsp {
+                start: 1,
+                baseline_w: b as f64,
+                ordered_w: f as f64,
+                actual_w: Some(a as f64),
+                delivered_w: 0.0,
+                deficiency_w: 0.0,
+            };
+            let x = explain(&isp, e as f64).unwrap();
+            prop_assert!((x.forecast_error_w + x.non_delivery_w - x.shortfall_w).abs() < 1e-9);
+            let same = explain(&isp, b as f64).unwrap();
+            prop_assert_eq!(same.forecast_error_w, 0.0);
+            prop_assert_eq!(same.non_delivery_w, same.shortfall_w);
+            let uncovered = SettledIsp { actual_w: None, ..isp };
+            prop_assert!(explain(&uncovered, e as f64).is_none());
+        }
+    }
+
+    #[test]
+    fn a_reduction_met_against_a_baseline_that_was_too_high_is_partly_forecast_error() {
+        // Ordered 1 kW down from a frozen 3 kW; on the milder day it had, the house would have
+        // used 2.5 kW, and it used 2.2 kW. Against the frozen target of 2 kW it is 0.2 kW short;
+        // the frozen baseline was 0.5 kW too high, which flatters the delivery (−0.5 kW), and
+        // the house moved only 0.3 kW of the ordered 1 kW from where it would have been: 0.7 kW
+        // not delivered.
+        let isp = SettledIsp {
+            start: 1,
+            baseline_w: 3000.0,
+            ordered_w: -1000.0,
+            actual_w: Some(2200.0),
+            delivered_w: 800.0,
+            deficiency_w: 200.0,
+        };
+        let x = explain(&isp, 2500.0).unwrap();
+        assert_eq!(
+            (x.shortfall_w, x.forecast_error_w, x.non_delivery_w),
+            (200.0, -500.0, 700.0)
+        );
     }
 }

@@ -45,6 +45,33 @@ pub struct OrderSettlement {
     /// Every ISP is past and covered by the history: the figures no longer move unless the
     /// history is corrected.
     pub complete: bool,
+    /// Once the day is over (read one order at a time; `None` in statements and before).
+    pub explanation: Option<Explanation>,
+}
+
+/// Where a building's ex-post baseline came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExPostInputs {
+    pub building_id: String,
+    pub policy: String,
+    /// The weather its re-run read (observed, forecast or the typical year's, per hour).
+    pub weather: String,
+    /// The state it started the day from (a measurement, else a simulated warm-up).
+    pub start_state: String,
+}
+
+/// An order's shortfall against its frozen baseline, split with the ex-post baseline into the
+/// baseline's forecast error and non-delivery (for explanation: the money uses the frozen one).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Explanation {
+    pub isps: Vec<crate::domain::settlement::ExplainedIsp>,
+    /// Over the covered ordered ISPs (kWh, in the ordered direction as the ISPs).
+    pub shortfall_kwh: f64,
+    pub forecast_error_kwh: f64,
+    pub non_delivery_kwh: f64,
+    pub frozen_baseline_kwh: f64,
+    pub ex_post_baseline_kwh: f64,
+    pub inputs: Vec<ExPostInputs>,
 }
 
 /// A month's settlements.
@@ -161,7 +188,7 @@ impl Services {
         id: &str,
     ) -> ServiceResult<OrderSettlement> {
         let order = self.order(owner, id).await?;
-        self.settled(owner, order).await
+        self.settled(owner, order, true).await
     }
 
     /// The settlements of the orders of a month's local days (each order's day is its UFTP
@@ -170,7 +197,7 @@ impl Services {
         let (from, to) = month_days(month)?;
         let mut orders = Vec::new();
         for order in self.db.orders_of_days(owner, from, to).await? {
-            orders.push(self.settled(owner, order).await?);
+            orders.push(self.settled(owner, order, false).await?);
         }
         Ok(Statement {
             month: month.to_owned(),
@@ -191,7 +218,7 @@ impl Services {
         };
         let mut settled = Vec::new();
         for order in self.db.orders_of_days(owner, from, after).await? {
-            let s = self.settled(owner, order).await?;
+            let s = self.settled(owner, order, false).await?;
             if s.dso.as_deref() == Some(dso) {
                 settled.push(s);
             }
@@ -199,7 +226,14 @@ impl Services {
         Ok(settled)
     }
 
-    async fn settled(&self, owner: &Owner, order: FlexOrder) -> ServiceResult<OrderSettlement> {
+    /// An order settled; with `explain`, and once its day is over, with the ex-post baseline's
+    /// explanation (a controller run per building: left out of statements).
+    async fn settled(
+        &self,
+        owner: &Owner,
+        order: FlexOrder,
+        explain: bool,
+    ) -> ServiceResult<OrderSettlement> {
         let offer = self
             .db
             .offer(owner, &order.flex_offer_id)
@@ -289,6 +323,14 @@ impl Services {
             .max()
             .unwrap_or(day_start);
         let complete = totals.coverage >= 1.0 && self.settings.clock.now() >= last_end;
+        let explanation = if explain && self.settings.clock.now() >= day_end {
+            Some(
+                self.explanation(owner, &offer, &buildings, &totals, isp_s)
+                    .await?,
+            )
+        } else {
+            None
+        };
         let isps = totals
             .isps
             .iter()
@@ -313,6 +355,71 @@ impl Services {
             isps,
             totals,
             complete,
+            explanation,
+        })
+    }
+
+    /// The ex-post baseline of an order's day: each building's controller re-run over the day
+    /// as a D-prognosis is made now, that is from the latest measurement before the day (else a
+    /// warm-up) on the weather submitted for it (the observation where there is one), summed.
+    async fn explanation(
+        &self,
+        owner: &Owner,
+        offer: &FlexOffer,
+        buildings: &[String],
+        totals: &Settlement,
+        isp_s: i64,
+    ) -> ServiceResult<Explanation> {
+        let day = super::prognoses::day_of(
+            offer.period,
+            &offer.isp_duration,
+            &offer.time_zone,
+            "time_zone",
+        )?;
+        let mut ex_post = vec![0.0; day.count()];
+        let mut inputs = Vec::with_capacity(buildings.len());
+        for id in buildings {
+            let building = self.building(owner, id, None).await?;
+            let policy = self.policy_of(&building)?;
+            let (powers, sources, start_state) = self
+                .generate_prognosis(owner, &building, day, &policy)
+                .await?;
+            for (sum, p) in ex_post.iter_mut().zip(&powers) {
+                *sum += *p as f64;
+            }
+            inputs.push(ExPostInputs {
+                building_id: building.id,
+                policy,
+                weather: sources.weather,
+                start_state,
+            });
+        }
+        let isps: Vec<_> = totals
+            .isps
+            .iter()
+            .filter_map(|i| {
+                let e = *ex_post.get((i.start - 1) as usize)?;
+                crate::domain::settlement::explain(i, e)
+            })
+            .collect();
+        let kwh = |w: f64| w * isp_s as f64 / 3.6e6;
+        let sum = |f: &dyn Fn(&crate::domain::settlement::ExplainedIsp) -> f64| {
+            isps.iter().map(|i| kwh(f(i))).sum::<f64>()
+        };
+        let frozen_baseline_kwh = totals
+            .isps
+            .iter()
+            .filter(|i| i.actual_w.is_some())
+            .map(|i| kwh(i.baseline_w))
+            .sum();
+        Ok(Explanation {
+            shortfall_kwh: sum(&|i| i.shortfall_w),
+            forecast_error_kwh: sum(&|i| i.forecast_error_w),
+            non_delivery_kwh: sum(&|i| i.non_delivery_w),
+            ex_post_baseline_kwh: sum(&|i| i.ex_post_baseline_w),
+            frozen_baseline_kwh,
+            isps,
+            inputs,
         })
     }
 }
