@@ -83,6 +83,22 @@ fn describe() {
         "heatflex_evaluation_jobs",
         "Season-evaluation jobs in the database by state (read at the scrape)"
     );
+    describe_gauge!(
+        "heatflex_prognosis_accuracy_buildings",
+        "Buildings whose first D-prognoses of the last 7 days the history covers at least in part"
+    );
+    describe_gauge!(
+        "heatflex_prognosis_mae_watts",
+        "Across buildings, the quantile of each building's D-prognosis mean absolute error per ISP over the last 7 days (W)"
+    );
+    describe_gauge!(
+        "heatflex_prognosis_bias_watts",
+        "Across buildings, the quantile of each building's D-prognosis bias (forecast minus actual) per ISP over the last 7 days (W)"
+    );
+    describe_gauge!(
+        "heatflex_prognosis_wape_ratio",
+        "Across buildings, the quantile of each building's D-prognosis weighted absolute percentage error over the last 7 days"
+    );
     describe_counter!(
         "heatflex_evaluation_jobs_finished_total",
         "Season-evaluation jobs this process ran to an end: done, failed, or stopped (cancelled or taken over)"
@@ -142,6 +158,20 @@ pub fn database_gauges(outbox_pending: i64, jobs_by_state: &[(String, i64)]) {
     gauge!("heatflex_uftp_outbox_pending").set(outbox_pending as f64);
     for (state, n) in jobs_by_state {
         gauge!("heatflex_evaluation_jobs", "state" => state.clone()).set(*n as f64);
+    }
+}
+
+/// The spread of D-prognosis accuracy across buildings: quantiles, never a label per building.
+/// `quantiles`: (quantile, MAE W, bias W, WAPE).
+pub fn prognosis_accuracy(buildings: usize, quantiles: &[(f64, f64, f64, Option<f64>)]) {
+    gauge!("heatflex_prognosis_accuracy_buildings").set(buildings as f64);
+    for (q, mae, bias, wape) in quantiles {
+        let q = format!("{q}");
+        gauge!("heatflex_prognosis_mae_watts", "quantile" => q.clone()).set(*mae);
+        gauge!("heatflex_prognosis_bias_watts", "quantile" => q.clone()).set(*bias);
+        if let Some(w) = wape {
+            gauge!("heatflex_prognosis_wape_ratio", "quantile" => q).set(*w);
+        }
     }
 }
 

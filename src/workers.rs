@@ -1,5 +1,5 @@
-//! Background workers of a running server: the season-evaluation worker, the UFTP outbox, the
-//! Metering scan and the take-over of UFTP messages a stopped process received but did not
+//! Background workers of a running server: the season-evaluation worker, the D-prognosis
+//! accuracy gauges, the UFTP outbox, the Metering scan and the take-over of UFTP messages a stopped process received but did not
 //! finish. All take their work from the store under a lease (Metering: under a unique revision),
 //! so several processes on one database share it and a dead one's work is taken over.
 
@@ -20,6 +20,7 @@ pub fn start(services: Services, uftp: UftpState) -> Workers {
     let mut tasks: Vec<_> = (0..services.settings.jobs.workers.max(1))
         .map(|_| tokio::spawn(run_evaluations(services.clone())))
         .collect();
+    tasks.push(tokio::spawn(run_accuracy_gauges(services.clone())));
     if uftp.agent.is_some() {
         // Received messages of a stopped process (this one before a restart, or another
         // replica) are taken over once their lease expires; the outbox is claimed per peer.
@@ -52,6 +53,35 @@ async fn run_evaluations(services: Services) {
         tokio::select! {
             _ = services.evaluation_wake.notified() => {}
             _ = tokio::time::sleep(settings.poll.max(Duration::from_millis(10))) => {}
+        }
+    }
+}
+
+/// The longest (of the service's clock) between two updates of the D-prognosis accuracy gauges
+/// without a change of the history.
+const ACCURACY_EVERY: Duration = Duration::from_secs(3600);
+
+/// How long after a history change the accuracy gauges are computed again: a fleet's burst of
+/// uploads costs one pass over every building, not one per upload.
+const ACCURACY_SETTLE: Duration = Duration::from_secs(30);
+
+/// Keeps the `/metrics` D-prognosis accuracy distributions up to date: at start, within
+/// [`ACCURACY_SETTLE`] after the history changes, and hourly.
+async fn run_accuracy_gauges(services: Services) {
+    let mut changed = services.history_changed.subscribe();
+    let every = services
+        .settings
+        .clock
+        .real_span(ACCURACY_EVERY)
+        .max(Duration::from_secs(1));
+    loop {
+        match services.accuracy_spread().await {
+            Ok(spread) => crate::telemetry::prognosis_accuracy(spread.buildings, &spread.quantiles),
+            Err(e) => tracing::warn!(error = %e, "D-prognosis accuracy gauges"),
+        }
+        tokio::select! {
+            Ok(()) = changed.changed() => tokio::time::sleep(ACCURACY_SETTLE).await,
+            _ = tokio::time::sleep(every) => {}
         }
     }
 }

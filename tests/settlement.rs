@@ -241,6 +241,62 @@ async fn an_order_is_settled_from_the_meter_history_against_its_frozen_baseline(
         "deficiency {deficiency} kWh against {reduced_kwh} kWh ordered down"
     );
 
+    // D-prognosis accuracy: the day's first D-prognosis (the offer's, not the later revision)
+    // against a meter that ran it exactly: no error in any of the 96 ISPs.
+    let accuracy = app
+        .get_json(&format!(
+            "/v1/buildings/{id}/prognosis-accuracy?month=2024-01"
+        ))
+        .await;
+    let days = accuracy["days"].as_array().unwrap();
+    assert_eq!(days.len(), 1, "{accuracy}");
+    assert_eq!(days[0]["period"], "2024-01-15");
+    assert_eq!(days[0]["d_prognosis_id"], offer["d_prognosis_id"]);
+    assert_eq!(days[0]["source"], "generated");
+    assert_eq!(days[0]["day_isps"], 96);
+    let total = &accuracy["total"];
+    assert_eq!(
+        (&total["isps"], &total["mae_w"], &total["bias_w"]),
+        (&json!(96), &json!(0.0), &json!(0.0)),
+        "{accuracy}"
+    );
+    assert_eq!(total["forecast_kwh"], total["actual_kwh"]);
+    let report = app.get_json("/v1/prognosis-accuracy?month=2024-01").await;
+    assert_eq!(report["buildings"][0]["building_id"], json!(id));
+    assert_eq!(report["buildings"][0]["total"]["isps"], 96);
+    let csv = app
+        .get("/v1/prognosis-accuracy?month=2024-01&format=csv")
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(csv.lines().count(), 2, "{csv}");
+    assert!(
+        csv.starts_with("building_id,month,isps,mae_w,bias_w,wape,"),
+        "{csv}"
+    );
+    // In /metrics only as a spread across buildings (read at start and after history changes):
+    // one building, a median MAE of 0 W, and no label naming a building.
+    app.stop().await;
+    let app = app_at(&dir, Some("2024-01-16T06:00:00Z")).await;
+    let mut text = String::new();
+    for _ in 0..100 {
+        text = app.get("/metrics").await.text().await.unwrap();
+        if text.contains("heatflex_prognosis_accuracy_buildings 1") {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    assert!(
+        text.contains("heatflex_prognosis_accuracy_buildings 1"),
+        "{text}"
+    );
+    assert!(
+        text.contains(r#"heatflex_prognosis_mae_watts{quantile="0.5"} 0"#),
+        "{text}"
+    );
+    assert!(!text.contains(&id), "no series names the building");
+
     // The DSO of the congestion point pays per delivered MWh and penalises the deficiency.
     let dso = "dso.example.org";
     let key = heatflex::domain::keys::PrivateKey::generate()

@@ -1,6 +1,7 @@
 //! The HTTP API: axum router, OpenAPI document (utoipa, generated from the wire types and
 //! handlers), the Swagger UI at `/docs/`, and the server with graceful shutdown.
 
+pub mod accuracy;
 pub mod calibrations;
 pub mod caller;
 pub mod document;
@@ -87,6 +88,8 @@ where
         .routes(routes!(settlements::get_settlement))
         .routes(routes!(settlements::get_statement))
         .routes(routes!(settlements::get_metering))
+        .routes(routes!(accuracy::get_building_accuracy))
+        .routes(routes!(accuracy::get_accuracy_report))
         .routes(routes!(
             settlements::put_contract,
             settlements::get_contract

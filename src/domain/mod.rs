@@ -4,6 +4,7 @@
 //! here knows HTTP, OpenAPI, SQL or XML.
 
 pub mod access;
+pub mod accuracy;
 pub mod address;
 pub mod clock;
 pub mod dispatch;

@@ -210,6 +210,34 @@ pub fn isp_average_power(
     })
 }
 
+/// The ISP-average power (W) of each ISP of the day `[start, end)` ([`isp_average_power`]),
+/// `None` where the history does not cover it. The intervals and samples are sorted by time; only
+/// the day's are looked at.
+pub fn day_isp_powers(
+    intervals: &[super::history::StoredInterval],
+    samples: &[super::measurement::Measurement],
+    (start, end): (chrono::DateTime<chrono::Utc>, chrono::DateTime<chrono::Utc>),
+    isp_s: i64,
+) -> Vec<Option<f64>> {
+    let lo = intervals.partition_point(|i| i.row.start < start);
+    let hi = intervals.partition_point(|i| i.row.start < end);
+    let s_lo = samples.partition_point(|s| s.measured_at <= start);
+    let s_hi = samples.partition_point(|s| s.measured_at <= end);
+    let (intervals, samples) = (&intervals[lo..hi], &samples[s_lo..s_hi]);
+    let count = (end - start).num_seconds() / isp_s;
+    (0..count)
+        .map(|n| {
+            isp_average_power(
+                intervals,
+                samples,
+                start + chrono::Duration::seconds(n * isp_s),
+                isp_s,
+            )
+            .map(|(w, _)| w)
+        })
+        .collect()
+}
+
 /// One ISP's inputs: B, F and A (W); `actual_w` is `None` where the history does not cover it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IspInput {

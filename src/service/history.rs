@@ -66,7 +66,7 @@ impl Services {
             .await?
         {
             IntervalsUpserted::Done { new, replaced } => {
-                self.metering_wake.notify_one();
+                self.history_changed.send_replace(());
                 Ok(HistoryWritten {
                     new,
                     replaced,

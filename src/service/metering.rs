@@ -9,10 +9,8 @@ use chrono::{DateTime, Duration, NaiveDate, TimeZone, Utc};
 
 use super::{ServiceError, ServiceResult, Services};
 use crate::domain::Owner;
-use crate::domain::history::StoredInterval;
-use crate::domain::measurement::Measurement;
 use crate::domain::metering::{Gsrn, MeteredDay, MeteringSent};
-use crate::domain::settlement::isp_average_power;
+use crate::domain::settlement::day_isp_powers;
 
 /// How many past local days are metered, and metered again after a correction: a monthly
 /// settlement's month and some days of slack. A correction older than this is not sent again.
@@ -35,37 +33,10 @@ pub struct MeteringDue {
 }
 
 /// The local midnight starting `day` in `tz`, if it exists once.
-fn midnight(tz: chrono_tz::Tz, day: NaiveDate) -> Option<DateTime<Utc>> {
+pub(super) fn midnight(tz: chrono_tz::Tz, day: NaiveDate) -> Option<DateTime<Utc>> {
     tz.from_local_datetime(&day.and_hms_opt(0, 0, 0)?)
         .single()
         .map(|t| t.with_timezone(&Utc))
-}
-
-/// The ISP-average powers (W) of the day `[start, end)`, or `None` when an ISP is not covered.
-/// The intervals and samples are sorted by time; only the day's are looked at.
-fn day_powers(
-    intervals: &[StoredInterval],
-    samples: &[Measurement],
-    (start, end): (DateTime<Utc>, DateTime<Utc>),
-    isp_s: i64,
-) -> Option<Vec<f64>> {
-    let lo = intervals.partition_point(|i| i.row.start < start);
-    let hi = intervals.partition_point(|i| i.row.start < end);
-    let s_lo = samples.partition_point(|s| s.measured_at <= start);
-    let s_hi = samples.partition_point(|s| s.measured_at <= end);
-    let (intervals, samples) = (&intervals[lo..hi], &samples[s_lo..s_hi]);
-    let count = (end - start).num_seconds() / isp_s;
-    (0..count)
-        .map(|n| {
-            isp_average_power(
-                intervals,
-                samples,
-                start + Duration::seconds(n * isp_s),
-                isp_s,
-            )
-            .map(|(w, _)| w)
-        })
-        .collect()
 }
 
 impl Services {
@@ -143,7 +114,10 @@ impl Services {
             ) else {
                 continue;
             };
-            let Some(powers) = day_powers(&intervals, &samples, (start, end), isp_s) else {
+            let Some(powers) = day_isp_powers(&intervals, &samples, (start, end), isp_s)
+                .into_iter()
+                .collect::<Option<Vec<f64>>>()
+            else {
                 continue;
             };
             let values = MeteredDay::of(&powers, isp_s);

@@ -6,6 +6,7 @@
 //! [`ServiceError`]s into their own wire formats. Simulation runs on blocking threads here.
 
 pub mod access;
+pub mod accuracy;
 mod admission;
 mod buildings;
 mod calibrations;
@@ -116,9 +117,10 @@ pub struct Services {
     pub db: Arc<dyn Database>,
     /// Wakes an idle evaluation worker of this process when a job is queued.
     pub evaluation_wake: Arc<tokio::sync::Notify>,
-    /// Wakes this process's Metering scan when meter intervals or a DSO's contract change
-    /// (`crate::uftp::metering`).
-    pub metering_wake: Arc<tokio::sync::Notify>,
+    /// Marked when meter intervals or a DSO's settlement contract change: wakes this process's
+    /// Metering scan (`crate::uftp::metering`) and its D-prognosis accuracy gauges (each
+    /// `subscribe`s).
+    pub history_changed: Arc<tokio::sync::watch::Sender<()>>,
     pub data: Arc<Dataset>,
     pub controllers: Arc<Controllers>,
     pub settings: ServiceSettings,
@@ -328,7 +330,7 @@ impl Services {
         Self {
             db,
             evaluation_wake: Arc::new(tokio::sync::Notify::new()),
-            metering_wake: Arc::new(tokio::sync::Notify::new()),
+            history_changed: Arc::new(tokio::sync::watch::Sender::new(())),
             data,
             controllers,
             admission: Arc::new(Admission::new(settings.admission)),

@@ -129,7 +129,7 @@ impl Services {
                 None,
             ));
         }
-        self.metering_wake.notify_one();
+        self.history_changed.send_replace(());
         Ok(contract)
     }
 

@@ -134,6 +134,15 @@ pub trait Records: Send + Sync {
         congestion_point: &str,
     ) -> StoreResult<Vec<(Owner, Building)>>;
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()>;
+    /// A building's D-prognoses of the local days `from..to`, by day, oldest first (at most
+    /// `limit`).
+    async fn prognoses_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        days: (NaiveDate, NaiveDate),
+        limit: i64,
+    ) -> StoreResult<Vec<DPrognosis>>;
     async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>>;
     /// A building's D-prognoses of one day and ISP duration, newest first (at most 50).
     async fn prognoses_for_day(

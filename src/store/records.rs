@@ -304,6 +304,28 @@ impl Records for Store {
         tx.commit().await
     }
 
+    async fn prognoses_between(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        (from, to): (NaiveDate, NaiveDate),
+        limit: i64,
+    ) -> StoreResult<Vec<DPrognosis>> {
+        let bodies: Vec<String> = sqlx::query_scalar(
+            "SELECT body FROM d_prognoses
+             WHERE owner = $1 AND building_id = $2 AND period >= $3 AND period < $4
+             ORDER BY period, created_at, seq LIMIT $5",
+        )
+        .bind(owner.as_str())
+        .bind(building_id)
+        .bind(from.to_string())
+        .bind(to.to_string())
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        bodies.iter().map(|b| decode(b)).collect()
+    }
+
     async fn prognosis(&self, owner: &Owner, id: &str) -> StoreResult<Option<DPrognosis>> {
         self.owned_body(
             "SELECT body FROM d_prognoses WHERE id = $1 AND owner = $2",

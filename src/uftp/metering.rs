@@ -89,6 +89,7 @@ pub async fn run_metering(state: AppState) {
     let every = clock
         .real_span(METERING_SCAN_EVERY.to_std().unwrap_or_default())
         .max(std::time::Duration::from_secs(1));
+    let mut changed = state.services.history_changed.subscribe();
     loop {
         match state.services.metering_due().await {
             Ok(due) => {
@@ -111,7 +112,7 @@ pub async fn run_metering(state: AppState) {
             Err(e) => tracing::error!(error = %e, "finding the Metering messages due"),
         }
         tokio::select! {
-            _ = state.services.metering_wake.notified() => {}
+            Ok(()) = changed.changed() => {}
             _ = tokio::time::sleep(every) => {}
         }
     }
