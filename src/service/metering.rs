@@ -106,6 +106,13 @@ impl Services {
             return Ok(Vec::new());
         }
         let isp_duration = format!("PT{}M", isp_s / 60);
+        let sent: std::collections::HashMap<String, (i64, String)> = self
+            .db
+            .latest_meterings(dso_domain, ean.as_str(), &first.to_string())
+            .await?
+            .into_iter()
+            .map(|(period, revision, digest)| (period, (revision, digest)))
+            .collect();
         let mut due = Vec::new();
         for day in first.iter_days().take_while(|d| *d < today) {
             let (Some(start), Some(end)) = (
@@ -122,12 +129,8 @@ impl Services {
             };
             let values = MeteredDay::of(&powers, isp_s);
             let period = day.to_string();
-            let revision = match self
-                .db
-                .latest_metering(dso_domain, ean.as_str(), &period)
-                .await?
-            {
-                Some((_, digest)) if digest == values.digest() => continue,
+            let revision = match sent.get(&period) {
+                Some((_, digest)) if *digest == values.digest() => continue,
                 Some((revision, _)) => revision + 1,
                 None => 1,
             };

@@ -382,14 +382,14 @@ pub trait UftpLog: Send + Sync {
         limit: i64,
         offset: i64,
     ) -> StoreResult<Vec<UftpMessage>>;
-    /// The latest revision of a Metering message sent to a DSO for a metering point and day,
-    /// and the digest of its values.
-    async fn latest_metering(
+    /// The latest revision of each day's Metering message sent to a DSO for a metering point,
+    /// from day `from` (`YYYY-MM-DD`) on: (day, revision, digest of its values).
+    async fn latest_meterings(
         &self,
         dso_domain: &str,
         ean: &str,
-        period: &str,
-    ) -> StoreResult<Option<(i64, String)>>;
+        from: &str,
+    ) -> StoreResult<Vec<(String, i64, String)>>;
     /// Records a Metering revision and queues its message, together; `false` (nothing written)
     /// when that revision was recorded already (by another replica).
     async fn record_metering(

@@ -425,21 +425,24 @@ impl UftpLog for Store {
         .await
     }
 
-    async fn latest_metering(
+    async fn latest_meterings(
         &self,
         dso_domain: &str,
         ean: &str,
-        period: &str,
-    ) -> Result<Option<(i64, String)>, StoreError> {
+        from: &str,
+    ) -> Result<Vec<(String, i64, String)>, StoreError> {
         sqlx::query_as(
-            "SELECT revision, digest FROM metering_sent
-             WHERE dso_domain = $1 AND ean = $2 AND period = $3
-             ORDER BY revision DESC LIMIT 1",
+            "SELECT s.period, s.revision, s.digest FROM metering_sent s
+             WHERE s.dso_domain = $1 AND s.ean = $2 AND s.period >= $3
+               AND s.revision = (SELECT MAX(l.revision) FROM metering_sent l
+                                 WHERE l.dso_domain = s.dso_domain AND l.ean = s.ean
+                                   AND l.period = s.period)
+             ORDER BY s.period",
         )
         .bind(dso_domain)
         .bind(ean)
-        .bind(period)
-        .fetch_optional(&self.pool)
+        .bind(from)
+        .fetch_all(&self.pool)
         .await
     }
 

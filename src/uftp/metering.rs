@@ -1,8 +1,8 @@
 //! Sends the Metering messages a DSO's programme asks for (`service::metering` says which are
 //! due): each revision is recorded and queued in one transaction, under a MessageID derived from
 //! the metering point, day and revision, so replicas scanning at once send it once. The scan runs
-//! when meter intervals or a contract change, and every [`METERING_SCAN_EVERY`] of the service's
-//! clock (for gateway samples, and for days that end).
+//! when meter intervals or a contract change (after [`METERING_SETTLE`]), and every
+//! [`METERING_SCAN_EVERY`] of the service's clock (for gateway samples, and for days that end).
 
 use super::UftpState as AppState;
 use super::messages::{self as m, Role};
@@ -12,6 +12,10 @@ use crate::service::metering::MeteringDue;
 
 /// The longest (of the service's clock) between two scans without a change that wakes one.
 pub const METERING_SCAN_EVERY: chrono::Duration = chrono::Duration::minutes(10);
+
+/// How long a scan waits after a change woke it (system time), so that a burst of uploads costs
+/// one scan.
+const METERING_SETTLE: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// Records and queues one Metering revision; `false` when it was recorded already.
 async fn send_metering(
@@ -112,7 +116,7 @@ pub async fn run_metering(state: AppState) {
             Err(e) => tracing::error!(error = %e, "finding the Metering messages due"),
         }
         tokio::select! {
-            Ok(()) = changed.changed() => {}
+            Ok(()) = changed.changed() => tokio::time::sleep(METERING_SETTLE).await,
             _ = tokio::time::sleep(every) => {}
         }
     }
