@@ -97,11 +97,12 @@ pub async fn create_building(
     ))
 }
 
-/// Change a building's policy or comfort band. Later D-prognoses and offers use them; D-prognoses
-/// already made stay as they are.
+/// Change a building's policy, comfort band, weather location or metering point id. Later
+/// D-prognoses and offers use them; D-prognoses already made stay as they are.
 #[utoipa::path(patch, path = "/v1/buildings/{id}", tag = "buildings", params(("id" = String, Path)),
     request_body = BuildingSettings,
     responses((status = 200, body = Building), (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The metering point id is another building's of the account", body = Problem, content_type = "application/problem+json"),
         (status = 422, body = Problem, content_type = "application/problem+json")))]
 #[tracing::instrument(skip_all, fields(building = %id))]
 pub async fn change_building(
