@@ -167,6 +167,16 @@ struct ServeArgs {
     /// takes the last free core from it meanwhile (0: cores go to whoever waits).
     #[arg(long, env = "HEATFLEX_CORE_RESERVE_MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(0..=60_000))]
     core_reserve_ms: u64,
+    /// Twins' warmed-up start states kept per process (about 1 kB each; one per building and day
+    /// planned for).
+    #[arg(long, env = "HEATFLEX_TWIN_CACHE_STARTS", default_value_t = 16_384, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    twin_cache_starts: u64,
+    /// Twins' baseline runs kept per process (a few kB each).
+    #[arg(long, env = "HEATFLEX_TWIN_CACHE_BASELINES", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    twin_cache_baselines: u64,
+    /// Twins' fork points (options' shared runs) kept per process (up to about 40 kB each).
+    #[arg(long, env = "HEATFLEX_TWIN_CACHE_FORKS", default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    twin_cache_forks: u64,
     /// The most buildings of one congestion point a FlexRequest simulates.
     #[arg(long, env = "HEATFLEX_MAX_BUILDINGS_PER_POINT", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     max_buildings_per_point: u64,
@@ -459,6 +469,11 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             max_jobs_per_account: args.max_jobs_per_account as usize,
             history_retention_days: (args.history_retention_days > 0)
                 .then_some(args.history_retention_days),
+            twin_cache: crate::flex::twin::TwinCacheSizes {
+                starts: args.twin_cache_starts as usize,
+                baselines: args.twin_cache_baselines as usize,
+                forks: args.twin_cache_forks as usize,
+            },
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
                 workers: args.evaluation_workers as usize,

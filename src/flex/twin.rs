@@ -270,25 +270,43 @@ pub struct TwinCache {
     forks: Bounded<Arc<RunState<NativePlant>>>,
 }
 
-impl Default for TwinCache {
+/// How many entries each of a [`TwinCache`]'s parts keeps (settings: `--twin-cache-*`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TwinCacheSizes {
+    /// Start states (about a kilobyte each): one per building and day that plans run for, so
+    /// that the houses under orders of a large fleet (`benches/gateway_load.rs`: a thousand) are
+    /// not warmed up again at every telemetry post.
+    pub starts: usize,
+    /// Baseline runs (a run is a few kB).
+    pub baselines: usize,
+    /// Fork points (each holds a run's state with its trace so far: up to about 40 kB).
+    pub forks: usize,
+}
+
+impl Default for TwinCacheSizes {
     fn default() -> Self {
         Self {
-            starts: Bounded::with_capacity(Self::START_CAPACITY),
-            baselines: Bounded::with_capacity(Self::CAPACITY),
-            forks: Bounded::with_capacity(Self::FORK_CAPACITY),
+            starts: 16_384,
+            baselines: 512,
+            forks: 128,
         }
     }
 }
 
+impl Default for TwinCache {
+    fn default() -> Self {
+        Self::with_sizes(TwinCacheSizes::default())
+    }
+}
+
 impl TwinCache {
-    /// Baseline runs kept (a run is a few kB).
-    pub const CAPACITY: usize = 512;
-    /// Start states kept (about a kilobyte each): one per building and day that plans run for,
-    /// so that the houses under orders of a large fleet (`benches/gateway_load.rs`: a thousand)
-    /// are not warmed up again at every telemetry post.
-    pub const START_CAPACITY: usize = 16_384;
-    /// Fork points kept (each holds a run's state with its trace so far: up to about 40 kB).
-    pub const FORK_CAPACITY: usize = 128;
+    pub fn with_sizes(sizes: TwinCacheSizes) -> Self {
+        Self {
+            starts: Bounded::with_capacity(sizes.starts.max(1)),
+            baselines: Bounded::with_capacity(sizes.baselines.max(1)),
+            forks: Bounded::with_capacity(sizes.forks.max(1)),
+        }
+    }
 
     /// Start states held.
     pub fn len(&self) -> usize {
@@ -841,6 +859,27 @@ mod tests {
     use super::*;
     use crate::domain::time::parse_time_zone;
     use heatflex_env::GuardSettings;
+
+    #[test]
+    fn each_cache_part_is_bounded_by_its_setting_the_oldest_entries_going_first() {
+        let cache = TwinCache::with_sizes(TwinCacheSizes {
+            starts: 2,
+            baselines: 1,
+            forks: 1,
+        });
+        let parts = (
+            cache.starts.capacity,
+            cache.baselines.capacity,
+            cache.forks.capacity,
+        );
+        assert_eq!(parts, (2, 1, 1));
+        let kept: Bounded<i32> = Bounded::with_capacity(2);
+        for (k, v) in [("a", 1), ("b", 2), ("c", 3)] {
+            kept.put(k.into(), v);
+        }
+        assert_eq!(kept.len(), 2);
+        assert_eq!((kept.get("a"), kept.get("c")), (None, Some(3)));
+    }
 
     /// A twin's inputs for 15 January 2024 (15-minute ISPs) with the shipped policies.
     struct Fixture {

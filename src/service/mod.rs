@@ -55,7 +55,7 @@ use crate::domain::records::Building;
 use crate::domain::signals::SubmittedSignals;
 use crate::flex::offers::{OfferSettings, Pricing};
 use crate::flex::signals::DayOutside;
-use crate::flex::twin::{TwinCache, TwinSettings};
+use crate::flex::twin::{TwinCache, TwinCacheSizes, TwinSettings};
 use crate::store::Database;
 
 /// How the use cases behave (part of the settings tree, `crate::config`).
@@ -88,6 +88,8 @@ pub struct ServiceSettings {
     pub dispatch: gateway::DispatchSettings,
     /// What "now" is for expiry and freshness checks.
     pub clock: Clock,
+    /// How much the twins' caches keep, per process.
+    pub twin_cache: TwinCacheSizes,
 }
 
 impl Default for ServiceSettings {
@@ -106,6 +108,7 @@ impl Default for ServiceSettings {
             history_retention_days: Some(3 * 365 + 1),
             dispatch: gateway::DispatchSettings::default(),
             clock: Clock::system(),
+            twin_cache: TwinCacheSizes::default(),
         }
     }
 }
@@ -334,8 +337,8 @@ impl Services {
             data,
             controllers,
             admission: Arc::new(Admission::new(settings.admission)),
+            twin_cache: Arc::new(TwinCache::with_sizes(settings.twin_cache)),
             settings,
-            twin_cache: Arc::default(),
             link_key: Arc::new(link_key),
             following: Arc::default(),
         }
