@@ -1469,3 +1469,55 @@ async fn the_recovery_is_in_the_offer_and_inside_the_available_bounds() {
     assert_eq!(&stored, offer);
     app.stop().await;
 }
+
+/// A congestion point's day-ahead D-prognoses: one for each of its buildings and their sum, in
+/// one call; a FlexRequest for the point then refers to that sum.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_congestion_points_d_prognoses_are_made_in_one_call_and_requests_refer_to_their_sum() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let (a, b) = (building(&app).await, building(&app).await);
+    let point = "ean.871685900012636543";
+    let path = format!("/v1/congestion-points/{point}/d-prognoses");
+    let r = app
+        .post(
+            &path,
+            &json!({"period": "2024-01-15", "isp_duration": "PT15M"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let made: Value = r.json().await.unwrap();
+    let parts = made["parts"].as_array().unwrap();
+    assert_eq!(parts.len(), 2);
+    assert_eq!(parts[0]["building_id"], a["id"]);
+    assert_eq!(parts[1]["building_id"], b["id"]);
+    let sum = &made["sum"];
+    assert_eq!(sum["parts"], json!([parts[0]["id"], parts[1]["id"]]));
+    for (n, isp) in sum["isps"].as_array().unwrap().iter().enumerate() {
+        let part = |k: usize| parts[k]["isps"][n]["power"].as_i64().unwrap();
+        assert_eq!(isp["power"].as_i64().unwrap(), part(0) + part(1));
+    }
+    // A request for the point (no building named) is answered against that sum.
+    let mut request = flex_request(a["id"].as_str().unwrap());
+    request.as_object_mut().unwrap().remove("building_id");
+    let answer = app.post_json("/v1/flex-requests", &request).await;
+    assert_eq!(answer["offer"]["d_prognosis_id"], sum["id"], "{answer}");
+    // Bad input names its field and stores nothing.
+    let before = count(&app, "d_prognoses").await;
+    let r = app
+        .post(
+            &path,
+            &json!({"period": "2024-01-15", "isp_duration": "PT5M"}),
+        )
+        .await;
+    assert_problem(r, StatusCode::UNPROCESSABLE_ENTITY, Some("isp_duration")).await;
+    let r = app
+        .post(
+            "/v1/congestion-points/ean.871685900012636599/d-prognoses",
+            &json!({"period": "2024-01-15", "isp_duration": "PT15M"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    assert_eq!(count(&app, "d_prognoses").await, before);
+    app.stop().await;
+}

@@ -216,6 +216,37 @@ pub async fn create_prognosis(
     ))
 }
 
+/// Make a day's D-prognoses for every building of the account on a congestion point (each with
+/// its policy, a new revision) and their sum, stored together: what the DSO gets day-ahead, and
+/// what later FlexRequests for the point refer to.
+#[utoipa::path(post, path = "/v1/congestion-points/{entity_address}/d-prognoses", tag = "d-prognoses",
+    params(("entity_address" = String, Path)), request_body = NewPointPrognoses,
+    responses((status = 201, body = PointPrognoses),
+              (status = 404, description = "The account has no building on the point", body = Problem, content_type = "application/problem+json"),
+              (status = 422, body = Problem, content_type = "application/problem+json"),
+              (status = 503, description = "The account's simulation queue is full; `Retry-After` says when to try again", body = Problem, content_type = "application/problem+json")))]
+#[tracing::instrument(skip_all, fields(congestion_point = %entity_address))]
+pub async fn create_point_prognoses(
+    State(state): State<AppState>,
+    Caller(owner): Caller,
+    Path(entity_address): Path<String>,
+    ValidJson(body): ValidJson<NewPointPrognoses>,
+) -> Result<impl IntoResponse> {
+    let _slot = state.services.admission.admit(&owner).await?;
+    let (sum, parts) = state
+        .services
+        .point_prognoses(&owner, &entity_address, body.period, &body.isp_duration)
+        .await?;
+    Ok(created(
+        format!("/v1/d-prognoses/{}", sum.id),
+        PointPrognoses {
+            congestion_point: sum.congestion_point.clone(),
+            sum: sum.into(),
+            parts: parts.into_iter().map(Into::into).collect(),
+        },
+    ))
+}
+
 #[utoipa::path(get, path = "/v1/d-prognoses/{id}", tag = "d-prognoses", params(("id" = String, Path)),
     responses((status = 200, body = DPrognosis), (status = 404, body = Problem, content_type = "application/problem+json")))]
 pub async fn get_prognosis(

@@ -103,6 +103,7 @@ where
         .routes(routes!(handlers::list_policies))
         .routes(routes!(links::create_link))
         .routes(routes!(handlers::create_prognosis))
+        .routes(routes!(handlers::create_point_prognoses))
         .routes(routes!(handlers::get_prognosis))
         .routes(routes!(handlers::create_flex_request))
         .routes(routes!(handlers::get_flex_request))

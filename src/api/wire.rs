@@ -283,6 +283,27 @@ pub struct NewDPrognosis {
     pub isps: Option<Vec<Isp>>,
 }
 
+/// A day to make a congestion point's D-prognoses for.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewPointPrognoses {
+    /// The local day (YYYY-MM-DD) in the buildings' time zone.
+    #[schema(value_type = String, format = Date)]
+    pub period: NaiveDate,
+    /// `PT15M`, `PT30M` or `PT60M`.
+    pub isp_duration: String,
+}
+
+/// A congestion point's D-prognoses of a day: each building's, and their sum.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct PointPrognoses {
+    pub congestion_point: String,
+    /// The sum over the buildings (the building's own when there is one), which FlexRequests
+    /// for the point then refer to.
+    pub sum: DPrognosis,
+    pub parts: Vec<DPrognosis>,
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct DPrognosis {
     pub id: String,

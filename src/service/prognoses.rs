@@ -284,6 +284,94 @@ impl Services {
         .await
     }
 
+    /// Tomorrow's (or any day's) D-prognoses of a congestion point: a new one generated for
+    /// every building of the account on it with the building's policy, and, for more than one,
+    /// their sum, which later FlexRequests for the point refer to. Stored together or not at
+    /// all. Returns the sum (the building's own for one) and the parts.
+    pub async fn point_prognoses(
+        &self,
+        owner: &Owner,
+        congestion_point: &str,
+        period: NaiveDate,
+        isp_duration: &str,
+    ) -> ServiceResult<(DPrognosis, Vec<DPrognosis>)> {
+        let point: crate::domain::EntityAddress =
+            congestion_point
+                .parse()
+                .map_err(|e: crate::domain::ParseError| {
+                    ServiceError::invalid("entity_address", e.to_string())
+                })?;
+        let buildings = self
+            .db
+            .buildings_on_congestion_point(owner, &point.to_string())
+            .await?;
+        let Some(first) = buildings.first() else {
+            return Err(ServiceError::not_found(
+                "congestion point with buildings of this account",
+                congestion_point,
+                None,
+            ));
+        };
+        if buildings.len() > self.settings.max_buildings_per_point {
+            return Err(ServiceError::invalid(
+                "entity_address",
+                format!(
+                    "the congestion point has {} buildings, more than the {} a request simulates",
+                    buildings.len(),
+                    self.settings.max_buildings_per_point
+                ),
+            ));
+        }
+        let time_zone = first.time_zone.clone();
+        if let Some(other) = buildings.iter().find(|b| b.time_zone != time_zone) {
+            return Err(ServiceError::invalid(
+                "entity_address",
+                format!(
+                    "buildings {} ({}) and {} ({}) on the point keep different time zones",
+                    first.id, time_zone, other.id, other.time_zone
+                ),
+            ));
+        }
+        let day = day_of(period, isp_duration, &time_zone, "time_zone")?;
+        let header = NewPrognosis {
+            period,
+            isp_duration: isp_duration.to_owned(),
+            policy: None,
+            isps: None,
+        };
+        let mut parts = Vec::with_capacity(buildings.len());
+        for building in buildings {
+            let policy = self.policy_of(&building)?;
+            let (powers, signals, twin_start) = self
+                .generate_prognosis(owner, &building, day, &policy)
+                .await?;
+            let p = self.prognosis_record(
+                &building,
+                &time_zone,
+                &header,
+                Origin::Generated {
+                    policy,
+                    signals,
+                    twin_start,
+                },
+                &powers,
+            );
+            parts.push((building, p));
+        }
+        let sum = if parts.len() == 1 {
+            parts[0].1.clone()
+        } else {
+            super::references::sum_of(&parts, (period, isp_duration, &time_zone))
+        };
+        let parts: Vec<DPrognosis> = parts.into_iter().map(|(_, p)| p).collect();
+        let mut all = parts.clone();
+        if sum.parts.len() > 1 {
+            all.push(sum.clone());
+        }
+        self.db.insert_prognoses(owner, &all).await?;
+        Ok((sum, parts))
+    }
+
     /// A stored D-prognosis; `field` names the request field that referred to it, if any.
     pub async fn prognosis(
         &self,

@@ -28,8 +28,11 @@ fn same_day(p: &DPrognosis, day: IspDay) -> bool {
     })
 }
 
-/// The sum of the buildings' D-prognoses, per ISP.
-fn sum_of(parts: &[(Building, DPrognosis)], body: &FlexRequest) -> DPrognosis {
+/// The sum of the buildings' D-prognoses of local day `period` in `time_zone`, per ISP.
+pub(super) fn sum_of(
+    parts: &[(Building, DPrognosis)],
+    (period, isp_duration, time_zone): (chrono::NaiveDate, &str, &str),
+) -> DPrognosis {
     let (lead, first) = &parts[0];
     let isps = first
         .isps
@@ -54,9 +57,9 @@ fn sum_of(parts: &[(Building, DPrognosis)], body: &FlexRequest) -> DPrognosis {
         id: new_id(),
         building_id: lead.id.clone(),
         congestion_point: lead.congestion_point.clone(),
-        period: body.period,
-        isp_duration: body.isp_duration.clone(),
-        time_zone: body.time_zone.clone(),
+        period,
+        isp_duration: isp_duration.to_owned(),
+        time_zone: time_zone.to_owned(),
         source: if all_generated {
             PrognosisSource::Generated
         } else {
@@ -120,7 +123,7 @@ impl Services {
         let reference = match existing {
             Some(p) => p,
             None => {
-                let p = sum_of(&parts, body);
+                let p = sum_of(&parts, (body.period, &body.isp_duration, &body.time_zone));
                 new.push(p.clone());
                 p
             }

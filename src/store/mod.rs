@@ -134,6 +134,8 @@ pub trait Records: Send + Sync {
         congestion_point: &str,
     ) -> StoreResult<Vec<(Owner, Building)>>;
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()>;
+    /// Several D-prognoses, all or none.
+    async fn insert_prognoses(&self, owner: &Owner, ps: &[DPrognosis]) -> StoreResult<()>;
     /// A building's D-prognoses of the local days `from..to`, by day, oldest first (at most
     /// `limit`).
     async fn prognoses_between(

@@ -304,6 +304,14 @@ impl Records for Store {
         tx.commit().await
     }
 
+    async fn insert_prognoses(&self, owner: &Owner, ps: &[DPrognosis]) -> StoreResult<()> {
+        let mut tx = self.write_tx().await?;
+        for p in ps {
+            self.insert_prognosis_in(&mut tx, owner, p).await?;
+        }
+        tx.commit().await
+    }
+
     async fn prognoses_between(
         &self,
         owner: &Owner,
