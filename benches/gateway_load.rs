@@ -22,6 +22,7 @@ mod flex_support;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use common::env_or;
 use flex_support::percentile;
 use heatflex::config::Settings;
 use heatflex::domain::Clock;
@@ -32,13 +33,6 @@ const HOUSES_PER_POINT: usize = 100;
 const SETUP_CLOCK: &str = "2024-01-15T14:30:00Z";
 /// In the middle of them: the load.
 const LOAD_CLOCK: &str = "2024-01-15T17:30:00Z";
-
-fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn point(k: usize) -> String {
     format!("ean.8716859000{k:08}")

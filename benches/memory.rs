@@ -13,24 +13,8 @@ mod common;
 
 use std::time::Instant;
 
-use common::{ServerProcess, flex_request_for, free_port};
+use common::{ServerProcess, env_or, flex_request_for, free_port, resident_kib};
 use serde_json::json;
-
-fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn resident_kib(pid: u32, field: &str) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix(field))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap()
-}
 
 /// Registers house `n` on its own congestion point and answers one FlexRequest for it.
 async fn house(server: &ServerProcess, n: usize) {

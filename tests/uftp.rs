@@ -1139,17 +1139,7 @@ async fn a_dsos_flex_settlement_is_accepted_when_it_agrees_and_disputed_naming_t
         .unwrap()
         .to_owned();
     let mut peer = Peer::start(&app.url("/shapeshifter/api/v3/message"), &agr_key, &dso_key);
-    let r = app
-        .client
-        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
-        .json(
-            &json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint,
-                      "congestion_points": [CONGESTION_POINT]}),
-        )
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 201);
+    common::register_dso(&app.client, &app.base, &dso_key, &peer.endpoint).await;
     let expires_in = (clock.now() - Utc::now()).num_minutes() + 120;
     let sent = peer.cmd(json!({
         "cmd": "flex_request", "period": tomorrow.to_string(), "time_zone": TZ,
@@ -1339,17 +1329,7 @@ async fn metering_goes_out_per_connection_and_day_and_again_as_a_new_revision_af
     assert_eq!(building["ean"], GSRN);
     let id = building["id"].as_str().unwrap().to_owned();
     let mut peer = Peer::start(&app.url("/shapeshifter/api/v3/message"), &agr_key, &dso_key);
-    let r = app
-        .client
-        .put(app.url(&format!("/v1/participants/DSO/{DSO}")))
-        .json(
-            &json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint,
-                      "congestion_points": [CONGESTION_POINT]}),
-        )
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 201);
+    common::register_dso(&app.client, &app.base, &dso_key, &peer.endpoint).await;
 
     // Yesterday metered in full, the day before with one quarter-hour missing.
     let yesterday = tomorrow - chrono::Duration::days(2);

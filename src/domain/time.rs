@@ -8,6 +8,13 @@ use chrono::{Datelike, NaiveDate, TimeZone, Weekday};
 use chrono_tz::Tz;
 use heatflex_house::calendar;
 
+/// The instant local day `day` starts in `tz`, if its midnight exists once there.
+pub fn local_midnight(tz: Tz, day: NaiveDate) -> Option<chrono::DateTime<chrono::Utc>> {
+    tz.from_local_datetime(&day.and_hms_opt(0, 0, 0)?)
+        .single()
+        .map(|t| t.with_timezone(&chrono::Utc))
+}
+
 /// ISP durations heatflex accepts.
 pub const SUPPORTED_DURATIONS: [&str; 4] = ["PT15M", "PT30M", "PT60M", "PT1H"];
 
@@ -76,11 +83,7 @@ impl IspDay {
     /// the calendar's ends (1 January or 31 December in a zone far from UTC+01:00) is moved one
     /// day inwards.
     pub fn new(period: NaiveDate, tz: Tz, isp_s: i64) -> Option<Self> {
-        let midnight = |d: NaiveDate| {
-            tz.from_local_datetime(&d.and_hms_opt(0, 0, 0)?)
-                .single()
-                .map(|t| calendar::seconds_of(t.with_timezone(&chrono::Utc)))
-        };
+        let midnight = |d: NaiveDate| local_midnight(tz, d).map(calendar::seconds_of);
         let (real_start_s, real_end_s) = (midnight(period)?, midnight(period.succ_opt()?)?);
         let reference = NaiveDate::from_ymd_opt(REFERENCE_YEAR, period.month(), period.day())?;
         let mut shift_days = (period - reference).num_days();

@@ -4,7 +4,6 @@
 
 use chrono::{Duration, NaiveDate, Utc};
 
-use super::metering::midnight;
 use super::prognoses::expand_prognosis;
 use super::settlements::month_days;
 use super::{ServiceError, ServiceResult, Services};
@@ -12,6 +11,7 @@ use crate::domain::Owner;
 use crate::domain::accuracy::{Accuracy, quantile};
 use crate::domain::records::{Building, DPrognosis, PrognosisSource};
 use crate::domain::settlement::{SAMPLE_STEP_S, day_isp_powers};
+use crate::domain::time::local_midnight as midnight;
 
 /// The most D-prognoses read per building and report (a month of hourly revisions is 744).
 const PROGNOSES_PER_REPORT: i64 = 5_000;

@@ -5,7 +5,9 @@
 //! values are the ISP-average powers settlement uses (`domain::settlement::isp_average_power`),
 //! so a DSO that settles on heatflex's Metering settles on heatflex's figures.
 
-use chrono::{DateTime, Duration, NaiveDate, TimeZone, Utc};
+use chrono::{DateTime, Duration, NaiveDate, Utc};
+
+use crate::domain::time::local_midnight as midnight;
 
 use super::{ServiceError, ServiceResult, Services};
 use crate::domain::Owner;
@@ -30,13 +32,6 @@ pub struct MeteringDue {
     pub isp_duration: String,
     pub revision: i64,
     pub values: MeteredDay,
-}
-
-/// The local midnight starting `day` in `tz`, if it exists once.
-pub(super) fn midnight(tz: chrono_tz::Tz, day: NaiveDate) -> Option<DateTime<Utc>> {
-    tz.from_local_datetime(&day.and_hms_opt(0, 0, 0)?)
-        .single()
-        .map(|t| t.with_timezone(&Utc))
 }
 
 impl Services {

@@ -3,7 +3,7 @@
 //! statement, and the DSOs' settlement contracts. The formulas are `domain::settlement`'s;
 //! `docs/settlement.md` has the rules.
 
-use chrono::{DateTime, Datelike, Duration, NaiveDate, TimeZone, Utc};
+use chrono::{DateTime, Datelike, Duration, NaiveDate, Utc};
 
 use super::prognoses::expand_prognosis;
 use super::{ServiceError, ServiceResult, Services};
@@ -439,11 +439,7 @@ fn day_of(offer: &FlexOffer) -> ServiceResult<(DateTime<Utc>, i64, usize)> {
         .ok_or_else(|| broken("unknown time zone"))?;
     let isp_s = crate::domain::time::parse_isp_duration(&offer.isp_duration)
         .ok_or_else(|| broken("unknown ISP duration"))?;
-    let local = |d: NaiveDate| {
-        d.and_hms_opt(0, 0, 0)
-            .and_then(|t| tz.from_local_datetime(&t).single())
-            .map(|t| t.with_timezone(&Utc))
-    };
+    let local = |d: NaiveDate| crate::domain::time::local_midnight(tz, d);
     let start = local(offer.period).ok_or_else(|| broken("no local midnight"))?;
     let end = offer
         .period

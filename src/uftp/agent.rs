@@ -175,7 +175,7 @@ fn agent(state: &AppState) -> &Agent {
         .expect("UFTP processing runs only when UFTP is configured")
 }
 
-fn timestamp(t: DateTime<Utc>) -> String {
+pub(super) fn timestamp(t: DateTime<Utc>) -> String {
     t.to_rfc3339_opts(SecondsFormat::Millis, true)
 }
 

@@ -64,12 +64,7 @@ async fn send_metering(
         revision: due.revision,
         digest: due.values.digest(),
         message_id: meta.message_id.clone(),
-        created_at: state
-            .services
-            .settings
-            .clock
-            .now()
-            .to_rfc3339_opts(chrono::SecondsFormat::Millis, true),
+        created_at: super::agent::timestamp(state.services.settings.clock.now()),
         result: None,
         rejection_reason: None,
     };

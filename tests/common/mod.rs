@@ -297,6 +297,45 @@ pub struct ServerProcess {
     pub client: reqwest::Client,
 }
 
+/// An environment variable parsed, or `default` when it is unset or does not parse (the benches'
+/// knobs).
+pub fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// A process's memory figure from /proc (`VmRSS:` resident now, `VmHWM:` its peak), KiB.
+pub fn resident_kib(pid: u32, field: &str) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix(field))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap()
+}
+
+/// Registers the peer's DSO ([`peer::DSO`]) at the server `base` for [`CP`], delivering to
+/// `endpoint`.
+pub async fn register_dso(
+    client: &reqwest::Client,
+    base: &str,
+    dso_key: &heatflex::uftp::keys::PrivateKey,
+    endpoint: &str,
+) {
+    let r = client
+        .put(format!("{base}/v1/participants/DSO/{}", peer::DSO))
+        .json(
+            &serde_json::json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint,
+                                  "congestion_points": [CP]}),
+        )
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201, "the DSO registered");
+}
+
 /// A free port on 127.0.0.1 (free when asked: bind it soon).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -386,15 +425,7 @@ impl ServerProcess {
 
     /// Registers the test DSO (`peer::DSO`) with its key and the endpoint of its peer process.
     pub async fn register_dso(&self, dso_key: &heatflex::uftp::keys::PrivateKey, endpoint: &str) {
-        let r = self
-            .client
-            .put(self.url(&format!("/v1/participants/DSO/{}", peer::DSO)))
-            .json(&serde_json::json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint,
-                                      "congestion_points": [CP]}))
-            .send()
-            .await
-            .unwrap();
-        assert_eq!(r.status(), 201, "the DSO registered");
+        register_dso(&self.client, &self.base, dso_key, endpoint).await;
     }
 
     /// Registers a house on [`CP`] and returns its id.
