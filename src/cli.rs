@@ -177,6 +177,10 @@ struct ServeArgs {
     /// Twins' fork points (options' shared runs) kept per process (up to about 40 kB each).
     #[arg(long, env = "HEATFLEX_TWIN_CACHE_FORKS", default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     twin_cache_forks: u64,
+    /// Whether twins' day starts are persisted in the database, and the next day's warm-up starts
+    /// from the latest one (`false`: every process warms each day up in full).
+    #[arg(long, env = "HEATFLEX_PERSIST_DAY_STARTS", default_value_t = true, action = clap::ArgAction::Set)]
+    persist_day_starts: bool,
     /// The most buildings of one congestion point a FlexRequest simulates.
     #[arg(long, env = "HEATFLEX_MAX_BUILDINGS_PER_POINT", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     max_buildings_per_point: u64,
@@ -469,6 +473,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             max_jobs_per_account: args.max_jobs_per_account as usize,
             history_retention_days: (args.history_retention_days > 0)
                 .then_some(args.history_retention_days),
+            persist_day_starts: args.persist_day_starts,
             twin_cache: crate::flex::twin::TwinCacheSizes {
                 starts: args.twin_cache_starts as usize,
                 baselines: args.twin_cache_baselines as usize,

@@ -1521,3 +1521,67 @@ async fn a_congestion_points_d_prognoses_are_made_in_one_call_and_requests_refer
     assert_eq!(count(&app, "d_prognoses").await, before);
     app.stop().await;
 }
+
+/// Twins' day starts are persisted: a restarted process (or another replica) answers a day from
+/// the stored start with the same figures, and the next day warms up from it.
+#[tokio::test]
+async fn day_starts_are_persisted_and_the_next_day_warms_up_from_them() {
+    let prognosis = |app: &TestApp, id: String, day: &'static str| {
+        let (client, url) = (
+            app.client.clone(),
+            app.url(&format!("/v1/buildings/{id}/d-prognoses")),
+        );
+        async move {
+            let r = client
+                .post(url)
+                .json(&json!({"period": day, "isp_duration": "PT15M"}))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), StatusCode::CREATED);
+            let p: Value = r.json().await.unwrap();
+            p["isps"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|i| i["power"].as_i64().unwrap())
+                .collect::<Vec<i64>>()
+        }
+    };
+    let kwh = |isps: &[i64]| isps.iter().sum::<i64>() as f64 * 0.25 / 1000.0;
+    let dir = tempfile::tempdir().unwrap();
+    let app = common::app_at(&dir, None).await;
+    let id = building(&app).await["id"].as_str().unwrap().to_owned();
+    let first = prognosis(&app, id.clone(), "2024-01-15").await;
+    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 1);
+    app.stop().await;
+
+    // A fresh process on the same database: the stored start, the same figures, nothing new.
+    let app = common::app_at(&dir, None).await;
+    assert_eq!(prognosis(&app, id.clone(), "2024-01-15").await, first);
+    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 1);
+
+    // The next day warms up from it; a second replica on the same database agrees.
+    let next = prognosis(&app, id.clone(), "2024-01-16").await;
+    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 2);
+    let replica = common::app_at(&dir, None).await;
+    assert_eq!(prognosis(&replica, id.clone(), "2024-01-16").await, next);
+    replica.stop().await;
+
+    // The same house on a database without stored starts: the full warm-up. The warm-up from the
+    // stored start has simulated a day longer, so the two differ a little, not much.
+    let fresh_dir = tempfile::tempdir().unwrap();
+    let fresh = common::app_at(&fresh_dir, None).await;
+    let fresh_id = building(&fresh).await["id"].as_str().unwrap().to_owned();
+    let full = prognosis(&fresh, fresh_id.clone(), "2024-01-16").await;
+    let (chained_kwh, full_kwh) = (kwh(&next), kwh(&full));
+    assert_ne!(next, full, "warmed up from the stored start, not in full");
+    println!("16 Jan: {chained_kwh:.3} kWh from the stored start, {full_kwh:.3} kWh in full");
+    assert!(
+        (chained_kwh / full_kwh - 1.0).abs() < 0.05,
+        "{chained_kwh:.2} kWh from the stored start, {full_kwh:.2} kWh warmed up in full"
+    );
+
+    app.stop().await;
+    fresh.stop().await;
+}

@@ -208,6 +208,15 @@ pub struct Twin<'a> {
     reuse: Option<(&'a TwinCache, String)>,
 }
 
+/// Persisted starts a twin may begin from ([`Twin::warm_up_stored`]), restored by the caller.
+#[derive(Default)]
+pub struct StoredStarts {
+    /// The day's own start, persisted under the same key.
+    pub exact: Option<NativePlant>,
+    /// The latest persisted start of the same house before the day, within the warm-up.
+    pub earlier: Option<NativePlant>,
+}
+
 /// A bounded map by key; the oldest entry goes first.
 struct Bounded<V> {
     entries: Mutex<(HashMap<String, V>, VecDeque<String>)>,
@@ -339,25 +348,53 @@ impl<'a> Twin<'a> {
         settings: &TwinSettings,
         (cache, key): (&'a TwinCache, &str),
     ) -> anyhow::Result<Self> {
+        Self::warm_up_stored(
+            inputs,
+            (params, controller, day, settings),
+            (cache, key),
+            StoredStarts::default(),
+        )
+        .map(|(twin, _)| twin)
+    }
+
+    /// The twin's start from, in turn: `cache` under `key`; the day's persisted start
+    /// (`stored.exact`, then kept in `cache`); a warm-up from the latest persisted start before
+    /// the day (`stored.earlier`) or the full [`Twin::warm_up`]. A start warmed up here is kept
+    /// in `cache` and returned as state bytes too, to be persisted.
+    pub fn warm_up_stored(
+        inputs: TwinInputs<'a>,
+        (params, controller, day, settings): (HouseParams, &str, IspDay, &TwinSettings),
+        (cache, key): (&'a TwinCache, &str),
+        stored: StoredStarts,
+    ) -> anyhow::Result<(Self, Option<Vec<u8>>)> {
         let cached = cache.starts.get(key);
         crate::telemetry::cache_lookup("warm_start", cached.is_some());
         let reuse = Some((cache, key.to_owned()));
+        let at_start = |start_state: NativePlant, reuse| Self {
+            data: inputs.data,
+            signals: inputs.signals,
+            controllers: inputs.controllers,
+            params,
+            controller: controller.to_owned(),
+            day,
+            start_state,
+            reuse,
+        };
         if let Some(start_state) = cached {
-            return Ok(Self {
-                data: inputs.data,
-                signals: inputs.signals,
-                controllers: inputs.controllers,
-                params,
-                controller: controller.to_owned(),
-                day,
-                start_state,
-                reuse,
-            });
+            return Ok((at_start(start_state, reuse), None));
         }
-        let mut twin = Self::warm_up(inputs, params, controller, day, settings)?;
+        let persisted = stored.exact.filter(|p| p.time_s() == day.start_s as f64);
+        crate::telemetry::cache_lookup("persisted_day_start", persisted.is_some());
+        if let Some(start_state) = persisted {
+            cache.starts.put(key.to_owned(), start_state.clone());
+            return Ok((at_start(start_state, reuse), None));
+        }
+        let mut twin =
+            Self::warm_up_from(inputs, params, controller, day, settings, stored.earlier)?;
         cache.starts.put(key.to_owned(), twin.start_state.clone());
         twin.reuse = reuse;
-        Ok(twin)
+        let bytes = twin.start_state.state_bytes();
+        Ok((twin, Some(bytes)))
     }
 
     /// The run of the controller without requests up to `end_s`: from the cache when this twin
@@ -390,6 +427,21 @@ impl<'a> Twin<'a> {
         day: IspDay,
         settings: &TwinSettings,
     ) -> anyhow::Result<Self> {
+        Self::warm_up_from(inputs, params, controller, day, settings, None)
+    }
+
+    /// [`Twin::warm_up`], from `earlier` instead of a fresh house when given: a persisted state of
+    /// this house at an instant inside the warm-up (else it is not used). A measurement taken
+    /// before that instant is not put in again (the caller hands in only a state that already
+    /// holds it, or one older than it).
+    pub fn warm_up_from(
+        inputs: TwinInputs<'a>,
+        params: HouseParams,
+        controller: &str,
+        day: IspDay,
+        settings: &TwinSettings,
+        earlier: Option<NativePlant>,
+    ) -> anyhow::Result<Self> {
         let started = std::time::Instant::now();
         let TwinInputs {
             data,
@@ -398,12 +450,28 @@ impl<'a> Twin<'a> {
             controllers,
             measurement,
         } = inputs;
-        let warm_start = (day.start_s - settings.warmup_days * 86_400).max(0);
-        let mut plant = NativePlant::new(params, Arc::clone(weather), warm_start as f64)?;
+        let full_start = (day.start_s - settings.warmup_days * 86_400).max(0);
         let step = heatflex_env::period::CONTROL_STEP_S as i64;
-        let measured_s = measurement.map(|m| {
+        let earlier = earlier.filter(|p| {
+            let t = p.time_s();
+            t >= full_start as f64 && t <= day.start_s as f64 && t.rem_euclid(step as f64) == 0.0
+        });
+        crate::telemetry::cache_lookup("earlier_day_start", earlier.is_some());
+        let (mut plant, warm_start) = match earlier {
+            Some(p) => {
+                let t = p.time_s() as i64;
+                (p, t)
+            }
+            None => (
+                NativePlant::new(params, Arc::clone(weather), full_start as f64)?,
+                full_start,
+            ),
+        };
+        let measured_s = measurement.and_then(|m| {
             let sim_s = calendar::seconds_of(m.measured_at) - day.shift_days * 86_400;
-            (sim_s.div_euclid(step) * step).clamp(warm_start, day.start_s)
+            let at = sim_s.div_euclid(step) * step;
+            (warm_start == full_start || at >= warm_start)
+                .then(|| at.clamp(warm_start, day.start_s))
         });
         let mut c = controllers.build(controller)?;
         let options = || RunOptions {
@@ -828,6 +896,12 @@ pub(crate) fn digest(values: &[f64]) -> String {
         hash.update(v.to_bits().to_le_bytes());
     }
     crate::domain::access::hex(&hash.finalize())
+}
+
+/// SHA-256 of a text, in hex (a persisted twin key's name).
+pub(crate) fn text_digest(text: &str) -> String {
+    use sha2::{Digest, Sha256};
+    crate::domain::access::hex(&Sha256::digest(text.as_bytes()))
 }
 
 /// The mean indoor temperature of each of `isps` ISPs from `start_s` over the trace's control

@@ -486,26 +486,30 @@ impl Services {
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
         let twin_cache = Arc::clone(&self.twin_cache);
         let policies = offered.policies.clone();
-        self.blocking(owner, move || {
-            let (outside, sources) = inputs.signals(&data, &rules.twin);
-            let mut options = Vec::new();
-            for policy in &policies {
-                let with = (data.as_ref(), controllers.as_ref());
-                let twin = inputs.twin(policy, &outside, with, &twin_cache, &rules.twin)?;
-                options.extend(offers::compute_options(
-                    &twin,
-                    &bounds,
-                    &prognosis_kwh,
-                    &rules,
-                )?);
-            }
-            Ok(BuildingAnswer {
-                options,
-                sources,
-                twin_start: inputs.twin_start.clone(),
+        let fresh = Arc::clone(&inputs.fresh_starts);
+        let answer = self
+            .blocking(owner, move || {
+                let (outside, sources) = inputs.signals(&data, &rules.twin);
+                let mut options = Vec::new();
+                for policy in &policies {
+                    let with = (data.as_ref(), controllers.as_ref());
+                    let twin = inputs.twin(policy, &outside, with, &twin_cache, &rules.twin)?;
+                    options.extend(offers::compute_options(
+                        &twin,
+                        &bounds,
+                        &prognosis_kwh,
+                        &rules,
+                    )?);
+                }
+                Ok(BuildingAnswer {
+                    options,
+                    sources,
+                    twin_start: inputs.twin_start.clone(),
+                })
             })
-        })
-        .await
+            .await;
+        self.persist_day_starts(owner, &fresh).await;
+        answer
     }
 
     /// A stored FlexRequest with its answer.

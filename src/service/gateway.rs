@@ -490,32 +490,36 @@ impl Services {
         let twin_cache = std::sync::Arc::clone(&self.twin_cache);
         let twin_settings = self.settings.twin;
         let planned = planned.clone();
-        self.blocking(owner, move || {
-            let (outside, _) = inputs.signals(&data, &twin_settings);
-            let with = (data.as_ref(), controllers.as_ref());
-            let twin = inputs.twin(
-                planned.policy(),
-                &outside,
-                with,
-                &twin_cache,
-                &twin_settings,
-            )?;
-            let run = match &planned {
-                Planned::Order(_, d) => DispatchInputs {
-                    guard: d.guard.as_ref(),
-                    congested: &d.congested,
-                    forecast_kwh: Some(&d.forecast_kwh),
-                    timers,
-                },
-                Planned::Policy(_) => DispatchInputs {
-                    timers,
-                    ..DispatchInputs::default()
-                },
-            };
-            let steps = twin.dispatch_run(end_s, &run, resync, record)?;
-            Ok((steps, crate::flex::offers::full_power_w(&twin.params)))
-        })
-        .await
+        let fresh = std::sync::Arc::clone(&inputs.fresh_starts);
+        let answer = self
+            .blocking(owner, move || {
+                let (outside, _) = inputs.signals(&data, &twin_settings);
+                let with = (data.as_ref(), controllers.as_ref());
+                let twin = inputs.twin(
+                    planned.policy(),
+                    &outside,
+                    with,
+                    &twin_cache,
+                    &twin_settings,
+                )?;
+                let run = match &planned {
+                    Planned::Order(_, d) => DispatchInputs {
+                        guard: d.guard.as_ref(),
+                        congested: &d.congested,
+                        forecast_kwh: Some(&d.forecast_kwh),
+                        timers,
+                    },
+                    Planned::Policy(_) => DispatchInputs {
+                        timers,
+                        ..DispatchInputs::default()
+                    },
+                };
+                let steps = twin.dispatch_run(end_s, &run, resync, record)?;
+                Ok((steps, crate::flex::offers::full_power_w(&twin.params)))
+            })
+            .await;
+        self.persist_day_starts(owner, &fresh).await;
+        answer
     }
 }
 

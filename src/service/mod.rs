@@ -90,6 +90,9 @@ pub struct ServiceSettings {
     pub clock: Clock,
     /// How much the twins' caches keep, per process.
     pub twin_cache: TwinCacheSizes,
+    /// Twins' day starts are persisted in the database, and a day's warm-up starts from the
+    /// latest persisted start of the same house within it (`docs/api.md`, "Persisted day starts").
+    pub persist_day_starts: bool,
 }
 
 impl Default for ServiceSettings {
@@ -109,6 +112,7 @@ impl Default for ServiceSettings {
             dispatch: gateway::DispatchSettings::default(),
             clock: Clock::system(),
             twin_cache: TwinCacheSizes::default(),
+            persist_day_starts: true,
         }
     }
 }
@@ -179,7 +183,14 @@ struct DayInputs {
     weather: weather::DayWeather,
     measurement: Option<Measurement>,
     twin_start: String,
+    /// The building's persisted day starts within the warm-up before the day (and the day's).
+    stored_starts: Vec<crate::store::StoredDayState>,
+    /// The day starts warmed up here, to be persisted ([`Services::persist_day_starts`]).
+    fresh_starts: FreshStarts,
 }
+
+/// Day starts warmed up on a blocking thread, handed back to be persisted.
+type FreshStarts = Arc<std::sync::Mutex<Vec<crate::store::StoredDayState>>>;
 
 impl Services {
     async fn day_inputs(
@@ -192,6 +203,14 @@ impl Services {
         let submitted = self.submitted_for(owner, building, &day).await?;
         let weather = self.weather_for(owner, building, &day).await?;
         let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
+        let stored_starts = if self.settings.persist_day_starts {
+            let warmup_s = self.settings.twin.warmup_days * 86_400;
+            self.db
+                .day_states(owner, &building.id, (day.start_s - warmup_s, day.start_s))
+                .await?
+        } else {
+            Vec::new()
+        };
         Ok(DayInputs {
             building: building.clone(),
             day,
@@ -200,7 +219,24 @@ impl Services {
             weather,
             measurement,
             twin_start,
+            stored_starts,
+            fresh_starts: FreshStarts::default(),
         })
+    }
+
+    /// Persists the day starts `inputs` warmed up (the first writer of a key wins: a replica
+    /// that warmed up the same start meanwhile keeps its own until its cache lets it go, and
+    /// both computed it from the same inputs). A failure to persist is logged: the answer stands.
+    async fn persist_day_starts(&self, owner: &crate::domain::Owner, fresh: &FreshStarts) {
+        let fresh = std::mem::take(&mut *fresh.lock().unwrap_or_else(|e| e.into_inner()));
+        if !self.settings.persist_day_starts {
+            return;
+        }
+        for state in fresh {
+            if let Err(e) = self.db.put_day_state(owner, &state).await {
+                tracing::warn!(error = %e, building = %state.building_id, "a twin's day start was not persisted");
+            }
+        }
     }
 }
 
@@ -267,6 +303,60 @@ impl DayInputs {
         )
     }
 
+    /// What a persisted start of `policy`'s twin must share with this one to be warmed up from:
+    /// the house as simulated (parameters, bidding zone, weather location) and the policy.
+    fn house_digest(&self, policy: &str) -> String {
+        let (building, location) = (&self.building, &self.weather.location);
+        crate::flex::twin::text_digest(&format!(
+            "{:?}|{}|{}@{},{},{}|{}",
+            building.parameters,
+            building.bidding_zone,
+            location.name,
+            location.latitude_deg,
+            location.longitude_deg,
+            location.time_zone,
+            policy
+        ))
+    }
+
+    /// The persisted starts this day's twin of `policy` may begin from: the day's own (same key),
+    /// else the latest of the same house within the warm-up whose state holds this day's
+    /// measurement, or is older than it (a state that missed a measurement taken after it is
+    /// warmed up on and the measurement put in; one that missed an earlier one is not used).
+    fn stored_starts(
+        &self,
+        (key_digest, house_digest): (&str, &str),
+        weather: &Arc<heatflex_house::WeatherSeries>,
+    ) -> crate::flex::twin::StoredStarts {
+        let restore = |s: &crate::store::StoredDayState| {
+            heatflex_house::NativePlant::from_state_bytes(
+                self.params,
+                Arc::clone(weather),
+                &s.state,
+            )
+        };
+        let exact = self
+            .stored_starts
+            .iter()
+            .find(|s| s.key_digest == key_digest && s.day_start_s == self.day.start_s)
+            .and_then(restore);
+        let measured_s = self.measurement.as_ref().map(|m| {
+            heatflex_house::calendar::seconds_of(m.measured_at) - self.day.shift_days * 86_400
+        });
+        let earlier = self
+            .stored_starts
+            .iter()
+            .filter(|s| s.house_digest == house_digest && s.day_start_s < self.day.start_s)
+            .find(|s| match (&self.measurement, measured_s) {
+                (Some(m), Some(at)) => {
+                    s.measurement_id.as_deref() == Some(m.id.as_str()) || at >= s.day_start_s
+                }
+                _ => true,
+            })
+            .and_then(restore);
+        crate::flex::twin::StoredStarts { exact, earlier }
+    }
+
     /// The day's signals and weather (reference data with the submitted days over it) and their
     /// sources.
     fn signals(
@@ -310,14 +400,28 @@ impl DayInputs {
             measurement: self.measurement.as_ref(),
         };
         let key = self.key(policy, settings);
-        crate::flex::twin::Twin::warm_up_cached(
+        let key_digest = crate::flex::twin::text_digest(&key);
+        let house_digest = self.house_digest(policy);
+        let stored = self.stored_starts((&key_digest, &house_digest), &outside.weather);
+        let (twin, fresh) = crate::flex::twin::Twin::warm_up_stored(
             inputs,
-            self.params,
-            policy,
-            self.day,
-            settings,
+            (self.params, policy, self.day, settings),
             (cache, &key),
-        )
+            stored,
+        )?;
+        if let Some(state) = fresh {
+            let mut fresh = self.fresh_starts.lock().unwrap_or_else(|e| e.into_inner());
+            fresh.push(crate::store::StoredDayState {
+                key_digest,
+                house_digest,
+                building_id: self.building.id.clone(),
+                day_start_s: self.day.start_s,
+                local_date: self.day.date,
+                measurement_id: self.measurement.as_ref().map(|m| m.id.clone()),
+                state,
+            });
+        }
+        Ok(twin)
     }
 }
 

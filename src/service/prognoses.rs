@@ -271,17 +271,21 @@ impl Services {
         );
         let twin_cache = Arc::clone(&self.twin_cache);
         let policy = policy.to_owned();
-        self.blocking(owner, move || {
-            let (outside, sources) = inputs.signals(&data, &settings);
-            let with = (data.as_ref(), controllers.as_ref());
-            let twin = inputs.twin(&policy, &outside, with, &twin_cache, &settings)?;
-            Ok((
-                offers::prognosis(&twin, settings.prognosis_averaging_s)?,
-                sources,
-                inputs.twin_start.clone(),
-            ))
-        })
-        .await
+        let fresh = Arc::clone(&inputs.fresh_starts);
+        let answer = self
+            .blocking(owner, move || {
+                let (outside, sources) = inputs.signals(&data, &settings);
+                let with = (data.as_ref(), controllers.as_ref());
+                let twin = inputs.twin(&policy, &outside, with, &twin_cache, &settings)?;
+                Ok((
+                    offers::prognosis(&twin, settings.prognosis_averaging_s)?,
+                    sources,
+                    inputs.twin_start.clone(),
+                ))
+            })
+            .await;
+        self.persist_day_starts(owner, &fresh).await;
+        answer
     }
 
     /// Tomorrow's (or any day's) D-prognoses of a congestion point: a new one generated for

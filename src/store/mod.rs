@@ -32,6 +32,7 @@ use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 pub use location::{Backend, DatabaseUrl};
 
 mod accounts;
+mod day_states;
 mod gateway;
 mod history;
 mod jobs;
@@ -670,9 +671,53 @@ pub trait Gateways: Send + Sync {
     >;
 }
 
+/// A twin's persisted day start (`migrations/*/20261225000000_twin_day_states.sql`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredDayState {
+    /// SHA-256 of everything the warm-up read (the twin cache's key).
+    pub key_digest: String,
+    /// SHA-256 of the house as simulated: parameters, bidding zone, weather location, policy.
+    pub house_digest: String,
+    pub building_id: String,
+    /// Simulation seconds of the day's start.
+    pub day_start_s: i64,
+    pub local_date: NaiveDate,
+    pub measurement_id: Option<String>,
+    /// `heatflex_house::NativePlant::state_bytes`.
+    pub state: Vec<u8>,
+}
+
+/// Twins' persisted day starts.
+#[async_trait::async_trait]
+pub trait DayStates: Send + Sync {
+    /// Stores `state` unless a state is stored under its key already (another replica's), and
+    /// returns the one stored. Prunes the house's states of days more than a week before it.
+    async fn put_day_state(
+        &self,
+        owner: &Owner,
+        state: &StoredDayState,
+    ) -> StoreResult<StoredDayState>;
+    /// The building's stored day starts with a start in `from_s..=to_s`, the newest day first,
+    /// then the latest written.
+    async fn day_states(
+        &self,
+        owner: &Owner,
+        building_id: &str,
+        (from_s, to_s): (i64, i64),
+    ) -> StoreResult<Vec<StoredDayState>>;
+}
+
 /// Everything a running service keeps.
 pub trait Database:
-    Records + EvaluationJobs + UftpLog + Accounts + History + Weather + ParameterVersions + Gateways
+    Records
+    + EvaluationJobs
+    + UftpLog
+    + Accounts
+    + History
+    + Weather
+    + ParameterVersions
+    + Gateways
+    + DayStates
 {
 }
 
@@ -685,6 +730,7 @@ impl<T> Database for T where
         + Weather
         + ParameterVersions
         + Gateways
+        + DayStates
 {
 }
 

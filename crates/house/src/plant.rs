@@ -571,6 +571,10 @@ impl Compressor {
     }
 }
 
+/// The layout of [`NativePlant::state_bytes`] (its first word) and its length in f64 words.
+const STATE_FORMAT: f64 = 1.0;
+const STATE_WORDS: usize = 38;
+
 /// The native Rust model of the reference house.
 #[derive(Debug, Clone)]
 pub struct NativePlant {
@@ -628,6 +632,132 @@ impl NativePlant {
 
     pub fn params(&self) -> &HouseParams {
         &self.params
+    }
+
+    /// The plant's clock (simulation seconds).
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// The plant's whole state as bytes (what a twin's day start is persisted as): the clock, the
+    /// thermal state, the compressor's, the radiator solve's starting point, the energy ledger and
+    /// the last measurements, each f64 bit for bit. [`NativePlant::from_state_bytes`] with the
+    /// same parameters and weather gives a plant that steps exactly as this one.
+    pub fn state_bytes(&self) -> Vec<u8> {
+        let c = &self.compressor;
+        let g = self.radiator_guess;
+        let l = &self.ledger;
+        let m = &self.last;
+        let words = [
+            STATE_FORMAT,
+            self.time_s,
+            self.indoor_c,
+            self.tank_c,
+            f64::from(u8::from(c.running)),
+            c.integral,
+            c.in_state_s,
+            self.timers.min_on_s,
+            self.timers.min_off_s,
+            f64::from(u8::from(g.is_some())),
+            g.map_or(0.0, |g| g.flow_kg_per_s),
+            g.map_or(0.0, |g| g.ratio),
+            g.map_or(0.0, |g| g.dt_in_k),
+            g.map_or(0.0, |g| g.ratio_per_k),
+            l.hp_heat_j,
+            l.hp_electric_j,
+            l.pump_electric_j,
+            l.load_heat_j,
+            l.tank_loss_j,
+            l.envelope_loss_j,
+            l.solar_gain_j,
+            l.internal_gain_j,
+            m.time_s,
+            m.indoor_c,
+            m.tank_c,
+            m.supply_c,
+            m.return_c,
+            m.outdoor_c,
+            m.ghi_w_m2,
+            m.hp_electric_w,
+            m.pump_electric_w,
+            m.hp_heat_w,
+            m.load_heat_w,
+            m.hp_on_fraction,
+            m.cop,
+            m.carnot_cop,
+            m.hp_electric_energy_j,
+            m.load_heat_energy_j,
+        ];
+        words
+            .iter()
+            .flat_map(|w| w.to_bits().to_le_bytes())
+            .collect()
+    }
+
+    /// The plant of `params` under `weather` in the state [`NativePlant::state_bytes`] gave;
+    /// `None` when the bytes are not such a state (another format, or cut short).
+    pub fn from_state_bytes(
+        params: HouseParams,
+        weather: Arc<WeatherSeries>,
+        bytes: &[u8],
+    ) -> Option<Self> {
+        if bytes.len() != STATE_WORDS * 8 {
+            return None;
+        }
+        let w: Vec<f64> = bytes
+            .chunks_exact(8)
+            .map(|b| f64::from_bits(u64::from_le_bytes(b.try_into().expect("8 bytes"))))
+            .collect();
+        if w[0] != STATE_FORMAT {
+            return None;
+        }
+        let mut plant = Self::new(params, weather, w[1]).ok()?;
+        plant.indoor_c = w[2];
+        plant.tank_c = w[3];
+        plant.compressor = Compressor {
+            running: w[4] != 0.0,
+            integral: w[5],
+            in_state_s: w[6],
+        };
+        plant.timers = CompressorTimers {
+            min_on_s: w[7],
+            min_off_s: w[8],
+        };
+        plant.radiator_guess = (w[9] != 0.0).then_some(RadiatorGuess {
+            flow_kg_per_s: w[10],
+            ratio: w[11],
+            dt_in_k: w[12],
+            ratio_per_k: w[13],
+        });
+        plant.ledger = EnergyLedger {
+            hp_heat_j: w[14],
+            hp_electric_j: w[15],
+            pump_electric_j: w[16],
+            load_heat_j: w[17],
+            tank_loss_j: w[18],
+            envelope_loss_j: w[19],
+            solar_gain_j: w[20],
+            internal_gain_j: w[21],
+        };
+        plant.last = Measurements {
+            time_s: w[22],
+            indoor_c: w[23],
+            tank_c: w[24],
+            supply_c: w[25],
+            return_c: w[26],
+            outdoor_c: w[27],
+            ghi_w_m2: w[28],
+            hp_electric_w: w[29],
+            pump_electric_w: w[30],
+            hp_heat_w: w[31],
+            load_heat_w: w[32],
+            hp_on_fraction: w[33],
+            cop: w[34],
+            carnot_cop: w[35],
+            hp_electric_energy_j: w[36],
+            load_heat_energy_j: w[37],
+        };
+        Some(plant)
     }
 
     /// Cumulative energy flows since creation.
@@ -963,6 +1093,45 @@ impl NativePlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A plant restored from its state bytes steps bit for bit as the original, from a running
+    /// compressor with its timers and a warm radiator solve; other bytes are refused.
+    #[test]
+    fn a_plant_restored_from_its_state_bytes_steps_as_the_original() {
+        let weather = Arc::new(WeatherSeries::constant(-5.0, 50.0, [20.0, 10.0, 10.0, 5.0]));
+        let params = HouseParams::default();
+        let mut plant = NativePlant::new(params, Arc::clone(&weather), 86_400.0).unwrap();
+        plant.set_timers(CompressorTimers {
+            min_on_s: 600.0,
+            min_off_s: 300.0,
+        });
+        let heat = PlantInput {
+            hp_set_c: 45.0,
+            pump_modulation: 0.7,
+        };
+        for _ in 0..37 {
+            plant.step(heat, 60.0).unwrap();
+        }
+        let bytes = plant.state_bytes();
+        let mut restored =
+            NativePlant::from_state_bytes(params, Arc::clone(&weather), &bytes).unwrap();
+        for i in 0..200 {
+            let input = PlantInput {
+                hp_set_c: if i % 50 < 25 { 30.0 } else { 50.0 },
+                pump_modulation: 0.5,
+            };
+            assert_eq!(
+                plant.step(input, 60.0),
+                restored.step(input, 60.0),
+                "step {i}"
+            );
+        }
+        assert_eq!(plant.ledger(), restored.ledger());
+        assert!(NativePlant::from_state_bytes(params, Arc::clone(&weather), &bytes[8..]).is_none());
+        let mut other = bytes.clone();
+        other[..8].copy_from_slice(&2.0f64.to_bits().to_le_bytes());
+        assert!(NativePlant::from_state_bytes(params, weather, &other).is_none());
+    }
 
     /// The solve at (supply °C, room °C, mass flow kg/s) from `guess`.
     fn radiator_at(
