@@ -10,9 +10,7 @@ use heatflex_env::{
     CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardedBatch, Kpis, Period, RunOptions,
     RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
 };
-use heatflex_house::{
-    CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals, calendar,
-};
+use heatflex_house::{CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals};
 use serde::Serialize;
 
 use crate::controllers::Controllers;
@@ -208,13 +206,14 @@ pub struct Twin<'a> {
     reuse: Option<(&'a TwinCache, String)>,
 }
 
-/// Persisted starts a twin may begin from ([`Twin::warm_up_stored`]), restored by the caller.
+/// Persisted starts a twin may begin from ([`Twin::warm_up_stored`]), as
+/// [`NativePlant::state_bytes`]: restored only when the process's cache does not hold the start.
 #[derive(Default)]
-pub struct StoredStarts {
+pub struct StoredStarts<'s> {
     /// The day's own start, persisted under the same key.
-    pub exact: Option<NativePlant>,
+    pub exact: Option<&'s [u8]>,
     /// The latest persisted start of the same house before the day, within the warm-up.
-    pub earlier: Option<NativePlant>,
+    pub earlier: Option<&'s [u8]>,
 }
 
 /// A bounded map by key; the oldest entry goes first.
@@ -365,7 +364,7 @@ impl<'a> Twin<'a> {
         inputs: TwinInputs<'a>,
         (params, controller, day, settings): (HouseParams, &str, IspDay, &TwinSettings),
         (cache, key): (&'a TwinCache, &str),
-        stored: StoredStarts,
+        stored: StoredStarts<'_>,
     ) -> anyhow::Result<(Self, Option<Vec<u8>>)> {
         let cached = cache.starts.get(key);
         crate::telemetry::cache_lookup("warm_start", cached.is_some());
@@ -383,14 +382,19 @@ impl<'a> Twin<'a> {
         if let Some(start_state) = cached {
             return Ok((at_start(start_state, reuse), None));
         }
-        let persisted = stored.exact.filter(|p| p.time_s() == day.start_s as f64);
+        let restore =
+            |bytes: &[u8]| NativePlant::from_state_bytes(params, Arc::clone(inputs.weather), bytes);
+        let persisted = stored
+            .exact
+            .and_then(restore)
+            .filter(|p| p.time_s() == day.start_s as f64);
         crate::telemetry::cache_lookup("persisted_day_start", persisted.is_some());
         if let Some(start_state) = persisted {
             cache.starts.put(key.to_owned(), start_state.clone());
             return Ok((at_start(start_state, reuse), None));
         }
-        let mut twin =
-            Self::warm_up_from(inputs, params, controller, day, settings, stored.earlier)?;
+        let earlier = stored.earlier.and_then(restore);
+        let mut twin = Self::warm_up_from(inputs, params, controller, day, settings, earlier)?;
         cache.starts.put(key.to_owned(), twin.start_state.clone());
         twin.reuse = reuse;
         let bytes = twin.start_state.state_bytes();
@@ -468,8 +472,7 @@ impl<'a> Twin<'a> {
             ),
         };
         let measured_s = measurement.and_then(|m| {
-            let sim_s = calendar::seconds_of(m.measured_at) - day.shift_days * 86_400;
-            let at = sim_s.div_euclid(step) * step;
+            let at = day.sim_s_of(m.measured_at).div_euclid(step) * step;
             (warm_start == full_start || at >= warm_start)
                 .then(|| at.clamp(warm_start, day.start_s))
         });

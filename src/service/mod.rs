@@ -262,7 +262,6 @@ impl DayInputs {
                 )
             })
             .collect();
-        let location = &self.weather.location;
         let weather: Vec<String> = self
             .weather
             .submitted
@@ -282,18 +281,12 @@ impl DayInputs {
                 )
             })
             .collect();
-        let (building, day) = (&self.building, &self.day);
+        let day = &self.day;
         format!(
-            "{}|{:?}|{}|{}@{},{},{}:{}|{}|{}|{}|{}|{}|{}|{}",
-            building.id,
-            building.parameters,
-            building.bidding_zone,
-            location.name,
-            location.latitude_deg,
-            location.longitude_deg,
-            location.time_zone,
+            "{}|{}|{}|{}|{}|{}|{}|{}|{}",
+            self.building.id,
+            self.house(policy),
             weather.join(","),
-            policy,
             day.start_s,
             day.end_s,
             day.shift_days,
@@ -303,11 +296,12 @@ impl DayInputs {
         )
     }
 
-    /// What a persisted start of `policy`'s twin must share with this one to be warmed up from:
-    /// the house as simulated (parameters, bidding zone, weather location) and the policy.
-    fn house_digest(&self, policy: &str) -> String {
+    /// The house as `policy`'s twin simulates it: parameters, bidding zone, weather location
+    /// and policy. A persisted start must share it to be warmed up from ([`Self::key`] has it
+    /// too).
+    fn house(&self, policy: &str) -> String {
         let (building, location) = (&self.building, &self.weather.location);
-        crate::flex::twin::text_digest(&format!(
+        format!(
             "{:?}|{}|{}@{},{},{}|{}",
             building.parameters,
             building.bidding_zone,
@@ -316,44 +310,34 @@ impl DayInputs {
             location.longitude_deg,
             location.time_zone,
             policy
-        ))
+        )
     }
 
-    /// The persisted starts this day's twin of `policy` may begin from: the day's own (same key),
+    /// The persisted starts this day's twin may begin from: the day's own (same key digest),
     /// else the latest of the same house within the warm-up whose state holds this day's
     /// measurement, or is older than it (a state that missed a measurement taken after it is
     /// warmed up on and the measurement put in; one that missed an earlier one is not used).
     fn stored_starts(
         &self,
         (key_digest, house_digest): (&str, &str),
-        weather: &Arc<heatflex_house::WeatherSeries>,
-    ) -> crate::flex::twin::StoredStarts {
-        let restore = |s: &crate::store::StoredDayState| {
-            heatflex_house::NativePlant::from_state_bytes(
-                self.params,
-                Arc::clone(weather),
-                &s.state,
-            )
-        };
+    ) -> crate::flex::twin::StoredStarts<'_> {
         let exact = self
             .stored_starts
             .iter()
-            .find(|s| s.key_digest == key_digest && s.day_start_s == self.day.start_s)
-            .and_then(restore);
-        let measured_s = self.measurement.as_ref().map(|m| {
-            heatflex_house::calendar::seconds_of(m.measured_at) - self.day.shift_days * 86_400
-        });
+            .find(|s| s.key_digest == key_digest)
+            .map(|s| s.state.as_slice());
         let earlier = self
             .stored_starts
             .iter()
             .filter(|s| s.house_digest == house_digest && s.day_start_s < self.day.start_s)
-            .find(|s| match (&self.measurement, measured_s) {
-                (Some(m), Some(at)) => {
-                    s.measurement_id.as_deref() == Some(m.id.as_str()) || at >= s.day_start_s
+            .find(|s| match &self.measurement {
+                Some(m) => {
+                    s.measurement_id.as_deref() == Some(m.id.as_str())
+                        || self.day.sim_s_of(m.measured_at) >= s.day_start_s
                 }
-                _ => true,
+                None => true,
             })
-            .and_then(restore);
+            .map(|s| s.state.as_slice());
         crate::flex::twin::StoredStarts { exact, earlier }
     }
 
@@ -401,8 +385,8 @@ impl DayInputs {
         };
         let key = self.key(policy, settings);
         let key_digest = crate::flex::twin::text_digest(&key);
-        let house_digest = self.house_digest(policy);
-        let stored = self.stored_starts((&key_digest, &house_digest), &outside.weather);
+        let house_digest = crate::flex::twin::text_digest(&self.house(policy));
+        let stored = self.stored_starts((&key_digest, &house_digest));
         let (twin, fresh) = crate::flex::twin::Twin::warm_up_stored(
             inputs,
             (self.params, policy, self.day, settings),
