@@ -208,6 +208,8 @@ def main() -> int:
                     "period": cfg["period"],
                     "evaluation_period": cfg.get("evaluation"),
                     "training_hash": state.get("training_hash"),
+                    # RewardWeights overridden by the curriculum's `[reward]` table (none: defaults).
+                    "reward_overrides": cfg.get("reward", {}),
                     "curriculum": list(reversed(lineage)),
                     "training_time_s": round(sum(step["wall_s"] for step in lineage), 1),
                     "shortened": shortened or None,

@@ -27,6 +27,7 @@ class HeatflexEnv(gym.Env):
         schedule: str = "none",
         forecast: list[float] | None = None,
         plant: str = "native",
+        weights_json: str | None = None,
     ):
         super().__init__()
         self.core = core.BuildingEnv(
@@ -38,6 +39,7 @@ class HeatflexEnv(gym.Env):
             forecast=forecast,
             plant=plant,
             normalised=True,
+            weights_json=weights_json,
         )
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(28,), dtype=np.float32)
         self.action_space = spaces.MultiDiscrete([7, 11])

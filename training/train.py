@@ -74,6 +74,8 @@ def measure(kpis: dict, key: str) -> float:
 
 def load_config(path: Path, smoke: bool) -> dict:
     cfg = tomllib.loads(path.read_text())
+    # A curriculum's `[reward]` table overrides RewardWeights' defaults (docs/env.md).
+    cfg["weights_json"] = json.dumps(cfg["reward"]) if cfg.get("reward") else None
     if smoke:
         # The same pipeline on a week, a few rollouts per stage.
         cfg["period"] = {"start": "2024-09-01", "end": "2024-09-04"}
@@ -113,6 +115,7 @@ def evaluate(model, stage: dict, cfg: dict, schedule: str, forecast, period: str
         end=cfg[period]["end"],
         schedule=schedule,
         forecast=forecast,
+        weights_json=cfg["weights_json"],
     )
     obs, _ = env.reset(seed=0)
     done = False
@@ -266,16 +269,17 @@ def run_stage(stage: dict, cfg: dict, out_root: Path, parents: Path | None = Non
             "best": None,
             "git_commit": git_commit(),
             "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-            "training_hash": heatflex_env_core.training_hash(),
+            "training_hash": heatflex_env_core.training_hash(cfg["weights_json"]),
             "ppo_seed": cfg["ppo"]["seed"],
         }
     )
     # A curriculum is frozen on its spec, house and rewards: resuming under other ones would mix
     # two trainings in one model.
-    if state.get("training_hash") != heatflex_env_core.training_hash():
+    training_hash = heatflex_env_core.training_hash(cfg["weights_json"])
+    if state.get("training_hash") != training_hash:
         print(
             f"[{stage['name']}] was started under training hash {state.get('training_hash')}, "
-            f"the code now has {heatflex_env_core.training_hash()}: start a new --out folder",
+            f"the code now has {training_hash}: start a new --out folder",
             file=sys.stderr,
         )
         raise SystemExit(2)
@@ -340,6 +344,7 @@ def run_stage(stage: dict, cfg: dict, out_root: Path, parents: Path | None = Non
         end=cfg["period"]["end"],
         schedule="random" if stage["stage"] == 3 else "none",
         forecast=forecast,
+        weights_json=cfg["weights_json"],
     )
     ppo = cfg["ppo"]
     if state["sims_done"] > 0:

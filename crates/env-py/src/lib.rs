@@ -210,10 +210,17 @@ fn spec_hash() -> String {
     PolicySpec::current().hash()
 }
 
-/// SHA-256 of the policy spec, the default house and the reward weights (what training freezes).
+/// SHA-256 of the policy spec, the default house and the reward weights (what training freezes):
+/// the default weights, or those of `weights_json` (a curriculum's `[reward]` table).
 #[pyfunction]
-fn training_hash() -> String {
-    heatflex_env::spec::training_hash()
+#[pyo3(signature = (weights_json = None))]
+fn training_hash(weights_json: Option<&str>) -> PyResult<String> {
+    Ok(match weights_json {
+        Some(j) => heatflex_env::spec::training_hash_with(
+            &serde_json::from_str::<RewardWeights>(j).map_err(value_error)?,
+        ),
+        None => heatflex_env::spec::training_hash(),
+    })
 }
 
 /// Normalises a raw 28-value observation as the policy network sees it.

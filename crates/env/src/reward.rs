@@ -73,6 +73,15 @@ pub struct RewardWeights {
     pub flex_scale_kwh: f64,
     /// Stage 3, no request: `−w_flex_track · |forecast_diff| / flex_scale_kwh`.
     pub w_flex_track: f64,
+    /// Every mode, the step's electricity itself: `−w_electricity · elec_demand/demand_nom`. Zero
+    /// in the study's setup (and then left out of the weights' serialisation, so the training
+    /// hash of the shipped curriculum stays what it was).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub w_electricity: f64,
+}
+
+fn is_zero(w: &f64) -> bool {
+    *w == 0.0
 }
 
 impl Default for RewardWeights {
@@ -100,6 +109,7 @@ impl Default for RewardWeights {
             w_flex_outside: 1.0,
             flex_scale_kwh: 0.5,
             w_flex_track: 0.2,
+            w_electricity: 0.0,
         }
     }
 }
@@ -111,7 +121,17 @@ pub struct RewardBreakdown {
     pub economy: f64,
     pub environment: f64,
     pub flexibility: f64,
+    pub electricity: f64,
     pub total: f64,
+}
+
+/// The step's electric power as a share of the nominal.
+fn demand_share(obs: &Observation) -> f64 {
+    if obs.elec_demand_nom > 0.0 {
+        obs.elec_demand / obs.elec_demand_nom
+    } else {
+        0.0
+    }
 }
 
 /// The signal-following terms shared by economy (price) and environment (CO₂).
@@ -124,11 +144,7 @@ fn signal_terms(
     change_scale: f64,
     level_scale: f64,
 ) -> f64 {
-    let share = if obs.elec_demand_nom > 0.0 {
-        obs.elec_demand / obs.elec_demand_nom
-    } else {
-        0.0
-    };
+    let share = demand_share(obs);
     let opposite_change =
         -(obs.elcons_change / w.change_scale_kw).tanh() * (change / change_scale).tanh();
     let level = ((signal - base) / level_scale).tanh() * (w.benchmark_share - share);
@@ -196,12 +212,14 @@ pub fn reward(
     } else {
         -w.w_flex_track * flex.forecast_diff_kwh.abs() / w.flex_scale_kwh
     };
+    let electricity = -w.w_electricity * demand_share(obs);
     RewardBreakdown {
         comfort,
         economy,
         environment,
         flexibility,
-        total: comfort + economy + environment + flexibility,
+        electricity,
+        total: comfort + economy + environment + flexibility + electricity,
     }
 }
 
@@ -256,6 +274,36 @@ mod tests {
         let high_use = reward(Mode::Economy, false, &w, &high(3.0), &none);
         assert!(low_use.economy > 0.0 && high_use.economy < low_use.economy);
         assert_eq!(low_use.environment, 0.0);
+    }
+
+    #[test]
+    fn the_electricity_term_costs_the_step_power_in_every_mode_and_is_off_by_default() {
+        let none = FlexInputs::default();
+        let running = Observation {
+            elec_demand: 1.5,
+            ..obs()
+        };
+        let off = reward(
+            Mode::Comfort,
+            false,
+            &RewardWeights::default(),
+            &running,
+            &none,
+        );
+        assert_eq!(off.electricity, 0.0);
+        let w = RewardWeights {
+            w_electricity: 1.0,
+            ..RewardWeights::default()
+        };
+        for mode in [Mode::Comfort, Mode::Economy, Mode::Environment] {
+            let on = reward(mode, false, &w, &running, &none);
+            let without = reward(mode, false, &RewardWeights::default(), &running, &none);
+            assert!((on.electricity + 0.5).abs() < 1e-12, "1.5 of 3 kW: {on:?}");
+            assert!((on.total - without.total + 0.5).abs() < 1e-12);
+        }
+        let default_json = serde_json::to_value(RewardWeights::default()).unwrap();
+        assert!(default_json.get("w_electricity").is_none());
+        assert_eq!(serde_json::to_value(w).unwrap()["w_electricity"], 1.0);
     }
 
     #[test]

@@ -99,10 +99,15 @@ fn sha256_hex(bytes: &[u8]) -> String {
 /// reward weights. Training records it when a curriculum starts and refuses to resume under a
 /// different one; export writes it into the manifest.
 pub fn training_hash() -> String {
+    training_hash_with(&crate::reward::RewardWeights::default())
+}
+
+/// [`training_hash`] of a curriculum that sets its own reward weights (its `[reward]` table).
+pub fn training_hash_with(rewards: &crate::reward::RewardWeights) -> String {
     let frozen = serde_json::json!({
         "spec": PolicySpec::current(),
         "house": heatflex_house::HouseParams::default(),
-        "rewards": crate::reward::RewardWeights::default(),
+        "rewards": rewards,
     });
     sha256_hex(frozen.to_string().as_bytes())
 }
