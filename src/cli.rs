@@ -237,7 +237,8 @@ impl ServeArgs {
 
 #[derive(Debug, clap::Args)]
 struct EvaluateArgs {
-    /// Controllers to evaluate, comma-separated (default: rbc and every shipped policy).
+    /// Controllers to evaluate, comma-separated (default: rbc and every shipped policy); the
+    /// optima `optimum-cost` and `optimum-energy` only when named (not with `--buildings`).
     #[arg(long, value_delimiter = ',')]
     controllers: Vec<String>,
     /// The house: a TOML file (or `.json`) of parameters under the names of the API's building
@@ -304,8 +305,9 @@ struct SimulateArgs {
     /// One house parameter, after the file (repeatable), e.g. `--param tank_volume_m3=0.5`.
     #[arg(long = "param", value_name = "NAME=VALUE")]
     params: Vec<String>,
-    /// Controller to run: `rbc` or a shipped policy (`comfort`, `economy`, `environment`,
-    /// `comfort-flex`, `economy-flex`, `environment-flex`).
+    /// Controller to run: `rbc`, a shipped policy (`comfort`, `economy`, `environment`,
+    /// `comfort-flex`, `economy-flex`, `environment-flex`), or a perfect-foresight optimum
+    /// (`optimum-cost`, `optimum-energy`; solved for the house and period first).
     #[arg(long, default_value = "rbc")]
     controller: String,
     /// Flexibility requests to answer: `study` = every day 15:00–22:00 at most 500 Wh per hour,
@@ -523,7 +525,7 @@ fn chosen_controllers(controllers: &Controllers, asked: &[String]) -> anyhow::Re
         asked.to_vec()
     };
     for n in &names {
-        controllers.build(n)?;
+        controllers.runs_controller(n)?;
     }
     Ok(names)
 }
@@ -533,6 +535,14 @@ fn evaluate_portfolio_cmd(args: &EvaluateArgs, file: &std::path::Path) -> anyhow
     let buildings = crate::house_file::house_list(file, &args.params)?;
     let controllers = Controllers::discover(args.policies.as_deref())?;
     let names = chosen_controllers(&controllers, &args.controllers)?;
+    if let Some(optimum) = names
+        .iter()
+        .find(|n| heatflex_env::Objective::from_controller_name(n).is_some())
+    {
+        anyhow::bail!(
+            "--controllers {optimum}: the optima are solved house by house, evaluate them without --buildings"
+        );
+    }
     let threads = match args.threads {
         Some(0) => anyhow::bail!("--threads must be at least 1"),
         Some(n) => n,
@@ -641,6 +651,7 @@ fn report_policies(args: PoliciesReportArgs) -> anyhow::Result<()> {
     let data = Dataset::embedded()?;
     let cols = report::columns(&data, &controllers, args.start, args.end)?;
     let sweep = report::offset_sweep(&data, args.start, args.end)?;
+    let optima = report::optimum_columns(&data, &controllers, args.start, args.end)?;
     let command = format!(
         "heatflex report policies --start {} --end {}{}",
         args.start,
@@ -651,7 +662,15 @@ fn report_policies(args: PoliciesReportArgs) -> anyhow::Result<()> {
             ""
         }
     );
-    let text = report::markdown(&cols, &sweep, &controllers, args.start, args.end, &command);
+    let text = report::markdown(
+        &cols,
+        &sweep,
+        &optima,
+        &controllers,
+        args.start,
+        args.end,
+        &command,
+    );
     match &args.out {
         Some(path) => std::fs::write(path, text)
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,

@@ -1,15 +1,19 @@
 //! The controllers the service can run, by name: the rule-based benchmark and every policy of
 //! the shipped manifest. An ONNX Runtime session is built (and its file checked) once: a run
 //! takes an idle session of its policy, or builds one when all are busy, and gives it back when
-//! it ends, so a busy server keeps about one session per policy per concurrent run.
+//! it ends, so a busy server keeps about one session per policy per concurrent run. The
+//! perfect-foresight optima (`optimum-cost`, `optimum-energy`) are controllers of the command
+//! line's runs only: each is solved for its house, weather and period before it runs.
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use heatflex_env::{
-    Action, BatchController, Controller, ControllerError, EachRun, Mode, Observation, Rbc,
+    Action, BatchController, Controller, ControllerError, EachRun, Mode, Objective, Observation,
+    OptimumController, OptimumPlan, OptimumSettings, Period, Rbc,
 };
+use heatflex_house::{HouseParams, Signals, WeatherSeries};
 use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 
 /// The controllers available to this process.
@@ -17,6 +21,24 @@ use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 pub struct Controllers {
     manifest: Option<Manifest>,
     sessions: Arc<SessionPool>,
+    optima: Arc<Mutex<Vec<SolvedOptimum>>>,
+}
+
+/// An optimum solved for one run's setting, kept for the next run of the same setting (a
+/// simulation with requests runs its controller twice).
+#[derive(Debug)]
+struct SolvedOptimum {
+    key: String,
+    plan: Arc<OptimumPlan>,
+}
+
+/// What a run's controller may be solved for: the house, its weather and prices, the period.
+#[derive(Debug, Clone, Copy)]
+pub struct RunSetting<'a> {
+    pub params: &'a HouseParams,
+    pub weather: &'a Arc<WeatherSeries>,
+    pub signals: &'a Signals,
+    pub period: Period,
 }
 
 /// Idle ONNX policies by name, ready for the next run.
@@ -109,6 +131,8 @@ pub enum ControllerLookupError {
     Unknown { name: String, available: String },
     #[error(transparent)]
     Policy(#[from] PolicyError),
+    #[error(transparent)]
+    Optimum(#[from] ControllerError),
 }
 
 impl Controllers {
@@ -131,6 +155,7 @@ impl Controllers {
         Ok(Self {
             manifest,
             sessions: Arc::default(),
+            optima: Arc::default(),
         })
     }
 
@@ -162,6 +187,61 @@ impl Controllers {
             return Ok(Box::new(Rbc::default()));
         }
         Ok(Box::new(self.pooled(name)?))
+    }
+
+    /// Whether `name` is a controller a command-line run can have: one of [`Self::available`] or
+    /// a perfect-foresight optimum.
+    pub fn runs_controller(&self, name: &str) -> Result<(), ControllerLookupError> {
+        if Objective::from_controller_name(name).is_some() {
+            return Ok(());
+        }
+        self.build(name).map(drop)
+    }
+
+    /// [`Self::build`] for one run in `setting`; an optimum is solved for it first (minutes for a
+    /// season, once per setting in this process).
+    pub fn build_for_run(
+        &self,
+        name: &str,
+        setting: RunSetting<'_>,
+    ) -> Result<Box<dyn Controller>, ControllerLookupError> {
+        let Some(objective) = Objective::from_controller_name(name) else {
+            return self.build(name);
+        };
+        let key = format!(
+            "{name} {:?} {:p} {:p} {}",
+            setting.period,
+            Arc::as_ptr(setting.weather),
+            setting.signals,
+            serde_json::to_string(setting.params).unwrap_or_default()
+        );
+        let cached = self.optima.lock().ok().and_then(|solved| {
+            solved
+                .iter()
+                .find(|s| s.key == key)
+                .map(|s| Arc::clone(&s.plan))
+        });
+        let plan = match cached {
+            Some(plan) => plan,
+            None => {
+                let plan = Arc::new(OptimumPlan::solve(
+                    objective,
+                    OptimumSettings::default(),
+                    *setting.params,
+                    Arc::clone(setting.weather),
+                    setting.signals,
+                    setting.period,
+                )?);
+                if let Ok(mut solved) = self.optima.lock() {
+                    solved.push(SolvedOptimum {
+                        key,
+                        plan: Arc::clone(&plan),
+                    });
+                }
+                plan
+            }
+        };
+        Ok(Box::new(OptimumController::new(plan)))
     }
 
     /// An ONNX policy of the manifest from the pool (or a new session when all are busy).

@@ -198,7 +198,13 @@ pub(crate) fn season(
         Arc::clone(&data.weather),
         period.start_s as f64,
     )?;
-    let mut controller = controllers.build(policy)?;
+    let setting = crate::controllers::RunSetting {
+        params: &spec.params,
+        weather: &data.weather,
+        signals: &data.signals,
+        period,
+    };
+    let mut controller = controllers.build_for_run(policy, setting)?;
     let targets = match &schedule {
         ScheduleSpec::Fixed(s) => Some(s.clone()),
         _ => None,

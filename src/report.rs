@@ -209,7 +209,6 @@ pub fn columns(
     start: NaiveDate,
     end: NaiveDate,
 ) -> anyhow::Result<Vec<Column>> {
-    let mut out = Vec::new();
     let entries: Vec<(String, u8, String, bool)> =
         std::iter::once(("rbc".into(), 0, "rbc".into(), false))
             .chain(controllers.manifest().into_iter().flat_map(|m| {
@@ -218,37 +217,123 @@ pub fn columns(
                     .map(|p| (p.name.clone(), p.stage, p.mode.clone(), p.flexibility))
             }))
             .collect();
-    for (name, stage, mode, flexibility) in entries {
-        let request = |flex_schedule| SimulationRequest {
-            controller: name.clone(),
-            plant: PlantSpec::Native,
-            flex_schedule,
-            start,
-            end,
-            params: HouseParams::default(),
-            keep_trace: flex_schedule == FlexSchedule::None,
-        };
-        // The run without requests (a stage-3 policy's D-prognosis run), with its trace.
-        let own = simulate(data, controllers, &request(FlexSchedule::None))?.outcome;
-        let with_requests = if flexibility {
-            Some(
-                simulate(data, controllers, &request(FlexSchedule::Study))?
-                    .outcome
-                    .kpis,
+    entries
+        .into_iter()
+        .map(|(name, stage, mode, flexibility)| {
+            column(
+                data,
+                controllers,
+                (name, stage, mode, flexibility),
+                start,
+                end,
             )
-        } else {
-            None
-        };
-        out.push(Column {
-            name,
-            stage,
-            mode,
-            kpis: own.kpis,
-            with_requests,
-            operation: Operation::of(&own.trace),
-        });
+        })
+        .collect()
+}
+
+/// The perfect-foresight optima over `start..end` (each solved first: minutes for a season).
+pub fn optimum_columns(
+    data: &Dataset,
+    controllers: &Controllers,
+    start: NaiveDate,
+    end: NaiveDate,
+) -> anyhow::Result<Vec<Column>> {
+    heatflex_env::Objective::NAMES
+        .iter()
+        .map(|name| {
+            let entry = ((*name).to_owned(), 0, "optimum".to_owned(), false);
+            column(data, controllers, entry, start, end)
+        })
+        .collect()
+}
+
+/// One controller's column: its run without requests with its trace, and a flexibility
+/// policy's run answering the study's requests.
+fn column(
+    data: &Dataset,
+    controllers: &Controllers,
+    (name, stage, mode, flexibility): (String, u8, String, bool),
+    start: NaiveDate,
+    end: NaiveDate,
+) -> anyhow::Result<Column> {
+    let request = |flex_schedule| SimulationRequest {
+        controller: name.clone(),
+        plant: PlantSpec::Native,
+        flex_schedule,
+        start,
+        end,
+        params: HouseParams::default(),
+        keep_trace: flex_schedule == FlexSchedule::None,
+    };
+    // The run without requests (a stage-3 policy's D-prognosis run), with its trace.
+    let own = simulate(data, controllers, &request(FlexSchedule::None))?.outcome;
+    let with_requests = if flexibility {
+        Some(
+            simulate(data, controllers, &request(FlexSchedule::Study))?
+                .outcome
+                .kpis,
+        )
+    } else {
+        None
+    };
+    Ok(Column {
+        name,
+        stage,
+        mode,
+        kpis: own.kpis,
+        with_requests,
+        operation: Operation::of(&own.trace),
+    })
+}
+
+/// How far each controller is from the optima: the RBC at offsets −2, −1 and 0, the policies and
+/// the optima, with their KPIs and their distance from the optimum of each objective.
+fn limit_section(cols: &[Column], sweep: &[SweepRow], optima: &[Column]) -> String {
+    let optimum = |name: &str| optima.iter().find(|c| c.name == name).map(|c| c.kpis);
+    let (Some(energy), Some(cost)) = (optimum("optimum-energy"), optimum("optimum-cost")) else {
+        return String::new();
+    };
+    let mut rows: Vec<(String, Kpis)> = sweep
+        .iter()
+        .filter(|r| (-2..=0).contains(&r.offset_steps))
+        .map(|r| (format!("`rbc` at offset {:+}", r.offset_steps), r.kpis))
+        .collect();
+    rows.extend(
+        cols.iter()
+            .filter(|c| c.name != "rbc")
+            .chain(optima)
+            .map(|c| (format!("`{}`", c.name), c.kpis)),
+    );
+    let mut s = String::from(
+        "\n## The limit of control\n\n\
+         Every controller against the perfect-foresight optima on the same twin and season, \
+         without requests: `optimum-energy` minimises the heat pump's electricity, \
+         `optimum-cost` its cost, both with the indoor temperature held in 20–22 °C. How they are \
+         computed and how close to optimal they are: [controllers.md, *The optimum*](controllers.md#the-optimum). \
+         Distance from an optimum: how much more of that optimum's objective the controller \
+         used, in % of the optimum's.\n\n\
+         | controller | electricity (kWh) | cost (SEK) | CO₂ (kg) | 15-min peak (kW) | mean indoor (°C) \
+         | mean absolute deviation (K) | discomfort (K·h) | seasonal COP | from `optimum-energy` (%) | from `optimum-cost` (%) |\n\
+         | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+    );
+    let distance = |value: f64, best: f64| 100.0 * (value - best) / best;
+    for (name, k) in &rows {
+        let _ = writeln!(
+            s,
+            "| {name} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {:.2} | {:+.1} | {:+.1} |",
+            k.total_electricity_kwh,
+            k.total_cost_sek,
+            k.co2_kg,
+            k.pele_tot_kw,
+            k.indoor_mean_c,
+            k.avg_abs_setpoint_deviation_k,
+            k.tdis_tot_kh,
+            k.seasonal_cop,
+            distance(k.total_electricity_kwh, energy.total_electricity_kwh),
+            distance(k.total_cost_sek, cost.total_cost_sek),
+        );
     }
-    Ok(out)
+    s
 }
 
 use crate::evaluation::KpiRow;
@@ -590,6 +675,7 @@ fn gap_section(cols: &[Column]) -> String {
 pub fn markdown(
     cols: &[Column],
     sweep: &[SweepRow],
+    optima: &[Column],
     controllers: &Controllers,
     start: NaiveDate,
     end: NaiveDate,
@@ -637,6 +723,7 @@ pub fn markdown(
     if !sweep.is_empty() {
         s.push_str(&sweep_section(sweep, &mut checks));
     }
+    s.push_str(&limit_section(cols, sweep, optima));
     let _ = writeln!(s, "\n## The study's expectations\n");
     s.push_str(&checks.text);
     if checks.unmet > 0 {

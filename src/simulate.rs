@@ -118,7 +118,13 @@ pub fn simulate(
     let period = Period::from_dates(req.start, req.end)?;
     let mode = controllers.mode_of(&req.controller);
     let once = |schedule: ScheduleSpec, forecast, keep_trace| -> anyhow::Result<RunOutcome> {
-        let mut controller = controllers.build(&req.controller)?;
+        let setting = crate::controllers::RunSetting {
+            params: &req.params,
+            weather: &data.weather,
+            signals: &data.signals,
+            period,
+        };
+        let mut controller = controllers.build_for_run(&req.controller, setting)?;
         let mut plant = req.plant.open(req.params, data, period.start_s as f64)?;
         let options = RunOptions {
             mode,

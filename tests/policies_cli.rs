@@ -158,3 +158,64 @@ fn smoke_training_exports_policies_that_serve() {
     );
     assert_eq!(state()["sims_done"], 2);
 }
+
+/// How much better than the optimum a controller may do in the optimum's own objective: the
+/// optimum is an approximate dynamic programme, and docs/controllers.md ("The optimum") states
+/// this bound from its measured grid refinement.
+const OPTIMUM_BOUND: f64 = 0.01;
+
+#[test]
+fn no_shipped_controller_beats_the_optimum_in_its_objective_beyond_the_bound() {
+    let days = ["--start", "2024-01-08", "--end", "2024-01-10", "--json"];
+    let run = |name: &str| {
+        let mut args = vec!["simulate", "--controller", name];
+        args.extend_from_slice(&days);
+        kpis(&heatflex(&args))
+    };
+    let energy = run("optimum-energy");
+    let cost = run("optimum-cost");
+    for optimum in [&energy, &cost] {
+        assert!(optimum["tdis_tot_kh"].as_f64().unwrap() < 1e-3, "{optimum}");
+    }
+    let value = |k: &serde_json::Value, key: &str| k[key].as_f64().unwrap();
+    let shipped = std::iter::once("rbc".to_owned()).chain(shipped_names(&root().join("policies")));
+    for name in shipped {
+        let k = run(&name);
+        assert!(
+            value(&k, "total_electricity_kwh")
+                >= value(&energy, "total_electricity_kwh") * (1.0 - OPTIMUM_BOUND),
+            "{name} uses {} kWh, the optimum {}",
+            value(&k, "total_electricity_kwh"),
+            value(&energy, "total_electricity_kwh")
+        );
+        assert!(
+            value(&k, "total_cost_sek") >= value(&cost, "total_cost_sek") * (1.0 - OPTIMUM_BOUND),
+            "{name} costs {} SEK, the optimum {}",
+            value(&k, "total_cost_sek"),
+            value(&cost, "total_cost_sek")
+        );
+    }
+    // The optima are for single houses: a portfolio refuses them with the reason.
+    let dir = tempfile::tempdir().unwrap();
+    let buildings = dir.path().join("buildings.toml");
+    std::fs::write(&buildings, "[[building]]\nname = \"a\"\n").unwrap();
+    let out = heatflex(&[
+        "evaluate",
+        "--buildings",
+        buildings.to_str().unwrap(),
+        "--controllers",
+        "rbc,optimum-cost",
+        "--start",
+        "2024-01-08",
+        "--end",
+        "2024-01-09",
+        "--out",
+        dir.path().join("out").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("optimum-cost") && err.contains("without --buildings"),
+        "{err}"
+    );
+}

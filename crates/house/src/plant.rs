@@ -773,6 +773,27 @@ impl NativePlant {
         )
     }
 
+    /// Whether the compressor is running (it may still stop at the next sub-step's dead band),
+    /// and its PI loop's integral part (speed, `hp_min_speed..=1`).
+    pub fn compressor(&self) -> (bool, f64) {
+        (self.compressor.running, self.compressor.integral)
+    }
+
+    /// Sets the compressor's PI integral part (clamped to the speed range), after
+    /// [`NativePlant::set_state`] started it at its minimum speed.
+    pub fn set_compressor_integral(&mut self, integral: f64) {
+        self.compressor.integral = integral.clamp(self.params.hp_min_speed, 1.0);
+    }
+
+    /// The sun's heat into the house at `t_s` (W): the facades' irradiance through the windows'
+    /// apertures, as a sub-step at that instant takes it.
+    pub fn solar_gain_w(&self, t_s: f64) -> f64 {
+        let facade = self.weather.facade_w_m2(t_s);
+        (0..4)
+            .map(|j| self.derived.solar_aperture_m2[j] * facade[j])
+            .sum()
+    }
+
     /// Overrides the thermal state (used to start from a warmed-up state); a running compressor
     /// restarts at its minimum speed.
     pub fn set_state(&mut self, indoor_c: f64, tank_c: f64, hp_on: bool) {
@@ -1003,8 +1024,7 @@ impl NativePlant {
         let h = frame.h;
         let t = self.time_s + i as f64 * h;
         let outdoor_c = self.weather.temperature_c(t);
-        let facade = self.weather.facade_w_m2(t);
-        let solar_w: f64 = (0..4).map(|j| d.solar_aperture_m2[j] * facade[j]).sum();
+        let solar_w = self.solar_gain_w(t);
 
         let speed = self
             .compressor

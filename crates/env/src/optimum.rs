@@ -1,0 +1,541 @@
+//! The perfect-foresight optimum on the twin: dynamic programming over the indoor and tank
+//! temperatures (and whether the compressor runs), backwards over every control step of the
+//! period with the weather and prices known in advance, in the controllers' own action space
+//! (heating-curve offset and pump modulation, so the heat pump's PI loop, its dead band and its
+//! COP's dependence on tank temperature and speed are what the optimum works with).
+//!
+//! Transitions come from the plant itself ([`NativePlant`], one control step from each grid
+//! state under each action, on a grid of outdoor temperatures; the sun's heat is added to the
+//! indoor temperature). The controller then acts on the real twin closed-loop: at each step it
+//! simulates every action one control step from the state it observes, on the true weather,
+//! and takes the one whose cost plus the value of where it lands is least. Grids, margins and
+//! the penalty are [`OptimumSettings`]; how close this gets to the optimum: `docs/policies.md`.
+
+use std::sync::Arc;
+
+use heatflex_house::{
+    HouseParams, NativePlant, Plant, PlantInput, Signals, WeatherSeries, heating_curve_c,
+};
+
+use crate::action::Action;
+use crate::controller::{Controller, ControllerError};
+use crate::observation::Observation;
+use crate::period::{COMMUNICATION_STEP_S, CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
+
+/// What the optimum minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Objective {
+    /// The heat pump's electricity cost (SEK) at the hour's spot price (the KPI
+    /// `total_cost_sek`).
+    Cost,
+    /// The heat pump's electricity (kWh, the KPI `total_electricity_kwh`).
+    Energy,
+}
+
+impl Objective {
+    /// The controller name of each objective.
+    pub const NAMES: [&'static str; 2] = ["optimum-cost", "optimum-energy"];
+
+    pub fn from_controller_name(name: &str) -> Option<Self> {
+        match name {
+            "optimum-cost" => Some(Self::Cost),
+            "optimum-energy" => Some(Self::Energy),
+            _ => None,
+        }
+    }
+
+    pub fn controller_name(self) -> &'static str {
+        match self {
+            Self::Cost => Self::NAMES[0],
+            Self::Energy => Self::NAMES[1],
+        }
+    }
+}
+
+/// An evenly spaced grid `lo, lo + step, …` of `n` points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Axis {
+    pub lo: f64,
+    pub step: f64,
+    pub n: usize,
+}
+
+impl Axis {
+    fn at(self, i: usize) -> f64 {
+        self.lo + self.step * i as f64
+    }
+
+    /// The cell `x` lies in and its place in it (0..=1), clamped to the grid.
+    #[inline]
+    fn locate(self, x: f64) -> (usize, f64) {
+        let u = ((x - self.lo) / self.step).clamp(0.0, (self.n - 1) as f64);
+        let i = (u as usize).min(self.n - 2);
+        (i, u - i as f64)
+    }
+}
+
+/// The optimiser's named choices (`docs/policies.md`, "The optimum").
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimumSettings {
+    /// Indoor temperature grid (°C): the band and a margin either side for the penalty to act on.
+    pub indoor_c: Axis,
+    /// Tank temperature grid (°C): from below the lowest heating-curve setpoint to the heat
+    /// pump's highest.
+    pub tank_c: Axis,
+    /// Outdoor temperatures the transitions are computed at (°C), interpolated between.
+    pub outdoor_c: Axis,
+    /// Levels of the running compressor's PI integral part (speed) the values are kept at: what
+    /// the PI loop has wound up to decides the speed, and the speed the COP.
+    pub integral_levels: usize,
+    /// Pump modulations the optimum chooses from (tenths); the offsets are all seven.
+    pub pump_tenths: Vec<u8>,
+    /// The comfort band the indoor temperature must stay in (°C).
+    pub band_c: (f64, f64),
+    /// Objective units per kelvin outside the band per control step: large enough that leaving
+    /// the band never pays (an hour 0.1 K outside costs 12 kWh or SEK).
+    pub band_penalty_per_k_step: f64,
+}
+
+impl Default for OptimumSettings {
+    fn default() -> Self {
+        Self {
+            indoor_c: Axis {
+                lo: 19.6,
+                step: 0.1,
+                n: 29,
+            },
+            tank_c: Axis {
+                lo: 15.0,
+                step: 1.0,
+                n: 49,
+            },
+            outdoor_c: Axis {
+                lo: -34.0,
+                step: 2.0,
+                n: 28,
+            },
+            integral_levels: 2,
+            pump_tenths: vec![0, 2, 4, 6, 8, 10],
+            band_c: (20.0, 22.0),
+            band_penalty_per_k_step: 10.0,
+        }
+    }
+}
+
+/// Where one action takes one grid state in one control step.
+#[derive(Debug, Clone, Copy, Default)]
+struct Transition {
+    indoor_c: f32,
+    tank_c: f32,
+    electricity_kwh: f32,
+    running: bool,
+    integral: f32,
+}
+
+/// What a control step of the period brings: its outdoor row and the objective's weight.
+#[derive(Debug, Clone, Copy)]
+struct StageInputs {
+    row: usize,
+    row_frac: f64,
+    /// Indoor warming by the sun over the step (K).
+    solar_k: f64,
+    /// Objective units per kWh (the price for cost, 1 for energy).
+    weight: f64,
+}
+
+/// Stages per stored value function: the values in between are recomputed when needed.
+const STAGES_PER_CHECKPOINT: usize = 12;
+
+/// The solved optimum of one house over one period, for one objective.
+pub struct OptimumPlan {
+    objective: Objective,
+    settings: OptimumSettings,
+    params: HouseParams,
+    weather: Arc<WeatherSeries>,
+    period: Period,
+    actions: Vec<Action>,
+    /// Per outdoor row (computed for the rows the period needs): state × action transitions.
+    rows: Vec<Option<Vec<Transition>>>,
+    stages: Vec<StageInputs>,
+    /// Value functions at every [`STAGES_PER_CHECKPOINT`]-th stage and at the end.
+    checkpoints: Vec<Vec<f32>>,
+    /// The optimum's own estimate of its objective from the first step's states (value at the
+    /// start, by state).
+    start_values: Vec<f32>,
+}
+
+impl std::fmt::Debug for OptimumPlan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OptimumPlan")
+            .field("objective", &self.objective)
+            .field("period", &self.period)
+            .field("stages", &self.stages.len())
+            .finish()
+    }
+}
+
+impl OptimumPlan {
+    /// Solves the optimum of `objective` for the house `params` on `weather` and `signals` over
+    /// `period`.
+    pub fn solve(
+        objective: Objective,
+        settings: OptimumSettings,
+        params: HouseParams,
+        weather: Arc<WeatherSeries>,
+        signals: &Signals,
+        period: Period,
+    ) -> Result<Self, ControllerError> {
+        let fail = |reason: String| ControllerError {
+            controller: objective.controller_name().to_owned(),
+            reason,
+        };
+        params.validate().map_err(|e| fail(e.to_string()))?;
+        let actions = (-3..=3)
+            .flat_map(|offset| {
+                settings
+                    .pump_tenths
+                    .iter()
+                    .map(move |&tenths| Action::from_offset_and_tenths(offset, tenths))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| fail(e.to_string()))?;
+        let probe = NativePlant::new(params, Arc::clone(&weather), period.start_s as f64)
+            .map_err(|e| fail(e.to_string()))?;
+        let n = period.control_steps();
+        if !n.is_multiple_of(STAGES_PER_CHECKPOINT) {
+            return Err(fail(format!(
+                "a period of whole hours is needed ({n} control steps)"
+            )));
+        }
+        let mut stages = Vec::with_capacity(n);
+        for k in 0..n {
+            let t = period.start_s as f64 + k as f64 * CONTROL_STEP_S;
+            let (row, row_frac) = settings.outdoor_c.locate(weather.temperature_c(t));
+            let solar_w = probe.solar_gain_w(t + 0.5 * CONTROL_STEP_S);
+            stages.push(StageInputs {
+                row,
+                row_frac,
+                solar_k: solar_w * CONTROL_STEP_S / params.heat_capacity_j_per_k,
+                weight: match objective {
+                    Objective::Cost => signals.price_sek_per_kwh(t),
+                    Objective::Energy => 1.0,
+                },
+            });
+        }
+        let mut plan = Self {
+            objective,
+            rows: vec![None; settings.outdoor_c.n],
+            settings,
+            params,
+            weather,
+            period,
+            actions,
+            stages,
+            checkpoints: Vec::new(),
+            start_values: Vec::new(),
+        };
+        let mut needed: Vec<usize> = plan
+            .stages
+            .iter()
+            .flat_map(|s| [s.row, s.row + 1])
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        let tables = std::thread::scope(|scope| {
+            let handles: Vec<_> = needed
+                .iter()
+                .map(|&row| {
+                    let plan = &plan;
+                    scope.spawn(move || (row, plan.row_table(plan.settings.outdoor_c.at(row))))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a transition table's thread panicked"))
+                .collect::<Vec<_>>()
+        });
+        for (row, table) in tables {
+            plan.rows[row] = Some(table.map_err(&fail)?);
+        }
+        // Backwards from nothing owed at the end, keeping every checkpoint's values.
+        let states = plan.state_count();
+        let mut values = vec![0.0f32; states];
+        let mut checkpoints = vec![Vec::new(); n / STAGES_PER_CHECKPOINT + 1];
+        checkpoints[n / STAGES_PER_CHECKPOINT] = values.clone();
+        for k in (0..n).rev() {
+            values = plan.backward_step(k, &values);
+            if k.is_multiple_of(STAGES_PER_CHECKPOINT) {
+                checkpoints[k / STAGES_PER_CHECKPOINT] = values.clone();
+            }
+        }
+        plan.start_values = values;
+        plan.checkpoints = checkpoints;
+        Ok(plan)
+    }
+
+    pub fn objective(&self) -> Objective {
+        self.objective
+    }
+
+    /// Compressor layers: off, then running at each integral level.
+    fn layers(&self) -> usize {
+        1 + self.settings.integral_levels
+    }
+
+    fn state_count(&self) -> usize {
+        self.layers() * self.settings.indoor_c.n * self.settings.tank_c.n
+    }
+
+    fn state_index(&self, layer: usize, indoor: usize, tank: usize) -> usize {
+        (layer * self.settings.indoor_c.n + indoor) * self.settings.tank_c.n + tank
+    }
+
+    /// The integral levels' axis, from the minimum speed to full speed.
+    fn integral_axis(&self) -> Axis {
+        let lo = self.params.hp_min_speed;
+        let n = self.settings.integral_levels.max(2);
+        Axis {
+            lo,
+            step: (1.0 - lo) / (n - 1) as f64,
+            n,
+        }
+    }
+
+    /// The objective the optimum expects from `indoor_c`, `tank_c` (compressor off) at the start.
+    pub fn expected_from_start(&self, indoor_c: f64, tank_c: f64) -> f64 {
+        self.value_at(&self.start_values, indoor_c, tank_c, (false, 0.0))
+    }
+
+    /// Every grid state under every action for one control step at a constant `outdoor_c`
+    /// without sun, by the plant.
+    fn row_table(&self, outdoor_c: f64) -> Result<Vec<Transition>, String> {
+        let s = &self.settings;
+        let weather = Arc::new(WeatherSeries::constant(outdoor_c, 0.0, [0.0; 4]));
+        let base = NativePlant::new(self.params, weather, 0.0).map_err(|e| e.to_string())?;
+        let mut table = vec![Transition::default(); self.state_count() * self.actions.len()];
+        let integral = self.integral_axis();
+        for layer in 0..self.layers() {
+            for i in 0..s.indoor_c.n {
+                for j in 0..s.tank_c.n {
+                    let state = self.state_index(layer, i, j);
+                    for (a, action) in self.actions.iter().enumerate() {
+                        let mut plant = base.clone();
+                        plant.set_state(s.indoor_c.at(i), s.tank_c.at(j), layer > 0);
+                        if layer > 0 {
+                            plant.set_compressor_integral(integral.at(layer - 1));
+                        }
+                        let (transition, _) =
+                            control_step(&mut plant, &self.params, outdoor_c, *action)?;
+                        table[state * self.actions.len() + a] = transition;
+                    }
+                }
+            }
+        }
+        Ok(table)
+    }
+
+    /// The penalty of ending a step at `indoor_c`.
+    #[inline]
+    fn penalty(&self, indoor_c: f64) -> f64 {
+        let (lo, hi) = self.settings.band_c;
+        self.settings.band_penalty_per_k_step
+            * ((lo - indoor_c).max(0.0) + (indoor_c - hi).max(0.0))
+    }
+
+    /// `values` (by state) at an off-grid point, bilinear in the two temperatures and, for a
+    /// running compressor `(running, integral)`, linear in the integral.
+    #[inline]
+    fn value_at(
+        &self,
+        values: &[f32],
+        indoor_c: f64,
+        tank_c: f64,
+        (running, integral): (bool, f64),
+    ) -> f64 {
+        let s = &self.settings;
+        let (i, fi) = s.indoor_c.locate(indoor_c);
+        let (j, fj) = s.tank_c.locate(tank_c);
+        let plane = |layer| {
+            let at = |i, j| values[self.state_index(layer, i, j)] as f64;
+            let low = at(i, j) * (1.0 - fj) + at(i, j + 1) * fj;
+            let high = at(i + 1, j) * (1.0 - fj) + at(i + 1, j + 1) * fj;
+            low * (1.0 - fi) + high * fi
+        };
+        if !running {
+            return plane(0);
+        }
+        let (l, fl) = self.integral_axis().locate(integral);
+        plane(1 + l) * (1.0 - fl) + plane(2 + l) * fl
+    }
+
+    /// The values at stage `k` from those at `k + 1`.
+    fn backward_step(&self, k: usize, next: &[f32]) -> Vec<f32> {
+        let stage = self.stages[k];
+        let table = |row: usize| {
+            self.rows[row]
+                .as_deref()
+                .expect("the rows of every stage are computed in solve")
+        };
+        let (low, high) = (table(stage.row), table(stage.row + 1));
+        let actions = self.actions.len();
+        let states = self.state_count();
+        let mut values = vec![0.0f32; states];
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let chunk = states.div_ceil(threads);
+        std::thread::scope(|scope| {
+            for (c, out) in values.chunks_mut(chunk).enumerate() {
+                scope.spawn(move || {
+                    for (o, value) in out.iter_mut().enumerate() {
+                        let state = c * chunk + o;
+                        let mut best = f64::INFINITY;
+                        for a in 0..actions {
+                            let (l, h) = (low[state * actions + a], high[state * actions + a]);
+                            let f = stage.row_frac;
+                            let lerp = |x: f32, y: f32| x as f64 * (1.0 - f) + y as f64 * f;
+                            let indoor = lerp(l.indoor_c, h.indoor_c) + stage.solar_k;
+                            let tank = lerp(l.tank_c, h.tank_c);
+                            let near = if f < 0.5 { l } else { h };
+                            let compressor = (near.running, near.integral as f64);
+                            let cost = lerp(l.electricity_kwh, h.electricity_kwh) * stage.weight
+                                + self.penalty(indoor)
+                                + self.value_at(next, indoor, tank, compressor);
+                            best = best.min(cost);
+                        }
+                        *value = best as f32;
+                    }
+                });
+            }
+        });
+        values
+    }
+
+    /// The values at stages `first + 1 ..= first + STAGES_PER_CHECKPOINT` of checkpoint block
+    /// `block` (`first` its first stage), recomputed backwards from the next checkpoint.
+    fn block_values(&self, block: usize) -> Vec<Vec<f32>> {
+        let first = block * STAGES_PER_CHECKPOINT;
+        let mut out = vec![Vec::new(); STAGES_PER_CHECKPOINT];
+        out[STAGES_PER_CHECKPOINT - 1] = self.checkpoints[block + 1].clone();
+        for m in (0..STAGES_PER_CHECKPOINT - 1).rev() {
+            out[m] = self.backward_step(first + 1 + m, &out[m + 1]);
+        }
+        out
+    }
+}
+
+/// One control step of `plant` under `action` (the env's communication steps); where it ends.
+fn control_step(
+    plant: &mut NativePlant,
+    params: &HouseParams,
+    outdoor_c: f64,
+    action: Action,
+) -> Result<(Transition, f64), String> {
+    let input = PlantInput {
+        hp_set_c: heating_curve_c(params, outdoor_c, action.offset_steps()),
+        pump_modulation: action.pump_modulation(),
+    };
+    let start = plant.ledger();
+    let mut m = plant.measurements();
+    for _ in 0..STEPS_PER_CONTROL {
+        m = plant
+            .step(input, COMMUNICATION_STEP_S)
+            .map_err(|e| e.to_string())?;
+    }
+    let end = plant.ledger();
+    let (running, integral) = plant.compressor();
+    // The heat pump's electricity, as the KPIs count it (the circulation pump's is apart).
+    let electricity_j = end.hp_electric_j - start.hp_electric_j;
+    let kwh = electricity_j / 3.6e6;
+    Ok((
+        Transition {
+            indoor_c: m.indoor_c as f32,
+            tank_c: m.tank_c as f32,
+            electricity_kwh: kwh as f32,
+            running,
+            integral: integral as f32,
+        },
+        kwh,
+    ))
+}
+
+/// The optimum acting on a run: each step, every action one control step ahead from the observed
+/// state on the true weather, and the value of where it lands. It keeps its own copy of the
+/// twin, stepped with the actions it chose, so the compressor's PI state it looks ahead from is
+/// the twin's; when the observation disagrees (another plant), the copy restarts from it.
+pub struct OptimumController {
+    plan: Arc<OptimumPlan>,
+    steps_done: usize,
+    block: Option<(usize, Vec<Vec<f32>>)>,
+    twin: Option<NativePlant>,
+}
+
+impl OptimumController {
+    pub fn new(plan: Arc<OptimumPlan>) -> Self {
+        Self {
+            plan,
+            steps_done: 0,
+            block: None,
+            twin: None,
+        }
+    }
+}
+
+impl Controller for OptimumController {
+    fn name(&self) -> &str {
+        self.plan.objective.controller_name()
+    }
+
+    fn act(&mut self, obs: &Observation) -> Result<Action, ControllerError> {
+        let plan = Arc::clone(&self.plan);
+        let k = self.steps_done;
+        let fail = |reason: String| ControllerError {
+            controller: plan.objective.controller_name().to_owned(),
+            reason,
+        };
+        if k >= plan.stages.len() {
+            return Err(fail(format!(
+                "the optimum was solved for {} control steps",
+                plan.stages.len()
+            )));
+        }
+        let block = k / STAGES_PER_CHECKPOINT;
+        if self.block.as_ref().is_none_or(|(b, _)| *b != block) {
+            self.block = Some((block, plan.block_values(block)));
+        }
+        let next = &self.block.as_ref().expect("just set").1[k % STAGES_PER_CHECKPOINT];
+        let t = plan.period.start_s as f64 + k as f64 * CONTROL_STEP_S;
+        let agrees = self.twin.as_ref().is_some_and(|twin| {
+            let m = twin.measurements();
+            m.indoor_c == obs.temp_indoor && m.tank_c == obs.temp_tank && twin.time_s() == t
+        });
+        if !agrees {
+            let mut twin = NativePlant::new(plan.params, Arc::clone(&plan.weather), t)
+                .map_err(|e| fail(e.to_string()))?;
+            // Whether the compressor ran in the last step is all the observation says of it.
+            twin.set_state(obs.temp_indoor, obs.temp_tank, obs.elec_demand > 0.0);
+            self.twin = Some(twin);
+        }
+        let start = self.twin.as_ref().expect("just set");
+        let weight = plan.stages[k].weight;
+        let mut best: Option<(f64, Action, NativePlant)> = None;
+        for action in &plan.actions {
+            let mut plant = start.clone();
+            let (to, kwh) =
+                control_step(&mut plant, &plan.params, obs.temp_outdoor, *action).map_err(&fail)?;
+            let cost = kwh * weight
+                + plan.penalty(to.indoor_c as f64)
+                + plan.value_at(
+                    next,
+                    to.indoor_c as f64,
+                    to.tank_c as f64,
+                    (to.running, to.integral as f64),
+                );
+            if best.as_ref().is_none_or(|(b, _, _)| cost < *b) {
+                best = Some((cost, *action, plant));
+            }
+        }
+        let (_, action, after) = best.ok_or_else(|| fail("no action to choose from".into()))?;
+        self.twin = Some(after);
+        self.steps_done += 1;
+        Ok(action)
+    }
+}
