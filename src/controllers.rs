@@ -2,16 +2,18 @@
 //! the shipped manifest. An ONNX Runtime session is built (and its file checked) once: a run
 //! takes an idle session of its policy, or builds one when all are busy, and gives it back when
 //! it ends, so a busy server keeps about one session per policy per concurrent run. The
-//! perfect-foresight optima (`optimum-cost`, `optimum-energy`) are controllers of the command
-//! line's runs only: each is solved for its house, weather and period before it runs.
+//! perfect-foresight optima (`optimum-cost`, `optimum-energy`) and the MPC (`mpc`, `mpc-energy`)
+//! are controllers of the command line's runs only: each is solved (the MPC plans) for its house,
+//! weather and period.
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use heatflex_env::{
-    Action, BatchController, Controller, ControllerError, EachRun, Mode, Objective, Observation,
-    OptimumController, OptimumPlan, OptimumSettings, Period, Rbc,
+    Action, BatchController, Controller, ControllerError, EachRun, Mode, MpcController,
+    MpcSettings, Objective, Observation, OptimumController, OptimumPlan, OptimumSettings, Period,
+    Rbc, mpc::mpc_objective,
 };
 use heatflex_house::{HouseParams, Signals, WeatherSeries};
 use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
@@ -37,7 +39,7 @@ struct SolvedOptimum {
 pub struct RunSetting<'a> {
     pub params: &'a HouseParams,
     pub weather: &'a Arc<WeatherSeries>,
-    pub signals: &'a Signals,
+    pub signals: &'a Arc<Signals>,
     pub period: Period,
 }
 
@@ -189,10 +191,10 @@ impl Controllers {
         Ok(Box::new(self.pooled(name)?))
     }
 
-    /// Whether `name` is a controller a command-line run can have: one of [`Self::available`] or
-    /// a perfect-foresight optimum.
+    /// Whether `name` is a controller a command-line run can have: one of [`Self::available`], a
+    /// perfect-foresight optimum or an MPC.
     pub fn runs_controller(&self, name: &str) -> Result<(), ControllerLookupError> {
-        if Objective::from_controller_name(name).is_some() {
+        if Objective::from_controller_name(name).is_some() || mpc_objective(name).is_some() {
             return Ok(());
         }
         self.build(name).map(drop)
@@ -205,6 +207,16 @@ impl Controllers {
         name: &str,
         setting: RunSetting<'_>,
     ) -> Result<Box<dyn Controller>, ControllerLookupError> {
+        if let Some(objective) = mpc_objective(name) {
+            return Ok(Box::new(MpcController::new(
+                objective,
+                MpcSettings::default(),
+                *setting.params,
+                Arc::clone(setting.weather),
+                Arc::clone(setting.signals),
+                setting.period.start_s,
+            )?));
+        }
         let Some(objective) = Objective::from_controller_name(name) else {
             return self.build(name);
         };
@@ -212,7 +224,7 @@ impl Controllers {
             "{name} {:?} {:p} {:p} {}",
             setting.period,
             Arc::as_ptr(setting.weather),
-            setting.signals,
+            Arc::as_ptr(setting.signals),
             serde_json::to_string(setting.params).unwrap_or_default()
         );
         let cached = self.optima.lock().ok().and_then(|solved| {

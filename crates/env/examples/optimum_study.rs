@@ -9,8 +9,8 @@ use std::time::Instant;
 use chrono::NaiveDate;
 use heatflex_env::optimum::Axis;
 use heatflex_env::{
-    Controller, Kpis, Objective, OptimumController, OptimumPlan, OptimumSettings, Period, Rbc,
-    RunOptions, run,
+    Controller, Kpis, MpcController, MpcSettings, Objective, OptimumController, OptimumPlan,
+    OptimumSettings, Period, Rbc, RunOptions, run,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant};
 
@@ -80,6 +80,28 @@ fn main() {
         row(&format!("rbc {offset:+}"), &k, "");
     }
     let params = HouseParams::default();
+    for objective in [Objective::Cost, Objective::Energy] {
+        let started = Instant::now();
+        let mut mpc = MpcController::new(
+            objective,
+            MpcSettings::default(),
+            params,
+            Arc::clone(&data.weather),
+            Arc::clone(&data.signals),
+            period.start_s,
+        )
+        .expect("the MPC builds");
+        let k = season(&data, period, &mut mpc);
+        let name = mpc.name().to_owned();
+        row(
+            &name,
+            &k,
+            &format!("{:.0} s", started.elapsed().as_secs_f64()),
+        );
+    }
+    if std::env::var_os("MPC_ONLY").is_some() {
+        return;
+    }
     for (grid, settings) in [
         ("default", OptimumSettings::default()),
         ("refined", refined()),

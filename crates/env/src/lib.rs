@@ -8,6 +8,7 @@ pub mod env;
 pub mod flex;
 pub mod guard;
 pub mod kpi;
+pub mod mpc;
 pub mod observation;
 pub mod optimum;
 pub mod period;
@@ -22,6 +23,7 @@ pub use env::{BuildingEnv, EnvConfig, EnvError, EpisodeSummary, ScheduleSpec, St
 pub use flex::{CongestionSchedule, FlexKpis, Forecast};
 pub use guard::{DeliveryGuard, GuardRule, GuardSettings, GuardedBatch};
 pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
+pub use mpc::{ForecastErrorModel, MpcController, MpcSettings};
 pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
 pub use optimum::{Objective, OptimumController, OptimumPlan, OptimumSettings};
 pub use period::{Period, PeriodError};

@@ -11,7 +11,7 @@
 //! and takes the one whose cost plus the value of where it lands is least. Grids, margins and
 //! the penalty are [`OptimumSettings`]; how close this gets to the optimum: `docs/policies.md`.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use heatflex_house::{
     HouseParams, NativePlant, Plant, PlantInput, Signals, WeatherSeries, heating_curve_c,
@@ -146,50 +146,28 @@ struct StageInputs {
 /// Stages per stored value function: the values in between are recomputed when needed.
 const STAGES_PER_CHECKPOINT: usize = 12;
 
-/// The solved optimum of one house over one period, for one objective.
-pub struct OptimumPlan {
-    objective: Objective,
-    settings: OptimumSettings,
+/// Where every action takes every grid state in one control step, per outdoor temperature of
+/// the grid (a row, computed the first time a plan needs it): the house's dynamics as the
+/// optimiser sees them, shared by every plan of the same house and settings.
+pub struct Transitions {
     params: HouseParams,
-    weather: Arc<WeatherSeries>,
-    period: Period,
+    settings: OptimumSettings,
     actions: Vec<Action>,
-    /// Per outdoor row (computed for the rows the period needs): state × action transitions.
-    rows: Vec<Option<Vec<Transition>>>,
-    stages: Vec<StageInputs>,
-    /// Value functions at every [`STAGES_PER_CHECKPOINT`]-th stage and at the end.
-    checkpoints: Vec<Vec<f32>>,
-    /// The optimum's own estimate of its objective from the first step's states (value at the
-    /// start, by state).
-    start_values: Vec<f32>,
+    rows: Vec<OnceLock<Vec<Transition>>>,
 }
 
-impl std::fmt::Debug for OptimumPlan {
+impl std::fmt::Debug for Transitions {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("OptimumPlan")
-            .field("objective", &self.objective)
-            .field("period", &self.period)
-            .field("stages", &self.stages.len())
+        f.debug_struct("Transitions")
+            .field("settings", &self.settings)
+            .field("actions", &self.actions.len())
             .finish()
     }
 }
 
-impl OptimumPlan {
-    /// Solves the optimum of `objective` for the house `params` on `weather` and `signals` over
-    /// `period`.
-    pub fn solve(
-        objective: Objective,
-        settings: OptimumSettings,
-        params: HouseParams,
-        weather: Arc<WeatherSeries>,
-        signals: &Signals,
-        period: Period,
-    ) -> Result<Self, ControllerError> {
-        let fail = |reason: String| ControllerError {
-            controller: objective.controller_name().to_owned(),
-            reason,
-        };
-        params.validate().map_err(|e| fail(e.to_string()))?;
+impl Transitions {
+    pub fn new(params: HouseParams, settings: OptimumSettings) -> Result<Self, String> {
+        params.validate().map_err(|e| e.to_string())?;
         let actions = (-3..=3)
             .flat_map(|offset| {
                 settings
@@ -198,55 +176,27 @@ impl OptimumPlan {
                     .map(move |&tenths| Action::from_offset_and_tenths(offset, tenths))
             })
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| fail(e.to_string()))?;
-        let probe = NativePlant::new(params, Arc::clone(&weather), period.start_s as f64)
-            .map_err(|e| fail(e.to_string()))?;
-        let n = period.control_steps();
-        if !n.is_multiple_of(STAGES_PER_CHECKPOINT) {
-            return Err(fail(format!(
-                "a period of whole hours is needed ({n} control steps)"
-            )));
-        }
-        let mut stages = Vec::with_capacity(n);
-        for k in 0..n {
-            let t = period.start_s as f64 + k as f64 * CONTROL_STEP_S;
-            let (row, row_frac) = settings.outdoor_c.locate(weather.temperature_c(t));
-            let solar_w = probe.solar_gain_w(t + 0.5 * CONTROL_STEP_S);
-            stages.push(StageInputs {
-                row,
-                row_frac,
-                solar_k: solar_w * CONTROL_STEP_S / params.heat_capacity_j_per_k,
-                weight: match objective {
-                    Objective::Cost => signals.price_sek_per_kwh(t),
-                    Objective::Energy => 1.0,
-                },
-            });
-        }
-        let mut plan = Self {
-            objective,
-            rows: vec![None; settings.outdoor_c.n],
-            settings,
+            .map_err(|e| e.to_string())?;
+        Ok(Self {
+            rows: (0..settings.outdoor_c.n).map(|_| OnceLock::new()).collect(),
             params,
-            weather,
-            period,
+            settings,
             actions,
-            stages,
-            checkpoints: Vec::new(),
-            start_values: Vec::new(),
-        };
-        let mut needed: Vec<usize> = plan
-            .stages
+        })
+    }
+
+    /// Computes the rows not computed yet among `rows`, side by side.
+    fn ensure(&self, rows: &[usize]) -> Result<(), String> {
+        let missing: Vec<usize> = rows
             .iter()
-            .flat_map(|s| [s.row, s.row + 1])
+            .copied()
+            .filter(|&r| self.rows[r].get().is_none())
             .collect();
-        needed.sort_unstable();
-        needed.dedup();
         let tables = std::thread::scope(|scope| {
-            let handles: Vec<_> = needed
+            let handles: Vec<_> = missing
                 .iter()
                 .map(|&row| {
-                    let plan = &plan;
-                    scope.spawn(move || (row, plan.row_table(plan.settings.outdoor_c.at(row))))
+                    scope.spawn(move || (row, self.row_table(self.settings.outdoor_c.at(row))))
                 })
                 .collect();
             handles
@@ -255,26 +205,15 @@ impl OptimumPlan {
                 .collect::<Vec<_>>()
         });
         for (row, table) in tables {
-            plan.rows[row] = Some(table.map_err(&fail)?);
+            let _ = self.rows[row].set(table?);
         }
-        // Backwards from nothing owed at the end, keeping every checkpoint's values.
-        let states = plan.state_count();
-        let mut values = vec![0.0f32; states];
-        let mut checkpoints = vec![Vec::new(); n / STAGES_PER_CHECKPOINT + 1];
-        checkpoints[n / STAGES_PER_CHECKPOINT] = values.clone();
-        for k in (0..n).rev() {
-            values = plan.backward_step(k, &values);
-            if k.is_multiple_of(STAGES_PER_CHECKPOINT) {
-                checkpoints[k / STAGES_PER_CHECKPOINT] = values.clone();
-            }
-        }
-        plan.start_values = values;
-        plan.checkpoints = checkpoints;
-        Ok(plan)
+        Ok(())
     }
 
-    pub fn objective(&self) -> Objective {
-        self.objective
+    fn row(&self, row: usize) -> &[Transition] {
+        self.rows[row]
+            .get()
+            .expect("the rows of every stage are computed before its values")
     }
 
     /// Compressor layers: off, then running at each integral level.
@@ -299,11 +238,6 @@ impl OptimumPlan {
             step: (1.0 - lo) / (n - 1) as f64,
             n,
         }
-    }
-
-    /// The objective the optimum expects from `indoor_c`, `tank_c` (compressor off) at the start.
-    pub fn expected_from_start(&self, indoor_c: f64, tank_c: f64) -> f64 {
-        self.value_at(&self.start_values, indoor_c, tank_c, (false, 0.0))
     }
 
     /// Every grid state under every action for one control step at a constant `outdoor_c`
@@ -367,18 +301,133 @@ impl OptimumPlan {
         let (l, fl) = self.integral_axis().locate(integral);
         plane(1 + l) * (1.0 - fl) + plane(2 + l) * fl
     }
+}
+
+/// The solved optimum of one house over one period, for one objective, on one weather (the true
+/// one, or a forecast).
+pub struct OptimumPlan {
+    objective: Objective,
+    transitions: Arc<Transitions>,
+    weather: Arc<WeatherSeries>,
+    period: Period,
+    stages: Vec<StageInputs>,
+    /// Value functions at every [`STAGES_PER_CHECKPOINT`]-th stage and at the end.
+    checkpoints: Vec<Vec<f32>>,
+    /// The values at the first stage, by state.
+    start_values: Vec<f32>,
+}
+
+impl std::fmt::Debug for OptimumPlan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OptimumPlan")
+            .field("objective", &self.objective)
+            .field("period", &self.period)
+            .field("stages", &self.stages.len())
+            .finish()
+    }
+}
+
+impl OptimumPlan {
+    /// Solves the optimum of `objective` for the house `params` on `weather` and `signals` over
+    /// `period`.
+    pub fn solve(
+        objective: Objective,
+        settings: OptimumSettings,
+        params: HouseParams,
+        weather: Arc<WeatherSeries>,
+        signals: &Signals,
+        period: Period,
+    ) -> Result<Self, ControllerError> {
+        let transitions = Transitions::new(params, settings).map_err(|reason| ControllerError {
+            controller: objective.controller_name().to_owned(),
+            reason,
+        })?;
+        Self::solve_on(Arc::new(transitions), objective, weather, signals, period)
+    }
+
+    /// [`OptimumPlan::solve`] with the house's transitions at hand (computing the rows it lacks).
+    pub fn solve_on(
+        transitions: Arc<Transitions>,
+        objective: Objective,
+        weather: Arc<WeatherSeries>,
+        signals: &Signals,
+        period: Period,
+    ) -> Result<Self, ControllerError> {
+        let fail = |reason: String| ControllerError {
+            controller: objective.controller_name().to_owned(),
+            reason,
+        };
+        let params = transitions.params;
+        let probe = NativePlant::new(params, Arc::clone(&weather), period.start_s as f64)
+            .map_err(|e| fail(e.to_string()))?;
+        let n = period.control_steps();
+        if !n.is_multiple_of(STAGES_PER_CHECKPOINT) {
+            return Err(fail(format!(
+                "a period of whole hours is needed ({n} control steps)"
+            )));
+        }
+        let outdoor = transitions.settings.outdoor_c;
+        let stages: Vec<StageInputs> = (0..n)
+            .map(|k| {
+                let t = period.start_s as f64 + k as f64 * CONTROL_STEP_S;
+                let (row, row_frac) = outdoor.locate(weather.temperature_c(t));
+                let solar_w = probe.solar_gain_w(t + 0.5 * CONTROL_STEP_S);
+                StageInputs {
+                    row,
+                    row_frac,
+                    solar_k: solar_w * CONTROL_STEP_S / params.heat_capacity_j_per_k,
+                    weight: match objective {
+                        Objective::Cost => signals.price_sek_per_kwh(t),
+                        Objective::Energy => 1.0,
+                    },
+                }
+            })
+            .collect();
+        let mut needed: Vec<usize> = stages.iter().flat_map(|s| [s.row, s.row + 1]).collect();
+        needed.sort_unstable();
+        needed.dedup();
+        transitions.ensure(&needed).map_err(&fail)?;
+        let mut plan = Self {
+            objective,
+            transitions,
+            weather,
+            period,
+            stages,
+            checkpoints: Vec::new(),
+            start_values: Vec::new(),
+        };
+        // Backwards from nothing owed at the end, keeping every checkpoint's values.
+        let mut values = vec![0.0f32; plan.transitions.state_count()];
+        let mut checkpoints = vec![Vec::new(); n / STAGES_PER_CHECKPOINT + 1];
+        checkpoints[n / STAGES_PER_CHECKPOINT] = values.clone();
+        for k in (0..n).rev() {
+            values = plan.backward_step(k, &values);
+            if k.is_multiple_of(STAGES_PER_CHECKPOINT) {
+                checkpoints[k / STAGES_PER_CHECKPOINT] = values.clone();
+            }
+        }
+        plan.start_values = values;
+        plan.checkpoints = checkpoints;
+        Ok(plan)
+    }
+
+    pub fn objective(&self) -> Objective {
+        self.objective
+    }
+
+    /// The objective the optimum expects from `indoor_c`, `tank_c` (compressor off) at the start.
+    pub fn expected_from_start(&self, indoor_c: f64, tank_c: f64) -> f64 {
+        self.transitions
+            .value_at(&self.start_values, indoor_c, tank_c, (false, 0.0))
+    }
 
     /// The values at stage `k` from those at `k + 1`.
     fn backward_step(&self, k: usize, next: &[f32]) -> Vec<f32> {
         let stage = self.stages[k];
-        let table = |row: usize| {
-            self.rows[row]
-                .as_deref()
-                .expect("the rows of every stage are computed in solve")
-        };
-        let (low, high) = (table(stage.row), table(stage.row + 1));
-        let actions = self.actions.len();
-        let states = self.state_count();
+        let tr = &*self.transitions;
+        let (low, high) = (tr.row(stage.row), tr.row(stage.row + 1));
+        let actions = tr.actions.len();
+        let states = tr.state_count();
         let mut values = vec![0.0f32; states];
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let chunk = states.div_ceil(threads);
@@ -397,8 +446,8 @@ impl OptimumPlan {
                             let near = if f < 0.5 { l } else { h };
                             let compressor = (near.running, near.integral as f64);
                             let cost = lerp(l.electricity_kwh, h.electricity_kwh) * stage.weight
-                                + self.penalty(indoor)
-                                + self.value_at(next, indoor, tank, compressor);
+                                + tr.penalty(indoor)
+                                + tr.value_at(next, indoor, tank, compressor);
                             best = best.min(cost);
                         }
                         *value = best as f32;
@@ -457,15 +506,86 @@ fn control_step(
     ))
 }
 
-/// The optimum acting on a run: each step, every action one control step ahead from the observed
-/// state on the true weather, and the value of where it lands. It keeps its own copy of the
-/// twin, stepped with the actions it chose, so the compressor's PI state it looks ahead from is
-/// the twin's; when the observation disagrees (another plant), the copy restarts from it.
+/// How a plan's controller chooses each step: every action one control step ahead of its copy
+/// of the twin, on the plan's weather, and the value of where it lands. The copy is stepped with
+/// the actions chosen, so the compressor's PI state it looks ahead from is the twin's; each step
+/// it takes the observed temperatures (on the native twin with the true weather they agree to
+/// the bit), and it starts from the observation when it has none.
+#[derive(Default)]
+pub(crate) struct Lookahead {
+    block: Option<(usize, Vec<Vec<f32>>)>,
+    twin: Option<NativePlant>,
+}
+
+impl Lookahead {
+    /// The action for stage `k` of `plan`, observing `obs` at simulation time `t`.
+    pub(crate) fn choose(
+        &mut self,
+        plan: &OptimumPlan,
+        k: usize,
+        t: f64,
+        obs: &Observation,
+    ) -> Result<Action, String> {
+        if k >= plan.stages.len() {
+            return Err(format!(
+                "the plan covers {} control steps, not step {k}",
+                plan.stages.len()
+            ));
+        }
+        let block = k / STAGES_PER_CHECKPOINT;
+        if self.block.as_ref().is_none_or(|(b, _)| *b != block) {
+            self.block = Some((block, plan.block_values(block)));
+        }
+        let next = &self.block.as_ref().expect("just set").1[k % STAGES_PER_CHECKPOINT];
+        let twin = match self.twin.take() {
+            Some(mut twin) if twin.time_s() == t => {
+                twin.set_temperatures(obs.temp_indoor, obs.temp_tank);
+                twin.set_weather(Arc::clone(&plan.weather));
+                twin
+            }
+            _ => {
+                let tr = &plan.transitions;
+                let mut twin = NativePlant::new(tr.params, Arc::clone(&plan.weather), t)
+                    .map_err(|e| e.to_string())?;
+                // Whether the compressor ran in the last step is all the observation says of it.
+                twin.set_state(obs.temp_indoor, obs.temp_tank, obs.elec_demand > 0.0);
+                twin
+            }
+        };
+        let tr = &*plan.transitions;
+        let weight = plan.stages[k].weight;
+        let mut best: Option<(f64, Action, NativePlant)> = None;
+        for action in &tr.actions {
+            let mut plant = twin.clone();
+            let (to, kwh) = control_step(&mut plant, &tr.params, obs.temp_outdoor, *action)?;
+            let cost = kwh * weight
+                + tr.penalty(to.indoor_c as f64)
+                + tr.value_at(
+                    next,
+                    to.indoor_c as f64,
+                    to.tank_c as f64,
+                    (to.running, to.integral as f64),
+                );
+            if best.as_ref().is_none_or(|(b, _, _)| cost < *b) {
+                best = Some((cost, *action, plant));
+            }
+        }
+        let (_, action, after) = best.ok_or("no action to choose from")?;
+        self.twin = Some(after);
+        Ok(action)
+    }
+
+    /// Forgets the plan's values (a new plan replaces it).
+    pub(crate) fn new_plan(&mut self) {
+        self.block = None;
+    }
+}
+
+/// The perfect-foresight optimum acting on a run ([`Lookahead`] on the true weather).
 pub struct OptimumController {
     plan: Arc<OptimumPlan>,
     steps_done: usize,
-    block: Option<(usize, Vec<Vec<f32>>)>,
-    twin: Option<NativePlant>,
+    lookahead: Lookahead,
 }
 
 impl OptimumController {
@@ -473,8 +593,7 @@ impl OptimumController {
         Self {
             plan,
             steps_done: 0,
-            block: None,
-            twin: None,
+            lookahead: Lookahead::default(),
         }
     }
 }
@@ -485,56 +604,15 @@ impl Controller for OptimumController {
     }
 
     fn act(&mut self, obs: &Observation) -> Result<Action, ControllerError> {
-        let plan = Arc::clone(&self.plan);
         let k = self.steps_done;
-        let fail = |reason: String| ControllerError {
-            controller: plan.objective.controller_name().to_owned(),
-            reason,
-        };
-        if k >= plan.stages.len() {
-            return Err(fail(format!(
-                "the optimum was solved for {} control steps",
-                plan.stages.len()
-            )));
-        }
-        let block = k / STAGES_PER_CHECKPOINT;
-        if self.block.as_ref().is_none_or(|(b, _)| *b != block) {
-            self.block = Some((block, plan.block_values(block)));
-        }
-        let next = &self.block.as_ref().expect("just set").1[k % STAGES_PER_CHECKPOINT];
-        let t = plan.period.start_s as f64 + k as f64 * CONTROL_STEP_S;
-        let agrees = self.twin.as_ref().is_some_and(|twin| {
-            let m = twin.measurements();
-            m.indoor_c == obs.temp_indoor && m.tank_c == obs.temp_tank && twin.time_s() == t
-        });
-        if !agrees {
-            let mut twin = NativePlant::new(plan.params, Arc::clone(&plan.weather), t)
-                .map_err(|e| fail(e.to_string()))?;
-            // Whether the compressor ran in the last step is all the observation says of it.
-            twin.set_state(obs.temp_indoor, obs.temp_tank, obs.elec_demand > 0.0);
-            self.twin = Some(twin);
-        }
-        let start = self.twin.as_ref().expect("just set");
-        let weight = plan.stages[k].weight;
-        let mut best: Option<(f64, Action, NativePlant)> = None;
-        for action in &plan.actions {
-            let mut plant = start.clone();
-            let (to, kwh) =
-                control_step(&mut plant, &plan.params, obs.temp_outdoor, *action).map_err(&fail)?;
-            let cost = kwh * weight
-                + plan.penalty(to.indoor_c as f64)
-                + plan.value_at(
-                    next,
-                    to.indoor_c as f64,
-                    to.tank_c as f64,
-                    (to.running, to.integral as f64),
-                );
-            if best.as_ref().is_none_or(|(b, _, _)| cost < *b) {
-                best = Some((cost, *action, plant));
-            }
-        }
-        let (_, action, after) = best.ok_or_else(|| fail("no action to choose from".into()))?;
-        self.twin = Some(after);
+        let t = self.plan.period.start_s as f64 + k as f64 * CONTROL_STEP_S;
+        let action = self
+            .lookahead
+            .choose(&self.plan, k, t, obs)
+            .map_err(|reason| ControllerError {
+                controller: self.plan.objective.controller_name().to_owned(),
+                reason,
+            })?;
         self.steps_done += 1;
         Ok(action)
     }

@@ -1,11 +1,11 @@
-//! The perfect-foresight optimum on the real data: each objective's optimum beats the rule at
-//! every heating-curve offset that keeps the band, and each beats the other in its own objective.
+//! The perfect-foresight optimum and the MPC on the real data: each optimum beats the rule at every
+//! heating-curve offset and the other optimum in its objective; the MPC knows only what it could.
 
 use std::sync::Arc;
 
 use heatflex_env::{
-    Controller, Kpis, Objective, OptimumController, OptimumPlan, OptimumSettings, Period, Rbc,
-    RunOptions, run,
+    Controller, Kpis, MpcController, MpcSettings, Objective, OptimumController, OptimumPlan,
+    OptimumSettings, Period, Rbc, RunOptions, run,
 };
 use heatflex_house::{Dataset, HouseParams, NativePlant};
 
@@ -99,4 +99,73 @@ fn an_invalid_house_is_refused_with_its_reason() {
     )
     .unwrap_err();
     assert!(err.reason.contains("whole hours"), "{err}");
+}
+
+/// The MPC plans on published prices only: doubling the second day's prices changes nothing it
+/// does before they are published (13:00 of the first day) and changes what it does after.
+#[test]
+fn the_mpc_knows_the_next_days_prices_only_from_their_publication() {
+    let data = Dataset::embedded().unwrap();
+    let date = |s: &str| s.parse().unwrap();
+    let period = Period::from_dates(date("2024-01-08"), date("2024-01-10")).unwrap();
+    let second_day = (period.start_s / 3600 + 24) as usize..(period.start_s / 3600 + 48) as usize;
+    let dearer = Arc::new(data.signals.remapped(|h| {
+        second_day.contains(&h).then(|| {
+            let mut s = data.signals.hour(h);
+            s.price.sek_per_kwh *= 2.0;
+            s.price.eur_per_mwh *= 2.0;
+            s
+        })
+    }));
+    let trace = |signals: &Arc<heatflex_house::Signals>| {
+        let params = HouseParams::default();
+        let mut mpc = MpcController::new(
+            Objective::Cost,
+            MpcSettings::default(),
+            params,
+            Arc::clone(&data.weather),
+            Arc::clone(signals),
+            period.start_s,
+        )
+        .unwrap();
+        let mut plant =
+            NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64).unwrap();
+        let options = RunOptions {
+            keep_trace: true,
+            ..RunOptions::default()
+        };
+        run(&mut plant, &mut mpc, signals, &params, period, options).unwrap()
+    };
+    let (plain, dear) = (trace(&data.signals), trace(&dearer));
+    let published = period.start_s as f64 + 13.0 * 3600.0;
+    let actions = |rows: &[heatflex_env::TraceRow], before: bool| -> Vec<(f64, f64)> {
+        rows.iter()
+            .filter(|r| (r.time_s < published) == before)
+            .map(|r| (r.hp_set_c, r.pump_modulation))
+            .collect()
+    };
+    assert_eq!(actions(&plain.trace, true), actions(&dear.trace, true));
+    assert_ne!(actions(&plain.trace, false), actions(&dear.trace, false));
+    // It holds its band (at or above the study's 21 °C setpoint) through its forecast's error.
+    for k in [&plain.kpis, &dear.kpis] {
+        assert!(k.indoor_mean_c >= 21.0 && k.indoor_min_c > 20.9, "{k:?}");
+    }
+}
+
+/// The forecast error is zero at issue, has the stated spread at long leads, and repeats.
+#[test]
+fn the_forecast_error_model_starts_at_zero_and_spreads_to_its_sigma() {
+    let model = MpcSettings::default().forecast;
+    let issues: Vec<Vec<f64>> = (0..400).map(|h| model.errors(h * 7, 49)).collect();
+    assert!(issues.iter().all(|e| e[0] == 0.0));
+    assert_eq!(model.errors(21, 49), issues[3]);
+    assert_ne!(issues[1], issues[2]);
+    let at = |lead: usize| {
+        let v: Vec<f64> = issues.iter().map(|e| e[lead]).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    // σ·sqrt(1 − φ^(2L)), φ = exp(−1 h / 12 h): 0.59 K an hour ahead, 1.5 K in the long run.
+    assert!((at(1) - 0.59).abs() < 0.08, "{}", at(1));
+    assert!((at(48) - model.sigma_k).abs() < 0.2, "{}", at(48));
 }

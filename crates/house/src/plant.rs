@@ -794,6 +794,20 @@ impl NativePlant {
             .sum()
     }
 
+    /// Sets the indoor and tank temperatures (a controller's copy of the twin following the
+    /// measured house), leaving the compressor's PI state as it is.
+    pub fn set_temperatures(&mut self, indoor_c: f64, tank_c: f64) {
+        self.indoor_c = indoor_c;
+        self.tank_c = tank_c;
+        self.last.indoor_c = indoor_c;
+        self.last.tank_c = tank_c;
+    }
+
+    /// The same house and state on other weather from now on (a forecast replacing another).
+    pub fn set_weather(&mut self, weather: Arc<WeatherSeries>) {
+        self.weather = weather;
+    }
+
     /// Overrides the thermal state (used to start from a warmed-up state); a running compressor
     /// restarts at its minimum speed.
     pub fn set_state(&mut self, indoor_c: f64, tank_c: f64, hp_on: bool) {

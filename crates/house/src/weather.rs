@@ -88,6 +88,22 @@ impl WeatherSeries {
         self.location
     }
 
+    /// A copy whose hourly temperature samples from `first_sample` on (the sample at
+    /// `first_sample · 3600 s`, then each hour's) have `errors_k` added: a forecast made of this
+    /// weather and an error model. Samples past the calendar are left out.
+    pub fn with_temperature_errors(&self, first_sample: usize, errors_k: &[f64]) -> Self {
+        let mut copy = self.clone();
+        for (sample, error) in copy
+            .temperature_samples_c
+            .iter_mut()
+            .skip(first_sample)
+            .zip(errors_k)
+        {
+            *sample += error;
+        }
+        copy
+    }
+
     /// A copy in which each calendar hour for which `given` returns a weather hour takes it: its
     /// temperature as the sample at the hour's start, its irradiance as the hour's, on the facades
     /// of a site at `latitude_deg`/`longitude_deg` with the sun at the middle of the hour (the
