@@ -231,17 +231,18 @@ pub fn columns(
         .collect()
 }
 
-/// The perfect-foresight optima over `start..end` (each solved first: minutes for a season).
+/// The MPCs and the perfect-foresight optima over `start..end` (minutes each for a season).
 pub fn optimum_columns(
     data: &Dataset,
     controllers: &Controllers,
     start: NaiveDate,
     end: NaiveDate,
 ) -> anyhow::Result<Vec<Column>> {
-    heatflex_env::Objective::NAMES
+    ["mpc", "mpc-energy"]
         .iter()
+        .chain(&heatflex_env::Objective::NAMES)
         .map(|name| {
-            let entry = ((*name).to_owned(), 0, "optimum".to_owned(), false);
+            let entry = ((*name).to_owned(), 0, "reference".to_owned(), false);
             column(data, controllers, entry, start, end)
         })
         .collect()
@@ -310,6 +311,9 @@ fn limit_section(cols: &[Column], sweep: &[SweepRow], optima: &[Column]) -> Stri
          without requests: `optimum-energy` minimises the heat pump's electricity, \
          `optimum-cost` its cost, both with the indoor temperature held in 20–22 °C. How they are \
          computed and how close to optimal they are: [controllers.md, *The optimum*](controllers.md#the-optimum). \
+         The MPCs (`mpc` for cost, `mpc-energy` for electricity) plan the same programme each \
+         day on the prices published by then and a weather forecast with error, holding \
+         21–22 °C ([controllers.md, *The MPC*](controllers.md#the-mpc)). \
          Distance from an optimum: how much more of that optimum's objective the controller \
          used, in % of the optimum's.\n\n\
          | controller | electricity (kWh) | cost (SEK) | CO₂ (kg) | 15-min peak (kW) | mean indoor (°C) \

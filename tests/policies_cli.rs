@@ -178,7 +178,10 @@ fn no_shipped_controller_beats_the_optimum_in_its_objective_beyond_the_bound() {
         assert!(optimum["tdis_tot_kh"].as_f64().unwrap() < 1e-3, "{optimum}");
     }
     let value = |k: &serde_json::Value, key: &str| k[key].as_f64().unwrap();
-    let shipped = std::iter::once("rbc".to_owned()).chain(shipped_names(&root().join("policies")));
+    let shipped = ["rbc", "mpc", "mpc-energy"]
+        .into_iter()
+        .map(str::to_owned)
+        .chain(shipped_names(&root().join("policies")));
     for name in shipped {
         let k = run(&name);
         assert!(
