@@ -238,7 +238,8 @@ impl ServeArgs {
 #[derive(Debug, clap::Args)]
 struct EvaluateArgs {
     /// Controllers to evaluate, comma-separated (default: rbc and every shipped policy); the
-    /// optima `optimum-cost` and `optimum-energy` only when named (not with `--buildings`).
+    /// optima `optimum-cost` and `optimum-energy` and the MPCs `mpc` and `mpc-energy` only when
+    /// named (not with `--buildings`).
     #[arg(long, value_delimiter = ',')]
     controllers: Vec<String>,
     /// The house: a TOML file (or `.json`) of parameters under the names of the API's building
@@ -306,8 +307,9 @@ struct SimulateArgs {
     #[arg(long = "param", value_name = "NAME=VALUE")]
     params: Vec<String>,
     /// Controller to run: `rbc`, a shipped policy (`comfort`, `economy`, `environment`,
-    /// `comfort-flex`, `economy-flex`, `environment-flex`), or a perfect-foresight optimum
-    /// (`optimum-cost`, `optimum-energy`; solved for the house and period first).
+    /// `comfort-flex`, `economy-flex`, `environment-flex`), a perfect-foresight optimum
+    /// (`optimum-cost`, `optimum-energy`; solved for the house and period first) or an MPC
+    /// (`mpc`, `mpc-energy`).
     #[arg(long, default_value = "rbc")]
     controller: String,
     /// Flexibility requests to answer: `study` = every day 15:00–22:00 at most 500 Wh per hour,
@@ -535,12 +537,9 @@ fn evaluate_portfolio_cmd(args: &EvaluateArgs, file: &std::path::Path) -> anyhow
     let buildings = crate::house_file::house_list(file, &args.params)?;
     let controllers = Controllers::discover(args.policies.as_deref())?;
     let names = chosen_controllers(&controllers, &args.controllers)?;
-    if let Some(optimum) = names
-        .iter()
-        .find(|n| heatflex_env::Objective::from_controller_name(n).is_some())
-    {
+    if let Some(solved) = names.iter().find(|n| Controllers::solved_per_run(n)) {
         anyhow::bail!(
-            "--controllers {optimum}: the optima are solved house by house, evaluate them without --buildings"
+            "--controllers {solved}: the optima and the MPCs are solved house by house, evaluate them without --buildings"
         );
     }
     let threads = match args.threads {

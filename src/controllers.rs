@@ -23,15 +23,6 @@ use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 pub struct Controllers {
     manifest: Option<Manifest>,
     sessions: Arc<SessionPool>,
-    optima: Arc<Mutex<Vec<SolvedOptimum>>>,
-}
-
-/// An optimum solved for one run's setting, kept for the next run of the same setting (a
-/// simulation with requests runs its controller twice).
-#[derive(Debug)]
-struct SolvedOptimum {
-    key: String,
-    plan: Arc<OptimumPlan>,
 }
 
 /// What a run's controller may be solved for: the house, its weather and prices, the period.
@@ -157,7 +148,6 @@ impl Controllers {
         Ok(Self {
             manifest,
             sessions: Arc::default(),
-            optima: Arc::default(),
         })
     }
 
@@ -194,10 +184,16 @@ impl Controllers {
     /// Whether `name` is a controller a command-line run can have: one of [`Self::available`], a
     /// perfect-foresight optimum or an MPC.
     pub fn runs_controller(&self, name: &str) -> Result<(), ControllerLookupError> {
-        if Objective::from_controller_name(name).is_some() || mpc_objective(name).is_some() {
+        if Self::solved_per_run(name) {
             return Ok(());
         }
         self.build(name).map(drop)
+    }
+
+    /// Whether `name` is solved for each run's house, weather and period (an optimum or an
+    /// MPC): such a controller runs house by house, through [`Self::build_for_run`] only.
+    pub fn solved_per_run(name: &str) -> bool {
+        Objective::from_controller_name(name).is_some() || mpc_objective(name).is_some()
     }
 
     /// [`Self::build`] for one run in `setting`; an optimum is solved for it first (minutes for a
@@ -220,40 +216,15 @@ impl Controllers {
         let Some(objective) = Objective::from_controller_name(name) else {
             return self.build(name);
         };
-        let key = format!(
-            "{name} {:?} {:p} {:p} {}",
+        let plan = OptimumPlan::solve(
+            objective,
+            OptimumSettings::default(),
+            *setting.params,
+            Arc::clone(setting.weather),
+            setting.signals,
             setting.period,
-            Arc::as_ptr(setting.weather),
-            Arc::as_ptr(setting.signals),
-            serde_json::to_string(setting.params).unwrap_or_default()
-        );
-        let cached = self.optima.lock().ok().and_then(|solved| {
-            solved
-                .iter()
-                .find(|s| s.key == key)
-                .map(|s| Arc::clone(&s.plan))
-        });
-        let plan = match cached {
-            Some(plan) => plan,
-            None => {
-                let plan = Arc::new(OptimumPlan::solve(
-                    objective,
-                    OptimumSettings::default(),
-                    *setting.params,
-                    Arc::clone(setting.weather),
-                    setting.signals,
-                    setting.period,
-                )?);
-                if let Ok(mut solved) = self.optima.lock() {
-                    solved.push(SolvedOptimum {
-                        key,
-                        plan: Arc::clone(&plan),
-                    });
-                }
-                plan
-            }
-        };
-        Ok(Box::new(OptimumController::new(plan)))
+        )?;
+        Ok(Box::new(OptimumController::new(Arc::new(plan))))
     }
 
     /// An ONNX policy of the manifest from the pool (or a new session when all are busy).

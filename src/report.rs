@@ -367,6 +367,21 @@ const ROWS: [KpiRow; 12] = [
     ("Seasonal COP", "–", |k| k.seasonal_cop),
 ];
 
+/// Whether a policy's recorded training hash is the code's for the weights it was trained with:
+/// a curriculum's `[reward]` table (`reward_overrides` in its provenance) is part of that.
+fn trained_on_this_code(provenance: &serde_json::Map<String, serde_json::Value>) -> bool {
+    let Some(training) = provenance.get("training") else {
+        return false;
+    };
+    let hash = match serde_json::from_value::<heatflex_env::RewardWeights>(
+        training["reward_overrides"].clone(),
+    ) {
+        Ok(weights) => heatflex_env::spec::training_hash_with(&weights),
+        Err(_) => heatflex_env::spec::training_hash(),
+    };
+    training["training_hash"].as_str() == Some(hash.as_str())
+}
+
 /// The checked expectations as markdown bullets, and how many were not met.
 #[derive(Default)]
 struct Checks {
@@ -541,7 +556,7 @@ fn status(controllers: &Controllers) -> String {
         let stale: Vec<&str> = m
             .policies
             .iter()
-            .filter(|p| p.provenance["training"]["training_hash"].as_str() != Some(&current))
+            .filter(|p| !trained_on_this_code(&p.provenance))
             .map(|p| p.name.as_str())
             .collect();
         if !stale.is_empty() {
@@ -754,6 +769,28 @@ mod tests {
             total_cost_sek: electricity * rate,
             ..Kpis::default()
         }
+    }
+
+    #[test]
+    fn a_policy_trained_with_its_curriculums_reward_table_is_on_this_code() {
+        use serde_json::json;
+        let default = heatflex_env::spec::training_hash();
+        let overrides = json!({"w_electricity": 1.0});
+        let with = heatflex_env::spec::training_hash_with(
+            &serde_json::from_value(overrides.clone()).unwrap(),
+        );
+        assert_ne!(default, with);
+        let object = |v: serde_json::Value| v.as_object().unwrap().clone();
+        let provenance = |hash: &str, overrides: serde_json::Value| {
+            object(json!({"training": {"training_hash": hash, "reward_overrides": overrides}}))
+        };
+        let without_overrides = object(json!({"training": {"training_hash": default}}));
+        assert!(trained_on_this_code(&without_overrides));
+        assert!(!trained_on_this_code(&object(json!({}))));
+        assert!(trained_on_this_code(&provenance(&default, json!({}))));
+        assert!(trained_on_this_code(&provenance(&with, overrides.clone())));
+        assert!(!trained_on_this_code(&provenance(&default, overrides)));
+        assert!(!trained_on_this_code(&provenance("0123", json!({}))));
     }
 
     #[test]

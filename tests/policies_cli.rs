@@ -198,27 +198,29 @@ fn no_shipped_controller_beats_the_optimum_in_its_objective_beyond_the_bound() {
             value(&cost, "total_cost_sek")
         );
     }
-    // The optima are for single houses: a portfolio refuses them with the reason.
+    // The optima and the MPCs are for single houses: a portfolio refuses them with the reason.
     let dir = tempfile::tempdir().unwrap();
     let buildings = dir.path().join("buildings.toml");
     std::fs::write(&buildings, "[[building]]\nname = \"a\"\n").unwrap();
-    let out = heatflex(&[
-        "evaluate",
-        "--buildings",
-        buildings.to_str().unwrap(),
-        "--controllers",
-        "rbc,optimum-cost",
-        "--start",
-        "2024-01-08",
-        "--end",
-        "2024-01-09",
-        "--out",
-        dir.path().join("out").to_str().unwrap(),
-    ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("optimum-cost") && err.contains("without --buildings"),
-        "{err}"
-    );
+    for solved in ["optimum-cost", "mpc-energy"] {
+        let out = heatflex(&[
+            "evaluate",
+            "--buildings",
+            buildings.to_str().unwrap(),
+            "--controllers",
+            &format!("rbc,{solved}"),
+            "--start",
+            "2024-01-08",
+            "--end",
+            "2024-01-09",
+            "--out",
+            dir.path().join("out").to_str().unwrap(),
+        ]);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(solved) && err.contains("without --buildings"),
+            "{err}"
+        );
+    }
 }
