@@ -273,9 +273,21 @@ struct EvaluateArgs {
 enum ReportCommand {
     /// Every shipped policy against the RBC over a season (the markdown of docs/policies.md).
     Policies(PoliciesReportArgs),
-    /// The flexibility policies answering the study's daily window over a season without and with
-    /// the delivery guard (the table of docs/results.md).
-    Guard(PoliciesReportArgs),
+    /// The controllers that answer requests (the RBC, the flexibility policies, the MPC)
+    /// answering the study's daily window over a season without and with the delivery guard (the
+    /// table of docs/results.md).
+    Guard(GuardReportArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct GuardReportArgs {
+    #[command(flatten)]
+    report: PoliciesReportArgs,
+    /// The controllers to compare (comma-separated); default every one that answers requests:
+    /// `rbc`, the flexibility policies, `mpc-energy` and `mpc` (each MPC row plans three
+    /// seasons, minutes each).
+    #[arg(long, value_delimiter = ',')]
+    controllers: Option<Vec<String>>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -679,11 +691,28 @@ fn report_policies(args: PoliciesReportArgs) -> anyhow::Result<()> {
 }
 
 /// `heatflex report guard`: the delivery guard over a season, as Markdown.
-fn report_guard(args: PoliciesReportArgs) -> anyhow::Result<()> {
+fn report_guard(args: GuardReportArgs) -> anyhow::Result<()> {
+    let GuardReportArgs {
+        report: args,
+        controllers: chosen,
+    } = args;
     let controllers = Controllers::discover(args.policies.as_deref())?;
     let data = Dataset::embedded()?;
+    let answering = controllers.answering();
+    let policies = match chosen {
+        Some(list) => {
+            if let Some(bad) = list.iter().find(|c| !answering.contains(c)) {
+                anyhow::bail!(
+                    "--controllers: `{bad}` does not answer requests (those that do: {})",
+                    answering.join(", ")
+                );
+            }
+            list
+        }
+        None => answering,
+    };
     let spec = evaluation::EvaluationSpec {
-        policies: controllers.available(),
+        policies,
         start: args.start,
         end: args.end,
         window: evaluation::DailyWindow::STUDY,

@@ -2,18 +2,20 @@
 //! the shipped manifest. An ONNX Runtime session is built (and its file checked) once: a run
 //! takes an idle session of its policy, or builds one when all are busy, and gives it back when
 //! it ends, so a busy server keeps about one session per policy per concurrent run. The
-//! perfect-foresight optima (`optimum-cost`, `optimum-energy`) and the MPC (`mpc`, `mpc-energy`)
-//! are controllers of the command line's runs only: each is solved (the MPC plans) for its house,
-//! weather and period.
+//! perfect-foresight optima (`optimum-cost`, `optimum-energy`) are controllers of the command
+//! line's runs only, solved for each run's house, weather and period. The MPC (`mpc`,
+//! `mpc-energy`) plans for each run too, and runs a building in the service as well (answering
+//! requests inside the delivery guard); the transitions it plans on are computed once per house
+//! and kept for the [`MPC_HOUSES_KEPT`] houses used last.
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use heatflex_env::{
-    Action, BatchController, Controller, ControllerError, EachRun, Mode, MpcController,
-    MpcSettings, Objective, Observation, OptimumController, OptimumPlan, OptimumSettings, Period,
-    Rbc, mpc::mpc_objective,
+    Action, BatchController, CongestionSchedule, Controller, ControllerError, EachRun, Mode,
+    MpcController, MpcSettings, Objective, Observation, OptimumController, OptimumPlan,
+    OptimumSettings, Period, Rbc, Transitions, mpc::mpc_objective,
 };
 use heatflex_house::{HouseParams, Signals, WeatherSeries};
 use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
@@ -23,15 +25,56 @@ use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 pub struct Controllers {
     manifest: Option<Manifest>,
     sessions: Arc<SessionPool>,
+    mpc_transitions: Arc<TransitionsKept>,
 }
 
-/// What a run's controller may be solved for: the house, its weather and prices, the period.
+/// The controller names of the MPC: controllers of the command line's runs and of buildings in
+/// the service, planned per run.
+pub const MPC_CONTROLLERS: [&str; 2] = ["mpc", "mpc-energy"];
+
+/// Houses whose MPC transitions are kept (about 3.6 MB per outdoor-temperature row used, 10–20
+/// rows for a winter: `docs/controllers.md`, "The MPC in the service").
+pub const MPC_HOUSES_KEPT: usize = 8;
+
+/// The MPC's transitions of the houses used last, by their parameters, the last used at the end.
+#[derive(Debug, Default)]
+struct TransitionsKept {
+    houses: Mutex<Vec<(String, Arc<Transitions>)>>,
+}
+
+impl TransitionsKept {
+    fn of(
+        &self,
+        objective: Objective,
+        settings: &MpcSettings,
+        params: HouseParams,
+    ) -> Result<Arc<Transitions>, ControllerError> {
+        let key = format!("{params:?}");
+        let mut houses = self.houses.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = houses.iter().position(|(k, _)| *k == key) {
+            let kept = houses.remove(i);
+            let transitions = Arc::clone(&kept.1);
+            houses.push(kept);
+            return Ok(transitions);
+        }
+        let transitions = Arc::new(MpcController::transitions_for(objective, settings, params)?);
+        if houses.len() >= MPC_HOUSES_KEPT {
+            houses.remove(0);
+        }
+        houses.push((key, Arc::clone(&transitions)));
+        Ok(transitions)
+    }
+}
+
+/// What a run's controller may be solved for: the house, its weather and prices, the period, and
+/// the flexibility requests it answers (an MPC plans with them).
 #[derive(Debug, Clone, Copy)]
 pub struct RunSetting<'a> {
     pub params: &'a HouseParams,
     pub weather: &'a Arc<WeatherSeries>,
     pub signals: &'a Arc<Signals>,
     pub period: Period,
+    pub requests: Option<&'a CongestionSchedule>,
 }
 
 /// Idle ONNX policies by name, ready for the next run.
@@ -148,6 +191,7 @@ impl Controllers {
         Ok(Self {
             manifest,
             sessions: Arc::default(),
+            mpc_transitions: Arc::default(),
         })
     }
 
@@ -162,6 +206,31 @@ impl Controllers {
             names.extend(m.names().into_iter().map(str::to_owned));
         }
         names
+    }
+
+    /// The installed flexibility (stage-3) policies.
+    pub fn flex_policies(&self) -> Vec<String> {
+        self.manifest
+            .as_ref()
+            .map(|m| {
+                m.policies
+                    .iter()
+                    .filter(|p| p.flexibility)
+                    .map(|p| p.name.clone())
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// The one rule for which controllers may run a building and answer its requests: the RBC
+    /// (the household's own heating curve, its offset moved by the delivery guard), the
+    /// installed flexibility policies and the MPC (planning with the request's bounds, inside the
+    /// delivery guard too); a later controller joins here when it can answer requests.
+    pub fn answering(&self) -> Vec<String> {
+        std::iter::once("rbc".to_owned())
+            .chain(self.flex_policies())
+            .chain(MPC_CONTROLLERS.map(str::to_owned))
+            .collect()
     }
 
     /// The operating mode a controller's observations carry (the RBC's is irrelevant to it).
@@ -203,15 +272,8 @@ impl Controllers {
         name: &str,
         setting: RunSetting<'_>,
     ) -> Result<Box<dyn Controller>, ControllerLookupError> {
-        if let Some(objective) = mpc_objective(name) {
-            return Ok(Box::new(MpcController::new(
-                objective,
-                MpcSettings::default(),
-                *setting.params,
-                Arc::clone(setting.weather),
-                Arc::clone(setting.signals),
-                setting.period.start_s,
-            )?));
+        if let Some(mpc) = self.mpc_for(name, setting)? {
+            return Ok(Box::new(mpc));
         }
         let Some(objective) = Objective::from_controller_name(name) else {
             return self.build(name);
@@ -225,6 +287,51 @@ impl Controllers {
             setting.period,
         )?;
         Ok(Box::new(OptimumController::new(Arc::new(plan))))
+    }
+
+    /// The MPC of `name` for a run in `setting`, if `name` is an MPC's.
+    fn mpc_for(
+        &self,
+        name: &str,
+        setting: RunSetting<'_>,
+    ) -> Result<Option<MpcController>, ControllerLookupError> {
+        let Some(objective) = mpc_objective(name) else {
+            return Ok(None);
+        };
+        let settings = MpcSettings::default();
+        let transitions = self
+            .mpc_transitions
+            .of(objective, &settings, *setting.params)?;
+        let mpc = MpcController::on(
+            objective,
+            settings,
+            transitions,
+            Arc::clone(setting.weather),
+            Arc::clone(setting.signals),
+            setting.period.start_s,
+        );
+        Ok(Some(match setting.requests {
+            Some(requests) => mpc.answering(requests.clone()),
+            None => mpc,
+        }))
+    }
+
+    /// [`Self::batch`] for `runs` runs in one `setting`: an MPC's runs are siblings that plan
+    /// once for all ([`MpcController::sibling`]).
+    pub fn batch_for_run(
+        &self,
+        name: &str,
+        runs: usize,
+        setting: RunSetting<'_>,
+    ) -> Result<Box<dyn BatchController>, ControllerLookupError> {
+        let Some(first) = self.mpc_for(name, setting)? else {
+            return self.batch(name, runs);
+        };
+        let mut each: Vec<Box<dyn Controller>> = (1..runs)
+            .map(|_| Box::new(first.sibling()) as Box<dyn Controller>)
+            .collect();
+        each.insert(0, Box::new(first));
+        Ok(Box::new(EachRun(each)))
     }
 
     /// An ONNX policy of the manifest from the pool (or a new session when all are busy).

@@ -198,17 +198,19 @@ pub(crate) fn season(
         Arc::clone(&data.weather),
         period.start_s as f64,
     )?;
+    let targets = match &schedule {
+        ScheduleSpec::Fixed(s) => Some(s.clone()),
+        _ => None,
+    };
+    // A controller that plans (the MPC) knows the requests from the start, as the service's does.
     let setting = crate::controllers::RunSetting {
         params: &spec.params,
         weather: &data.weather,
         signals: &data.signals,
         period,
+        requests: targets.as_ref(),
     };
     let mut controller = controllers.build_for_run(policy, setting)?;
-    let targets = match &schedule {
-        ScheduleSpec::Fixed(s) => Some(s.clone()),
-        _ => None,
-    };
     let options = RunOptions {
         mode: controllers.mode_of(policy),
         schedule,

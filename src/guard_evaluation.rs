@@ -47,15 +47,9 @@ pub fn compare(
     guard: GuardSettings,
 ) -> anyhow::Result<Vec<GuardRow>> {
     let period = heatflex_env::Period::from_dates(spec.start, spec.end)?;
-    let answers = |p: &str| {
-        p == "rbc"
-            || controllers
-                .manifest()
-                .and_then(|m| m.entry(p))
-                .is_some_and(|e| e.flexibility)
-    };
+    let answering = controllers.answering();
     let mut rows = Vec::new();
-    for policy in spec.policies.iter().filter(|p| answers(p)) {
+    for policy in spec.policies.iter().filter(|p| answering.contains(p)) {
         let run = |requests| season(data, controllers, spec, period, policy, requests);
         let (baseline, _) = run(Requests::none())?;
         let answering = |guard| Requests {

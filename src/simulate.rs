@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use chrono::NaiveDate;
-use heatflex_env::{Kpis, Period, RunOptions, RunOutcome, ScheduleSpec, run};
+use heatflex_env::{CongestionSchedule, Kpis, Period, RunOptions, RunOutcome, ScheduleSpec, run};
 use heatflex_fmpy_plant::{FmuOptions, FmuPlant, VariableMap};
 use heatflex_house::{Dataset, HouseParams, NativePlant, Plant};
 use serde::Serialize;
@@ -118,11 +118,15 @@ pub fn simulate(
     let period = Period::from_dates(req.start, req.end)?;
     let mode = controllers.mode_of(&req.controller);
     let once = |schedule: ScheduleSpec, forecast, keep_trace| -> anyhow::Result<RunOutcome> {
+        // A controller that plans (the MPC) knows the requests it answers from the start.
+        let requests = matches!(schedule, ScheduleSpec::Study)
+            .then(|| CongestionSchedule::study(period.start_s, period.end_s));
         let setting = crate::controllers::RunSetting {
             params: &req.params,
             weather: &data.weather,
             signals: &data.signals,
             period,
+            requests: requests.as_ref(),
         };
         let mut controller = controllers.build_for_run(&req.controller, setting)?;
         let mut plant = req.plant.open(req.params, data, period.start_s as f64)?;

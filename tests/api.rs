@@ -1387,6 +1387,73 @@ async fn a_household_on_its_own_heating_curve_offers_flexibility_too() {
     app.stop().await;
 }
 
+/// A household run by the MPC answers requests too: its D-prognosis is the MPC's, and its options
+/// (the MPC planning with the request's bounds, inside the delivery guard) deliver with fewer
+/// interventions of the guard than the same request asks of a house on its heating curve.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_household_run_by_the_mpc_plans_its_delivery_inside_the_guard() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = app(&dir).await;
+    let mut interventions = Vec::new();
+    for policy in ["rbc", "mpc-energy"] {
+        let r = app
+            .post(
+                "/v1/buildings",
+                &json!({"name": format!("Villa {policy}"), "congestion_point": common::CP, "policy": policy}),
+            )
+            .await;
+        assert_eq!(r.status(), StatusCode::CREATED);
+        let b: Value = r.json().await.unwrap();
+        let mut request = flex_request(b["id"].as_str().unwrap());
+        request["isps"] = json!([
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+            {"disposition": "Requested", "min_power": -3000, "max_power": -200, "start": 69, "duration": 8},
+            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 77, "duration": 20}
+        ]);
+        let answer: Value = app
+            .post("/v1/flex-requests", &request)
+            .await
+            .json()
+            .await
+            .unwrap();
+        let prognosis: Value = app
+            .get(&format!(
+                "/v1/d-prognoses/{}",
+                answer["d_prognosis_id"].as_str().unwrap()
+            ))
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(prognosis["policy"], policy);
+        let options = answer["offer"]["options"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{policy}: no offer: {answer}"));
+        let guarded: Vec<&Value> = options
+            .iter()
+            .filter(|o| o["band_share"].is_number())
+            .collect();
+        assert!(!guarded.is_empty(), "{policy}: {answer}");
+        for o in &guarded {
+            assert_eq!(o["policy"], policy);
+            assert!(
+                o["tradeoffs"]["delivered_share"].as_f64().unwrap() >= 0.8,
+                "{o}"
+            );
+        }
+        let total: u64 = guarded
+            .iter()
+            .map(|o| o["tradeoffs"]["guard_interventions"].as_u64().unwrap())
+            .sum();
+        interventions.push((policy, total, guarded.len()));
+    }
+    let [(_, rbc, _), (_, mpc, _)] = interventions[..] else {
+        unreachable!()
+    };
+    assert!(mpc < rbc, "guard interventions: {interventions:?}");
+    app.stop().await;
+}
+
 /// Three houses on a congested feeder: after 21:00 the DSO accepts at most 1.5 kW above the
 /// D-prognosis for the three. Every option offered lists its recovery after the window and keeps
 /// it inside that bound in every ISP it lists; what it leaves the house in, and its value, is in

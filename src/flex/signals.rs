@@ -157,6 +157,7 @@ pub fn day_weather(
     let hours = (first_s / 3600) as usize..(last_s as usize).div_ceil(3600);
     let day_hours = (day.start_s / 3600) as usize..(day.end_s / 3600) as usize;
     let (mut observed, mut forecast) = (0, 0);
+    let mut forecast_hours = Vec::new();
     let site = (location.latitude_deg, location.longitude_deg);
     let series = data.weather.with_given_hours(site, |h| {
         if !hours.contains(&h) {
@@ -164,6 +165,9 @@ pub fn day_weather(
         }
         let start = day.instant_of(h as i64 * 3600);
         let (given, index) = submitted_hour(submitted, tz, start)?;
+        if given.kind == WeatherKind::Forecast {
+            forecast_hours.push(h);
+        }
         if day_hours.contains(&h) {
             match given.kind {
                 WeatherKind::Observed => observed += 1,
@@ -197,7 +201,10 @@ pub fn day_weather(
             format!("{} of the day's {total} hours{rest}", parts.join(", "))
         }
     };
-    (Arc::new(series), source)
+    (
+        Arc::new(series.marking_forecast_hours(forecast_hours)),
+        source,
+    )
 }
 
 /// Hours from local midnight of `date` in `tz` to `instant` (counting real hours across DST).

@@ -13,7 +13,7 @@ use heatflex_env::{
 use heatflex_house::{CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals};
 use serde::Serialize;
 
-use crate::controllers::Controllers;
+use crate::controllers::{Controllers, RunSetting};
 use crate::domain::IspDay;
 pub use crate::domain::dispatch::GuardPlan;
 use crate::domain::measurement::Measurement;
@@ -159,6 +159,12 @@ pub struct DispatchStep {
     pub tank_c: f64,
 }
 
+/// The part of the warm-up a controller that plans (the MPC) runs, the heating curve running the
+/// days before it (s): the twin's state is the indoor and tank temperatures and the compressor's,
+/// which the MPC drives into its band within hours from wherever the curve leaves them, while each
+/// warm-up day costs it two plans (`docs/controllers.md`, "The MPC in the service").
+pub const PLANNED_WARMUP_S: i64 = 86_400;
+
 /// A controller that keeps the actions it passes on.
 struct Recording<'c> {
     inner: &'c mut dyn heatflex_env::Controller,
@@ -198,6 +204,8 @@ pub struct Twin<'a> {
     /// The day's prices and CO₂ intensities (`crate::flex::signals`).
     pub signals: &'a Arc<Signals>,
     pub controllers: &'a Controllers,
+    /// The day's weather, what a controller that plans forecasts from.
+    weather: &'a Arc<heatflex_house::WeatherSeries>,
     pub params: HouseParams,
     pub controller: String,
     pub day: IspDay,
@@ -373,6 +381,7 @@ impl<'a> Twin<'a> {
             data: inputs.data,
             signals: inputs.signals,
             controllers: inputs.controllers,
+            weather: inputs.weather,
             params,
             controller: controller.to_owned(),
             day,
@@ -476,14 +485,46 @@ impl<'a> Twin<'a> {
             (warm_start == full_start || at >= warm_start)
                 .then(|| at.clamp(warm_start, day.start_s))
         });
-        let mut c = controllers.build(controller)?;
+        // A controller that plans runs the warm-up's last day only, the heating curve (the RBC)
+        // the days before; it is built for its first step, and plans from there.
+        let planned_from = if Controllers::solved_per_run(controller) {
+            (day.start_s - PLANNED_WARMUP_S).max(warm_start)
+        } else {
+            warm_start
+        };
+        let mut rbc = heatflex_env::Rbc::default();
+        let mut c: Option<Box<dyn heatflex_env::Controller>> = None;
         let options = || RunOptions {
             mode: controllers.mode_of(controller),
             ..RunOptions::default()
         };
         let mut simulate = |plant: &mut NativePlant, from: i64, to: i64| -> anyhow::Result<()> {
-            if from < to {
-                let period = Period::new(from, to).map_err(anyhow::Error::msg)?;
+            let before = (from, to.min(planned_from));
+            let planned = (from.max(planned_from), to);
+            if before.0 < before.1 {
+                let period = Period::new(before.0, before.1).map_err(anyhow::Error::msg)?;
+                run(
+                    plant,
+                    &mut rbc,
+                    signals,
+                    &params,
+                    period,
+                    RunOptions::default(),
+                )?;
+            }
+            if planned.0 < planned.1 {
+                let period = Period::new(planned.0, planned.1).map_err(anyhow::Error::msg)?;
+                if c.is_none() {
+                    let setting = RunSetting {
+                        params: &params,
+                        weather,
+                        signals,
+                        period,
+                        requests: None,
+                    };
+                    c = Some(controllers.build_for_run(controller, setting)?);
+                }
+                let c = c.as_mut().expect("just built");
                 run(plant, c.as_mut(), signals, &params, period, options())?;
             }
             Ok(())
@@ -503,6 +544,7 @@ impl<'a> Twin<'a> {
             data,
             signals,
             controllers,
+            weather,
             params,
             controller: controller.to_owned(),
             day,
@@ -525,11 +567,9 @@ impl<'a> Twin<'a> {
         congested: &[CongestedPtu],
         forecast_kwh: Option<&[f64]>,
     ) -> RunOptions {
-        let mut schedule = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
-        schedule.congested = congested.to_vec();
         RunOptions {
             mode: self.controllers.mode_of(&self.controller),
-            schedule: ScheduleSpec::Fixed(schedule),
+            schedule: ScheduleSpec::Fixed(self.requests(horizon, congested)),
             forecast: forecast_kwh.map(|f| Forecast {
                 start_s: horizon.start_s,
                 ptu_s: self.day.isp_s,
@@ -542,6 +582,41 @@ impl<'a> Twin<'a> {
 
     fn horizon(&self, end_s: i64) -> anyhow::Result<Period> {
         Period::new(self.day.start_s, end_s).map_err(anyhow::Error::msg)
+    }
+
+    /// What a controller of a run over `horizon` answering `congested` (ISPs from the day's
+    /// first) is built for; `schedule` holds the requests.
+    fn run_setting<'s>(
+        &'s self,
+        horizon: Period,
+        schedule: &'s CongestionSchedule,
+    ) -> RunSetting<'s> {
+        RunSetting {
+            params: &self.params,
+            weather: self.weather,
+            signals: self.signals,
+            period: horizon,
+            requests: Some(schedule),
+        }
+    }
+
+    /// The requests `congested` (ISPs from the day's first) as a schedule over `horizon`.
+    fn requests(&self, horizon: Period, congested: &[CongestedPtu]) -> CongestionSchedule {
+        let mut schedule = CongestionSchedule::none(horizon.start_s, horizon.end_s, self.day.isp_s);
+        schedule.congested = congested.to_vec();
+        schedule
+    }
+
+    /// A fresh controller of the twin's for a run over `horizon` answering `congested`.
+    fn controller_for(
+        &self,
+        horizon: Period,
+        congested: &[CongestedPtu],
+    ) -> anyhow::Result<Box<dyn heatflex_env::Controller>> {
+        let requests = self.requests(horizon, congested);
+        Ok(self
+            .controllers
+            .build_for_run(&self.controller, self.run_setting(horizon, &requests))?)
     }
 
     /// Runs the controller from the warmed-up state over `day start .. end_s`, answering
@@ -569,7 +644,7 @@ impl<'a> Twin<'a> {
         } else {
             "option"
         };
-        let run = self.finish(state, guard)?;
+        let run = self.finish(state, congested, guard)?;
         crate::telemetry::twin_run(kind, started.elapsed());
         Ok(run)
     }
@@ -593,7 +668,7 @@ impl<'a> Twin<'a> {
         let mut plant = self.start_state.clone();
         plant.set_timers(plan.timers);
         let mut state = RunState::start(plant, self.signals, &self.params, horizon, options)?;
-        let mut policy = self.controllers.build(&self.controller)?;
+        let mut policy = self.controller_for(horizon, plan.congested)?;
         let mut guarded;
         let inner: &mut dyn heatflex_env::Controller = match plan.guard {
             Some(p) => {
@@ -641,15 +716,16 @@ impl<'a> Twin<'a> {
             .collect())
     }
 
-    /// Finishes `state` (at the day's start) with a fresh controller of the twin's, inside the
-    /// delivery guard when `guard` is given.
+    /// Finishes `state` (at the day's start) with a fresh controller of the twin's answering
+    /// `congested`, inside the delivery guard when `guard` is given.
     fn finish(
         &self,
         state: RunState<NativePlant>,
+        congested: &[CongestedPtu],
         guard: Option<&GuardPlan>,
     ) -> anyhow::Result<TwinRun> {
         let horizon = state.period();
-        let mut policy = self.controllers.build(&self.controller)?;
+        let mut policy = self.controller_for(horizon, congested)?;
         let (outcome, rule) = match guard {
             Some(plan) => {
                 let rule = self.guard_rule(plan, horizon);
@@ -733,8 +809,23 @@ impl<'a> Twin<'a> {
             .map(|s| s / isp_s * isp_s)
             .filter(|s| s % step_s == 0)
             .map_or(0, |s| (s / step_s) as usize);
+        // A controller that plans for its run knows the request from the day's start (it may
+        // act on it at any time before): its options are run from there.
+        let fork_at = if Controllers::solved_per_run(&self.controller) {
+            0
+        } else {
+            fork_at
+        };
         let started = std::time::Instant::now();
-        let mut policy = self.controllers.batch(&self.controller, plans.len())?;
+        let requests = self.requests(longest, congested);
+        let batch_of = || {
+            self.controllers.batch_for_run(
+                &self.controller,
+                plans.len(),
+                self.run_setting(longest, &requests),
+            )
+        };
+        let mut policy = batch_of()?;
         let fork = |step: usize| -> anyhow::Result<Vec<RunState<NativePlant>>> {
             let point = self.fork_point(horizon.max_end_s, forecast_kwh, step)?;
             Ok(plans
@@ -750,7 +841,7 @@ impl<'a> Twin<'a> {
             } else {
                 // From the day's start every run begins with a fresh controller, as a run does.
                 drop(policy);
-                policy = self.controllers.batch(&self.controller, plans.len())?;
+                policy = batch_of()?;
                 (fork(0)?, 0)
             }
         };
@@ -844,7 +935,7 @@ impl<'a> Twin<'a> {
             horizon,
             self.run_options(horizon, &[], Some(forecast_kwh)),
         )?;
-        state.advance(self.controllers.build(&self.controller)?.as_mut(), step)?;
+        state.advance(self.controller_for(horizon, &[])?.as_mut(), step)?;
         let point = Arc::new(state);
         if let (Some((cache, _)), Some(key)) = (&self.reuse, key) {
             cache.forks.put(key, Arc::clone(&point));

@@ -451,26 +451,13 @@ impl Services {
 
     /// The names of the installed flexibility (stage-3) policies.
     pub fn flex_policies(&self) -> Vec<String> {
-        self.controllers
-            .manifest()
-            .map(|m| {
-                m.policies
-                    .iter()
-                    .filter(|p| p.flexibility)
-                    .map(|p| p.name.clone())
-                    .collect()
-            })
-            .unwrap_or_default()
+        self.controllers.flex_policies()
     }
 
-    /// The one rule for which controllers may run a building and answer its requests: the RBC
-    /// (the household's own heating curve, its offset moved by the delivery guard) and the
-    /// installed flexibility policies; a later controller joins here when it can answer
-    /// requests.
+    /// Which controllers may run a building and answer its requests
+    /// ([`Controllers::answering`]).
     pub fn answering_controllers(&self) -> Vec<String> {
-        let mut names = vec!["rbc".to_owned()];
-        names.extend(self.flex_policies());
-        names
+        self.controllers.answering()
     }
 
     /// Refuses a list of controllers with an entry that is not among `allowed` or that is named
@@ -507,15 +494,14 @@ impl Services {
 
     /// Refuses a controller that is not installed, naming `field`.
     fn check_controller(&self, name: &str, field: &str) -> ServiceResult<()> {
-        if self.controllers.available().iter().any(|n| n == name) {
+        let mut known = self.controllers.available();
+        known.extend(crate::controllers::MPC_CONTROLLERS.map(str::to_owned));
+        if known.iter().any(|n| n == name) {
             Ok(())
         } else {
             Err(ServiceError::invalid(
                 field,
-                format!(
-                    "unknown policy `{name}` (available: {})",
-                    self.controllers.available().join(", ")
-                ),
+                format!("unknown policy `{name}` (available: {})", known.join(", ")),
             ))
         }
     }

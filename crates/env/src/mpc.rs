@@ -6,14 +6,15 @@
 //! plus [`ForecastErrorModel`]). Between plans it acts as the optimum does, from the observed
 //! state, on the forecast. Settings and their rationale: `docs/controllers.md`, "The MPC".
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 use heatflex_house::calendar::SECONDS;
 use heatflex_house::{HouseParams, Signals, WeatherSeries};
 
 use crate::action::Action;
 use crate::controller::{Controller, ControllerError};
-use crate::flex::SplitMix64;
+use crate::flex::{CongestionSchedule, SplitMix64};
 use crate::observation::Observation;
 use crate::optimum::{Lookahead, Objective, OptimumPlan, OptimumSettings, Transitions};
 use crate::period::{CONTROL_STEP_S, Period};
@@ -100,6 +101,10 @@ pub fn mpc_objective(name: &str) -> Option<Objective> {
     }
 }
 
+/// Plans made for runs of one setting, by their period (start, end; s): runs that differ only in
+/// what overrides the MPC's actions (each option's delivery guard) plan alike, so once.
+type SharedPlans = Arc<Mutex<HashMap<(i64, i64), Arc<OptimumPlan>>>>;
+
 /// The MPC on one run.
 pub struct MpcController {
     objective: Objective,
@@ -107,11 +112,13 @@ pub struct MpcController {
     transitions: Arc<Transitions>,
     truth: Arc<WeatherSeries>,
     signals: Arc<Signals>,
+    requests: Option<Arc<CongestionSchedule>>,
     start_s: i64,
     steps_done: usize,
     plan: Option<(Arc<OptimumPlan>, usize)>,
     next_plan_s: f64,
     lookahead: Lookahead,
+    shared: SharedPlans,
 }
 
 impl MpcController {
@@ -125,24 +132,82 @@ impl MpcController {
         signals: Arc<Signals>,
         start_s: i64,
     ) -> Result<Self, ControllerError> {
-        let transitions = Transitions::new(params, settings.optimum.clone()).map_err(|reason| {
-            ControllerError {
-                controller: mpc_name(objective).to_owned(),
-                reason,
-            }
-        })?;
-        Ok(Self {
+        let transitions = Self::transitions_for(objective, &settings, params)?;
+        Ok(Self::on(
             objective,
             settings,
-            transitions: Arc::new(transitions),
+            Arc::new(transitions),
             truth,
             signals,
+            start_s,
+        ))
+    }
+
+    /// The transitions an MPC of `settings` plans on for the house `params` (shared by every
+    /// MPC of that house: [`MpcController::on`]).
+    pub fn transitions_for(
+        objective: Objective,
+        settings: &MpcSettings,
+        params: HouseParams,
+    ) -> Result<Transitions, ControllerError> {
+        Transitions::new(params, settings.optimum.clone()).map_err(|reason| ControllerError {
+            controller: mpc_name(objective).to_owned(),
+            reason,
+        })
+    }
+
+    /// [`MpcController::new`] on transitions at hand (their house's).
+    pub fn on(
+        objective: Objective,
+        settings: MpcSettings,
+        transitions: Arc<Transitions>,
+        truth: Arc<WeatherSeries>,
+        signals: Arc<Signals>,
+        start_s: i64,
+    ) -> Self {
+        Self {
+            objective,
+            settings,
+            transitions,
+            truth,
+            signals,
+            requests: None,
             start_s,
             steps_done: 0,
             plan: None,
             next_plan_s: f64::NEG_INFINITY,
             lookahead: Lookahead::default(),
-        })
+            shared: SharedPlans::default(),
+        }
+    }
+
+    /// This MPC answering the flexibility requests of `requests`: their bounds enter every
+    /// plan's objective ([`crate::OptimumSettings::request_penalty_per_kwh`]), as the request
+    /// is known from its arrival, before the run starts.
+    pub fn answering(self, requests: CongestionSchedule) -> Self {
+        Self {
+            requests: (!requests.congested.is_empty()).then(|| Arc::new(requests)),
+            ..self
+        }
+    }
+
+    /// A fresh MPC for another run of the same setting (house, weather, prices, requests and
+    /// start), sharing the plans either makes: runs of options that differ only in their
+    /// delivery guards plan once.
+    pub fn sibling(&self) -> Self {
+        Self {
+            plan: None,
+            steps_done: 0,
+            next_plan_s: f64::NEG_INFINITY,
+            lookahead: Lookahead::default(),
+            transitions: Arc::clone(&self.transitions),
+            truth: Arc::clone(&self.truth),
+            signals: Arc::clone(&self.signals),
+            requests: self.requests.clone(),
+            shared: Arc::clone(&self.shared),
+            settings: self.settings.clone(),
+            ..*self
+        }
     }
 
     /// Plans at `t`: to the end of the prices known then, on the forecast issued then.
@@ -163,15 +228,32 @@ impl MpcController {
             &self.settings.forecast.errors(issue_hour, hours),
         ));
         let period = Period::new(t as i64, end as i64)?;
-        let plan = OptimumPlan::solve_on(
-            Arc::clone(&self.transitions),
-            self.objective,
-            forecast,
-            &self.signals,
-            period,
-        )
-        .map_err(|e| e.reason)?;
-        self.plan = Some((Arc::new(plan), self.steps_done));
+        let key = (period.start_s, period.end_s);
+        let shared = self
+            .shared
+            .lock()
+            .ok()
+            .and_then(|plans| plans.get(&key).cloned());
+        let plan = match shared {
+            Some(plan) => plan,
+            None => {
+                let plan = Arc::new(
+                    OptimumPlan::solve_on(
+                        Arc::clone(&self.transitions),
+                        self.objective,
+                        forecast,
+                        (&self.signals, self.requests.as_deref()),
+                        period,
+                    )
+                    .map_err(|e| e.reason)?,
+                );
+                if let Ok(mut plans) = self.shared.lock() {
+                    plans.insert(key, Arc::clone(&plan));
+                }
+                plan
+            }
+        };
+        self.plan = Some((plan, self.steps_done));
         self.next_plan_s = next;
         self.lookahead.new_plan();
         Ok(())

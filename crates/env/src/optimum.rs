@@ -19,6 +19,7 @@ use heatflex_house::{
 
 use crate::action::Action;
 use crate::controller::{Controller, ControllerError};
+use crate::flex::CongestionSchedule;
 use crate::observation::Observation;
 use crate::period::{COMMUNICATION_STEP_S, CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
 
@@ -94,6 +95,11 @@ pub struct OptimumSettings {
     /// Objective units per kelvin outside the band per control step: large enough that leaving
     /// the band never pays (an hour 0.1 K outside costs 12 kWh or SEK).
     pub band_penalty_per_k_step: f64,
+    /// Objective units per kWh outside a flexibility request's bounds (a plan that answers
+    /// requests): 20 times the energy objective's weight and above every 2024 SE3 hourly price
+    /// (the highest is 8.14 SEK/kWh), so the plan delivers unless that costs more than about
+    /// 0.17 K·h outside the band per kWh (an hour 0.1 K outside costs 12).
+    pub request_penalty_per_kwh: f64,
 }
 
 impl Default for OptimumSettings {
@@ -118,6 +124,7 @@ impl Default for OptimumSettings {
             pump_tenths: vec![0, 2, 4, 6, 8, 10],
             band_c: (20.0, 22.0),
             band_penalty_per_k_step: 10.0,
+            request_penalty_per_kwh: 20.0,
         }
     }
 }
@@ -141,10 +148,43 @@ struct StageInputs {
     solar_k: f64,
     /// Objective units per kWh (the price for cost, 1 for energy).
     weight: f64,
+    /// The step's share of a requested ISP's energy bounds (kWh), when it lies in one.
+    requested_kwh: Option<(f64, f64)>,
+}
+
+impl StageInputs {
+    /// What `kwh` of the heat pump's electricity in this step costs: its weight, and the
+    /// request's penalty on what lies outside the step's share of the requested bounds.
+    #[inline]
+    fn electricity_cost(&self, kwh: f64, request_penalty_per_kwh: f64) -> f64 {
+        let outside = self
+            .requested_kwh
+            .map_or(0.0, |(lo, hi)| (kwh - hi).max(0.0) + (lo - kwh).max(0.0));
+        kwh * self.weight + request_penalty_per_kwh * outside
+    }
+}
+
+/// The share of a requested ISP's bounds of the control step starting at `t` (s), if it lies in
+/// a requested ISP of `requests`: the bounds spread evenly over the ISP's control steps (the
+/// programme keeps no energy per ISP in its state; the delivery guard holds the ISP's sum).
+fn requested_step_kwh(requests: Option<&CongestionSchedule>, t: f64) -> Option<(f64, f64)> {
+    let r = requests?;
+    let since = t - r.start_s as f64;
+    if since < 0.0 {
+        return None;
+    }
+    let index = (since / r.ptu_s as f64).floor() as usize;
+    let isp = r.congested.iter().find(|c| c.index == index)?;
+    let share = CONTROL_STEP_S / r.ptu_s as f64;
+    Some((isp.min_energy_kwh * share, isp.max_energy_kwh * share))
 }
 
 /// Stages per stored value function: the values in between are recomputed when needed.
 const STAGES_PER_CHECKPOINT: usize = 12;
+
+/// The longest plan whose every stage's values are kept (control steps; 7 MB for 35 h): an MPC's
+/// plans then need no recomputation as they are followed, a season's keep checkpoints only.
+const STAGES_KEPT_WHOLE: usize = 600;
 
 /// Where every action takes every grid state in one control step, per outdoor temperature of
 /// the grid (a row, computed the first time a plan needs it): the house's dynamics as the
@@ -311,7 +351,10 @@ pub struct OptimumPlan {
     weather: Arc<WeatherSeries>,
     period: Period,
     stages: Vec<StageInputs>,
-    /// Value functions at every [`STAGES_PER_CHECKPOINT`]-th stage and at the end.
+    /// Stages from one stored value function to the next: 1, or [`STAGES_PER_CHECKPOINT`] for a
+    /// plan longer than [`STAGES_KEPT_WHOLE`].
+    stride: usize,
+    /// Value functions at every `stride`-th stage and at the end.
     checkpoints: Vec<Vec<f32>>,
     /// The values at the first stage, by state.
     start_values: Vec<f32>,
@@ -342,15 +385,23 @@ impl OptimumPlan {
             controller: objective.controller_name().to_owned(),
             reason,
         })?;
-        Self::solve_on(Arc::new(transitions), objective, weather, signals, period)
+        Self::solve_on(
+            Arc::new(transitions),
+            objective,
+            weather,
+            (signals, None),
+            period,
+        )
     }
 
-    /// [`OptimumPlan::solve`] with the house's transitions at hand (computing the rows it lacks).
+    /// [`OptimumPlan::solve`] with the house's transitions at hand (computing the rows it lacks),
+    /// answering `requests` when given (their bounds in the objective, at
+    /// [`OptimumSettings::request_penalty_per_kwh`]).
     pub fn solve_on(
         transitions: Arc<Transitions>,
         objective: Objective,
         weather: Arc<WeatherSeries>,
-        signals: &Signals,
+        (signals, requests): (&Signals, Option<&CongestionSchedule>),
         period: Period,
     ) -> Result<Self, ControllerError> {
         let fail = |reason: String| ControllerError {
@@ -380,6 +431,7 @@ impl OptimumPlan {
                         Objective::Cost => signals.price_sek_per_kwh(t),
                         Objective::Energy => 1.0,
                     },
+                    requested_kwh: requested_step_kwh(requests, t),
                 }
             })
             .collect();
@@ -393,17 +445,23 @@ impl OptimumPlan {
             weather,
             period,
             stages,
+            stride: if n <= STAGES_KEPT_WHOLE {
+                1
+            } else {
+                STAGES_PER_CHECKPOINT
+            },
             checkpoints: Vec::new(),
             start_values: Vec::new(),
         };
         // Backwards from nothing owed at the end, keeping every checkpoint's values.
         let mut values = vec![0.0f32; plan.transitions.state_count()];
-        let mut checkpoints = vec![Vec::new(); n / STAGES_PER_CHECKPOINT + 1];
-        checkpoints[n / STAGES_PER_CHECKPOINT] = values.clone();
+        let stride = plan.stride;
+        let mut checkpoints = vec![Vec::new(); n / stride + 1];
+        checkpoints[n / stride] = values.clone();
         for k in (0..n).rev() {
             values = plan.backward_step(k, &values);
-            if k.is_multiple_of(STAGES_PER_CHECKPOINT) {
-                checkpoints[k / STAGES_PER_CHECKPOINT] = values.clone();
+            if k.is_multiple_of(stride) {
+                checkpoints[k / stride] = values.clone();
             }
         }
         plan.start_values = values;
@@ -428,6 +486,7 @@ impl OptimumPlan {
         let (low, high) = (tr.row(stage.row), tr.row(stage.row + 1));
         let actions = tr.actions.len();
         let states = tr.state_count();
+        let request_penalty = tr.settings.request_penalty_per_kwh;
         let mut values = vec![0.0f32; states];
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let chunk = states.div_ceil(threads);
@@ -445,7 +504,8 @@ impl OptimumPlan {
                             let tank = lerp(l.tank_c, h.tank_c);
                             let near = if f < 0.5 { l } else { h };
                             let compressor = (near.running, near.integral as f64);
-                            let cost = lerp(l.electricity_kwh, h.electricity_kwh) * stage.weight
+                            let kwh = lerp(l.electricity_kwh, h.electricity_kwh);
+                            let cost = stage.electricity_cost(kwh, request_penalty)
                                 + tr.penalty(indoor)
                                 + tr.value_at(next, indoor, tank, compressor);
                             best = best.min(cost);
@@ -458,13 +518,14 @@ impl OptimumPlan {
         values
     }
 
-    /// The values at stages `first + 1 ..= first + STAGES_PER_CHECKPOINT` of checkpoint block
+    /// The values at stages `first + 1 ..= first + stride` of checkpoint block
     /// `block` (`first` its first stage), recomputed backwards from the next checkpoint.
     fn block_values(&self, block: usize) -> Vec<Vec<f32>> {
-        let first = block * STAGES_PER_CHECKPOINT;
-        let mut out = vec![Vec::new(); STAGES_PER_CHECKPOINT];
-        out[STAGES_PER_CHECKPOINT - 1] = self.checkpoints[block + 1].clone();
-        for m in (0..STAGES_PER_CHECKPOINT - 1).rev() {
+        let stride = self.stride;
+        let first = block * stride;
+        let mut out = vec![Vec::new(); stride];
+        out[stride - 1] = self.checkpoints[block + 1].clone();
+        for m in (0..stride - 1).rev() {
             out[m] = self.backward_step(first + 1 + m, &out[m + 1]);
         }
         out
@@ -532,11 +593,11 @@ impl Lookahead {
                 plan.stages.len()
             ));
         }
-        let block = k / STAGES_PER_CHECKPOINT;
+        let block = k / plan.stride;
         if self.block.as_ref().is_none_or(|(b, _)| *b != block) {
             self.block = Some((block, plan.block_values(block)));
         }
-        let next = &self.block.as_ref().expect("just set").1[k % STAGES_PER_CHECKPOINT];
+        let next = &self.block.as_ref().expect("just set").1[k % plan.stride];
         let twin = match self.twin.take() {
             Some(mut twin) if twin.time_s() == t => {
                 twin.set_temperatures(obs.temp_indoor, obs.temp_tank);
@@ -553,12 +614,12 @@ impl Lookahead {
             }
         };
         let tr = &*plan.transitions;
-        let weight = plan.stages[k].weight;
+        let stage = plan.stages[k];
         let mut best: Option<(f64, Action, NativePlant)> = None;
         for action in &tr.actions {
             let mut plant = twin.clone();
             let (to, kwh) = control_step(&mut plant, &tr.params, obs.temp_outdoor, *action)?;
-            let cost = kwh * weight
+            let cost = stage.electricity_cost(kwh, tr.settings.request_penalty_per_kwh)
                 + tr.penalty(to.indoor_c as f64)
                 + tr.value_at(
                     next,

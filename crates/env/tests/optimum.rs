@@ -169,3 +169,73 @@ fn the_forecast_error_model_starts_at_zero_and_spreads_to_its_sigma() {
     assert!((at(1) - 0.59).abs() < 0.08, "{}", at(1));
     assert!((at(48) - model.sigma_k).abs() < 0.2, "{}", at(48));
 }
+
+/// An MPC that answers a request to consume at most 0.1 kWh an hour from 17:00 to 19:00 plans it
+/// in: it uses less there than the MPC without the request, heats ahead of it, and keeps its band.
+#[test]
+fn the_mpc_answering_a_request_plans_its_delivery_and_heats_ahead() {
+    let data = Dataset::embedded().unwrap();
+    let date = |s: &str| s.parse().unwrap();
+    let period = Period::from_dates(date("2024-01-09"), date("2024-01-10")).unwrap();
+    let mut requests = heatflex_env::CongestionSchedule::none(period.start_s, period.end_s, 3600);
+    requests.congested = (17..19)
+        .map(|index| heatflex_env::flex::CongestedPtu {
+            index,
+            min_energy_kwh: 0.0,
+            max_energy_kwh: 0.1,
+        })
+        .collect();
+    let params = HouseParams::default();
+    let hourly = |answering: bool| {
+        let mpc = MpcController::new(
+            Objective::Energy,
+            MpcSettings::default(),
+            params,
+            Arc::clone(&data.weather),
+            Arc::clone(&data.signals),
+            period.start_s,
+        )
+        .unwrap();
+        let mut mpc = if answering {
+            mpc.answering(requests.clone())
+        } else {
+            mpc
+        };
+        let mut plant =
+            NativePlant::new(params, Arc::clone(&data.weather), period.start_s as f64).unwrap();
+        let options = RunOptions {
+            keep_trace: true,
+            ..RunOptions::default()
+        };
+        let outcome = run(
+            &mut plant,
+            &mut mpc,
+            &data.signals,
+            &params,
+            period,
+            options,
+        )
+        .unwrap();
+        let mut kwh = [0.0; 24];
+        for r in &outcome.trace {
+            let hour = ((r.time_s - period.start_s as f64) / 3600.0) as usize;
+            kwh[hour] += r.hp_electric_w * 300.0 / 3.6e6;
+        }
+        (kwh, outcome.kpis)
+    };
+    let ((plain, _), (answered, kpis)) = (hourly(false), hourly(true));
+    let window = |kwh: &[f64; 24], hours: std::ops::Range<usize>| kwh[hours].iter().sum::<f64>();
+    assert!(
+        window(&answered, 17..19) <= 0.2 + 0.05 && window(&plain, 17..19) > 0.5,
+        "17–19 h: {:.2} kWh answering, {:.2} without",
+        window(&answered, 17..19),
+        window(&plain, 17..19)
+    );
+    assert!(
+        window(&answered, 12..17) > window(&plain, 12..17),
+        "12–17 h: {:.2} kWh answering, {:.2} without",
+        window(&answered, 12..17),
+        window(&plain, 12..17)
+    );
+    assert!(kpis.indoor_min_c > 20.9, "{kpis:?}");
+}

@@ -24,6 +24,9 @@ pub struct WeatherSeries {
     ghi_w_m2: Vec<f64>,
     /// Hourly mean irradiance on the four vertical facades, in `Facade` order (W/m²).
     facade_w_m2: Vec<[f64; 4]>,
+    /// Hours whose weather is a submitted forecast (sorted): a forecast made of this weather
+    /// keeps them as they are ([`WeatherSeries::with_temperature_errors`]).
+    forecast_hours: Vec<usize>,
 }
 
 impl WeatherSeries {
@@ -67,6 +70,7 @@ impl WeatherSeries {
             temperature_samples_c,
             ghi_w_m2,
             facade_w_m2,
+            forecast_hours: Vec::new(),
         }
     }
 
@@ -81,6 +85,7 @@ impl WeatherSeries {
             temperature_samples_c: vec![temperature_c; HOURS + 1],
             ghi_w_m2: vec![ghi_w_m2; HOURS],
             facade_w_m2: vec![facade_w_m2; HOURS],
+            forecast_hours: Vec::new(),
         }
     }
 
@@ -90,18 +95,36 @@ impl WeatherSeries {
 
     /// A copy whose hourly temperature samples from `first_sample` on (the sample at
     /// `first_sample · 3600 s`, then each hour's) have `errors_k` added: a forecast made of this
-    /// weather and an error model. Samples past the calendar are left out.
+    /// weather and an error model. Samples past the calendar are left out, and so are the hours
+    /// of a submitted forecast ([`WeatherSeries::marking_forecast_hours`]): the forecast is
+    /// what a controller knows of them.
     pub fn with_temperature_errors(&self, first_sample: usize, errors_k: &[f64]) -> Self {
         let mut copy = self.clone();
-        for (sample, error) in copy
+        for ((hour, sample), error) in copy
             .temperature_samples_c
             .iter_mut()
+            .enumerate()
             .skip(first_sample)
             .zip(errors_k)
         {
-            *sample += error;
+            if self.forecast_hours.binary_search(&hour).is_err() {
+                *sample += error;
+            }
         }
         copy
+    }
+
+    /// This weather with `hours` (calendar hours) marked as a submitted forecast's.
+    pub fn marking_forecast_hours(mut self, mut hours: Vec<usize>) -> Self {
+        hours.sort_unstable();
+        hours.dedup();
+        self.forecast_hours = hours;
+        self
+    }
+
+    /// The hours marked as a submitted forecast's.
+    pub fn forecast_hours(&self) -> &[usize] {
+        &self.forecast_hours
     }
 
     /// A copy in which each calendar hour for which `given` returns a weather hour takes it: its
@@ -308,6 +331,17 @@ impl Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_forecast_made_of_the_weather_keeps_the_hours_of_a_submitted_forecast() {
+        let marked =
+            WeatherSeries::constant(0.0, 0.0, [0.0; 4]).marking_forecast_hours(vec![12, 10]);
+        assert_eq!(marked.forecast_hours(), &[10, 12]);
+        let errors = [1.0; 5];
+        let forecast = marked.with_temperature_errors(9, &errors);
+        let samples: Vec<f64> = (9..14).map(|h| forecast.temperature_samples_c[h]).collect();
+        assert_eq!(samples, [1.0, 0.0, 1.0, 0.0, 1.0]);
+    }
 
     #[test]
     fn given_hours_replace_only_their_own_samples_and_sunlit_facades_follow_the_sun() {
