@@ -327,4 +327,43 @@ mod tests {
             "{sources:?}"
         );
     }
+
+    /// The hours of a submitted forecast are marked as such in the twin's weather (a planning
+    /// controller takes them as they are); an observation's hours are not.
+    #[test]
+    fn a_submitted_forecast_marks_its_hours_and_an_observation_does_not() {
+        use crate::domain::weather::{
+            HourlyWeather, SubmittedWeather, WeatherKind, WeatherLocation,
+        };
+        let data = Dataset::embedded().unwrap();
+        let location = WeatherLocation::shipped();
+        let settings = TwinSettings::default();
+        let submitted = |date: &str, kind| SubmittedWeather {
+            location: location.name.clone(),
+            date: date.parse().unwrap(),
+            kind,
+            hours: HourlyWeather {
+                outdoor_c: vec![-7.0; 24],
+                ghi_w_m2: vec![0.0; 24],
+                dni_w_m2: None,
+                dhi_w_m2: None,
+            },
+            updated_at: String::new(),
+        };
+        let d = day("2026-12-17");
+        let forecast = [submitted("2026-12-17", WeatherKind::Forecast)];
+        let (series, _) = day_weather(&data, &d, &settings, &location, &forecast);
+        let first = (d.start_s / 3600) as usize;
+        assert_eq!(
+            series.forecast_hours().len(),
+            24,
+            "{:?}",
+            series.forecast_hours()
+        );
+        assert_eq!(series.forecast_hours()[0], first);
+        let observed = [submitted("2026-12-17", WeatherKind::Observed)];
+        let (series, source) = day_weather(&data, &d, &settings, &location, &observed);
+        assert!(series.forecast_hours().is_empty());
+        assert!(source.starts_with("observed at"), "{source}");
+    }
 }
