@@ -15,17 +15,30 @@ use std::sync::{Arc, Mutex};
 use heatflex_env::{
     Action, BatchController, CongestionSchedule, Controller, ControllerError, EachRun, Mode,
     MpcController, MpcSettings, Objective, Observation, OptimumController, OptimumPlan,
-    OptimumSettings, Period, Rbc, Transitions, mpc::mpc_objective,
+    OptimumSettings, Period, PlanCache, Rbc, Transitions, mpc::mpc_objective,
 };
 use heatflex_house::{HouseParams, Signals, WeatherSeries};
 use heatflex_policy::{Manifest, OnnxPolicy, PolicyError, manifest};
 
 /// The controllers available to this process.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Controllers {
     manifest: Option<Manifest>,
     sessions: Arc<SessionPool>,
     mpc_transitions: Arc<TransitionsKept>,
+    mpc_plans: Arc<PlanCache>,
+}
+
+impl Default for Controllers {
+    /// The RBC and the controllers solved per run, with no policies.
+    fn default() -> Self {
+        Self {
+            manifest: None,
+            sessions: Arc::default(),
+            mpc_transitions: Arc::default(),
+            mpc_plans: Arc::new(PlanCache::new(MPC_PLANS_KEPT)),
+        }
+    }
 }
 
 /// The controller names of the MPC: controllers of the command line's runs and of buildings in
@@ -35,6 +48,11 @@ pub const MPC_CONTROLLERS: [&str; 2] = ["mpc", "mpc-energy"];
 /// Houses whose MPC transitions are kept (about 3.6 MB per outdoor-temperature row used, 10–20
 /// rows for a winter: `docs/controllers.md`, "The MPC in the service").
 pub const MPC_HOUSES_KEPT: usize = 8;
+
+/// MPC plans kept, process-wide (5–7 MB each: a day's plan and the one made at 13:00 to the end
+/// of the next): an MPC building's warm-up, its run without requests and each dispatch to the
+/// house plan the same day alike.
+pub const MPC_PLANS_KEPT: usize = 8;
 
 /// The MPC's transitions of the houses used last, by their parameters, the last used at the end.
 #[derive(Debug, Default)]
@@ -190,8 +208,7 @@ impl Controllers {
         };
         Ok(Self {
             manifest,
-            sessions: Arc::default(),
-            mpc_transitions: Arc::default(),
+            ..Self::default()
         })
     }
 
@@ -309,7 +326,8 @@ impl Controllers {
             Arc::clone(setting.weather),
             Arc::clone(setting.signals),
             setting.period.start_s,
-        );
+        )
+        .keeping_plans_in(Arc::clone(&self.mpc_plans));
         Ok(Some(match setting.requests {
             Some(requests) => mpc.answering(requests.clone()),
             None => mpc,
@@ -403,5 +421,50 @@ mod tests {
         let action = again.act(&Observation::default()).unwrap();
         assert!(action.offset_steps().abs() <= 3);
         assert_eq!(again.name(), "comfort");
+    }
+
+    /// Two MPCs of one house, weather, prices and requests plan a period once; other requests
+    /// are another plan.
+    #[test]
+    fn mpcs_of_the_same_setting_plan_once_and_other_requests_plan_again() {
+        let controllers = Controllers::default();
+        let data = heatflex_house::Dataset::embedded().unwrap();
+        let date = |s: &str| s.parse().unwrap();
+        let period = Period::from_dates(date("2024-01-09"), date("2024-01-10")).unwrap();
+        let params = HouseParams::default();
+        let mut requests = CongestionSchedule::none(period.start_s, period.end_s, 3600);
+        let first_action = |requests: &CongestionSchedule| {
+            let setting = RunSetting {
+                params: &params,
+                weather: &data.weather,
+                signals: &data.signals,
+                period,
+                requests: Some(requests),
+            };
+            let mut mpc = controllers.build_for_run("mpc-energy", setting).unwrap();
+            let observation = Observation {
+                temp_indoor: 21.5,
+                temp_tank: 35.0,
+                temp_outdoor: data.weather.temperature_c(period.start_s as f64),
+                ..Observation::default()
+            };
+            mpc.act(&observation).unwrap()
+        };
+        let plans = || controllers.mpc_plans.solved();
+        let first = first_action(&requests);
+        assert_eq!(plans(), 1);
+        assert_eq!(
+            first_action(&requests),
+            first,
+            "the same plan, the same action"
+        );
+        assert_eq!(plans(), 1, "taken from the cache");
+        requests.congested.push(heatflex_env::flex::CongestedPtu {
+            index: 17,
+            min_energy_kwh: 0.0,
+            max_energy_kwh: 0.1,
+        });
+        first_action(&requests);
+        assert_eq!(plans(), 2, "another request, another plan");
     }
 }

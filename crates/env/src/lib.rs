@@ -25,7 +25,9 @@ pub use guard::{DeliveryGuard, GuardRule, GuardSettings, GuardedBatch};
 pub use kpi::{KpiAccumulator, KpiSettings, Kpis};
 pub use mpc::{ForecastErrorModel, MpcController, MpcSettings};
 pub use observation::{OBSERVATION_NAMES, Observation, ObservationBuilder, ObservationSettings};
-pub use optimum::{Objective, OptimumController, OptimumPlan, OptimumSettings, Transitions};
+pub use optimum::{
+    Objective, OptimumController, OptimumPlan, OptimumSettings, PlanCache, Transitions,
+};
 pub use period::{Period, PeriodError};
 pub use reward::{Mode, RewardBreakdown, RewardWeights};
 pub use run::{RunError, RunOptions, RunOutcome, RunState, run, run_together, run_together_until};

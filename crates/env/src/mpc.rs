@@ -6,8 +6,7 @@
 //! plus [`ForecastErrorModel`]). Between plans it acts as the optimum does, from the observed
 //! state, on the forecast. Settings and their rationale: `docs/controllers.md`, "The MPC".
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use heatflex_house::calendar::SECONDS;
 use heatflex_house::{HouseParams, Signals, WeatherSeries};
@@ -16,7 +15,7 @@ use crate::action::Action;
 use crate::controller::{Controller, ControllerError};
 use crate::flex::{CongestionSchedule, SplitMix64};
 use crate::observation::Observation;
-use crate::optimum::{Lookahead, Objective, OptimumPlan, OptimumSettings, Transitions};
+use crate::optimum::{Lookahead, Objective, OptimumPlan, OptimumSettings, PlanCache, Transitions};
 use crate::period::{CONTROL_STEP_S, Period};
 
 /// The outdoor temperature forecast's error: zero at the issue time, growing with the lead time
@@ -101,9 +100,9 @@ pub fn mpc_objective(name: &str) -> Option<Objective> {
     }
 }
 
-/// Plans made for runs of one setting, by their period (start, end; s): runs that differ only in
-/// what overrides the MPC's actions (each option's delivery guard) plan alike, so once.
-type SharedPlans = Arc<Mutex<HashMap<(i64, i64), Arc<OptimumPlan>>>>;
+/// Plans an MPC keeps by itself (the one it follows and the one before), when it is not given a
+/// cache to share ([`MpcController::keeping_plans_in`]).
+const OWN_PLANS_KEPT: usize = 2;
 
 /// The MPC on one run.
 pub struct MpcController {
@@ -118,7 +117,7 @@ pub struct MpcController {
     plan: Option<(Arc<OptimumPlan>, usize)>,
     next_plan_s: f64,
     lookahead: Lookahead,
-    shared: SharedPlans,
+    kept: Arc<PlanCache>,
 }
 
 impl MpcController {
@@ -177,8 +176,14 @@ impl MpcController {
             plan: None,
             next_plan_s: f64::NEG_INFINITY,
             lookahead: Lookahead::default(),
-            shared: SharedPlans::default(),
+            kept: Arc::new(PlanCache::new(OWN_PLANS_KEPT)),
         }
+    }
+
+    /// This MPC taking its plans from `kept` and keeping them there: MPCs of the same house,
+    /// weather, prices and requests then plan each period once.
+    pub fn keeping_plans_in(self, kept: Arc<PlanCache>) -> Self {
+        Self { kept, ..self }
     }
 
     /// This MPC answering the flexibility requests of `requests`: their bounds enter every
@@ -192,7 +197,7 @@ impl MpcController {
     }
 
     /// A fresh MPC for another run of the same setting (house, weather, prices, requests and
-    /// start), sharing the plans either makes: runs of options that differ only in their
+    /// start), keeping its plans where this one does: runs of options that differ only in their
     /// delivery guards plan once.
     pub fn sibling(&self) -> Self {
         Self {
@@ -204,7 +209,7 @@ impl MpcController {
             truth: Arc::clone(&self.truth),
             signals: Arc::clone(&self.signals),
             requests: self.requests.clone(),
-            shared: Arc::clone(&self.shared),
+            kept: Arc::clone(&self.kept),
             settings: self.settings.clone(),
             ..*self
         }
@@ -228,31 +233,15 @@ impl MpcController {
             &self.settings.forecast.errors(issue_hour, hours),
         ));
         let period = Period::new(t as i64, end as i64)?;
-        let key = (period.start_s, period.end_s);
-        let shared = self
-            .shared
-            .lock()
-            .ok()
-            .and_then(|plans| plans.get(&key).cloned());
-        let plan = match shared {
-            Some(plan) => plan,
-            None => {
-                let plan = Arc::new(
-                    OptimumPlan::solve_on(
-                        Arc::clone(&self.transitions),
-                        self.objective,
-                        forecast,
-                        (&self.signals, self.requests.as_deref()),
-                        period,
-                    )
-                    .map_err(|e| e.reason)?,
-                );
-                if let Ok(mut plans) = self.shared.lock() {
-                    plans.insert(key, Arc::clone(&plan));
-                }
-                plan
-            }
-        };
+        let plan = OptimumPlan::solve_kept(
+            Some(&self.kept),
+            Arc::clone(&self.transitions),
+            self.objective,
+            forecast,
+            (&self.signals, self.requests.as_deref()),
+            period,
+        )
+        .map_err(|e| e.reason)?;
         self.plan = Some((plan, self.steps_done));
         self.next_plan_s = next;
         self.lookahead.new_plan();

@@ -11,7 +11,11 @@
 //! and takes the one whose cost plus the value of where it lands is least. Grids, margins and
 //! the penalty are [`OptimumSettings`]; how close this gets to the optimum: `docs/policies.md`.
 
-use std::sync::{Arc, OnceLock};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use sha2::{Digest, Sha256};
 
 use heatflex_house::{
     HouseParams, NativePlant, Plant, PlantInput, Signals, WeatherSeries, heating_curve_c,
@@ -343,8 +347,98 @@ impl Transitions {
     }
 }
 
+/// Solved plans kept for reuse, the last used at the back, by a digest of everything a plan is
+/// made of: the MPC of one house plans the same day alike for its warm-up, its run without
+/// requests, each dispatch to the house and each option of a request (`MpcController`).
+#[derive(Debug)]
+pub struct PlanCache {
+    capacity: usize,
+    plans: Mutex<VecDeque<([u8; 32], Arc<OptimumPlan>)>>,
+    solved: AtomicUsize,
+}
+
+impl PlanCache {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            capacity: capacity.max(1),
+            plans: Mutex::default(),
+            solved: AtomicUsize::new(0),
+        }
+    }
+
+    /// Plans held.
+    pub fn len(&self) -> usize {
+        self.plans.lock().map_or(0, |p| p.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Plans solved and kept here so far.
+    pub fn solved(&self) -> usize {
+        self.solved.load(Ordering::Relaxed)
+    }
+
+    fn get(&self, key: &[u8; 32]) -> Option<Arc<OptimumPlan>> {
+        let mut plans = self.plans.lock().ok()?;
+        let i = plans.iter().position(|(k, _)| k == key)?;
+        let entry = plans.remove(i)?;
+        let plan = Arc::clone(&entry.1);
+        plans.push_back(entry);
+        Some(plan)
+    }
+
+    fn put(&self, key: [u8; 32], plan: Arc<OptimumPlan>) {
+        self.solved.fetch_add(1, Ordering::Relaxed);
+        if let Ok(mut plans) = self.plans.lock() {
+            if plans.len() >= self.capacity {
+                plans.pop_front();
+            }
+            plans.push_back((key, plan));
+        }
+    }
+}
+
+/// SHA-256 of a plan's inputs: the house and settings, objective and period, each hour's weather
+/// over the period (what the controller's look-ahead steps on) and every stage's inputs.
+fn plan_key(
+    transitions: &Transitions,
+    objective: Objective,
+    weather: &WeatherSeries,
+    period: Period,
+    stages: &[StageInputs],
+) -> [u8; 32] {
+    let mut hash = Sha256::new();
+    hash.update(format!(
+        "{:?}|{:?}|{objective:?}|{period:?}",
+        transitions.params, transitions.settings
+    ));
+    let mut number = |x: f64| hash.update(x.to_bits().to_le_bytes());
+    let (first_hour, last_hour) = (period.start_s / 3600, (period.end_s + 3599) / 3600);
+    for h in first_hour..=last_hour {
+        let t = (h * 3600) as f64;
+        number(weather.temperature_c(t));
+        number(weather.ghi_w_m2(t + 1800.0));
+        for f in weather.facade_w_m2(t + 1800.0) {
+            number(f);
+        }
+    }
+    for stage in stages {
+        number(stage.row as f64);
+        number(stage.row_frac);
+        number(stage.solar_k);
+        number(stage.weight);
+        let (lo, hi) = stage.requested_kwh.unwrap_or((f64::NAN, f64::NAN));
+        number(lo);
+        number(hi);
+    }
+    hash.finalize().into()
+}
+
 /// The solved optimum of one house over one period, for one objective, on one weather (the true
 /// one, or a forecast).
+#[derive(Clone)]
 pub struct OptimumPlan {
     objective: Objective,
     transitions: Arc<Transitions>,
@@ -401,9 +495,24 @@ impl OptimumPlan {
         transitions: Arc<Transitions>,
         objective: Objective,
         weather: Arc<WeatherSeries>,
-        (signals, requests): (&Signals, Option<&CongestionSchedule>),
+        inputs: (&Signals, Option<&CongestionSchedule>),
         period: Period,
     ) -> Result<Self, ControllerError> {
+        Self::solve_kept(None, transitions, objective, weather, inputs, period)
+            .map(|plan| Arc::try_unwrap(plan).unwrap_or_else(|shared| (*shared).clone()))
+    }
+
+    /// [`OptimumPlan::solve_on`], taken from `kept` when a plan of the same inputs (house,
+    /// settings, objective, period, and every step's weather, weight and requested bounds) was
+    /// solved before, and kept there when solved here.
+    pub fn solve_kept(
+        kept: Option<&PlanCache>,
+        transitions: Arc<Transitions>,
+        objective: Objective,
+        weather: Arc<WeatherSeries>,
+        (signals, requests): (&Signals, Option<&CongestionSchedule>),
+        period: Period,
+    ) -> Result<Arc<Self>, ControllerError> {
         let fail = |reason: String| ControllerError {
             controller: objective.controller_name().to_owned(),
             reason,
@@ -435,6 +544,10 @@ impl OptimumPlan {
                 }
             })
             .collect();
+        let key = kept.map(|_| plan_key(&transitions, objective, &weather, period, &stages));
+        if let Some(plan) = kept.zip(key.as_ref()).and_then(|(kept, key)| kept.get(key)) {
+            return Ok(plan);
+        }
         let mut needed: Vec<usize> = stages.iter().flat_map(|s| [s.row, s.row + 1]).collect();
         needed.sort_unstable();
         needed.dedup();
@@ -466,6 +579,10 @@ impl OptimumPlan {
         }
         plan.start_values = values;
         plan.checkpoints = checkpoints;
+        let plan = Arc::new(plan);
+        if let (Some(kept), Some(key)) = (kept, key) {
+            kept.put(key, Arc::clone(&plan));
+        }
         Ok(plan)
     }
 
