@@ -135,9 +135,10 @@ fn a_week_evaluation_matches_simulate() {
 }
 
 /// `heatflex report guard` on the shipped policies over two January weeks: one row per
-/// flexibility policy and for the RBC, and inside the guard each answers more of the study's
-/// requested hours inside their bounds than alone; the household's view of the guarded answers
-/// follows, side by side.
+/// controller that answers requests (the RBC, each flexibility policy, both MPCs); inside the
+/// guard the RBC and each policy answer more of the study's requested hours inside their bounds
+/// than alone, and the MPC alone more than any of them alone; the household's view of the
+/// guarded answers follows, side by side.
 #[test]
 fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
     let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
@@ -163,15 +164,21 @@ fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
     fn rows(table: &str) -> Vec<Vec<String>> {
         table
             .lines()
-            .filter(|l| l.starts_with("| ") && (l.contains("-flex") || l.starts_with("| rbc")))
+            .filter(|l| {
+                l.starts_with("| ")
+                    && (l.contains("-flex") || l.starts_with("| rbc") || l.starts_with("| mpc"))
+            })
             .map(|l| l.split('|').map(|c| c.trim().to_owned()).collect())
             .collect()
     }
     let guard_rows = rows(guard);
-    assert_eq!(guard_rows.len(), 4, "{text}");
+    assert_eq!(guard_rows.len(), 6, "{text}");
     assert_eq!(guard_rows[0][1], "rbc");
     let percent = |cell: &str| cell.trim_end_matches(" %").parse::<f64>().unwrap();
-    for row in guard_rows {
+    let (planned, others): (Vec<_>, Vec<_>) =
+        guard_rows.iter().partition(|row| row[1].starts_with("mpc"));
+    assert_eq!(planned.len(), 2, "{text}");
+    for row in &others {
         let (alone, guarded) = (percent(&row[2]), percent(&row[3]));
         assert!(
             guarded > alone,
@@ -179,8 +186,15 @@ fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
             row[1]
         );
     }
+    // The MPC plans the request's bounds in: alone it answers more than any other alone, and the
+    // guard takes nothing from it.
+    let best_other = others.iter().map(|r| percent(&r[2])).fold(0.0, f64::max);
+    for row in &planned {
+        let (alone, guarded) = (percent(&row[2]), percent(&row[3]));
+        assert!(alone > best_other && guarded >= alone, "{row:?}: {text}");
+    }
     let household_rows = rows(household);
-    assert_eq!(household_rows.len(), 4, "{text}");
+    assert_eq!(household_rows.len(), 6, "{text}");
     for row in household_rows {
         // Response rate, activated kWh, Δcost, rebound peaks: numbers.
         assert!(percent(&row[2]) > 0.0, "{row:?}");
