@@ -159,8 +159,9 @@ pub struct NewBuilding {
     #[serde(default)]
     #[schema(pattern = "^[a-z0-9][a-z0-9-]{0,63}$")]
     pub weather_location: Option<String>,
-    /// The flexibility policy that runs its heat pump (default: the first installed, see
-    /// `GET /v1/policies`).
+    /// The controller that runs its heat pump: a flexibility policy (`GET /v1/policies`), `rbc`
+    /// (its own heating curve) or the MPC (`mpc-energy`, `mpc`); default the first flexibility
+    /// policy installed.
     #[serde(default)]
     pub policy: Option<String>,
     /// The comfort band the household accepts while delivering flexibility (°C, default 20–22).
@@ -213,7 +214,8 @@ pub struct Building {
     pub parameters: BTreeMap<String, f64>,
     /// The parameters set at registration.
     pub overrides: BTreeMap<String, f64>,
-    /// The household's chosen policy (null: the first flexibility policy installed).
+    /// The household's chosen controller: a flexibility policy, `rbc` or the MPC (null: the first
+    /// flexibility policy installed).
     pub policy: Option<String>,
     /// The comfort band the delivery guard keeps (°C).
     pub comfort_min_c: f64,
