@@ -1330,6 +1330,33 @@ async fn requests_that_cannot_be_honoured_in_time_are_refused() {
     app.stop().await;
 }
 
+/// The answer to a request for 200 W–3 kW less over 17:00–19:00 of 15 January (15-minute ISPs)
+/// for the building `id`, and the D-prognosis it refers to.
+async fn evening_hold(app: &TestApp, id: &str) -> (Value, Value) {
+    let mut request = flex_request(id);
+    request["isps"] = json!([
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
+        {"disposition": "Requested", "min_power": -3000, "max_power": -200, "start": 69, "duration": 8},
+        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 77, "duration": 20}
+    ]);
+    let answer: Value = app
+        .post("/v1/flex-requests", &request)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let prognosis: Value = app
+        .get(&format!(
+            "/v1/d-prognoses/{}",
+            answer["d_prognosis_id"].as_str().unwrap()
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    (answer, prognosis)
+}
+
 /// A household that keeps its own heating curve: `rbc` is its policy at registration and by
 /// PATCH, its D-prognosis is the RBC's run, and a request gets options of the curve inside the
 /// delivery guard (the rule alone does not answer requests, so it is not offered).
@@ -1354,27 +1381,7 @@ async fn a_household_on_its_own_heating_curve_offers_flexibility_too() {
         assert_eq!(r.status(), StatusCode::OK);
     }
     // Two hours of the evening: the house coasts on its band while the curve is held down.
-    let mut request = flex_request(id);
-    request["isps"] = json!([
-        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
-        {"disposition": "Requested", "min_power": -3000, "max_power": -200, "start": 69, "duration": 8},
-        {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 77, "duration": 20}
-    ]);
-    let answer: Value = app
-        .post("/v1/flex-requests", &request)
-        .await
-        .json()
-        .await
-        .unwrap();
-    let prognosis: Value = app
-        .get(&format!(
-            "/v1/d-prognoses/{}",
-            answer["d_prognosis_id"].as_str().unwrap()
-        ))
-        .await
-        .json()
-        .await
-        .unwrap();
+    let (answer, prognosis) = evening_hold(&app, id).await;
     assert_eq!(prognosis["policy"], "rbc");
     let options = answer["offer"]["options"]
         .as_array()
@@ -1404,27 +1411,7 @@ async fn a_household_run_by_the_mpc_plans_its_delivery_inside_the_guard() {
             .await;
         assert_eq!(r.status(), StatusCode::CREATED);
         let b: Value = r.json().await.unwrap();
-        let mut request = flex_request(b["id"].as_str().unwrap());
-        request["isps"] = json!([
-            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 1, "duration": 68},
-            {"disposition": "Requested", "min_power": -3000, "max_power": -200, "start": 69, "duration": 8},
-            {"disposition": "Available", "min_power": -10000, "max_power": 10000, "start": 77, "duration": 20}
-        ]);
-        let answer: Value = app
-            .post("/v1/flex-requests", &request)
-            .await
-            .json()
-            .await
-            .unwrap();
-        let prognosis: Value = app
-            .get(&format!(
-                "/v1/d-prognoses/{}",
-                answer["d_prognosis_id"].as_str().unwrap()
-            ))
-            .await
-            .json()
-            .await
-            .unwrap();
+        let (answer, prognosis) = evening_hold(&app, b["id"].as_str().unwrap()).await;
         assert_eq!(prognosis["policy"], policy);
         let options = answer["offer"]["options"]
             .as_array()

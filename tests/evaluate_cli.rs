@@ -134,7 +134,8 @@ fn a_week_evaluation_matches_simulate() {
     }
 }
 
-/// `heatflex report guard` on the shipped policies over two January weeks: one row per
+/// `heatflex report guard` on the shipped policies over four January days (each MPC row plans
+/// three runs, so the days are few; the season's table is docs/results.md): one row per
 /// controller that answers requests (the RBC, each flexibility policy, both MPCs); inside the
 /// guard the RBC and each policy answer more of the study's requested hours inside their bounds
 /// than alone, and the MPC alone more than any of them alone; the household's view of the
@@ -148,7 +149,7 @@ fn the_guard_report_answers_more_requested_hours_than_the_policies_alone() {
             "--start",
             "2024-01-08",
             "--end",
-            "2024-01-22",
+            "2024-01-12",
         ])
         .output()
         .unwrap();

@@ -234,7 +234,7 @@ impl MpcController {
         ));
         let period = Period::new(t as i64, end as i64)?;
         let plan = OptimumPlan::solve_kept(
-            Some(&self.kept),
+            &self.kept,
             Arc::clone(&self.transitions),
             self.objective,
             forecast,

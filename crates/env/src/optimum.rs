@@ -402,29 +402,24 @@ impl PlanCache {
 
 /// SHA-256 of a plan's inputs: the house and settings, objective and period, each hour's weather
 /// over the period (what the controller's look-ahead steps on) and every stage's inputs.
-fn plan_key(
-    transitions: &Transitions,
-    objective: Objective,
-    weather: &WeatherSeries,
-    period: Period,
-    stages: &[StageInputs],
-) -> [u8; 32] {
+fn plan_key(plan: &OptimumPlan) -> [u8; 32] {
+    let (transitions, period) = (&plan.transitions, plan.period);
     let mut hash = Sha256::new();
     hash.update(format!(
-        "{:?}|{:?}|{objective:?}|{period:?}",
-        transitions.params, transitions.settings
+        "{:?}|{:?}|{:?}|{period:?}",
+        transitions.params, transitions.settings, plan.objective
     ));
     let mut number = |x: f64| hash.update(x.to_bits().to_le_bytes());
     let (first_hour, last_hour) = (period.start_s / 3600, (period.end_s + 3599) / 3600);
     for h in first_hour..=last_hour {
         let t = (h * 3600) as f64;
-        number(weather.temperature_c(t));
-        number(weather.ghi_w_m2(t + 1800.0));
-        for f in weather.facade_w_m2(t + 1800.0) {
+        number(plan.weather.temperature_c(t));
+        number(plan.weather.ghi_w_m2(t + 1800.0));
+        for f in plan.weather.facade_w_m2(t + 1800.0) {
             number(f);
         }
     }
-    for stage in stages {
+    for stage in &plan.stages {
         number(stage.row as f64);
         number(stage.row_frac);
         number(stage.solar_k);
@@ -438,7 +433,6 @@ fn plan_key(
 
 /// The solved optimum of one house over one period, for one objective, on one weather (the true
 /// one, or a forecast).
-#[derive(Clone)]
 pub struct OptimumPlan {
     objective: Objective,
     transitions: Arc<Transitions>,
@@ -498,25 +492,47 @@ impl OptimumPlan {
         inputs: (&Signals, Option<&CongestionSchedule>),
         period: Period,
     ) -> Result<Self, ControllerError> {
-        Self::solve_kept(None, transitions, objective, weather, inputs, period)
-            .map(|plan| Arc::try_unwrap(plan).unwrap_or_else(|shared| (*shared).clone()))
+        Self::unsolved(transitions, objective, weather, inputs, period)?.solved()
     }
 
     /// [`OptimumPlan::solve_on`], taken from `kept` when a plan of the same inputs (house,
     /// settings, objective, period, and every step's weather, weight and requested bounds) was
     /// solved before, and kept there when solved here.
     pub fn solve_kept(
-        kept: Option<&PlanCache>,
+        kept: &PlanCache,
+        transitions: Arc<Transitions>,
+        objective: Objective,
+        weather: Arc<WeatherSeries>,
+        inputs: (&Signals, Option<&CongestionSchedule>),
+        period: Period,
+    ) -> Result<Arc<Self>, ControllerError> {
+        let plan = Self::unsolved(transitions, objective, weather, inputs, period)?;
+        let key = plan_key(&plan);
+        if let Some(solved) = kept.get(&key) {
+            return Ok(solved);
+        }
+        let solved = Arc::new(plan.solved()?);
+        kept.put(key, Arc::clone(&solved));
+        Ok(solved)
+    }
+
+    fn fail(objective: Objective, reason: String) -> ControllerError {
+        ControllerError {
+            controller: objective.controller_name().to_owned(),
+            reason,
+        }
+    }
+
+    /// The plan's stages (each control step's outdoor row, sun, weight and requested bounds), its
+    /// values not yet solved.
+    fn unsolved(
         transitions: Arc<Transitions>,
         objective: Objective,
         weather: Arc<WeatherSeries>,
         (signals, requests): (&Signals, Option<&CongestionSchedule>),
         period: Period,
-    ) -> Result<Arc<Self>, ControllerError> {
-        let fail = |reason: String| ControllerError {
-            controller: objective.controller_name().to_owned(),
-            reason,
-        };
+    ) -> Result<Self, ControllerError> {
+        let fail = |reason: String| Self::fail(objective, reason);
         let params = transitions.params;
         let probe = NativePlant::new(params, Arc::clone(&weather), period.start_s as f64)
             .map_err(|e| fail(e.to_string()))?;
@@ -544,15 +560,7 @@ impl OptimumPlan {
                 }
             })
             .collect();
-        let key = kept.map(|_| plan_key(&transitions, objective, &weather, period, &stages));
-        if let Some(plan) = kept.zip(key.as_ref()).and_then(|(kept, key)| kept.get(key)) {
-            return Ok(plan);
-        }
-        let mut needed: Vec<usize> = stages.iter().flat_map(|s| [s.row, s.row + 1]).collect();
-        needed.sort_unstable();
-        needed.dedup();
-        transitions.ensure(&needed).map_err(&fail)?;
-        let mut plan = Self {
+        Ok(Self {
             objective,
             transitions,
             weather,
@@ -565,25 +573,36 @@ impl OptimumPlan {
             },
             checkpoints: Vec::new(),
             start_values: Vec::new(),
-        };
-        // Backwards from nothing owed at the end, keeping every checkpoint's values.
-        let mut values = vec![0.0f32; plan.transitions.state_count()];
-        let stride = plan.stride;
+        })
+    }
+
+    /// This plan with its values: backwards from nothing owed at the end, keeping every
+    /// checkpoint's.
+    fn solved(mut self) -> Result<Self, ControllerError> {
+        let mut needed: Vec<usize> = self
+            .stages
+            .iter()
+            .flat_map(|s| [s.row, s.row + 1])
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        self.transitions
+            .ensure(&needed)
+            .map_err(|reason| Self::fail(self.objective, reason))?;
+        let n = self.stages.len();
+        let stride = self.stride;
+        let mut values = vec![0.0f32; self.transitions.state_count()];
         let mut checkpoints = vec![Vec::new(); n / stride + 1];
         checkpoints[n / stride] = values.clone();
         for k in (0..n).rev() {
-            values = plan.backward_step(k, &values);
+            values = self.backward_step(k, &values);
             if k.is_multiple_of(stride) {
                 checkpoints[k / stride] = values.clone();
             }
         }
-        plan.start_values = values;
-        plan.checkpoints = checkpoints;
-        let plan = Arc::new(plan);
-        if let (Some(kept), Some(key)) = (kept, key) {
-            kept.put(key, Arc::clone(&plan));
-        }
-        Ok(plan)
+        self.start_values = values;
+        self.checkpoints = checkpoints;
+        Ok(self)
     }
 
     pub fn objective(&self) -> Objective {
