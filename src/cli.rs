@@ -184,6 +184,10 @@ struct ServeArgs {
     /// The most buildings of one congestion point a FlexRequest simulates.
     #[arg(long, env = "HEATFLEX_MAX_BUILDINGS_PER_POINT", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     max_buildings_per_point: u64,
+    /// The most buildings of one congestion point simulated together in one batch (1: house by
+    /// house).
+    #[arg(long, env = "HEATFLEX_POINT_BATCH_BUILDINGS", default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    point_batch_buildings: u64,
     /// The most building-days × controllers of one evaluation job.
     #[arg(long, env = "HEATFLEX_MAX_EVALUATION_SIZE", default_value_t = 1_820_000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     max_evaluation_size: u64,
@@ -485,6 +489,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
                 ..settings.service.admission
             },
             max_buildings_per_point: args.max_buildings_per_point as usize,
+            point_batch_buildings: args.point_batch_buildings as usize,
             max_evaluation_size: args.max_evaluation_size as usize,
             max_jobs_per_account: args.max_jobs_per_account as usize,
             history_retention_days: (args.history_retention_days > 0)

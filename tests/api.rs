@@ -1639,3 +1639,104 @@ async fn day_starts_are_persisted_and_the_next_day_warms_up_from_them() {
     app.stop().await;
     fresh.stop().await;
 }
+
+/// The figures of a JSON answer equal another's: numbers within 1e-9 (relative, or absolute near
+/// zero), every other value the same, identifiers (keys naming an id or a reference) skipped.
+fn assert_same_figures(a: &Value, b: &Value, at: &str) {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            assert_eq!(
+                x.keys().collect::<Vec<_>>(),
+                y.keys().collect::<Vec<_>>(),
+                "{at}"
+            );
+            for (key, value) in x {
+                if key.contains("id") || key.contains("reference") {
+                    continue;
+                }
+                assert_same_figures(value, &y[key], &format!("{at}.{key}"));
+            }
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{at}");
+            for (k, (u, v)) in x.iter().zip(y).enumerate() {
+                assert_same_figures(u, v, &format!("{at}[{k}]"));
+            }
+        }
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!(
+                (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1.0),
+                "{at}: {x} against {y}"
+            );
+        }
+        _ => assert_eq!(a, b, "{at}"),
+    }
+}
+
+/// A congestion point's buildings simulated together (their plants stepped in one batch, each
+/// policy asked once per step for all of them) give the same offer, to 1e-9, as house by house
+/// (`point_batch_buildings` = 1): the sum and every building's part, with houses of other sizes
+/// and of three controllers on the point.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_congestion_point_simulated_together_offers_what_it_offers_house_by_house() {
+    let (clock, tomorrow) = common::winter_tomorrow();
+    let houses = [
+        json!({"tank_volume_m3": 0.5}),
+        json!({"tank_volume_m3": 1.2, "transmission_w_per_k": 160.0}),
+        json!({"heat_capacity_j_per_k": 12.0e6}),
+        json!({}),
+        json!({"tank_volume_m3": 0.8}),
+    ];
+    let policies = [
+        "comfort-flex",
+        "comfort-flex",
+        "economy-flex",
+        "rbc",
+        "comfort-flex",
+    ];
+    let mut answers = Vec::new();
+    for batch in [1000, 1] {
+        let dir = tempfile::tempdir().unwrap();
+        let app = spawn_app(
+            &dir.path().join("heatflex.db"),
+            Some(shipped_policies()),
+            ServiceConfig {
+                clock,
+                point_batch_buildings: batch,
+                ..ServiceConfig::default()
+            },
+        )
+        .await;
+        for (n, (parameters, policy)) in houses.iter().zip(policies).enumerate() {
+            let r = app
+                .post(
+                    "/v1/buildings",
+                    &json!({"name": format!("house {n}"), "congestion_point": common::CP,
+                            "policy": policy, "parameters": parameters}),
+                )
+                .await;
+            assert_eq!(
+                r.status(),
+                StatusCode::CREATED,
+                "{}",
+                r.text().await.unwrap()
+            );
+        }
+        let mut request = tomorrows_request(None, tomorrow, "Europe/Stockholm", clock);
+        request["isps"][1]["min_power"] = json!(-15000);
+        let answer: Value = app
+            .post("/v1/flex-requests", &request)
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert!(answer["offer"].is_object(), "no offer: {answer}");
+        app.stop().await;
+        answers.push(answer["offer"].clone());
+    }
+    let options = answers[0]["options"].as_array().unwrap();
+    assert!(!options.is_empty());
+    assert_eq!(options[0]["parts"].as_array().unwrap().len(), 5);
+    assert_same_figures(&answers[0]["options"], &answers[1]["options"], "options");
+}

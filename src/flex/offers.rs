@@ -18,7 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::domain::IspDay;
 use crate::domain::records::{EndState, OptionProfile, PriceComponents, Tradeoffs};
-use crate::flex::twin::{EndDifference, GuardPlan, RunHorizon, Twin, TwinRun, TwinSettings};
+use crate::flex::twin::{
+    EndDifference, GuardPlan, OptionJob, RunHorizon, Twin, TwinRun, TwinSettings,
+};
 
 /// How an option is priced (documented in `docs/api.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -564,56 +566,118 @@ fn option_guards(settings: &OfferSettings) -> Vec<OptionGuard> {
 /// band, one per pre-heating time, then the policy without the guard ([`option_guards`]). Each
 /// guard holds the requested bounds on the requested ISPs and the available bounds on every
 /// available ISP from the option's first change on. Not yet filtered by what they deliver.
+/// [`compute_point_options`] for one house.
 pub fn compute_options(
     twin: &Twin<'_>,
     bounds: &RequestBounds,
     prognosis_kwh: &[f64],
     rules: &OptionRules,
 ) -> anyhow::Result<Vec<ComputedOption>> {
-    let day = twin.day;
-    let horizon = run_horizon(&day, &bounds.requested, &rules.twin);
-    let reference = twin.baseline(horizon.max_end_s)?;
-    let mut forecast = reference.isp_energy_kwh.clone();
-    forecast[..prognosis_kwh.len()].copy_from_slice(prognosis_kwh);
-    let hours = day.isp_s as f64 / 3600.0;
-    // The policy sees the request as it was made; the guard holds the same range.
-    let congested = energy_bounds(&bounds.requested, &forecast, hours);
-    let guards = option_guards(&rules.offers);
-    let plans: Vec<Option<GuardPlan>> = guards
+    let house = PointHouse {
+        twin,
+        bounds,
+        prognosis_kwh,
+        rules,
+    };
+    Ok(compute_point_options(&[house])?.remove(0))
+}
+
+/// One house of a congestion point as [`compute_point_options`] takes it: its twin, its share of
+/// the request, its D-prognosis (energy per ISP of the day) and its rules (its own guard).
+pub struct PointHouse<'h, 't, 'a> {
+    pub twin: &'t Twin<'a>,
+    pub bounds: &'h RequestBounds,
+    pub prognosis_kwh: &'h [f64],
+    pub rules: &'h OptionRules,
+}
+
+/// [`compute_options`] of every house of a congestion point, their runs taken together: the runs
+/// without requests, then the options of every house, each step of all their plants in one
+/// batch, a policy asked once per step for the options of every house it runs
+/// ([`Twin::option_runs_together`]). Each house's options are those it has alone.
+pub fn compute_point_options(
+    houses: &[PointHouse<'_, '_, '_>],
+) -> anyhow::Result<Vec<Vec<ComputedOption>>> {
+    let horizons: Vec<RunHorizon> = houses
         .iter()
-        .map(|g| {
-            g.band_share.map(|share| {
-                let first_changed = g.first_changed(bounds, &day);
-                let available = bounds.available.iter().filter(|a| a.number > first_changed);
-                GuardPlan {
-                    settings: GuardSettings {
-                        preheat_s: g.preheat_hours * 3600.0,
-                        ..guard_for_share(&rules.guard, share)
-                    },
-                    targets: congested.clone(),
-                    available: energy_bounds(available, &forecast, hours),
-                    household_band_c: (rules.guard.comfort_min_c, rules.guard.comfort_max_c),
-                }
-            })
-        })
+        .map(|h| run_horizon(&h.twin.day, &h.bounds.requested, &h.rules.twin))
         .collect();
-    let runs = twin.option_runs(&horizon, &reference, &congested, &forecast, &plans)?;
-    Ok(guards
-        .into_iter()
-        .zip(plans)
-        .zip(runs.options.iter().zip(&runs.ends))
-        .map(|((guard, plan), (run, end))| {
-            option_of(
-                twin,
-                run,
-                end,
-                &runs.baseline,
-                &forecast,
-                bounds,
-                guard,
-                plan,
-                rules,
-            )
+    let ends: Vec<(&Twin<'_>, i64)> = houses
+        .iter()
+        .zip(&horizons)
+        .map(|(h, horizon)| (h.twin, horizon.max_end_s))
+        .collect();
+    let references = Twin::baselines_together(&ends)?;
+    let mut prepared = Vec::with_capacity(houses.len());
+    for (house, reference) in houses.iter().zip(&references) {
+        let (day, rules) = (house.twin.day, house.rules);
+        let guards = option_guards(&rules.offers);
+        let bounds = house.bounds;
+        let mut forecast = reference.isp_energy_kwh.clone();
+        forecast[..house.prognosis_kwh.len()].copy_from_slice(house.prognosis_kwh);
+        let hours = day.isp_s as f64 / 3600.0;
+        // The policy sees the request as it was made; the guard holds the same range.
+        let congested = energy_bounds(&bounds.requested, &forecast, hours);
+        let plans: Vec<Option<GuardPlan>> = guards
+            .iter()
+            .map(|g| {
+                g.band_share.map(|share| {
+                    let first_changed = g.first_changed(bounds, &day);
+                    let available = bounds.available.iter().filter(|a| a.number > first_changed);
+                    GuardPlan {
+                        settings: GuardSettings {
+                            preheat_s: g.preheat_hours * 3600.0,
+                            ..guard_for_share(&rules.guard, share)
+                        },
+                        targets: congested.clone(),
+                        available: energy_bounds(available, &forecast, hours),
+                        household_band_c: (rules.guard.comfort_min_c, rules.guard.comfort_max_c),
+                    }
+                })
+            })
+            .collect();
+        prepared.push((forecast, congested, guards, plans));
+    }
+    let jobs: Vec<OptionJob<'_, '_, '_>> = houses
+        .iter()
+        .zip(&horizons)
+        .zip(&references)
+        .zip(&prepared)
+        .map(
+            |(((house, horizon), reference), (forecast, congested, _, plans))| OptionJob {
+                twin: house.twin,
+                horizon,
+                reference,
+                congested,
+                forecast_kwh: forecast,
+                plans,
+            },
+        )
+        .collect();
+    let runs = Twin::option_runs_together(&jobs)?;
+    Ok(houses
+        .iter()
+        .zip(prepared)
+        .zip(runs)
+        .map(|((house, (forecast, _, guards, plans)), runs)| {
+            guards
+                .into_iter()
+                .zip(plans)
+                .zip(runs.options.iter().zip(&runs.ends))
+                .map(|((guard, plan), (run, end))| {
+                    option_of(
+                        house.twin,
+                        run,
+                        end,
+                        &runs.baseline,
+                        &forecast,
+                        house.bounds,
+                        guard,
+                        plan,
+                        house.rules,
+                    )
+                })
+                .collect()
         })
         .collect())
 }

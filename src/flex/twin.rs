@@ -7,13 +7,13 @@ use std::sync::{Arc, Mutex};
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
-    CongestionSchedule, DeliveryGuard, Forecast, GuardRule, GuardedBatch, Kpis, Period, RunOptions,
-    RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_together_until,
+    BatchController, CongestionSchedule, DeliveryGuard, Forecast, GuardRule, Kpis, Period,
+    RunGroup, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_groups_until,
 };
 use heatflex_house::{CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals};
 use serde::Serialize;
 
-use crate::controllers::{Controllers, RunSetting};
+use crate::controllers::{ControllerLookupError, Controllers, RunSetting};
 use crate::domain::IspDay;
 pub use crate::domain::dispatch::GuardPlan;
 use crate::domain::measurement::Measurement;
@@ -411,22 +411,118 @@ impl<'a> Twin<'a> {
     }
 
     /// The run of the controller without requests up to `end_s`: from the cache when this twin
-    /// came from one and the same run was made before, else [`Twin::run`] (stored there).
+    /// came from one and the same run was made before, else run (and stored there):
+    /// [`Twin::baselines_together`] for one twin.
     pub fn baseline(&self, end_s: i64) -> anyhow::Result<TwinRun> {
-        let Some((cache, key)) = &self.reuse else {
-            return self.run(end_s, &[], None, None);
-        };
+        Ok(Self::baselines_together(&[(self, end_s)])?.remove(0))
+    }
+
+    /// The key of this twin's run without requests up to `end_s` in the cache it came from.
+    fn baseline_key(&self, end_s: i64) -> Option<(&'a TwinCache, String)> {
         // Its ISP energies are summed per ISP of the day's length: a PT30M request for the same
         // day is the same run summed otherwise, so another entry.
-        let key = format!("{key}|until {end_s}|isp {}", self.day.isp_s);
-        let cached = cache.baselines.get(&key);
-        crate::telemetry::cache_lookup("baseline_run", cached.is_some());
-        if let Some(run) = cached {
-            return Ok(run);
+        let (cache, key) = self.reuse.as_ref()?;
+        Some((
+            *cache,
+            format!("{key}|until {end_s}|isp {}", self.day.isp_s),
+        ))
+    }
+
+    /// [`Twin::baseline`] of each (twin, end): those the caches miss run together, every plant
+    /// stepped in one [`heatflex_env::run_groups_until`] and each memoryless policy asked once
+    /// per step for all of them. Each run is the one [`Twin::run`] makes without requests.
+    pub fn baselines_together(items: &[(&Self, i64)]) -> anyhow::Result<Vec<TwinRun>> {
+        let mut found: Vec<Option<TwinRun>> = items
+            .iter()
+            .map(|(twin, end_s)| {
+                let (cache, key) = twin.baseline_key(*end_s)?;
+                let cached = cache.baselines.get(&key);
+                crate::telemetry::cache_lookup("baseline_run", cached.is_some());
+                cached
+            })
+            .collect();
+        let missing: Vec<usize> = (0..items.len()).filter(|&i| found[i].is_none()).collect();
+        if missing.is_empty() {
+            return Ok(found.into_iter().flatten().collect());
         }
-        let run = self.run(end_s, &[], None, None)?;
-        cache.baselines.put(key, run.clone());
-        Ok(run)
+        let started = std::time::Instant::now();
+        let no_requests: Vec<(Period, CongestionSchedule)> = missing
+            .iter()
+            .map(|&i| {
+                let (twin, end_s) = items[i];
+                let horizon = twin.horizon(end_s)?;
+                Ok((horizon, twin.requests(horizon, &[])))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        let mut groups = missing
+            .iter()
+            .zip(&no_requests)
+            .map(|(&i, (horizon, _))| {
+                let twin = items[i].0;
+                let options = twin.run_options(*horizon, &[], None);
+                let state = RunState::start(
+                    twin.start_state.clone(),
+                    twin.signals,
+                    &twin.params,
+                    *horizon,
+                    options,
+                )?;
+                Ok(RunGroup {
+                    runs: vec![state],
+                    controller: 0,
+                    rules: Vec::new(),
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let twins: Vec<&Self> = missing.iter().map(|&i| items[i].0).collect();
+        let mut controllers = Self::batch_controllers(&twins, |g| {
+            let (horizon, requests) = &no_requests[g];
+            twins[g].controllers.batch_for_run(
+                &twins[g].controller,
+                1,
+                twins[g].run_setting(*horizon, requests),
+            )
+        })?;
+        for (group, &c) in groups.iter_mut().zip(&controllers.serving) {
+            group.controller = c;
+        }
+        run_groups_until(&mut groups, &mut controllers.list, |_, _| false)?;
+        for ((group, &i), (horizon, _)) in groups.into_iter().zip(&missing).zip(&no_requests) {
+            let twin = items[i].0;
+            let outcome = group.runs.into_iter().next().expect("one run").outcome();
+            let run = twin.twin_run(*horizon, outcome, None);
+            if let Some((cache, key)) = twin.baseline_key(items[i].1) {
+                cache.baselines.put(key, run.clone());
+            }
+            found[i] = Some(run);
+        }
+        crate::telemetry::twin_run("baseline", started.elapsed());
+        Ok(found.into_iter().flatten().collect())
+    }
+
+    /// The batch controllers of runs of `twins` (a group each): `build(g)` for group `g`, except
+    /// that a memoryless one (an ONNX policy) is built once per controller name and serves every
+    /// group of that name, so it is asked once per step for all of them.
+    fn batch_controllers(
+        twins: &[&Self],
+        mut build: impl FnMut(usize) -> Result<Box<dyn BatchController>, ControllerLookupError>,
+    ) -> anyhow::Result<GroupControllers> {
+        let mut shared: HashMap<&str, usize> = HashMap::new();
+        let mut controllers = GroupControllers::default();
+        for (g, twin) in twins.iter().enumerate() {
+            if let Some(&c) = shared.get(twin.controller.as_str()) {
+                controllers.serving.push(c);
+                continue;
+            }
+            let controller = build(g)?;
+            let c = controllers.list.len();
+            if controller.memoryless() && !Controllers::solved_per_run(&twin.controller) {
+                shared.insert(twin.controller.as_str(), c);
+            }
+            controllers.list.push(controller);
+            controllers.serving.push(c);
+        }
+        Ok(controllers)
     }
 
     /// Warms the house up with `controller` to the day's start, under the day's `signals`. With a
@@ -780,6 +876,7 @@ impl<'a> Twin<'a> {
     /// and kept in the cache; from there the options go on together, one policy call per control
     /// step for all of them, each in its own guard. A controller that cannot take a run over
     /// part-way ([`heatflex_env::Controller::take_over`]) starts every option at the day's start.
+    /// [`Twin::option_runs_together`] for one twin.
     pub fn option_runs(
         &self,
         horizon: &RunHorizon,
@@ -788,20 +885,178 @@ impl<'a> Twin<'a> {
         forecast_kwh: &[f64],
         plans: &[Option<GuardPlan>],
     ) -> anyhow::Result<OptionRuns> {
+        let job = OptionJob {
+            twin: self,
+            horizon,
+            reference,
+            congested,
+            forecast_kwh,
+            plans,
+        };
+        Ok(Self::option_runs_together(&[job])?.remove(0))
+    }
+
+    /// [`Twin::option_runs`] of many twins (the buildings of a congestion point) at once: their
+    /// fork points and then their options run together, every plant stepped in one
+    /// [`heatflex_env::run_groups_until`] and each memoryless policy asked once per control step
+    /// for the options of every twin it runs. Each twin's options end where they would alone.
+    pub fn option_runs_together(jobs: &[OptionJob<'_, '_, 'a>]) -> anyhow::Result<Vec<OptionRuns>> {
+        let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
+        let started = std::time::Instant::now();
+        let mut prepared: Vec<OptionStart> = jobs
+            .iter()
+            .map(|job| job.twin.option_start(job))
+            .collect::<anyhow::Result<_>>()?;
+        let (mut rules, mut fork_at): (Vec<_>, Vec<_>) = prepared
+            .iter_mut()
+            .map(|start| (std::mem::take(&mut start.rules), start.fork_at))
+            .unzip();
+        let twins: Vec<&Self> = jobs.iter().map(|job| job.twin).collect();
+        let batch_of = |g: usize| {
+            let (job, start) = (&jobs[g], &prepared[g]);
+            job.twin.controllers.batch_for_run(
+                &job.twin.controller,
+                job.plans.len(),
+                job.twin.run_setting(start.longest, &start.requests),
+            )
+        };
+        let mut controllers = Self::batch_controllers(&twins, batch_of)?;
+        let points = Self::fork_points_together(
+            &jobs
+                .iter()
+                .zip(&prepared)
+                .map(|(job, start)| {
+                    (
+                        job.twin,
+                        job.horizon.max_end_s,
+                        job.forecast_kwh,
+                        start.fork_at,
+                    )
+                })
+                .collect::<Vec<_>>(),
+        )?;
+        let mut groups = Vec::with_capacity(jobs.len());
+        for (g, (job, point)) in jobs.iter().zip(points).enumerate() {
+            let fork =
+                |point: &RunState<NativePlant>| -> anyhow::Result<Vec<RunState<NativePlant>>> {
+                    Ok(job
+                        .plans
+                        .iter()
+                        .map(|_| point.fork(job.congested))
+                        .collect::<Result<_, _>>()?)
+                };
+            let mut runs = fork(&point)?;
+            let observations: Vec<_> = runs.iter().map(|r| *r.observation()).collect();
+            let c = controllers.serving[g];
+            if fork_at[g] > 0 && !controllers.list[c].take_over(&observations) {
+                // From the day's start every run begins with a fresh controller, as a run does
+                // (a controller that cannot take over keeps state: it serves this twin only).
+                controllers.list[c] = batch_of(g)?;
+                let at_start = job
+                    .twin
+                    .fork_point(job.horizon.max_end_s, job.forecast_kwh, 0)?;
+                runs = fork(&at_start)?;
+                fork_at[g] = 0;
+            }
+            groups.push(RunGroup {
+                runs,
+                controller: c,
+                rules: std::mem::take(&mut rules[g])
+                    .into_iter()
+                    .map(|r| r.map(|r| r.resumed_at(fork_at[g])))
+                    .collect(),
+            });
+        }
+        let mut ends: Vec<Vec<EndAverage>> = jobs
+            .iter()
+            .map(|job| {
+                let window = (job.horizon.averaging_s / step_s).max(1) as usize;
+                vec![EndAverage::new(window); job.plans.len()]
+            })
+            .collect();
+        run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
+            let (job, twin) = (&jobs[g], jobs[g].twin);
+            let steps = runs[0].steps_done();
+            let Some(&(indoor_c, tank_c)) = job.reference.step_states.get(steps - 1) else {
+                return false;
+            };
+            for (end, run) in ends[g].iter_mut().zip(runs) {
+                let o = run.observation();
+                end.push(o.temp_indoor - indoor_c, o.temp_tank - tank_c);
+            }
+            let min_steps = ((job.horizon.min_end_s - twin.day.start_s) / step_s) as usize;
+            let at_isp_end = (steps as i64 * step_s) % twin.day.isp_s == 0;
+            steps >= min_steps
+                && at_isp_end
+                && ends[g].iter().all(|e| {
+                    let (indoor_k, tank_k) = e.mean();
+                    twin.stored_heat_j(indoor_k, tank_k).abs() <= job.horizon.tolerance_j
+                })
+        })?;
+        let mut finished = Vec::with_capacity(jobs.len());
+        let mut end_at = Vec::with_capacity(jobs.len());
+        for ((job, group), ends) in jobs.iter().zip(groups).zip(&ends) {
+            let twin = job.twin;
+            let end_s = twin.day.start_s + group.runs[0].steps_done() as i64 * step_s;
+            let end = twin.horizon(end_s)?;
+            let options = group
+                .runs
+                .into_iter()
+                .zip(&group.rules)
+                .map(|(run, rule)| twin.twin_run(end, run.outcome(), rule.as_ref()))
+                .collect();
+            let ends = ends
+                .iter()
+                .map(|e| {
+                    let (indoor_k, tank_k) = e.mean();
+                    let (indoor_now_k, tank_now_k) = e.last();
+                    EndDifference {
+                        indoor_k,
+                        tank_k,
+                        stored_heat_j: twin.stored_heat_j(indoor_k, tank_k),
+                        stored_heat_at_end_j: twin.stored_heat_j(indoor_now_k, tank_now_k),
+                    }
+                })
+                .collect();
+            finished.push((options, ends));
+            end_at.push((twin, end_s));
+        }
+        crate::telemetry::twin_run("option_forks", started.elapsed());
+        let baselines = Self::baselines_together(&end_at)?;
+        Ok(finished
+            .into_iter()
+            .zip(baselines)
+            .map(|((options, ends), baseline)| OptionRuns {
+                baseline,
+                options,
+                ends,
+            })
+            .collect())
+    }
+
+    /// Heat stored in envelope and tank at these differences of indoor and tank temperature (J).
+    fn stored_heat_j(&self, indoor_k: f64, tank_k: f64) -> f64 {
+        heatflex_house::stored_heat_j(&self.params, indoor_k, tank_k)
+    }
+
+    /// What a job's options start from: its guards' rules over the longest horizon and the
+    /// control step the options fork at (the first requested ISP, or where a guard starts to act,
+    /// a pre-heating before it, at the start of its ISP; the day's start for a controller that
+    /// plans for its run, which knows the request from there and may act on it at any time).
+    fn option_start(&self, job: &OptionJob<'_, '_, 'a>) -> anyhow::Result<OptionStart> {
         let step_s = heatflex_env::period::CONTROL_STEP_S as i64;
         let isp_s = self.day.isp_s;
-        let longest = self.horizon(horizon.max_end_s)?;
-        let rules: Vec<Option<GuardRule>> = plans
+        let longest = self.horizon(job.horizon.max_end_s)?;
+        let rules: Vec<Option<GuardRule>> = job
+            .plans
             .iter()
             .map(|plan| plan.as_ref().map(|p| self.guard_rule(p, longest)))
             .collect();
-        // The earliest any run is changed: the first requested ISP, or where a guard starts to
-        // act (a pre-heating before it), at the start of its ISP.
         let guards_act = rules
             .iter()
             .flatten()
             .filter_map(|rule| rule.first_active_step().map(|step| step as i64 * step_s));
-        let first_requested = congested.iter().map(|c| c.index as i64 * isp_s).min();
+        let first_requested = job.congested.iter().map(|c| c.index as i64 * isp_s).min();
         let fork_at = first_requested
             .into_iter()
             .chain(guards_act)
@@ -809,99 +1064,36 @@ impl<'a> Twin<'a> {
             .map(|s| s / isp_s * isp_s)
             .filter(|s| s % step_s == 0)
             .map_or(0, |s| (s / step_s) as usize);
-        // A controller that plans for its run knows the request from the day's start (it may
-        // act on it at any time before): its options are run from there.
         let fork_at = if Controllers::solved_per_run(&self.controller) {
             0
         } else {
             fork_at
         };
-        let started = std::time::Instant::now();
-        let requests = self.requests(longest, congested);
-        let batch_of = || {
-            self.controllers.batch_for_run(
-                &self.controller,
-                plans.len(),
-                self.run_setting(longest, &requests),
-            )
-        };
-        let mut policy = batch_of()?;
-        let fork = |step: usize| -> anyhow::Result<Vec<RunState<NativePlant>>> {
-            let point = self.fork_point(horizon.max_end_s, forecast_kwh, step)?;
-            Ok(plans
-                .iter()
-                .map(|_| point.fork(congested))
-                .collect::<Result<_, _>>()?)
-        };
-        let (mut runs, fork_at) = {
-            let runs = fork(fork_at)?;
-            let observations: Vec<_> = runs.iter().map(|r| *r.observation()).collect();
-            if fork_at == 0 || policy.take_over(&observations) {
-                (runs, fork_at)
-            } else {
-                // From the day's start every run begins with a fresh controller, as a run does.
-                drop(policy);
-                policy = batch_of()?;
-                (fork(0)?, 0)
-            }
-        };
-        let mut batch = GuardedBatch {
-            inner: policy.as_mut(),
-            rules: rules
-                .into_iter()
-                .map(|r| r.map(|r| r.resumed_at(fork_at)))
-                .collect(),
-        };
-        let capacities = |indoor_k: f64, tank_k: f64| {
-            heatflex_house::stored_heat_j(&self.params, indoor_k, tank_k)
-        };
-        let window = (horizon.averaging_s / step_s).max(1) as usize;
-        let mut ends = vec![EndAverage::new(window); plans.len()];
-        let min_steps = ((horizon.min_end_s - self.day.start_s) / step_s) as usize;
-        run_together_until(&mut runs, &mut batch, |runs| {
-            let steps = runs[0].steps_done();
-            let Some(&(indoor_c, tank_c)) = reference.step_states.get(steps - 1) else {
-                return false;
-            };
-            for (end, run) in ends.iter_mut().zip(runs) {
-                let o = run.observation();
-                end.push(o.temp_indoor - indoor_c, o.temp_tank - tank_c);
-            }
-            let at_isp_end = (steps as i64 * step_s) % isp_s == 0;
-            steps >= min_steps
-                && at_isp_end
-                && ends.iter().all(|e| {
-                    let (indoor_k, tank_k) = e.mean();
-                    capacities(indoor_k, tank_k).abs() <= horizon.tolerance_j
-                })
-        })?;
-        let end_s = self.day.start_s + runs[0].steps_done() as i64 * step_s;
-        let end = self.horizon(end_s)?;
-        let rules = std::mem::take(&mut batch.rules);
-        let options = runs
-            .into_iter()
-            .zip(&rules)
-            .map(|(run, rule)| self.twin_run(end, run.outcome(), rule.as_ref()))
-            .collect();
-        crate::telemetry::twin_run("option_forks", started.elapsed());
-        let ends = ends
-            .iter()
-            .map(|e| {
-                let (indoor_k, tank_k) = e.mean();
-                let (indoor_now_k, tank_now_k) = e.last();
-                EndDifference {
-                    indoor_k,
-                    tank_k,
-                    stored_heat_j: capacities(indoor_k, tank_k),
-                    stored_heat_at_end_j: capacities(indoor_now_k, tank_now_k),
-                }
-            })
-            .collect();
-        Ok(OptionRuns {
-            baseline: self.baseline(end_s)?,
-            options,
-            ends,
+        Ok(OptionStart {
+            longest,
+            requests: self.requests(longest, job.congested),
+            rules,
+            fork_at,
         })
+    }
+
+    /// The key of the fork point at control step `step` of the run with the D-prognosis
+    /// `forecast_kwh` to `end_s`, in the cache this twin came from.
+    fn fork_key(
+        &self,
+        end_s: i64,
+        forecast_kwh: &[f64],
+        step: usize,
+    ) -> Option<(&'a TwinCache, String)> {
+        let (cache, key) = self.reuse.as_ref()?;
+        let isp_s = self.day.isp_s;
+        Some((
+            *cache,
+            format!(
+                "{key}|fork {end_s} {step} isp {isp_s} {}",
+                digest(forecast_kwh)
+            ),
+        ))
     }
 
     /// The run of the policy with the D-prognosis and no request, taken to control step `step`:
@@ -912,37 +1104,108 @@ impl<'a> Twin<'a> {
         forecast_kwh: &[f64],
         step: usize,
     ) -> anyhow::Result<Arc<RunState<NativePlant>>> {
-        let key = self.reuse.as_ref().map(|(_, key)| {
-            let isp_s = self.day.isp_s;
-            format!(
-                "{key}|fork {end_s} {step} isp {isp_s} {}",
-                digest(forecast_kwh)
-            )
-        });
-        if let (Some((cache, _)), Some(key)) = (&self.reuse, &key) {
-            let cached = cache.forks.get(key);
-            crate::telemetry::cache_lookup("fork_point", cached.is_some());
-            if let Some(point) = cached {
-                return Ok(point);
-            }
+        Ok(Self::fork_points_together(&[(self, end_s, forecast_kwh, step)])?.remove(0))
+    }
+
+    /// [`Twin::fork_point`] of each (twin, end, D-prognosis, step): those the caches miss run
+    /// together.
+    fn fork_points_together(
+        items: &[(&Self, i64, &[f64], usize)],
+    ) -> anyhow::Result<Vec<Arc<RunState<NativePlant>>>> {
+        let mut found: Vec<Option<Arc<RunState<NativePlant>>>> = items
+            .iter()
+            .map(|&(twin, end_s, forecast_kwh, step)| {
+                let (cache, key) = twin.fork_key(end_s, forecast_kwh, step)?;
+                let cached = cache.forks.get(&key);
+                crate::telemetry::cache_lookup("fork_point", cached.is_some());
+                cached
+            })
+            .collect();
+        let missing: Vec<usize> = (0..items.len()).filter(|&i| found[i].is_none()).collect();
+        if missing.is_empty() {
+            return Ok(found.into_iter().flatten().collect());
         }
         let started = std::time::Instant::now();
-        let horizon = self.horizon(end_s)?;
-        let mut state = RunState::start(
-            self.start_state.clone(),
-            self.signals,
-            &self.params,
-            horizon,
-            self.run_options(horizon, &[], Some(forecast_kwh)),
-        )?;
-        state.advance(self.controller_for(horizon, &[])?.as_mut(), step)?;
-        let point = Arc::new(state);
-        if let (Some((cache, _)), Some(key)) = (&self.reuse, key) {
-            cache.forks.put(key, Arc::clone(&point));
+        let mut states = Vec::with_capacity(missing.len());
+        let mut no_requests = Vec::with_capacity(missing.len());
+        for &i in &missing {
+            let (twin, end_s, forecast_kwh, _) = items[i];
+            let horizon = twin.horizon(end_s)?;
+            states.push(RunState::start(
+                twin.start_state.clone(),
+                twin.signals,
+                &twin.params,
+                horizon,
+                twin.run_options(horizon, &[], Some(forecast_kwh)),
+            )?);
+            no_requests.push((horizon, twin.requests(horizon, &[])));
+        }
+        // Those at step 0 are where they start; the others run there together.
+        let moving: Vec<usize> = (0..missing.len())
+            .filter(|&k| items[missing[k]].3 > 0)
+            .collect();
+        let twins: Vec<&Self> = moving.iter().map(|&k| items[missing[k]].0).collect();
+        let mut controllers = Self::batch_controllers(&twins, |g| {
+            let (horizon, requests) = &no_requests[moving[g]];
+            twins[g].controllers.batch_for_run(
+                &twins[g].controller,
+                1,
+                twins[g].run_setting(*horizon, requests),
+            )
+        })?;
+        let mut slots: Vec<Option<RunState<NativePlant>>> = states.into_iter().map(Some).collect();
+        let mut groups: Vec<RunGroup<NativePlant>> = moving
+            .iter()
+            .zip(&controllers.serving)
+            .map(|(&k, &controller)| RunGroup {
+                runs: vec![slots[k].take().expect("each state once")],
+                controller,
+                rules: Vec::new(),
+            })
+            .collect();
+        let step_of = |g: usize| items[missing[moving[g]]].3;
+        run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
+            runs[0].steps_done() >= step_of(g)
+        })?;
+        for (&k, group) in moving.iter().zip(groups) {
+            slots[k] = group.runs.into_iter().next();
+        }
+        for (&i, state) in missing.iter().zip(slots) {
+            let point = Arc::new(state.expect("every state back"));
+            let (twin, end_s, forecast_kwh, step) = items[i];
+            if let Some((cache, key)) = twin.fork_key(end_s, forecast_kwh, step) {
+                cache.forks.put(key, Arc::clone(&point));
+            }
+            found[i] = Some(point);
         }
         crate::telemetry::twin_run("fork_point", started.elapsed());
-        Ok(point)
+        Ok(found.into_iter().flatten().collect())
     }
+}
+
+/// One twin's part of [`Twin::option_runs_together`]: the arguments of [`Twin::option_runs`].
+pub struct OptionJob<'j, 't, 'a> {
+    pub twin: &'t Twin<'a>,
+    pub horizon: &'j RunHorizon,
+    pub reference: &'j TwinRun,
+    pub congested: &'j [CongestedPtu],
+    pub forecast_kwh: &'j [f64],
+    pub plans: &'j [Option<GuardPlan>],
+}
+
+/// Where a job's options start ([`Twin::option_start`]).
+struct OptionStart {
+    longest: Period,
+    requests: CongestionSchedule,
+    rules: Vec<Option<GuardRule>>,
+    fork_at: usize,
+}
+
+/// Batch controllers of run groups and the one serving each group ([`Twin::batch_controllers`]).
+#[derive(Default)]
+struct GroupControllers {
+    list: Vec<Box<dyn BatchController>>,
+    serving: Vec<usize>,
 }
 
 /// The mean of the last `window` differences of indoor and tank temperature between two runs.

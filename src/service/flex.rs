@@ -382,22 +382,23 @@ impl Services {
                 requested,
                 available,
             });
-        let mut answers = Vec::with_capacity(references.parts.len());
         let settings =
             self.settings
                 .offers
                 .for_request(&bounds.requested, &checked.day, checked.earliest_s);
+        let mut houses = Vec::with_capacity(references.parts.len());
         for (((building, _), kwh), share) in references.parts.iter().zip(&prognoses_kwh).zip(shares)
         {
-            let offered = Offered {
+            houses.push(PointShare {
+                building: building.clone(),
                 policies: self.offering_policies(body, building)?,
-                settings,
-            };
-            answers.push(
-                self.simulate_options(owner, building, checked.day, share, &offered, kwh.clone())
-                    .await?,
-            );
+                bounds: share,
+                prognosis_kwh: kwh.clone(),
+            });
         }
+        let answers = self
+            .simulate_point(owner, checked.day, houses, settings)
+            .await?;
         let candidates = combine(
             &answers,
             references,
@@ -465,51 +466,103 @@ impl Services {
         })
     }
 
-    /// One building's candidate options for its share of the request, per policy (CPU work, off
-    /// the async runtime).
-    async fn simulate_options(
+    /// The candidate options of each building of the request for its share, per policy (CPU work,
+    /// off the async runtime). The buildings are split into one part per core, each part on a
+    /// blocking thread; inside a part, up to `point_batch_buildings` buildings' runs go together
+    /// ([`offers::compute_point_options`]: one plant step and one policy call per control step
+    /// for all of them), so a building's options are the same whatever the batch.
+    async fn simulate_point(
         &self,
         owner: &Owner,
-        building: &Building,
         day: IspDay,
-        bounds: RequestBounds,
-        offered: &Offered,
-        prognosis_kwh: Vec<f64>,
-    ) -> ServiceResult<BuildingAnswer> {
-        let inputs = self.day_inputs(owner, building, day).await?;
-        let rules = OptionRules {
-            twin: self.settings.twin,
-            offers: offered.settings,
-            pricing: self.settings.pricing,
-            guard: super::buildings::guard_settings(building),
-        };
-        let (data, controllers) = (self.data.clone(), self.controllers.clone());
-        let twin_cache = Arc::clone(&self.twin_cache);
-        let policies = offered.policies.clone();
-        let fresh = Arc::clone(&inputs.fresh_starts);
-        let answer = self
-            .blocking(owner, move || {
-                let (outside, sources) = inputs.signals(&data, &rules.twin);
-                let mut options = Vec::new();
-                for policy in &policies {
-                    let with = (data.as_ref(), controllers.as_ref());
-                    let twin = inputs.twin(policy, &outside, with, &twin_cache, &rules.twin)?;
-                    options.extend(offers::compute_options(
-                        &twin,
-                        &bounds,
-                        &prognosis_kwh,
-                        &rules,
-                    )?);
+        houses: Vec<PointShare>,
+        settings: offers::OfferSettings,
+    ) -> ServiceResult<Vec<BuildingAnswer>> {
+        let mut inputs = Vec::with_capacity(houses.len());
+        for house in &houses {
+            inputs.push(self.day_inputs(owner, &house.building, day).await?);
+        }
+        let fresh: Vec<_> = inputs.iter().map(|i| Arc::clone(&i.fresh_starts)).collect();
+        let parts = self.settings.admission.cores.clamp(1, houses.len().max(1));
+        let per_part = houses.len().div_ceil(parts).max(1);
+        let batch = self.settings.point_batch_buildings.max(1);
+        let mut work = Vec::with_capacity(parts);
+        let (mut houses, mut inputs) = (houses.into_iter(), inputs.into_iter());
+        loop {
+            let part: Vec<_> = houses
+                .by_ref()
+                .take(per_part)
+                .zip(inputs.by_ref())
+                .collect();
+            if part.is_empty() {
+                break;
+            }
+            let (data, controllers) = (self.data.clone(), self.controllers.clone());
+            let twin_cache = Arc::clone(&self.twin_cache);
+            let (twin, pricing) = (self.settings.twin, self.settings.pricing);
+            work.push(self.blocking(owner, move || {
+                let rules: Vec<OptionRules> = part
+                    .iter()
+                    .map(|(house, _)| OptionRules {
+                        twin,
+                        offers: settings,
+                        pricing,
+                        guard: super::buildings::guard_settings(&house.building),
+                    })
+                    .collect();
+                let outside: Vec<_> = part
+                    .iter()
+                    .map(|(_, inputs)| inputs.signals(&data, &twin))
+                    .collect();
+                let with = (data.as_ref(), controllers.as_ref());
+                // One twin per building and policy, in the buildings' order.
+                let mut twins = Vec::new();
+                for (((house, inputs), (outside, _)), rules) in
+                    part.iter().zip(&outside).zip(&rules)
+                {
+                    for policy in &house.policies {
+                        let twin = inputs.twin(policy, outside, with, &twin_cache, &twin)?;
+                        twins.push((twin, house, rules));
+                    }
                 }
-                Ok(BuildingAnswer {
-                    options,
-                    sources,
-                    twin_start: inputs.twin_start.clone(),
-                })
-            })
-            .await;
-        self.persist_day_starts(owner, &fresh).await;
-        answer
+                let mut options: Vec<Vec<ComputedOption>> = Vec::with_capacity(twins.len());
+                for chunk in twins.chunks(batch) {
+                    let point: Vec<offers::PointHouse<'_, '_, '_>> = chunk
+                        .iter()
+                        .map(|(twin, house, rules)| offers::PointHouse {
+                            twin,
+                            bounds: &house.bounds,
+                            prognosis_kwh: &house.prognosis_kwh,
+                            rules,
+                        })
+                        .collect();
+                    options.extend(offers::compute_point_options(&point)?);
+                }
+                let mut options = options.into_iter();
+                Ok(part
+                    .iter()
+                    .zip(outside)
+                    .map(|((house, inputs), (_, sources))| BuildingAnswer {
+                        options: options
+                            .by_ref()
+                            .take(house.policies.len())
+                            .flatten()
+                            .collect(),
+                        sources,
+                        twin_start: inputs.twin_start.clone(),
+                    })
+                    .collect::<Vec<_>>())
+            }));
+        }
+        let answers = futures_util::future::join_all(work).await;
+        for fresh in &fresh {
+            self.persist_day_starts(owner, fresh).await;
+        }
+        let mut all = Vec::new();
+        for part in answers {
+            all.extend(part?);
+        }
+        Ok(all)
     }
 
     /// A stored FlexRequest with its answer.
@@ -534,11 +587,14 @@ impl Services {
     }
 }
 
-/// What a building offers for a request: its policies' options under the request's settings
-/// (the same for every building of a congestion point, so their options line up).
-struct Offered {
+/// A building's part of a request: the policies it offers with (each with the request's option
+/// settings, the same for every building of a congestion point, so their options line up), its
+/// share of the bounds and its D-prognosis (energy per ISP of the day).
+struct PointShare {
+    building: Building,
     policies: Vec<String>,
-    settings: offers::OfferSettings,
+    bounds: RequestBounds,
+    prognosis_kwh: Vec<f64>,
 }
 
 /// The options of the request: one building's candidates as they are, or, on a congestion point,

@@ -75,6 +75,12 @@ pub struct ServiceSettings {
     /// The most buildings on one congestion point a FlexRequest simulates (each is a twin run
     /// per controller); a request for a larger point gets 422 naming this cap.
     pub max_buildings_per_point: usize,
+    /// The most buildings of a congestion point whose runs go together in one batch (their
+    /// plants stepped in lanes, their policy asked once per step for all): 1 simulates house by
+    /// house. A point is split into one part per core first. 32 by default: larger batches
+    /// were slower in `cargo bench --bench congestion_point` (the runs' states no longer stay
+    /// in the processor's caches between steps).
+    pub point_batch_buildings: usize,
     /// The most building-days × controllers one evaluation job may simulate; a larger one gets
     /// 422 naming this cap.
     pub max_evaluation_size: usize,
@@ -106,6 +112,7 @@ impl Default for ServiceSettings {
             jobs: JobSettings::default(),
             admission: AdmissionSettings::default(),
             max_buildings_per_point: 1000,
+            point_batch_buildings: 32,
             max_evaluation_size: 10_000 * 91 * 2,
             max_jobs_per_account: 4,
             history_retention_days: Some(3 * 365 + 1),

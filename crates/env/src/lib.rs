@@ -30,5 +30,8 @@ pub use optimum::{
 };
 pub use period::{Period, PeriodError};
 pub use reward::{Mode, RewardBreakdown, RewardWeights};
-pub use run::{RunError, RunOptions, RunOutcome, RunState, run, run_together, run_together_until};
+pub use run::{
+    RunError, RunGroup, RunOptions, RunOutcome, RunState, run, run_groups_until, run_together,
+    run_together_until,
+};
 pub use trace::{TraceRow, write_trace_csv};

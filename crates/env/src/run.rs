@@ -7,9 +7,11 @@ use std::sync::Arc;
 use heatflex_house::{HouseParams, Plant, Signals};
 use serde::Serialize;
 
+use crate::action::Action;
 use crate::controller::{BatchController, Controller, ControllerError};
 use crate::env::{BuildingEnv, EnvConfig, EnvError, ScheduleSpec};
 use crate::flex::{CongestedPtu, FlexKpis, Forecast, PtuOutcome};
+use crate::guard::GuardRule;
 use crate::kpi::Kpis;
 use crate::observation::Observation;
 use crate::period::{CONTROL_STEP_S, Period, STEPS_PER_CONTROL};
@@ -255,6 +257,146 @@ pub fn run_together_until<P: Plant>(
         }
         if enough(runs) {
             break;
+        }
+    }
+    Ok(())
+}
+
+/// Runs of one house that go together (its options, or one run), each run with its own delivery
+/// guard or none, their actions chosen by `controllers[controller]` ([`run_groups_until`]).
+pub struct RunGroup<P: Plant> {
+    pub runs: Vec<RunState<P>>,
+    pub controller: usize,
+    /// One entry per run; empty: no guard on any run.
+    pub rules: Vec<Option<GuardRule>>,
+}
+
+/// Takes the runs of many houses on together, one control step at a time, every plant stepped
+/// in one [`Plant::step_each`] (lanes across houses) and each controller asked once per step for
+/// the runs of every group it serves. Each group goes on until its runs are done or `enough`,
+/// asked after each of the group's steps with its index and runs, says it has gone far enough;
+/// the group then stands there and the others go on. A group's runs move exactly as
+/// [`run_together_until`] moves them alone, with a [`crate::GuardedBatch`] of its rules: a controller
+/// serving several groups must be memoryless (its actions then depend on each observation alone,
+/// whatever else is in the batch). The groups may stand at different steps.
+pub fn run_groups_until<P: Plant>(
+    groups: &mut [RunGroup<P>],
+    controllers: &mut [Box<dyn BatchController>],
+    mut enough: impl FnMut(usize, &[RunState<P>]) -> bool,
+) -> Result<(), RunError> {
+    let config = |reason: String| RunError::Env(EnvError::Config(reason));
+    let mut served = vec![0usize; controllers.len()];
+    for (g, group) in groups.iter().enumerate() {
+        let Some(c) = controllers.get(group.controller) else {
+            return Err(config(format!(
+                "group {g} names controller {} of {}",
+                group.controller,
+                controllers.len()
+            )));
+        };
+        served[group.controller] += 1;
+        if served[group.controller] > 1 && !c.memoryless() {
+            return Err(config(format!(
+                "controller `{}` keeps state between steps: it cannot serve two groups",
+                c.name()
+            )));
+        }
+        if !group.rules.is_empty() && group.rules.len() != group.runs.len() {
+            return Err(config(format!(
+                "group {g}: {} guards for {} runs",
+                group.rules.len(),
+                group.runs.len()
+            )));
+        }
+        let Some(first) = group.runs.first() else {
+            return Err(config(format!("group {g} has no runs")));
+        };
+        let (steps, done) = (first.env.episode_steps(), first.steps_done());
+        if group
+            .runs
+            .iter()
+            .any(|r| r.env.episode_steps() != steps || r.steps_done() != done)
+        {
+            return Err(config(format!(
+                "group {g}: its runs must cover the same steps and stand at the same step"
+            )));
+        }
+    }
+    let mut active: Vec<bool> = groups.iter().map(|g| !g.runs[0].is_done()).collect();
+    let mut actions: Vec<Vec<Action>> = vec![Vec::new(); groups.len()];
+    let (mut observations, mut proposed, mut measurements) = (Vec::new(), Vec::new(), Vec::new());
+    let mut asking = Vec::new();
+    while active.iter().any(|a| *a) {
+        for (c, controller) in controllers.iter_mut().enumerate() {
+            asking.clear();
+            asking.extend((0..groups.len()).filter(|&g| active[g] && groups[g].controller == c));
+            observations.clear();
+            for &g in &asking {
+                observations.extend(groups[g].runs.iter().map(|r| r.observation));
+            }
+            if observations.is_empty() {
+                continue;
+            }
+            let time_s = || observation_time(&groups[asking[0]].runs[0].env);
+            controller
+                .act_batch(&observations, &mut proposed)
+                .map_err(|source| RunError::Controller {
+                    time_s: time_s(),
+                    source,
+                })?;
+            if proposed.len() != observations.len() {
+                return Err(RunError::Controller {
+                    time_s: time_s(),
+                    source: ControllerError {
+                        controller: controller.name().to_owned(),
+                        reason: format!(
+                            "{} actions for {} runs",
+                            proposed.len(),
+                            observations.len()
+                        ),
+                    },
+                });
+            }
+            let mut next = proposed.iter();
+            for &g in &asking {
+                let group = &mut groups[g];
+                actions[g].clear();
+                for (k, run) in group.runs.iter().enumerate() {
+                    let action = *next.next().expect("one action per run");
+                    let action = match group.rules.get_mut(k) {
+                        Some(Some(rule)) => rule
+                            .adjust(&run.observation, action, controller.name())
+                            .map_err(|source| RunError::Controller {
+                                time_s: observation_time(&run.env),
+                                source,
+                            })?,
+                        _ => action,
+                    };
+                    actions[g].push(action);
+                }
+            }
+        }
+        {
+            let mut envs = Vec::new();
+            let mut stepped = Vec::new();
+            for (g, group) in groups.iter_mut().enumerate() {
+                if active[g] {
+                    envs.extend(group.runs.iter_mut().map(|r| &mut r.env));
+                    stepped.extend_from_slice(&actions[g]);
+                }
+            }
+            BuildingEnv::step_together(&mut envs, &stepped, &mut measurements)?;
+        }
+        for (g, group) in groups.iter_mut().enumerate() {
+            if !active[g] {
+                continue;
+            }
+            for run in group.runs.iter_mut() {
+                run.observation = *run.env.observation();
+            }
+            if enough(g, &group.runs) || group.runs[0].is_done() {
+                active[g] = false;
+            }
         }
     }
     Ok(())
