@@ -7,6 +7,9 @@
 //! answers the point's FlexRequest cold (its caches empty, the day starts read from the database)
 //! and `REPEATS` (3) more with new message ids (repeated). Prints each run, the medians, and the
 //! ratio of the house-by-house medians to the batched ones; both modes must offer the same.
+//! `BATCH` sets `--point-batch-buildings` of the batched mode (32); the fork cache holds every
+//! house's fork point (`--twin-cache-forks` 2 × `HOUSES`), so a repeated request runs only the
+//! options.
 //!   cargo bench --bench congestion_point
 //!   HOUSES=100 RUNS=1 cargo bench --bench congestion_point
 
@@ -106,12 +109,14 @@ fn main() {
         .enable_all()
         .build()
         .unwrap();
-    let batch: String = env_or("BATCH", "default".to_owned());
-    let together: Vec<(&str, String)> = match batch.as_str() {
-        "default" => Vec::new(),
-        n => vec![("HEATFLEX_POINT_BATCH_BUILDINGS", n.to_owned())],
-    };
-    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned())];
+    let batch: String = env_or("BATCH", "32".to_owned());
+    // Every house's fork point stays in the cache between the requests (128 by default).
+    let forks = ("HEATFLEX_TWIN_CACHE_FORKS", (2 * houses).to_string());
+    let together = [
+        ("HEATFLEX_POINT_BATCH_BUILDINGS", batch.clone()),
+        forks.clone(),
+    ];
+    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned()), forks];
     let modes: [(&str, &[(&str, String)]); 2] =
         [("together", &together), ("house by house", &by_house)];
     runtime.block_on(async {

@@ -1675,9 +1675,9 @@ fn assert_same_figures(a: &Value, b: &Value, at: &str) {
 }
 
 /// A congestion point's buildings simulated together (their plants stepped in one batch, each
-/// policy asked once per step for all of them) give the same offer, to 1e-9, as house by house
-/// (`point_batch_buildings` = 1): the sum and every building's part, with houses of other sizes
-/// and of three controllers on the point.
+/// policy asked once per step for all of them) give the same day-ahead D-prognoses and the same
+/// offer, to 1e-9, as house by house (`point_batch_buildings` = 1): the sums and every
+/// building's part, with houses of other sizes and of three controllers on the point.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_congestion_point_simulated_together_offers_what_it_offers_house_by_house() {
     let (clock, tomorrow) = common::winter_tomorrow();
@@ -1723,6 +1723,12 @@ async fn a_congestion_point_simulated_together_offers_what_it_offers_house_by_ho
                 r.text().await.unwrap()
             );
         }
+        let prognoses = app
+            .post_json(
+                &format!("/v1/congestion-points/{}/d-prognoses", common::CP),
+                &json!({"period": tomorrow.to_string(), "isp_duration": "PT15M"}),
+            )
+            .await;
         let mut request = tomorrows_request(None, tomorrow, "Europe/Stockholm", clock);
         request["isps"][1]["min_power"] = json!(-15000);
         let answer: Value = app
@@ -1732,9 +1738,25 @@ async fn a_congestion_point_simulated_together_offers_what_it_offers_house_by_ho
             .await
             .unwrap();
         assert!(answer["offer"].is_object(), "no offer: {answer}");
+        assert_eq!(answer["d_prognosis_id"], prognoses["sum"]["id"]);
         app.stop().await;
-        answers.push(answer["offer"].clone());
+        answers.push((prognoses, answer["offer"].clone()));
     }
+    let (together, by_house) = (&answers[0].0, &answers[1].0);
+    assert_eq!(together["parts"].as_array().unwrap().len(), 5);
+    let isps = |p: &Value| -> Vec<Value> {
+        let parts = p["parts"].as_array().unwrap().iter();
+        parts
+            .chain([&p["sum"]])
+            .map(|d| d["isps"].clone())
+            .collect()
+    };
+    assert_same_figures(
+        &json!(isps(together)),
+        &json!(isps(by_house)),
+        "D-prognoses",
+    );
+    let answers: Vec<Value> = answers.into_iter().map(|(_, offer)| offer).collect();
     let options = answers[0]["options"].as_array().unwrap();
     assert!(!options.is_empty());
     assert_eq!(options[0]["parts"].as_array().unwrap().len(), 5);

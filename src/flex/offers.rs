@@ -924,12 +924,27 @@ fn aggregate_profiles(parts: &[&ComputedOption]) -> OptionProfile {
 /// demand a day ahead: each ISP the mean of the run over `averaging_s` centred on it (see
 /// [`expected_demand`]).
 pub fn prognosis(twin: &Twin<'_>, averaging_s: i64) -> anyhow::Result<Vec<i64>> {
-    let run = twin.baseline(twin.day.end_s.min(heatflex_house::calendar::SECONDS))?;
-    let hours = twin.day.isp_s as f64 / 3600.0;
-    let isps = (averaging_s / twin.day.isp_s).max(1) as usize;
-    Ok(expected_demand(&run.isp_energy_kwh, isps)
+    Ok(prognoses(&[twin], averaging_s)?.remove(0))
+}
+
+/// [`prognosis`] of many twins, their runs together ([`Twin::baselines_together`]).
+pub fn prognoses(twins: &[&Twin<'_>], averaging_s: i64) -> anyhow::Result<Vec<Vec<i64>>> {
+    let ends: Vec<(&Twin<'_>, i64)> = twins
         .iter()
-        .map(|e| (e * 1000.0 / hours).round() as i64)
+        .map(|t| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
+        .collect();
+    let runs = Twin::baselines_together(&ends)?;
+    Ok(twins
+        .iter()
+        .zip(runs)
+        .map(|(twin, run)| {
+            let hours = twin.day.isp_s as f64 / 3600.0;
+            let isps = (averaging_s / twin.day.isp_s).max(1) as usize;
+            expected_demand(&run.isp_energy_kwh, isps)
+                .iter()
+                .map(|e| (e * 1000.0 / hours).round() as i64)
+                .collect()
+        })
         .collect())
 }
 

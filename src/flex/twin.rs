@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
     BatchController, CongestionSchedule, DeliveryGuard, Forecast, GuardRule, Kpis, Period,
-    RunGroup, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run, run_groups_until,
+    RunGroup, RunOptions, RunOutcome, RunState, ScheduleSpec, TraceRow, run_groups_until,
 };
 use heatflex_house::{CompressorTimers, Dataset, HouseParams, NativePlant, Plant, Signals};
 use serde::Serialize;
@@ -367,47 +367,97 @@ impl<'a> Twin<'a> {
     /// The twin's start from, in turn: `cache` under `key`; the day's persisted start
     /// (`stored.exact`, then kept in `cache`); a warm-up from the latest persisted start before
     /// the day (`stored.earlier`) or the full [`Twin::warm_up`]. A start warmed up here is kept
-    /// in `cache` and returned as state bytes too, to be persisted.
+    /// in `cache` and returned as state bytes too, to be persisted. [`Twin::warm_ups_stored`]
+    /// for one twin.
     pub fn warm_up_stored(
         inputs: TwinInputs<'a>,
         (params, controller, day, settings): (HouseParams, &str, IspDay, &TwinSettings),
         (cache, key): (&'a TwinCache, &str),
         stored: StoredStarts<'_>,
     ) -> anyhow::Result<(Self, Option<Vec<u8>>)> {
-        let cached = cache.starts.get(key);
-        crate::telemetry::cache_lookup("warm_start", cached.is_some());
-        let reuse = Some((cache, key.to_owned()));
-        let at_start = |start_state: NativePlant, reuse| Self {
-            data: inputs.data,
-            signals: inputs.signals,
-            controllers: inputs.controllers,
-            weather: inputs.weather,
+        let start = StoredStart {
+            inputs,
             params,
             controller: controller.to_owned(),
             day,
-            start_state,
-            reuse,
+            key: key.to_owned(),
+            stored,
         };
-        if let Some(start_state) = cached {
-            return Ok((at_start(start_state, reuse), None));
+        Ok(Self::warm_ups_stored(vec![start], settings, cache)?.remove(0))
+    }
+
+    /// [`Twin::warm_up_stored`] of many twins: those neither `cache` nor their persisted starts
+    /// hold are warmed up together ([`Twin::warm_ups_together`]).
+    pub fn warm_ups_stored(
+        items: Vec<StoredStart<'a, '_>>,
+        settings: &TwinSettings,
+        cache: &'a TwinCache,
+    ) -> anyhow::Result<Vec<(Self, Option<Vec<u8>>)>> {
+        let mut found: Vec<Option<(Self, Option<Vec<u8>>)>> = items.iter().map(|_| None).collect();
+        let (mut warm, mut warm_keys) = (Vec::new(), Vec::new());
+        for (i, item) in items.into_iter().enumerate() {
+            let StoredStart {
+                inputs,
+                params,
+                controller,
+                day,
+                key,
+                stored,
+            } = item;
+            let cached = cache.starts.get(&key);
+            crate::telemetry::cache_lookup("warm_start", cached.is_some());
+            let restore = |bytes: &[u8]| {
+                NativePlant::from_state_bytes(params, Arc::clone(inputs.weather), bytes)
+            };
+            let persisted = match cached {
+                Some(_) => None,
+                None => {
+                    let persisted = stored
+                        .exact
+                        .and_then(restore)
+                        .filter(|p| p.time_s() == day.start_s as f64);
+                    crate::telemetry::cache_lookup("persisted_day_start", persisted.is_some());
+                    if let Some(p) = &persisted {
+                        cache.starts.put(key.clone(), p.clone());
+                    }
+                    persisted
+                }
+            };
+            if let Some(start_state) = cached.or(persisted) {
+                let twin = Self {
+                    data: inputs.data,
+                    signals: inputs.signals,
+                    controllers: inputs.controllers,
+                    weather: inputs.weather,
+                    params,
+                    controller,
+                    day,
+                    start_state,
+                    reuse: Some((cache, key)),
+                };
+                found[i] = Some((twin, None));
+                continue;
+            }
+            let earlier = stored.earlier.and_then(restore);
+            warm.push(WarmUp {
+                inputs,
+                params,
+                controller,
+                day,
+                earlier,
+            });
+            warm_keys.push((i, key));
         }
-        let restore =
-            |bytes: &[u8]| NativePlant::from_state_bytes(params, Arc::clone(inputs.weather), bytes);
-        let persisted = stored
-            .exact
-            .and_then(restore)
-            .filter(|p| p.time_s() == day.start_s as f64);
-        crate::telemetry::cache_lookup("persisted_day_start", persisted.is_some());
-        if let Some(start_state) = persisted {
-            cache.starts.put(key.to_owned(), start_state.clone());
-            return Ok((at_start(start_state, reuse), None));
+        for (mut twin, (i, key)) in Self::warm_ups_together(warm, settings)?
+            .into_iter()
+            .zip(warm_keys)
+        {
+            cache.starts.put(key.clone(), twin.start_state.clone());
+            twin.reuse = Some((cache, key));
+            let bytes = twin.start_state.state_bytes();
+            found[i] = Some((twin, Some(bytes)));
         }
-        let earlier = stored.earlier.and_then(restore);
-        let mut twin = Self::warm_up_from(inputs, params, controller, day, settings, earlier)?;
-        cache.starts.put(key.to_owned(), twin.start_state.clone());
-        twin.reuse = reuse;
-        let bytes = twin.start_state.state_bytes();
-        Ok((twin, Some(bytes)))
+        Ok(found.into_iter().flatten().collect())
     }
 
     /// The run of the controller without requests up to `end_s`: from the cache when this twin
@@ -551,102 +601,174 @@ impl<'a> Twin<'a> {
         settings: &TwinSettings,
         earlier: Option<NativePlant>,
     ) -> anyhow::Result<Self> {
-        let started = std::time::Instant::now();
-        let TwinInputs {
-            data,
-            signals,
-            weather,
-            controllers,
-            measurement,
-        } = inputs;
-        let full_start = (day.start_s - settings.warmup_days * 86_400).max(0);
-        let step = heatflex_env::period::CONTROL_STEP_S as i64;
-        let earlier = earlier.filter(|p| {
-            let t = p.time_s();
-            t >= full_start as f64 && t <= day.start_s as f64 && t.rem_euclid(step as f64) == 0.0
-        });
-        crate::telemetry::cache_lookup("earlier_day_start", earlier.is_some());
-        let (mut plant, warm_start) = match earlier {
-            Some(p) => {
-                let t = p.time_s() as i64;
-                (p, t)
-            }
-            None => (
-                NativePlant::new(params, Arc::clone(weather), full_start as f64)?,
-                full_start,
-            ),
-        };
-        let measured_s = measurement.and_then(|m| {
-            let at = day.sim_s_of(m.measured_at).div_euclid(step) * step;
-            (warm_start == full_start || at >= warm_start)
-                .then(|| at.clamp(warm_start, day.start_s))
-        });
-        // A controller that plans runs the warm-up's last day only, the heating curve (the RBC)
-        // the days before; it is built for its first step, and plans from there.
-        let planned_from = if Controllers::solved_per_run(controller) {
-            (day.start_s - PLANNED_WARMUP_S).max(warm_start)
-        } else {
-            warm_start
-        };
-        let mut rbc = heatflex_env::Rbc::default();
-        let mut c: Option<Box<dyn heatflex_env::Controller>> = None;
-        let options = || RunOptions {
-            mode: controllers.mode_of(controller),
-            ..RunOptions::default()
-        };
-        let mut simulate = |plant: &mut NativePlant, from: i64, to: i64| -> anyhow::Result<()> {
-            let before = (from, to.min(planned_from));
-            let planned = (from.max(planned_from), to);
-            if before.0 < before.1 {
-                let period = Period::new(before.0, before.1).map_err(anyhow::Error::msg)?;
-                run(
-                    plant,
-                    &mut rbc,
-                    signals,
-                    &params,
-                    period,
-                    RunOptions::default(),
-                )?;
-            }
-            if planned.0 < planned.1 {
-                let period = Period::new(planned.0, planned.1).map_err(anyhow::Error::msg)?;
-                if c.is_none() {
-                    let setting = RunSetting {
-                        params: &params,
-                        weather,
-                        signals,
-                        period,
-                        requests: None,
-                    };
-                    c = Some(controllers.build_for_run(controller, setting)?);
-                }
-                let c = c.as_mut().expect("just built");
-                run(plant, c.as_mut(), signals, &params, period, options())?;
-            }
-            Ok(())
-        };
-        let (at, m) = match (measured_s, measurement) {
-            (Some(at), Some(m)) => (at, Some(m)),
-            _ => (day.start_s, None),
-        };
-        simulate(&mut plant, warm_start, at)?;
-        if let Some(m) = m {
-            let hp_on = plant.measurements().hp_on_fraction > 0.0;
-            plant.set_state(m.indoor_c, m.tank_c, hp_on);
-            simulate(&mut plant, at, day.start_s)?;
-        }
-        crate::telemetry::twin_run("warm_up", started.elapsed());
-        Ok(Self {
-            data,
-            signals,
-            controllers,
-            weather,
+        let warm_up = WarmUp {
+            inputs,
             params,
             controller: controller.to_owned(),
             day,
-            start_state: plant,
-            reuse: None,
-        })
+            earlier,
+        };
+        Ok(Self::warm_ups_together(vec![warm_up], settings)?.remove(0))
+    }
+
+    /// [`Twin::warm_up_from`] of many houses at once, their runs together: each warm-up is up to
+    /// four runs (the heating curve before a planning controller's last day, the controller, and
+    /// the same again after a measurement put in), and each of the four goes for every house at
+    /// once in one [`heatflex_env::run_groups_until`], a memoryless policy asked once per step for
+    /// all houses it runs. Each house's controllers are kept from one of its runs to the next, as
+    /// in a warm-up alone.
+    pub fn warm_ups_together(
+        items: Vec<WarmUp<'a>>,
+        settings: &TwinSettings,
+    ) -> anyhow::Result<Vec<Self>> {
+        let started = std::time::Instant::now();
+        let step = heatflex_env::period::CONTROL_STEP_S as i64;
+        let mut plants = Vec::with_capacity(items.len());
+        // Per phase, each house's span of it (empty where it has none).
+        let mut segments: [Vec<(i64, i64)>; 4] = Default::default();
+        let mut measured = Vec::with_capacity(items.len());
+        let mut items = items;
+        for w in items.iter_mut() {
+            let day = w.day;
+            let full_start = (day.start_s - settings.warmup_days * 86_400).max(0);
+            let earlier = w.earlier.take().filter(|p| {
+                let t = p.time_s();
+                t >= full_start as f64
+                    && t <= day.start_s as f64
+                    && t.rem_euclid(step as f64) == 0.0
+            });
+            crate::telemetry::cache_lookup("earlier_day_start", earlier.is_some());
+            let (plant, warm_start) = match earlier {
+                Some(p) => {
+                    let t = p.time_s() as i64;
+                    (p, t)
+                }
+                None => (
+                    NativePlant::new(w.params, Arc::clone(w.inputs.weather), full_start as f64)?,
+                    full_start,
+                ),
+            };
+            let measurement = w.inputs.measurement;
+            let measured_s = measurement.and_then(|m| {
+                let at = day.sim_s_of(m.measured_at).div_euclid(step) * step;
+                (warm_start == full_start || at >= warm_start)
+                    .then(|| at.clamp(warm_start, day.start_s))
+            });
+            // A controller that plans runs the warm-up's last day only, the heating curve (the
+            // RBC) the days before; it is built for its first step, and plans from there.
+            let planned_from = if Controllers::solved_per_run(&w.controller) {
+                (day.start_s - PLANNED_WARMUP_S).max(warm_start)
+            } else {
+                warm_start
+            };
+            let (at, m) = match (measured_s, measurement) {
+                (Some(at), Some(m)) => (at, Some((m.indoor_c, m.tank_c))),
+                _ => (day.start_s, None),
+            };
+            plants.push(Some(plant));
+            // The heating curve, the controller; then, after the measurement, the same again.
+            let spans = [
+                (warm_start, at.min(planned_from)),
+                (warm_start.max(planned_from), at),
+                (at, day.start_s.min(planned_from)),
+                (at.max(planned_from), day.start_s),
+            ];
+            for (phase, span) in segments.iter_mut().zip(spans) {
+                phase.push(span);
+            }
+            measured.push(m);
+        }
+        let mut controllers: Vec<Box<dyn BatchController>> = Vec::new();
+        let mut curve: Vec<Option<usize>> = vec![None; items.len()];
+        let mut own: Vec<Option<usize>> = vec![None; items.len()];
+        let mut shared: HashMap<&str, usize> = HashMap::new();
+        for (phase, spans) in segments.iter().enumerate() {
+            let by_curve = phase % 2 == 0;
+            let mut groups = Vec::new();
+            let mut in_phase = Vec::new();
+            for (i, w) in items.iter().enumerate() {
+                let (from, to) = spans[i];
+                if from >= to {
+                    continue;
+                }
+                let period = Period::new(from, to).map_err(anyhow::Error::msg)?;
+                let signals = w.inputs.signals;
+                let (controller, options) = if by_curve {
+                    let c = *curve[i].get_or_insert_with(|| {
+                        controllers.push(Box::new(heatflex_env::EachRun(vec![Box::new(
+                            heatflex_env::Rbc::default(),
+                        )])));
+                        controllers.len() - 1
+                    });
+                    (c, RunOptions::default())
+                } else {
+                    let c = match (own[i], shared.get(w.controller.as_str())) {
+                        (Some(c), _) | (None, Some(&c)) => c,
+                        (None, None) => {
+                            let setting = RunSetting {
+                                params: &w.params,
+                                weather: w.inputs.weather,
+                                signals,
+                                period,
+                                requests: None,
+                            };
+                            let built =
+                                w.inputs
+                                    .controllers
+                                    .batch_for_run(&w.controller, 1, setting)?;
+                            if built.memoryless() && !Controllers::solved_per_run(&w.controller) {
+                                shared.insert(w.controller.as_str(), controllers.len());
+                            }
+                            controllers.push(built);
+                            controllers.len() - 1
+                        }
+                    };
+                    own[i] = Some(c);
+                    let options = RunOptions {
+                        mode: w.inputs.controllers.mode_of(&w.controller),
+                        ..RunOptions::default()
+                    };
+                    (c, options)
+                };
+                let plant = plants[i].take().expect("each plant in one run at a time");
+                let run = RunState::start(plant, signals, &w.params, period, options)?;
+                groups.push(RunGroup {
+                    runs: vec![run],
+                    controller,
+                    rules: Vec::new(),
+                });
+                in_phase.push(i);
+            }
+            run_groups_until(&mut groups, &mut controllers, |_, _| false)?;
+            for (group, i) in groups.into_iter().zip(in_phase) {
+                let run = group.runs.into_iter().next().expect("one run");
+                plants[i] = Some(run.into_plant());
+            }
+            if phase == 1 {
+                for (plant, m) in plants.iter_mut().zip(&measured) {
+                    if let (Some(plant), Some((indoor_c, tank_c))) = (plant, m) {
+                        let hp_on = plant.measurements().hp_on_fraction > 0.0;
+                        plant.set_state(*indoor_c, *tank_c, hp_on);
+                    }
+                }
+            }
+        }
+        crate::telemetry::twin_run("warm_up", started.elapsed());
+        Ok(items
+            .into_iter()
+            .zip(plants)
+            .map(|(w, plant)| Self {
+                data: w.inputs.data,
+                signals: w.inputs.signals,
+                controllers: w.inputs.controllers,
+                weather: w.inputs.weather,
+                params: w.params,
+                controller: w.controller,
+                day: w.day,
+                start_state: plant.expect("every plant back"),
+                reuse: None,
+            })
+            .collect())
     }
 
     /// Indoor and tank temperature at the day's start (°C).
@@ -1193,6 +1315,26 @@ pub struct OptionJob<'j, 't, 'a> {
     pub plans: &'j [Option<GuardPlan>],
 }
 
+/// One twin's part of [`Twin::warm_ups_stored`]: the arguments of [`Twin::warm_up_stored`].
+pub struct StoredStart<'a, 's> {
+    pub inputs: TwinInputs<'a>,
+    pub params: HouseParams,
+    pub controller: String,
+    pub day: IspDay,
+    /// The key of its start in the cache.
+    pub key: String,
+    pub stored: StoredStarts<'s>,
+}
+
+/// One house's part of [`Twin::warm_ups_together`]: the arguments of [`Twin::warm_up_from`].
+pub struct WarmUp<'a> {
+    pub inputs: TwinInputs<'a>,
+    pub params: HouseParams,
+    pub controller: String,
+    pub day: IspDay,
+    pub earlier: Option<NativePlant>,
+}
+
 /// Where a job's options start ([`Twin::option_start`]).
 struct OptionStart {
     longest: Period,
@@ -1373,6 +1515,88 @@ mod tests {
         assert!(
             measured_indoor < indoor - 0.4,
             "{measured_indoor} °C against the simulated {indoor} °C"
+        );
+    }
+
+    /// Houses of other sizes and controllers, one with a measurement put in on the way, warmed
+    /// up together and then run together without requests: each start state and each run is the
+    /// one it has alone, to the bit.
+    #[test]
+    fn twins_warmed_up_and_run_together_are_each_as_alone() {
+        let fixture = Fixture::new();
+        let (day, settings) = (fixture.day, fixture.settings);
+        let measurement = Measurement {
+            id: "m".into(),
+            building_id: "b".into(),
+            measured_at: day.instant_of(day.start_s) - chrono::Duration::hours(5),
+            indoor_c: 20.6,
+            tank_c: 36.0,
+            power_w: None,
+            created_at: String::new(),
+        };
+        let base = HouseParams::default();
+        let houses = [
+            ("comfort-flex", base, None),
+            (
+                "rbc",
+                HouseParams {
+                    tank_volume_m3: 0.5,
+                    ..base
+                },
+                Some(&measurement),
+            ),
+            (
+                "economy-flex",
+                HouseParams {
+                    transmission_w_per_k: 150.0,
+                    ..base
+                },
+                None,
+            ),
+            (
+                "comfort-flex",
+                HouseParams {
+                    heat_capacity_j_per_k: 11.0e6,
+                    ..base
+                },
+                Some(&measurement),
+            ),
+        ];
+        let warm_up = |k: usize| {
+            let (controller, params, measurement) = houses[k];
+            WarmUp {
+                inputs: TwinInputs {
+                    measurement,
+                    ..fixture.inputs()
+                },
+                params,
+                controller: controller.to_owned(),
+                day,
+                earlier: None,
+            }
+        };
+        let together =
+            Twin::warm_ups_together((0..houses.len()).map(warm_up).collect(), &settings).unwrap();
+        let runs_together = {
+            let ends: Vec<_> = together.iter().map(|t| (t, day.end_s)).collect();
+            Twin::baselines_together(&ends).unwrap()
+        };
+        for k in 0..houses.len() {
+            let alone = Twin::warm_ups_together(vec![warm_up(k)], &settings)
+                .unwrap()
+                .remove(0);
+            assert_eq!(
+                together[k].start_state.state_bytes(),
+                alone.start_state.state_bytes(),
+                "house {k}'s start"
+            );
+            let run = alone.run(day.end_s, &[], None, None).unwrap();
+            assert_eq!(runs_together[k], run, "house {k}'s run");
+        }
+        assert_ne!(
+            together[0].start_state.state_bytes(),
+            together[3].start_state.state_bytes(),
+            "the houses differ"
         );
     }
 

@@ -10,7 +10,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prognoses::{day_of, expand_prognosis, isp_numbers};
 use super::references::References;
-use super::{ServiceError, ServiceResult, Services, new_id};
+use super::{DayInputs, ServiceError, ServiceResult, Services, new_id};
 use crate::domain::dispatch::OptionDispatch;
 use crate::domain::records::{
     AfterPeriod, Building, Disposition, FlexOffer, FlexRequest, FlexRequestAnswer, FlexRequestIsp,
@@ -483,86 +483,78 @@ impl Services {
             inputs.push(self.day_inputs(owner, &house.building, day).await?);
         }
         let fresh: Vec<_> = inputs.iter().map(|i| Arc::clone(&i.fresh_starts)).collect();
-        let parts = self.settings.admission.cores.clamp(1, houses.len().max(1));
-        let per_part = houses.len().div_ceil(parts).max(1);
         let batch = self.settings.point_batch_buildings.max(1);
-        let mut work = Vec::with_capacity(parts);
-        let (mut houses, mut inputs) = (houses.into_iter(), inputs.into_iter());
-        loop {
-            let part: Vec<_> = houses
-                .by_ref()
-                .take(per_part)
-                .zip(inputs.by_ref())
+        let (data, controllers) = (self.data.clone(), self.controllers.clone());
+        let twin_cache = Arc::clone(&self.twin_cache);
+        let (twin, pricing) = (self.settings.twin, self.settings.pricing);
+        let part_work = move |part: Vec<(PointShare, DayInputs)>| {
+            let rules: Vec<OptionRules> = part
+                .iter()
+                .map(|(house, _)| OptionRules {
+                    twin,
+                    offers: settings,
+                    pricing,
+                    guard: super::buildings::guard_settings(&house.building),
+                })
                 .collect();
-            if part.is_empty() {
-                break;
-            }
-            let (data, controllers) = (self.data.clone(), self.controllers.clone());
-            let twin_cache = Arc::clone(&self.twin_cache);
-            let (twin, pricing) = (self.settings.twin, self.settings.pricing);
-            work.push(self.blocking(owner, move || {
-                let rules: Vec<OptionRules> = part
-                    .iter()
-                    .map(|(house, _)| OptionRules {
-                        twin,
-                        offers: settings,
-                        pricing,
-                        guard: super::buildings::guard_settings(&house.building),
-                    })
-                    .collect();
-                let outside: Vec<_> = part
-                    .iter()
-                    .map(|(_, inputs)| inputs.signals(&data, &twin))
-                    .collect();
-                let with = (data.as_ref(), controllers.as_ref());
-                // One twin per building and policy, in the buildings' order.
-                let mut twins = Vec::new();
-                for (((house, inputs), (outside, _)), rules) in
-                    part.iter().zip(&outside).zip(&rules)
-                {
-                    for policy in &house.policies {
-                        let twin = inputs.twin(policy, outside, with, &twin_cache, &twin)?;
-                        twins.push((twin, house, rules));
-                    }
-                }
-                let mut options: Vec<Vec<ComputedOption>> = Vec::with_capacity(twins.len());
-                for chunk in twins.chunks(batch) {
-                    let point: Vec<offers::PointHouse<'_, '_, '_>> = chunk
+            let outside: Vec<_> = part
+                .iter()
+                .map(|(_, inputs)| inputs.signals(&data, &twin))
+                .collect();
+            let with = (data.as_ref(), controllers.as_ref());
+            // One twin per building and policy, in the buildings' order.
+            let mut options: Vec<Vec<ComputedOption>> = Vec::new();
+            let wanted: Vec<_> = part
+                .iter()
+                .zip(&outside)
+                .zip(&rules)
+                .flat_map(|(((house, inputs), (outside, _)), rules)| {
+                    house
+                        .policies
                         .iter()
-                        .map(|(twin, house, rules)| offers::PointHouse {
-                            twin,
-                            bounds: &house.bounds,
-                            prognosis_kwh: &house.prognosis_kwh,
-                            rules,
-                        })
-                        .collect();
-                    options.extend(offers::compute_point_options(&point)?);
-                }
-                let mut options = options.into_iter();
-                Ok(part
+                        .map(move |policy| (house, inputs, policy.as_str(), outside, rules))
+                })
+                .collect();
+            for chunk in wanted.chunks(batch) {
+                let items: Vec<_> = chunk
                     .iter()
-                    .zip(outside)
-                    .map(|((house, inputs), (_, sources))| BuildingAnswer {
-                        options: options
-                            .by_ref()
-                            .take(house.policies.len())
-                            .flatten()
-                            .collect(),
-                        sources,
-                        twin_start: inputs.twin_start.clone(),
+                    .map(|&(_, inputs, policy, outside, _)| (inputs, policy, outside))
+                    .collect();
+                let twins = DayInputs::twins(&items, with, &twin_cache, &twin)?;
+                let point: Vec<offers::PointHouse<'_, '_, '_>> = chunk
+                    .iter()
+                    .zip(&twins)
+                    .map(|(&(house, _, _, _, rules), twin)| offers::PointHouse {
+                        twin,
+                        bounds: &house.bounds,
+                        prognosis_kwh: &house.prognosis_kwh,
+                        rules,
                     })
-                    .collect::<Vec<_>>())
-            }));
-        }
-        let answers = futures_util::future::join_all(work).await;
+                    .collect();
+                options.extend(offers::compute_point_options(&point)?);
+            }
+            let mut options = options.into_iter();
+            Ok(part
+                .iter()
+                .zip(outside)
+                .map(|((house, inputs), (_, sources))| BuildingAnswer {
+                    options: options
+                        .by_ref()
+                        .take(house.policies.len())
+                        .flatten()
+                        .collect(),
+                    sources,
+                    twin_start: inputs.twin_start.clone(),
+                })
+                .collect())
+        };
+        let answers = self
+            .in_parts(owner, houses.into_iter().zip(inputs).collect(), part_work)
+            .await;
         for fresh in &fresh {
             self.persist_day_starts(owner, fresh).await;
         }
-        let mut all = Vec::new();
-        for part in answers {
-            all.extend(part?);
-        }
-        Ok(all)
+        answers
     }
 
     /// A stored FlexRequest with its answer.

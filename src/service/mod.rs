@@ -374,45 +374,78 @@ impl DayInputs {
     }
 
     /// The twin of `policy` on this day under `signals`: its warm start from `cache`, or warmed
-    /// up and kept there.
+    /// up and kept there. [`DayInputs::twins`] for one.
     fn twin<'a>(
         &'a self,
         policy: &str,
         outside: &'a DayOutside,
-        (data, controllers): (&'a Dataset, &'a Controllers),
+        with: (&'a Dataset, &'a Controllers),
         cache: &'a TwinCache,
         settings: &TwinSettings,
     ) -> anyhow::Result<crate::flex::twin::Twin<'a>> {
-        let inputs = crate::flex::twin::TwinInputs {
-            data,
-            signals: &outside.signals,
-            weather: &outside.weather,
-            controllers,
-            measurement: self.measurement.as_ref(),
-        };
-        let key = self.key(policy, settings);
-        let key_digest = crate::flex::twin::text_digest(&key);
-        let house_digest = crate::flex::twin::text_digest(&self.house(policy));
-        let stored = self.stored_starts((&key_digest, &house_digest));
-        let (twin, fresh) = crate::flex::twin::Twin::warm_up_stored(
-            inputs,
-            (self.params, policy, self.day, settings),
-            (cache, &key),
-            stored,
-        )?;
-        if let Some(state) = fresh {
-            let mut fresh = self.fresh_starts.lock().unwrap_or_else(|e| e.into_inner());
-            fresh.push(crate::store::StoredDayState {
-                key_digest,
-                house_digest,
-                building_id: self.building.id.clone(),
-                day_start_s: self.day.start_s,
-                local_date: self.day.date,
-                measurement_id: self.measurement.as_ref().map(|m| m.id.clone()),
-                state,
-            });
-        }
-        Ok(twin)
+        Ok(Self::twins(&[(self, policy, outside)], with, cache, settings)?.remove(0))
+    }
+
+    /// The twin of each (day inputs, policy, signals): from `cache` or the persisted starts, or
+    /// warmed up, those together ([`crate::flex::twin::Twin::warm_ups_stored`]); each start
+    /// warmed up here is kept to be persisted.
+    fn twins<'a>(
+        items: &[(&'a Self, &str, &'a DayOutside)],
+        (data, controllers): (&'a Dataset, &'a Controllers),
+        cache: &'a TwinCache,
+        settings: &TwinSettings,
+    ) -> anyhow::Result<Vec<crate::flex::twin::Twin<'a>>> {
+        let mut digests = Vec::with_capacity(items.len());
+        let starts = items
+            .iter()
+            .map(|&(inputs, policy, outside)| {
+                let key = inputs.key(policy, settings);
+                let key_digest = crate::flex::twin::text_digest(&key);
+                let house_digest = crate::flex::twin::text_digest(&inputs.house(policy));
+                let start = crate::flex::twin::StoredStart {
+                    inputs: crate::flex::twin::TwinInputs {
+                        data,
+                        signals: &outside.signals,
+                        weather: &outside.weather,
+                        controllers,
+                        measurement: inputs.measurement.as_ref(),
+                    },
+                    params: inputs.params,
+                    controller: policy.to_owned(),
+                    day: inputs.day,
+                    key,
+                    stored: inputs.stored_starts((&key_digest, &house_digest)),
+                };
+                digests.push((key_digest, house_digest));
+                start
+            })
+            .collect();
+        let twins = crate::flex::twin::Twin::warm_ups_stored(starts, settings, cache)?;
+        Ok(twins
+            .into_iter()
+            .zip(items)
+            .zip(digests)
+            .map(
+                |(((twin, fresh), (inputs, _, _)), (key_digest, house_digest))| {
+                    if let Some(state) = fresh {
+                        let mut fresh = inputs
+                            .fresh_starts
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner());
+                        fresh.push(crate::store::StoredDayState {
+                            key_digest,
+                            house_digest,
+                            building_id: inputs.building.id.clone(),
+                            day_start_s: inputs.day.start_s,
+                            local_date: inputs.day.date,
+                            measurement_id: inputs.measurement.as_ref().map(|m| m.id.clone()),
+                            state,
+                        });
+                    }
+                    twin
+                },
+            )
+            .collect())
     }
 }
 
@@ -454,6 +487,37 @@ impl Services {
         .await
         .map_err(ServiceError::internal)?
         .map_err(|e| ServiceError::internal(format!("{e:#}")))
+    }
+
+    /// `work` on `items` split into one part per core, in order, each part on a blocking thread
+    /// ([`Services::blocking`]), the parts at once; the results in the items' order.
+    async fn in_parts<I, T>(
+        &self,
+        owner: &crate::domain::Owner,
+        items: Vec<I>,
+        work: impl Fn(Vec<I>) -> anyhow::Result<Vec<T>> + Clone + Send + 'static,
+    ) -> ServiceResult<Vec<T>>
+    where
+        I: Send + 'static,
+        T: Send + 'static,
+    {
+        let parts = self.settings.admission.cores.clamp(1, items.len().max(1));
+        let per_part = items.len().div_ceil(parts).max(1);
+        let mut items = items.into_iter();
+        let mut running = Vec::with_capacity(parts);
+        loop {
+            let part: Vec<I> = items.by_ref().take(per_part).collect();
+            if part.is_empty() {
+                break;
+            }
+            let work = work.clone();
+            running.push(self.blocking(owner, move || work(part)));
+        }
+        let mut all = Vec::new();
+        for part in futures_util::future::join_all(running).await {
+            all.extend(part?);
+        }
+        Ok(all)
     }
 
     /// The names of the installed flexibility (stage-3) policies.

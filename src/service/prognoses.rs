@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use chrono::NaiveDate;
 
-use super::{ServiceError, ServiceResult, Services, new_id, now_text};
+use super::{DayInputs, ServiceError, ServiceResult, Services, new_id, now_text};
 use crate::domain::records::{Building, DPrognosis, Isp, PrognosisSource, SignalSources};
 use crate::domain::time::{self, IspDay, SUPPORTED_DURATIONS};
 use crate::domain::{Owner, RejectionReason};
@@ -263,28 +263,66 @@ impl Services {
         day: IspDay,
         policy: &str,
     ) -> ServiceResult<(Vec<i64>, SignalSources, String)> {
-        let inputs = self.day_inputs(owner, building, day).await?;
+        let buildings = std::slice::from_ref(building);
+        let policies = [policy.to_owned()];
+        Ok(self
+            .generate_prognoses(owner, buildings, &policies, day)
+            .await?
+            .remove(0))
+    }
+
+    /// [`Services::generate_prognosis`] of each building with its policy: one part of the
+    /// buildings per core, and in each part up to `point_batch_buildings` twins warmed up and
+    /// run together ([`offers::prognoses`]).
+    pub(super) async fn generate_prognoses(
+        &self,
+        owner: &Owner,
+        buildings: &[Building],
+        policies: &[String],
+        day: IspDay,
+    ) -> ServiceResult<Vec<(Vec<i64>, SignalSources, String)>> {
+        let mut inputs = Vec::with_capacity(buildings.len());
+        for building in buildings {
+            inputs.push(self.day_inputs(owner, building, day).await?);
+        }
+        let fresh: Vec<_> = inputs.iter().map(|i| Arc::clone(&i.fresh_starts)).collect();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
             Arc::clone(&self.controllers),
             self.settings.twin,
         );
         let twin_cache = Arc::clone(&self.twin_cache);
-        let policy = policy.to_owned();
-        let fresh = Arc::clone(&inputs.fresh_starts);
-        let answer = self
-            .blocking(owner, move || {
-                let (outside, sources) = inputs.signals(&data, &settings);
-                let with = (data.as_ref(), controllers.as_ref());
-                let twin = inputs.twin(&policy, &outside, with, &twin_cache, &settings)?;
-                Ok((
-                    offers::prognosis(&twin, settings.prognosis_averaging_s)?,
-                    sources,
-                    inputs.twin_start.clone(),
-                ))
-            })
-            .await;
-        self.persist_day_starts(owner, &fresh).await;
+        let batch = self.settings.point_batch_buildings.max(1);
+        let work = move |part: Vec<(DayInputs, String)>| {
+            let outside: Vec<_> = part
+                .iter()
+                .map(|(inputs, _)| inputs.signals(&data, &settings))
+                .collect();
+            let with = (data.as_ref(), controllers.as_ref());
+            let mut powers = Vec::with_capacity(part.len());
+            let wanted: Vec<_> = part
+                .iter()
+                .zip(&outside)
+                .map(|((inputs, policy), (outside, _))| (inputs, policy.as_str(), outside))
+                .collect();
+            for chunk in wanted.chunks(batch) {
+                let twins = DayInputs::twins(chunk, with, &twin_cache, &settings)?;
+                let twins: Vec<_> = twins.iter().collect();
+                powers.extend(offers::prognoses(&twins, settings.prognosis_averaging_s)?);
+            }
+            Ok(powers
+                .into_iter()
+                .zip(part.iter().zip(outside))
+                .map(|(powers, ((inputs, _), (_, sources)))| {
+                    (powers, sources, inputs.twin_start.clone())
+                })
+                .collect())
+        };
+        let items = inputs.into_iter().zip(policies.iter().cloned()).collect();
+        let answer = self.in_parts(owner, items, work).await;
+        for fresh in &fresh {
+            self.persist_day_starts(owner, fresh).await;
+        }
         answer
     }
 
@@ -343,12 +381,17 @@ impl Services {
             policy: None,
             isps: None,
         };
+        let policies = buildings
+            .iter()
+            .map(|b| self.policy_of(b))
+            .collect::<ServiceResult<Vec<_>>>()?;
+        let generated = self
+            .generate_prognoses(owner, &buildings, &policies, day)
+            .await?;
         let mut parts = Vec::with_capacity(buildings.len());
-        for building in buildings {
-            let policy = self.policy_of(&building)?;
-            let (powers, signals, twin_start) = self
-                .generate_prognosis(owner, &building, day, &policy)
-                .await?;
+        for ((building, policy), (powers, signals, twin_start)) in
+            buildings.into_iter().zip(policies).zip(generated)
+        {
             let p = self.prognosis_record(
                 &building,
                 &time_zone,

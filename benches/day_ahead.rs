@@ -1,0 +1,110 @@
+//! Every day-ahead D-prognosis of a fleet: `HOUSES` houses (10,000) on `POINTS` congestion points
+//! (20), their transmission, heat capacity and tank spread around the study's house, on the
+//! server binary on a SQLite file with the shipped policies. A first server registers the houses
+//! and makes each point's D-prognoses for 15 January 2024 (which persists every twin's day
+//! start). A fresh server on the same file then makes each point's D-prognoses for 16 January
+//! (`POST /v1/congestion-points/{point}/d-prognoses`, one point after the other), each twin
+//! warmed up from its persisted start of the day before: timed in all. Once with the buildings
+//! of a point run together (`--point-batch-buildings`, `BATCH`, 32) and once house by house
+//! (`--point-batch-buildings 1`), in turn, `RUNS` times (1); both make the same D-prognoses.
+//!   cargo bench --bench day_ahead
+//!   HOUSES=2000 POINTS=4 cargo bench --bench day_ahead
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::time::Instant;
+
+use common::{ServerProcess, env_or, free_port};
+use serde_json::{Value, json};
+
+fn point(p: usize) -> String {
+    format!("ean.87168590000{p:07}")
+}
+
+/// The house's parameters: a spread around the study's house (deterministic in `n`).
+fn parameters(n: usize) -> Value {
+    let spread = |k: usize, of: usize| (n * k % of) as f64 / (of - 1) as f64;
+    json!({
+        "transmission_w_per_k": 90.0 + 50.0 * spread(7, 11),
+        "heat_capacity_j_per_k": 12.0e6 + 10.0e6 * spread(5, 13),
+        "tank_volume_m3": 0.5 + 0.5 * spread(3, 7),
+    })
+}
+
+/// Every point's D-prognoses for `date`: seconds, and the sums' powers.
+async fn day_ahead(server: &ServerProcess, points: usize, date: &str) -> (f64, Vec<Value>) {
+    let t = Instant::now();
+    let mut sums = Vec::with_capacity(points);
+    for p in 0..points {
+        let made = server
+            .post_json(
+                &format!("/v1/congestion-points/{}/d-prognoses", point(p)),
+                &json!({"period": date, "isp_duration": "PT15M"}),
+            )
+            .await;
+        sums.push(made["sum"]["isps"].clone());
+    }
+    (t.elapsed().as_secs_f64(), sums)
+}
+
+async fn run(houses: usize, points: usize, env: &[(&str, String)]) -> (f64, f64, Vec<Value>) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("fleet.db");
+    let today = {
+        let setup = ServerProcess::launch(&db, free_port(), env).await;
+        for n in 0..houses {
+            setup
+                .post_json(
+                    "/v1/buildings",
+                    &json!({"name": format!("house {n}"), "congestion_point": point(n % points),
+                            "parameters": parameters(n)}),
+                )
+                .await;
+        }
+        day_ahead(&setup, points, "2024-01-15").await.0
+    };
+    let server = ServerProcess::launch(&db, free_port(), env).await;
+    let (tomorrow, sums) = day_ahead(&server, points, "2024-01-16").await;
+    (today, tomorrow, sums)
+}
+
+fn main() {
+    let houses: usize = env_or("HOUSES", 10_000);
+    let points: usize = env_or("POINTS", 20);
+    let runs: usize = env_or("RUNS", 1);
+    let batch: String = env_or("BATCH", "32".to_owned());
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let together = [("HEATFLEX_POINT_BATCH_BUILDINGS", batch)];
+    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned())];
+    let modes: [(&str, &[(&str, String)]); 2] =
+        [("together", &together), ("house by house", &by_house)];
+    runtime.block_on(async {
+        let mut tomorrow = [Vec::new(), Vec::new()];
+        for r in 0..runs {
+            let mut made = Vec::new();
+            for (m, (label, env)) in modes.iter().enumerate() {
+                let (first, next, sums) = run(houses, points, env).await;
+                println!(
+                    "run {r}, {label}: {houses} houses on {points} points; the first day (full warm-ups) {first:.2} s, the next day from the persisted starts {next:.2} s ({:.0} houses/s)",
+                    houses as f64 / next
+                );
+                tomorrow[m].push(next);
+                made.push(sums);
+            }
+            assert_eq!(made[0], made[1], "both modes make the same D-prognoses");
+        }
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let [together, by_house] = tomorrow.map(median);
+        println!(
+            "medians over {runs} runs: every day-ahead D-prognosis of {houses} houses together {together:.2} s, house by house {by_house:.2} s ({:.2}x)",
+            by_house / together
+        );
+    });
+}
