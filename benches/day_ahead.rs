@@ -78,8 +78,10 @@ fn main() {
         .enable_all()
         .build()
         .unwrap();
-    let together = [("HEATFLEX_POINT_BATCH_BUILDINGS", batch)];
-    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned())];
+    // Registering the fleet is set-up, not measured: past the account's request rate.
+    let burst = ("HEATFLEX_ACCOUNT_REQUESTS_BURST", (2 * houses).to_string());
+    let together = [("HEATFLEX_POINT_BATCH_BUILDINGS", batch), burst.clone()];
+    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned()), burst];
     let modes: [(&str, &[(&str, String)]); 2] =
         [("together", &together), ("house by house", &by_house)];
     runtime.block_on(async {
