@@ -196,9 +196,6 @@ struct DayInputs {
     fresh_starts: FreshStarts,
 }
 
-/// How many buildings' day inputs [`Services::days_inputs`] reads at once.
-const DAY_INPUT_READS: usize = 8;
-
 /// Day starts warmed up on a blocking thread, handed back to be persisted.
 type FreshStarts = Arc<std::sync::Mutex<Vec<crate::store::StoredDayState>>>;
 
@@ -232,23 +229,6 @@ impl Services {
             stored_starts,
             fresh_starts: FreshStarts::default(),
         })
-    }
-
-    /// [`Services::day_inputs`] of each building, in order, up to [`DAY_INPUT_READS`] read at
-    /// once: a point's hundreds of buildings then wait for the database in parallel, not in turn.
-    async fn days_inputs(
-        &self,
-        owner: &crate::domain::Owner,
-        buildings: &[&Building],
-        day: IspDay,
-    ) -> ServiceResult<Vec<DayInputs>> {
-        use futures_util::stream::{self, StreamExt, TryStreamExt};
-        // By index: a stream of borrowed items would not be `Send` for every lifetime.
-        stream::iter(0..buildings.len())
-            .map(|i| self.day_inputs(owner, buildings[i], day))
-            .buffered(DAY_INPUT_READS)
-            .try_collect()
-            .await
     }
 
     /// Persists the day starts `inputs` warmed up (the first writer of a key wins: a replica

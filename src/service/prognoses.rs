@@ -281,8 +281,10 @@ impl Services {
         policies: &[String],
         day: IspDay,
     ) -> ServiceResult<Vec<(Vec<i64>, SignalSources, String)>> {
-        let buildings: Vec<&Building> = buildings.iter().collect();
-        let inputs = self.days_inputs(owner, &buildings, day).await?;
+        let mut inputs = Vec::with_capacity(buildings.len());
+        for building in buildings {
+            inputs.push(self.day_inputs(owner, building, day).await?);
+        }
         let fresh: Vec<_> = inputs.iter().map(|i| Arc::clone(&i.fresh_starts)).collect();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
