@@ -18,18 +18,8 @@ mod common;
 
 use std::time::Instant;
 
-use common::{CP, ServerProcess, env_or, flex_request_for, free_port};
+use common::{CP, ServerProcess, env_or, flex_request_for, free_port, median, spread_house};
 use serde_json::{Value, json};
-
-/// The house's parameters: a spread around the study's house (deterministic in `n`).
-fn parameters(n: usize) -> Value {
-    let spread = |k: usize, of: usize| (n * k % of) as f64 / (of - 1) as f64;
-    json!({
-        "transmission_w_per_k": 90.0 + 50.0 * spread(7, 11),
-        "heat_capacity_j_per_k": 12.0e6 + 10.0e6 * spread(5, 13),
-        "tank_volume_m3": 0.5 + 0.5 * spread(3, 7),
-    })
-}
 
 fn request(houses: usize) -> Value {
     let mut request = flex_request_for("");
@@ -71,7 +61,7 @@ async fn run(houses: usize, repeats: usize, env: &[(&str, String)]) -> (f64, f64
                 .post_json(
                     "/v1/buildings",
                     &json!({"name": format!("house {n}"), "congestion_point": CP,
-                            "parameters": parameters(n)}),
+                            "parameters": spread_house(n)}),
                 )
                 .await;
         }
@@ -89,16 +79,6 @@ async fn run(houses: usize, repeats: usize, env: &[(&str, String)]) -> (f64, f64
         repeated.push(answer(&server, houses).await.0);
     }
     (cold, median(repeated), powers)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
 }
 
 fn main() {

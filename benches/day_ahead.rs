@@ -15,21 +15,11 @@ mod common;
 
 use std::time::Instant;
 
-use common::{ServerProcess, env_or, free_port};
+use common::{ServerProcess, env_or, free_port, median, spread_house};
 use serde_json::{Value, json};
 
 fn point(p: usize) -> String {
     format!("ean.87168590000{p:07}")
-}
-
-/// The house's parameters: a spread around the study's house (deterministic in `n`).
-fn parameters(n: usize) -> Value {
-    let spread = |k: usize, of: usize| (n * k % of) as f64 / (of - 1) as f64;
-    json!({
-        "transmission_w_per_k": 90.0 + 50.0 * spread(7, 11),
-        "heat_capacity_j_per_k": 12.0e6 + 10.0e6 * spread(5, 13),
-        "tank_volume_m3": 0.5 + 0.5 * spread(3, 7),
-    })
 }
 
 /// Every point's D-prognoses for `date`: seconds, and the sums' powers.
@@ -58,7 +48,7 @@ async fn run(houses: usize, points: usize, env: &[(&str, String)]) -> (f64, f64,
                 .post_json(
                     "/v1/buildings",
                     &json!({"name": format!("house {n}"), "congestion_point": point(n % points),
-                            "parameters": parameters(n)}),
+                            "parameters": spread_house(n)}),
                 )
                 .await;
         }
@@ -99,10 +89,6 @@ fn main() {
             }
             assert_eq!(made[0], made[1], "both modes make the same D-prognoses");
         }
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
         let [together, by_house] = tomorrow.map(median);
         println!(
             "medians over {runs} runs: every day-ahead D-prognosis of {houses} houses together {together:.2} s, house by house {by_house:.2} s ({:.2}x)",

@@ -251,6 +251,13 @@ impl<V: Clone> Bounded<V> {
         self.entries.lock().ok()?.0.get(key).cloned()
     }
 
+    /// [`Bounded::get`], counted as a hit or miss of the cache part `name` in the metrics.
+    fn lookup(&self, key: &str, name: &'static str) -> Option<V> {
+        let found = self.get(key);
+        crate::telemetry::cache_lookup(name, found.is_some());
+        found
+    }
+
     fn put(&self, key: String, value: V) {
         if let Ok(mut guard) = self.entries.lock() {
             let (entries, order) = &mut *guard;
@@ -404,8 +411,7 @@ impl<'a> Twin<'a> {
                 key,
                 stored,
             } = item;
-            let cached = cache.starts.get(&key);
-            crate::telemetry::cache_lookup("warm_start", cached.is_some());
+            let cached = cache.starts.lookup(&key, "warm_start");
             let restore = |bytes: &[u8]| {
                 NativePlant::from_state_bytes(params, Arc::clone(inputs.weather), bytes)
             };
@@ -486,9 +492,7 @@ impl<'a> Twin<'a> {
             .iter()
             .map(|(twin, end_s)| {
                 let (cache, key) = twin.baseline_key(*end_s)?;
-                let cached = cache.baselines.get(&key);
-                crate::telemetry::cache_lookup("baseline_run", cached.is_some());
-                cached
+                cache.baselines.lookup(&key, "baseline_run")
             })
             .collect();
         let missing: Vec<usize> = (0..items.len()).filter(|&i| found[i].is_none()).collect();
@@ -496,58 +500,75 @@ impl<'a> Twin<'a> {
             return Ok(found.into_iter().flatten().collect());
         }
         let started = std::time::Instant::now();
-        let no_requests: Vec<(Period, CongestionSchedule)> = missing
+        let starts: Vec<_> = missing
             .iter()
-            .map(|&i| {
-                let (twin, end_s) = items[i];
-                let horizon = twin.horizon(end_s)?;
-                Ok((horizon, twin.requests(horizon, &[])))
-            })
-            .collect::<anyhow::Result<_>>()?;
-        let mut groups = missing
-            .iter()
-            .zip(&no_requests)
-            .map(|(&i, (horizon, _))| {
-                let twin = items[i].0;
-                let options = twin.run_options(*horizon, &[], None);
-                let state = RunState::start(
-                    twin.start_state.clone(),
-                    twin.signals,
-                    &twin.params,
-                    *horizon,
-                    options,
-                )?;
-                Ok(RunGroup {
-                    runs: vec![state],
-                    controller: 0,
-                    rules: Vec::new(),
-                })
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?;
-        let twins: Vec<&Self> = missing.iter().map(|&i| items[i].0).collect();
-        let mut controllers = Self::batch_controllers(&twins, |g| {
-            let (horizon, requests) = &no_requests[g];
-            twins[g].controllers.batch_for_run(
-                &twins[g].controller,
-                1,
-                twins[g].run_setting(*horizon, requests),
-            )
-        })?;
-        for (group, &c) in groups.iter_mut().zip(&controllers.serving) {
-            group.controller = c;
-        }
-        run_groups_until(&mut groups, &mut controllers.list, |_, _| false)?;
-        for ((group, &i), (horizon, _)) in groups.into_iter().zip(&missing).zip(&no_requests) {
-            let twin = items[i].0;
-            let outcome = group.runs.into_iter().next().expect("one run").outcome();
-            let run = twin.twin_run(*horizon, outcome, None);
-            if let Some((cache, key)) = twin.baseline_key(items[i].1) {
+            .map(|&i| (items[i].0, items[i].1, None, usize::MAX))
+            .collect();
+        let states = Self::runs_without_requests(&starts)?;
+        for (state, &i) in states.into_iter().zip(&missing) {
+            let (twin, end_s) = items[i];
+            let horizon = state.period();
+            let run = twin.twin_run(horizon, state.outcome(), None);
+            if let Some((cache, key)) = twin.baseline_key(end_s) {
                 cache.baselines.put(key, run.clone());
             }
             found[i] = Some(run);
         }
         crate::telemetry::twin_run("baseline", started.elapsed());
         Ok(found.into_iter().flatten().collect())
+    }
+
+    /// Runs of each (twin, end, D-prognosis, steps) from the twin's start over `start .. end`
+    /// without requests (against the D-prognosis when given), each taken `steps` control steps
+    /// (`usize::MAX`: to its end) with a fresh controller of its twin's, all together: what
+    /// [`Twin::run`] does without requests, for many twins at once. The runs stand where they
+    /// stopped.
+    fn runs_without_requests(
+        starts: &[(&Self, i64, Option<&[f64]>, usize)],
+    ) -> anyhow::Result<Vec<RunState<NativePlant>>> {
+        let mut states = Vec::with_capacity(starts.len());
+        let mut no_requests = Vec::with_capacity(starts.len());
+        for &(twin, end_s, forecast_kwh, _) in starts {
+            let horizon = twin.horizon(end_s)?;
+            states.push(Some(RunState::start(
+                twin.start_state.clone(),
+                twin.signals,
+                &twin.params,
+                horizon,
+                twin.run_options(horizon, &[], forecast_kwh),
+            )?));
+            no_requests.push((horizon, twin.requests(horizon, &[])));
+        }
+        // Those of no steps are where they start; the others run together.
+        let moving: Vec<usize> = (0..starts.len()).filter(|&k| starts[k].3 > 0).collect();
+        let twins: Vec<&Self> = moving.iter().map(|&k| starts[k].0).collect();
+        let mut controllers = Self::batch_controllers(&twins, |g| {
+            let (horizon, requests) = &no_requests[moving[g]];
+            twins[g].controllers.batch_for_run(
+                &twins[g].controller,
+                1,
+                twins[g].run_setting(*horizon, requests),
+            )
+        })?;
+        let mut groups: Vec<RunGroup<NativePlant>> = moving
+            .iter()
+            .zip(&controllers.serving)
+            .map(|(&k, &controller)| RunGroup {
+                runs: vec![states[k].take().expect("each state once")],
+                controller,
+                rules: Vec::new(),
+            })
+            .collect();
+        run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
+            runs[0].steps_done() >= starts[moving[g]].3
+        })?;
+        for (&k, group) in moving.iter().zip(groups) {
+            states[k] = group.runs.into_iter().next();
+        }
+        Ok(states
+            .into_iter()
+            .map(|s| s.expect("every state back"))
+            .collect())
     }
 
     /// The batch controllers of runs of `twins` (a group each): `build(g)` for group `g`, except
@@ -1238,9 +1259,7 @@ impl<'a> Twin<'a> {
             .iter()
             .map(|&(twin, end_s, forecast_kwh, step)| {
                 let (cache, key) = twin.fork_key(end_s, forecast_kwh, step)?;
-                let cached = cache.forks.get(&key);
-                crate::telemetry::cache_lookup("fork_point", cached.is_some());
-                cached
+                cache.forks.lookup(&key, "fork_point")
             })
             .collect();
         let missing: Vec<usize> = (0..items.len()).filter(|&i| found[i].is_none()).collect();
@@ -1248,52 +1267,16 @@ impl<'a> Twin<'a> {
             return Ok(found.into_iter().flatten().collect());
         }
         let started = std::time::Instant::now();
-        let mut states = Vec::with_capacity(missing.len());
-        let mut no_requests = Vec::with_capacity(missing.len());
-        for &i in &missing {
-            let (twin, end_s, forecast_kwh, _) = items[i];
-            let horizon = twin.horizon(end_s)?;
-            states.push(RunState::start(
-                twin.start_state.clone(),
-                twin.signals,
-                &twin.params,
-                horizon,
-                twin.run_options(horizon, &[], Some(forecast_kwh)),
-            )?);
-            no_requests.push((horizon, twin.requests(horizon, &[])));
-        }
-        // Those at step 0 are where they start; the others run there together.
-        let moving: Vec<usize> = (0..missing.len())
-            .filter(|&k| items[missing[k]].3 > 0)
-            .collect();
-        let twins: Vec<&Self> = moving.iter().map(|&k| items[missing[k]].0).collect();
-        let mut controllers = Self::batch_controllers(&twins, |g| {
-            let (horizon, requests) = &no_requests[moving[g]];
-            twins[g].controllers.batch_for_run(
-                &twins[g].controller,
-                1,
-                twins[g].run_setting(*horizon, requests),
-            )
-        })?;
-        let mut slots: Vec<Option<RunState<NativePlant>>> = states.into_iter().map(Some).collect();
-        let mut groups: Vec<RunGroup<NativePlant>> = moving
+        let starts: Vec<_> = missing
             .iter()
-            .zip(&controllers.serving)
-            .map(|(&k, &controller)| RunGroup {
-                runs: vec![slots[k].take().expect("each state once")],
-                controller,
-                rules: Vec::new(),
+            .map(|&i| {
+                let (twin, end_s, forecast_kwh, step) = items[i];
+                (twin, end_s, Some(forecast_kwh), step)
             })
             .collect();
-        let step_of = |g: usize| items[missing[moving[g]]].3;
-        run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
-            runs[0].steps_done() >= step_of(g)
-        })?;
-        for (&k, group) in moving.iter().zip(groups) {
-            slots[k] = group.runs.into_iter().next();
-        }
-        for (&i, state) in missing.iter().zip(slots) {
-            let point = Arc::new(state.expect("every state back"));
+        let states = Self::runs_without_requests(&starts)?;
+        for (state, &i) in states.into_iter().zip(&missing) {
+            let point = Arc::new(state);
             let (twin, end_s, forecast_kwh, step) = items[i];
             if let Some((cache, key)) = twin.fork_key(end_s, forecast_kwh, step) {
                 cache.forks.put(key, Arc::clone(&point));

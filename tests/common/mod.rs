@@ -297,6 +297,28 @@ pub struct ServerProcess {
     pub client: reqwest::Client,
 }
 
+/// The parameters of fleet house `n` in the benches: transmission, heat capacity and tank spread
+/// around the study's house (deterministic in `n`).
+pub fn spread_house(n: usize) -> serde_json::Value {
+    let spread = |k: usize, of: usize| (n * k % of) as f64 / (of - 1) as f64;
+    serde_json::json!({
+        "transmission_w_per_k": 90.0 + 50.0 * spread(7, 11),
+        "heat_capacity_j_per_k": 12.0e6 + 10.0e6 * spread(5, 13),
+        "tank_volume_m3": 0.5 + 0.5 * spread(3, 7),
+    })
+}
+
+/// The median of `values` (the mean of the middle two for an even count).
+pub fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    }
+}
+
 /// An environment variable parsed, or `default` when it is unset or does not parse (the benches'
 /// knobs).
 pub fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {

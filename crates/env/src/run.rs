@@ -330,7 +330,7 @@ pub fn run_groups_until<P: Plant>(
     let mut active: Vec<bool> = groups.iter().map(|g| !g.runs[0].is_done()).collect();
     let mut actions: Vec<Vec<Action>> = vec![Vec::new(); groups.len()];
     let (mut observations, mut proposed, mut measurements) = (Vec::new(), Vec::new(), Vec::new());
-    let mut asking = Vec::new();
+    let (mut asking, mut stepped) = (Vec::new(), Vec::new());
     while active.iter().any(|a| *a) {
         for (c, controller) in controllers.iter_mut().enumerate() {
             asking.clear();
@@ -382,8 +382,9 @@ pub fn run_groups_until<P: Plant>(
             }
         }
         {
-            let mut envs = Vec::new();
-            let mut stepped = Vec::new();
+            // The envs borrow the groups for one step; the actions' buffer is kept.
+            let mut envs = Vec::with_capacity(stepped.capacity());
+            stepped.clear();
             for (g, group) in groups.iter_mut().enumerate() {
                 if active[g] {
                     envs.extend(group.runs.iter_mut().map(|r| &mut r.env));
