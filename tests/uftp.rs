@@ -1036,11 +1036,13 @@ async fn a_message_processed_longer_than_its_lease_is_not_started_twice() {
     let dir = tempfile::tempdir().unwrap();
     let agr_key = PrivateKey::generate();
     let dso_key = PrivateKey::generate();
-    // A lease of 1 s against a FlexRequest whose 100 houses warm up cold, several seconds.
+    // A lease of 250 ms against a FlexRequest whose 100 houses warm up cold, well over a second
+    // even simulated together (renewed every third of the lease).
+    let lease = Duration::from_millis(250);
     let app = spawn_app_with(Settings {
         policies: Some(shipped_policies()),
         uftp: Some(UftpSettings {
-            lease: Duration::from_secs(1),
+            lease,
             ..settings(&agr_key, DEFAULT_RATE_LIMIT)
         }),
         ..Settings::new(dir.path().join("h.db"))
@@ -1104,8 +1106,8 @@ async fn a_message_processed_longer_than_its_lease_is_not_started_twice() {
     .await;
     let took = started.elapsed();
     assert!(
-        took > Duration::from_secs(2),
-        "the processing outlasted its lease several times over: {took:?}"
+        took > 3 * lease,
+        "the processing must outlast its lease several times over for the test to mean anything: {took:?}"
     );
     assert_eq!(
         replays().await,
