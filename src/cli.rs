@@ -31,7 +31,7 @@ enum Command {
     /// Simulate one controller over a period and print its KPIs.
     Simulate(SimulateArgs),
     /// Serve the HTTP API (embedded SQLite file, shipped policies and data).
-    Serve(ServeArgs),
+    Serve(Box<ServeArgs>),
     /// Print the OpenAPI document the service serves (openapi/openapi.json).
     Openapi,
     /// Run a season evaluation locally and write its report, tables and results to a folder.
@@ -181,6 +181,11 @@ struct ServeArgs {
     /// from the latest one (`false`: every process warms each day up in full).
     #[arg(long, env = "HEATFLEX_PERSIST_DAY_STARTS", default_value_t = true, action = clap::ArgAction::Set)]
     persist_day_starts: bool,
+    /// Run the day-ahead at this local time (HH:MM, in each DSO's market time zone): every
+    /// congestion point bound to a DSO gets its buildings' summed D-Prognosis for the DSO's next
+    /// local day over UFTP, once across replicas. Needs UFTP (`--uftp-domain`).
+    #[arg(long, env = "HEATFLEX_DAY_AHEAD_AT", value_parser = parse_local_time)]
+    day_ahead_at: Option<chrono::NaiveTime>,
     /// The most buildings of one congestion point a FlexRequest simulates.
     #[arg(long, env = "HEATFLEX_MAX_BUILDINGS_PER_POINT", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     max_buildings_per_point: u64,
@@ -194,6 +199,12 @@ struct ServeArgs {
     /// Evaluation jobs one account may have queued or running at once.
     #[arg(long, env = "HEATFLEX_MAX_JOBS_PER_ACCOUNT", default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
     max_jobs_per_account: u64,
+}
+
+/// `HH:MM`, a local time of day.
+fn parse_local_time(text: &str) -> Result<chrono::NaiveTime, String> {
+    chrono::NaiveTime::parse_from_str(text, "%H:%M")
+        .map_err(|_| format!("`{text}` is not a local time HH:MM such as 14:00"))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -404,7 +415,7 @@ fn load_data(dir: Option<&PathBuf>) -> anyhow::Result<Dataset> {
 
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Serve(args) => serve(args),
+        Command::Serve(args) => serve(*args),
         Command::Keys(KeysCommand::Generate) => {
             let key = crate::domain::keys::PrivateKey::generate();
             println!("public_key = \"{}\"", key.public().to_base64());
@@ -441,6 +452,11 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         LogFormat::Json => logs.json().flatten_event(true).init(),
     }
     let uftp = args.uftp()?;
+    if args.day_ahead_at.is_some() && uftp.is_none() {
+        anyhow::bail!(
+            "--day-ahead-at sends the D-Prognoses over UFTP: it needs --uftp-domain and a signing key"
+        );
+    }
     let participants = match &args.participants {
         Some(path) => crate::uftp::agent::read_participants(path)?,
         None => Vec::new(),
@@ -495,6 +511,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             history_retention_days: (args.history_retention_days > 0)
                 .then_some(args.history_retention_days),
             persist_day_starts: args.persist_day_starts,
+            day_ahead_at: args.day_ahead_at,
             twin_cache: crate::flex::twin::TwinCacheSizes {
                 starts: args.twin_cache_starts as usize,
                 baselines: args.twin_cache_baselines as usize,

@@ -124,13 +124,10 @@ impl Application {
         let controllers = Arc::new(Controllers::discover(settings.policies.as_deref())?);
         for p in &settings.participants {
             store
-                .upsert_participant(
-                    &p.domain,
-                    &p.role,
-                    p.public_key.trim(),
-                    &p.endpoint,
-                    &p.congestion_points,
-                )
+                .upsert_participant(&crate::domain::participant::ParticipantEntry {
+                    public_key: p.public_key.trim().to_owned(),
+                    ..p.clone()
+                })
                 .await?;
         }
         let agent = settings

@@ -75,6 +75,10 @@ fn describe() {
         "heatflex_uftp_deliveries_total",
         "Delivery attempts of queued UFTP messages, by result (delivered, retry, failed)"
     );
+    describe_counter!(
+        "heatflex_day_ahead_points_total",
+        "Congestion points whose day-ahead D-Prognosis this process finished, by outcome (sent, skipped, failed)"
+    );
     describe_gauge!(
         "heatflex_uftp_outbox_pending",
         "UFTP messages queued and not yet delivered (read from the database at the scrape)"
@@ -138,6 +142,11 @@ pub fn cache_lookup(cache: &'static str, hit: bool) {
 pub fn uftp_message(direction: &'static str, message_type: &str) {
     counter!("heatflex_uftp_messages_total", "direction" => direction, "type" => message_type.to_owned())
         .increment(1);
+}
+
+/// A congestion point's day-ahead D-Prognosis ended: `sent`, `skipped` or `failed`.
+pub fn day_ahead_point(outcome: &'static str) {
+    counter!("heatflex_day_ahead_points_total", "outcome" => outcome).increment(1);
 }
 
 pub fn uftp_delivery(result: &'static str) {

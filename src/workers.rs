@@ -1,5 +1,5 @@
 //! Background workers of a running server: the season-evaluation worker, the D-prognosis
-//! accuracy gauges, the UFTP outbox, the Metering scan and the take-over of UFTP messages a stopped process received but did not
+//! accuracy gauges, the UFTP outbox, the Metering scan, the day-ahead run and the take-over of UFTP messages a stopped process received but did not
 //! finish. All take their work from the store under a lease (Metering: under a unique revision),
 //! so several processes on one database share it and a dead one's work is taken over.
 
@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use crate::domain::jobs::Lease;
 use crate::service::Services;
-use crate::uftp::{UftpState, agent, metering};
+use crate::uftp::{UftpState, agent, day_ahead, metering};
 
 /// Running workers; stopped when the server stops.
 pub struct Workers {
@@ -26,6 +26,9 @@ pub fn start(services: Services, uftp: UftpState) -> Workers {
         // replica) are taken over once their lease expires; the outbox is claimed per peer.
         tasks.push(tokio::spawn(agent::run_inbound_takeover(uftp.clone())));
         tasks.push(tokio::spawn(metering::run_metering(uftp.clone())));
+        if let Some(at) = services.settings.day_ahead_at {
+            tasks.push(tokio::spawn(day_ahead::run_day_ahead(uftp.clone(), at)));
+        }
         tasks.push(tokio::spawn(agent::run_outbox(uftp)));
     }
     Workers { tasks }

@@ -229,3 +229,127 @@ async fn uftp_replies_of_both_replicas_reach_the_dso_each_once() {
     assert_eq!(logged, sent.len() as i64, "each FlexRequest logged once");
     pool.close().await;
 }
+
+/// The day-ahead run on two replicas (`--day-ahead-at`, the clock past it): the points are
+/// claimed point by point across both; the replica holding a point is killed mid-way, and the
+/// other takes the point over when its lease runs out. Every point's D-Prognosis reaches the DSO,
+/// each once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_day_ahead_run_is_shared_by_replicas_and_survives_the_kill_of_one() {
+    const POINTS: usize = 6;
+    const HOUSES: usize = 10;
+    let dir = tempfile::tempdir().unwrap();
+    let db = fresh_database();
+    let (agr_key, dso_key) = (PrivateKey::generate(), PrivateKey::generate());
+    let env = [
+        ("HEATFLEX_UFTP_DOMAIN", AGR.to_owned()),
+        ("HEATFLEX_UFTP_SIGNING_KEY", agr_key.to_base64()),
+        ("HEATFLEX_UFTP_LEASE_SECONDS", "3".to_owned()),
+        // The tests' clock reads 23:00 in Stockholm: the run is due at once.
+        ("HEATFLEX_DAY_AHEAD_AT", "14:00".to_owned()),
+    ];
+    let (mut a, mut b) = two_replicas(&dir, &db, &env).await;
+    let point = |p: usize| format!("ea1.2024-01.heatflex.test:feeder-{p}");
+    for p in 0..POINTS {
+        for n in 0..HOUSES {
+            a.post_json(
+                "/v1/buildings",
+                &json!({"name": format!("House {p}.{n}"), "congestion_point": point(p)}),
+            )
+            .await;
+        }
+    }
+    let endpoint = |s: &ServerProcess| s.url("/shapeshifter/api/v3/message");
+    let mut peer = Peer::start(&endpoint(&a), &agr_key, &dso_key);
+    // Binding the DSO to its points makes them due.
+    let r = a
+        .client
+        .put(a.url(&format!("/v1/participants/DSO/{}", common::peer::DSO)))
+        .json(
+            &json!({"public_key": dso_key.public().to_base64(), "endpoint": peer.endpoint,
+                      "congestion_points": (0..POINTS).map(point).collect::<Vec<_>>()}),
+        )
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+
+    let pool = common::raw_pool(&db).await;
+    let mut held = None;
+    for _ in 0..1200 {
+        held = sqlx::query_as::<_, (String, String)>(
+            "SELECT congestion_point, lease_owner FROM day_ahead_shards WHERE status = 'running'
+             LIMIT 1",
+        )
+        .fetch_optional(&pool)
+        .await
+        .unwrap();
+        if held.is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    // The holder is "day-ahead-<pid>-<nonce>": kill that replica, keep the other.
+    let (killed_point, holder) = held.expect("a replica takes a point");
+    let pid: u32 = holder
+        .split('-')
+        .nth(2)
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("lease owner `{holder}`"));
+    let survivor = if a.child.id() == pid {
+        a.kill();
+        &b
+    } else {
+        assert_eq!(
+            b.child.id(),
+            pid,
+            "the point is held by one of the two replicas"
+        );
+        b.kill();
+        &a
+    };
+    peer.cmd(json!({"cmd": "route", "agr_url": endpoint(survivor)}));
+
+    let mut shards = Value::Null;
+    for _ in 0..1200 {
+        shards = survivor.get_json("/v1/day-ahead?period=2024-01-15").await;
+        if shards
+            .as_array()
+            .is_some_and(|s| s.len() == POINTS && s.iter().all(|p| p["status"] == "sent"))
+        {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let shards = shards.as_array().unwrap().clone();
+    assert_eq!(shards.len(), POINTS, "{shards:?}");
+    for s in &shards {
+        assert_eq!(s["status"], "sent", "{s}");
+        if s["congestion_point"] == killed_point.as_str() {
+            assert_eq!(s["attempts"], 2, "taken over after the kill: {s}");
+        }
+    }
+    for p in 0..POINTS {
+        peer.wait(
+            "D-Prognosis",
+            json!({"CongestionPoint": point(p), "Period": "2024-01-15"}),
+        );
+    }
+    // Let any second delivery arrive before counting.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let received = peer.cmd(json!({"cmd": "received"}));
+    let mut per_point: HashMap<String, usize> = HashMap::new();
+    for m in received["messages"].as_array().unwrap() {
+        if m["type"] == "D-Prognosis" {
+            *per_point
+                .entry(m["attrs"]["CongestionPoint"].as_str().unwrap().to_owned())
+                .or_default() += 1;
+        }
+    }
+    assert_eq!(per_point.len(), POINTS, "{per_point:?}");
+    assert!(
+        per_point.values().all(|n| *n == 1),
+        "each point's D-Prognosis once: {per_point:?}"
+    );
+    pool.close().await;
+}

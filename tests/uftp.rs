@@ -12,6 +12,7 @@ use std::time::Duration;
 use chrono::Utc;
 use heatflex::config::Settings;
 use heatflex::domain::Clock;
+use heatflex::domain::participant::ParticipantEntry;
 use heatflex::service::ServiceSettings as ServiceConfig;
 use heatflex::uftp::agent::{DEFAULT_RATE_LIMIT, RateLimit, RetryPolicy, UftpSettings};
 use heatflex::uftp::keys::PrivateKey;
@@ -898,6 +899,18 @@ async fn participants_are_checked_and_the_endpoint_needs_configuration() {
             json!({"public_key": key}),
             "endpoint",
         ),
+        (
+            "DSO",
+            "dso.heatflex.test",
+            json!({"public_key": key, "endpoint": "http://127.0.0.1/x", "time_zone": "Mars/Olympus"}),
+            "time_zone",
+        ),
+        (
+            "DSO",
+            "dso.heatflex.test",
+            json!({"public_key": key, "endpoint": "http://127.0.0.1/x", "isp_duration": "PT5M"}),
+            "isp_duration",
+        ),
     ];
     for (role, domain, body, field) in bad {
         let r = app
@@ -927,6 +940,9 @@ async fn participants_are_checked_and_the_endpoint_needs_configuration() {
     let listed: Vec<Value> = app.get("/v1/participants").await.json().await.unwrap();
     assert_eq!(listed.len(), 1);
     assert_eq!(listed[0]["public_key"], key);
+    // A DSO's market time: Stockholm's quarter-hours unless it says otherwise.
+    assert_eq!(listed[0]["time_zone"], "Europe/Stockholm");
+    assert_eq!(listed[0]["isp_duration"], "PT15M");
     assert_eq!(
         app.client
             .delete(app.url(&path))
@@ -987,13 +1003,15 @@ async fn messages_received_before_a_restart_are_processed_after_it() {
         .on_clock(common::test_clock());
     let dso = PrivateKey::generate().public().to_base64();
     store
-        .upsert_participant(
-            DSO,
-            "DSO",
-            &dso,
-            "http://127.0.0.1:9/shapeshifter/api/v3/message",
-            &[],
-        )
+        .upsert_participant(&ParticipantEntry {
+            domain: DSO.into(),
+            role: "DSO".into(),
+            public_key: dso,
+            endpoint: "http://127.0.0.1:9/shapeshifter/api/v3/message".into(),
+            congestion_points: Vec::new(),
+            time_zone: TZ.into(),
+            isp_duration: "PT15M".into(),
+        })
         .await
         .unwrap();
     let logged_in = NewUftpMessage {
@@ -1452,4 +1470,207 @@ async fn metering_goes_out_per_connection_and_day_and_again_as_a_new_revision_af
         assert_eq!(r["valid"], true, "{r}");
     }
     app.stop().await;
+}
+
+/// The day-ahead run (`--day-ahead-at 14:00`) with the real shapeshifter-uftp DSO: before 14:00
+/// of the DSO's local time nothing is made; from 14:00 on, each congestion point bound to the
+/// DSO gets its buildings' summed D-Prognosis for the DSO's next local day, in the DSO's ISP
+/// length, once; a bound point without buildings is skipped, saying so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_day_ahead_run_sends_each_point_of_a_dso_its_summed_d_prognosis_once() {
+    const SECOND_POINT: &str = "ea1.2024-12.heatflex.test:feeder-2";
+    const EMPTY_POINT: &str = "ea1.2024-12.heatflex.test:feeder-3";
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("h.db");
+    let (agr_key, dso_key) = (PrivateKey::generate(), PrivateKey::generate());
+    let (_, tomorrow) = common::winter_tomorrow();
+    let today = tomorrow - chrono::Duration::days(1);
+    let local = |h: u32, m: u32| {
+        today
+            .and_hms_opt(h, m, 0)
+            .unwrap()
+            .and_local_timezone(chrono_tz::Europe::Stockholm)
+            .unwrap()
+            .with_timezone(&Utc)
+    };
+    // A minute of the clock per real second: the run looks for due points every real second.
+    let app_at = |reads| {
+        let settings = Settings {
+            uftp: Some(settings(&agr_key, DEFAULT_RATE_LIMIT)),
+            service: ServiceConfig {
+                clock: Clock::anchored(Utc::now(), reads, 60.0),
+                day_ahead_at: Some(chrono::NaiveTime::from_hms_opt(14, 0, 0).unwrap()),
+                ..ServiceConfig::default()
+            },
+            ..Settings::new(db.clone())
+        };
+        spawn_app_with(settings)
+    };
+    let dso = |endpoint: &str| {
+        json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint,
+               "congestion_points": [CONGESTION_POINT, SECOND_POINT, EMPTY_POINT],
+               "time_zone": TZ, "isp_duration": "PT30M"})
+    };
+
+    // At 12:00 local: the buildings and the DSO registered, and nothing due for two minutes.
+    let app = app_at(local(12, 0)).await;
+    for (name, point) in [
+        ("Villa A1", CONGESTION_POINT),
+        ("Villa A2", CONGESTION_POINT),
+        ("Villa B1", SECOND_POINT),
+    ] {
+        let r = app
+            .post(
+                "/v1/buildings",
+                &json!({"name": name, "congestion_point": point}),
+            )
+            .await;
+        assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
+    }
+    let r = app
+        .put(
+            &format!("/v1/participants/DSO/{DSO}"),
+            &dso("http://127.0.0.1:9/x"),
+        )
+        .await;
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
+    let registered: Value = r.json().await.unwrap();
+    assert_eq!(registered["isp_duration"], "PT30M");
+    assert_eq!(registered["time_zone"], TZ);
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let none: Value = app.get("/v1/day-ahead").await.json().await.unwrap();
+    assert_eq!(none, json!([]), "nothing is due before 14:00");
+    app.stop().await;
+
+    // At 14:00 local (another process on the same database): every point of the DSO is due.
+    let app = app_at(local(14, 0)).await;
+    let mut peer = Peer::start(&app.url("/shapeshifter/api/v3/message"), &agr_key, &dso_key);
+    let r = app
+        .put(&format!("/v1/participants/DSO/{DSO}"), &dso(&peer.endpoint))
+        .await;
+    assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
+    let mut points = Value::Null;
+    for _ in 0..600 {
+        points = app
+            .get(&format!("/v1/day-ahead?period={tomorrow}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        if points.as_array().is_some_and(|p| {
+            p.len() == 3
+                && p.iter()
+                    .all(|s| s["status"] != "queued" && s["status"] != "running")
+        }) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let points = points.as_array().unwrap().clone();
+    assert_eq!(points.len(), 3, "{points:?}");
+    let by_point = |p: &str| points.iter().find(|s| s["congestion_point"] == p).unwrap();
+    let empty = by_point(EMPTY_POINT);
+    assert_eq!(empty["status"], "skipped", "{empty}");
+    assert!(
+        empty["detail"].as_str().unwrap().contains("no building"),
+        "{empty}"
+    );
+    for point in [CONGESTION_POINT, SECOND_POINT] {
+        let shard = by_point(point);
+        assert_eq!(shard["status"], "sent", "{shard}");
+        assert_eq!(shard["dso_domain"], DSO);
+        assert_eq!(shard["isp_duration"], "PT30M");
+        let message = peer.wait(
+            "D-Prognosis",
+            json!({"CongestionPoint": point, "Period": tomorrow.to_string()}),
+        );
+        assert_eq!(message["attrs"]["MessageID"], shard["message_id"]);
+        assert_eq!(message["attrs"]["ISP-Duration"], "PT30M");
+        assert_eq!(message["attrs"]["TimeZone"], TZ);
+        // The message carries the stored sum: 48 half-hours, its buildings' prognoses added.
+        let sum: Value = app
+            .get(&format!(
+                "/v1/d-prognoses/{}",
+                shard["prognosis_id"].as_str().unwrap()
+            ))
+            .await
+            .json()
+            .await
+            .unwrap();
+        let sum_isps = sum["isps"].as_array().unwrap();
+        assert_eq!(sum_isps.len(), 48, "{sum}");
+        let sent_isps = message["isps"].as_array().unwrap();
+        let covered: i64 = sent_isps
+            .iter()
+            .map(|i| i["Duration"].as_str().unwrap().parse::<i64>().unwrap())
+            .sum();
+        assert_eq!(covered, 48);
+        let first_sent: i64 = sent_isps[0]["Power"].as_str().unwrap().parse().unwrap();
+        assert_eq!(sum_isps[0]["power"].as_i64().unwrap(), first_sent);
+        // The sum's parts: both buildings of the first point; the second point's one building's
+        // own D-prognosis is its sum.
+        let parts = if point == CONGESTION_POINT { 2 } else { 0 };
+        assert_eq!(sum["parts"].as_array().unwrap().len(), parts, "{sum}");
+        assert!(
+            first_sent > 0,
+            "a winter night's heat pump draws power: {sum}"
+        );
+    }
+    // The points' DSO is on record, and each D-Prognosis went out once (the run scans every
+    // real second; let a few scans pass).
+    let listed: Value = app.get("/v1/congestion-points").await.json().await.unwrap();
+    for p in listed.as_array().unwrap() {
+        assert_eq!(p["dso"], DSO, "{p}");
+    }
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let received = peer.cmd(json!({"cmd": "received"}));
+    let prognoses = received["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["type"] == "D-Prognosis")
+        .count();
+    assert_eq!(prognoses, 2, "one D-Prognosis per point with buildings");
+    let validated = peer.cmd(json!({"cmd": "validate"}));
+    for r in validated["results"].as_array().unwrap() {
+        assert_eq!(r["valid"], true, "{r}");
+    }
+    app.stop().await;
+}
+
+/// `--day-ahead-at` takes a local time HH:MM, and needs UFTP to send what it makes.
+#[test]
+fn the_day_ahead_flag_takes_a_local_time_and_needs_uftp() {
+    let dir = tempfile::tempdir().unwrap();
+    let serve = |at: &str| {
+        Command::new(env!("CARGO_BIN_EXE_heatflex"))
+            .args([
+                "serve",
+                "--bind",
+                "127.0.0.1:0",
+                "--day-ahead-at",
+                at,
+                "--db",
+            ])
+            .arg(dir.path().join("h.db"))
+            .env_remove("HEATFLEX_UFTP_DOMAIN")
+            .env_remove("HEATFLEX_UFTP_SIGNING_KEY")
+            .output()
+            .unwrap()
+    };
+    let out = serve("2pm");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--day-ahead-at") && stderr.contains("HH:MM"),
+        "{stderr}"
+    );
+    let out = serve("14:00");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("needs --uftp-domain"), "{stderr}");
+    assert!(
+        !dir.path().join("h.db").exists(),
+        "refused before the database is made"
+    );
 }

@@ -131,4 +131,5 @@ where
         .routes(routes!(participants::list_messages))
         .routes(routes!(participants::list_congestion_points))
         .routes(routes!(participants::assign_congestion_point))
+        .routes(routes!(participants::list_day_ahead))
 }

@@ -13,6 +13,7 @@ use super::AppState;
 use super::caller::{Admin, Operator};
 use super::wire::{Participant, UftpMessage};
 use crate::domain::access::Scope;
+use crate::domain::participant::ParticipantEntry;
 use crate::http::extract::{ValidJson, ValidQuery};
 use crate::http::problem::{AppError, Problem};
 
@@ -33,6 +34,24 @@ pub struct NewParticipant {
     #[serde(default)]
     #[schema(max_items = 10000)]
     pub congestion_points: Vec<String>,
+    /// For a DSO: the IANA time zone of its market. Its day-ahead D-Prognoses are for its local
+    /// day, and `--day-ahead-at` is a local time there. Default `Europe/Stockholm`.
+    #[serde(default = "default_time_zone")]
+    #[schema(default = "Europe/Stockholm", example = "Europe/Stockholm")]
+    pub time_zone: String,
+    /// For a DSO: the ISP length of its day-ahead D-Prognoses (`PT15M`, `PT30M`, `PT60M` or
+    /// `PT1H`). Default `PT15M`.
+    #[serde(default = "default_isp_duration")]
+    #[schema(default = "PT15M", example = "PT15M")]
+    pub isp_duration: String,
+}
+
+fn default_time_zone() -> String {
+    crate::domain::participant::DEFAULT_TIME_ZONE.to_owned()
+}
+
+fn default_isp_duration() -> String {
+    crate::domain::participant::DEFAULT_ISP_DURATION.to_owned()
 }
 
 #[derive(Debug, Clone, Deserialize, IntoParams)]
@@ -64,13 +83,15 @@ pub async fn put_participant(
 ) -> Result<impl IntoResponse> {
     let (participant, created) = state
         .services
-        .put_participant(
-            &domain,
-            &role,
-            &body.public_key,
-            &body.endpoint,
-            &body.congestion_points,
-        )
+        .put_participant(ParticipantEntry {
+            domain,
+            role,
+            public_key: body.public_key,
+            endpoint: body.endpoint,
+            congestion_points: body.congestion_points,
+            time_zone: body.time_zone,
+            isp_duration: body.isp_duration,
+        })
         .await?;
     let status = super::upserted(created);
     Ok((status, Json(Participant::from(participant))))
@@ -154,6 +175,11 @@ pub struct CongestionPointAssignment {
     pub congestion_point: String,
     pub account: String,
     pub assigned_at: String,
+    /// The point's DSO, which gets its day-ahead D-Prognoses: the DSO participant bound to it
+    /// (`congestion_points`); of several bound to it, the one whose FlexRequest for it came
+    /// last. Absent: no DSO is bound, or several are and none has sent a request.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dso: Option<String>,
 }
 
 impl From<(String, String, String)> for CongestionPointAssignment {
@@ -162,6 +188,7 @@ impl From<(String, String, String)> for CongestionPointAssignment {
             congestion_point,
             account,
             assigned_at,
+            dso: None,
         }
     }
 }
@@ -185,28 +212,113 @@ pub async fn assign_congestion_point(
         .services
         .assign_congestion_point(&entity_address, &body.account)
         .await?;
+    let dso = state
+        .services
+        .point_dsos()
+        .await?
+        .remove(&entity_address)
+        .map(|d| d.domain);
     let assignment = CongestionPointAssignment {
         congestion_point: entity_address,
         account: body.account,
         assigned_at,
+        dso,
     };
     Ok((super::upserted(created), Json(assignment)))
 }
 
-/// Every assigned congestion point, with its account.
+/// Every assigned congestion point, with its account and its DSO.
 #[utoipa::path(get, path = "/v1/congestion-points", tag = "uftp",
     responses((status = 200, body = [CongestionPointAssignment])))]
 pub async fn list_congestion_points(
     State(state): State<AppState>,
     _operator: Operator,
 ) -> Result<Json<Vec<CongestionPointAssignment>>> {
+    let dsos = state.services.point_dsos().await?;
     Ok(Json(
         state
             .services
             .congestion_point_claims()
             .await?
             .into_iter()
-            .map(CongestionPointAssignment::from)
+            .map(|claim| {
+                let mut point = CongestionPointAssignment::from(claim);
+                point.dso = dsos.get(&point.congestion_point).map(|d| d.domain.clone());
+                point
+            })
+            .collect(),
+    ))
+}
+
+/// One congestion point of a day-ahead run: its DSO, its local day and how far it got.
+#[derive(Debug, Clone, serde::Serialize, ToSchema)]
+pub struct DayAheadPoint {
+    pub dso_domain: String,
+    pub congestion_point: String,
+    /// The DSO's local day the D-Prognosis is for.
+    #[schema(value_type = String, format = Date)]
+    pub period: chrono::NaiveDate,
+    pub time_zone: String,
+    pub isp_duration: String,
+    /// `queued`, `running` (a replica holds it), `sent` (its D-Prognosis is queued for the
+    /// DSO), `skipped` or `failed` (`detail` says why).
+    #[schema(value_type = String)]
+    pub status: crate::domain::day_ahead::DayAheadStatus,
+    /// Claims so far: more than one when a replica died holding it.
+    pub attempts: i64,
+    /// The point's summed D-prognosis (`GET /v1/d-prognoses/{id}` of the point's account).
+    pub prognosis_id: Option<String>,
+    /// The UFTP D-Prognosis message (`GET /v1/uftp/messages`).
+    pub message_id: Option<String>,
+    pub detail: Option<String>,
+    pub created_at: String,
+    pub updated_at: String,
+}
+
+impl From<crate::domain::day_ahead::DayAheadShard> for DayAheadPoint {
+    fn from(s: crate::domain::day_ahead::DayAheadShard) -> Self {
+        Self {
+            dso_domain: s.due.key.dso_domain,
+            congestion_point: s.due.key.congestion_point,
+            period: s.due.key.period,
+            time_zone: s.due.time_zone,
+            isp_duration: s.due.isp_duration,
+            status: s.status,
+            attempts: s.attempts,
+            prognosis_id: s.prognosis_id,
+            message_id: s.message_id,
+            detail: s.detail,
+            created_at: s.created_at,
+            updated_at: s.updated_at,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct DayAheadQuery {
+    /// Only this local day (`YYYY-MM-DD`); without it, the latest 1,000 points.
+    #[param(value_type = Option<String>, format = Date)]
+    pub period: Option<chrono::NaiveDate>,
+}
+
+/// The day-ahead runs (`--day-ahead-at`): every congestion point due, by day, DSO and point.
+#[utoipa::path(get, path = "/v1/day-ahead", tag = "uftp", params(DayAheadQuery),
+    responses((status = 200, body = [DayAheadPoint]),
+              (status = 422, body = Problem, content_type = "application/problem+json")))]
+pub async fn list_day_ahead(
+    State(state): State<AppState>,
+    _operator: Operator,
+    ValidQuery(q): ValidQuery<DayAheadQuery>,
+) -> Result<Json<Vec<DayAheadPoint>>> {
+    Ok(Json(
+        state
+            .services
+            .day_ahead_shards(q.period)
+            .await?
+            .into_iter()
+            .map(DayAheadPoint::from)
             .collect(),
     ))
 }

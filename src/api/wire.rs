@@ -711,6 +711,10 @@ pub struct Participant {
     pub endpoint: String,
     /// For a DSO: the congestion points (UFTP EntityAddresses) it may send FlexRequests for.
     pub congestion_points: Vec<String>,
+    /// For a DSO: its market's IANA time zone, in which its day-ahead D-Prognoses are made.
+    pub time_zone: String,
+    /// For a DSO: the ISP length of its day-ahead D-Prognoses.
+    pub isp_duration: String,
     pub created_at: String,
     pub updated_at: String,
 }
@@ -748,7 +752,8 @@ pub struct UftpMessage {
 }
 
 same_fields!(crate::domain::uftp_log::Participant => Participant {
-    domain, role, public_key, endpoint, congestion_points, created_at, updated_at
+    domain, role, public_key, endpoint, congestion_points, time_zone, isp_duration, created_at,
+    updated_at
 });
 same_fields!(crate::domain::uftp_log::UftpMessage => UftpMessage {
     seq, direction, peer_domain, peer_role, message_type, message_id, conversation_id,

@@ -7,6 +7,7 @@ pub mod access;
 pub mod accuracy;
 pub mod address;
 pub mod clock;
+pub mod day_ahead;
 pub mod dispatch;
 pub mod history;
 pub mod jobs;

@@ -1,5 +1,6 @@
-//! UFTP participants as heatflex registers them: a role, an Internet domain, a public key and
-//! an endpoint, each checked when a participant is registered.
+//! UFTP participants as heatflex registers them: a role, an Internet domain, a public key, an
+//! endpoint and, for a DSO, its congestion points and its market's time, each checked when a
+//! participant is registered.
 
 use super::keys::PublicKey;
 
@@ -65,6 +66,62 @@ pub fn is_domain(s: &str) -> bool {
                 && l.bytes()
                     .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
         })
+}
+
+/// The time zone a DSO's market keeps when none is given: heatflex's houses are Swedish.
+pub const DEFAULT_TIME_ZONE: &str = "Europe/Stockholm";
+
+/// The ISP length of a DSO's market when none is given: UFTP's ISP is market-wide, PT15M in the
+/// Nordics since the 15-minute imbalance settlement of 2023.
+pub const DEFAULT_ISP_DURATION: &str = "PT15M";
+
+fn default_time_zone() -> String {
+    DEFAULT_TIME_ZONE.to_owned()
+}
+
+fn default_isp_duration() -> String {
+    DEFAULT_ISP_DURATION.to_owned()
+}
+
+/// A participant to register (from the API or the configuration file).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticipantEntry {
+    pub domain: String,
+    pub role: String,
+    pub public_key: String,
+    pub endpoint: String,
+    /// For a DSO: the congestion points it may send FlexRequests for, and whose day-ahead
+    /// D-Prognoses it gets.
+    #[serde(default)]
+    pub congestion_points: Vec<String>,
+    /// For a DSO: the IANA time zone of its market, in which a day-ahead D-Prognosis's day and
+    /// `--day-ahead-at` are local.
+    #[serde(default = "default_time_zone")]
+    pub time_zone: String,
+    /// For a DSO: the ISP length of its day-ahead D-Prognoses (`PT15M`, `PT30M`, `PT1H`).
+    #[serde(default = "default_isp_duration")]
+    pub isp_duration: String,
+}
+
+/// Checks a DSO market's time zone and ISP length; the error names the field at fault.
+pub fn check_market_time(time_zone: &str, isp_duration: &str) -> Result<(), ParticipantError> {
+    if super::time::parse_time_zone(time_zone).is_none() {
+        return Err(refused(
+            "time_zone",
+            format!("`{time_zone}` is not an IANA time zone such as Europe/Stockholm"),
+        ));
+    }
+    if super::time::parse_isp_duration(isp_duration).is_none() {
+        return Err(refused(
+            "isp_duration",
+            format!(
+                "`{isp_duration}` is not an ISP length heatflex simulates (one of {})",
+                super::time::SUPPORTED_DURATIONS.join(", ")
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The checks of a participant registration; the error names the field at fault.

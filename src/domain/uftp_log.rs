@@ -13,6 +13,9 @@ pub struct Participant {
     pub endpoint: String,
     /// For a DSO: the congestion points it may send FlexRequests for.
     pub congestion_points: Vec<String>,
+    /// For a DSO: its market's time zone and ISP length (its day-ahead D-Prognoses').
+    pub time_zone: String,
+    pub isp_duration: String,
     pub created_at: String,
     pub updated_at: String,
 }

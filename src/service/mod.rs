@@ -10,6 +10,7 @@ pub mod accuracy;
 mod admission;
 mod buildings;
 mod calibrations;
+mod day_ahead;
 pub mod delivery;
 mod error;
 mod evaluations;
@@ -36,6 +37,7 @@ pub use access::SignedLink;
 pub use admission::{Admission, AdmissionSettings};
 pub use buildings::{BuildingSettings, NewBuilding};
 pub use calibrations::{Applied, NewCalibration};
+pub use day_ahead::DayAheadMade;
 pub use error::{ServiceError, ServiceResult};
 pub use evaluations::{JobSettings, JobSpec, NewEvaluation};
 pub use flex::Answered;
@@ -43,7 +45,7 @@ pub use history::{HistoryUpload, HistoryView, HistoryWritten, MAX_READ_DAYS};
 pub use measurements::NewMeasurement;
 pub use offer_views::{OfferView, option_label};
 pub use orders::{NewOrder, Ordered};
-pub use participants::check_congestion_points;
+pub use participants::check_participant_entry;
 pub use prognoses::{NewPrognosis, check_isp_runs};
 
 use crate::controllers::Controllers;
@@ -99,6 +101,10 @@ pub struct ServiceSettings {
     /// Twins' day starts are persisted in the database, and a day's warm-up starts from the
     /// latest persisted start of the same house within it (`docs/api.md`, "Persisted day starts").
     pub persist_day_starts: bool,
+    /// The local time (in each DSO's market time zone) at which every congestion point of the
+    /// DSO gets its summed D-Prognosis for the next local day over UFTP (`None`: no day-ahead
+    /// run; D-Prognoses go out with offers, or on `POST .../d-prognoses`).
+    pub day_ahead_at: Option<chrono::NaiveTime>,
 }
 
 impl Default for ServiceSettings {
@@ -120,6 +126,7 @@ impl Default for ServiceSettings {
             clock: Clock::system(),
             twin_cache: TwinCacheSizes::default(),
             persist_day_starts: true,
+            day_ahead_at: None,
         }
     }
 }
@@ -131,6 +138,9 @@ pub struct Services {
     pub db: Arc<dyn Database>,
     /// Wakes an idle evaluation worker of this process when a job is queued.
     pub evaluation_wake: Arc<tokio::sync::Notify>,
+    /// Wakes the day-ahead run when a participant changed (a DSO bound to new points makes them
+    /// due at once).
+    pub participants_changed: Arc<tokio::sync::Notify>,
     /// Marked when meter intervals or a DSO's settlement contract change: wakes this process's
     /// Metering scan (`crate::uftp::metering`) and its D-prognosis accuracy gauges (each
     /// `subscribe`s).
@@ -461,6 +471,7 @@ impl Services {
         Self {
             db,
             evaluation_wake: Arc::new(tokio::sync::Notify::new()),
+            participants_changed: Arc::new(tokio::sync::Notify::new()),
             history_changed: Arc::new(tokio::sync::watch::Sender::new(())),
             data,
             controllers,

@@ -2,28 +2,26 @@
 
 use super::{ServiceError, ServiceResult, Services};
 use crate::domain::address::EntityAddress;
-use crate::domain::check_participant;
+use crate::domain::participant::{ParticipantEntry, check_market_time};
 use crate::domain::uftp_log::{Participant, UftpMessage};
+use crate::domain::{Role, check_participant};
 
 impl Services {
     /// Registers or replaces a participant; `true` when it is new.
     pub async fn put_participant(
         &self,
-        domain: &str,
-        role: &str,
-        public_key: &str,
-        endpoint: &str,
-        congestion_points: &[String],
+        entry: ParticipantEntry,
     ) -> ServiceResult<(Participant, bool)> {
-        check_participant(domain, role, public_key, endpoint)?;
-        check_congestion_points(role, congestion_points)?;
-        let created = self
-            .db
-            .upsert_participant(domain, role, public_key.trim(), endpoint, congestion_points)
-            .await?;
+        check_participant_entry(&entry)?;
+        let entry = ParticipantEntry {
+            public_key: entry.public_key.trim().to_owned(),
+            ..entry
+        };
+        let created = self.db.upsert_participant(&entry).await?;
+        self.participants_changed.notify_one();
         let participant = self
             .db
-            .participant(domain, role)
+            .participant(&entry.domain, &entry.role)
             .await?
             .ok_or_else(|| ServiceError::internal("participant vanished"))?;
         Ok((participant, created))
@@ -65,9 +63,18 @@ impl Services {
     }
 }
 
+/// Every check of a registration (the API's and the configuration file's); the error names the
+/// field at fault.
+pub fn check_participant_entry(p: &ParticipantEntry) -> ServiceResult<()> {
+    check_participant(&p.domain, &p.role, &p.public_key, &p.endpoint)?;
+    check_congestion_points(&p.role, &p.congestion_points)?;
+    check_market_time(&p.time_zone, &p.isp_duration)?;
+    Ok(())
+}
+
 /// The congestion points a participant is bound to: EntityAddresses, each once, for a DSO only.
-pub fn check_congestion_points(role: &str, points: &[String]) -> ServiceResult<()> {
-    if !points.is_empty() && role != "DSO" {
+fn check_congestion_points(role: &str, points: &[String]) -> ServiceResult<()> {
+    if !points.is_empty() && role != Role::Dso.as_str() {
         return Err(ServiceError::invalid(
             "congestion_points",
             "only a DSO is bound to congestion points",

@@ -32,6 +32,7 @@ use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 pub use location::{Backend, DatabaseUrl};
 
 mod accounts;
+mod day_ahead;
 mod day_states;
 mod gateway;
 mod history;
@@ -302,11 +303,7 @@ pub trait UftpLog: Send + Sync {
     /// Creates or replaces a participant; `true` when it is new.
     async fn upsert_participant(
         &self,
-        domain: &str,
-        role: &str,
-        public_key: &str,
-        endpoint: &str,
-        congestion_points: &[String],
+        participant: &crate::domain::participant::ParticipantEntry,
     ) -> StoreResult<bool>;
     async fn participant(&self, domain: &str, role: &str) -> StoreResult<Option<Participant>>;
     async fn participants(&self) -> StoreResult<Vec<Participant>>;
@@ -374,6 +371,13 @@ pub trait UftpLog: Send + Sync {
         period: &str,
         isp_duration: &str,
     ) -> StoreResult<Option<UftpMessage>>;
+    /// Of the DSOs `domains`, the one whose FlexRequest for `congestion_point` was received
+    /// last.
+    async fn latest_flex_requester(
+        &self,
+        congestion_point: &str,
+        domains: &[String],
+    ) -> StoreResult<Option<String>>;
     /// Messages queued and not yet delivered, to all peers.
     async fn outbox_depth(&self) -> StoreResult<i64>;
     /// Messages in order, optionally of one conversation; with `account`, only those of the
@@ -707,6 +711,41 @@ pub trait DayStates: Send + Sync {
     ) -> StoreResult<Vec<StoredDayState>>;
 }
 
+/// The day-ahead run's shards, one per DSO, congestion point and local day.
+#[async_trait::async_trait]
+pub trait DayAhead: Send + Sync {
+    /// Queues the points found due that are not queued yet (by any replica); how many were new.
+    async fn queue_day_ahead(
+        &self,
+        due: &[crate::domain::day_ahead::DayAheadDue],
+    ) -> StoreResult<usize>;
+    /// Takes the next queued shard, or one whose holder's lease ran out, under `lease`. A shard
+    /// taken `max_attempts` times already whose lease ran out is failed instead.
+    async fn claim_day_ahead(
+        &self,
+        lease: &Lease,
+        max_attempts: i64,
+    ) -> StoreResult<Option<crate::domain::day_ahead::DayAheadShard>>;
+    /// Extends the lease on a shard still held; `false` when it was lost.
+    async fn renew_day_ahead(
+        &self,
+        key: &crate::domain::day_ahead::DayAheadKey,
+        lease: &Lease,
+    ) -> StoreResult<bool>;
+    /// Records a held shard's outcome; `false` when the lease was lost (the new holder's stands).
+    async fn finish_day_ahead(
+        &self,
+        key: &crate::domain::day_ahead::DayAheadKey,
+        lease: &Lease,
+        outcome: &crate::domain::day_ahead::DayAheadOutcome,
+    ) -> StoreResult<bool>;
+    /// The shards of local day `period` (or the latest 1,000), by DSO and point.
+    async fn day_ahead_shards(
+        &self,
+        period: Option<NaiveDate>,
+    ) -> StoreResult<Vec<crate::domain::day_ahead::DayAheadShard>>;
+}
+
 /// Everything a running service keeps.
 pub trait Database:
     Records
@@ -718,6 +757,7 @@ pub trait Database:
     + ParameterVersions
     + Gateways
     + DayStates
+    + DayAhead
 {
 }
 
@@ -731,6 +771,7 @@ impl<T> Database for T where
         + ParameterVersions
         + Gateways
         + DayStates
+        + DayAhead
 {
 }
 

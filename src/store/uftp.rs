@@ -8,6 +8,7 @@ use super::{InboundAnswer, Store, StoreError, UftpLog, now};
 use crate::domain::Owner;
 use crate::domain::jobs::Lease;
 use crate::domain::metering::MeteringSent;
+use crate::domain::participant::ParticipantEntry;
 use crate::domain::uftp_log::{NewUftpMessage, Participant, UftpMessage};
 
 impl<'r> sqlx::FromRow<'r, AnyRow> for Participant {
@@ -18,6 +19,8 @@ impl<'r> sqlx::FromRow<'r, AnyRow> for Participant {
             public_key: r.try_get("public_key")?,
             endpoint: r.try_get("endpoint")?,
             congestion_points: super::decode(&r.try_get::<String, _>("congestion_points")?)?,
+            time_zone: r.try_get("time_zone")?,
+            isp_duration: r.try_get("isp_duration")?,
             created_at: r.try_get("created_at")?,
             updated_at: r.try_get("updated_at")?,
         })
@@ -96,37 +99,33 @@ impl Store {
 #[async_trait::async_trait]
 impl UftpLog for Store {
     /// Creates or replaces a participant; `true` when it is new.
-    async fn upsert_participant(
-        &self,
-        domain: &str,
-        role: &str,
-        public_key: &str,
-        endpoint: &str,
-        congestion_points: &[String],
-    ) -> Result<bool, StoreError> {
+    async fn upsert_participant(&self, p: &ParticipantEntry) -> Result<bool, StoreError> {
         let mut tx = self.write_tx().await?;
         let existed: Option<i64> =
             sqlx::query_scalar("SELECT 1 FROM participants WHERE domain = $1 AND role = $2")
-                .bind(domain)
-                .bind(role)
+                .bind(&p.domain)
+                .bind(&p.role)
                 .fetch_optional(&mut *tx)
                 .await?;
         let at = now();
         sqlx::query(
             "INSERT INTO participants (domain, role, public_key, endpoint, created_at, updated_at,
-                 congestion_points)
-             VALUES ($1, $2, $3, $4, $5, $6, $7)
+                 congestion_points, time_zone, isp_duration)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)
              ON CONFLICT (domain, role) DO UPDATE SET public_key = excluded.public_key,
                  endpoint = excluded.endpoint, updated_at = excluded.updated_at,
-                 congestion_points = excluded.congestion_points",
+                 congestion_points = excluded.congestion_points,
+                 time_zone = excluded.time_zone, isp_duration = excluded.isp_duration",
         )
-        .bind(domain)
-        .bind(role)
-        .bind(public_key)
-        .bind(endpoint)
+        .bind(&p.domain)
+        .bind(&p.role)
+        .bind(&p.public_key)
+        .bind(&p.endpoint)
         .bind(&at)
         .bind(&at)
-        .bind(super::encode(&congestion_points)?)
+        .bind(super::encode(&p.congestion_points)?)
+        .bind(&p.time_zone)
+        .bind(&p.isp_duration)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -401,6 +400,31 @@ impl UftpLog for Store {
         .bind(isp_duration)
         .fetch_optional(&self.pool)
         .await
+    }
+
+    async fn latest_flex_requester(
+        &self,
+        congestion_point: &str,
+        domains: &[String],
+    ) -> Result<Option<String>, StoreError> {
+        if domains.is_empty() {
+            return Ok(None);
+        }
+        let listed = (0..domains.len())
+            .map(|i| format!("${}", i + 2))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let sql = format!(
+            "SELECT peer_domain FROM uftp_messages WHERE direction = 'in'
+               AND message_type = 'FlexRequest' AND peer_role = 'DSO' AND congestion_point = $1
+               AND peer_domain IN ({listed})
+             ORDER BY seq DESC LIMIT 1"
+        );
+        let mut query = sqlx::query_scalar(&sql).bind(congestion_point);
+        for d in domains {
+            query = query.bind(d);
+        }
+        query.fetch_optional(&self.pool).await
     }
 
     /// Messages in order, optionally of one conversation.

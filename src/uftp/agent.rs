@@ -10,11 +10,11 @@ use super::UftpState as AppState;
 use super::messages::{self as m, Body, Message, Meta, Role};
 use super::xml::Element;
 use crate::domain::Owner;
+use crate::domain::RejectionReason;
 use crate::domain::jobs::Lease;
 use crate::domain::keys::PrivateKey;
 use crate::domain::records::{Disposition, FlexOffer, FlexRequest, FlexRequestIsp, OfferOption};
 use crate::domain::uftp_log::{NewUftpMessage, UftpMessage};
-use crate::domain::{RejectionReason, check_participant};
 use crate::http::rate_limit::KeyedBuckets;
 use crate::service::{NewOrder, ServiceError};
 use crate::store::InboundAnswer;
@@ -91,18 +91,8 @@ pub struct UftpSettings {
 /// that failed for at least an hour (the spec) and clocks drift.
 pub const DEFAULT_TIMESTAMP_WINDOW: Duration = Duration::from_secs(3 * 3600);
 
-/// A participant from the configuration file.
-#[derive(Debug, Clone, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ParticipantSeed {
-    pub domain: String,
-    pub role: String,
-    pub public_key: String,
-    pub endpoint: String,
-    /// For a DSO: the congestion points it may send FlexRequests for.
-    #[serde(default)]
-    pub congestion_points: Vec<String>,
-}
+/// A participant from the configuration file (its fields as the API takes them).
+pub type ParticipantSeed = crate::domain::participant::ParticipantEntry;
 
 #[derive(Debug, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -118,17 +108,14 @@ pub fn read_participants(path: &std::path::Path) -> anyhow::Result<Vec<Participa
     let file: ParticipantsFile =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     for (i, p) in file.participant.iter().enumerate() {
-        check_participant(&p.domain, &p.role, &p.public_key, &p.endpoint)
-            .map_err(crate::service::ServiceError::from)
-            .and_then(|()| crate::service::check_congestion_points(&p.role, &p.congestion_points))
-            .map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: participant {} ({}): {e}",
-                    path.display(),
-                    i + 1,
-                    e.field().unwrap_or("participant")
-                )
-            })?;
+        crate::service::check_participant_entry(p).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: participant {} ({}): {e}",
+                path.display(),
+                i + 1,
+                e.field().unwrap_or("participant")
+            )
+        })?;
     }
     Ok(file.participant)
 }
@@ -168,7 +155,7 @@ impl Agent {
     }
 }
 
-fn agent(state: &AppState) -> &Agent {
+pub(super) fn agent(state: &AppState) -> &Agent {
     state
         .agent
         .as_deref()
@@ -181,14 +168,14 @@ pub(super) fn timestamp(t: DateTime<Utc>) -> String {
 
 /// What a message refers to, for the log.
 #[derive(Default)]
-struct Links {
-    reference: Option<String>,
-    record: Option<String>,
-    header: Option<m::FlexHeader>,
+pub(super) struct Links {
+    pub(super) reference: Option<String>,
+    pub(super) record: Option<String>,
+    pub(super) header: Option<m::FlexHeader>,
 }
 
 /// Queues a message to a peer and wakes the outbox; returns its MessageID.
-async fn send(
+pub(super) async fn send(
     state: &AppState,
     peer_domain: &str,
     peer_role: Role,
@@ -382,6 +369,29 @@ pub struct Held {
     pub received_at: DateTime<Utc>,
 }
 
+/// Renews a lease every `beat` until `renew` says it was lost (or the task is aborted, when the
+/// work it covers ends).
+pub(super) fn keep_renewing<F, Fut>(
+    beat: Duration,
+    what: &'static str,
+    renew: F,
+) -> tokio::task::JoinHandle<()>
+where
+    F: Fn() -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = Result<bool, sqlx::Error>> + Send,
+{
+    tokio::spawn(async move {
+        loop {
+            tokio::time::sleep(beat).await;
+            match renew().await {
+                Ok(true) => {}
+                Ok(false) => return,
+                Err(e) => tracing::warn!(error = %e, "renewing the lease of {what}"),
+            }
+        }
+    })
+}
+
 /// Processes a logged message (after HTTP 200 was answered) and records the outcome. The lease
 /// is renewed while it runs, so that a slow answer (a large congestion point) is not taken over
 /// and started again in parallel; only the lease's holder records the outcome.
@@ -390,15 +400,9 @@ pub async fn process(state: AppState, held: Held, peer: (String, Role), msg: Mes
     let heartbeat = {
         let (db, seq, lease) = (state.services.db.clone(), held.seq, held.lease.clone());
         let beat = state.services.settings.clock.real_span(lease.duration / 3);
-        tokio::spawn(async move {
-            loop {
-                tokio::time::sleep(beat).await;
-                match db.renew_inbound(seq, &lease).await {
-                    Ok(true) => {}
-                    Ok(false) => return,
-                    Err(e) => tracing::warn!(error = %e, "renewing a received message's lease"),
-                }
-            }
+        keep_renewing(beat, "a received message", move || {
+            let (db, lease) = (db.clone(), lease.clone());
+            async move { db.renew_inbound(seq, &lease).await }
         })
     };
     let peer_ref = (peer.0.as_str(), peer.1);

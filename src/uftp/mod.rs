@@ -5,6 +5,7 @@
 //! the same service calls as the JSON API's, so their offers and orders are the same records.
 
 pub mod agent;
+pub mod day_ahead;
 pub mod endpoint;
 pub mod messages;
 pub mod metering;

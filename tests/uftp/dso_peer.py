@@ -260,6 +260,8 @@ def main() -> int:
             elif name == "route":
                 # Where the next messages go (one replica of the AGR or another).
                 client.recipient_endpoint = cmd["agr_url"]
+                # The replies of the DSO's service (a D-PrognosisResponse) go there too.
+                urls[(args.agr_domain, "AGR")] = cmd["agr_url"]
                 reply = {"agr_url": client.recipient_endpoint}
             elif name == "resend":
                 # The last FlexRequest again, same MessageID, to the current route.
