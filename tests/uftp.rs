@@ -1674,3 +1674,53 @@ fn the_day_ahead_flag_takes_a_local_time_and_needs_uftp() {
         "refused before the database is made"
     );
 }
+
+/// A congestion point bound to two DSOs belongs to the one whose FlexRequest for it came last;
+/// before either has sent one it has no DSO (its day-ahead D-Prognosis goes to neither).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_point_bound_to_two_dsos_belongs_to_the_one_that_sent_the_latest_request() {
+    const OTHER_DSO: &str = "dso2.heatflex.test";
+    let dir = tempfile::tempdir().unwrap();
+    let agr_key = PrivateKey::generate();
+    let keys = [PrivateKey::generate(), PrivateKey::generate()];
+    let app = uftp_app(&dir.path().join("h.db"), None, &agr_key, DEFAULT_RATE_LIMIT).await;
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa", "congestion_point": CONGESTION_POINT}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    for (domain, key) in [DSO, OTHER_DSO].into_iter().zip(&keys) {
+        let r = app
+            .put(
+                &format!("/v1/participants/DSO/{domain}"),
+                &json!({"public_key": key.public().to_base64(), "endpoint": "http://127.0.0.1:9/x",
+                        "congestion_points": [CONGESTION_POINT]}),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+    }
+    let dso_of_point = || async {
+        let listed: Value = app.get("/v1/congestion-points").await.json().await.unwrap();
+        assert_eq!(listed.as_array().unwrap().len(), 1, "{listed}");
+        listed[0]["dso"].clone()
+    };
+    assert_eq!(
+        dso_of_point().await,
+        Value::Null,
+        "two DSOs, no request yet"
+    );
+    for (domain, key) in [(OTHER_DSO, &keys[1]), (DSO, &keys[0])] {
+        let inner = flex_request_xml(
+            domain,
+            &uuid(),
+            CONGESTION_POINT,
+            chrono::Duration::hours(1),
+        );
+        let r = post_xml(&app, signed(key, domain, Role::Dso, &inner)).await;
+        assert_eq!(r.status(), 200);
+        assert_eq!(dso_of_point().await, domain);
+    }
+    app.stop().await;
+}
