@@ -119,6 +119,13 @@ struct ServeArgs {
     /// Evaluation jobs this server runs at once (each on one core).
     #[arg(long, env = "HEATFLEX_EVALUATION_WORKERS", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     evaluation_workers: u64,
+    /// Threads one evaluation's buildings are split over (default: the machine's cores).
+    #[arg(long, env = "HEATFLEX_EVALUATION_THREADS", value_parser = clap::value_parser!(u64).range(1..=1024))]
+    evaluation_threads: Option<u64>,
+    /// Buildings per shard of a portfolio evaluation, the unit the workers of every replica on
+    /// the database take.
+    #[arg(long, env = "HEATFLEX_PORTFOLIO_SHARD_BUILDINGS", default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    portfolio_shard_buildings: u64,
     /// Log lines as text for people or as one JSON object per line for a log pipeline.
     #[arg(long, env = "HEATFLEX_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
@@ -520,6 +527,8 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
                 workers: args.evaluation_workers as usize,
+                threads: args.evaluation_threads.map(|n| n as usize),
+                portfolio_shard_buildings: args.portfolio_shard_buildings as usize,
                 ..settings.service.jobs
             },
             ..settings.service

@@ -42,8 +42,8 @@ impl Workers {
     }
 }
 
-/// Runs evaluation jobs one at a time, as they are queued or their leases expire (a server runs
-/// `JobSettings::workers` of these).
+/// Runs evaluation jobs one at a time, as they are queued or their leases expire, and shards of
+/// running portfolio jobs when no job waits (a server runs `JobSettings::workers` of these).
 async fn run_evaluations(services: Services) {
     let settings = services.settings.jobs;
     let lease = Lease::for_this_process("evaluations", settings.lease);
@@ -52,6 +52,12 @@ async fn run_evaluations(services: Services) {
             Ok(true) => continue,
             Ok(false) => {}
             Err(e) => tracing::error!(error = %e, "evaluation worker"),
+        }
+        // No job to take: a shard of a portfolio another worker (of any replica) split.
+        match services.run_next_shard(&lease).await {
+            Ok(true) => continue,
+            Ok(false) => {}
+            Err(e) => tracing::error!(error = %e, "evaluation worker (shard)"),
         }
         tokio::select! {
             _ = services.evaluation_wake.notified() => {}

@@ -531,3 +531,75 @@ async fn a_cancelled_portfolio_stops() {
     assert_eq!(after["status"], "cancelled");
     app.stop().await;
 }
+
+/// A portfolio split into shards (`portfolio_shard_buildings` 2: three buildings in two shards)
+/// gives the rows, report and table of the same portfolio run in one piece, every figure equal.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_portfolio_split_into_shards_gives_what_it_gives_in_one_piece() {
+    let dirs = [tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap()];
+    let mut answers = Vec::new();
+    for (dir, per_shard) in dirs.iter().zip([2, 1000]) {
+        let db = dir.path().join("h.db");
+        let app = spawn_app(
+            &db,
+            Some(shipped_policies()),
+            ServiceConfig {
+                jobs: JobSettings {
+                    portfolio_shard_buildings: per_shard,
+                    ..JobSettings::default()
+                },
+                ..ServiceConfig::default()
+            },
+        )
+        .await;
+        let ids = [
+            building(&app).await,
+            other_building(&app).await,
+            building_from(
+                &app,
+                json!({"name": "Big tank", "congestion_point": "ean.871685900012636543",
+                       "parameters": {"tank_volume_m3": 0.9}}),
+            )
+            .await,
+        ];
+        let id = start(
+            &app,
+            json!({"building_ids": ids, "policies": ["rbc", "comfort"],
+                   "start": "2024-01-08", "end": "2024-01-15"}),
+        )
+        .await;
+        let done = wait(&app, &id, &["done", "failed"]).await;
+        assert_eq!(done["status"], "done", "{done}");
+        let results: Value = app
+            .get(&format!("/v1/evaluations/{id}/results.json"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        let csv = app
+            .get(&format!("/v1/evaluations/{id}/kpis.csv"))
+            .await
+            .text()
+            .await
+            .unwrap();
+        let shards = common::count_rows(&common::db::database(&db), "evaluation_shards").await;
+        // Building ids differ between the two servers: compare the rows in order without them.
+        let rows: Vec<Value> = results["portfolio"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| json!([r["controller"], r["kpis"]]))
+            .collect();
+        let table: Vec<String> = csv
+            .lines()
+            .map(|l| l.split_once(',').map_or(l, |(_, rest)| rest).to_owned())
+            .collect();
+        answers.push((shards, rows, table));
+        app.stop().await;
+    }
+    let (sharded, whole) = (&answers[0], &answers[1]);
+    assert_eq!((sharded.0, whole.0), (2, 1), "two shards, and one");
+    assert_eq!(sharded.1.len(), 6);
+    assert_eq!(sharded.1, whole.1, "the same rows in the same order");
+    assert_eq!(sharded.2, whole.2, "the same table");
+}

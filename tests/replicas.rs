@@ -353,3 +353,96 @@ async fn the_day_ahead_run_is_shared_by_replicas_and_survives_the_kill_of_one() 
     );
     pool.close().await;
 }
+
+/// A portfolio evaluation on two replicas, split into shards that both take; the replica holding
+/// a shard is killed mid-way. The job still completes, its rows those of the same portfolio run
+/// again afterwards on the survivor.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_portfolio_spread_over_replicas_survives_the_kill_of_one() {
+    const HOUSES: usize = 12;
+    let dir = tempfile::tempdir().unwrap();
+    let db = fresh_database();
+    let env = [
+        ("HEATFLEX_JOB_LEASE_SECONDS", "3".to_owned()),
+        ("HEATFLEX_PORTFOLIO_SHARD_BUILDINGS", "3".to_owned()),
+        ("HEATFLEX_EVALUATION_THREADS", "1".to_owned()),
+    ];
+    let (mut a, mut b) = two_replicas(&dir, &db, &env).await;
+    let mut ids = Vec::new();
+    for n in 0..HOUSES {
+        let house = common::spread_house(n);
+        let made = a
+            .post_json(
+                "/v1/buildings",
+                &json!({"name": format!("House {n}"), "congestion_point": CP, "parameters": house}),
+            )
+            .await;
+        ids.push(made["id"].as_str().unwrap().to_owned());
+    }
+    let portfolio = json!({"building_ids": ids, "policies": ["rbc"],
+                           "start": "2024-01-01", "end": "2024-02-01"});
+    let job = a.post_json("/v1/evaluations", &portfolio).await;
+    let id = job["id"].as_str().unwrap().to_owned();
+    let pool = common::raw_pool(&db).await;
+    let mut held = None;
+    for _ in 0..1200 {
+        held = sqlx::query_scalar::<_, String>(
+            "SELECT lease_owner FROM evaluation_shards WHERE evaluation_id = $1
+               AND status = 'running' ORDER BY shard LIMIT 1",
+        )
+        .bind(&id)
+        .fetch_optional(&pool)
+        .await
+        .unwrap();
+        if held.is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    let holder = held.expect("a worker takes a shard");
+    let pid: u32 = holder
+        .split('-')
+        .nth(1)
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("lease owner `{holder}`"));
+    let survivor = if a.child.id() == pid {
+        a.kill();
+        &b
+    } else {
+        assert_eq!(
+            b.child.id(),
+            pid,
+            "the shard is held by one of the two replicas"
+        );
+        b.kill();
+        &a
+    };
+    let finished = |id: String| async move {
+        let mut last = Value::Null;
+        for _ in 0..3000 {
+            last = survivor.get_json(&format!("/v1/evaluations/{id}")).await;
+            if last["status"] == "done" || last["status"] == "failed" {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert_eq!(last["status"], "done", "{last}");
+        survivor
+            .get_json(&format!("/v1/evaluations/{id}/results.json"))
+            .await
+    };
+    let first = finished(id.clone()).await;
+    let retaken: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM evaluation_shards WHERE evaluation_id = $1 AND attempts > 1",
+    )
+    .bind(&id)
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    assert!(retaken >= 1, "the killed replica's shard was taken over");
+    let again = survivor.post_json("/v1/evaluations", &portfolio).await;
+    let second = finished(again["id"].as_str().unwrap().to_owned()).await;
+    assert_eq!(first["portfolio"].as_array().unwrap().len(), HOUSES);
+    assert_eq!(first, second, "the same rows as a run without a kill");
+    pool.close().await;
+}

@@ -151,3 +151,28 @@ mod tests {
         );
     }
 }
+
+/// A shard of a portfolio evaluation: `count` of its buildings from index `first`, claimed by
+/// one worker at a time (of any replica) under a lease.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvaluationShard {
+    pub evaluation_id: String,
+    pub shard: i64,
+    pub first: usize,
+    pub count: usize,
+    /// Claims so far, this one included.
+    pub attempts: i64,
+    /// The evaluation's stored spec.
+    pub spec: serde_json::Value,
+}
+
+/// How far a split evaluation's shards are.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ShardProgress {
+    pub total: i64,
+    pub done: i64,
+    /// Shards whose lease ran out after `max_attempts` claims: the evaluation fails.
+    pub exhausted: i64,
+    /// The first failed shard and its error: the evaluation fails with it.
+    pub failure: Option<(i64, String)>,
+}

@@ -3,7 +3,6 @@
 //! runs it. Jobs live in the store, not in memory: a job whose worker dies is taken over by the next
 //! worker once its lease has expired.
 
-use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
@@ -15,7 +14,7 @@ use crate::domain::Owner;
 use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
 use crate::evaluation::{self, DailyWindow, EvaluationSpec};
 use crate::plots::{self, Format, PLOTS};
-use crate::portfolio::{self, PortfolioHouse, PortfolioJobSpec};
+use crate::portfolio::{PortfolioHouse, PortfolioJobSpec};
 
 /// The most buildings one portfolio evaluation takes.
 pub const MAX_PORTFOLIO_BUILDINGS: usize = 10_000;
@@ -33,6 +32,12 @@ pub struct JobSettings {
     /// Jobs this process runs at once, each on one core (its simulations are sequential): more
     /// evaluation throughput per replica, fewer cores left for FlexRequests while they run.
     pub workers: usize,
+    /// Buildings per shard of a portfolio evaluation: the unit that workers of every replica
+    /// take (`super::portfolio_shards`). 50 by default: a 1,000-building job is 20 shards, enough
+    /// to share over a few replicas, each long enough (seconds) that claiming it costs little.
+    pub portfolio_shard_buildings: usize,
+    /// Threads a shard's buildings are split over (`None`: the machine's cores).
+    pub threads: Option<usize>,
 }
 
 impl Default for JobSettings {
@@ -42,6 +47,8 @@ impl Default for JobSettings {
             poll: Duration::from_secs(1),
             max_attempts: 3,
             workers: 1,
+            portfolio_shard_buildings: 50,
+            threads: None,
         }
     }
 }
@@ -49,8 +56,15 @@ impl Default for JobSettings {
 impl JobSettings {
     /// Progress is written, and the lease (of the service's clock's time) renewed, this often
     /// while a job runs.
-    fn heartbeat(&self, clock: &crate::domain::Clock) -> Duration {
+    pub(super) fn heartbeat(&self, clock: &crate::domain::Clock) -> Duration {
         clock.real_span(self.lease / 3).min(Duration::from_secs(1))
+    }
+
+    /// Threads one evaluation's buildings are split over.
+    pub(super) fn threads(&self) -> usize {
+        self.threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
+            .max(1)
     }
 }
 
@@ -424,7 +438,7 @@ impl Services {
             )),
         };
         let outcome = self
-            .evaluate_job(&job, progress, Arc::clone(&cancelled))
+            .evaluate_job(&job, lease, progress, Arc::clone(&cancelled))
             .await;
         drop(running);
         match outcome {
@@ -452,13 +466,16 @@ impl Services {
     async fn evaluate_job(
         &self,
         job: &EvaluationJob,
+        lease: &Lease,
         progress: Arc<AtomicU64>,
         cancelled: Arc<AtomicBool>,
     ) -> Result<EvaluationOutput, String> {
         let spec = match JobSpec::of(job)? {
             JobSpec::Season(spec) => *spec,
             JobSpec::Portfolio(spec) => {
-                return self.evaluate_portfolio_job(spec, progress, cancelled).await;
+                return self
+                    .evaluate_portfolio_job(&job.id, spec, lease, progress, cancelled)
+                    .await;
             }
             JobSpec::Calibration(spec) => {
                 return self.calibrate_job(spec, progress, cancelled).await;
@@ -489,58 +506,6 @@ impl Services {
                 kpis_csv: results.kpi_csv(),
                 days_csv: Some(results.days_csv()),
                 plots: pictures,
-            })
-        })
-        .await
-        .map_err(|e| e.to_string())?
-    }
-}
-
-impl Services {
-    /// Runs a portfolio job on every core, one ONNX Runtime call per control step for each core's
-    /// buildings; `progress` follows its control steps, `cancelled` stops it within a step.
-    async fn evaluate_portfolio_job(
-        &self,
-        spec: PortfolioJobSpec,
-        progress: Arc<AtomicU64>,
-        cancelled: Arc<AtomicBool>,
-    ) -> Result<EvaluationOutput, String> {
-        let (data, controllers) = (Arc::clone(&self.data), Arc::clone(&self.controllers));
-        let core = self.admission.job_core().await.map_err(|e| e.to_string())?;
-        tokio::task::spawn_blocking(move || {
-            let _core = core;
-            let threads = std::thread::available_parallelism().map_or(1, usize::from);
-            let run = spec.run_spec(threads);
-            let rows = portfolio::evaluate_portfolio_watched(
-                &data,
-                &controllers,
-                &run,
-                Duration::from_millis(100),
-                |fraction| {
-                    progress.store(fraction.to_bits(), Ordering::Relaxed);
-                    if cancelled.load(Ordering::Relaxed) {
-                        ControlFlow::Break(())
-                    } else {
-                        ControlFlow::Continue(())
-                    }
-                },
-            )
-            .map_err(|e| format!("{e:#}"))?;
-            let report = portfolio::portfolio_markdown(
-                &rows,
-                &spec.policies,
-                spec.start,
-                spec.end,
-                "POST /v1/evaluations",
-            );
-            Ok(EvaluationOutput {
-                results: serde_json::json!({
-                    "portfolio": serde_json::to_value(&rows).map_err(|e| e.to_string())?
-                }),
-                report,
-                kpis_csv: portfolio::portfolio_csv(&rows),
-                days_csv: None,
-                plots: Vec::new(),
             })
         })
         .await

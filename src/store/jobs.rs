@@ -5,7 +5,10 @@ use sqlx::Row;
 use sqlx::any::AnyRow;
 
 use super::{EvaluationJobs, Store, StoreResult, decode, now};
-use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
+use crate::domain::jobs::{
+    EvaluationJob, EvaluationOutput, EvaluationShard, EvaluationText, JobState, Lease,
+    ShardProgress,
+};
 use crate::domain::owner::Owner;
 
 const JOB_COLUMNS: &str = "id, building_id, spec, status, progress, error, results, attempts";
@@ -183,6 +186,206 @@ impl EvaluationJobs for Store {
         .await?
         .rows_affected();
         Ok(rows == 1)
+    }
+
+    async fn split_evaluation(
+        &self,
+        id: &str,
+        lease: &Lease,
+        shards: &[(usize, usize)],
+    ) -> StoreResult<bool> {
+        let mut tx = self.write_tx().await?;
+        let held: Option<i64> = sqlx::query_scalar(
+            "SELECT 1 FROM evaluations WHERE id = $1 AND status = 'running' AND lease_owner = $2",
+        )
+        .bind(id)
+        .bind(&lease.holder)
+        .fetch_optional(&mut *tx)
+        .await?;
+        if held.is_none() {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        let t = now();
+        for (n, (first, count)) in shards.iter().enumerate() {
+            sqlx::query(
+                "INSERT INTO evaluation_shards (evaluation_id, shard, first_building, buildings,
+                     status, updated_at)
+                 VALUES ($1, $2, $3, $4, 'queued', $5)
+                 ON CONFLICT (evaluation_id, shard) DO NOTHING",
+            )
+            .bind(id)
+            .bind(n as i64)
+            .bind(*first as i64)
+            .bind(*count as i64)
+            .bind(&t)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn claim_evaluation_shard(
+        &self,
+        lease: &Lease,
+        of: Option<&str>,
+        max_attempts: i64,
+    ) -> StoreResult<Option<EvaluationShard>> {
+        let (t, clock_t) = (now(), self.clock_now());
+        // PostgreSQL: lock the shard row only (the job's row stays free for its holder's
+        // heartbeat), skipping shards another replica's open claim holds.
+        let lock = match self.backend {
+            super::Backend::Sqlite => "",
+            super::Backend::Postgres => " FOR UPDATE OF s SKIP LOCKED",
+        };
+        let mut tx = self.write_tx().await?;
+        let row = sqlx::query(&format!(
+            "UPDATE evaluation_shards SET status = 'running', lease_owner = $1, lease_until = $2,
+                 attempts = attempts + 1, updated_at = $3
+             WHERE (evaluation_id, shard) =
+                   (SELECT s.evaluation_id, s.shard FROM evaluation_shards s
+                    JOIN evaluations e ON e.id = s.evaluation_id
+                    WHERE e.status = 'running' AND ($5 = '' OR s.evaluation_id = $5)
+                      AND (s.status = 'queued'
+                           OR (s.status = 'running' AND s.lease_until < $4 AND s.attempts < $6))
+                    ORDER BY e.claimed_at, s.evaluation_id, s.shard
+                    LIMIT 1{lock})
+             RETURNING evaluation_id, shard, first_building, buildings, attempts"
+        ))
+        .bind(&lease.holder)
+        .bind(self.lease_end(lease))
+        .bind(&t)
+        .bind(&clock_t)
+        .bind(of.unwrap_or(""))
+        .bind(max_attempts)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some(row) = row else {
+            tx.commit().await?;
+            return Ok(None);
+        };
+        let evaluation_id: String = row.try_get("evaluation_id")?;
+        let spec: String = sqlx::query_scalar("SELECT spec FROM evaluations WHERE id = $1")
+            .bind(&evaluation_id)
+            .fetch_one(&mut *tx)
+            .await?;
+        let shard = EvaluationShard {
+            evaluation_id,
+            shard: row.try_get("shard")?,
+            first: row.try_get::<i64, _>("first_building")? as usize,
+            count: row.try_get::<i64, _>("buildings")? as usize,
+            attempts: row.try_get("attempts")?,
+            spec: decode(&spec)?,
+        };
+        tx.commit().await?;
+        Ok(Some(shard))
+    }
+
+    async fn renew_evaluation_shard(
+        &self,
+        id: &str,
+        shard: i64,
+        lease: &Lease,
+    ) -> StoreResult<bool> {
+        let rows = sqlx::query(
+            "UPDATE evaluation_shards SET lease_until = $1, updated_at = $2
+             WHERE evaluation_id = $3 AND shard = $4 AND status = 'running' AND lease_owner = $5
+               AND EXISTS (SELECT 1 FROM evaluations e WHERE e.id = $3 AND e.status = 'running')",
+        )
+        .bind(self.lease_end(lease))
+        .bind(now())
+        .bind(id)
+        .bind(shard)
+        .bind(&lease.holder)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(rows == 1)
+    }
+
+    async fn finish_evaluation_shard(
+        &self,
+        id: &str,
+        shard: i64,
+        lease: &Lease,
+        rows: &str,
+    ) -> StoreResult<bool> {
+        let finished = sqlx::query(
+            "UPDATE evaluation_shards SET status = 'done', rows = $1, lease_owner = NULL,
+                 lease_until = NULL, updated_at = $2
+             WHERE evaluation_id = $3 AND shard = $4 AND status = 'running' AND lease_owner = $5",
+        )
+        .bind(rows)
+        .bind(now())
+        .bind(id)
+        .bind(shard)
+        .bind(&lease.holder)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(finished == 1)
+    }
+
+    async fn fail_evaluation_shard(
+        &self,
+        id: &str,
+        shard: i64,
+        lease: &Lease,
+        error: &str,
+    ) -> StoreResult<bool> {
+        let failed = sqlx::query(
+            "UPDATE evaluation_shards SET status = 'failed', error = $1, lease_owner = NULL,
+                 lease_until = NULL, updated_at = $2
+             WHERE evaluation_id = $3 AND shard = $4 AND status = 'running' AND lease_owner = $5",
+        )
+        .bind(error)
+        .bind(now())
+        .bind(id)
+        .bind(shard)
+        .bind(&lease.holder)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(failed == 1)
+    }
+
+    async fn shard_progress(&self, id: &str, max_attempts: i64) -> StoreResult<ShardProgress> {
+        let (total, done, exhausted): (i64, i64, i64) = sqlx::query_as(
+            "SELECT COUNT(*),
+                    COALESCE(SUM(CASE WHEN status = 'done' THEN 1 ELSE 0 END), 0),
+                    COALESCE(SUM(CASE WHEN status = 'running' AND lease_until < $2
+                                       AND attempts >= $3 THEN 1 ELSE 0 END), 0)
+             FROM evaluation_shards WHERE evaluation_id = $1",
+        )
+        .bind(id)
+        .bind(self.clock_now())
+        .bind(max_attempts)
+        .fetch_one(&self.pool)
+        .await?;
+        let failure: Option<(i64, String)> = sqlx::query_as(
+            "SELECT shard, error FROM evaluation_shards
+             WHERE evaluation_id = $1 AND status = 'failed' ORDER BY shard LIMIT 1",
+        )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(ShardProgress {
+            total,
+            done,
+            exhausted,
+            failure,
+        })
+    }
+
+    async fn shard_rows(&self, id: &str) -> StoreResult<Vec<String>> {
+        sqlx::query_scalar(
+            "SELECT rows FROM evaluation_shards WHERE evaluation_id = $1 AND status = 'done'
+             ORDER BY shard",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await
     }
 
     async fn evaluation_counts(&self) -> StoreResult<Vec<(String, i64)>> {

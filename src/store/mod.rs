@@ -276,6 +276,54 @@ pub trait EvaluationJobs: Send + Sync {
         out: &EvaluationOutput,
     ) -> StoreResult<bool>;
     async fn fail_evaluation(&self, id: &str, lease: &Lease, error: &str) -> StoreResult<bool>;
+    /// Splits a job this worker holds into shards (`(first, count)` of its buildings), unless it
+    /// is split already (by an earlier holder); `false` when the job is no longer this worker's.
+    async fn split_evaluation(
+        &self,
+        id: &str,
+        lease: &Lease,
+        shards: &[(usize, usize)],
+    ) -> StoreResult<bool>;
+    /// Takes a queued shard of a running job (only of job `of`, if given), or one whose lease ran
+    /// out with fewer than `max_attempts` claims, under `lease`.
+    async fn claim_evaluation_shard(
+        &self,
+        lease: &Lease,
+        of: Option<&str>,
+        max_attempts: i64,
+    ) -> StoreResult<Option<crate::domain::jobs::EvaluationShard>>;
+    /// Extends a held shard's lease; `false` when it was lost (or its job ended).
+    async fn renew_evaluation_shard(
+        &self,
+        id: &str,
+        shard: i64,
+        lease: &Lease,
+    ) -> StoreResult<bool>;
+    /// Stores a held shard's rows (JSON) and marks it done; `false` when the lease was lost.
+    async fn finish_evaluation_shard(
+        &self,
+        id: &str,
+        shard: i64,
+        lease: &Lease,
+        rows: &str,
+    ) -> StoreResult<bool>;
+    /// Marks a held shard failed with `error` (a house its season cannot run); `false` when the
+    /// lease was lost.
+    async fn fail_evaluation_shard(
+        &self,
+        id: &str,
+        shard: i64,
+        lease: &Lease,
+        error: &str,
+    ) -> StoreResult<bool>;
+    /// How far the job's shards are (`max_attempts`: what makes a shard exhausted).
+    async fn shard_progress(
+        &self,
+        id: &str,
+        max_attempts: i64,
+    ) -> StoreResult<crate::domain::jobs::ShardProgress>;
+    /// The rows (JSON) of the job's shards, in shard order; every shard must be done.
+    async fn shard_rows(&self, id: &str) -> StoreResult<Vec<String>>;
     /// The number of jobs in each state, of all owners (for operators' metrics).
     async fn evaluation_counts(&self) -> StoreResult<Vec<(String, i64)>>;
     /// Cancels a queued or running job; `None` when the owner has no such job, `Some(false)`

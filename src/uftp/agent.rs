@@ -369,29 +369,6 @@ pub struct Held {
     pub received_at: DateTime<Utc>,
 }
 
-/// Renews a lease every `beat` until `renew` says it was lost (or the task is aborted, when the
-/// work it covers ends).
-pub(super) fn keep_renewing<F, Fut>(
-    beat: Duration,
-    what: &'static str,
-    renew: F,
-) -> tokio::task::JoinHandle<()>
-where
-    F: Fn() -> Fut + Send + 'static,
-    Fut: std::future::Future<Output = Result<bool, sqlx::Error>> + Send,
-{
-    tokio::spawn(async move {
-        loop {
-            tokio::time::sleep(beat).await;
-            match renew().await {
-                Ok(true) => {}
-                Ok(false) => return,
-                Err(e) => tracing::warn!(error = %e, "renewing the lease of {what}"),
-            }
-        }
-    })
-}
-
 /// Processes a logged message (after HTTP 200 was answered) and records the outcome. The lease
 /// is renewed while it runs, so that a slow answer (a large congestion point) is not taken over
 /// and started again in parallel; only the lease's holder records the outcome.
@@ -400,7 +377,7 @@ pub async fn process(state: AppState, held: Held, peer: (String, Role), msg: Mes
     let heartbeat = {
         let (db, seq, lease) = (state.services.db.clone(), held.seq, held.lease.clone());
         let beat = state.services.settings.clock.real_span(lease.duration / 3);
-        keep_renewing(beat, "a received message", move || {
+        crate::service::keep_renewing(beat, "a received message", move || {
             let (db, lease) = (db.clone(), lease.clone());
             async move { db.renew_inbound(seq, &lease).await }
         })

@@ -10,7 +10,7 @@ use std::time::Duration;
 use chrono::NaiveTime;
 
 use super::UftpState as AppState;
-use super::agent::{Links, agent, keep_renewing, send};
+use super::agent::{Links, agent, send};
 use super::messages::{self as m, Role};
 use crate::domain::day_ahead::{DayAheadDue, DayAheadOutcome, DayAheadShard};
 use crate::domain::jobs::Lease;
@@ -109,7 +109,7 @@ async fn work(state: &AppState, lease: &Lease, shard: DayAheadShard) {
     let heartbeat = {
         let (db, key, lease) = (state.services.db.clone(), key.clone(), lease.clone());
         let beat = state.services.settings.clock.real_span(lease.duration / 3);
-        keep_renewing(beat, "a day-ahead point", move || {
+        crate::service::keep_renewing(beat, "a day-ahead point", move || {
             let (db, key, lease) = (db.clone(), key.clone(), lease.clone());
             async move { db.renew_day_ahead(&key, &lease).await }
         })

@@ -1,0 +1,105 @@
+//! A portfolio evaluation spread over replicas: `HOUSES` houses (1,000), their transmission, heat
+//! capacity and tank spread around the study's house, the RBC over `DAYS` days from 1 January
+//! 2024 (14), on PostgreSQL (a throw-away cluster on 127.0.0.1) with the release server binary,
+//! each server with one evaluation worker on one thread (`--evaluation-threads 1`) and the
+//! default shards of 50 buildings. Once on one replica and once on two replicas of one database,
+//! in turn, `RUNS` times (1); both give the same rows. Timed from the job's POST to its `done`.
+//!   cargo bench --bench portfolio_replicas
+//!   HOUSES=200 DAYS=7 cargo bench --bench portfolio_replicas
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{ServerProcess, env_or, free_port, median, spread_house};
+use serde_json::{Value, json};
+
+/// Seconds from the POST of the portfolio to its end, and its rows.
+async fn portfolio(replicas: usize, houses: usize, days: u32, run: usize) -> (f64, Value) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = common::db::postgres_database(&format!("portfolio_{replicas}_{run}"));
+    let token = dir.path().join("admin-token");
+    let env = [
+        ("HEATFLEX_EVALUATION_THREADS", "1".to_owned()),
+        // Registering the fleet is set-up, not measured: past the account's request rate.
+        ("HEATFLEX_ACCOUNT_REQUESTS_BURST", (2 * houses).to_string()),
+    ];
+    let mut servers = Vec::new();
+    for _ in 0..replicas {
+        servers.push(ServerProcess::launch_on(&db, &token, free_port(), &env).await);
+    }
+    let first = &servers[0];
+    let mut ids = Vec::with_capacity(houses);
+    for n in 0..houses {
+        let made = first
+            .post_json(
+                "/v1/buildings",
+                &json!({"name": format!("house {n}"), "congestion_point": common::CP,
+                        "parameters": spread_house(n)}),
+            )
+            .await;
+        ids.push(made["id"].clone());
+    }
+    let end =
+        chrono::NaiveDate::from_ymd_opt(2024, 1, 1).unwrap() + chrono::Duration::days(days.into());
+    let t = Instant::now();
+    let job = first
+        .post_json(
+            "/v1/evaluations",
+            &json!({"building_ids": ids, "policies": ["rbc"], "start": "2024-01-01",
+                    "end": end.to_string()}),
+        )
+        .await;
+    let id = job["id"].as_str().unwrap().to_owned();
+    loop {
+        let s = first.get_json(&format!("/v1/evaluations/{id}")).await;
+        match s["status"].as_str().unwrap() {
+            "done" => break,
+            "failed" | "cancelled" => panic!("{s}"),
+            _ => tokio::time::sleep(Duration::from_millis(50)).await,
+        }
+    }
+    let seconds = t.elapsed().as_secs_f64();
+    let results = first
+        .get_json(&format!("/v1/evaluations/{id}/results.json"))
+        .await;
+    // Rows without the building ids, which each database makes anew.
+    let rows = results["portfolio"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["kpis"].clone())
+        .collect();
+    (seconds, rows)
+}
+
+fn main() {
+    let houses: usize = env_or("HOUSES", 1000);
+    let days: u32 = env_or("DAYS", 14);
+    let runs: usize = env_or("RUNS", 1);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let mut times = [Vec::new(), Vec::new()];
+        for r in 0..runs {
+            let mut rows = Vec::new();
+            for (m, replicas) in [1, 2].into_iter().enumerate() {
+                let (seconds, made) = portfolio(replicas, houses, days, r).await;
+                println!(
+                    "run {r}: {houses} houses × {days} days (RBC) on {replicas} replica(s), one thread each: {seconds:.2} s"
+                );
+                times[m].push(seconds);
+                rows.push(made);
+            }
+            assert_eq!(rows[0], rows[1], "both give the same rows");
+        }
+        let [one, two] = times.map(median);
+        println!(
+            "medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x)",
+            one / two
+        );
+    });
+}
