@@ -1,9 +1,11 @@
 //! A portfolio evaluation spread over replicas: `HOUSES` houses (1,000), their transmission, heat
 //! capacity and tank spread around the study's house, the RBC over `DAYS` days from 1 January
-//! 2024 (14), on PostgreSQL (a throw-away cluster on 127.0.0.1) with the release server binary,
+//! 2024 (31), on PostgreSQL (a throw-away cluster on 127.0.0.1) with the release server binary,
 //! each server with one evaluation worker on one thread (`--evaluation-threads 1`) and the
 //! default shards of 50 buildings. Once on one replica and once on two replicas of one database,
-//! in turn, `RUNS` times (1); both give the same rows. Timed from the job's POST to its `done`.
+//! and, for the most this machine's two cores give, once on one replica with two threads, in
+//! turn, `RUNS` times (1); all give the same rows. Timed from the job's POST to its `done`
+//! (polled every 200 ms).
 //!   cargo bench --bench portfolio_replicas
 //!   HOUSES=200 DAYS=7 cargo bench --bench portfolio_replicas
 
@@ -16,12 +18,17 @@ use common::{ServerProcess, env_or, free_port, median, spread_house};
 use serde_json::{Value, json};
 
 /// Seconds from the POST of the portfolio to its end, and its rows.
-async fn portfolio(replicas: usize, houses: usize, days: u32, run: usize) -> (f64, Value) {
+async fn portfolio(
+    (replicas, threads): (usize, usize),
+    houses: usize,
+    days: u32,
+    run: usize,
+) -> (f64, Value) {
     let dir = tempfile::tempdir().unwrap();
-    let db = common::db::postgres_database(&format!("portfolio_{replicas}_{run}"));
+    let db = common::db::postgres_database(&format!("portfolio_{replicas}_{threads}_{run}"));
     let token = dir.path().join("admin-token");
     let env = [
-        ("HEATFLEX_EVALUATION_THREADS", "1".to_owned()),
+        ("HEATFLEX_EVALUATION_THREADS", threads.to_string()),
         // Registering the fleet is set-up, not measured: past the account's request rate.
         ("HEATFLEX_ACCOUNT_REQUESTS_BURST", (2 * houses).to_string()),
     ];
@@ -57,7 +64,7 @@ async fn portfolio(replicas: usize, houses: usize, days: u32, run: usize) -> (f6
         match s["status"].as_str().unwrap() {
             "done" => break,
             "failed" | "cancelled" => panic!("{s}"),
-            _ => tokio::time::sleep(Duration::from_millis(50)).await,
+            _ => tokio::time::sleep(Duration::from_millis(200)).await,
         }
     }
     let seconds = t.elapsed().as_secs_f64();
@@ -76,30 +83,35 @@ async fn portfolio(replicas: usize, houses: usize, days: u32, run: usize) -> (f6
 
 fn main() {
     let houses: usize = env_or("HOUSES", 1000);
-    let days: u32 = env_or("DAYS", 14);
+    let days: u32 = env_or("DAYS", 31);
     let runs: usize = env_or("RUNS", 1);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .unwrap();
+    // One replica on one thread; two replicas on one thread each; and, for what this machine's
+    // two cores give at best, one replica on two threads (the buildings split in-process).
+    let setups = [(1, 1), (2, 1), (1, 2)];
     runtime.block_on(async {
-        let mut times = [Vec::new(), Vec::new()];
+        let mut times = [Vec::new(), Vec::new(), Vec::new()];
         for r in 0..runs {
             let mut rows = Vec::new();
-            for (m, replicas) in [1, 2].into_iter().enumerate() {
-                let (seconds, made) = portfolio(replicas, houses, days, r).await;
+            for (m, setup) in setups.into_iter().enumerate() {
+                let (seconds, made) = portfolio(setup, houses, days, r).await;
                 println!(
-                    "run {r}: {houses} houses × {days} days (RBC) on {replicas} replica(s), one thread each: {seconds:.2} s"
+                    "run {r}: {houses} houses × {days} days (RBC) on {} replica(s) of {} thread(s): {seconds:.2} s",
+                    setup.0, setup.1
                 );
                 times[m].push(seconds);
                 rows.push(made);
             }
-            assert_eq!(rows[0], rows[1], "both give the same rows");
+            assert!(rows.windows(2).all(|w| w[0] == w[1]), "every setup gives the same rows");
         }
-        let [one, two] = times.map(median);
+        let [one, two, threads] = times.map(median);
         println!(
-            "medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x)",
-            one / two
+            "medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x); one replica on two threads {threads:.2} s ({:.2}x)",
+            one / two,
+            one / threads
         );
     });
 }

@@ -172,8 +172,13 @@ impl Services {
                 break;
             }
             if !worked {
-                // The rest is held by other workers: look again when a lease may have run out.
-                tokio::time::sleep(jobs.poll.max(std::time::Duration::from_millis(10))).await;
+                // The rest is held by other workers: look again soon (their shard may end, or
+                // its lease run out).
+                tokio::time::sleep(jobs.poll.clamp(
+                    std::time::Duration::from_millis(10),
+                    std::time::Duration::from_millis(200),
+                ))
+                .await;
             }
         }
         let mut rows: Vec<PortfolioRow> = Vec::new();
