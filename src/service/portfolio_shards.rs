@@ -36,14 +36,19 @@ impl Services {
         else {
             return Ok(false);
         };
-        self.run_shard(shard, lease).await?;
+        self.run_shard(shard, lease, Arc::default()).await?;
         Ok(true)
     }
 
     /// Runs a claimed shard, its lease renewed meanwhile, and stores its rows (or its error).
     /// A shard whose lease is lost on the way (its job cancelled, or the lease run out and taken
     /// over) stops at its next control step and stores nothing.
-    async fn run_shard(&self, shard: EvaluationShard, lease: &Lease) -> ServiceResult<()> {
+    async fn run_shard(
+        &self,
+        shard: EvaluationShard,
+        lease: &Lease,
+        progress: Arc<PortfolioProgress>,
+    ) -> ServiceResult<()> {
         let id = shard.evaluation_id.clone();
         tracing::info!(evaluation = %id, shard = shard.shard, attempt = shard.attempts, "evaluation shard started");
         let spec = match serde_json::from_value::<JobSpec>(shard.spec.clone()) {
@@ -59,7 +64,6 @@ impl Services {
             buildings: spec.buildings[shard.first.min(end)..end].to_vec(),
             ..spec
         };
-        let progress = Arc::new(PortfolioProgress::default());
         let heartbeat = {
             let (db, lease, progress) = (self.db.clone(), lease.clone(), Arc::clone(&progress));
             let (id, n) = (id.clone(), shard.shard);
@@ -117,7 +121,8 @@ impl Services {
 
     /// A portfolio job this worker holds: split, its shards worked off here and by any idle
     /// worker elsewhere, and merged once every one is done. `progress` is the fraction of shards
-    /// done; `cancelled` (the job's heartbeat lost it) stops it.
+    /// done, and of the steps of the shard this worker runs; `cancelled` (the job's heartbeat lost
+    /// it) stops it.
     pub(super) async fn evaluate_portfolio_job(
         &self,
         job_id: &str,
@@ -137,6 +142,13 @@ impl Services {
         {
             return Err("the job is no longer this worker's".into());
         }
+        // Control steps of one building's season under every controller (a shard's progress).
+        let steps_per_building = spec
+            .run_spec(1)
+            .total_steps()
+            .map_err(|e| format!("{e:#}"))?
+            / spec.buildings.len().max(1) as u64;
+        let mut done_before = 0;
         loop {
             if cancelled.load(Ordering::Relaxed) {
                 return Err("stopped: cancelled or taken over".into());
@@ -148,7 +160,24 @@ impl Services {
                 .map_err(|e| text(e.into()))?;
             let worked = claimed.is_some();
             if let Some(shard) = claimed {
-                self.run_shard(shard, lease).await.map_err(text)?;
+                // While its own shard runs, the job's progress follows that shard's steps too.
+                let own = Arc::new(PortfolioProgress::default());
+                let watcher = {
+                    let (own, progress) = (Arc::clone(&own), Arc::clone(&progress));
+                    let (done, total) = (done_before as f64, shards.len().max(1) as f64);
+                    let steps = steps_per_building * shard.count as u64;
+                    tokio::spawn(async move {
+                        loop {
+                            let fraction = 0.99 * (done + own.fraction(steps)) / total;
+                            let shown = f64::from_bits(progress.load(Ordering::Relaxed));
+                            progress.store(fraction.max(shown).to_bits(), Ordering::Relaxed);
+                            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                        }
+                    })
+                };
+                let ran = self.run_shard(shard, lease, own).await;
+                watcher.abort();
+                ran.map_err(text)?;
             }
             let state = self
                 .db
@@ -164,6 +193,7 @@ impl Services {
                     state.exhausted, jobs.max_attempts
                 ));
             }
+            done_before = state.done;
             // Written by the job's heartbeat; never back (the merge adds the last step).
             let fraction = 0.99 * state.done as f64 / state.total.max(1) as f64;
             let shown = f64::from_bits(progress.load(Ordering::Relaxed));
