@@ -478,10 +478,8 @@ impl Services {
         houses: Vec<PointShare>,
         settings: offers::OfferSettings,
     ) -> ServiceResult<Vec<BuildingAnswer>> {
-        let mut inputs = Vec::with_capacity(houses.len());
-        for house in &houses {
-            inputs.push(self.day_inputs(owner, &house.building, day).await?);
-        }
+        let buildings: Vec<&Building> = houses.iter().map(|h| &h.building).collect();
+        let inputs = self.day_inputs_of(owner, &buildings, day).await?;
         let fresh: Vec<_> = inputs.iter().map(|i| Arc::clone(&i.fresh_starts)).collect();
         let batch = self.settings.point_batch_buildings.max(1);
         let (data, controllers) = (self.data.clone(), self.controllers.clone());

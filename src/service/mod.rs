@@ -212,6 +212,15 @@ struct DayInputs {
 /// Day starts warmed up on a blocking thread, handed back to be persisted.
 type FreshStarts = Arc<std::sync::Mutex<Vec<crate::store::StoredDayState>>>;
 
+/// What buildings of one day share, read once for all of them: a bidding zone's submitted
+/// signals and a weather location's submitted weather (a congestion point's hundreds of
+/// buildings mostly share both).
+#[derive(Default)]
+struct SharedDayInputs {
+    signals: std::collections::HashMap<String, Vec<crate::domain::signals::SubmittedSignals>>,
+    weather: std::collections::HashMap<String, weather::DayWeather>,
+}
+
 impl Services {
     async fn day_inputs(
         &self,
@@ -219,9 +228,56 @@ impl Services {
         building: &Building,
         day: IspDay,
     ) -> ServiceResult<DayInputs> {
+        self.day_inputs_sharing(owner, building, day, &mut SharedDayInputs::default())
+            .await
+    }
+
+    /// The day inputs of each of `buildings` (in order), what they share read once.
+    async fn day_inputs_of(
+        &self,
+        owner: &crate::domain::Owner,
+        buildings: &[&Building],
+        day: IspDay,
+    ) -> ServiceResult<Vec<DayInputs>> {
+        let mut shared = SharedDayInputs::default();
+        let mut inputs = Vec::with_capacity(buildings.len());
+        for building in buildings {
+            inputs.push(
+                self.day_inputs_sharing(owner, building, day, &mut shared)
+                    .await?,
+            );
+        }
+        Ok(inputs)
+    }
+
+    async fn day_inputs_sharing(
+        &self,
+        owner: &crate::domain::Owner,
+        building: &Building,
+        day: IspDay,
+        shared: &mut SharedDayInputs,
+    ) -> ServiceResult<DayInputs> {
         let params = building.house().map_err(ServiceError::internal)?;
-        let submitted = self.submitted_for(owner, building, &day).await?;
-        let weather = self.weather_for(owner, building, &day).await?;
+        let submitted = match shared.signals.get(&building.bidding_zone) {
+            Some(s) => s.clone(),
+            None => {
+                let s = self.submitted_for(owner, building, &day).await?;
+                shared
+                    .signals
+                    .insert(building.bidding_zone.clone(), s.clone());
+                s
+            }
+        };
+        let weather = match shared.weather.get(&building.weather_location) {
+            Some(w) => w.clone(),
+            None => {
+                let w = self.weather_for(owner, building, &day).await?;
+                shared
+                    .weather
+                    .insert(building.weather_location.clone(), w.clone());
+                w
+            }
+        };
         let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
         let stored_starts = if self.settings.persist_day_starts {
             let warmup_s = self.settings.twin.warmup_days * 86_400;

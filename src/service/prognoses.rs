@@ -281,10 +281,8 @@ impl Services {
         policies: &[String],
         day: IspDay,
     ) -> ServiceResult<Vec<(Vec<i64>, SignalSources, String)>> {
-        let mut inputs = Vec::with_capacity(buildings.len());
-        for building in buildings {
-            inputs.push(self.day_inputs(owner, building, day).await?);
-        }
+        let buildings: Vec<&Building> = buildings.iter().collect();
+        let inputs = self.day_inputs_of(owner, &buildings, day).await?;
         let fresh: Vec<_> = inputs.iter().map(|i| Arc::clone(&i.fresh_starts)).collect();
         let (data, controllers, settings) = (
             Arc::clone(&self.data),
