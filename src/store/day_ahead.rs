@@ -80,7 +80,7 @@ impl DayAhead for Store {
         let mut tx = self.write_tx().await?;
         sqlx::query(
             "UPDATE day_ahead_shards SET status = 'failed', lease_owner = NULL, updated_at = $1,
-                 detail = 'interrupted ' || attempts || ' times (its replica stopped before it finished)'
+                 detail = 'taken ' || attempts || ' times without an outcome (its replica stopped, or the store failed, each time)'
              WHERE status = 'running' AND lease_until < $3 AND attempts >= $2",
         )
         .bind(&t)

@@ -14,14 +14,15 @@ use super::agent::{Links, agent, send};
 use super::messages::{self as m, Role};
 use crate::domain::day_ahead::{DayAheadDue, DayAheadOutcome, DayAheadShard};
 use crate::domain::jobs::Lease;
-use crate::service::DayAheadMade;
+use crate::service::{DayAheadMade, ServiceError};
 
 /// The longest (of the service's clock) between two looks for points that became due (or a
 /// lease, if shorter).
 pub const DAY_AHEAD_SCAN_EVERY: chrono::Duration = chrono::Duration::minutes(1);
 
 /// Claims of one point before it is failed: a point whose replica died this often while making
-/// it (a point too large for a replica's memory, say) stops taking replicas down.
+/// it (a point too large for a replica's memory, say) stops taking replicas down, and one the
+/// store failed this often is given up for the day.
 const MAX_ATTEMPTS: i64 = 3;
 
 /// The MessageID (and conversation) of a point's day-ahead D-Prognosis.
@@ -37,8 +38,9 @@ fn message_ids(ours: &str, due: &DayAheadDue) -> (String, String) {
     )
 }
 
-/// Makes a claimed point's D-prognoses and queues its D-Prognosis.
-async fn make_and_send(state: &AppState, due: &DayAheadDue) -> DayAheadOutcome {
+/// Makes a claimed point's D-prognoses and queues its D-Prognosis. `Err` is a passing failure
+/// (of the store, say): the point is left to be taken again when its lease runs out.
+async fn make_and_send(state: &AppState, due: &DayAheadDue) -> Result<DayAheadOutcome, String> {
     let ours = agent(state).settings.domain.clone();
     let (message_id, conversation) = message_ids(&ours, due);
     let period = due.key.period.to_string();
@@ -52,27 +54,29 @@ async fn make_and_send(state: &AppState, due: &DayAheadDue) -> DayAheadOutcome {
             &due.isp_duration,
         )
         .await;
-    match sent {
-        Err(e) => return DayAheadOutcome::Failed(format!("reading the message log: {e}")),
+    match sent.map_err(|e| format!("reading the message log: {e}"))? {
         // Queued by this point's earlier holder, which died before it recorded so.
-        Ok(Some(m)) if m.message_id == message_id => {
-            return DayAheadOutcome::Sent {
+        Some(m) if m.message_id == message_id => {
+            return Ok(DayAheadOutcome::Sent {
                 prognosis_id: m.record_id.unwrap_or_default(),
                 message_id,
-            };
+            });
         }
-        Ok(Some(m)) => {
-            return DayAheadOutcome::Skipped(format!(
+        Some(m) => {
+            return Ok(DayAheadOutcome::Skipped(format!(
                 "a D-Prognosis for {period} went to {} already (message {}, with a FlexOffer)",
                 due.key.dso_domain, m.message_id
-            ));
+            )));
         }
-        Ok(None) => {}
+        None => {}
     }
     let sum = match state.services.day_ahead_prognoses(due).await {
         Ok(DayAheadMade::Made(sum)) => *sum,
-        Ok(DayAheadMade::Nothing(why)) => return DayAheadOutcome::Skipped(why),
-        Err(e) => return DayAheadOutcome::Failed(e.to_string()),
+        Ok(DayAheadMade::Nothing(why)) => return Ok(DayAheadOutcome::Skipped(why)),
+        Err(e @ (ServiceError::Internal(_) | ServiceError::Busy { .. })) => {
+            return Err(e.to_string());
+        }
+        Err(e) => return Ok(DayAheadOutcome::Failed(e.to_string())),
     };
     let header = m::FlexHeader {
         isp_duration: due.isp_duration.clone(),
@@ -94,13 +98,13 @@ async fn make_and_send(state: &AppState, due: &DayAheadDue) -> DayAheadOutcome {
         record: Some(sum.id.clone()),
         header: Some(header),
     };
-    match send(state, &due.key.dso_domain, Role::Dso, &meta, element, links).await {
-        Ok(message_id) => DayAheadOutcome::Sent {
-            prognosis_id: sum.id,
-            message_id,
-        },
-        Err(e) => DayAheadOutcome::Failed(format!("queueing the D-Prognosis: {e}")),
-    }
+    let message_id = send(state, &due.key.dso_domain, Role::Dso, &meta, element, links)
+        .await
+        .map_err(|e| format!("queueing the D-Prognosis: {e}"))?;
+    Ok(DayAheadOutcome::Sent {
+        prognosis_id: sum.id,
+        message_id,
+    })
 }
 
 /// Works on one claimed shard, its lease renewed meanwhile, and records how it ended.
@@ -114,8 +118,18 @@ async fn work(state: &AppState, lease: &Lease, shard: DayAheadShard) {
             async move { db.renew_day_ahead(&key, &lease).await }
         })
     };
-    let outcome = make_and_send(state, &shard.due).await;
+    let made = make_and_send(state, &shard.due).await;
     heartbeat.abort();
+    let outcome = match made {
+        Ok(outcome) => outcome,
+        Err(why) => {
+            tracing::warn!(
+                congestion_point = %key.congestion_point, period = %key.period, reason = %why,
+                "a day-ahead point is left to be taken again when its lease runs out"
+            );
+            return;
+        }
+    };
     let status = outcome.status().as_str();
     match state
         .services
