@@ -31,6 +31,32 @@ async fn two_replicas(
     (a, b)
 }
 
+/// Kills (SIGKILL) the one of the two replicas whose lease `holder` is
+/// ("<kind>-<pid>-<nonce>", `Lease::for_this_process`), and returns the other.
+fn kill_holder<'a>(
+    a: &'a mut ServerProcess,
+    b: &'a mut ServerProcess,
+    holder: &str,
+) -> &'a ServerProcess {
+    let pid: u32 = holder
+        .rsplit('-')
+        .nth(1)
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no process id in lease owner `{holder}`"));
+    if a.child.id() == pid {
+        a.kill();
+        b
+    } else {
+        assert_eq!(
+            b.child.id(),
+            pid,
+            "the lease is held by one of the two replicas"
+        );
+        b.kill();
+        a
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_request_sent_to_both_replicas_at_once_is_processed_once() {
     let dir = tempfile::tempdir().unwrap();
@@ -115,20 +141,7 @@ async fn an_evaluation_survives_the_kill_of_the_replica_running_it() {
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    // The holder is "evaluations-<pid>-<nonce>": kill that replica, keep the other.
-    let pid: u32 = holder
-        .split('-')
-        .nth(1)
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| panic!("no running job (lease owner `{holder}`)"));
-    let survivor = if a.child.id() == pid {
-        a.kill();
-        &b
-    } else {
-        assert_eq!(b.child.id(), pid, "the job runs on one of the two replicas");
-        b.kill();
-        &a
-    };
+    let survivor = kill_holder(&mut a, &mut b, &holder);
     let mut last = Value::Null;
     for _ in 0..3000 {
         last = survivor.get_json(&format!("/v1/evaluations/{id}")).await;
@@ -289,25 +302,8 @@ async fn the_day_ahead_run_is_shared_by_replicas_and_survives_the_kill_of_one() 
         }
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
-    // The holder is "day-ahead-<pid>-<nonce>": kill that replica, keep the other.
     let (killed_point, holder) = held.expect("a replica takes a point");
-    let pid: u32 = holder
-        .split('-')
-        .nth(2)
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| panic!("lease owner `{holder}`"));
-    let survivor = if a.child.id() == pid {
-        a.kill();
-        &b
-    } else {
-        assert_eq!(
-            b.child.id(),
-            pid,
-            "the point is held by one of the two replicas"
-        );
-        b.kill();
-        &a
-    };
+    let survivor = kill_holder(&mut a, &mut b, &holder);
     peer.cmd(json!({"cmd": "route", "agr_url": endpoint(survivor)}));
 
     let mut shards = Value::Null;
@@ -400,23 +396,7 @@ async fn a_portfolio_spread_over_replicas_survives_the_kill_of_one() {
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
     let holder = held.expect("a worker takes a shard");
-    let pid: u32 = holder
-        .split('-')
-        .nth(1)
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| panic!("lease owner `{holder}`"));
-    let survivor = if a.child.id() == pid {
-        a.kill();
-        &b
-    } else {
-        assert_eq!(
-            b.child.id(),
-            pid,
-            "the shard is held by one of the two replicas"
-        );
-        b.kill();
-        &a
-    };
+    let survivor = kill_holder(&mut a, &mut b, &holder);
     let finished = |id: String| async move {
         let mut last = Value::Null;
         for _ in 0..3000 {

@@ -1480,6 +1480,7 @@ async fn metering_goes_out_per_connection_and_day_and_again_as_a_new_revision_af
 async fn the_day_ahead_run_sends_each_point_of_a_dso_its_summed_d_prognosis_once() {
     const SECOND_POINT: &str = "ea1.2024-12.heatflex.test:feeder-2";
     const EMPTY_POINT: &str = "ea1.2024-12.heatflex.test:feeder-3";
+    const HELSINKI_POINT: &str = "ea1.2024-12.heatflex.test:feeder-4";
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("h.db");
     let (agr_key, dso_key) = (PrivateKey::generate(), PrivateKey::generate());
@@ -1508,7 +1509,7 @@ async fn the_day_ahead_run_sends_each_point_of_a_dso_its_summed_d_prognosis_once
     };
     let dso = |endpoint: &str| {
         json!({"public_key": dso_key.public().to_base64(), "endpoint": endpoint,
-               "congestion_points": [CONGESTION_POINT, SECOND_POINT, EMPTY_POINT],
+               "congestion_points": [CONGESTION_POINT, SECOND_POINT, EMPTY_POINT, HELSINKI_POINT],
                "time_zone": TZ, "isp_duration": "PT30M"})
     };
 
@@ -1527,6 +1528,15 @@ async fn the_day_ahead_run_sends_each_point_of_a_dso_its_summed_d_prognosis_once
             .await;
         assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
     }
+    // A house keeping another time zone than its DSO's market.
+    let r = app
+        .post(
+            "/v1/buildings",
+            &json!({"name": "Villa H", "congestion_point": HELSINKI_POINT,
+                    "time_zone": "Europe/Helsinki"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
     let r = app
         .put(
             &format!("/v1/participants/DSO/{DSO}"),
@@ -1558,7 +1568,7 @@ async fn the_day_ahead_run_sends_each_point_of_a_dso_its_summed_d_prognosis_once
             .await
             .unwrap();
         if points.as_array().is_some_and(|p| {
-            p.len() == 3
+            p.len() == 4
                 && p.iter()
                     .all(|s| s["status"] != "queued" && s["status"] != "running")
         }) {
@@ -1567,8 +1577,17 @@ async fn the_day_ahead_run_sends_each_point_of_a_dso_its_summed_d_prognosis_once
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let points = points.as_array().unwrap().clone();
-    assert_eq!(points.len(), 3, "{points:?}");
+    assert_eq!(points.len(), 4, "{points:?}");
     let by_point = |p: &str| points.iter().find(|s| s["congestion_point"] == p).unwrap();
+    let helsinki = by_point(HELSINKI_POINT);
+    assert_eq!(helsinki["status"], "failed", "{helsinki}");
+    assert!(
+        helsinki["detail"]
+            .as_str()
+            .unwrap()
+            .contains("Europe/Helsinki"),
+        "{helsinki}"
+    );
     let empty = by_point(EMPTY_POINT);
     assert_eq!(empty["status"], "skipped", "{empty}");
     assert!(

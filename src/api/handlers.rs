@@ -235,7 +235,13 @@ pub async fn create_point_prognoses(
     let _slot = state.services.admission.admit(&owner).await?;
     let (sum, parts) = state
         .services
-        .point_prognoses(&owner, &entity_address, body.period, &body.isp_duration)
+        .point_prognoses(
+            &owner,
+            &entity_address,
+            body.period,
+            &body.isp_duration,
+            None,
+        )
         .await?;
     Ok(created(
         format!("/v1/d-prognoses/{}", sum.id),

@@ -98,19 +98,14 @@ impl Services {
                 "no building is registered on {point}"
             )));
         };
-        let buildings = self.db.buildings_on_congestion_point(&owner, point).await?;
-        if let Some(other) = buildings.iter().find(|b| b.time_zone != due.time_zone) {
-            return Err(super::ServiceError::invalid(
-                "time_zone",
-                format!(
-                    "building {} on {point} keeps time zone {}, its DSO {} {}: a D-Prognosis is \
-                     made in one zone (set the DSO's `time_zone` or the building's)",
-                    other.id, other.time_zone, due.key.dso_domain, due.time_zone
-                ),
-            ));
-        }
         let (sum, _) = self
-            .point_prognoses(&owner, point, due.key.period, &due.isp_duration)
+            .point_prognoses(
+                &owner,
+                point,
+                due.key.period,
+                &due.isp_duration,
+                Some(&due.time_zone),
+            )
             .await?;
         Ok(DayAheadMade::Made(Box::new(sum)))
     }

@@ -99,20 +99,22 @@ impl Services {
             tracing::info!(evaluation = %id, shard = shard.shard, "evaluation shard stopped: its lease was lost");
             return Ok(());
         }
-        let stored = match rows {
-            Ok(rows) => {
-                let json = serde_json::to_string(&rows).map_err(ServiceError::internal)?;
-                self.db
-                    .finish_evaluation_shard(&id, shard.shard, lease, &json)
-                    .await?
-            }
+        let rows = match rows {
+            Ok(rows) => Ok(serde_json::to_string(&rows).map_err(ServiceError::internal)?),
             Err(error) => {
                 tracing::error!(evaluation = %id, shard = shard.shard, %error, "evaluation shard failed");
-                self.db
-                    .fail_evaluation_shard(&id, shard.shard, lease, &error)
-                    .await?
+                Err(error)
             }
         };
+        let stored = self
+            .db
+            .end_evaluation_shard(
+                &id,
+                shard.shard,
+                lease,
+                rows.as_deref().map_err(String::as_str),
+            )
+            .await?;
         if !stored {
             tracing::warn!(evaluation = %id, shard = shard.shard, "shard finished, but no longer this worker's");
         }
@@ -211,35 +213,44 @@ impl Services {
                 .await;
             }
         }
-        let mut rows: Vec<PortfolioRow> = Vec::new();
-        for part in self
+        let parts = self
             .db
             .shard_rows(job_id)
             .await
-            .map_err(|e| text(e.into()))?
-        {
-            rows.extend(
-                serde_json::from_str::<Vec<PortfolioRow>>(&part)
-                    .map_err(|e| format!("a shard's stored rows: {e}"))?,
-            );
-        }
-        let report = portfolio::portfolio_markdown(
-            &rows,
-            &spec.policies,
-            spec.start,
-            spec.end,
-            "POST /v1/evaluations",
-        );
-        Ok(EvaluationOutput {
-            results: serde_json::json!({
-                "portfolio": serde_json::to_value(&rows).map_err(|e| e.to_string())?
-            }),
-            report,
-            kpis_csv: portfolio::portfolio_csv(&rows),
-            days_csv: None,
-            plots: Vec::new(),
-        })
+            .map_err(|e| text(e.into()))?;
+        // Thousands of buildings' rows decoded, summarised and written out: off the runtime.
+        tokio::task::spawn_blocking(move || merge(&parts, &spec))
+            .await
+            .map_err(|e| e.to_string())?
     }
+}
+
+/// The job's output from its shards' rows (JSON, in shard order).
+fn merge(parts: &[String], spec: &PortfolioJobSpec) -> Result<EvaluationOutput, String> {
+    let mut rows: Vec<PortfolioRow> =
+        Vec::with_capacity(spec.buildings.len() * spec.policies.len());
+    for part in parts {
+        rows.extend(
+            serde_json::from_str::<Vec<PortfolioRow>>(part)
+                .map_err(|e| format!("a shard's stored rows: {e}"))?,
+        );
+    }
+    let report = portfolio::portfolio_markdown(
+        &rows,
+        &spec.policies,
+        spec.start,
+        spec.end,
+        "POST /v1/evaluations",
+    );
+    Ok(EvaluationOutput {
+        results: serde_json::json!({
+            "portfolio": serde_json::to_value(&rows).map_err(|e| e.to_string())?
+        }),
+        report,
+        kpis_csv: portfolio::portfolio_csv(&rows),
+        days_csv: None,
+        plots: Vec::new(),
+    })
 }
 
 #[cfg(test)]

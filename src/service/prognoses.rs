@@ -327,13 +327,15 @@ impl Services {
     /// Tomorrow's (or any day's) D-prognoses of a congestion point: a new one generated for
     /// every building of the account on it with the building's policy, and, for more than one,
     /// their sum, which later FlexRequests for the point refer to. Stored together or not at
-    /// all. Returns the sum (the building's own for one) and the parts.
+    /// all. Returns the sum (the building's own for one) and the parts. With
+    /// `required_time_zone` (a DSO's market's), buildings in another zone are refused.
     pub async fn point_prognoses(
         &self,
         owner: &Owner,
         congestion_point: &str,
         period: NaiveDate,
         isp_duration: &str,
+        required_time_zone: Option<&str>,
     ) -> ServiceResult<(DPrognosis, Vec<DPrognosis>)> {
         let point: crate::domain::EntityAddress =
             congestion_point
@@ -369,6 +371,15 @@ impl Services {
                 format!(
                     "buildings {} ({}) and {} ({}) on the point keep different time zones",
                     first.id, time_zone, other.id, other.time_zone
+                ),
+            ));
+        }
+        if let Some(required) = required_time_zone.filter(|tz| *tz != time_zone) {
+            return Err(ServiceError::invalid(
+                "time_zone",
+                format!(
+                    "the buildings on {congestion_point} keep time zone {time_zone}, not {required}: \
+                     a D-Prognosis is made in one zone (set the DSO's `time_zone` or the buildings')"
                 ),
             ));
         }

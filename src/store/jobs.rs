@@ -304,41 +304,24 @@ impl EvaluationJobs for Store {
         Ok(rows == 1)
     }
 
-    async fn finish_evaluation_shard(
+    async fn end_evaluation_shard(
         &self,
         id: &str,
         shard: i64,
         lease: &Lease,
-        rows: &str,
+        ended: Result<&str, &str>,
     ) -> StoreResult<bool> {
-        let finished = sqlx::query(
-            "UPDATE evaluation_shards SET status = 'done', rows = $1, lease_owner = NULL,
-                 lease_until = NULL, updated_at = $2
-             WHERE evaluation_id = $3 AND shard = $4 AND status = 'running' AND lease_owner = $5",
+        let (status, rows, error) = match ended {
+            Ok(rows) => ("done", Some(rows), None),
+            Err(error) => ("failed", None, Some(error)),
+        };
+        let ended = sqlx::query(
+            "UPDATE evaluation_shards SET status = $1, rows = $2, error = $3, lease_owner = NULL,
+                 lease_until = NULL, updated_at = $4
+             WHERE evaluation_id = $5 AND shard = $6 AND status = 'running' AND lease_owner = $7",
         )
+        .bind(status)
         .bind(rows)
-        .bind(now())
-        .bind(id)
-        .bind(shard)
-        .bind(&lease.holder)
-        .execute(&self.pool)
-        .await?
-        .rows_affected();
-        Ok(finished == 1)
-    }
-
-    async fn fail_evaluation_shard(
-        &self,
-        id: &str,
-        shard: i64,
-        lease: &Lease,
-        error: &str,
-    ) -> StoreResult<bool> {
-        let failed = sqlx::query(
-            "UPDATE evaluation_shards SET status = 'failed', error = $1, lease_owner = NULL,
-                 lease_until = NULL, updated_at = $2
-             WHERE evaluation_id = $3 AND shard = $4 AND status = 'running' AND lease_owner = $5",
-        )
         .bind(error)
         .bind(now())
         .bind(id)
@@ -347,7 +330,7 @@ impl EvaluationJobs for Store {
         .execute(&self.pool)
         .await?
         .rows_affected();
-        Ok(failed == 1)
+        Ok(ended == 1)
     }
 
     async fn shard_progress(&self, id: &str, max_attempts: i64) -> StoreResult<ShardProgress> {

@@ -299,22 +299,14 @@ pub trait EvaluationJobs: Send + Sync {
         shard: i64,
         lease: &Lease,
     ) -> StoreResult<bool>;
-    /// Stores a held shard's rows (JSON) and marks it done; `false` when the lease was lost.
-    async fn finish_evaluation_shard(
+    /// Records how a held shard ended: its rows (JSON), done, or the error its houses' seasons
+    /// failed with; `false` when the lease was lost.
+    async fn end_evaluation_shard(
         &self,
         id: &str,
         shard: i64,
         lease: &Lease,
-        rows: &str,
-    ) -> StoreResult<bool>;
-    /// Marks a held shard failed with `error` (a house its season cannot run); `false` when the
-    /// lease was lost.
-    async fn fail_evaluation_shard(
-        &self,
-        id: &str,
-        shard: i64,
-        lease: &Lease,
-        error: &str,
+        ended: Result<&str, &str>,
     ) -> StoreResult<bool>;
     /// How far the job's shards are (`max_attempts`: what makes a shard exhausted).
     async fn shard_progress(
