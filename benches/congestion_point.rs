@@ -9,7 +9,9 @@
 //! ratio of the house-by-house medians to the batched ones; both modes must offer the same.
 //! `BATCH` sets `--point-batch-buildings` of the batched mode (32); the fork cache holds every
 //! house's fork point (`--twin-cache-forks` 2 × `HOUSES`), so a repeated request runs only the
-//! options.
+//! options. With `BEFORE` (the path of an earlier build's `heatflex` binary) the second mode is
+//! that build's server with the point's buildings together, and the ratios are its times to this
+//! one's.
 //!   cargo bench --bench congestion_point
 //!   HOUSES=100 RUNS=1 cargo bench --bench congestion_point
 
@@ -18,7 +20,9 @@ mod common;
 
 use std::time::Instant;
 
-use common::{CP, ServerProcess, env_or, flex_request_for, free_port, median, spread_house};
+use common::{
+    CP, ServerProcess, earlier_build_or, env_or, flex_request_for, free_port, median, spread_house,
+};
 use serde_json::{Value, json};
 
 fn request(houses: usize) -> Value {
@@ -92,13 +96,18 @@ fn main() {
     let batch: String = env_or("BATCH", "32".to_owned());
     // Every house's fork point stays in the cache between the requests (128 by default).
     let forks = ("HEATFLEX_TWIN_CACHE_FORKS", (2 * houses).to_string());
-    let together = [
+    let together = vec![
         ("HEATFLEX_POINT_BATCH_BUILDINGS", batch.clone()),
         forks.clone(),
     ];
-    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned()), forks];
-    let modes: [(&str, &[(&str, String)]); 2] =
-        [("together", &together), ("house by house", &by_house)];
+    let (other_label, other) = earlier_build_or(
+        &together,
+        (
+            "house by house",
+            vec![("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned()), forks],
+        ),
+    );
+    let modes: [(&str, &[(&str, String)]); 2] = [("together", &together), (other_label, &other)];
     runtime.block_on(async {
         let mut figures = vec![(Vec::new(), Vec::new()); 2];
         for r in 0..runs {
@@ -120,7 +129,7 @@ fn main() {
         let (cold, repeated) = (median(cold), median(repeated));
         let (cold_each, repeated_each) = (median(cold_each), median(repeated_each));
         println!(
-            "medians over {runs} runs, {houses} houses on one point: together cold {cold:.3} s, repeated {repeated:.3} s; house by house cold {cold_each:.3} s, repeated {repeated_each:.3} s; house by house / together: cold {:.2}x, repeated {:.2}x",
+            "medians over {runs} runs, {houses} houses on one point: together cold {cold:.3} s, repeated {repeated:.3} s; {other_label} cold {cold_each:.3} s, repeated {repeated_each:.3} s; {other_label} / together: cold {:.2}x, repeated {:.2}x",
             cold_each / cold,
             repeated_each / repeated
         );

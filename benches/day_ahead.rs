@@ -7,7 +7,10 @@
 //! warmed up from its persisted start of the day before: timed in all. Once with the buildings
 //! of a point run together (`--point-batch-buildings`, `BATCH`, 32) and once house by house
 //! (`--point-batch-buildings 1`), in turn, `RUNS` times (1); both make the same D-prognoses.
+//! With `BEFORE` (the path of an earlier build's `heatflex` binary) the second mode is that
+//! build's server with the points' buildings together, and the ratio is its time to this one's.
 //!   cargo bench --bench day_ahead
+//!   BEFORE=/tmp/heatflex-earlier RUNS=3 cargo bench --bench day_ahead
 //!   HOUSES=2000 POINTS=4 cargo bench --bench day_ahead
 
 #[path = "../tests/common/mod.rs"]
@@ -15,7 +18,7 @@ mod common;
 
 use std::time::Instant;
 
-use common::{ServerProcess, env_or, free_port, median, spread_house};
+use common::{ServerProcess, earlier_build_or, env_or, free_port, median, spread_house};
 use serde_json::{Value, json};
 
 fn point(p: usize) -> String {
@@ -70,10 +73,15 @@ fn main() {
         .unwrap();
     // Registering the fleet is set-up, not measured: past the account's request rate.
     let burst = ("HEATFLEX_ACCOUNT_REQUESTS_BURST", (2 * houses).to_string());
-    let together = [("HEATFLEX_POINT_BATCH_BUILDINGS", batch), burst.clone()];
-    let by_house = [("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned()), burst];
-    let modes: [(&str, &[(&str, String)]); 2] =
-        [("together", &together), ("house by house", &by_house)];
+    let together = vec![("HEATFLEX_POINT_BATCH_BUILDINGS", batch), burst.clone()];
+    let (other_label, other) = earlier_build_or(
+        &together,
+        (
+            "house by house",
+            vec![("HEATFLEX_POINT_BATCH_BUILDINGS", "1".to_owned()), burst],
+        ),
+    );
+    let modes: [(&str, &[(&str, String)]); 2] = [("together", &together), (other_label, &other)];
     runtime.block_on(async {
         let mut tomorrow = [Vec::new(), Vec::new()];
         for r in 0..runs {
@@ -91,7 +99,7 @@ fn main() {
         }
         let [together, by_house] = tomorrow.map(median);
         println!(
-            "medians over {runs} runs: every day-ahead D-prognosis of {houses} houses together {together:.2} s, house by house {by_house:.2} s ({:.2}x)",
+            "medians over {runs} runs: every day-ahead D-prognosis of {houses} houses together {together:.2} s, {other_label} {by_house:.2} s ({:.2}x)",
             by_house / together
         );
     });

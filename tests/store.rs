@@ -367,10 +367,15 @@ async fn measurements_with_and_without_a_power_are_stored_in_any_order() {
         store.upsert_measurement(&owner, &again).await.unwrap(),
         ("m-0".to_owned(), false)
     );
-    let first = store
-        .latest_measurement(&owner, &building, start + chrono::Duration::seconds(30))
+    let latest = async |before| {
+        store
+            .latest_measurements(&owner, &[building.as_str(), "no-samples"], before)
+            .await
+            .unwrap()
+    };
+    let first = latest(start + chrono::Duration::seconds(30))
         .await
-        .unwrap()
+        .remove(&building)
         .unwrap();
     assert_eq!(
         (first.id.as_str(), first.power_w, first.tank_c),
@@ -383,11 +388,9 @@ async fn measurements_with_and_without_a_power_are_stored_in_any_order() {
     assert!(!store.upsert_measurement(&owner, &replaced).await.unwrap().1);
     for (i, power_w) in powers.iter().enumerate() {
         let before = start + chrono::Duration::minutes(i as i64) + chrono::Duration::seconds(30);
-        let latest = store
-            .latest_measurement(&owner, &building, before)
-            .await
-            .unwrap()
-            .unwrap();
+        let mut found = latest(before).await;
+        assert_eq!(found.len(), 1, "a building without samples has none");
+        let latest = found.remove(&building).unwrap();
         assert_eq!(
             (latest.id.as_str(), latest.power_w),
             (format!("m-{i}").as_str(), *power_w)
@@ -513,4 +516,59 @@ async fn leases_and_due_times_run_on_the_service_clock() {
         1,
         "taken over"
     );
+}
+
+/// Day starts of many buildings are written in one call and read in one: each building gets its
+/// own, newest day first, within the asked range; a key written twice is kept once (the first
+/// writer's), and a house's states more than a week older than its newest are pruned.
+#[tokio::test]
+async fn day_starts_of_many_buildings_are_written_and_read_together() {
+    use heatflex::store::{DayStates, StoredDayState};
+    let dir = tempfile::tempdir().unwrap();
+    let (store, b1) = store_with_building(&dir).await;
+    let (me, other) = (Owner::local(), Owner::parse("north").unwrap());
+    let day_s = 86_400;
+    let state = |building: &str, day: i64, byte: u8| StoredDayState {
+        key_digest: format!("{building}/{day}"),
+        house_digest: "house".into(),
+        building_id: building.into(),
+        day_start_s: day * day_s,
+        local_date: chrono::NaiveDate::from_ymd_opt(2024, 1, 1 + day as u32).unwrap(),
+        measurement_id: None,
+        state: vec![byte; 3],
+    };
+    let mut mine: Vec<_> = (0..10).map(|d| state(&b1, d, 1)).collect();
+    mine.extend([state("b-2", 8, 1), state("b-2", 9, 1)]);
+    store.put_day_states(&me, &mine).await.unwrap();
+    store
+        .put_day_states(&other, &[state(&b1, 9, 7)])
+        .await
+        .unwrap();
+    // The same keys again with other bytes: the first writer's stay.
+    store
+        .put_day_states(&me, &[state(&b1, 9, 2), state("b-2", 9, 2)])
+        .await
+        .unwrap();
+    store.put_day_states(&me, &[]).await.unwrap();
+
+    let found = store
+        .day_states_of(&me, &[b1.as_str(), "b-2", "b-none"], (0, 9 * day_s))
+        .await
+        .unwrap();
+    assert_eq!(found.len(), 2, "a building without states is left out");
+    let days = |b: &str| -> Vec<i64> { found[b].iter().map(|s| s.day_start_s / day_s).collect() };
+    assert_eq!(days(&b1), [9, 8, 7, 6, 5, 4, 3, 2], "days 0 and 1 pruned");
+    assert_eq!(days("b-2"), [9, 8]);
+    assert!(found[&b1][0].state == [1; 3] && found["b-2"][0].state == [1; 3]);
+    let range = store
+        .day_states_of(&me, &[b1.as_str()], (7 * day_s, 8 * day_s))
+        .await
+        .unwrap();
+    assert_eq!(range[&b1].len(), 2);
+    let theirs = store
+        .day_states_of(&other, &[b1.as_str(), "b-2"], (0, 9 * day_s))
+        .await
+        .unwrap();
+    assert_eq!(theirs[&b1].len(), 1);
+    assert_eq!(theirs[&b1][0].state, [7; 3], "another account's own");
 }

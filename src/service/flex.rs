@@ -549,9 +549,7 @@ impl Services {
         let answers = self
             .in_parts(owner, houses.into_iter().zip(inputs).collect(), part_work)
             .await;
-        for fresh in &fresh {
-            self.persist_day_starts(owner, fresh).await;
-        }
+        self.persist_day_starts(owner, &fresh).await;
         answers
     }
 

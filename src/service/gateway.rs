@@ -518,7 +518,8 @@ impl Services {
                 Ok((steps, crate::flex::offers::full_power_w(&twin.params)))
             })
             .await;
-        self.persist_day_starts(owner, &fresh).await;
+        self.persist_day_starts(owner, std::slice::from_ref(&fresh))
+            .await;
         answer
     }
 }

@@ -28,22 +28,32 @@ impl Services {
         Ok((Measurement { id, ..m }, new))
     }
 
-    /// The measurement the building's twin of `day` starts from (the latest before the day, if not
-    /// older than the configured age), and a sentence saying what the twin started from.
-    pub(super) async fn start_measurement(
+    /// The measurement each of `buildings`' twins of `day` starts from (the latest before the
+    /// day, if not older than the configured age), and a sentence saying what the twin started
+    /// from; read in one query for all of them.
+    pub(super) async fn start_measurements(
         &self,
         owner: &Owner,
-        building: &Building,
+        buildings: &[&Building],
         day: &IspDay,
-    ) -> ServiceResult<(Option<Measurement>, String)> {
-        let settings = self.settings.twin;
+    ) -> ServiceResult<Vec<(Option<Measurement>, String)>> {
         let day_start = day.instant_of(day.start_s);
+        let ids: Vec<&str> = buildings.iter().map(|b| b.id.as_str()).collect();
+        let mut latest = self.db.latest_measurements(owner, &ids, day_start).await?;
+        Ok(buildings
+            .iter()
+            .map(|b| self.start_from(latest.remove(&b.id), day_start))
+            .collect())
+    }
+
+    fn start_from(
+        &self,
+        latest: Option<Measurement>,
+        day_start: chrono::DateTime<chrono::Utc>,
+    ) -> (Option<Measurement>, String) {
+        let settings = self.settings.twin;
         let warm_up = format!("a simulated warm-up of {} days", settings.warmup_days);
-        let latest = self
-            .db
-            .latest_measurement(owner, &building.id, day_start)
-            .await?;
-        Ok(match latest {
+        match latest {
             None => (None, format!("{warm_up} (no measurement before the day)")),
             Some(m)
                 if (day_start - m.measured_at).num_seconds() > settings.measurement_max_age_s =>
@@ -64,6 +74,6 @@ impl Services {
                 );
                 (Some(m), note)
             }
-        })
+        }
     }
 }

@@ -228,11 +228,13 @@ impl Services {
         building: &Building,
         day: IspDay,
     ) -> ServiceResult<DayInputs> {
-        self.day_inputs_sharing(owner, building, day, &mut SharedDayInputs::default())
-            .await
+        let mut inputs = self.day_inputs_of(owner, &[building], day).await?;
+        Ok(inputs.remove(0))
     }
 
-    /// The day inputs of each of `buildings` (in order), what they share read once.
+    /// The day inputs of each of `buildings` (in order): what they share read once, their start
+    /// measurements and persisted day starts in one query each for all of them (a point's
+    /// hundreds of buildings would otherwise wait on hundreds of round trips).
     async fn day_inputs_of(
         &self,
         owner: &crate::domain::Owner,
@@ -240,24 +242,45 @@ impl Services {
         day: IspDay,
     ) -> ServiceResult<Vec<DayInputs>> {
         let mut shared = SharedDayInputs::default();
+        let starts = self.start_measurements(owner, buildings, &day).await?;
+        let mut stored = if self.settings.persist_day_starts {
+            let warmup_s = self.settings.twin.warmup_days * 86_400;
+            let ids: Vec<&str> = buildings.iter().map(|b| b.id.as_str()).collect();
+            self.db
+                .day_states_of(owner, &ids, (day.start_s - warmup_s, day.start_s))
+                .await?
+        } else {
+            std::collections::HashMap::new()
+        };
         let mut inputs = Vec::with_capacity(buildings.len());
-        for building in buildings {
-            inputs.push(
-                self.day_inputs_sharing(owner, building, day, &mut shared)
-                    .await?,
-            );
+        for (building, (measurement, twin_start)) in buildings.iter().zip(starts) {
+            let (submitted, weather) = self
+                .shared_inputs(owner, building, day, &mut shared)
+                .await?;
+            inputs.push(DayInputs {
+                building: (*building).clone(),
+                day,
+                params: building.house().map_err(ServiceError::internal)?,
+                submitted,
+                weather,
+                measurement,
+                twin_start,
+                stored_starts: stored.remove(&building.id).unwrap_or_default(),
+                fresh_starts: FreshStarts::default(),
+            });
         }
         Ok(inputs)
     }
 
-    async fn day_inputs_sharing(
+    /// A building's zone's submitted signals and its location's submitted weather, each read
+    /// once per `shared`.
+    async fn shared_inputs(
         &self,
         owner: &crate::domain::Owner,
         building: &Building,
         day: IspDay,
         shared: &mut SharedDayInputs,
-    ) -> ServiceResult<DayInputs> {
-        let params = building.house().map_err(ServiceError::internal)?;
+    ) -> ServiceResult<(Vec<SubmittedSignals>, weather::DayWeather)> {
         let submitted = match shared.signals.get(&building.bidding_zone) {
             Some(s) => s.clone(),
             None => {
@@ -278,40 +301,23 @@ impl Services {
                 w
             }
         };
-        let (measurement, twin_start) = self.start_measurement(owner, building, &day).await?;
-        let stored_starts = if self.settings.persist_day_starts {
-            let warmup_s = self.settings.twin.warmup_days * 86_400;
-            self.db
-                .day_states(owner, &building.id, (day.start_s - warmup_s, day.start_s))
-                .await?
-        } else {
-            Vec::new()
-        };
-        Ok(DayInputs {
-            building: building.clone(),
-            day,
-            params,
-            submitted,
-            weather,
-            measurement,
-            twin_start,
-            stored_starts,
-            fresh_starts: FreshStarts::default(),
-        })
+        Ok((submitted, weather))
     }
 
-    /// Persists the day starts `inputs` warmed up (the first writer of a key wins: a replica
-    /// that warmed up the same start meanwhile keeps its own until its cache lets it go, and
-    /// both computed it from the same inputs). A failure to persist is logged: the answer stands.
-    async fn persist_day_starts(&self, owner: &crate::domain::Owner, fresh: &FreshStarts) {
-        let fresh = std::mem::take(&mut *fresh.lock().unwrap_or_else(|e| e.into_inner()));
-        if !self.settings.persist_day_starts {
+    /// Persists the day starts `fresh` warmed up, in one transaction (the first writer of a key
+    /// wins: a replica that warmed up the same start meanwhile keeps its own until its cache
+    /// lets it go, and both computed it from the same inputs). A failure to persist is logged:
+    /// the answer stands.
+    async fn persist_day_starts(&self, owner: &crate::domain::Owner, fresh: &[FreshStarts]) {
+        let states: Vec<_> = fresh
+            .iter()
+            .flat_map(|f| std::mem::take(&mut *f.lock().unwrap_or_else(|e| e.into_inner())))
+            .collect();
+        if !self.settings.persist_day_starts || states.is_empty() {
             return;
         }
-        for state in fresh {
-            if let Err(e) = self.db.put_day_state(owner, &state).await {
-                tracing::warn!(error = %e, building = %state.building_id, "a twin's day start was not persisted");
-            }
+        if let Err(e) = self.db.put_day_states(owner, &states).await {
+            tracing::warn!(error = %e, states = states.len(), "twins' day starts were not persisted");
         }
     }
 }

@@ -318,9 +318,7 @@ impl Services {
         };
         let items = inputs.into_iter().zip(policies.iter().cloned()).collect();
         let answer = self.in_parts(owner, items, work).await;
-        for fresh in &fresh {
-            self.persist_day_starts(owner, fresh).await;
-        }
+        self.persist_day_starts(owner, &fresh).await;
         answer
     }
 

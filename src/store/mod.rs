@@ -197,13 +197,14 @@ pub trait Records: Send + Sync {
         owner: &Owner,
         m: &Measurement,
     ) -> StoreResult<(String, bool)>;
-    /// The owner's latest measurement of a building taken before `before`.
-    async fn latest_measurement(
+    /// The owner's latest measurement of each of `building_ids` taken before `before` (a
+    /// building without one is left out).
+    async fn latest_measurements(
         &self,
         owner: &Owner,
-        building_id: &str,
+        building_ids: &[&str],
         before: chrono::DateTime<chrono::Utc>,
-    ) -> StoreResult<Option<Measurement>>;
+    ) -> StoreResult<std::collections::HashMap<String, Measurement>>;
     /// Creates or replaces the owner's signals of a zone's day; `true` when new.
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool>;
     /// The owner's submitted days of a zone from `first` to `last` (inclusive), in date order.
@@ -734,21 +735,19 @@ pub struct StoredDayState {
 /// Twins' persisted day starts.
 #[async_trait::async_trait]
 pub trait DayStates: Send + Sync {
-    /// Stores `state` unless a state is stored under its key already (another replica's), and
-    /// returns the one stored. Prunes the house's states of days more than a week before it.
-    async fn put_day_state(
+    /// Stores each of `states` unless a state is stored under its key already (another
+    /// replica's), in one transaction, and prunes each house's states of days more than a week
+    /// before it.
+    async fn put_day_states(&self, owner: &Owner, states: &[StoredDayState]) -> StoreResult<()>;
+    /// The stored day starts of each of `building_ids` with a start in `from_s..=to_s`, per
+    /// building the newest day first, then the latest written (a building without any is left
+    /// out).
+    async fn day_states_of(
         &self,
         owner: &Owner,
-        state: &StoredDayState,
-    ) -> StoreResult<StoredDayState>;
-    /// The building's stored day starts with a start in `from_s..=to_s`, the newest day first,
-    /// then the latest written.
-    async fn day_states(
-        &self,
-        owner: &Owner,
-        building_id: &str,
+        building_ids: &[&str],
         (from_s, to_s): (i64, i64),
-    ) -> StoreResult<Vec<StoredDayState>>;
+    ) -> StoreResult<std::collections::HashMap<String, Vec<StoredDayState>>>;
 }
 
 /// The day-ahead run's shards, one per DSO, congestion point and local day.
@@ -841,6 +840,18 @@ fn decode<T: DeserializeOwned>(text: &str) -> StoreResult<T> {
 
 fn encode<T: Serialize>(value: &T) -> StoreResult<String> {
     serde_json::to_string(value).map_err(|e| sqlx::Error::Encode(Box::new(e)))
+}
+
+/// Building ids are listed in a statement this many at a time (within every backend's limit on
+/// bound parameters).
+pub(crate) const IDS_PER_STATEMENT: usize = 500;
+
+/// `$first, $first+1, …` for `count` bound parameters.
+pub(crate) fn placeholders(first: usize, count: usize) -> String {
+    (first..first + count)
+        .map(|i| format!("${i}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 impl Store {

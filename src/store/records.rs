@@ -593,24 +593,37 @@ impl Records for Store {
         Ok(kept)
     }
 
-    async fn latest_measurement(
+    async fn latest_measurements(
         &self,
         owner: &Owner,
-        building_id: &str,
+        building_ids: &[&str],
         before: chrono::DateTime<chrono::Utc>,
-    ) -> StoreResult<Option<Measurement>> {
-        let row = sqlx::query(
-            "SELECT * FROM measurements WHERE owner = $1 AND building_id = $2 AND measured_at < $3
-             ORDER BY measured_at DESC LIMIT 1",
-        )
-        .bind(owner.as_str())
-        .bind(building_id)
-        .bind(super::timestamp(before))
-        .fetch_optional(&self.pool)
-        .await?;
-        row.as_ref()
-            .map(super::history::measurement_of_row)
-            .transpose()
+    ) -> StoreResult<std::collections::HashMap<String, Measurement>> {
+        let mut latest = std::collections::HashMap::new();
+        for ids in building_ids.chunks(super::IDS_PER_STATEMENT) {
+            // A building's samples have one instant each (the unique index), so the newest of a
+            // building is the one row with its maximum; the index answers both.
+            let listed = super::placeholders(3, ids.len());
+            let sql = format!(
+                "SELECT m.* FROM measurements m
+                 JOIN (SELECT building_id, MAX(measured_at) AS latest FROM measurements
+                       WHERE owner = $1 AND measured_at < $2 AND building_id IN ({listed})
+                       GROUP BY building_id) l
+                   ON m.building_id = l.building_id AND m.measured_at = l.latest
+                 WHERE m.owner = $1"
+            );
+            let mut query = sqlx::query(&sql)
+                .bind(owner.as_str())
+                .bind(super::timestamp(before));
+            for id in ids {
+                query = query.bind(*id);
+            }
+            for row in query.fetch_all(&self.pool).await? {
+                let m = super::history::measurement_of_row(&row)?;
+                latest.insert(m.building_id.clone(), m);
+            }
+        }
+        Ok(latest)
     }
 
     async fn put_signals(&self, owner: &Owner, s: &SubmittedSignals) -> StoreResult<bool> {

@@ -173,6 +173,28 @@ pub async fn spawn_app_with(mut settings: Settings) -> TestApp {
     }
 }
 
+/// The key of a [`ServerProcess::launch`] environment entry that names the server binary to
+/// start in place of this build's (a bench's earlier build).
+#[allow(dead_code)]
+pub const SERVER_BINARY: &str = "SERVER_BINARY";
+
+/// A bench's second mode: with `BEFORE` (the path of an earlier build's `heatflex` binary) that
+/// build's server with the settings of `this`, else `otherwise`; its label and its settings.
+#[allow(dead_code)]
+pub fn earlier_build_or(
+    this: &[(&'static str, String)],
+    otherwise: (&'static str, Vec<(&'static str, String)>),
+) -> (&'static str, Vec<(&'static str, String)>) {
+    match std::env::var("BEFORE") {
+        Ok(binary) => {
+            let mut env = this.to_vec();
+            env.push((SERVER_BINARY, binary));
+            ("together, the earlier build", env)
+        }
+        Err(_) => otherwise,
+    }
+}
+
 /// Runs the `heatflex` binary against the app's database: success, stdout, stderr.
 pub fn heatflex(app: &TestApp, args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_heatflex"))
@@ -387,14 +409,23 @@ impl ServerProcess {
         port: u16,
         env: &[(&str, String)],
     ) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_heatflex"))
+        // A bench compares an earlier build through SERVER_BINARY (not passed on).
+        let binary = env
+            .iter()
+            .find(|(k, _)| *k == SERVER_BINARY)
+            .map_or(env!("CARGO_BIN_EXE_heatflex"), |(_, v)| v.as_str());
+        let mut child = Command::new(binary)
             .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
             .arg(db::db_arg(db))
             .arg("--admin-token-file")
             .arg(token_path)
             .env("HEATFLEX_POLICIES", shipped_policies())
             .env("HEATFLEX_CLOCK_START", TEST_NOW)
-            .envs(env.iter().map(|(k, v)| (k, v)))
+            .envs(
+                env.iter()
+                    .filter(|(k, _)| *k != SERVER_BINARY)
+                    .map(|(k, v)| (k, v)),
+            )
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
