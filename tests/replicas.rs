@@ -57,6 +57,20 @@ fn kill_holder<'a>(
     }
 }
 
+/// The evaluation `id` as `server` reports it once it has ended (done or failed), polled for up
+/// to five minutes.
+async fn ended_evaluation(server: &ServerProcess, id: &str) -> Value {
+    let mut last = Value::Null;
+    for _ in 0..3000 {
+        last = server.get_json(&format!("/v1/evaluations/{id}")).await;
+        if last["status"] == "done" || last["status"] == "failed" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    last
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_request_sent_to_both_replicas_at_once_is_processed_once() {
     let dir = tempfile::tempdir().unwrap();
@@ -142,14 +156,7 @@ async fn an_evaluation_survives_the_kill_of_the_replica_running_it() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let survivor = kill_holder(&mut a, &mut b, &holder);
-    let mut last = Value::Null;
-    for _ in 0..3000 {
-        last = survivor.get_json(&format!("/v1/evaluations/{id}")).await;
-        if last["status"] == "done" || last["status"] == "failed" {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let last = ended_evaluation(survivor, &id).await;
     assert_eq!(last["status"], "done", "{last}");
     assert_eq!(last["attempts"], 2, "run again by the survivor: {last}");
     let holder_after: Option<String> =
@@ -398,14 +405,7 @@ async fn a_portfolio_spread_over_replicas_survives_the_kill_of_one() {
     let holder = held.expect("a worker takes a shard");
     let survivor = kill_holder(&mut a, &mut b, &holder);
     let finished = |id: String| async move {
-        let mut last = Value::Null;
-        for _ in 0..3000 {
-            last = survivor.get_json(&format!("/v1/evaluations/{id}")).await;
-            if last["status"] == "done" || last["status"] == "failed" {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+        let last = ended_evaluation(survivor, &id).await;
         assert_eq!(last["status"], "done", "{last}");
         survivor
             .get_json(&format!("/v1/evaluations/{id}/results.json"))
