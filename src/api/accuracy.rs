@@ -119,6 +119,7 @@ pub struct ReportQuery {
     #[param(pattern = r"^[0-9]{4}-(0[1-9]|1[0-2])$")]
     pub month: String,
     /// `json` (default) or `csv` (one line per building).
+    #[param(inline)]
     pub format: Option<StatementFormat>,
 }
 
