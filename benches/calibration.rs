@@ -2,7 +2,9 @@
 //! four weeks of 15-minute data each (21 days fitted after one of warm-up, 7 validated), one
 //! house at a time on one core. Prints each house's fitted parameters against the truth, the
 //! Guideline 14 statistics of the calibrated and the base twin on the validation days, the time
-//! each calibration took, and their median: the figures of docs/model.md's calibration table.
+//! each calibration took, and their median; then the same twins predicted day by day, beside the
+//! true house scored the same way (with its own radiator exponent and with the twin's): the
+//! figures of docs/model.md's calibration tables.
 //!
 //!     cargo bench --bench calibration
 
@@ -14,6 +16,7 @@ fn main() {
     let data = heatflex_house::Dataset::embedded().unwrap();
     let start: chrono::DateTime<chrono::Utc> = "2023-12-10T23:00:00Z".parse().unwrap();
     let mut times = Vec::new();
+    let mut day_rows = Vec::new();
     println!(
         "| house | data | UA W/K (true) | C MJ/K (true) | aperture (true) | Carnot (true) | curve °C (true) | daily CV(RMSE) cal / base | daily NMBE cal / base | hourly CV(RMSE) cal / base | indoor RMSE h / d | s |"
     );
@@ -85,6 +88,44 @@ fn main() {
             c.indoor_rmse_k.unwrap_or(f64::NAN),
             c.daily_indoor_rmse_k.unwrap_or(f64::NAN),
         );
+        let location = heatflex::domain::weather::WeatherLocation::shipped();
+        let (weather, _) = outcome.prepared.weather(&data, (&location, &[]));
+        let days = outcome.prepared.days - 7..outcome.prepared.days;
+        let score = |p: &heatflex_house::HouseParams| {
+            let (hours, _) =
+                calibration::run_day_by_day(&outcome.prepared, p, (&weather, &data), days.clone())
+                    .unwrap();
+            calibration::stats::validation(&outcome.prepared, &hours)
+        };
+        let mut truth_twin_radiator = house.truth;
+        truth_twin_radiator.radiator_exponent = house.base.radiator_exponent;
+        let (t, tr) = (score(&house.truth), score(&truth_twin_radiator));
+        let (dc, db) = (&r.day_by_day.calibrated, &r.day_by_day.base);
+        day_rows.push(format!(
+            "| {seed} | {:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K | {:.1} % | {:.1} % |",
+            dc.daily_cv_rmse_pct,
+            db.daily_cv_rmse_pct,
+            dc.daily_nmbe_pct,
+            db.daily_nmbe_pct,
+            dc.hourly_cv_rmse_pct,
+            db.hourly_cv_rmse_pct,
+            dc.indoor_rmse_k.unwrap_or(f64::NAN),
+            dc.daily_indoor_rmse_k.unwrap_or(f64::NAN),
+            t.daily_cv_rmse_pct,
+            tr.daily_cv_rmse_pct,
+        ));
+    }
+    println!(
+        "\nDay by day (each validation day predicted from the data up to {} h before it, the twin started {} h earlier):\n",
+        calibration::PROGNOSIS_LEAD_H,
+        calibration::STATE_FIT_H
+    );
+    println!(
+        "| house | daily CV(RMSE) cal / base | daily NMBE cal / base | hourly CV(RMSE) cal / base | indoor RMSE h / d | true house: daily CV(RMSE) | true house, twin's radiator exponent |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for row in day_rows {
+        println!("{row}");
     }
     times.sort_by(f64::total_cmp);
     println!(

@@ -79,6 +79,11 @@ fn synthetic_houses_are_recovered_and_beat_the_base_twin_on_the_validation_days(
             "house {seed}: NMBE {}",
             c.daily_nmbe_pct
         );
+        let (dc, db) = (&report.day_by_day.calibrated, &report.day_by_day.base);
+        assert!(
+            dc.daily_cv_rmse_pct < db.daily_cv_rmse_pct && dc.days == c.days,
+            "house {seed}: predicted day by day, the calibrated twin is no better than the base: {dc:?} {db:?}"
+        );
         assert!(
             (ua / house.truth.transmission_w_per_k - 1.0).abs() < 0.35,
             "house {seed}: UA {ua} against {}",
@@ -106,6 +111,41 @@ fn synthetic_houses_are_recovered_and_beat_the_base_twin_on_the_validation_days(
                 "house {seed}: {f:?}"
             );
         }
+    }
+}
+
+/// The true house itself, predicted a day at a time from the measured state with the thermostat
+/// state chosen from the data, follows the days of a house whose thermostat cycles over days
+/// (houses 4 and 5) that a free run from the first measurement loses: the day-by-day score is
+/// the twin's own, not the cycle's phase.
+#[test]
+fn the_true_house_predicted_day_by_day_follows_a_cycling_thermostat_that_a_free_run_loses() {
+    let data = heatflex_house::Dataset::embedded().unwrap();
+    let location = heatflex::domain::weather::WeatherLocation::shipped();
+    for seed in [4u64, 5] {
+        let house = synthetic::House::new(seed);
+        let history = house.history(&data, start(), 28).unwrap();
+        let prepared = calibration::Prepared::new(&history, 7).unwrap();
+        let (weather, _) = prepared.weather(&data, (&location, &[]));
+        let free = calibration::run_twin(&prepared, &house.truth, &weather, &data).unwrap();
+        let free = calibration::stats::validation(&prepared, &free);
+        let days = prepared.days - 7..prepared.days;
+        let (hours, pumps) =
+            calibration::run_day_by_day(&prepared, &house.truth, (&weather, &data), days).unwrap();
+        let by_day = calibration::stats::validation(&prepared, &hours);
+        eprintln!(
+            "house {seed}: daily CV(RMSE) day by day {:.1} %, free run {:.1} %; pumps {pumps:?}",
+            by_day.daily_cv_rmse_pct, free.daily_cv_rmse_pct
+        );
+        assert_eq!(pumps.len(), 7);
+        assert!(
+            pumps.contains(&true) && pumps.contains(&false),
+            "house {seed}: a cycling thermostat starts days both on and off: {pumps:?}"
+        );
+        assert!(
+            by_day.daily_cv_rmse_pct < 5.0 && by_day.daily_cv_rmse_pct < free.daily_cv_rmse_pct,
+            "house {seed}: {by_day:?} against the free run's {free:?}"
+        );
     }
 }
 

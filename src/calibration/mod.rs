@@ -7,7 +7,9 @@
 //! sum of squared scaled residuals over the fitted parameters ([`Fitted`]); standard errors and
 //! correlations come from the Jacobian at the optimum (Gauss–Newton covariance). The last
 //! `validate_days` are left out of the fit and scored with ASHRAE Guideline 14's statistics
-//! ([`stats`]), for the calibrated and the default twin side by side.
+//! ([`stats`]), for the calibrated and the default twin side by side: run free from the
+//! history's start, and predicted a day at a time as a day-ahead D-prognosis is
+//! ([`run_day_by_day`]).
 
 pub mod fit;
 pub mod report;
@@ -268,7 +270,12 @@ pub fn run_twin(
     data: &Dataset,
 ) -> anyhow::Result<Vec<TwinHour>> {
     let mut hours = vec![TwinHour::default(); prepared.hours.len()];
-    let start = prepared.measured_state(0, params);
+    let (indoor_c, tank_c) = prepared.measured_state(0, params);
+    let start = StartState {
+        indoor_c,
+        tank_c,
+        pump_on: false,
+    };
     simulate(
         params,
         weather,
@@ -280,7 +287,81 @@ pub fn run_twin(
     Ok(hours)
 }
 
+/// A day's prognosis is made this many hours before the day (the twin sees no data after
+/// then): 10 h, a day-ahead D-prognosis made at 14:00, the time the day-ahead run's tests give
+/// `--day-ahead-at`.
+pub const PROGNOSIS_LEAD_H: i64 = 10;
+/// The twin of a day's prognosis starts this many hours before the prognosis is made, from the
+/// state measured then, with the thermostat state (the circulation pump on or off) that fits the
+/// measured electricity and indoor temperature of these hours better: the thermostat's state is
+/// not metered, and within its band the temperatures alone do not tell it.
+pub const STATE_FIT_H: i64 = 6;
+
+/// The twin run a day at a time, as a day-ahead prognosis is made ([`PROGNOSIS_LEAD_H`],
+/// [`STATE_FIT_H`]): each day of `days` from its own measured start, its 24 hours kept. Returns
+/// the hours (the other days' left at zero) and the pump state each day's run started with.
+pub fn run_day_by_day(
+    prepared: &Prepared,
+    params: &HouseParams,
+    (weather, data): (&Arc<WeatherSeries>, &Dataset),
+    days: std::ops::Range<i64>,
+) -> anyhow::Result<(Vec<TwinHour>, Vec<bool>)> {
+    let mut hours = vec![TwinHour::default(); prepared.hours.len()];
+    let mut chosen = Vec::new();
+    let energy_scale = fit::ENERGY_SCALE_SHARE * prepared.mean_hourly_electricity_kwh();
+    for day in days {
+        let day_start_h = day as usize * 24;
+        let first_h = day_start_h.saturating_sub((PROGNOSIS_LEAD_H + STATE_FIT_H) as usize);
+        let fit_hours = first_h..day_start_h.saturating_sub(PROGNOSIS_LEAD_H as usize);
+        let (indoor_c, tank_c) = prepared.measured_state(first_h, params);
+        let span = ((first_h * 3600) as i64, (day + 1) * 86_400);
+        let mut best: Option<(f64, bool, Vec<TwinHour>)> = None;
+        for pump_on in [false, true] {
+            let mut run = vec![TwinHour::default(); prepared.hours.len()];
+            let start = StartState {
+                indoor_c,
+                tank_c,
+                pump_on,
+            };
+            simulate(params, weather, data, span, start, &mut run)?;
+            let misfit: f64 = fit_hours
+                .clone()
+                .filter_map(|h| prepared.hours[h].map(|m| (m, run[h])))
+                .map(|(m, s)| {
+                    let energy =
+                        (s.electricity_kwh * m.coverage - m.values.electricity_kwh) / energy_scale;
+                    let indoor = m
+                        .values
+                        .indoor_c
+                        .map_or(0.0, |v| (s.indoor_c - v) / INDOOR_SCALE_K);
+                    energy * energy + indoor * indoor
+                })
+                .sum();
+            if best.as_ref().is_none_or(|b| misfit < b.0) {
+                best = Some((misfit, pump_on, run));
+            }
+        }
+        let (_, pump_on, run) = best.expect("two candidates");
+        let day_hours = day_start_h..day_start_h + 24;
+        hours[day_hours.clone()].copy_from_slice(&run[day_hours]);
+        chosen.push(pump_on);
+    }
+    Ok((hours, chosen))
+}
+
 impl Prepared {
+    /// The mean measured electricity of the covered hours (kWh), at least 1 Wh.
+    fn mean_hourly_electricity_kwh(&self) -> f64 {
+        let (sum, n) = self
+            .hours
+            .iter()
+            .flatten()
+            .fold((0.0, 0usize), |(s, n), h| {
+                (s + h.values.electricity_kwh, n + 1)
+            });
+        (sum / n.max(1) as f64).max(1e-3)
+    }
+
     /// The indoor and tank temperatures measured in the first hour from `hour` that has them
     /// (within the next six), else the parameters' initial ones: the twin's start.
     fn measured_state(&self, hour: usize, params: &HouseParams) -> (f64, f64) {
@@ -295,46 +376,50 @@ impl Prepared {
     }
 }
 
-/// The trace of the RBC on a fresh twin of `params` over `from_s..to_s` (whole days), started
-/// from `(indoor, tank)` when given, else from the parameters' initial state.
+/// The state a run of the twin starts from: measured indoor and tank temperatures (°C) and
+/// whether the thermostat has the circulation pump on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StartState {
+    pub indoor_c: f64,
+    pub tank_c: f64,
+    pub pump_on: bool,
+}
+
+/// The trace of the RBC on a fresh twin of `params` over `from_s..to_s`, started from `start`
+/// when given, else from the parameters' initial state with the pump off.
 pub(crate) fn rbc_trace(
     params: &HouseParams,
     weather: &Arc<WeatherSeries>,
     data: &Dataset,
     (from_s, to_s): (i64, i64),
-    start: Option<(f64, f64)>,
+    start: Option<StartState>,
 ) -> anyhow::Result<Vec<heatflex_env::trace::TraceRow>> {
     let mut plant = NativePlant::new(*params, Arc::clone(weather), from_s as f64)?;
-    if let Some((indoor, tank)) = start {
-        plant.set_state(indoor, tank, false);
+    let mut rbc = Rbc::default();
+    if let Some(s) = start {
+        plant.set_state(s.indoor_c, s.tank_c, false);
+        rbc = rbc.with_pump_on(s.pump_on);
     }
     let period = Period::new(from_s, to_s).map_err(anyhow::Error::msg)?;
     let options = RunOptions {
         keep_trace: true,
         ..RunOptions::default()
     };
-    let outcome = run(
-        &mut plant,
-        &mut Rbc::default(),
-        &data.signals,
-        params,
-        period,
-        options,
-    )?;
+    let outcome = run(&mut plant, &mut rbc, &data.signals, params, period, options)?;
     Ok(outcome.trace)
 }
 
-/// Runs the RBC on a fresh twin over `from_s..to_s` from `(indoor, tank)` and adds its hours to
-/// `hours` (hour 0 at second 0).
+/// Runs the RBC on a fresh twin over `from_s..to_s` from `start` and adds its hours to `hours`
+/// (hour 0 at second 0).
 fn simulate(
     params: &HouseParams,
     weather: &Arc<WeatherSeries>,
     data: &Dataset,
     (from_s, to_s): (i64, i64),
-    (indoor, tank): (f64, f64),
+    start: StartState,
     hours: &mut [TwinHour],
 ) -> anyhow::Result<()> {
-    let trace = rbc_trace(params, weather, data, (from_s, to_s), Some((indoor, tank)))?;
+    let trace = rbc_trace(params, weather, data, (from_s, to_s), Some(start))?;
     let per_hour = 3600.0 / CONTROL_STEP_S;
     for row in &trace {
         let h = (row.time_s / 3600.0) as usize;
@@ -443,6 +528,9 @@ pub struct Report {
     pub correlation: Vec<Vec<f64>>,
     pub optimiser: Optimiser,
     pub validation: ValidationPair,
+    /// The same twins on the validation days predicted a day at a time, each day from data up to
+    /// [`PROGNOSIS_LEAD_H`] before it ([`run_day_by_day`]), as a day-ahead D-prognosis is.
+    pub day_by_day: ValidationPair,
     /// The whole calibrated parameter set (what `building.toml` holds).
     pub parameters: std::collections::BTreeMap<String, f64>,
 }
@@ -507,6 +595,16 @@ pub fn calibrate(
         calibrated: stats::validation(&prepared, &calibrated),
         base: stats::validation(&prepared, &base_run),
     };
+    let validation_days = prepared.days - validate_days..prepared.days;
+    let day_by_day = |house: &HouseParams| {
+        run_day_by_day(&prepared, house, (&weather, data), validation_days.clone())
+            .map(|(hours, _)| stats::validation(&prepared, &hours))
+            .map_err(internal)
+    };
+    let day_by_day = ValidationPair {
+        calibrated: day_by_day(&house)?,
+        base: day_by_day(&base)?,
+    };
     let report = Report {
         method: METHOD,
         history: HistorySummary {
@@ -541,6 +639,7 @@ pub fn calibrate(
             twin_runs: watch.runs.load(std::sync::atomic::Ordering::Relaxed),
         },
         validation,
+        day_by_day,
         parameters: parameter_map(&house),
     };
     Ok(Outcome {

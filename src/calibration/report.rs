@@ -123,9 +123,22 @@ pub fn markdown(r: &Report) -> String {
             held.name, held.value, held.value, held.reason
         );
     }
-    md.push_str("\n## Validation days (ASHRAE Guideline 14)\n\nBoth twins run on from the history's first hour without a reset; scored on the validation days only.\n\n| twin | hourly CV(RMSE) | hourly NMBE | daily CV(RMSE) | daily NMBE | indoor RMSE (hourly) | indoor RMSE (daily mean) |\n| --- | --- | --- | --- | --- | --- | --- |\n");
+    md.push_str("\n## Validation days (ASHRAE Guideline 14)\n\nScored on the validation days only. Free run: both twins run on from the history's first hour without a reset. Day by day: each day predicted as a day-ahead D-prognosis is, from the data up to ");
+    let _ = write!(
+        md,
+        "{} h before it (the twin started {} h before then from the measured state, with the thermostat state that fits those hours).\n\n",
+        super::PROGNOSIS_LEAD_H,
+        super::STATE_FIT_H
+    );
+    md.push_str("| twin | hourly CV(RMSE) | hourly NMBE | daily CV(RMSE) | daily NMBE | indoor RMSE (hourly) | indoor RMSE (daily mean) |\n| --- | --- | --- | --- | --- | --- | --- |\n");
     let (c, b) = (&r.validation.calibrated, &r.validation.base);
-    for (name, v) in [("calibrated", c), ("base", b)] {
+    let (dc, db) = (&r.day_by_day.calibrated, &r.day_by_day.base);
+    for (name, v) in [
+        ("calibrated, free run", c),
+        ("base, free run", b),
+        ("calibrated, day by day", dc),
+        ("base, day by day", db),
+    ] {
         let _ = writeln!(
             md,
             "| {name} | {} | {} | {} | {} | {} | {} |",

@@ -124,6 +124,13 @@ impl Rbc {
             offset_steps,
         }
     }
+
+    /// The same rule with the pump as it stands at the run's start: a run started from a
+    /// measured state, mid-way through the thermostat's cycle.
+    pub fn with_pump_on(mut self, on: bool) -> Self {
+        self.pump_on = on;
+        self
+    }
 }
 
 impl Controller for Rbc {
@@ -174,6 +181,18 @@ mod tests {
             "stays off inside the band"
         );
         assert_eq!(act(19.0).offset_steps(), -1);
+    }
+
+    #[test]
+    fn a_rule_started_with_the_pump_on_heats_inside_the_band_until_the_top() {
+        let mut rbc = Rbc::default().with_pump_on(true);
+        let mut obs = Observation {
+            temp_indoor: 21.0,
+            ..Observation::default()
+        };
+        assert_eq!(rbc.act(&obs).unwrap().pump_modulation(), 1.0);
+        obs.temp_indoor = 22.0;
+        assert_eq!(rbc.act(&obs).unwrap().pump_modulation(), 0.0);
     }
 
     #[test]
