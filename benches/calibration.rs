@@ -102,7 +102,10 @@ fn main() {
         let (t, tr) = (score(&house.truth), score(&truth_twin_radiator));
         let (dc, db) = (&r.day_by_day.calibrated, &r.day_by_day.base);
         day_rows.push(format!(
-            "| {seed} | {:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K | {:.1} % | {:.1} % |",
+            "| {seed} | {} ({:.1} / {:.1} %) | {:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K | {:.1} % | {:.1} % |",
+            r.optimiser.selection.thermostat.name(),
+            r.optimiser.selection.hysteresis_fit_daily_cv_rmse_pct,
+            r.optimiser.selection.band_proportional_fit_daily_cv_rmse_pct,
             dc.daily_cv_rmse_pct,
             db.daily_cv_rmse_pct,
             dc.daily_nmbe_pct,
@@ -121,9 +124,9 @@ fn main() {
         calibration::STATE_FIT_H
     );
     println!(
-        "| house | daily CV(RMSE) cal / base | daily NMBE cal / base | hourly CV(RMSE) cal / base | indoor RMSE h / d | true house: daily CV(RMSE) | true house, twin's radiator exponent |"
+        "| house | fit kept (fitting days, day by day: hysteresis / band-proportional fit) | daily CV(RMSE) cal / base | daily NMBE cal / base | hourly CV(RMSE) cal / base | indoor RMSE h / d | true house: daily CV(RMSE) | true house, twin's radiator exponent |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
     for row in day_rows {
         println!("{row}");
     }

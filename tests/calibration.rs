@@ -49,6 +49,11 @@ fn synthetic_houses_are_recovered_and_beat_the_base_twin_on_the_validation_days(
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
+    let kept: std::collections::HashSet<_> = outcomes
+        .iter()
+        .map(|(_, r)| r.optimiser.selection.thermostat)
+        .collect();
+    assert_eq!(kept.len(), 2, "each thermostat's fit is kept on some house");
     for (house, report) in &outcomes {
         let (c, b) = (&report.validation.calibrated, &report.validation.base);
         let fitted = |name: &str| {
@@ -84,6 +89,25 @@ fn synthetic_houses_are_recovered_and_beat_the_base_twin_on_the_validation_days(
             dc.daily_cv_rmse_pct < db.daily_cv_rmse_pct && dc.days == c.days,
             "house {seed}: predicted day by day, the calibrated twin is no better than the base: {dc:?} {db:?}"
         );
+        // Guideline-14-style goals of the issue, day by day as the twin is used; house 6 is
+        // exempt: the true house itself gives 14.5 % there (docs/model.md).
+        if seed != 6 {
+            assert!(
+                dc.daily_cv_rmse_pct <= 10.0 && dc.daily_nmbe_pct.abs() <= 5.0,
+                "house {seed}: day by day {dc:?}"
+            );
+        }
+        // The kept fit is the one that predicted the fitting days better.
+        let sel = &report.optimiser.selection;
+        let kept_better = match sel.thermostat {
+            calibration::Thermostat::Hysteresis => {
+                sel.hysteresis_fit_daily_cv_rmse_pct <= sel.band_proportional_fit_daily_cv_rmse_pct
+            }
+            calibration::Thermostat::BandProportional => {
+                sel.band_proportional_fit_daily_cv_rmse_pct < sel.hysteresis_fit_daily_cv_rmse_pct
+            }
+        };
+        assert!(kept_better, "house {seed}: {sel:?}");
         assert!(
             (ua / house.truth.transmission_w_per_k - 1.0).abs() < 0.35,
             "house {seed}: UA {ua} against {}",
@@ -127,7 +151,13 @@ fn the_true_house_predicted_day_by_day_follows_a_cycling_thermostat_that_a_free_
         let history = house.history(&data, start(), 28).unwrap();
         let prepared = calibration::Prepared::new(&history, 7).unwrap();
         let (weather, _) = prepared.weather(&data, (&location, &[]));
-        let free = calibration::run_twin(&prepared, &house.truth, &weather, &data).unwrap();
+        let free = calibration::run_twin(
+            &prepared,
+            &house.truth,
+            (&weather, &data),
+            calibration::Thermostat::Hysteresis,
+        )
+        .unwrap();
         let free = calibration::stats::validation(&prepared, &free);
         let days = prepared.days - 7..prepared.days;
         let (hours, pumps) =

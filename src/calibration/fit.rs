@@ -12,8 +12,8 @@ use serde::Serialize;
 use crate::domain::history::MeterInterval;
 
 use super::{
-    FIT_BLOCK_S, INDOOR_SCALE_K, MIN_BLOCK_COVERAGE, Prepared, TwinHour, WARMUP_DAYS,
-    WATER_SCALE_K, run_twin,
+    FIT_BLOCK_S, INDOOR_SCALE_K, MIN_BLOCK_COVERAGE, Prepared, Thermostat, TwinHour, WARMUP_DAYS,
+    WATER_SCALE_K, run_day_by_day, run_twin, stats,
 };
 
 /// An energy residual's unit: this share of the mean measured block energy (a block 10 % off
@@ -251,6 +251,8 @@ pub struct Problem<'a> {
     pub data: &'a Dataset,
     pub watch: &'a super::Watch,
     blocks: Blocks,
+    /// The thermostat the twin runs with while fitting.
+    pub thermostat: Thermostat,
 }
 
 impl<'a> Problem<'a> {
@@ -269,6 +271,7 @@ impl<'a> Problem<'a> {
             weather,
             data,
             watch,
+            thermostat: Thermostat::Hysteresis,
         }
     }
 
@@ -284,7 +287,12 @@ impl<'a> Problem<'a> {
         }
         let (house, outside) = house_at(&self.base, &self.fitted, x);
         self.watch.runs.fetch_add(1, Ordering::Relaxed);
-        let twin = run_twin(self.prepared, &house, &self.weather, self.data)?;
+        let twin = run_twin(
+            self.prepared,
+            &house,
+            (&self.weather, self.data),
+            self.thermostat,
+        )?;
         Ok((residuals(self.prepared, &self.blocks, &twin), outside))
     }
 }
@@ -325,8 +333,9 @@ pub struct Optimum {
     pub correlation: Vec<Vec<f64>>,
 }
 
-/// Nelder–Mead from the base house, then the covariance at the optimum.
-pub fn optimise(problem: Problem<'_>) -> anyhow::Result<Optimum> {
+/// Nelder–Mead from the base house with the problem's thermostat: the best point, its cost, the
+/// iterations, and the problem back.
+fn nelder_mead(problem: Problem<'_>) -> anyhow::Result<(Vec<f64>, f64, u64, Problem<'_>)> {
     let n = problem.fitted.len();
     let mut simplex = vec![vec![0.0; n]];
     for i in 0..n {
@@ -335,7 +344,7 @@ pub fn optimise(problem: Problem<'_>) -> anyhow::Result<Optimum> {
         simplex.push(v);
     }
     let solver = NelderMead::new(simplex).with_sd_tolerance(SIMPLEX_SD_TOLERANCE)?;
-    let result = Executor::new(problem, solver)
+    let mut result = Executor::new(problem, solver)
         .configure(|state| state.max_iters(MAX_ITERATIONS))
         .run()?;
     let state = result.state();
@@ -343,14 +352,70 @@ pub fn optimise(problem: Problem<'_>) -> anyhow::Result<Optimum> {
         .get_best_param()
         .cloned()
         .ok_or_else(|| anyhow::anyhow!("the optimiser returned no parameters"))?;
-    let cost = state.get_best_cost();
-    let iterations = state.get_iter();
+    let (cost, iterations) = (state.get_best_cost(), state.get_iter());
     let problem = result
         .problem
         .problem
-        .as_ref()
+        .take()
         .expect("the problem is returned");
-    covariance(problem, x, cost, iterations)
+    Ok((x, cost, iterations, problem))
+}
+
+/// How a fit was chosen: each thermostat's fit scored on the fitting days, predicted day by day
+/// with the house's own (hysteresis) thermostat as the validation days are.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Selection {
+    pub thermostat: Thermostat,
+    /// Daily electricity CV(RMSE) on the fitting days, predicted day by day, of the fit on the
+    /// hysteresis (%).
+    pub hysteresis_fit_daily_cv_rmse_pct: f64,
+    /// The same of the fit on the band-proportional thermostat (%).
+    pub band_proportional_fit_daily_cv_rmse_pct: f64,
+}
+
+/// Two fits from the base house, one with the twin on the house's own hysteresis thermostat and
+/// one on the band-proportional thermostat; the one whose twin predicts the fitting days better
+/// day by day (daily electricity CV(RMSE), the twin on the hysteresis) is kept, and the
+/// covariance is taken at its optimum.
+pub fn optimise(problem: Problem<'_>) -> anyhow::Result<(Optimum, Selection)> {
+    let (hysteresis, _, hysteresis_iterations, mut problem) = nelder_mead(problem)?;
+    problem.thermostat = Thermostat::BandProportional;
+    let (proportional, _, proportional_iterations, mut problem) = nelder_mead(problem)?;
+    let fit_days = WARMUP_DAYS..problem.prepared.days - problem.prepared.validate_days;
+    let score = |x: &[f64]| -> anyhow::Result<f64> {
+        let (house, _) = house_at(&problem.base, &problem.fitted, x);
+        let inputs = (&problem.weather, problem.data);
+        let (hours, _) = run_day_by_day(problem.prepared, &house, inputs, fit_days.clone())?;
+        Ok(stats::over_days(problem.prepared, &hours, fit_days.clone()).daily_cv_rmse_pct)
+    };
+    let selection = Selection {
+        hysteresis_fit_daily_cv_rmse_pct: score(&hysteresis)?,
+        band_proportional_fit_daily_cv_rmse_pct: score(&proportional)?,
+        thermostat: Thermostat::Hysteresis,
+    };
+    let selection = if selection.band_proportional_fit_daily_cv_rmse_pct
+        < selection.hysteresis_fit_daily_cv_rmse_pct
+    {
+        Selection {
+            thermostat: Thermostat::BandProportional,
+            ..selection
+        }
+    } else {
+        selection
+    };
+    let x = match selection.thermostat {
+        Thermostat::Hysteresis => hysteresis,
+        Thermostat::BandProportional => proportional,
+    };
+    problem.thermostat = selection.thermostat;
+    let cost = problem.cost(&x)?;
+    let optimum = covariance(
+        &problem,
+        x,
+        cost,
+        hysteresis_iterations + proportional_iterations,
+    )?;
+    Ok((optimum, selection))
 }
 
 fn covariance(

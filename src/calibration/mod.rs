@@ -4,7 +4,9 @@
 //! thermostat), from the first measured state, under the history's outdoor temperatures; its
 //! electricity (and indoor, tank, supply temperatures and heat where the history has them) are
 //! compared with the meter's, per block of [`FIT_BLOCK_S`]. Nelder–Mead (argmin) minimises the
-//! sum of squared scaled residuals over the fitted parameters ([`Fitted`]); standard errors and
+//! sum of squared scaled residuals over the fitted parameters ([`Fitted`]), once with the twin's
+//! thermostat as the house's hysteresis and once as a proportional thermostat on its band
+//! ([`Thermostat`]), keeping the fit that predicts the fitting days better; standard errors and
 //! correlations come from the Jacobian at the optimum (Gauss–Newton covariance). The last
 //! `validate_days` are left out of the fit and scored with ASHRAE Guideline 14's statistics
 //! ([`stats`]), for the calibrated and the default twin side by side: run free from the
@@ -20,7 +22,7 @@ use std::sync::Arc;
 
 use chrono::{DateTime, Utc};
 use heatflex_env::period::CONTROL_STEP_S;
-use heatflex_env::{Period, Rbc, RunOptions, run};
+use heatflex_env::{BandProportional, Controller, Period, Rbc, RunOptions, run};
 use heatflex_house::{Dataset, GivenHour, HouseParams, NativePlant, WeatherSeries, calendar};
 
 use crate::domain::history::{Aggregate, MeterInterval, Resolution, StoredInterval, aggregate};
@@ -261,13 +263,33 @@ pub struct TwinHour {
     pub heat_kwh: f64,
 }
 
-/// Runs the house's own controller on the twin of `params` over the whole history, from the first
-/// measured indoor and tank temperatures (else the parameters' initial state), hour by hour.
+/// The thermostat a twin runs with. The house's own is the RBC's hysteresis; a fit may also run
+/// on the same band as a proportional thermostat ([`heatflex_env::BandProportional`]), whose
+/// heating does not jump with a cycle's phase. Every score is of the hysteresis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Thermostat {
+    Hysteresis,
+    BandProportional,
+}
+
+impl Thermostat {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Hysteresis => "hysteresis",
+            Self::BandProportional => "band-proportional",
+        }
+    }
+}
+
+/// Runs the house's own controller (with `thermostat`) on the twin of `params` over the whole
+/// history, from the first measured indoor and tank temperatures (else the parameters' initial
+/// state), hour by hour.
 pub fn run_twin(
     prepared: &Prepared,
     params: &HouseParams,
-    weather: &Arc<WeatherSeries>,
-    data: &Dataset,
+    (weather, data): (&Arc<WeatherSeries>, &Dataset),
+    thermostat: Thermostat,
 ) -> anyhow::Result<Vec<TwinHour>> {
     let mut hours = vec![TwinHour::default(); prepared.hours.len()];
     let (indoor_c, tank_c) = prepared.measured_state(0, params);
@@ -278,10 +300,9 @@ pub fn run_twin(
     };
     simulate(
         params,
-        weather,
-        data,
+        (weather, data),
         (0, prepared.end_s()),
-        start,
+        (start, thermostat),
         &mut hours,
     )?;
     Ok(hours)
@@ -323,7 +344,13 @@ pub fn run_day_by_day(
                 tank_c,
                 pump_on,
             };
-            simulate(params, weather, data, span, start, &mut run)?;
+            simulate(
+                params,
+                (weather, data),
+                span,
+                (start, Thermostat::Hysteresis),
+                &mut run,
+            )?;
             let misfit: f64 = fit_hours
                 .clone()
                 .filter_map(|h| prepared.hours[h].map(|m| (m, run[h])))
@@ -385,14 +412,14 @@ pub(crate) struct StartState {
     pub pump_on: bool,
 }
 
-/// The trace of the RBC on a fresh twin of `params` over `from_s..to_s`, started from `start`
-/// when given, else from the parameters' initial state with the pump off.
-pub(crate) fn rbc_trace(
+/// The trace of the house's controller (with `thermostat`) on a fresh twin of `params` over
+/// `from_s..to_s`, started from `start` when given, else from the parameters' initial state
+/// with the pump off.
+pub(crate) fn controller_trace(
     params: &HouseParams,
-    weather: &Arc<WeatherSeries>,
-    data: &Dataset,
+    (weather, data): (&Arc<WeatherSeries>, &Dataset),
     (from_s, to_s): (i64, i64),
-    start: Option<StartState>,
+    (start, thermostat): (Option<StartState>, Thermostat),
 ) -> anyhow::Result<Vec<heatflex_env::trace::TraceRow>> {
     let mut plant = NativePlant::new(*params, Arc::clone(weather), from_s as f64)?;
     let mut rbc = Rbc::default();
@@ -400,26 +427,37 @@ pub(crate) fn rbc_trace(
         plant.set_state(s.indoor_c, s.tank_c, false);
         rbc = rbc.with_pump_on(s.pump_on);
     }
+    let mut proportional = BandProportional::default();
+    let controller: &mut dyn Controller = match thermostat {
+        Thermostat::Hysteresis => &mut rbc,
+        Thermostat::BandProportional => &mut proportional,
+    };
     let period = Period::new(from_s, to_s).map_err(anyhow::Error::msg)?;
     let options = RunOptions {
         keep_trace: true,
         ..RunOptions::default()
     };
-    let outcome = run(&mut plant, &mut rbc, &data.signals, params, period, options)?;
+    let outcome = run(
+        &mut plant,
+        controller,
+        &data.signals,
+        params,
+        period,
+        options,
+    )?;
     Ok(outcome.trace)
 }
 
-/// Runs the RBC on a fresh twin over `from_s..to_s` from `start` and adds its hours to `hours`
-/// (hour 0 at second 0).
+/// Runs the house's controller on a fresh twin over `from_s..to_s` from `start` and adds its
+/// hours to `hours` (hour 0 at second 0).
 fn simulate(
     params: &HouseParams,
-    weather: &Arc<WeatherSeries>,
-    data: &Dataset,
-    (from_s, to_s): (i64, i64),
-    start: StartState,
+    inputs: (&Arc<WeatherSeries>, &Dataset),
+    span: (i64, i64),
+    (start, thermostat): (StartState, Thermostat),
     hours: &mut [TwinHour],
 ) -> anyhow::Result<()> {
-    let trace = rbc_trace(params, weather, data, (from_s, to_s), Some(start))?;
+    let trace = controller_trace(params, inputs, span, (Some(start), thermostat))?;
     let per_hour = 3600.0 / CONTROL_STEP_S;
     for row in &trace {
         let h = (row.time_s / 3600.0) as usize;
@@ -445,12 +483,12 @@ impl Watch {
     /// The share done, from the runs so far against a typical fit's (never 1 before the end).
     pub fn progress(&self) -> f64 {
         let runs = self.runs.load(std::sync::atomic::Ordering::Relaxed) as f64;
-        (runs / (fit::MAX_ITERATIONS as f64 * 1.2)).min(0.95)
+        (runs / (2.0 * fit::MAX_ITERATIONS as f64 * 1.2)).min(0.95)
     }
 }
 
 /// The method's name, as the report states it.
-pub const METHOD: &str = "closed-loop output-error least squares: the twin run by the house's own controller (RBC: heating curve and thermostat) over the history, residuals per 6-h block, minimised by Nelder–Mead (argmin 0.10); standard errors from the Gauss–Newton covariance s²(JᵀJ)⁻¹ with a central-difference Jacobian at the optimum";
+pub const METHOD: &str = "closed-loop output-error least squares: the twin run by the house's own controller (RBC: heating curve and thermostat) over the history, residuals per 6-h block, minimised by Nelder–Mead (argmin 0.10) twice, the thermostat as the RBC's hysteresis and as a proportional thermostat on the same band; the fit that predicts the fitting days better day by day (daily electricity CV(RMSE), the twin on the hysteresis) is kept; standard errors from the Gauss–Newton covariance s²(JᵀJ)⁻¹ with a central-difference Jacobian at the optimum";
 
 /// What a calibration job fits, as stored with it. The owner is kept so that the worker reads
 /// the history of the account that asked.
@@ -511,10 +549,14 @@ pub struct ValidationPair {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Optimiser {
+    /// Nelder–Mead's iterations, both fits together.
     pub iterations: u64,
+    /// The kept fit's cost, with the thermostat it was fitted on.
     pub cost: f64,
     pub residuals: usize,
     pub twin_runs: usize,
+    /// Which of the two fits was kept, and why.
+    pub selection: fit::Selection,
 }
 
 /// The report (`report.json`, and the calibration job's result).
@@ -587,10 +629,12 @@ pub fn calibrate(
             ),
         ));
     }
-    let optimum = fit::optimise(problem).map_err(internal)?;
+    let (optimum, selection) = fit::optimise(problem).map_err(internal)?;
     let (house, _) = fit::house_at(&base, &fitted, &optimum.x);
-    let calibrated = run_twin(&prepared, &house, &weather, data).map_err(internal)?;
-    let base_run = run_twin(&prepared, &base, &weather, data).map_err(internal)?;
+    let calibrated =
+        run_twin(&prepared, &house, (&weather, data), Thermostat::Hysteresis).map_err(internal)?;
+    let base_run =
+        run_twin(&prepared, &base, (&weather, data), Thermostat::Hysteresis).map_err(internal)?;
     let validation = ValidationPair {
         calibrated: stats::validation(&prepared, &calibrated),
         base: stats::validation(&prepared, &base_run),
@@ -637,6 +681,7 @@ pub fn calibrate(
             cost: optimum.cost,
             residuals: optimum.residual_count,
             twin_runs: watch.runs.load(std::sync::atomic::Ordering::Relaxed),
+            selection,
         },
         validation,
         day_by_day,

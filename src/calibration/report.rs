@@ -123,6 +123,14 @@ pub fn markdown(r: &Report) -> String {
             held.name, held.value, held.value, held.reason
         );
     }
+    let sel = &r.optimiser.selection;
+    let _ = write!(
+        md,
+        "\nFitted twice, the twin's thermostat as the house's hysteresis and as a proportional thermostat on the same band; kept: the {} fit (daily CV(RMSE) on the fitting days, predicted day by day with the hysteresis: {} for the hysteresis fit, {} for the band-proportional fit).\n",
+        sel.thermostat.name(),
+        pct(sel.hysteresis_fit_daily_cv_rmse_pct),
+        pct(sel.band_proportional_fit_daily_cv_rmse_pct)
+    );
     md.push_str("\n## Validation days (ASHRAE Guideline 14)\n\nScored on the validation days only. Free run: both twins run on from the history's first hour without a reset. Day by day: each day predicted as a day-ahead D-prognosis is, from the data up to ");
     let _ = write!(
         md,

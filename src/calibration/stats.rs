@@ -54,7 +54,17 @@ pub const MIN_DAY_COVERAGE: f64 = 0.9;
 /// The twin's statistics over the validation days: hours and days covered enough, each compared
 /// over the time the meter covers.
 pub fn validation(prepared: &Prepared, twin: &[TwinHour]) -> Validation {
-    let first = (prepared.validation_start_s() / 3600) as usize;
+    over_days(
+        prepared,
+        twin,
+        prepared.days - prepared.validate_days..prepared.days,
+    )
+}
+
+/// The same statistics over the history's days `days`.
+pub fn over_days(prepared: &Prepared, twin: &[TwinHour], days: std::ops::Range<i64>) -> Validation {
+    let first = days.start as usize * 24;
+    let end = (days.end as usize * 24).min(prepared.hours.len());
     let covered = |h: usize| prepared.hours[h].filter(|m| m.coverage >= MIN_HOUR_COVERAGE);
     let pair = |h: usize| {
         prepared.hours[h].map(|m| {
@@ -64,11 +74,11 @@ pub fn validation(prepared: &Prepared, twin: &[TwinHour]) -> Validation {
             )
         })
     };
-    let hourly: Vec<(f64, f64)> = (first..prepared.hours.len())
+    let hourly: Vec<(f64, f64)> = (first..end)
         .filter(|h| covered(*h).is_some())
         .filter_map(pair)
         .collect();
-    let indoor: Vec<(f64, f64)> = (first..prepared.hours.len())
+    let indoor: Vec<(f64, f64)> = (first..end)
         .filter_map(|h| {
             covered(h)
                 .and_then(|m| m.values.indoor_c)
@@ -76,8 +86,8 @@ pub fn validation(prepared: &Prepared, twin: &[TwinHour]) -> Validation {
         })
         .collect();
     let (mut daily, mut daily_indoor) = (Vec::new(), Vec::new());
-    for day in (first..prepared.hours.len()).step_by(24) {
-        let hours = day..(day + 24).min(prepared.hours.len());
+    for day in (first..end).step_by(24) {
+        let hours = day..(day + 24).min(end);
         let coverage: f64 = hours
             .clone()
             .map(|h| prepared.hours[h].map_or(0.0, |m| m.coverage))

@@ -112,7 +112,12 @@ impl House {
         let lead_start = start - chrono::Duration::days(LEAD_DAYS);
         let weather = typical_weather(data, lead_start, (LEAD_DAYS + days) as usize * 24);
         let span = (0, (LEAD_DAYS + days) * 86_400);
-        let trace = super::rbc_trace(&self.truth, &weather, data, span, None)?;
+        let trace = super::controller_trace(
+            &self.truth,
+            (&weather, data),
+            span,
+            (None, super::Thermostat::Hysteresis),
+        )?;
         let mut d = Draw(self.seed ^ 0xA5A5_A5A5);
         let per_interval = (INTERVAL_S as f64 / CONTROL_STEP_S) as usize;
         let lead_rows = (LEAD_DAYS * 86_400) as usize / CONTROL_STEP_S as usize;

@@ -159,9 +159,69 @@ impl Controller for Rbc {
     }
 }
 
+/// The RBC's band as a proportional thermostat: the circulation pump's modulation falls linearly
+/// from full at the band's bottom to off at its top (in tenths, as the RBC's actions are), with
+/// the RBC's heating-curve offset. It heats as the hysteresis does on average over its cycle,
+/// without the switching whose timing moves in jumps with a house's parameters: a calibration
+/// fits on it where a cycle's phase would make the fit's cost rough.
+#[derive(Debug, Clone)]
+pub struct BandProportional {
+    pub full_at_or_below_c: f64,
+    pub off_at_or_above_c: f64,
+    pub offset_steps: i32,
+}
+
+impl Default for BandProportional {
+    fn default() -> Self {
+        let rbc = Rbc::default();
+        Self {
+            full_at_or_below_c: rbc.on_at_or_below_c,
+            off_at_or_above_c: rbc.off_at_or_above_c,
+            offset_steps: rbc.offset_steps,
+        }
+    }
+}
+
+impl Controller for BandProportional {
+    fn name(&self) -> &str {
+        "band_proportional"
+    }
+
+    fn act(&mut self, obs: &Observation) -> Result<Action, ControllerError> {
+        let share = (self.off_at_or_above_c - obs.temp_indoor)
+            / (self.off_at_or_above_c - self.full_at_or_below_c);
+        let tenths = (10.0 * share.clamp(0.0, 1.0)).round() as u8;
+        Action::from_offset_and_tenths(self.offset_steps, tenths).map_err(|e| ControllerError {
+            controller: "band_proportional".into(),
+            reason: e.to_string(),
+        })
+    }
+
+    fn memoryless(&self) -> bool {
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_band_proportional_thermostat_modulates_across_the_rbc_s_band() {
+        let mut p = BandProportional::default();
+        let mut at = |t: f64| {
+            p.act(&Observation {
+                temp_indoor: t,
+                ..Observation::default()
+            })
+            .unwrap()
+        };
+        assert_eq!(at(19.0).pump_modulation(), 1.0);
+        assert_eq!(at(20.0).pump_modulation(), 1.0);
+        assert!((at(21.0).pump_modulation() - 0.5).abs() < 1e-12);
+        assert_eq!(at(22.0).pump_modulation(), 0.0);
+        assert_eq!(at(21.0).offset_steps(), Rbc::default().offset_steps);
+    }
 
     #[test]
     fn hysteresis_on_the_pump() {

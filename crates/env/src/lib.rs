@@ -18,7 +18,9 @@ pub mod spec;
 pub mod trace;
 
 pub use action::Action;
-pub use controller::{BatchController, Controller, ControllerError, EachRun, Rbc};
+pub use controller::{
+    BandProportional, BatchController, Controller, ControllerError, EachRun, Rbc,
+};
 pub use env::{BuildingEnv, EnvConfig, EnvError, EpisodeSummary, ScheduleSpec, Step};
 pub use flex::{CongestionSchedule, FlexKpis, Forecast};
 pub use guard::{DeliveryGuard, GuardRule, GuardSettings, GuardedBatch};
