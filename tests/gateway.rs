@@ -993,12 +993,15 @@ async fn a_lost_link_hands_back_to_the_curve_and_the_plan_resumes() {
         let indoor: f64 = r[1].parse().unwrap();
         assert!((19.7..=22.5).contains(&indoor), "{r:?}");
     }
-    // Every acknowledged sample is stored.
+    // Every acknowledged sample is stored. One more may be: the telemetry POST in flight when
+    // the server is killed -9 can commit without its answer reaching the house, which logs it
+    // unacknowledged and does not send it again.
     let acknowledged = rows.iter().filter(|r| r[6] == "true").count() as i64;
     assert!(acknowledged > 0);
-    assert_eq!(
-        common::count_rows(&server_db(&db), "measurements").await,
-        acknowledged
+    let stored = common::count_rows(&server_db(&db), "measurements").await;
+    assert!(
+        (acknowledged..=acknowledged + 1).contains(&stored),
+        "{stored} samples stored, {acknowledged} acknowledged"
     );
     server.child.kill().unwrap();
     server.child.wait().unwrap();
