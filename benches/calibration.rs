@@ -73,20 +73,13 @@ fn main() {
             if house.tank_sensor { ", tank" } else { "" }
         );
         println!(
-            "| {seed} | {data_kind} | {} | {} | {} | {} | {} | {:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K | {seconds:.1} |",
+            "| {seed} | {data_kind} | {} | {} | {} | {} | {} | {} | {seconds:.1} |",
             cell(Fitted::Transmission, 1.0, 0),
             cell(Fitted::HeatCapacity, 1e6, 1),
             cell(Fitted::SolarAperture, 1.0, 2),
             cell(Fitted::CarnotEfficiency, 1.0, 3),
             cell(Fitted::CurveLevel, 1.0, 1),
-            c.daily_cv_rmse_pct,
-            b.daily_cv_rmse_pct,
-            c.daily_nmbe_pct,
-            b.daily_nmbe_pct,
-            c.hourly_cv_rmse_pct,
-            b.hourly_cv_rmse_pct,
-            c.indoor_rmse_k.unwrap_or(f64::NAN),
-            c.daily_indoor_rmse_k.unwrap_or(f64::NAN),
+            side_by_side(c, b),
         );
         let location = heatflex::domain::weather::WeatherLocation::shipped();
         let (weather, _) = outcome.prepared.weather(&data, (&location, &[]));
@@ -102,18 +95,13 @@ fn main() {
         let (t, tr) = (score(&house.truth), score(&truth_twin_radiator));
         let (dc, db) = (&r.day_by_day.calibrated, &r.day_by_day.base);
         day_rows.push(format!(
-            "| {seed} | {} ({:.1} / {:.1} %) | {:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K | {:.1} % | {:.1} % |",
+            "| {seed} | {} ({:.1} / {:.1} %) | {} | {:.1} % | {:.1} % |",
             r.optimiser.selection.thermostat.name(),
             r.optimiser.selection.hysteresis_fit_daily_cv_rmse_pct,
-            r.optimiser.selection.band_proportional_fit_daily_cv_rmse_pct,
-            dc.daily_cv_rmse_pct,
-            db.daily_cv_rmse_pct,
-            dc.daily_nmbe_pct,
-            db.daily_nmbe_pct,
-            dc.hourly_cv_rmse_pct,
-            db.hourly_cv_rmse_pct,
-            dc.indoor_rmse_k.unwrap_or(f64::NAN),
-            dc.daily_indoor_rmse_k.unwrap_or(f64::NAN),
+            r.optimiser
+                .selection
+                .band_proportional_fit_daily_cv_rmse_pct,
+            side_by_side(dc, db),
             t.daily_cv_rmse_pct,
             tr.daily_cv_rmse_pct,
         ));
@@ -136,4 +124,20 @@ fn main() {
         (times[2] + times[3]) / 2.0,
         times[5]
     );
+}
+
+/// The calibrated and the base twin's statistics as the tables' four cells: daily CV(RMSE), daily
+/// NMBE and hourly CV(RMSE) of both, and the calibrated twin's hourly and daily indoor RMSE.
+fn side_by_side(c: &calibration::stats::Validation, b: &calibration::stats::Validation) -> String {
+    format!(
+        "{:.1} / {:.1} % | {:+.1} / {:+.1} % | {:.1} / {:.1} % | {:.2} / {:.2} K",
+        c.daily_cv_rmse_pct,
+        b.daily_cv_rmse_pct,
+        c.daily_nmbe_pct,
+        b.daily_nmbe_pct,
+        c.hourly_cv_rmse_pct,
+        b.hourly_cv_rmse_pct,
+        c.indoor_rmse_k.unwrap_or(f64::NAN),
+        c.daily_indoor_rmse_k.unwrap_or(f64::NAN),
+    )
 }

@@ -378,9 +378,10 @@ pub struct Selection {
 /// day by day (daily electricity CV(RMSE), the twin on the hysteresis) is kept, and the
 /// covariance is taken at its optimum.
 pub fn optimise(problem: Problem<'_>) -> anyhow::Result<(Optimum, Selection)> {
-    let (hysteresis, _, hysteresis_iterations, mut problem) = nelder_mead(problem)?;
+    let (hysteresis, hysteresis_cost, hysteresis_iterations, mut problem) = nelder_mead(problem)?;
     problem.thermostat = Thermostat::BandProportional;
-    let (proportional, _, proportional_iterations, mut problem) = nelder_mead(problem)?;
+    let (proportional, proportional_cost, proportional_iterations, mut problem) =
+        nelder_mead(problem)?;
     let fit_days = WARMUP_DAYS..problem.prepared.days - problem.prepared.validate_days;
     let score = |x: &[f64]| -> anyhow::Result<f64> {
         let (house, _) = house_at(&problem.base, &problem.fitted, x);
@@ -388,33 +389,24 @@ pub fn optimise(problem: Problem<'_>) -> anyhow::Result<(Optimum, Selection)> {
         let (hours, _) = run_day_by_day(problem.prepared, &house, inputs, fit_days.clone())?;
         Ok(stats::over_days(problem.prepared, &hours, fit_days.clone()).daily_cv_rmse_pct)
     };
-    let selection = Selection {
-        hysteresis_fit_daily_cv_rmse_pct: score(&hysteresis)?,
-        band_proportional_fit_daily_cv_rmse_pct: score(&proportional)?,
-        thermostat: Thermostat::Hysteresis,
-    };
-    let selection = if selection.band_proportional_fit_daily_cv_rmse_pct
-        < selection.hysteresis_fit_daily_cv_rmse_pct
-    {
-        Selection {
-            thermostat: Thermostat::BandProportional,
-            ..selection
-        }
+    let (hysteresis_score, proportional_score) = (score(&hysteresis)?, score(&proportional)?);
+    let (thermostat, x, cost) = if proportional_score < hysteresis_score {
+        (
+            Thermostat::BandProportional,
+            proportional,
+            proportional_cost,
+        )
     } else {
-        selection
+        (Thermostat::Hysteresis, hysteresis, hysteresis_cost)
     };
-    let x = match selection.thermostat {
-        Thermostat::Hysteresis => hysteresis,
-        Thermostat::BandProportional => proportional,
+    problem.thermostat = thermostat;
+    let iterations = hysteresis_iterations + proportional_iterations;
+    let optimum = covariance(&problem, x, cost, iterations)?;
+    let selection = Selection {
+        thermostat,
+        hysteresis_fit_daily_cv_rmse_pct: hysteresis_score,
+        band_proportional_fit_daily_cv_rmse_pct: proportional_score,
     };
-    problem.thermostat = selection.thermostat;
-    let cost = problem.cost(&x)?;
-    let optimum = covariance(
-        &problem,
-        x,
-        cost,
-        hysteresis_iterations + proportional_iterations,
-    )?;
     Ok((optimum, selection))
 }
 

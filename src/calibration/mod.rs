@@ -330,15 +330,18 @@ pub fn run_day_by_day(
     let mut hours = vec![TwinHour::default(); prepared.hours.len()];
     let mut chosen = Vec::new();
     let energy_scale = fit::ENERGY_SCALE_SHARE * prepared.mean_hourly_electricity_kwh();
+    // One run per candidate pump state, reused from day to day.
+    let mut runs = [hours.clone(), hours.clone()];
     for day in days {
         let day_start_h = day as usize * 24;
         let first_h = day_start_h.saturating_sub((PROGNOSIS_LEAD_H + STATE_FIT_H) as usize);
         let fit_hours = first_h..day_start_h.saturating_sub(PROGNOSIS_LEAD_H as usize);
         let (indoor_c, tank_c) = prepared.measured_state(first_h, params);
         let span = ((first_h * 3600) as i64, (day + 1) * 86_400);
-        let mut best: Option<(f64, bool, Vec<TwinHour>)> = None;
-        for pump_on in [false, true] {
-            let mut run = vec![TwinHour::default(); prepared.hours.len()];
+        let mut best: Option<(f64, usize)> = None;
+        for (candidate, run) in runs.iter_mut().enumerate() {
+            run.fill(TwinHour::default());
+            let pump_on = candidate == 1;
             let start = StartState {
                 indoor_c,
                 tank_c,
@@ -349,7 +352,7 @@ pub fn run_day_by_day(
                 (weather, data),
                 span,
                 (start, Thermostat::Hysteresis),
-                &mut run,
+                run,
             )?;
             let misfit: f64 = fit_hours
                 .clone()
@@ -364,14 +367,14 @@ pub fn run_day_by_day(
                     energy * energy + indoor * indoor
                 })
                 .sum();
-            if best.as_ref().is_none_or(|b| misfit < b.0) {
-                best = Some((misfit, pump_on, run));
+            if best.is_none_or(|b| misfit < b.0) {
+                best = Some((misfit, candidate));
             }
         }
-        let (_, pump_on, run) = best.expect("two candidates");
+        let (_, candidate) = best.expect("two candidates");
         let day_hours = day_start_h..day_start_h + 24;
-        hours[day_hours.clone()].copy_from_slice(&run[day_hours]);
-        chosen.push(pump_on);
+        hours[day_hours.clone()].copy_from_slice(&runs[candidate][day_hours]);
+        chosen.push(candidate == 1);
     }
     Ok((hours, chosen))
 }
