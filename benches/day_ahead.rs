@@ -59,7 +59,41 @@ async fn run(houses: usize, points: usize, env: &[(&str, String)]) -> (f64, f64,
     };
     let server = ServerProcess::launch(&db, free_port(), env).await;
     let (tomorrow, sums) = day_ahead(&server, points, "2024-01-16").await;
+    println!("  starts of the next day: {}", day_starts(&server).await);
     (today, tomorrow, sums)
+}
+
+/// How the server's twins found their day starts (its cache-lookup counters).
+async fn day_starts(server: &ServerProcess) -> String {
+    let text = server
+        .client
+        .get(server.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let mut found = Vec::new();
+    for line in text
+        .lines()
+        .filter(|l| l.starts_with("heatflex_cache_lookups_total{"))
+    {
+        if [
+            "persisted_day_start",
+            "continued_day_start",
+            "earlier_day_start",
+        ]
+        .iter()
+        .any(|c| line.contains(&format!("cache=\"{c}\"")))
+        {
+            found.push(
+                line.trim_start_matches("heatflex_cache_lookups_total")
+                    .to_owned(),
+            );
+        }
+    }
+    found.join(", ")
 }
 
 fn main() {

@@ -1577,7 +1577,8 @@ async fn a_congestion_points_d_prognoses_are_made_in_one_call_and_requests_refer
 }
 
 /// Twins' day starts are persisted: a restarted process (or another replica) answers a day from
-/// the stored start with the same figures, and the next day warms up from it.
+/// the stored start with the same figures, and the next day starts where the day's run ended,
+/// which is where its warm-up from the stored start gets.
 #[tokio::test]
 async fn day_starts_are_persisted_and_the_next_day_warms_up_from_them() {
     let prognosis = |app: &TestApp, id: String, day: &'static str| {
@@ -1607,20 +1608,85 @@ async fn day_starts_are_persisted_and_the_next_day_warms_up_from_them() {
     let app = common::app_at(&dir, None).await;
     let id = building(&app).await["id"].as_str().unwrap().to_owned();
     let first = prognosis(&app, id.clone(), "2024-01-15").await;
-    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 1);
+    // The day's start, and where its run ended: the next day's start.
+    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 2);
     app.stop().await;
 
     // A fresh process on the same database: the stored start, the same figures, nothing new.
     let app = common::app_at(&dir, None).await;
     assert_eq!(prognosis(&app, id.clone(), "2024-01-15").await, first);
-    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 1);
-
-    // The next day warms up from it; a second replica on the same database agrees.
-    let next = prognosis(&app, id.clone(), "2024-01-16").await;
     assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 2);
+
+    // The next day starts where the day's run ended (and keeps that start and its own end); a
+    // second replica on the same database agrees.
+    let next = prognosis(&app, id.clone(), "2024-01-16").await;
+    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 4);
     let replica = common::app_at(&dir, None).await;
     assert_eq!(prognosis(&replica, id.clone(), "2024-01-16").await, next);
     replica.stop().await;
+
+    // The same house on another database that has the 15th's start but not its end: the 16th
+    // warms up from that start over the 15th, and gets the same figures.
+    let warm_dir = tempfile::tempdir().unwrap();
+    let warm = common::app_at(&warm_dir, None).await;
+    let warm_id = building(&warm).await["id"].as_str().unwrap().to_owned();
+    assert_eq!(prognosis(&warm, warm_id.clone(), "2024-01-15").await, first);
+    let pool = common::raw_pool(&warm.db).await;
+    let latest: i64 = sqlx::query_scalar("SELECT MAX(day_start_s) FROM twin_day_states")
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    sqlx::query("DELETE FROM twin_day_states WHERE day_start_s = $1")
+        .bind(latest)
+        .execute(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    assert_eq!(common::count_rows(&warm.db, "twin_day_states").await, 1);
+    assert_eq!(prognosis(&warm, warm_id, "2024-01-16").await, next);
+    warm.stop().await;
+
+    // And the stored end is what the next day starts from, each building its own: of two
+    // buildings of the same house, one's end a kelvin colder indoors (the state's third word)
+    // under the same name, that one needs more heat on the 16th and the other not.
+    let cold_dir = tempfile::tempdir().unwrap();
+    let cold = common::app_at(&cold_dir, None).await;
+    let cold_id = building(&cold).await["id"].as_str().unwrap().to_owned();
+    let twin_id = building(&cold).await["id"].as_str().unwrap().to_owned();
+    prognosis(&cold, cold_id.clone(), "2024-01-15").await;
+    prognosis(&cold, twin_id.clone(), "2024-01-15").await;
+    assert_eq!(common::count_rows(&cold.db, "twin_day_states").await, 4);
+    let pool = common::raw_pool(&cold.db).await;
+    let (key, state): (String, String) = sqlx::query_as(
+        "SELECT key_digest, state FROM twin_day_states WHERE building_id = $1
+         ORDER BY day_start_s DESC LIMIT 1",
+    )
+    .bind(&cold_id)
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    use base64::Engine;
+    let mut bytes = base64::engine::general_purpose::STANDARD
+        .decode(state)
+        .unwrap();
+    let indoor = f64::from_le_bytes(bytes[16..24].try_into().unwrap());
+    bytes[16..24].copy_from_slice(&(indoor - 1.0).to_le_bytes());
+    sqlx::query("UPDATE twin_day_states SET state = $1 WHERE key_digest = $2")
+        .bind(base64::engine::general_purpose::STANDARD.encode(&bytes))
+        .bind(&key)
+        .execute(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    assert_eq!(prognosis(&cold, twin_id, "2024-01-16").await, next);
+    let colder = prognosis(&cold, cold_id, "2024-01-16").await;
+    assert!(
+        kwh(&colder) > kwh(&next) + 0.5,
+        "{:.2} kWh from the colder end, {:.2} kWh from the day's",
+        kwh(&colder),
+        kwh(&next)
+    );
+    cold.stop().await;
 
     // The same house on a database without stored starts: the full warm-up. The warm-up from the
     // stored start has simulated a day longer, so the two differ a little, not much.

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::domain::IspDay;
 use crate::domain::records::{EndState, OptionProfile, PriceComponents, Tradeoffs};
 use crate::flex::twin::{
-    EndDifference, GuardPlan, OptionJob, RunHorizon, Twin, TwinRun, TwinSettings,
+    DayEnd, EndDifference, GuardPlan, OptionJob, RunHorizon, Twin, TwinRun, TwinSettings,
 };
 
 /// How an option is priced (documented in `docs/api.md`).
@@ -924,26 +924,28 @@ fn aggregate_profiles(parts: &[&ComputedOption]) -> OptionProfile {
 /// demand a day ahead: each ISP the mean of the run over `averaging_s` centred on it (see
 /// [`expected_demand`]).
 pub fn prognosis(twin: &Twin<'_>, averaging_s: i64) -> anyhow::Result<Vec<i64>> {
-    Ok(prognoses(&[twin], averaging_s)?.remove(0))
+    Ok(prognoses(&[(twin, "")], averaging_s)?.remove(0).0)
 }
 
-/// [`prognosis`] of many twins, their runs together ([`Twin::baselines_together`]).
-pub fn prognoses(twins: &[&Twin<'_>], averaging_s: i64) -> anyhow::Result<Vec<Vec<i64>>> {
-    let ends: Vec<(&Twin<'_>, i64)> = twins
-        .iter()
-        .map(|t| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
-        .collect();
-    let runs = Twin::baselines_together(&ends)?;
+/// [`prognosis`] of many (twin, lineage), their runs together
+/// ([`Twin::day_runs_together`]), each with the state its run ends in when made here: the next
+/// day's start.
+pub fn prognoses(
+    twins: &[(&Twin<'_>, &str)],
+    averaging_s: i64,
+) -> anyhow::Result<Vec<(Vec<i64>, Option<DayEnd>)>> {
+    let runs = Twin::day_runs_together(twins)?;
     Ok(twins
         .iter()
         .zip(runs)
-        .map(|(twin, run)| {
+        .map(|((twin, _), (run, end))| {
             let hours = twin.day.isp_s as f64 / 3600.0;
             let isps = (averaging_s / twin.day.isp_s).max(1) as usize;
-            expected_demand(&run.isp_energy_kwh, isps)
+            let powers = expected_demand(&run.isp_energy_kwh, isps)
                 .iter()
                 .map(|e| (e * 1000.0 / hours).round() as i64)
-                .collect()
+                .collect();
+            (powers, end)
         })
         .collect())
 }

@@ -222,6 +222,10 @@ pub struct StoredStarts<'s> {
     pub exact: Option<&'s [u8]>,
     /// The latest persisted start of the same house before the day, within the warm-up.
     pub earlier: Option<&'s [u8]>,
+    /// The house's persisted states at the day's start under other names (key digest, state):
+    /// among them, perhaps, the end of the day before's run from `earlier`
+    /// ([`continuation_digest`]).
+    pub at_day_start: Vec<(&'s str, &'s [u8])>,
 }
 
 /// A bounded map by key; the oldest entry goes first.
@@ -372,10 +376,13 @@ impl<'a> Twin<'a> {
     }
 
     /// The twin's start from, in turn: `cache` under `key`; the day's persisted start
-    /// (`stored.exact`, then kept in `cache`); a warm-up from the latest persisted start before
-    /// the day (`stored.earlier`) or the full [`Twin::warm_up`]. A start warmed up here is kept
-    /// in `cache` and returned as state bytes too, to be persisted. [`Twin::warm_ups_stored`]
-    /// for one twin.
+    /// (`stored.exact`, then kept in `cache`); the end of the day before's run from
+    /// `stored.earlier` when one of `stored.at_day_start` is named as the warm-up from it would
+    /// be ([`continuation_digest`]: the state that warm-up reaches, without running it); a
+    /// warm-up from the latest persisted start before the day (`stored.earlier`) or the full
+    /// [`Twin::warm_up`]. A start not from `cache` or `stored.exact` is kept in `cache` and
+    /// returned as state bytes too, to be persisted as the day's. [`Twin::warm_ups_stored`] for
+    /// one twin (the [`StoredStart::lineage`] is the key's digest).
     pub fn warm_up_stored(
         inputs: TwinInputs<'a>,
         (params, controller, day, settings): (HouseParams, &str, IspDay, &TwinSettings),
@@ -388,6 +395,7 @@ impl<'a> Twin<'a> {
             controller: controller.to_owned(),
             day,
             key: key.to_owned(),
+            lineage: text_digest(key),
             stored,
         };
         Ok(Self::warm_ups_stored(vec![start], settings, cache)?.remove(0))
@@ -409,6 +417,7 @@ impl<'a> Twin<'a> {
                 controller,
                 day,
                 key,
+                lineage,
                 stored,
             } = item;
             let cached = cache.starts.lookup(&key, "warm_start");
@@ -444,7 +453,49 @@ impl<'a> Twin<'a> {
                 found[i] = Some((twin, None));
                 continue;
             }
-            let earlier = stored.earlier.and_then(restore);
+            let earlier = stored
+                .earlier
+                .and_then(restore)
+                .filter(|p| usable_earlier(p, &day, settings));
+            let continued = earlier.as_ref().and_then(|from| {
+                let from_s = from.time_s() as i64;
+                let plain_run = !Controllers::solved_per_run(&controller)
+                    && measured_step(&day, inputs.measurement, from_s, settings).is_none()
+                    && from_s < day.start_s;
+                if !plain_run {
+                    return None;
+                }
+                let name = continuation_digest(
+                    &lineage,
+                    from,
+                    day.start_s,
+                    (inputs.signals, inputs.weather),
+                );
+                stored
+                    .at_day_start
+                    .iter()
+                    .find(|(digest, _)| *digest == name)
+                    .and_then(|(_, bytes)| restore(bytes))
+                    .filter(|p| p.time_s() == day.start_s as f64)
+            });
+            crate::telemetry::cache_lookup("continued_day_start", continued.is_some());
+            if let Some(start_state) = continued {
+                cache.starts.put(key.clone(), start_state.clone());
+                let bytes = start_state.state_bytes();
+                let twin = Self {
+                    data: inputs.data,
+                    signals: inputs.signals,
+                    controllers: inputs.controllers,
+                    weather: inputs.weather,
+                    params,
+                    controller,
+                    day,
+                    start_state,
+                    reuse: Some((cache, key)),
+                };
+                found[i] = Some((twin, Some(bytes)));
+                continue;
+            }
             warm.push(WarmUp {
                 inputs,
                 params,
@@ -473,6 +524,42 @@ impl<'a> Twin<'a> {
         Ok(Self::baselines_together(&[(self, end_s)])?.remove(0))
     }
 
+    /// The run of each (twin, lineage) without requests over its day
+    /// ([`Twin::baselines_together`] to the day's end), with the state that each run made here
+    /// (not found in a cache) ends in at the day's end, named by [`continuation_digest`]: the
+    /// next day's start, as that day's warm-up from this day's start reaches it. None for a
+    /// controller that plans (its warm-up runs the heating curve first), or a day cut short by
+    /// the data's end.
+    pub fn day_runs_together(
+        items: &[(&Self, &str)],
+    ) -> anyhow::Result<Vec<(TwinRun, Option<DayEnd>)>> {
+        let ends: Vec<(&Self, i64)> = items
+            .iter()
+            .map(|(t, _)| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
+            .collect();
+        let runs = Self::baseline_runs(&ends, true)?;
+        Ok(runs
+            .into_iter()
+            .zip(items)
+            .map(|((run, end), (twin, lineage))| {
+                let end = end.filter(|_| {
+                    twin.day.end_s < heatflex_house::calendar::SECONDS
+                        && !Controllers::solved_per_run(&twin.controller)
+                });
+                let end = end.map(|state| DayEnd {
+                    name: continuation_digest(
+                        lineage,
+                        &twin.start_state,
+                        twin.day.end_s,
+                        (twin.signals, twin.weather),
+                    ),
+                    state,
+                });
+                (run, end)
+            })
+            .collect())
+    }
+
     /// The key of this twin's run without requests up to `end_s` in the cache it came from.
     fn baseline_key(&self, end_s: i64) -> Option<(&'a TwinCache, String)> {
         // Its ISP energies are summed per ISP of the day's length: a PT30M request for the same
@@ -488,11 +575,23 @@ impl<'a> Twin<'a> {
     /// stepped in one [`heatflex_env::run_groups_until`] and each memoryless policy asked once
     /// per step for all of them. Each run is the one [`Twin::run`] makes without requests.
     pub fn baselines_together(items: &[(&Self, i64)]) -> anyhow::Result<Vec<TwinRun>> {
-        let mut found: Vec<Option<TwinRun>> = items
+        Ok(Self::baseline_runs(items, false)?
+            .into_iter()
+            .map(|(run, _)| run)
+            .collect())
+    }
+
+    /// [`Twin::baselines_together`], with the state each run made here ends in (as
+    /// [`NativePlant::state_bytes`]) when `with_ends`.
+    fn baseline_runs(
+        items: &[(&Self, i64)],
+        with_ends: bool,
+    ) -> anyhow::Result<Vec<(TwinRun, Option<Vec<u8>>)>> {
+        let mut found: Vec<Option<(TwinRun, Option<Vec<u8>>)>> = items
             .iter()
             .map(|(twin, end_s)| {
                 let (cache, key) = twin.baseline_key(*end_s)?;
-                cache.baselines.lookup(&key, "baseline_run")
+                Some((cache.baselines.lookup(&key, "baseline_run")?, None))
             })
             .collect();
         let missing: Vec<usize> = (0..items.len()).filter(|&i| found[i].is_none()).collect();
@@ -508,11 +607,12 @@ impl<'a> Twin<'a> {
         for (state, &i) in states.into_iter().zip(&missing) {
             let (twin, end_s) = items[i];
             let horizon = state.period();
+            let end = with_ends.then(|| state.plant().state_bytes());
             let run = twin.twin_run(horizon, state.outcome(), None);
             if let Some((cache, key)) = twin.baseline_key(end_s) {
                 cache.baselines.put(key, run.clone());
             }
-            found[i] = Some(run);
+            found[i] = Some((run, end));
         }
         crate::telemetry::twin_run("baseline", started.elapsed());
         Ok(found.into_iter().flatten().collect())
@@ -643,7 +743,6 @@ impl<'a> Twin<'a> {
         settings: &TwinSettings,
     ) -> anyhow::Result<Vec<Self>> {
         let started = std::time::Instant::now();
-        let step = heatflex_env::period::CONTROL_STEP_S as i64;
         let mut plants = Vec::with_capacity(items.len());
         // Per phase, each house's span of it (empty where it has none).
         let mut segments: [Vec<(i64, i64)>; 4] = Default::default();
@@ -651,13 +750,11 @@ impl<'a> Twin<'a> {
         let mut items = items;
         for w in items.iter_mut() {
             let day = w.day;
-            let full_start = (day.start_s - settings.warmup_days * 86_400).max(0);
-            let earlier = w.earlier.take().filter(|p| {
-                let t = p.time_s();
-                t >= full_start as f64
-                    && t <= day.start_s as f64
-                    && t.rem_euclid(step as f64) == 0.0
-            });
+            let full_start = full_warmup_start(&day, settings);
+            let earlier = w
+                .earlier
+                .take()
+                .filter(|p| usable_earlier(p, &day, settings));
             crate::telemetry::cache_lookup("earlier_day_start", earlier.is_some());
             let (plant, warm_start) = match earlier {
                 Some(p) => {
@@ -670,11 +767,7 @@ impl<'a> Twin<'a> {
                 ),
             };
             let measurement = w.inputs.measurement;
-            let measured_s = measurement.and_then(|m| {
-                let at = day.sim_s_of(m.measured_at).div_euclid(step) * step;
-                (warm_start == full_start || at >= warm_start)
-                    .then(|| at.clamp(warm_start, day.start_s))
-            });
+            let measured_s = measured_step(&day, measurement, warm_start, settings);
             // A controller that plans runs the warm-up's last day only, the heating curve (the
             // RBC) the days before; it is built for its first step, and plans from there.
             let planned_from = if Controllers::solved_per_run(&w.controller) {
@@ -1306,7 +1399,19 @@ pub struct StoredStart<'a, 's> {
     pub day: IspDay,
     /// The key of its start in the cache.
     pub key: String,
+    /// What names this twin's continued starts ([`continuation_digest`]): the building and the
+    /// house as its controller simulates it (parameters, zone, location, controller), so that
+    /// each building's are its own.
+    pub lineage: String,
     pub stored: StoredStarts<'s>,
+}
+
+/// The state a day's run without requests ends in at the day's end ([`Twin::day_runs_together`]):
+/// the next day's start, persisted under `name`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DayEnd {
+    pub name: String,
+    pub state: Vec<u8>,
 }
 
 /// One house's part of [`Twin::warm_ups_together`]: the arguments of [`Twin::warm_up_from`].
@@ -1376,6 +1481,77 @@ pub(crate) fn digest(values: &[f64]) -> String {
     let mut hash = Sha256::new();
     for v in values {
         hash.update(v.to_bits().to_le_bytes());
+    }
+    crate::domain::access::hex(&hash.finalize())
+}
+
+/// Where a full warm-up of `day` starts (s): `warmup_days` before it, or the data's start.
+fn full_warmup_start(day: &IspDay, settings: &TwinSettings) -> i64 {
+    (day.start_s - settings.warmup_days * 86_400).max(0)
+}
+
+/// Whether a warm-up of `day` may start from `earlier`: a state on a control step within the
+/// full warm-up's span.
+fn usable_earlier(earlier: &NativePlant, day: &IspDay, settings: &TwinSettings) -> bool {
+    let t = earlier.time_s();
+    t >= full_warmup_start(day, settings) as f64
+        && t <= day.start_s as f64
+        && t.rem_euclid(heatflex_env::period::CONTROL_STEP_S) == 0.0
+}
+
+/// The control step (s) at which a warm-up of `day` from `warm_start` puts `measurement` in, if
+/// it does: a full warm-up puts in any measurement (at the warm-up's start at the earliest), one
+/// from a persisted state only a measurement taken after that state.
+fn measured_step(
+    day: &IspDay,
+    measurement: Option<&Measurement>,
+    warm_start: i64,
+    settings: &TwinSettings,
+) -> Option<i64> {
+    let step = heatflex_env::period::CONTROL_STEP_S as i64;
+    let m = measurement?;
+    let at = day.sim_s_of(m.measured_at).div_euclid(step) * step;
+    (warm_start == full_warmup_start(day, settings) || at >= warm_start)
+        .then(|| at.clamp(warm_start, day.start_s))
+}
+
+/// The name of the state that a run without requests of a controller that does not plan
+/// reaches at `end_s` from `start`, of `lineage` (the building, and its house as simulated:
+/// parameters, zone, location and controller): the start's bytes, `end_s`, and every hour of the signals and
+/// weather such a run reads on the way (from the hour before the start to the hour after
+/// `end_s`). Runs of the same name are the same run: a day's run without requests from its
+/// start names its end as the next day's warm-up from the same start would reach it
+/// ([`Twin::day_runs_together`], [`Twin::warm_ups_stored`]), whichever day's inputs hold the
+/// hours.
+pub(crate) fn continuation_digest(
+    lineage: &str,
+    start: &NativePlant,
+    end_s: i64,
+    (signals, weather): (&Signals, &heatflex_house::WeatherSeries),
+) -> String {
+    use sha2::{Digest, Sha256};
+    let mut hash = Sha256::new();
+    hash.update(lineage.as_bytes());
+    hash.update(start.state_bytes());
+    hash.update(end_s.to_le_bytes());
+    let first_h = (start.time_s() / 3600.0).floor() as i64 - 1;
+    let last_h = end_s.div_euclid(3600) + 1;
+    for h in first_h.max(0)..=last_h {
+        let t = (h * 3600) as f64;
+        let facade = weather.facade_w_m2(t);
+        for v in [
+            signals.price_sek_per_kwh(t),
+            signals.price_eur_per_mwh(t),
+            signals.co2_g_per_kwh(t),
+            weather.temperature_c(t),
+            weather.ghi_w_m2(t),
+            facade[0],
+            facade[1],
+            facade[2],
+            facade[3],
+        ] {
+            hash.update(v.to_bits().to_le_bytes());
+        }
     }
     crate::domain::access::hex(&hash.finalize())
 }
@@ -1580,6 +1756,115 @@ mod tests {
             together[0].start_state.state_bytes(),
             together[3].start_state.state_bytes(),
             "the houses differ"
+        );
+    }
+
+    /// A day's run without requests ends where the next day's warm-up from the day's start
+    /// gets, to the bit, and names that state as the next day's twin does; the next day's twin
+    /// then starts there without a warm-up. Another price on the day is another name.
+    #[test]
+    fn a_days_run_ends_where_the_next_days_warm_up_from_its_start_gets() {
+        let fixture = Fixture::new();
+        let (day, settings, inputs) = (fixture.day, fixture.settings, fixture.inputs());
+        let next = IspDay::new("2024-01-16".parse().unwrap(), fixture.tz, 900).unwrap();
+        assert_eq!(next.start_s, day.end_s);
+        let params = HouseParams {
+            tank_volume_m3: 0.6,
+            ..HouseParams::default()
+        };
+        let restore = |bytes: &[u8]| {
+            NativePlant::from_state_bytes(params, Arc::clone(&fixture.data.weather), bytes)
+        };
+        for policy in ["comfort-flex", "economy-flex", "rbc"] {
+            let twin = Twin::warm_up(inputs, params, policy, day, &settings).unwrap();
+            let start = twin.start_state.state_bytes();
+            let (run, end) = Twin::day_runs_together(&[(&twin, "house")])
+                .unwrap()
+                .remove(0);
+            assert_eq!(
+                run,
+                twin.run(day.end_s, &[], None, None).unwrap(),
+                "{policy}"
+            );
+            let end = end.expect("a day's end");
+            let warmed =
+                Twin::warm_up_from(inputs, params, policy, next, &settings, restore(&start))
+                    .unwrap();
+            assert_eq!(warmed.start_state.state_bytes(), end.state, "{policy}");
+            let name = continuation_digest(
+                "house",
+                &restore(&start).unwrap(),
+                next.start_s,
+                (&fixture.data.signals, &fixture.data.weather),
+            );
+            assert_eq!(name, end.name, "{policy}");
+            let cache = TwinCache::default();
+            let stored = |at_day_start| StoredStart {
+                inputs,
+                params,
+                controller: policy.to_owned(),
+                day: next,
+                key: format!("{policy} next"),
+                lineage: "house".into(),
+                stored: StoredStarts {
+                    exact: None,
+                    earlier: Some(&start),
+                    at_day_start,
+                },
+            };
+            let (continued, fresh) = Twin::warm_ups_stored(
+                vec![stored(vec![(&end.name, &end.state)])],
+                &settings,
+                &cache,
+            )
+            .unwrap()
+            .remove(0);
+            assert_eq!(continued.start_state.state_bytes(), end.state, "{policy}");
+            assert_eq!(
+                fresh.as_ref(),
+                Some(&end.state),
+                "persisted as the day's start"
+            );
+            assert_eq!(
+                continued.run(next.end_s, &[], None, None).unwrap(),
+                warmed.run(next.end_s, &[], None, None).unwrap(),
+                "{policy}: the next day's run"
+            );
+            // A state named otherwise is not taken: the warm-up runs.
+            let other = TwinCache::default();
+            let bogus = vec![0u8; end.state.len()];
+            let (warm, _) =
+                Twin::warm_ups_stored(vec![stored(vec![("other", &bogus)])], &settings, &other)
+                    .unwrap()
+                    .remove(0);
+            assert_eq!(warm.start_state.state_bytes(), end.state, "{policy}");
+        }
+        // Another price in the day's last hour is another run: another name.
+        let dearer = Arc::new(fixture.data.signals.remapped(|h| {
+            let mut signal = fixture.data.signals.hour(h);
+            if h as i64 == day.end_s / 3600 - 1 {
+                signal.price.sek_per_kwh += 1.0;
+            }
+            Some(signal)
+        }));
+        let twin = Twin::warm_up(inputs, params, "rbc", day, &settings).unwrap();
+        let named = |signals: &Signals| {
+            continuation_digest(
+                "house",
+                &twin.start_state,
+                day.end_s,
+                (signals, &fixture.data.weather),
+            )
+        };
+        assert_ne!(named(&dearer), named(&fixture.data.signals));
+        assert_ne!(
+            continuation_digest(
+                "other house",
+                &twin.start_state,
+                day.end_s,
+                (&fixture.data.signals, &fixture.data.weather)
+            ),
+            named(&fixture.data.signals)
         );
     }
 

@@ -395,6 +395,33 @@ impl DayInputs {
         )
     }
 
+    /// The digest of [`DayInputs::house`]: what a persisted start is of.
+    fn house_digest(&self, policy: &str) -> String {
+        crate::flex::twin::text_digest(&self.house(policy))
+    }
+
+    /// What names this building's continued starts with `policy`
+    /// ([`crate::flex::twin::continuation_digest`]): the building and the house as simulated.
+    /// Buildings of the same house must not share a name: a stored state is one building's row.
+    fn lineage(&self, policy: &str) -> String {
+        crate::flex::twin::text_digest(&format!("{}|{}", self.building.id, self.house(policy)))
+    }
+
+    /// Keeps the end of this day's run without requests to be persisted as a start of the next
+    /// day ([`crate::flex::twin::Twin::day_runs_together`]), under its name.
+    fn keep_day_end(&self, policy: &str, end: crate::flex::twin::DayEnd) {
+        let mut fresh = self.fresh_starts.lock().unwrap_or_else(|e| e.into_inner());
+        fresh.push(crate::store::StoredDayState {
+            key_digest: end.name,
+            house_digest: self.house_digest(policy),
+            building_id: self.building.id.clone(),
+            day_start_s: self.day.end_s,
+            local_date: self.day.date.succ_opt().unwrap_or(self.day.date),
+            measurement_id: self.measurement.as_ref().map(|m| m.id.clone()),
+            state: end.state,
+        });
+    }
+
     /// The persisted starts this day's twin may begin from: the day's own (same key digest),
     /// else the latest of the same house within the warm-up whose state holds this day's
     /// measurement, or is older than it (a state that missed a measurement taken after it is
@@ -420,7 +447,21 @@ impl DayInputs {
                 None => true,
             })
             .map(|s| s.state.as_slice());
-        crate::flex::twin::StoredStarts { exact, earlier }
+        let at_day_start = self
+            .stored_starts
+            .iter()
+            .filter(|s| {
+                s.house_digest == house_digest
+                    && s.day_start_s == self.day.start_s
+                    && s.key_digest != key_digest
+            })
+            .map(|s| (s.key_digest.as_str(), s.state.as_slice()))
+            .collect();
+        crate::flex::twin::StoredStarts {
+            exact,
+            earlier,
+            at_day_start,
+        }
     }
 
     /// The day's signals and weather (reference data with the submitted days over it) and their
@@ -476,7 +517,7 @@ impl DayInputs {
             .map(|&(inputs, policy, outside)| {
                 let key = inputs.key(policy, settings);
                 let key_digest = crate::flex::twin::text_digest(&key);
-                let house_digest = crate::flex::twin::text_digest(&inputs.house(policy));
+                let house_digest = inputs.house_digest(policy);
                 let start = crate::flex::twin::StoredStart {
                     inputs: crate::flex::twin::TwinInputs {
                         data,
@@ -489,6 +530,7 @@ impl DayInputs {
                     controller: policy.to_owned(),
                     day: inputs.day,
                     key,
+                    lineage: inputs.lineage(policy),
                     stored: inputs.stored_starts((&key_digest, &house_digest)),
                 };
                 digests.push((key_digest, house_digest));

@@ -305,8 +305,24 @@ impl Services {
                 .collect();
             for chunk in wanted.chunks(batch) {
                 let twins = DayInputs::twins(chunk, with, &twin_cache, &settings)?;
-                let twins: Vec<_> = twins.iter().collect();
-                powers.extend(offers::prognoses(&twins, settings.prognosis_averaging_s)?);
+                let houses: Vec<String> = chunk
+                    .iter()
+                    .map(|(inputs, policy, _)| inputs.lineage(policy))
+                    .collect();
+                let items: Vec<_> = twins
+                    .iter()
+                    .zip(houses.iter().map(String::as_str))
+                    .collect();
+                for ((powers_of, end), (inputs, policy, _)) in
+                    offers::prognoses(&items, settings.prognosis_averaging_s)?
+                        .into_iter()
+                        .zip(chunk)
+                {
+                    if let Some(end) = end {
+                        inputs.keep_day_end(policy, end);
+                    }
+                    powers.push(powers_of);
+                }
             }
             Ok(powers
                 .into_iter()

@@ -520,6 +520,11 @@ impl<P: Plant> BuildingEnv<P> {
         Ok(())
     }
 
+    /// The plant where it stands.
+    pub fn plant(&self) -> Option<&P> {
+        self.plant.as_ref()
+    }
+
     /// The plant (after an episode, for its energy ledger, say).
     pub fn into_plant(self) -> Option<P> {
         self.plant

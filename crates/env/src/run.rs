@@ -124,6 +124,11 @@ impl<P: Plant> RunState<P> {
         self.env.steps_done()
     }
 
+    /// The plant where the run stands.
+    pub fn plant(&self) -> &P {
+        self.env.plant().expect("a run is started on a plant")
+    }
+
     /// The plant as the run left it: where it stands, to be taken on by another run.
     pub fn into_plant(self) -> P {
         self.env.into_plant().expect("a run is started on a plant")
