@@ -93,6 +93,11 @@ async fn day_starts(server: &ServerProcess) -> String {
             );
         }
     }
+    let simulated = text
+        .lines()
+        .filter(|l| l.starts_with("heatflex_twin_run_duration_seconds_sum{"))
+        .map(|l| l.trim_start_matches("heatflex_twin_run_duration_seconds_sum"));
+    found.extend(simulated.map(|l| format!("seconds simulated {l}")));
     found.join(", ")
 }
 

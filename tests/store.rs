@@ -520,7 +520,8 @@ async fn leases_and_due_times_run_on_the_service_clock() {
 
 /// Day starts of many buildings are written in one call and read in one: each building gets its
 /// own, newest day first, within the asked range; a key written twice is kept once (the first
-/// writer's), and a house's states more than a week older than its newest are pruned.
+/// writer's), a building's states more than a week older than its newest are pruned, and a
+/// point's hundreds go in one call (several statements).
 #[tokio::test]
 async fn day_starts_of_many_buildings_are_written_and_read_together() {
     use heatflex::store::{DayStates, StoredDayState};
@@ -571,4 +572,12 @@ async fn day_starts_of_many_buildings_are_written_and_read_together() {
         .unwrap();
     assert_eq!(theirs[&b1].len(), 1);
     assert_eq!(theirs[&b1][0].state, [7; 3], "another account's own");
+
+    let many: Vec<String> = (0..250).map(|k| format!("many-{k}")).collect();
+    let states: Vec<_> = many.iter().map(|b| state(b, 3, 5)).collect();
+    store.put_day_states(&me, &states).await.unwrap();
+    let ids: Vec<&str> = many.iter().map(String::as_str).collect();
+    let found = store.day_states_of(&me, &ids, (0, 9 * day_s)).await.unwrap();
+    assert_eq!(found.len(), 250);
+    assert!(found.values().all(|s| s.len() == 1 && s[0].state == [5; 3]));
 }

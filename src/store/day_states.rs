@@ -9,9 +9,15 @@ use std::collections::HashMap;
 use super::{DayStates, IDS_PER_STATEMENT, Store, StoreResult, StoredDayState, now, placeholders};
 use crate::domain::owner::Owner;
 
-/// Days of states a house keeps before the newest (a week: the next day's warm-up reads at most
-/// the warm-up's days back).
+/// Days of states a building keeps before the newest it is given (a week: the next day's warm-up
+/// reads at most the warm-up's days back).
 const KEPT_DAYS: i64 = 7;
+
+/// The columns an inserted state binds.
+const INSERTED_COLUMNS: usize = 9;
+
+/// States per INSERT: 900 bound parameters, well within SQLite's and PostgreSQL's limits.
+const STATES_PER_STATEMENT: usize = 100;
 
 fn state_of_row(r: &sqlx::any::AnyRow) -> StoreResult<StoredDayState> {
     let date: String = r.try_get("local_date")?;
@@ -40,35 +46,66 @@ impl DayStates for Store {
         if states.is_empty() {
             return Ok(());
         }
+        // A point's hundreds of states go in a few statements: one round trip to the store each.
         let mut tx = self.write_tx().await?;
-        for s in states {
-            sqlx::query(
+        for chunk in states.chunks(STATES_PER_STATEMENT) {
+            let rows: Vec<String> = (0..chunk.len())
+                .map(|k| {
+                    format!(
+                        "({})",
+                        placeholders(1 + k * INSERTED_COLUMNS, INSERTED_COLUMNS)
+                    )
+                })
+                .collect();
+            let sql = format!(
                 "INSERT INTO twin_day_states (key_digest, owner, building_id, house_digest, day_start_s,
                      local_date, measurement_id, state, created_at)
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)
+                 VALUES {}
                  ON CONFLICT (owner, key_digest) DO NOTHING",
-            )
-            .bind(&s.key_digest)
-            .bind(owner.as_str())
-            .bind(&s.building_id)
-            .bind(&s.house_digest)
-            .bind(s.day_start_s)
-            .bind(s.local_date.to_string())
-            .bind(s.measurement_id.as_deref())
-            .bind(STANDARD.encode(&s.state))
-            .bind(now())
-            .execute(&mut *tx)
-            .await?;
-            sqlx::query(
-                "DELETE FROM twin_day_states WHERE owner = $1 AND building_id = $2
-                     AND house_digest = $3 AND day_start_s < $4",
-            )
-            .bind(owner.as_str())
-            .bind(&s.building_id)
-            .bind(&s.house_digest)
-            .bind(s.day_start_s - KEPT_DAYS * 86_400)
-            .execute(&mut *tx)
-            .await?;
+                rows.join(", ")
+            );
+            let created_at = now();
+            let mut query = sqlx::query(&sql);
+            for s in chunk {
+                query = query
+                    .bind(&s.key_digest)
+                    .bind(owner.as_str())
+                    .bind(&s.building_id)
+                    .bind(&s.house_digest)
+                    .bind(s.day_start_s)
+                    .bind(s.local_date.to_string())
+                    .bind(s.measurement_id.as_deref())
+                    .bind(STANDARD.encode(&s.state))
+                    .bind(created_at.clone());
+            }
+            query.execute(&mut *tx).await?;
+            // Each building keeps the states of the week before its newest: one DELETE for the
+            // buildings of the same newest day (a point's are all the same).
+            let mut newest: HashMap<&str, i64> = HashMap::new();
+            for s in chunk {
+                let day = newest
+                    .entry(s.building_id.as_str())
+                    .or_insert(s.day_start_s);
+                *day = (*day).max(s.day_start_s);
+            }
+            let mut by_day: std::collections::BTreeMap<i64, Vec<&str>> = Default::default();
+            for (building, day) in newest {
+                by_day.entry(day).or_default().push(building);
+            }
+            for (day, buildings) in by_day {
+                let sql = format!(
+                    "DELETE FROM twin_day_states WHERE owner = $1 AND day_start_s < $2
+                         AND building_id IN ({})",
+                    placeholders(3, buildings.len())
+                );
+                let mut query = sqlx::query(&sql)
+                    .bind(owner.as_str())
+                    .bind(day - KEPT_DAYS * 86_400);
+                for b in buildings {
+                    query = query.bind(b);
+                }
+                query.execute(&mut *tx).await?;
+            }
         }
         tx.commit().await?;
         Ok(())
