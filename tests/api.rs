@@ -1617,10 +1617,10 @@ async fn day_starts_are_persisted_and_the_next_day_warms_up_from_them() {
     assert_eq!(prognosis(&app, id.clone(), "2024-01-15").await, first);
     assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 2);
 
-    // The next day starts where the day's run ended (and keeps that start and its own end); a
-    // second replica on the same database agrees.
+    // The next day starts where the day's run ended (and keeps its own end); a second replica
+    // on the same database agrees.
     let next = prognosis(&app, id.clone(), "2024-01-16").await;
-    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 4);
+    assert_eq!(common::count_rows(&app.db, "twin_day_states").await, 3);
     let replica = common::app_at(&dir, None).await;
     assert_eq!(prognosis(&replica, id.clone(), "2024-01-16").await, next);
     replica.stop().await;

@@ -577,7 +577,10 @@ async fn day_starts_of_many_buildings_are_written_and_read_together() {
     let states: Vec<_> = many.iter().map(|b| state(b, 3, 5)).collect();
     store.put_day_states(&me, &states).await.unwrap();
     let ids: Vec<&str> = many.iter().map(String::as_str).collect();
-    let found = store.day_states_of(&me, &ids, (0, 9 * day_s)).await.unwrap();
+    let found = store
+        .day_states_of(&me, &ids, (0, 9 * day_s))
+        .await
+        .unwrap();
     assert_eq!(found.len(), 250);
     assert!(found.values().all(|s| s.len() == 1 && s[0].state == [5; 3]));
 }

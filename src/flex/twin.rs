@@ -380,9 +380,10 @@ impl<'a> Twin<'a> {
     /// `stored.earlier` when one of `stored.at_day_start` is named as the warm-up from it would
     /// be ([`continuation_digest`]: the state that warm-up reaches, without running it); a
     /// warm-up from the latest persisted start before the day (`stored.earlier`) or the full
-    /// [`Twin::warm_up`]. A start not from `cache` or `stored.exact` is kept in `cache` and
-    /// returned as state bytes too, to be persisted as the day's. [`Twin::warm_ups_stored`] for
-    /// one twin (the [`StoredStart::lineage`] is the key's digest).
+    /// [`Twin::warm_up`]. A start warmed up here is kept in `cache` and returned as state bytes
+    /// too, to be persisted as the day's; a continued one is kept in `cache` only (every later
+    /// twin of the day finds the stored end as this one did). [`Twin::warm_ups_stored`] for one
+    /// twin (the [`StoredStart::lineage`] is the key's digest).
     pub fn warm_up_stored(
         inputs: TwinInputs<'a>,
         (params, controller, day, settings): (HouseParams, &str, IspDay, &TwinSettings),
@@ -480,8 +481,9 @@ impl<'a> Twin<'a> {
             });
             crate::telemetry::cache_lookup("continued_day_start", continued.is_some());
             if let Some(start_state) = continued {
+                // Not persisted again under the day's key: every later twin of the day finds the
+                // stored end as this one did.
                 cache.starts.put(key.clone(), start_state.clone());
-                let bytes = start_state.state_bytes();
                 let twin = Self {
                     data: inputs.data,
                     signals: inputs.signals,
@@ -493,7 +495,7 @@ impl<'a> Twin<'a> {
                     start_state,
                     reuse: Some((cache, key)),
                 };
-                found[i] = Some((twin, Some(bytes)));
+                found[i] = Some((twin, None));
                 continue;
             }
             warm.push(WarmUp {
@@ -1820,11 +1822,7 @@ mod tests {
             .unwrap()
             .remove(0);
             assert_eq!(continued.start_state.state_bytes(), end.state, "{policy}");
-            assert_eq!(
-                fresh.as_ref(),
-                Some(&end.state),
-                "persisted as the day's start"
-            );
+            assert_eq!(fresh, None, "the stored end is not stored again");
             assert_eq!(
                 continued.run(next.end_s, &[], None, None).unwrap(),
                 warmed.run(next.end_s, &[], None, None).unwrap(),
