@@ -12,6 +12,7 @@
 //!   cargo bench --bench day_ahead
 //!   BEFORE=/tmp/heatflex-earlier RUNS=3 cargo bench --bench day_ahead
 //!   HOUSES=2000 POINTS=4 cargo bench --bench day_ahead
+//!   CLIENTS=2 cargo bench --bench day_ahead   (two points at a time)
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -25,19 +26,25 @@ fn point(p: usize) -> String {
     format!("ean.87168590000{p:07}")
 }
 
-/// Every point's D-prognoses for `date`: seconds, and the sums' powers.
+/// Every point's D-prognoses for `date`, `CLIENTS` (1) points at a time: seconds, and the sums'
+/// powers in the points' order.
 async fn day_ahead(server: &ServerProcess, points: usize, date: &str) -> (f64, Vec<Value>) {
+    use futures_util::StreamExt;
+    let clients: usize = env_or("CLIENTS", 1);
     let t = Instant::now();
-    let mut sums = Vec::with_capacity(points);
-    for p in 0..points {
-        let made = server
-            .post_json(
-                &format!("/v1/congestion-points/{}/d-prognoses", point(p)),
-                &json!({"period": date, "isp_duration": "PT15M"}),
-            )
-            .await;
-        sums.push(made["sum"]["isps"].clone());
-    }
+    let sums = futures_util::stream::iter(0..points)
+        .map(|p| async move {
+            let made = server
+                .post_json(
+                    &format!("/v1/congestion-points/{}/d-prognoses", point(p)),
+                    &json!({"period": date, "isp_duration": "PT15M"}),
+                )
+                .await;
+            made["sum"]["isps"].clone()
+        })
+        .buffered(clients.max(1))
+        .collect::<Vec<Value>>()
+        .await;
     (t.elapsed().as_secs_f64(), sums)
 }
 
