@@ -924,21 +924,20 @@ fn aggregate_profiles(parts: &[&ComputedOption]) -> OptionProfile {
 /// demand a day ahead: each ISP the mean of the run over `averaging_s` centred on it (see
 /// [`expected_demand`]).
 pub fn prognosis(twin: &Twin<'_>, averaging_s: i64) -> anyhow::Result<Vec<i64>> {
-    Ok(prognoses(&[(twin, "")], averaging_s)?.remove(0).0)
+    Ok(prognoses(&[twin], averaging_s)?.remove(0).0)
 }
 
-/// [`prognosis`] of many (twin, lineage), their runs together
-/// ([`Twin::day_runs_together`]), each with the state its run ends in when made here: the next
-/// day's start.
+/// [`prognosis`] of many twins, their runs together ([`Twin::day_runs_together`]), each with
+/// the state its run ends in when made here: the next day's start.
 pub fn prognoses(
-    twins: &[(&Twin<'_>, &str)],
+    twins: &[&Twin<'_>],
     averaging_s: i64,
 ) -> anyhow::Result<Vec<(Vec<i64>, Option<DayEnd>)>> {
     let runs = Twin::day_runs_together(twins)?;
     Ok(twins
         .iter()
         .zip(runs)
-        .map(|((twin, _), (run, end))| {
+        .map(|(twin, (run, end))| {
             let hours = twin.day.isp_s as f64 / 3600.0;
             let isps = (averaging_s / twin.day.isp_s).max(1) as usize;
             let powers = expected_demand(&run.isp_energy_kwh, isps)

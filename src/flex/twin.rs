@@ -212,6 +212,9 @@ pub struct Twin<'a> {
     start_state: NativePlant,
     /// The cache this twin's start state is kept in, and its key: baseline runs are kept there too.
     reuse: Option<(&'a TwinCache, String)>,
+    /// What names its continued start and its day's end ([`continuation_digest`]): set for a
+    /// twin from [`Twin::warm_ups_stored`], whose ends are stored.
+    lineage: Option<String>,
 }
 
 /// Persisted starts a twin may begin from ([`Twin::warm_up_stored`]), as
@@ -425,65 +428,51 @@ impl<'a> Twin<'a> {
             let restore = |bytes: &[u8]| {
                 NativePlant::from_state_bytes(params, Arc::clone(inputs.weather), bytes)
             };
-            let persisted = match cached {
-                Some(_) => None,
-                None => {
-                    let persisted = stored
-                        .exact
+            // In turn: the process's cache, the day's stored start, and the day before's stored
+            // end that the warm-up from the latest stored start would reach.
+            let from_cache = cached.is_some();
+            let mut earlier = None;
+            let start = cached.or_else(|| {
+                let persisted = stored
+                    .exact
+                    .and_then(restore)
+                    .filter(|p| p.time_s() == day.start_s as f64);
+                crate::telemetry::cache_lookup("persisted_day_start", persisted.is_some());
+                persisted.or_else(|| {
+                    earlier = stored
+                        .earlier
                         .and_then(restore)
-                        .filter(|p| p.time_s() == day.start_s as f64);
-                    crate::telemetry::cache_lookup("persisted_day_start", persisted.is_some());
-                    if let Some(p) = &persisted {
-                        cache.starts.put(key.clone(), p.clone());
-                    }
-                    persisted
-                }
-            };
-            if let Some(start_state) = cached.or(persisted) {
-                let twin = Self {
-                    data: inputs.data,
-                    signals: inputs.signals,
-                    controllers: inputs.controllers,
-                    weather: inputs.weather,
-                    params,
-                    controller,
-                    day,
-                    start_state,
-                    reuse: Some((cache, key)),
-                };
-                found[i] = Some((twin, None));
-                continue;
-            }
-            let earlier = stored
-                .earlier
-                .and_then(restore)
-                .filter(|p| usable_earlier(p, &day, settings));
-            let continued = earlier.as_ref().and_then(|from| {
-                let from_s = from.time_s() as i64;
-                let plain_run = !Controllers::solved_per_run(&controller)
-                    && measured_step(&day, inputs.measurement, from_s, settings).is_none()
-                    && from_s < day.start_s;
-                if !plain_run {
-                    return None;
-                }
-                let name = continuation_digest(
-                    &lineage,
-                    from,
-                    day.start_s,
-                    (inputs.signals, inputs.weather),
-                );
-                stored
-                    .at_day_start
-                    .iter()
-                    .find(|(digest, _)| *digest == name)
-                    .and_then(|(_, bytes)| restore(bytes))
-                    .filter(|p| p.time_s() == day.start_s as f64)
+                        .filter(|p| usable_earlier(p, &day, settings));
+                    let continued = earlier.as_ref().and_then(|from| {
+                        let from_s = from.time_s() as i64;
+                        let plain_run = !Controllers::solved_per_run(&controller)
+                            && measured_step(&day, inputs.measurement, from_s, settings).is_none()
+                            && from_s < day.start_s;
+                        let name = plain_run.then(|| {
+                            continuation_digest(
+                                &lineage,
+                                from,
+                                day.start_s,
+                                (inputs.signals, inputs.weather),
+                            )
+                        })?;
+                        stored
+                            .at_day_start
+                            .iter()
+                            .find(|(digest, _)| *digest == name)
+                            .and_then(|(_, bytes)| restore(bytes))
+                            .filter(|p| p.time_s() == day.start_s as f64)
+                    });
+                    crate::telemetry::cache_lookup("continued_day_start", continued.is_some());
+                    continued
+                })
             });
-            crate::telemetry::cache_lookup("continued_day_start", continued.is_some());
-            if let Some(start_state) = continued {
-                // Not persisted again under the day's key: every later twin of the day finds the
-                // stored end as this one did.
-                cache.starts.put(key.clone(), start_state.clone());
+            if let Some(start_state) = start {
+                // A stored start is kept in the cache, not stored again: every later twin of the
+                // day finds it as this one did.
+                if !from_cache {
+                    cache.starts.put(key.clone(), start_state.clone());
+                }
                 let twin = Self {
                     data: inputs.data,
                     signals: inputs.signals,
@@ -494,6 +483,7 @@ impl<'a> Twin<'a> {
                     day,
                     start_state,
                     reuse: Some((cache, key)),
+                    lineage: Some(lineage),
                 };
                 found[i] = Some((twin, None));
                 continue;
@@ -505,14 +495,15 @@ impl<'a> Twin<'a> {
                 day,
                 earlier,
             });
-            warm_keys.push((i, key));
+            warm_keys.push((i, key, lineage));
         }
-        for (mut twin, (i, key)) in Self::warm_ups_together(warm, settings)?
+        for (mut twin, (i, key, lineage)) in Self::warm_ups_together(warm, settings)?
             .into_iter()
             .zip(warm_keys)
         {
             cache.starts.put(key.clone(), twin.start_state.clone());
             twin.reuse = Some((cache, key));
+            twin.lineage = Some(lineage);
             let bytes = twin.start_state.state_bytes();
             found[i] = Some((twin, Some(bytes)));
         }
@@ -526,29 +517,27 @@ impl<'a> Twin<'a> {
         Ok(Self::baselines_together(&[(self, end_s)])?.remove(0))
     }
 
-    /// The run of each (twin, lineage) without requests over its day
-    /// ([`Twin::baselines_together`] to the day's end), with the state that each run made here
-    /// (not found in a cache) ends in at the day's end, named by [`continuation_digest`]: the
-    /// next day's start, as that day's warm-up from this day's start reaches it. None for a
-    /// controller that plans (its warm-up runs the heating curve first), or a day cut short by
-    /// the data's end.
-    pub fn day_runs_together(
-        items: &[(&Self, &str)],
-    ) -> anyhow::Result<Vec<(TwinRun, Option<DayEnd>)>> {
-        let ends: Vec<(&Self, i64)> = items
+    /// The run of each twin without requests over its day ([`Twin::baselines_together`] to the
+    /// day's end), with the state that each run made here (not found in a cache) ends in at the
+    /// day's end, named by [`continuation_digest`] under the twin's lineage: the next day's
+    /// start, as that day's warm-up from this day's start reaches it. None for a twin without a
+    /// lineage (not from [`Twin::warm_ups_stored`]), a controller that plans (its warm-up runs
+    /// the heating curve first), or a day cut short by the data's end.
+    pub fn day_runs_together(twins: &[&Self]) -> anyhow::Result<Vec<(TwinRun, Option<DayEnd>)>> {
+        let ends: Vec<(&Self, i64)> = twins
             .iter()
-            .map(|(t, _)| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
+            .map(|t| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
             .collect();
         let runs = Self::baseline_runs(&ends, true)?;
         Ok(runs
             .into_iter()
-            .zip(items)
-            .map(|((run, end), (twin, lineage))| {
-                let end = end.filter(|_| {
+            .zip(twins)
+            .map(|((run, end), twin)| {
+                let named = twin.lineage.as_deref().filter(|_| {
                     twin.day.end_s < heatflex_house::calendar::SECONDS
                         && !Controllers::solved_per_run(&twin.controller)
                 });
-                let end = end.map(|state| DayEnd {
+                let end = end.zip(named).map(|(state, lineage)| DayEnd {
                     name: continuation_digest(
                         lineage,
                         &twin.start_state,
@@ -883,6 +872,7 @@ impl<'a> Twin<'a> {
                 day: w.day,
                 start_state: plant.expect("every plant back"),
                 reuse: None,
+                lineage: None,
             })
             .collect())
     }
@@ -1778,11 +1768,15 @@ mod tests {
             NativePlant::from_state_bytes(params, Arc::clone(&fixture.data.weather), bytes)
         };
         for policy in ["comfort-flex", "economy-flex", "rbc"] {
-            let twin = Twin::warm_up(inputs, params, policy, day, &settings).unwrap();
+            let mut twin = Twin::warm_up(inputs, params, policy, day, &settings).unwrap();
+            assert_eq!(
+                Twin::day_runs_together(&[&twin]).unwrap()[0].1,
+                None,
+                "no lineage"
+            );
+            twin.lineage = Some("house".into());
             let start = twin.start_state.state_bytes();
-            let (run, end) = Twin::day_runs_together(&[(&twin, "house")])
-                .unwrap()
-                .remove(0);
+            let (run, end) = Twin::day_runs_together(&[&twin]).unwrap().remove(0);
             assert_eq!(
                 run,
                 twin.run(day.end_s, &[], None, None).unwrap(),

@@ -400,11 +400,11 @@ impl DayInputs {
         crate::flex::twin::text_digest(&self.house(policy))
     }
 
-    /// What names this building's continued starts with `policy`
-    /// ([`crate::flex::twin::continuation_digest`]): the building and the house as simulated.
-    /// Buildings of the same house must not share a name: a stored state is one building's row.
-    fn lineage(&self, policy: &str) -> String {
-        crate::flex::twin::text_digest(&format!("{}|{}", self.building.id, self.house(policy)))
+    /// What names this building's continued starts ([`crate::flex::twin::continuation_digest`]):
+    /// the building and the house as simulated (its `house_digest`). Buildings of the same house
+    /// must not share a name: a stored state is one building's row.
+    fn lineage(&self, house_digest: &str) -> String {
+        crate::flex::twin::text_digest(&format!("{}|{house_digest}", self.building.id))
     }
 
     /// Keeps the end of this day's run without requests to be persisted as a start of the next
@@ -530,7 +530,7 @@ impl DayInputs {
                     controller: policy.to_owned(),
                     day: inputs.day,
                     key,
-                    lineage: inputs.lineage(policy),
+                    lineage: inputs.lineage(&house_digest),
                     stored: inputs.stored_starts((&key_digest, &house_digest)),
                 };
                 digests.push((key_digest, house_digest));

@@ -305,16 +305,9 @@ impl Services {
                 .collect();
             for chunk in wanted.chunks(batch) {
                 let twins = DayInputs::twins(chunk, with, &twin_cache, &settings)?;
-                let houses: Vec<String> = chunk
-                    .iter()
-                    .map(|(inputs, policy, _)| inputs.lineage(policy))
-                    .collect();
-                let items: Vec<_> = twins
-                    .iter()
-                    .zip(houses.iter().map(String::as_str))
-                    .collect();
+                let twins: Vec<_> = twins.iter().collect();
                 for ((powers_of, end), (inputs, policy, _)) in
-                    offers::prognoses(&items, settings.prognosis_averaging_s)?
+                    offers::prognoses(&twins, settings.prognosis_averaging_s)?
                         .into_iter()
                         .zip(chunk)
                 {

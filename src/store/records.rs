@@ -48,29 +48,64 @@ const PROGNOSIS_COLUMNS: usize = 10;
 const PROGNOSES_PER_STATEMENT: usize = 50;
 
 impl Store {
-    async fn insert_prognosis_in(
+    /// Inserts `ps` in the open transaction, a few statements for many (a point's hundreds,
+    /// one round trip each). On SQLite each `seq` follows the table's highest, read once: the
+    /// write transaction holds the file's lock until it commits.
+    async fn insert_prognoses_in(
         &self,
         tx: &mut super::Transaction,
         owner: &Owner,
-        p: &DPrognosis,
+        ps: &[DPrognosis],
     ) -> StoreResult<()> {
-        sqlx::query(&format!(
-            "INSERT INTO d_prognoses (id, owner, building_id, period, isp_duration, time_zone, source, policy, body, created_at, seq)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, {})",
-            self.next_seq("d_prognoses")
-        ))
-        .bind(&p.id)
-        .bind(owner.as_str())
-        .bind(&p.building_id)
-        .bind(p.period.to_string())
-        .bind(&p.isp_duration)
-        .bind(&p.time_zone)
-        .bind(p.source.as_str())
-        .bind(&p.policy)
-        .bind(encode(p)?)
-        .bind(now())
-        .execute(&mut **tx)
-        .await?;
+        if ps.is_empty() {
+            return Ok(());
+        }
+        let mut last_seq: Option<i64> = match self.backend {
+            super::Backend::Sqlite => Some(
+                sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) FROM d_prognoses")
+                    .fetch_one(&mut **tx)
+                    .await?,
+            ),
+            super::Backend::Postgres => None,
+        };
+        let columns = PROGNOSIS_COLUMNS + usize::from(last_seq.is_some());
+        for chunk in ps.chunks(PROGNOSES_PER_STATEMENT) {
+            let rows: Vec<String> = (0..chunk.len())
+                .map(|k| {
+                    let first = 1 + k * columns;
+                    let seq = match last_seq {
+                        Some(_) => format!("${}", first + PROGNOSIS_COLUMNS),
+                        None => self.next_seq("d_prognoses"),
+                    };
+                    format!("({}, {seq})", super::placeholders(first, PROGNOSIS_COLUMNS))
+                })
+                .collect();
+            let sql = format!(
+                "INSERT INTO d_prognoses (id, owner, building_id, period, isp_duration, time_zone, source, policy, body, created_at, seq)
+                 VALUES {}",
+                rows.join(", ")
+            );
+            let created_at = now();
+            let mut query = sqlx::query(&sql);
+            for p in chunk {
+                query = query
+                    .bind(&p.id)
+                    .bind(owner.as_str())
+                    .bind(&p.building_id)
+                    .bind(p.period.to_string())
+                    .bind(&p.isp_duration)
+                    .bind(&p.time_zone)
+                    .bind(p.source.as_str())
+                    .bind(&p.policy)
+                    .bind(encode(p)?)
+                    .bind(created_at.clone());
+                if let Some(seq) = last_seq.as_mut() {
+                    *seq += 1;
+                    query = query.bind(*seq);
+                }
+            }
+            query.execute(&mut **tx).await?;
+        }
         Ok(())
     }
 
@@ -305,62 +340,12 @@ impl Records for Store {
     }
 
     async fn insert_prognosis(&self, owner: &Owner, p: &DPrognosis) -> StoreResult<()> {
-        let mut tx = self.write_tx().await?;
-        self.insert_prognosis_in(&mut tx, owner, p).await?;
-        tx.commit().await
+        self.insert_prognoses(owner, std::slice::from_ref(p)).await
     }
 
     async fn insert_prognoses(&self, owner: &Owner, ps: &[DPrognosis]) -> StoreResult<()> {
-        // A point's hundreds of records go in a few statements, one round trip each. On SQLite
-        // each `seq` follows the table's highest, read once: the write transaction holds the
-        // file's lock until it commits.
         let mut tx = self.write_tx().await?;
-        let mut last_seq: Option<i64> = match self.backend {
-            super::Backend::Sqlite => Some(
-                sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) FROM d_prognoses")
-                    .fetch_one(&mut *tx)
-                    .await?,
-            ),
-            super::Backend::Postgres => None,
-        };
-        let columns = PROGNOSIS_COLUMNS + usize::from(last_seq.is_some());
-        for chunk in ps.chunks(PROGNOSES_PER_STATEMENT) {
-            let rows: Vec<String> = (0..chunk.len())
-                .map(|k| {
-                    let first = 1 + k * columns;
-                    let seq = match last_seq {
-                        Some(_) => format!("${}", first + PROGNOSIS_COLUMNS),
-                        None => "nextval('d_prognoses_seq')".to_owned(),
-                    };
-                    format!("({}, {seq})", super::placeholders(first, PROGNOSIS_COLUMNS))
-                })
-                .collect();
-            let sql = format!(
-                "INSERT INTO d_prognoses (id, owner, building_id, period, isp_duration, time_zone, source, policy, body, created_at, seq)
-                 VALUES {}",
-                rows.join(", ")
-            );
-            let created_at = now();
-            let mut query = sqlx::query(&sql);
-            for p in chunk {
-                query = query
-                    .bind(&p.id)
-                    .bind(owner.as_str())
-                    .bind(&p.building_id)
-                    .bind(p.period.to_string())
-                    .bind(&p.isp_duration)
-                    .bind(&p.time_zone)
-                    .bind(p.source.as_str())
-                    .bind(&p.policy)
-                    .bind(encode(p)?)
-                    .bind(created_at.clone());
-                if let Some(seq) = last_seq.as_mut() {
-                    *seq += 1;
-                    query = query.bind(*seq);
-                }
-            }
-            query.execute(&mut *tx).await?;
-        }
+        self.insert_prognoses_in(&mut tx, owner, ps).await?;
         tx.commit().await
     }
 
@@ -455,9 +440,8 @@ impl Records for Store {
         r: &FlexRequestRecords,
     ) -> StoreResult<Inserted> {
         let mut tx = self.write_tx().await?;
-        for p in &r.new_prognoses {
-            self.insert_prognosis_in(&mut tx, owner, p).await?;
-        }
+        self.insert_prognoses_in(&mut tx, owner, &r.new_prognoses)
+            .await?;
         let result = if r.answer.accepted() {
             "Accepted"
         } else {
