@@ -8,8 +8,9 @@
 //! and `REPEATS` (3) more with new message ids (repeated). Prints each run, the medians, and the
 //! ratio of the house-by-house medians to the batched ones; both modes must offer the same.
 //! `BATCH` sets `--point-batch-buildings` of the batched mode (32); the fork cache holds every
-//! house's fork point (`--twin-cache-forks` 2 × `HOUSES`), so a repeated request runs only the
-//! options. With `BEFORE` (the path of an earlier build's `heatflex` binary) the second mode is
+//! house's fork point (`--twin-cache-forks` 2 × `HOUSES`); a repeated request gets every house's
+//! options from the option cache (`--twin-cache-options`, 512 houses by default) and must offer
+//! what the first did. With `BEFORE` (the path of an earlier build's `heatflex` binary) the second mode is
 //! that build's server with the point's buildings together, and the ratios are its times to this
 //! one's.
 //!   cargo bench --bench congestion_point
@@ -80,7 +81,9 @@ async fn run(houses: usize, repeats: usize, env: &[(&str, String)]) -> (f64, f64
     let (cold, powers) = answer(&server, houses).await;
     let mut repeated = Vec::new();
     for _ in 0..repeats {
-        repeated.push(answer(&server, houses).await.0);
+        let (s, again) = answer(&server, houses).await;
+        assert_eq!(again, powers, "a repeated request offers what the first did");
+        repeated.push(s);
     }
     (cold, median(repeated), powers)
 }

@@ -184,6 +184,10 @@ struct ServeArgs {
     /// Twins' fork points (options' shared runs) kept per process (up to about 40 kB each).
     #[arg(long, env = "HEATFLEX_TWIN_CACHE_FORKS", default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     twin_cache_forks: u64,
+    /// Houses whose candidate options for a request are kept per process, so that a repeated
+    /// request runs nothing again (about 40 kB each; a congestion point needs one per house).
+    #[arg(long, env = "HEATFLEX_TWIN_CACHE_OPTIONS", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    twin_cache_options: u64,
     /// Whether twins' day starts are persisted in the database, and the next day's warm-up starts
     /// from the latest one (`false`: every process warms each day up in full).
     #[arg(long, env = "HEATFLEX_PERSIST_DAY_STARTS", default_value_t = true, action = clap::ArgAction::Set)]
@@ -523,6 +527,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
                 starts: args.twin_cache_starts as usize,
                 baselines: args.twin_cache_baselines as usize,
                 forks: args.twin_cache_forks as usize,
+                options: args.twin_cache_options as usize,
             },
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),

@@ -1,7 +1,7 @@
 //! `GET /metrics`, scraped over loopback as Prometheus would: it needs a token with the `metrics`
 //! scope, its text parses with the Prometheus client library's own parser, and after a
 //! FlexRequest it counts that request per route, its outcome, the twin runs behind it, the warm
-//! start cache and the database gauges.
+//! start cache, the options kept for a repeated request and the database gauges.
 
 mod common;
 
@@ -64,6 +64,20 @@ async fn metrics_need_their_scope_parse_as_prometheus_text_and_count_a_flex_requ
     assert_eq!(r.status(), StatusCode::CREATED);
     let answer: Value = r.json().await.unwrap();
     assert!(!answer["offer"].is_null(), "{answer}");
+    // The same request again (a new message id) gets the options kept from the first.
+    let again: Value = app
+        .post(
+            "/v1/flex-requests",
+            &flex_request_for(building["id"].as_str().unwrap()),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        again["offer"]["options"].as_array().map(Vec::len),
+        answer["offer"]["options"].as_array().map(Vec::len)
+    );
 
     let r = scraper.get(app.url("/metrics")).send().await.unwrap();
     assert_eq!(r.status(), StatusCode::OK);
@@ -126,6 +140,8 @@ async fn metrics_need_their_scope_parse_as_prometheus_text_and_count_a_flex_requ
         ));
     }
     at_least_one(r#"heatflex_cache_lookups_total{cache="warm_start",result="miss"}"#);
+    at_least_one(r#"heatflex_cache_lookups_total{cache="point_options",result="miss"}"#);
+    at_least_one(r#"heatflex_cache_lookups_total{cache="point_options",result="hit"}"#);
     assert_eq!(sample(&text, "heatflex_uftp_outbox_pending"), Some(0.0));
     assert_eq!(
         sample(&text, r#"heatflex_evaluation_jobs{state="running"}"#),

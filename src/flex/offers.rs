@@ -11,6 +11,8 @@
 //! congestion point answer with their share of the bounds and their options are summed. Rules:
 //! `docs/api.md`.
 
+use std::sync::Arc;
+
 use heatflex_env::GuardSettings;
 use heatflex_env::flex::CongestedPtu;
 use heatflex_house::full_speed_electric_power_w;
@@ -18,8 +20,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::domain::IspDay;
 use crate::domain::records::{EndState, OptionProfile, PriceComponents, Tradeoffs};
+use crate::flex::bounded::Bounded;
 use crate::flex::twin::{
-    DayEnd, EndDifference, GuardPlan, OptionJob, RunHorizon, Twin, TwinRun, TwinSettings,
+    DayEnd, EndDifference, GuardPlan, OptionJob, RunHorizon, Twin, TwinRun, TwinSettings, digest,
+    text_digest,
 };
 
 /// How an option is priced (documented in `docs/api.md`).
@@ -579,11 +583,12 @@ pub fn compute_options(
         prognosis_kwh,
         rules,
     };
-    Ok(compute_point_options(&[house])?.remove(0))
+    Ok(run_point_options(&[house])?.remove(0))
 }
 
 /// One house of a congestion point as [`compute_point_options`] takes it: its twin, its share of
 /// the request, its D-prognosis (energy per ISP of the day) and its rules (its own guard).
+#[derive(Clone, Copy)]
 pub struct PointHouse<'h, 't, 'a> {
     pub twin: &'t Twin<'a>,
     pub bounds: &'h RequestBounds,
@@ -591,11 +596,81 @@ pub struct PointHouse<'h, 't, 'a> {
     pub rules: &'h OptionRules,
 }
 
+/// Each house's candidate options as [`compute_point_options`] computed them, per process, under
+/// the key of the house's twin ([`Twin::cache_key`]: building, parameters, policy, day,
+/// measurement, signals and weather) with its share of the request, its D-prognosis and its
+/// rules. The options are a deterministic function of those, so a hit is what the runs would give
+/// and anything changed is another key: a request repeated (a DSO's retry, a new message id)
+/// runs nothing again. Bounded (`--twin-cache-options`); the oldest entries go first.
+#[derive(Debug)]
+pub struct OptionCache {
+    houses: Bounded<Arc<Vec<ComputedOption>>>,
+}
+
+impl OptionCache {
+    pub fn with_capacity(houses: usize) -> Self {
+        Self {
+            houses: Bounded::with_capacity(houses.max(1)),
+        }
+    }
+
+    /// Houses whose options are held.
+    pub fn len(&self) -> usize {
+        self.houses.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The key of `house`'s options: none for a twin from no cache.
+    fn key(house: &PointHouse<'_, '_, '_>) -> Option<String> {
+        let twin = house.twin.cache_key()?;
+        Some(text_digest(&format!(
+            "{twin}|options {:?}|{}|{:?}",
+            house.bounds,
+            digest(house.prognosis_kwh),
+            house.rules
+        )))
+    }
+}
+
 /// [`compute_options`] of every house of a congestion point, their runs taken together: the runs
 /// without requests, then the options of every house, each step of all their plants in one
 /// batch, a policy asked once per step for the options of every house it runs
-/// ([`Twin::option_runs_together`]). Each house's options are those it has alone.
+/// ([`Twin::option_runs_together`]). Each house's options are those it has alone. With `cache`,
+/// the houses it holds are taken from it and only the others run (and are kept there).
 pub fn compute_point_options(
+    houses: &[PointHouse<'_, '_, '_>],
+    cache: Option<&OptionCache>,
+) -> anyhow::Result<Vec<Vec<ComputedOption>>> {
+    let keys: Vec<Option<String>> = houses
+        .iter()
+        .map(|h| cache.and(OptionCache::key(h)))
+        .collect();
+    let mut found: Vec<Option<Vec<ComputedOption>>> = keys
+        .iter()
+        .map(|key| {
+            let (cache, key) = (cache?, key.as_ref()?);
+            let options = cache.houses.lookup(key, "point_options")?;
+            Some(options.as_ref().clone())
+        })
+        .collect();
+    let missing: Vec<usize> = (0..houses.len()).filter(|&i| found[i].is_none()).collect();
+    if !missing.is_empty() {
+        let computed = run_point_options(&missing.iter().map(|&i| houses[i]).collect::<Vec<_>>())?;
+        for (options, &i) in computed.into_iter().zip(&missing) {
+            if let (Some(cache), Some(key)) = (cache, &keys[i]) {
+                cache.houses.put(key.clone(), Arc::new(options.clone()));
+            }
+            found[i] = Some(options);
+        }
+    }
+    Ok(found.into_iter().flatten().collect())
+}
+
+/// [`compute_point_options`] without a cache.
+fn run_point_options(
     houses: &[PointHouse<'_, '_, '_>],
 ) -> anyhow::Result<Vec<Vec<ComputedOption>>> {
     let horizons: Vec<RunHorizon> = houses
@@ -1258,6 +1333,15 @@ mod tests {
             Twin::warm_up(inputs, params, policy, self.day, settings).unwrap()
         }
 
+        /// `twin`'s D-prognosis as energy per ISP (kWh).
+        fn prognosis_kwh(twin: &Twin<'_>, settings: &TwinSettings) -> Vec<f64> {
+            prognosis(twin, settings.prognosis_averaging_s)
+                .unwrap()
+                .iter()
+                .map(|w| *w as f64 / 4000.0)
+                .collect()
+        }
+
         /// The options for `bounds` under `twin` settings, with the D-prognosis of the twin.
         fn options(
             &self,
@@ -1266,11 +1350,7 @@ mod tests {
             bounds: &RequestBounds,
         ) -> Vec<ComputedOption> {
             let twin = self.twin(policy, &twin_settings);
-            let prognosis_kwh: Vec<f64> = prognosis(&twin, twin_settings.prognosis_averaging_s)
-                .unwrap()
-                .iter()
-                .map(|w| *w as f64 / 4000.0)
-                .collect();
+            let prognosis_kwh = Self::prognosis_kwh(&twin, &twin_settings);
             let rules = OptionRules {
                 twin: twin_settings,
                 offers: OfferSettings::default().for_request(
@@ -1283,6 +1363,103 @@ mod tests {
             };
             compute_options(&twin, bounds, &prognosis_kwh, &rules).unwrap()
         }
+    }
+
+    /// A house's options kept in the [`OptionCache`] are what a repeated request gets, without
+    /// a run (an entry altered in the cache shows in the answer); the options computed are those
+    /// computed without a cache; another D-prognosis, another share of the request or a twin from
+    /// another key runs again.
+    #[test]
+    fn a_repeated_request_gets_the_kept_options_and_a_changed_one_runs_again() {
+        let fixture = Fixture::new("2024-01-09");
+        let settings = TwinSettings::default();
+        let twins = crate::flex::twin::TwinCache::default();
+        let inputs = crate::flex::twin::TwinInputs {
+            data: &fixture.data,
+            signals: &fixture.data.signals,
+            weather: &fixture.data.weather,
+            controllers: &fixture.controllers,
+            measurement: None,
+        };
+        let twin_of = |key: &str| {
+            let params = heatflex_house::HouseParams::default();
+            Twin::warm_up_cached(
+                inputs,
+                params,
+                "comfort-flex",
+                fixture.day,
+                &settings,
+                (&twins, key),
+            )
+            .unwrap()
+        };
+        let twin = twin_of("house a");
+        let bounds = evening_hold();
+        let prognosis_kwh = Fixture::prognosis_kwh(&twin, &settings);
+        let rules = OptionRules {
+            twin: settings,
+            offers: OfferSettings::default().for_request(
+                &bounds.requested,
+                &fixture.day,
+                fixture.day.start_s,
+            ),
+            pricing: Pricing::default(),
+            guard: GuardSettings::default(),
+        };
+        let house = PointHouse {
+            twin: &twin,
+            bounds: &bounds,
+            prognosis_kwh: &prognosis_kwh,
+            rules: &rules,
+        };
+        let cache = OptionCache::with_capacity(8);
+        let alone = compute_options(&twin, &bounds, &prognosis_kwh, &rules).unwrap();
+        let first = compute_point_options(&[house], Some(&cache))
+            .unwrap()
+            .remove(0);
+        assert_eq!(first, alone);
+        assert_eq!(cache.len(), 1);
+
+        // Served from the cache: an altered entry is what comes back.
+        let key = OptionCache::key(&house).unwrap();
+        let mut altered = first.clone();
+        altered[0].price_sek += 1000.0;
+        cache.houses.put(key.clone(), Arc::new(altered.clone()));
+        let repeated = compute_point_options(&[house], Some(&cache))
+            .unwrap()
+            .remove(0);
+        assert_eq!(repeated, altered);
+
+        // Anything else the options depend on is another key, and runs.
+        let mut other_prognosis = prognosis_kwh.clone();
+        other_prognosis[70] += 0.1;
+        let mut other_bounds = bounds.clone();
+        other_bounds.requested[0].min_power_w = -2500.0;
+        let other_twin = twin_of("house b");
+        let changed = [
+            PointHouse {
+                prognosis_kwh: &other_prognosis,
+                ..house
+            },
+            PointHouse {
+                bounds: &other_bounds,
+                ..house
+            },
+            PointHouse {
+                twin: &other_twin,
+                ..house
+            },
+        ];
+        for (n, changed) in changed.iter().enumerate() {
+            assert_ne!(OptionCache::key(changed).unwrap(), key, "change {n}");
+        }
+        let again = compute_point_options(&changed, Some(&cache)).unwrap();
+        assert!(again.iter().all(|options| options[0].price_sek < 1000.0));
+        assert_eq!(
+            again[2], alone,
+            "the same house under another key computes the same"
+        );
+        assert_eq!(cache.len(), 4);
     }
 
     fn evening_hold() -> RequestBounds {

@@ -3,7 +3,7 @@
 //! work: callers run it on a blocking thread.
 
 use std::collections::{HashMap, VecDeque};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use heatflex_env::flex::{CongestedPtu, PtuOutcome};
 use heatflex_env::{
@@ -17,6 +17,7 @@ use crate::controllers::{ControllerLookupError, Controllers, RunSetting};
 use crate::domain::IspDay;
 pub use crate::domain::dispatch::GuardPlan;
 use crate::domain::measurement::Measurement;
+use crate::flex::bounded::Bounded;
 
 /// How the twin is set up (documented in `docs/api.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -231,59 +232,6 @@ pub struct StoredStarts<'s> {
     pub at_day_start: Vec<(&'s str, &'s [u8])>,
 }
 
-/// A bounded map by key; the oldest entry goes first.
-struct Bounded<V> {
-    entries: Mutex<(HashMap<String, V>, VecDeque<String>)>,
-    capacity: usize,
-}
-
-impl<V> std::fmt::Debug for Bounded<V> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Bounded")
-            .field("len", &self.entries.lock().map_or(0, |e| e.0.len()))
-            .field("capacity", &self.capacity)
-            .finish()
-    }
-}
-
-impl<V: Clone> Bounded<V> {
-    fn with_capacity(capacity: usize) -> Self {
-        Self {
-            entries: Mutex::new((HashMap::new(), VecDeque::new())),
-            capacity,
-        }
-    }
-
-    fn get(&self, key: &str) -> Option<V> {
-        self.entries.lock().ok()?.0.get(key).cloned()
-    }
-
-    /// [`Bounded::get`], counted as a hit or miss of the cache part `name` in the metrics.
-    fn lookup(&self, key: &str, name: &'static str) -> Option<V> {
-        let found = self.get(key);
-        crate::telemetry::cache_lookup(name, found.is_some());
-        found
-    }
-
-    fn put(&self, key: String, value: V) {
-        if let Ok(mut guard) = self.entries.lock() {
-            let (entries, order) = &mut *guard;
-            if entries.insert(key.clone(), value).is_none() {
-                order.push_back(key);
-            }
-            while order.len() > self.capacity {
-                if let Some(old) = order.pop_front() {
-                    entries.remove(&old);
-                }
-            }
-        }
-    }
-
-    fn len(&self) -> usize {
-        self.entries.lock().map_or(0, |e| e.0.len())
-    }
-}
-
 /// What twins computed that later requests reuse, per process: warmed-up start states, and the
 /// baseline runs (the policy without requests) from them. The key names everything a warm-up
 /// depends on (the caller builds it: building and its parameters, policy, the day's instants, the
@@ -311,6 +259,9 @@ pub struct TwinCacheSizes {
     pub baselines: usize,
     /// Fork points (each holds a run's state with its trace so far: up to about 40 kB).
     pub forks: usize,
+    /// The candidate options of one house for one request (`crate::flex::offers::OptionCache`:
+    /// about 40 kB each, six options of a day and its rebound).
+    pub options: usize,
 }
 
 impl Default for TwinCacheSizes {
@@ -319,6 +270,7 @@ impl Default for TwinCacheSizes {
             starts: 16_384,
             baselines: 512,
             forks: 128,
+            options: 512,
         }
     }
 }
@@ -549,6 +501,12 @@ impl<'a> Twin<'a> {
                 (run, end)
             })
             .collect())
+    }
+
+    /// The key of this twin's start in the cache it came from: it names everything the twin's
+    /// runs depend on besides their own arguments (none for a twin from no cache).
+    pub fn cache_key(&self) -> Option<&str> {
+        self.reuse.as_ref().map(|(_, key)| key.as_str())
     }
 
     /// The key of this twin's run without requests up to `end_s` in the cache it came from.
@@ -1590,6 +1548,7 @@ mod tests {
             starts: 2,
             baselines: 1,
             forks: 1,
+            options: 1,
         });
         let parts = (
             cache.starts.capacity,

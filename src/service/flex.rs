@@ -484,6 +484,7 @@ impl Services {
         let batch = self.settings.point_batch_buildings.max(1);
         let (data, controllers) = (self.data.clone(), self.controllers.clone());
         let twin_cache = Arc::clone(&self.twin_cache);
+        let option_cache = Arc::clone(&self.option_cache);
         let (twin, pricing) = (self.settings.twin, self.settings.pricing);
         let part_work = move |part: Vec<(PointShare, DayInputs)>| {
             let rules: Vec<OptionRules> = part
@@ -529,7 +530,7 @@ impl Services {
                         rules,
                     })
                     .collect();
-                options.extend(offers::compute_point_options(&point)?);
+                options.extend(offers::compute_point_options(&point, Some(&option_cache))?);
             }
             let mut options = options.into_iter();
             Ok(part

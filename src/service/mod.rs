@@ -153,6 +153,8 @@ pub struct Services {
     pub settings: ServiceSettings,
     /// Twins' warmed-up start states and baseline runs, per process (`crate::flex::twin::TwinCache`).
     pub twin_cache: Arc<TwinCache>,
+    /// Each house's candidate options for a request, per process (`crate::flex::offers::OptionCache`).
+    pub option_cache: Arc<crate::flex::offers::OptionCache>,
     /// Signs and checks short-lived links (the installation's key, from the database).
     pub link_key: Arc<LinkKey>,
     /// How much simulation runs at once, per process and per account.
@@ -584,6 +586,9 @@ impl Services {
             controllers,
             admission: Arc::new(Admission::new(settings.admission)),
             twin_cache: Arc::new(TwinCache::with_sizes(settings.twin_cache)),
+            option_cache: Arc::new(crate::flex::offers::OptionCache::with_capacity(
+                settings.twin_cache.options,
+            )),
             settings,
             link_key: Arc::new(link_key),
             following: Arc::default(),
