@@ -82,7 +82,10 @@ async fn run(houses: usize, repeats: usize, env: &[(&str, String)]) -> (f64, f64
     let mut repeated = Vec::new();
     for _ in 0..repeats {
         let (s, again) = answer(&server, houses).await;
-        assert_eq!(again, powers, "a repeated request offers what the first did");
+        assert_eq!(
+            again, powers,
+            "a repeated request offers what the first did"
+        );
         repeated.push(s);
     }
     (cold, median(repeated), powers)

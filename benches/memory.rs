@@ -1,10 +1,11 @@
 //! Memory per registered building, with the twins' caches at stated sizes: the server binary on
 //! a SQLite file, `BUILDINGS` houses (200) each on its own congestion point, each answered one
-//! FlexRequest (its twin warmed up, its baseline run and its options' fork point cached). Prints
-//! the server's resident set (VmRSS) after one house (the policies' sessions and the data
-//! loaded) and after all of them, the growth per building and the peak (VmHWM), once with the
-//! default cache sizes and once with small ones (`--twin-cache-*` 64 / 16 / 8), where the caches
-//! are full after a few dozen houses and what is left per building is what its records cost.
+//! FlexRequest (its twin warmed up, its baseline run, its options' fork point and its options
+//! cached). Prints the server's resident set (VmRSS) after one house (the policies' sessions and
+//! the data loaded) and after all of them, the growth per building and the peak (VmHWM), once
+//! with the default cache sizes and once with small ones (`--twin-cache-*` 64 / 16 / 8 / 8),
+//! where the caches are full after a few dozen houses and what is left per building is what its
+//! records cost.
 //!   cargo bench --bench memory
 //!   BUILDINGS=500 cargo bench --bench memory
 
@@ -48,10 +49,11 @@ fn main() {
         ("HEATFLEX_TWIN_CACHE_STARTS", "64".to_owned()),
         ("HEATFLEX_TWIN_CACHE_BASELINES", "16".to_owned()),
         ("HEATFLEX_TWIN_CACHE_FORKS", "8".to_owned()),
+        ("HEATFLEX_TWIN_CACHE_OPTIONS", "8".to_owned()),
     ];
     let settings: [(&str, &[(&str, String)]); 2] = [
-        ("default caches (16,384 / 512 / 128)", &[]),
-        ("small caches (64 / 16 / 8)", &small),
+        ("default caches (16,384 / 512 / 128 / 512)", &[]),
+        ("small caches (64 / 16 / 8 / 8)", &small),
     ];
     runtime.block_on(async {
         for (label, env) in settings {

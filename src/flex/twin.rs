@@ -470,17 +470,18 @@ impl<'a> Twin<'a> {
     }
 
     /// The run of each twin without requests over its day ([`Twin::baselines_together`] to the
-    /// day's end), with the state that each run made here (not found in a cache) ends in at the
+    /// day's end, without the per-step trace: its energy per ISP and KPIs, what a D-prognosis
+    /// needs), with the state that each run made here (not found in a cache) ends in at the
     /// day's end, named by [`continuation_digest`] under the twin's lineage: the next day's
     /// start, as that day's warm-up from this day's start reaches it. None for a twin without a
     /// lineage (not from [`Twin::warm_ups_stored`]), a controller that plans (its warm-up runs
     /// the heating curve first), or a day cut short by the data's end.
-    pub fn day_runs_together(twins: &[&Self]) -> anyhow::Result<Vec<(TwinRun, Option<DayEnd>)>> {
+    pub fn day_runs_together(twins: &[&Self]) -> anyhow::Result<Vec<(DayRun, Option<DayEnd>)>> {
         let ends: Vec<(&Self, i64)> = twins
             .iter()
             .map(|t| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
             .collect();
-        let runs = Self::baseline_runs(&ends, true)?;
+        let runs = Self::baseline_runs(&ends, RunKept::DayEnergy)?;
         Ok(runs
             .into_iter()
             .zip(twins)
@@ -498,6 +499,10 @@ impl<'a> Twin<'a> {
                     ),
                     state,
                 });
+                let run = DayRun {
+                    isp_energy_kwh: run.isp_energy_kwh,
+                    kpis: run.kpis,
+                };
                 (run, end)
             })
             .collect())
@@ -509,14 +514,20 @@ impl<'a> Twin<'a> {
         self.reuse.as_ref().map(|(_, key)| key.as_str())
     }
 
-    /// The key of this twin's run without requests up to `end_s` in the cache it came from.
-    fn baseline_key(&self, end_s: i64) -> Option<(&'a TwinCache, String)> {
+    /// The key of this twin's run without requests up to `end_s` in the cache it came from, as
+    /// `kept`.
+    fn baseline_key(&self, end_s: i64, kept: RunKept) -> Option<(&'a TwinCache, String)> {
         // Its ISP energies are summed per ISP of the day's length: a PT30M request for the same
-        // day is the same run summed otherwise, so another entry.
+        // day is the same run summed otherwise, so another entry. A run kept without its trace
+        // lacks what an option is measured against: another entry too.
         let (cache, key) = self.reuse.as_ref()?;
+        let kept = match kept {
+            RunKept::Full => "",
+            RunKept::DayEnergy => "|energy",
+        };
         Some((
             *cache,
-            format!("{key}|until {end_s}|isp {}", self.day.isp_s),
+            format!("{key}|until {end_s}|isp {}{kept}", self.day.isp_s),
         ))
     }
 
@@ -524,22 +535,23 @@ impl<'a> Twin<'a> {
     /// stepped in one [`heatflex_env::run_groups_until`] and each memoryless policy asked once
     /// per step for all of them. Each run is the one [`Twin::run`] makes without requests.
     pub fn baselines_together(items: &[(&Self, i64)]) -> anyhow::Result<Vec<TwinRun>> {
-        Ok(Self::baseline_runs(items, false)?
+        Ok(Self::baseline_runs(items, RunKept::Full)?
             .into_iter()
             .map(|(run, _)| run)
             .collect())
     }
 
-    /// [`Twin::baselines_together`], with the state each run made here ends in (as
-    /// [`NativePlant::state_bytes`]) when `with_ends`.
+    /// [`Twin::baselines_together`] as `kept`; a day's energy comes with the state each run made
+    /// here ends in (as [`NativePlant::state_bytes`]).
     fn baseline_runs(
         items: &[(&Self, i64)],
-        with_ends: bool,
+        kept: RunKept,
     ) -> anyhow::Result<Vec<(TwinRun, Option<Vec<u8>>)>> {
+        let with_ends = kept == RunKept::DayEnergy;
         let mut found: Vec<Option<(TwinRun, Option<Vec<u8>>)>> = items
             .iter()
             .map(|(twin, end_s)| {
-                let (cache, key) = twin.baseline_key(*end_s)?;
+                let (cache, key) = twin.baseline_key(*end_s, kept)?;
                 Some((cache.baselines.lookup(&key, "baseline_run")?, None))
             })
             .collect();
@@ -552,13 +564,13 @@ impl<'a> Twin<'a> {
             .iter()
             .map(|&i| (items[i].0, items[i].1, None, usize::MAX))
             .collect();
-        let states = Self::runs_without_requests(&starts)?;
+        let states = Self::runs_without_requests(&starts, kept == RunKept::Full)?;
         for (state, &i) in states.into_iter().zip(&missing) {
             let (twin, end_s) = items[i];
             let horizon = state.period();
             let end = with_ends.then(|| state.plant().state_bytes());
             let run = twin.twin_run(horizon, state.outcome(), None);
-            if let Some((cache, key)) = twin.baseline_key(end_s) {
+            if let Some((cache, key)) = twin.baseline_key(end_s, kept) {
                 cache.baselines.put(key, run.clone());
             }
             found[i] = Some((run, end));
@@ -570,10 +582,11 @@ impl<'a> Twin<'a> {
     /// Runs of each (twin, end, D-prognosis, steps) from the twin's start over `start .. end`
     /// without requests (against the D-prognosis when given), each taken `steps` control steps
     /// (`usize::MAX`: to its end) with a fresh controller of its twin's, all together: what
-    /// [`Twin::run`] does without requests, for many twins at once. The runs stand where they
-    /// stopped.
+    /// [`Twin::run`] does without requests, for many twins at once, with or without the trace of
+    /// every control step (`keep_trace`). The runs stand where they stopped.
     fn runs_without_requests(
         starts: &[(&Self, i64, Option<&[f64]>, usize)],
+        keep_trace: bool,
     ) -> anyhow::Result<Vec<RunState<NativePlant>>> {
         let mut states = Vec::with_capacity(starts.len());
         let mut no_requests = Vec::with_capacity(starts.len());
@@ -584,7 +597,10 @@ impl<'a> Twin<'a> {
                 twin.signals,
                 &twin.params,
                 horizon,
-                twin.run_options(horizon, &[], forecast_kwh),
+                RunOptions {
+                    keep_trace,
+                    ..twin.run_options(horizon, &[], forecast_kwh)
+                },
             )?));
             no_requests.push((horizon, twin.requests(horizon, &[])));
         }
@@ -1029,13 +1045,19 @@ impl<'a> Twin<'a> {
             .keeping_available(plan.available.clone(), plan.household_band_c)
     }
 
+    /// The run's figures from its outcome; without a trace kept, without temperatures per ISP
+    /// and per step.
     fn twin_run(&self, horizon: Period, outcome: RunOutcome, rule: Option<&GuardRule>) -> TwinRun {
-        let isp_indoor_c = isp_means(
-            &outcome.trace,
-            horizon.start_s,
-            self.day.isp_s,
-            outcome.realised.energy_kwh.len(),
-        );
+        let isp_indoor_c = if outcome.trace.is_empty() {
+            Vec::new()
+        } else {
+            isp_means(
+                &outcome.trace,
+                horizon.start_s,
+                self.day.isp_s,
+                outcome.realised.energy_kwh.len(),
+            )
+        };
         TwinRun {
             horizon,
             isp_indoor_c,
@@ -1317,7 +1339,7 @@ impl<'a> Twin<'a> {
                 (twin, end_s, Some(forecast_kwh), step)
             })
             .collect();
-        let states = Self::runs_without_requests(&starts)?;
+        let states = Self::runs_without_requests(&starts, true)?;
         for (state, &i) in states.into_iter().zip(&missing) {
             let point = Arc::new(state);
             let (twin, end_s, forecast_kwh, step) = items[i];
@@ -1329,6 +1351,23 @@ impl<'a> Twin<'a> {
         crate::telemetry::twin_run("fork_point", started.elapsed());
         Ok(found.into_iter().flatten().collect())
     }
+}
+
+/// What a run without requests keeps ([`Twin::baseline_runs`]): everything of a [`TwinRun`], or,
+/// for a day's D-prognosis, its energy per ISP and KPIs only (no trace of every control step, so
+/// no temperatures per ISP or per step: a day-ahead runs a fleet's days and needs neither).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RunKept {
+    Full,
+    DayEnergy,
+}
+
+/// A day's run without requests as a D-prognosis takes it ([`Twin::day_runs_together`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DayRun {
+    /// Electric energy of each ISP of the day (kWh).
+    pub isp_energy_kwh: Vec<f64>,
+    pub kpis: Kpis,
 }
 
 /// One twin's part of [`Twin::option_runs_together`]: the arguments of [`Twin::option_runs`].
@@ -1736,10 +1775,11 @@ mod tests {
             twin.lineage = Some("house".into());
             let start = twin.start_state.state_bytes();
             let (run, end) = Twin::day_runs_together(&[&twin]).unwrap().remove(0);
+            let full = twin.run(day.end_s, &[], None, None).unwrap();
             assert_eq!(
-                run,
-                twin.run(day.end_s, &[], None, None).unwrap(),
-                "{policy}"
+                (&run.isp_energy_kwh, &run.kpis),
+                (&full.isp_energy_kwh, &full.kpis),
+                "{policy}: the day's run without its trace"
             );
             let end = end.expect("a day's end");
             let warmed =
