@@ -185,7 +185,7 @@ struct ServeArgs {
     #[arg(long, env = "HEATFLEX_TWIN_CACHE_FORKS", default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     twin_cache_forks: u64,
     /// Houses whose candidate options for a request are kept per process, so that a repeated
-    /// request runs nothing again (about 40 kB each; a congestion point needs one per house).
+    /// request runs nothing again (about 65 kB each; a congestion point needs one per house).
     #[arg(long, env = "HEATFLEX_TWIN_CACHE_OPTIONS", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     twin_cache_options: u64,
     /// Whether twins' day starts are persisted in the database, and the next day's warm-up starts

@@ -260,7 +260,7 @@ pub struct TwinCacheSizes {
     /// Fork points (each holds a run's state with its trace so far: up to about 40 kB).
     pub forks: usize,
     /// The candidate options of one house for one request (`crate::flex::offers::OptionCache`:
-    /// about 40 kB each, six options of a day and its rebound).
+    /// about 65 kB each, six options of a day and its rebound).
     pub options: usize,
 }
 
