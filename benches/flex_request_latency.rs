@@ -2,8 +2,12 @@
 //! requested ISPs, the building's policy at three comfort-band shares inside the delivery guard
 //! and once without it (the default options).
 //! - steady, one client: 200 requests with unique message ids over 20 January days of one
-//!   building whose D-prognoses exist (each day's first request, untimed, made them); p50, p99;
-//! - steady, eight concurrent clients: 800 such requests; requests per second, p50, p99;
+//!   building whose D-prognoses exist (each day's first request, untimed, made them); p50, p99.
+//!   Each repeats its day's first request, so its options come from the option cache;
+//! - steady, one client, each request's bounds new: the same 200, each request's lower bound a
+//!   watt below the one before, so every request runs its options (from the twin's kept start,
+//!   baseline and fork point); p50, p99;
+//! - steady, eight concurrent clients: 800 repeated requests; requests per second, p50, p99;
 //! - cold, one client: 30 requests, each for a building created just before it (untimed), so
 //!   every request warms its twin up and makes its D-prognosis and baseline; p50, p99;
 //! - `GET /health` between the steady one-client requests: the floor of the HTTP stack.
@@ -73,6 +77,20 @@ fn main() {
         let flex_p50 = summary("POST /v1/flex-requests, steady, one client", flex, offered);
         let health_p50 = summary("GET /health in the same run", health, 0);
         println!("ratio of p50s: {:.0}x", flex_p50 / health_p50);
+
+        let (mut run, mut offered) = (Vec::new(), 0usize);
+        for i in 0..200 {
+            let mut body = request(&id, i);
+            body["isps"][0]["min_power"] = json!(-3001 - i as i64);
+            let (ms, n) = send(&app.client, &url, &body).await;
+            run.push(ms);
+            offered += n;
+        }
+        summary(
+            "POST /v1/flex-requests, steady, one client, each request's bounds new",
+            run,
+            offered,
+        );
 
         let clients = 8;
         let per_client = 100;
