@@ -79,6 +79,13 @@ async fn run(houses: usize, repeats: usize, env: &[(&str, String)]) -> (f64, f64
     }
     let server = ServerProcess::launch(&db, free_port(), env).await;
     let (cold, powers) = answer(&server, houses).await;
+    let simulated = server
+        .metric_samples("heatflex_twin_run_duration_seconds_sum")
+        .await;
+    println!(
+        "  the cold request's runs, seconds by kind: {}",
+        simulated.join(", ")
+    );
     let mut repeated = Vec::new();
     for _ in 0..repeats {
         let (s, again) = answer(&server, houses).await;

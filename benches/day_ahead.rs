@@ -70,41 +70,24 @@ async fn run(houses: usize, points: usize, env: &[(&str, String)]) -> (f64, f64,
     (today, tomorrow, sums)
 }
 
-/// How the server's twins found their day starts (its cache-lookup counters).
+/// How the server's twins found their day starts (its cache-lookup counters), and the seconds
+/// their runs took by kind.
 async fn day_starts(server: &ServerProcess) -> String {
-    let text = server
-        .client
-        .get(server.url("/metrics"))
-        .send()
+    let starts = [
+        "persisted_day_start",
+        "continued_day_start",
+        "earlier_day_start",
+    ];
+    let mut found: Vec<String> = server
+        .metric_samples("heatflex_cache_lookups_total")
         .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    let mut found = Vec::new();
-    for line in text
-        .lines()
-        .filter(|l| l.starts_with("heatflex_cache_lookups_total{"))
-    {
-        if [
-            "persisted_day_start",
-            "continued_day_start",
-            "earlier_day_start",
-        ]
-        .iter()
-        .any(|c| line.contains(&format!("cache=\"{c}\"")))
-        {
-            found.push(
-                line.trim_start_matches("heatflex_cache_lookups_total")
-                    .to_owned(),
-            );
-        }
-    }
-    let simulated = text
-        .lines()
-        .filter(|l| l.starts_with("heatflex_twin_run_duration_seconds_sum{"))
-        .map(|l| l.trim_start_matches("heatflex_twin_run_duration_seconds_sum"));
-    found.extend(simulated.map(|l| format!("seconds simulated {l}")));
+        .into_iter()
+        .filter(|l| starts.iter().any(|c| l.contains(&format!("cache=\"{c}\""))))
+        .collect();
+    let simulated = server
+        .metric_samples("heatflex_twin_run_duration_seconds_sum")
+        .await;
+    found.extend(simulated.iter().map(|l| format!("seconds simulated {l}")));
     found.join(", ")
 }
 

@@ -451,6 +451,24 @@ impl ServerProcess {
         format!("{}{path}", self.base)
     }
 
+    /// The samples of `/metrics` whose series starts with `prefix` (the name and its labels up
+    /// to the open brace), as written after the prefix.
+    pub async fn metric_samples(&self, prefix: &str) -> Vec<String> {
+        let text = self
+            .client
+            .get(self.url("/metrics"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        text.lines()
+            .filter_map(|l| l.strip_prefix(prefix))
+            .map(str::to_owned)
+            .collect()
+    }
+
     /// `POST path` with a JSON body; the JSON answer, which must be a success.
     pub async fn post_json(&self, path: &str, body: &serde_json::Value) -> serde_json::Value {
         let r = self
