@@ -1743,7 +1743,8 @@ fn assert_same_figures(a: &Value, b: &Value, at: &str) {
 /// A congestion point's buildings simulated together (their plants stepped in one batch, each
 /// policy asked once per step for all of them) give the same day-ahead D-prognoses and the same
 /// offer, to 1e-9, as house by house (`point_batch_buildings` = 1): the sums and every
-/// building's part, with houses of other sizes and of three controllers on the point.
+/// building's part, with houses of other sizes and of three controllers on the point. The
+/// request sent again makes the same options.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_congestion_point_simulated_together_offers_what_it_offers_house_by_house() {
     let (clock, tomorrow) = common::winter_tomorrow();
@@ -1805,6 +1806,19 @@ async fn a_congestion_point_simulated_together_offers_what_it_offers_house_by_ho
             .unwrap();
         assert!(answer["offer"].is_object(), "no offer: {answer}");
         assert_eq!(answer["d_prognosis_id"], prognoses["sum"]["id"]);
+        // Sent again with a new message id: the options kept per house make the same offer.
+        request["message_id"] = json!(uuid());
+        let again: Value = app
+            .post("/v1/flex-requests", &request)
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_ne!(again["offer"]["id"], answer["offer"]["id"]);
+        assert_eq!(
+            again["offer"]["options"], answer["offer"]["options"],
+            "a repeated request"
+        );
         app.stop().await;
         answers.push((prognoses, answer["offer"].clone()));
     }
