@@ -55,21 +55,14 @@ async fn metrics_need_their_scope_parse_as_prometheus_text_and_count_a_flex_requ
         .json()
         .await
         .unwrap();
-    let r = app
-        .post(
-            "/v1/flex-requests",
-            &flex_request_for(building["id"].as_str().unwrap()),
-        )
-        .await;
+    let request = || flex_request_for(building["id"].as_str().unwrap());
+    let r = app.post("/v1/flex-requests", &request()).await;
     assert_eq!(r.status(), StatusCode::CREATED);
     let answer: Value = r.json().await.unwrap();
     assert!(!answer["offer"].is_null(), "{answer}");
     // The same request again (a new message id) gets the options kept from the first.
     let again: Value = app
-        .post(
-            "/v1/flex-requests",
-            &flex_request_for(building["id"].as_str().unwrap()),
-        )
+        .post("/v1/flex-requests", &request())
         .await
         .json()
         .await

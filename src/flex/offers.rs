@@ -638,21 +638,18 @@ impl OptionCache {
 /// [`compute_options`] of every house of a congestion point, their runs taken together: the runs
 /// without requests, then the options of every house, each step of all their plants in one
 /// batch, a policy asked once per step for the options of every house it runs
-/// ([`Twin::option_runs_together`]). Each house's options are those it has alone. With `cache`,
-/// the houses it holds are taken from it and only the others run (and are kept there).
+/// ([`Twin::option_runs_together`]). Each house's options are those it has alone. The houses
+/// `cache` holds are taken from it and only the others run (and are kept there; a twin from no
+/// cache has no key, and its options are not kept).
 pub fn compute_point_options(
     houses: &[PointHouse<'_, '_, '_>],
-    cache: Option<&OptionCache>,
+    cache: &OptionCache,
 ) -> anyhow::Result<Vec<Vec<ComputedOption>>> {
-    let keys: Vec<Option<String>> = houses
-        .iter()
-        .map(|h| cache.and(OptionCache::key(h)))
-        .collect();
+    let keys: Vec<Option<String>> = houses.iter().map(OptionCache::key).collect();
     let mut found: Vec<Option<Vec<ComputedOption>>> = keys
         .iter()
         .map(|key| {
-            let (cache, key) = (cache?, key.as_ref()?);
-            let options = cache.houses.lookup(key, "point_options")?;
+            let options = cache.houses.lookup(key.as_ref()?, "point_options")?;
             Some(options.as_ref().clone())
         })
         .collect();
@@ -660,7 +657,7 @@ pub fn compute_point_options(
     if !missing.is_empty() {
         let computed = run_point_options(&missing.iter().map(|&i| houses[i]).collect::<Vec<_>>())?;
         for (options, &i) in computed.into_iter().zip(&missing) {
-            if let (Some(cache), Some(key)) = (cache, &keys[i]) {
+            if let Some(key) = &keys[i] {
                 cache.houses.put(key.clone(), Arc::new(options.clone()));
             }
             found[i] = Some(options);
@@ -1414,9 +1411,7 @@ mod tests {
         };
         let cache = OptionCache::with_capacity(8);
         let alone = compute_options(&twin, &bounds, &prognosis_kwh, &rules).unwrap();
-        let first = compute_point_options(&[house], Some(&cache))
-            .unwrap()
-            .remove(0);
+        let first = compute_point_options(&[house], &cache).unwrap().remove(0);
         assert_eq!(first, alone);
         assert_eq!(cache.len(), 1);
 
@@ -1425,9 +1420,7 @@ mod tests {
         let mut altered = first.clone();
         altered[0].price_sek += 1000.0;
         cache.houses.put(key.clone(), Arc::new(altered.clone()));
-        let repeated = compute_point_options(&[house], Some(&cache))
-            .unwrap()
-            .remove(0);
+        let repeated = compute_point_options(&[house], &cache).unwrap().remove(0);
         assert_eq!(repeated, altered);
 
         // Anything else the options depend on is another key, and runs.
@@ -1453,7 +1446,7 @@ mod tests {
         for (n, changed) in changed.iter().enumerate() {
             assert_ne!(OptionCache::key(changed).unwrap(), key, "change {n}");
         }
-        let again = compute_point_options(&changed, Some(&cache)).unwrap();
+        let again = compute_point_options(&changed, &cache).unwrap();
         assert!(again.iter().all(|options| options[0].price_sek < 1000.0));
         assert_eq!(
             again[2], alone,

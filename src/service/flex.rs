@@ -530,7 +530,7 @@ impl Services {
                         rules,
                     })
                     .collect();
-                options.extend(offers::compute_point_options(&point, Some(&option_cache))?);
+                options.extend(offers::compute_point_options(&point, &option_cache)?);
             }
             let mut options = options.into_iter();
             Ok(part
