@@ -4,7 +4,8 @@
 //! Guideline 14 statistics of the calibrated and the base twin on the validation days, the time
 //! each calibration took, and their median; then the same twins predicted day by day, beside the
 //! true house scored the same way (with its own radiator exponent and with the twin's): the
-//! figures of docs/model.md's calibration tables.
+//! figures of docs/model.md's calibration tables; and the hourly indoor RMSE of the calibrated
+//! twin beside the true house's against its history with the sensor's bias taken off.
 //!
 //!     cargo bench --bench calibration
 
@@ -17,6 +18,7 @@ fn main() {
     let start: chrono::DateTime<chrono::Utc> = "2023-12-10T23:00:00Z".parse().unwrap();
     let mut times = Vec::new();
     let mut day_rows = Vec::new();
+    let mut truth_rows = Vec::new();
     println!(
         "| house | data | UA W/K (true) | C MJ/K (true) | aperture (true) | Carnot (true) | curve °C (true) | daily CV(RMSE) cal / base | daily NMBE cal / base | hourly CV(RMSE) cal / base | indoor RMSE h / d | s |"
     );
@@ -93,6 +95,41 @@ fn main() {
         let mut truth_twin_radiator = house.truth;
         truth_twin_radiator.radiator_exponent = house.base.radiator_exponent;
         let (t, tr) = (score(&house.truth), score(&truth_twin_radiator));
+        // The true house against its history with the indoor sensor's bias taken off (a twin that
+        // knew the bias): what is left of the indoor misfit is the sensor's noise and rounding
+        // and the thermostat's cycles as predicted from each day's start.
+        let unbiased: Vec<_> = history
+            .iter()
+            .map(|s| {
+                let mut s = *s;
+                s.row.indoor_c = s.row.indoor_c.map(|t| t - house.indoor_bias_k);
+                s
+            })
+            .collect();
+        let unbiased = calibration::Prepared::new(&unbiased, 7).unwrap();
+        let (ub_day, _) =
+            calibration::run_day_by_day(&unbiased, &house.truth, (&weather, &data), days.clone())
+                .unwrap();
+        let ub_free = calibration::run_twin(
+            &unbiased,
+            &house.truth,
+            (&weather, &data),
+            calibration::Thermostat::Hysteresis,
+        )
+        .unwrap();
+        let indoor = |hours: &[calibration::TwinHour]| {
+            calibration::stats::validation(&unbiased, hours)
+                .indoor_rmse_k
+                .unwrap_or(f64::NAN)
+        };
+        truth_rows.push(format!(
+            "| {seed} | {:+.2} K | {:.2} K | {:.2} K | {:.2} / {:.2} K |",
+            house.indoor_bias_k,
+            c.indoor_rmse_k.unwrap_or(f64::NAN),
+            r.day_by_day.calibrated.indoor_rmse_k.unwrap_or(f64::NAN),
+            indoor(&ub_free),
+            indoor(&ub_day),
+        ));
         let (dc, db) = (&r.day_by_day.calibrated, &r.day_by_day.base);
         day_rows.push(format!(
             "| {seed} | {} ({:.1} / {:.1} %) | {} | {:.1} % | {:.1} % |",
@@ -116,6 +153,14 @@ fn main() {
     );
     println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
     for row in day_rows {
+        println!("{row}");
+    }
+    println!(
+        "\nHourly indoor RMSE on the validation days: the calibrated twin (free run, day by day) and the true house itself against its history with the sensor's bias taken off (free run / day by day):\n"
+    );
+    println!("| house | sensor bias | calibrated, free run | calibrated, day by day | true house, bias off: free run / day by day |");
+    println!("| --- | --- | --- | --- | --- |");
+    for row in truth_rows {
         println!("{row}");
     }
     times.sort_by(f64::total_cmp);
