@@ -158,7 +158,9 @@ fn main() {
     println!(
         "\nHourly indoor RMSE on the validation days: the calibrated twin (free run, day by day) and the true house itself against its history with the sensor's bias taken off (free run / day by day):\n"
     );
-    println!("| house | sensor bias | calibrated, free run | calibrated, day by day | true house, bias off: free run / day by day |");
+    println!(
+        "| house | sensor bias | calibrated, free run | calibrated, day by day | true house, bias off: free run / day by day |"
+    );
     println!("| --- | --- | --- | --- | --- |");
     for row in truth_rows {
         println!("{row}");
