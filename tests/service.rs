@@ -305,6 +305,38 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
 }
 
 #[tokio::test]
+async fn a_requests_offer_is_stored_once_and_read_back_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = services(&dir).await;
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
+    let offer = stored_offer(&s, &b.id).await;
+    let stored = s.flex_request(&me(), &offer.flex_request_id).await.unwrap();
+    assert_eq!(stored.answer.offer.as_ref(), Some(&offer), "put back");
+    assert_eq!(s.offer(&me(), &offer.id, None).await.unwrap(), offer);
+    // The request's row holds the answer without it: a point's offer (every building's part)
+    // is written once, not twice.
+    let pool = common::raw_pool(&common::db::database(&dir.path().join("h.db"))).await;
+    let answer: String = sqlx::query_scalar("SELECT answer FROM flex_requests WHERE id = $1")
+        .bind(&offer.flex_request_id)
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    let answer: serde_json::Value = serde_json::from_str(&answer).unwrap();
+    assert!(answer["offer"].is_null(), "{answer}");
+    assert_eq!(answer["response"]["result"], "Accepted");
+    // Another account's request of that id is not this one's, nor is its offer.
+    let other = Owner::parse("other").unwrap();
+    assert!(
+        s.flex_request(&other, &offer.flex_request_id)
+            .await
+            .is_err()
+    );
+}
+
+#[tokio::test]
 async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
     let dir = tempfile::tempdir().unwrap();
     let s = services(&dir).await;

@@ -430,6 +430,19 @@ impl FlexRequestAnswer {
     pub fn accepted(&self) -> bool {
         self.response.result == "Accepted"
     }
+
+    /// This answer without its offer: what is stored with the request, the offer being stored
+    /// once on its own (a point's offer carries every building's part, megabytes for hundreds of
+    /// houses) and put back when the request is read.
+    pub fn without_offer(&self) -> Self {
+        Self {
+            id: self.id.clone(),
+            response: self.response.clone(),
+            d_prognosis_id: self.d_prognosis_id.clone(),
+            offer: None,
+            no_offer_reason: self.no_offer_reason.clone(),
+        }
+    }
 }
 
 /// A stored FlexRequest and what was answered.

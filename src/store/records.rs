@@ -12,7 +12,9 @@ use chrono::NaiveDate;
 
 use crate::domain::measurement::Measurement;
 use crate::domain::owner::Owner;
-use crate::domain::records::{Building, DPrognosis, FlexOffer, FlexOrder, StoredFlexRequest};
+use crate::domain::records::{
+    Building, DPrognosis, FlexOffer, FlexOrder, FlexRequestAnswer, StoredFlexRequest,
+};
 use crate::domain::signals::SubmittedSignals;
 
 fn building_of_row(row: &AnyRow) -> StoreResult<Building> {
@@ -33,13 +35,25 @@ fn building_of_row(row: &AnyRow) -> StoreResult<Building> {
     })
 }
 
+/// A request as [`REQUEST_COLUMNS`] read it: its answer with the offer put back, which is
+/// stored once, in `flex_offers` (answers stored before that carry their own copy).
 fn stored_request(row: &AnyRow) -> StoreResult<StoredFlexRequest> {
+    let mut answer: FlexRequestAnswer = decode(row.try_get("answer")?)?;
+    if answer.offer.is_none() {
+        let offer: Option<String> = row.try_get("offer")?;
+        answer.offer = offer.as_deref().map(decode).transpose()?;
+    }
     Ok(StoredFlexRequest {
         id: row.try_get("id")?,
         request: decode(row.try_get("request")?)?,
-        answer: decode(row.try_get("answer")?)?,
+        answer,
     })
 }
+
+/// A stored request's columns for [`stored_request`], from `flex_requests r` with its offer.
+const REQUEST_COLUMNS: &str =
+    "SELECT r.id, r.request, r.answer, o.body AS offer FROM flex_requests r
+     LEFT JOIN flex_offers o ON o.flex_request_id = r.id AND o.owner = r.owner";
 
 /// The columns of a D-prognosis row bound per record, besides its `seq`.
 const PROGNOSIS_COLUMNS: usize = 10;
@@ -406,9 +420,9 @@ impl Records for Store {
         owner: &Owner,
         id: &str,
     ) -> StoreResult<Option<StoredFlexRequest>> {
-        let row = sqlx::query(
-            "SELECT id, request, answer FROM flex_requests WHERE id = $1 AND owner = $2",
-        )
+        let row = sqlx::query(&format!(
+            "{REQUEST_COLUMNS} WHERE r.id = $1 AND r.owner = $2"
+        ))
         .bind(id)
         .bind(owner.as_str())
         .fetch_optional(&self.pool)
@@ -422,10 +436,9 @@ impl Records for Store {
         sender: &str,
         message_id: &str,
     ) -> StoreResult<Option<StoredFlexRequest>> {
-        let row = sqlx::query(
-            "SELECT id, request, answer FROM flex_requests
-             WHERE sender = $1 AND message_id = $2 AND owner = $3",
-        )
+        let row = sqlx::query(&format!(
+            "{REQUEST_COLUMNS} WHERE r.sender = $1 AND r.message_id = $2 AND r.owner = $3"
+        ))
         .bind(sender)
         .bind(message_id)
         .bind(owner.as_str())
@@ -457,7 +470,7 @@ impl Records for Store {
         .bind(&r.request.message_id)
         .bind(&r.building_id)
         .bind(encode(&r.request)?)
-        .bind(encode(&r.answer)?)
+        .bind(encode(&r.answer.without_offer())?)
         .bind(result)
         .bind(now())
         .execute(&mut *tx)
