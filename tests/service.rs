@@ -200,6 +200,17 @@ async fn flex_request_checks_name_the_field_and_the_uftp_reason() {
     assert_eq!(e.field(), Some("message_id"));
 }
 
+/// Services on a fresh database with one building and an offer for it ([`stored_offer`]).
+async fn services_with_an_offer(dir: &tempfile::TempDir) -> (Services, FlexOffer) {
+    let s = services(dir).await;
+    let b = s
+        .register_building(&me(), true, new_building())
+        .await
+        .unwrap();
+    let offer = stored_offer(&s, &b.id).await;
+    (s, offer)
+}
+
 /// An offer stored as the FlexRequest use case stores it, with one option.
 async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
     let r = request(building_id);
@@ -307,12 +318,7 @@ async fn stored_offer(s: &Services, building_id: &str) -> FlexOffer {
 #[tokio::test]
 async fn a_requests_offer_is_stored_once_and_read_back_with_it() {
     let dir = tempfile::tempdir().unwrap();
-    let s = services(&dir).await;
-    let b = s
-        .register_building(&me(), true, new_building())
-        .await
-        .unwrap();
-    let offer = stored_offer(&s, &b.id).await;
+    let (s, offer) = services_with_an_offer(&dir).await;
     let stored = s.flex_request(&me(), &offer.flex_request_id).await.unwrap();
     assert_eq!(stored.answer.offer.as_ref(), Some(&offer), "put back");
     assert_eq!(s.offer(&me(), &offer.id, None).await.unwrap(), offer);
@@ -339,12 +345,7 @@ async fn a_requests_offer_is_stored_once_and_read_back_with_it() {
 #[tokio::test]
 async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
     let dir = tempfile::tempdir().unwrap();
-    let s = services(&dir).await;
-    let b = s
-        .register_building(&me(), true, new_building())
-        .await
-        .unwrap();
-    let offer = stored_offer(&s, &b.id).await;
+    let (s, offer) = services_with_an_offer(&dir).await;
     let order = |factor: f64| NewOrder {
         flex_offer_id: offer.id.clone(),
         option_reference: "option-1".into(),
@@ -392,13 +393,8 @@ async fn an_offer_is_ordered_once_at_the_scaled_price_and_power() {
 #[tokio::test]
 async fn another_owner_sees_none_of_the_records() {
     let dir = tempfile::tempdir().unwrap();
-    let s = services(&dir).await;
+    let (s, offer) = services_with_an_offer(&dir).await;
     let other = Owner::parse("another-aggregator").unwrap();
-    let b = s
-        .register_building(&me(), true, new_building())
-        .await
-        .unwrap();
-    let offer = stored_offer(&s, &b.id).await;
     let placed = s
         .place_order(
             &me(),
@@ -414,7 +410,9 @@ async fn another_owner_sees_none_of_the_records() {
         .order();
     let not_found = |e: ServiceError| matches!(e, ServiceError::NotFound { .. });
     assert!(not_found(
-        s.building(&other, &b.id, None).await.unwrap_err()
+        s.building(&other, &offer.building_id, None)
+            .await
+            .unwrap_err()
     ));
     assert!(not_found(
         s.prognosis(&other, &offer.d_prognosis_id, None)
@@ -432,7 +430,7 @@ async fn another_owner_sees_none_of_the_records() {
     ));
     let (items, total, _, _) = s.buildings(&other, None, None).await.unwrap();
     assert_eq!((items.len(), total), (0, 0));
-    let mut for_other = request(&b.id);
+    let mut for_other = request(&offer.building_id);
     for_other.message_id = uuid::Uuid::new_v4().to_string();
     let e = s
         .answer_flex_request(&other, for_other)
