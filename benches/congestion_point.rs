@@ -2,7 +2,8 @@
 //! transmission, heat capacity and tank spread around the study's house, answered by the server
 //! binary on a SQLite file with the shipped policies, once with the point's buildings simulated
 //! together (the default) and once house by house (`--point-batch-buildings 1`), in turn, `RUNS`
-//! times (3). For each run: a first server registers the houses and makes the point's day-ahead
+//! times (4), the two modes taking turns to go first (whichever goes first answers cold slower:
+//! `BEFORE` set to a copy of this build's own binary showed 13 % with a fixed order). For each run: a first server registers the houses and makes the point's day-ahead
 //! D-prognoses (which persists each twin's day start); a fresh server on the same file then
 //! answers the point's FlexRequest cold (its caches empty, the day starts read from the database)
 //! and `REPEATS` (3) more with new message ids (repeated). Prints each run, the medians, and the
@@ -100,7 +101,7 @@ async fn run(houses: usize, repeats: usize, env: &[(&str, String)]) -> (f64, f64
 
 fn main() {
     let houses: usize = env_or("HOUSES", 500);
-    let runs: usize = env_or("RUNS", 3);
+    let runs: usize = env_or("RUNS", 4);
     let repeats: usize = env_or("REPEATS", 3);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -125,7 +126,11 @@ fn main() {
         let mut figures = vec![(Vec::new(), Vec::new()); 2];
         for r in 0..runs {
             let mut offered = Vec::new();
-            for (m, (label, env)) in modes.iter().enumerate() {
+            // The modes take turns going first: run by run, the one that goes first answered
+            // cold about 13 % slower, the same binary against itself included.
+            let order = if r % 2 == 0 { [0, 1] } else { [1, 0] };
+            for m in order {
+                let (label, env) = modes[m];
                 let (cold, repeated, powers) = run(houses, repeats, env).await;
                 println!(
                     "run {r}, {label}: {houses} houses, cold {cold:.3} s, repeated {repeated:.3} s (median of {repeats}), {} options",
