@@ -6,7 +6,8 @@
 //! (`POST /v1/congestion-points/{point}/d-prognoses`, one point after the other), each twin
 //! warmed up from its persisted start of the day before: timed in all. Once with the buildings
 //! of a point run together (`--point-batch-buildings`, `BATCH`, 32) and once house by house
-//! (`--point-batch-buildings 1`), in turn, `RUNS` times (1); both make the same D-prognoses.
+//! (`--point-batch-buildings 1`), in turn, `RUNS` times (1), the two taking turns to go first; both
+//! make the same D-prognoses.
 //! With `BEFORE` (the path of an earlier build's `heatflex` binary) the second mode is that
 //! build's server with the points' buildings together, and the ratio is its time to this one's.
 //!   cargo bench --bench day_ahead
@@ -115,7 +116,10 @@ fn main() {
         let mut tomorrow = [Vec::new(), Vec::new()];
         for r in 0..runs {
             let mut made = Vec::new();
-            for (m, (label, env)) in modes.iter().enumerate() {
+            // The modes take turns going first (as in the congestion_point bench).
+            let order = if r % 2 == 0 { [0, 1] } else { [1, 0] };
+            for m in order {
+                let (label, env) = modes[m];
                 let (first, next, sums) = run(houses, points, env).await;
                 println!(
                     "run {r}, {label}: {houses} houses on {points} points; the first day (full warm-ups) {first:.2} s, the next day from the persisted starts {next:.2} s ({:.0} houses/s)",

@@ -467,8 +467,8 @@ impl Services {
     }
 
     /// The candidate options of each building of the request for its share, per policy (CPU work,
-    /// off the async runtime). The buildings are split into one part per core, each part on a
-    /// blocking thread; inside a part, up to `point_batch_buildings` buildings' runs go together
+    /// off the async runtime). The buildings go in pieces of `point_batch_buildings`, each on a
+    /// blocking thread as a core frees up ([`Services::in_parts`]); a piece's runs go together
     /// ([`offers::compute_point_options`]: one plant step and one policy call per control step
     /// for all of them), so a building's options are the same whatever the batch.
     async fn simulate_point(
@@ -548,7 +548,11 @@ impl Services {
                 .collect())
         };
         let answers = self
-            .in_parts(owner, houses.into_iter().zip(inputs).collect(), part_work)
+            .in_parts(
+                owner,
+                (houses.into_iter().zip(inputs).collect(), batch),
+                part_work,
+            )
             .await;
         self.persist_day_starts(owner, &fresh).await;
         answers

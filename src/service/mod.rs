@@ -82,7 +82,7 @@ pub struct ServiceSettings {
     pub max_buildings_per_point: usize,
     /// The most buildings of a congestion point whose runs go together in one batch (their
     /// plants stepped in lanes, their policy asked once per step for all): 1 simulates house by
-    /// house. A point is split into one part per core first. 32 by default: larger batches
+    /// house. It is also the piece of a point that one core takes at a time. 32 by default: larger batches
     /// were slower in `cargo bench --bench congestion_point` (the runs' states no longer stay
     /// in the processor's caches between steps).
     pub point_batch_buildings: usize,
@@ -612,24 +612,26 @@ impl Services {
         .map_err(|e| ServiceError::internal(format!("{e:#}")))
     }
 
-    /// `work` on `items` split into one part per core, in order, each part on a blocking thread
-    /// ([`Services::blocking`]), the parts at once; the results in the items' order.
+    /// `work` on `items` in pieces of at most `piece` items, in order, each piece on a blocking
+    /// thread ([`Services::blocking`]); the results in the items' order. Every piece waits for a
+    /// core of its own, so each core takes the next piece as it finishes one: houses whose runs
+    /// take longer (a longer rebound) do not leave a core idle while the other works through a
+    /// fixed half, and another account's work waits for one piece, not for half of these items.
     async fn in_parts<I, T>(
         &self,
         owner: &crate::domain::Owner,
-        items: Vec<I>,
+        (items, piece): (Vec<I>, usize),
         work: impl Fn(Vec<I>) -> anyhow::Result<Vec<T>> + Clone + Send + 'static,
     ) -> ServiceResult<Vec<T>>
     where
         I: Send + 'static,
         T: Send + 'static,
     {
-        let parts = self.settings.admission.cores.clamp(1, items.len().max(1));
-        let per_part = items.len().div_ceil(parts).max(1);
+        let piece = piece.max(1);
         let mut items = items.into_iter();
-        let mut running = Vec::with_capacity(parts);
+        let mut running = Vec::new();
         loop {
-            let part: Vec<I> = items.by_ref().take(per_part).collect();
+            let part: Vec<I> = items.by_ref().take(piece).collect();
             if part.is_empty() {
                 break;
             }

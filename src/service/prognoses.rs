@@ -271,9 +271,10 @@ impl Services {
             .remove(0))
     }
 
-    /// [`Services::generate_prognosis`] of each building with its policy: one part of the
-    /// buildings per core, and in each part up to `point_batch_buildings` twins warmed up and
-    /// run together ([`offers::prognoses`]).
+    /// [`Services::generate_prognosis`] of each building with its policy: pieces of
+    /// `point_batch_buildings` buildings, each taken by a core as one frees up
+    /// ([`Services::in_parts`]), a piece's twins warmed up and run together
+    /// ([`offers::prognoses`]).
     pub(super) async fn generate_prognoses(
         &self,
         owner: &Owner,
@@ -326,7 +327,7 @@ impl Services {
                 .collect())
         };
         let items = inputs.into_iter().zip(policies.iter().cloned()).collect();
-        let answer = self.in_parts(owner, items, work).await;
+        let answer = self.in_parts(owner, (items, batch), work).await;
         self.persist_day_starts(owner, &fresh).await;
         answer
     }
