@@ -550,7 +550,8 @@ impl Services {
         let answers = self
             .in_parts(
                 owner,
-                (houses.into_iter().zip(inputs).collect(), batch),
+                houses.into_iter().zip(inputs).collect(),
+                batch,
                 part_work,
             )
             .await;

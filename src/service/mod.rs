@@ -82,9 +82,9 @@ pub struct ServiceSettings {
     pub max_buildings_per_point: usize,
     /// The most buildings of a congestion point whose runs go together in one batch (their
     /// plants stepped in lanes, their policy asked once per step for all): 1 simulates house by
-    /// house. It is also the piece of a point that one core takes at a time. 32 by default: larger batches
-    /// were slower in `cargo bench --bench congestion_point` (the runs' states no longer stay
-    /// in the processor's caches between steps).
+    /// house. It is also the piece of a point that one core takes at a time. 32 by default:
+    /// larger batches were slower in `cargo bench --bench congestion_point` (the runs' states
+    /// no longer stay in the processor's caches between steps).
     pub point_batch_buildings: usize,
     /// The most building-days × controllers one evaluation job may simulate; a larger one gets
     /// 422 naming this cap.
@@ -620,7 +620,8 @@ impl Services {
     async fn in_parts<I, T>(
         &self,
         owner: &crate::domain::Owner,
-        (items, piece): (Vec<I>, usize),
+        items: Vec<I>,
+        piece: usize,
         work: impl Fn(Vec<I>) -> anyhow::Result<Vec<T>> + Clone + Send + 'static,
     ) -> ServiceResult<Vec<T>>
     where

@@ -327,7 +327,7 @@ impl Services {
                 .collect())
         };
         let items = inputs.into_iter().zip(policies.iter().cloned()).collect();
-        let answer = self.in_parts(owner, (items, batch), work).await;
+        let answer = self.in_parts(owner, items, batch, work).await;
         self.persist_day_starts(owner, &fresh).await;
         answer
     }
