@@ -5,16 +5,18 @@
 //! default shards of 50 buildings. Once on one replica and once on two replicas of one database,
 //! and, for the most this machine's two cores give, once on one replica with two threads, in
 //! turn, `RUNS` times (1); all give the same rows. Timed from the job's POST to its `done`
-//! (polled every 200 ms).
+//! (polled every 200 ms). With `BEFORE` (the path of an earlier build's `heatflex` binary) every
+//! run does the same with that build too, the two builds taking turns to go first.
 //!   cargo bench --bench portfolio_replicas
 //!   HOUSES=200 DAYS=7 cargo bench --bench portfolio_replicas
+//!   BEFORE=/path/to/earlier/heatflex RUNS=3 cargo bench --bench portfolio_replicas
 
 #[path = "../tests/common/mod.rs"]
 mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{ServerProcess, env_or, free_port, median, spread_house};
+use common::{SERVER_BINARY, ServerProcess, env_or, free_port, median, spread_house};
 use serde_json::{Value, json};
 
 /// Seconds from the POST of the portfolio to its end, and its rows.
@@ -22,16 +24,20 @@ async fn portfolio(
     (replicas, threads): (usize, usize),
     houses: usize,
     days: u32,
-    run: usize,
+    (run, build, binary): (usize, usize, Option<&str>),
 ) -> (f64, Value) {
     let dir = tempfile::tempdir().unwrap();
-    let db = common::db::postgres_database(&format!("portfolio_{replicas}_{threads}_{run}"));
+    let db =
+        common::db::postgres_database(&format!("portfolio_{replicas}_{threads}_{run}_{build}"));
     let token = dir.path().join("admin-token");
-    let env = [
+    let mut env = vec![
         ("HEATFLEX_EVALUATION_THREADS", threads.to_string()),
         // Registering the fleet is set-up, not measured: past the account's request rate.
         ("HEATFLEX_ACCOUNT_REQUESTS_BURST", (2 * houses).to_string()),
     ];
+    if let Some(binary) = binary {
+        env.push((SERVER_BINARY, binary.to_owned()));
+    }
     let mut servers = Vec::new();
     for _ in 0..replicas {
         servers.push(ServerProcess::launch_on(&db, &token, free_port(), &env).await);
@@ -92,26 +98,38 @@ fn main() {
     // One replica on one thread; two replicas on one thread each; and, for what this machine's
     // two cores give at best, one replica on two threads (the buildings split in-process).
     let setups = [(1, 1), (2, 1), (1, 2)];
+    let before = std::env::var("BEFORE").ok();
+    let builds: Vec<(&str, Option<&str>)> = std::iter::once(("this build", None))
+        .chain(before.as_deref().map(|b| ("the earlier build", Some(b))))
+        .collect();
     runtime.block_on(async {
-        let mut times = [Vec::new(), Vec::new(), Vec::new()];
+        // times[build][setup]
+        let mut times = vec![[Vec::new(), Vec::new(), Vec::new()]; builds.len()];
         for r in 0..runs {
             let mut rows = Vec::new();
-            for (m, setup) in setups.into_iter().enumerate() {
-                let (seconds, made) = portfolio(setup, houses, days, r).await;
-                println!(
-                    "run {r}: {houses} houses × {days} days (RBC) on {} replica(s) of {} thread(s): {seconds:.2} s",
-                    setup.0, setup.1
-                );
-                times[m].push(seconds);
-                rows.push(made);
+            // The builds take turns going first.
+            for turn in 0..builds.len() {
+                let b = (turn + r) % builds.len();
+                let (label, binary) = builds[b];
+                for (m, setup) in setups.into_iter().enumerate() {
+                    let (seconds, made) = portfolio(setup, houses, days, (r, b, binary)).await;
+                    println!(
+                        "run {r}, {label}: {houses} houses × {days} days (RBC) on {} replica(s) of {} thread(s): {seconds:.2} s",
+                        setup.0, setup.1
+                    );
+                    times[b][m].push(seconds);
+                    rows.push(made);
+                }
             }
             assert!(rows.windows(2).all(|w| w[0] == w[1]), "every setup gives the same rows");
         }
-        let [one, two, threads] = times.map(median);
-        println!(
-            "medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x); one replica on two threads {threads:.2} s ({:.2}x)",
-            one / two,
-            one / threads
-        );
+        for ((label, _), times) in builds.iter().zip(times) {
+            let [one, two, threads] = times.map(median);
+            println!(
+                "{label}, medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x); one replica on two threads {threads:.2} s ({:.2}x)",
+                one / two,
+                one / threads
+            );
+        }
     });
 }

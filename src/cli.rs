@@ -116,6 +116,12 @@ struct ServeArgs {
     /// server waits before another takes it over.
     #[arg(long, env = "HEATFLEX_JOB_LEASE_SECONDS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(3..=3600))]
     job_lease_seconds: u64,
+    /// Seconds between an idle evaluation worker's looks for work it was not told of: a job
+    /// whose lease ran out, or (on SQLite never, on PostgreSQL rarely) a notice lost with the
+    /// database connection. Queued jobs and portfolio shards wake the workers of every replica at
+    /// once.
+    #[arg(long, env = "HEATFLEX_JOB_POLL_SECONDS", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    job_poll_seconds: u64,
     /// Evaluation jobs this server runs at once (each on one core).
     #[arg(long, env = "HEATFLEX_EVALUATION_WORKERS", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     evaluation_workers: u64,
@@ -531,6 +537,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             },
             jobs: crate::service::JobSettings {
                 lease: std::time::Duration::from_secs(args.job_lease_seconds),
+                poll: std::time::Duration::from_secs(args.job_poll_seconds),
                 workers: args.evaluation_workers as usize,
                 threads: args.evaluation_threads.map(|n| n as usize),
                 portfolio_shard_buildings: args.portfolio_shard_buildings as usize,

@@ -1,5 +1,6 @@
-//! Background workers of a running server: the season-evaluation worker, the D-prognosis
-//! accuracy gauges, the UFTP outbox, the Metering scan, the day-ahead run and the take-over of UFTP messages a stopped process received but did not
+//! Background workers of a running server: the season-evaluation worker (woken by the
+//! database's work notices), the D-prognosis accuracy gauges, the UFTP outbox, the Metering scan,
+//! the day-ahead run and the take-over of UFTP messages a stopped process received but did not
 //! finish. All take their work from the store under a lease (Metering: under a unique revision),
 //! so several processes on one database share it and a dead one's work is taken over.
 
@@ -20,6 +21,7 @@ pub fn start(services: Services, uftp: UftpState) -> Workers {
     let mut tasks: Vec<_> = (0..services.settings.jobs.workers.max(1))
         .map(|_| tokio::spawn(run_evaluations(services.clone())))
         .collect();
+    tasks.push(tokio::spawn(pass_on_work_notices(services.clone())));
     tasks.push(tokio::spawn(run_accuracy_gauges(services.clone())));
     if uftp.agent.is_some() {
         // Received messages of a stopped process (this one before a restart, or another
@@ -62,6 +64,26 @@ async fn run_evaluations(services: Services) {
         tokio::select! {
             _ = services.evaluation_wake.notified() => {}
             _ = tokio::time::sleep(settings.poll.max(Duration::from_millis(10))) => {}
+        }
+    }
+}
+
+/// How long after a lost connection the work notices are listened for again.
+const NOTICES_RETRY: Duration = Duration::from_secs(5);
+
+/// Wakes this process's evaluation workers and portfolio holders on the database's work notices,
+/// which every replica on a PostgreSQL database sends (a job queued, a portfolio split, a shard
+/// ended): another replica's idle worker takes a new portfolio's shards at once, not at its next
+/// poll. On SQLite there is one process, which wakes its own workers.
+async fn pass_on_work_notices(services: Services) {
+    let wake = |notice| services.wake_for(notice);
+    loop {
+        match services.db.watch_work(&wake).await {
+            Ok(()) => return,
+            Err(e) => {
+                tracing::warn!(error = %e, "work notices lost; the workers poll meanwhile");
+                tokio::time::sleep(NOTICES_RETRY).await;
+            }
         }
     }
 }

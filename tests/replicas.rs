@@ -426,3 +426,71 @@ async fn a_portfolio_spread_over_replicas_survives_the_kill_of_one() {
     assert_eq!(first, second, "the same rows as a run without a kill");
     pool.close().await;
 }
+
+/// A portfolio queued on one replica is taken up by the other's idle worker at once, on the
+/// database's notice, not at its next poll: both replicas poll once an hour here, so only the
+/// notices can bring the second in, and the holder learns of the second's shards' ends from
+/// them too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_idle_replica_takes_a_new_portfolios_shards_on_the_databases_notice() {
+    const HOUSES: usize = 18;
+    let dir = tempfile::tempdir().unwrap();
+    let db = fresh_database();
+    let env = [
+        ("HEATFLEX_JOB_POLL_SECONDS", "3600".to_owned()),
+        ("HEATFLEX_PORTFOLIO_SHARD_BUILDINGS", "3".to_owned()),
+        ("HEATFLEX_EVALUATION_THREADS", "1".to_owned()),
+    ];
+    let (a, b) = two_replicas(&dir, &db, &env).await;
+    let mut ids = Vec::new();
+    for n in 0..HOUSES {
+        let made = a
+            .post_json(
+                "/v1/buildings",
+                &json!({"name": format!("House {n}"), "congestion_point": CP,
+                        "parameters": common::spread_house(n)}),
+            )
+            .await;
+        ids.push(made["id"].as_str().unwrap().to_owned());
+    }
+    // Both replicas' workers have looked for work at their start and now wait (for an hour).
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let job = a
+        .post_json(
+            "/v1/evaluations",
+            &json!({"building_ids": ids, "policies": ["rbc"],
+                    "start": "2024-01-01", "end": "2024-04-01"}),
+        )
+        .await;
+    let id = job["id"].as_str().unwrap().to_owned();
+    let pool = common::raw_pool(&db).await;
+    let b_pid = format!("-{}-", b.child.id());
+    let mut b_held = false;
+    for _ in 0..2400 {
+        let holders: Vec<String> = sqlx::query_scalar(
+            "SELECT lease_owner FROM evaluation_shards WHERE evaluation_id = $1
+               AND status = 'running'",
+        )
+        .bind(&id)
+        .fetch_all(&pool)
+        .await
+        .unwrap();
+        b_held |= holders.iter().any(|h| h.contains(&b_pid));
+        let status = a.get_json(&format!("/v1/evaluations/{id}")).await;
+        if b_held || status["status"] == "done" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    assert!(
+        b_held,
+        "the idle replica took a shard of the portfolio queued on the other"
+    );
+    let last = ended_evaluation(&a, &id).await;
+    assert_eq!(last["status"], "done", "{last}");
+    let rows = a
+        .get_json(&format!("/v1/evaluations/{id}/results.json"))
+        .await;
+    assert_eq!(rows["portfolio"].as_array().unwrap().len(), HOUSES);
+    pool.close().await;
+}

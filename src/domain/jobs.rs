@@ -166,6 +166,32 @@ pub struct EvaluationShard {
     pub spec: serde_json::Value,
 }
 
+/// What one replica tells the others (and itself) about evaluation work, so that idle workers
+/// and a portfolio's holder wake at once instead of at their next poll.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorkNotice {
+    /// A job was queued, or a portfolio split into shards: there is work to claim.
+    Queued,
+    /// A shard ended (done or failed): its job's holder may merge or fail it.
+    ShardEnded,
+}
+
+impl WorkNotice {
+    /// The notice's name on the wire (PostgreSQL's `NOTIFY` payload).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::ShardEnded => "shard_ended",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::Queued, Self::ShardEnded]
+            .into_iter()
+            .find(|n| n.as_str() == s)
+    }
+}
+
 /// How far a split evaluation's shards are.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct ShardProgress {

@@ -11,7 +11,9 @@ use chrono::NaiveDate;
 
 use super::{ServiceError, ServiceResult, Services, new_id};
 use crate::domain::Owner;
-use crate::domain::jobs::{EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease};
+use crate::domain::jobs::{
+    EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease, WorkNotice,
+};
 use crate::evaluation::{self, DailyWindow, EvaluationSpec};
 use crate::plots::{self, Format, PLOTS};
 use crate::portfolio::{PortfolioHouse, PortfolioJobSpec};
@@ -25,7 +27,8 @@ pub struct JobSettings {
     /// A worker holds a job this long without renewing; a dead worker's job waits this long
     /// before another takes it over.
     pub lease: Duration,
-    /// An idle worker looks for work (queued jobs, expired leases) this often.
+    /// An idle worker looks for work it was not woken for (expired leases, lost notices) this
+    /// often.
     pub poll: Duration,
     /// A job whose workers died this many times is failed rather than taken again.
     pub max_attempts: i64,
@@ -303,6 +306,18 @@ impl Drop for RunningJob {
 }
 
 impl Services {
+    /// Wakes what a [`WorkNotice`] concerns in this process: every idle evaluation worker (and,
+    /// by a stored permit, one about to wait), or the holders of portfolio jobs.
+    pub fn wake_for(&self, notice: WorkNotice) {
+        match notice {
+            WorkNotice::Queued => {
+                self.evaluation_wake.notify_waiters();
+                self.evaluation_wake.notify_one();
+            }
+            WorkNotice::ShardEnded => self.shards_changed.notify_waiters(),
+        }
+    }
+
     /// Queues an evaluation for the building; a worker picks it up.
     pub async fn create_evaluation(
         &self,
@@ -336,7 +351,7 @@ impl Services {
                 retry_after_s: 60,
             });
         }
-        self.evaluation_wake.notify_one();
+        self.wake_for(WorkNotice::Queued);
         Ok(job)
     }
 

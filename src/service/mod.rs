@@ -139,8 +139,12 @@ impl Default for ServiceSettings {
 pub struct Services {
     /// The records, work items and UFTP log, behind the store's traits.
     pub db: Arc<dyn Database>,
-    /// Wakes an idle evaluation worker of this process when a job is queued.
+    /// Wakes an idle evaluation worker of this process when a job is queued or a portfolio
+    /// split (here, or on another replica: [`crate::workers`] passes the database's notices on).
     pub evaluation_wake: Arc<tokio::sync::Notify>,
+    /// Wakes the holders of portfolio jobs of this process when a shard ended (here or on
+    /// another replica).
+    pub shards_changed: Arc<tokio::sync::Notify>,
     /// Wakes the day-ahead run when a participant changed (a DSO bound to new points makes them
     /// due at once).
     pub participants_changed: Arc<tokio::sync::Notify>,
@@ -580,6 +584,7 @@ impl Services {
         Self {
             db,
             evaluation_wake: Arc::new(tokio::sync::Notify::new()),
+            shards_changed: Arc::new(tokio::sync::Notify::new()),
             participants_changed: Arc::new(tokio::sync::Notify::new()),
             history_changed: Arc::new(tokio::sync::watch::Sender::new(())),
             data,

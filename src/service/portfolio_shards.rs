@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use super::evaluations::{JobSettings, JobSpec};
 use super::{ServiceError, ServiceResult, Services, keep_renewing};
-use crate::domain::jobs::{EvaluationOutput, EvaluationShard, Lease};
+use crate::domain::jobs::{EvaluationOutput, EvaluationShard, Lease, WorkNotice};
 use crate::portfolio::{self, PortfolioJobSpec, PortfolioProgress, PortfolioRow};
 
 /// Consecutive runs of `buildings` of at most `per_shard` each: `(first, count)`.
@@ -115,7 +115,10 @@ impl Services {
                 rows.as_deref().map_err(String::as_str),
             )
             .await?;
-        if !stored {
+        if stored {
+            // This process's holder now; another replica's hears it from the database.
+            self.wake_for(WorkNotice::ShardEnded);
+        } else {
             tracing::warn!(evaluation = %id, shard = shard.shard, "shard finished, but no longer this worker's");
         }
         Ok(())
@@ -144,6 +147,9 @@ impl Services {
         {
             return Err("the job is no longer this worker's".into());
         }
+        // This process's idle workers take shards now; another replica's hear it from the
+        // database.
+        self.wake_for(WorkNotice::Queued);
         // Control steps of one building's season under every controller (a shard's progress).
         let steps_per_building = spec
             .run_spec(1)
@@ -155,6 +161,11 @@ impl Services {
             if cancelled.load(Ordering::Relaxed) {
                 return Err("stopped: cancelled or taken over".into());
             }
+            // Listening before the shards are looked at, so that a shard ending in between
+            // still wakes the wait below.
+            let shard_ended = self.shards_changed.notified();
+            tokio::pin!(shard_ended);
+            shard_ended.as_mut().enable();
             let claimed = self
                 .db
                 .claim_evaluation_shard(lease, Some(job_id), jobs.max_attempts)
@@ -204,13 +215,12 @@ impl Services {
                 break;
             }
             if !worked {
-                // The rest is held by other workers: look again soon (their shard may end, or
-                // its lease run out).
-                tokio::time::sleep(jobs.poll.clamp(
-                    std::time::Duration::from_millis(10),
-                    std::time::Duration::from_millis(200),
-                ))
-                .await;
+                // The rest is held by other workers: look again when one of their shards ends,
+                // or at the poll (a shard's lease may run out, a notice be lost).
+                tokio::select! {
+                    _ = shard_ended => {}
+                    _ = tokio::time::sleep(jobs.poll.max(std::time::Duration::from_millis(10))) => {}
+                }
             }
         }
         let parts = self

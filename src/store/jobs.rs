@@ -4,10 +4,10 @@
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
-use super::{EvaluationJobs, Store, StoreResult, decode, now};
+use super::{Backend, DatabaseUrl, EvaluationJobs, Store, StoreResult, decode, now};
 use crate::domain::jobs::{
     EvaluationJob, EvaluationOutput, EvaluationShard, EvaluationText, JobState, Lease,
-    ShardProgress,
+    ShardProgress, WorkNotice,
 };
 use crate::domain::owner::Owner;
 
@@ -30,6 +30,26 @@ fn job_of_row(r: &AnyRow) -> StoreResult<EvaluationJob> {
             .transpose()?,
         attempts: r.try_get("attempts")?,
     })
+}
+
+/// The PostgreSQL channel that carries [`WorkNotice`]s between replicas.
+const WORK_CHANNEL: &str = "heatflex_work";
+
+impl Store {
+    /// Sends `notice` to every replica's [`EvaluationJobs::watch_work`] on PostgreSQL, which
+    /// delivers it when the statement's transaction commits (and drops it on a rollback);
+    /// nothing on SQLite.
+    async fn notify_work<'c, E>(&self, on: E, notice: WorkNotice) -> StoreResult<()>
+    where
+        E: sqlx::Executor<'c, Database = sqlx::Any>,
+    {
+        if self.backend == Backend::Postgres {
+            sqlx::query(&format!("NOTIFY {WORK_CHANNEL}, '{}'", notice.as_str()))
+                .execute(on)
+                .await?;
+        }
+        Ok(())
+    }
 }
 
 #[async_trait::async_trait]
@@ -60,6 +80,9 @@ impl EvaluationJobs for Store {
         .execute(&self.pool)
         .await?
         .rows_affected();
+        if inserted == 1 {
+            self.notify_work(&self.pool, WorkNotice::Queued).await?;
+        }
         Ok(inserted == 1)
     }
 
@@ -169,6 +192,7 @@ impl EvaluationJobs for Store {
             .execute(&mut *tx)
             .await?;
         }
+        self.notify_work(&mut *tx, WorkNotice::Queued).await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -330,6 +354,9 @@ impl EvaluationJobs for Store {
         .execute(&self.pool)
         .await?
         .rows_affected();
+        if ended == 1 {
+            self.notify_work(&self.pool, WorkNotice::ShardEnded).await?;
+        }
         Ok(ended == 1)
     }
 
@@ -369,6 +396,22 @@ impl EvaluationJobs for Store {
         .bind(id)
         .fetch_all(&self.pool)
         .await
+    }
+
+    async fn watch_work(&self, notice: &(dyn Fn(WorkNotice) + Send + Sync)) -> StoreResult<()> {
+        let DatabaseUrl::Postgres(url) = &self.url else {
+            return Ok(());
+        };
+        let mut listener = sqlx::postgres::PgListener::connect(url).await?;
+        listener.listen(WORK_CHANNEL).await?;
+        loop {
+            // A lost connection is made again on the next `recv` (what was sent meanwhile is
+            // lost: the workers' polls find it).
+            let sent = listener.recv().await?;
+            if let Some(n) = WorkNotice::parse(sent.payload()) {
+                notice(n);
+            }
+        }
     }
 
     async fn evaluation_counts(&self) -> StoreResult<Vec<(String, i64)>> {

@@ -52,6 +52,8 @@ type StoreResult<T> = Result<T, StoreError>;
 pub struct Store {
     pool: AnyPool,
     backend: Backend,
+    /// Where the store is: the PostgreSQL notices' listener connects on its own.
+    url: DatabaseUrl,
     /// The service's clock, which leases and retry times are written and compared on (the system
     /// clock until [`Store::on_clock`]).
     clock: crate::domain::Clock,
@@ -317,6 +319,13 @@ pub trait EvaluationJobs: Send + Sync {
     ) -> StoreResult<crate::domain::jobs::ShardProgress>;
     /// The rows (JSON) of the job's shards, in shard order; every shard must be done.
     async fn shard_rows(&self, id: &str) -> StoreResult<Vec<String>>;
+    /// Hands every [`WorkNotice`] of any replica on this database (this one's included) to
+    /// `notice` as it comes, until the connection fails. On SQLite, whose one process tells its
+    /// own workers directly, it returns at once.
+    async fn watch_work(
+        &self,
+        notice: &(dyn Fn(crate::domain::jobs::WorkNotice) + Send + Sync),
+    ) -> StoreResult<()>;
     /// The number of jobs in each state, of all owners (for operators' metrics).
     async fn evaluation_counts(&self) -> StoreResult<Vec<(String, i64)>>;
     /// Cancels a queued or running job; `None` when the owner has no such job, `Some(false)`
@@ -921,6 +930,7 @@ impl Store {
         Ok(Self {
             pool,
             backend,
+            url: url.clone(),
             clock: crate::domain::Clock::system(),
         })
     }
