@@ -111,7 +111,8 @@ fn job(id: &str, building_id: &str) -> EvaluationJob {
     EvaluationJob {
         id: id.into(),
         building_id: building_id.into(),
-        spec: serde_json::json!({"policies": ["rbc"]}),
+        spec: heatflex::domain::jobs::JsonText::of(&serde_json::json!({"policies": ["rbc"]}))
+            .unwrap(),
         state: JobState::Queued,
         progress: 0.0,
         error: None,

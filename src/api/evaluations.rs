@@ -18,7 +18,7 @@ use crate::evaluation::DailyWindow;
 use crate::http::extract::ValidJson;
 use crate::http::problem::{AppError, Problem};
 use crate::plots::{Format, PLOTS};
-use crate::service::{self, JobSpec, ServiceError};
+use crate::service::{self, PortfolioOutline, ServiceError};
 
 /// A daily congestion window of an evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -119,32 +119,33 @@ fn links(id: &str, portfolio: bool) -> Links {
 
 impl From<EvaluationJob> for EvaluationStatus {
     fn from(job: EvaluationJob) -> Self {
-        let spec = JobSpec::of(&job).ok();
-        let building_ids = spec.as_ref().map_or_else(
-            || vec![job.building_id.clone()],
-            |s| s.building_ids(&job.building_id),
-        );
+        // A portfolio's status lists its buildings, not their houses (nor its rows: results.json).
+        let portfolio = PortfolioOutline::of(&job).and_then(Result::ok);
         Self {
-            links: links(&job.id, matches!(spec, Some(JobSpec::Portfolio(_)))),
-            building_ids,
+            links: links(&job.id, portfolio.is_some()),
+            building_ids: portfolio.as_ref().map_or_else(
+                || vec![job.building_id.clone()],
+                |p| p.buildings.iter().map(|b| b.building_id.clone()).collect(),
+            ),
             id: job.id,
             building_id: job.building_id,
             status: job.state.as_str().to_owned(),
             progress: job.progress,
             attempts: job.attempts,
             error: job.error,
-            spec: match &spec {
-                Some(JobSpec::Portfolio(p)) => serde_json::json!({
+            spec: match &portfolio {
+                Some(p) => serde_json::json!({
                     "policies": p.policies,
                     "start": p.start,
                     "end": p.end,
                     "buildings": p.buildings.len(),
                 }),
-                _ => job.spec,
+                // A season's or calibration's spec is small and shown whole.
+                None => job.spec.read().unwrap_or(serde_json::Value::Null),
             },
-            results: match spec {
-                Some(JobSpec::Portfolio(_)) => None,
-                _ => job.results,
+            results: match portfolio {
+                Some(_) => None,
+                None => job.results,
             },
         }
     }

@@ -46,13 +46,38 @@ impl JobState {
     }
 }
 
+/// A JSON document kept as the text it is stored as, read into a type only where one is needed:
+/// a portfolio job's spec holds every house's parameters (about a megabyte for a thousand), and
+/// a status poll or a shard's claim should not build all of it as a `serde_json::Value`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JsonText(String);
+
+impl JsonText {
+    pub fn of(value: &impl serde::Serialize) -> serde_json::Result<Self> {
+        serde_json::to_string(value).map(Self)
+    }
+
+    /// Text the store wrote with [`JsonText::as_str`].
+    pub fn stored(text: String) -> Self {
+        Self(text)
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    pub fn read<T: serde::de::DeserializeOwned>(&self) -> serde_json::Result<T> {
+        serde_json::from_str(&self.0)
+    }
+}
+
 /// A season evaluation: what to evaluate and, once done, the results (JSON documents whose shape
 /// the evaluation module owns).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvaluationJob {
     pub id: String,
     pub building_id: String,
-    pub spec: serde_json::Value,
+    pub spec: JsonText,
     pub state: JobState,
     /// Fraction done, 0..1.
     pub progress: f64,
@@ -163,7 +188,7 @@ pub struct EvaluationShard {
     /// Claims so far, this one included.
     pub attempts: i64,
     /// The evaluation's stored spec.
-    pub spec: serde_json::Value,
+    pub spec: JsonText,
 }
 
 /// What one replica tells the others (and itself) about evaluation work, so that idle workers

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use chrono::{DateTime, Utc};
 
-use super::evaluations::JobSpec;
+use super::evaluations::{JobKind, JobSpec};
 use super::{ServiceError, ServiceResult, Services};
 use crate::calibration::{self, Prepared, report};
 use crate::calibration::{CalibrationJobSpec, CalibrationTarget};
@@ -91,7 +91,7 @@ impl Services {
     pub async fn calibration(&self, owner: &Owner, id: &str) -> ServiceResult<EvaluationJob> {
         let job = self.db.evaluation(owner, id).await?;
         match job {
-            Some(job) if matches!(JobSpec::of(&job), Ok(JobSpec::Calibration(_))) => Ok(job),
+            Some(job) if JobKind::of(&job) == JobKind::Calibration => Ok(job),
             _ => Err(ServiceError::not_found("calibration", id, None)),
         }
     }

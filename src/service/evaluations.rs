@@ -12,7 +12,7 @@ use chrono::NaiveDate;
 use super::{ServiceError, ServiceResult, Services, new_id};
 use crate::domain::Owner;
 use crate::domain::jobs::{
-    EvaluationJob, EvaluationOutput, EvaluationText, JobState, Lease, WorkNotice,
+    EvaluationJob, EvaluationOutput, EvaluationText, JobState, JsonText, Lease, WorkNotice,
 };
 use crate::evaluation::{self, DailyWindow, EvaluationSpec};
 use crate::plots::{self, Format, PLOTS};
@@ -84,10 +84,72 @@ pub enum JobSpec {
     Season(Box<EvaluationSpec>),
 }
 
+/// Which kind of job a stored spec is, told by its keys alone: a portfolio's spec holds every
+/// house's parameters (a megabyte for a thousand houses), which a status poll need not read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobKind {
+    /// Its one key is `calibration`.
+    Calibration,
+    /// It has `buildings`.
+    Portfolio,
+    /// Anything else (the specs stored before the other kinds existed).
+    Season,
+}
+
+impl JobKind {
+    pub fn of(job: &EvaluationJob) -> Self {
+        /// The keys that tell the kinds apart; the rest of the text is skipped unread.
+        #[derive(serde::Deserialize)]
+        struct Keys {
+            calibration: Option<serde::de::IgnoredAny>,
+            buildings: Option<serde::de::IgnoredAny>,
+        }
+        match job.spec.read::<Keys>() {
+            Ok(Keys {
+                calibration: Some(_),
+                ..
+            }) => Self::Calibration,
+            Ok(Keys {
+                buildings: Some(_), ..
+            }) => Self::Portfolio,
+            _ => Self::Season,
+        }
+    }
+}
+
+/// What a portfolio's status shows of its spec: its buildings' ids, not their houses.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct PortfolioOutline {
+    pub buildings: Vec<BuildingOfPortfolio>,
+    pub policies: Vec<String>,
+    pub start: chrono::NaiveDate,
+    pub end: chrono::NaiveDate,
+}
+
+/// A portfolio house's building (its parameters skipped unread).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct BuildingOfPortfolio {
+    pub building_id: String,
+}
+
+impl PortfolioOutline {
+    /// The outline of a portfolio job's spec; `None` for another kind of job.
+    pub fn of(job: &EvaluationJob) -> Option<Result<Self, String>> {
+        (JobKind::of(job) == JobKind::Portfolio)
+            .then(|| job.spec.read().map_err(|e| format!("stored spec: {e}")))
+    }
+}
+
 impl JobSpec {
-    /// The spec stored with `job`.
+    /// The spec stored with `job`, read as the kind its keys say ([`JobKind`]).
     pub fn of(job: &EvaluationJob) -> Result<Self, String> {
-        serde_json::from_value(job.spec.clone()).map_err(|e| format!("stored spec: {e}"))
+        let spec = &job.spec;
+        match JobKind::of(job) {
+            JobKind::Calibration => spec.read().map(Self::Calibration),
+            JobKind::Portfolio => spec.read().map(Self::Portfolio),
+            JobKind::Season => spec.read().map(|s| Self::Season(Box::new(s))),
+        }
+        .map_err(|e| format!("stored spec: {e}"))
     }
 
     /// The buildings it evaluates.
@@ -358,7 +420,7 @@ impl Services {
     /// An evaluation job of the owner (a calibration's id is not one).
     pub async fn evaluation(&self, owner: &Owner, id: &str) -> ServiceResult<EvaluationJob> {
         match self.db.evaluation(owner, id).await? {
-            Some(job) if !matches!(JobSpec::of(&job), Ok(JobSpec::Calibration(_))) => Ok(job),
+            Some(job) if JobKind::of(&job) != JobKind::Calibration => Ok(job),
             _ => Err(ServiceError::not_found("evaluation", id, None)),
         }
     }
@@ -558,11 +620,93 @@ fn new_job(building_id: &str, spec: &JobSpec) -> ServiceResult<EvaluationJob> {
     Ok(EvaluationJob {
         id: new_id(),
         building_id: building_id.to_owned(),
-        spec: serde_json::to_value(spec).map_err(ServiceError::internal)?,
+        spec: JsonText::of(spec).map_err(ServiceError::internal)?,
         state: JobState::Queued,
         progress: 0.0,
         error: None,
         results: None,
         attempts: 0,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::portfolio::PortfolioHouse;
+
+    fn job_of(spec: &JobSpec) -> EvaluationJob {
+        new_job("b-1", spec).unwrap()
+    }
+
+    fn date(d: u32) -> chrono::NaiveDate {
+        chrono::NaiveDate::from_ymd_opt(2024, 1, d).unwrap()
+    }
+
+    #[test]
+    fn a_stored_spec_reads_back_as_its_own_kind_and_a_portfolio_outlines_its_buildings() {
+        let season = JobSpec::Season(Box::new(EvaluationSpec {
+            policies: vec!["rbc".into()],
+            start: date(1),
+            end: date(8),
+            window: DailyWindow::STUDY,
+            params: heatflex_house::params::HouseParams::default(),
+        }));
+        let portfolio = JobSpec::Portfolio(PortfolioJobSpec {
+            buildings: ["b-1", "b-2"]
+                .map(|id| PortfolioHouse {
+                    building_id: id.into(),
+                    params: heatflex_house::params::HouseParams::default(),
+                })
+                .into(),
+            policies: vec!["rbc".into(), "comfort".into()],
+            start: date(1),
+            end: date(31),
+        });
+        let calibration = JobSpec::Calibration(crate::calibration::CalibrationJobSpec {
+            calibration: crate::calibration::CalibrationTarget {
+                owner: "local".into(),
+                building_id: "b-1".into(),
+                from: chrono::DateTime::UNIX_EPOCH,
+                to: chrono::DateTime::UNIX_EPOCH + chrono::Duration::days(21),
+                validate_days: 7,
+                parameters: Default::default(),
+                weather_location: "arlanda".into(),
+            },
+        });
+        for (spec, kind) in [
+            (&season, JobKind::Season),
+            (&portfolio, JobKind::Portfolio),
+            (&calibration, JobKind::Calibration),
+        ] {
+            let job = job_of(spec);
+            assert_eq!(JobKind::of(&job), kind);
+            assert_eq!(&JobSpec::of(&job).unwrap(), spec);
+            assert_eq!(
+                PortfolioOutline::of(&job).is_some(),
+                kind == JobKind::Portfolio
+            );
+        }
+        let outline = PortfolioOutline::of(&job_of(&portfolio)).unwrap().unwrap();
+        let ids: Vec<_> = outline
+            .buildings
+            .iter()
+            .map(|b| b.building_id.as_str())
+            .collect();
+        assert_eq!(ids, ["b-1", "b-2"]);
+        assert_eq!(
+            (outline.policies.len(), outline.start, outline.end),
+            (2, date(1), date(31))
+        );
+        // A spec stored before portfolios existed (no kind's keys) is a season's.
+        let old = EvaluationJob {
+            spec: JsonText::of(
+                &serde_json::json!({"policies": ["rbc"], "start": "2024-01-01",
+                "end": "2024-01-08", "window": DailyWindow::STUDY}),
+            )
+            .unwrap(),
+            ..job_of(&season)
+        };
+        assert_eq!(JobKind::of(&old), JobKind::Season);
+        assert!(matches!(JobSpec::of(&old), Ok(JobSpec::Season(_))));
+    }
 }

@@ -41,7 +41,7 @@ pub use buildings::{BuildingSettings, NewBuilding};
 pub use calibrations::{Applied, NewCalibration};
 pub use day_ahead::DayAheadMade;
 pub use error::{ServiceError, ServiceResult};
-pub use evaluations::{JobSettings, JobSpec, NewEvaluation};
+pub use evaluations::{JobKind, JobSettings, JobSpec, NewEvaluation, PortfolioOutline};
 pub use flex::Answered;
 pub use history::{HistoryUpload, HistoryView, HistoryWritten, MAX_READ_DAYS};
 pub use leases::keep_renewing;

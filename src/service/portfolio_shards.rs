@@ -10,7 +10,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-use super::evaluations::{JobSettings, JobSpec};
+use super::evaluations::JobSettings;
 use super::{ServiceError, ServiceResult, Services, keep_renewing};
 use crate::domain::jobs::{EvaluationOutput, EvaluationShard, Lease, WorkNotice};
 use crate::portfolio::{self, PortfolioJobSpec, PortfolioProgress, PortfolioRow};
@@ -51,12 +51,12 @@ impl Services {
     ) -> ServiceResult<()> {
         let id = shard.evaluation_id.clone();
         tracing::info!(evaluation = %id, shard = shard.shard, attempt = shard.attempts, "evaluation shard started");
-        let spec = match serde_json::from_value::<JobSpec>(shard.spec.clone()) {
-            Ok(JobSpec::Portfolio(spec)) => spec,
-            _ => {
-                return Err(ServiceError::internal(
-                    "a shard of a job that is no portfolio",
-                ));
+        let spec = match shard.spec.read::<PortfolioJobSpec>() {
+            Ok(spec) => spec,
+            Err(e) => {
+                return Err(ServiceError::internal(format!(
+                    "a shard of a job that is no portfolio: {e}"
+                )));
             }
         };
         let end = (shard.first + shard.count).min(spec.buildings.len());

@@ -6,7 +6,7 @@ use sqlx::any::AnyRow;
 
 use super::{Backend, DatabaseUrl, EvaluationJobs, Store, StoreResult, decode, now};
 use crate::domain::jobs::{
-    EvaluationJob, EvaluationOutput, EvaluationShard, EvaluationText, JobState, Lease,
+    EvaluationJob, EvaluationOutput, EvaluationShard, EvaluationText, JobState, JsonText, Lease,
     ShardProgress, WorkNotice,
 };
 use crate::domain::owner::Owner;
@@ -18,7 +18,7 @@ fn job_of_row(r: &AnyRow) -> StoreResult<EvaluationJob> {
     Ok(EvaluationJob {
         id: r.try_get("id")?,
         building_id: r.try_get("building_id")?,
-        spec: decode(r.try_get("spec")?)?,
+        spec: JsonText::stored(r.try_get("spec")?),
         state: JobState::parse(&status)
             .ok_or_else(|| sqlx::Error::Decode(format!("job status `{status}`").into()))?,
         progress: r.try_get("progress")?,
@@ -72,7 +72,7 @@ impl EvaluationJobs for Store {
         .bind(&job.id)
         .bind(owner.as_str())
         .bind(&job.building_id)
-        .bind(job.spec.to_string())
+        .bind(job.spec.as_str())
         .bind(job.state.as_str())
         .bind(&t)
         .bind(&t)
@@ -300,7 +300,7 @@ impl EvaluationJobs for Store {
             first: row.try_get::<i64, _>("first_building")? as usize,
             count: row.try_get::<i64, _>("buildings")? as usize,
             attempts: row.try_get("attempts")?,
-            spec: decode(&spec)?,
+            spec: JsonText::stored(spec),
         };
         tx.commit().await?;
         Ok(Some(shard))
