@@ -5,7 +5,8 @@
 //! default shards of 50 buildings. Once on one replica and once on two replicas of one database,
 //! and, for the most this machine's two cores give, once on one replica with two threads, in
 //! turn, `RUNS` times (1); all give the same rows. Timed from the job's POST to its `done`
-//! (polled every 200 ms). With `BEFORE` (the path of an earlier build's `heatflex` binary) every
+//! (polled every 200 ms; the median poll's own time is printed too: a poll reads the job, whose
+//! spec holds every house). With `BEFORE` (the path of an earlier build's `heatflex` binary) every
 //! run does the same with that build too, the two builds taking turns to go first.
 //!   cargo bench --bench portfolio_replicas
 //!   HOUSES=200 DAYS=7 cargo bench --bench portfolio_replicas
@@ -19,13 +20,14 @@ use std::time::{Duration, Instant};
 use common::{SERVER_BINARY, ServerProcess, env_or, free_port, median, spread_house};
 use serde_json::{Value, json};
 
-/// Seconds from the POST of the portfolio to its end, and its rows.
+/// Seconds from the POST of the portfolio to its end, the median seconds of a status poll while
+/// it ran, and its rows.
 async fn portfolio(
     (replicas, threads): (usize, usize),
     houses: usize,
     days: u32,
     (run, build, binary): (usize, usize, Option<&str>),
-) -> (f64, Value) {
+) -> (f64, f64, Value) {
     let dir = tempfile::tempdir().unwrap();
     let db =
         common::db::postgres_database(&format!("portfolio_{replicas}_{threads}_{run}_{build}"));
@@ -65,8 +67,11 @@ async fn portfolio(
         )
         .await;
     let id = job["id"].as_str().unwrap().to_owned();
+    let mut polls = Vec::new();
     loop {
+        let asked = Instant::now();
         let s = first.get_json(&format!("/v1/evaluations/{id}")).await;
+        polls.push(asked.elapsed().as_secs_f64());
         match s["status"].as_str().unwrap() {
             "done" => break,
             "failed" | "cancelled" => panic!("{s}"),
@@ -84,7 +89,7 @@ async fn portfolio(
         .iter()
         .map(|r| r["kpis"].clone())
         .collect();
-    (seconds, rows)
+    (seconds, median(polls), rows)
 }
 
 fn main() {
@@ -105,6 +110,7 @@ fn main() {
     runtime.block_on(async {
         // times[build][setup]
         let mut times = vec![[Vec::new(), Vec::new(), Vec::new()]; builds.len()];
+        let mut polls = vec![Vec::new(); builds.len()];
         for r in 0..runs {
             let mut rows = Vec::new();
             // The builds take turns going first.
@@ -112,23 +118,35 @@ fn main() {
                 let b = (turn + r) % builds.len();
                 let (label, binary) = builds[b];
                 for (m, setup) in setups.into_iter().enumerate() {
-                    let (seconds, made) = portfolio(setup, houses, days, (r, b, binary)).await;
+                    let (seconds, poll, made) =
+                        portfolio(setup, houses, days, (r, b, binary)).await;
                     println!(
-                        "run {r}, {label}: {houses} houses × {days} days (RBC) on {} replica(s) of {} thread(s): {seconds:.2} s",
-                        setup.0, setup.1
+                        "run {r}, {label}: {houses} houses × {days} days (RBC) on {} replica(s) of {} thread(s): {seconds:.2} s (a status poll {:.1} ms)",
+                        setup.0,
+                        setup.1,
+                        poll * 1e3
                     );
+                    polls[b].push(poll);
                     times[b][m].push(seconds);
                     rows.push(made);
                 }
             }
             assert!(rows.windows(2).all(|w| w[0] == w[1]), "every setup gives the same rows");
         }
-        for ((label, _), times) in builds.iter().zip(times) {
+        for (((label, _), times), polls) in builds.iter().zip(times).zip(polls) {
+            // Run by run, too: the one-replica runs are the noisiest.
+            let by_run: Vec<String> = times[0]
+                .iter()
+                .zip(&times[1])
+                .map(|(one, two)| format!("{:.2}", one / two))
+                .collect();
             let [one, two, threads] = times.map(median);
             println!(
-                "{label}, medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x); one replica on two threads {threads:.2} s ({:.2}x)",
+                "{label}, medians over {runs} runs: one replica {one:.2} s, two replicas {two:.2} s ({:.2}x; run by run {}); one replica on two threads {threads:.2} s ({:.2}x); a status poll {:.1} ms",
                 one / two,
-                one / threads
+                by_run.join(", "),
+                one / threads,
+                median(polls) * 1e3
             );
         }
     });
