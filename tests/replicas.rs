@@ -357,6 +357,23 @@ async fn the_day_ahead_run_is_shared_by_replicas_and_survives_the_kill_of_one() 
     pool.close().await;
 }
 
+/// Registers `houses` buildings on `server` (their houses spread around the study's) and returns
+/// their ids.
+async fn register_portfolio(server: &ServerProcess, houses: usize) -> Vec<String> {
+    let mut ids = Vec::with_capacity(houses);
+    for n in 0..houses {
+        let made = server
+            .post_json(
+                "/v1/buildings",
+                &json!({"name": format!("House {n}"), "congestion_point": CP,
+                        "parameters": common::spread_house(n)}),
+            )
+            .await;
+        ids.push(made["id"].as_str().unwrap().to_owned());
+    }
+    ids
+}
+
 /// A portfolio evaluation on two replicas, split into shards that both take; the replica holding
 /// a shard is killed mid-way. The job still completes, its rows those of the same portfolio run
 /// again afterwards on the survivor.
@@ -371,17 +388,7 @@ async fn a_portfolio_spread_over_replicas_survives_the_kill_of_one() {
         ("HEATFLEX_EVALUATION_THREADS", "1".to_owned()),
     ];
     let (mut a, mut b) = two_replicas(&dir, &db, &env).await;
-    let mut ids = Vec::new();
-    for n in 0..HOUSES {
-        let house = common::spread_house(n);
-        let made = a
-            .post_json(
-                "/v1/buildings",
-                &json!({"name": format!("House {n}"), "congestion_point": CP, "parameters": house}),
-            )
-            .await;
-        ids.push(made["id"].as_str().unwrap().to_owned());
-    }
+    let ids = register_portfolio(&a, HOUSES).await;
     let portfolio = json!({"building_ids": ids, "policies": ["rbc"],
                            "start": "2024-01-01", "end": "2024-02-01"});
     let job = a.post_json("/v1/evaluations", &portfolio).await;
@@ -442,17 +449,7 @@ async fn an_idle_replica_takes_a_new_portfolios_shards_on_the_databases_notice()
         ("HEATFLEX_EVALUATION_THREADS", "1".to_owned()),
     ];
     let (a, b) = two_replicas(&dir, &db, &env).await;
-    let mut ids = Vec::new();
-    for n in 0..HOUSES {
-        let made = a
-            .post_json(
-                "/v1/buildings",
-                &json!({"name": format!("House {n}"), "congestion_point": CP,
-                        "parameters": common::spread_house(n)}),
-            )
-            .await;
-        ids.push(made["id"].as_str().unwrap().to_owned());
-    }
+    let ids = register_portfolio(&a, HOUSES).await;
     // Both replicas' workers have looked for work at their start and now wait (for an hour).
     tokio::time::sleep(Duration::from_millis(500)).await;
     let job = a
