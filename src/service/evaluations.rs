@@ -71,14 +71,14 @@ impl JobSettings {
     }
 }
 
-/// What a job evaluates, as stored with it: one building's season with the study's requests, or
-/// a portfolio's seasons without requests. (Untagged: the specs stored before portfolios existed
-/// read as seasons.)
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+/// What a job evaluates, as stored with it: one building's season with the study's requests, a
+/// portfolio's seasons without requests, or a calibration. Stored untagged, each kind as its own
+/// fields; [`JobSpec::of`] reads it back as the kind its keys say ([`JobKind`]), so the specs
+/// stored before portfolios existed read as seasons.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 #[serde(untagged)]
 pub enum JobSpec {
-    /// A building's twin fitted to its history (`super::calibrations`); first, as its one field
-    /// `calibration` tells it apart.
+    /// A building's twin fitted to its history (`super::calibrations`).
     Calibration(crate::calibration::CalibrationJobSpec),
     Portfolio(PortfolioJobSpec),
     Season(Box<EvaluationSpec>),
@@ -150,14 +150,6 @@ impl JobSpec {
             JobKind::Season => spec.read().map(|s| Self::Season(Box::new(s))),
         }
         .map_err(|e| format!("stored spec: {e}"))
-    }
-
-    /// The buildings it evaluates.
-    pub fn building_ids(&self, season_building: &str) -> Vec<String> {
-        match self {
-            JobSpec::Portfolio(p) => p.buildings.iter().map(|h| h.building_id.clone()).collect(),
-            JobSpec::Season(_) | JobSpec::Calibration(_) => vec![season_building.to_owned()],
-        }
     }
 }
 

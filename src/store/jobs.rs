@@ -43,7 +43,7 @@ impl Store {
     where
         E: sqlx::Executor<'c, Database = sqlx::Any>,
     {
-        if self.backend == Backend::Postgres {
+        if self.backend() == Backend::Postgres {
             sqlx::query(&format!("NOTIFY {WORK_CHANNEL}, '{}'", notice.as_str()))
                 .execute(on)
                 .await?;
@@ -259,7 +259,7 @@ impl EvaluationJobs for Store {
         let (t, clock_t) = (now(), self.clock_now());
         // PostgreSQL: lock the shard row only (the job's row stays free for its holder's
         // heartbeat), skipping shards another replica's open claim holds.
-        let lock = match self.backend {
+        let lock = match self.backend() {
             super::Backend::Sqlite => "",
             super::Backend::Postgres => " FOR UPDATE OF s SKIP LOCKED",
         };

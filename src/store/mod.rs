@@ -51,8 +51,8 @@ type StoreResult<T> = Result<T, StoreError>;
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: AnyPool,
-    backend: Backend,
-    /// Where the store is: the PostgreSQL notices' listener connects on its own.
+    /// Where the store is: its backend, and where the PostgreSQL notices' listener connects on
+    /// its own.
     url: DatabaseUrl,
     /// The service's clock, which leases and retry times are written and compared on (the system
     /// clock until [`Store::on_clock`]).
@@ -929,7 +929,6 @@ impl Store {
         }
         Ok(Self {
             pool,
-            backend,
             url: url.clone(),
             clock: crate::domain::Clock::system(),
         })
@@ -951,7 +950,7 @@ impl Store {
     }
 
     pub fn backend(&self) -> Backend {
-        self.backend
+        self.url.backend()
     }
 
     /// The newest migration applied, and how many are.
@@ -970,7 +969,7 @@ impl Store {
     /// answered FlexRequests) waited for the file's fsync, tens of milliseconds. Passive: it
     /// never blocks a reader or the writer. Returns when the pool closes; PostgreSQL needs none.
     pub async fn run_checkpoints(self) {
-        if self.backend != Backend::Sqlite {
+        if self.backend() != Backend::Sqlite {
             return;
         }
         loop {
@@ -993,7 +992,7 @@ impl Store {
     /// timeout instead, and every such transaction runs alone. On PostgreSQL writers run side by
     /// side: where a read decides a write, [`Store::exclusive_tx`] or a row lock keeps them apart.
     async fn write_tx(&self) -> StoreResult<Transaction> {
-        match self.backend {
+        match self.backend() {
             Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await,
             Backend::Postgres => self.pool.begin().await,
         }
@@ -1048,7 +1047,7 @@ impl Store {
     /// every write transaction runs alone already).
     async fn exclusive_tx(&self, key: &str) -> StoreResult<Transaction> {
         let mut tx = self.write_tx().await?;
-        if self.backend == Backend::Postgres {
+        if self.backend() == Backend::Postgres {
             sqlx::query("SELECT 1 FROM (SELECT pg_advisory_xact_lock(hashtext($1))) AS locked")
                 .bind(key)
                 .execute(&mut *tx)
@@ -1060,7 +1059,7 @@ impl Store {
     /// How a claim's `SELECT` skips rows that another replica's open claim holds (PostgreSQL);
     /// SQLite runs one claim at a time and has no row locks.
     fn skip_locked(&self) -> &'static str {
-        match self.backend {
+        match self.backend() {
             Backend::Sqlite => "",
             Backend::Postgres => " FOR UPDATE SKIP LOCKED",
         }
@@ -1070,7 +1069,7 @@ impl Store {
     /// SQLite, whose writers take turns; the table's sequence on PostgreSQL, whose concurrent
     /// writers would otherwise pick the same number.
     fn next_seq(&self, table: &str) -> String {
-        match self.backend {
+        match self.backend() {
             Backend::Sqlite => format!("(SELECT COALESCE(MAX(seq), 0) + 1 FROM {table})"),
             Backend::Postgres => format!("nextval('{table}_seq')"),
         }

@@ -74,7 +74,7 @@ impl Store {
         if ps.is_empty() {
             return Ok(());
         }
-        let mut last_seq: Option<i64> = match self.backend {
+        let mut last_seq: Option<i64> = match self.backend() {
             super::Backend::Sqlite => Some(
                 sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) FROM d_prognoses")
                     .fetch_one(&mut **tx)
