@@ -674,18 +674,18 @@ fn run_point_options(
         .iter()
         .map(|h| run_horizon(&h.twin.day, &h.bounds.requested, &h.rules.twin))
         .collect();
-    let ends: Vec<(&Twin<'_>, i64)> = houses
+    let ends: Vec<(&Twin<'_>, &RunHorizon)> = houses
         .iter()
         .zip(&horizons)
-        .map(|(h, horizon)| (h.twin, horizon.max_end_s))
+        .map(|(h, horizon)| (h.twin, horizon))
         .collect();
-    let references = Twin::baselines_together(&ends)?;
+    let references = Twin::references_together(&ends)?;
     let mut prepared = Vec::with_capacity(houses.len());
     for (house, reference) in houses.iter().zip(&references) {
         let (day, rules) = (house.twin.day, house.rules);
         let guards = option_guards(&rules.offers);
         let bounds = house.bounds;
-        let mut forecast = reference.isp_energy_kwh.clone();
+        let mut forecast = reference.run.isp_energy_kwh.clone();
         forecast[..house.prognosis_kwh.len()].copy_from_slice(house.prognosis_kwh);
         let hours = day.isp_s as f64 / 3600.0;
         // The policy sees the request as it was made; the guard holds the same range.

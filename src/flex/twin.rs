@@ -481,11 +481,11 @@ impl<'a> Twin<'a> {
             .iter()
             .map(|t| (*t, t.day.end_s.min(heatflex_house::calendar::SECONDS)))
             .collect();
-        let runs = Self::baseline_runs(&ends, RunKept::DayEnergy)?;
+        let runs = Self::baseline_runs(&ends, RunKept::DayEnergy, &[])?;
         Ok(runs
             .into_iter()
             .zip(twins)
-            .map(|((run, end), twin)| {
+            .map(|(BaselineRan { run, end, .. }, twin)| {
                 let named = twin.lineage.as_deref().filter(|_| {
                     twin.day.end_s < heatflex_house::calendar::SECONDS
                         && !Controllers::solved_per_run(&twin.controller)
@@ -535,24 +535,51 @@ impl<'a> Twin<'a> {
     /// stepped in one [`heatflex_env::run_groups_until`] and each memoryless policy asked once
     /// per step for all of them. Each run is the one [`Twin::run`] makes without requests.
     pub fn baselines_together(items: &[(&Self, i64)]) -> anyhow::Result<Vec<TwinRun>> {
-        Ok(Self::baseline_runs(items, RunKept::Full)?
+        Ok(Self::baseline_runs(items, RunKept::Full, &[])?
             .into_iter()
-            .map(|(run, _)| run)
+            .map(|ran| ran.run)
             .collect())
     }
 
+    /// The reference of each (twin, horizon) of a request's options: the run without requests
+    /// to the horizon's longest end ([`Twin::baselines_together`]), with, when it ran here (not
+    /// from the cache), a copy of it standing at the shortest end, from which the baseline to
+    /// wherever the options end goes on ([`Twin::option_runs_together`]).
+    pub fn references_together(items: &[(&Self, &RunHorizon)]) -> anyhow::Result<Vec<Reference>> {
+        let ends: Vec<(&Self, i64)> = items.iter().map(|(t, h)| (*t, h.max_end_s)).collect();
+        let pauses: Vec<usize> = items.iter().map(|(t, h)| t.steps_to(h.min_end_s)).collect();
+        Ok(Self::baseline_runs(&ends, RunKept::Full, &pauses)?
+            .into_iter()
+            .map(|ran| Reference {
+                run: ran.run,
+                at_shortest_end: ran.paused,
+            })
+            .collect())
+    }
+
+    /// Control steps from the day's start to `end_s`.
+    fn steps_to(&self, end_s: i64) -> usize {
+        ((end_s - self.day.start_s) / heatflex_env::period::CONTROL_STEP_S as i64) as usize
+    }
+
     /// [`Twin::baselines_together`] as `kept`; a day's energy comes with the state each run made
-    /// here ends in (as [`NativePlant::state_bytes`]).
+    /// here ends in (as [`NativePlant::state_bytes`]), and a run made here with a copy of it at
+    /// the control step `pauses` gives (none: no copy).
     fn baseline_runs(
         items: &[(&Self, i64)],
         kept: RunKept,
-    ) -> anyhow::Result<Vec<(TwinRun, Option<Vec<u8>>)>> {
+        pauses: &[usize],
+    ) -> anyhow::Result<Vec<BaselineRan>> {
         let with_ends = kept == RunKept::DayEnergy;
-        let mut found: Vec<Option<(TwinRun, Option<Vec<u8>>)>> = items
+        let mut found: Vec<Option<BaselineRan>> = items
             .iter()
             .map(|(twin, end_s)| {
                 let (cache, key) = twin.baseline_key(*end_s, kept)?;
-                Some((cache.baselines.lookup(&key, "baseline_run")?, None))
+                Some(BaselineRan {
+                    run: cache.baselines.lookup(&key, "baseline_run")?,
+                    end: None,
+                    paused: None,
+                })
             })
             .collect();
         let missing: Vec<usize> = (0..items.len()).filter(|&i| found[i].is_none()).collect();
@@ -564,8 +591,12 @@ impl<'a> Twin<'a> {
             .iter()
             .map(|&i| (items[i].0, items[i].1, None, usize::MAX))
             .collect();
-        let states = Self::runs_without_requests(&starts, kept == RunKept::Full)?;
-        for (state, &i) in states.into_iter().zip(&missing) {
+        let missing_pauses: Vec<usize> = missing
+            .iter()
+            .map(|&i| pauses.get(i).copied().unwrap_or(usize::MAX))
+            .collect();
+        let states = Self::runs_without_requests(&starts, kept == RunKept::Full, &missing_pauses)?;
+        for ((state, paused), &i) in states.into_iter().zip(&missing) {
             let (twin, end_s) = items[i];
             let horizon = state.period();
             let end = with_ends.then(|| state.plant().state_bytes());
@@ -573,7 +604,7 @@ impl<'a> Twin<'a> {
             if let Some((cache, key)) = twin.baseline_key(end_s, kept) {
                 cache.baselines.put(key, run.clone());
             }
-            found[i] = Some((run, end));
+            found[i] = Some(BaselineRan { run, end, paused });
         }
         crate::telemetry::twin_run("baseline", started.elapsed());
         Ok(found.into_iter().flatten().collect())
@@ -583,11 +614,15 @@ impl<'a> Twin<'a> {
     /// without requests (against the D-prognosis when given), each taken `steps` control steps
     /// (`usize::MAX`: to its end) with a fresh controller of its twin's, all together: what
     /// [`Twin::run`] does without requests, for many twins at once, with or without the trace of
-    /// every control step (`keep_trace`). The runs stand where they stopped.
+    /// every control step (`keep_trace`). The runs stand where they stopped. Each run that
+    /// passes the control step `pauses` gives it (none: no pause) comes with a copy of itself
+    /// standing there.
+    #[allow(clippy::type_complexity)]
     fn runs_without_requests(
         starts: &[(&Self, i64, Option<&[f64]>, usize)],
         keep_trace: bool,
-    ) -> anyhow::Result<Vec<RunState<NativePlant>>> {
+        pauses: &[usize],
+    ) -> anyhow::Result<Vec<(RunState<NativePlant>, Option<RunState<NativePlant>>)>> {
         let mut states = Vec::with_capacity(starts.len());
         let mut no_requests = Vec::with_capacity(starts.len());
         for &(twin, end_s, forecast_kwh, _) in starts {
@@ -624,15 +659,49 @@ impl<'a> Twin<'a> {
                 rules: Vec::new(),
             })
             .collect();
+        // To the pauses first, where each pausing run leaves a copy; then on to the ends (a
+        // group stepped again takes a step at least, so only those short of their end go on).
+        let pause_of = |k: usize| pauses.get(k).copied().unwrap_or(usize::MAX);
+        let first_stop = |g: usize| starts[moving[g]].3.min(pause_of(moving[g]));
         run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
-            runs[0].steps_done() >= starts[moving[g]].3
+            runs[0].steps_done() >= first_stop(g)
         })?;
+        let mut paused: Vec<Option<RunState<NativePlant>>> =
+            (0..starts.len()).map(|_| None).collect();
+        let mut going_on: Vec<usize> = Vec::new();
+        for (g, group) in groups.iter().enumerate() {
+            let (k, run) = (moving[g], &group.runs[0]);
+            if run.is_done() || run.steps_done() >= starts[k].3 {
+                continue;
+            }
+            if run.steps_done() == pause_of(k) {
+                paused[k] = Some(run.fork(&[])?);
+            }
+            going_on.push(g);
+        }
+        if !going_on.is_empty() {
+            let mut rest: Vec<RunGroup<NativePlant>> = going_on
+                .iter()
+                .map(|&g| RunGroup {
+                    runs: std::mem::take(&mut groups[g].runs),
+                    controller: groups[g].controller,
+                    rules: Vec::new(),
+                })
+                .collect();
+            run_groups_until(&mut rest, &mut controllers.list, |r, runs| {
+                runs[0].steps_done() >= starts[moving[going_on[r]]].3
+            })?;
+            for (&g, group) in going_on.iter().zip(rest) {
+                groups[g].runs = group.runs;
+            }
+        }
         for (&k, group) in moving.iter().zip(groups) {
             states[k] = group.runs.into_iter().next();
         }
         Ok(states
             .into_iter()
-            .map(|s| s.expect("every state back"))
+            .zip(paused)
+            .map(|(s, p)| (s.expect("every state back"), p))
             .collect())
     }
 
@@ -1088,7 +1157,7 @@ impl<'a> Twin<'a> {
     pub fn option_runs(
         &self,
         horizon: &RunHorizon,
-        reference: &TwinRun,
+        reference: &Reference,
         congested: &[CongestedPtu],
         forecast_kwh: &[f64],
         plans: &[Option<GuardPlan>],
@@ -1185,7 +1254,7 @@ impl<'a> Twin<'a> {
         run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
             let (job, twin) = (&jobs[g], jobs[g].twin);
             let steps = runs[0].steps_done();
-            let Some(&(indoor_c, tank_c)) = job.reference.step_states.get(steps - 1) else {
+            let Some(&(indoor_c, tank_c)) = job.reference.run.step_states.get(steps - 1) else {
                 return false;
             };
             for (end, run) in ends[g].iter_mut().zip(runs) {
@@ -1227,10 +1296,10 @@ impl<'a> Twin<'a> {
                 })
                 .collect();
             finished.push((options, ends));
-            end_at.push((twin, end_s));
+            end_at.push(end_s);
         }
         crate::telemetry::twin_run("option_forks", started.elapsed());
-        let baselines = Self::baselines_together(&end_at)?;
+        let baselines = Self::baselines_at(jobs, &end_at)?;
         Ok(finished
             .into_iter()
             .zip(baselines)
@@ -1240,6 +1309,90 @@ impl<'a> Twin<'a> {
                 ends,
             })
             .collect())
+    }
+
+    /// The run without requests of each job to `end_s` (where its options ended), as
+    /// [`Twin::run`] makes it: the reference itself at the horizon's longest end; else the
+    /// reference's copy at the shortest end taken on from there with a fresh controller (as
+    /// the options go on from their fork), all together; a reference from the cache, or a
+    /// controller that cannot take a run over part-way, runs from the day's start
+    /// ([`Twin::baselines_together`]).
+    fn baselines_at(jobs: &[OptionJob<'_, '_, 'a>], end_s: &[i64]) -> anyhow::Result<Vec<TwinRun>> {
+        let started = std::time::Instant::now();
+        let mut found: Vec<Option<TwinRun>> = Vec::with_capacity(jobs.len());
+        let mut going_on = Vec::new();
+        for (i, (job, &end)) in jobs.iter().zip(end_s).enumerate() {
+            let (twin, reference) = (job.twin, job.reference);
+            found.push((end == reference.run.horizon.end_s).then(|| reference.run.clone()));
+            let paused = reference
+                .at_shortest_end
+                .as_ref()
+                .filter(|p| p.steps_done() <= twin.steps_to(end))
+                .filter(|_| !Controllers::solved_per_run(&twin.controller));
+            if let (None, Some(paused)) = (&found[i], paused) {
+                going_on.push((i, paused.fork(&[])?));
+            }
+        }
+        let twins: Vec<&Self> = going_on.iter().map(|(i, _)| jobs[*i].twin).collect();
+        let no_requests: Vec<(Period, CongestionSchedule)> = going_on
+            .iter()
+            .zip(&twins)
+            .map(|((_, run), twin)| (run.period(), twin.requests(run.period(), &[])))
+            .collect();
+        let mut controllers = Self::batch_controllers(&twins, |g| {
+            let (horizon, requests) = &no_requests[g];
+            twins[g].controllers.batch_for_run(
+                &twins[g].controller,
+                1,
+                twins[g].run_setting(*horizon, requests),
+            )
+        })?;
+        let mut groups = Vec::new();
+        let mut grouped = Vec::new();
+        for ((i, run), &c) in going_on.into_iter().zip(&controllers.serving) {
+            let target = jobs[i].twin.steps_to(end_s[i]);
+            if !controllers.list[c].take_over(std::slice::from_ref(run.observation())) {
+                continue;
+            }
+            if run.steps_done() == target {
+                found[i] = Some(jobs[i].twin.baseline_from(end_s[i], run)?);
+                continue;
+            }
+            groups.push(RunGroup {
+                runs: vec![run],
+                controller: c,
+                rules: Vec::new(),
+            });
+            grouped.push((i, target));
+        }
+        if !groups.is_empty() {
+            run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
+                runs[0].steps_done() >= grouped[g].1
+            })?;
+            for (group, &(i, _)) in groups.into_iter().zip(&grouped) {
+                let run = group.runs.into_iter().next().expect("one run a group");
+                found[i] = Some(jobs[i].twin.baseline_from(end_s[i], run)?);
+            }
+        }
+        crate::telemetry::twin_run("baseline", started.elapsed());
+        let from_start: Vec<(&Self, i64)> = (0..jobs.len())
+            .filter(|&i| found[i].is_none())
+            .map(|i| (jobs[i].twin, end_s[i]))
+            .collect();
+        let mut from_start = Self::baselines_together(&from_start)?.into_iter();
+        Ok(found
+            .into_iter()
+            .map(|f| f.or_else(|| from_start.next()).expect("every baseline"))
+            .collect())
+    }
+
+    /// The baseline to `end_s` from a run without requests standing there, kept in the cache.
+    fn baseline_from(&self, end_s: i64, run: RunState<NativePlant>) -> anyhow::Result<TwinRun> {
+        let baseline = self.twin_run(self.horizon(end_s)?, run.outcome(), None);
+        if let Some((cache, key)) = self.baseline_key(end_s, RunKept::Full) {
+            cache.baselines.put(key, baseline.clone());
+        }
+        Ok(baseline)
     }
 
     /// Heat stored in envelope and tank at these differences of indoor and tank temperature (J).
@@ -1339,8 +1492,8 @@ impl<'a> Twin<'a> {
                 (twin, end_s, Some(forecast_kwh), step)
             })
             .collect();
-        let states = Self::runs_without_requests(&starts, true)?;
-        for (state, &i) in states.into_iter().zip(&missing) {
+        let states = Self::runs_without_requests(&starts, true, &[])?;
+        for ((state, _), &i) in states.into_iter().zip(&missing) {
             let point = Arc::new(state);
             let (twin, end_s, forecast_kwh, step) = items[i];
             if let Some((cache, key)) = twin.fork_key(end_s, forecast_kwh, step) {
@@ -1374,7 +1527,7 @@ pub struct DayRun {
 pub struct OptionJob<'j, 't, 'a> {
     pub twin: &'t Twin<'a>,
     pub horizon: &'j RunHorizon,
-    pub reference: &'j TwinRun,
+    pub reference: &'j Reference,
     pub congested: &'j [CongestedPtu],
     pub forecast_kwh: &'j [f64],
     pub plans: &'j [Option<GuardPlan>],
@@ -1410,6 +1563,22 @@ pub struct WarmUp<'a> {
     pub controller: String,
     pub day: IspDay,
     pub earlier: Option<NativePlant>,
+}
+
+/// What [`Twin::baseline_runs`] gives for a run: the run, the state it ends in (a day's runs
+/// made here), and a copy of it at its pause (made here, with a pause on its way).
+struct BaselineRan {
+    run: TwinRun,
+    end: Option<Vec<u8>>,
+    paused: Option<RunState<NativePlant>>,
+}
+
+/// The run without requests to a horizon's longest end that a request's options go on from and
+/// are measured against ([`Twin::references_together`]).
+pub struct Reference {
+    pub run: TwinRun,
+    /// The run standing at the horizon's shortest end (none: the run came from the cache).
+    at_shortest_end: Option<RunState<NativePlant>>,
 }
 
 /// Where a job's options start ([`Twin::option_start`]).
@@ -1944,8 +2113,10 @@ mod tests {
                 averaging_s: 7200,
                 tolerance_j: 0.1 * 3.6e6,
             };
-            let reference = twin.baseline(horizon.max_end_s).unwrap();
-            let forecast = reference.isp_energy_kwh.clone();
+            let reference = Twin::references_together(&[(&twin, &horizon)])
+                .unwrap()
+                .remove(0);
+            let forecast = reference.run.isp_energy_kwh.clone();
             let congested: Vec<CongestedPtu> = (68..84)
                 .map(|index| CongestedPtu {
                     index,
@@ -1983,6 +2154,13 @@ mod tests {
                 .unwrap();
             assert_eq!(cache.forks(), 1, "{policy}");
             let end_s = forked.baseline.horizon.end_s;
+            // The policy's options settle before the longest end, so its baseline goes on from
+            // the reference's copy at the shortest end; the RBC's run to the longest.
+            assert_eq!(
+                end_s < horizon.max_end_s,
+                policy == "comfort-flex",
+                "{policy}"
+            );
             assert!(
                 (horizon.min_end_s..=horizon.max_end_s).contains(&end_s),
                 "{policy}: {end_s}"
@@ -2018,6 +2196,17 @@ mod tests {
                 .unwrap();
             assert_eq!(again, forked);
             assert_eq!(cache.forks(), 1, "a hit");
+            // A reference from the cache has no copy to go on from: its baseline runs from the
+            // day's start, the same run.
+            let cached = Twin::references_together(&[(&twin, &horizon)])
+                .unwrap()
+                .remove(0);
+            assert!(cached.at_shortest_end.is_none());
+            assert_eq!(
+                twin.option_runs(&horizon, &cached, &congested, &forecast, &plans)
+                    .unwrap(),
+                forked
+            );
             // Without a cache (a plain warm-up) the same runs.
             let plain =
                 Twin::warm_up(inputs, HouseParams::default(), policy, day, &settings).unwrap();
