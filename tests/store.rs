@@ -585,3 +585,40 @@ async fn day_starts_of_many_buildings_are_written_and_read_together() {
     assert_eq!(found.len(), 250);
     assert!(found.values().all(|s| s.len() == 1 && s[0].state == [5; 3]));
 }
+
+/// A replica's workers hear of work sent before its listener was up: once it listens, the watch
+/// hands over one notice of each kind, so the workers look (the test's notices are sent by no
+/// one). On SQLite the watch returns at once.
+#[tokio::test]
+async fn the_work_watch_wakes_the_workers_once_it_listens() {
+    use heatflex::domain::jobs::WorkNotice;
+    let dir = tempfile::tempdir().unwrap();
+    let (store, _) = store_with_building(&dir).await;
+    let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let noted = std::sync::Arc::clone(&heard);
+    let note = move |n: WorkNotice| noted.lock().unwrap().push(n);
+    let until_heard = async {
+        while heard.lock().unwrap().len() < 2 {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    };
+    let watched = tokio::time::timeout(Duration::from_secs(30), async {
+        tokio::select! {
+            ended = store.watch_work(&note) => Some(ended.is_ok()),
+            () = until_heard => None,
+        }
+    })
+    .await
+    .expect("the watch ends (SQLite) or hands over its first notices");
+    let heard = heard.lock().unwrap().clone();
+    if store.backend() == heatflex::store::Backend::Postgres {
+        assert_eq!(
+            watched, None,
+            "the watch goes on while its connection holds"
+        );
+        assert_eq!(heard, [WorkNotice::Queued, WorkNotice::ShardEnded]);
+    } else {
+        assert_eq!(watched, Some(true));
+        assert!(heard.is_empty());
+    }
+}

@@ -404,6 +404,11 @@ impl EvaluationJobs for Store {
         };
         let mut listener = sqlx::postgres::PgListener::connect(url).await?;
         listener.listen(WORK_CHANNEL).await?;
+        // What was queued or ended before this connection listened told no one here (a replica
+        // just started, or this connection made again): the workers look once now, and every
+        // notice from here on reaches them.
+        notice(WorkNotice::Queued);
+        notice(WorkNotice::ShardEnded);
         loop {
             // A lost connection is made again on the next `recv` (what was sent meanwhile is
             // lost: the workers' polls find it).

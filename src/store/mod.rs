@@ -320,8 +320,9 @@ pub trait EvaluationJobs: Send + Sync {
     /// The rows (JSON) of the job's shards, in shard order; every shard must be done.
     async fn shard_rows(&self, id: &str) -> StoreResult<Vec<String>>;
     /// Hands every [`WorkNotice`] of any replica on this database (this one's included) to
-    /// `notice` as it comes, until the connection fails. On SQLite, whose one process tells its
-    /// own workers directly, it returns at once.
+    /// `notice` as it comes, until the connection fails; once it listens, it hands over one of
+    /// each kind first (what was sent before then reached no one here). On SQLite, whose one
+    /// process tells its own workers directly, it returns at once.
     async fn watch_work(
         &self,
         notice: &(dyn Fn(crate::domain::jobs::WorkNotice) + Send + Sync),
