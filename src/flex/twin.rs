@@ -659,41 +659,23 @@ impl<'a> Twin<'a> {
                 rules: Vec::new(),
             })
             .collect();
-        // To the pauses first, where each pausing run leaves a copy; then on to the ends (a
-        // group stepped again takes a step at least, so only those short of their end go on).
+        // A run passing its pause leaves a copy of itself there and goes on.
         let pause_of = |k: usize| pauses.get(k).copied().unwrap_or(usize::MAX);
-        let first_stop = |g: usize| starts[moving[g]].3.min(pause_of(moving[g]));
-        run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
-            runs[0].steps_done() >= first_stop(g)
-        })?;
         let mut paused: Vec<Option<RunState<NativePlant>>> =
             (0..starts.len()).map(|_| None).collect();
-        let mut going_on: Vec<usize> = Vec::new();
-        for (g, group) in groups.iter().enumerate() {
-            let (k, run) = (moving[g], &group.runs[0]);
-            if run.is_done() || run.steps_done() >= starts[k].3 {
-                continue;
+        let mut copy_failed = None;
+        run_groups_until(&mut groups, &mut controllers.list, |g, runs| {
+            let (k, steps) = (moving[g], runs[0].steps_done());
+            if steps == pause_of(k) {
+                match runs[0].fork(&[]) {
+                    Ok(copy) => paused[k] = Some(copy),
+                    Err(e) => copy_failed = Some(e),
+                }
             }
-            if run.steps_done() == pause_of(k) {
-                paused[k] = Some(run.fork(&[])?);
-            }
-            going_on.push(g);
-        }
-        if !going_on.is_empty() {
-            let mut rest: Vec<RunGroup<NativePlant>> = going_on
-                .iter()
-                .map(|&g| RunGroup {
-                    runs: std::mem::take(&mut groups[g].runs),
-                    controller: groups[g].controller,
-                    rules: Vec::new(),
-                })
-                .collect();
-            run_groups_until(&mut rest, &mut controllers.list, |r, runs| {
-                runs[0].steps_done() >= starts[moving[going_on[r]]].3
-            })?;
-            for (&g, group) in going_on.iter().zip(rest) {
-                groups[g].runs = group.runs;
-            }
+            steps >= starts[k].3
+        })?;
+        if let Some(e) = copy_failed {
+            return Err(e.into());
         }
         for (&k, group) in moving.iter().zip(groups) {
             states[k] = group.runs.into_iter().next();
