@@ -1243,7 +1243,7 @@ impl<'a> Twin<'a> {
                 let o = run.observation();
                 end.push(o.temp_indoor - indoor_c, o.temp_tank - tank_c);
             }
-            let min_steps = ((job.horizon.min_end_s - twin.day.start_s) / step_s) as usize;
+            let min_steps = twin.steps_to(job.horizon.min_end_s);
             let at_isp_end = (steps as i64 * step_s) % twin.day.isp_s == 0;
             steps >= min_steps
                 && at_isp_end
