@@ -4,13 +4,15 @@
 //! each server with one evaluation worker on one thread (`--evaluation-threads 1`) and the
 //! default shards of 50 buildings. Once on one replica and once on two replicas of one database,
 //! and, for the most this machine's two cores give, once on one replica with two threads, in
-//! turn, `RUNS` times (1); all give the same rows. Timed from the job's POST to its `done`
+//! turn, `RUNS` times (1), the three taking turns to go first; all give the same rows. Timed from the job's POST to its `done`
 //! (polled every 200 ms; the median poll's own time is printed too: a poll reads the job, whose
 //! spec holds every house). With `BEFORE` (the path of an earlier build's `heatflex` binary) every
 //! run does the same with that build too, the two builds taking turns to go first.
 //!   cargo bench --bench portfolio_replicas
 //!   HOUSES=200 DAYS=7 cargo bench --bench portfolio_replicas
 //!   BEFORE=/path/to/earlier/heatflex RUNS=3 cargo bench --bench portfolio_replicas
+//!   SERVER_LOG_DIR=/some/folder cargo bench --bench portfolio_replicas   (the servers' logs: a
+//!   timeline of the shards)
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -117,7 +119,10 @@ fn main() {
             for turn in 0..builds.len() {
                 let b = (turn + r) % builds.len();
                 let (label, binary) = builds[b];
-                for (m, setup) in setups.into_iter().enumerate() {
+                // The setups take turns going first too: the first of a run may find the
+                // machine in another state (the database's caches, the other load).
+                for m in (0..setups.len()).map(|k| (k + r) % setups.len()) {
+                    let setup = setups[m];
                     let (seconds, poll, made) =
                         portfolio(setup, houses, days, (r, b, binary)).await;
                     println!(

@@ -586,37 +586,86 @@ async fn day_starts_of_many_buildings_are_written_and_read_together() {
     assert!(found.values().all(|s| s.len() == 1 && s[0].state == [5; 3]));
 }
 
-/// A replica's workers hear of work sent before its listener was up: once it listens, the watch
-/// hands over one notice of each kind, so the workers look (the test's notices are sent by no
-/// one). On SQLite the watch returns at once.
+/// What a replica's workers hear of a portfolio's life. Once it listens, the watch hands over one
+/// notice of each kind, so the workers look for what was sent before (a replica just started).
+/// Then, on PostgreSQL: a queued job, a split portfolio (its shards are work for every replica's
+/// idle workers) and an ended shard each send a notice, and a finished job none. On SQLite the
+/// watch returns at once.
 #[tokio::test]
-async fn the_work_watch_wakes_the_workers_once_it_listens() {
-    use heatflex::domain::jobs::WorkNotice;
+async fn the_work_watch_hears_a_queued_job_a_split_portfolio_and_an_ended_shard() {
+    use heatflex::domain::jobs::WorkNotice::{Queued, ShardEnded};
     let dir = tempfile::tempdir().unwrap();
-    let (store, _) = store_with_building(&dir).await;
+    let (store, b) = store_with_building(&dir).await;
     let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let noted = std::sync::Arc::clone(&heard);
-    let note = move |n: WorkNotice| noted.lock().unwrap().push(n);
-    let until_heard = async {
-        while heard.lock().unwrap().len() < 2 {
-            tokio::time::sleep(Duration::from_millis(20)).await;
+    let note = move |n| noted.lock().unwrap().push(n);
+    let until_heard = |count: usize| {
+        let heard = std::sync::Arc::clone(&heard);
+        async move {
+            while heard.lock().unwrap().len() < count {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
         }
+    };
+    // One portfolio of one shard from its queueing to its shard's end, under one worker's lease.
+    let portfolio = |id: &'static str, lease: &'static Lease| {
+        let (store, b) = (&store, &b);
+        async move {
+            let me = Owner::local();
+            assert!(store.insert_evaluation(&me, &job(id, b), 10).await.unwrap());
+            assert_eq!(
+                store.claim_evaluation(lease, 3).await.unwrap().unwrap().id,
+                id
+            );
+            assert!(store.split_evaluation(id, lease, &[(0, 1)]).await.unwrap());
+            let shard = store
+                .claim_evaluation_shard(lease, Some(id), 3)
+                .await
+                .unwrap()
+                .unwrap();
+            let ended = store.end_evaluation_shard(id, shard.shard, lease, Ok("[]"));
+            assert!(ended.await.unwrap());
+        }
+    };
+    let worker: &'static Lease = Box::leak(Box::new(lease(60_000)));
+    let steps = async {
+        until_heard(2).await;
+        portfolio("p-1", worker).await;
+        until_heard(5).await;
+        assert!(
+            store
+                .finish_evaluation("p-1", worker, &output())
+                .await
+                .unwrap()
+        );
+        // A second portfolio's notices tell whether the finish sent one.
+        portfolio("p-2", worker).await;
+        until_heard(8).await;
     };
     let watched = tokio::time::timeout(Duration::from_secs(30), async {
         tokio::select! {
             ended = store.watch_work(&note) => Some(ended.is_ok()),
-            () = until_heard => None,
+            () = steps => None,
         }
     })
     .await
-    .expect("the watch ends (SQLite) or hands over its first notices");
+    .unwrap_or_else(|_| {
+        let heard = heard.lock().unwrap();
+        panic!("the watch ends (SQLite) or hands over every notice; it handed over {heard:?}")
+    });
     let heard = heard.lock().unwrap().clone();
     if store.backend() == heatflex::store::Backend::Postgres {
         assert_eq!(
             watched, None,
             "the watch goes on while its connection holds"
         );
-        assert_eq!(heard, [WorkNotice::Queued, WorkNotice::ShardEnded]);
+        assert_eq!(
+            heard,
+            [
+                Queued, ShardEnded, Queued, Queued, ShardEnded, Queued, Queued, ShardEnded
+            ],
+            "once listening; each portfolio queued, split and its shard ended"
+        );
     } else {
         assert_eq!(watched, Some(true));
         assert!(heard.is_empty());

@@ -192,7 +192,6 @@ impl EvaluationJobs for Store {
             .execute(&mut *tx)
             .await?;
         }
-        self.notify_work(&mut *tx, WorkNotice::Queued).await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -246,6 +245,8 @@ impl EvaluationJobs for Store {
             .execute(&mut *tx)
             .await?;
         }
+        // Every replica's idle workers take the new shards at once, not at their next poll.
+        self.notify_work(&mut *tx, WorkNotice::Queued).await?;
         tx.commit().await?;
         Ok(true)
     }

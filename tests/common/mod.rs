@@ -389,6 +389,17 @@ pub fn free_port() -> u16 {
         .port()
 }
 
+/// Where a server process's log goes: nowhere, or with `SERVER_LOG_DIR` set (a bench's timeline,
+/// say) to `server-PORT.log` in that folder.
+fn server_log(port: u16) -> std::process::Stdio {
+    match std::env::var_os("SERVER_LOG_DIR") {
+        Some(dir) => std::fs::File::create(Path::new(&dir).join(format!("server-{port}.log")))
+            .expect("SERVER_LOG_DIR: a folder to write the servers' logs into")
+            .into(),
+        None => std::process::Stdio::null(),
+    }
+}
+
 impl ServerProcess {
     pub async fn start(db: &Path) -> Self {
         Self::launch(db, free_port(), &[]).await
@@ -427,7 +438,7 @@ impl ServerProcess {
                     .map(|(k, v)| (k, v)),
             )
             .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
+            .stderr(server_log(port))
             .spawn()
             .unwrap();
         let base = format!("http://127.0.0.1:{port}");
