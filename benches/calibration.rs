@@ -5,7 +5,8 @@
 //! each calibration took, and their median; then the same twins predicted day by day, beside the
 //! true house scored the same way (with its own radiator exponent and with the twin's): the
 //! figures of docs/model.md's calibration tables; and the hourly indoor RMSE of the calibrated
-//! twin beside the true house's against its history with the sensor's bias taken off.
+//! twin beside the true house's against its history with the sensor's bias taken off (with its
+//! own radiator exponent and, day by day, with the twin's).
 //!
 //!     cargo bench --bench calibration
 
@@ -110,6 +111,13 @@ fn main() {
         let (ub_day, _) =
             calibration::run_day_by_day(&unbiased, &house.truth, (&weather, &data), days.clone())
                 .unwrap();
+        let (ub_day_twin_radiator, _) = calibration::run_day_by_day(
+            &unbiased,
+            &truth_twin_radiator,
+            (&weather, &data),
+            days.clone(),
+        )
+        .unwrap();
         let ub_free = calibration::run_twin(
             &unbiased,
             &house.truth,
@@ -123,12 +131,13 @@ fn main() {
                 .unwrap_or(f64::NAN)
         };
         truth_rows.push(format!(
-            "| {seed} | {:+.2} K | {:.2} K | {:.2} K | {:.2} / {:.2} K |",
+            "| {seed} | {:+.2} K | {:.2} K | {:.2} K | {:.2} / {:.2} K | {:.2} K |",
             house.indoor_bias_k,
             c.indoor_rmse_k.unwrap_or(f64::NAN),
             r.day_by_day.calibrated.indoor_rmse_k.unwrap_or(f64::NAN),
             indoor(&ub_free),
             indoor(&ub_day),
+            indoor(&ub_day_twin_radiator),
         ));
         let (dc, db) = (&r.day_by_day.calibrated, &r.day_by_day.base);
         day_rows.push(format!(
@@ -159,9 +168,9 @@ fn main() {
         "\nHourly indoor RMSE on the validation days: the calibrated twin (free run, day by day) and the true house itself against its history with the sensor's bias taken off (free run / day by day):\n"
     );
     println!(
-        "| house | sensor bias | calibrated, free run | calibrated, day by day | true house, bias off: free run / day by day |"
+        "| house | sensor bias | calibrated, free run | calibrated, day by day | true house, bias off: free run / day by day | true house with the twin's radiator exponent, bias off: day by day |"
     );
-    println!("| --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- |");
     for row in truth_rows {
         println!("{row}");
     }
