@@ -586,6 +586,28 @@ async fn day_starts_of_many_buildings_are_written_and_read_together() {
     assert!(found.values().all(|s| s.len() == 1 && s[0].state == [5; 3]));
 }
 
+/// A portfolio of one shard from its queueing to its shard's end, under one worker's lease.
+async fn one_shard_portfolio(store: &Store, building: &str, id: &str, lease: &Lease) {
+    assert!(
+        store
+            .insert_evaluation(&Owner::local(), &job(id, building), 10)
+            .await
+            .unwrap()
+    );
+    assert_eq!(
+        store.claim_evaluation(lease, 3).await.unwrap().unwrap().id,
+        id
+    );
+    assert!(store.split_evaluation(id, lease, &[(0, 1)]).await.unwrap());
+    let shard = store
+        .claim_evaluation_shard(lease, Some(id), 3)
+        .await
+        .unwrap()
+        .unwrap();
+    let ended = store.end_evaluation_shard(id, shard.shard, lease, Ok("[]"));
+    assert!(ended.await.unwrap());
+}
+
 /// What a replica's workers hear of a portfolio's life. Once it listens, the watch hands over one
 /// notice of each kind, so the workers look for what was sent before (a replica just started).
 /// Then, on PostgreSQL: a queued job, a split portfolio (its shards are work for every replica's
@@ -607,39 +629,19 @@ async fn the_work_watch_hears_a_queued_job_a_split_portfolio_and_an_ended_shard(
             }
         }
     };
-    // One portfolio of one shard from its queueing to its shard's end, under one worker's lease.
-    let portfolio = |id: &'static str, lease: &'static Lease| {
-        let (store, b) = (&store, &b);
-        async move {
-            let me = Owner::local();
-            assert!(store.insert_evaluation(&me, &job(id, b), 10).await.unwrap());
-            assert_eq!(
-                store.claim_evaluation(lease, 3).await.unwrap().unwrap().id,
-                id
-            );
-            assert!(store.split_evaluation(id, lease, &[(0, 1)]).await.unwrap());
-            let shard = store
-                .claim_evaluation_shard(lease, Some(id), 3)
-                .await
-                .unwrap()
-                .unwrap();
-            let ended = store.end_evaluation_shard(id, shard.shard, lease, Ok("[]"));
-            assert!(ended.await.unwrap());
-        }
-    };
-    let worker: &'static Lease = Box::leak(Box::new(lease(60_000)));
+    let worker = lease(60_000);
     let steps = async {
         until_heard(2).await;
-        portfolio("p-1", worker).await;
+        one_shard_portfolio(&store, &b, "p-1", &worker).await;
         until_heard(5).await;
         assert!(
             store
-                .finish_evaluation("p-1", worker, &output())
+                .finish_evaluation("p-1", &worker, &output())
                 .await
                 .unwrap()
         );
         // A second portfolio's notices tell whether the finish sent one.
-        portfolio("p-2", worker).await;
+        one_shard_portfolio(&store, &b, "p-2", &worker).await;
         until_heard(8).await;
     };
     let watched = tokio::time::timeout(Duration::from_secs(30), async {
