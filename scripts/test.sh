@@ -9,12 +9,13 @@ cd "$(dirname "$0")/.."
 # reading a stale .rmeta of pyo3 after clippy's and maturin's builds in the same target folder.
 cargo test --workspace --locked --lib --bins --tests "$@"
 # The black-box suite once more on PostgreSQL (each test process starts a throw-away cluster on
-# 127.0.0.1; the schema and two-replica tests above run on it already).
-HEATFLEX_TEST_DB=postgres cargo test --locked \
+# 127.0.0.1; the schema and two-replica tests above run on it already). `--workspace` keeps the
+# features of the build above, so its test binaries are reused rather than rebuilt.
+HEATFLEX_TEST_DB=postgres cargo test --workspace --locked \
   --test api --test api_evaluations --test auth --test crash --test history --test metrics \
   --test weather --test gateway --test settlement \
   --test service --test store --test uftp --test contract --test docs_page --test offer_page \
   --test load "$@"
 # The calibration job on PostgreSQL too (the synthetic houses' fit, the same on both, runs once above).
-HEATFLEX_TEST_DB=postgres cargo test --locked --test calibration a_calibration_job "$@"
+HEATFLEX_TEST_DB=postgres cargo test --workspace --locked --test calibration a_calibration_job "$@"
 .venv/bin/python -m pytest training/tests -q
