@@ -9,8 +9,8 @@ cd "$(dirname "$0")/.."
 # reading a stale .rmeta of pyo3 after clippy's and maturin's builds in the same target folder.
 cargo test --workspace --locked --lib --bins --tests "$@"
 # The black-box suite once more on PostgreSQL (each test process starts a throw-away cluster on
-# 127.0.0.1; the schema and two-replica tests above run on it already). `--workspace` keeps the
-# features of the build above, so its test binaries are reused rather than rebuilt.
+# 127.0.0.1; the schema and two-replica tests above run on it already). `--workspace` builds with
+# the features of the run above; without it cargo builds a second variant of heatflex.
 HEATFLEX_TEST_DB=postgres cargo test --workspace --locked \
   --test api --test api_evaluations --test auth --test crash --test history --test metrics \
   --test weather --test gateway --test settlement \
