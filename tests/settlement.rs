@@ -276,25 +276,29 @@ async fn an_order_is_settled_from_the_meter_history_against_its_frozen_baseline(
         "{csv}"
     );
     // In /metrics only as a spread across buildings (read at start and after history changes):
-    // one building, a median MAE of 0 W, and no label naming a building.
+    // one building, a median MAE of 0 W, and no label naming a building. The gauges are the
+    // test process's, so they may still hold what the server before computed at its start while
+    // this test posted the history (the perfect delivery, say); wait for the restarted server's.
     app.stop().await;
     let app = app_at(&dir, Some("2024-01-16T06:00:00Z")).await;
+    let gauge = |text: &str, series: &str| -> Option<f64> {
+        text.lines()
+            .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.parse().ok())
+    };
+    let settled_in = |text: &str| {
+        gauge(text, "heatflex_prognosis_accuracy_buildings") == Some(1.0)
+            && gauge(text, r#"heatflex_prognosis_mae_watts{quantile="0.5"}"#)
+                .is_some_and(|w| w.abs() < 1e-9)
+    };
     let mut text = String::new();
     for _ in 0..100 {
         text = app.get("/metrics").await.text().await.unwrap();
-        if text.contains("heatflex_prognosis_accuracy_buildings 1") {
+        if settled_in(&text) {
             break;
         }
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     }
-    assert!(
-        text.contains("heatflex_prognosis_accuracy_buildings 1"),
-        "{text}"
-    );
-    assert!(
-        text.contains(r#"heatflex_prognosis_mae_watts{quantile="0.5"} 0"#),
-        "{text}"
-    );
+    assert!(settled_in(&text), "{text}");
     assert!(!text.contains(&id), "no series names the building");
 
     // The DSO of the congestion point pays per delivered MWh and penalises the deficiency.
