@@ -6,8 +6,9 @@
 //! and, for the most this machine's two cores give, once on one replica with two threads, in
 //! turn, `RUNS` times (1), the three taking turns to go first; all give the same rows. Timed
 //! from the job's POST to its `done` (polled every 200 ms; the median poll's own time is printed
-//! too: a poll reads the job, whose spec holds every house). With `BEFORE` (the path of an earlier build's `heatflex` binary) every
-//! run does the same with that build too, the two builds taking turns to go first.
+//! too: a poll reads the job, whose spec holds every house). With `BEFORE` (the path of an
+//! earlier build's `heatflex` binary) every run does the same with that build too, the two builds
+//! taking turns to go first.
 //!   cargo bench --bench portfolio_replicas
 //!   HOUSES=200 DAYS=7 cargo bench --bench portfolio_replicas
 //!   BEFORE=/path/to/earlier/heatflex RUNS=3 cargo bench --bench portfolio_replicas

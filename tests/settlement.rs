@@ -281,13 +281,9 @@ async fn an_order_is_settled_from_the_meter_history_against_its_frozen_baseline(
     // this test posted the history (the perfect delivery, say); wait for the restarted server's.
     app.stop().await;
     let app = app_at(&dir, Some("2024-01-16T06:00:00Z")).await;
-    let gauge = |text: &str, series: &str| -> Option<f64> {
-        text.lines()
-            .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.parse().ok())
-    };
     let settled_in = |text: &str| {
-        gauge(text, "heatflex_prognosis_accuracy_buildings") == Some(1.0)
-            && gauge(text, r#"heatflex_prognosis_mae_watts{quantile="0.5"}"#)
+        common::metric_value(text, "heatflex_prognosis_accuracy_buildings") == Some(1.0)
+            && common::metric_value(text, r#"heatflex_prognosis_mae_watts{quantile="0.5"}"#)
                 .is_some_and(|w| w.abs() < 1e-9)
     };
     let mut text = String::new();

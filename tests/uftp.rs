@@ -1093,11 +1093,11 @@ async fn a_message_processed_longer_than_its_lease_is_not_started_twice() {
             .text()
             .await
             .unwrap();
-        text.lines()
-            .find_map(|l| {
-                l.strip_prefix(r#"heatflex_flex_requests_total{outcome="replay",reason=""} "#)
-            })
-            .map_or(0.0, |v| v.trim().parse::<f64>().unwrap())
+        common::metric_value(
+            &text,
+            r#"heatflex_flex_requests_total{outcome="replay",reason=""}"#,
+        )
+        .unwrap_or(0.0)
     };
     let before = replays().await;
     let message_id = uuid();

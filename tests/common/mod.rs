@@ -389,6 +389,17 @@ pub fn free_port() -> u16 {
         .port()
 }
 
+/// The value of `series` (a metric's name with its labels, as written) in a `/metrics` scrape.
+pub fn metric_value(scrape: &str, series: &str) -> Option<f64> {
+    scrape.lines().find_map(|l| {
+        l.strip_prefix(series)?
+            .strip_prefix(' ')?
+            .trim()
+            .parse()
+            .ok()
+    })
+}
+
 /// Where a server process's log goes: nowhere, or with `SERVER_LOG_DIR` set (a bench's timeline,
 /// say) to `server-PORT.log` in that folder.
 fn server_log(port: u16) -> std::process::Stdio {
